@@ -1,0 +1,27 @@
+cmake_minimum_required(VERSION 3.18)
+project(physarumd VERSION 0.1.0 LANGUAGES C)
+
+set(CMAKE_C_STANDARD 11)
+set(CMAKE_C_STANDARD_REQUIRED ON)
+set(CMAKE_C_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+# Determinism: no fused multiply-add contraction, no fast-math, so one build gives the
+# same bits for the same seed and commands. -O2 vectorises the diffusion loops.
+add_compile_options(-Wall -Wextra -Wshadow -Wstrict-prototypes -Wno-unused-parameter
+                    -ffp-contract=off -fno-fast-math)
+add_compile_definitions(_POSIX_C_SOURCE=200809L _DEFAULT_SOURCE)
+set(CMAKE_C_FLAGS_RELEASE "-O3 -g")
+option(PHYSARUM_WERROR "Treat warnings as errors (CI)" OFF)
+if(PHYSARUM_WERROR)
+  add_compile_options(-Werror)
+endif()
+
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
+
+enable_testing()
+add_subdirectory(server)
+add_subdirectory(tests)

@@ -1,0 +1,522 @@
+/* blob.c - closing, labelling, measuring and tracking the blobs of the collective. */
+#include "blob.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define MAX_OVERLAPS 16 /* previous ids remembered per new component */
+#define HISTORY 64      /* centroid samples kept per blob for velocity */
+
+typedef struct {
+    uint32_t id, n;
+} overlap;
+
+/* comp: one connected component of the closed occupancy, being measured. */
+typedef struct {
+    double sx, sy, sxx, syy, sxy; /* cell moments */
+    double px, py, flux;          /* particle sums */
+    uint32_t area, count;
+    int x0, y0, x1, y1;
+    overlap ov[MAX_OVERLAPS];
+    int nov;
+    uint32_t owner, id; /* claimed previous id, final id */
+} comp;
+
+typedef struct {
+    uint64_t step[HISTORY];
+    double cx[HISTORY], cy[HISTORY];
+    int n, head; /* head: index of the newest sample */
+} history;
+
+struct blob_tracker {
+    int w, h;
+    blob_options o;
+    uint8_t *occ, *tmp, *closed;
+    int32_t *label, *stack;
+    uint32_t *idmap, *idmap_next; /* blob id per cell at the last analysis, 0 = none */
+    comp *c;
+    uint32_t nc, capc;
+    blob_desc *d;     /* descriptors, sorted by id */
+    history *hist;    /* parallel to d */
+    uint32_t nd, capd;
+    struct rank *kept; /* ids kept by the last analysis, sorted */
+    uint32_t nkept;
+    uint32_t strays, next_id;
+    uint64_t step;
+};
+
+blob_options blob_default_options(void)
+{
+    blob_options o = {2, 20, 50};
+    return o;
+}
+
+blob_tracker *blob_tracker_create(int w, int h, const blob_options *o, ph_msg *msg)
+{
+    blob_options def = blob_default_options();
+    if (!o)
+        o = &def;
+    if (o->close_radius < 0 || o->close_radius > 8 || o->min_particles < 1 ||
+        o->velocity_window < 1 || o->velocity_window > 100000) {
+        ph_fail(msg, PH_ERANGE, "blob options: close_radius 0..8, min_particles >= 1, "
+                                "velocity_window 1..100000");
+        return NULL;
+    }
+    blob_tracker *t = calloc(1, sizeof *t);
+    size_t n = (size_t)w * h;
+    if (t) {
+        t->w = w, t->h = h, t->o = *o, t->next_id = 1;
+        t->occ = malloc(n), t->tmp = malloc(n), t->closed = malloc(n);
+        t->label = malloc(n * sizeof *t->label), t->stack = malloc(n * sizeof *t->stack);
+        t->idmap = calloc(n, sizeof *t->idmap), t->idmap_next = calloc(n, sizeof *t->idmap);
+    }
+    if (!t || !t->occ || !t->tmp || !t->closed || !t->label || !t->stack || !t->idmap ||
+        !t->idmap_next) {
+        blob_tracker_destroy(t);
+        ph_fail(msg, PH_ENOMEM, "no memory for blob analysis of %dx%d", w, h);
+        return NULL;
+    }
+    return t;
+}
+
+void blob_tracker_destroy(blob_tracker *t)
+{
+    if (!t)
+        return;
+    free(t->occ), free(t->tmp), free(t->closed), free(t->label), free(t->stack);
+    free(t->idmap), free(t->idmap_next), free(t->c), free(t->d), free(t->hist), free(t->kept);
+    free(t);
+}
+
+void blob_tracker_reset(blob_tracker *t)
+{
+    memset(t->idmap, 0, sizeof *t->idmap * (size_t)t->w * t->h);
+    t->nd = 0, t->strays = 0, t->next_id = 1, t->step = 0;
+}
+
+/* ---- closing ------------------------------------------------------------------------- */
+
+/* window_pass runs a 1-D max (dilate) or min (erode) filter of radius r over n values
+ * spaced `step` apart. For erosion the outside counts as set, so a closing never eats
+ * into blobs that touch the lattice edge. */
+static void window_pass(const uint8_t *src, uint8_t *dst, int n, size_t step, int r, bool erode)
+{
+    int cnt = 0;
+    for (int i = 0; i < r && i < n; i++)
+        cnt += src[i * step];
+    for (int i = 0; i < n; i++) {
+        if (i + r < n)
+            cnt += src[(i + r) * step];
+        if (i - r - 1 >= 0)
+            cnt -= src[(i - r - 1) * step];
+        int lo = i - r < 0 ? 0 : i - r, hi = i + r >= n ? n - 1 : i + r;
+        dst[i * step] = erode ? cnt == hi - lo + 1 : cnt > 0;
+    }
+}
+
+static void filter2d(blob_tracker *t, const uint8_t *src, uint8_t *dst, bool erode)
+{
+    int w = t->w, h = t->h, r = t->o.close_radius;
+    for (int y = 0; y < h; y++)
+        window_pass(src + (size_t)y * w, t->tmp + (size_t)y * w, w, 1, r, erode);
+    for (int x = 0; x < w; x++)
+        window_pass(t->tmp + x, dst + x, h, (size_t)w, r, erode);
+}
+
+static void close_occupancy(blob_tracker *t, const sim_view *v)
+{
+    for (int y = 0; y < t->h; y++) {
+        const uint8_t *row = v->cell + (size_t)(y + 1) * v->stride + 1;
+        uint8_t *o = t->occ + (size_t)y * t->w;
+        for (int x = 0; x < t->w; x++)
+            o[x] = row[x] == SIM_OCCUPIED;
+    }
+    if (t->o.close_radius == 0) {
+        memcpy(t->closed, t->occ, (size_t)t->w * t->h);
+        return;
+    }
+    filter2d(t, t->occ, t->closed, false);
+    filter2d(t, t->closed, t->closed, true);
+}
+
+/* ---- labelling and measuring --------------------------------------------------------- */
+
+static comp *new_comp(blob_tracker *t)
+{
+    if (t->nc == t->capc) {
+        uint32_t cap = t->capc ? t->capc * 2 : 64;
+        comp *nc = realloc(t->c, cap * sizeof *nc);
+        if (!nc)
+            return NULL;
+        t->c = nc, t->capc = cap;
+    }
+    comp *c = &t->c[t->nc++];
+    memset(c, 0, sizeof *c);
+    c->x0 = t->w, c->y0 = t->h, c->x1 = -1, c->y1 = -1;
+    return c;
+}
+
+static void add_cell(comp *c, int x, int y)
+{
+    c->area++;
+    c->sx += x, c->sy += y;
+    c->sxx += (double)x * x, c->syy += (double)y * y, c->sxy += (double)x * y;
+    if (x < c->x0) c->x0 = x;
+    if (x > c->x1) c->x1 = x;
+    if (y < c->y0) c->y0 = y;
+    if (y > c->y1) c->y1 = y;
+}
+
+/* flood labels the component containing seed with index id (8-neighbourhood). */
+static void flood(blob_tracker *t, int seed, int32_t id, comp *c)
+{
+    int w = t->w, h = t->h, top = 0;
+    t->stack[top++] = seed;
+    t->label[seed] = id;
+    while (top) {
+        int i = t->stack[--top], x = i % w, y = i / w;
+        add_cell(c, x, y);
+        for (int dy = -1; dy <= 1; dy++)
+            for (int dx = -1; dx <= 1; dx++) {
+                int nx = x + dx, ny = y + dy;
+                if (nx < 0 || ny < 0 || nx >= w || ny >= h)
+                    continue;
+                int j = ny * w + nx;
+                if (t->closed[j] && t->label[j] < 0) {
+                    t->label[j] = id;
+                    t->stack[top++] = j;
+                }
+            }
+    }
+}
+
+static ph_err label_components(blob_tracker *t)
+{
+    size_t n = (size_t)t->w * t->h;
+    t->nc = 0;
+    for (size_t i = 0; i < n; i++)
+        t->label[i] = -1;
+    for (size_t i = 0; i < n; i++) {
+        if (!t->closed[i] || t->label[i] >= 0)
+            continue;
+        comp *c = new_comp(t);
+        if (!c)
+            return PH_ENOMEM;
+        flood(t, (int)i, (int32_t)(t->nc - 1), c);
+    }
+    return PH_OK;
+}
+
+static void note_overlap(comp *c, uint32_t id)
+{
+    for (int k = 0; k < c->nov; k++)
+        if (c->ov[k].id == id) {
+            c->ov[k].n++;
+            return;
+        }
+    if (c->nov < MAX_OVERLAPS)
+        c->ov[c->nov++] = (overlap){id, 1};
+}
+
+static void measure_particles(blob_tracker *t, const sim_view *v)
+{
+    for (uint32_t k = 0; k < v->n; k++) {
+        const sim_particle *q = &v->p[k];
+        size_t i = (size_t)q->y * t->w + q->x;
+        if (t->label[i] < 0)
+            continue; /* cannot happen: the closing contains every occupied cell */
+        comp *c = &t->c[t->label[i]];
+        c->count++;
+        c->px += q->x, c->py += q->y;
+        c->flux += v->trail[(size_t)(q->y + 1) * v->stride + q->x + 1];
+        if (t->idmap[i])
+            note_overlap(c, t->idmap[i]);
+    }
+}
+
+/* ---- identity ------------------------------------------------------------------------ */
+
+static const blob_desc *prev_desc(const blob_tracker *t, uint32_t id)
+{
+    uint32_t lo = 0, hi = t->nd;
+    while (lo < hi) {
+        uint32_t mid = (lo + hi) / 2;
+        if (t->d[mid].id < id)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return (lo < t->nd && t->d[lo].id == id) ? &t->d[lo] : NULL;
+}
+
+static uint32_t prev_count(const blob_tracker *t, uint32_t id)
+{
+    const blob_desc *d = prev_desc(t, id);
+    return d ? d->count : 0;
+}
+
+/* claim_owners: each listed component claims the largest previous blob it overlaps. */
+static void claim_owners(blob_tracker *t)
+{
+    for (uint32_t i = 0; i < t->nc; i++) {
+        comp *c = &t->c[i];
+        c->owner = 0, c->id = 0;
+        if (c->count < t->o.min_particles)
+            continue;
+        uint32_t best = 0, best_n = 0;
+        for (int k = 0; k < c->nov; k++) {
+            uint32_t n = prev_count(t, c->ov[k].id);
+            if (n > best_n || (n == best_n && c->ov[k].id < best)) {
+                best = c->ov[k].id;
+                best_n = n;
+            }
+        }
+        c->owner = best;
+    }
+}
+
+typedef struct rank {
+    uint32_t key, count, idx; /* key: owner id for splits, kept id for lookups */
+} rank;
+
+static int by_key_then_count(const void *a, const void *b)
+{
+    const rank *x = a, *y = b;
+    if (x->key != y->key)
+        return (x->key > y->key) - (x->key < y->key);
+    if (x->count != y->count)
+        return (x->count < y->count) - (x->count > y->count); /* more particles first */
+    return (x->idx > y->idx) - (x->idx < y->idx);
+}
+
+/* resolve_splits: of the components claiming one id, the one with most particles keeps
+ * it (ties to the lower index, which is deterministic); the rest get fresh ids later.
+ * Leaves the kept ids, sorted, in t->kept for id_kept. */
+static ph_err resolve_splits(blob_tracker *t)
+{
+    uint32_t n = 0;
+    rank *r = malloc((t->nc ? t->nc : 1) * sizeof *r);
+    if (!r)
+        return PH_ENOMEM;
+    for (uint32_t i = 0; i < t->nc; i++)
+        if (t->c[i].count >= t->o.min_particles && t->c[i].owner)
+            r[n++] = (rank){t->c[i].owner, t->c[i].count, i};
+    qsort(r, n, sizeof *r, by_key_then_count);
+    uint32_t nk = 0;
+    for (uint32_t k = 0; k < n; k++)
+        if (k == 0 || r[k].key != r[k - 1].key) {
+            t->c[r[k].idx].id = r[k].key;
+            r[nk++].key = r[k].key; /* r is sorted by key, so the kept ids stay sorted */
+        }
+    free(t->kept);
+    t->kept = r, t->nkept = nk;
+    return PH_OK;
+}
+
+static bool id_kept(const blob_tracker *t, uint32_t id)
+{
+    uint32_t lo = 0, hi = t->nkept;
+    while (lo < hi) {
+        uint32_t mid = (lo + hi) / 2;
+        if (t->kept[mid].key < id)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo < t->nkept && t->kept[lo].key == id;
+}
+
+/* ---- descriptors --------------------------------------------------------------------- */
+
+static void shape_measures(const comp *c, blob_desc *d)
+{
+    double a = c->area, mx = c->sx / a, my = c->sy / a;
+    double vxx = c->sxx / a - mx * mx, vyy = c->syy / a - my * my, vxy = c->sxy / a - mx * my;
+    /* A single cell has zero variance; a cell is a square of variance 1/12 per axis. */
+    vxx += 1.0 / 12, vyy += 1.0 / 12;
+    double tr = vxx + vyy, det = vxx * vyy - vxy * vxy;
+    double disc = sqrt(fmax(0.0, tr * tr / 4 - det));
+    double l1 = tr / 2 + disc, l2 = fmax(tr / 2 - disc, 0.0);
+    d->major = sqrt(l1), d->minor = sqrt(l2);
+    d->eccentricity = l1 > 0 ? sqrt(fmax(0.0, 1.0 - l2 / l1)) : 0.0;
+    d->orientation = 0.5 * atan2(2 * vxy, vxx - vyy) * (180.0 / M_PI);
+    if (d->orientation <= -90.0)
+        d->orientation += 180.0;
+    d->circularity = fmin(1.0, a / (2.0 * M_PI * tr));
+}
+
+static void velocity(const blob_tracker *t, history *hs, blob_desc *d)
+{
+    d->vx = d->vy = 0;
+    int oldest = hs->head;
+    for (int k = 1; k < hs->n; k++) {
+        int idx = (hs->head - k + HISTORY) % HISTORY;
+        if (t->step - hs->step[idx] > t->o.velocity_window)
+            break;
+        oldest = idx;
+    }
+    uint64_t dt = t->step - hs->step[oldest];
+    if (dt > 0) {
+        d->vx = (d->cx - hs->cx[oldest]) / (double)dt;
+        d->vy = (d->cy - hs->cy[oldest]) / (double)dt;
+    }
+}
+
+static void push_history(history *hs, uint64_t step, double cx, double cy)
+{
+    if (hs->n > 0 && hs->step[hs->head] == step) {
+        hs->cx[hs->head] = cx, hs->cy[hs->head] = cy;
+        return;
+    }
+    hs->head = (hs->head + 1) % HISTORY;
+    hs->step[hs->head] = step, hs->cx[hs->head] = cx, hs->cy[hs->head] = cy;
+    if (hs->n < HISTORY)
+        hs->n++;
+}
+
+static void record_absorbed(const blob_tracker *t, const comp *c, blob_desc *d)
+{
+    for (int k = 0; k < c->nov; k++) {
+        uint32_t j = c->ov[k].id;
+        if (j == c->id || id_kept(t, j))
+            continue;
+        memmove(d->absorbed + 1, d->absorbed, sizeof d->absorbed[0] * (BLOB_MAX_ABSORBED - 1));
+        d->absorbed[0] = j;
+        if (d->nabsorbed < BLOB_MAX_ABSORBED)
+            d->nabsorbed++;
+        d->lineage_step = t->step;
+    }
+}
+
+/* describe fills the descriptor of a listed component, inheriting what its id carries. */
+static void describe(const blob_tracker *t, const comp *c, blob_desc *d, history *hs,
+                     const history *old_hs, const blob_desc *old)
+{
+    memset(d, 0, sizeof *d);
+    memset(hs, 0, sizeof *hs);
+    if (old) {
+        d->parent = old->parent, d->born = old->born, d->lineage_step = old->lineage_step;
+        d->nabsorbed = old->nabsorbed;
+        memcpy(d->absorbed, old->absorbed, sizeof d->absorbed);
+        *hs = *old_hs;
+    } else {
+        d->born = t->step;
+        if (c->owner) {
+            d->parent = c->owner;
+            d->lineage_step = t->step;
+        }
+    }
+    d->id = c->id;
+    d->count = c->count, d->area = c->area;
+    d->cx = c->px / c->count, d->cy = c->py / c->count;
+    d->x0 = c->x0, d->y0 = c->y0, d->x1 = c->x1, d->y1 = c->y1;
+    d->mean_flux = c->flux / c->count;
+    shape_measures(c, d);
+    if (old)
+        record_absorbed(t, c, d);
+    push_history(hs, t->step, d->cx, d->cy);
+    velocity(t, hs, d);
+}
+
+static int by_id(const void *a, const void *b)
+{
+    uint32_t x = *(const uint32_t *)a, y = *(const uint32_t *)b;
+    return (x > y) - (x < y);
+}
+
+static ph_err build_descriptors(blob_tracker *t)
+{
+    uint32_t listed = 0;
+    for (uint32_t i = 0; i < t->nc; i++) {
+        comp *c = &t->c[i];
+        if (c->count < t->o.min_particles)
+            continue;
+        if (!c->id)
+            c->id = t->next_id++;
+        listed++;
+    }
+    blob_desc *nd = malloc((listed ? listed : 1) * sizeof *nd);
+    history *nh = malloc((listed ? listed : 1) * sizeof *nh);
+    uint32_t (*order)[2] = malloc((listed ? listed : 1) * sizeof *order);
+    if (!nd || !nh || !order) {
+        free(nd), free(nh), free(order);
+        return PH_ENOMEM;
+    }
+    uint32_t k = 0;
+    t->strays = 0;
+    for (uint32_t i = 0; i < t->nc; i++) {
+        if (t->c[i].count < t->o.min_particles)
+            t->strays += t->c[i].count;
+        else
+            order[k][0] = t->c[i].id, order[k][1] = i, k++;
+    }
+    qsort(order, listed, sizeof *order, by_id);
+    for (k = 0; k < listed; k++) {
+        const comp *c = &t->c[order[k][1]];
+        const blob_desc *old = prev_desc(t, c->id);
+        describe(t, c, &nd[k], &nh[k], old ? &t->hist[old - t->d] : NULL, old);
+    }
+    free(order);
+    free(t->d), free(t->hist);
+    t->d = nd, t->hist = nh, t->nd = listed, t->capd = listed;
+    return PH_OK;
+}
+
+static void write_idmap(blob_tracker *t)
+{
+    size_t n = (size_t)t->w * t->h;
+    for (size_t i = 0; i < n; i++) {
+        int32_t l = t->label[i];
+        t->idmap_next[i] = l >= 0 ? t->c[l].id : 0;
+    }
+    uint32_t *tmp = t->idmap;
+    t->idmap = t->idmap_next;
+    t->idmap_next = tmp;
+}
+
+ph_err blob_analyze(blob_tracker *t, const sim_view *v)
+{
+    if (v->w != t->w || v->h != t->h)
+        return PH_EINVAL;
+    t->step = v->step;
+    close_occupancy(t, v);
+    ph_err e = label_components(t);
+    if (e)
+        return e;
+    measure_particles(t, v);
+    claim_owners(t);
+    e = resolve_splits(t);
+    if (e)
+        return e;
+    e = build_descriptors(t);
+    if (e)
+        return e;
+    write_idmap(t);
+    return PH_OK;
+}
+
+uint32_t blob_count(const blob_tracker *t)
+{
+    return t->nd;
+}
+
+const blob_desc *blob_at(const blob_tracker *t, uint32_t i)
+{
+    return i < t->nd ? &t->d[i] : NULL;
+}
+
+const blob_desc *blob_find(const blob_tracker *t, uint32_t id)
+{
+    return prev_desc(t, id);
+}
+
+uint32_t blob_strays(const blob_tracker *t)
+{
+    return t->strays;
+}
+
+uint64_t blob_step(const blob_tracker *t)
+{
+    return t->step;
+}

@@ -1,0 +1,259 @@
+/* image.c - PGM and PNG decoding for arenas. PNG goes through libpng from memory. */
+#include "image.h"
+
+#include <png.h>
+#include <setjmp.h>
+#include <stdbool.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ---- PGM ---------------------------------------------------------------------------- */
+
+typedef struct {
+    const uint8_t *p, *end;
+} cursor;
+
+static void skip_space(cursor *c)
+{
+    while (c->p < c->end) {
+        if (*c->p == '#') {
+            while (c->p < c->end && *c->p != '\n')
+                c->p++;
+        } else if (*c->p == ' ' || *c->p == '\t' || *c->p == '\r' || *c->p == '\n') {
+            c->p++;
+        } else {
+            break;
+        }
+    }
+}
+
+/* read_uint parses a decimal header field, refusing anything above limit. */
+static int read_uint(cursor *c, long limit, long *out)
+{
+    skip_space(c);
+    long v = 0;
+    int digits = 0;
+    while (c->p < c->end && *c->p >= '0' && *c->p <= '9') {
+        v = v * 10 + (*c->p - '0');
+        if (v > limit)
+            return -1;
+        c->p++;
+        digits++;
+    }
+    if (!digits)
+        return -1;
+    *out = v;
+    return 0;
+}
+
+static ph_err pgm_header(cursor *c, int *w, int *h, long *maxval, ph_msg *msg)
+{
+    long lw, lh;
+    if (read_uint(c, 1L << 20, &lw) || read_uint(c, 1L << 20, &lh) || read_uint(c, 65535, maxval))
+        return ph_fail(msg, PH_EFORMAT, "PGM header: width, height and maxval must be decimal "
+                                        "numbers (maxval 1..65535)");
+    if (*maxval < 1)
+        return ph_fail(msg, PH_EFORMAT, "PGM maxval must be at least 1");
+    if (lw < 1 || lh < 1 || lw > IMAGE_MAX_SIDE || lh > IMAGE_MAX_SIDE)
+        return ph_fail(msg, PH_ELIMIT, "PGM size %ldx%ld: each side must be 1..%d", lw, lh,
+                       IMAGE_MAX_SIDE);
+    *w = (int)lw, *h = (int)lh;
+    return PH_OK;
+}
+
+static uint8_t scale_grey(long v, long maxval)
+{
+    return (uint8_t)((v * 255 + maxval / 2) / maxval);
+}
+
+static ph_err pgm_pixels(cursor *c, bool binary, long maxval, uint8_t *px, size_t n, ph_msg *msg)
+{
+    if (binary) {
+        size_t bpp = maxval > 255 ? 2 : 1;
+        if (c->p >= c->end || (size_t)(c->end - c->p - 1) < n * bpp)
+            return ph_fail(msg, PH_EFORMAT, "PGM data truncated: need %zu bytes", n * bpp);
+        c->p++; /* the single whitespace byte after maxval */
+        for (size_t i = 0; i < n; i++) {
+            long v = bpp == 2 ? (c->p[2 * i] << 8) | c->p[2 * i + 1] : c->p[i];
+            if (v > maxval)
+                return ph_fail(msg, PH_EFORMAT, "PGM sample %zu exceeds maxval %ld", i, maxval);
+            px[i] = scale_grey(v, maxval);
+        }
+        return PH_OK;
+    }
+    for (size_t i = 0; i < n; i++) {
+        long v;
+        if (read_uint(c, maxval, &v))
+            return ph_fail(msg, PH_EFORMAT, "PGM sample %zu missing or above maxval %ld", i, maxval);
+        px[i] = scale_grey(v, maxval);
+    }
+    return PH_OK;
+}
+
+static ph_err decode_pgm(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
+{
+    cursor c = {data + 2, data + len};
+    bool binary = data[1] == '5';
+    int w = 0, h = 0;
+    long maxval = 0;
+    ph_err e = pgm_header(&c, &w, &h, &maxval, msg);
+    if (e)
+        return e;
+    uint8_t *px = malloc((size_t)w * h);
+    if (!px)
+        return ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
+    e = pgm_pixels(&c, binary, maxval, px, (size_t)w * h, msg);
+    if (e) {
+        free(px);
+        return e;
+    }
+    out->w = w, out->h = h, out->px = px;
+    return PH_OK;
+}
+
+/* ---- PNG ---------------------------------------------------------------------------- */
+
+typedef struct {
+    const uint8_t *data;
+    size_t len, pos;
+    char error[160];
+} png_source;
+
+static void png_read_mem(png_structp png, png_bytep dst, png_size_t n)
+{
+    png_source *src = png_get_io_ptr(png);
+    if (n > src->len - src->pos)
+        png_error(png, "truncated PNG data");
+    memcpy(dst, src->data + src->pos, n);
+    src->pos += n;
+}
+
+static void png_on_error(png_structp png, png_const_charp text)
+{
+    png_source *src = png_get_error_ptr(png);
+    snprintf(src->error, sizeof src->error, "%s", text);
+    png_longjmp(png, 1);
+}
+
+static void png_on_warning(png_structp png, png_const_charp text)
+{
+    (void)png, (void)text; /* warnings are not errors; an arena loader stays quiet */
+}
+
+/* png_to_grey sets the transformations that turn any PNG into 8-bit grey. */
+static void png_to_grey(png_structp png, png_infop info)
+{
+    int type = png_get_color_type(png, info);
+    if (type == PNG_COLOR_TYPE_PALETTE)
+        png_set_palette_to_rgb(png);
+    if (type == PNG_COLOR_TYPE_GRAY && png_get_bit_depth(png, info) < 8)
+        png_set_expand_gray_1_2_4_to_8(png);
+    if (png_get_bit_depth(png, info) == 16)
+        png_set_strip_16(png);
+    if (type & PNG_COLOR_MASK_ALPHA || png_get_valid(png, info, PNG_INFO_tRNS))
+        png_set_strip_alpha(png);
+    if (type & PNG_COLOR_MASK_COLOR || type == PNG_COLOR_TYPE_PALETTE)
+        png_set_rgb_to_gray_fixed(png, 1, -1, -1);
+    png_set_interlace_handling(png);
+    png_read_update_info(png, info);
+}
+
+static ph_err decode_png(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
+{
+    png_source src = {data, len, 0, ""};
+    png_structp png = png_create_read_struct(PNG_LIBPNG_VER_STRING, &src, png_on_error,
+                                             png_on_warning);
+    png_infop info = png ? png_create_info_struct(png) : NULL;
+    uint8_t *volatile px = NULL;
+    png_bytep *volatile rows = NULL;
+    ph_err e = PH_OK;
+    if (!info) {
+        e = ph_fail(msg, PH_ENOMEM, "no memory for the PNG decoder");
+        goto done;
+    }
+    if (setjmp(png_jmpbuf(png))) {
+        e = ph_fail(msg, PH_EFORMAT, "PNG: %s", src.error[0] ? src.error : "decode failed");
+        goto done;
+    }
+    png_set_read_fn(png, &src, png_read_mem);
+    png_set_user_limits(png, IMAGE_MAX_SIDE, IMAGE_MAX_SIDE);
+    png_read_info(png, info);
+    png_to_grey(png, info);
+    int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);
+    if (png_get_rowbytes(png, info) != (size_t)w) {
+        e = ph_fail(msg, PH_EFORMAT, "PNG: could not reduce to 8-bit grey");
+        goto done;
+    }
+    px = malloc((size_t)w * h);
+    rows = malloc(sizeof(png_bytep) * h);
+    if (!px || !rows) {
+        e = ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
+        goto done;
+    }
+    for (int y = 0; y < h; y++)
+        rows[y] = px + (size_t)y * w;
+    png_read_image(png, rows);
+    out->w = w, out->h = h, out->px = px;
+    px = NULL;
+done:
+    png_destroy_read_struct(png ? &png : NULL, info ? &info : NULL, NULL);
+    free(rows);
+    free(px);
+    return e;
+}
+
+/* ---- entry points ------------------------------------------------------------------- */
+
+ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
+{
+    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0)
+        return decode_png(data, len, out, msg);
+    if (len >= 3 && data[0] == 'P' && (data[1] == '2' || data[1] == '5'))
+        return decode_pgm(data, len, out, msg);
+    return ph_fail(msg, PH_EFORMAT, "not a PGM (P2/P5) or PNG image");
+}
+
+ph_err image_load(const char *path, image_t *out, ph_msg *msg)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f)
+        return ph_fail(msg, PH_EIO, "cannot open image '%s'", path);
+    uint8_t *buf = malloc(IMAGE_MAX_FILE);
+    size_t len = buf ? fread(buf, 1, IMAGE_MAX_FILE, f) : 0;
+    bool too_big = buf && len == IMAGE_MAX_FILE && fgetc(f) != EOF;
+    fclose(f);
+    ph_err e;
+    if (!buf)
+        e = ph_fail(msg, PH_ENOMEM, "no memory to read '%s'", path);
+    else if (too_big)
+        e = ph_fail(msg, PH_ELIMIT, "image '%s' is larger than %u bytes", path, IMAGE_MAX_FILE);
+    else {
+        ph_msg inner;
+        e = image_decode(buf, len, out, &inner);
+        if (e)
+            ph_fail(msg, e, "image '%s': %s", path, inner.text);
+    }
+    free(buf);
+    return e;
+}
+
+ph_err image_write_pgm(const char *path, const uint8_t *px, int w, int h, ph_msg *msg)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f)
+        return ph_fail(msg, PH_EIO, "cannot create '%s'", path);
+    fprintf(f, "P5\n%d %d\n255\n", w, h);
+    size_t n = fwrite(px, 1, (size_t)w * h, f);
+    if (fclose(f) != 0 || n != (size_t)w * h)
+        return ph_fail(msg, PH_EIO, "cannot write '%s'", path);
+    return PH_OK;
+}
+
+void image_free(image_t *img)
+{
+    if (img) {
+        free(img->px);
+        img->px = NULL;
+    }
+}

@@ -1,0 +1,161 @@
+/* shape.c - membership and bounds of the shapes used for stimuli and regions. */
+#include "shape.h"
+
+#include <math.h>
+#include <string.h>
+
+shape_t shape_point(double x, double y)
+{
+    shape_t s;
+    memset(&s, 0, sizeof s);
+    s.kind = SHAPE_POINT;
+    s.x = x;
+    s.y = y;
+    return s;
+}
+
+shape_t shape_rect(double x, double y, double w, double h)
+{
+    shape_t s = shape_point(x, y);
+    s.kind = SHAPE_RECT;
+    s.w = w;
+    s.h = h;
+    return s;
+}
+
+shape_t shape_disc(double x, double y, double r)
+{
+    shape_t s = shape_point(x, y);
+    s.kind = SHAPE_DISC;
+    s.r = r;
+    return s;
+}
+
+const char *shape_kind_name(shape_kind k)
+{
+    switch (k) {
+    case SHAPE_POINT:
+        return "point";
+    case SHAPE_RECT:
+        return "rect";
+    case SHAPE_DISC:
+        return "disc";
+    case SHAPE_POLYGON:
+        return "polygon";
+    }
+    return "unknown";
+}
+
+static bool coord_ok(double v, double limit)
+{
+    return isfinite(v) && fabs(v) <= limit;
+}
+
+ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg)
+{
+    double limit = 4.0 * (w > h ? w : h);
+    switch (s->kind) {
+    case SHAPE_POLYGON:
+        if (s->nverts < 3 || s->nverts > SHAPE_MAX_VERTICES)
+            return ph_fail(msg, PH_ERANGE, "polygon needs 3 to %d vertices, got %d",
+                           SHAPE_MAX_VERTICES, s->nverts);
+        for (int i = 0; i < s->nverts; i++)
+            if (!coord_ok(s->vx[i], limit) || !coord_ok(s->vy[i], limit))
+                return ph_fail(msg, PH_ERANGE, "polygon vertex %d must be finite and within %g",
+                               i, limit);
+        return PH_OK;
+    case SHAPE_RECT:
+        if (!coord_ok(s->w, limit) || !coord_ok(s->h, limit) || s->w <= 0 || s->h <= 0)
+            return ph_fail(msg, PH_ERANGE, "rect size must be in (0, %g], got %g x %g", limit,
+                           s->w, s->h);
+        break;
+    case SHAPE_DISC:
+        if (!coord_ok(s->r, limit) || s->r <= 0)
+            return ph_fail(msg, PH_ERANGE, "disc radius must be in (0, %g], got %g", limit, s->r);
+        break;
+    case SHAPE_POINT:
+        break;
+    default:
+        return ph_fail(msg, PH_EINVAL, "unknown shape kind %d", (int)s->kind);
+    }
+    if (!coord_ok(s->x, limit) || !coord_ok(s->y, limit))
+        return ph_fail(msg, PH_ERANGE, "%s position must be finite and within [-%g, %g], got (%g, %g)",
+                       shape_kind_name(s->kind), limit, limit, s->x, s->y);
+    return PH_OK;
+}
+
+static bool polygon_contains(const shape_t *s, double px, double py)
+{
+    bool in = false;
+    for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++) {
+        double xi = s->vx[i], yi = s->vy[i], xj = s->vx[j], yj = s->vy[j];
+        if ((yi > py) != (yj > py) && px < (xj - xi) * (py - yi) / (yj - yi) + xi)
+            in = !in;
+    }
+    return in;
+}
+
+bool shape_contains(const shape_t *s, double cx, double cy)
+{
+    switch (s->kind) {
+    case SHAPE_POINT:
+        return fabs(cx - round(s->x)) <= 1.0 && fabs(cy - round(s->y)) <= 1.0;
+    case SHAPE_RECT:
+        return cx >= s->x && cx < s->x + s->w && cy >= s->y && cy < s->y + s->h;
+    case SHAPE_DISC: {
+        double dx = cx - s->x, dy = cy - s->y;
+        return dx * dx + dy * dy <= s->r * s->r;
+    }
+    case SHAPE_POLYGON:
+        return polygon_contains(s, cx, cy);
+    }
+    return false;
+}
+
+static void raw_bounds(const shape_t *s, double *x0, double *y0, double *x1, double *y1)
+{
+    switch (s->kind) {
+    case SHAPE_POINT:
+        *x0 = round(s->x) - 1, *x1 = round(s->x) + 1, *y0 = round(s->y) - 1, *y1 = round(s->y) + 1;
+        return;
+    case SHAPE_RECT:
+        *x0 = s->x, *y0 = s->y, *x1 = s->x + s->w, *y1 = s->y + s->h;
+        return;
+    case SHAPE_DISC:
+        *x0 = s->x - s->r, *x1 = s->x + s->r, *y0 = s->y - s->r, *y1 = s->y + s->r;
+        return;
+    case SHAPE_POLYGON:
+        *x0 = *x1 = s->vx[0], *y0 = *y1 = s->vy[0];
+        for (int i = 1; i < s->nverts; i++) {
+            *x0 = fmin(*x0, s->vx[i]), *x1 = fmax(*x1, s->vx[i]);
+            *y0 = fmin(*y0, s->vy[i]), *y1 = fmax(*y1, s->vy[i]);
+        }
+        return;
+    }
+    *x0 = *y0 = 1, *x1 = *y1 = 0;
+}
+
+bool shape_bounds(const shape_t *s, int w, int h, int *x0, int *y0, int *x1, int *y1)
+{
+    double a, b, c, d;
+    raw_bounds(s, &a, &b, &c, &d);
+    /* Widen by a cell: membership is decided per cell centre below, so the range only
+     * has to be generous, never exact. */
+    a = floor(a) - 1, b = floor(b) - 1, c = ceil(c) + 1, d = ceil(d) + 1;
+    *x0 = a < 0 ? 0 : (int)a;
+    *y0 = b < 0 ? 0 : (int)b;
+    *x1 = c > w - 1 ? w - 1 : (int)c;
+    *y1 = d > h - 1 ? h - 1 : (int)d;
+    return *x0 <= *x1 && *y0 <= *y1;
+}
+
+void shape_translate(shape_t *s, double x, double y)
+{
+    if (s->kind == SHAPE_POLYGON) {
+        double dx = x - s->vx[0], dy = y - s->vy[0];
+        for (int i = 0; i < s->nverts; i++)
+            s->vx[i] += dx, s->vy[i] += dy;
+    }
+    s->x = x;
+    s->y = y;
+}

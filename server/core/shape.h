@@ -1,0 +1,56 @@
+/* shape.h - the geometry shared by stimuli, placement, removal and walls.
+ *
+ * Coordinates are in cells: cell (x, y) covers [x - 0.5, x + 0.5) x [y - 0.5, y + 0.5),
+ * so its centre is (x, y). A cell belongs to a shape when its centre does.
+ */
+#ifndef SHAPE_H
+#define SHAPE_H
+
+#include "ph_err.h"
+
+#include <stdbool.h>
+
+#define SHAPE_MAX_VERTICES 64
+
+typedef enum {
+    SHAPE_POINT,   /* the 3x3 cells around (x, y) */
+    SHAPE_RECT,    /* x, y = lower corner cell, w x h cells */
+    SHAPE_DISC,    /* centre (x, y), radius r */
+    SHAPE_POLYGON, /* nverts vertices vx, vy; even-odd rule */
+} shape_kind;
+
+typedef struct {
+    shape_kind kind;
+    double x, y;       /* point, disc centre, rectangle corner */
+    double w, h;       /* rectangle size, cells */
+    double r;          /* disc radius, cells */
+    int nverts;
+    double vx[SHAPE_MAX_VERTICES], vy[SHAPE_MAX_VERTICES];
+} shape_t;
+
+/* Constructors for the common cases. */
+shape_t shape_point(double x, double y);
+shape_t shape_rect(double x, double y, double w, double h);
+shape_t shape_disc(double x, double y, double r);
+
+/* shape_kind_name returns "point", "rect", "disc" or "polygon". */
+const char *shape_kind_name(shape_kind k);
+
+/* shape_validate checks that s is finite and sane for a lattice of w x h cells: sizes
+ * positive, at least 3 and at most SHAPE_MAX_VERTICES polygon vertices, and coordinates
+ * within a generous margin of the lattice (|coord| <= 4 * max(w, h)). A shape may extend
+ * past the lattice; only its cells inside count. */
+ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg);
+
+/* shape_contains tells whether the cell centre (cx, cy) lies in s. */
+bool shape_contains(const shape_t *s, double cx, double cy);
+
+/* shape_bounds gives the cell range [*x0, *x1] x [*y0, *y1] that may hold cells of s,
+ * clipped to a w x h lattice; returns false when that range is empty. */
+bool shape_bounds(const shape_t *s, int w, int h, int *x0, int *y0, int *x1, int *y1);
+
+/* shape_translate moves s so that its reference point (centre, corner or first vertex)
+ * is at (x, y); polygons move rigidly. */
+void shape_translate(shape_t *s, double x, double y);
+
+#endif

@@ -1,0 +1,744 @@
+/* sim.c - the scheduler step of MODEL.md and the edits made between steps.
+ *
+ * Data layout, chosen for speed at paper scale (9,380 particles on 256x256):
+ * - particles are 16-byte structs in one array, visited through a shuffled index array,
+ *   so a visit touches one cache line;
+ * - headings are binary angles, and direction vectors and sensor offsets come from
+ *   tables of 2^14 directions (0.022 degree apart), so no step calls sin or cos;
+ * - grids carry a one-cell border, which lets diffusion run as two branch-free passes
+ *   that the compiler vectorises (row sums, then column sums of row sums).
+ */
+#include "sim.h"
+
+#include "hash.h"
+#include "rng.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define DIR_BITS 14
+#define DIR_N (1u << DIR_BITS)
+#define DIR_SHIFT (32 - DIR_BITS)
+#define HALF_TURN 0x80000000u
+
+struct sim {
+    int w, h, stride;
+    size_t ncells;        /* padded cells: stride * (h + 2) */
+    uint8_t *cell;        /* SIM_FREE / SIM_OCCUPIED / SIM_WALL; the border is wall */
+    float *trail, *next;  /* the field, and the buffer diffusion writes into */
+    float *rowsum;        /* diffusion scratch */
+    float *keep;          /* (1 - damping) / 9 on free cells, 0 on walls and border */
+    float *light;         /* light weight per cell, valid when lit */
+    bool lit;
+    uint64_t light_version;
+    arena_t *arena;       /* walls and start region, kept in step with wall edits */
+    sim_particle *p;
+    uint32_t *order;
+    uint32_t n, cap;
+    rng_t rng;
+    uint64_t seed, step;
+    params_t par;
+    /* Derived from par by derive(). */
+    uint32_t sa_b, ra_b, pid_thr, pcd_thr;
+    float dep;
+    float (*stepv)[2];    /* SS * (cos, sin) per direction */
+    int16_t (*sens)[2];   /* rounded SO * (cos, sin) per direction */
+    stim_store *stim;
+    uint32_t moves_last;
+    uint64_t moves_total;
+};
+
+static inline size_t pidx(const sim_t *s, int x, int y)
+{
+    return (size_t)(y + 1) * s->stride + (size_t)(x + 1);
+}
+
+uint32_t sim_heading_from_deg(double deg)
+{
+    double turns = fmod(deg / 360.0, 1.0);
+    if (turns < 0)
+        turns += 1.0;
+    return (uint32_t)(uint64_t)llround(turns * 4294967296.0);
+}
+
+double sim_heading_to_deg(uint32_t heading)
+{
+    return heading * (360.0 / 4294967296.0);
+}
+
+/* ---- creation and derived state ------------------------------------------------------ */
+
+static void derive_tables(sim_t *s)
+{
+    for (uint32_t b = 0; b < DIR_N; b++) {
+        double a = (b + 0.5) * (2.0 * M_PI / DIR_N);
+        double c = cos(a), sn = sin(a);
+        s->stepv[b][0] = (float)(s->par.SS * c);
+        s->stepv[b][1] = (float)(s->par.SS * sn);
+        s->sens[b][0] = (int16_t)lround(s->par.SO * c);
+        s->sens[b][1] = (int16_t)lround(s->par.SO * sn);
+    }
+}
+
+static void derive_keep(sim_t *s)
+{
+    float k = (float)((1.0 - s->par.damping) / 9.0);
+    for (size_t i = 0; i < s->ncells; i++)
+        s->keep[i] = s->cell[i] == SIM_WALL ? 0.0f : k;
+}
+
+/* derive recomputes everything that depends on the parameters. */
+static void derive(sim_t *s, const params_t *old)
+{
+    s->sa_b = sim_heading_from_deg(s->par.SA);
+    s->ra_b = sim_heading_from_deg(s->par.RA);
+    s->pid_thr = rng_threshold(s->par.pID);
+    s->pcd_thr = rng_threshold(s->par.pCD);
+    s->dep = (float)s->par.depT;
+    if (!old || old->SS != s->par.SS || old->SO != s->par.SO)
+        derive_tables(s);
+    if (!old || old->damping != s->par.damping)
+        derive_keep(s);
+}
+
+static void init_cells(sim_t *s)
+{
+    memset(s->cell, SIM_WALL, s->ncells);
+    for (int y = 0; y < s->h; y++)
+        for (int x = 0; x < s->w; x++)
+            if (arena_at(s->arena, x, y) != ARENA_WALL)
+                s->cell[pidx(s, x, y)] = SIM_FREE;
+}
+
+static bool alloc_grids(sim_t *s)
+{
+    s->cell = malloc(s->ncells);
+    s->trail = calloc(s->ncells, sizeof(float));
+    s->next = calloc(s->ncells, sizeof(float));
+    s->rowsum = calloc(s->ncells, sizeof(float));
+    s->keep = calloc(s->ncells, sizeof(float));
+    s->light = calloc(s->ncells, sizeof(float));
+    s->stepv = malloc(DIR_N * sizeof *s->stepv);
+    s->sens = malloc(DIR_N * sizeof *s->sens);
+    s->stim = stim_create(s->w, s->h, s->stride);
+    return s->cell && s->trail && s->next && s->rowsum && s->keep && s->light && s->stepv &&
+           s->sens && s->stim;
+}
+
+sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg)
+{
+    if (params_validate(p, msg) != PH_OK)
+        return NULL;
+    sim_t *s = calloc(1, sizeof *s);
+    if (!s) {
+        ph_fail(msg, PH_ENOMEM, "no memory for the simulation");
+        return NULL;
+    }
+    s->w = arena_width(arena), s->h = arena_height(arena), s->stride = s->w + 2;
+    s->ncells = (size_t)s->stride * (s->h + 2);
+    s->arena = arena_copy(arena);
+    if (!s->arena || !alloc_grids(s)) {
+        sim_destroy(s);
+        ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d lattice", s->w, s->h);
+        return NULL;
+    }
+    s->par = *p;
+    s->seed = seed;
+    rng_seed(&s->rng, seed);
+    init_cells(s);
+    derive(s, NULL);
+    return s;
+}
+
+void sim_destroy(sim_t *s)
+{
+    if (!s)
+        return;
+    free(s->cell), free(s->trail), free(s->next), free(s->rowsum), free(s->keep);
+    free(s->light), free(s->stepv), free(s->sens), free(s->p), free(s->order);
+    stim_destroy(s->stim);
+    arena_destroy(s->arena);
+    free(s);
+}
+
+/* ---- the scheduler step -------------------------------------------------------------- */
+
+static void shuffle(sim_t *s)
+{
+    uint32_t *o = s->order;
+    for (uint32_t i = 0; i < s->n; i++)
+        o[i] = i;
+    for (uint32_t i = s->n; i > 1; i--) {
+        uint32_t j = rng_below(&s->rng, i);
+        uint32_t t = o[i - 1];
+        o[i - 1] = o[j];
+        o[j] = t;
+    }
+}
+
+void sim_stage_project(sim_t *s)
+{
+    stim_expire(s->stim, s->step);
+    stim_project(s->stim, s->cell, s->trail);
+}
+
+/* bound keeps an advanced internal position on the lattice: fixed boundaries reflect it
+ * and mirror the heading, periodic ones wrap it. */
+static inline void bound(const sim_t *s, float *nx, float *ny, uint32_t *heading)
+{
+    float hx = (float)s->w - 0.5f, hy = (float)s->h - 0.5f;
+    if (s->par.periodic) {
+        if (*nx < -0.5f)
+            *nx += (float)s->w;
+        else if (*nx >= hx)
+            *nx -= (float)s->w;
+        if (*ny < -0.5f)
+            *ny += (float)s->h;
+        else if (*ny >= hy)
+            *ny -= (float)s->h;
+        return;
+    }
+    if (*nx < -0.5f || *nx >= hx) {
+        *nx = *nx < -0.5f ? -1.0f - *nx : 2.0f * hx - *nx;
+        *heading = HALF_TURN - *heading;
+    }
+    if (*ny < -0.5f || *ny >= hy) {
+        *ny = *ny < -0.5f ? -1.0f - *ny : 2.0f * hy - *ny;
+        *heading = 0u - *heading;
+    }
+}
+
+static inline int clampi(int v, int hi)
+{
+    return v < 0 ? 0 : (v > hi ? hi : v);
+}
+
+static inline void reset_position(sim_particle *q)
+{
+    q->fx = q->x;
+    q->fy = q->y;
+}
+
+static void motor_one(sim_t *s, sim_particle *q, bool osc)
+{
+    if (osc && rng_u32(&s->rng) < s->pid_thr)
+        reset_position(q);
+    if (s->pcd_thr && rng_u32(&s->rng) < s->pcd_thr) {
+        q->heading = rng_u32(&s->rng);
+        reset_position(q);
+        return;
+    }
+    uint32_t b = q->heading >> DIR_SHIFT;
+    float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
+    bound(s, &nx, &ny, &q->heading);
+    /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. */
+    int tx = clampi((int)(nx + 0.5f), s->w - 1), ty = clampi((int)(ny + 0.5f), s->h - 1);
+    size_t from = pidx(s, q->x, q->y), to = pidx(s, tx, ty);
+    if (to == from) {
+        /* Still inside its own cell: nothing blocks it, nothing is deposited. */
+        q->fx = nx, q->fy = ny;
+        return;
+    }
+    uint8_t c = s->cell[to];
+    if (c == SIM_FREE) {
+        s->cell[from] = SIM_FREE;
+        s->cell[to] = SIM_OCCUPIED;
+        s->trail[to] += s->dep;
+        q->x = (uint16_t)tx, q->y = (uint16_t)ty;
+        q->fx = nx, q->fy = ny;
+        s->moves_last++;
+    } else if (c == SIM_WALL || !osc) {
+        reset_position(q);
+        q->heading = rng_u32(&s->rng);
+    } else {
+        /* Oscillatory and blocked: keep heading and the advanced position, so the
+         * particle keeps pushing; this inertia is the whole oscillation mechanism. */
+        q->fx = nx, q->fy = ny;
+    }
+}
+
+void sim_stage_motor(sim_t *s)
+{
+    bool osc = s->par.oscillatory;
+    s->moves_last = 0;
+    shuffle(s);
+    for (uint32_t k = 0; k < s->n; k++)
+        motor_one(s, &s->p[s->order[k]], osc);
+    s->moves_total += s->moves_last;
+}
+
+static void refresh_light(sim_t *s)
+{
+    uint64_t v = stim_light_version(s->stim);
+    if (v != s->light_version) {
+        s->lit = stim_build_light(s->stim, s->light);
+        s->light_version = v;
+    }
+}
+
+static inline int wrap(int v, int n)
+{
+    v %= n;
+    return v < 0 ? v + n : v;
+}
+
+/* sample reads the trail at the sensor pointing along `angle`, weighted by light;
+ * a sensor off a fixed lattice sets *outside. */
+static inline float sample(const sim_t *s, const sim_particle *q, uint32_t angle, bool *outside)
+{
+    const int16_t *d = s->sens[angle >> DIR_SHIFT];
+    int x = q->x + d[0], y = q->y + d[1];
+    if ((unsigned)x >= (unsigned)s->w || (unsigned)y >= (unsigned)s->h) {
+        if (!s->par.periodic) {
+            *outside = true;
+            return 0.0f;
+        }
+        x = wrap(x, s->w), y = wrap(y, s->h);
+    }
+    size_t i = pidx(s, x, y);
+    return s->lit ? s->trail[i] * s->light[i] : s->trail[i];
+}
+
+static void sensory_one(sim_t *s, sim_particle *q)
+{
+    uint32_t h = q->heading;
+    bool outside = false;
+    float f = sample(s, q, h, &outside);
+    float fl = sample(s, q, h - s->sa_b, &outside);
+    float fr = sample(s, q, h + s->sa_b, &outside);
+    if (outside) {
+        q->heading = h + s->ra_b;
+        return;
+    }
+    if (f > fl && f > fr)
+        return;
+    if (f < fl && f < fr) {
+        bool right = s->par.turn_random ? (rng_u32(&s->rng) >> 31) : fl < fr;
+        q->heading = right ? h + s->ra_b : h - s->ra_b;
+    } else if (fl < fr) {
+        q->heading = h + s->ra_b;
+    } else if (fr < fl) {
+        q->heading = h - s->ra_b;
+    }
+}
+
+void sim_stage_sensory(sim_t *s)
+{
+    refresh_light(s);
+    shuffle(s);
+    for (uint32_t k = 0; k < s->n; k++)
+        sensory_one(s, &s->p[s->order[k]]);
+}
+
+/* fill_border sets the border cells of the field: zero for fixed boundaries (the
+ * outside counts as 0), the opposite edge for periodic ones. */
+static void fill_border(const sim_t *s, float *t)
+{
+    int w = s->w, h = s->h, S = s->stride;
+    if (!s->par.periodic) {
+        memset(t, 0, sizeof(float) * S);
+        memset(t + (size_t)(h + 1) * S, 0, sizeof(float) * S);
+        for (int y = 1; y <= h; y++)
+            t[(size_t)y * S] = t[(size_t)y * S + w + 1] = 0.0f;
+        return;
+    }
+    memcpy(t + 1, t + (size_t)h * S + 1, sizeof(float) * w);
+    memcpy(t + (size_t)(h + 1) * S + 1, t + (size_t)S + 1, sizeof(float) * w);
+    for (int y = 0; y <= h + 1; y++) {
+        t[(size_t)y * S] = t[(size_t)y * S + w];
+        t[(size_t)y * S + w + 1] = t[(size_t)y * S + 1];
+    }
+}
+
+void sim_stage_diffuse(sim_t *s)
+{
+    fill_border(s, s->trail);
+    const size_t S = (size_t)s->stride;
+    const int w = s->w, h = s->h;
+    const float *restrict t = s->trail;
+    float *restrict rs = s->rowsum;
+    for (int y = 0; y <= h + 1; y++) {
+        const float *restrict tr = t + y * S;
+        float *restrict rr = rs + y * S;
+        for (int x = 1; x <= w; x++)
+            rr[x] = tr[x - 1] + tr[x] + tr[x + 1];
+    }
+    const float *restrict keep = s->keep;
+    float *restrict out = s->next;
+    for (int y = 1; y <= h; y++) {
+        size_t r = y * S;
+        for (int x = 1; x <= w; x++) {
+            size_t i = r + x;
+            float v = (rs[i - S] + rs[i] + rs[i + S]) * keep[i];
+            out[i] = v > 0.0f ? v : 0.0f;
+        }
+    }
+    float *tmp = s->trail;
+    s->trail = s->next;
+    s->next = tmp;
+}
+
+void sim_step(sim_t *s)
+{
+    sim_stage_project(s);
+    sim_stage_motor(s);
+    sim_stage_sensory(s);
+    sim_stage_diffuse(s);
+    s->step++;
+}
+
+/* ---- queries ------------------------------------------------------------------------- */
+
+sim_view sim_get_view(const sim_t *s)
+{
+    sim_view v = {s->w, s->h, s->stride, s->cell, s->trail, s->n, s->p, s->step};
+    return v;
+}
+
+uint64_t sim_step_count(const sim_t *s)
+{
+    return s->step;
+}
+
+uint64_t sim_seed(const sim_t *s)
+{
+    return s->seed;
+}
+
+uint32_t sim_particle_count(const sim_t *s)
+{
+    return s->n;
+}
+
+uint32_t sim_moves_last(const sim_t *s)
+{
+    return s->moves_last;
+}
+
+uint64_t sim_moves_total(const sim_t *s)
+{
+    return s->moves_total;
+}
+
+double sim_trail_mass(const sim_t *s)
+{
+    double m = 0;
+    for (int y = 0; y < s->h; y++)
+        for (int x = 0; x < s->w; x++)
+            m += s->trail[pidx(s, x, y)];
+    return m;
+}
+
+double sim_light_at(const sim_t *s, int x, int y)
+{
+    if (x < 0 || y < 0 || x >= s->w || y >= s->h)
+        return 1.0;
+    refresh_light((sim_t *)s);
+    return s->lit ? s->light[pidx(s, x, y)] : 1.0;
+}
+
+/* ---- parameters ---------------------------------------------------------------------- */
+
+const params_t *sim_params(const sim_t *s)
+{
+    return &s->par;
+}
+
+ph_err sim_set_params(sim_t *s, const params_t *p, ph_msg *msg)
+{
+    ph_err e = params_validate(p, msg);
+    if (e)
+        return e;
+    params_t old = s->par;
+    s->par = *p;
+    derive(s, &old);
+    return PH_OK;
+}
+
+ph_err sim_set_param(sim_t *s, const char *name, double value, ph_msg *msg)
+{
+    params_t p = s->par;
+    ph_err e = params_set(&p, name, value, msg);
+    return e ? e : sim_set_params(s, &p, msg);
+}
+
+/* ---- population ---------------------------------------------------------------------- */
+
+static ph_err reserve(sim_t *s, uint32_t extra, ph_msg *msg)
+{
+    if ((uint64_t)s->n + extra <= s->cap)
+        return PH_OK;
+    uint64_t cap = s->cap ? s->cap : 1024;
+    while (cap < (uint64_t)s->n + extra)
+        cap *= 2;
+    sim_particle *np = realloc(s->p, cap * sizeof *np);
+    if (np)
+        s->p = np;
+    uint32_t *no = np ? realloc(s->order, cap * sizeof *no) : NULL;
+    if (!np || !no)
+        return ph_fail(msg, PH_ENOMEM, "no memory for %llu particles",
+                       (unsigned long long)(s->n + extra));
+    s->order = no;
+    s->cap = (uint32_t)cap;
+    return PH_OK;
+}
+
+static void put(sim_t *s, int x, int y, uint32_t heading)
+{
+    sim_particle *q = &s->p[s->n++];
+    q->x = (uint16_t)x, q->y = (uint16_t)y;
+    q->fx = (float)x, q->fy = (float)y;
+    q->heading = heading;
+    s->cell[pidx(s, x, y)] = SIM_OCCUPIED;
+}
+
+/* candidates lists the free cells of a region as y * w + x; the caller frees *out. */
+static ph_err candidates(const sim_t *s, sim_place_kind where, const shape_t *shape,
+                         uint32_t **out, uint32_t *count, ph_msg *msg)
+{
+    int x0 = 0, y0 = 0, x1 = s->w - 1, y1 = s->h - 1;
+    if (where == SIM_PLACE_SHAPE) {
+        ph_err e = shape_validate(shape, s->w, s->h, msg);
+        if (e)
+            return e;
+        if (!shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
+            *out = NULL, *count = 0;
+            return PH_OK;
+        }
+    }
+    uint32_t *c = malloc(sizeof *c * (size_t)(x1 - x0 + 1) * (y1 - y0 + 1));
+    if (!c)
+        return ph_fail(msg, PH_ENOMEM, "no memory for placement");
+    uint32_t n = 0;
+    for (int y = y0; y <= y1; y++)
+        for (int x = x0; x <= x1; x++) {
+            if (s->cell[pidx(s, x, y)] != SIM_FREE)
+                continue;
+            if (where == SIM_PLACE_START && arena_at(s->arena, x, y) != ARENA_START)
+                continue;
+            if (where == SIM_PLACE_SHAPE && !shape_contains(shape, x, y))
+                continue;
+            c[n++] = (uint32_t)y * s->w + x;
+        }
+    *out = c, *count = n;
+    return PH_OK;
+}
+
+/* place_from picks n of the m candidate cells uniformly (a partial Fisher-Yates). */
+static void place_from(sim_t *s, uint32_t *c, uint32_t m, uint32_t n)
+{
+    for (uint32_t i = 0; i < n; i++) {
+        uint32_t j = i + rng_below(&s->rng, m - i);
+        uint32_t t = c[i];
+        c[i] = c[j], c[j] = t;
+        put(s, (int)(c[i] % s->w), (int)(c[i] / s->w), rng_u32(&s->rng));
+    }
+}
+
+ph_err sim_place(sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t n, ph_msg *msg)
+{
+    if (where == SIM_PLACE_SHAPE && !shape)
+        return ph_fail(msg, PH_EINVAL, "placement in a shape needs the shape");
+    uint32_t *c, m;
+    ph_err e = candidates(s, where, shape, &c, &m, msg);
+    if (e)
+        return e;
+    if (n > m) {
+        free(c);
+        return ph_fail(msg, PH_ENOSPACE, "asked to place %u particles where only %u cells are free",
+                       n, m);
+    }
+    e = reserve(s, n, msg);
+    if (!e)
+        place_from(s, c, m, n);
+    free(c);
+    return e;
+}
+
+ph_err sim_add_blob(sim_t *s, double x, double y, uint32_t n, ph_msg *msg)
+{
+    if (!isfinite(x) || !isfinite(y) || x < 0 || y < 0 || x > s->w - 1 || y > s->h - 1)
+        return ph_fail(msg, PH_ERANGE, "blob centre (%g, %g) must lie on the lattice [0, %d] x [0, %d]",
+                       x, y, s->w - 1, s->h - 1);
+    if (n == 0)
+        return ph_fail(msg, PH_ERANGE, "a blob needs at least 1 particle");
+    double r = sqrt(2.0 * n / M_PI) + 1.0, rmax = hypot(s->w, s->h);
+    for (;;) {
+        shape_t d = shape_disc(x, y, r);
+        uint32_t *c, m;
+        ph_err e = candidates(s, SIM_PLACE_SHAPE, &d, &c, &m, msg);
+        if (e)
+            return e;
+        if (m >= n) {
+            e = reserve(s, n, msg);
+            if (!e)
+                place_from(s, c, m, n);
+            free(c);
+            return e;
+        }
+        free(c);
+        if (r >= rmax)
+            return ph_fail(msg, PH_ENOSPACE, "no room for %u particles: %u free cells in the arena",
+                           n, m);
+        r = fmin(r * 1.25, rmax);
+    }
+}
+
+ph_err sim_put_particle(sim_t *s, int x, int y, double heading_deg, ph_msg *msg)
+{
+    if (x < 0 || y < 0 || x >= s->w || y >= s->h)
+        return ph_fail(msg, PH_ERANGE, "cell (%d, %d) is off the lattice", x, y);
+    if (!isfinite(heading_deg))
+        return ph_fail(msg, PH_ERANGE, "heading must be finite");
+    if (s->cell[pidx(s, x, y)] != SIM_FREE)
+        return ph_fail(msg, PH_ESTATE, "cell (%d, %d) is not free", x, y);
+    ph_err e = reserve(s, 1, msg);
+    if (!e)
+        put(s, x, y, sim_heading_from_deg(heading_deg));
+    return e;
+}
+
+/* remove_where removes the particles standing on cells that `doomed` selects. */
+static uint32_t remove_where(sim_t *s, bool (*doomed)(const sim_t *, const sim_particle *, const void *),
+                             const void *arg)
+{
+    uint32_t removed = 0;
+    for (uint32_t i = 0; i < s->n;) {
+        sim_particle *q = &s->p[i];
+        if (doomed(s, q, arg)) {
+            size_t c = pidx(s, q->x, q->y);
+            if (s->cell[c] == SIM_OCCUPIED)
+                s->cell[c] = SIM_FREE;
+            s->p[i] = s->p[--s->n];
+            removed++;
+        } else {
+            i++;
+        }
+    }
+    return removed;
+}
+
+static bool in_shape(const sim_t *s, const sim_particle *q, const void *shape)
+{
+    (void)s;
+    return shape_contains(shape, q->x, q->y);
+}
+
+static bool on_wall(const sim_t *s, const sim_particle *q, const void *unused)
+{
+    (void)unused;
+    return s->cell[pidx(s, q->x, q->y)] == SIM_WALL;
+}
+
+ph_err sim_remove_particles(sim_t *s, const shape_t *shape, uint32_t *removed, ph_msg *msg)
+{
+    ph_err e = shape_validate(shape, s->w, s->h, msg);
+    if (e)
+        return e;
+    uint32_t r = remove_where(s, in_shape, shape);
+    if (removed)
+        *removed = r;
+    return PH_OK;
+}
+
+ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *removed, ph_msg *msg)
+{
+    ph_err e = shape_validate(shape, s->w, s->h, msg);
+    if (e)
+        return e;
+    int x0, y0, x1, y1;
+    uint32_t r = 0;
+    if (shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
+        for (int y = y0; y <= y1; y++)
+            for (int x = x0; x <= x1; x++) {
+                if (!shape_contains(shape, x, y))
+                    continue;
+                size_t i = pidx(s, x, y);
+                bool is_wall = s->cell[i] == SIM_WALL;
+                if (wall && !is_wall) {
+                    /* Occupied cells become walls too; their particles go below. */
+                    s->cell[i] = SIM_WALL;
+                    s->trail[i] = s->next[i] = 0.0f;
+                    arena_set(s->arena, x, y, ARENA_WALL);
+                } else if (!wall && is_wall) {
+                    s->cell[i] = SIM_FREE;
+                    arena_set(s->arena, x, y, ARENA_FREE);
+                }
+            }
+        if (wall)
+            r = remove_where(s, on_wall, NULL);
+        derive_keep(s);
+    }
+    if (removed)
+        *removed = r;
+    return PH_OK;
+}
+
+/* ---- stimuli ------------------------------------------------------------------------- */
+
+ph_err sim_stim_add(sim_t *s, const stim_t *st, uint32_t max_active, uint32_t *id, ph_msg *msg)
+{
+    return stim_add(s->stim, st, s->step, max_active, id, msg);
+}
+
+ph_err sim_stim_update(sim_t *s, uint32_t id, const stim_t *st, ph_msg *msg)
+{
+    return stim_update(s->stim, id, st, msg);
+}
+
+ph_err sim_stim_remove(sim_t *s, uint32_t id, ph_msg *msg)
+{
+    return stim_remove(s->stim, id, msg);
+}
+
+uint32_t sim_stim_clear(sim_t *s, const char *owner)
+{
+    return stim_clear(s->stim, owner);
+}
+
+const stim_store *sim_stimuli(const sim_t *s)
+{
+    return s->stim;
+}
+
+stim_t sim_stim_attract(const sim_t *s, shape_t shape)
+{
+    stim_t st;
+    memset(&st, 0, sizeof st);
+    st.kind = STIM_ATTRACT;
+    st.shape = shape;
+    st.value = s->par.attract_value;
+    st.covered = s->par.attract_covered;
+    return st;
+}
+
+stim_t sim_stim_light(shape_t shape, double weight)
+{
+    stim_t st;
+    memset(&st, 0, sizeof st);
+    st.kind = STIM_LIGHT;
+    st.shape = shape;
+    st.weight = weight;
+    return st;
+}
+
+/* ---- fingerprint --------------------------------------------------------------------- */
+
+uint64_t sim_hash(const sim_t *s)
+{
+    uint64_t h = HASH_INIT;
+    for (int i = 0; i < params_count(); i++) {
+        double v = 0;
+        params_get(&s->par, params_info(i)->name, &v, NULL);
+        h = hash_f64(h, v);
+    }
+    h = hash_u64(hash_u64(h, s->step), s->seed);
+    h = hash_bytes(h, s->rng.s, sizeof s->rng.s);
+    h = hash_u64(hash_u64(h, s->n), s->moves_total);
+    h = hash_bytes(h, s->p, (size_t)s->n * sizeof *s->p);
+    h = hash_bytes(h, s->cell, s->ncells);
+    for (int y = 0; y < s->h; y++)
+        h = hash_bytes(h, s->trail + pidx(s, 0, y), sizeof(float) * s->w);
+    return stim_hash_into(s->stim, h);
+}

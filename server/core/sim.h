@@ -1,0 +1,135 @@
+/* sim.h - the Jones-Adamatzky particle model: one world, stepped on demand.
+ *
+ * A sim_t owns its lattice (walls, occupancy, trail), its particles, its stimuli and its
+ * random stream. It does no I/O and keeps no globals: the same seed and the same calls at
+ * the same steps give bit-identical states (sim_hash proves it).
+ *
+ * Coordinates: x grows along a row, y across rows (image row 0 is y = 0). A heading of
+ * 0 degrees points to +x, 90 degrees to +y.
+ */
+#ifndef SIM_H
+#define SIM_H
+
+#include "arena.h"
+#include "params.h"
+#include "ph_err.h"
+#include "shape.h"
+#include "stim.h"
+
+#include <stdbool.h>
+#include <stdint.h>
+
+typedef struct sim sim_t;
+
+/* The cell states of the lattice grid seen through sim_view. */
+enum { SIM_FREE = 0, SIM_OCCUPIED = 1, SIM_WALL = 2 };
+
+/* One particle. The heading is a binary angle: a full turn is 2^32, so turning wraps for
+ * free and sums of turns are exact (degrees = heading * 360 / 2^32). */
+typedef struct {
+    float fx, fy;     /* internal position, cells */
+    uint32_t heading; /* binary angle */
+    uint16_t x, y;    /* the cell it stands on */
+} sim_particle;
+
+/* A read-only window on the state, valid until the next call that changes the sim.
+ * Grids have a one-cell border: cell (x, y) is at index (y + 1) * stride + x + 1. */
+typedef struct {
+    int w, h, stride;
+    const uint8_t *cell;  /* SIM_FREE, SIM_OCCUPIED or SIM_WALL */
+    const float *trail;   /* the chemoattractant (flux) field */
+    uint32_t n;           /* particle count */
+    const sim_particle *p;
+    uint64_t step;        /* completed steps */
+} sim_view;
+
+/* Where initial or added particles go. */
+typedef enum {
+    SIM_PLACE_ALL,   /* any free cell of the arena */
+    SIM_PLACE_START, /* the arena's start region */
+    SIM_PLACE_SHAPE, /* free cells inside a shape */
+} sim_place_kind;
+
+/* sim_create makes a world on a copy of arena with parameters p (validated) and seed.
+ * It has no particles yet. Returns NULL with msg set on failure. */
+sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg);
+
+/* sim_destroy frees s; harmless on NULL. */
+void sim_destroy(sim_t *s);
+
+/* sim_step runs one scheduler step: project stimuli, motor stage, sensory stage,
+ * diffusion. The four stages are public for tests and profiling; sim_step is exactly
+ * them in this order followed by the step count increment. */
+void sim_step(sim_t *s);
+void sim_stage_project(sim_t *s);
+void sim_stage_motor(sim_t *s);
+void sim_stage_sensory(sim_t *s);
+void sim_stage_diffuse(sim_t *s);
+
+sim_view sim_get_view(const sim_t *s);
+uint64_t sim_step_count(const sim_t *s);
+uint64_t sim_seed(const sim_t *s);
+uint32_t sim_particle_count(const sim_t *s);
+
+/* sim_moves_last returns the successful moves of the last motor stage; sim_moves_total
+ * those since creation. */
+uint32_t sim_moves_last(const sim_t *s);
+uint64_t sim_moves_total(const sim_t *s);
+
+/* sim_trail_mass returns the sum of the trail over the lattice (in double). */
+double sim_trail_mass(const sim_t *s);
+
+/* Parameters. sim_set_param validates through the table of params.h; on failure the
+ * state is unchanged and msg names the parameter and its allowed range. */
+const params_t *sim_params(const sim_t *s);
+ph_err sim_set_param(sim_t *s, const char *name, double value, ph_msg *msg);
+ph_err sim_set_params(sim_t *s, const params_t *p, ph_msg *msg);
+
+/* sim_place puts n particles on random free cells of the region (shape is used for
+ * SIM_PLACE_SHAPE only), each with a random heading. Fails with PH_ENOSPACE, placing
+ * nothing, when the region has fewer than n free cells. */
+ph_err sim_place(sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t n, ph_msg *msg);
+
+/* sim_add_blob puts n particles on random free cells of a disc centred on (x, y) whose
+ * area is about twice n (a loose blob that condenses), widening the disc around walls
+ * and neighbours when needed. PH_ENOSPACE, placing nothing, when the arena cannot hold
+ * them. */
+ph_err sim_add_blob(sim_t *s, double x, double y, uint32_t n, ph_msg *msg);
+
+/* sim_put_particle puts one particle on cell (x, y) with a heading in degrees;
+ * PH_ESTATE when the cell is not free. For tests and exact set-ups. */
+ph_err sim_put_particle(sim_t *s, int x, int y, double heading_deg, ph_msg *msg);
+
+/* sim_remove_particles removes the particles whose cells lie in shape; *removed (may be
+ * NULL) receives their number. */
+ph_err sim_remove_particles(sim_t *s, const shape_t *shape, uint32_t *removed, ph_msg *msg);
+
+/* sim_set_walls makes every cell of shape a wall (wall = true) or free. A new wall
+ * removes the particles on it (counted in *removed, may be NULL) and its trail. */
+ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *removed, ph_msg *msg);
+
+/* Stimuli. The sim owns the store; these validate, apply between steps, and keep the
+ * light map in step. max_active: 0 = unlimited. */
+ph_err sim_stim_add(sim_t *s, const stim_t *st, uint32_t max_active, uint32_t *id, ph_msg *msg);
+ph_err sim_stim_update(sim_t *s, uint32_t id, const stim_t *st, ph_msg *msg);
+ph_err sim_stim_remove(sim_t *s, uint32_t id, ph_msg *msg);
+uint32_t sim_stim_clear(sim_t *s, const char *owner);
+const stim_store *sim_stimuli(const sim_t *s);
+
+/* sim_stim_attract / sim_stim_light fill a stimulus description with the defaults
+ * (attractant projections from the parameters; light weight 0.5). */
+stim_t sim_stim_attract(const sim_t *s, shape_t shape);
+stim_t sim_stim_light(shape_t shape, double weight);
+
+/* sim_light_at returns the light weight of cell (x, y) (1 = unlit). */
+double sim_light_at(const sim_t *s, int x, int y);
+
+/* sim_hash returns a 64-bit hash of the complete state: parameters, step, random
+ * stream, particles (in storage order), lattice, trail and stimuli. */
+uint64_t sim_hash(const sim_t *s);
+
+/* Conversions between degrees and binary angles. */
+uint32_t sim_heading_from_deg(double deg);
+double sim_heading_to_deg(uint32_t heading);
+
+#endif

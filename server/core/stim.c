@@ -1,0 +1,334 @@
+/* stim.c - storage, validation, projection and light maps of the stimuli. */
+#include "stim.h"
+
+#include "hash.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+enum { CELL_FREE = 0, CELL_OCC = 1, CELL_WALL = 2 }; /* must match sim.c */
+
+typedef struct {
+    stim_t st;
+    uint32_t *cells; /* attractants: padded indices of the footprint inside the lattice */
+    uint32_t ncells;
+} entry;
+
+struct stim_store {
+    int w, h, stride;
+    entry *e;
+    uint32_t n, cap;
+    uint32_t next_id;
+    uint64_t version, light_version;
+};
+
+stim_store *stim_create(int w, int h, int stride)
+{
+    stim_store *s = calloc(1, sizeof *s);
+    if (!s)
+        return NULL;
+    s->w = w, s->h = h, s->stride = stride;
+    s->next_id = 1;
+    return s;
+}
+
+void stim_destroy(stim_store *s)
+{
+    if (!s)
+        return;
+    for (uint32_t i = 0; i < s->n; i++)
+        free(s->e[i].cells);
+    free(s->e);
+    free(s);
+}
+
+static ph_err validate_attract(const stim_t *st, ph_msg *msg)
+{
+    if (st->shape.kind != SHAPE_POINT && st->shape.kind != SHAPE_DISC)
+        return ph_fail(msg, PH_EINVAL, "attractant shape must be point or disc, got %s",
+                       shape_kind_name(st->shape.kind));
+    if (!isfinite(st->value) || st->value < 0 || st->value > 1e6)
+        return ph_fail(msg, PH_ERANGE, "attractant value must be in [0, 1e6], got %g", st->value);
+    if (!isfinite(st->covered) || st->covered < 0 || st->covered > 1e6)
+        return ph_fail(msg, PH_ERANGE, "attractant covered value must be in [0, 1e6], got %g",
+                       st->covered);
+    if (!isfinite(st->capacity) || st->capacity < 0 || st->capacity > 1e12)
+        return ph_fail(msg, PH_ERANGE, "attractant capacity must be in [0, 1e12] (0 = endless), got %g",
+                       st->capacity);
+    return PH_OK;
+}
+
+static ph_err validate_light(const stim_t *st, ph_msg *msg)
+{
+    if (st->shape.kind == SHAPE_POINT)
+        return ph_fail(msg, PH_EINVAL, "light shape must be rect, disc or polygon, got point");
+    if (!isfinite(st->weight) || st->weight <= 0 || st->weight >= 1)
+        return ph_fail(msg, PH_ERANGE, "light weight must be in (0, 1), got %g", st->weight);
+    return PH_OK;
+}
+
+ph_err stim_validate(const stim_store *s, const stim_t *st, ph_msg *msg)
+{
+    if (st->kind != STIM_ATTRACT && st->kind != STIM_LIGHT)
+        return ph_fail(msg, PH_EINVAL, "unknown stimulus kind %d", (int)st->kind);
+    ph_err e = shape_validate(&st->shape, s->w, s->h, msg);
+    if (e)
+        return e;
+    if (st->expires > (uint64_t)1 << 53)
+        return ph_fail(msg, PH_ERANGE, "expiry must be in [0, 2^53] steps (0 = never)");
+    if (memchr(st->owner, 0, sizeof st->owner) == NULL)
+        return ph_fail(msg, PH_EINVAL, "owner must be shorter than %d bytes", STIM_OWNER_MAX);
+    return st->kind == STIM_ATTRACT ? validate_attract(st, msg) : validate_light(st, msg);
+}
+
+/* footprint lists the lattice cells of an attractant's shape, so that projection costs
+ * a pass over a short array instead of a shape test per cell per step. */
+static ph_err footprint(const stim_store *s, entry *en)
+{
+    free(en->cells);
+    en->cells = NULL;
+    en->ncells = 0;
+    if (en->st.kind != STIM_ATTRACT)
+        return PH_OK;
+    int x0, y0, x1, y1;
+    if (!shape_bounds(&en->st.shape, s->w, s->h, &x0, &y0, &x1, &y1))
+        return PH_OK;
+    size_t cap = (size_t)(x1 - x0 + 1) * (y1 - y0 + 1);
+    en->cells = malloc(cap * sizeof *en->cells);
+    if (!en->cells)
+        return PH_ENOMEM;
+    for (int y = y0; y <= y1; y++)
+        for (int x = x0; x <= x1; x++)
+            if (shape_contains(&en->st.shape, x, y))
+                en->cells[en->ncells++] = (uint32_t)((y + 1) * s->stride + x + 1);
+    return PH_OK;
+}
+
+static void touch(stim_store *s, stim_kind kind)
+{
+    s->version++;
+    if (kind == STIM_LIGHT)
+        s->light_version++;
+}
+
+ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, uint32_t *id,
+                ph_msg *msg)
+{
+    ph_err e = stim_validate(s, st, msg);
+    if (e)
+        return e;
+    if (max && s->n >= max)
+        return ph_fail(msg, PH_ELIMIT, "at most %u stimuli may be active", max);
+    if (s->n == s->cap) {
+        uint32_t cap = s->cap ? s->cap * 2 : 16;
+        entry *ne = realloc(s->e, cap * sizeof *ne);
+        if (!ne)
+            return ph_fail(msg, PH_ENOMEM, "no memory for another stimulus");
+        s->e = ne, s->cap = cap;
+    }
+    entry *en = &s->e[s->n];
+    memset(en, 0, sizeof *en);
+    en->st = *st;
+    en->st.id = s->next_id;
+    en->st.placed = step;
+    en->st.remaining = st->capacity;
+    en->st.is_covered = false;
+    if (footprint(s, en) != PH_OK)
+        return ph_fail(msg, PH_ENOMEM, "no memory for the stimulus footprint");
+    s->n++;
+    s->next_id++;
+    touch(s, st->kind);
+    if (id)
+        *id = en->st.id;
+    return PH_OK;
+}
+
+static entry *find(const stim_store *s, uint32_t id)
+{
+    /* Entries stay in id order (appended with increasing ids, removed in place). */
+    uint32_t lo = 0, hi = s->n;
+    while (lo < hi) {
+        uint32_t mid = (lo + hi) / 2;
+        if (s->e[mid].st.id < id)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return (lo < s->n && s->e[lo].st.id == id) ? &s->e[lo] : NULL;
+}
+
+ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg)
+{
+    entry *en = find(s, id);
+    if (!en)
+        return ph_fail(msg, PH_ENOTFOUND, "no stimulus with id %u", id);
+    if (st->kind != en->st.kind)
+        return ph_fail(msg, PH_EINVAL, "stimulus %u is %s; its kind cannot change", id,
+                       en->st.kind == STIM_LIGHT ? "a light" : "an attractant");
+    ph_err e = stim_validate(s, st, msg);
+    if (e)
+        return e;
+    entry old = *en;
+    en->st = *st;
+    en->st.id = id;
+    en->st.placed = old.st.placed;
+    en->st.is_covered = old.st.is_covered;
+    /* A changed capacity restarts consumption; an unchanged one keeps what was eaten. */
+    en->st.remaining = st->capacity == old.st.capacity ? old.st.remaining : st->capacity;
+    en->cells = NULL;
+    if (footprint(s, en) != PH_OK) {
+        free(en->cells);
+        *en = old;
+        return ph_fail(msg, PH_ENOMEM, "no memory for the stimulus footprint");
+    }
+    free(old.cells);
+    touch(s, st->kind);
+    return PH_OK;
+}
+
+static void remove_at(stim_store *s, uint32_t i)
+{
+    stim_kind kind = s->e[i].st.kind;
+    free(s->e[i].cells);
+    memmove(&s->e[i], &s->e[i + 1], (s->n - i - 1) * sizeof *s->e);
+    s->n--;
+    touch(s, kind);
+}
+
+ph_err stim_remove(stim_store *s, uint32_t id, ph_msg *msg)
+{
+    entry *en = find(s, id);
+    if (!en)
+        return ph_fail(msg, PH_ENOTFOUND, "no stimulus with id %u", id);
+    remove_at(s, (uint32_t)(en - s->e));
+    return PH_OK;
+}
+
+uint32_t stim_clear(stim_store *s, const char *owner)
+{
+    uint32_t removed = 0;
+    for (uint32_t i = s->n; i-- > 0;) {
+        if (!owner || strcmp(s->e[i].st.owner, owner) == 0) {
+            remove_at(s, i);
+            removed++;
+        }
+    }
+    return removed;
+}
+
+uint32_t stim_count(const stim_store *s)
+{
+    return s->n;
+}
+
+const stim_t *stim_at(const stim_store *s, uint32_t i)
+{
+    return i < s->n ? &s->e[i].st : NULL;
+}
+
+const stim_t *stim_find(const stim_store *s, uint32_t id)
+{
+    entry *en = find(s, id);
+    return en ? &en->st : NULL;
+}
+
+uint64_t stim_version(const stim_store *s)
+{
+    return s->version;
+}
+
+uint64_t stim_light_version(const stim_store *s)
+{
+    return s->light_version;
+}
+
+void stim_expire(stim_store *s, uint64_t step)
+{
+    for (uint32_t i = s->n; i-- > 0;) {
+        const stim_t *st = &s->e[i].st;
+        if (st->expires && step >= st->placed + st->expires)
+            remove_at(s, i);
+    }
+}
+
+/* project_one adds one attractant; returns false when it is exhausted. */
+static bool project_one(entry *en, const uint8_t *cell, float *trail)
+{
+    stim_t *st = &en->st;
+    bool covered = false;
+    for (uint32_t k = 0; k < en->ncells && !covered; k++)
+        covered = cell[en->cells[k]] == CELL_OCC;
+    float v = (float)(covered ? st->covered : st->value);
+    for (uint32_t k = 0; k < en->ncells; k++)
+        if (cell[en->cells[k]] != CELL_WALL)
+            trail[en->cells[k]] += v;
+    st->is_covered = covered;
+    if (covered && st->capacity > 0) {
+        st->remaining -= st->covered;
+        return st->remaining > 0;
+    }
+    return true;
+}
+
+void stim_project(stim_store *s, const uint8_t *cell, float *trail)
+{
+    for (uint32_t i = 0; i < s->n;) {
+        if (s->e[i].st.kind == STIM_ATTRACT && !project_one(&s->e[i], cell, trail)) {
+            remove_at(s, i);
+            continue;
+        }
+        i++;
+    }
+}
+
+static void paint_light(const stim_store *s, const stim_t *st, float *light)
+{
+    int x0, y0, x1, y1;
+    if (!shape_bounds(&st->shape, s->w, s->h, &x0, &y0, &x1, &y1))
+        return;
+    float wgt = (float)st->weight;
+    for (int y = y0; y <= y1; y++)
+        for (int x = x0; x <= x1; x++)
+            if (shape_contains(&st->shape, x, y))
+                light[(size_t)(y + 1) * s->stride + x + 1] *= wgt;
+}
+
+bool stim_build_light(const stim_store *s, float *light)
+{
+    size_t n = (size_t)s->stride * (s->h + 2);
+    for (size_t i = 0; i < n; i++)
+        light[i] = 1.0f;
+    bool any = false;
+    for (uint32_t i = 0; i < s->n; i++) {
+        if (s->e[i].st.kind == STIM_LIGHT) {
+            paint_light(s, &s->e[i].st, light);
+            any = true;
+        }
+    }
+    return any;
+}
+
+static uint64_t hash_stim(uint64_t h, const stim_t *st)
+{
+    const shape_t *sh = &st->shape;
+    h = hash_u64(h, st->id);
+    h = hash_u64(h, (uint64_t)st->kind << 8 | (uint64_t)sh->kind << 1 | st->is_covered);
+    double f[] = {sh->x, sh->y, sh->w, sh->h, sh->r, st->value, st->covered,
+                  st->capacity, st->remaining, st->weight};
+    for (size_t i = 0; i < sizeof f / sizeof f[0]; i++)
+        h = hash_f64(h, f[i]);
+    h = hash_u64(h, (uint64_t)sh->nverts);
+    for (int i = 0; i < sh->nverts && i < SHAPE_MAX_VERTICES; i++)
+        h = hash_f64(hash_f64(h, sh->vx[i]), sh->vy[i]);
+    h = hash_u64(hash_u64(h, st->expires), st->placed);
+    return hash_bytes(h, st->owner, strnlen(st->owner, sizeof st->owner));
+}
+
+uint64_t stim_hash_into(const stim_store *s, uint64_t h)
+{
+    h = hash_u64(hash_u64(h, s->n), s->next_id);
+    for (uint32_t i = 0; i < s->n; i++)
+        h = hash_stim(h, &s->e[i].st);
+    return h;
+}

@@ -1,0 +1,89 @@
+/* stim.h - the stimuli: attractants (nutrient sources that project into the trail) and
+ * light regions (that weaken what sensors read inside them).
+ *
+ * A stim_store belongs to one simulation and knows its lattice. It validates every
+ * stimulus it is given, owns copies of them, and hands out ids that are never reused
+ * within a run (ids are shared by both kinds and start at 1).
+ */
+#ifndef STIM_H
+#define STIM_H
+
+#include "ph_err.h"
+#include "shape.h"
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#define STIM_OWNER_MAX 32
+
+typedef enum { STIM_ATTRACT = 0, STIM_LIGHT = 1 } stim_kind;
+
+typedef struct {
+    uint32_t id;       /* assigned by the store; ignored on add */
+    stim_kind kind;
+    shape_t shape;     /* attractants: point or disc; lights: rect, disc or polygon */
+    double value;      /* attractant: trail added per cell per step while uncovered */
+    double covered;    /* attractant: trail added per cell per step while covered */
+    double capacity;   /* attractant: amount that can be consumed; 0 = inexhaustible */
+    double remaining;  /* attractant: capacity left (set by the store on add) */
+    double weight;     /* light: factor in (0, 1) applied to samples taken inside */
+    uint64_t expires;  /* lifetime in steps from placement; 0 = never expires */
+    uint64_t placed;   /* step of placement (set by the store) */
+    bool is_covered;   /* attractant: a particle stood on it at the last projection */
+    char owner[STIM_OWNER_MAX]; /* free text: who placed it (the daemon's client name) */
+} stim_t;
+
+typedef struct stim_store stim_store;
+
+/* stim_create makes an empty store for a w x h lattice whose grids use row stride
+ * `stride` and a one-cell border (cell (x, y) is at index (y + 1) * stride + x + 1). */
+stim_store *stim_create(int w, int h, int stride);
+void stim_destroy(stim_store *s);
+
+/* stim_validate checks a stimulus description against the lattice; msg names the field. */
+ph_err stim_validate(const stim_store *s, const stim_t *st, ph_msg *msg);
+
+/* stim_add validates st and stores a copy placed at `step`; *id receives its id.
+ * Fails with PH_ELIMIT when `max` (0 = unlimited) stimuli are already active. */
+ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, uint32_t *id,
+                ph_msg *msg);
+
+/* stim_update replaces the description of stimulus id (a move or change), keeping its
+ * id, kind, placement step and consumption so far. PH_ENOTFOUND for an unknown id. */
+ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg);
+
+/* stim_remove deletes stimulus id; PH_ENOTFOUND when there is none. */
+ph_err stim_remove(stim_store *s, uint32_t id, ph_msg *msg);
+
+/* stim_clear removes every stimulus (owner NULL) or those of one owner; returns how
+ * many went. */
+uint32_t stim_clear(stim_store *s, const char *owner);
+
+/* stim_count / stim_at enumerate the active stimuli in id order; stim_find by id. */
+uint32_t stim_count(const stim_store *s);
+const stim_t *stim_at(const stim_store *s, uint32_t i);
+const stim_t *stim_find(const stim_store *s, uint32_t id);
+
+/* stim_version increases whenever the set of stimuli or any of them changes (also by
+ * expiry or exhaustion), so observers can republish or rebuild only on change. */
+uint64_t stim_version(const stim_store *s);
+/* stim_light_version increases only when the lights change. */
+uint64_t stim_light_version(const stim_store *s);
+
+/* stim_expire removes stimuli whose lifetime ends before `step`. */
+void stim_expire(stim_store *s, uint64_t step);
+
+/* stim_project adds every attractant to the trail (free cells only; `cell` holds
+ * CELL_* values of sim.c: 0 free, 1 occupied, 2 wall), consuming capacity while
+ * covered and removing exhausted sources. */
+void stim_project(stim_store *s, const uint8_t *cell, float *trail);
+
+/* stim_build_light writes the light weight of every cell into `light` (1 where no light
+ * shines, the product of the weights where several overlap); returns whether any light
+ * is active. */
+bool stim_build_light(const stim_store *s, float *light);
+
+/* stim_hash_into mixes the store's complete state into a running hash. */
+uint64_t stim_hash_into(const stim_store *s, uint64_t h);
+
+#endif
