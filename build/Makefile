@@ -139,6 +139,19 @@ physarum_core/fast:
 	$(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarum_core.dir/build.make server/CMakeFiles/physarum_core.dir/build
 .PHONY : physarum_core/fast
 
+#=============================================================================
+# Target rules for targets named core_bench
+
+# Build rule for target.
+core_bench: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 core_bench
+.PHONY : core_bench
+
+# fast build rule for target.
+core_bench/fast:
+	$(MAKE) $(MAKESILENT) -f tests/bench/CMakeFiles/core_bench.dir/build.make tests/bench/CMakeFiles/core_bench.dir/build
+.PHONY : core_bench/fast
+
 # Help Target
 help:
 	@echo "The following are some of the valid targets for this Makefile:"
@@ -148,6 +161,7 @@ help:
 	@echo "... edit_cache"
 	@echo "... rebuild_cache"
 	@echo "... test"
+	@echo "... core_bench"
 	@echo "... physarum_core"
 .PHONY : help
 

@@ -3,8 +3,10 @@
  * Data layout, chosen for speed at paper scale (9,380 particles on 256x256):
  * - particles are 16-byte structs in one array, visited through a shuffled index array,
  *   so a visit touches one cache line;
- * - headings are binary angles, and direction vectors and sensor offsets come from
- *   tables of 2^14 directions (0.022 degree apart), so no step calls sin or cos;
+ * - headings are exact binary angles; direction vectors and sensor offsets come from
+ *   tables of 2^12 directions (0.088 degree apart, far below any angle that matters:
+ *   at SO 15 a sensor moves by 0.02 cells), so no step calls sin or cos, and the tables
+ *   (32 KB and 8 KB) stay in the L1 cache;
  * - grids carry a one-cell border, which lets diffusion run as two branch-free passes
  *   that the compiler vectorises (row sums, then column sums of row sums).
  */
@@ -17,7 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define DIR_BITS 14
+#define DIR_BITS 12
 #define DIR_N (1u << DIR_BITS)
 #define DIR_SHIFT (32 - DIR_BITS)
 #define HALF_TURN 0x80000000u
@@ -43,10 +45,11 @@ struct sim {
     uint32_t sa_b, ra_b, pid_thr, pcd_thr;
     float dep;
     float (*stepv)[2];    /* SS * (cos, sin) per direction */
-    int16_t (*sens)[2];   /* rounded SO * (cos, sin) per direction */
+    int8_t (*sens)[2];    /* rounded SO * (cos, sin) per direction (SO <= 64) */
     stim_store *stim;
     uint32_t moves_last;
     uint64_t moves_total;
+    bool literal_order;   /* shuffle the sensory stage even when order cannot matter */
 };
 
 static inline size_t pidx(const sim_t *s, int x, int y)
@@ -76,8 +79,8 @@ static void derive_tables(sim_t *s)
         double c = cos(a), sn = sin(a);
         s->stepv[b][0] = (float)(s->par.SS * c);
         s->stepv[b][1] = (float)(s->par.SS * sn);
-        s->sens[b][0] = (int16_t)lround(s->par.SO * c);
-        s->sens[b][1] = (int16_t)lround(s->par.SO * sn);
+        s->sens[b][0] = (int8_t)lround(s->par.SO * c);
+        s->sens[b][1] = (int8_t)lround(s->par.SO * sn);
     }
 }
 
@@ -164,6 +167,20 @@ void sim_destroy(sim_t *s)
 
 /* ---- the scheduler step -------------------------------------------------------------- */
 
+/* shuffle_particles puts the particles themselves in a fresh uniformly random order
+ * (Fisher-Yates): the motor stage then walks them sequentially, which costs one random
+ * access per particle here instead of one per particle there plus an index array. */
+static void shuffle_particles(sim_t *s)
+{
+    sim_particle *p = s->p;
+    for (uint32_t i = s->n; i > 1; i--) {
+        uint32_t j = rng_below(&s->rng, i);
+        sim_particle t = p[i - 1];
+        p[i - 1] = p[j];
+        p[j] = t;
+    }
+}
+
 static void shuffle(sim_t *s)
 {
     uint32_t *o = s->order;
@@ -220,52 +237,74 @@ static inline void reset_position(sim_particle *q)
     q->fy = q->y;
 }
 
-static void motor_one(sim_t *s, sim_particle *q, bool osc)
+/* motor_ctx holds the loop invariants of the motor stage in locals the compiler can
+ * keep in registers (through `sim_t *` every store might alias them). */
+typedef struct {
+    uint8_t *restrict cell;
+    float *restrict trail;
+    const float (*stepv)[2];
+    rng_t rng;
+    int w, h;
+    size_t S;
+    uint32_t pid_thr, pcd_thr;
+    float dep;
+    bool osc;
+    uint32_t moves;
+} motor_ctx;
+
+static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
 {
-    if (osc && rng_u32(&s->rng) < s->pid_thr)
+    if (m->osc && rng_u32(&m->rng) < m->pid_thr)
         reset_position(q);
-    if (s->pcd_thr && rng_u32(&s->rng) < s->pcd_thr) {
-        q->heading = rng_u32(&s->rng);
+    if (m->pcd_thr && rng_u32(&m->rng) < m->pcd_thr) {
+        q->heading = rng_u32(&m->rng);
         reset_position(q);
         return;
     }
     uint32_t b = q->heading >> DIR_SHIFT;
-    float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
-    bound(s, &nx, &ny, &q->heading);
+    float nx = q->fx + m->stepv[b][0], ny = q->fy + m->stepv[b][1];
+    if (nx < -0.5f || ny < -0.5f || nx >= m->w - 0.5f || ny >= m->h - 0.5f)
+        bound(s, &nx, &ny, &q->heading);
     /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. */
-    int tx = clampi((int)(nx + 0.5f), s->w - 1), ty = clampi((int)(ny + 0.5f), s->h - 1);
-    size_t from = pidx(s, q->x, q->y), to = pidx(s, tx, ty);
+    int tx = clampi((int)(nx + 0.5f), m->w - 1), ty = clampi((int)(ny + 0.5f), m->h - 1);
+    size_t from = (q->y + 1) * m->S + q->x + 1, to = (ty + 1) * m->S + tx + 1;
     if (to == from) {
         /* Still inside its own cell: nothing blocks it, nothing is deposited. */
         q->fx = nx, q->fy = ny;
         return;
     }
-    uint8_t c = s->cell[to];
-    if (c == SIM_FREE) {
-        s->cell[from] = SIM_FREE;
-        s->cell[to] = SIM_OCCUPIED;
-        s->trail[to] += s->dep;
-        q->x = (uint16_t)tx, q->y = (uint16_t)ty;
-        q->fx = nx, q->fy = ny;
-        s->moves_last++;
-    } else if (c == SIM_WALL || !osc) {
-        reset_position(q);
-        q->heading = rng_u32(&s->rng);
-    } else {
-        /* Oscillatory and blocked: keep heading and the advanced position, so the
-         * particle keeps pushing; this inertia is the whole oscillation mechanism. */
-        q->fx = nx, q->fy = ny;
-    }
+    /* The outcome (move, blocked and reset, blocked and pushing) is unpredictable, so
+     * it is computed with selects instead of branches; every particle therefore draws
+     * its would-be new heading, used only when it is reset. */
+    uint32_t fresh = rng_u32(&m->rng);
+    uint8_t c = m->cell[to];
+    bool moved = c == SIM_FREE;
+    bool reset = !moved && (c == SIM_WALL || !m->osc);
+    m->cell[from] = moved ? SIM_FREE : SIM_OCCUPIED;
+    m->cell[to] = moved ? SIM_OCCUPIED : c;
+    m->trail[to] += moved ? m->dep : 0.0f;
+    q->x = (uint16_t)(moved ? tx : q->x);
+    q->y = (uint16_t)(moved ? ty : q->y);
+    /* Oscillatory and blocked: keep heading and the advanced position, so the particle
+     * keeps pushing; this inertia is the whole oscillation mechanism. */
+    q->fx = reset ? (float)q->x : nx;
+    q->fy = reset ? (float)q->y : ny;
+    q->heading = reset ? fresh : q->heading;
+    m->moves += moved;
 }
 
 void sim_stage_motor(sim_t *s)
 {
-    bool osc = s->par.oscillatory;
-    s->moves_last = 0;
-    shuffle(s);
+    motor_ctx m = {s->cell, s->trail, (const float(*)[2])s->stepv, s->rng, s->w, s->h,
+                   (size_t)s->stride, s->pid_thr, s->pcd_thr, s->dep, s->par.oscillatory, 0};
+    shuffle_particles(s);
+    m.rng = s->rng;
+    sim_particle *p = s->p;
     for (uint32_t k = 0; k < s->n; k++)
-        motor_one(s, &s->p[s->order[k]], osc);
-    s->moves_total += s->moves_last;
+        motor_one(s, &m, &p[k]);
+    s->rng = m.rng;
+    s->moves_last = m.moves;
+    s->moves_total += m.moves;
 }
 
 static void refresh_light(sim_t *s)
@@ -287,7 +326,7 @@ static inline int wrap(int v, int n)
  * a sensor off a fixed lattice sets *outside. */
 static inline float sample(const sim_t *s, const sim_particle *q, uint32_t angle, bool *outside)
 {
-    const int16_t *d = s->sens[angle >> DIR_SHIFT];
+    const int8_t *d = s->sens[angle >> DIR_SHIFT];
     int x = q->x + d[0], y = q->y + d[1];
     if ((unsigned)x >= (unsigned)s->w || (unsigned)y >= (unsigned)s->h) {
         if (!s->par.periodic) {
@@ -300,35 +339,97 @@ static inline float sample(const sim_t *s, const sim_particle *q, uint32_t angle
     return s->lit ? s->trail[i] * s->light[i] : s->trail[i];
 }
 
-static void sensory_one(sim_t *s, sim_particle *q)
+/* turn_of applies the turning rules of MODEL.md as arithmetic rather than branches:
+ * the comparisons are unpredictable, and mispredictions dominated this stage.
+ * Returns +1 (rotate +RA), -1 (rotate -RA) or 0 (keep). */
+static inline int turn_of(float f, float fl, float fr, int random_right)
+{
+    int keep = (f > fl) & (f > fr);
+    int both = (f < fl) & (f < fr);
+    int d = (fl < fr) - (fr < fl);
+    /* Both sides stronger: to the larger (a tie goes -RA), or randomly if asked. */
+    int both_turn = random_right >= 0 ? 2 * random_right - 1 : (d > 0 ? 1 : -1);
+    int t = both ? both_turn : d;
+    return keep ? 0 : t;
+}
+
+static inline void sensory_one(const sim_t *s, sim_particle *q, int random_right)
 {
     uint32_t h = q->heading;
     bool outside = false;
     float f = sample(s, q, h, &outside);
     float fl = sample(s, q, h - s->sa_b, &outside);
     float fr = sample(s, q, h + s->sa_b, &outside);
-    if (outside) {
-        q->heading = h + s->ra_b;
-        return;
-    }
-    if (f > fl && f > fr)
-        return;
-    if (f < fl && f < fr) {
-        bool right = s->par.turn_random ? (rng_u32(&s->rng) >> 31) : fl < fr;
-        q->heading = right ? h + s->ra_b : h - s->ra_b;
-    } else if (fl < fr) {
-        q->heading = h + s->ra_b;
-    } else if (fr < fl) {
-        q->heading = h - s->ra_b;
+    int t = outside ? 1 : turn_of(f, fl, fr, random_right);
+    q->heading = h + (uint32_t)t * s->ra_b;
+}
+
+static inline int clamp_border(int v, int n)
+{
+    return v < -1 ? -1 : (v > n ? n : v);
+}
+
+/* sense_fast is the sensory stage for the common case (storage order, deterministic
+ * turning, fixed boundaries) with every loop invariant in a local. It has no branch a
+ * particle can mispredict: a sensor off the lattice reads a border cell (clamped there,
+ * always valid memory) and its reading is then overridden by the +RA rule. */
+static void sense_fast(sim_t *s)
+{
+    const float *restrict trail = s->trail;
+    const float *restrict light = s->light;
+    const int8_t(*sens)[2] = s->sens;
+    const int w = s->w, h = s->h;
+    const size_t S = (size_t)s->stride;
+    const uint32_t sa = s->sa_b, ra = s->ra_b;
+    const bool lit = s->lit;
+    sim_particle *p = s->p;
+    for (uint32_t k = 0; k < s->n; k++) {
+        sim_particle *q = &p[k];
+        uint32_t hd = q->heading;
+        const int8_t *d0 = sens[hd >> DIR_SHIFT], *dl = sens[(hd - sa) >> DIR_SHIFT],
+                     *dr = sens[(hd + sa) >> DIR_SHIFT];
+        int x0 = q->x + d0[0], y0 = q->y + d0[1], xl = q->x + dl[0], yl = q->y + dl[1];
+        int xr = q->x + dr[0], yr = q->y + dr[1];
+        int outside = ((unsigned)x0 >= (unsigned)w) | ((unsigned)y0 >= (unsigned)h) |
+                      ((unsigned)xl >= (unsigned)w) | ((unsigned)yl >= (unsigned)h) |
+                      ((unsigned)xr >= (unsigned)w) | ((unsigned)yr >= (unsigned)h);
+        size_t i0 = (size_t)(clamp_border(y0, h) + 1) * S + (size_t)(clamp_border(x0, w) + 1);
+        size_t il = (size_t)(clamp_border(yl, h) + 1) * S + (size_t)(clamp_border(xl, w) + 1);
+        size_t ir = (size_t)(clamp_border(yr, h) + 1) * S + (size_t)(clamp_border(xr, w) + 1);
+        float f = trail[i0], fl = trail[il], fr = trail[ir];
+        if (lit)
+            f *= light[i0], fl *= light[il], fr *= light[ir];
+        int t = outside ? 1 : turn_of(f, fl, fr, -1);
+        q->heading = hd + (uint32_t)t * ra;
     }
 }
 
+/* The sensory stage reads only the trail (unchanged during the stage) and writes only
+ * each particle's own heading, so with the deterministic turning rule its result is
+ * the same in every order: visiting in storage order gives the identical state, bit for
+ * bit, without a shuffle (tests/unit/sim_test.c checks this against a shuffled run).
+ * With random turning each particle draws from the stream, so the order is shuffled as
+ * MODEL.md says. */
 void sim_stage_sensory(sim_t *s)
 {
     refresh_light(s);
-    shuffle(s);
-    for (uint32_t k = 0; k < s->n; k++)
-        sensory_one(s, &s->p[s->order[k]]);
+    if (s->par.turn_random || s->literal_order) {
+        shuffle(s);
+        for (uint32_t k = 0; k < s->n; k++) {
+            int r = s->par.turn_random ? (int)(rng_u32(&s->rng) >> 31) : -1;
+            sensory_one(s, &s->p[s->order[k]], r);
+        }
+    } else if (s->par.periodic) {
+        for (uint32_t k = 0; k < s->n; k++)
+            sensory_one(s, &s->p[k], -1);
+    } else {
+        sense_fast(s);
+    }
+}
+
+void sim_set_literal_order(sim_t *s, bool literal)
+{
+    s->literal_order = literal;
 }
 
 /* fill_border sets the border cells of the field: zero for fixed boundaries (the
@@ -351,7 +452,10 @@ static void fill_border(const sim_t *s, float *t)
     }
 }
 
-void sim_stage_diffuse(sim_t *s)
+/* Diffusion is the one stage that vectorises; AVX2 doubles its width where the CPU has
+ * it. Additions and multiplications are the same IEEE operations in either clone (no
+ * contraction), so the result is bit-identical whichever runs. */
+__attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *s)
 {
     fill_border(s, s->trail);
     const size_t S = (size_t)s->stride;
@@ -540,7 +644,7 @@ ph_err sim_place(sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t 
 {
     if (where == SIM_PLACE_SHAPE && !shape)
         return ph_fail(msg, PH_EINVAL, "placement in a shape needs the shape");
-    uint32_t *c, m;
+    uint32_t *c = NULL, m = 0;
     ph_err e = candidates(s, where, shape, &c, &m, msg);
     if (e)
         return e;
@@ -566,7 +670,7 @@ ph_err sim_add_blob(sim_t *s, double x, double y, uint32_t n, ph_msg *msg)
     double r = sqrt(2.0 * n / M_PI) + 1.0, rmax = hypot(s->w, s->h);
     for (;;) {
         shape_t d = shape_disc(x, y, r);
-        uint32_t *c, m;
+        uint32_t *c = NULL, m = 0;
         ph_err e = candidates(s, SIM_PLACE_SHAPE, &d, &c, &m, msg);
         if (e)
             return e;

@@ -66,6 +66,11 @@ void sim_stage_motor(sim_t *s);
 void sim_stage_sensory(sim_t *s);
 void sim_stage_diffuse(sim_t *s);
 
+/* sim_set_literal_order makes the sensory stage shuffle its order even when the order
+ * cannot change the result (see sim_stage_sensory in sim.c); for tests that prove that
+ * claim. The random stream then advances differently, so hashes differ. */
+void sim_set_literal_order(sim_t *s, bool literal);
+
 sim_view sim_get_view(const sim_t *s);
 uint64_t sim_step_count(const sim_t *s);
 uint64_t sim_seed(const sim_t *s);

@@ -1,1 +1,3 @@
-
+# Benchmarks are programs that print figures; they are built, never run by ctest.
+add_executable(core_bench core_bench.c)
+target_link_libraries(core_bench PRIVATE physarum_core)

@@ -126,6 +126,44 @@ depend:
 	cd /work/main/build && $(CMAKE_COMMAND) -S$(CMAKE_SOURCE_DIR) -B$(CMAKE_BINARY_DIR) --check-build-system CMakeFiles/Makefile.cmake 1
 .PHONY : depend
 
+# Convenience name for target.
+tests/bench/CMakeFiles/core_bench.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 tests/bench/CMakeFiles/core_bench.dir/rule
+.PHONY : tests/bench/CMakeFiles/core_bench.dir/rule
+
+# Convenience name for target.
+core_bench: tests/bench/CMakeFiles/core_bench.dir/rule
+.PHONY : core_bench
+
+# fast build rule for target.
+core_bench/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/bench/CMakeFiles/core_bench.dir/build.make tests/bench/CMakeFiles/core_bench.dir/build
+.PHONY : core_bench/fast
+
+core_bench.o: core_bench.c.o
+.PHONY : core_bench.o
+
+# target to build an object file
+core_bench.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/bench/CMakeFiles/core_bench.dir/build.make tests/bench/CMakeFiles/core_bench.dir/core_bench.c.o
+.PHONY : core_bench.c.o
+
+core_bench.i: core_bench.c.i
+.PHONY : core_bench.i
+
+# target to preprocess a source file
+core_bench.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/bench/CMakeFiles/core_bench.dir/build.make tests/bench/CMakeFiles/core_bench.dir/core_bench.c.i
+.PHONY : core_bench.c.i
+
+core_bench.s: core_bench.c.s
+.PHONY : core_bench.s
+
+# target to generate assembly for a file
+core_bench.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/bench/CMakeFiles/core_bench.dir/build.make tests/bench/CMakeFiles/core_bench.dir/core_bench.c.s
+.PHONY : core_bench.c.s
+
 # Help Target
 help:
 	@echo "The following are some of the valid targets for this Makefile:"
@@ -135,6 +173,10 @@ help:
 	@echo "... edit_cache"
 	@echo "... rebuild_cache"
 	@echo "... test"
+	@echo "... core_bench"
+	@echo "... core_bench.o"
+	@echo "... core_bench.i"
+	@echo "... core_bench.s"
 .PHONY : help
 
 
