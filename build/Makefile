@@ -140,6 +140,71 @@ physarum_core/fast:
 .PHONY : physarum_core/fast
 
 #=============================================================================
+# Target rules for targets named sim_test
+
+# Build rule for target.
+sim_test: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 sim_test
+.PHONY : sim_test
+
+# fast build rule for target.
+sim_test/fast:
+	$(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/sim_test.dir/build.make tests/unit/CMakeFiles/sim_test.dir/build
+.PHONY : sim_test/fast
+
+#=============================================================================
+# Target rules for targets named blob_test
+
+# Build rule for target.
+blob_test: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 blob_test
+.PHONY : blob_test
+
+# fast build rule for target.
+blob_test/fast:
+	$(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/blob_test.dir/build.make tests/unit/CMakeFiles/blob_test.dir/build
+.PHONY : blob_test/fast
+
+#=============================================================================
+# Target rules for targets named frame_test
+
+# Build rule for target.
+frame_test: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 frame_test
+.PHONY : frame_test
+
+# fast build rule for target.
+frame_test/fast:
+	$(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/frame_test.dir/build.make tests/unit/CMakeFiles/frame_test.dir/build
+.PHONY : frame_test/fast
+
+#=============================================================================
+# Target rules for targets named image_test
+
+# Build rule for target.
+image_test: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 image_test
+.PHONY : image_test
+
+# fast build rule for target.
+image_test/fast:
+	$(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/image_test.dir/build.make tests/unit/CMakeFiles/image_test.dir/build
+.PHONY : image_test/fast
+
+#=============================================================================
+# Target rules for targets named behaviour_test
+
+# Build rule for target.
+behaviour_test: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 behaviour_test
+.PHONY : behaviour_test
+
+# fast build rule for target.
+behaviour_test/fast:
+	$(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/behaviour_test.dir/build.make tests/unit/CMakeFiles/behaviour_test.dir/build
+.PHONY : behaviour_test/fast
+
+#=============================================================================
 # Target rules for targets named core_bench
 
 # Build rule for target.
@@ -161,8 +226,13 @@ help:
 	@echo "... edit_cache"
 	@echo "... rebuild_cache"
 	@echo "... test"
+	@echo "... behaviour_test"
+	@echo "... blob_test"
 	@echo "... core_bench"
+	@echo "... frame_test"
+	@echo "... image_test"
 	@echo "... physarum_core"
+	@echo "... sim_test"
 .PHONY : help
 
 

@@ -126,6 +126,196 @@ depend:
 	cd /work/main/build && $(CMAKE_COMMAND) -S$(CMAKE_SOURCE_DIR) -B$(CMAKE_BINARY_DIR) --check-build-system CMakeFiles/Makefile.cmake 1
 .PHONY : depend
 
+# Convenience name for target.
+tests/unit/CMakeFiles/sim_test.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 tests/unit/CMakeFiles/sim_test.dir/rule
+.PHONY : tests/unit/CMakeFiles/sim_test.dir/rule
+
+# Convenience name for target.
+sim_test: tests/unit/CMakeFiles/sim_test.dir/rule
+.PHONY : sim_test
+
+# fast build rule for target.
+sim_test/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/sim_test.dir/build.make tests/unit/CMakeFiles/sim_test.dir/build
+.PHONY : sim_test/fast
+
+# Convenience name for target.
+tests/unit/CMakeFiles/blob_test.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 tests/unit/CMakeFiles/blob_test.dir/rule
+.PHONY : tests/unit/CMakeFiles/blob_test.dir/rule
+
+# Convenience name for target.
+blob_test: tests/unit/CMakeFiles/blob_test.dir/rule
+.PHONY : blob_test
+
+# fast build rule for target.
+blob_test/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/blob_test.dir/build.make tests/unit/CMakeFiles/blob_test.dir/build
+.PHONY : blob_test/fast
+
+# Convenience name for target.
+tests/unit/CMakeFiles/frame_test.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 tests/unit/CMakeFiles/frame_test.dir/rule
+.PHONY : tests/unit/CMakeFiles/frame_test.dir/rule
+
+# Convenience name for target.
+frame_test: tests/unit/CMakeFiles/frame_test.dir/rule
+.PHONY : frame_test
+
+# fast build rule for target.
+frame_test/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/frame_test.dir/build.make tests/unit/CMakeFiles/frame_test.dir/build
+.PHONY : frame_test/fast
+
+# Convenience name for target.
+tests/unit/CMakeFiles/image_test.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 tests/unit/CMakeFiles/image_test.dir/rule
+.PHONY : tests/unit/CMakeFiles/image_test.dir/rule
+
+# Convenience name for target.
+image_test: tests/unit/CMakeFiles/image_test.dir/rule
+.PHONY : image_test
+
+# fast build rule for target.
+image_test/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/image_test.dir/build.make tests/unit/CMakeFiles/image_test.dir/build
+.PHONY : image_test/fast
+
+# Convenience name for target.
+tests/unit/CMakeFiles/behaviour_test.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 tests/unit/CMakeFiles/behaviour_test.dir/rule
+.PHONY : tests/unit/CMakeFiles/behaviour_test.dir/rule
+
+# Convenience name for target.
+behaviour_test: tests/unit/CMakeFiles/behaviour_test.dir/rule
+.PHONY : behaviour_test
+
+# fast build rule for target.
+behaviour_test/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/behaviour_test.dir/build.make tests/unit/CMakeFiles/behaviour_test.dir/build
+.PHONY : behaviour_test/fast
+
+behaviour_test.o: behaviour_test.c.o
+.PHONY : behaviour_test.o
+
+# target to build an object file
+behaviour_test.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/behaviour_test.dir/build.make tests/unit/CMakeFiles/behaviour_test.dir/behaviour_test.c.o
+.PHONY : behaviour_test.c.o
+
+behaviour_test.i: behaviour_test.c.i
+.PHONY : behaviour_test.i
+
+# target to preprocess a source file
+behaviour_test.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/behaviour_test.dir/build.make tests/unit/CMakeFiles/behaviour_test.dir/behaviour_test.c.i
+.PHONY : behaviour_test.c.i
+
+behaviour_test.s: behaviour_test.c.s
+.PHONY : behaviour_test.s
+
+# target to generate assembly for a file
+behaviour_test.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/behaviour_test.dir/build.make tests/unit/CMakeFiles/behaviour_test.dir/behaviour_test.c.s
+.PHONY : behaviour_test.c.s
+
+blob_test.o: blob_test.c.o
+.PHONY : blob_test.o
+
+# target to build an object file
+blob_test.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/blob_test.dir/build.make tests/unit/CMakeFiles/blob_test.dir/blob_test.c.o
+.PHONY : blob_test.c.o
+
+blob_test.i: blob_test.c.i
+.PHONY : blob_test.i
+
+# target to preprocess a source file
+blob_test.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/blob_test.dir/build.make tests/unit/CMakeFiles/blob_test.dir/blob_test.c.i
+.PHONY : blob_test.c.i
+
+blob_test.s: blob_test.c.s
+.PHONY : blob_test.s
+
+# target to generate assembly for a file
+blob_test.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/blob_test.dir/build.make tests/unit/CMakeFiles/blob_test.dir/blob_test.c.s
+.PHONY : blob_test.c.s
+
+frame_test.o: frame_test.c.o
+.PHONY : frame_test.o
+
+# target to build an object file
+frame_test.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/frame_test.dir/build.make tests/unit/CMakeFiles/frame_test.dir/frame_test.c.o
+.PHONY : frame_test.c.o
+
+frame_test.i: frame_test.c.i
+.PHONY : frame_test.i
+
+# target to preprocess a source file
+frame_test.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/frame_test.dir/build.make tests/unit/CMakeFiles/frame_test.dir/frame_test.c.i
+.PHONY : frame_test.c.i
+
+frame_test.s: frame_test.c.s
+.PHONY : frame_test.s
+
+# target to generate assembly for a file
+frame_test.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/frame_test.dir/build.make tests/unit/CMakeFiles/frame_test.dir/frame_test.c.s
+.PHONY : frame_test.c.s
+
+image_test.o: image_test.c.o
+.PHONY : image_test.o
+
+# target to build an object file
+image_test.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/image_test.dir/build.make tests/unit/CMakeFiles/image_test.dir/image_test.c.o
+.PHONY : image_test.c.o
+
+image_test.i: image_test.c.i
+.PHONY : image_test.i
+
+# target to preprocess a source file
+image_test.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/image_test.dir/build.make tests/unit/CMakeFiles/image_test.dir/image_test.c.i
+.PHONY : image_test.c.i
+
+image_test.s: image_test.c.s
+.PHONY : image_test.s
+
+# target to generate assembly for a file
+image_test.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/image_test.dir/build.make tests/unit/CMakeFiles/image_test.dir/image_test.c.s
+.PHONY : image_test.c.s
+
+sim_test.o: sim_test.c.o
+.PHONY : sim_test.o
+
+# target to build an object file
+sim_test.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/sim_test.dir/build.make tests/unit/CMakeFiles/sim_test.dir/sim_test.c.o
+.PHONY : sim_test.c.o
+
+sim_test.i: sim_test.c.i
+.PHONY : sim_test.i
+
+# target to preprocess a source file
+sim_test.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/sim_test.dir/build.make tests/unit/CMakeFiles/sim_test.dir/sim_test.c.i
+.PHONY : sim_test.c.i
+
+sim_test.s: sim_test.c.s
+.PHONY : sim_test.s
+
+# target to generate assembly for a file
+sim_test.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f tests/unit/CMakeFiles/sim_test.dir/build.make tests/unit/CMakeFiles/sim_test.dir/sim_test.c.s
+.PHONY : sim_test.c.s
+
 # Help Target
 help:
 	@echo "The following are some of the valid targets for this Makefile:"
@@ -135,6 +325,26 @@ help:
 	@echo "... edit_cache"
 	@echo "... rebuild_cache"
 	@echo "... test"
+	@echo "... behaviour_test"
+	@echo "... blob_test"
+	@echo "... frame_test"
+	@echo "... image_test"
+	@echo "... sim_test"
+	@echo "... behaviour_test.o"
+	@echo "... behaviour_test.i"
+	@echo "... behaviour_test.s"
+	@echo "... blob_test.o"
+	@echo "... blob_test.i"
+	@echo "... blob_test.s"
+	@echo "... frame_test.o"
+	@echo "... frame_test.i"
+	@echo "... frame_test.s"
+	@echo "... image_test.o"
+	@echo "... image_test.i"
+	@echo "... image_test.s"
+	@echo "... sim_test.o"
+	@echo "... sim_test.i"
+	@echo "... sim_test.s"
 .PHONY : help
 
 

@@ -1,0 +1,184 @@
+/* blob_test.c - blob analysis on constructed lattices: connectivity through vacancy
+ * domains, separation, strays, and the identity rules on split and fusion. */
+#include "tcase.h"
+#include "world.h"
+
+#include <stdlib.h>
+
+static void fill_disc(sim_t *s, int cx, int cy, int r, int hole_every)
+{
+    for (int y = cy - r; y <= cy + r; y++)
+        for (int x = cx - r; x <= cx + r; x++) {
+            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) > r * r)
+                continue;
+            /* vacancy domains: 3x3 holes on a grid, as condensed blobs show */
+            if (hole_every && ((x - cx + 100) % hole_every < 3) && ((y - cy + 100) % hole_every < 3))
+                continue;
+            sim_put_particle(s, x, y, 0, NULL);
+        }
+}
+
+static void fill_rect(sim_t *s, int x0, int y0, int w, int h)
+{
+    for (int y = y0; y < y0 + h; y++)
+        for (int x = x0; x < x0 + w; x++)
+            sim_put_particle(s, x, y, 0, NULL);
+}
+
+static void clear_rect(sim_t *s, int x0, int y0, int w, int h)
+{
+    shape_t r = shape_rect(x0, y0, w, h);
+    sim_remove_particles(s, &r, NULL, NULL);
+}
+
+static sim_t *empty_world(void)
+{
+    params_t p = params_default();
+    return world_box(128, &p, 1);
+}
+
+static void analyze(blob_tracker *t, const sim_t *s)
+{
+    sim_view v = sim_get_view(s);
+    CHECK(blob_analyze(t, &v) == PH_OK);
+}
+
+static void test_disc_with_holes_is_one(void)
+{
+    sim_t *s = empty_world();
+    fill_disc(s, 60, 60, 25, 7);
+    sim_put_particle(s, 60, 100, 0, NULL); /* strays */
+    sim_put_particle(s, 10, 10, 0, NULL);
+    blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(t, s);
+    CHECK(blob_count(t) == 1);
+    CHECK(blob_strays(t) == 2);
+    const blob_desc *d = blob_at(t, 0);
+    CHECK(d->count == sim_particle_count(s) - 2);
+    CHECK(fabs(d->cx - 60) < 0.5 && fabs(d->cy - 60) < 0.5);
+    CHECKF(d->circularity > 0.95, "circularity %.3f", d->circularity);
+    CHECKF(d->eccentricity < 0.2, "eccentricity %.3f", d->eccentricity);
+    CHECK(d->x0 == 35 && d->x1 == 85 && d->y0 == 35 && d->y1 == 85);
+    CHECKF(fabs(d->area - M_PI * 25 * 25) < 0.05 * M_PI * 25 * 25, "area %u", d->area);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
+static void test_two_discs_are_two(void)
+{
+    sim_t *s = empty_world();
+    fill_disc(s, 30, 60, 15, 6);
+    fill_disc(s, 30 + 15 + 15 + 7, 60, 15, 6); /* gap of 6 free cells */
+    blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(t, s);
+    CHECK(blob_count(t) == 2);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
+static void test_elongated_shape(void)
+{
+    sim_t *s = empty_world();
+    fill_rect(s, 20, 60, 80, 10);
+    blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(t, s);
+    CHECK(blob_count(t) == 1);
+    const blob_desc *d = blob_at(t, 0);
+    CHECKF(fabs(d->orientation) < 1, "orientation %.2f", d->orientation);
+    CHECK(d->eccentricity > 0.9 && d->circularity < 0.5);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
+static void test_split_keeps_id_for_larger(void)
+{
+    sim_t *s = empty_world();
+    fill_disc(s, 35, 60, 20, 0);  /* larger */
+    fill_disc(s, 85, 60, 12, 0);  /* smaller */
+    fill_rect(s, 50, 57, 30, 6);  /* bridge */
+    blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(t, s);
+    CHECK(blob_count(t) == 1);
+    uint32_t id = blob_at(t, 0)->id;
+    clear_rect(s, 56, 50, 10, 20);
+    analyze(t, s);
+    CHECK(blob_count(t) == 2);
+    const blob_desc *big = blob_find(t, id);
+    CHECK(big && big->cx < 60);
+    const blob_desc *other = blob_at(t, 0)->id == id ? blob_at(t, 1) : blob_at(t, 0);
+    CHECK(other->id != id && other->parent == id && other->cx > 60);
+    CHECK(other->lineage_step == blob_step(t));
+    analyze(t, s); /* ids persist */
+    CHECK(blob_find(t, id) && blob_find(t, other->id) && blob_find(t, other->id)->parent == id);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
+static void test_fusion_keeps_larger_id(void)
+{
+    sim_t *s = empty_world();
+    fill_disc(s, 30, 60, 12, 0);  /* smaller, left */
+    fill_disc(s, 85, 60, 20, 0);  /* larger, right */
+    blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(t, s);
+    CHECK(blob_count(t) == 2);
+    const blob_desc *a = blob_at(t, 0), *b = blob_at(t, 1);
+    uint32_t small = a->count < b->count ? a->id : b->id;
+    uint32_t large = a->count < b->count ? b->id : a->id;
+    fill_rect(s, 40, 57, 30, 6);
+    analyze(t, s);
+    CHECK(blob_count(t) == 1);
+    const blob_desc *m = blob_at(t, 0);
+    CHECK(m->id == large);
+    CHECK(m->nabsorbed == 1 && m->absorbed[0] == small);
+    CHECK(m->lineage_step == blob_step(t));
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
+static void test_velocity(void)
+{
+    params_t p = params_default();
+    sim_t *s = world_box(128, &p, 1);
+    blob_options o = blob_default_options();
+    blob_tracker *t = blob_tracker_create(128, 128, &o, NULL);
+    for (int k = 0; k < 10; k++) {
+        shape_t all = shape_rect(0, 0, 128, 128);
+        sim_remove_particles(s, &all, NULL, NULL);
+        fill_disc(s, 30 + 2 * k, 60, 10, 0);
+        sim_step(s); /* advances the step; particles move a little */
+        analyze(t, s);
+    }
+    CHECK(blob_count(t) == 1);
+    const blob_desc *d = blob_at(t, 0);
+    CHECKF(fabs(d->vx - 2.0) < 0.3 && fabs(d->vy) < 0.3, "velocity %.2f %.2f", d->vx, d->vy);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
+static void test_bad_options(void)
+{
+    blob_options o = blob_default_options();
+    o.close_radius = 99;
+    ph_msg msg;
+    CHECK(blob_tracker_create(64, 64, &o, &msg) == NULL);
+    o = blob_default_options();
+    o.min_particles = 0;
+    CHECK(blob_tracker_create(64, 64, &o, &msg) == NULL);
+}
+
+static const tcase cases[] = {
+    {"disc_with_holes_is_one", test_disc_with_holes_is_one},
+    {"two_discs_are_two", test_two_discs_are_two},
+    {"elongated_shape", test_elongated_shape},
+    {"split_keeps_id_for_larger", test_split_keeps_id_for_larger},
+    {"fusion_keeps_larger_id", test_fusion_keeps_larger_id},
+    {"velocity", test_velocity},
+    {"bad_options", test_bad_options},
+    {NULL, NULL},
+};
+
+int main(int argc, char **argv)
+{
+    return tcase_main(cases, argc, argv);
+}
