@@ -127,7 +127,7 @@ static void filter2d(blob_tracker *t, const uint8_t *src, uint8_t *dst, bool ero
 static void close_occupancy(blob_tracker *t, const sim_view *v)
 {
     for (int y = 0; y < t->h; y++) {
-        const uint8_t *row = v->cell + (size_t)(y + 1) * v->stride + 1;
+        const uint8_t *row = v->cell + sim_view_index(v, 0, y);
         uint8_t *o = t->occ + (size_t)y * t->w;
         for (int x = 0; x < t->w; x++)
             o[x] = row[x] == SIM_OCCUPIED;
@@ -229,7 +229,7 @@ static void measure_particles(blob_tracker *t, const sim_view *v)
         comp *c = &t->c[t->label[i]];
         c->count++;
         c->px += q->x, c->py += q->y;
-        c->flux += v->trail[(size_t)(q->y + 1) * v->stride + q->x + 1];
+        c->flux += v->trail[sim_view_index(v, q->x, q->y)];
         if (t->idmap[i])
             note_overlap(c, t->idmap[i]);
     }

@@ -50,7 +50,7 @@ static double block_mean(const sim_view *v, const frame_info *in, frame_kind kin
     double sum = 0;
     for (int y = by; y < ey; y++)
         for (int x = bx; x < ex; x++)
-            sum += cell_value(v, kind, (size_t)(y + 1) * v->stride + x + 1);
+            sum += cell_value(v, kind, sim_view_index(v, x, y));
     return sum / ((double)(ex - bx) * (ey - by));
 }
 

@@ -7,8 +7,12 @@
  *   tables of 2^12 directions (0.088 degree apart, far below any angle that matters:
  *   at SO 15 a sensor moves by 0.02 cells), so no step calls sin or cos, and the tables
  *   (32 KB and 8 KB) stay in the L1 cache;
- * - grids carry a one-cell border, which lets diffusion run as two branch-free passes
- *   that the compiler vectorises (row sums, then column sums of row sums).
+ * - grids carry a border of SIM_BORDER cells. Its inner ring is what diffusion sees
+ *   outside the lattice (0, or the opposite edge when periodic), which lets diffusion
+ *   run as two branch-free passes the compiler vectorises. The rest of the border, and
+ *   the inner ring between diffusions, holds -1 in the trail: no trail value is ever
+ *   negative, so a sensor off a fixed lattice shows itself by reading a negative value,
+ *   with no bounds test.
  */
 #include "sim.h"
 
@@ -24,9 +28,16 @@
 #define DIR_SHIFT (32 - DIR_BITS)
 #define HALF_TURN 0x80000000u
 
+/* Diffusion sets values below TRAIL_FLOOR to 0 (this also does MODEL.md's clamp of
+ * negatives). Far from the collective the damped field decays by orders of magnitude
+ * per cell until it reaches subnormal floats, on which every operation costs a hundred
+ * times more; 1e-20 is 20 orders of magnitude below a single deposit, so no sensor
+ * decision that matters can see the difference. */
+#define TRAIL_FLOOR 1e-20f
+
 struct sim {
     int w, h, stride;
-    size_t ncells;        /* padded cells: stride * (h + 2) */
+    size_t ncells;        /* padded cells: stride * (h + 2 * SIM_BORDER) */
     uint8_t *cell;        /* SIM_FREE / SIM_OCCUPIED / SIM_WALL; the border is wall */
     float *trail, *next;  /* the field, and the buffer diffusion writes into */
     float *rowsum;        /* diffusion scratch */
@@ -54,7 +65,7 @@ struct sim {
 
 static inline size_t pidx(const sim_t *s, int x, int y)
 {
-    return (size_t)(y + 1) * s->stride + (size_t)(x + 1);
+    return (size_t)(y + SIM_BORDER) * s->stride + (size_t)(x + SIM_BORDER);
 }
 
 uint32_t sim_heading_from_deg(double deg)
@@ -105,6 +116,15 @@ static void derive(sim_t *s, const params_t *old)
         derive_keep(s);
 }
 
+/* fill_sentinel sets the border of a field to -1 and the lattice to 0. */
+static void fill_sentinel(const sim_t *s, float *t)
+{
+    for (size_t i = 0; i < s->ncells; i++)
+        t[i] = -1.0f;
+    for (int y = 0; y < s->h; y++)
+        memset(t + pidx(s, 0, y), 0, sizeof(float) * s->w);
+}
+
 static void init_cells(sim_t *s)
 {
     memset(s->cell, SIM_WALL, s->ncells);
@@ -124,7 +144,7 @@ static bool alloc_grids(sim_t *s)
     s->light = calloc(s->ncells, sizeof(float));
     s->stepv = malloc(DIR_N * sizeof *s->stepv);
     s->sens = malloc(DIR_N * sizeof *s->sens);
-    s->stim = stim_create(s->w, s->h, s->stride);
+    s->stim = stim_create(s->w, s->h, s->stride, SIM_BORDER);
     return s->cell && s->trail && s->next && s->rowsum && s->keep && s->light && s->stepv &&
            s->sens && s->stim;
 }
@@ -138,8 +158,8 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
         ph_fail(msg, PH_ENOMEM, "no memory for the simulation");
         return NULL;
     }
-    s->w = arena_width(arena), s->h = arena_height(arena), s->stride = s->w + 2;
-    s->ncells = (size_t)s->stride * (s->h + 2);
+    s->w = arena_width(arena), s->h = arena_height(arena), s->stride = s->w + 2 * SIM_BORDER;
+    s->ncells = (size_t)s->stride * (s->h + 2 * SIM_BORDER);
     s->arena = arena_copy(arena);
     if (!s->arena || !alloc_grids(s)) {
         sim_destroy(s);
@@ -150,6 +170,8 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
     s->seed = seed;
     rng_seed(&s->rng, seed);
     init_cells(s);
+    fill_sentinel(s, s->trail);
+    fill_sentinel(s, s->next);
     derive(s, NULL);
     return s;
 }
@@ -167,14 +189,28 @@ void sim_destroy(sim_t *s)
 
 /* ---- the scheduler step -------------------------------------------------------------- */
 
+#define AHEAD 16 /* prefetch distance, in particles (a power of two) */
+
 /* shuffle_particles puts the particles themselves in a fresh uniformly random order
- * (Fisher-Yates): the motor stage then walks them sequentially, which costs one random
- * access per particle here instead of one per particle there plus an index array. */
+ * (Fisher-Yates): the motor stage then walks them sequentially. The swap partners are
+ * drawn AHEAD iterations early, in exactly the order plain Fisher-Yates draws them, so
+ * their cache lines can be fetched while earlier swaps run; on large worlds the swaps
+ * are otherwise one memory round trip each. */
 static void shuffle_particles(sim_t *s)
 {
     sim_particle *p = s->p;
-    for (uint32_t i = s->n; i > 1; i--) {
-        uint32_t j = rng_below(&s->rng, i);
+    uint32_t n = s->n, ring[AHEAD];
+    for (uint32_t k = 0; k < AHEAD && n - k > 1; k++) {
+        ring[k] = rng_below(&s->rng, n - k);
+        __builtin_prefetch(&p[ring[k]], 1);
+    }
+    for (uint32_t i = n; i > 1; i--) {
+        uint32_t slot = (n - i) & (AHEAD - 1);
+        uint32_t j = ring[slot];
+        if (i > AHEAD + 1) {
+            ring[slot] = rng_below(&s->rng, i - AHEAD);
+            __builtin_prefetch(&p[ring[slot]], 1);
+        }
         sim_particle t = p[i - 1];
         p[i - 1] = p[j];
         p[j] = t;
@@ -267,7 +303,8 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
         bound(s, &nx, &ny, &q->heading);
     /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. */
     int tx = clampi((int)(nx + 0.5f), m->w - 1), ty = clampi((int)(ny + 0.5f), m->h - 1);
-    size_t from = (q->y + 1) * m->S + q->x + 1, to = (ty + 1) * m->S + tx + 1;
+    size_t from = (q->y + SIM_BORDER) * m->S + q->x + SIM_BORDER;
+    size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     if (to == from) {
         /* Still inside its own cell: nothing blocks it, nothing is deposited. */
         q->fx = nx, q->fy = ny;
@@ -293,6 +330,18 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
     m->moves += moved;
 }
 
+/* prefetch_target asks for the cells a particle will probably move to (a hint only:
+ * a reset of its internal position may change the target). */
+static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
+{
+    uint32_t b = q->heading >> DIR_SHIFT;
+    int tx = clampi((int)(q->fx + m->stepv[b][0] + 0.5f), m->w - 1);
+    int ty = clampi((int)(q->fy + m->stepv[b][1] + 0.5f), m->h - 1);
+    size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
+    __builtin_prefetch(&m->cell[to], 1);
+    __builtin_prefetch(&m->trail[to], 1);
+}
+
 void sim_stage_motor(sim_t *s)
 {
     motor_ctx m = {s->cell, s->trail, (const float(*)[2])s->stepv, s->rng, s->w, s->h,
@@ -300,8 +349,11 @@ void sim_stage_motor(sim_t *s)
     shuffle_particles(s);
     m.rng = s->rng;
     sim_particle *p = s->p;
-    for (uint32_t k = 0; k < s->n; k++)
+    for (uint32_t k = 0; k < s->n; k++) {
+        if (k + AHEAD < s->n)
+            prefetch_target(&m, &p[k + AHEAD]);
         motor_one(s, &m, &p[k]);
+    }
     s->rng = m.rng;
     s->moves_last = m.moves;
     s->moves_total += m.moves;
@@ -364,39 +416,44 @@ static inline void sensory_one(const sim_t *s, sim_particle *q, int random_right
     q->heading = h + (uint32_t)t * s->ra_b;
 }
 
-static inline int clamp_border(int v, int n)
+static inline void prefetch_sensors(const sim_t *s, const sim_particle *q)
 {
-    return v < -1 ? -1 : (v > n ? n : v);
+    uint32_t hd = q->heading;
+    const int8_t *d0 = s->sens[hd >> DIR_SHIFT], *dl = s->sens[(hd - s->sa_b) >> DIR_SHIFT],
+                 *dr = s->sens[(hd + s->sa_b) >> DIR_SHIFT];
+    ptrdiff_t S = s->stride, c = (ptrdiff_t)(q->y + SIM_BORDER) * S + q->x + SIM_BORDER;
+    __builtin_prefetch(&s->trail[c + d0[1] * S + d0[0]]);
+    __builtin_prefetch(&s->trail[c + dl[1] * S + dl[0]]);
+    __builtin_prefetch(&s->trail[c + dr[1] * S + dr[0]]);
 }
 
 /* sense_fast is the sensory stage for the common case (storage order, deterministic
  * turning, fixed boundaries) with every loop invariant in a local. It has no branch a
- * particle can mispredict: a sensor off the lattice reads a border cell (clamped there,
- * always valid memory) and its reading is then overridden by the +RA rule. */
+ * particle can mispredict and no bounds test: a sensor off the lattice lands in the
+ * border, reads -1, and the +RA rule overrides the reading. */
 static void sense_fast(sim_t *s)
 {
     const float *restrict trail = s->trail;
     const float *restrict light = s->light;
     const int8_t(*sens)[2] = s->sens;
-    const int w = s->w, h = s->h;
-    const size_t S = (size_t)s->stride;
+    const ptrdiff_t S = s->stride;
     const uint32_t sa = s->sa_b, ra = s->ra_b;
     const bool lit = s->lit;
+    /* Past the caches the three reads are memory round trips: ask for them early. */
+    const bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
     sim_particle *p = s->p;
     for (uint32_t k = 0; k < s->n; k++) {
+        if (far && k + AHEAD < s->n)
+            prefetch_sensors(s, &p[k + AHEAD]);
         sim_particle *q = &p[k];
         uint32_t hd = q->heading;
         const int8_t *d0 = sens[hd >> DIR_SHIFT], *dl = sens[(hd - sa) >> DIR_SHIFT],
                      *dr = sens[(hd + sa) >> DIR_SHIFT];
-        int x0 = q->x + d0[0], y0 = q->y + d0[1], xl = q->x + dl[0], yl = q->y + dl[1];
-        int xr = q->x + dr[0], yr = q->y + dr[1];
-        int outside = ((unsigned)x0 >= (unsigned)w) | ((unsigned)y0 >= (unsigned)h) |
-                      ((unsigned)xl >= (unsigned)w) | ((unsigned)yl >= (unsigned)h) |
-                      ((unsigned)xr >= (unsigned)w) | ((unsigned)yr >= (unsigned)h);
-        size_t i0 = (size_t)(clamp_border(y0, h) + 1) * S + (size_t)(clamp_border(x0, w) + 1);
-        size_t il = (size_t)(clamp_border(yl, h) + 1) * S + (size_t)(clamp_border(xl, w) + 1);
-        size_t ir = (size_t)(clamp_border(yr, h) + 1) * S + (size_t)(clamp_border(xr, w) + 1);
+        ptrdiff_t c = (ptrdiff_t)(q->y + SIM_BORDER) * S + q->x + SIM_BORDER;
+        ptrdiff_t i0 = c + d0[1] * S + d0[0], il = c + dl[1] * S + dl[0],
+                  ir = c + dr[1] * S + dr[0];
         float f = trail[i0], fl = trail[il], fr = trail[ir];
+        int outside = (f < 0.0f) | (fl < 0.0f) | (fr < 0.0f);
         if (lit)
             f *= light[i0], fl *= light[il], fr *= light[ir];
         int t = outside ? 1 : turn_of(f, fl, fr, -1);
@@ -432,23 +489,30 @@ void sim_set_literal_order(sim_t *s, bool literal)
     s->literal_order = literal;
 }
 
-/* fill_border sets the border cells of the field: zero for fixed boundaries (the
- * outside counts as 0), the opposite edge for periodic ones. */
-static void fill_border(const sim_t *s, float *t)
+/* set_ring writes v into the ring of cells just outside the lattice. */
+static void set_ring(const sim_t *s, float *t, float v)
 {
-    int w = s->w, h = s->h, S = s->stride;
+    int w = s->w, h = s->h;
+    for (int x = -1; x <= w; x++)
+        t[pidx(s, x, -1)] = t[pidx(s, x, h)] = v;
+    for (int y = 0; y < h; y++)
+        t[pidx(s, -1, y)] = t[pidx(s, w, y)] = v;
+}
+
+/* fill_ring prepares the ring for diffusion: zero for fixed boundaries (the outside
+ * counts as 0), the opposite edge for periodic ones. */
+static void fill_ring(const sim_t *s, float *t)
+{
+    int w = s->w, h = s->h;
     if (!s->par.periodic) {
-        memset(t, 0, sizeof(float) * S);
-        memset(t + (size_t)(h + 1) * S, 0, sizeof(float) * S);
-        for (int y = 1; y <= h; y++)
-            t[(size_t)y * S] = t[(size_t)y * S + w + 1] = 0.0f;
+        set_ring(s, t, 0.0f);
         return;
     }
-    memcpy(t + 1, t + (size_t)h * S + 1, sizeof(float) * w);
-    memcpy(t + (size_t)(h + 1) * S + 1, t + (size_t)S + 1, sizeof(float) * w);
-    for (int y = 0; y <= h + 1; y++) {
-        t[(size_t)y * S] = t[(size_t)y * S + w];
-        t[(size_t)y * S + w + 1] = t[(size_t)y * S + 1];
+    memcpy(t + pidx(s, 0, -1), t + pidx(s, 0, h - 1), sizeof(float) * w);
+    memcpy(t + pidx(s, 0, h), t + pidx(s, 0, 0), sizeof(float) * w);
+    for (int y = -1; y <= h; y++) {
+        t[pidx(s, -1, y)] = t[pidx(s, w - 1, y)];
+        t[pidx(s, w, y)] = t[pidx(s, 0, y)];
     }
 }
 
@@ -457,30 +521,34 @@ static void fill_border(const sim_t *s, float *t)
  * contraction), so the result is bit-identical whichever runs. */
 __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *s)
 {
-    fill_border(s, s->trail);
+    fill_ring(s, s->trail);
     const size_t S = (size_t)s->stride;
     const int w = s->w, h = s->h;
-    const float *restrict t = s->trail;
-    float *restrict rs = s->rowsum;
-    for (int y = 0; y <= h + 1; y++) {
-        const float *restrict tr = t + y * S;
-        float *restrict rr = rs + y * S;
-        for (int x = 1; x <= w; x++)
+    const float *restrict t = s->trail + pidx(s, 0, 0);
+    float *restrict rs = s->rowsum + pidx(s, 0, 0);
+    /* Row sums for lattice rows -1..h (the ring rows feed the first and last row). */
+    for (int y = -1; y <= h; y++) {
+        const float *restrict tr = t + (ptrdiff_t)y * (ptrdiff_t)S;
+        float *restrict rr = rs + (ptrdiff_t)y * (ptrdiff_t)S;
+        for (int x = 0; x < w; x++)
             rr[x] = tr[x - 1] + tr[x] + tr[x + 1];
     }
-    const float *restrict keep = s->keep;
-    float *restrict out = s->next;
-    for (int y = 1; y <= h; y++) {
+    const float *restrict keep = s->keep + pidx(s, 0, 0);
+    float *restrict out = s->next + pidx(s, 0, 0);
+    for (int y = 0; y < h; y++) {
         size_t r = y * S;
-        for (int x = 1; x <= w; x++) {
+        for (int x = 0; x < w; x++) {
             size_t i = r + x;
             float v = (rs[i - S] + rs[i] + rs[i + S]) * keep[i];
-            out[i] = v > 0.0f ? v : 0.0f;
+            out[i] = v > TRAIL_FLOOR ? v : 0.0f;
         }
     }
     float *tmp = s->trail;
     s->trail = s->next;
     s->next = tmp;
+    /* Between diffusions the ring reads as off-lattice, like the rest of the border. */
+    if (!s->par.periodic)
+        set_ring(s, s->trail, -1.0f);
 }
 
 void sim_step(sim_t *s)

@@ -32,8 +32,12 @@ typedef struct {
     uint16_t x, y;    /* the cell it stands on */
 } sim_particle;
 
+/* Grids carry a border of SIM_BORDER cells on every side, wide enough that a sensor at
+ * the largest offset (SO <= 64) off any lattice cell still reads valid memory. */
+#define SIM_BORDER 65
+
 /* A read-only window on the state, valid until the next call that changes the sim.
- * Grids have a one-cell border: cell (x, y) is at index (y + 1) * stride + x + 1. */
+ * Cell (x, y) of a grid is at index sim_view_index(v, x, y). */
 typedef struct {
     int w, h, stride;
     const uint8_t *cell;  /* SIM_FREE, SIM_OCCUPIED or SIM_WALL */
@@ -72,6 +76,11 @@ void sim_stage_diffuse(sim_t *s);
 void sim_set_literal_order(sim_t *s, bool literal);
 
 sim_view sim_get_view(const sim_t *s);
+
+static inline size_t sim_view_index(const sim_view *v, int x, int y)
+{
+    return (size_t)(y + SIM_BORDER) * v->stride + (size_t)(x + SIM_BORDER);
+}
 uint64_t sim_step_count(const sim_t *s);
 uint64_t sim_seed(const sim_t *s);
 uint32_t sim_particle_count(const sim_t *s);

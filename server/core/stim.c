@@ -16,19 +16,19 @@ typedef struct {
 } entry;
 
 struct stim_store {
-    int w, h, stride;
+    int w, h, stride, border;
     entry *e;
     uint32_t n, cap;
     uint32_t next_id;
     uint64_t version, light_version;
 };
 
-stim_store *stim_create(int w, int h, int stride)
+stim_store *stim_create(int w, int h, int stride, int border)
 {
     stim_store *s = calloc(1, sizeof *s);
     if (!s)
         return NULL;
-    s->w = w, s->h = h, s->stride = stride;
+    s->w = w, s->h = h, s->stride = stride, s->border = border;
     s->next_id = 1;
     return s;
 }
@@ -101,7 +101,7 @@ static ph_err footprint(const stim_store *s, entry *en)
     for (int y = y0; y <= y1; y++)
         for (int x = x0; x <= x1; x++)
             if (shape_contains(&en->st.shape, x, y))
-                en->cells[en->ncells++] = (uint32_t)((y + 1) * s->stride + x + 1);
+                en->cells[en->ncells++] = (uint32_t)((size_t)(y + s->border) * s->stride + x + s->border);
     return PH_OK;
 }
 
@@ -291,12 +291,12 @@ static void paint_light(const stim_store *s, const stim_t *st, float *light)
     for (int y = y0; y <= y1; y++)
         for (int x = x0; x <= x1; x++)
             if (shape_contains(&st->shape, x, y))
-                light[(size_t)(y + 1) * s->stride + x + 1] *= wgt;
+                light[(size_t)(y + s->border) * s->stride + x + s->border] *= wgt;
 }
 
 bool stim_build_light(const stim_store *s, float *light)
 {
-    size_t n = (size_t)s->stride * (s->h + 2);
+    size_t n = (size_t)s->stride * (s->h + 2 * s->border);
     for (size_t i = 0; i < n; i++)
         light[i] = 1.0f;
     bool any = false;

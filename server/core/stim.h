@@ -36,8 +36,9 @@ typedef struct {
 typedef struct stim_store stim_store;
 
 /* stim_create makes an empty store for a w x h lattice whose grids use row stride
- * `stride` and a one-cell border (cell (x, y) is at index (y + 1) * stride + x + 1). */
-stim_store *stim_create(int w, int h, int stride);
+ * `stride` and a border of `border` cells (cell (x, y) is at index
+ * (y + border) * stride + x + border). */
+stim_store *stim_create(int w, int h, int stride, int border);
 void stim_destroy(stim_store *s);
 
 /* stim_validate checks a stimulus description against the lattice; msg names the field. */
@@ -79,7 +80,7 @@ void stim_expire(stim_store *s, uint64_t step);
 void stim_project(stim_store *s, const uint8_t *cell, float *trail);
 
 /* stim_build_light writes the light weight of every cell into `light` (1 where no light
- * shines, the product of the weights where several overlap); returns whether any light
+ * shines, border included; the product of the weights where several overlap); returns whether any light
  * is active. */
 bool stim_build_light(const stim_store *s, float *light);
 

@@ -19,15 +19,15 @@ static params_t osc_params(double pid)
 static bool occupancy_consistent(const sim_t *s)
 {
     sim_view v = sim_get_view(s);
-    uint8_t *seen = calloc((size_t)v.stride * (v.h + 2), 1);
+    uint8_t *seen = calloc((size_t)v.stride * (v.h + 2 * SIM_BORDER), 1);
     bool ok = true;
     for (uint32_t i = 0; i < v.n && ok; i++) {
-        size_t c = (size_t)(v.p[i].y + 1) * v.stride + v.p[i].x + 1;
+        size_t c = sim_view_index(&v, v.p[i].x, v.p[i].y);
         ok = v.cell[c] == SIM_OCCUPIED && !seen[c];
         seen[c] = 1;
     }
     uint32_t occupied = 0;
-    for (size_t c = 0; c < (size_t)v.stride * (v.h + 2); c++)
+    for (size_t c = 0; c < (size_t)v.stride * (v.h + 2 * SIM_BORDER); c++)
         occupied += v.cell[c] == SIM_OCCUPIED;
     free(seen);
     return ok && occupied == v.n;
@@ -100,8 +100,8 @@ static void test_walls_absorb_and_hold_zero(void)
     world_run(s, 50);
     sim_view v = sim_get_view(s);
     for (int y = 20; y < 44; y++)
-        CHECK(v.trail[(size_t)(y + 1) * v.stride + 35] == 0.0f);
-    CHECK(v.trail[(size_t)33 * v.stride + 34] > 0.0f); /* next to the wall, it spread */
+        CHECK(v.trail[sim_view_index(&v, 34, y)] == 0.0f);
+    CHECK(v.trail[sim_view_index(&v, 33, 32)] > 0.0f); /* next to the wall, it spread */
     sim_destroy(s);
 }
 
