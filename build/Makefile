@@ -140,6 +140,19 @@ physarum_core/fast:
 .PHONY : physarum_core/fast
 
 #=============================================================================
+# Target rules for targets named physarumd
+
+# Build rule for target.
+physarumd: cmake_check_build_system
+	$(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 physarumd
+.PHONY : physarumd
+
+# fast build rule for target.
+physarumd/fast:
+	$(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarumd.dir/build.make server/CMakeFiles/physarumd.dir/build
+.PHONY : physarumd/fast
+
+#=============================================================================
 # Target rules for targets named sim_test
 
 # Build rule for target.
@@ -232,6 +245,7 @@ help:
 	@echo "... frame_test"
 	@echo "... image_test"
 	@echo "... physarum_core"
+	@echo "... physarumd"
 	@echo "... sim_test"
 .PHONY : help
 

@@ -4,3 +4,6 @@ add_library(physarum_core STATIC
   core/hash.c core/stim.c core/sim.c core/blob.c core/frame.c)
 target_include_directories(physarum_core PUBLIC core)
 target_link_libraries(physarum_core PUBLIC PkgConfig::PNG m)
+
+add_executable(physarumd daemon/main.c)
+target_link_libraries(physarumd PRIVATE physarum_core)

@@ -140,6 +140,20 @@ physarum_core/fast:
 	cd /work/main/build && $(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarum_core.dir/build.make server/CMakeFiles/physarum_core.dir/build
 .PHONY : physarum_core/fast
 
+# Convenience name for target.
+server/CMakeFiles/physarumd.dir/rule:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f CMakeFiles/Makefile2 server/CMakeFiles/physarumd.dir/rule
+.PHONY : server/CMakeFiles/physarumd.dir/rule
+
+# Convenience name for target.
+physarumd: server/CMakeFiles/physarumd.dir/rule
+.PHONY : physarumd
+
+# fast build rule for target.
+physarumd/fast:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarumd.dir/build.make server/CMakeFiles/physarumd.dir/build
+.PHONY : physarumd/fast
+
 core/arena.o: core/arena.c.o
 .PHONY : core/arena.o
 
@@ -404,6 +418,30 @@ core/stim.c.s:
 	cd /work/main/build && $(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarum_core.dir/build.make server/CMakeFiles/physarum_core.dir/core/stim.c.s
 .PHONY : core/stim.c.s
 
+daemon/main.o: daemon/main.c.o
+.PHONY : daemon/main.o
+
+# target to build an object file
+daemon/main.c.o:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarumd.dir/build.make server/CMakeFiles/physarumd.dir/daemon/main.c.o
+.PHONY : daemon/main.c.o
+
+daemon/main.i: daemon/main.c.i
+.PHONY : daemon/main.i
+
+# target to preprocess a source file
+daemon/main.c.i:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarumd.dir/build.make server/CMakeFiles/physarumd.dir/daemon/main.c.i
+.PHONY : daemon/main.c.i
+
+daemon/main.s: daemon/main.c.s
+.PHONY : daemon/main.s
+
+# target to generate assembly for a file
+daemon/main.c.s:
+	cd /work/main/build && $(MAKE) $(MAKESILENT) -f server/CMakeFiles/physarumd.dir/build.make server/CMakeFiles/physarumd.dir/daemon/main.c.s
+.PHONY : daemon/main.c.s
+
 # Help Target
 help:
 	@echo "The following are some of the valid targets for this Makefile:"
@@ -414,6 +452,7 @@ help:
 	@echo "... rebuild_cache"
 	@echo "... test"
 	@echo "... physarum_core"
+	@echo "... physarumd"
 	@echo "... core/arena.o"
 	@echo "... core/arena.i"
 	@echo "... core/arena.s"
@@ -447,6 +486,9 @@ help:
 	@echo "... core/stim.o"
 	@echo "... core/stim.i"
 	@echo "... core/stim.s"
+	@echo "... daemon/main.o"
+	@echo "... daemon/main.i"
+	@echo "... daemon/main.s"
 .PHONY : help
 
 

@@ -34,27 +34,27 @@
 
 typedef struct {
     uint32_t id;
-    uint32_t parent;          /* id this blob split from; 0 if it never split off */
-    uint32_t count;           /* particles */
-    uint32_t area;            /* cells of the closed component */
-    double cx, cy;            /* centroid of its particles, cells */
-    int x0, y0, x1, y1;       /* bounding box of the closed component, inclusive */
-    double orientation;       /* major axis angle, degrees in (-90, 90], from +x */
-    double eccentricity;      /* sqrt(1 - minor/major) of the second moments, 0 = round */
-    double major, minor;      /* standard deviations along the axes, cells */
-    double circularity;       /* area / (2 pi (var_major + var_minor)): 1 for a filled disc,
-                                 lower for elongated or ragged shapes */
-    double mean_flux;         /* mean trail over the cells of its particles */
-    double vx, vy;            /* centroid velocity over the recent past, cells/step */
-    uint64_t born;            /* step of the analysis in which its id appeared */
+    uint32_t parent;     /* id this blob split from; 0 if it never split off */
+    uint32_t count;      /* particles */
+    uint32_t area;       /* cells of the closed component */
+    double cx, cy;       /* centroid of its particles, cells */
+    int x0, y0, x1, y1;  /* bounding box of the closed component, inclusive */
+    double orientation;  /* major axis angle, degrees in (-90, 90], from +x */
+    double eccentricity; /* sqrt(1 - minor/major) of the second moments, 0 = round */
+    double major, minor; /* standard deviations along the axes, cells */
+    double circularity;  /* area / (2 pi (var_major + var_minor)): 1 for a filled disc,
+                            lower for elongated or ragged shapes */
+    double mean_flux;    /* mean trail over the cells of its particles */
+    double vx, vy;       /* centroid velocity over the recent past, cells/step */
+    uint64_t born;       /* step of the analysis in which its id appeared */
     uint32_t absorbed[BLOB_MAX_ABSORBED]; /* ids absorbed by fusion, most recent first */
-    uint32_t nabsorbed;       /* entries of absorbed[] in use */
-    uint64_t lineage_step;    /* step of its last split or fusion; 0 = none */
+    uint32_t nabsorbed;                   /* entries of absorbed[] in use */
+    uint64_t lineage_step;                /* step of its last split or fusion; 0 = none */
 } blob_desc;
 
 typedef struct {
-    int close_radius;       /* closing radius, cells. Default 2. */
-    uint32_t min_particles; /* smallest listed blob. Default 20. */
+    int close_radius;         /* closing radius, cells. Default 2. */
+    uint32_t min_particles;   /* smallest listed blob. Default 20. */
     uint32_t velocity_window; /* steps over which velocity is measured. Default 50. */
 } blob_options;
 

@@ -23,16 +23,16 @@ typedef enum { FRAME_FLUX = 0, FRAME_OCCUPANCY = 1 } frame_kind;
 
 typedef struct {
     frame_kind kind;
-    int x0, y0, w, h;  /* crop in cells; w = h = 0 means the whole lattice */
-    int downsample;    /* block size, 1..64. Default 1. */
-    bool auto_scale;   /* flux: scale by the crop's maximum. Default true. */
-    double scale;      /* flux with fixed scaling: the value shown as 255. */
+    int x0, y0, w, h; /* crop in cells; w = h = 0 means the whole lattice */
+    int downsample;   /* block size, 1..64. Default 1. */
+    bool auto_scale;  /* flux: scale by the crop's maximum. Default true. */
+    double scale;     /* flux with fixed scaling: the value shown as 255. */
 } frame_spec;
 
 typedef struct {
-    int x0, y0, w, h;  /* the crop actually used */
-    int out_w, out_h;  /* output size in pixels */
-    double scale;      /* flux: the scale applied (value shown as 255) */
+    int x0, y0, w, h; /* the crop actually used */
+    int out_w, out_h; /* output size in pixels */
+    double scale;     /* flux: the scale applied (value shown as 255) */
 } frame_info;
 
 /* frame_default_spec: a flux frame of the whole lattice, automatic scale. */

@@ -11,7 +11,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#define IMAGE_MAX_SIDE 4096               /* largest accepted width or height, pixels */
+#define IMAGE_MAX_SIDE 4096                /* largest accepted width or height, pixels */
 #define IMAGE_MAX_FILE (64u * 1024 * 1024) /* largest accepted file, bytes */
 
 typedef struct {

@@ -11,8 +11,13 @@ typedef struct {
 } param_row;
 
 #define REAL(field, lo, hi, open, d, unit, help)                                                   \
-    {{#field, PARAM_REAL, lo, hi, open, d, unit, help}, offsetof(params_t, field)}
-#define BOOL(field, d, help) {{#field, PARAM_BOOL, 0, 1, false, d, "bool", help}, offsetof(params_t, field)}
+    {                                                                                              \
+        {#field, PARAM_REAL, lo, hi, open, d, unit, help}, offsetof(params_t, field)               \
+    }
+#define BOOL(field, d, help)                                                                       \
+    {                                                                                              \
+        {#field, PARAM_BOOL, 0, 1, false, d, "bool", help}, offsetof(params_t, field)              \
+    }
 
 /* Bounds: SS is at most 1 so that a move never jumps over a cell (and so over a wall);
  * SO at most 64 keeps the sensor table small and is far beyond the paper's 15. */
@@ -23,7 +28,8 @@ static const param_row rows[] = {
     REAL(SS, 0, 1, true, 1, "cells", "step size"),
     REAL(depT, 0, 1e6, false, 5, "trail", "deposit per successful move"),
     REAL(damping, 0, 1, false, 0.07, "1", "diffusion damping"),
-    REAL(pID, 0, 1, false, 0.05, "1", "oscillatory: probability of resetting the internal position"),
+    REAL(pID, 0, 1, false, 0.05, "1",
+         "oscillatory: probability of resetting the internal position"),
     REAL(pCD, 0, 1, false, 0, "1", "probability of a random direction change"),
     BOOL(oscillatory, 0, "oscillatory (flux-resistant) motor mode"),
     BOOL(turn_random, 0, "both side sensors stronger: turn randomly instead of to the larger"),
@@ -37,19 +43,16 @@ static const param_row rows[] = {
 
 static const param_row *find_row(const char *name)
 {
-    if (!name)
-        return NULL;
+    if (!name) return NULL;
     for (int i = 0; i < NROWS; i++)
-        if (strcmp(rows[i].info.name, name) == 0)
-            return &rows[i];
+        if (strcmp(rows[i].info.name, name) == 0) return &rows[i];
     return NULL;
 }
 
 static double read_field(const params_t *p, const param_row *r)
 {
     const char *base = (const char *)p + r->offset;
-    if (r->info.type == PARAM_BOOL)
-        return *(const bool *)base ? 1.0 : 0.0;
+    if (r->info.type == PARAM_BOOL) return *(const bool *)base ? 1.0 : 0.0;
     return *(const double *)base;
 }
 
@@ -106,8 +109,7 @@ const param_info *params_find(const char *name)
 ph_err params_get(const params_t *p, const char *name, double *value, ph_msg *msg)
 {
     const param_row *r = find_row(name);
-    if (!r)
-        return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
+    if (!r) return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
     *value = read_field(p, r);
     return PH_OK;
 }
@@ -115,11 +117,9 @@ ph_err params_get(const params_t *p, const char *name, double *value, ph_msg *ms
 ph_err params_set(params_t *p, const char *name, double value, ph_msg *msg)
 {
     const param_row *r = find_row(name);
-    if (!r)
-        return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
+    if (!r) return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
     ph_err e = check_value(r, value, msg);
-    if (e == PH_OK)
-        write_field(p, r, value);
+    if (e == PH_OK) write_field(p, r, value);
     return e;
 }
 
@@ -127,8 +127,7 @@ ph_err params_validate(const params_t *p, ph_msg *msg)
 {
     for (int i = 0; i < NROWS; i++) {
         ph_err e = check_value(&rows[i], read_field(p, &rows[i]), msg);
-        if (e != PH_OK)
-            return e;
+        if (e != PH_OK) return e;
     }
     return PH_OK;
 }

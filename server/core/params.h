@@ -12,17 +12,17 @@
 #include <stdbool.h>
 
 typedef struct {
-    double SA;          /* sensor angle, degrees. Default 90. */
-    double RA;          /* rotation angle, degrees. Default 45. */
-    double SO;          /* sensor offset, cells. Default 15. */
-    double SS;          /* step size, cells. Default 1. */
-    double depT;        /* trail deposited per successful move. Default 5. */
-    double damping;     /* diffusion damping. Default 0.07 (the paper's). */
-    double pID;         /* oscillatory mode: P(reset internal position). Default 0.05. */
-    double pCD;         /* P(random direction change). Default 0. */
-    bool oscillatory;   /* motor mode. Default false. */
-    bool turn_random;   /* both sides stronger: turn randomly, not to the larger. Default false. */
-    bool periodic;      /* periodic instead of fixed (wall-like) boundaries. Default false. */
+    double SA;        /* sensor angle, degrees. Default 90. */
+    double RA;        /* rotation angle, degrees. Default 45. */
+    double SO;        /* sensor offset, cells. Default 15. */
+    double SS;        /* step size, cells. Default 1. */
+    double depT;      /* trail deposited per successful move. Default 5. */
+    double damping;   /* diffusion damping. Default 0.07 (the paper's). */
+    double pID;       /* oscillatory mode: P(reset internal position). Default 0.05. */
+    double pCD;       /* P(random direction change). Default 0. */
+    bool oscillatory; /* motor mode. Default false. */
+    bool turn_random; /* both sides stronger: turn randomly, not to the larger. Default false. */
+    bool periodic;    /* periodic instead of fixed (wall-like) boundaries. Default false. */
     double attract_value;   /* default projection of a new attractant. Default 10. */
     double attract_covered; /* default projection while covered. Default 2.5. */
 } params_t;
@@ -32,8 +32,8 @@ typedef enum { PARAM_REAL, PARAM_BOOL } param_type;
 typedef struct {
     const char *name;
     param_type type;
-    double min, max;   /* closed bounds for PARAM_REAL */
-    bool min_open;     /* the lower bound itself is excluded */
+    double min, max; /* closed bounds for PARAM_REAL */
+    bool min_open;   /* the lower bound itself is excluded */
     double def;
     const char *unit;
     const char *help;

@@ -44,7 +44,6 @@ const char *ph_errcode(ph_err err);
 
 /* ph_fail formats a message into msg (which may be NULL) and returns err, so that a
  * failing path reads `return ph_fail(msg, PH_ERANGE, "SA must be in [0, 180]");`. */
-ph_err ph_fail(ph_msg *msg, ph_err err, const char *fmt, ...)
-    __attribute__((format(printf, 3, 4)));
+ph_err ph_fail(ph_msg *msg, ph_err err, const char *fmt, ...) __attribute__((format(printf, 3, 4)));
 
 #endif

@@ -19,16 +19,13 @@ void rng_seed(rng_t *r, uint64_t seed)
     r->s[3] = (uint32_t)(b >> 32);
     /* xoshiro must not start from the all-zero state; splitmix64 makes that
      * astronomically unlikely, but a seed that hits it still gets a valid stream. */
-    if ((r->s[0] | r->s[1] | r->s[2] | r->s[3]) == 0)
-        r->s[0] = 1;
+    if ((r->s[0] | r->s[1] | r->s[2] | r->s[3]) == 0) r->s[0] = 1;
 }
 
 uint32_t rng_threshold(double p)
 {
-    if (!(p > 0.0))
-        return 0;
-    if (p >= 1.0)
-        return UINT32_MAX;
+    if (!(p > 0.0)) return 0;
+    if (p >= 1.0) return UINT32_MAX;
     return (uint32_t)(p * 4294967296.0);
 }
 

@@ -61,13 +61,13 @@ ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg)
                            SHAPE_MAX_VERTICES, s->nverts);
         for (int i = 0; i < s->nverts; i++)
             if (!coord_ok(s->vx[i], limit) || !coord_ok(s->vy[i], limit))
-                return ph_fail(msg, PH_ERANGE, "polygon vertex %d must be finite and within %g",
-                               i, limit);
+                return ph_fail(msg, PH_ERANGE, "polygon vertex %d must be finite and within %g", i,
+                               limit);
         return PH_OK;
     case SHAPE_RECT:
         if (!coord_ok(s->w, limit) || !coord_ok(s->h, limit) || s->w <= 0 || s->h <= 0)
-            return ph_fail(msg, PH_ERANGE, "rect size must be in (0, %g], got %g x %g", limit,
-                           s->w, s->h);
+            return ph_fail(msg, PH_ERANGE, "rect size must be in (0, %g], got %g x %g", limit, s->w,
+                           s->h);
         break;
     case SHAPE_DISC:
         if (!coord_ok(s->r, limit) || s->r <= 0)
@@ -79,7 +79,8 @@ ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg)
         return ph_fail(msg, PH_EINVAL, "unknown shape kind %d", (int)s->kind);
     }
     if (!coord_ok(s->x, limit) || !coord_ok(s->y, limit))
-        return ph_fail(msg, PH_ERANGE, "%s position must be finite and within [-%g, %g], got (%g, %g)",
+        return ph_fail(msg, PH_ERANGE,
+                       "%s position must be finite and within [-%g, %g], got (%g, %g)",
                        shape_kind_name(s->kind), limit, limit, s->x, s->y);
     return PH_OK;
 }
@@ -89,8 +90,7 @@ static bool polygon_contains(const shape_t *s, double px, double py)
     bool in = false;
     for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++) {
         double xi = s->vx[i], yi = s->vy[i], xj = s->vx[j], yj = s->vy[j];
-        if ((yi > py) != (yj > py) && px < (xj - xi) * (py - yi) / (yj - yi) + xi)
-            in = !in;
+        if ((yi > py) != (yj > py) && px < (xj - xi) * (py - yi) / (yj - yi) + xi) in = !in;
     }
     return in;
 }

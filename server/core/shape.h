@@ -21,9 +21,9 @@ typedef enum {
 
 typedef struct {
     shape_kind kind;
-    double x, y;       /* point, disc centre, rectangle corner */
-    double w, h;       /* rectangle size, cells */
-    double r;          /* disc radius, cells */
+    double x, y; /* point, disc centre, rectangle corner */
+    double w, h; /* rectangle size, cells */
+    double r;    /* disc radius, cells */
     int nverts;
     double vx[SHAPE_MAX_VERTICES], vy[SHAPE_MAX_VERTICES];
 } shape_t;

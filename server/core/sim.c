@@ -37,15 +37,15 @@
 
 struct sim {
     int w, h, stride;
-    size_t ncells;        /* padded cells: stride * (h + 2 * SIM_BORDER) */
-    uint8_t *cell;        /* SIM_FREE / SIM_OCCUPIED / SIM_WALL; the border is wall */
-    float *trail, *next;  /* the field, and the buffer diffusion writes into */
-    float *rowsum;        /* diffusion scratch */
-    float *keep;          /* (1 - damping) / 9 on free cells, 0 on walls and border */
-    float *light;         /* light weight per cell, valid when lit */
+    size_t ncells;       /* padded cells: stride * (h + 2 * SIM_BORDER) */
+    uint8_t *cell;       /* SIM_FREE / SIM_OCCUPIED / SIM_WALL; the border is wall */
+    float *trail, *next; /* the field, and the buffer diffusion writes into */
+    float *rowsum;       /* diffusion scratch */
+    float *keep;         /* (1 - damping) / 9 on free cells, 0 on walls and border */
+    float *light;        /* light weight per cell, valid when lit */
     bool lit;
     uint64_t light_version;
-    arena_t *arena;       /* walls and start region, kept in step with wall edits */
+    arena_t *arena; /* walls and start region, kept in step with wall edits */
     sim_particle *p;
     uint32_t *order;
     uint32_t n, cap;
@@ -55,12 +55,12 @@ struct sim {
     /* Derived from par by derive(). */
     uint32_t sa_b, ra_b, pid_thr, pcd_thr;
     float dep;
-    float (*stepv)[2];    /* SS * (cos, sin) per direction */
-    int8_t (*sens)[2];    /* rounded SO * (cos, sin) per direction (SO <= 64) */
+    float (*stepv)[2]; /* SS * (cos, sin) per direction */
+    int8_t (*sens)[2]; /* rounded SO * (cos, sin) per direction (SO <= 64) */
     stim_store *stim;
     uint32_t moves_last;
     uint64_t moves_total;
-    bool literal_order;   /* shuffle the sensory stage even when order cannot matter */
+    bool literal_order; /* shuffle the sensory stage even when order cannot matter */
 };
 
 static inline size_t pidx(const sim_t *s, int x, int y)
@@ -71,8 +71,7 @@ static inline size_t pidx(const sim_t *s, int x, int y)
 uint32_t sim_heading_from_deg(double deg)
 {
     double turns = fmod(deg / 360.0, 1.0);
-    if (turns < 0)
-        turns += 1.0;
+    if (turns < 0) turns += 1.0;
     return (uint32_t)(uint64_t)llround(turns * 4294967296.0);
 }
 
@@ -110,10 +109,8 @@ static void derive(sim_t *s, const params_t *old)
     s->pid_thr = rng_threshold(s->par.pID);
     s->pcd_thr = rng_threshold(s->par.pCD);
     s->dep = (float)s->par.depT;
-    if (!old || old->SS != s->par.SS || old->SO != s->par.SO)
-        derive_tables(s);
-    if (!old || old->damping != s->par.damping)
-        derive_keep(s);
+    if (!old || old->SS != s->par.SS || old->SO != s->par.SO) derive_tables(s);
+    if (!old || old->damping != s->par.damping) derive_keep(s);
 }
 
 /* fill_sentinel sets the border of a field to -1 and the lattice to 0. */
@@ -130,8 +127,7 @@ static void init_cells(sim_t *s)
     memset(s->cell, SIM_WALL, s->ncells);
     for (int y = 0; y < s->h; y++)
         for (int x = 0; x < s->w; x++)
-            if (arena_at(s->arena, x, y) != ARENA_WALL)
-                s->cell[pidx(s, x, y)] = SIM_FREE;
+            if (arena_at(s->arena, x, y) != ARENA_WALL) s->cell[pidx(s, x, y)] = SIM_FREE;
 }
 
 static bool alloc_grids(sim_t *s)
@@ -151,8 +147,7 @@ static bool alloc_grids(sim_t *s)
 
 sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg)
 {
-    if (params_validate(p, msg) != PH_OK)
-        return NULL;
+    if (params_validate(p, msg) != PH_OK) return NULL;
     sim_t *s = calloc(1, sizeof *s);
     if (!s) {
         ph_fail(msg, PH_ENOMEM, "no memory for the simulation");
@@ -178,8 +173,7 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
 
 void sim_destroy(sim_t *s)
 {
-    if (!s)
-        return;
+    if (!s) return;
     free(s->cell), free(s->trail), free(s->next), free(s->rowsum), free(s->keep);
     free(s->light), free(s->stepv), free(s->sens), free(s->p), free(s->order);
     stim_destroy(s->stim);
@@ -290,8 +284,7 @@ typedef struct {
 
 static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
 {
-    if (m->osc && rng_u32(&m->rng) < m->pid_thr)
-        reset_position(q);
+    if (m->osc && rng_u32(&m->rng) < m->pid_thr) reset_position(q);
     if (m->pcd_thr && rng_u32(&m->rng) < m->pcd_thr) {
         q->heading = rng_u32(&m->rng);
         reset_position(q);
@@ -344,14 +337,14 @@ static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
 
 void sim_stage_motor(sim_t *s)
 {
-    motor_ctx m = {s->cell, s->trail, (const float(*)[2])s->stepv, s->rng, s->w, s->h,
-                   (size_t)s->stride, s->pid_thr, s->pcd_thr, s->dep, s->par.oscillatory, 0};
+    motor_ctx m = {s->cell,    s->trail, (const float(*)[2])s->stepv, s->rng,
+                   s->w,       s->h,     (size_t)s->stride,           s->pid_thr,
+                   s->pcd_thr, s->dep,   s->par.oscillatory,          0};
     shuffle_particles(s);
     m.rng = s->rng;
     sim_particle *p = s->p;
     for (uint32_t k = 0; k < s->n; k++) {
-        if (k + AHEAD < s->n)
-            prefetch_target(&m, &p[k + AHEAD]);
+        if (k + AHEAD < s->n) prefetch_target(&m, &p[k + AHEAD]);
         motor_one(s, &m, &p[k]);
     }
     s->rng = m.rng;
@@ -443,8 +436,7 @@ static void sense_fast(sim_t *s)
     const bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
     sim_particle *p = s->p;
     for (uint32_t k = 0; k < s->n; k++) {
-        if (far && k + AHEAD < s->n)
-            prefetch_sensors(s, &p[k + AHEAD]);
+        if (far && k + AHEAD < s->n) prefetch_sensors(s, &p[k + AHEAD]);
         sim_particle *q = &p[k];
         uint32_t hd = q->heading;
         const int8_t *d0 = sens[hd >> DIR_SHIFT], *dl = sens[(hd - sa) >> DIR_SHIFT],
@@ -454,8 +446,7 @@ static void sense_fast(sim_t *s)
                   ir = c + dr[1] * S + dr[0];
         float f = trail[i0], fl = trail[il], fr = trail[ir];
         int outside = (f < 0.0f) | (fl < 0.0f) | (fr < 0.0f);
-        if (lit)
-            f *= light[i0], fl *= light[il], fr *= light[ir];
+        if (lit) f *= light[i0], fl *= light[il], fr *= light[ir];
         int t = outside ? 1 : turn_of(f, fl, fr, -1);
         q->heading = hd + (uint32_t)t * ra;
     }
@@ -547,8 +538,7 @@ __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *
     s->trail = s->next;
     s->next = tmp;
     /* Between diffusions the ring reads as off-lattice, like the rest of the border. */
-    if (!s->par.periodic)
-        set_ring(s, s->trail, -1.0f);
+    if (!s->par.periodic) set_ring(s, s->trail, -1.0f);
 }
 
 void sim_step(sim_t *s)
@@ -604,8 +594,7 @@ double sim_trail_mass(const sim_t *s)
 
 double sim_light_at(const sim_t *s, int x, int y)
 {
-    if (x < 0 || y < 0 || x >= s->w || y >= s->h)
-        return 1.0;
+    if (x < 0 || y < 0 || x >= s->w || y >= s->h) return 1.0;
     refresh_light((sim_t *)s);
     return s->lit ? s->light[pidx(s, x, y)] : 1.0;
 }
@@ -620,8 +609,7 @@ const params_t *sim_params(const sim_t *s)
 ph_err sim_set_params(sim_t *s, const params_t *p, ph_msg *msg)
 {
     ph_err e = params_validate(p, msg);
-    if (e)
-        return e;
+    if (e) return e;
     params_t old = s->par;
     s->par = *p;
     derive(s, &old);
@@ -639,14 +627,12 @@ ph_err sim_set_param(sim_t *s, const char *name, double value, ph_msg *msg)
 
 static ph_err reserve(sim_t *s, uint32_t extra, ph_msg *msg)
 {
-    if ((uint64_t)s->n + extra <= s->cap)
-        return PH_OK;
+    if ((uint64_t)s->n + extra <= s->cap) return PH_OK;
     uint64_t cap = s->cap ? s->cap : 1024;
     while (cap < (uint64_t)s->n + extra)
         cap *= 2;
     sim_particle *np = realloc(s->p, cap * sizeof *np);
-    if (np)
-        s->p = np;
+    if (np) s->p = np;
     uint32_t *no = np ? realloc(s->order, cap * sizeof *no) : NULL;
     if (!np || !no)
         return ph_fail(msg, PH_ENOMEM, "no memory for %llu particles",
@@ -666,31 +652,26 @@ static void put(sim_t *s, int x, int y, uint32_t heading)
 }
 
 /* candidates lists the free cells of a region as y * w + x; the caller frees *out. */
-static ph_err candidates(const sim_t *s, sim_place_kind where, const shape_t *shape,
-                         uint32_t **out, uint32_t *count, ph_msg *msg)
+static ph_err candidates(const sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t **out,
+                         uint32_t *count, ph_msg *msg)
 {
     int x0 = 0, y0 = 0, x1 = s->w - 1, y1 = s->h - 1;
     if (where == SIM_PLACE_SHAPE) {
         ph_err e = shape_validate(shape, s->w, s->h, msg);
-        if (e)
-            return e;
+        if (e) return e;
         if (!shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
             *out = NULL, *count = 0;
             return PH_OK;
         }
     }
     uint32_t *c = malloc(sizeof *c * (size_t)(x1 - x0 + 1) * (y1 - y0 + 1));
-    if (!c)
-        return ph_fail(msg, PH_ENOMEM, "no memory for placement");
+    if (!c) return ph_fail(msg, PH_ENOMEM, "no memory for placement");
     uint32_t n = 0;
     for (int y = y0; y <= y1; y++)
         for (int x = x0; x <= x1; x++) {
-            if (s->cell[pidx(s, x, y)] != SIM_FREE)
-                continue;
-            if (where == SIM_PLACE_START && arena_at(s->arena, x, y) != ARENA_START)
-                continue;
-            if (where == SIM_PLACE_SHAPE && !shape_contains(shape, x, y))
-                continue;
+            if (s->cell[pidx(s, x, y)] != SIM_FREE) continue;
+            if (where == SIM_PLACE_START && arena_at(s->arena, x, y) != ARENA_START) continue;
+            if (where == SIM_PLACE_SHAPE && !shape_contains(shape, x, y)) continue;
             c[n++] = (uint32_t)y * s->w + x;
         }
     *out = c, *count = n;
@@ -714,16 +695,14 @@ ph_err sim_place(sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t 
         return ph_fail(msg, PH_EINVAL, "placement in a shape needs the shape");
     uint32_t *c = NULL, m = 0;
     ph_err e = candidates(s, where, shape, &c, &m, msg);
-    if (e)
-        return e;
+    if (e) return e;
     if (n > m) {
         free(c);
         return ph_fail(msg, PH_ENOSPACE, "asked to place %u particles where only %u cells are free",
                        n, m);
     }
     e = reserve(s, n, msg);
-    if (!e)
-        place_from(s, c, m, n);
+    if (!e) place_from(s, c, m, n);
     free(c);
     return e;
 }
@@ -731,21 +710,19 @@ ph_err sim_place(sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t 
 ph_err sim_add_blob(sim_t *s, double x, double y, uint32_t n, ph_msg *msg)
 {
     if (!isfinite(x) || !isfinite(y) || x < 0 || y < 0 || x > s->w - 1 || y > s->h - 1)
-        return ph_fail(msg, PH_ERANGE, "blob centre (%g, %g) must lie on the lattice [0, %d] x [0, %d]",
-                       x, y, s->w - 1, s->h - 1);
-    if (n == 0)
-        return ph_fail(msg, PH_ERANGE, "a blob needs at least 1 particle");
+        return ph_fail(msg, PH_ERANGE,
+                       "blob centre (%g, %g) must lie on the lattice [0, %d] x [0, %d]", x, y,
+                       s->w - 1, s->h - 1);
+    if (n == 0) return ph_fail(msg, PH_ERANGE, "a blob needs at least 1 particle");
     double r = sqrt(2.0 * n / M_PI) + 1.0, rmax = hypot(s->w, s->h);
     for (;;) {
         shape_t d = shape_disc(x, y, r);
         uint32_t *c = NULL, m = 0;
         ph_err e = candidates(s, SIM_PLACE_SHAPE, &d, &c, &m, msg);
-        if (e)
-            return e;
+        if (e) return e;
         if (m >= n) {
             e = reserve(s, n, msg);
-            if (!e)
-                place_from(s, c, m, n);
+            if (!e) place_from(s, c, m, n);
             free(c);
             return e;
         }
@@ -761,18 +738,17 @@ ph_err sim_put_particle(sim_t *s, int x, int y, double heading_deg, ph_msg *msg)
 {
     if (x < 0 || y < 0 || x >= s->w || y >= s->h)
         return ph_fail(msg, PH_ERANGE, "cell (%d, %d) is off the lattice", x, y);
-    if (!isfinite(heading_deg))
-        return ph_fail(msg, PH_ERANGE, "heading must be finite");
+    if (!isfinite(heading_deg)) return ph_fail(msg, PH_ERANGE, "heading must be finite");
     if (s->cell[pidx(s, x, y)] != SIM_FREE)
         return ph_fail(msg, PH_ESTATE, "cell (%d, %d) is not free", x, y);
     ph_err e = reserve(s, 1, msg);
-    if (!e)
-        put(s, x, y, sim_heading_from_deg(heading_deg));
+    if (!e) put(s, x, y, sim_heading_from_deg(heading_deg));
     return e;
 }
 
 /* remove_where removes the particles standing on cells that `doomed` selects. */
-static uint32_t remove_where(sim_t *s, bool (*doomed)(const sim_t *, const sim_particle *, const void *),
+static uint32_t remove_where(sim_t *s,
+                             bool (*doomed)(const sim_t *, const sim_particle *, const void *),
                              const void *arg)
 {
     uint32_t removed = 0;
@@ -780,8 +756,7 @@ static uint32_t remove_where(sim_t *s, bool (*doomed)(const sim_t *, const sim_p
         sim_particle *q = &s->p[i];
         if (doomed(s, q, arg)) {
             size_t c = pidx(s, q->x, q->y);
-            if (s->cell[c] == SIM_OCCUPIED)
-                s->cell[c] = SIM_FREE;
+            if (s->cell[c] == SIM_OCCUPIED) s->cell[c] = SIM_FREE;
             s->p[i] = s->p[--s->n];
             removed++;
         } else {
@@ -806,26 +781,22 @@ static bool on_wall(const sim_t *s, const sim_particle *q, const void *unused)
 ph_err sim_remove_particles(sim_t *s, const shape_t *shape, uint32_t *removed, ph_msg *msg)
 {
     ph_err e = shape_validate(shape, s->w, s->h, msg);
-    if (e)
-        return e;
+    if (e) return e;
     uint32_t r = remove_where(s, in_shape, shape);
-    if (removed)
-        *removed = r;
+    if (removed) *removed = r;
     return PH_OK;
 }
 
 ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *removed, ph_msg *msg)
 {
     ph_err e = shape_validate(shape, s->w, s->h, msg);
-    if (e)
-        return e;
+    if (e) return e;
     int x0, y0, x1, y1;
     uint32_t r = 0;
     if (shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
         for (int y = y0; y <= y1; y++)
             for (int x = x0; x <= x1; x++) {
-                if (!shape_contains(shape, x, y))
-                    continue;
+                if (!shape_contains(shape, x, y)) continue;
                 size_t i = pidx(s, x, y);
                 bool is_wall = s->cell[i] == SIM_WALL;
                 if (wall && !is_wall) {
@@ -838,12 +809,10 @@ ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *remove
                     arena_set(s->arena, x, y, ARENA_FREE);
                 }
             }
-        if (wall)
-            r = remove_where(s, on_wall, NULL);
+        if (wall) r = remove_where(s, on_wall, NULL);
         derive_keep(s);
     }
-    if (removed)
-        *removed = r;
+    if (removed) *removed = r;
     return PH_OK;
 }
 

@@ -40,11 +40,11 @@ typedef struct {
  * Cell (x, y) of a grid is at index sim_view_index(v, x, y). */
 typedef struct {
     int w, h, stride;
-    const uint8_t *cell;  /* SIM_FREE, SIM_OCCUPIED or SIM_WALL */
-    const float *trail;   /* the chemoattractant (flux) field */
-    uint32_t n;           /* particle count */
+    const uint8_t *cell; /* SIM_FREE, SIM_OCCUPIED or SIM_WALL */
+    const float *trail;  /* the chemoattractant (flux) field */
+    uint32_t n;          /* particle count */
     const sim_particle *p;
-    uint64_t step;        /* completed steps */
+    uint64_t step; /* completed steps */
 } sim_view;
 
 /* Where initial or added particles go. */

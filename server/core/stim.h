@@ -19,17 +19,17 @@
 typedef enum { STIM_ATTRACT = 0, STIM_LIGHT = 1 } stim_kind;
 
 typedef struct {
-    uint32_t id;       /* assigned by the store; ignored on add */
+    uint32_t id; /* assigned by the store; ignored on add */
     stim_kind kind;
-    shape_t shape;     /* attractants: point or disc; lights: rect, disc or polygon */
-    double value;      /* attractant: trail added per cell per step while uncovered */
-    double covered;    /* attractant: trail added per cell per step while covered */
-    double capacity;   /* attractant: amount that can be consumed; 0 = inexhaustible */
-    double remaining;  /* attractant: capacity left (set by the store on add) */
-    double weight;     /* light: factor in (0, 1) applied to samples taken inside */
-    uint64_t expires;  /* lifetime in steps from placement; 0 = never expires */
-    uint64_t placed;   /* step of placement (set by the store) */
-    bool is_covered;   /* attractant: a particle stood on it at the last projection */
+    shape_t shape;              /* attractants: point or disc; lights: rect, disc or polygon */
+    double value;               /* attractant: trail added per cell per step while uncovered */
+    double covered;             /* attractant: trail added per cell per step while covered */
+    double capacity;            /* attractant: amount that can be consumed; 0 = inexhaustible */
+    double remaining;           /* attractant: capacity left (set by the store on add) */
+    double weight;              /* light: factor in (0, 1) applied to samples taken inside */
+    uint64_t expires;           /* lifetime in steps from placement; 0 = never expires */
+    uint64_t placed;            /* step of placement (set by the store) */
+    bool is_covered;            /* attractant: a particle stood on it at the last projection */
     char owner[STIM_OWNER_MAX]; /* free text: who placed it (the daemon's client name) */
 } stim_t;
 
@@ -80,8 +80,8 @@ void stim_expire(stim_store *s, uint64_t step);
 void stim_project(stim_store *s, const uint8_t *cell, float *trail);
 
 /* stim_build_light writes the light weight of every cell into `light` (1 where no light
- * shines, border included; the product of the weights where several overlap); returns whether any light
- * is active. */
+ * shines, border included; the product of the weights where several overlap); returns whether any
+ * light is active. */
 bool stim_build_light(const stim_store *s, float *light);
 
 /* stim_hash_into mixes the store's complete state into a running hash. */

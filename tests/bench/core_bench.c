@@ -105,10 +105,8 @@ int main(int argc, char **argv)
         }
     }
     int k = quick ? 10 : 1;
-    if (!only || !strcmp(only, "a"))
-        bench_steps("a_paper_9380_256", 256, 9380, 500, 20000 / k);
-    if (!only || !strcmp(only, "b"))
-        bench_steps("b_100k_1024", 1024, 100000, 50, 500 / k);
+    if (!only || !strcmp(only, "a")) bench_steps("a_paper_9380_256", 256, 9380, 500, 20000 / k);
+    if (!only || !strcmp(only, "b")) bench_steps("b_100k_1024", 1024, 100000, 50, 500 / k);
     if (!only || !strcmp(only, "c"))
         bench_steps("c_1M_2048", 2048, 1000000, 5, 60 / k < 5 ? 5 : 60 / k);
     if (!only || !strcmp(only, "analysis")) {

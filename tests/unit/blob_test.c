@@ -9,10 +9,10 @@ static void fill_disc(sim_t *s, int cx, int cy, int r, int hole_every)
 {
     for (int y = cy - r; y <= cy + r; y++)
         for (int x = cx - r; x <= cx + r; x++) {
-            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) > r * r)
-                continue;
+            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) > r * r) continue;
             /* vacancy domains: 3x3 holes on a grid, as condensed blobs show */
-            if (hole_every && ((x - cx + 100) % hole_every < 3) && ((y - cy + 100) % hole_every < 3))
+            if (hole_every && ((x - cx + 100) % hole_every < 3) &&
+                ((y - cy + 100) % hole_every < 3))
                 continue;
             sim_put_particle(s, x, y, 0, NULL);
         }
@@ -93,9 +93,9 @@ static void test_elongated_shape(void)
 static void test_split_keeps_id_for_larger(void)
 {
     sim_t *s = empty_world();
-    fill_disc(s, 35, 60, 20, 0);  /* larger */
-    fill_disc(s, 85, 60, 12, 0);  /* smaller */
-    fill_rect(s, 50, 57, 30, 6);  /* bridge */
+    fill_disc(s, 35, 60, 20, 0); /* larger */
+    fill_disc(s, 85, 60, 12, 0); /* smaller */
+    fill_rect(s, 50, 57, 30, 6); /* bridge */
     blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
     analyze(t, s);
     CHECK(blob_count(t) == 1);
@@ -117,8 +117,8 @@ static void test_split_keeps_id_for_larger(void)
 static void test_fusion_keeps_larger_id(void)
 {
     sim_t *s = empty_world();
-    fill_disc(s, 30, 60, 12, 0);  /* smaller, left */
-    fill_disc(s, 85, 60, 20, 0);  /* larger, right */
+    fill_disc(s, 30, 60, 12, 0); /* smaller, left */
+    fill_disc(s, 85, 60, 20, 0); /* larger, right */
     blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
     analyze(t, s);
     CHECK(blob_count(t) == 2);

@@ -26,9 +26,15 @@ static void test_pgm_hostile(void)
 {
     image_t img = {0, 0, NULL};
     ph_msg msg;
-    const char *bad[] = {"P5\n3 2\n255\n\1\2", "P5\n99999 2\n255\n", "P2\n2 2\n255\n1 2 3",
-                         "P2\n2 2\n255\n1 2 3 999", "P5\n-1 2\n255\n", "P5\n2 2\n0\n1234",
-                         "P6\n1 1\n255\n123", "P5 1", ""};
+    const char *bad[] = {"P5\n3 2\n255\n\1\2",
+                         "P5\n99999 2\n255\n",
+                         "P2\n2 2\n255\n1 2 3",
+                         "P2\n2 2\n255\n1 2 3 999",
+                         "P5\n-1 2\n255\n",
+                         "P5\n2 2\n0\n1234",
+                         "P6\n1 1\n255\n123",
+                         "P5 1",
+                         ""};
     for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
         ph_err e = image_decode((const uint8_t *)bad[i], strlen(bad[i]), &img, &msg);
         CHECKF(e == PH_EFORMAT || e == PH_ELIMIT, "case %zu gave %d", i, e);
@@ -66,8 +72,7 @@ static void test_png_and_arena(void)
         ph_msg msg;
         arena_t *a = arena_load(path, &msg);
         CHECKF(a != NULL, "%s", msg.text);
-        if (!a)
-            continue;
+        if (!a) continue;
         CHECK(arena_width(a) == 20 && arena_height(a) == 10);
         CHECK(arena_count(a, ARENA_WALL) == 40);
         CHECK(arena_count(a, ARENA_START) == 16 * 4);
@@ -79,8 +84,9 @@ static void test_png_and_arena(void)
 
 static void test_png_hostile(void)
 {
-    uint8_t sig[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n', 0, 0, 0, 13, 'I', 'H', 'D', 'R',
-                     0xff, 0xff, 0xff, 0xff, 0, 0, 0, 1, 8, 0, 0, 0, 0, 0, 0, 0, 0};
+    uint8_t sig[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n', 0,    0, 0,
+                     13,   'I', 'H', 'D', 'R',  0xff, 0xff, 0xff, 0xff, 0, 0,
+                     0,    1,   8,   0,   0,    0,    0,    0,    0,    0, 0};
     image_t img = {0, 0, NULL};
     ph_msg msg;
     CHECK(image_decode(sig, sizeof sig, &img, &msg) == PH_EFORMAT && img.px == NULL);
