@@ -49,7 +49,8 @@ struct sim {
     sim_particle *p;
     uint32_t *order;
     uint32_t n, cap;
-    rng_t rng;
+    rng_t rng;       /* the model's draws: pID, pCD, new headings, placement */
+    rng_t order_rng; /* the visiting orders of the stages */
     uint64_t seed, step;
     params_t par;
     /* Derived from par by derive(). */
@@ -164,6 +165,9 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
     s->par = *p;
     s->seed = seed;
     rng_seed(&s->rng, seed);
+    /* A second stream for visiting orders lets the motor stage draw its order ahead of
+     * the particles it visits (see sim_stage_motor) without reordering model draws. */
+    rng_seed(&s->order_rng, seed ^ 0x5bd1e9955bd1e995ULL);
     init_cells(s);
     fill_sentinel(s, s->trail);
     fill_sentinel(s, s->next);
@@ -185,43 +189,21 @@ void sim_destroy(sim_t *s)
 
 #define AHEAD 16 /* prefetch distance, in particles (a power of two) */
 
-/* shuffle_particles puts the particles themselves in a fresh uniformly random order
- * (Fisher-Yates): the motor stage then walks them sequentially. The swap partners are
- * drawn AHEAD iterations early, in exactly the order plain Fisher-Yates draws them, so
- * their cache lines can be fetched while earlier swaps run; on large worlds the swaps
- * are otherwise one memory round trip each. */
-static void shuffle_particles(sim_t *s)
-{
-    sim_particle *p = s->p;
-    uint32_t n = s->n, ring[AHEAD];
-    for (uint32_t k = 0; k < AHEAD && n - k > 1; k++) {
-        ring[k] = rng_below(&s->rng, n - k);
-        __builtin_prefetch(&p[ring[k]], 1);
-    }
-    for (uint32_t i = n; i > 1; i--) {
-        uint32_t slot = (n - i) & (AHEAD - 1);
-        uint32_t j = ring[slot];
-        if (i > AHEAD + 1) {
-            ring[slot] = rng_below(&s->rng, i - AHEAD);
-            __builtin_prefetch(&p[ring[slot]], 1);
-        }
-        sim_particle t = p[i - 1];
-        p[i - 1] = p[j];
-        p[j] = t;
-    }
-}
-
+/* shuffle fills the index array with a fresh uniformly random order (Fisher-Yates,
+ * drawing from the order stream). */
 static void shuffle(sim_t *s)
 {
     uint32_t *o = s->order;
+    rng_t r = s->order_rng; /* a local copy: stores through o cannot alias it */
     for (uint32_t i = 0; i < s->n; i++)
         o[i] = i;
     for (uint32_t i = s->n; i > 1; i--) {
-        uint32_t j = rng_below(&s->rng, i);
+        uint32_t j = rng_below(&r, i);
         uint32_t t = o[i - 1];
         o[i - 1] = o[j];
         o[j] = t;
     }
+    s->order_rng = r;
 }
 
 void sim_stage_project(sim_t *s)
@@ -335,18 +317,41 @@ static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
     __builtin_prefetch(&m->trail[to], 1);
 }
 
+/* The motor stage visits the particles in a fresh uniformly random order by running
+ * the forward Fisher-Yates shuffle of the particle array itself and moving each particle
+ * as soon as it is drawn: position i receives a uniform pick among positions i..n-1.
+ * The picks come from their own stream, drawn 2 * AHEAD positions early, so the picked
+ * particle and, AHEAD positions early, the cells it will probably move to are already
+ * being fetched when it is its turn. */
+#define PICKS (2 * AHEAD)
+
 void sim_stage_motor(sim_t *s)
 {
     motor_ctx m = {s->cell,    s->trail, (const float(*)[2])s->stepv, s->rng,
                    s->w,       s->h,     (size_t)s->stride,           s->pid_thr,
                    s->pcd_thr, s->dep,   s->par.oscillatory,          0};
-    shuffle_particles(s);
-    m.rng = s->rng;
     sim_particle *p = s->p;
-    for (uint32_t k = 0; k < s->n; k++) {
-        if (k + AHEAD < s->n) prefetch_target(&m, &p[k + AHEAD]);
-        motor_one(s, &m, &p[k]);
+    const uint32_t n = s->n;
+    rng_t order = s->order_rng;
+    uint32_t pick[PICKS];
+    for (uint32_t i = 0; i < PICKS && i < n; i++) {
+        pick[i] = i + rng_below(&order, n - i);
+        __builtin_prefetch(&p[pick[i]], 1);
     }
+    for (uint32_t i = 0; i < n; i++) {
+        uint32_t j = pick[i & (PICKS - 1)];
+        if (i + PICKS < n) {
+            uint32_t ahead = i + PICKS + rng_below(&order, n - i - PICKS);
+            pick[i & (PICKS - 1)] = ahead;
+            __builtin_prefetch(&p[ahead], 1);
+        }
+        if (i + AHEAD < n) prefetch_target(&m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
+        sim_particle t = p[j];
+        p[j] = p[i];
+        p[i] = t;
+        motor_one(s, &m, &p[i]);
+    }
+    s->order_rng = order;
     s->rng = m.rng;
     s->moves_last = m.moves;
     s->moves_total += m.moves;
@@ -876,6 +881,7 @@ uint64_t sim_hash(const sim_t *s)
     }
     h = hash_u64(hash_u64(h, s->step), s->seed);
     h = hash_bytes(h, s->rng.s, sizeof s->rng.s);
+    h = hash_bytes(h, s->order_rng.s, sizeof s->order_rng.s);
     h = hash_u64(hash_u64(h, s->n), s->moves_total);
     h = hash_bytes(h, s->p, (size_t)s->n * sizeof *s->p);
     h = hash_bytes(h, s->cell, s->ncells);

@@ -42,18 +42,32 @@ static sim_t *make_world(int side, uint32_t n, uint64_t seed)
     return s;
 }
 
-static void bench_steps(const char *name, int side, uint32_t n, int warm, int steps)
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return (x > y) - (x < y);
+}
+
+/* bench_steps times `reps` consecutive windows of `steps` steps and reports the best and
+ * the median window: on a shared virtual machine the best is the figure that repeats,
+ * the median shows what interference costs. */
+static void bench_steps(const char *name, int side, uint32_t n, int warm, int steps, int reps)
 {
     sim_t *s = make_world(side, n, 1);
     for (int i = 0; i < warm; i++)
         sim_step(s);
-    double t0 = now();
-    for (int i = 0; i < steps; i++)
-        sim_step(s);
-    double dt = now() - t0;
-    printf("{\"bench\":\"%s\",\"lattice\":%d,\"particles\":%u,\"steps\":%d,\"seconds\":%.4f,"
-           "\"steps_per_s\":%.1f,\"particle_steps_per_s\":%.4g}\n",
-           name, side, n, steps, dt, steps / dt, (double)n * steps / dt);
+    double dt[16];
+    for (int r = 0; r < reps && r < 16; r++) {
+        double t0 = now();
+        for (int i = 0; i < steps; i++)
+            sim_step(s);
+        dt[r] = now() - t0;
+    }
+    qsort(dt, reps, sizeof dt[0], cmp_double);
+    double best = dt[0], median = dt[reps / 2];
+    printf("{\"bench\":\"%s\",\"lattice\":%d,\"particles\":%u,\"steps\":%d,\"windows\":%d,"
+           "\"steps_per_s\":%.1f,\"steps_per_s_median\":%.1f,\"particle_steps_per_s\":%.4g}\n",
+           name, side, n, steps, reps, steps / best, steps / median, (double)n * steps / best);
     fflush(stdout);
     sim_destroy(s);
 }
@@ -105,10 +119,10 @@ int main(int argc, char **argv)
         }
     }
     int k = quick ? 10 : 1;
-    if (!only || !strcmp(only, "a")) bench_steps("a_paper_9380_256", 256, 9380, 500, 20000 / k);
-    if (!only || !strcmp(only, "b")) bench_steps("b_100k_1024", 1024, 100000, 50, 500 / k);
+    if (!only || !strcmp(only, "a")) bench_steps("a_paper_9380_256", 256, 9380, 500, 2000 / k, 9);
+    if (!only || !strcmp(only, "b")) bench_steps("b_100k_1024", 1024, 100000, 50, 100 / k, 5);
     if (!only || !strcmp(only, "c"))
-        bench_steps("c_1M_2048", 2048, 1000000, 5, 60 / k < 5 ? 5 : 60 / k);
+        bench_steps("c_1M_2048", 2048, 1000000, 5, 20 / k < 2 ? 2 : 20 / k, 5);
     if (!only || !strcmp(only, "analysis")) {
         bench_analysis("analysis_paper_256", 256, 9380, 200 / k);
         bench_analysis("analysis_1M_2048", 2048, 1000000, 10 / k < 2 ? 2 : 10 / k);
