@@ -16,7 +16,8 @@ static arena_t *arena_alloc(int w, int h, ph_msg *msg)
         return NULL;
     }
     arena_t *a = calloc(1, sizeof *a);
-    if (a) a->cell = calloc((size_t)w * h, 1);
+    if (a)
+        a->cell = calloc((size_t)w * h, 1);
     if (!a || !a->cell) {
         arena_destroy(a);
         ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d arena", w, h);
@@ -33,15 +34,18 @@ arena_t *arena_box(int w, int h, ph_msg *msg)
 
 static arena_cell grey_kind(uint8_t g)
 {
-    if (g < 64) return ARENA_WALL;
-    if (g < 192) return ARENA_START;
+    if (g < 64)
+        return ARENA_WALL;
+    if (g < 192)
+        return ARENA_START;
     return ARENA_FREE;
 }
 
 arena_t *arena_from_image(const image_t *img, ph_msg *msg)
 {
     arena_t *a = arena_alloc(img->w, img->h, msg);
-    if (!a) return NULL;
+    if (!a)
+        return NULL;
     for (size_t i = 0; i < (size_t)img->w * img->h; i++)
         a->cell[i] = (uint8_t)grey_kind(img->px[i]);
     return a;
@@ -50,7 +54,8 @@ arena_t *arena_from_image(const image_t *img, ph_msg *msg)
 arena_t *arena_load(const char *path, ph_msg *msg)
 {
     image_t img = {0, 0, NULL};
-    if (image_load(path, &img, msg) != PH_OK) return NULL;
+    if (image_load(path, &img, msg) != PH_OK)
+        return NULL;
     arena_t *a = arena_from_image(&img, msg);
     image_free(&img);
     return a;
@@ -59,13 +64,15 @@ arena_t *arena_load(const char *path, ph_msg *msg)
 arena_t *arena_copy(const arena_t *a)
 {
     arena_t *c = arena_alloc(a->w, a->h, NULL);
-    if (c) memcpy(c->cell, a->cell, (size_t)a->w * a->h);
+    if (c)
+        memcpy(c->cell, a->cell, (size_t)a->w * a->h);
     return c;
 }
 
 void arena_destroy(arena_t *a)
 {
-    if (!a) return;
+    if (!a)
+        return;
     free(a->cell);
     free(a);
 }
@@ -82,13 +89,15 @@ int arena_height(const arena_t *a)
 
 arena_cell arena_at(const arena_t *a, int x, int y)
 {
-    if (x < 0 || y < 0 || x >= a->w || y >= a->h) return ARENA_WALL;
+    if (x < 0 || y < 0 || x >= a->w || y >= a->h)
+        return ARENA_WALL;
     return (arena_cell)a->cell[(size_t)y * a->w + x];
 }
 
 void arena_set(arena_t *a, int x, int y, arena_cell kind)
 {
-    if (x >= 0 && y >= 0 && x < a->w && y < a->h) a->cell[(size_t)y * a->w + x] = (uint8_t)kind;
+    if (x >= 0 && y >= 0 && x < a->w && y < a->h)
+        a->cell[(size_t)y * a->w + x] = (uint8_t)kind;
 }
 
 long arena_count(const arena_t *a, arena_cell kind)

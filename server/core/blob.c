@@ -55,7 +55,8 @@ blob_options blob_default_options(void)
 blob_tracker *blob_tracker_create(int w, int h, const blob_options *o, ph_msg *msg)
 {
     blob_options def = blob_default_options();
-    if (!o) o = &def;
+    if (!o)
+        o = &def;
     if (o->close_radius < 0 || o->close_radius > 8 || o->min_particles < 1 ||
         o->velocity_window < 1 || o->velocity_window > 100000) {
         ph_fail(msg, PH_ERANGE,
@@ -82,7 +83,8 @@ blob_tracker *blob_tracker_create(int w, int h, const blob_options *o, ph_msg *m
 
 void blob_tracker_destroy(blob_tracker *t)
 {
-    if (!t) return;
+    if (!t)
+        return;
     free(t->occ), free(t->tmp), free(t->closed), free(t->label), free(t->stack);
     free(t->idmap), free(t->idmap_next), free(t->c), free(t->d), free(t->hist), free(t->kept);
     free(t);
@@ -105,8 +107,10 @@ static void window_pass(const uint8_t *src, uint8_t *dst, int n, size_t step, in
     for (int i = 0; i < r && i < n; i++)
         cnt += src[i * step];
     for (int i = 0; i < n; i++) {
-        if (i + r < n) cnt += src[(i + r) * step];
-        if (i - r - 1 >= 0) cnt -= src[(i - r - 1) * step];
+        if (i + r < n)
+            cnt += src[(i + r) * step];
+        if (i - r - 1 >= 0)
+            cnt -= src[(i - r - 1) * step];
         int lo = i - r < 0 ? 0 : i - r, hi = i + r >= n ? n - 1 : i + r;
         dst[i * step] = erode ? cnt == hi - lo + 1 : cnt > 0;
     }
@@ -144,7 +148,8 @@ static comp *new_comp(blob_tracker *t)
     if (t->nc == t->capc) {
         uint32_t cap = t->capc ? t->capc * 2 : 64;
         comp *nc = realloc(t->c, cap * sizeof *nc);
-        if (!nc) return NULL;
+        if (!nc)
+            return NULL;
         t->c = nc, t->capc = cap;
     }
     comp *c = &t->c[t->nc++];
@@ -158,10 +163,14 @@ static void add_cell(comp *c, int x, int y)
     c->area++;
     c->sx += x, c->sy += y;
     c->sxx += (double)x * x, c->syy += (double)y * y, c->sxy += (double)x * y;
-    if (x < c->x0) c->x0 = x;
-    if (x > c->x1) c->x1 = x;
-    if (y < c->y0) c->y0 = y;
-    if (y > c->y1) c->y1 = y;
+    if (x < c->x0)
+        c->x0 = x;
+    if (x > c->x1)
+        c->x1 = x;
+    if (y < c->y0)
+        c->y0 = y;
+    if (y > c->y1)
+        c->y1 = y;
 }
 
 /* flood labels the component containing seed with index id (8-neighbourhood). */
@@ -176,7 +185,8 @@ static void flood(blob_tracker *t, int seed, int32_t id, comp *c)
         for (int dy = -1; dy <= 1; dy++)
             for (int dx = -1; dx <= 1; dx++) {
                 int nx = x + dx, ny = y + dy;
-                if (nx < 0 || ny < 0 || nx >= w || ny >= h) continue;
+                if (nx < 0 || ny < 0 || nx >= w || ny >= h)
+                    continue;
                 int j = ny * w + nx;
                 if (t->closed[j] && t->label[j] < 0) {
                     t->label[j] = id;
@@ -193,9 +203,11 @@ static ph_err label_components(blob_tracker *t)
     for (size_t i = 0; i < n; i++)
         t->label[i] = -1;
     for (size_t i = 0; i < n; i++) {
-        if (!t->closed[i] || t->label[i] >= 0) continue;
+        if (!t->closed[i] || t->label[i] >= 0)
+            continue;
         comp *c = new_comp(t);
-        if (!c) return PH_ENOMEM;
+        if (!c)
+            return PH_ENOMEM;
         flood(t, (int)i, (int32_t)(t->nc - 1), c);
     }
     return PH_OK;
@@ -208,7 +220,8 @@ static void note_overlap(comp *c, uint32_t id)
             c->ov[k].n++;
             return;
         }
-    if (c->nov < MAX_OVERLAPS) c->ov[c->nov++] = (overlap){id, 1};
+    if (c->nov < MAX_OVERLAPS)
+        c->ov[c->nov++] = (overlap){id, 1};
 }
 
 static void measure_particles(blob_tracker *t, const sim_view *v)
@@ -216,12 +229,14 @@ static void measure_particles(blob_tracker *t, const sim_view *v)
     for (uint32_t k = 0; k < v->n; k++) {
         const sim_particle *q = &v->p[k];
         size_t i = (size_t)q->y * t->w + q->x;
-        if (t->label[i] < 0) continue; /* cannot happen: the closing contains every occupied cell */
+        if (t->label[i] < 0)
+            continue; /* cannot happen: the closing contains every occupied cell */
         comp *c = &t->c[t->label[i]];
         c->count++;
         c->px += q->x, c->py += q->y;
         c->flux += v->trail[sim_view_index(v, q->x, q->y)];
-        if (t->idmap[i]) note_overlap(c, t->idmap[i]);
+        if (t->idmap[i])
+            note_overlap(c, t->idmap[i]);
     }
 }
 
@@ -252,7 +267,8 @@ static void claim_owners(blob_tracker *t)
     for (uint32_t i = 0; i < t->nc; i++) {
         comp *c = &t->c[i];
         c->owner = 0, c->id = 0;
-        if (c->count < t->o.min_particles) continue;
+        if (c->count < t->o.min_particles)
+            continue;
         uint32_t best = 0, best_n = 0;
         for (int k = 0; k < c->nov; k++) {
             uint32_t n = prev_count(t, c->ov[k].id);
@@ -272,7 +288,8 @@ typedef struct rank {
 static int by_key_then_count(const void *a, const void *b)
 {
     const rank *x = a, *y = b;
-    if (x->key != y->key) return (x->key > y->key) - (x->key < y->key);
+    if (x->key != y->key)
+        return (x->key > y->key) - (x->key < y->key);
     if (x->count != y->count)
         return (x->count < y->count) - (x->count > y->count); /* more particles first */
     return (x->idx > y->idx) - (x->idx < y->idx);
@@ -285,7 +302,8 @@ static ph_err resolve_splits(blob_tracker *t)
 {
     uint32_t n = 0;
     rank *r = malloc((t->nc ? t->nc : 1) * sizeof *r);
-    if (!r) return PH_ENOMEM;
+    if (!r)
+        return PH_ENOMEM;
     for (uint32_t i = 0; i < t->nc; i++)
         if (t->c[i].count >= t->o.min_particles && t->c[i].owner)
             r[n++] = (rank){t->c[i].owner, t->c[i].count, i};
@@ -328,7 +346,8 @@ static void shape_measures(const comp *c, blob_desc *d)
     d->major = sqrt(l1), d->minor = sqrt(l2);
     d->eccentricity = l1 > 0 ? sqrt(fmax(0.0, 1.0 - l2 / l1)) : 0.0;
     d->orientation = 0.5 * atan2(2 * vxy, vxx - vyy) * (180.0 / M_PI);
-    if (d->orientation <= -90.0) d->orientation += 180.0;
+    if (d->orientation <= -90.0)
+        d->orientation += 180.0;
     d->circularity = fmin(1.0, a / (2.0 * M_PI * tr));
 }
 
@@ -338,7 +357,8 @@ static void velocity(const blob_tracker *t, history *hs, blob_desc *d)
     int oldest = hs->head;
     for (int k = 1; k < hs->n; k++) {
         int idx = (hs->head - k + HISTORY) % HISTORY;
-        if (t->step - hs->step[idx] > t->o.velocity_window) break;
+        if (t->step - hs->step[idx] > t->o.velocity_window)
+            break;
         oldest = idx;
     }
     uint64_t dt = t->step - hs->step[oldest];
@@ -356,17 +376,20 @@ static void push_history(history *hs, uint64_t step, double cx, double cy)
     }
     hs->head = (hs->head + 1) % HISTORY;
     hs->step[hs->head] = step, hs->cx[hs->head] = cx, hs->cy[hs->head] = cy;
-    if (hs->n < HISTORY) hs->n++;
+    if (hs->n < HISTORY)
+        hs->n++;
 }
 
 static void record_absorbed(const blob_tracker *t, const comp *c, blob_desc *d)
 {
     for (int k = 0; k < c->nov; k++) {
         uint32_t j = c->ov[k].id;
-        if (j == c->id || id_kept(t, j)) continue;
+        if (j == c->id || id_kept(t, j))
+            continue;
         memmove(d->absorbed + 1, d->absorbed, sizeof d->absorbed[0] * (BLOB_MAX_ABSORBED - 1));
         d->absorbed[0] = j;
-        if (d->nabsorbed < BLOB_MAX_ABSORBED) d->nabsorbed++;
+        if (d->nabsorbed < BLOB_MAX_ABSORBED)
+            d->nabsorbed++;
         d->lineage_step = t->step;
     }
 }
@@ -395,7 +418,8 @@ static void describe(const blob_tracker *t, const comp *c, blob_desc *d, history
     d->x0 = c->x0, d->y0 = c->y0, d->x1 = c->x1, d->y1 = c->y1;
     d->mean_flux = c->flux / c->count;
     shape_measures(c, d);
-    if (old) record_absorbed(t, c, d);
+    if (old)
+        record_absorbed(t, c, d);
     push_history(hs, t->step, d->cx, d->cy);
     velocity(t, hs, d);
 }
@@ -411,8 +435,10 @@ static ph_err build_descriptors(blob_tracker *t)
     uint32_t listed = 0;
     for (uint32_t i = 0; i < t->nc; i++) {
         comp *c = &t->c[i];
-        if (c->count < t->o.min_particles) continue;
-        if (!c->id) c->id = t->next_id++;
+        if (c->count < t->o.min_particles)
+            continue;
+        if (!c->id)
+            c->id = t->next_id++;
         listed++;
     }
     blob_desc *nd = malloc((listed ? listed : 1) * sizeof *nd);
@@ -456,17 +482,21 @@ static void write_idmap(blob_tracker *t)
 
 ph_err blob_analyze(blob_tracker *t, const sim_view *v)
 {
-    if (v->w != t->w || v->h != t->h) return PH_EINVAL;
+    if (v->w != t->w || v->h != t->h)
+        return PH_EINVAL;
     t->step = v->step;
     close_occupancy(t, v);
     ph_err e = label_components(t);
-    if (e) return e;
+    if (e)
+        return e;
     measure_particles(t, v);
     claim_owners(t);
     e = resolve_splits(t);
-    if (e) return e;
+    if (e)
+        return e;
     e = build_descriptors(t);
-    if (e) return e;
+    if (e)
+        return e;
     write_idmap(t);
     return PH_OK;
 }

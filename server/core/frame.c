@@ -13,7 +13,8 @@ frame_spec frame_default_spec(void)
 ph_err frame_size(const sim_view *v, const frame_spec *spec, frame_info *info, ph_msg *msg)
 {
     int x0 = spec->x0, y0 = spec->y0, w = spec->w, h = spec->h;
-    if (w == 0 && h == 0) x0 = 0, y0 = 0, w = v->w, h = v->h;
+    if (w == 0 && h == 0)
+        x0 = 0, y0 = 0, w = v->w, h = v->h;
     if (x0 < 0 || y0 < 0 || w <= 0 || h <= 0 || x0 > v->w - w || y0 > v->h - h)
         return ph_fail(msg, PH_ERANGE, "crop %dx%d at (%d, %d) must lie inside the %dx%d lattice",
                        w, h, x0, y0, v->w, v->h);
@@ -34,7 +35,8 @@ ph_err frame_size(const sim_view *v, const frame_spec *spec, frame_info *info, p
 
 static double cell_value(const sim_view *v, frame_kind kind, size_t i)
 {
-    if (kind == FRAME_FLUX) return v->trail[i];
+    if (kind == FRAME_FLUX)
+        return v->trail[i];
     return v->cell[i] == SIM_OCCUPIED ? 1.0 : 0.0;
 }
 
@@ -56,14 +58,17 @@ ph_err frame_render(const sim_view *v, const frame_spec *spec, uint8_t *out, siz
                     frame_info *info, ph_msg *msg)
 {
     ph_err e = frame_size(v, spec, info, msg);
-    if (e) return e;
+    if (e)
+        return e;
     size_t n = (size_t)info->out_w * info->out_h;
-    if (cap < n) return ph_fail(msg, PH_ELIMIT, "frame needs %zu bytes, buffer has %zu", n, cap);
+    if (cap < n)
+        return ph_fail(msg, PH_ELIMIT, "frame needs %zu bytes, buffer has %zu", n, cap);
     int f = spec->downsample;
     /* Block means go through out-of-band doubles only for auto scaling, which needs the
      * maximum before any pixel can be written. */
     double *vals = malloc(n * sizeof *vals);
-    if (!vals) return ph_fail(msg, PH_ENOMEM, "no memory for a %zu-pixel frame", n);
+    if (!vals)
+        return ph_fail(msg, PH_ENOMEM, "no memory for a %zu-pixel frame", n);
     double mx = 0;
     for (int oy = 0; oy < info->out_h; oy++)
         for (int ox = 0; ox < info->out_w; ox++) {

@@ -36,11 +36,13 @@ static int read_uint(cursor *c, long limit, long *out)
     int digits = 0;
     while (c->p < c->end && *c->p >= '0' && *c->p <= '9') {
         v = v * 10 + (*c->p - '0');
-        if (v > limit) return -1;
+        if (v > limit)
+            return -1;
         c->p++;
         digits++;
     }
-    if (!digits) return -1;
+    if (!digits)
+        return -1;
     *out = v;
     return 0;
 }
@@ -52,7 +54,8 @@ static ph_err pgm_header(cursor *c, int *w, int *h, long *maxval, ph_msg *msg)
         return ph_fail(msg, PH_EFORMAT,
                        "PGM header: width, height and maxval must be decimal "
                        "numbers (maxval 1..65535)");
-    if (*maxval < 1) return ph_fail(msg, PH_EFORMAT, "PGM maxval must be at least 1");
+    if (*maxval < 1)
+        return ph_fail(msg, PH_EFORMAT, "PGM maxval must be at least 1");
     if (lw < 1 || lh < 1 || lw > IMAGE_MAX_SIDE || lh > IMAGE_MAX_SIDE)
         return ph_fail(msg, PH_ELIMIT, "PGM size %ldx%ld: each side must be 1..%d", lw, lh,
                        IMAGE_MAX_SIDE);
@@ -97,9 +100,11 @@ static ph_err decode_pgm(const uint8_t *data, size_t len, image_t *out, ph_msg *
     int w = 0, h = 0;
     long maxval = 0;
     ph_err e = pgm_header(&c, &w, &h, &maxval, msg);
-    if (e) return e;
+    if (e)
+        return e;
     uint8_t *px = malloc((size_t)w * h);
-    if (!px) return ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
+    if (!px)
+        return ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
     e = pgm_pixels(&c, binary, maxval, px, (size_t)w * h, msg);
     if (e) {
         free(px);
@@ -120,7 +125,8 @@ typedef struct {
 static void png_read_mem(png_structp png, png_bytep dst, png_size_t n)
 {
     png_source *src = png_get_io_ptr(png);
-    if (n > src->len - src->pos) png_error(png, "truncated PNG data");
+    if (n > src->len - src->pos)
+        png_error(png, "truncated PNG data");
     memcpy(dst, src->data + src->pos, n);
     src->pos += n;
 }
@@ -141,10 +147,12 @@ static void png_on_warning(png_structp png, png_const_charp text)
 static void png_to_grey(png_structp png, png_infop info)
 {
     int type = png_get_color_type(png, info);
-    if (type == PNG_COLOR_TYPE_PALETTE) png_set_palette_to_rgb(png);
+    if (type == PNG_COLOR_TYPE_PALETTE)
+        png_set_palette_to_rgb(png);
     if (type == PNG_COLOR_TYPE_GRAY && png_get_bit_depth(png, info) < 8)
         png_set_expand_gray_1_2_4_to_8(png);
-    if (png_get_bit_depth(png, info) == 16) png_set_strip_16(png);
+    if (png_get_bit_depth(png, info) == 16)
+        png_set_strip_16(png);
     if (type & PNG_COLOR_MASK_ALPHA || png_get_valid(png, info, PNG_INFO_tRNS))
         png_set_strip_alpha(png);
     if (type & PNG_COLOR_MASK_COLOR || type == PNG_COLOR_TYPE_PALETTE)
@@ -201,7 +209,8 @@ done:
 
 ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 {
-    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0) return decode_png(data, len, out, msg);
+    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0)
+        return decode_png(data, len, out, msg);
     if (len >= 3 && data[0] == 'P' && (data[1] == '2' || data[1] == '5'))
         return decode_pgm(data, len, out, msg);
     return ph_fail(msg, PH_EFORMAT, "not a PGM (P2/P5) or PNG image");
@@ -210,7 +219,8 @@ ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 ph_err image_load(const char *path, image_t *out, ph_msg *msg)
 {
     FILE *f = fopen(path, "rb");
-    if (!f) return ph_fail(msg, PH_EIO, "cannot open image '%s'", path);
+    if (!f)
+        return ph_fail(msg, PH_EIO, "cannot open image '%s'", path);
     uint8_t *buf = malloc(IMAGE_MAX_FILE);
     size_t len = buf ? fread(buf, 1, IMAGE_MAX_FILE, f) : 0;
     bool too_big = buf && len == IMAGE_MAX_FILE && fgetc(f) != EOF;
@@ -223,7 +233,8 @@ ph_err image_load(const char *path, image_t *out, ph_msg *msg)
     else {
         ph_msg inner;
         e = image_decode(buf, len, out, &inner);
-        if (e) ph_fail(msg, e, "image '%s': %s", path, inner.text);
+        if (e)
+            ph_fail(msg, e, "image '%s': %s", path, inner.text);
     }
     free(buf);
     return e;
@@ -232,7 +243,8 @@ ph_err image_load(const char *path, image_t *out, ph_msg *msg)
 ph_err image_write_pgm(const char *path, const uint8_t *px, int w, int h, ph_msg *msg)
 {
     FILE *f = fopen(path, "wb");
-    if (!f) return ph_fail(msg, PH_EIO, "cannot create '%s'", path);
+    if (!f)
+        return ph_fail(msg, PH_EIO, "cannot create '%s'", path);
     fprintf(f, "P5\n%d %d\n255\n", w, h);
     size_t n = fwrite(px, 1, (size_t)w * h, f);
     if (fclose(f) != 0 || n != (size_t)w * h)

@@ -43,16 +43,19 @@ static const param_row rows[] = {
 
 static const param_row *find_row(const char *name)
 {
-    if (!name) return NULL;
+    if (!name)
+        return NULL;
     for (int i = 0; i < NROWS; i++)
-        if (strcmp(rows[i].info.name, name) == 0) return &rows[i];
+        if (strcmp(rows[i].info.name, name) == 0)
+            return &rows[i];
     return NULL;
 }
 
 static double read_field(const params_t *p, const param_row *r)
 {
     const char *base = (const char *)p + r->offset;
-    if (r->info.type == PARAM_BOOL) return *(const bool *)base ? 1.0 : 0.0;
+    if (r->info.type == PARAM_BOOL)
+        return *(const bool *)base ? 1.0 : 0.0;
     return *(const double *)base;
 }
 
@@ -109,7 +112,8 @@ const param_info *params_find(const char *name)
 ph_err params_get(const params_t *p, const char *name, double *value, ph_msg *msg)
 {
     const param_row *r = find_row(name);
-    if (!r) return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
+    if (!r)
+        return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
     *value = read_field(p, r);
     return PH_OK;
 }
@@ -117,9 +121,11 @@ ph_err params_get(const params_t *p, const char *name, double *value, ph_msg *ms
 ph_err params_set(params_t *p, const char *name, double value, ph_msg *msg)
 {
     const param_row *r = find_row(name);
-    if (!r) return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
+    if (!r)
+        return ph_fail(msg, PH_EUNKNOWN, "unknown parameter '%s'", name ? name : "(null)");
     ph_err e = check_value(r, value, msg);
-    if (e == PH_OK) write_field(p, r, value);
+    if (e == PH_OK)
+        write_field(p, r, value);
     return e;
 }
 
@@ -127,7 +133,8 @@ ph_err params_validate(const params_t *p, ph_msg *msg)
 {
     for (int i = 0; i < NROWS; i++) {
         ph_err e = check_value(&rows[i], read_field(p, &rows[i]), msg);
-        if (e != PH_OK) return e;
+        if (e != PH_OK)
+            return e;
     }
     return PH_OK;
 }

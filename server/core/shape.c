@@ -90,7 +90,8 @@ static bool polygon_contains(const shape_t *s, double px, double py)
     bool in = false;
     for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++) {
         double xi = s->vx[i], yi = s->vy[i], xj = s->vx[j], yj = s->vy[j];
-        if ((yi > py) != (yj > py) && px < (xj - xi) * (py - yi) / (yj - yi) + xi) in = !in;
+        if ((yi > py) != (yj > py) && px < (xj - xi) * (py - yi) / (yj - yi) + xi)
+            in = !in;
     }
     return in;
 }

@@ -58,6 +58,7 @@ struct sim {
     float dep;
     float (*stepv)[2]; /* SS * (cos, sin) per direction */
     int8_t (*sens)[2]; /* rounded SO * (cos, sin) per direction (SO <= 64) */
+    int32_t *sens_off; /* the same offsets as grid index differences */
     stim_store *stim;
     uint32_t moves_last;
     uint64_t moves_total;
@@ -72,7 +73,8 @@ static inline size_t pidx(const sim_t *s, int x, int y)
 uint32_t sim_heading_from_deg(double deg)
 {
     double turns = fmod(deg / 360.0, 1.0);
-    if (turns < 0) turns += 1.0;
+    if (turns < 0)
+        turns += 1.0;
     return (uint32_t)(uint64_t)llround(turns * 4294967296.0);
 }
 
@@ -92,6 +94,7 @@ static void derive_tables(sim_t *s)
         s->stepv[b][1] = (float)(s->par.SS * sn);
         s->sens[b][0] = (int8_t)lround(s->par.SO * c);
         s->sens[b][1] = (int8_t)lround(s->par.SO * sn);
+        s->sens_off[b] = s->sens[b][1] * s->stride + s->sens[b][0];
     }
 }
 
@@ -110,8 +113,10 @@ static void derive(sim_t *s, const params_t *old)
     s->pid_thr = rng_threshold(s->par.pID);
     s->pcd_thr = rng_threshold(s->par.pCD);
     s->dep = (float)s->par.depT;
-    if (!old || old->SS != s->par.SS || old->SO != s->par.SO) derive_tables(s);
-    if (!old || old->damping != s->par.damping) derive_keep(s);
+    if (!old || old->SS != s->par.SS || old->SO != s->par.SO)
+        derive_tables(s);
+    if (!old || old->damping != s->par.damping)
+        derive_keep(s);
 }
 
 /* fill_sentinel sets the border of a field to -1 and the lattice to 0. */
@@ -128,7 +133,8 @@ static void init_cells(sim_t *s)
     memset(s->cell, SIM_WALL, s->ncells);
     for (int y = 0; y < s->h; y++)
         for (int x = 0; x < s->w; x++)
-            if (arena_at(s->arena, x, y) != ARENA_WALL) s->cell[pidx(s, x, y)] = SIM_FREE;
+            if (arena_at(s->arena, x, y) != ARENA_WALL)
+                s->cell[pidx(s, x, y)] = SIM_FREE;
 }
 
 static bool alloc_grids(sim_t *s)
@@ -141,14 +147,16 @@ static bool alloc_grids(sim_t *s)
     s->light = calloc(s->ncells, sizeof(float));
     s->stepv = malloc(DIR_N * sizeof *s->stepv);
     s->sens = malloc(DIR_N * sizeof *s->sens);
+    s->sens_off = malloc(DIR_N * sizeof *s->sens_off);
     s->stim = stim_create(s->w, s->h, s->stride, SIM_BORDER);
     return s->cell && s->trail && s->next && s->rowsum && s->keep && s->light && s->stepv &&
-           s->sens && s->stim;
+           s->sens && s->sens_off && s->stim;
 }
 
 sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg)
 {
-    if (params_validate(p, msg) != PH_OK) return NULL;
+    if (params_validate(p, msg) != PH_OK)
+        return NULL;
     sim_t *s = calloc(1, sizeof *s);
     if (!s) {
         ph_fail(msg, PH_ENOMEM, "no memory for the simulation");
@@ -177,9 +185,10 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
 
 void sim_destroy(sim_t *s)
 {
-    if (!s) return;
+    if (!s)
+        return;
     free(s->cell), free(s->trail), free(s->next), free(s->rowsum), free(s->keep);
-    free(s->light), free(s->stepv), free(s->sens), free(s->p), free(s->order);
+    free(s->light), free(s->stepv), free(s->sens), free(s->sens_off), free(s->p), free(s->order);
     stim_destroy(s->stim);
     arena_destroy(s->arena);
     free(s);
@@ -238,11 +247,6 @@ static inline void bound(const sim_t *s, float *nx, float *ny, uint32_t *heading
     }
 }
 
-static inline int clampi(int v, int hi)
-{
-    return v < 0 ? 0 : (v > hi ? hi : v);
-}
-
 static inline void reset_position(sim_particle *q)
 {
     q->fx = q->x;
@@ -266,7 +270,11 @@ typedef struct {
 
 static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
 {
-    if (m->osc && rng_u32(&m->rng) < m->pid_thr) reset_position(q);
+    /* One draw serves two decisions: its low half the pID reset, its high half the
+     * heading a reset particle takes (used only then). */
+    uint64_t draw = rng_u64(&m->rng);
+    if (m->osc && (uint32_t)draw < m->pid_thr)
+        reset_position(q);
     if (m->pcd_thr && rng_u32(&m->rng) < m->pcd_thr) {
         q->heading = rng_u32(&m->rng);
         reset_position(q);
@@ -276,8 +284,10 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
     float nx = q->fx + m->stepv[b][0], ny = q->fy + m->stepv[b][1];
     if (nx < -0.5f || ny < -0.5f || nx >= m->w - 0.5f || ny >= m->h - 0.5f)
         bound(s, &nx, &ny, &q->heading);
-    /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. */
-    int tx = clampi((int)(nx + 0.5f), m->w - 1), ty = clampi((int)(ny + 0.5f), m->h - 1);
+    /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. A
+     * position reflected onto the very edge may round one cell off the lattice: that
+     * cell is border, a wall, and the particle is simply blocked. */
+    int tx = (int)(nx + 0.5f), ty = (int)(ny + 0.5f);
     size_t from = (q->y + SIM_BORDER) * m->S + q->x + SIM_BORDER;
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     if (to == from) {
@@ -288,7 +298,7 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
     /* The outcome (move, blocked and reset, blocked and pushing) is unpredictable, so
      * it is computed with selects instead of branches; every particle therefore draws
      * its would-be new heading, used only when it is reset. */
-    uint32_t fresh = rng_u32(&m->rng);
+    uint32_t fresh = (uint32_t)(draw >> 32);
     uint8_t c = m->cell[to];
     bool moved = c == SIM_FREE;
     bool reset = !moved && (c == SIM_WALL || !m->osc);
@@ -310,8 +320,8 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
 static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
 {
     uint32_t b = q->heading >> DIR_SHIFT;
-    int tx = clampi((int)(q->fx + m->stepv[b][0] + 0.5f), m->w - 1);
-    int ty = clampi((int)(q->fy + m->stepv[b][1] + 0.5f), m->h - 1);
+    int tx = (int)(q->fx + m->stepv[b][0] + 0.5f);
+    int ty = (int)(q->fy + m->stepv[b][1] + 0.5f); /* a hint: any border cell will do */
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     __builtin_prefetch(&m->cell[to], 1);
     __builtin_prefetch(&m->trail[to], 1);
@@ -345,7 +355,8 @@ void sim_stage_motor(sim_t *s)
             pick[i & (PICKS - 1)] = ahead;
             __builtin_prefetch(&p[ahead], 1);
         }
-        if (i + AHEAD < n) prefetch_target(&m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
+        if (i + AHEAD < n)
+            prefetch_target(&m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
         sim_particle t = p[j];
         p[j] = p[i];
         p[i] = t;
@@ -417,12 +428,10 @@ static inline void sensory_one(const sim_t *s, sim_particle *q, int random_right
 static inline void prefetch_sensors(const sim_t *s, const sim_particle *q)
 {
     uint32_t hd = q->heading;
-    const int8_t *d0 = s->sens[hd >> DIR_SHIFT], *dl = s->sens[(hd - s->sa_b) >> DIR_SHIFT],
-                 *dr = s->sens[(hd + s->sa_b) >> DIR_SHIFT];
-    ptrdiff_t S = s->stride, c = (ptrdiff_t)(q->y + SIM_BORDER) * S + q->x + SIM_BORDER;
-    __builtin_prefetch(&s->trail[c + d0[1] * S + d0[0]]);
-    __builtin_prefetch(&s->trail[c + dl[1] * S + dl[0]]);
-    __builtin_prefetch(&s->trail[c + dr[1] * S + dr[0]]);
+    ptrdiff_t c = (ptrdiff_t)(q->y + SIM_BORDER) * s->stride + q->x + SIM_BORDER;
+    __builtin_prefetch(&s->trail[c + s->sens_off[hd >> DIR_SHIFT]]);
+    __builtin_prefetch(&s->trail[c + s->sens_off[(hd - s->sa_b) >> DIR_SHIFT]]);
+    __builtin_prefetch(&s->trail[c + s->sens_off[(hd + s->sa_b) >> DIR_SHIFT]]);
 }
 
 /* sense_fast is the sensory stage for the common case (storage order, deterministic
@@ -433,7 +442,7 @@ static void sense_fast(sim_t *s)
 {
     const float *restrict trail = s->trail;
     const float *restrict light = s->light;
-    const int8_t(*sens)[2] = s->sens;
+    const int32_t *restrict off = s->sens_off;
     const ptrdiff_t S = s->stride;
     const uint32_t sa = s->sa_b, ra = s->ra_b;
     const bool lit = s->lit;
@@ -441,17 +450,17 @@ static void sense_fast(sim_t *s)
     const bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
     sim_particle *p = s->p;
     for (uint32_t k = 0; k < s->n; k++) {
-        if (far && k + AHEAD < s->n) prefetch_sensors(s, &p[k + AHEAD]);
+        if (far && k + AHEAD < s->n)
+            prefetch_sensors(s, &p[k + AHEAD]);
         sim_particle *q = &p[k];
         uint32_t hd = q->heading;
-        const int8_t *d0 = sens[hd >> DIR_SHIFT], *dl = sens[(hd - sa) >> DIR_SHIFT],
-                     *dr = sens[(hd + sa) >> DIR_SHIFT];
         ptrdiff_t c = (ptrdiff_t)(q->y + SIM_BORDER) * S + q->x + SIM_BORDER;
-        ptrdiff_t i0 = c + d0[1] * S + d0[0], il = c + dl[1] * S + dl[0],
-                  ir = c + dr[1] * S + dr[0];
+        ptrdiff_t i0 = c + off[hd >> DIR_SHIFT], il = c + off[(hd - sa) >> DIR_SHIFT],
+                  ir = c + off[(hd + sa) >> DIR_SHIFT];
         float f = trail[i0], fl = trail[il], fr = trail[ir];
         int outside = (f < 0.0f) | (fl < 0.0f) | (fr < 0.0f);
-        if (lit) f *= light[i0], fl *= light[il], fr *= light[ir];
+        if (lit)
+            f *= light[i0], fl *= light[il], fr *= light[ir];
         int t = outside ? 1 : turn_of(f, fl, fr, -1);
         q->heading = hd + (uint32_t)t * ra;
     }
@@ -543,7 +552,8 @@ __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *
     s->trail = s->next;
     s->next = tmp;
     /* Between diffusions the ring reads as off-lattice, like the rest of the border. */
-    if (!s->par.periodic) set_ring(s, s->trail, -1.0f);
+    if (!s->par.periodic)
+        set_ring(s, s->trail, -1.0f);
 }
 
 void sim_step(sim_t *s)
@@ -599,7 +609,8 @@ double sim_trail_mass(const sim_t *s)
 
 double sim_light_at(const sim_t *s, int x, int y)
 {
-    if (x < 0 || y < 0 || x >= s->w || y >= s->h) return 1.0;
+    if (x < 0 || y < 0 || x >= s->w || y >= s->h)
+        return 1.0;
     refresh_light((sim_t *)s);
     return s->lit ? s->light[pidx(s, x, y)] : 1.0;
 }
@@ -614,7 +625,8 @@ const params_t *sim_params(const sim_t *s)
 ph_err sim_set_params(sim_t *s, const params_t *p, ph_msg *msg)
 {
     ph_err e = params_validate(p, msg);
-    if (e) return e;
+    if (e)
+        return e;
     params_t old = s->par;
     s->par = *p;
     derive(s, &old);
@@ -632,12 +644,14 @@ ph_err sim_set_param(sim_t *s, const char *name, double value, ph_msg *msg)
 
 static ph_err reserve(sim_t *s, uint32_t extra, ph_msg *msg)
 {
-    if ((uint64_t)s->n + extra <= s->cap) return PH_OK;
+    if ((uint64_t)s->n + extra <= s->cap)
+        return PH_OK;
     uint64_t cap = s->cap ? s->cap : 1024;
     while (cap < (uint64_t)s->n + extra)
         cap *= 2;
     sim_particle *np = realloc(s->p, cap * sizeof *np);
-    if (np) s->p = np;
+    if (np)
+        s->p = np;
     uint32_t *no = np ? realloc(s->order, cap * sizeof *no) : NULL;
     if (!np || !no)
         return ph_fail(msg, PH_ENOMEM, "no memory for %llu particles",
@@ -663,20 +677,25 @@ static ph_err candidates(const sim_t *s, sim_place_kind where, const shape_t *sh
     int x0 = 0, y0 = 0, x1 = s->w - 1, y1 = s->h - 1;
     if (where == SIM_PLACE_SHAPE) {
         ph_err e = shape_validate(shape, s->w, s->h, msg);
-        if (e) return e;
+        if (e)
+            return e;
         if (!shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
             *out = NULL, *count = 0;
             return PH_OK;
         }
     }
     uint32_t *c = malloc(sizeof *c * (size_t)(x1 - x0 + 1) * (y1 - y0 + 1));
-    if (!c) return ph_fail(msg, PH_ENOMEM, "no memory for placement");
+    if (!c)
+        return ph_fail(msg, PH_ENOMEM, "no memory for placement");
     uint32_t n = 0;
     for (int y = y0; y <= y1; y++)
         for (int x = x0; x <= x1; x++) {
-            if (s->cell[pidx(s, x, y)] != SIM_FREE) continue;
-            if (where == SIM_PLACE_START && arena_at(s->arena, x, y) != ARENA_START) continue;
-            if (where == SIM_PLACE_SHAPE && !shape_contains(shape, x, y)) continue;
+            if (s->cell[pidx(s, x, y)] != SIM_FREE)
+                continue;
+            if (where == SIM_PLACE_START && arena_at(s->arena, x, y) != ARENA_START)
+                continue;
+            if (where == SIM_PLACE_SHAPE && !shape_contains(shape, x, y))
+                continue;
             c[n++] = (uint32_t)y * s->w + x;
         }
     *out = c, *count = n;
@@ -700,14 +719,16 @@ ph_err sim_place(sim_t *s, sim_place_kind where, const shape_t *shape, uint32_t 
         return ph_fail(msg, PH_EINVAL, "placement in a shape needs the shape");
     uint32_t *c = NULL, m = 0;
     ph_err e = candidates(s, where, shape, &c, &m, msg);
-    if (e) return e;
+    if (e)
+        return e;
     if (n > m) {
         free(c);
         return ph_fail(msg, PH_ENOSPACE, "asked to place %u particles where only %u cells are free",
                        n, m);
     }
     e = reserve(s, n, msg);
-    if (!e) place_from(s, c, m, n);
+    if (!e)
+        place_from(s, c, m, n);
     free(c);
     return e;
 }
@@ -718,16 +739,19 @@ ph_err sim_add_blob(sim_t *s, double x, double y, uint32_t n, ph_msg *msg)
         return ph_fail(msg, PH_ERANGE,
                        "blob centre (%g, %g) must lie on the lattice [0, %d] x [0, %d]", x, y,
                        s->w - 1, s->h - 1);
-    if (n == 0) return ph_fail(msg, PH_ERANGE, "a blob needs at least 1 particle");
+    if (n == 0)
+        return ph_fail(msg, PH_ERANGE, "a blob needs at least 1 particle");
     double r = sqrt(2.0 * n / M_PI) + 1.0, rmax = hypot(s->w, s->h);
     for (;;) {
         shape_t d = shape_disc(x, y, r);
         uint32_t *c = NULL, m = 0;
         ph_err e = candidates(s, SIM_PLACE_SHAPE, &d, &c, &m, msg);
-        if (e) return e;
+        if (e)
+            return e;
         if (m >= n) {
             e = reserve(s, n, msg);
-            if (!e) place_from(s, c, m, n);
+            if (!e)
+                place_from(s, c, m, n);
             free(c);
             return e;
         }
@@ -743,11 +767,13 @@ ph_err sim_put_particle(sim_t *s, int x, int y, double heading_deg, ph_msg *msg)
 {
     if (x < 0 || y < 0 || x >= s->w || y >= s->h)
         return ph_fail(msg, PH_ERANGE, "cell (%d, %d) is off the lattice", x, y);
-    if (!isfinite(heading_deg)) return ph_fail(msg, PH_ERANGE, "heading must be finite");
+    if (!isfinite(heading_deg))
+        return ph_fail(msg, PH_ERANGE, "heading must be finite");
     if (s->cell[pidx(s, x, y)] != SIM_FREE)
         return ph_fail(msg, PH_ESTATE, "cell (%d, %d) is not free", x, y);
     ph_err e = reserve(s, 1, msg);
-    if (!e) put(s, x, y, sim_heading_from_deg(heading_deg));
+    if (!e)
+        put(s, x, y, sim_heading_from_deg(heading_deg));
     return e;
 }
 
@@ -761,7 +787,8 @@ static uint32_t remove_where(sim_t *s,
         sim_particle *q = &s->p[i];
         if (doomed(s, q, arg)) {
             size_t c = pidx(s, q->x, q->y);
-            if (s->cell[c] == SIM_OCCUPIED) s->cell[c] = SIM_FREE;
+            if (s->cell[c] == SIM_OCCUPIED)
+                s->cell[c] = SIM_FREE;
             s->p[i] = s->p[--s->n];
             removed++;
         } else {
@@ -786,22 +813,26 @@ static bool on_wall(const sim_t *s, const sim_particle *q, const void *unused)
 ph_err sim_remove_particles(sim_t *s, const shape_t *shape, uint32_t *removed, ph_msg *msg)
 {
     ph_err e = shape_validate(shape, s->w, s->h, msg);
-    if (e) return e;
+    if (e)
+        return e;
     uint32_t r = remove_where(s, in_shape, shape);
-    if (removed) *removed = r;
+    if (removed)
+        *removed = r;
     return PH_OK;
 }
 
 ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *removed, ph_msg *msg)
 {
     ph_err e = shape_validate(shape, s->w, s->h, msg);
-    if (e) return e;
+    if (e)
+        return e;
     int x0, y0, x1, y1;
     uint32_t r = 0;
     if (shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
         for (int y = y0; y <= y1; y++)
             for (int x = x0; x <= x1; x++) {
-                if (!shape_contains(shape, x, y)) continue;
+                if (!shape_contains(shape, x, y))
+                    continue;
                 size_t i = pidx(s, x, y);
                 bool is_wall = s->cell[i] == SIM_WALL;
                 if (wall && !is_wall) {
@@ -814,10 +845,12 @@ ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *remove
                     arena_set(s->arena, x, y, ARENA_FREE);
                 }
             }
-        if (wall) r = remove_where(s, on_wall, NULL);
+        if (wall)
+            r = remove_where(s, on_wall, NULL);
         derive_keep(s);
     }
-    if (removed) *removed = r;
+    if (removed)
+        *removed = r;
     return PH_OK;
 }
 
@@ -880,8 +913,7 @@ uint64_t sim_hash(const sim_t *s)
         h = hash_f64(h, v);
     }
     h = hash_u64(hash_u64(h, s->step), s->seed);
-    h = hash_bytes(h, s->rng.s, sizeof s->rng.s);
-    h = hash_bytes(h, s->order_rng.s, sizeof s->order_rng.s);
+    h = hash_u64(hash_u64(h, s->rng.s), s->order_rng.s);
     h = hash_u64(hash_u64(h, s->n), s->moves_total);
     h = hash_bytes(h, s->p, (size_t)s->n * sizeof *s->p);
     h = hash_bytes(h, s->cell, s->ncells);

@@ -26,7 +26,8 @@ struct stim_store {
 stim_store *stim_create(int w, int h, int stride, int border)
 {
     stim_store *s = calloc(1, sizeof *s);
-    if (!s) return NULL;
+    if (!s)
+        return NULL;
     s->w = w, s->h = h, s->stride = stride, s->border = border;
     s->next_id = 1;
     return s;
@@ -34,7 +35,8 @@ stim_store *stim_create(int w, int h, int stride, int border)
 
 void stim_destroy(stim_store *s)
 {
-    if (!s) return;
+    if (!s)
+        return;
     for (uint32_t i = 0; i < s->n; i++)
         free(s->e[i].cells);
     free(s->e);
@@ -72,7 +74,8 @@ ph_err stim_validate(const stim_store *s, const stim_t *st, ph_msg *msg)
     if (st->kind != STIM_ATTRACT && st->kind != STIM_LIGHT)
         return ph_fail(msg, PH_EINVAL, "unknown stimulus kind %d", (int)st->kind);
     ph_err e = shape_validate(&st->shape, s->w, s->h, msg);
-    if (e) return e;
+    if (e)
+        return e;
     if (st->expires > (uint64_t)1 << 53)
         return ph_fail(msg, PH_ERANGE, "expiry must be in [0, 2^53] steps (0 = never)");
     if (memchr(st->owner, 0, sizeof st->owner) == NULL)
@@ -87,12 +90,15 @@ static ph_err footprint(const stim_store *s, entry *en)
     free(en->cells);
     en->cells = NULL;
     en->ncells = 0;
-    if (en->st.kind != STIM_ATTRACT) return PH_OK;
+    if (en->st.kind != STIM_ATTRACT)
+        return PH_OK;
     int x0, y0, x1, y1;
-    if (!shape_bounds(&en->st.shape, s->w, s->h, &x0, &y0, &x1, &y1)) return PH_OK;
+    if (!shape_bounds(&en->st.shape, s->w, s->h, &x0, &y0, &x1, &y1))
+        return PH_OK;
     size_t cap = (size_t)(x1 - x0 + 1) * (y1 - y0 + 1);
     en->cells = malloc(cap * sizeof *en->cells);
-    if (!en->cells) return PH_ENOMEM;
+    if (!en->cells)
+        return PH_ENOMEM;
     for (int y = y0; y <= y1; y++)
         for (int x = x0; x <= x1; x++)
             if (shape_contains(&en->st.shape, x, y))
@@ -104,19 +110,23 @@ static ph_err footprint(const stim_store *s, entry *en)
 static void touch(stim_store *s, stim_kind kind)
 {
     s->version++;
-    if (kind == STIM_LIGHT) s->light_version++;
+    if (kind == STIM_LIGHT)
+        s->light_version++;
 }
 
 ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, uint32_t *id,
                 ph_msg *msg)
 {
     ph_err e = stim_validate(s, st, msg);
-    if (e) return e;
-    if (max && s->n >= max) return ph_fail(msg, PH_ELIMIT, "at most %u stimuli may be active", max);
+    if (e)
+        return e;
+    if (max && s->n >= max)
+        return ph_fail(msg, PH_ELIMIT, "at most %u stimuli may be active", max);
     if (s->n == s->cap) {
         uint32_t cap = s->cap ? s->cap * 2 : 16;
         entry *ne = realloc(s->e, cap * sizeof *ne);
-        if (!ne) return ph_fail(msg, PH_ENOMEM, "no memory for another stimulus");
+        if (!ne)
+            return ph_fail(msg, PH_ENOMEM, "no memory for another stimulus");
         s->e = ne, s->cap = cap;
     }
     entry *en = &s->e[s->n];
@@ -131,7 +141,8 @@ ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, ui
     s->n++;
     s->next_id++;
     touch(s, st->kind);
-    if (id) *id = en->st.id;
+    if (id)
+        *id = en->st.id;
     return PH_OK;
 }
 
@@ -152,12 +163,14 @@ static entry *find(const stim_store *s, uint32_t id)
 ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg)
 {
     entry *en = find(s, id);
-    if (!en) return ph_fail(msg, PH_ENOTFOUND, "no stimulus with id %u", id);
+    if (!en)
+        return ph_fail(msg, PH_ENOTFOUND, "no stimulus with id %u", id);
     if (st->kind != en->st.kind)
         return ph_fail(msg, PH_EINVAL, "stimulus %u is %s; its kind cannot change", id,
                        en->st.kind == STIM_LIGHT ? "a light" : "an attractant");
     ph_err e = stim_validate(s, st, msg);
-    if (e) return e;
+    if (e)
+        return e;
     entry old = *en;
     en->st = *st;
     en->st.id = id;
@@ -188,7 +201,8 @@ static void remove_at(stim_store *s, uint32_t i)
 ph_err stim_remove(stim_store *s, uint32_t id, ph_msg *msg)
 {
     entry *en = find(s, id);
-    if (!en) return ph_fail(msg, PH_ENOTFOUND, "no stimulus with id %u", id);
+    if (!en)
+        return ph_fail(msg, PH_ENOTFOUND, "no stimulus with id %u", id);
     remove_at(s, (uint32_t)(en - s->e));
     return PH_OK;
 }
@@ -235,7 +249,8 @@ void stim_expire(stim_store *s, uint64_t step)
 {
     for (uint32_t i = s->n; i-- > 0;) {
         const stim_t *st = &s->e[i].st;
-        if (st->expires && step >= st->placed + st->expires) remove_at(s, i);
+        if (st->expires && step >= st->placed + st->expires)
+            remove_at(s, i);
     }
 }
 
@@ -248,7 +263,8 @@ static bool project_one(entry *en, const uint8_t *cell, float *trail)
         covered = cell[en->cells[k]] == CELL_OCC;
     float v = (float)(covered ? st->covered : st->value);
     for (uint32_t k = 0; k < en->ncells; k++)
-        if (cell[en->cells[k]] != CELL_WALL) trail[en->cells[k]] += v;
+        if (cell[en->cells[k]] != CELL_WALL)
+            trail[en->cells[k]] += v;
     st->is_covered = covered;
     if (covered && st->capacity > 0) {
         st->remaining -= st->covered;
@@ -271,7 +287,8 @@ void stim_project(stim_store *s, const uint8_t *cell, float *trail)
 static void paint_light(const stim_store *s, const stim_t *st, float *light)
 {
     int x0, y0, x1, y1;
-    if (!shape_bounds(&st->shape, s->w, s->h, &x0, &y0, &x1, &y1)) return;
+    if (!shape_bounds(&st->shape, s->w, s->h, &x0, &y0, &x1, &y1))
+        return;
     float wgt = (float)st->weight;
     for (int y = y0; y <= y1; y++)
         for (int x = x0; x <= x1; x++)

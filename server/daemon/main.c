@@ -94,9 +94,11 @@ static int parse_args(int argc, char **argv, options *o)
             printf("physarumd %s\n", PHYSARUMD_VERSION);
             exit(0);
         } else if (!strcmp(a, "--seed")) {
-            if (parse_u64(a, i + 1 < argc ? argv[++i] : NULL, &o->seed)) return -1;
+            if (parse_u64(a, i + 1 < argc ? argv[++i] : NULL, &o->seed))
+                return -1;
         } else if (!strcmp(a, "--steps")) {
-            if (parse_u64(a, i + 1 < argc ? argv[++i] : NULL, &o->steps)) return -1;
+            if (parse_u64(a, i + 1 < argc ? argv[++i] : NULL, &o->steps))
+                return -1;
         } else {
             fprintf(stderr, "physarumd: unknown option '%s' (see --help)\n", a);
             return -1;
@@ -117,7 +119,8 @@ static sim_t *default_world(uint64_t seed)
         sim_destroy(s);
         s = NULL;
     }
-    if (!s) log_line("ERROR", "cannot build the default world: %s", msg.text);
+    if (!s)
+        log_line("ERROR", "cannot build the default world: %s", msg.text);
     return s;
 }
 
@@ -139,7 +142,8 @@ static void log_status(const sim_t *s, blob_tracker *t, double rate)
 int main(int argc, char **argv)
 {
     options o;
-    if (parse_args(argc, argv, &o)) return 2;
+    if (parse_args(argc, argv, &o))
+        return 2;
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
     sim_t *s = default_world(o.seed);

@@ -119,8 +119,10 @@ int main(int argc, char **argv)
         }
     }
     int k = quick ? 10 : 1;
-    if (!only || !strcmp(only, "a")) bench_steps("a_paper_9380_256", 256, 9380, 500, 2000 / k, 9);
-    if (!only || !strcmp(only, "b")) bench_steps("b_100k_1024", 1024, 100000, 50, 100 / k, 5);
+    if (!only || !strcmp(only, "a"))
+        bench_steps("a_paper_9380_256", 256, 9380, 500, 2000 / k, 9);
+    if (!only || !strcmp(only, "b"))
+        bench_steps("b_100k_1024", 1024, 100000, 50, 100 / k, 5);
     if (!only || !strcmp(only, "c"))
         bench_steps("c_1M_2048", 2048, 1000000, 5, 20 / k < 2 ? 2 : 20 / k, 5);
     if (!only || !strcmp(only, "analysis")) {

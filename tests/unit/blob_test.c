@@ -9,7 +9,8 @@ static void fill_disc(sim_t *s, int cx, int cy, int r, int hole_every)
 {
     for (int y = cy - r; y <= cy + r; y++)
         for (int x = cx - r; x <= cx + r; x++) {
-            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) > r * r) continue;
+            if ((x - cx) * (x - cx) + (y - cy) * (y - cy) > r * r)
+                continue;
             /* vacancy domains: 3x3 holes on a grid, as condensed blobs show */
             if (hole_every && ((x - cx + 100) % hole_every < 3) &&
                 ((y - cy + 100) % hole_every < 3))

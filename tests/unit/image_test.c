@@ -72,7 +72,8 @@ static void test_png_and_arena(void)
         ph_msg msg;
         arena_t *a = arena_load(path, &msg);
         CHECKF(a != NULL, "%s", msg.text);
-        if (!a) continue;
+        if (!a)
+            continue;
         CHECK(arena_width(a) == 20 && arena_height(a) == 10);
         CHECK(arena_count(a, ARENA_WALL) == 40);
         CHECK(arena_count(a, ARENA_START) == 16 * 4);

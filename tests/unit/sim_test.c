@@ -122,7 +122,8 @@ static void test_blocked_oscillatory_keeps_heading(void)
             CHECK(a->x == 10 && a->y == 10);
             if (a->heading == sim_heading_from_deg(0.0)) {
                 kept++;
-                if (osc) CHECKF(a->fx > 10.9f, "advanced internal position kept, fx %.3f", a->fx);
+                if (osc)
+                    CHECKF(a->fx > 10.9f, "advanced internal position kept, fx %.3f", a->fx);
             }
             sim_destroy(s);
         }
@@ -149,7 +150,8 @@ static uint64_t scripted_run(uint64_t seed, int steps, uint64_t *hashes)
             sim_set_param(s, "pID", 0.01, NULL);
         }
         sim_step(s);
-        if (hashes) hashes[i] = sim_hash(s);
+        if (hashes)
+            hashes[i] = sim_hash(s);
     }
     uint64_t h = sim_hash(s);
     sim_destroy(s);
