@@ -142,7 +142,7 @@ static bool alloc_grids(sim_t *s)
     s->cell = malloc(s->ncells);
     s->trail = calloc(s->ncells, sizeof(float));
     s->next = calloc(s->ncells, sizeof(float));
-    s->rowsum = calloc(s->ncells, sizeof(float));
+    s->rowsum = calloc((size_t)3 * s->w, sizeof(float));
     s->keep = calloc(s->ncells, sizeof(float));
     s->light = calloc(s->ncells, sizeof(float));
     s->stepv = malloc(DIR_N * sizeof *s->stepv);
@@ -344,6 +344,8 @@ void sim_stage_motor(sim_t *s)
     const uint32_t n = s->n;
     rng_t order = s->order_rng;
     uint32_t pick[PICKS];
+    /* Within the caches the target prefetch costs more instructions than it saves. */
+    const bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
     for (uint32_t i = 0; i < PICKS && i < n; i++) {
         pick[i] = i + rng_below(&order, n - i);
         __builtin_prefetch(&p[pick[i]], 1);
@@ -355,7 +357,7 @@ void sim_stage_motor(sim_t *s)
             pick[i & (PICKS - 1)] = ahead;
             __builtin_prefetch(&p[ahead], 1);
         }
-        if (i + AHEAD < n)
+        if (far && i + AHEAD < n)
             prefetch_target(&m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
         sim_particle t = p[j];
         p[j] = p[i];
@@ -521,32 +523,42 @@ static void fill_ring(const sim_t *s, float *t)
     }
 }
 
+static inline void row_sum(const float *restrict tr, float *restrict rr, int w)
+{
+    for (int x = 0; x < w; x++)
+        rr[x] = tr[x - 1] + tr[x] + tr[x + 1];
+}
+
+static inline void column_sum(const float *restrict a, const float *restrict b,
+                              const float *restrict c, const float *restrict keep,
+                              float *restrict out, int w)
+{
+    for (int x = 0; x < w; x++) {
+        float v = (a[x] + b[x] + c[x]) * keep[x];
+        out[x] = v > TRAIL_FLOOR ? v : 0.0f;
+    }
+}
+
 /* Diffusion is the one stage that vectorises; AVX2 doubles its width where the CPU has
  * it. Additions and multiplications are the same IEEE operations in either clone (no
- * contraction), so the result is bit-identical whichever runs. */
+ * contraction), so the result is bit-identical whichever runs. Row sums live in a
+ * rolling buffer of three rows, which stays in the L1 cache. */
 __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *s)
 {
     fill_ring(s, s->trail);
-    const size_t S = (size_t)s->stride;
+    const ptrdiff_t S = s->stride;
     const int w = s->w, h = s->h;
-    const float *restrict t = s->trail + pidx(s, 0, 0);
-    float *restrict rs = s->rowsum + pidx(s, 0, 0);
-    /* Row sums for lattice rows -1..h (the ring rows feed the first and last row). */
-    for (int y = -1; y <= h; y++) {
-        const float *restrict tr = t + (ptrdiff_t)y * (ptrdiff_t)S;
-        float *restrict rr = rs + (ptrdiff_t)y * (ptrdiff_t)S;
-        for (int x = 0; x < w; x++)
-            rr[x] = tr[x - 1] + tr[x] + tr[x + 1];
-    }
-    const float *restrict keep = s->keep + pidx(s, 0, 0);
-    float *restrict out = s->next + pidx(s, 0, 0);
+    const float *t = s->trail + pidx(s, 0, 0);
+    const float *keep = s->keep + pidx(s, 0, 0);
+    float *out = s->next + pidx(s, 0, 0);
+    float *rows[3] = {s->rowsum, s->rowsum + w, s->rowsum + 2 * w};
+    row_sum(t - S, rows[0], w); /* the ring row above the lattice */
+    row_sum(t, rows[1], w);
     for (int y = 0; y < h; y++) {
-        size_t r = y * S;
-        for (int x = 0; x < w; x++) {
-            size_t i = r + x;
-            float v = (rs[i - S] + rs[i] + rs[i + S]) * keep[i];
-            out[i] = v > TRAIL_FLOOR ? v : 0.0f;
-        }
+        /* rows[y % 3] holds row y - 1 and rows[(y + 1) % 3] row y; add row y + 1. */
+        row_sum(t + (y + 1) * S, rows[(y + 2) % 3], w);
+        column_sum(rows[y % 3], rows[(y + 1) % 3], rows[(y + 2) % 3], keep + y * S,
+                   out + y * S, w);
     }
     float *tmp = s->trail;
     s->trail = s->next;
