@@ -20,11 +20,12 @@ typedef struct {
     }
 
 /* Bounds: SS is at most 1 so that a move never jumps over a cell (and so over a wall);
- * SO at most 64 keeps the sensor table small and is far beyond the paper's 15. */
+ * SO at most 32 (the grids' border is that wide, and the caches want it narrow) is
+ * twice the paper's 15. */
 static const param_row rows[] = {
     REAL(SA, 0, 180, false, 90, "deg", "sensor angle"),
     REAL(RA, 0, 180, false, 45, "deg", "rotation angle"),
-    REAL(SO, 1, 64, false, 15, "cells", "sensor offset"),
+    REAL(SO, 1, 32, false, 15, "cells", "sensor offset"),
     REAL(SS, 0, 1, true, 1, "cells", "step size"),
     REAL(depT, 0, 1e6, false, 5, "trail", "deposit per successful move"),
     REAL(damping, 0, 1, false, 0.07, "1", "diffusion damping"),

@@ -41,7 +41,7 @@ struct sim {
     uint8_t *cell;       /* SIM_FREE / SIM_OCCUPIED / SIM_WALL; the border is wall */
     float *trail, *next; /* the field, and the buffer diffusion writes into */
     float *rowsum;       /* diffusion scratch */
-    float *keep;         /* (1 - damping) / 9 on free cells, 0 on walls and border */
+    float keep;          /* (1 - damping) / 9: what a free cell keeps of its 3x3 sum */
     float *light;        /* light weight per cell, valid when lit */
     bool lit;
     uint64_t light_version;
@@ -57,7 +57,7 @@ struct sim {
     uint32_t sa_b, ra_b, pid_thr, pcd_thr;
     float dep;
     float (*stepv)[2]; /* SS * (cos, sin) per direction */
-    int8_t (*sens)[2]; /* rounded SO * (cos, sin) per direction (SO <= 64) */
+    int8_t (*sens)[2]; /* rounded SO * (cos, sin) per direction (SO <= 32) */
     int32_t *sens_off; /* the same offsets as grid index differences */
     stim_store *stim;
     uint32_t moves_last;
@@ -100,9 +100,7 @@ static void derive_tables(sim_t *s)
 
 static void derive_keep(sim_t *s)
 {
-    float k = (float)((1.0 - s->par.damping) / 9.0);
-    for (size_t i = 0; i < s->ncells; i++)
-        s->keep[i] = s->cell[i] == SIM_WALL ? 0.0f : k;
+    s->keep = (float)((1.0 - s->par.damping) / 9.0);
 }
 
 /* derive recomputes everything that depends on the parameters. */
@@ -143,13 +141,12 @@ static bool alloc_grids(sim_t *s)
     s->trail = calloc(s->ncells, sizeof(float));
     s->next = calloc(s->ncells, sizeof(float));
     s->rowsum = calloc((size_t)3 * s->w, sizeof(float));
-    s->keep = calloc(s->ncells, sizeof(float));
     s->light = calloc(s->ncells, sizeof(float));
     s->stepv = malloc(DIR_N * sizeof *s->stepv);
     s->sens = malloc(DIR_N * sizeof *s->sens);
     s->sens_off = malloc(DIR_N * sizeof *s->sens_off);
     s->stim = stim_create(s->w, s->h, s->stride, SIM_BORDER);
-    return s->cell && s->trail && s->next && s->rowsum && s->keep && s->light && s->stepv &&
+    return s->cell && s->trail && s->next && s->rowsum && s->light && s->stepv &&
            s->sens && s->sens_off && s->stim;
 }
 
@@ -187,7 +184,7 @@ void sim_destroy(sim_t *s)
 {
     if (!s)
         return;
-    free(s->cell), free(s->trail), free(s->next), free(s->rowsum), free(s->keep);
+    free(s->cell), free(s->trail), free(s->next), free(s->rowsum);
     free(s->light), free(s->stepv), free(s->sens), free(s->sens_off), free(s->p), free(s->order);
     stim_destroy(s->stim);
     arena_destroy(s->arena);
@@ -530,11 +527,11 @@ static inline void row_sum(const float *restrict tr, float *restrict rr, int w)
 }
 
 static inline void column_sum(const float *restrict a, const float *restrict b,
-                              const float *restrict c, const float *restrict keep,
+                              const float *restrict c, const uint8_t *restrict cell, float keep,
                               float *restrict out, int w)
 {
     for (int x = 0; x < w; x++) {
-        float v = (a[x] + b[x] + c[x]) * keep[x];
+        float v = (a[x] + b[x] + c[x]) * (cell[x] == SIM_WALL ? 0.0f : keep);
         out[x] = v > TRAIL_FLOOR ? v : 0.0f;
     }
 }
@@ -549,7 +546,7 @@ __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *
     const ptrdiff_t S = s->stride;
     const int w = s->w, h = s->h;
     const float *t = s->trail + pidx(s, 0, 0);
-    const float *keep = s->keep + pidx(s, 0, 0);
+    const uint8_t *cell = s->cell + pidx(s, 0, 0);
     float *out = s->next + pidx(s, 0, 0);
     float *rows[3] = {s->rowsum, s->rowsum + w, s->rowsum + 2 * w};
     row_sum(t - S, rows[0], w); /* the ring row above the lattice */
@@ -557,7 +554,7 @@ __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *
     for (int y = 0; y < h; y++) {
         /* rows[y % 3] holds row y - 1 and rows[(y + 1) % 3] row y; add row y + 1. */
         row_sum(t + (y + 1) * S, rows[(y + 2) % 3], w);
-        column_sum(rows[y % 3], rows[(y + 1) % 3], rows[(y + 2) % 3], keep + y * S,
+        column_sum(rows[y % 3], rows[(y + 1) % 3], rows[(y + 2) % 3], cell + y * S, s->keep,
                    out + y * S, w);
     }
     float *tmp = s->trail;

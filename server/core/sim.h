@@ -33,8 +33,8 @@ typedef struct {
 } sim_particle;
 
 /* Grids carry a border of SIM_BORDER cells on every side, wide enough that a sensor at
- * the largest offset (SO <= 64) off any lattice cell still reads valid memory. */
-#define SIM_BORDER 65
+ * the largest offset (SO <= 32) off any lattice cell still reads valid memory. */
+#define SIM_BORDER 33
 
 /* A read-only window on the state, valid until the next call that changes the sim.
  * Cell (x, y) of a grid is at index sim_view_index(v, x, y). */

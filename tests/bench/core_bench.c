@@ -56,8 +56,8 @@ static void bench_steps(const char *name, int side, uint32_t n, int warm, int st
     sim_t *s = make_world(side, n, 1);
     for (int i = 0; i < warm; i++)
         sim_step(s);
-    double dt[16];
-    for (int r = 0; r < reps && r < 16; r++) {
+    double dt[32];
+    for (int r = 0; r < reps && r < 32; r++) {
         double t0 = now();
         for (int i = 0; i < steps; i++)
             sim_step(s);
@@ -120,7 +120,7 @@ int main(int argc, char **argv)
     }
     int k = quick ? 10 : 1;
     if (!only || !strcmp(only, "a"))
-        bench_steps("a_paper_9380_256", 256, 9380, 500, 2000 / k, 9);
+        bench_steps("a_paper_9380_256", 256, 9380, 500, 1000 / k, 15);
     if (!only || !strcmp(only, "b"))
         bench_steps("b_100k_1024", 1024, 100000, 50, 100 / k, 5);
     if (!only || !strcmp(only, "c"))
