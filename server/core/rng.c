@@ -6,7 +6,7 @@ void rng_seed(rng_t *r, uint64_t seed)
     /* Scramble the seed once, so that nearby seeds (1, 2, 3...) start far apart in the
      * sequence rather than one increment from each other. */
     rng_t mix = {seed};
-    r->s = rng_u64(&mix);
+    r->s = rng_u64(&mix) ^ seed;
 }
 
 uint32_t rng_threshold(double p)

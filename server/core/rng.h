@@ -1,10 +1,9 @@
-/* rng.h - the simulation's source of randomness: SplitMix64 (Steele, Lea and Flood,
- * "Fast splittable pseudorandom number generators", 2014; Java's SplittableRandom).
+/* rng.h - the simulation's source of randomness: wyrand (Wang Yi's generator from
+ * wyhash), a 64-bit Weyl sequence finished by one 64x64->128-bit multiply.
  *
- * Chosen for the hot loops: one draw is an add, two multiplies and three xor-shifts,
- * its 64 bits serve two 32-bit decisions, and the state advances by a constant add,
- * so successive draws overlap in the pipeline. It passes BigCrush. The state is a
- * plain value: copying it snapshots the stream.
+ * Chosen for the hot loops: one draw is an add, an xor and a multiply, and its 64 bits
+ * serve two 32-bit decisions. It passes BigCrush and PractRand. The state is a plain
+ * value: copying it snapshots the stream.
  */
 #ifndef RNG_H
 #define RNG_H
@@ -21,10 +20,9 @@ void rng_seed(rng_t *r, uint64_t seed);
 /* rng_u64 returns the next uniformly distributed 64-bit value. */
 static inline uint64_t rng_u64(rng_t *r)
 {
-    uint64_t z = (r->s += 0x9e3779b97f4a7c15ULL);
-    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-    z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-    return z ^ (z >> 31);
+    r->s += 0xa0761d6478bd642fULL;
+    __extension__ unsigned __int128 t = (unsigned __int128)r->s * (r->s ^ 0xe7037ed1a0b428dbULL);
+    return (uint64_t)(t >> 64) ^ (uint64_t)t;
 }
 
 /* rng_u32 returns the next uniformly distributed 32-bit value. */

@@ -261,6 +261,7 @@ typedef struct {
     size_t S;
     uint32_t pid_thr, pcd_thr;
     float dep;
+    float hx, hy; /* w - 0.5 and h - 0.5: the far edges of the lattice */
     bool osc;
     uint32_t moves;
 } motor_ctx;
@@ -279,7 +280,7 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
     }
     uint32_t b = q->heading >> DIR_SHIFT;
     float nx = q->fx + m->stepv[b][0], ny = q->fy + m->stepv[b][1];
-    if (nx < -0.5f || ny < -0.5f || nx >= m->w - 0.5f || ny >= m->h - 0.5f)
+    if (nx < -0.5f || ny < -0.5f || nx >= m->hx || ny >= m->hy)
         bound(s, &nx, &ny, &q->heading);
     /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. A
      * position reflected onto the very edge may round one cell off the lattice: that
@@ -287,29 +288,24 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
     int tx = (int)(nx + 0.5f), ty = (int)(ny + 0.5f);
     size_t from = (q->y + SIM_BORDER) * m->S + q->x + SIM_BORDER;
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
-    if (to == from) {
-        /* Still inside its own cell: nothing blocks it, nothing is deposited. */
-        q->fx = nx, q->fy = ny;
-        return;
-    }
-    /* The outcome (move, blocked and reset, blocked and pushing) is unpredictable, so
-     * it is computed with selects instead of branches; every particle therefore draws
-     * its would-be new heading, used only when it is reset. */
-    uint32_t fresh = (uint32_t)(draw >> 32);
+    /* Dense collectives block most moves, so "blocked" is the predicted branch. */
     uint8_t c = m->cell[to];
-    bool moved = c == SIM_FREE;
-    bool reset = !moved && (c == SIM_WALL || !m->osc);
-    m->cell[from] = moved ? SIM_FREE : SIM_OCCUPIED;
-    m->cell[to] = moved ? SIM_OCCUPIED : c;
-    m->trail[to] += moved ? m->dep : 0.0f;
-    q->x = (uint16_t)(moved ? tx : q->x);
-    q->y = (uint16_t)(moved ? ty : q->y);
-    /* Oscillatory and blocked: keep heading and the advanced position, so the particle
-     * keeps pushing; this inertia is the whole oscillation mechanism. */
-    q->fx = reset ? (float)q->x : nx;
-    q->fy = reset ? (float)q->y : ny;
-    q->heading = reset ? fresh : q->heading;
-    m->moves += moved;
+    if (c == SIM_FREE) {
+        m->cell[from] = SIM_FREE;
+        m->cell[to] = SIM_OCCUPIED;
+        m->trail[to] += m->dep;
+        q->x = (uint16_t)tx, q->y = (uint16_t)ty;
+        q->fx = nx, q->fy = ny;
+        m->moves++;
+    } else if (c == SIM_WALL || (!m->osc && to != from)) {
+        reset_position(q);
+        q->heading = (uint32_t)(draw >> 32);
+    } else {
+        /* Oscillatory and blocked: keep heading and the advanced position, so the
+         * particle keeps pushing; this inertia is the whole oscillation mechanism.
+         * (A target that is its own cell is no block at all: it advances too.) */
+        q->fx = nx, q->fy = ny;
+    }
 }
 
 /* prefetch_target asks for the cells a particle will probably move to (a hint only:
@@ -324,6 +320,16 @@ static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
     __builtin_prefetch(&m->trail[to], 1);
 }
 
+/* swap_particles exchanges two 16-byte particles as two vector moves. */
+static inline void swap_particles(sim_particle *a, sim_particle *b)
+{
+    unsigned char ta[sizeof *a], tb[sizeof *b];
+    memcpy(ta, a, sizeof ta);
+    memcpy(tb, b, sizeof tb);
+    memcpy(a, tb, sizeof tb);
+    memcpy(b, ta, sizeof ta);
+}
+
 /* The motor stage visits the particles in a fresh uniformly random order by running
  * the forward Fisher-Yates shuffle of the particle array itself and moving each particle
  * as soon as it is drawn: position i receives a uniform pick among positions i..n-1.
@@ -334,9 +340,20 @@ static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
 
 void sim_stage_motor(sim_t *s)
 {
-    motor_ctx m = {s->cell,    s->trail, (const float(*)[2])s->stepv, s->rng,
-                   s->w,       s->h,     (size_t)s->stride,           s->pid_thr,
-                   s->pcd_thr, s->dep,   s->par.oscillatory,          0};
+    motor_ctx m = {.cell = s->cell,
+                   .trail = s->trail,
+                   .stepv = (const float(*)[2])s->stepv,
+                   .rng = s->rng,
+                   .w = s->w,
+                   .h = s->h,
+                   .S = (size_t)s->stride,
+                   .pid_thr = s->pid_thr,
+                   .pcd_thr = s->pcd_thr,
+                   .dep = s->dep,
+                   .hx = (float)s->w - 0.5f,
+                   .hy = (float)s->h - 0.5f,
+                   .osc = s->par.oscillatory,
+                   .moves = 0};
     sim_particle *p = s->p;
     const uint32_t n = s->n;
     rng_t order = s->order_rng;
@@ -356,9 +373,7 @@ void sim_stage_motor(sim_t *s)
         }
         if (far && i + AHEAD < n)
             prefetch_target(&m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
-        sim_particle t = p[j];
-        p[j] = p[i];
-        p[i] = t;
+        swap_particles(&p[i], &p[j]);
         motor_one(s, &m, &p[i]);
     }
     s->order_rng = order;
@@ -405,12 +420,31 @@ static inline float sample(const sim_t *s, const sim_particle *q, uint32_t angle
 static inline int turn_of(float f, float fl, float fr, int random_right)
 {
     int keep = (f > fl) & (f > fr);
-    int both = (f < fl) & (f < fr);
-    int d = (fl < fr) - (fr < fl);
-    /* Both sides stronger: to the larger (a tie goes -RA), or randomly if asked. */
-    int both_turn = random_right >= 0 ? 2 * random_right - 1 : (d > 0 ? 1 : -1);
-    int t = both ? both_turn : d;
+    if (random_right >= 0 && (f < fl) & (f < fr))
+        return keep ? 0 : 2 * random_right - 1;
+    /* To the larger side; when both sides are stronger and equal, -RA. With fl >= fr,
+     * "both stronger" is f < fr. */
+    int minus = (fr < fl) | (f < fr);
+    int t = fl < fr ? 1 : -minus;
     return keep ? 0 : t;
+}
+
+/* turn_of_bits is turn_of on the bit patterns of non-negative floats, whose integer
+ * order is their numeric order: integer compares are cheaper, and a negative pattern
+ * (the border's -1) is "off the lattice". */
+static inline int turn_of_bits(int32_t f, int32_t fl, int32_t fr)
+{
+    int keep = (f > fl) & (f > fr);
+    int minus = (fr < fl) | (f < fr);
+    int t = fl < fr ? 1 : -minus;
+    return (f | fl | fr) < 0 ? 1 : (keep ? 0 : t);
+}
+
+static inline int32_t float_bits(float v)
+{
+    int32_t b;
+    memcpy(&b, &v, sizeof b);
+    return b;
 }
 
 static inline void sensory_one(const sim_t *s, sim_particle *q, int random_right)
@@ -436,7 +470,7 @@ static inline void prefetch_sensors(const sim_t *s, const sim_particle *q)
 /* sense_fast is the sensory stage for the common case (storage order, deterministic
  * turning, fixed boundaries) with every loop invariant in a local. It has no branch a
  * particle can mispredict and no bounds test: a sensor off the lattice lands in the
- * border, reads -1, and the +RA rule overrides the reading. */
+ * border, reads -1, and turn_of_bits applies the +RA rule. */
 static void sense_fast(sim_t *s)
 {
     const float *restrict trail = s->trail;
@@ -457,10 +491,9 @@ static void sense_fast(sim_t *s)
         ptrdiff_t i0 = c + off[hd >> DIR_SHIFT], il = c + off[(hd - sa) >> DIR_SHIFT],
                   ir = c + off[(hd + sa) >> DIR_SHIFT];
         float f = trail[i0], fl = trail[il], fr = trail[ir];
-        int outside = (f < 0.0f) | (fl < 0.0f) | (fr < 0.0f);
-        if (lit)
+        if (lit) /* weights are positive: the border stays negative */
             f *= light[i0], fl *= light[il], fr *= light[ir];
-        int t = outside ? 1 : turn_of(f, fl, fr, -1);
+        int t = turn_of_bits(float_bits(f), float_bits(fl), float_bits(fr));
         q->heading = hd + (uint32_t)t * ra;
     }
 }
