@@ -280,12 +280,15 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
     }
     uint32_t b = q->heading >> DIR_SHIFT;
     float nx = q->fx + m->stepv[b][0], ny = q->fy + m->stepv[b][1];
-    if (nx < -0.5f || ny < -0.5f || nx >= m->hx || ny >= m->hy)
+    /* Rounding to the nearest cell: positions are > -1.5 (a step is at most one cell),
+     * so adding 1.5 makes truncation a floor. */
+    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    if ((unsigned)tx >= (unsigned)m->w || (unsigned)ty >= (unsigned)m->h) {
         bound(s, &nx, &ny, &q->heading);
-    /* nx, ny >= -0.5 here, so truncation of +0.5 is rounding to the nearest cell. A
-     * position reflected onto the very edge may round one cell off the lattice: that
-     * cell is border, a wall, and the particle is simply blocked. */
-    int tx = (int)(nx + 0.5f), ty = (int)(ny + 0.5f);
+        /* A position reflected onto the very edge may round one cell off the lattice:
+         * that cell is border, a wall, and the particle is simply blocked. */
+        tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    }
     size_t from = (q->y + SIM_BORDER) * m->S + q->x + SIM_BORDER;
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     /* Dense collectives block most moves, so "blocked" is the predicted branch. */
