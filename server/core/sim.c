@@ -146,8 +146,8 @@ static bool alloc_grids(sim_t *s)
     s->sens = malloc(DIR_N * sizeof *s->sens);
     s->sens_off = malloc(DIR_N * sizeof *s->sens_off);
     s->stim = stim_create(s->w, s->h, s->stride, SIM_BORDER);
-    return s->cell && s->trail && s->next && s->rowsum && s->light && s->stepv &&
-           s->sens && s->sens_off && s->stim;
+    return s->cell && s->trail && s->next && s->rowsum && s->light && s->stepv && s->sens &&
+           s->sens_off && s->stim;
 }
 
 sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg)
@@ -261,19 +261,18 @@ typedef struct {
     size_t S;
     uint32_t pid_thr, pcd_thr;
     float dep;
-    float hx, hy; /* w - 0.5 and h - 0.5: the far edges of the lattice */
-    bool osc;
     uint32_t moves;
 } motor_ctx;
 
-static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
+static inline __attribute__((always_inline)) void
+motor_one(const sim_t *s, motor_ctx *m, sim_particle *q, const bool osc, const bool pcd)
 {
     /* One draw serves two decisions: its low half the pID reset, its high half the
      * heading a reset particle takes (used only then). */
     uint64_t draw = rng_u64(&m->rng);
-    if (m->osc && (uint32_t)draw < m->pid_thr)
+    if (osc && (uint32_t)draw < m->pid_thr)
         reset_position(q);
-    if (m->pcd_thr && rng_u32(&m->rng) < m->pcd_thr) {
+    if (pcd && rng_u32(&m->rng) < m->pcd_thr) {
         q->heading = rng_u32(&m->rng);
         reset_position(q);
         return;
@@ -300,7 +299,7 @@ static inline void motor_one(const sim_t *s, motor_ctx *m, sim_particle *q)
         q->x = (uint16_t)tx, q->y = (uint16_t)ty;
         q->fx = nx, q->fy = ny;
         m->moves++;
-    } else if (c == SIM_WALL || (!m->osc && to != from)) {
+    } else if (c == SIM_WALL || (!osc && to != from)) {
         reset_position(q);
         q->heading = (uint32_t)(draw >> 32);
     } else {
@@ -341,28 +340,15 @@ static inline void swap_particles(sim_particle *a, sim_particle *b)
  * being fetched when it is its turn. */
 #define PICKS (2 * AHEAD)
 
-void sim_stage_motor(sim_t *s)
+/* motor_pass is the loop of the motor stage; osc, pcd and far are constants at each
+ * call below, so each of the variants compiles without their tests. */
+static inline __attribute__((always_inline)) void motor_pass(sim_t *s, motor_ctx *m, const bool osc,
+                                                             const bool pcd, const bool far)
 {
-    motor_ctx m = {.cell = s->cell,
-                   .trail = s->trail,
-                   .stepv = (const float(*)[2])s->stepv,
-                   .rng = s->rng,
-                   .w = s->w,
-                   .h = s->h,
-                   .S = (size_t)s->stride,
-                   .pid_thr = s->pid_thr,
-                   .pcd_thr = s->pcd_thr,
-                   .dep = s->dep,
-                   .hx = (float)s->w - 0.5f,
-                   .hy = (float)s->h - 0.5f,
-                   .osc = s->par.oscillatory,
-                   .moves = 0};
     sim_particle *p = s->p;
     const uint32_t n = s->n;
     rng_t order = s->order_rng;
     uint32_t pick[PICKS];
-    /* Within the caches the target prefetch costs more instructions than it saves. */
-    const bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
     for (uint32_t i = 0; i < PICKS && i < n; i++) {
         pick[i] = i + rng_below(&order, n - i);
         __builtin_prefetch(&p[pick[i]], 1);
@@ -375,11 +361,37 @@ void sim_stage_motor(sim_t *s)
             __builtin_prefetch(&p[ahead], 1);
         }
         if (far && i + AHEAD < n)
-            prefetch_target(&m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
+            prefetch_target(m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
         swap_particles(&p[i], &p[j]);
-        motor_one(s, &m, &p[i]);
+        motor_one(s, m, &p[i], osc, pcd);
     }
     s->order_rng = order;
+}
+
+void sim_stage_motor(sim_t *s)
+{
+    motor_ctx m = {.cell = s->cell,
+                   .trail = s->trail,
+                   .stepv = (const float(*)[2])s->stepv,
+                   .rng = s->rng,
+                   .w = s->w,
+                   .h = s->h,
+                   .S = (size_t)s->stride,
+                   .pid_thr = s->pid_thr,
+                   .pcd_thr = s->pcd_thr,
+                   .dep = s->dep,
+                   .moves = 0};
+    bool osc = s->par.oscillatory, pcd = s->pcd_thr != 0;
+    /* Within the caches the target prefetch costs more instructions than it saves. */
+    bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
+    if (far)
+        motor_pass(s, &m, osc, pcd, true);
+    else if (osc && !pcd)
+        motor_pass(s, &m, true, false, false);
+    else if (!osc && !pcd)
+        motor_pass(s, &m, false, false, false);
+    else
+        motor_pass(s, &m, osc, pcd, false);
     s->rng = m.rng;
     s->moves_last = m.moves;
     s->moves_total += m.moves;
