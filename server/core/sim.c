@@ -486,16 +486,14 @@ static inline void prefetch_sensors(const sim_t *s, const sim_particle *q)
  * turning, fixed boundaries) with every loop invariant in a local. It has no branch a
  * particle can mispredict and no bounds test: a sensor off the lattice lands in the
  * border, reads -1, and turn_of_bits applies the +RA rule. */
-static void sense_fast(sim_t *s)
+static inline __attribute__((always_inline)) void sense_pass(sim_t *s, const bool lit,
+                                                             const bool far)
 {
     const float *restrict trail = s->trail;
     const float *restrict light = s->light;
     const int32_t *restrict off = s->sens_off;
     const ptrdiff_t S = s->stride;
     const uint32_t sa = s->sa_b, ra = s->ra_b;
-    const bool lit = s->lit;
-    /* Past the caches the three reads are memory round trips: ask for them early. */
-    const bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
     sim_particle *p = s->p;
     for (uint32_t k = 0; k < s->n; k++) {
         if (far && k + AHEAD < s->n)
@@ -511,6 +509,18 @@ static void sense_fast(sim_t *s)
         int t = turn_of_bits(float_bits(f), float_bits(fl), float_bits(fr));
         q->heading = hd + (uint32_t)t * ra;
     }
+}
+
+static void sense_fast(sim_t *s)
+{
+    /* Past the caches the three reads are memory round trips: ask for them early. */
+    bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
+    if (far)
+        sense_pass(s, s->lit, true);
+    else if (s->lit)
+        sense_pass(s, true, false);
+    else
+        sense_pass(s, false, false);
 }
 
 /* The sensory stage reads only the trail (unchanged during the stage) and writes only
