@@ -1,0 +1,76 @@
+#!/usr/bin/env python3
+"""run_mutants.py - proves that the core's tests can fail.
+
+Each mutant is a deliberately broken model: one edit to server/core/sim.c. The script
+copies the tree, applies the edit, builds, and runs the unit tests that must catch it.
+It passes only if every mutant is caught by the named cases. A mutation point that is
+no longer in the source is an error: update the mutant together with the code.
+
+Usage: run_mutants.py SOURCE_DIR
+"""
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+
+MUTANTS = [
+    # (name, original text, broken text, {test program: [cases that must fail]})
+    ("oscillatory mode disabled",
+     "bool osc = s->par.oscillatory, pcd = s->pcd_thr != 0;",
+     "bool osc = false, pcd = s->pcd_thr != 0;",
+     {"sim_test": ["blocked_oscillatory_keeps_heading"],
+      "behaviour_test": ["oscillatory_moves_more"]}),
+    ("light weighting whole particles instead of per sample",
+     "f *= light[i0], fl *= light[il], fr *= light[ir];",
+     "f *= light[c], fl *= light[c], fr *= light[c];",
+     {"behaviour_test": ["half_lit_blob_leaves_light"]}),
+    ("deposits on failed moves",
+     "    } else if (c == SIM_WALL || (!osc && to != from)) {",
+     "    } else if ((m->trail[to] += (c != SIM_WALL ? m->dep : 0)), "
+     "c == SIM_WALL || (!osc && to != from)) {",
+     {"sim_test": ["deposit_equals_moves"]}),
+]
+
+
+def run(cmd, cwd):
+    return subprocess.run(cmd, cwd=cwd, shell=True, capture_output=True, text=True)
+
+
+def check_mutant(src, work, name, original, broken, expect):
+    path = os.path.join(work, "server", "core", "sim.c")
+    text = open(os.path.join(src, "server", "core", "sim.c")).read()
+    if text.count(original) != 1:
+        print(f"not ok {name}: mutation point not found exactly once in sim.c")
+        return False
+    with open(path, "w") as f:
+        f.write(text.replace(original, broken))
+    b = run("cmake -S . -B build -DPHYSARUM_WERROR=OFF >/dev/null && "
+            "cmake --build build -j2 --target sim_test behaviour_test >/dev/null", work)
+    if b.returncode != 0:
+        print(f"not ok {name}: mutant does not build\n{b.stderr[-2000:]}")
+        return False
+    ok = True
+    for prog, cases in expect.items():
+        for case in cases:
+            r = run(f"./build/tests/unit/{prog} {case}", work)
+            caught = r.returncode == 1
+            print(f"{'ok' if caught else 'not ok'} {name}: {prog} {case} "
+                  f"{'fails' if caught else 'still passes'}")
+            ok = ok and caught
+    return ok
+
+
+def main():
+    src = os.path.abspath(sys.argv[1])
+    with tempfile.TemporaryDirectory() as tmp:
+        work = os.path.join(tmp, "tree")
+        shutil.copytree(src, work, ignore=shutil.ignore_patterns("build", ".git"))
+        results = [check_mutant(src, work, *m) for m in MUTANTS]
+    caught = sum(results)
+    print(f"{caught} of {len(results)} mutants caught")
+    return 0 if all(results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
