@@ -523,12 +523,12 @@ static void sense_fast(sim_t *s)
         sense_pass(s, false, false);
 }
 
-/* The sensory stage reads only the trail (unchanged during the stage) and writes only
- * each particle's own heading, so with the deterministic turning rule its result is
- * the same in every order: visiting in storage order gives the identical state, bit for
- * bit, without a shuffle (tests/unit/sim_test.c checks this against a shuffled run).
- * With random turning each particle draws from the stream, so the order is shuffled as
- * MODEL.md says. */
+/* The sensory stage visits the particles in storage order, which the motor stage has
+ * just made a fresh uniformly random permutation. Its order cannot matter anyway: it
+ * reads only the trail (unchanged during the stage) and writes only each particle's own
+ * heading, so every order gives the identical state, bit for bit (tests/unit/sim_test.c
+ * checks this against an independently shuffled run). With random turning, where each
+ * particle draws from the stream, it is shuffled independently. */
 void sim_stage_sensory(sim_t *s)
 {
     refresh_light(s);
