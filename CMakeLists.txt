@@ -21,7 +21,12 @@ endif()
 
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
+pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
+pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
+pkg_check_modules(MSGPACK REQUIRED IMPORTED_TARGET msgpack)
+pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 
 enable_testing()
+add_subdirectory(msgs)
 add_subdirectory(server)
 add_subdirectory(tests)
