@@ -1,23 +1,25 @@
-/* main.c - physarumd's entry point.
+/* main.c - physarumd: flags, start-up, and the one loop.
  *
- * This first version runs the simulation core on the embedded default world and logs
- * what the collective does (step rate, blobs, their centroids) to stderr once a second.
- * Telemetry (LCM), commands (ZeroMQ + msgpack) and JSON configuration come with the
- * daemon issue; the loop below already has their phases' shape.
+ * The loop reads as phases (libuv's uv_run, Redis's serverCron): poll the command
+ * socket until the next step is due, apply scheduled actions, step, publish telemetry
+ * on schedule. Signals only set a flag; the loop finishes the current step, publishes a
+ * final status and exits 0.
  */
-#include "blob.h"
-#include "sim.h"
+#include "cmd.h"
+#include "log.h"
+#include "srv.h"
+#include "tele.h"
 
 #include <errno.h>
 #include <inttypes.h>
+#include <math.h>
 #include <signal.h>
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
 
-#define PHYSARUMD_VERSION "0.1.0"
+#define PHYSARUMD_VERSION "0.2.0"
 
 static volatile sig_atomic_t stop_requested;
 
@@ -28,145 +30,352 @@ static void on_signal(int sig)
 }
 
 typedef struct {
+    const char *config;   /* NULL: the embedded default */
+    bool check_only;
+    bool has_seed, has_rate;
     uint64_t seed;
-    uint64_t steps; /* 0 = run until signalled */
+    double rate;
+    const char *endpoint, *lcm_url, *prefix, *mode;
+    bool no_telemetry;
 } options;
 
-static double now(void)
+static double now_s(void)
 {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
-static void log_line(const char *level, const char *fmt, ...)
-{
-    char stamp[32];
-    time_t t = time(NULL);
-    struct tm tm;
-    gmtime_r(&t, &tm);
-    strftime(stamp, sizeof stamp, "%Y-%m-%dT%H:%M:%SZ", &tm);
-    fprintf(stderr, "%s %s ", stamp, level);
-    va_list ap;
-    va_start(ap, fmt);
-    vfprintf(stderr, fmt, ap);
-    va_end(ap);
-    fputc('\n', stderr);
-}
-
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: physarumd [--seed N] [--steps N] [--help] [--version]\n"
-               "  Runs the Jones-Adamatzky slime mould model on the embedded default world\n"
-               "  (3000 particles in a 200x200 arena, oscillatory, pID 0.05) and logs the\n"
-               "  collective once a second.\n"
-               "  --seed N    random seed (default 1)\n"
-               "  --steps N   stop after N steps (default: run until SIGINT/SIGTERM)\n");
+    fprintf(f,
+            "usage: physarumd [options]\n"
+            "  Runs the Jones-Adamatzky slime mould model and serves it: telemetry over LCM,\n"
+            "  commands over ZeroMQ + msgpack (docs/PROTOCOL.md). With no --config it runs the\n"
+            "  embedded default (configs/default.json).\n"
+            "\n"
+            "  --config FILE          run FILE (JSON, see README \"Configuration\")\n"
+            "  --check-config FILE    validate FILE and its setup, then exit (0 = valid, 2 = not)\n"
+            "  --print-default-config print the embedded default configuration and exit\n"
+            "  --seed N               override the seed\n"
+            "  --rate R               override the target rate in steps/s (0 = unlimited)\n"
+            "  --mode M               override the run mode: running, paused or lockstep\n"
+            "  --endpoint E           override the command endpoint (e.g. tcp://127.0.0.1:7700)\n"
+            "  --lcm-url U            override the LCM URL\n"
+            "  --prefix P             override the LCM channel prefix\n"
+            "  --no-telemetry         run without LCM\n"
+            "  --verbose              log debug lines\n"
+            "  --help, --version\n");
 }
 
-/* parse_u64 accepts a whole decimal number and nothing else. */
-static int parse_u64(const char *flag, const char *text, uint64_t *out)
+static int parse_number(const char *flag, const char *text, double lo, double hi, double *out)
 {
     char *end;
     errno = 0;
-    if (!text || !*text || *text == '-') {
-        fprintf(stderr, "physarumd: %s needs a non-negative whole number\n", flag);
-        return -1;
-    }
-    unsigned long long v = strtoull(text, &end, 10);
-    if (errno || *end) {
-        fprintf(stderr, "physarumd: %s: '%s' is not a non-negative whole number\n", flag, text);
+    double v = text ? strtod(text, &end) : 0;
+    if (!text || !*text || *end || errno || !isfinite(v) || v < lo || v > hi) {
+        fprintf(stderr, "physarumd: %s needs a number in [%g, %g], got '%s'\n", flag, lo, hi,
+                text ? text : "");
         return -1;
     }
     *out = v;
     return 0;
 }
 
+static const char *need(int argc, char **argv, int *i)
+{
+    if (*i + 1 >= argc) {
+        fprintf(stderr, "physarumd: %s needs a value (see --help)\n", argv[*i]);
+        return NULL;
+    }
+    return argv[++*i];
+}
+
+/* parse_args returns 0 to run, 1 to exit 0 (help, version), -1 on a bad flag. */
 static int parse_args(int argc, char **argv, options *o)
 {
-    o->seed = 1, o->steps = 0;
+    memset(o, 0, sizeof *o);
     for (int i = 1; i < argc; i++) {
-        const char *a = argv[i];
+        const char *a = argv[i], *v = NULL;
+        double num;
         if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             usage(stdout);
-            exit(0);
+            return 1;
         } else if (!strcmp(a, "--version")) {
             printf("physarumd %s\n", PHYSARUMD_VERSION);
-            exit(0);
+            return 1;
+        } else if (!strcmp(a, "--print-default-config")) {
+            fputs(cfg_default_text(), stdout);
+            return 1;
+        } else if (!strcmp(a, "--no-telemetry")) {
+            o->no_telemetry = true;
+        } else if (!strcmp(a, "--verbose")) {
+            log_set_level(LOG_DEBUG);
+        } else if (!strcmp(a, "--config") || !strcmp(a, "--check-config")) {
+            if (!(v = need(argc, argv, &i)))
+                return -1;
+            o->config = v;
+            o->check_only = !strcmp(a, "--check-config");
         } else if (!strcmp(a, "--seed")) {
-            if (parse_u64(a, i + 1 < argc ? argv[++i] : NULL, &o->seed))
+            if (!(v = need(argc, argv, &i)) || parse_number(a, v, 0, 9007199254740992.0, &num))
                 return -1;
-        } else if (!strcmp(a, "--steps")) {
-            if (parse_u64(a, i + 1 < argc ? argv[++i] : NULL, &o->steps))
+            if (num != floor(num)) {
+                fprintf(stderr, "physarumd: --seed needs a whole number, got '%s'\n", v);
                 return -1;
+            }
+            o->seed = (uint64_t)num, o->has_seed = true;
+        } else if (!strcmp(a, "--rate")) {
+            if (!(v = need(argc, argv, &i)) || parse_number(a, v, 0, 1e6, &o->rate))
+                return -1;
+            o->has_rate = true;
+        } else if (!strcmp(a, "--mode")) {
+            if (!(v = need(argc, argv, &i)))
+                return -1;
+            if (strcmp(v, "running") && strcmp(v, "paused") && strcmp(v, "lockstep")) {
+                fprintf(stderr, "physarumd: --mode must be running, paused or lockstep, got '%s'\n", v);
+                return -1;
+            }
+            o->mode = v;
+        } else if (!strcmp(a, "--endpoint") || !strcmp(a, "--lcm-url") || !strcmp(a, "--prefix")) {
+            if (!(v = need(argc, argv, &i)))
+                return -1;
+            if (!*v || strlen(v) >= 200) {
+                fprintf(stderr, "physarumd: %s needs 1 to 199 characters\n", a);
+                return -1;
+            }
+            *(a[2] == 'e' ? &o->endpoint : a[2] == 'l' ? &o->lcm_url : &o->prefix) = v;
         } else {
             fprintf(stderr, "physarumd: unknown option '%s' (see --help)\n", a);
             return -1;
         }
     }
+    if (o->prefix && strlen(o->prefix) > 20) {
+        fprintf(stderr, "physarumd: --prefix is at most 20 characters (channel names are "
+                        "limited to 63)\n");
+        return -1;
+    }
     return 0;
 }
 
-static sim_t *default_world(uint64_t seed)
+static void apply_overrides(cfg_t *c, const options *o)
 {
-    ph_msg msg;
-    params_t p = params_default();
-    p.oscillatory = true;
-    arena_t *a = arena_box(200, 200, &msg);
-    sim_t *s = a ? sim_create(a, &p, seed, &msg) : NULL;
-    arena_destroy(a);
-    if (s && sim_add_blob(s, 100, 100, 3000, &msg) != PH_OK) {
-        sim_destroy(s);
-        s = NULL;
-    }
-    if (!s)
-        log_line("ERROR", "cannot build the default world: %s", msg.text);
-    return s;
+    if (o->has_seed)
+        c->seed = o->seed;
+    if (o->has_rate)
+        c->rate = o->rate;
+    if (o->mode)
+        c->mode = !strcmp(o->mode, "paused") ? CFG_PAUSED
+                  : !strcmp(o->mode, "lockstep") ? CFG_LOCKSTEP : CFG_RUNNING;
+    if (o->endpoint)
+        snprintf(c->endpoint, sizeof c->endpoint, "%s", o->endpoint);
+    if (o->lcm_url)
+        snprintf(c->lcm_url, sizeof c->lcm_url, "%s", o->lcm_url);
+    if (o->prefix)
+        snprintf(c->prefix, sizeof c->prefix, "%s", o->prefix);
+    if (o->no_telemetry)
+        c->telemetry = false;
 }
 
-static void log_status(const sim_t *s, blob_tracker *t, double rate)
+/* ---- the loop ------------------------------------------------------------------------ */
+
+typedef struct {
+    double next_step;               /* when the next free-running step is due */
+    double next_frame, next_status, next_stimuli;
+    uint64_t stim_version;
+    double rate_t0;                 /* steps/s measurement */
+    uint64_t rate_steps0;
+    double steps_per_s;
+} schedule;
+
+static void apply_scheduled(physd *d)
 {
-    sim_view v = sim_get_view(s);
-    blob_analyze(t, &v);
-    char blobs[256] = "";
-    size_t used = 0;
-    for (uint32_t i = 0; i < blob_count(t) && i < 4 && used < sizeof blobs; i++) {
-        const blob_desc *d = blob_at(t, i);
-        used += snprintf(blobs + used, sizeof blobs - used, " [id %u n %u at %.1f,%.1f circ %.2f]",
-                         d->id, d->count, d->cx, d->cy, d->circularity);
+    uint64_t step = sim_step_count(d->sim);
+    while (d->schedule_next < d->cfg->nschedule && d->cfg->schedule[d->schedule_next].step <= step) {
+        const cfg_action *a = &d->cfg->schedule[d->schedule_next++];
+        ph_msg m;
+        if (!cmd_apply_config(d, a->data, a->len, &m))
+            log_warn("%s (step %" PRIu64 ") refused: %s", a->where, a->step, m.text);
+        else
+            log_info("%s applied at step %" PRIu64, a->where, step);
     }
-    log_line("INFO", "step %" PRIu64 " %.0f steps/s particles %u blobs %u%s", v.step, rate, v.n,
-             blob_count(t), blobs);
+}
+
+static bool step_due(physd *d, srv_t *srv, schedule *sc, double t)
+{
+    if (d->mode != CFG_RUNNING)
+        return srv_want_step(srv);
+    if (d->rate <= 0)
+        return true;
+    if (t < sc->next_step)
+        return false;
+    /* Fall behind by more than a quarter second and the schedule restarts rather than
+     * bursting to catch up. */
+    sc->next_step = t - sc->next_step > 0.25 ? t + 1.0 / d->rate : sc->next_step + 1.0 / d->rate;
+    return true;
+}
+
+static long poll_timeout(physd *d, srv_t *srv, const schedule *sc, double t)
+{
+    if (srv_want_step(srv) && d->mode != CFG_RUNNING)
+        return 0;
+    if (d->mode == CFG_RUNNING && d->rate <= 0)
+        return 0;
+    double until = fmin(sc->next_status, sc->next_frame) - t;
+    if (d->mode == CFG_RUNNING)
+        until = fmin(until, sc->next_step - t);
+    long ms = (long)ceil(until * 1000.0);
+    return ms < 0 ? 0 : (ms > 100 ? 100 : ms);
+}
+
+static void do_step(physd *d, srv_t *srv)
+{
+    apply_scheduled(d);
+    sim_step(d->sim);
+    if (sim_step_count(d->sim) % d->cfg->blobs_every == 0) {
+        cmd_blobs_now(d);
+        if (d->tele)
+            tele_blobs(d->tele, d);
+    }
+    if (d->mode != CFG_RUNNING && srv_want_step(srv))
+        srv_stepped(srv, d);
+}
+
+static void publish_due(physd *d, schedule *sc, double t)
+{
+    if (t - sc->rate_t0 >= 1.0) {
+        sc->steps_per_s = (sim_step_count(d->sim) - sc->rate_steps0) / (t - sc->rate_t0);
+        sc->rate_t0 = t, sc->rate_steps0 = sim_step_count(d->sim);
+    }
+    if (!d->tele)
+        return;
+    if (d->cfg->frame_hz > 0 && t >= sc->next_frame) {
+        tele_frame(d->tele, d);
+        sc->next_frame = t + 1.0 / d->cfg->frame_hz;
+    }
+    uint64_t v = stim_version(sim_stimuli(d->sim));
+    if (v != sc->stim_version || t >= sc->next_stimuli) {
+        tele_stimuli(d->tele, d);
+        sc->stim_version = v;
+        sc->next_stimuli = t + d->cfg->stimuli_period;
+    }
+    if (d->status_dirty || t >= sc->next_status) {
+        tele_status(d->tele, d, sc->steps_per_s);
+        d->status_dirty = false;
+        sc->next_status = t + 1.0 / d->cfg->status_hz;
+    }
+}
+
+static void run(physd *d, srv_t *srv)
+{
+    double t = now_s();
+    schedule sc = {t, t, t, t, UINT64_MAX, t, sim_step_count(d->sim), 0};
+    double last_log = t;
+    while (!stop_requested) {
+        srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()));
+        t = now_s();
+        if (step_due(d, srv, &sc, t))
+            do_step(d, srv);
+        else if (d->mode != CFG_RUNNING)
+            apply_scheduled(d); /* paused at a scheduled step: apply it now */
+        publish_due(d, &sc, t);
+        if (t - last_log >= 10.0) {
+            log_info("step %" PRIu64 ", %.0f steps/s, %s, %u particles, %u clients",
+                     sim_step_count(d->sim), sc.steps_per_s, cfg_mode_name(d->mode),
+                     sim_particle_count(d->sim), d->clients);
+            last_log = t;
+        }
+    }
+    srv_drain(srv, d, "the daemon is shutting down");
+    if (d->tele)
+        tele_status(d->tele, d, sc.steps_per_s);
+}
+
+/* ---- start-up ------------------------------------------------------------------------ */
+
+static int start(physd *d, const options *o)
+{
+    ph_msg m;
+    if (!(d->cfg = cfg_load(o->config, &m))) {
+        fprintf(stderr, "physarumd: %s\n", m.text);
+        return 2;
+    }
+    apply_overrides(d->cfg, o);
+    d->mode = d->cfg->mode;
+    d->rate = d->cfg->rate;
+    if (!cmd_reset(d, d->cfg->seed, &m)) {
+        fprintf(stderr, "physarumd: %s\n", m.text);
+        return 2;
+    }
+    return 0;
+}
+
+static tele_t *start_telemetry(physd *d, int *rc)
+{
+    ph_msg m;
+    *rc = 0;
+    if (!d->cfg->telemetry) {
+        log_info("telemetry off");
+        return NULL;
+    }
+    tele_t *t = tele_create(d->cfg, &m);
+    if (!t && d->cfg->telemetry_required) {
+        log_error("%s", m.text);
+        *rc = 1;
+    } else if (!t) {
+        log_warn("running without telemetry: %s", m.text);
+    }
+    return t;
+}
+
+static void warn_if_exposed(const cfg_t *c)
+{
+    if (strncmp(c->endpoint, "tcp://127.", 10) && strncmp(c->endpoint, "tcp://localhost:", 16) &&
+        strncmp(c->endpoint, "ipc://", 6) && strncmp(c->endpoint, "inproc://", 9))
+        log_warn("the command endpoint %s is not loopback: anyone who can reach it can "
+                 "command the blob",
+                 c->endpoint);
 }
 
 int main(int argc, char **argv)
 {
     options o;
-    if (parse_args(argc, argv, &o))
-        return 2;
-    signal(SIGINT, on_signal);
-    signal(SIGTERM, on_signal);
-    sim_t *s = default_world(o.seed);
-    blob_tracker *t = s ? blob_tracker_create(200, 200, NULL, NULL) : NULL;
-    if (!t) {
-        sim_destroy(s);
-        return 1;
+    int rc = parse_args(argc, argv, &o);
+    if (rc)
+        return rc > 0 ? 0 : 2;
+    physd d;
+    memset(&d, 0, sizeof d);
+    if ((rc = start(&d, &o))) {
+        cfg_destroy(d.cfg);
+        return rc;
     }
-    log_line("INFO", "physarumd %s: default world, seed %" PRIu64, PHYSARUMD_VERSION, o.seed);
-    double last = now();
-    uint64_t last_step = 0;
-    while (!stop_requested && (!o.steps || sim_step_count(s) < o.steps)) {
-        sim_step(s);
-        double t_now = now();
-        if (t_now - last >= 1.0) {
-            log_status(s, t, (sim_step_count(s) - last_step) / (t_now - last));
-            last = t_now, last_step = sim_step_count(s);
+    if (o.check_only) {
+        printf("%s: valid (%ux%u arena, %u particles after setup, %u scheduled actions)\n",
+               d.cfg->source, sim_get_view(d.sim).w, sim_get_view(d.sim).h,
+               sim_particle_count(d.sim), d.cfg->nschedule);
+    } else {
+        signal(SIGINT, on_signal);
+        signal(SIGTERM, on_signal);
+        signal(SIGPIPE, SIG_IGN);
+        ph_msg m;
+        srv_t *srv = srv_create(d.cfg, &m);
+        if (!srv) {
+            log_error("%s", m.text);
+            rc = 1;
+        } else if ((d.tele = start_telemetry(&d, &rc)), rc == 0) {
+            warn_if_exposed(d.cfg);
+            log_info("physarumd %s: %s, seed %" PRIu64 ", %s, commands on %s, telemetry %s%s",
+                     PHYSARUMD_VERSION, d.cfg->source, d.seed, cfg_mode_name(d.mode),
+                     d.cfg->endpoint, d.tele ? d.cfg->lcm_url : "off",
+                     d.tele ? d.cfg->prefix : "");
+            run(&d, srv);
+            log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64,
+                     sim_step_count(d.sim), sim_hash(d.sim));
         }
+        srv_destroy(srv);
+        tele_destroy(d.tele);
     }
-    log_status(s, t, 0);
-    log_line("INFO", "stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(s),
-             sim_hash(s));
-    blob_tracker_destroy(t);
-    sim_destroy(s);
-    return 0;
+    blob_tracker_destroy(d.blobs);
+    sim_destroy(d.sim);
+    cfg_destroy(d.cfg);
+    return rc;
 }

@@ -1,0 +1,929 @@
+/* cmd.c - the command table and its handlers. Each handler validates every field
+ * before it changes anything, so a refused command leaves the state as it was. */
+#include "cmd.h"
+
+#include "frame.h"
+#include "log.h"
+#include "proto.h"
+#include "tele.h"
+
+#include <inttypes.h>
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    physd *d;
+    const msgpack_object *req;
+    proto_reply *r;
+    proto_error *e;
+    const char *client;
+    uint64_t steps; /* set by step: the reply waits for this many steps */
+} call;
+
+typedef ph_err (*handler)(call *c);
+
+typedef struct {
+    const char *name;
+    handler fn;
+    bool mutates; /* applied commands are logged on the events channel */
+    const char *fields[16];
+} command;
+
+#define COORD 1e6 /* coordinates are validated against the lattice by the core */
+
+/* ---- shared field readers ------------------------------------------------------------ */
+
+static ph_err get_shape(call *c, const char *default_kind, shape_t *s)
+{
+    char kind[16];
+    strcpy(kind, default_kind);
+    ph_err err = proto_get_str(c->req, "shape", false, kind, sizeof kind, c->e);
+    if (err)
+        return err;
+    memset(s, 0, sizeof *s);
+    if (!strcmp(kind, "polygon")) {
+        const msgpack_object *pts = proto_field(c->req, "points");
+        if (!pts || pts->type != MSGPACK_OBJECT_ARRAY)
+            return proto_fail(c->e, PH_EMISSING, "points", "a polygon needs \"points\": [[x, y], ...]");
+        if (pts->via.array.size < 3 || pts->via.array.size > SHAPE_MAX_VERTICES)
+            return proto_fail(c->e, PH_ERANGE, "points", "a polygon needs 3 to %d points",
+                              SHAPE_MAX_VERTICES);
+        s->kind = SHAPE_POLYGON;
+        s->nverts = (int)pts->via.array.size;
+        for (int i = 0; i < s->nverts; i++) {
+            const msgpack_object *p = &pts->via.array.ptr[i];
+            if (p->type != MSGPACK_OBJECT_ARRAY || p->via.array.size != 2 ||
+                !proto_obj_num(&p->via.array.ptr[0], &s->vx[i]) ||
+                !proto_obj_num(&p->via.array.ptr[1], &s->vy[i]))
+                return proto_fail(c->e, PH_ETYPE, "points", "point %d must be [x, y] numbers", i);
+        }
+        s->x = s->vx[0], s->y = s->vy[0];
+        return PH_OK;
+    }
+    if ((err = proto_get_num(c->req, "x", true, -COORD, COORD, &s->x, c->e)) ||
+        (err = proto_get_num(c->req, "y", true, -COORD, COORD, &s->y, c->e)))
+        return err;
+    if (!strcmp(kind, "point")) {
+        s->kind = SHAPE_POINT;
+    } else if (!strcmp(kind, "disc")) {
+        s->kind = SHAPE_DISC;
+        err = proto_get_num(c->req, "r", true, 0, COORD, &s->r, c->e);
+    } else if (!strcmp(kind, "rect")) {
+        s->kind = SHAPE_RECT;
+        if (!(err = proto_get_num(c->req, "w", true, 0, COORD, &s->w, c->e)))
+            err = proto_get_num(c->req, "h", true, 0, COORD, &s->h, c->e);
+    } else {
+        return proto_fail(c->e, PH_EINVAL, "shape",
+                          "shape must be \"point\", \"disc\", \"rect\" or \"polygon\", got \"%s\"", kind);
+    }
+    return err;
+}
+
+/* core_error turns a core failure into a reply error; field names the request field. */
+static ph_err core_error(call *c, ph_err code, const char *field, const ph_msg *m)
+{
+    return proto_fail(c->e, code, field, "%s", m->text);
+}
+
+static uint32_t get_stim_id(call *c, ph_err *err)
+{
+    int64_t id = 0;
+    *err = proto_get_int(c->req, "stimulus", true, 1, UINT32_MAX, &id, c->e);
+    return (uint32_t)id;
+}
+
+/* ---- packing ------------------------------------------------------------------------- */
+
+static void pack_kv_num(msgpack_packer *pk, const char *k, double v)
+{
+    proto_pack_str(pk, k);
+    msgpack_pack_double(pk, v);
+}
+
+static void pack_kv_int(msgpack_packer *pk, const char *k, int64_t v)
+{
+    proto_pack_str(pk, k);
+    msgpack_pack_int64(pk, v);
+}
+
+static void pack_blob(msgpack_packer *pk, const blob_desc *b)
+{
+    msgpack_pack_map(pk, 21);
+    pack_kv_int(pk, "id", b->id);
+    pack_kv_int(pk, "parent", b->parent);
+    pack_kv_int(pk, "count", b->count);
+    pack_kv_int(pk, "area", b->area);
+    pack_kv_num(pk, "cx", b->cx);
+    pack_kv_num(pk, "cy", b->cy);
+    pack_kv_int(pk, "x0", b->x0);
+    pack_kv_int(pk, "y0", b->y0);
+    pack_kv_int(pk, "x1", b->x1);
+    pack_kv_int(pk, "y1", b->y1);
+    pack_kv_num(pk, "orientation", b->orientation);
+    pack_kv_num(pk, "eccentricity", b->eccentricity);
+    pack_kv_num(pk, "major", b->major);
+    pack_kv_num(pk, "minor", b->minor);
+    pack_kv_num(pk, "circularity", b->circularity);
+    pack_kv_num(pk, "mean_flux", b->mean_flux);
+    pack_kv_num(pk, "vx", b->vx);
+    pack_kv_num(pk, "vy", b->vy);
+    pack_kv_int(pk, "born", (int64_t)b->born);
+    pack_kv_int(pk, "lineage_step", (int64_t)b->lineage_step);
+    proto_pack_str(pk, "absorbed");
+    msgpack_pack_array(pk, b->nabsorbed);
+    for (uint32_t i = 0; i < b->nabsorbed; i++)
+        msgpack_pack_uint32(pk, b->absorbed[i]);
+}
+
+static void pack_blobs(physd *d, proto_reply *r)
+{
+    proto_key(r, "blobs");
+    msgpack_pack_array(&r->pk, blob_count(d->blobs));
+    for (uint32_t i = 0; i < blob_count(d->blobs); i++)
+        pack_blob(&r->pk, blob_at(d->blobs, i));
+    proto_kv_int(r, "strays", blob_strays(d->blobs));
+    proto_kv_int(r, "blobs_step", (int64_t)blob_step(d->blobs));
+}
+
+static void pack_stimulus(msgpack_packer *pk, const stim_t *s)
+{
+    bool light = s->kind == STIM_LIGHT;
+    msgpack_pack_map(pk, light ? 9 : 12);
+    pack_kv_int(pk, "stimulus", s->id);
+    proto_pack_str(pk, "kind");
+    proto_pack_str(pk, light ? "light" : "attract");
+    proto_pack_str(pk, "shape");
+    proto_pack_str(pk, shape_kind_name(s->shape.kind));
+    proto_pack_str(pk, "geometry");
+    if (s->shape.kind == SHAPE_POLYGON) {
+        msgpack_pack_array(pk, s->shape.nverts);
+        for (int i = 0; i < s->shape.nverts; i++) {
+            msgpack_pack_array(pk, 2);
+            msgpack_pack_double(pk, s->shape.vx[i]);
+            msgpack_pack_double(pk, s->shape.vy[i]);
+        }
+    } else {
+        msgpack_pack_array(pk, 5);
+        double g[5] = {s->shape.x, s->shape.y, s->shape.w, s->shape.h, s->shape.r};
+        for (int i = 0; i < 5; i++)
+            msgpack_pack_double(pk, g[i]);
+    }
+    pack_kv_int(pk, "placed", (int64_t)s->placed);
+    pack_kv_int(pk, "expires", (int64_t)s->expires);
+    proto_pack_str(pk, "owner");
+    proto_pack_str(pk, s->owner);
+    if (light) {
+        pack_kv_num(pk, "weight", s->weight);
+        pack_kv_int(pk, "active", 1);
+        return;
+    }
+    pack_kv_num(pk, "value", s->value);
+    pack_kv_num(pk, "covered", s->covered);
+    pack_kv_num(pk, "capacity", s->capacity);
+    pack_kv_num(pk, "remaining", s->remaining);
+    proto_pack_str(pk, "is_covered");
+    s->is_covered ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+}
+
+/* ---- stimuli ------------------------------------------------------------------------- */
+
+static void set_owner(stim_t *st, const char *client)
+{
+    snprintf(st->owner, sizeof st->owner, "%s", client);
+}
+
+static ph_err get_expires(call *c, stim_t *st)
+{
+    int64_t ex = (int64_t)st->expires;
+    ph_err err = proto_get_int(c->req, "expires", false, 0, (int64_t)1 << 53, &ex, c->e);
+    st->expires = (uint64_t)ex;
+    return err;
+}
+
+static ph_err add_stim(call *c, stim_t *st)
+{
+    uint32_t id;
+    ph_msg m;
+    ph_err err = sim_stim_add(c->d->sim, st, c->d->cfg->max_stimuli, &id, &m);
+    if (err)
+        return core_error(c, err, "", &m);
+    proto_kv_int(c->r, "stimulus", id);
+    return PH_OK;
+}
+
+static ph_err h_attract(call *c)
+{
+    double x, y, radius = 0;
+    ph_err err;
+    if ((err = proto_get_num(c->req, "x", true, -COORD, COORD, &x, c->e)) ||
+        (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)) ||
+        (err = proto_get_num(c->req, "radius", false, 0, COORD, &radius, c->e)))
+        return err;
+    stim_t st = sim_stim_attract(c->d->sim, radius > 0 ? shape_disc(x, y, radius) : shape_point(x, y));
+    if ((err = proto_get_num(c->req, "value", false, 0, 1e6, &st.value, c->e)) ||
+        (err = proto_get_num(c->req, "covered", false, 0, 1e6, &st.covered, c->e)) ||
+        (err = proto_get_num(c->req, "capacity", false, 0, 1e12, &st.capacity, c->e)) ||
+        (err = get_expires(c, &st)))
+        return err;
+    set_owner(&st, c->client);
+    return add_stim(c, &st);
+}
+
+static ph_err h_irradiate(call *c)
+{
+    shape_t s = shape_point(0, 0);
+    double weight = 0.5;
+    ph_err err = get_shape(c, "rect", &s);
+    if (err || (err = proto_get_num(c->req, "weight", false, -COORD, COORD, &weight, c->e)))
+        return err;
+    stim_t st = sim_stim_light(s, weight);
+    if ((err = get_expires(c, &st)))
+        return err;
+    set_owner(&st, c->client);
+    return add_stim(c, &st);
+}
+
+static ph_err find_stim(call *c, uint32_t id, stim_t *out)
+{
+    const stim_t *st = stim_find(sim_stimuli(c->d->sim), id);
+    if (!st)
+        return proto_fail(c->e, PH_ENOTFOUND, "stimulus", "no stimulus with id %u", id);
+    *out = *st;
+    return PH_OK;
+}
+
+static ph_err update_stim(call *c, uint32_t id, const stim_t *st)
+{
+    ph_msg m;
+    ph_err err = sim_stim_update(c->d->sim, id, st, &m);
+    if (err)
+        return core_error(c, err, "", &m);
+    proto_kv_int(c->r, "stimulus", id);
+    return PH_OK;
+}
+
+static ph_err h_move(call *c)
+{
+    ph_err err;
+    uint32_t id = get_stim_id(c, &err);
+    stim_t st;
+    double x, y;
+    if (err || (err = find_stim(c, id, &st)) ||
+        (err = proto_get_num(c->req, "x", true, -COORD, COORD, &x, c->e)) ||
+        (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)))
+        return err;
+    shape_translate(&st.shape, x, y);
+    return update_stim(c, id, &st);
+}
+
+static ph_err h_change(call *c)
+{
+    ph_err err;
+    uint32_t id = get_stim_id(c, &err);
+    stim_t st;
+    if (err || (err = find_stim(c, id, &st)))
+        return err;
+    shape_t *sh = &st.shape;
+    double radius = sh->kind == SHAPE_DISC ? sh->r : 0;
+    if ((err = proto_get_num(c->req, "value", false, 0, 1e6, &st.value, c->e)) ||
+        (err = proto_get_num(c->req, "covered", false, 0, 1e6, &st.covered, c->e)) ||
+        (err = proto_get_num(c->req, "capacity", false, 0, 1e12, &st.capacity, c->e)) ||
+        (err = proto_get_num(c->req, "weight", false, -COORD, COORD, &st.weight, c->e)) ||
+        (err = proto_get_num(c->req, "w", false, 0, COORD, &sh->w, c->e)) ||
+        (err = proto_get_num(c->req, "h", false, 0, COORD, &sh->h, c->e)) ||
+        (err = proto_get_num(c->req, "r", false, 0, COORD, &sh->r, c->e)) ||
+        (err = proto_get_num(c->req, "radius", false, 0, COORD, &radius, c->e)) ||
+        (err = get_expires(c, &st)))
+        return err;
+    if (st.kind == STIM_ATTRACT && proto_field(c->req, "radius")) {
+        /* An attractant's radius switches it between a point (0) and a disc. */
+        sh->kind = radius > 0 ? SHAPE_DISC : SHAPE_POINT;
+        sh->r = radius;
+    }
+    return update_stim(c, id, &st);
+}
+
+static ph_err h_remove(call *c)
+{
+    ph_err err;
+    uint32_t id = get_stim_id(c, &err);
+    ph_msg m;
+    if (err)
+        return err;
+    if ((err = sim_stim_remove(c->d->sim, id, &m)))
+        return core_error(c, err, "stimulus", &m);
+    proto_kv_int(c->r, "stimulus", id);
+    return PH_OK;
+}
+
+static ph_err h_clear(call *c)
+{
+    char owner[STIM_OWNER_MAX] = "";
+    ph_err err = proto_get_str(c->req, "owner", false, owner, sizeof owner, c->e);
+    if (err)
+        return err;
+    proto_kv_int(c->r, "removed", sim_stim_clear(c->d->sim, owner[0] ? owner : NULL));
+    return PH_OK;
+}
+
+static ph_err h_list(call *c)
+{
+    const stim_store *ss = sim_stimuli(c->d->sim);
+    proto_key(c->r, "stimuli");
+    msgpack_pack_array(&c->r->pk, stim_count(ss));
+    for (uint32_t i = 0; i < stim_count(ss); i++)
+        pack_stimulus(&c->r->pk, stim_at(ss, i));
+    return PH_OK;
+}
+
+/* ---- population ---------------------------------------------------------------------- */
+
+static ph_err get_count(call *c, uint32_t *n)
+{
+    int64_t v;
+    uint32_t have = sim_particle_count(c->d->sim), max = c->d->cfg->max_particles;
+    ph_err err = proto_get_int(c->req, "n", true, 1, UINT32_MAX, &v, c->e);
+    if (err)
+        return err;
+    if ((uint64_t)v + have > max)
+        return proto_fail(c->e, PH_ELIMIT, "n",
+                          "%" PRId64 " more particles would exceed the limit of %u (%u now)", v,
+                          max, have);
+    *n = (uint32_t)v;
+    return PH_OK;
+}
+
+static ph_err report_population(call *c, ph_err err, const ph_msg *m, const char *key, uint32_t n)
+{
+    if (err)
+        return core_error(c, err, "", m);
+    proto_kv_int(c->r, key, n);
+    proto_kv_int(c->r, "particles", sim_particle_count(c->d->sim));
+    return PH_OK;
+}
+
+static ph_err h_place(call *c)
+{
+    uint32_t n = 0;
+    char where[16] = "all";
+    ph_err err = get_count(c, &n);
+    if (err || (err = proto_get_str(c->req, "where", false, where, sizeof where, c->e)))
+        return err;
+    shape_t s = shape_point(0, 0);
+    sim_place_kind kind;
+    if (!strcmp(where, "all"))
+        kind = SIM_PLACE_ALL;
+    else if (!strcmp(where, "start"))
+        kind = SIM_PLACE_START;
+    else if (!strcmp(where, "shape"))
+        kind = SIM_PLACE_SHAPE;
+    else
+        return proto_fail(c->e, PH_EINVAL, "where", "where must be \"all\", \"start\" or \"shape\"");
+    if (kind == SIM_PLACE_SHAPE && (err = get_shape(c, "disc", &s)))
+        return err;
+    ph_msg m;
+    err = sim_place(c->d->sim, kind, &s, n, &m);
+    return report_population(c, err, &m, "placed", n);
+}
+
+static ph_err h_add_blob(call *c)
+{
+    uint32_t n = 0;
+    double x, y;
+    ph_err err = get_count(c, &n);
+    if (err || (err = proto_get_num(c->req, "x", true, -COORD, COORD, &x, c->e)) ||
+        (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)))
+        return err;
+    ph_msg m;
+    err = sim_add_blob(c->d->sim, x, y, n, &m);
+    return report_population(c, err, &m, "added", n);
+}
+
+static ph_err h_remove_particles(call *c)
+{
+    shape_t s = shape_point(0, 0);
+    uint32_t removed = 0;
+    ph_msg m;
+    ph_err err = get_shape(c, "rect", &s);
+    if (err)
+        return err;
+    err = sim_remove_particles(c->d->sim, &s, &removed, &m);
+    return report_population(c, err, &m, "removed", removed);
+}
+
+static ph_err walls(call *c, bool wall)
+{
+    shape_t s = shape_point(0, 0);
+    uint32_t removed = 0;
+    ph_msg m;
+    ph_err err = get_shape(c, "rect", &s);
+    if (err)
+        return err;
+    err = sim_set_walls(c->d->sim, &s, wall, &removed, &m);
+    return report_population(c, err, &m, "removed", removed);
+}
+
+static ph_err h_add_walls(call *c)
+{
+    return walls(c, true);
+}
+
+static ph_err h_clear_walls(call *c)
+{
+    return walls(c, false);
+}
+
+/* ---- parameters ---------------------------------------------------------------------- */
+
+static ph_err param_value(call *c, const char *name, const msgpack_object *v, double *out)
+{
+    const param_info *pi = params_find(name);
+    if (!pi)
+        return proto_fail(c->e, PH_EUNKNOWN, "name", "unknown parameter '%s'", name);
+    if (pi->type == PARAM_BOOL && v->type == MSGPACK_OBJECT_BOOLEAN) {
+        *out = v->via.boolean;
+        return PH_OK;
+    }
+    if (!proto_obj_num(v, out))
+        return proto_fail(c->e, PH_ETYPE, "value", "parameter %s needs %s", name,
+                          pi->type == PARAM_BOOL ? "true or false" : "a finite number");
+    return PH_OK;
+}
+
+static ph_err h_set(call *c)
+{
+    params_t p = *sim_params(c->d->sim);
+    const msgpack_object *many = proto_field(c->req, "params");
+    char name[32];
+    ph_msg m;
+    ph_err err;
+    if (many) {
+        if (many->type != MSGPACK_OBJECT_MAP || proto_field(c->req, "name"))
+            return proto_fail(c->e, PH_EINVAL, "params", "give \"params\": {name: value} or "
+                                                         "\"name\" and \"value\", not both");
+        for (uint32_t i = 0; i < many->via.map.size; i++) {
+            double v;
+            if (!proto_obj_str(&many->via.map.ptr[i].key, name, sizeof name))
+                return proto_fail(c->e, PH_ETYPE, "params", "parameter names are strings");
+            if ((err = param_value(c, name, &many->via.map.ptr[i].val, &v)))
+                return err;
+            if ((err = params_set(&p, name, v, &m)))
+                return core_error(c, err, name, &m);
+        }
+    } else {
+        const msgpack_object *v = proto_field(c->req, "value");
+        double value;
+        if ((err = proto_get_str(c->req, "name", true, name, sizeof name, c->e)))
+            return err;
+        if (!v)
+            return proto_fail(c->e, PH_EMISSING, "value", "missing field 'value'");
+        if ((err = param_value(c, name, v, &value)))
+            return err;
+        if ((err = params_set(&p, name, value, &m)))
+            return core_error(c, err, "value", &m);
+    }
+    if ((err = sim_set_params(c->d->sim, &p, &m)))
+        return core_error(c, err, "", &m);
+    return PH_OK;
+}
+
+static void pack_param(msgpack_packer *pk, const params_t *p, const param_info *pi)
+{
+    double v = 0;
+    params_get(p, pi->name, &v, NULL);
+    if (pi->type == PARAM_BOOL)
+        v ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+    else
+        msgpack_pack_double(pk, v);
+}
+
+static ph_err h_get(call *c)
+{
+    char name[32] = "";
+    ph_err err = proto_get_str(c->req, "name", false, name, sizeof name, c->e);
+    if (err)
+        return err;
+    const params_t *p = sim_params(c->d->sim);
+    if (name[0]) {
+        const param_info *pi = params_find(name);
+        if (!pi)
+            return proto_fail(c->e, PH_EUNKNOWN, "name", "unknown parameter '%s'", name);
+        proto_kv_str(c->r, "name", name);
+        proto_key(c->r, "value");
+        pack_param(&c->r->pk, p, pi);
+        return PH_OK;
+    }
+    proto_key(c->r, "params");
+    msgpack_pack_map(&c->r->pk, params_count());
+    for (int i = 0; i < params_count(); i++) {
+        proto_pack_str(&c->r->pk, params_info(i)->name);
+        pack_param(&c->r->pk, p, params_info(i));
+    }
+    return PH_OK;
+}
+
+/* ---- run control --------------------------------------------------------------------- */
+
+static ph_err set_mode(call *c, cfg_mode mode)
+{
+    if (c->d->mode != mode)
+        c->d->status_dirty = true;
+    c->d->mode = mode;
+    proto_kv_str(c->r, "mode", cfg_mode_name(mode));
+    return PH_OK;
+}
+
+static ph_err h_pause(call *c)
+{
+    return set_mode(c, CFG_PAUSED);
+}
+
+static ph_err h_resume(call *c)
+{
+    return set_mode(c, CFG_RUNNING);
+}
+
+static ph_err h_lockstep(call *c)
+{
+    return set_mode(c, CFG_LOCKSTEP);
+}
+
+static ph_err h_rate(call *c)
+{
+    double rate;
+    ph_err err = proto_get_num(c->req, "steps_per_s", true, 0, 1e6, &rate, c->e);
+    if (err)
+        return err;
+    c->d->rate = rate;
+    c->d->status_dirty = true;
+    proto_kv_num(c->r, "rate", rate);
+    return PH_OK;
+}
+
+static ph_err h_step(call *c)
+{
+    int64_t n = 1;
+    ph_err err = proto_get_int(c->req, "n", false, 1, c->d->cfg->max_step, &n, c->e);
+    if (err)
+        return err;
+    if (c->d->mode == CFG_RUNNING)
+        return proto_fail(c->e, PH_ESTATE, "", "step needs the daemon paused or in lockstep; "
+                                                 "send pause or lockstep first");
+    c->steps = (uint64_t)n;
+    return PH_OK;
+}
+
+static ph_err h_reset(call *c)
+{
+    int64_t seed = (int64_t)c->d->seed;
+    ph_err err = proto_get_int(c->req, "seed", false, 0, INT64_MAX, &seed, c->e);
+    ph_msg m;
+    if (err)
+        return err;
+    if (c->d->in_setup)
+        return proto_fail(c->e, PH_ESTATE, "", "reset cannot run inside the setup");
+    if (!cmd_reset(c->d, (uint64_t)seed, &m))
+        return core_error(c, PH_ESTATE, "", &m);
+    proto_kv_int(c->r, "seed", seed);
+    return PH_OK;
+}
+
+/* ---- queries ------------------------------------------------------------------------- */
+
+static ph_err h_status(call *c)
+{
+    physd *d = c->d;
+    proto_kv_str(c->r, "mode", cfg_mode_name(d->mode));
+    proto_kv_num(c->r, "rate", d->rate);
+    proto_kv_int(c->r, "particles", sim_particle_count(d->sim));
+    cmd_blobs_now(d);
+    proto_kv_int(c->r, "blobs", blob_count(d->blobs));
+    proto_kv_int(c->r, "stimuli", stim_count(sim_stimuli(d->sim)));
+    proto_kv_int(c->r, "seed", (int64_t)d->seed);
+    proto_kv_int(c->r, "clients", d->clients);
+    proto_kv_int(c->r, "commands_served", (int64_t)d->served);
+    proto_kv_int(c->r, "commands_rejected", (int64_t)d->rejected);
+    char hex[24];
+    snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(d->sim));
+    proto_kv_str(c->r, "state_hash", hex);
+    snprintf(hex, sizeof hex, "%016" PRIx64, d->cfg->hash);
+    proto_kv_str(c->r, "config_hash", hex);
+    proto_kv_int(c->r, "width", sim_get_view(d->sim).w);
+    proto_kv_int(c->r, "height", sim_get_view(d->sim).h);
+    return PH_OK;
+}
+
+static ph_err h_blobs(call *c)
+{
+    cmd_blobs_now(c->d);
+    pack_blobs(c->d, c->r);
+    return PH_OK;
+}
+
+static ph_err h_frame(call *c)
+{
+    frame_spec fs = frame_default_spec();
+    char kind[16] = "flux";
+    int64_t v;
+    ph_err err = proto_get_str(c->req, "kind", false, kind, sizeof kind, c->e);
+    if (err)
+        return err;
+    if (strcmp(kind, "flux") && strcmp(kind, "occupancy"))
+        return proto_fail(c->e, PH_EINVAL, "kind", "kind must be \"flux\" or \"occupancy\"");
+    fs.kind = strcmp(kind, "flux") ? FRAME_OCCUPANCY : FRAME_FLUX;
+    const char *ints[] = {"x0", "y0", "w", "h", "downsample"};
+    int *dst[] = {&fs.x0, &fs.y0, &fs.w, &fs.h, &fs.downsample};
+    for (int i = 0; i < 5; i++) {
+        v = *dst[i];
+        if ((err = proto_get_int(c->req, ints[i], false, 0, 1 << 20, &v, c->e)))
+            return err;
+        *dst[i] = (int)v;
+    }
+    if (proto_field(c->req, "scale")) {
+        fs.auto_scale = false;
+        if ((err = proto_get_num(c->req, "scale", true, 1e-30, 1e30, &fs.scale, c->e)))
+            return err;
+    }
+    sim_view view = sim_get_view(c->d->sim);
+    frame_info fi;
+    ph_msg m;
+    if ((err = frame_size(&view, &fs, &fi, &m)))
+        return core_error(c, err, "", &m);
+    size_t n = (size_t)fi.out_w * fi.out_h;
+    if (n > c->d->cfg->max_frame_bytes)
+        return proto_fail(c->e, PH_ELIMIT, "downsample",
+                          "a %dx%d frame exceeds max_frame_bytes %u: downsample or crop", fi.out_w,
+                          fi.out_h, c->d->cfg->max_frame_bytes);
+    uint8_t *px = malloc(n ? n : 1);
+    if (!px)
+        return proto_fail(c->e, PH_ENOMEM, "", "no memory for the frame");
+    frame_render(&view, &fs, px, n, &fi, &m);
+    proto_kv_str(c->r, "kind", kind);
+    proto_kv_int(c->r, "width", fi.out_w);
+    proto_kv_int(c->r, "height", fi.out_h);
+    proto_kv_int(c->r, "x0", fi.x0);
+    proto_kv_int(c->r, "y0", fi.y0);
+    proto_kv_int(c->r, "downsample", fs.downsample);
+    proto_kv_num(c->r, "scale", fi.scale);
+    proto_key(c->r, "data");
+    msgpack_pack_bin(&c->r->pk, n);
+    msgpack_pack_bin_body(&c->r->pk, px, n);
+    free(px);
+    return PH_OK;
+}
+
+/* ---- the table ----------------------------------------------------------------------- */
+
+#define SHAPE_FIELDS "shape", "x", "y", "w", "h", "r", "points"
+
+static const command commands[] = {
+    {"attract", h_attract, true, {"x", "y", "radius", "value", "covered", "capacity", "expires"}},
+    {"irradiate", h_irradiate, true, {SHAPE_FIELDS, "weight", "expires"}},
+    {"move", h_move, true, {"stimulus", "x", "y"}},
+    {"change",
+     h_change,
+     true,
+     {"stimulus", "value", "covered", "capacity", "weight", "w", "h", "r", "radius", "expires"}},
+    {"remove", h_remove, true, {"stimulus"}},
+    {"clear", h_clear, true, {"owner"}},
+    {"list", h_list, false, {NULL}},
+    {"place", h_place, true, {"n", "where", SHAPE_FIELDS}},
+    {"add_blob", h_add_blob, true, {"n", "x", "y"}},
+    {"remove_particles", h_remove_particles, true, {SHAPE_FIELDS}},
+    {"add_walls", h_add_walls, true, {SHAPE_FIELDS}},
+    {"clear_walls", h_clear_walls, true, {SHAPE_FIELDS}},
+    {"set", h_set, true, {"name", "value", "params"}},
+    {"get", h_get, false, {"name"}},
+    {"pause", h_pause, true, {NULL}},
+    {"resume", h_resume, true, {NULL}},
+    {"lockstep", h_lockstep, true, {NULL}},
+    {"rate", h_rate, true, {"steps_per_s"}},
+    {"step", h_step, true, {"n"}},
+    {"reset", h_reset, true, {"seed"}},
+    {"status", h_status, false, {NULL}},
+    {"blobs", h_blobs, false, {NULL}},
+    {"frame", h_frame, false, {"kind", "x0", "y0", "w", "h", "downsample", "scale"}},
+};
+
+static const command *find_command(const char *name)
+{
+    for (size_t i = 0; i < sizeof commands / sizeof commands[0]; i++)
+        if (!strcmp(commands[i].name, name))
+            return &commands[i];
+    return NULL;
+}
+
+static ph_err check_fields(call *c, const command *cmd)
+{
+    const char *allowed[20];
+    int n = 0;
+    allowed[n++] = "cmd";
+    allowed[n++] = "id";
+    for (int i = 0; i < 16 && cmd->fields[i]; i++)
+        allowed[n++] = cmd->fields[i];
+    allowed[n] = NULL;
+    return proto_check_fields(c->req, allowed, c->e);
+}
+
+/* dispatch validates the envelope and runs the handler; on success r holds the result
+ * entries, on failure e the error. */
+static ph_err dispatch(call *c, const command **cmd, char *name, size_t cap)
+{
+    ph_err err = proto_get_str(c->req, "cmd", true, name, cap, c->e);
+    if (err)
+        return err;
+    if (!(*cmd = find_command(name)))
+        return proto_fail(c->e, PH_EUNKNOWN, "cmd", "unknown command '%s'", name);
+    if ((err = check_fields(c, *cmd)))
+        return err;
+    return (*cmd)->fn(c);
+}
+
+static void log_event(physd *d, const char *client, const char *name, const msgpack_object *req,
+                      const proto_error *e, const char *what)
+{
+    if (!d->tele)
+        return;
+    char args[512] = "";
+    if (req)
+        proto_to_json(req, args, sizeof args);
+    tele_event(d->tele, sim_step_count(d->sim), client, name, args, e ? ph_errcode(e->code) : "ok",
+               e ? e->msg.text : what);
+}
+
+static void pack_id(msgpack_sbuffer *sb, const msgpack_object *id, char **out, size_t *len)
+{
+    msgpack_packer pk;
+    msgpack_sbuffer_init(sb);
+    msgpack_packer_init(&pk, sb, msgpack_sbuffer_write);
+    msgpack_pack_object(&pk, *id);
+    *out = sb->data, *len = sb->size;
+}
+
+bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msgpack_sbuffer *out,
+                 cmd_pending *pending)
+{
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    proto_error e = {PH_OK, "", {""}};
+    proto_reply r;
+    proto_reply_init(&r);
+    const msgpack_object *req = NULL, *id = NULL;
+    const command *cmd = NULL;
+    char name[32] = "?";
+    call c = {d, NULL, &r, &e, client, 0};
+    ph_err err = proto_parse(data, len, &u, &req, &e);
+    if (!err) {
+        c.req = req;
+        id = proto_field(req, "id");
+        err = dispatch(&c, &cmd, name, sizeof name);
+    }
+    bool done = true;
+    if (err) {
+        d->rejected++;
+        proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), id);
+        if (!cmd || cmd->mutates)
+            log_event(d, client, name, req, &e, NULL);
+    } else {
+        d->served++;
+        if (cmd->mutates)
+            log_event(d, client, name, req, NULL, "");
+        if (c.steps) {
+            msgpack_sbuffer idbuf;
+            pending->remaining = c.steps;
+            pending->id = NULL, pending->id_len = 0;
+            if (id)
+                pack_id(&idbuf, id, &pending->id, &pending->id_len);
+            done = false;
+        } else {
+            proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), id);
+        }
+    }
+    proto_reply_destroy(&r);
+    msgpack_unpacked_destroy(&u);
+    return done;
+}
+
+void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
+{
+    proto_reply r;
+    proto_reply_init(&r);
+    cmd_blobs_now(d);
+    pack_blobs(d, &r);
+    char hex[24];
+    snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(d->sim));
+    proto_kv_str(&r, "state_hash", hex);
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    const msgpack_object *id = NULL;
+    size_t off = 0;
+    if (pending->id && msgpack_unpack_next(&u, pending->id, pending->id_len, &off) ==
+                           MSGPACK_UNPACK_SUCCESS)
+        id = &u.data;
+    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), id);
+    msgpack_unpacked_destroy(&u);
+    proto_reply_destroy(&r);
+    free(pending->id);
+    pending->id = NULL;
+}
+
+void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
+                msgpack_sbuffer *out)
+{
+    proto_error e;
+    proto_fail(&e, code, "", "%s", message);
+    d->rejected++;
+    proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), NULL);
+    log_event(d, client, "?", NULL, &e, NULL);
+}
+
+bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg)
+{
+    msgpack_sbuffer out;
+    msgpack_sbuffer_init(&out);
+    cmd_pending pending = {0, NULL, 0};
+    bool done = cmd_execute(d, "config", data, len, &out, &pending);
+    bool ok = true;
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    size_t off = 0;
+    if (!done) {
+        ok = false;
+        free(pending.id);
+        ph_fail(msg, PH_EINVAL, "step cannot be scheduled; use run.mode and the schedule");
+    } else if (msgpack_unpack_next(&u, out.data, out.size, &off) == MSGPACK_UNPACK_SUCCESS) {
+        const msgpack_object *okv = proto_field(&u.data, "ok");
+        ok = okv && okv->type == MSGPACK_OBJECT_BOOLEAN && okv->via.boolean;
+        if (!ok) {
+            char text[200] = "", code[32] = "";
+            const msgpack_object *m = proto_field(&u.data, "message"),
+                                 *c = proto_field(&u.data, "error");
+            if (m)
+                proto_obj_str(m, text, sizeof text);
+            if (c)
+                proto_obj_str(c, code, sizeof code);
+            ph_fail(msg, PH_EINVAL, "%s (%s)", text, code);
+        }
+    }
+    msgpack_unpacked_destroy(&u);
+    msgpack_sbuffer_destroy(&out);
+    return ok;
+}
+
+void cmd_blobs_now(physd *d)
+{
+    uint64_t step = sim_step_count(d->sim);
+    if (d->blob_step == step)
+        return;
+    sim_view v = sim_get_view(d->sim);
+    if (blob_analyze(d->blobs, &v) == PH_OK)
+        d->blob_step = step;
+}
+
+static sim_t *build_world(const cfg_t *cfg, uint64_t seed, ph_msg *msg)
+{
+    arena_t *a = cfg->arena_image[0] ? arena_load(cfg->arena_image, msg)
+                                     : arena_box(cfg->arena_w, cfg->arena_h, msg);
+    sim_t *s = a ? sim_create(a, &cfg->params, seed, msg) : NULL;
+    arena_destroy(a);
+    return s;
+}
+
+bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg)
+{
+    sim_t *s = build_world(d->cfg, seed, msg);
+    sim_view v;
+    blob_tracker *t = NULL;
+    if (s) {
+        v = sim_get_view(s);
+        t = blob_tracker_create(v.w, v.h, &d->cfg->blob, msg);
+    }
+    if (!t) {
+        sim_destroy(s);
+        return false;
+    }
+    sim_t *old_sim = d->sim;
+    blob_tracker *old_blobs = d->blobs;
+    d->sim = s, d->blobs = t, d->seed = seed;
+    d->blob_step = UINT64_MAX;
+    d->in_setup = true;
+    for (uint32_t i = 0; i < d->cfg->nsetup; i++) {
+        ph_msg inner;
+        const cfg_action *a = &d->cfg->setup[i];
+        if (!cmd_apply_config(d, a->data, a->len, &inner)) {
+            ph_fail(msg, PH_EINVAL, "%s: %s: %s", d->cfg->source, a->where, inner.text);
+            sim_destroy(d->sim), blob_tracker_destroy(d->blobs);
+            d->sim = old_sim, d->blobs = old_blobs;
+            d->in_setup = false;
+            return false;
+        }
+    }
+    d->in_setup = false;
+    sim_destroy(old_sim);
+    blob_tracker_destroy(old_blobs);
+    d->schedule_next = 0;
+    d->status_dirty = true;
+    return true;
+}

@@ -1,0 +1,45 @@
+/* cmd.h - the commands of the protocol: one table, one handler each (docs/PROTOCOL.md).
+ *
+ * cmd_execute decodes one request, validates it completely, applies it between steps
+ * and writes exactly one reply, unless the command is a lockstep `step`, whose reply
+ * waits for its steps: then the caller gets a cmd_pending to finish with cmd_finish_step.
+ * A refused command changes nothing.
+ */
+#ifndef CMD_H
+#define CMD_H
+
+#include "physd.h"
+
+#include <msgpack.h>
+#include <stdbool.h>
+
+typedef struct {
+    uint64_t remaining; /* steps still to run */
+    char *id;           /* the request's packed "id", echoed in the reply (owned) */
+    size_t id_len;
+} cmd_pending;
+
+/* cmd_execute handles request data[0..len) from client `client` and packs the reply
+ * into out (initialised by the caller). Returns true when the reply is complete, false
+ * when it is pending in *pending (a step command). */
+bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msgpack_sbuffer *out,
+                 cmd_pending *pending);
+
+/* cmd_finish_step packs the reply of a completed step command and frees pending's id. */
+void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out);
+
+/* cmd_reject packs an error reply without a request (e.g. an oversized message). */
+void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
+                msgpack_sbuffer *out);
+
+/* cmd_apply_config runs a config action as client "config"; false with msg on refusal. */
+bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg);
+
+/* cmd_blobs_now analyses the collective if the last analysis is older than the current
+ * step (so queries and step replies see fresh descriptors). */
+void cmd_blobs_now(physd *d);
+
+/* cmd_reset rebuilds the world from the config with seed; false with msg on failure. */
+bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg);
+
+#endif

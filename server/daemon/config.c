@@ -1,0 +1,604 @@
+/* config.c - strict JSON configuration: a table of settings per section, parsed and
+ * validated in one place; unknown keys, wrong types, out-of-range values and duplicate
+ * keys are errors that name the file and the key path. */
+#include "config.h"
+
+#include "hash.h"
+
+#include <cjson/cJSON.h>
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <msgpack.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+static const char default_text[] =
+    "{\n"
+    "  \"seed\": 1,\n"
+    "  \"params\": {\"oscillatory\": true, \"pID\": 0.05},\n"
+    "  \"arena\": {\"width\": 200, \"height\": 200},\n"
+    "  \"setup\": [\n"
+    "    {\"cmd\": \"add_blob\", \"x\": 100, \"y\": 100, \"n\": 3000}\n"
+    "  ],\n"
+    "  \"schedule\": [],\n"
+    "  \"run\": {\"mode\": \"running\", \"rate\": 200},\n"
+    "  \"telemetry\": {\n"
+    "    \"enabled\": true,\n"
+    "    \"required\": true,\n"
+    "    \"lcm_url\": \"udpm://239.255.76.67:7667?ttl=0\",\n"
+    "    \"prefix\": \"PHYSARUM_\",\n"
+    "    \"blobs_every\": 10,\n"
+    "    \"frame_hz\": 5,\n"
+    "    \"frame_max_bytes\": 60000,\n"
+    "    \"frame_downsample\": 0,\n"
+    "    \"status_hz\": 1,\n"
+    "    \"stimuli_period\": 1\n"
+    "  },\n"
+    "  \"blobs\": {\"close_radius\": 2, \"min_particles\": 20, \"velocity_window\": 50},\n"
+    "  \"commands\": {\n"
+    "    \"endpoint\": \"tcp://127.0.0.1:7700\",\n"
+    "    \"max_message_bytes\": 65536,\n"
+    "    \"max_step\": 100000,\n"
+    "    \"max_stimuli\": 1024,\n"
+    "    \"max_particles\": 4000000,\n"
+    "    \"max_frame_bytes\": 4194304\n"
+    "  }\n"
+    "}\n";
+
+const char *cfg_default_text(void)
+{
+    return default_text;
+}
+
+const char *cfg_mode_name(cfg_mode m)
+{
+    return m == CFG_PAUSED ? "paused" : m == CFG_LOCKSTEP ? "lockstep" : "running";
+}
+
+/* ---- the settings tables ------------------------------------------------------------- */
+
+typedef enum { S_NUM, S_U32, S_BOOL, S_STR } setting_type;
+
+typedef struct {
+    const char *name;
+    setting_type type;
+    size_t offset;
+    double lo, hi;  /* numbers; for strings, hi is the buffer size */
+} setting;
+
+#define NUM(n, f, lo, hi) {n, S_NUM, offsetof(cfg_t, f), lo, hi}
+#define U32(n, f, lo, hi) {n, S_U32, offsetof(cfg_t, f), lo, hi}
+#define BOOL(n, f) {n, S_BOOL, offsetof(cfg_t, f), 0, 1}
+#define STR(n, f) {n, S_STR, offsetof(cfg_t, f), 1, sizeof(((cfg_t *)0)->f)}
+
+static const setting telemetry_rows[] = {
+    BOOL("enabled", telemetry),
+    BOOL("required", telemetry_required),
+    STR("lcm_url", lcm_url),
+    STR("prefix", prefix),
+    U32("blobs_every", blobs_every, 1, 1e6),
+    NUM("frame_hz", frame_hz, 0, 60),
+    U32("frame_max_bytes", frame_max_bytes, 1024, 4194304),
+    U32("frame_downsample", frame_downsample, 0, 64),
+    NUM("status_hz", status_hz, 0.1, 100),
+    NUM("stimuli_period", stimuli_period, 0.05, 3600),
+    {NULL, 0, 0, 0, 0},
+};
+
+static const setting command_rows[] = {
+    STR("endpoint", endpoint),
+    U32("max_message_bytes", max_message_bytes, 64, 16777216),
+    U32("max_step", max_step, 1, 1e9),
+    U32("max_stimuli", max_stimuli, 1, 1e6),
+    U32("max_particles", max_particles, 1, 16777216),
+    U32("max_frame_bytes", max_frame_bytes, 1024, 67108864),
+    {NULL, 0, 0, 0, 0},
+};
+
+/* ---- helpers ------------------------------------------------------------------------- */
+
+typedef struct {
+    const char *source;
+    ph_msg *msg;
+} ctx;
+
+static ph_err bad(ctx *c, ph_err e, const char *path, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static ph_err bad(ctx *c, ph_err e, const char *path, const char *fmt, ...)
+{
+    char what[200];
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(what, sizeof what, fmt, ap);
+    va_end(ap);
+    return ph_fail(c->msg, e, "%s: %s: %s", c->source, path, what);
+}
+
+static const char *type_name(const cJSON *j)
+{
+    if (cJSON_IsNumber(j))
+        return "a number";
+    if (cJSON_IsString(j))
+        return "a string";
+    if (cJSON_IsBool(j))
+        return "a boolean";
+    if (cJSON_IsNull(j))
+        return "null";
+    if (cJSON_IsArray(j))
+        return "an array";
+    return "an object";
+}
+
+/* check_object: j is an object, its keys are unique and all in allowed (NULL ends). */
+static ph_err check_object(ctx *c, const cJSON *j, const char *path, const char *const *allowed)
+{
+    if (!cJSON_IsObject(j))
+        return bad(c, PH_ETYPE, path, "must be an object, not %s", type_name(j));
+    for (const cJSON *a = j->child; a; a = a->next) {
+        for (const cJSON *b = j->child; b != a; b = b->next)
+            if (strcmp(a->string, b->string) == 0)
+                return bad(c, PH_EFORMAT, path, "duplicate key \"%s\"", a->string);
+        if (!allowed)
+            continue;
+        bool known = false;
+        for (const char *const *k = allowed; *k && !known; k++)
+            known = strcmp(*k, a->string) == 0;
+        if (!known) {
+            char list[256] = "";
+            for (const char *const *k = allowed; *k; k++)
+                snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s",
+                         k == allowed ? "" : ", ", *k);
+            return bad(c, PH_EUNKNOWN, path, "unknown key \"%s\" (allowed: %s)", a->string, list);
+        }
+    }
+    return PH_OK;
+}
+
+static ph_err read_setting(ctx *c, cfg_t *cfg, const setting *s, const cJSON *v, const char *path)
+{
+    char *base = (char *)cfg + s->offset;
+    switch (s->type) {
+    case S_BOOL:
+        if (!cJSON_IsBool(v))
+            return bad(c, PH_ETYPE, path, "must be true or false, not %s", type_name(v));
+        *(bool *)base = cJSON_IsTrue(v);
+        return PH_OK;
+    case S_STR:
+        if (!cJSON_IsString(v))
+            return bad(c, PH_ETYPE, path, "must be a string, not %s", type_name(v));
+        if (strlen(v->valuestring) >= (size_t)s->hi || !v->valuestring[0])
+            return bad(c, PH_ERANGE, path, "must be 1 to %d characters", (int)s->hi - 1);
+        strcpy(base, v->valuestring);
+        return PH_OK;
+    case S_NUM:
+    case S_U32:
+        if (!cJSON_IsNumber(v))
+            return bad(c, PH_ETYPE, path, "must be a number, not %s", type_name(v));
+        /* valueint saturates, so ranges are checked on valuedouble. */
+        if (!isfinite(v->valuedouble) || v->valuedouble < s->lo || v->valuedouble > s->hi)
+            return bad(c, PH_ERANGE, path, "must be in [%g, %g], got %g", s->lo, s->hi,
+                       v->valuedouble);
+        if (s->type == S_U32) {
+            if (v->valuedouble != floor(v->valuedouble))
+                return bad(c, PH_ETYPE, path, "must be a whole number, got %g", v->valuedouble);
+            *(uint32_t *)base = (uint32_t)v->valuedouble;
+        } else {
+            *(double *)base = v->valuedouble;
+        }
+        return PH_OK;
+    }
+    return PH_EINVAL;
+}
+
+static ph_err read_section(ctx *c, cfg_t *cfg, const cJSON *j, const char *name,
+                           const setting *rows)
+{
+    const char *allowed[24];
+    int n = 0;
+    for (const setting *s = rows; s->name && n < 23; s++)
+        allowed[n++] = s->name;
+    allowed[n] = NULL;
+    ph_err e = check_object(c, j, name, allowed);
+    for (const cJSON *v = j->child; !e && v; v = v->next) {
+        char path[96];
+        snprintf(path, sizeof path, "%s.%s", name, v->string);
+        for (const setting *s = rows; s->name; s++)
+            if (strcmp(s->name, v->string) == 0)
+                e = read_setting(c, cfg, s, v, path);
+    }
+    return e;
+}
+
+/* ---- sections with their own shape --------------------------------------------------- */
+
+static ph_err read_params(ctx *c, cfg_t *cfg, const cJSON *j)
+{
+    ph_err e = check_object(c, j, "params", NULL);
+    for (const cJSON *v = j->child; !e && v; v = v->next) {
+        char path[96];
+        snprintf(path, sizeof path, "params.%s", v->string);
+        const param_info *pi = params_find(v->string);
+        if (!pi)
+            return bad(c, PH_EUNKNOWN, path, "unknown parameter (see README \"Parameters\")");
+        double value;
+        if (pi->type == PARAM_BOOL) {
+            if (!cJSON_IsBool(v))
+                return bad(c, PH_ETYPE, path, "must be true or false, not %s", type_name(v));
+            value = cJSON_IsTrue(v);
+        } else {
+            if (!cJSON_IsNumber(v))
+                return bad(c, PH_ETYPE, path, "must be a number, not %s", type_name(v));
+            value = v->valuedouble;
+        }
+        ph_msg inner;
+        if ((e = params_set(&cfg->params, v->string, value, &inner)))
+            return bad(c, e, path, "%s", inner.text);
+    }
+    return e;
+}
+
+static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
+{
+    static const char *const allowed[] = {"width", "height", "image", NULL};
+    ph_err e = check_object(c, j, "arena", allowed);
+    if (e)
+        return e;
+    const cJSON *img = cJSON_GetObjectItemCaseSensitive(j, "image");
+    const cJSON *w = cJSON_GetObjectItemCaseSensitive(j, "width");
+    const cJSON *h = cJSON_GetObjectItemCaseSensitive(j, "height");
+    if (img) {
+        if (w || h)
+            return bad(c, PH_EINVAL, "arena", "give either \"image\" or \"width\" and \"height\"");
+        if (!cJSON_IsString(img) || !img->valuestring[0])
+            return bad(c, PH_ETYPE, "arena.image", "must be a file path");
+        const char *p = img->valuestring;
+        int n = p[0] == '/' ? snprintf(cfg->arena_image, sizeof cfg->arena_image, "%s", p)
+                            : snprintf(cfg->arena_image, sizeof cfg->arena_image, "%s/%s", dir, p);
+        if (n < 0 || (size_t)n >= sizeof cfg->arena_image)
+            return bad(c, PH_ERANGE, "arena.image", "path too long");
+        FILE *f = fopen(cfg->arena_image, "rb");
+        if (!f)
+            return bad(c, PH_EIO, "arena.image", "cannot open \"%s\": %s", cfg->arena_image,
+                       strerror(errno));
+        fclose(f);
+        return PH_OK;
+    }
+    const cJSON *dims[2] = {w, h};
+    int *out[2] = {&cfg->arena_w, &cfg->arena_h};
+    const char *names[2] = {"arena.width", "arena.height"};
+    for (int i = 0; i < 2; i++) {
+        if (!dims[i])
+            return bad(c, PH_EMISSING, names[i], "missing (or give \"image\")");
+        if (!cJSON_IsNumber(dims[i]) || dims[i]->valuedouble != floor(dims[i]->valuedouble) ||
+            dims[i]->valuedouble < 8 || dims[i]->valuedouble > ARENA_MAX_SIDE)
+            return bad(c, PH_ERANGE, names[i], "must be a whole number in [8, %d]",
+                       ARENA_MAX_SIDE);
+        *out[i] = (int)dims[i]->valuedouble;
+    }
+    return PH_OK;
+}
+
+static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
+{
+    static const char *const allowed[] = {"mode", "rate", NULL};
+    ph_err e = check_object(c, j, "run", allowed);
+    if (e)
+        return e;
+    const cJSON *m = cJSON_GetObjectItemCaseSensitive(j, "mode");
+    if (m) {
+        const char *s = cJSON_IsString(m) ? m->valuestring : "";
+        if (!strcmp(s, "running"))
+            cfg->mode = CFG_RUNNING;
+        else if (!strcmp(s, "paused"))
+            cfg->mode = CFG_PAUSED;
+        else if (!strcmp(s, "lockstep"))
+            cfg->mode = CFG_LOCKSTEP;
+        else
+            return bad(c, PH_EINVAL, "run.mode", "must be \"running\", \"paused\" or \"lockstep\"");
+    }
+    const cJSON *r = cJSON_GetObjectItemCaseSensitive(j, "rate");
+    if (r) {
+        if (!cJSON_IsNumber(r) || !isfinite(r->valuedouble) || r->valuedouble < 0 ||
+            r->valuedouble > 1e6)
+            return bad(c, PH_ERANGE, "run.rate", "must be a number of steps/s in [0, 1e6] "
+                                                 "(0 = as fast as possible)");
+        cfg->rate = r->valuedouble;
+    }
+    return PH_OK;
+}
+
+static ph_err read_blobs(ctx *c, cfg_t *cfg, const cJSON *j)
+{
+    static const char *const allowed[] = {"close_radius", "min_particles", "velocity_window",
+                                          NULL};
+    ph_err e = check_object(c, j, "blobs", allowed);
+    if (e)
+        return e;
+    struct {
+        const char *name;
+        double lo, hi;
+        void *out;
+        bool is_int;
+    } rows[] = {{"close_radius", 0, 8, &cfg->blob.close_radius, true},
+                {"min_particles", 1, 1e7, &cfg->blob.min_particles, false},
+                {"velocity_window", 1, 100000, &cfg->blob.velocity_window, false}};
+    for (int i = 0; i < 3; i++) {
+        const cJSON *v = cJSON_GetObjectItemCaseSensitive(j, rows[i].name);
+        if (!v)
+            continue;
+        char path[64];
+        snprintf(path, sizeof path, "blobs.%s", rows[i].name);
+        if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) ||
+            v->valuedouble < rows[i].lo || v->valuedouble > rows[i].hi)
+            return bad(c, PH_ERANGE, path, "must be a whole number in [%g, %g]", rows[i].lo,
+                       rows[i].hi);
+        if (rows[i].is_int)
+            *(int *)rows[i].out = (int)v->valuedouble;
+        else
+            *(uint32_t *)rows[i].out = (uint32_t)v->valuedouble;
+    }
+    return PH_OK;
+}
+
+/* ---- actions: JSON objects become msgpack requests ----------------------------------- */
+
+static void pack_json(msgpack_packer *pk, const cJSON *j, const char *skip)
+{
+    if (cJSON_IsObject(j)) {
+        uint32_t n = 0;
+        for (const cJSON *v = j->child; v; v = v->next)
+            n += !(skip && !strcmp(v->string, skip));
+        msgpack_pack_map(pk, n);
+        for (const cJSON *v = j->child; v; v = v->next) {
+            if (skip && !strcmp(v->string, skip))
+                continue;
+            size_t len = strlen(v->string);
+            msgpack_pack_str(pk, len);
+            msgpack_pack_str_body(pk, v->string, len);
+            pack_json(pk, v, NULL);
+        }
+    } else if (cJSON_IsArray(j)) {
+        msgpack_pack_array(pk, (size_t)cJSON_GetArraySize(j));
+        for (const cJSON *v = j->child; v; v = v->next)
+            pack_json(pk, v, NULL);
+    } else if (cJSON_IsString(j)) {
+        size_t len = strlen(j->valuestring);
+        msgpack_pack_str(pk, len);
+        msgpack_pack_str_body(pk, j->valuestring, len);
+    } else if (cJSON_IsBool(j)) {
+        cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+    } else if (cJSON_IsNumber(j)) {
+        double d = j->valuedouble;
+        if (d == floor(d) && fabs(d) < 9.0e15)
+            msgpack_pack_int64(pk, (int64_t)d);
+        else
+            msgpack_pack_double(pk, d);
+    } else {
+        msgpack_pack_nil(pk);
+    }
+}
+
+/* check_tree rejects duplicate keys anywhere inside an action. */
+static ph_err check_tree(ctx *c, const cJSON *j, const char *path)
+{
+    if (cJSON_IsObject(j)) {
+        ph_err e = check_object(c, j, path, NULL);
+        for (const cJSON *v = j->child; !e && v; v = v->next)
+            e = check_tree(c, v, path);
+        return e;
+    }
+    for (const cJSON *v = cJSON_IsArray(j) ? j->child : NULL; v; v = v->next) {
+        ph_err e = check_tree(c, v, path);
+        if (e)
+            return e;
+    }
+    return PH_OK;
+}
+
+static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed,
+                           cfg_action **out, uint32_t *count)
+{
+    if (!cJSON_IsArray(j))
+        return bad(c, PH_ETYPE, name, "must be an array of commands, not %s", type_name(j));
+    int n = cJSON_GetArraySize(j);
+    if (n > 100000)
+        return bad(c, PH_ELIMIT, name, "at most 100000 entries");
+    *out = calloc(n ? (size_t)n : 1, sizeof **out);
+    if (!*out)
+        return bad(c, PH_ENOMEM, name, "no memory");
+    int i = 0;
+    for (const cJSON *v = j->child; v; v = v->next, i++) {
+        cfg_action *a = &(*out)[i];
+        snprintf(a->where, sizeof a->where, "%s[%d]", name, i);
+        ph_err e = check_tree(c, v, a->where);
+        if (!e && !cJSON_IsObject(v))
+            e = bad(c, PH_ETYPE, a->where, "must be a command object");
+        const cJSON *cmd = e ? NULL : cJSON_GetObjectItemCaseSensitive(v, "cmd");
+        if (!e && !cJSON_IsString(cmd))
+            e = bad(c, PH_EMISSING, a->where, "needs \"cmd\": the command's name");
+        if (!e && timed) {
+            const cJSON *st = cJSON_GetObjectItemCaseSensitive(v, "step");
+            if (!cJSON_IsNumber(st) || st->valuedouble != floor(st->valuedouble) ||
+                st->valuedouble < 0 || st->valuedouble > 9.0e15)
+                e = bad(c, PH_ERANGE, a->where, "needs \"step\": a whole number >= 0");
+            else
+                a->step = (uint64_t)st->valuedouble;
+        }
+        if (e) {
+            *count = (uint32_t)i;
+            return e;
+        }
+        msgpack_sbuffer sb;
+        msgpack_sbuffer_init(&sb);
+        msgpack_packer pk;
+        msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
+        pack_json(&pk, v, timed ? "step" : NULL);
+        a->data = sb.data, a->len = sb.size; /* ownership moves to the action */
+    }
+    *count = (uint32_t)n;
+    return PH_OK;
+}
+
+static int by_step(const void *x, const void *y)
+{
+    const cfg_action *a = x, *b = y;
+    if (a->step != b->step)
+        return a->step < b->step ? -1 : 1;
+    return strcmp(a->where, b->where) < 0 ? -1 : 1; /* stable: file order */
+}
+
+/* ---- entry points -------------------------------------------------------------------- */
+
+static void set_defaults(cfg_t *cfg)
+{
+    cfg->seed = 1;
+    cfg->params = params_default();
+    cfg->arena_w = cfg->arena_h = 200;
+    cfg->mode = CFG_RUNNING;
+    cfg->rate = 200;
+    cfg->telemetry = true;
+    cfg->telemetry_required = true;
+    strcpy(cfg->lcm_url, "udpm://239.255.76.67:7667?ttl=0");
+    strcpy(cfg->prefix, "PHYSARUM_");
+    cfg->blobs_every = 10;
+    cfg->frame_hz = 5;
+    cfg->frame_max_bytes = 60000;
+    cfg->frame_downsample = 0;
+    cfg->status_hz = 1;
+    cfg->stimuli_period = 1;
+    cfg->blob = blob_default_options();
+    strcpy(cfg->endpoint, "tcp://127.0.0.1:7700");
+    cfg->max_message_bytes = 65536;
+    cfg->max_step = 100000;
+    cfg->max_stimuli = 1024;
+    cfg->max_particles = 4000000;
+    cfg->max_frame_bytes = 4194304;
+}
+
+static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
+{
+    if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < 0 ||
+        v->valuedouble > 9007199254740992.0)
+        return bad(c, PH_ERANGE, "seed", "must be a whole number in [0, 2^53]");
+    cfg->seed = (uint64_t)v->valuedouble;
+    return PH_OK;
+}
+
+static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
+{
+    static const char *const allowed[] = {"seed",     "params", "arena",     "setup", "schedule",
+                                          "run",      "blobs",  "telemetry", "commands", NULL};
+    ph_err e = check_object(c, root, "(top level)", allowed);
+    for (const cJSON *v = root->child; !e && v; v = v->next) {
+        const char *k = v->string;
+        if (!strcmp(k, "seed"))
+            e = read_seed(c, cfg, v);
+        else if (!strcmp(k, "params"))
+            e = read_params(c, cfg, v);
+        else if (!strcmp(k, "arena"))
+            e = read_arena(c, cfg, v, dir);
+        else if (!strcmp(k, "setup"))
+            e = read_actions(c, v, "setup", false, &cfg->setup, &cfg->nsetup);
+        else if (!strcmp(k, "schedule"))
+            e = read_actions(c, v, "schedule", true, &cfg->schedule, &cfg->nschedule);
+        else if (!strcmp(k, "run"))
+            e = read_run(c, cfg, v);
+        else if (!strcmp(k, "blobs"))
+            e = read_blobs(c, cfg, v);
+        else if (!strcmp(k, "telemetry"))
+            e = read_section(c, cfg, v, "telemetry", telemetry_rows);
+        else if (!strcmp(k, "commands"))
+            e = read_section(c, cfg, v, "commands", command_rows);
+    }
+    if (!e && cfg->nschedule)
+        qsort(cfg->schedule, cfg->nschedule, sizeof *cfg->schedule, by_step);
+    return e;
+}
+
+cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *dir, ph_msg *msg)
+{
+    ctx c = {source, msg};
+    cfg_t *cfg = calloc(1, sizeof *cfg);
+    if (!cfg) {
+        ph_fail(msg, PH_ENOMEM, "%s: no memory", source);
+        return NULL;
+    }
+    set_defaults(cfg);
+    snprintf(cfg->source, sizeof cfg->source, "%s", source);
+    const char *end = NULL;
+    cJSON *root = cJSON_ParseWithLengthOpts(text, len, &end, false);
+    ph_err e = PH_OK;
+    if (!root) {
+        size_t at = end && end >= text ? (size_t)(end - text) : 0, line = 1;
+        for (size_t i = 0; i < at && i < len; i++)
+            line += text[i] == '\n';
+        e = ph_fail(msg, PH_EFORMAT, "%s: line %zu: not valid JSON", source, line);
+    } else {
+        /* cJSON stops at the end of the first value: anything after it but space is an
+         * error, not something to ignore. */
+        size_t at = (size_t)(end - text);
+        while (at < len && strchr(" \t\r\n", text[at]) && text[at])
+            at++;
+        if (at < len && text[at])
+            e = ph_fail(msg, PH_EFORMAT, "%s: text after the JSON value", source);
+        else
+            e = read_top(&c, cfg, root, dir);
+    }
+    cJSON_Delete(root);
+    if (e) {
+        cfg_destroy(cfg);
+        return NULL;
+    }
+    cfg->hash = hash_bytes(HASH_INIT, text, len);
+    return cfg;
+}
+
+cfg_t *cfg_load(const char *path, ph_msg *msg)
+{
+    if (!path)
+        return cfg_parse(default_text, strlen(default_text), "(embedded default)", ".", msg);
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        ph_fail(msg, PH_EIO, "%s: cannot open: %s", path, strerror(errno));
+        return NULL;
+    }
+    char *buf = malloc(4u << 20);
+    size_t len = buf ? fread(buf, 1, 4u << 20, f) : 0;
+    bool big = buf && len == 4u << 20;
+    fclose(f);
+    cfg_t *cfg = NULL;
+    if (!buf)
+        ph_fail(msg, PH_ENOMEM, "%s: no memory", path);
+    else if (big)
+        ph_fail(msg, PH_ELIMIT, "%s: larger than 4 MiB", path);
+    else {
+        char dir[CFG_PATH_MAX];
+        snprintf(dir, sizeof dir, "%s", path);
+        char *slash = strrchr(dir, '/');
+        if (slash)
+            *slash = 0;
+        else
+            strcpy(dir, ".");
+        cfg = cfg_parse(buf, len, path, dir, msg);
+    }
+    free(buf);
+    return cfg;
+}
+
+static void free_actions(cfg_action *a, uint32_t n)
+{
+    for (uint32_t i = 0; a && i < n; i++)
+        free(a[i].data);
+    free(a);
+}
+
+void cfg_destroy(cfg_t *c)
+{
+    if (!c)
+        return;
+    free_actions(c->setup, c->nsetup);
+    free_actions(c->schedule, c->nschedule);
+    free(c);
+}

@@ -1,0 +1,78 @@
+/* config.h - physarumd's configuration: one JSON file (or the embedded default),
+ * validated strictly in one place.
+ *
+ * The world is set up, and changed on schedule, by commands of the protocol itself
+ * ("setup" and "schedule"), so a config can do exactly what a client can and nothing
+ * needs to be said twice. See README "Configuration" for every key.
+ */
+#ifndef CONFIG_H
+#define CONFIG_H
+
+#include "blob.h"
+#include "params.h"
+#include "ph_err.h"
+
+#include <limits.h>
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define CFG_PATH_MAX 1024
+
+typedef enum { CFG_RUNNING = 0, CFG_PAUSED = 1, CFG_LOCKSTEP = 2 } cfg_mode;
+
+/* A command of the config: msgpack bytes of one request map, applied at `step`. */
+typedef struct {
+    uint64_t step;
+    char *data;
+    size_t len;
+    char where[48]; /* "setup[2]" or "schedule[0]", for messages */
+} cfg_action;
+
+typedef struct {
+    char source[CFG_PATH_MAX]; /* the file, or "(embedded default)" */
+    uint64_t seed;
+    params_t params;
+    int arena_w, arena_h;          /* generated arena, when no image */
+    char arena_image[CFG_PATH_MAX]; /* resolved path, or "" */
+    cfg_action *setup, *schedule;  /* schedule sorted by step (stable) */
+    uint32_t nsetup, nschedule;
+    cfg_mode mode;
+    double rate; /* steps/s, 0 = as fast as possible */
+    /* telemetry */
+    bool telemetry;
+    bool telemetry_required; /* exit if LCM cannot start, instead of running without */
+    char lcm_url[256];
+    char prefix[32];
+    uint32_t blobs_every;   /* steps between blob analyses */
+    double frame_hz;        /* 0 = no flux frames */
+    uint32_t frame_max_bytes;
+    uint32_t frame_downsample; /* 0 = the smallest that fits frame_max_bytes */
+    double status_hz;
+    double stimuli_period;  /* seconds between unchanged stimuli messages */
+    blob_options blob;
+    /* commands */
+    char endpoint[256];
+    uint32_t max_message_bytes;
+    uint32_t max_step;
+    uint32_t max_stimuli;
+    uint32_t max_particles;
+    uint32_t max_frame_bytes; /* largest frame in a query reply */
+    uint64_t hash; /* of the config text */
+} cfg_t;
+
+/* cfg_default_text returns the embedded default configuration (JSON). */
+const char *cfg_default_text(void);
+
+/* cfg_parse validates JSON text and returns a new config, or NULL with msg naming the
+ * source, the key path and what is allowed. dir is where relative paths start. */
+cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *dir, ph_msg *msg);
+
+/* cfg_load reads and parses a file (NULL path: the embedded default). */
+cfg_t *cfg_load(const char *path, ph_msg *msg);
+
+void cfg_destroy(cfg_t *c);
+
+const char *cfg_mode_name(cfg_mode m);
+
+#endif

@@ -1,0 +1,34 @@
+/* physd.h - the daemon's state, shared by the command handlers (cmd.c), telemetry
+ * (tele.c), the command server (srv.c) and the main loop (main.c).
+ *
+ * One thread owns all of it: the loop polls sockets, applies commands between steps,
+ * steps, and publishes, in that order.
+ */
+#ifndef PHYSD_H
+#define PHYSD_H
+
+#include "blob.h"
+#include "config.h"
+#include "sim.h"
+
+#include <stdint.h>
+
+typedef struct tele tele_t;
+
+typedef struct {
+    cfg_t *cfg;          /* owned */
+    sim_t *sim;          /* owned; rebuilt by reset */
+    blob_tracker *blobs; /* owned */
+    uint64_t seed;       /* the current seed (reset may change it) */
+    cfg_mode mode;
+    double rate;         /* target steps/s, 0 = unlimited */
+    uint64_t served, rejected;
+    uint64_t blob_step;  /* step of the last blob analysis; UINT64_MAX = never */
+    uint32_t schedule_next; /* next scheduled action to apply */
+    uint32_t clients;    /* clients heard from recently (kept by srv.c) */
+    bool status_dirty;   /* something status reports changed: publish now */
+    bool in_setup;       /* applying the config's setup: reset is refused */
+    tele_t *tele;        /* may be NULL: no telemetry */
+} physd;
+
+#endif

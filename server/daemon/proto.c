@@ -1,0 +1,393 @@
+/* proto.c - strict msgpack decoding and reply building for the command protocol. */
+#include "proto.h"
+
+#include <inttypes.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+
+ph_err proto_fail(proto_error *e, ph_err code, const char *field, const char *fmt, ...)
+{
+    e->code = code;
+    snprintf(e->field, sizeof e->field, "%s", field ? field : "");
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(e->msg.text, sizeof e->msg.text, fmt, ap);
+    va_end(ap);
+    return code;
+}
+
+static bool key_is(const msgpack_object *k, const char *key)
+{
+    size_t n = strlen(key);
+    if (k->type == MSGPACK_OBJECT_STR)
+        return k->via.str.size == n && memcmp(k->via.str.ptr, key, n) == 0;
+    if (k->type == MSGPACK_OBJECT_BIN)
+        return k->via.bin.size == n && memcmp(k->via.bin.ptr, key, n) == 0;
+    return false;
+}
+
+bool proto_obj_str(const msgpack_object *o, char *out, size_t cap)
+{
+    const char *p;
+    size_t n;
+    if (o->type == MSGPACK_OBJECT_STR)
+        p = o->via.str.ptr, n = o->via.str.size;
+    else if (o->type == MSGPACK_OBJECT_BIN)
+        p = o->via.bin.ptr, n = o->via.bin.size;
+    else
+        return false;
+    if (n >= cap || memchr(p, 0, n))
+        return false;
+    memcpy(out, p, n);
+    out[n] = 0;
+    return true;
+}
+
+bool proto_obj_num(const msgpack_object *o, double *out)
+{
+    switch (o->type) {
+    case MSGPACK_OBJECT_POSITIVE_INTEGER:
+        *out = (double)o->via.u64;
+        return true;
+    case MSGPACK_OBJECT_NEGATIVE_INTEGER:
+        *out = (double)o->via.i64;
+        return true;
+    case MSGPACK_OBJECT_FLOAT32:
+    case MSGPACK_OBJECT_FLOAT64:
+        *out = o->via.f64;
+        return isfinite(*out);
+    default:
+        return false;
+    }
+}
+
+/* check_keys: every key a string, none twice. Requests are small (the size is capped
+ * before parsing), so the quadratic scan is cheap. */
+static ph_err check_keys(const msgpack_object *map, proto_error *e)
+{
+    const msgpack_object_kv *kv = map->via.map.ptr;
+    uint32_t n = map->via.map.size;
+    for (uint32_t i = 0; i < n; i++) {
+        char name[48];
+        if (!proto_obj_str(&kv[i].key, name, sizeof name))
+            return proto_fail(e, PH_EFORMAT, "", "request keys must be strings under 48 bytes");
+        for (uint32_t j = 0; j < i; j++)
+            if (key_is(&kv[j].key, name))
+                return proto_fail(e, PH_EFORMAT, name, "duplicate key '%s'", name);
+    }
+    return PH_OK;
+}
+
+ph_err proto_parse(const char *data, size_t len, msgpack_unpacked *u, const msgpack_object **map,
+                   proto_error *e)
+{
+    size_t off = 0;
+    msgpack_unpack_return rc = msgpack_unpack_next(u, data, len, &off);
+    if (rc == MSGPACK_UNPACK_CONTINUE)
+        return proto_fail(e, PH_EFORMAT, "", "truncated msgpack: the request ends mid-object");
+    if (rc != MSGPACK_UNPACK_SUCCESS)
+        return proto_fail(e, PH_EFORMAT, "", "not msgpack");
+    if (off != len)
+        return proto_fail(e, PH_EFORMAT, "", "%zu trailing bytes after the request", len - off);
+    if (u->data.type != MSGPACK_OBJECT_MAP)
+        return proto_fail(e, PH_EFORMAT, "", "a request must be a msgpack map");
+    *map = &u->data;
+    return check_keys(&u->data, e);
+}
+
+const msgpack_object *proto_field(const msgpack_object *map, const char *key)
+{
+    for (uint32_t i = 0; i < map->via.map.size; i++)
+        if (key_is(&map->via.map.ptr[i].key, key))
+            return &map->via.map.ptr[i].val;
+    return NULL;
+}
+
+ph_err proto_check_fields(const msgpack_object *map, const char *const *allowed, proto_error *e)
+{
+    for (uint32_t i = 0; i < map->via.map.size; i++) {
+        const msgpack_object *k = &map->via.map.ptr[i].key;
+        bool known = false;
+        for (const char *const *a = allowed; *a && !known; a++)
+            known = key_is(k, *a);
+        if (!known) {
+            char name[48] = "?";
+            proto_obj_str(k, name, sizeof name);
+            return proto_fail(e, PH_EUNKNOWN, name, "unknown field '%s'", name);
+        }
+    }
+    return PH_OK;
+}
+
+static ph_err absent(const char *key, bool required, proto_error *e)
+{
+    return required ? proto_fail(e, PH_EMISSING, key, "missing field '%s'", key) : PH_OK;
+}
+
+ph_err proto_get_str(const msgpack_object *map, const char *key, bool required, char *out,
+                     size_t cap, proto_error *e)
+{
+    const msgpack_object *o = proto_field(map, key);
+    if (!o)
+        return absent(key, required, e);
+    if (!proto_obj_str(o, out, cap))
+        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a string of at most %zu bytes",
+                          key, cap - 1);
+    return PH_OK;
+}
+
+ph_err proto_get_num(const msgpack_object *map, const char *key, bool required, double lo,
+                     double hi, double *out, proto_error *e)
+{
+    const msgpack_object *o = proto_field(map, key);
+    double v;
+    if (!o)
+        return absent(key, required, e);
+    if (o->type == MSGPACK_OBJECT_FLOAT32 || o->type == MSGPACK_OBJECT_FLOAT64) {
+        if (!isfinite(o->via.f64))
+            return proto_fail(e, PH_ERANGE, key, "field '%s' must be finite", key);
+    }
+    if (!proto_obj_num(o, &v))
+        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a number", key);
+    if (v < lo || v > hi)
+        return proto_fail(e, PH_ERANGE, key, "field '%s' must be in [%g, %g], got %g", key, lo, hi,
+                          v);
+    *out = v;
+    return PH_OK;
+}
+
+ph_err proto_get_int(const msgpack_object *map, const char *key, bool required, int64_t lo,
+                     int64_t hi, int64_t *out, proto_error *e)
+{
+    const msgpack_object *o = proto_field(map, key);
+    if (!o)
+        return absent(key, required, e);
+    int64_t v;
+    if (o->type == MSGPACK_OBJECT_POSITIVE_INTEGER) {
+        if (o->via.u64 > (uint64_t)INT64_MAX)
+            return proto_fail(e, PH_ERANGE, key, "field '%s' must be in [%" PRId64 ", %" PRId64 "]",
+                              key, lo, hi);
+        v = (int64_t)o->via.u64;
+    } else if (o->type == MSGPACK_OBJECT_NEGATIVE_INTEGER) {
+        v = o->via.i64;
+    } else if ((o->type == MSGPACK_OBJECT_FLOAT64 || o->type == MSGPACK_OBJECT_FLOAT32) &&
+               isfinite(o->via.f64) && o->via.f64 == floor(o->via.f64) &&
+               fabs(o->via.f64) < 9.0e15) {
+        v = (int64_t)o->via.f64; /* JSON-born clients send 3.0 for 3 */
+    } else {
+        return proto_fail(e, PH_ETYPE, key, "field '%s' must be an integer", key);
+    }
+    if (v < lo || v > hi)
+        return proto_fail(e, PH_ERANGE, key,
+                          "field '%s' must be in [%" PRId64 ", %" PRId64 "], got %" PRId64, key, lo,
+                          hi, v);
+    *out = v;
+    return PH_OK;
+}
+
+ph_err proto_get_bool(const msgpack_object *map, const char *key, bool required, bool *out,
+                      proto_error *e)
+{
+    const msgpack_object *o = proto_field(map, key);
+    if (!o)
+        return absent(key, required, e);
+    if (o->type != MSGPACK_OBJECT_BOOLEAN)
+        return proto_fail(e, PH_ETYPE, key, "field '%s' must be true or false", key);
+    *out = o->via.boolean;
+    return PH_OK;
+}
+
+/* ---- replies ------------------------------------------------------------------------- */
+
+void proto_reply_init(proto_reply *r)
+{
+    msgpack_sbuffer_init(&r->body);
+    msgpack_packer_init(&r->pk, &r->body, msgpack_sbuffer_write);
+    r->n = 0;
+}
+
+void proto_reply_destroy(proto_reply *r)
+{
+    msgpack_sbuffer_destroy(&r->body);
+}
+
+void proto_pack_str(msgpack_packer *pk, const char *s)
+{
+    size_t n = strlen(s);
+    msgpack_pack_str(pk, n);
+    msgpack_pack_str_body(pk, s, n);
+}
+
+void proto_key(proto_reply *r, const char *key)
+{
+    proto_pack_str(&r->pk, key);
+    r->n++;
+}
+
+void proto_kv_int(proto_reply *r, const char *key, int64_t v)
+{
+    proto_key(r, key);
+    msgpack_pack_int64(&r->pk, v);
+}
+
+void proto_kv_num(proto_reply *r, const char *key, double v)
+{
+    proto_key(r, key);
+    msgpack_pack_double(&r->pk, v);
+}
+
+void proto_kv_bool(proto_reply *r, const char *key, bool v)
+{
+    proto_key(r, key);
+    if (v)
+        msgpack_pack_true(&r->pk);
+    else
+        msgpack_pack_false(&r->pk);
+}
+
+void proto_kv_str(proto_reply *r, const char *key, const char *v)
+{
+    proto_key(r, key);
+    proto_pack_str(&r->pk, v);
+}
+
+void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error *e, int64_t step,
+                  const msgpack_object *id)
+{
+    msgpack_packer pk;
+    msgpack_packer_init(&pk, out, msgpack_sbuffer_write);
+    uint32_t n = 2 + (id ? 1 : 0) + (e ? 3 : (r ? r->n : 0));
+    msgpack_pack_map(&pk, n);
+    proto_pack_str(&pk, "ok");
+    if (e)
+        msgpack_pack_false(&pk);
+    else
+        msgpack_pack_true(&pk);
+    proto_pack_str(&pk, "step");
+    msgpack_pack_int64(&pk, step);
+    if (id) {
+        proto_pack_str(&pk, "id");
+        msgpack_pack_object(&pk, *id);
+    }
+    if (e) {
+        proto_pack_str(&pk, "error");
+        proto_pack_str(&pk, ph_errcode(e->code));
+        proto_pack_str(&pk, "message");
+        proto_pack_str(&pk, e->msg.text);
+        proto_pack_str(&pk, "field");
+        proto_pack_str(&pk, e->field);
+    } else if (r && r->body.size) {
+        msgpack_sbuffer_write(out, r->body.data, r->body.size);
+    }
+}
+
+/* ---- JSON rendering ------------------------------------------------------------------ */
+
+typedef struct {
+    char *p;
+    size_t left;
+    bool full;
+} jbuf;
+
+static void jput(jbuf *b, const char *fmt, ...) __attribute__((format(printf, 2, 3)));
+static void jput(jbuf *b, const char *fmt, ...)
+{
+    if (b->full)
+        return;
+    va_list ap;
+    va_start(ap, fmt);
+    int n = vsnprintf(b->p, b->left, fmt, ap);
+    va_end(ap);
+    if (n < 0 || (size_t)n >= b->left) {
+        b->full = true;
+        return;
+    }
+    b->p += n, b->left -= (size_t)n;
+}
+
+static void jstr(jbuf *b, const char *s, size_t n)
+{
+    jput(b, "\"");
+    for (size_t i = 0; i < n && !b->full; i++) {
+        unsigned char c = (unsigned char)s[i];
+        if (c == '"' || c == '\\')
+            jput(b, "\\%c", c);
+        else if (c < 0x20)
+            jput(b, "\\u%04x", c);
+        else
+            jput(b, "%c", c);
+    }
+    jput(b, "\"");
+}
+
+static void jobj(jbuf *b, const msgpack_object *o, int depth)
+{
+    if (depth > 16) {
+        jput(b, "null");
+        return;
+    }
+    switch (o->type) {
+    case MSGPACK_OBJECT_NIL:
+        jput(b, "null");
+        break;
+    case MSGPACK_OBJECT_BOOLEAN:
+        jput(b, o->via.boolean ? "true" : "false");
+        break;
+    case MSGPACK_OBJECT_POSITIVE_INTEGER:
+        jput(b, "%" PRIu64, o->via.u64);
+        break;
+    case MSGPACK_OBJECT_NEGATIVE_INTEGER:
+        jput(b, "%" PRId64, o->via.i64);
+        break;
+    case MSGPACK_OBJECT_FLOAT32:
+    case MSGPACK_OBJECT_FLOAT64:
+        if (isfinite(o->via.f64))
+            jput(b, "%.17g", o->via.f64);
+        else
+            jput(b, "null");
+        break;
+    case MSGPACK_OBJECT_STR:
+        jstr(b, o->via.str.ptr, o->via.str.size);
+        break;
+    case MSGPACK_OBJECT_BIN:
+        jstr(b, o->via.bin.ptr, o->via.bin.size);
+        break;
+    case MSGPACK_OBJECT_ARRAY:
+        jput(b, "[");
+        for (uint32_t i = 0; i < o->via.array.size && !b->full; i++) {
+            jput(b, i ? "," : "");
+            jobj(b, &o->via.array.ptr[i], depth + 1);
+        }
+        jput(b, "]");
+        break;
+    case MSGPACK_OBJECT_MAP:
+        jput(b, "{");
+        for (uint32_t i = 0; i < o->via.map.size && !b->full; i++) {
+            jput(b, i ? "," : "");
+            const msgpack_object *k = &o->via.map.ptr[i].key;
+            if (k->type == MSGPACK_OBJECT_STR || k->type == MSGPACK_OBJECT_BIN)
+                jobj(b, k, depth + 1);
+            else
+                jput(b, "\"?\"");
+            jput(b, ":");
+            jobj(b, &o->via.map.ptr[i].val, depth + 1);
+        }
+        jput(b, "}");
+        break;
+    default:
+        jput(b, "null");
+    }
+}
+
+void proto_to_json(const msgpack_object *o, char *out, size_t cap)
+{
+    if (cap == 0)
+        return;
+    jbuf b = {out, cap, false};
+    out[0] = 0;
+    jobj(&b, o, 0);
+    if (b.full && cap >= 4)
+        strcpy(out + cap - 4, "...");
+}

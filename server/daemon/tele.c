@@ -1,0 +1,216 @@
+/* tele.c - publishing the collective over LCM with the generated physarum_* types. */
+#include "tele.h"
+
+#include "frame.h"
+#include "log.h"
+
+#include "physarum_blobs_t.h"
+#include "physarum_event_t.h"
+#include "physarum_flux_frame_t.h"
+#include "physarum_status_t.h"
+#include "physarum_stimuli_t.h"
+
+#include <lcm/lcm.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/time.h>
+
+struct tele {
+    lcm_t *lcm;
+    const cfg_t *cfg;
+    char prefix[32];
+    tele_stats stats;
+    uint8_t *frame;  /* pixel buffer, frame_max_bytes */
+};
+
+static int64_t utime_now(void)
+{
+    struct timeval tv;
+    gettimeofday(&tv, NULL);
+    return (int64_t)tv.tv_sec * 1000000 + tv.tv_usec;
+}
+
+tele_t *tele_create(const cfg_t *cfg, ph_msg *msg)
+{
+    tele_t *t = calloc(1, sizeof *t);
+    if (!t) {
+        ph_fail(msg, PH_ENOMEM, "no memory for telemetry");
+        return NULL;
+    }
+    t->cfg = cfg;
+    snprintf(t->prefix, sizeof t->prefix, "%s", cfg->prefix);
+    t->frame = malloc(cfg->frame_max_bytes);
+    t->lcm = t->frame ? lcm_create(cfg->lcm_url) : NULL;
+    if (!t->lcm) {
+        ph_fail(msg, PH_EIO,
+                "LCM could not start on '%s' (for udpm a multicast route is needed: see "
+                "README \"Telemetry\"; or set telemetry.required to false to run without)",
+                cfg->lcm_url);
+        tele_destroy(t);
+        return NULL;
+    }
+    return t;
+}
+
+void tele_destroy(tele_t *t)
+{
+    if (!t)
+        return;
+    if (t->lcm)
+        lcm_destroy(t->lcm);
+    free(t->frame);
+    free(t);
+}
+
+void tele_channel(const tele_t *t, const char *suffix, char *out, size_t cap)
+{
+    snprintf(out, cap, "%s%s", t->prefix, suffix);
+}
+
+static void count(tele_t *t, int rc)
+{
+    if (rc == 0)
+        t->stats.sent++;
+    else
+        t->stats.errors++;
+}
+
+tele_stats tele_get_stats(const tele_t *t)
+{
+    return t->stats;
+}
+
+static void fill_blob(physarum_blob_t *o, const blob_desc *b)
+{
+    o->id = (int32_t)b->id, o->parent = (int32_t)b->parent;
+    o->count = (int32_t)b->count, o->area = (int32_t)b->area;
+    o->cx = b->cx, o->cy = b->cy;
+    o->x0 = b->x0, o->y0 = b->y0, o->x1 = b->x1, o->y1 = b->y1;
+    o->orientation = b->orientation, o->eccentricity = b->eccentricity;
+    o->major = b->major, o->minor = b->minor, o->circularity = b->circularity;
+    o->mean_flux = b->mean_flux, o->vx = b->vx, o->vy = b->vy;
+    o->born = (int64_t)b->born, o->lineage_step = (int64_t)b->lineage_step;
+    o->nabsorbed = (int32_t)b->nabsorbed;
+    o->absorbed = (int32_t *)b->absorbed; /* same layout: uint32 ids below 2^31 */
+}
+
+void tele_blobs(tele_t *t, physd *d)
+{
+    uint32_t n = blob_count(d->blobs);
+    physarum_blob_t *items = calloc(n ? n : 1, sizeof *items);
+    if (!items) {
+        t->stats.errors++;
+        return;
+    }
+    for (uint32_t i = 0; i < n; i++)
+        fill_blob(&items[i], blob_at(d->blobs, i));
+    physarum_blobs_t m = {utime_now(), (int64_t)blob_step(d->blobs),
+                          (int32_t)sim_particle_count(d->sim), (int32_t)blob_strays(d->blobs),
+                          (int32_t)n, items};
+    char ch[64];
+    tele_channel(t, "BLOBS", ch, sizeof ch);
+    count(t, physarum_blobs_t_publish(t->lcm, ch, &m));
+    free(items);
+}
+
+int tele_frame_downsample(const cfg_t *cfg, int w, int h)
+{
+    if (cfg->frame_downsample)
+        return (int)cfg->frame_downsample;
+    int f = 1;
+    while (f < 64 && (size_t)((w + f - 1) / f) * ((h + f - 1) / f) > cfg->frame_max_bytes)
+        f++;
+    return f;
+}
+
+void tele_frame(tele_t *t, physd *d)
+{
+    sim_view v = sim_get_view(d->sim);
+    frame_spec fs = frame_default_spec();
+    fs.downsample = tele_frame_downsample(t->cfg, v.w, v.h);
+    frame_info fi;
+    ph_msg m;
+    if (frame_render(&v, &fs, t->frame, t->cfg->frame_max_bytes, &fi, &m) != PH_OK) {
+        /* A configured downsample too small for frame_max_bytes: skip, and say so once. */
+        if (!t->stats.frames_skipped++)
+            log_warn("flux frames skipped: %s", m.text);
+        return;
+    }
+    physarum_flux_frame_t f = {utime_now(), (int64_t)v.step, 0, fi.x0, fi.y0, fi.w, fi.h,
+                               fs.downsample, fi.out_w, fi.out_h, fi.scale, fs.auto_scale,
+                               fi.out_w * fi.out_h, t->frame};
+    char ch[64];
+    tele_channel(t, "FLUX", ch, sizeof ch);
+    count(t, physarum_flux_frame_t_publish(t->lcm, ch, &f));
+}
+
+static void fill_stimulus(physarum_stimulus_t *o, const stim_t *s)
+{
+    memset(o, 0, sizeof *o);
+    o->id = (int32_t)s->id;
+    o->kind = (char *)(s->kind == STIM_LIGHT ? "light" : "attract");
+    o->shape = (char *)shape_kind_name(s->shape.kind);
+    o->x = s->shape.x, o->y = s->shape.y, o->w = s->shape.w, o->h = s->shape.h;
+    o->r = s->shape.r;
+    o->nverts = s->shape.kind == SHAPE_POLYGON ? s->shape.nverts : 0;
+    o->vx = (double *)s->shape.vx, o->vy = (double *)s->shape.vy;
+    o->value = s->value, o->covered = s->covered, o->capacity = s->capacity;
+    o->remaining = s->remaining, o->is_covered = s->is_covered, o->weight = s->weight;
+    o->placed = (int64_t)s->placed, o->expires = (int64_t)s->expires;
+    o->owner = (char *)s->owner;
+}
+
+void tele_stimuli(tele_t *t, physd *d)
+{
+    const stim_store *ss = sim_stimuli(d->sim);
+    uint32_t n = stim_count(ss);
+    physarum_stimulus_t *items = calloc(n ? n : 1, sizeof *items);
+    if (!items) {
+        t->stats.errors++;
+        return;
+    }
+    for (uint32_t i = 0; i < n; i++)
+        fill_stimulus(&items[i], stim_at(ss, i));
+    physarum_stimuli_t m = {utime_now(), (int64_t)sim_step_count(d->sim), (int32_t)n, items};
+    char ch[64];
+    tele_channel(t, "STIMULI", ch, sizeof ch);
+    count(t, physarum_stimuli_t_publish(t->lcm, ch, &m));
+    free(items);
+}
+
+void tele_status(tele_t *t, physd *d, double steps_per_s)
+{
+    physarum_status_t m = {
+        .utime = utime_now(),
+        .step = (int64_t)sim_step_count(d->sim),
+        .steps_per_s = steps_per_s,
+        .target_rate = d->rate,
+        .mode = (char *)cfg_mode_name(d->mode),
+        .particles = (int32_t)sim_particle_count(d->sim),
+        .blobs = (int32_t)blob_count(d->blobs),
+        .clients = (int32_t)d->clients,
+        .commands_served = (int64_t)d->served,
+        .commands_rejected = (int64_t)d->rejected,
+        .messages_sent = (int64_t)t->stats.sent + 1, /* this one included */
+        .frames_skipped = (int64_t)t->stats.frames_skipped,
+        .publish_errors = (int64_t)t->stats.errors,
+        .seed = (int64_t)d->seed,
+        .config_hash = (int64_t)d->cfg->hash,
+        .state_hash = (int64_t)sim_hash(d->sim),
+    };
+    char ch[64];
+    tele_channel(t, "STATUS", ch, sizeof ch);
+    count(t, physarum_status_t_publish(t->lcm, ch, &m));
+}
+
+void tele_event(tele_t *t, uint64_t step, const char *client, const char *command, const char *args,
+                const char *result, const char *message)
+{
+    physarum_event_t m = {utime_now(),     (int64_t)step,   (char *)client,
+                          (char *)command, (char *)args,    (char *)result,
+                          (char *)(message ? message : "")};
+    char ch[64];
+    tele_channel(t, "EVENTS", ch, sizeof ch);
+    count(t, physarum_event_t_publish(t->lcm, ch, &m));
+}
