@@ -46,7 +46,8 @@ static ph_err get_shape(call *c, const char *default_kind, shape_t *s)
     if (!strcmp(kind, "polygon")) {
         const msgpack_object *pts = proto_field(c->req, "points");
         if (!pts || pts->type != MSGPACK_OBJECT_ARRAY)
-            return proto_fail(c->e, PH_EMISSING, "points", "a polygon needs \"points\": [[x, y], ...]");
+            return proto_fail(c->e, PH_EMISSING, "points",
+                              "a polygon needs \"points\": [[x, y], ...]");
         if (pts->via.array.size < 3 || pts->via.array.size > SHAPE_MAX_VERTICES)
             return proto_fail(c->e, PH_ERANGE, "points", "a polygon needs 3 to %d points",
                               SHAPE_MAX_VERTICES);
@@ -76,7 +77,8 @@ static ph_err get_shape(call *c, const char *default_kind, shape_t *s)
             err = proto_get_num(c->req, "h", true, 0, COORD, &s->h, c->e);
     } else {
         return proto_fail(c->e, PH_EINVAL, "shape",
-                          "shape must be \"point\", \"disc\", \"rect\" or \"polygon\", got \"%s\"", kind);
+                          "shape must be \"point\", \"disc\", \"rect\" or \"polygon\", got \"%s\"",
+                          kind);
     }
     return err;
 }
@@ -221,7 +223,8 @@ static ph_err h_attract(call *c)
         (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)) ||
         (err = proto_get_num(c->req, "radius", false, 0, COORD, &radius, c->e)))
         return err;
-    stim_t st = sim_stim_attract(c->d->sim, radius > 0 ? shape_disc(x, y, radius) : shape_point(x, y));
+    stim_t st =
+        sim_stim_attract(c->d->sim, radius > 0 ? shape_disc(x, y, radius) : shape_point(x, y));
     if ((err = proto_get_num(c->req, "value", false, 0, 1e6, &st.value, c->e)) ||
         (err = proto_get_num(c->req, "covered", false, 0, 1e6, &st.covered, c->e)) ||
         (err = proto_get_num(c->req, "capacity", false, 0, 1e12, &st.capacity, c->e)) ||
@@ -380,7 +383,8 @@ static ph_err h_place(call *c)
     else if (!strcmp(where, "shape"))
         kind = SIM_PLACE_SHAPE;
     else
-        return proto_fail(c->e, PH_EINVAL, "where", "where must be \"all\", \"start\" or \"shape\"");
+        return proto_fail(c->e, PH_EINVAL, "where",
+                          "where must be \"all\", \"start\" or \"shape\"");
     if (kind == SIM_PLACE_SHAPE && (err = get_shape(c, "disc", &s)))
         return err;
     ph_msg m;
@@ -461,8 +465,9 @@ static ph_err h_set(call *c)
     ph_err err;
     if (many) {
         if (many->type != MSGPACK_OBJECT_MAP || proto_field(c->req, "name"))
-            return proto_fail(c->e, PH_EINVAL, "params", "give \"params\": {name: value} or "
-                                                         "\"name\" and \"value\", not both");
+            return proto_fail(c->e, PH_EINVAL, "params",
+                              "give \"params\": {name: value} or "
+                              "\"name\" and \"value\", not both");
         for (uint32_t i = 0; i < many->via.map.size; i++) {
             double v;
             if (!proto_obj_str(&many->via.map.ptr[i].key, name, sizeof name))
@@ -569,8 +574,9 @@ static ph_err h_step(call *c)
     if (err)
         return err;
     if (c->d->mode == CFG_RUNNING)
-        return proto_fail(c->e, PH_ESTATE, "", "step needs the daemon paused or in lockstep; "
-                                                 "send pause or lockstep first");
+        return proto_fail(c->e, PH_ESTATE, "",
+                          "step needs the daemon paused or in lockstep; "
+                          "send pause or lockstep first");
     c->steps = (uint64_t)n;
     return PH_OK;
 }
@@ -819,8 +825,8 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
     msgpack_unpacked_init(&u);
     const msgpack_object *id = NULL;
     size_t off = 0;
-    if (pending->id && msgpack_unpack_next(&u, pending->id, pending->id_len, &off) ==
-                           MSGPACK_UNPACK_SUCCESS)
+    if (pending->id &&
+        msgpack_unpack_next(&u, pending->id, pending->id_len, &off) == MSGPACK_UNPACK_SUCCESS)
         id = &u.data;
     proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), id);
     msgpack_unpacked_destroy(&u);

@@ -8,8 +8,8 @@
 #include <cjson/cJSON.h>
 #include <errno.h>
 #include <math.h>
-#include <stdarg.h>
 #include <msgpack.h>
+#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -65,13 +65,25 @@ typedef struct {
     const char *name;
     setting_type type;
     size_t offset;
-    double lo, hi;  /* numbers; for strings, hi is the buffer size */
+    double lo, hi; /* numbers; for strings, hi is the buffer size */
 } setting;
 
-#define NUM(n, f, lo, hi) {n, S_NUM, offsetof(cfg_t, f), lo, hi}
-#define U32(n, f, lo, hi) {n, S_U32, offsetof(cfg_t, f), lo, hi}
-#define BOOL(n, f) {n, S_BOOL, offsetof(cfg_t, f), 0, 1}
-#define STR(n, f) {n, S_STR, offsetof(cfg_t, f), 1, sizeof(((cfg_t *)0)->f)}
+#define NUM(n, f, lo, hi)                                                                          \
+    {                                                                                              \
+        n, S_NUM, offsetof(cfg_t, f), lo, hi                                                       \
+    }
+#define U32(n, f, lo, hi)                                                                          \
+    {                                                                                              \
+        n, S_U32, offsetof(cfg_t, f), lo, hi                                                       \
+    }
+#define BOOL(n, f)                                                                                 \
+    {                                                                                              \
+        n, S_BOOL, offsetof(cfg_t, f), 0, 1                                                        \
+    }
+#define STR(n, f)                                                                                  \
+    {                                                                                              \
+        n, S_STR, offsetof(cfg_t, f), 1, sizeof(((cfg_t *)0)->f)                                   \
+    }
 
 static const setting telemetry_rows[] = {
     BOOL("enabled", telemetry),
@@ -273,8 +285,7 @@ static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
             return bad(c, PH_EMISSING, names[i], "missing (or give \"image\")");
         if (!cJSON_IsNumber(dims[i]) || dims[i]->valuedouble != floor(dims[i]->valuedouble) ||
             dims[i]->valuedouble < 8 || dims[i]->valuedouble > ARENA_MAX_SIDE)
-            return bad(c, PH_ERANGE, names[i], "must be a whole number in [8, %d]",
-                       ARENA_MAX_SIDE);
+            return bad(c, PH_ERANGE, names[i], "must be a whole number in [8, %d]", ARENA_MAX_SIDE);
         *out[i] = (int)dims[i]->valuedouble;
     }
     return PH_OK;
@@ -302,8 +313,9 @@ static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
     if (r) {
         if (!cJSON_IsNumber(r) || !isfinite(r->valuedouble) || r->valuedouble < 0 ||
             r->valuedouble > 1e6)
-            return bad(c, PH_ERANGE, "run.rate", "must be a number of steps/s in [0, 1e6] "
-                                                 "(0 = as fast as possible)");
+            return bad(c, PH_ERANGE, "run.rate",
+                       "must be a number of steps/s in [0, 1e6] "
+                       "(0 = as fast as possible)");
         cfg->rate = r->valuedouble;
     }
     return PH_OK;
@@ -311,8 +323,7 @@ static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
 
 static ph_err read_blobs(ctx *c, cfg_t *cfg, const cJSON *j)
 {
-    static const char *const allowed[] = {"close_radius", "min_particles", "velocity_window",
-                                          NULL};
+    static const char *const allowed[] = {"close_radius", "min_particles", "velocity_window", NULL};
     ph_err e = check_object(c, j, "blobs", allowed);
     if (e)
         return e;
@@ -397,8 +408,8 @@ static ph_err check_tree(ctx *c, const cJSON *j, const char *path)
     return PH_OK;
 }
 
-static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed,
-                           cfg_action **out, uint32_t *count)
+static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed, cfg_action **out,
+                           uint32_t *count)
 {
     if (!cJSON_IsArray(j))
         return bad(c, PH_ETYPE, name, "must be an array of commands, not %s", type_name(j));
@@ -488,8 +499,8 @@ static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
 
 static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
 {
-    static const char *const allowed[] = {"seed",     "params", "arena",     "setup", "schedule",
-                                          "run",      "blobs",  "telemetry", "commands", NULL};
+    static const char *const allowed[] = {"seed", "params", "arena",     "setup",    "schedule",
+                                          "run",  "blobs",  "telemetry", "commands", NULL};
     ph_err e = check_object(c, root, "(top level)", allowed);
     for (const cJSON *v = root->child; !e && v; v = v->next) {
         const char *k = v->string;

@@ -33,9 +33,9 @@ typedef struct {
     char source[CFG_PATH_MAX]; /* the file, or "(embedded default)" */
     uint64_t seed;
     params_t params;
-    int arena_w, arena_h;          /* generated arena, when no image */
+    int arena_w, arena_h;           /* generated arena, when no image */
     char arena_image[CFG_PATH_MAX]; /* resolved path, or "" */
-    cfg_action *setup, *schedule;  /* schedule sorted by step (stable) */
+    cfg_action *setup, *schedule;   /* schedule sorted by step (stable) */
     uint32_t nsetup, nschedule;
     cfg_mode mode;
     double rate; /* steps/s, 0 = as fast as possible */
@@ -44,12 +44,12 @@ typedef struct {
     bool telemetry_required; /* exit if LCM cannot start, instead of running without */
     char lcm_url[256];
     char prefix[32];
-    uint32_t blobs_every;   /* steps between blob analyses */
-    double frame_hz;        /* 0 = no flux frames */
+    uint32_t blobs_every; /* steps between blob analyses */
+    double frame_hz;      /* 0 = no flux frames */
     uint32_t frame_max_bytes;
     uint32_t frame_downsample; /* 0 = the smallest that fits frame_max_bytes */
     double status_hz;
-    double stimuli_period;  /* seconds between unchanged stimuli messages */
+    double stimuli_period; /* seconds between unchanged stimuli messages */
     blob_options blob;
     /* commands */
     char endpoint[256];
@@ -58,7 +58,7 @@ typedef struct {
     uint32_t max_stimuli;
     uint32_t max_particles;
     uint32_t max_frame_bytes; /* largest frame in a query reply */
-    uint64_t hash; /* of the config text */
+    uint64_t hash;            /* of the config text */
 } cfg_t;
 
 /* cfg_default_text returns the embedded default configuration (JSON). */

@@ -30,7 +30,7 @@ static void on_signal(int sig)
 }
 
 typedef struct {
-    const char *config;   /* NULL: the embedded default */
+    const char *config; /* NULL: the embedded default */
     bool check_only;
     bool has_seed, has_rate;
     uint64_t seed;
@@ -132,7 +132,8 @@ static int parse_args(int argc, char **argv, options *o)
             if (!(v = need(argc, argv, &i)))
                 return -1;
             if (strcmp(v, "running") && strcmp(v, "paused") && strcmp(v, "lockstep")) {
-                fprintf(stderr, "physarumd: --mode must be running, paused or lockstep, got '%s'\n", v);
+                fprintf(stderr, "physarumd: --mode must be running, paused or lockstep, got '%s'\n",
+                        v);
                 return -1;
             }
             o->mode = v;
@@ -164,8 +165,9 @@ static void apply_overrides(cfg_t *c, const options *o)
     if (o->has_rate)
         c->rate = o->rate;
     if (o->mode)
-        c->mode = !strcmp(o->mode, "paused") ? CFG_PAUSED
-                  : !strcmp(o->mode, "lockstep") ? CFG_LOCKSTEP : CFG_RUNNING;
+        c->mode = !strcmp(o->mode, "paused")     ? CFG_PAUSED
+                  : !strcmp(o->mode, "lockstep") ? CFG_LOCKSTEP
+                                                 : CFG_RUNNING;
     if (o->endpoint)
         snprintf(c->endpoint, sizeof c->endpoint, "%s", o->endpoint);
     if (o->lcm_url)
@@ -179,10 +181,10 @@ static void apply_overrides(cfg_t *c, const options *o)
 /* ---- the loop ------------------------------------------------------------------------ */
 
 typedef struct {
-    double next_step;               /* when the next free-running step is due */
+    double next_step; /* when the next free-running step is due */
     double next_frame, next_status, next_stimuli;
     uint64_t stim_version;
-    double rate_t0;                 /* steps/s measurement */
+    double rate_t0; /* steps/s measurement */
     uint64_t rate_steps0;
     double steps_per_s;
 } schedule;
@@ -190,7 +192,8 @@ typedef struct {
 static void apply_scheduled(physd *d)
 {
     uint64_t step = sim_step_count(d->sim);
-    while (d->schedule_next < d->cfg->nschedule && d->cfg->schedule[d->schedule_next].step <= step) {
+    while (d->schedule_next < d->cfg->nschedule &&
+           d->cfg->schedule[d->schedule_next].step <= step) {
         const cfg_action *a = &d->cfg->schedule[d->schedule_next++];
         ph_msg m;
         if (!cmd_apply_config(d, a->data, a->len, &m))
@@ -365,11 +368,10 @@ int main(int argc, char **argv)
             warn_if_exposed(d.cfg);
             log_info("physarumd %s: %s, seed %" PRIu64 ", %s, commands on %s, telemetry %s%s",
                      PHYSARUMD_VERSION, d.cfg->source, d.seed, cfg_mode_name(d.mode),
-                     d.cfg->endpoint, d.tele ? d.cfg->lcm_url : "off",
-                     d.tele ? d.cfg->prefix : "");
+                     d.cfg->endpoint, d.tele ? d.cfg->lcm_url : "off", d.tele ? d.cfg->prefix : "");
             run(&d, srv);
-            log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64,
-                     sim_step_count(d.sim), sim_hash(d.sim));
+            log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(d.sim),
+                     sim_hash(d.sim));
         }
         srv_destroy(srv);
         tele_destroy(d.tele);

@@ -21,14 +21,14 @@ typedef struct {
     blob_tracker *blobs; /* owned */
     uint64_t seed;       /* the current seed (reset may change it) */
     cfg_mode mode;
-    double rate;         /* target steps/s, 0 = unlimited */
+    double rate; /* target steps/s, 0 = unlimited */
     uint64_t served, rejected;
-    uint64_t blob_step;  /* step of the last blob analysis; UINT64_MAX = never */
+    uint64_t blob_step;     /* step of the last blob analysis; UINT64_MAX = never */
     uint32_t schedule_next; /* next scheduled action to apply */
-    uint32_t clients;    /* clients heard from recently (kept by srv.c) */
-    bool status_dirty;   /* something status reports changed: publish now */
-    bool in_setup;       /* applying the config's setup: reset is refused */
-    tele_t *tele;        /* may be NULL: no telemetry */
+    uint32_t clients;       /* clients heard from recently (kept by srv.c) */
+    bool status_dirty;      /* something status reports changed: publish now */
+    bool in_setup;          /* applying the config's setup: reset is refused */
+    tele_t *tele;           /* may be NULL: no telemetry */
 } physd;
 
 #endif

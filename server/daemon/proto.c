@@ -133,8 +133,8 @@ ph_err proto_get_str(const msgpack_object *map, const char *key, bool required, 
     if (!o)
         return absent(key, required, e);
     if (!proto_obj_str(o, out, cap))
-        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a string of at most %zu bytes",
-                          key, cap - 1);
+        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a string of at most %zu bytes", key,
+                          cap - 1);
     return PH_OK;
 }
 

@@ -21,7 +21,7 @@ struct tele {
     const cfg_t *cfg;
     char prefix[32];
     tele_stats stats;
-    uint8_t *frame;  /* pixel buffer, frame_max_bytes */
+    uint8_t *frame; /* pixel buffer, frame_max_bytes */
 };
 
 static int64_t utime_now(void)
@@ -105,9 +105,12 @@ void tele_blobs(tele_t *t, physd *d)
     }
     for (uint32_t i = 0; i < n; i++)
         fill_blob(&items[i], blob_at(d->blobs, i));
-    physarum_blobs_t m = {utime_now(), (int64_t)blob_step(d->blobs),
-                          (int32_t)sim_particle_count(d->sim), (int32_t)blob_strays(d->blobs),
-                          (int32_t)n, items};
+    physarum_blobs_t m = {utime_now(),
+                          (int64_t)blob_step(d->blobs),
+                          (int32_t)sim_particle_count(d->sim),
+                          (int32_t)blob_strays(d->blobs),
+                          (int32_t)n,
+                          items};
     char ch[64];
     tele_channel(t, "BLOBS", ch, sizeof ch);
     count(t, physarum_blobs_t_publish(t->lcm, ch, &m));
@@ -137,9 +140,20 @@ void tele_frame(tele_t *t, physd *d)
             log_warn("flux frames skipped: %s", m.text);
         return;
     }
-    physarum_flux_frame_t f = {utime_now(), (int64_t)v.step, 0, fi.x0, fi.y0, fi.w, fi.h,
-                               fs.downsample, fi.out_w, fi.out_h, fi.scale, fs.auto_scale,
-                               fi.out_w * fi.out_h, t->frame};
+    physarum_flux_frame_t f = {utime_now(),
+                               (int64_t)v.step,
+                               0,
+                               fi.x0,
+                               fi.y0,
+                               fi.w,
+                               fi.h,
+                               fs.downsample,
+                               fi.out_w,
+                               fi.out_h,
+                               fi.scale,
+                               fs.auto_scale,
+                               fi.out_w * fi.out_h,
+                               t->frame};
     char ch[64];
     tele_channel(t, "FLUX", ch, sizeof ch);
     count(t, physarum_flux_frame_t_publish(t->lcm, ch, &f));
@@ -207,8 +221,12 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
 void tele_event(tele_t *t, uint64_t step, const char *client, const char *command, const char *args,
                 const char *result, const char *message)
 {
-    physarum_event_t m = {utime_now(),     (int64_t)step,   (char *)client,
-                          (char *)command, (char *)args,    (char *)result,
+    physarum_event_t m = {utime_now(),
+                          (int64_t)step,
+                          (char *)client,
+                          (char *)command,
+                          (char *)args,
+                          (char *)result,
                           (char *)(message ? message : "")};
     char ch[64];
     tele_channel(t, "EVENTS", ch, sizeof ch);

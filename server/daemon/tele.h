@@ -8,8 +8,8 @@
 #define TELE_H
 
 #include "config.h"
-#include "physd.h"
 #include "ph_err.h"
+#include "physd.h"
 
 #include <stdint.h>
 

@@ -1,0 +1,523 @@
+#!/usr/bin/python3
+"""daemon_test.py - the real physarumd over real ZeroMQ and real LCM udpm.
+
+Run inside a private network namespace (netns_run.sh): the daemons bind loopback only
+and LCM multicasts on the namespace's loopback. Usage:
+    daemon_test.py PHYSARUMD LCM_TAP SOURCE_DIR [TestName ...]
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import unittest
+
+import warnings
+
+import msgpack
+import zmq
+
+warnings.simplefilter("ignore", ResourceWarning)
+
+PHYSARUMD, LCM_TAP, SOURCE = sys.argv[1:4]
+LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
+_port = [7710]
+
+
+def next_endpoint():
+    _port[0] += 1
+    return f"tcp://127.0.0.1:{_port[0]}"
+
+
+class Client:
+    """A DEALER client; every request must get exactly one reply."""
+
+    def __init__(self, endpoint, name=None, ctx=None):
+        self.ctx = ctx or zmq.Context.instance()
+        self.sock = self.ctx.socket(zmq.DEALER)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        if name:
+            self.sock.setsockopt(zmq.ROUTING_ID, name.encode())
+        self.sock.connect(endpoint)
+
+    def send_raw(self, data):
+        self.sock.send(data)
+
+    def recv(self, timeout=10.0):
+        if not self.sock.poll(int(timeout * 1000)):
+            raise TimeoutError("no reply")
+        return msgpack.unpackb(self.sock.recv(), raw=False)
+
+    def call(self, timeout=10.0, **req):
+        self.send_raw(msgpack.packb(req, use_bin_type=True))
+        return self.recv(timeout)
+
+    def close(self):
+        self.sock.close()
+
+
+class Daemon:
+    def __init__(self, config=None, args=(), endpoint=None, prefix="T_"):
+        self.endpoint = endpoint or next_endpoint()
+        self.prefix = prefix
+        self.tmp = tempfile.TemporaryDirectory()
+        cmd = [PHYSARUMD, "--endpoint", self.endpoint, "--prefix", prefix, "--lcm-url", LCM_URL]
+        if config is not None:
+            path = os.path.join(self.tmp.name, "config.json")
+            with open(path, "w") as f:
+                f.write(config if isinstance(config, str) else json.dumps(config))
+            cmd += ["--config", path]
+        self.log = open(os.path.join(self.tmp.name, "log"), "w+")
+        self.proc = subprocess.Popen(cmd + list(args), stderr=self.log)
+        self.client = Client(self.endpoint, "tester")
+        deadline = time.time() + 10
+        while True:
+            try:
+                if self.client.call(timeout=0.5, cmd="status")["ok"]:
+                    break
+            except TimeoutError:
+                if self.proc.poll() is not None or time.time() > deadline:
+                    raise RuntimeError("daemon did not start: " + self.log_text())
+
+    def call(self, **req):
+        return self.client.call(**req)
+
+    def log_text(self):
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self.client.close()
+        return self.proc.returncode
+
+
+class Tap:
+    """Records the daemon's telemetry through lcm_tap, in the background."""
+
+    def __init__(self, prefix="T_", seconds=30):
+        self.proc = subprocess.Popen([LCM_TAP, LCM_URL, prefix, str(seconds)],
+                                     stdout=subprocess.PIPE, text=True)
+        self.prefix = prefix
+        self.lines = []
+        self.lock = threading.Lock()
+        ready = self.proc.stdout.readline()
+        assert "(ready)" in ready, ready
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self):
+        for line in self.proc.stdout:
+            with self.lock:
+                self.lines.append(json.loads(line))
+
+    def mark(self):
+        """The position after which wait_for(..., since=mark) looks."""
+        with self.lock:
+            return len(self.lines)
+
+    def messages(self, suffix, since=0):
+        with self.lock:
+            return [m for m in self.lines[since:] if m["channel"] == self.prefix + suffix]
+
+    def wait_for(self, suffix, pred=lambda m: True, timeout=10.0, since=0):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            found = [m for m in self.messages(suffix, since) if pred(m)]
+            if found:
+                return found[-1]
+            time.sleep(0.02)
+        raise AssertionError(f"no {suffix} message matched within {timeout} s")
+
+    def stop(self):
+        self.proc.terminate()
+        self.proc.wait()
+
+
+LOCKSTEP = {
+    "seed": 3,
+    "params": {"oscillatory": True, "pID": 0.02},
+    "arena": {"width": 128, "height": 128},
+    "setup": [{"cmd": "add_blob", "x": 64, "y": 64, "n": 1500}],
+    "run": {"mode": "lockstep"},
+    "telemetry": {"blobs_every": 5, "frame_hz": 20},
+}
+
+
+class Commands(unittest.TestCase):
+    """Every command, its reply, and its effect as seen in the telemetry."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.tap = Tap()
+        cls.d = Daemon(LOCKSTEP)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+        cls.tap.stop()
+
+    def ok(self, **req):
+        r = self.d.call(**req)
+        self.assertTrue(r["ok"], r)
+        return r
+
+    def test_stimuli_commands(self):
+        mark = self.tap.mark()
+        a = self.ok(cmd="attract", x=100, y=64, radius=3, value=12, id=7)
+        self.assertEqual(a["id"], 7)
+        sid = a["stimulus"]
+        m = self.tap.wait_for("STIMULI", lambda m: any(i["id"] == sid for i in m["items"]),
+                              since=mark)
+        item = next(i for i in m["items"] if i["id"] == sid)
+        self.assertEqual((item["kind"], item["shape"], item["x"], item["owner"]),
+                         ("attract", "disc", 100, "tester"))
+        self.ok(cmd="move", stimulus=sid, x=90, y=60)
+        self.tap.wait_for("STIMULI", lambda m: any(i["id"] == sid and i["x"] == 90 for i in m["items"]))
+        self.ok(cmd="change", stimulus=sid, value=20)
+        self.tap.wait_for("STIMULI", lambda m: any(i["id"] == sid and i["value"] == 20 for i in m["items"]))
+        lid = self.ok(cmd="irradiate", shape="polygon", points=[[0, 0], [40, 0], [20, 30]],
+                      weight=0.3)["stimulus"]
+        listed = self.ok(cmd="list")["stimuli"]
+        self.assertIn(lid, [s["stimulus"] for s in listed])
+        self.ok(cmd="remove", stimulus=lid)
+        self.tap.wait_for("STIMULI", lambda m: lid not in [i["id"] for i in m["items"]])
+        self.ok(cmd="irradiate", shape="disc", x=10, y=10, r=5)
+        self.assertGreaterEqual(self.ok(cmd="clear")["removed"], 2)
+        self.assertEqual(self.ok(cmd="list")["stimuli"], [])
+        ev = self.tap.wait_for("EVENTS", lambda m: m["command"] == "attract")
+        self.assertEqual((ev["client"], ev["result"]), ("tester", "ok"))
+        self.assertIn('"radius":3', ev["args"])
+
+    def test_population_commands(self):
+        n0 = self.ok(cmd="status")["particles"]
+        self.assertEqual(self.ok(cmd="add_blob", x=20, y=20, n=100)["particles"], n0 + 100)
+        removed = self.ok(cmd="remove_particles", shape="disc", x=20, y=20, r=15)["removed"]
+        self.assertGreater(removed, 50)
+        self.ok(cmd="place", n=10, where="shape", shape="rect", x=110, y=110, w=10, h=10)
+        walls = self.ok(cmd="add_walls", shape="rect", x=105, y=105, w=20, h=20)
+        self.assertGreaterEqual(walls["removed"], 10)
+        self.ok(cmd="clear_walls", shape="rect", x=105, y=105, w=20, h=20)
+        self.ok(cmd="step", n=1)
+        particles = self.ok(cmd="status")["particles"]
+        self.tap.wait_for("STATUS", lambda m: m["particles"] == particles)
+
+    def test_parameters(self):
+        self.ok(cmd="set", name="pID", value=0.03)
+        self.assertEqual(self.ok(cmd="get", name="pID")["value"], 0.03)
+        self.ok(cmd="set", params={"SO": 9, "oscillatory": False})
+        p = self.ok(cmd="get")["params"]
+        self.assertEqual((p["SO"], p["oscillatory"]), (9, False))
+        self.ok(cmd="set", params={"SO": 15, "oscillatory": True, "pID": 0.02})
+        r = self.d.call(cmd="set", params={"SO": 20, "SA": 999})
+        self.assertEqual((r["ok"], r["error"], r["field"]), (False, "out_of_range", "SA"))
+        self.assertEqual(self.ok(cmd="get", name="SO")["value"], 15)  # nothing applied
+
+    def test_run_control_and_queries(self):
+        s0 = self.ok(cmd="status")["step"]
+        r = self.ok(cmd="step", n=25, id="s")
+        self.assertEqual((r["step"], r["id"]), (s0 + 25, "s"))
+        self.assertGreaterEqual(len(r["blobs"]), 1)
+        self.assertEqual(r["blobs_step"], s0 + 25)
+        b = self.ok(cmd="blobs")
+        self.assertEqual(b["blobs"], r["blobs"])
+        f = self.ok(cmd="frame", downsample=2)
+        self.assertEqual((f["width"], f["height"], len(f["data"])), (64, 64, 64 * 64))
+        self.assertGreater(sum(f["data"]), 0)
+        occ = self.ok(cmd="frame", kind="occupancy", x0=32, y0=32, w=64, h=64)
+        self.assertEqual(len(occ["data"]), 64 * 64)
+        frame = self.tap.wait_for("FLUX", lambda m: m["step"] >= s0 + 25)
+        self.assertEqual((frame["width"], frame["height"]), (128, 128))
+        self.assertGreater(frame["nonzero"], 100)
+        self.assertEqual(self.ok(cmd="resume")["mode"], "running")
+        self.tap.wait_for("STATUS", lambda m: m["mode"] == "running")
+        r = self.d.call(cmd="step", n=5)
+        self.assertEqual((r["ok"], r["error"]), (False, "bad_state"))
+        self.ok(cmd="rate", steps_per_s=200)
+        time.sleep(0.6)
+        st = self.tap.wait_for("STATUS", lambda m: m["mode"] == "running" and m["steps_per_s"] > 0,
+                               timeout=3)
+        self.assertLess(abs(st["steps_per_s"] - 200), 60, st)
+        self.assertEqual(self.ok(cmd="lockstep")["mode"], "lockstep")
+        self.tap.wait_for("STATUS", lambda m: m["mode"] == "lockstep")
+        blobs = self.tap.wait_for("BLOBS")
+        self.assertGreaterEqual(len(blobs["blobs"]), 1)
+
+    def test_reset(self):
+        self.ok(cmd="attract", x=10, y=10)
+        r = self.ok(cmd="reset", seed=11)
+        self.assertEqual(r["seed"], 11)
+        st = self.ok(cmd="status")
+        self.assertEqual((st["step"], st["seed"], st["stimuli"], st["particles"]), (0, 11, 0, 1500))
+
+
+def scripted_lockstep_run(seed):
+    d = Daemon(dict(LOCKSTEP, seed=seed))
+    try:
+        out = []
+        for i, req in enumerate([
+                dict(cmd="step", n=50),
+                dict(cmd="attract", x=100, y=64, radius=2),
+                dict(cmd="step", n=40),
+                dict(cmd="irradiate", shape="rect", x=0, y=0, w=50, h=128, weight=0.4),
+                dict(cmd="set", name="pID", value=0.01),
+                dict(cmd="step", n=60)]):
+            r = d.call(**req)
+            assert r["ok"], r
+            if req["cmd"] == "step":
+                out.append((r["step"], r["state_hash"], r["blobs"]))
+        return out
+    finally:
+        d.stop()
+
+
+class Lockstep(unittest.TestCase):
+    def test_same_seed_same_hashes_and_descriptors(self):
+        a, b = scripted_lockstep_run(5), scripted_lockstep_run(5)
+        self.assertEqual(a, b)
+        c = scripted_lockstep_run(6)
+        self.assertNotEqual(a[-1][1], c[-1][1])
+
+
+class ManyClients(unittest.TestCase):
+    def test_sixteen_clients_each_get_their_replies(self):
+        d = Daemon(dict(LOCKSTEP, run={"mode": "running", "rate": 0}))
+        errors = []
+
+        def worker(k):
+            c = Client(d.endpoint, f"w{k}", zmq.Context())
+            try:
+                for i in range(60):
+                    if i % 3 == 0:
+                        r = c.call(cmd="attract", x=10 + k, y=10 + i, id=[k, i])
+                        ok = r["ok"] and r["id"] == [k, i]
+                    elif i % 3 == 1:
+                        r = c.call(cmd="status", id=[k, i])
+                        ok = r["ok"] and r["id"] == [k, i]
+                    else:
+                        r = c.call(cmd="attract", x=float("inf"), y=1, id=[k, i])
+                        ok = (not r["ok"]) and r["id"] == [k, i] and r["field"] == "x"
+                    if not ok:
+                        errors.append((k, i, r))
+            except Exception as e:  # noqa: BLE001 - any failure fails the test
+                errors.append((k, repr(e)))
+            finally:
+                c.close()
+
+        threads = [threading.Thread(target=worker, args=(k,)) for k in range(16)]
+        [t.start() for t in threads]
+        [t.join(60) for t in threads]
+        st = d.call(cmd="status")
+        d.stop()
+        self.assertEqual(errors, [])
+        self.assertEqual(st["stimuli"], 16 * 20)
+        self.assertGreaterEqual(st["commands_rejected"], 16 * 20)
+
+
+class BadInput(unittest.TestCase):
+    """Each class of bad input gets an error reply, changes nothing, and the daemon goes
+    on serving."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.d = Daemon(dict(LOCKSTEP, commands={"max_message_bytes": 4096}))
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+
+    def raw(self, data):
+        self.d.client.send_raw(data)
+        return self.d.client.recv()
+
+    def refused(self, code, field=None, **req):
+        before = self.d.call(cmd="status")
+        r = self.d.call(**req)
+        self.assertFalse(r["ok"], r)
+        self.assertEqual(r["error"], code, r)
+        if field is not None:
+            self.assertEqual(r["field"], field, r)
+        after = self.d.call(cmd="status")
+        self.assertEqual(before["state_hash"], after["state_hash"])
+        return r
+
+    def test_not_msgpack_and_trailing_bytes(self):
+        self.assertEqual(self.raw(b"\xc1\xc1")["error"], "bad_format")
+        self.assertEqual(self.raw(msgpack.packb({"cmd": "status"}) + b"\x00")["error"], "bad_format")
+        self.assertEqual(self.raw(b"\x85")["error"], "bad_format")  # truncated map
+        self.assertEqual(self.raw(b"")["error"], "bad_format")
+
+    def test_not_a_map_and_envelope_errors(self):
+        self.assertEqual(self.raw(msgpack.packb([1, 2, 3]))["error"], "bad_format")
+        self.assertEqual(self.raw(msgpack.packb({1: 2}))["error"], "bad_format")
+        dup = b"\x82\xa3cmd\xa6status\xa3cmd\xa6status"
+        self.assertEqual(self.raw(dup)["error"], "bad_format")
+        self.refused("missing_field", "cmd", x=1)
+        self.refused("unknown_name", "cmd", cmd="explode")
+        self.refused("unknown_name", "radios", cmd="attract", x=1, y=1, radios=3)
+
+    def test_missing_and_ill_typed_fields(self):
+        self.refused("missing_field", "y", cmd="attract", x=10)
+        self.refused("wrong_type", "x", cmd="attract", x="ten", y=10)
+        self.refused("wrong_type", "n", cmd="step", n=2.5)
+        self.refused("wrong_type", "value", cmd="set", name="oscillatory", value="yes")
+        self.refused("wrong_type", "points", cmd="irradiate", shape="polygon", points=[[1], [2], [3]])
+
+    def test_nan_infinity_coordinates_sizes_counts(self):
+        self.refused("out_of_range", "x", cmd="attract", x=float("nan"), y=1)
+        self.refused("out_of_range", "y", cmd="attract", x=1, y=float("-inf"))
+        self.refused("out_of_range", cmd="attract", x=5000, y=1)
+        self.refused("out_of_range", cmd="add_blob", x=-3, y=10, n=5)
+        self.refused("out_of_range", "r", cmd="irradiate", shape="disc", x=5, y=5, r=-2)
+        self.refused("out_of_range", cmd="irradiate", shape="rect", x=5, y=5, w=0, h=3)
+        self.refused("out_of_range", cmd="irradiate", x=5, y=5, w=3, h=3, weight=1.5)
+        self.refused("out_of_range", "n", cmd="add_blob", x=5, y=5, n=10**12)
+        self.refused("limit_exceeded", "n", cmd="add_blob", x=5, y=5, n=5_000_000)
+        self.refused("no_space", cmd="add_blob", x=5, y=5, n=100000)
+        self.refused("out_of_range", "n", cmd="step", n=10**9)
+        self.refused("out_of_range", "n", cmd="step", n=-1)
+        self.refused("not_found", "stimulus", cmd="remove", stimulus=424242)
+
+    def test_oversized_message(self):
+        r = self.raw(msgpack.packb({"cmd": "status", "pad": "x" * 6000}))
+        self.assertEqual(r["error"], "limit_exceeded")
+        # Far beyond the hard cap, ZeroMQ drops the connection; the daemon goes on.
+        big = Client(self.d.endpoint, "big", zmq.Context())
+        big.send_raw(b"\x00" * (1 << 20))
+        time.sleep(0.3)
+        big.close()
+        self.assertTrue(self.d.call(cmd="status")["ok"])
+
+    def test_str_and_bin_both_accepted(self):
+        req = msgpack.packb({b"cmd": b"get", b"name": b"pID"}, use_bin_type=True)
+        r = self.raw(req)
+        self.assertTrue(r["ok"], r)
+        self.assertEqual(r["name"], "pID")
+
+    def test_vanished_clients(self):
+        for _ in range(5):
+            c = Client(self.d.endpoint, None, zmq.Context())
+            c.call(cmd="pause")
+            c.send_raw(msgpack.packb({"cmd": "step", "n": 2000}))
+            c.close()  # gone before the reply
+        half = zmq.Context().socket(zmq.DEALER)
+        half.connect(self.d.endpoint)
+        half.send(b"x", zmq.SNDMORE)  # a multipart message never finished
+        half.close(linger=0)
+        st = self.d.call(cmd="status")
+        self.assertTrue(st["ok"])
+        self.d.call(cmd="lockstep")
+
+
+class Config(unittest.TestCase):
+    def check(self, text, *expect, rc=2):
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "bad.json")
+            with open(path, "w") as f:
+                f.write(text)
+            p = subprocess.run([PHYSARUMD, "--check-config", path], capture_output=True, text=True)
+            self.assertEqual(p.returncode, rc, p.stderr + p.stdout)
+            for e in expect:
+                self.assertIn(e, p.stderr + p.stdout)
+            return p
+
+    def test_errors_name_file_key_and_allowed(self):
+        self.check('{"seed": 1, "sead": 2}', "bad.json", '"sead"', "allowed")
+        self.check('{"params": {"SA": "wide"}}', "params.SA", "number")
+        self.check('{"params": {"pID": 7}}', "params.pID", "[0, 1]")
+        self.check('{"seed": 1, "seed": 2}', "duplicate", '"seed"')
+        self.check('{"arena": {"image": "nowhere.png"}}', "arena.image", "nowhere.png")
+        self.check('{"telemetry": {"frame_hz": 1000}}', "telemetry.frame_hz", "[0, 60]")
+        self.check('{"commands": {"max_step": 1.5}}', "commands.max_step", "whole")
+        self.check('{"run": {"mode": "sprint"}}', "run.mode")
+        self.check('{"setup": [{"cmd": "add_blob", "x": 1, "y": 1, "n": 99999999}]}', "setup[0]")
+        self.check('{"schedule": [{"cmd": "set", "name": "SA", "value": 1}]}', "schedule[0]", "step")
+        self.check('{"seed": 1} trailing', "after the JSON")
+        self.check('{"seed": ', "not valid JSON")
+
+    def test_valid_config_and_default(self):
+        self.check(open(os.path.join(SOURCE, "configs", "default.json")).read(), "valid", rc=0)
+        p = subprocess.run([PHYSARUMD, "--print-default-config"], capture_output=True, text=True)
+        self.assertEqual(p.stdout, open(os.path.join(SOURCE, "configs", "default.json")).read())
+
+    def test_schedule_applies_at_its_step(self):
+        cfg = dict(LOCKSTEP, schedule=[{"step": 30, "cmd": "set", "name": "pID", "value": 0.2}])
+        d = Daemon(cfg)
+        try:
+            d.call(cmd="step", n=29)
+            self.assertEqual(d.call(cmd="get", name="pID")["value"], 0.02)
+            d.call(cmd="step", n=2)
+            self.assertEqual(d.call(cmd="get", name="pID")["value"], 0.2)
+        finally:
+            d.stop()
+
+
+class Lifecycle(unittest.TestCase):
+    def test_graceful_shutdown(self):
+        tap = Tap()
+        d = Daemon(LOCKSTEP)
+        waiting = Client(d.endpoint, "waiter", zmq.Context())
+        waiting.send_raw(msgpack.packb({"cmd": "step", "n": 100000}))
+        time.sleep(0.2)
+        self.assertEqual(d.stop(), 0)
+        r = waiting.recv(5)
+        self.assertEqual((r["ok"], r["error"]), (False, "bad_state"))
+        self.assertIn("stopped at step", d.log_text())
+        tap.wait_for("STATUS")
+        tap.stop()
+
+    def test_port_in_use_is_named(self):
+        d = Daemon(LOCKSTEP)
+        try:
+            p = subprocess.run([PHYSARUMD, "--endpoint", d.endpoint, "--no-telemetry"],
+                               capture_output=True, text=True, timeout=10)
+            self.assertEqual(p.returncode, 1)
+            self.assertIn(d.endpoint, p.stderr)
+            self.assertIn("in use", p.stderr)
+        finally:
+            d.stop()
+
+    def test_lcm_unavailable(self):
+        # A namespace of its own without the multicast route: LCM cannot start there.
+        inner = ["unshare", "-n", "sh", "-c", 'ip link set lo up && exec "$@"', "inner",
+                 PHYSARUMD, "--endpoint", "tcp://127.0.0.1:7799", "--lcm-url", LCM_URL]
+        p = subprocess.run(inner, capture_output=True, text=True, timeout=10)
+        self.assertEqual(p.returncode, 1, p.stderr)
+        self.assertIn("LCM could not start", p.stderr)
+        self.assertIn("multicast route", p.stderr)
+        # Configured to run without telemetry when LCM is missing, it serves commands.
+        cfg = dict(LOCKSTEP, telemetry={"required": False})
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "c.json")
+            with open(path, "w") as f:
+                json.dump(cfg, f)
+            script = ('ip link set lo up && (exec "$@" 2>log & echo $! > pid) && sleep 1 && '
+                      "kill -TERM $(cat pid) && wait")
+            p = subprocess.run(["unshare", "-n", "sh", "-c", script, "inner", PHYSARUMD,
+                                "--config", path, "--endpoint", "tcp://127.0.0.1:7798"],
+                               capture_output=True, text=True, timeout=20, cwd=tmp)
+            log = open(os.path.join(tmp, "log")).read()
+        self.assertIn("running without telemetry", log)
+        self.assertIn("stopped at step", log)
+
+    def test_bad_flags(self):
+        for args, word in [(["--seed", "abc"], "--seed"), (["--rate", "-5"], "--rate"),
+                           (["--mode", "fast"], "--mode"), (["--bogus"], "--bogus"),
+                           (["--config"], "--config")]:
+            p = subprocess.run([PHYSARUMD] + args, capture_output=True, text=True)
+            self.assertEqual(p.returncode, 2, args)
+            self.assertIn(word, p.stderr)
+
+
+if __name__ == "__main__":
+    unittest.main(argv=[sys.argv[0]] + sys.argv[4:], verbosity=2)
