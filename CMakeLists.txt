@@ -26,6 +26,7 @@ pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
 pkg_check_modules(MSGPACK REQUIRED IMPORTED_TARGET msgpack)
 pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
 
+find_package(Threads REQUIRED)
 enable_testing()
 add_subdirectory(msgs)
 add_subdirectory(server)

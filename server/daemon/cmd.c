@@ -604,16 +604,23 @@ static ph_err h_status(call *c)
     proto_kv_str(c->r, "mode", cfg_mode_name(d->mode));
     proto_kv_num(c->r, "rate", d->rate);
     proto_kv_int(c->r, "particles", sim_particle_count(d->sim));
-    cmd_blobs_now(d);
+    /* Status is polled often: it reports the last analysis rather than forcing one. */
     proto_kv_int(c->r, "blobs", blob_count(d->blobs));
+    proto_kv_int(c->r, "blobs_step", d->blob_step == UINT64_MAX ? -1 : (int64_t)d->blob_step);
     proto_kv_int(c->r, "stimuli", stim_count(sim_stimuli(d->sim)));
     proto_kv_int(c->r, "seed", (int64_t)d->seed);
     proto_kv_int(c->r, "clients", d->clients);
     proto_kv_int(c->r, "commands_served", (int64_t)d->served);
     proto_kv_int(c->r, "commands_rejected", (int64_t)d->rejected);
     char hex[24];
-    snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(d->sim));
-    proto_kv_str(c->r, "state_hash", hex);
+    bool want_hash = false;
+    ph_err err = proto_get_bool(c->req, "hash", false, &want_hash, c->e);
+    if (err)
+        return err;
+    if (want_hash) { /* hashing the whole state costs about 0.1 ms at paper scale */
+        snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(d->sim));
+        proto_kv_str(c->r, "state_hash", hex);
+    }
     snprintf(hex, sizeof hex, "%016" PRIx64, d->cfg->hash);
     proto_kv_str(c->r, "config_hash", hex);
     proto_kv_int(c->r, "width", sim_get_view(d->sim).w);
@@ -708,7 +715,7 @@ static const command commands[] = {
     {"rate", h_rate, true, {"steps_per_s"}},
     {"step", h_step, true, {"n"}},
     {"reset", h_reset, true, {"seed"}},
-    {"status", h_status, false, {NULL}},
+    {"status", h_status, false, {"hash"}},
     {"blobs", h_blobs, false, {NULL}},
     {"frame", h_frame, false, {"kind", "x0", "y0", "w", "h", "downsample", "scale"}},
 };

@@ -30,6 +30,7 @@ static const char default_text[] =
     "    \"lcm_url\": \"udpm://239.255.76.67:7667?ttl=0\",\n"
     "    \"prefix\": \"PHYSARUM_\",\n"
     "    \"blobs_every\": 10,\n"
+    "    \"blobs_hz\": 30,\n"
     "    \"frame_hz\": 5,\n"
     "    \"frame_max_bytes\": 60000,\n"
     "    \"frame_downsample\": 0,\n"
@@ -91,6 +92,7 @@ static const setting telemetry_rows[] = {
     STR("lcm_url", lcm_url),
     STR("prefix", prefix),
     U32("blobs_every", blobs_every, 1, 1e6),
+    NUM("blobs_hz", blobs_hz, 0, 10000),
     NUM("frame_hz", frame_hz, 0, 60),
     U32("frame_max_bytes", frame_max_bytes, 1024, 4194304),
     U32("frame_downsample", frame_downsample, 0, 64),
@@ -474,6 +476,7 @@ static void set_defaults(cfg_t *cfg)
     strcpy(cfg->lcm_url, "udpm://239.255.76.67:7667?ttl=0");
     strcpy(cfg->prefix, "PHYSARUM_");
     cfg->blobs_every = 10;
+    cfg->blobs_hz = 30;
     cfg->frame_hz = 5;
     cfg->frame_max_bytes = 60000;
     cfg->frame_downsample = 0;

@@ -45,6 +45,7 @@ typedef struct {
     char lcm_url[256];
     char prefix[32];
     uint32_t blobs_every; /* steps between blob analyses */
+    double blobs_hz;      /* running: at most this many analyses a second; 0 = no cap */
     double frame_hz;      /* 0 = no flux frames */
     uint32_t frame_max_bytes;
     uint32_t frame_downsample; /* 0 = the smallest that fits frame_max_bytes */

@@ -182,7 +182,7 @@ static void apply_overrides(cfg_t *c, const options *o)
 
 typedef struct {
     double next_step; /* when the next free-running step is due */
-    double next_frame, next_status, next_stimuli;
+    double next_frame, next_status, next_stimuli, next_blobs;
     uint64_t stim_version;
     double rate_t0; /* steps/s measurement */
     uint64_t rate_steps0;
@@ -230,11 +230,26 @@ static long poll_timeout(physd *d, srv_t *srv, const schedule *sc, double t)
     return ms < 0 ? 0 : (ms > 100 ? 100 : ms);
 }
 
-static void do_step(physd *d, srv_t *srv)
+/* blobs_due: every blobs_every steps; free-running, also at most blobs_hz a second, so
+ * that a fast model does not spend its time on analysis. Lockstep and paused runs
+ * analyse on every due step, which keeps their descriptors deterministic. */
+static bool blobs_due(const physd *d, schedule *sc, double t)
+{
+    if (sim_step_count(d->sim) % d->cfg->blobs_every)
+        return false;
+    if (d->mode == CFG_RUNNING && d->cfg->blobs_hz > 0) {
+        if (t < sc->next_blobs)
+            return false;
+        sc->next_blobs = t + 1.0 / d->cfg->blobs_hz;
+    }
+    return true;
+}
+
+static void do_step(physd *d, srv_t *srv, schedule *sc, double t)
 {
     apply_scheduled(d);
     sim_step(d->sim);
-    if (sim_step_count(d->sim) % d->cfg->blobs_every == 0) {
+    if (blobs_due(d, sc, t)) {
         cmd_blobs_now(d);
         if (d->tele)
             tele_blobs(d->tele, d);
@@ -271,13 +286,13 @@ static void publish_due(physd *d, schedule *sc, double t)
 static void run(physd *d, srv_t *srv)
 {
     double t = now_s();
-    schedule sc = {t, t, t, t, UINT64_MAX, t, sim_step_count(d->sim), 0};
+    schedule sc = {t, t, t, t, t, UINT64_MAX, t, sim_step_count(d->sim), 0};
     double last_log = t;
     while (!stop_requested) {
         srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()));
         t = now_s();
         if (step_due(d, srv, &sc, t))
-            do_step(d, srv);
+            do_step(d, srv, &sc, t);
         else if (d->mode != CFG_RUNNING)
             apply_scheduled(d); /* paused at a scheduled step: apply it now */
         publish_due(d, &sc, t);

@@ -341,13 +341,13 @@ class BadInput(unittest.TestCase):
         return self.d.client.recv()
 
     def refused(self, code, field=None, **req):
-        before = self.d.call(cmd="status")
+        before = self.d.call(cmd="status", hash=True)
         r = self.d.call(**req)
         self.assertFalse(r["ok"], r)
         self.assertEqual(r["error"], code, r)
         if field is not None:
             self.assertEqual(r["field"], field, r)
-        after = self.d.call(cmd="status")
+        after = self.d.call(cmd="status", hash=True)
         self.assertEqual(before["state_hash"], after["state_hash"])
         return r
 
