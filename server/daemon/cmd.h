@@ -1,4 +1,4 @@
-/* cmd.h - the commands of the protocol: one table, one handler each (docs/PROTOCOL.md).
+/* cmd.h - the commands of the protocol: one table, one handler each (msgs/PROTOCOL.md).
  *
  * cmd_execute decodes one request, validates it completely, applies it between steps
  * and writes exactly one reply, unless the command is a lockstep `step`, whose reply

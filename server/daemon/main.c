@@ -51,7 +51,7 @@ static void usage(FILE *f)
     fprintf(f,
             "usage: physarumd [options]\n"
             "  Runs the Jones-Adamatzky slime mould model and serves it: telemetry over LCM,\n"
-            "  commands over ZeroMQ + msgpack (docs/PROTOCOL.md). With no --config it runs the\n"
+            "  commands over ZeroMQ + msgpack (msgs/PROTOCOL.md). With no --config it runs the\n"
             "  embedded default (configs/default.json).\n"
             "\n"
             "  --config FILE          run FILE (JSON, see README \"Configuration\")\n"
