@@ -381,7 +381,7 @@ int main(int argc, char **argv)
             rc = 1;
         } else if ((d.tele = start_telemetry(&d, &rc)), rc == 0) {
             warn_if_exposed(d.cfg);
-            log_info("physarumd %s: %s, seed %" PRIu64 ", %s, commands on %s, telemetry %s%s",
+            log_info("physarumd %s: %s, seed %" PRIu64 ", %s, commands on %s, telemetry %s %s",
                      PHYSARUMD_VERSION, d.cfg->source, d.seed, cfg_mode_name(d.mode),
                      d.cfg->endpoint, d.tele ? d.cfg->lcm_url : "off", d.tele ? d.cfg->prefix : "");
             run(&d, srv);

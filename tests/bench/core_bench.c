@@ -56,18 +56,21 @@ static void bench_steps(const char *name, int side, uint32_t n, int warm, int st
     sim_t *s = make_world(side, n, 1);
     for (int i = 0; i < warm; i++)
         sim_step(s);
-    double dt[32];
+    double dt[32], total = 0;
     for (int r = 0; r < reps && r < 32; r++) {
         double t0 = now();
         for (int i = 0; i < steps; i++)
             sim_step(s);
         dt[r] = now() - t0;
+        total += dt[r];
     }
     qsort(dt, reps, sizeof dt[0], cmp_double);
     double best = dt[0], median = dt[reps / 2];
     printf("{\"bench\":\"%s\",\"lattice\":%d,\"particles\":%u,\"steps\":%d,\"windows\":%d,"
-           "\"steps_per_s\":%.1f,\"steps_per_s_median\":%.1f,\"particle_steps_per_s\":%.4g}\n",
-           name, side, n, steps, reps, steps / best, steps / median, (double)n * steps / best);
+           "\"steps_per_s\":%.1f,\"steps_per_s_median\":%.1f,\"steps_per_s_overall\":%.1f,"
+           "\"particle_steps_per_s\":%.4g,\"state_hash\":\"%016llx\"}\n",
+           name, side, n, steps, reps, steps / best, steps / median, steps * reps / total,
+           (double)n * steps / best, (unsigned long long)sim_hash(s));
     fflush(stdout);
     sim_destroy(s);
 }

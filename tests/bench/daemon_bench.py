@@ -12,6 +12,7 @@ Run inside a private network namespace, as ctest does for the tests:
         build/server/physarumd build/tests/bench/core_bench build/tests/bench/rtt_bench
 """
 import json
+import math
 import os
 import subprocess
 import sys
@@ -23,14 +24,17 @@ import zmq
 
 PHYSARUMD, CORE_BENCH, RTT_BENCH = sys.argv[1:4]
 ENDPOINT = "tcp://127.0.0.1:7750"
+# The same world as core_bench's scenario (a): same seed, same disc, same placement, so
+# the daemon steps through exactly the states the bare core does (the hashes agree).
 PAPER = {
     "seed": 1,
     "params": {"oscillatory": True, "pID": 0.05},
     "arena": {"width": 256, "height": 256},
     "setup": [{"cmd": "place", "n": 9380, "where": "shape", "shape": "disc", "x": 128, "y": 128,
-               "r": 78}],
-    "run": {"mode": "running", "rate": 0},
+               "r": math.sqrt(2.0 * 9380 / math.pi) + 1}],
+    "run": {"mode": "paused", "rate": 0},
 }
+WARM, STEPS = 500, 15000  # core_bench a: 500 warm-up steps, then 15 windows of 1,000
 
 
 def call(sock, **req):
@@ -40,12 +44,24 @@ def call(sock, **req):
     return msgpack.unpackb(sock.recv())
 
 
-def measure_rate(sock, seconds):
-    a = call(sock, cmd="status")
+def daemon_run(path):
+    """Steps WARM in lockstep, then free-runs STEPS steps flat out with default
+    telemetry; returns (steps/s over those steps, the daemon, its socket)."""
+    d = subprocess.Popen([PHYSARUMD, "--config", path, "--endpoint", ENDPOINT],
+                         stderr=subprocess.DEVNULL)
+    ctx = zmq.Context()
+    s = ctx.socket(zmq.DEALER)
+    s.connect(ENDPOINT)
+    call(s, cmd="step", n=WARM)
     t0 = time.time()
-    time.sleep(seconds)
-    b = call(sock, cmd="status")
-    return (b["step"] - a["step"]) / (time.time() - t0)
+    call(s, cmd="resume")
+    while True:
+        st = call(s, cmd="status")
+        if st["step"] >= WARM + STEPS:
+            break
+        time.sleep(0.02)
+    rate = (st["step"] - WARM) / (time.time() - t0)
+    return rate, d, s, ctx
 
 
 def round_trips(clients, per_client):
@@ -54,29 +70,29 @@ def round_trips(clients, per_client):
     return json.loads(p.stdout)
 
 
+def core_run():
+    p = subprocess.run([CORE_BENCH, "--only", "a"], capture_output=True, text=True, check=True)
+    return json.loads(p.stdout.strip().splitlines()[-1])["steps_per_s_overall"]
+
+
 def main():
-    core = subprocess.run([CORE_BENCH, "--only", "a"], capture_output=True, text=True, check=True)
-    core = json.loads(core.stdout.strip().splitlines()[-1])
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "paper.json")
         with open(path, "w") as f:
             json.dump(PAPER, f)
-        d = subprocess.Popen([PHYSARUMD, "--config", path, "--endpoint", ENDPOINT],
-                             stderr=subprocess.DEVNULL)
-        ctx = zmq.Context()
-        s = ctx.socket(zmq.DEALER)
-        s.connect(ENDPOINT)
-        time.sleep(1.0)
-        call(s, cmd="status")
-        time.sleep(2.0)  # past the initial condensation, as core_bench warms up
-        rates = [measure_rate(s, 2.0) for _ in range(4)]
-        print(json.dumps({"bench": "daemon_paper_scale", "daemon_steps_per_s_best": round(max(rates), 1),
-                          "daemon_steps_per_s_median": round(sorted(rates)[len(rates) // 2], 1),
-                          "core_steps_per_s_best": core["steps_per_s"],
-                          "core_steps_per_s_median": core["steps_per_s_median"],
-                          "ratio_best": round(max(rates) / core["steps_per_s"], 3),
-                          "ratio_median": round(sorted(rates)[len(rates) // 2] /
-                                                core["steps_per_s_median"], 3)}), flush=True)
+        core, daemon = [], []
+        for _ in range(3):  # alternate, so both see the same machine weather
+            core.append(core_run())
+            rate, d, s, ctx = daemon_run(path)
+            daemon.append(rate)
+            if len(daemon) < 3:
+                s.close(0), ctx.term(), d.terminate(), d.wait()
+        print(json.dumps({"bench": "daemon_paper_scale", "steps": STEPS,
+                          "core_steps_per_s": [round(c, 1) for c in core],
+                          "daemon_steps_per_s": [round(r, 1) for r in daemon],
+                          "ratio_best": round(max(daemon) / max(core), 3),
+                          "ratio_median": round(sorted(daemon)[1] / sorted(core)[1], 3)}),
+              flush=True)
         rt = round_trips(16, 2000)
         rt["bench"] = "daemon_round_trip_flat_out"
         print(json.dumps(rt), flush=True)
