@@ -4,6 +4,7 @@
 #include "config.h"
 
 #include "hash.h"
+#include "proto.h"
 
 #include <cjson/cJSON.h>
 #include <errno.h>
@@ -357,42 +358,6 @@ static ph_err read_blobs(ctx *c, cfg_t *cfg, const cJSON *j)
 
 /* ---- actions: JSON objects become msgpack requests ----------------------------------- */
 
-static void pack_json(msgpack_packer *pk, const cJSON *j, const char *skip)
-{
-    if (cJSON_IsObject(j)) {
-        uint32_t n = 0;
-        for (const cJSON *v = j->child; v; v = v->next)
-            n += !(skip && !strcmp(v->string, skip));
-        msgpack_pack_map(pk, n);
-        for (const cJSON *v = j->child; v; v = v->next) {
-            if (skip && !strcmp(v->string, skip))
-                continue;
-            size_t len = strlen(v->string);
-            msgpack_pack_str(pk, len);
-            msgpack_pack_str_body(pk, v->string, len);
-            pack_json(pk, v, NULL);
-        }
-    } else if (cJSON_IsArray(j)) {
-        msgpack_pack_array(pk, (size_t)cJSON_GetArraySize(j));
-        for (const cJSON *v = j->child; v; v = v->next)
-            pack_json(pk, v, NULL);
-    } else if (cJSON_IsString(j)) {
-        size_t len = strlen(j->valuestring);
-        msgpack_pack_str(pk, len);
-        msgpack_pack_str_body(pk, j->valuestring, len);
-    } else if (cJSON_IsBool(j)) {
-        cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
-    } else if (cJSON_IsNumber(j)) {
-        double d = j->valuedouble;
-        if (d == floor(d) && fabs(d) < 9.0e15)
-            msgpack_pack_int64(pk, (int64_t)d);
-        else
-            msgpack_pack_double(pk, d);
-    } else {
-        msgpack_pack_nil(pk);
-    }
-}
-
 /* check_tree rejects duplicate keys anywhere inside an action. */
 static ph_err check_tree(ctx *c, const cJSON *j, const char *path)
 {
@@ -447,7 +412,7 @@ static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed,
         msgpack_sbuffer_init(&sb);
         msgpack_packer pk;
         msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
-        pack_json(&pk, v, timed ? "step" : NULL);
+        proto_pack_json(&pk, v, timed ? "step" : NULL);
         a->data = sb.data, a->len = sb.size; /* ownership moves to the action */
     }
     *count = (uint32_t)n;

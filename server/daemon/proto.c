@@ -1,6 +1,7 @@
 /* proto.c - strict msgpack decoding and reply building for the command protocol. */
 #include "proto.h"
 
+#include <cjson/cJSON.h>
 #include <inttypes.h>
 #include <math.h>
 #include <stdarg.h>
@@ -283,6 +284,42 @@ void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error 
     }
 }
 
+void proto_pack_json(msgpack_packer *pk, const cJSON *j, const char *skip)
+{
+    if (cJSON_IsObject(j)) {
+        uint32_t n = 0;
+        for (const cJSON *v = j->child; v; v = v->next)
+            n += !(skip && !strcmp(v->string, skip));
+        msgpack_pack_map(pk, n);
+        for (const cJSON *v = j->child; v; v = v->next) {
+            if (skip && !strcmp(v->string, skip))
+                continue;
+            size_t len = strlen(v->string);
+            msgpack_pack_str(pk, len);
+            msgpack_pack_str_body(pk, v->string, len);
+            proto_pack_json(pk, v, NULL);
+        }
+    } else if (cJSON_IsArray(j)) {
+        msgpack_pack_array(pk, (size_t)cJSON_GetArraySize(j));
+        for (const cJSON *v = j->child; v; v = v->next)
+            proto_pack_json(pk, v, NULL);
+    } else if (cJSON_IsString(j)) {
+        size_t len = strlen(j->valuestring);
+        msgpack_pack_str(pk, len);
+        msgpack_pack_str_body(pk, j->valuestring, len);
+    } else if (cJSON_IsBool(j)) {
+        cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+    } else if (cJSON_IsNumber(j)) {
+        double d = j->valuedouble;
+        if (d == floor(d) && fabs(d) < 9.0e15)
+            msgpack_pack_int64(pk, (int64_t)d);
+        else
+            msgpack_pack_double(pk, d);
+    } else {
+        msgpack_pack_nil(pk);
+    }
+}
+
 /* ---- JSON rendering ------------------------------------------------------------------ */
 
 typedef struct {
@@ -322,6 +359,19 @@ static void jstr(jbuf *b, const char *s, size_t n)
     jput(b, "\"");
 }
 
+/* jbase64: binary values (frame pixels) become base64 strings. */
+static void jbase64(jbuf *b, const unsigned char *p, size_t n)
+{
+    static const char t[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    jput(b, "\"");
+    for (size_t i = 0; i < n && !b->full; i += 3) {
+        uint32_t v = (uint32_t)p[i] << 16 | (i + 1 < n ? p[i + 1] << 8 : 0) | (i + 2 < n ? p[i + 2] : 0);
+        jput(b, "%c%c%c%c", t[v >> 18], t[(v >> 12) & 63], i + 1 < n ? t[(v >> 6) & 63] : '=',
+             i + 2 < n ? t[v & 63] : '=');
+    }
+    jput(b, "\"");
+}
+
 static void jobj(jbuf *b, const msgpack_object *o, int depth)
 {
     if (depth > 16) {
@@ -352,7 +402,7 @@ static void jobj(jbuf *b, const msgpack_object *o, int depth)
         jstr(b, o->via.str.ptr, o->via.str.size);
         break;
     case MSGPACK_OBJECT_BIN:
-        jstr(b, o->via.bin.ptr, o->via.bin.size);
+        jbase64(b, (const unsigned char *)o->via.bin.ptr, o->via.bin.size);
         break;
     case MSGPACK_OBJECT_ARRAY:
         jput(b, "[");

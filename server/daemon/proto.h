@@ -83,7 +83,13 @@ void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error 
                   const msgpack_object *id);
 
 /* proto_to_json renders a msgpack object as compact JSON into out (for event logs and
- * for physarum-ctl); truncates with "..." when it does not fit. */
+ * for physarum-ctl): bin values become base64 strings; truncates with "..." when it does
+ * not fit. */
 void proto_to_json(const msgpack_object *o, char *out, size_t cap);
+
+struct cJSON;
+/* proto_pack_json packs a cJSON value as msgpack (integral numbers as integers), leaving
+ * out the object key `skip` (may be NULL) at the top level. */
+void proto_pack_json(msgpack_packer *pk, const struct cJSON *j, const char *skip);
 
 #endif

@@ -1,0 +1,3 @@
+# The programs users reach for; each is a real client of the documented protocol.
+add_executable(physarum-ctl ctl.c)
+target_link_libraries(physarum-ctl PRIVATE physarum_daemon)
