@@ -26,11 +26,11 @@
 #include <zmq.h>
 
 typedef struct {
-    const char *name;    /* as typed */
-    const char *cmd;     /* as sent */
-    const char *pos[4];  /* positional fields, in order */
-    int required;        /* how many of them are required */
-    bool shape;          /* positional geometry: SHAPE COORDS... */
+    const char *name;   /* as typed */
+    const char *cmd;    /* as sent */
+    const char *pos[4]; /* positional fields, in order */
+    int required;       /* how many of them are required */
+    bool shape;         /* positional geometry: SHAPE COORDS... */
 } spec;
 
 static const spec specs[] = {
@@ -61,21 +61,22 @@ static const spec specs[] = {
 
 static void usage(FILE *f)
 {
-    fprintf(f,
-            "usage: physarum-ctl [--endpoint E] [--timeout S] [--name N] COMMAND [ARGS] [--FIELD VALUE]...\n"
-            "  status | blobs | list | pause | resume | lockstep | clear [--owner O]\n"
-            "  attract X Y [--radius R] [--value V] [--covered C] [--capacity C] [--expires N]\n"
-            "  irradiate rect X Y W H | disc X Y R | polygon X1 Y1 X2 Y2 X3 Y3... [--weight W]\n"
-            "  move ID X Y | change ID [--value V] [--weight W] ... | remove ID\n"
-            "  place N [--where all|start] | add-blob X Y N\n"
-            "  remove-particles SHAPE... | add-walls SHAPE... | clear-walls SHAPE...\n"
-            "  set NAME VALUE | get [NAME] | rate STEPS_PER_S | step [N] | reset [SEED]\n"
-            "  frame [--kind flux|occupancy] [--downsample D] [--x0 X --y0 Y --w W --h H] [--out F.pgm]\n"
-            "  raw JSON        send a JSON object as the request\n"
-            "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
-            "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
-            "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time.\n"
-            "See msgs/PROTOCOL.md for every command and field.\n");
+    fprintf(f, "usage: physarum-ctl [--endpoint E] [--timeout S] [--name N] COMMAND [ARGS] "
+               "[--FIELD VALUE]...\n"
+               "  status | blobs | list | pause | resume | lockstep | clear [--owner O]\n"
+               "  attract X Y [--radius R] [--value V] [--covered C] [--capacity C] [--expires N]\n"
+               "  irradiate rect X Y W H | disc X Y R | polygon X1 Y1 X2 Y2 X3 Y3... [--weight W]\n"
+               "  move ID X Y | change ID [--value V] [--weight W] ... | remove ID\n"
+               "  place N [--where all|start] | add-blob X Y N\n"
+               "  remove-particles SHAPE... | add-walls SHAPE... | clear-walls SHAPE...\n"
+               "  set NAME VALUE | get [NAME] | rate STEPS_PER_S | step [N] | reset [SEED]\n"
+               "  frame [--kind flux|occupancy] [--downsample D] [--x0 X --y0 Y --w W --h H] "
+               "[--out F.pgm]\n"
+               "  raw JSON        send a JSON object as the request\n"
+               "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
+               "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
+               "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time.\n"
+               "See msgs/PROTOCOL.md for every command and field.\n");
 }
 
 /* pack_token packs a command-line word as a bool, a number or a string. */
@@ -95,8 +96,8 @@ static void pack_token(msgpack_packer *pk, const char *t)
             msgpack_pack_double(pk, v);
         return;
     }
-    if (*t && !*end && (!strcasecmp(t, "nan") || !strncasecmp(t, "inf", 3) ||
-                        !strncasecmp(t, "-inf", 4))) {
+    if (*t && !*end &&
+        (!strcasecmp(t, "nan") || !strncasecmp(t, "inf", 3) || !strncasecmp(t, "-inf", 4))) {
         msgpack_pack_double(pk, v); /* let the daemon say what it thinks of NaN */
         return;
     }
@@ -107,7 +108,7 @@ static int shape_fields(const char *shape, const char **names)
 {
     static const char *const point[] = {"x", "y"}, *const disc[] = {"x", "y", "r"},
                              *const rect[] = {"x", "y", "w", "h"};
-    const char *const *src = !strcmp(shape, "point") ? point
+    const char *const *src = !strcmp(shape, "point")  ? point
                              : !strcmp(shape, "disc") ? disc
                              : !strcmp(shape, "rect") ? rect
                                                       : NULL;
@@ -256,7 +257,8 @@ static int exchange(const char *endpoint, double timeout, const char *name, requ
     if (name)
         zmq_setsockopt(s, ZMQ_ROUTING_ID, name, strlen(name));
     if (zmq_connect(s, endpoint) != 0) {
-        fprintf(stderr, "physarum-ctl: bad endpoint '%s': %s\n", endpoint, zmq_strerror(zmq_errno()));
+        fprintf(stderr, "physarum-ctl: bad endpoint '%s': %s\n", endpoint,
+                zmq_strerror(zmq_errno()));
         zmq_close(s), zmq_ctx_term(ctx);
         return 2;
     }
@@ -368,8 +370,10 @@ static int watch(int argc, char **argv, int i)
     }
     lcm_t *lcm = lcm_create(url);
     if (!lcm) {
-        fprintf(stderr, "physarum-ctl: LCM could not start on %s (a multicast route is "
-                        "needed: run it through clients/physarum-netns)\n", url);
+        fprintf(stderr,
+                "physarum-ctl: LCM could not start on %s (a multicast route is "
+                "needed: run it through clients/physarum-netns)\n",
+                url);
         return 3;
     }
     watch_state w = {NULL, 0};

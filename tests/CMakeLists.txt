@@ -14,3 +14,9 @@ add_test(NAME integration.daemon
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/daemon_test.py
                  $<TARGET_FILE:physarumd> $<TARGET_FILE:lcm_tap> ${CMAKE_SOURCE_DIR})
 set_tests_properties(integration.daemon PROPERTIES TIMEOUT 300 LABELS integration)
+
+add_test(NAME integration.clients
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/clients_test.py ${CMAKE_BINARY_DIR}
+                 ${CMAKE_SOURCE_DIR})
+set_tests_properties(integration.clients PROPERTIES TIMEOUT 600 LABELS integration)

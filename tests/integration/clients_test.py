@@ -1,0 +1,206 @@
+#!/usr/bin/python3
+"""clients_test.py - physarum-ctl and physarum-steer against the real daemon.
+
+Run inside a private network namespace (netns_run.sh). Usage:
+    clients_test.py BUILD_DIR SOURCE_DIR [TestName ...]
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+import warnings
+
+warnings.simplefilter("ignore", ResourceWarning)
+
+BUILD, SOURCE = sys.argv[1:3]
+PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
+CTL = os.path.join(BUILD, "clients", "physarum-ctl")
+STEER = os.path.join(BUILD, "clients", "physarum-steer")
+_port = [7800]
+
+
+class Daemon:
+    def __init__(self, config):
+        _port[0] += 1
+        self.endpoint = f"tcp://127.0.0.1:{_port[0]}"
+        self.tmp = tempfile.TemporaryDirectory()
+        if isinstance(config, dict):
+            path = os.path.join(self.tmp.name, "c.json")
+            with open(path, "w") as f:
+                json.dump(config, f)
+        else:
+            path = config
+        self.log = open(os.path.join(self.tmp.name, "log"), "w+")
+        self.proc = subprocess.Popen([PHYSARUMD, "--config", path, "--endpoint", self.endpoint,
+                                      "--prefix", "C_"], stderr=self.log)
+        for _ in range(100):
+            if self.ctl("status", timeout=0.5)[0] == 0:
+                return
+        raise RuntimeError("daemon did not start")
+
+    def ctl(self, *args, timeout=10):
+        p = subprocess.run([CTL, "--endpoint", self.endpoint, "--timeout", str(timeout)] + list(args),
+                           capture_output=True, text=True, timeout=timeout + 20)
+        reply = json.loads(p.stdout) if p.stdout.strip() else None
+        return p.returncode, reply, p.stderr
+
+    def ok(self, *args):
+        rc, reply, err = self.ctl(*args)
+        assert rc == 0 and reply["ok"], (args, rc, reply, err)
+        return reply
+
+    def steer(self, *args):
+        p = subprocess.run([STEER, "--endpoint", self.endpoint, "--quiet"] + list(args),
+                           capture_output=True, text=True, timeout=600)
+        return p.returncode, json.loads(p.stdout.strip().splitlines()[-1])
+
+    def largest(self):
+        return max(self.ok("blobs")["blobs"], key=lambda b: b["count"])
+
+    def stop(self):
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(10)
+        self.log.close()
+        self.tmp.cleanup()
+
+
+OPEN = {"seed": 2, "params": {"oscillatory": True, "pID": 0.05},
+        "arena": {"width": 200, "height": 200},
+        "setup": [{"cmd": "add_blob", "x": 50, "y": 100, "n": 1500}],
+        "run": {"mode": "lockstep"}, "telemetry": {"enabled": False}}
+
+
+class Ctl(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.d = Daemon(OPEN)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+
+    def test_every_command(self):
+        d = self.d
+        sid = d.ok("attract", "120", "80", "--radius", "3")["stimulus"]
+        lid = d.ok("irradiate", "rect", "0", "0", "60", "200", "--weight", "0.4")["stimulus"]
+        d.ok("irradiate", "disc", "30", "30", "5")
+        d.ok("irradiate", "polygon", "0", "0", "30", "0", "15", "20", "--expires", "100")
+        d.ok("move", str(sid), "100", "90")
+        d.ok("change", str(sid), "--value", "20")
+        listed = {s["stimulus"]: s for s in d.ok("list")["stimuli"]}
+        self.assertEqual((listed[sid]["value"], listed[sid]["geometry"][:2]), (20, [100, 90]))
+        d.ok("remove", str(lid))
+        self.assertEqual(d.ok("clear")["removed"], 3)
+        self.assertEqual(d.ok("add-blob", "160", "160", "40")["added"], 40)
+        self.assertGreater(d.ok("remove-particles", "disc", "160", "160", "12")["removed"], 20)
+        d.ok("place", "5", "--where", "all")
+        d.ok("add-walls", "rect", "0", "0", "10", "10")
+        d.ok("clear-walls", "rect", "0", "0", "10", "10")
+        d.ok("set", "pID", "0.01")
+        self.assertEqual(d.ok("get", "pID")["value"], 0.01)
+        d.ok("set", "oscillatory", "true")
+        self.assertIs(d.ok("get")["params"]["oscillatory"], True)
+        s0 = d.ok("status")["step"]
+        r = d.ok("step", "30")
+        self.assertEqual(r["step"], s0 + 30)
+        self.assertGreaterEqual(len(r["blobs"]), 1)
+        self.assertGreaterEqual(len(d.ok("blobs")["blobs"]), 1)
+        d.ok("rate", "100")
+        self.assertEqual(d.ok("resume")["mode"], "running")
+        self.assertEqual(d.ok("pause")["mode"], "paused")
+        self.assertEqual(d.ok("lockstep")["mode"], "lockstep")
+        self.assertEqual(d.ok("raw", '{"cmd": "get", "name": "SO"}')["value"], 15)
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.path.join(tmp, "f.pgm")
+            f = d.ok("frame", "--downsample", "4", "--out", out)
+            self.assertEqual((f["width"], f["height"]), (50, 50))
+            data = open(out, "rb").read()
+            self.assertTrue(data.startswith(b"P5\n50 50\n255\n"))
+            self.assertEqual(len(data), len(b"P5\n50 50\n255\n") + 2500)
+        self.assertEqual(d.ok("reset", "4")["seed"], 4)
+
+    def test_exit_codes(self):
+        rc, reply, err = self.d.ctl("set", "SA", "900")
+        self.assertEqual((rc, reply["error"]), (1, "out_of_range"))
+        self.assertIn("SA must be in [0, 180]", err)
+        rc, reply, err = self.d.ctl("remove", "9999")
+        self.assertEqual((rc, reply["error"]), (1, "not_found"))
+        rc, reply, err = self.d.ctl("attract", "nan", "3")
+        self.assertEqual((rc, reply["field"]), (1, "x"))
+        for args in (["explode"], ["attract", "1"], ["irradiate", "hexagon", "1"], ["raw", "[1]"],
+                     ["step", "1", "2"]):
+            rc, reply, err = self.d.ctl(*args)
+            self.assertEqual(rc, 2, args)
+            self.assertTrue(err.strip(), args)
+
+    def test_no_daemon(self):
+        t = time.time()
+        p = subprocess.run([CTL, "--endpoint", "tcp://127.0.0.1:7999", "--timeout", "1", "status"],
+                           capture_output=True, text=True, timeout=20)
+        self.assertEqual(p.returncode, 3)
+        self.assertIn("no reply", p.stderr)
+        self.assertLess(time.time() - t, 5)
+
+
+class Steer(unittest.TestCase):
+    def test_open_arena_goal_deterministic(self):
+        results = []
+        for _ in range(2):
+            d = Daemon(OPEN)
+            try:
+                d.ok("step", "300")
+                rc, summary = d.steer("--lockstep", "--goal", "150,100", "--tolerance", "8",
+                                      "--max-steps", "20000")
+                self.assertEqual(rc, 0, summary)
+                b = d.largest()  # arrival by the daemon's own descriptors
+                self.assertLess(((b["cx"] - 150) ** 2 + (b["cy"] - 100) ** 2) ** 0.5, 8.5, b)
+                results.append((summary["steps"], d.ok("status", "--hash", "true")["state_hash"]))
+            finally:
+                d.stop()
+        self.assertEqual(results[0], results[1])
+
+    def test_waypoints(self):
+        d = Daemon(OPEN)
+        try:
+            rc, summary = d.steer("--lockstep", "--waypoints", "120,60:150,140:60,150",
+                                  "--strategy", "both", "--tolerance", "10", "--max-steps", "40000")
+            self.assertEqual((rc, summary["goal"]), (0, 3), summary)
+            b = d.largest()
+            self.assertLess(((b["cx"] - 60) ** 2 + (b["cy"] - 150) ** 2) ** 0.5, 10.5, b)
+        finally:
+            d.stop()
+
+    def test_channel_fig8a(self):
+        d = Daemon(os.path.join(SOURCE, "configs", "fig8a_channel.json"))
+        try:
+            start = d.largest() if d.ok("blobs")["blobs"] else None
+            rc, summary = d.steer("--lockstep", "--goal", "230,80", "--tolerance", "10",
+                                  "--max-steps", "30000")
+            self.assertEqual(rc, 0, summary)
+            b = d.largest()
+            self.assertGreater(b["cx"], 200)           # beyond the channel (x 120..160)
+            self.assertGreater(b["count"], 0.8 * 1800)  # most of the blob came through
+        finally:
+            d.stop()
+
+    def test_timeout_and_usage(self):
+        d = Daemon(OPEN)
+        try:
+            rc, summary = d.steer("--lockstep", "--goal", "190,190", "--max-steps", "100")
+            self.assertEqual((rc, summary["result"]), (1, "timeout"))
+            self.assertGreater(summary["closest"], 8)
+        finally:
+            d.stop()
+        p = subprocess.run([STEER, "--goal", "nowhere"], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 2)
+        p = subprocess.run([STEER, "--endpoint", "tcp://127.0.0.1:7998", "--goal", "1,1"],
+                           capture_output=True, text=True, timeout=120)
+        self.assertEqual(p.returncode, 3)
+
+
+if __name__ == "__main__":
+    unittest.main(argv=[sys.argv[0]] + sys.argv[3:], verbosity=2)
