@@ -26,7 +26,7 @@ target_compile_options(physarum_msgs PRIVATE -w)
 
 find_program(JAVAC javac)
 find_program(JAR jar)
-set(LCM_JAR /usr/share/java/lcm.jar)
+set(LCM_JAR /usr/share/java/lcm.jar CACHE INTERNAL "")
 if(JAVAC AND JAR AND EXISTS ${LCM_JAR})
   set(java_dir ${CMAKE_CURRENT_BINARY_DIR}/java)
   set(PHYSARUM_JAR ${CMAKE_CURRENT_BINARY_DIR}/physarum_types.jar CACHE INTERNAL "")

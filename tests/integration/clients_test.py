@@ -202,5 +202,38 @@ class Steer(unittest.TestCase):
         self.assertEqual(p.returncode, 3)
 
 
+class SpyTypes(unittest.TestCase):
+    """The Java classes of the lcm-spy jar decode messages recorded from a live daemon."""
+
+    def test_decode_recorded_run(self):
+        jar = os.path.join(BUILD, "msgs", "physarum_types.jar")
+        classes = os.path.join(BUILD, "clients", "java")
+        if not os.path.exists(os.path.join(classes, "DecodeLog.class")):
+            self.skipTest("no JDK at build time")
+        cfg = dict(OPEN, run={"mode": "running", "rate": 500},
+                   telemetry={"enabled": True, "frame_hz": 10})
+        with tempfile.TemporaryDirectory() as tmp:
+            log = os.path.join(tmp, "run.lcmlog")
+            logger = subprocess.Popen(["lcm-logger", "-q", "-f", log, "-c", "C_.*"])
+            time.sleep(0.5)
+            d = Daemon(cfg)
+            d.ok("attract", "100", "100")
+            d.ok("irradiate", "disc", "40", "100", "10")
+            time.sleep(2.5)
+            d.stop()
+            time.sleep(0.3)
+            logger.send_signal(signal.SIGINT)
+            logger.wait(10)
+            p = subprocess.run(["java", "-cp", f"/usr/share/java/lcm.jar:{jar}:{classes}",
+                                "DecodeLog", log, "C_"], capture_output=True, text=True,
+                               timeout=60)
+        self.assertEqual(p.returncode, 0, p.stdout + p.stderr)
+        counts = json.loads(p.stdout)
+        for channel in ("FLUX", "BLOBS", "STIMULI", "STATUS", "EVENTS"):
+            self.assertGreater(counts.get(channel, 0), 0, counts)
+        self.assertEqual(counts["failures"], 0)
+        self.assertGreater(counts["last_status_step"], 100)
+
+
 if __name__ == "__main__":
     unittest.main(argv=[sys.argv[0]] + sys.argv[3:], verbosity=2)
