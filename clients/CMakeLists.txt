@@ -17,3 +17,6 @@ if(TARGET physarum_java)
     COMMENT "javac: DecodeLog")
   add_custom_target(decode_log ALL DEPENDS ${decode_dir}/DecodeLog.class)
 endif()
+
+add_executable(physarum-snap snap.c)
+target_link_libraries(physarum-snap PRIVATE physarum_msgs PkgConfig::PNG m)

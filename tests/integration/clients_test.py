@@ -13,6 +13,7 @@ import tempfile
 import time
 import unittest
 import warnings
+import zlib
 
 warnings.simplefilter("ignore", ResourceWarning)
 
@@ -200,6 +201,111 @@ class Steer(unittest.TestCase):
         p = subprocess.run([STEER, "--endpoint", "tcp://127.0.0.1:7998", "--goal", "1,1"],
                            capture_output=True, text=True, timeout=120)
         self.assertEqual(p.returncode, 3)
+
+
+def read_png(path):
+    """Decodes an 8-bit RGB PNG with the standard library: (width, height, rows of RGB)."""
+    data = open(path, "rb").read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", "not a PNG"
+    pos, idat, w = 8, b"", None
+    while pos < len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + n]
+        if zlib.crc32(kind + body) != int.from_bytes(data[pos + 8 + n:pos + 12 + n], "big"):
+            raise AssertionError("bad CRC in " + kind.decode())
+        if kind == b"IHDR":
+            w, h = int.from_bytes(body[0:4], "big"), int.from_bytes(body[4:8], "big")
+            assert body[8:10] == b"\x08\x02", "expected 8-bit RGB"
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + n
+    raw, stride, rows, prev = zlib.decompress(idat), w * 3, [], bytearray(w * 3)
+    for y in range(h):
+        f, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for i in range(stride):
+            a = line[i - 3] if i >= 3 else 0
+            b, c = prev[i], prev[i - 3] if i >= 3 else 0
+            if f == 1:
+                line[i] = (line[i] + a) & 255
+            elif f == 2:
+                line[i] = (line[i] + b) & 255
+            elif f == 3:
+                line[i] = (line[i] + (a + b) // 2) & 255
+            elif f == 4:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        rows.append(line)
+        prev = line
+    return w, h, rows
+
+
+SNAP = os.path.join(BUILD, "clients", "physarum-snap")
+
+
+class Snap(unittest.TestCase):
+    def snap(self, mode, *args):
+        p = subprocess.run([SNAP, mode, "--prefix", "C_", "--timeout", "20"] + list(args),
+                           capture_output=True, text=True, timeout=60)
+        self.assertEqual(p.returncode, 0, p.stderr)
+        return json.loads(p.stdout)
+
+    def test_frame_montage_trajectory(self):
+        cfg = dict(OPEN, telemetry={"enabled": True, "frame_hz": 20, "blobs_every": 10})
+        d = Daemon(cfg)
+        with tempfile.TemporaryDirectory() as tmp:
+            log = os.path.join(tmp, "run.lcmlog")
+            logger = subprocess.Popen(["lcm-logger", "-q", "-f", log, "-c", "C_.*"])
+            try:
+                d.ok("step", "400")
+                time.sleep(0.4)  # frames go out at 20 Hz, also while stepping is paused
+                plain = os.path.join(tmp, "plain.png")
+                info = self.snap("frame", "--no-overlay", "--scale", "2", "--out", plain)
+                blob = d.largest()
+                d.ok("irradiate", "disc", "30", "100", "12")
+                d.ok("attract", "150", "150")
+                for _ in range(3):
+                    d.ok("step", "200")
+                    time.sleep(0.3)
+            finally:
+                d.stop()
+                time.sleep(0.3)
+                logger.send_signal(signal.SIGINT)
+                logger.wait(10)
+            w, h, rows = read_png(plain)
+            self.assertEqual((w, h, info["width"]), (400, 400, 400))
+            dark = [(x, y, 255 - rows[y][3 * x]) for y in range(h) for x in range(w)
+                    if rows[y][3 * x] < 255]
+            mass = sum(v for _, _, v in dark)
+            self.assertGreater(len(dark), 1000)  # not blank
+            cx = sum(x * v for x, _, v in dark) / mass / 2
+            cy = sum(y * v for _, y, v in dark) / mass / 2
+            # The dark mass lies where the descriptors say the blob is.
+            self.assertLess(((cx - blob["cx"]) ** 2 + (cy - blob["cy"]) ** 2) ** 0.5, 6,
+                            (cx, cy, blob["cx"], blob["cy"]))
+            montage = os.path.join(tmp, "m.png")
+            m = self.snap("montage", "--log", log, "--steps", "400,600,800", "--out", montage)
+            self.assertEqual(m["frames"], 3)
+            mw, mh, mrows = read_png(montage)
+            self.assertEqual((mw, mh), (3 * 600 + 2 * 4, 600))
+            # Overlays: a translucent light (yellow) and a red attractant are drawn.
+            colours = {tuple(r[3 * x:3 * x + 3]) for r in mrows[::7] for x in range(0, mw, 7)}
+            self.assertTrue(any(r > 200 and g > 180 and b < g - 40 for r, g, b in colours))
+            self.assertTrue(any(r > 150 and g < 60 and b < 60 for r, g, b in colours))
+            traj = os.path.join(tmp, "t.png")
+            t = self.snap("trajectory", "--log", log, "--out", traj)
+            self.assertGreater(t["track_points"], 20)
+            self.assertEqual(read_png(traj)[:2], (600, 600))
+
+    def test_bad_usage_and_missing_frames(self):
+        p = subprocess.run([SNAP, "sideways"], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 2)
+        p = subprocess.run([SNAP, "frame", "--out", "/tmp/x.png", "--log", "/nonexistent"],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 3)
+        p = subprocess.run([SNAP, "frame", "--out", "/tmp/x.png", "--prefix", "NOBODY_",
+                            "--timeout", "1"], capture_output=True, text=True, timeout=30)
+        self.assertEqual(p.returncode, 1)
 
 
 class SpyTypes(unittest.TestCase):
