@@ -19,4 +19,4 @@ if(TARGET physarum_java)
 endif()
 
 add_executable(physarum-snap snap.c)
-target_link_libraries(physarum-snap PRIVATE physarum_msgs PkgConfig::PNG m)
+target_link_libraries(physarum-snap PRIVATE physarum_msgs physarum_core PkgConfig::PNG m)

@@ -4,6 +4,7 @@
  *   physarum-snap montage    --out F.png --steps A,B,C...   the frames at those steps, side by side
  *   physarum-snap trajectory --out F.png [--until N]        blob centroids over time on the arena
  * Common: [--log FILE | --lcm-url U] [--prefix P] [--scale K] [--no-overlay] [--timeout S]
+ *         [--arena IMAGE]   draw the walls of the run's arena image
  *
  * The flux is drawn as the paper shows it: inverted greyscale (dark = more flux), scaled
  * up by K without blur, with contrast stretched so the 99.5th percentile of the frame's
@@ -13,6 +14,7 @@
  * A log is trusted to come from physarumd (LCM's generated decoders trust their length
  * fields): do not feed it files from elsewhere.
  */
+#include "arena.h"
 #include "physarum_blobs_t.h"
 #include "physarum_flux_frame_t.h"
 #include "physarum_stimuli_t.h"
@@ -45,6 +47,7 @@ typedef struct {
 
 typedef struct {
     const char *mode, *out, *log, *url, *prefix;
+    arena_t *arena; /* --arena: walls to draw, from the run's arena image */
     int scale;
     bool overlay;
     double timeout;
@@ -136,6 +139,17 @@ static void draw_stimuli(canvas *c, const mapping *m, const physarum_stimuli_t *
     }
 }
 
+static void draw_walls(canvas *c, const mapping *m, const arena_t *a)
+{
+    for (int y = 0; a && y < c->h; y++)
+        for (int x = 0; x < c->w; x++) {
+            int lx = (int)floor(m->x0 + (x + 0.5) / m->k * m->ds);
+            int ly = (int)floor(m->y0 + (y + 0.5) / m->k * m->ds);
+            if (lx < arena_width(a) && ly < arena_height(a) && arena_at(a, lx, ly) == ARENA_WALL)
+                put(c, x, y, 120, 120, 140, 1);
+        }
+}
+
 static void draw_blobs(canvas *c, const mapping *m, const physarum_blobs_t *b)
 {
     int k = m->k >= 3 ? 2 : 1;
@@ -206,17 +220,20 @@ static void render(canvas *c, const snap *s, const shot *sh, int ox)
 {
     const physarum_flux_frame_t *f = sh->frame;
     draw_flux(c, f, s->scale, ox);
-    if (!s->overlay)
-        return;
     mapping m = {f->crop_x0, f->crop_y0, f->downsample, s->scale};
+    if (!s->overlay && !s->arena)
+        return;
     canvas win = {f->width * s->scale, c->h, malloc((size_t)f->width * s->scale * c->h * 3)};
     if (!win.rgb)
         return;
     size_t row = (size_t)win.w * 3;
     for (int y = 0; y < win.h; y++)
         memcpy(win.rgb + y * row, c->rgb + 3 * ((size_t)y * c->w + ox), row);
-    draw_stimuli(&win, &m, sh->stimuli);
-    draw_blobs(&win, &m, sh->blobs);
+    draw_walls(&win, &m, s->arena);
+    if (s->overlay) {
+        draw_stimuli(&win, &m, sh->stimuli);
+        draw_blobs(&win, &m, sh->blobs);
+    }
     for (int y = 0; y < win.h; y++)
         memcpy(c->rgb + 3 * ((size_t)y * c->w + ox), win.rgb + y * row, row);
     free(win.rgb);
@@ -436,7 +453,7 @@ static void usage(FILE *f)
         f,
         "usage: physarum-snap frame|montage|trajectory --out F.png [--step N] [--steps A,B,...]\n"
         "       [--until N] [--log FILE | --lcm-url U] [--prefix P] [--scale K]\n"
-        "       [--no-overlay] [--timeout S]\n");
+        "       [--no-overlay] [--timeout S] [--arena IMAGE]\n");
 }
 
 static int parse(int argc, char **argv, snap *s)
@@ -467,8 +484,14 @@ static int parse(int argc, char **argv, snap *s)
             s->url = v;
         else if (!strcmp(a, "--prefix"))
             s->prefix = v;
-        else if (!strcmp(a, "--scale") && (s->scale = (int)strtol(v, &end, 10), !*end) &&
-                 s->scale >= 1 && s->scale <= 16)
+        else if (!strcmp(a, "--arena")) {
+            ph_msg msg;
+            if (!(s->arena = arena_load(v, &msg))) {
+                fprintf(stderr, "physarum-snap: --arena: %s\n", msg.text);
+                return -1;
+            }
+        } else if (!strcmp(a, "--scale") && (s->scale = (int)strtol(v, &end, 10), !*end) &&
+                   s->scale >= 1 && s->scale <= 16)
             ;
         else if (!strcmp(a, "--timeout") && (s->timeout = strtod(v, &end), !*end) && s->timeout > 0)
             ;
@@ -510,5 +533,6 @@ int main(int argc, char **argv)
     if (!rc)
         rc = output(&s);
     free(s.track);
+    arena_destroy(s.arena);
     return rc;
 }
