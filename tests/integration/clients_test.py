@@ -188,6 +188,22 @@ class Steer(unittest.TestCase):
         finally:
             d.stop()
 
+    def test_free_running_over_lcm(self):
+        cfg = dict(OPEN, run={"mode": "running", "rate": 1000},
+                   telemetry={"enabled": True, "blobs_every": 10})
+        d = Daemon(cfg)
+        try:
+            p = subprocess.run([STEER, "--endpoint", d.endpoint, "--prefix", "C_", "--quiet",
+                                "--goal", "150,100", "--timeout", "60"],
+                               capture_output=True, text=True, timeout=120)
+            b = d.largest()
+            summary = json.loads(p.stdout.strip().splitlines()[-1])
+            self.assertEqual(p.returncode, 0, summary)
+            # The daemon runs on while we ask, and the light still pushes: some slack.
+            self.assertLess(((b["cx"] - 150) ** 2 + (b["cy"] - 100) ** 2) ** 0.5, 14, b)
+        finally:
+            d.stop()
+
     def test_timeout_and_usage(self):
         d = Daemon(OPEN)
         try:
@@ -292,6 +308,14 @@ class Snap(unittest.TestCase):
             colours = {tuple(r[3 * x:3 * x + 3]) for r in mrows[::7] for x in range(0, mw, 7)}
             self.assertTrue(any(r > 200 and g > 180 and b < g - 40 for r, g, b in colours))
             self.assertTrue(any(r > 150 and g < 60 and b < 60 for r, g, b in colours))
+            # A recorded run replayed with lcm-logplayer into a live physarum-snap.
+            replayed = os.path.join(tmp, "r.png")
+            live = subprocess.Popen([SNAP, "frame", "--prefix", "C_", "--timeout", "20",
+                                     "--out", replayed], stdout=subprocess.PIPE, text=True)
+            time.sleep(0.5)
+            subprocess.run(["lcm-logplayer", "-s", "1", log], capture_output=True, timeout=60)
+            self.assertEqual(live.wait(30), 0)
+            self.assertEqual(read_png(replayed)[:2], (600, 600))
             traj = os.path.join(tmp, "t.png")
             t = self.snap("trajectory", "--log", log, "--out", traj)
             self.assertGreater(t["track_points"], 20)
