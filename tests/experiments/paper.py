@@ -1,0 +1,585 @@
+#!/usr/bin/python3
+"""paper.py - the paper's experiments, reproduced through the public protocol and measured.
+
+Each experiment of paper.md (summarised at the end of MODEL.md) sets up a world from a
+config under configs/paper/, drives it only with protocol commands (lockstep steps,
+stimuli, and for guided ones physarum-steer) and measures its behaviour with numbers that
+a threshold judges on every seed.
+
+    paper.py BUILD_DIR SOURCE_DIR [--full] [--seeds N] [--only 3a,6] [--report DIR]
+
+--quick (the default) runs every figure at a reduced scale for the normal test suite;
+--full runs the paper's scale. --report writes DIR/REPORT.md and a PNG montage per figure
+made by physarum-snap. Run inside a private network namespace (netns_run.sh).
+The last line is "N passed, N failed".
+"""
+import argparse
+import json
+import math
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import msgpack
+import zmq
+
+A = None  # parsed arguments
+_port = [7900]
+
+
+# ---- talking to the daemon -------------------------------------------------------------
+
+class World:
+    """One physarumd in lockstep, on a config dict; every change goes through the protocol."""
+
+    def __init__(self, config, record=None):
+        _port[0] += 1
+        self.endpoint = f"tcp://127.0.0.1:{_port[0]}"
+        self.tmp = tempfile.TemporaryDirectory()
+        path = os.path.join(self.tmp.name, "config.json")
+        with open(path, "w") as f:
+            json.dump(config, f)
+        self.logger = None
+        if record:
+            self.logger = subprocess.Popen(["lcm-logger", "-q", "-f", record, "-c", "P_.*"])
+            time.sleep(0.3)
+        args = [os.path.join(A.build, "server", "physarumd"), "--config", path, "--endpoint",
+                self.endpoint, "--prefix", "P_", "--mode", "lockstep"]
+        if not record:
+            args.append("--no-telemetry")
+        self.errlog = open(os.path.join(self.tmp.name, "daemon.log"), "w+")
+        self.proc = subprocess.Popen(args, stderr=self.errlog)
+        self.sock = zmq.Context.instance().socket(zmq.DEALER)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        self.sock.connect(self.endpoint)
+        self.step_no = 0
+
+    def call(self, **req):
+        self.sock.send(msgpack.packb(req))
+        waited = 0
+        while not self.sock.poll(200):
+            waited += 0.2
+            if self.proc.poll() is not None or waited > 600:
+                self.errlog.seek(0)
+                raise RuntimeError(f"no reply to {req}; daemon log: {self.errlog.read()[-2000:]}")
+        r = msgpack.unpackb(self.sock.recv())
+        if not r["ok"]:
+            raise RuntimeError(f"{req} refused: {r['message']}")
+        return r
+
+    def step(self, n):
+        r = self.call(cmd="step", n=n)
+        self.step_no = r["step"]
+        if self.logger:
+            time.sleep(0.06)  # let a frame or two go out at this step
+        return r["blobs"]
+
+    def steer(self, *args):
+        p = subprocess.run([os.path.join(A.build, "clients", "physarum-steer"), "--endpoint",
+                            self.endpoint, "--lockstep", "--quiet"] + list(args),
+                           capture_output=True, text=True, timeout=1800)
+        self.step_no = self.call(cmd="status")["step"]
+        return p.returncode, json.loads(p.stdout.strip().splitlines()[-1])
+
+    def frame(self, downsample=1, scale=None):
+        req = dict(cmd="frame", downsample=downsample)
+        if scale:
+            req["scale"] = scale
+        r = self.call(**req)
+        w = r["width"]
+        d = r["data"]
+        return [d[y * w:(y + 1) * w] for y in range(r["height"])]
+
+    def close(self):
+        self.proc.send_signal(signal.SIGTERM)
+        self.proc.wait(20)
+        if self.logger:
+            time.sleep(0.3)
+            self.logger.send_signal(signal.SIGINT)
+            self.logger.wait(20)
+        self.sock.close()
+        self.tmp.cleanup()
+
+
+def largest(blobs):
+    return max(blobs, key=lambda b: b["count"]) if blobs else None
+
+
+def dist(a, b):
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def base_config(seed, side, n, osc=False, pid=0.05, so=15, x=None, y=None, arena=None):
+    cfg = {"seed": seed, "params": {"oscillatory": osc, "pID": pid, "SO": so},
+           "arena": arena or {"width": side, "height": side},
+           "setup": [{"cmd": "add_blob", "x": side / 2 if x is None else x,
+                      "y": side / 2 if y is None else y, "n": n}],
+           "telemetry": {"blobs_every": 10, "frame_hz": 30, "frame_max_bytes": 60000}}
+    return cfg
+
+
+def scaled(quick, full):
+    return full if A.full else quick
+
+
+# ---- the experiments -------------------------------------------------------------------
+# Each returns a dict of measurements for one seed; CHECKS below judges them.
+
+def fig3a(seed, w):
+    """Condensation, then an attractant held beside the blob and removed."""
+    side, n = scaled((160, 3000), (256, 9380))
+    r = World(base_config(seed, side, n), w)
+    try:
+        r.step(scaled(400, 800))
+        b0 = largest(r.step(10))
+        drift_from = (b0["cx"], b0["cy"])
+        b1 = largest(r.step(scaled(600, 1000)))
+        before, drift = b1["circularity"], dist(drift_from, (b1["cx"], b1["cy"]))
+        edge = b1["x1"]
+        sid = r.call(cmd="attract", x=min(side - 3, edge + 10), y=b1["cy"], radius=3,
+                     value=100)["stimulus"]
+        held = [largest(r.step(100)) for _ in range(6)]
+        r.call(cmd="remove", stimulus=sid)
+        after = largest(r.step(scaled(3000, 4000)))
+        # Circularity barely notices a pseudopod; the second moments do.
+        return {"circularity": before, "drift": drift,
+                "circ_during": min(b["circularity"] for b in held), "circ_after": after["circularity"],
+                "ecc_before": b1["eccentricity"], "ecc_during": max(b["eccentricity"] for b in held),
+                "ecc_after": after["eccentricity"]}
+    finally:
+        r.close()
+
+
+def block_series(r, steps, ds):
+    """Per-block flux time series of the collective (frames downsampled by ds, fixed scale)."""
+    series = None
+    for _ in range(steps):
+        r.step(1)
+        f = r.frame(ds, scale=6.0)
+        flat = [v for row in f for v in row]
+        if series is None:
+            series = [[] for _ in flat]
+        for i, v in enumerate(flat):
+            series[i].append(v)
+    return [s for s in series if statistics.mean(s) > 20]  # blocks inside the blob
+
+
+def spectrum(series):
+    """Mean power spectrum of the linearly detrended series, periods of 4 steps to a
+    quarter of the window. Returns (dominant period, its power over the mean power,
+    mean relative fluctuation)."""
+    n = len(series[0])
+    ts = range(n)
+    tm = (n - 1) / 2
+    power = [0.0] * (n // 2)
+    for s in series:
+        m = statistics.mean(s)
+        slope = sum((t - tm) * (v - m) for t, v in zip(ts, s)) / sum((t - tm) ** 2 for t in ts)
+        x = [v - m - slope * (t - tm) for t, v in zip(ts, s)]
+        for k in range(4, n // 4 + 1):
+            re = sum(x[t] * math.cos(2 * math.pi * k * t / n) for t in ts)
+            im = sum(x[t] * math.sin(2 * math.pi * k * t / n) for t in ts)
+            power[k] += (re * re + im * im) / n
+    band = range(4, n // 4 + 1)
+    k = max(band, key=lambda i: power[i])
+    mean_power = sum(power[i] for i in band) / len(band)
+    amp = statistics.mean(statistics.pstdev(s) / max(1e-9, statistics.mean(s)) for s in series)
+    return n / k, power[k] / mean_power, amp
+
+
+def fig3b(seed, w):
+    """Onset of oscillation: regional flux series, oscillatory pID 0.05 against baseline."""
+    side, n = scaled((128, 2000), (256, 9380))
+    out = {}
+    for osc in (False, True):
+        r = World(base_config(seed, side, n, osc=False), w if osc else None)
+        try:
+            r.step(scaled(400, 800))
+            if osc:
+                r.call(cmd="set", params={"oscillatory": True, "pID": 0.05})
+                r.step(300)  # onset within a few hundred steps
+            series = block_series(r, scaled(128, 256), 8)
+            period, strength, amp = spectrum(series)
+            key = "osc" if osc else "base"
+            out[key + "_period"], out[key + "_strength"], out[key + "_amplitude"] = period, strength, amp
+        finally:
+            r.close()
+    return out
+
+
+def fig3c(seed, w):
+    """Amoeboid movement: pID 0.01 against 0.05, in an arena large enough that the walls
+    do not stop either within the window."""
+    side, n = scaled((256, 3000), (384, 9380))
+    out = {}
+    for pid in (0.05, 0.01):
+        r = World(base_config(seed, side, n, osc=True, pid=pid), w if pid == 0.01 else None)
+        try:
+            r.step(300)
+            b0 = largest(r.step(10))
+            ecc, cur = [], b0
+            for _ in range(scaled(10, 20)):
+                cur = largest(r.step(60))
+                ecc.append(cur["eccentricity"])
+            key = "p01" if pid == 0.01 else "p05"
+            out[key + "_move"] = dist((b0["cx"], b0["cy"]), (cur["cx"], cur["cy"]))
+            # Distortion: how far the outline departs from a disc, by the second moments.
+            out[key + "_distortion"] = statistics.mean(ecc)
+        finally:
+            r.close()
+    return out
+
+
+def fig4(seed, w):
+    """A small fragment moving persistently: straightness and speed in the open, and
+    whether it reverses at the wall (turns back whole, rather than spreading along it)."""
+    side = scaled(300, 400)
+    r = World(base_config(seed, side, 900, osc=False, so=9), w)
+    try:
+        r.step(300)
+        r.call(cmd="set", params={"oscillatory": True, "pID": 0.001})
+        r.step(100)
+        pts = []
+        for _ in range(scaled(120, 200)):
+            b = largest(r.step(25))
+            pts.append((b["cx"], b["cy"], b["id"], b["count"]))
+        ratios, speeds = [], []
+        for i in range(len(pts) - 8):
+            win = pts[i:i + 9]
+            if min(min(x, y, side - 1 - x, side - 1 - y) for x, y, _, _ in win) < 30:
+                continue  # persistence is judged in the open
+            path = sum(dist(win[k][:2], win[k + 1][:2]) for k in range(8))
+            ratios.append(dist(win[0][:2], win[-1][:2]) / max(1e-9, path))
+            speeds.append(path / 200)
+        # A reversal: the whole fragment (same id, > 80 % of its particles) comes within
+        # 30 cells of a wall and then leaves that band again.
+        reversals, near = 0, False
+        for x, y, bid, count in pts:
+            d = min(x, y, side - 1 - x, side - 1 - y)
+            whole = count > 0.8 * 900 and bid == pts[0][2]
+            if whole and d < 30:
+                near = True
+            elif whole and near and d > 45:
+                reversals, near = reversals + 1, False
+        return {"straightness": statistics.median(ratios) if ratios else 0.0,
+                "speed": statistics.mean(speeds) if speeds else 0.0, "reversals": reversals,
+                "open_windows": len(ratios)}
+    finally:
+        r.close()
+
+
+def fig5(seed, w):
+    """Attraction: a pseudopod towards a source near the edge, engulfing, consumption,
+    and the return to a round shape."""
+    side, n = scaled((256, 3000), (320, 9380))
+    r = World(base_config(seed, side, n, osc=True, pid=0.05), w)
+    try:
+        b = largest(r.step(400))
+        src = (b["x1"] + 10, b["cy"])
+        ecc0 = b["eccentricity"]
+        r.call(cmd="attract", x=src[0], y=src[1], radius=2, value=20, covered=2.5,
+               capacity=scaled(1500, 3000))
+        engulfed_at, ecc_max, gap0 = None, 0.0, dist(src, (b["cx"], b["cy"]))
+        for i in range(scaled(60, 100)):
+            b = largest(r.step(50))
+            ecc_max = max(ecc_max, b["eccentricity"])
+            stims = r.call(cmd="list")["stimuli"]
+            if engulfed_at is None and stims and stims[0]["is_covered"]:
+                engulfed_at = r.step_no
+            if not stims:
+                break
+        exhausted = not r.call(cmd="list")["stimuli"]
+        after = [largest(r.step(100)) for _ in range(3)]
+        return {"elongation": ecc_max - ecc0, "engulfed": engulfed_at or -1,
+                "exhausted": int(exhausted), "gap0": gap0,
+                "ecc_after": statistics.mean(x["eccentricity"] for x in after), "ecc_max": ecc_max,
+                "circ_after": statistics.mean(x["circularity"] for x in after)}
+    finally:
+        r.close()
+
+
+def fig6(seed, w):
+    """Repulsion: light over part of the blob drives it out."""
+    side, n = scaled((160, 3000), (256, 9380))
+    r = World(base_config(seed, side, n, osc=True, pid=0.05), w)
+    try:
+        b = largest(r.step(400))
+        lit = dict(x=0, y=0, w=b["cx"], h=side)
+        r.call(cmd="irradiate", shape="rect", weight=0.5, **lit)
+        frac = []
+        for _ in range(scaled(8, 12)):
+            f = r.call(cmd="frame", kind="occupancy", x0=0, y0=0, w=max(1, int(b["cx"])), h=side,
+                       downsample=1)
+            inside = sum(f["data"]) / 255
+            frac.append(inside / n)
+            r.step(100)
+        return {"lit_start": frac[0], "lit_end": frac[-1], "lit_mid": frac[len(frac) // 2]}
+    finally:
+        r.close()
+
+
+def fig7a(seed, w):
+    """Cleavage: a band of light through a 5,000-particle blob splits it in two."""
+    side, n = scaled((192, 5000), (256, 5000))
+    r = World(base_config(seed, side, n, osc=True, pid=0.05), w)
+    try:
+        b = largest(r.step(400))
+        pid0 = b["id"]
+        r.call(cmd="irradiate", shape="rect", x=b["cx"] - 7, y=0, w=14, h=side, weight=0.1)
+        for i in range(scaled(30, 40)):
+            blobs = [x for x in r.step(50) if x["count"] > 0.2 * n]
+            if len(blobs) >= 2:
+                break
+        parts = sorted(blobs, key=lambda x: -x["count"])
+        split = len(parts) >= 2
+        return {"parts": len(parts), "steps": r.step_no - 400,
+                "smaller_share": parts[1]["count"] / n if split else 0.0,
+                "lineage": int(split and parts[1]["parent"] == pid0 and parts[0]["id"] == pid0)}
+    finally:
+        r.close()
+
+
+def fig7b(seed, w):
+    """Fusion: the smaller of two blobs is pushed by light towards the larger; they fuse."""
+    side = scaled(200, 256)
+    cfg = base_config(seed, side, 2500, osc=True, pid=0.05, x=side * 0.3, y=side / 2)
+    cfg["setup"].append({"cmd": "add_blob", "x": side * 0.75, "y": side / 2, "n": 1200})
+    r = World(cfg, w)
+    try:
+        blobs = sorted(r.step(300), key=lambda b: -b["count"])
+        big, small = blobs[0], blobs[1]
+        rc, summary = r.steer("--blob", str(small["id"]), "--goal", f"{big['cx']},{big['cy']}",
+                              "--tolerance", str(math.sqrt(big["area"] / math.pi)),
+                              "--max-steps", str(scaled(8000, 12000)), "--every", "20")
+        r.call(cmd="clear")
+        after = r.step(300)
+        merged = [b for b in after if b["count"] > 0.8 * 3700]
+        return {"fused": int(bool(merged)),
+                "absorbed": int(bool(merged) and small["id"] in merged[0]["absorbed"]),
+                "kept_larger_id": int(bool(merged) and merged[0]["id"] == big["id"]),
+                "steps": summary["steps"]}
+    finally:
+        r.close()
+
+
+def circularity_later(r, settle, steps):
+    """Mean circularity over `steps` steps after letting the blob settle `settle` steps."""
+    r.step(settle)
+    return statistics.mean(largest(r.step(steps // 4))["circularity"] for _ in range(4))
+
+
+def fig8a(seed, w):
+    """A 52 px blob pushed through a 30 px channel re-forms beyond it."""
+    cfg = json.load(open(os.path.join(A.source, "configs", "fig8a_channel.json")))
+    cfg["seed"] = seed
+    cfg["arena"]["image"] = os.path.join(A.source, "configs", "arenas", "channel.pgm")
+    r = World(cfg, w)
+    try:
+        b = largest(r.step(200))
+        before, diameter = b["circularity"], 2 * math.sqrt(b["area"] / math.pi)
+        # The goal is just past the exit, so that the blob has room to re-form before it
+        # wanders into the far wall.
+        rc, summary = r.steer("--goal", "200,80", "--tolerance", "10", "--max-steps", "20000")
+        r.call(cmd="clear")
+        after_b = largest(r.step(10))
+        reformed = circularity_later(r, 600, 400)
+        return {"diameter": diameter, "arrived": int(rc == 0), "beyond": after_b["cx"],
+                "circ_arrival": after_b["circularity"], "circ_reformed": reformed,
+                "circ_before": before, "steps": summary["steps"]}
+    finally:
+        r.close()
+
+
+def arena_config(seed, image, n, x, y):
+    cfg = base_config(seed, 0, n, osc=True, pid=0.05, x=x, y=y,
+                      arena={"image": os.path.join(A.source, "configs", "paper", "arenas", image)})
+    return cfg
+
+
+def push_parts(r, target, rounds, min_count):
+    """Guides every sizeable part separately: one light behind each, towards target,
+    moved as the part moves (the paper's separate guidance of the cleaved parts). Returns
+    the most parts seen at once."""
+    lights, most = {}, 1
+    for _ in range(rounds):
+        parts = [b for b in r.step(40) if b["count"] >= min_count]
+        most = max(most, len(parts))
+        for b in parts:
+            dx, dy = target[0] - b["cx"], target[1] - b["cy"]
+            d = math.hypot(dx, dy) or 1
+            rad = math.sqrt(b["area"] / math.pi)
+            x, y = b["cx"] - dx / d * rad, b["cy"] - dy / d * rad
+            if b["id"] in lights:
+                r.call(cmd="move", stimulus=lights[b["id"]], x=x, y=y)
+                r.call(cmd="change", stimulus=lights[b["id"]], r=max(3.0, rad))
+            else:
+                lights[b["id"]] = r.call(cmd="irradiate", shape="disc", x=x, y=y,
+                                         r=max(3.0, rad), weight=0.3)["stimulus"]
+        gone = set(lights) - {b["id"] for b in parts}
+        for bid in gone:  # absorbed or dissolved: its light goes
+            r.call(cmd="remove", stimulus=lights.pop(bid))
+        if parts and min(b["x0"] for b in parts) > 195:
+            break
+    r.call(cmd="clear")
+    return most
+
+
+def fig8b(seed, w):
+    """Split at the entrance of two channels by a divider, guided through both, re-fused."""
+    r = World(arena_config(seed, "two_channels.pgm", 2500, 60, 90), w)
+    try:
+        r.step(200)
+        most = push_parts(r, (260, 90), scaled(150, 250), 300)
+        through = min(b["x0"] for b in r.step(1) if b["count"] >= 300)
+        main = largest(r.step(scaled(1000, 2000)))
+        return {"most_parts": most, "beyond": through, "share": main["count"] / 2500,
+                "absorbed": len(main["absorbed"])}
+    finally:
+        r.close()
+
+
+def fig8c(seed, w):
+    """A tortuous grating traversed; the blob re-forms beyond it."""
+    r = World(arena_config(seed, "grating.pgm", 2000, 55, 90), w)
+    try:
+        before = largest(r.step(200))["circularity"]
+        rc, summary = r.steer("--goal", "240,90", "--tolerance", "12", "--max-steps", "30000")
+        r.call(cmd="clear")
+        b = largest(r.step(10))
+        reformed = circularity_later(r, 600, 400)
+        return {"arrived": int(rc == 0), "share": b["count"] / 2000, "circ_before": before,
+                "circ_reformed": reformed, "steps": summary["steps"]}
+    finally:
+        r.close()
+
+
+CHECKS = {
+    # figure: (title, [(metric, expectation text, predicate)]), predicates on one seed's dict
+    "3a": ("condensation, deformation and recovery", fig3a, [
+        ("circularity", "round blob (> 0.85)", lambda m: m["circularity"] > 0.85),
+        ("drift", "stays in place (< 4 cells)", lambda m: m["drift"] < 4),
+        ("ecc_during", "deformed by the attractant (eccentricity up by > 0.3)",
+         lambda m: m["ecc_during"] > m["ecc_before"] + 0.3),
+        ("ecc_after", "recovers once it is removed (eccentricity back below half the rise)",
+         lambda m: m["ecc_after"] < (m["ecc_before"] + m["ecc_during"]) / 2),
+        ("circ_after", "round again (> 0.9)", lambda m: m["circ_after"] > 0.9)]),
+    "3b": ("onset of oscillation", fig3b, [
+        ("osc_amplitude", "regional flux fluctuates (1.5x the non-oscillatory baseline)",
+         lambda m: m["osc_amplitude"] > 1.5 * m["base_amplitude"]),
+        ("osc_strength", "a dominant period stands out (peak > 3x mean power)",
+         lambda m: m["osc_strength"] > 3),
+        ("osc_period", "period in steps (reported)", lambda m: m["osc_period"] > 2)]),
+    "3c": ("amoeboid movement with pID 0.01", fig3c, [
+        ("p01_move", "net movement (more than pID 0.05, and > 10 cells)",
+         lambda m: m["p01_move"] > 10 and m["p01_move"] > m["p05_move"]),
+        ("p01_distortion", "larger boundary distortion (mean eccentricity) than pID 0.05",
+         lambda m: m["p01_distortion"] > m["p05_distortion"])]),
+    "4": ("a small fragment moving persistently", fig4, [
+        ("straightness", "persistent direction (median net / path over 200 steps in the open > 0.8)",
+         lambda m: m["straightness"] > 0.8),
+        ("speed", "moves (> 0.05 cells/step)", lambda m: m["speed"] > 0.05),
+        ("reversals", "reverses at the boundary (at least once)", lambda m: m["reversals"] >= 1)]),
+    "5": ("attraction, engulfing and consumption", fig5, [
+        ("elongation", "pseudopod: eccentricity grows (> 0.1)", lambda m: m["elongation"] > 0.1),
+        ("engulfed", "the blob engulfs the source", lambda m: m["engulfed"] > 0),
+        ("exhausted", "the source is consumed", lambda m: m["exhausted"] == 1),
+        ("ecc_after", "round again after (eccentricity 0.2 below its peak, circularity > 0.85)",
+         lambda m: m["ecc_after"] < m["ecc_max"] - 0.2 and m["circ_after"] > 0.85)]),
+    "6": ("repulsion by light", fig6, [
+        ("lit_start", "half the blob lit at first (> 0.35)", lambda m: m["lit_start"] > 0.35),
+        ("lit_end", "driven out of the light (< 0.1)", lambda m: m["lit_end"] < 0.1)]),
+    "7a": ("cleavage by a band of light", fig7a, [
+        ("parts", "two blobs", lambda m: m["parts"] >= 2),
+        ("smaller_share", "each a sizeable share (> 0.2)", lambda m: m["smaller_share"] > 0.2),
+        ("lineage", "the split is in the lineage", lambda m: m["lineage"] == 1)]),
+    "7b": ("fusion of two blobs guided together", fig7b, [
+        ("fused", "one blob afterwards", lambda m: m["fused"] == 1),
+        ("kept_larger_id", "it keeps the larger blob's id", lambda m: m["kept_larger_id"] == 1),
+        ("absorbed", "the lineage records the absorbed blob", lambda m: m["absorbed"] == 1)]),
+    "8a": ("a 52 px blob through a 30 px channel", fig8a, [
+        ("diameter", "about 52 px (45 to 60)", lambda m: 45 <= m["diameter"] <= 60),
+        ("arrived", "passes the channel (centroid beyond x = 185)",
+         lambda m: m["arrived"] == 1 and m["beyond"] > 185),
+        ("circ_reformed", "re-forms beyond it (circularity > 0.8, 600 to 1000 steps after)",
+         lambda m: m["circ_reformed"] > 0.8)]),
+    "8b": ("split at two channels, re-fused", fig8b, [
+        ("most_parts", "split in two at the entrance", lambda m: m["most_parts"] >= 2),
+        ("beyond", "all through (rear edge beyond x = 190)", lambda m: m["beyond"] > 190),
+        ("absorbed", "re-fused: one blob with most particles, fusion in its lineage",
+         lambda m: m["share"] > 0.8 and m["absorbed"] >= 1)]),
+    "8c": ("a tortuous grating", fig8c, [
+        ("arrived", "traversed (centroid within 12 cells of the far goal)", lambda m: m["arrived"] == 1),
+        ("share", "most of the blob came through (> 0.8)", lambda m: m["share"] > 0.8),
+        ("circ_reformed", "re-forms (circularity > 0.8, 600 to 1000 steps after)",
+         lambda m: m["circ_reformed"] > 0.8)]),
+}
+
+
+# ---- the suite and its report ----------------------------------------------------------
+
+def montage(fig, log, steps, out):
+    snap = os.path.join(A.build, "clients", "physarum-snap")
+    p = subprocess.run([snap, "montage", "--log", log, "--prefix", "P_", "--scale", "1",
+                        "--steps", ",".join(str(s) for s in steps), "--out", out],
+                       capture_output=True, text=True, timeout=120)
+    return p.returncode == 0
+
+
+def main():
+    global A
+    ap = argparse.ArgumentParser()
+    ap.add_argument("build")
+    ap.add_argument("source")
+    ap.add_argument("--full", action="store_true")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--only", default="")
+    ap.add_argument("--report", default="")
+    A = ap.parse_args()
+    A.source, A.build = os.path.abspath(A.source), os.path.abspath(A.build)
+    figs = [f for f in CHECKS if not A.only or f in A.only.split(",")]
+    rows, passed, failed = [], 0, 0
+    for fig in figs:
+        title, fn, checks = CHECKS[fig]
+        results = []
+        for seed in range(1, A.seeds + 1):
+            log = None
+            if A.report and seed == 1:
+                os.makedirs(A.report, exist_ok=True)
+                log = os.path.join(A.report, f"fig{fig}.lcmlog")
+            t = time.time()
+            m = fn(seed, log)
+            results.append(m)
+            print(f"fig {fig} seed {seed} ({time.time() - t:.1f} s): " +
+                  ", ".join(f"{k} {v:.3g}" for k, v in m.items()), flush=True)
+        for metric, expect, pred in checks:
+            ok = all(pred(m) for m in results)
+            vals = [m[metric] for m in results]
+            rows.append((fig, title, metric, expect, statistics.mean(vals),
+                         statistics.pstdev(vals), ok))
+            passed, failed = passed + ok, failed + (not ok)
+            print(f"{'PASS' if ok else 'FAIL'} fig {fig} {metric}: {expect}: "
+                  f"{statistics.mean(vals):.3g} +- {statistics.pstdev(vals):.2g}", flush=True)
+        if A.report:
+            log = os.path.join(A.report, f"fig{fig}.lcmlog")
+            events = subprocess.run(["true"])
+            montage(fig, log, [1, 400, 800, 1200], os.path.join(A.report, f"fig{fig}.png"))
+    if A.report:
+        with open(os.path.join(A.report, "REPORT.md"), "w") as f:
+            f.write(f"# The paper's experiments, measured ({'full' if A.full else 'reduced'} scale, "
+                    f"{A.seeds} seeds)\n\n| figure | metric | paper's expectation | measured "
+                    f"(mean +- spread) | result |\n|---|---|---|---|---|\n")
+            for fig, title, metric, expect, mean, sd, ok in rows:
+                f.write(f"| {fig}: {title} | {metric} | {expect} | {mean:.3g} +- {sd:.2g} | "
+                        f"{'pass' if ok else 'FAIL'} |\n")
+            f.write("\nPictures (physarum-snap, seed 1): " +
+                    ", ".join(f"[fig {x}](fig{x}.png)" for x in figs) + "\n")
+    print(f"{passed} passed, {failed} failed")
+    return 0 if failed == 0 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
