@@ -29,6 +29,9 @@ import zmq
 
 A = None  # parsed arguments
 _port = [7900]
+CONFIGS = {}      # figure -> the configs its seed-1 run used, for --write-configs
+CURRENT = [None]  # the figure being run on seed 1, or None
+LAST_STEP = {}    # figure -> the last step of its recorded run
 
 
 # ---- talking to the daemon -------------------------------------------------------------
@@ -37,6 +40,9 @@ class World:
     """One physarumd in lockstep, on a config dict; every change goes through the protocol."""
 
     def __init__(self, config, record=None):
+        if CURRENT[0]:
+            CONFIGS.setdefault(CURRENT[0], []).append(json.loads(json.dumps(config)))
+        self.record = record
         _port[0] += 1
         self.endpoint = f"tcp://127.0.0.1:{_port[0]}"
         self.tmp = tempfile.TemporaryDirectory()
@@ -95,6 +101,8 @@ class World:
         return [d[y * w:(y + 1) * w] for y in range(r["height"])]
 
     def close(self):
+        if self.record and CURRENT[0]:
+            LAST_STEP[CURRENT[0]] = self.step_no
         self.proc.send_signal(signal.SIGTERM)
         self.proc.wait(20)
         if self.logger:
@@ -400,7 +408,7 @@ def arena_config(seed, image, n, x, y):
     return cfg
 
 
-def push_parts(r, target, rounds, min_count):
+def push_parts(r, target, rounds, min_count):  # target(blob) -> (x, y)
     """Guides every sizeable part separately: one light behind each, towards target,
     moved as the part moves (the paper's separate guidance of the cleaved parts). Returns
     the most parts seen at once."""
@@ -409,7 +417,8 @@ def push_parts(r, target, rounds, min_count):
         parts = [b for b in r.step(40) if b["count"] >= min_count]
         most = max(most, len(parts))
         for b in parts:
-            dx, dy = target[0] - b["cx"], target[1] - b["cy"]
+            tx, ty = target(b)
+            dx, dy = tx - b["cx"], ty - b["cy"]
             d = math.hypot(dx, dy) or 1
             rad = math.sqrt(b["area"] / math.pi)
             x, y = b["cx"] - dx / d * rad, b["cy"] - dy / d * rad
@@ -433,7 +442,12 @@ def fig8b(seed, w):
     r = World(arena_config(seed, "two_channels.pgm", 2500, 60, 90), w)
     try:
         r.step(200)
-        most = push_parts(r, (260, 90), scaled(150, 250), 300)
+        # Each part is guided into the channel on its side of the divider, then out.
+        def target(b):
+            if b["cx"] < 195:
+                return (205, 62) if b["cy"] < 90 else (205, 118)
+            return (260, 90)
+        most = push_parts(r, target, scaled(150, 250), 300)
         through = min(b["x0"] for b in r.step(1) if b["count"] >= 300)
         main = largest(r.step(scaled(1000, 2000)))
         return {"most_parts": most, "beyond": through, "share": main["count"] / 2500,
@@ -447,7 +461,8 @@ def fig8c(seed, w):
     r = World(arena_config(seed, "grating.pgm", 2000, 55, 90), w)
     try:
         before = largest(r.step(200))["circularity"]
-        rc, summary = r.steer("--goal", "240,90", "--tolerance", "12", "--max-steps", "30000")
+        rc, summary = r.steer("--goal", "240,90", "--tolerance", "12", "--max-steps", "30000",
+                              "--strategy", "both")
         r.call(cmd="clear")
         b = largest(r.step(10))
         reformed = circularity_later(r, 600, 400)
@@ -521,6 +536,20 @@ CHECKS = {
 
 # ---- the suite and its report ----------------------------------------------------------
 
+def write_configs(fig):
+    """Writes the configs of a figure's seed-1 run under configs/paper/, with arena paths
+    relative to the config file, so that they run on their own with physarumd --config."""
+    out = os.path.join(A.source, "configs", "paper")
+    for i, cfg in enumerate(CONFIGS.get(fig, [])):
+        image = cfg.get("arena", {}).get("image")
+        if image:
+            cfg["arena"]["image"] = os.path.relpath(image, out)
+        name = f"fig{fig}.json" if i == 0 else f"fig{fig}_{i + 1}.json"
+        with open(os.path.join(out, name), "w") as f:
+            json.dump(cfg, f, indent=2)
+            f.write("\n")
+
+
 def montage(fig, log, steps, out):
     snap = os.path.join(A.build, "clients", "physarum-snap")
     p = subprocess.run([snap, "montage", "--log", log, "--prefix", "P_", "--scale", "1",
@@ -538,6 +567,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--only", default="")
     ap.add_argument("--report", default="")
+    ap.add_argument("--write-configs", action="store_true")
     A = ap.parse_args()
     A.source, A.build = os.path.abspath(A.source), os.path.abspath(A.build)
     figs = [f for f in CHECKS if not A.only or f in A.only.split(",")]
@@ -551,7 +581,9 @@ def main():
                 os.makedirs(A.report, exist_ok=True)
                 log = os.path.join(A.report, f"fig{fig}.lcmlog")
             t = time.time()
+            CURRENT[0] = fig if seed == 1 else None
             m = fn(seed, log)
+            CURRENT[0] = None
             results.append(m)
             print(f"fig {fig} seed {seed} ({time.time() - t:.1f} s): " +
                   ", ".join(f"{k} {v:.3g}" for k, v in m.items()), flush=True)
@@ -565,8 +597,12 @@ def main():
                   f"{statistics.mean(vals):.3g} +- {statistics.pstdev(vals):.2g}", flush=True)
         if A.report:
             log = os.path.join(A.report, f"fig{fig}.lcmlog")
-            events = subprocess.run(["true"])
-            montage(fig, log, [1, 400, 800, 1200], os.path.join(A.report, f"fig{fig}.png"))
+            last = LAST_STEP.get(fig, 1200)
+            montage(fig, log, [max(1, int(last * q)) for q in (0.05, 0.35, 0.65, 0.95)],
+                    os.path.join(A.report, f"fig{fig}.png"))
+            os.remove(log)
+        if A.write_configs:
+            write_configs(fig)
     if A.report:
         with open(os.path.join(A.report, "REPORT.md"), "w") as f:
             f.write(f"# The paper's experiments, measured ({'full' if A.full else 'reduced'} scale, "
@@ -575,8 +611,10 @@ def main():
             for fig, title, metric, expect, mean, sd, ok in rows:
                 f.write(f"| {fig}: {title} | {metric} | {expect} | {mean:.3g} +- {sd:.2g} | "
                         f"{'pass' if ok else 'FAIL'} |\n")
-            f.write("\nPictures (physarum-snap, seed 1): " +
-                    ", ".join(f"[fig {x}](fig{x}.png)" for x in figs) + "\n")
+            f.write("\nEach check runs every seed; a metric passes when every seed passes.\n\n")
+            for x in figs:
+                f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1, four moments of the run "
+                        f"(physarum-snap montage):\n\n![fig {x}](fig{x}.png)\n\n")
     print(f"{passed} passed, {failed} failed")
     return 0 if failed == 0 else 1
 
