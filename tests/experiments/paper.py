@@ -568,10 +568,14 @@ def main():
     ap.add_argument("--only", default="")
     ap.add_argument("--report", default="")
     ap.add_argument("--write-configs", action="store_true")
+    ap.add_argument("--known-failures", default="",
+                    help="FIG.METRIC,...: checks known not to reproduce yet (README); the run "
+                         "then fails only on other failures")
     A = ap.parse_args()
     A.source, A.build = os.path.abspath(A.source), os.path.abspath(A.build)
     figs = [f for f in CHECKS if not A.only or f in A.only.split(",")]
-    rows, passed, failed = [], 0, 0
+    rows, passed, failed, unexpected = [], 0, 0, []
+    known = set(x for x in A.known_failures.split(",") if x)
     for fig in figs:
         title, fn, checks = CHECKS[fig]
         results = []
@@ -593,6 +597,8 @@ def main():
             rows.append((fig, title, metric, expect, statistics.mean(vals),
                          statistics.pstdev(vals), ok))
             passed, failed = passed + ok, failed + (not ok)
+            if not ok and f"{fig}.{metric}" not in known:
+                unexpected.append(f"{fig}.{metric}")
             print(f"{'PASS' if ok else 'FAIL'} fig {fig} {metric}: {expect}: "
                   f"{statistics.mean(vals):.3g} +- {statistics.pstdev(vals):.2g}", flush=True)
         if A.report:
@@ -615,6 +621,14 @@ def main():
             for x in figs:
                 f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1, four moments of the run "
                         f"(physarum-snap montage):\n\n![fig {x}](fig{x}.png)\n\n")
+    if known:
+        print("known failures: " + ", ".join(sorted(known)))
+        now_ok = sorted(k for k in known if k not in {f"{r[0]}.{r[2]}" for r in rows if not r[6]}
+                        and any(f"{r[0]}.{r[2]}" == k for r in rows))
+        if now_ok:
+            print("known failures that now pass (remove them from the list): " + ", ".join(now_ok))
+        print("unexpected failures: " + (", ".join(unexpected) or "none"))
+        return 0 if not unexpected else 1
     print(f"{passed} passed, {failed} failed")
     return 0 if failed == 0 else 1
 

@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
-"""run_mutants.py - proves that the core's tests can fail.
+"""run_mutants.py - proves that the core's tests and the paper's experiments can fail.
 
 Each mutant is a deliberately broken model: one edit to server/core/sim.c. The script
 copies the tree, applies the edit, builds, and runs the unit tests that must catch it.
-It passes only if every mutant is caught by the named cases. A mutation point that is
+It passes only if every mutant is caught by the named cases, and, with --experiments,
+if the paper's experiment suite (tests/experiments/paper.py, one seed) fails on it
+beyond the checks known not to reproduce. A mutation point that is
 no longer in the source is an error: update the mutant together with the code.
 
-Usage: run_mutants.py SOURCE_DIR
+Usage: run_mutants.py SOURCE_DIR [--experiments KNOWN_FAILURES]
 """
 import os
 import shutil
@@ -45,8 +47,9 @@ def check_mutant(src, work, name, original, broken, expect):
         return False
     with open(path, "w") as f:
         f.write(text.replace(original, broken))
+    targets = "" if KNOWN is not None else "--target sim_test behaviour_test"
     b = run("cmake -S . -B build -DPHYSARUM_WERROR=OFF >/dev/null && "
-            "cmake --build build -j2 --target sim_test behaviour_test >/dev/null", work)
+            f"cmake --build build -j2 {targets} >/dev/null", work)
     if b.returncode != 0:
         print(f"not ok {name}: mutant does not build\n{b.stderr[-2000:]}")
         return False
@@ -58,11 +61,26 @@ def check_mutant(src, work, name, original, broken, expect):
             print(f"{'ok' if caught else 'not ok'} {name}: {prog} {case} "
                   f"{'fails' if caught else 'still passes'}")
             ok = ok and caught
+    if KNOWN is not None:
+        netns = os.path.join(src, "tests", "integration", "netns_run.sh")
+        r = run(f"{netns} /usr/bin/python3 tests/experiments/paper.py build . --seeds 1 "
+                f"--known-failures {KNOWN}", work)
+        lines = [x for x in r.stdout.splitlines() if x.startswith("unexpected failures")]
+        caught = r.returncode == 1 and lines and "none" not in lines[-1]
+        print(f"{'ok' if caught else 'not ok'} {name}: paper experiments "
+              f"{lines[-1] if lines else r.stdout[-300:]}")
+        ok = ok and caught
     return ok
 
 
+KNOWN = None
+
+
 def main():
+    global KNOWN
     src = os.path.abspath(sys.argv[1])
+    if len(sys.argv) == 4 and sys.argv[2] == "--experiments":
+        KNOWN = sys.argv[3]
     with tempfile.TemporaryDirectory() as tmp:
         work = os.path.join(tmp, "tree")
         shutil.copytree(src, work, ignore=shutil.ignore_patterns("build", ".git"))
