@@ -4,7 +4,7 @@ add_subdirectory(bench)
 # The tests must be able to fail: each deliberately broken model must be caught.
 add_test(NAME mutants COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mutants/run_mutants.py
          ${CMAKE_SOURCE_DIR} --experiments
-         3c.p01_distortion,4.reversals,8b.beyond,8b.absorbed,8c.share,8c.circ_reformed)
+         8b.beyond)
 set_tests_properties(mutants PROPERTIES TIMEOUT 600 LABELS mutants)
 
 add_executable(lcm_tap integration/lcm_tap.c)
@@ -29,5 +29,5 @@ add_test(NAME experiments.paper
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/experiments/paper.py ${CMAKE_BINARY_DIR}
                  ${CMAKE_SOURCE_DIR} --seeds 3 --known-failures
-                 3c.p01_distortion,4.reversals,8b.beyond,8b.absorbed,8c.share,8c.circ_reformed)
+                 8b.beyond)
 set_tests_properties(experiments.paper PROPERTIES TIMEOUT 900 LABELS experiments)
