@@ -39,9 +39,10 @@ bool proto_obj_str(const msgpack_object *o, char *out, size_t cap)
         p = o->via.bin.ptr, n = o->via.bin.size;
     else
         return false;
-    if (n >= cap || memchr(p, 0, n))
+    if (n >= cap || (n && memchr(p, 0, n)))
         return false;
-    memcpy(out, p, n);
+    if (n) /* an empty string may come with a NULL pointer */
+        memcpy(out, p, n);
     out[n] = 0;
     return true;
 }
@@ -81,9 +82,88 @@ static ph_err check_keys(const msgpack_object *map, proto_error *e)
     return PH_OK;
 }
 
+/* be reads an n-byte big-endian length at p. */
+static uint64_t be(const unsigned char *p, int n)
+{
+    uint64_t v = 0;
+    for (int i = 0; i < n; i++)
+        v = v << 8 | p[i];
+    return v;
+}
+
+/* prescan walks the msgpack bytes without allocating and checks that every length and
+ * element count fits in what is left of the message. msgpack-c allocates a container's
+ * declared size before reading it, so without this a 6-byte request claiming 2^31
+ * elements asks for tens of gigabytes. Returns 0 when sound, -1 when truncated or lying. */
+static int prescan(const unsigned char *p, size_t len)
+{
+    uint64_t pending = 1;
+    size_t pos = 0;
+    while (pending > 0) {
+        if (pos >= len)
+            return -1;
+        unsigned t = p[pos++];
+        uint64_t skip = 0, objects = 0;
+        int lenbytes = 0;
+        if (t <= 0x7f || t >= 0xe0 || (t >= 0xc0 && t <= 0xc3 && t != 0xc1))
+            skip = 0;
+        else if (t >= 0x80 && t <= 0x8f)
+            objects = 2 * (t & 0x0f);
+        else if (t >= 0x90 && t <= 0x9f)
+            objects = t & 0x0f;
+        else if (t >= 0xa0 && t <= 0xbf)
+            skip = t & 0x1f;
+        else if (t == 0xc4 || t == 0xd9)
+            lenbytes = 1;
+        else if (t == 0xc5 || t == 0xda)
+            lenbytes = 2;
+        else if (t == 0xc6 || t == 0xdb)
+            lenbytes = 4;
+        else if (t >= 0xc7 && t <= 0xc9)
+            lenbytes = t == 0xc7 ? 1 : t == 0xc8 ? 2 : 4, skip = 1; /* + the ext type */
+        else if (t == 0xca || t == 0xce || t == 0xd2)
+            skip = 4;
+        else if (t == 0xcb || t == 0xcf || t == 0xd3)
+            skip = 8;
+        else if (t == 0xcc || t == 0xd0)
+            skip = 1;
+        else if (t == 0xcd || t == 0xd1)
+            skip = 2;
+        else if (t >= 0xd4 && t <= 0xd8)
+            skip = 1 + (1u << (t - 0xd4));
+        else if (t == 0xdc || t == 0xde)
+            lenbytes = 2;
+        else if (t == 0xdd || t == 0xdf)
+            lenbytes = 4;
+        else
+            return -1; /* 0xc1 is never used */
+        if (lenbytes) {
+            if (len - pos < (size_t)lenbytes)
+                return -1;
+            uint64_t n = be(p + pos, lenbytes);
+            pos += (size_t)lenbytes;
+            if (t >= 0xdc && t <= 0xdf)
+                objects = t >= 0xde ? 2 * n : n;
+            else
+                skip += n;
+        }
+        if (skip > len - pos)
+            return -1;
+        pos += (size_t)skip;
+        /* Every element takes at least one byte, so no honest count exceeds what is left. */
+        pending = pending - 1 + objects;
+        if (pending > len - pos)
+            return -1;
+    }
+    return 0;
+}
+
 ph_err proto_parse(const char *data, size_t len, msgpack_unpacked *u, const msgpack_object **map,
                    proto_error *e)
 {
+    if (prescan((const unsigned char *)data, len))
+        return proto_fail(e, PH_EFORMAT, "",
+                          "not msgpack, or truncated, or a length larger than the message");
     size_t off = 0;
     msgpack_unpack_return rc = msgpack_unpack_next(u, data, len, &off);
     if (rc == MSGPACK_UNPACK_CONTINUE)
@@ -365,7 +445,8 @@ static void jbase64(jbuf *b, const unsigned char *p, size_t n)
     static const char t[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     jput(b, "\"");
     for (size_t i = 0; i < n && !b->full; i += 3) {
-        uint32_t v = (uint32_t)p[i] << 16 | (i + 1 < n ? p[i + 1] << 8 : 0) | (i + 2 < n ? p[i + 2] : 0);
+        uint32_t v =
+            (uint32_t)p[i] << 16 | (i + 1 < n ? p[i + 1] << 8 : 0) | (i + 2 < n ? p[i + 2] : 0);
         jput(b, "%c%c%c%c", t[v >> 18], t[(v >> 12) & 63], i + 1 < n ? t[(v >> 6) & 63] : '=',
              i + 2 < n ? t[v & 63] : '=');
     }

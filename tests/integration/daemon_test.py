@@ -356,6 +356,11 @@ class BadInput(unittest.TestCase):
         self.assertEqual(self.raw(msgpack.packb({"cmd": "status"}) + b"\x00")["error"], "bad_format")
         self.assertEqual(self.raw(b"\x85")["error"], "bad_format")  # truncated map
         self.assertEqual(self.raw(b"")["error"], "bad_format")
+        # Containers that claim more elements than the message holds (found by
+        # fuzz_command: msgpack-c would allocate the claimed size first).
+        for claim in (b"\xdf\x7f\xff\xff\xff", b"\xdd\xff\xff\xff\xff\xc0",
+                      b"\x81\xa3cmd\xdb\xff\xff\xff\xf0abc"):
+            self.assertEqual(self.raw(claim)["error"], "bad_format")
 
     def test_not_a_map_and_envelope_errors(self):
         self.assertEqual(self.raw(msgpack.packb([1, 2, 3]))["error"], "bad_format")
