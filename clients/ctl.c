@@ -379,9 +379,9 @@ static int watch(int argc, char **argv, int i)
     watch_state w = {NULL, 0};
     char ch[80];
     snprintf(ch, sizeof ch, "%sSTATUS", prefix);
-    physarum_status_t_subscribe(lcm, ch, on_status, &w);
+    physarum_status_t_subscription_t *ss = physarum_status_t_subscribe(lcm, ch, on_status, &w);
     snprintf(ch, sizeof ch, "%sBLOBS", prefix);
-    physarum_blobs_t_subscribe(lcm, ch, on_blobs, &w);
+    physarum_blobs_t_subscription_t *bs = physarum_blobs_t_subscribe(lcm, ch, on_blobs, &w);
     signal(SIGINT, on_int);
     signal(SIGTERM, on_int);
     int fd = lcm_get_fileno(lcm);
@@ -395,6 +395,8 @@ static int watch(int argc, char **argv, int i)
     }
     if (w.status)
         physarum_status_t_destroy(w.status);
+    physarum_status_t_unsubscribe(lcm, ss);
+    physarum_blobs_t_unsubscribe(lcm, bs);
     lcm_destroy(lcm);
     return 0;
 }

@@ -518,6 +518,26 @@ static int parse(int argc, char **argv, snap *s)
     return 0;
 }
 
+/* release frees every message the run kept. */
+static void release(snap *s)
+{
+    for (int i = 0; i < s->taken && i < MAX_SHOTS; i++) {
+        physarum_flux_frame_t_destroy(s->shots[i].frame);
+        if (s->shots[i].stimuli)
+            physarum_stimuli_t_destroy(s->shots[i].stimuli);
+        if (s->shots[i].blobs)
+            physarum_blobs_t_destroy(s->shots[i].blobs);
+    }
+    if (s->last)
+        physarum_flux_frame_t_destroy(s->last);
+    if (s->stimuli)
+        physarum_stimuli_t_destroy(s->stimuli);
+    if (s->blobs)
+        physarum_blobs_t_destroy(s->blobs);
+    free(s->track);
+    arena_destroy(s->arena);
+}
+
 int main(int argc, char **argv)
 {
     snap s = {.url = "udpm://239.255.76.67:7667?ttl=0",
@@ -532,7 +552,6 @@ int main(int argc, char **argv)
     int rc = s.log ? read_log(&s) : read_live(&s);
     if (!rc)
         rc = output(&s);
-    free(s.track);
-    arena_destroy(s.arena);
+    release(&s);
     return rc;
 }

@@ -52,8 +52,9 @@ typedef struct {
     uint32_t blob;
     int goal;
     long steps;
-    double best;   /* closest approach to the current goal */
-    long reply_ms; /* how long to wait for a reply */
+    double best;     /* closest approach to the current goal */
+    long reply_ms;   /* how long to wait for a reply */
+    zmq_msg_t reply; /* the last reply: unpacked strings point into it */
 } controller;
 
 /* ---- requests ------------------------------------------------------------------------ */
@@ -103,14 +104,15 @@ static bool call(controller *c, req *r, msgpack_unpacked *u, const char **why)
         *why = "no reply from the daemon";
         return false;
     }
-    zmq_msg_t m;
-    zmq_msg_init(&m);
-    zmq_msg_recv(&m, c->sock, 0);
+    /* msgpack-c's strings point into the received bytes, so the message stays open in
+     * the controller until the next call replaces it. */
+    zmq_msg_close(&c->reply);
+    zmq_msg_init(&c->reply);
+    zmq_msg_recv(&c->reply, c->sock, 0);
     size_t off = 0;
-    bool ok = msgpack_unpack_next(u, zmq_msg_data(&m), zmq_msg_size(&m), &off) ==
+    bool ok = msgpack_unpack_next(u, zmq_msg_data(&c->reply), zmq_msg_size(&c->reply), &off) ==
                   MSGPACK_UNPACK_SUCCESS &&
               u->data.type == MSGPACK_OBJECT_MAP;
-    zmq_msg_close(&m);
     const msgpack_object *okv = ok ? proto_field(&u->data, "ok") : NULL;
     if (!okv || okv->type != MSGPACK_OBJECT_BOOLEAN || !okv->via.boolean) {
         const msgpack_object *msg = ok ? proto_field(&u->data, "message") : NULL;
@@ -358,7 +360,7 @@ static int run_live(controller *c, const options *o, int w, int h)
     char ch[80];
     snprintf(ch, sizeof ch, "%sBLOBS", o->prefix);
     live l = {c, o, w, h, 0, -1};
-    physarum_blobs_t_subscribe(lcm, ch, on_blobs, &l);
+    physarum_blobs_t_subscription_t *sub = physarum_blobs_t_subscribe(lcm, ch, on_blobs, &l);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     int fd = lcm_get_fileno(lcm);
@@ -374,6 +376,7 @@ static int run_live(controller *c, const options *o, int w, int h)
         if (select(fd + 1, &fds, NULL, NULL, &tv) > 0)
             lcm_handle(lcm);
     }
+    physarum_blobs_t_unsubscribe(lcm, sub); /* the generated wrapper is ours to free */
     lcm_destroy(lcm);
     return l.result > 0 ? 0 : l.result < 0 ? 3 : 1;
 }
@@ -538,7 +541,9 @@ int main(int argc, char **argv)
     if (parse(argc, argv, &o))
         return 2;
     /* The first reply shows whether a daemon is there at all: wait briefly for it. */
-    controller c = {zmq_ctx_new(), NULL, 0, 0, (uint32_t)o.blob, 0, 0, INFINITY, 5000};
+    controller c = {
+        .ctx = zmq_ctx_new(), .blob = (uint32_t)o.blob, .best = INFINITY, .reply_ms = 5000};
+    zmq_msg_init(&c.reply);
     c.sock = zmq_socket(c.ctx, ZMQ_DEALER);
     int linger = 0;
     zmq_setsockopt(c.sock, ZMQ_LINGER, &linger, sizeof linger);
@@ -560,6 +565,7 @@ int main(int argc, char **argv)
            : rc == 1 ? "timeout"
                      : "error",
            c.goal + 1, o.ngoals, c.steps, c.blob, isfinite(c.best) ? c.best : -1.0);
+    zmq_msg_close(&c.reply);
     zmq_close(c.sock);
     zmq_ctx_term(c.ctx);
     return rc;

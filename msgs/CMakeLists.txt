@@ -23,6 +23,9 @@ target_include_directories(physarum_msgs PUBLIC ${gen_dir})
 target_link_libraries(physarum_msgs PUBLIC PkgConfig::LCM)
 # Generated code is not ours to warn about.
 target_compile_options(physarum_msgs PRIVATE -w)
+# LCM's own lcm_coretypes.h memcpy()s zero-length arrays from NULL pointers, which
+# UBSan reports; it is theirs, harmless, and not checked here.
+target_compile_options(physarum_msgs PRIVATE -fno-sanitize=nonnull-attribute)
 
 find_program(JAVAC javac)
 find_program(JAR jar)

@@ -42,7 +42,8 @@ uint64_t hash_bytes(uint64_t h, const void *data, size_t n)
         lane[0] = mix(lane[0], v);
     }
     uint64_t tail = 0;
-    memcpy(&tail, p + i, n - i);
+    if (n > i) /* an empty buffer may come as a NULL pointer */
+        memcpy(&tail, p + i, n - i);
     h = mix(lane[0], tail);
     for (int k = 1; k < 4; k++)
         h = mix(h, lane[k]);

@@ -127,14 +127,15 @@ int main(int argc, char **argv)
     char ch[80];
     const char *p = argv[2];
     snprintf(ch, sizeof ch, "%sFLUX", p);
-    physarum_flux_frame_t_subscribe(lcm, ch, on_flux, NULL);
+    physarum_flux_frame_t_subscription_t *fs =
+        physarum_flux_frame_t_subscribe(lcm, ch, on_flux, NULL);
     snprintf(ch, sizeof ch, "%sBLOBS", p);
     physarum_blobs_t_subscription_t *bs = physarum_blobs_t_subscribe(lcm, ch, on_blobs, NULL);
     physarum_blobs_t_subscription_set_queue_capacity(bs, 1000);
     snprintf(ch, sizeof ch, "%sSTIMULI", p);
-    physarum_stimuli_t_subscribe(lcm, ch, on_stimuli, NULL);
+    physarum_stimuli_t_subscription_t *ss = physarum_stimuli_t_subscribe(lcm, ch, on_stimuli, NULL);
     snprintf(ch, sizeof ch, "%sSTATUS", p);
-    physarum_status_t_subscribe(lcm, ch, on_status, NULL);
+    physarum_status_t_subscription_t *st = physarum_status_t_subscribe(lcm, ch, on_status, NULL);
     snprintf(ch, sizeof ch, "%sEVENTS", p);
     physarum_event_t_subscription_t *es = physarum_event_t_subscribe(lcm, ch, on_event, NULL);
     physarum_event_t_subscription_set_queue_capacity(es, 100000);
@@ -157,6 +158,11 @@ int main(int argc, char **argv)
             lcm_handle(lcm);
         fflush(stdout);
     }
+    physarum_flux_frame_t_unsubscribe(lcm, fs);
+    physarum_blobs_t_unsubscribe(lcm, bs);
+    physarum_stimuli_t_unsubscribe(lcm, ss);
+    physarum_status_t_unsubscribe(lcm, st);
+    physarum_event_t_unsubscribe(lcm, es);
     lcm_destroy(lcm);
     return 0;
 }

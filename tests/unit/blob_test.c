@@ -109,8 +109,9 @@ static void test_split_keeps_id_for_larger(void)
     const blob_desc *other = blob_at(t, 0)->id == id ? blob_at(t, 1) : blob_at(t, 0);
     CHECK(other->id != id && other->parent == id && other->cx > 60);
     CHECK(other->lineage_step == blob_step(t));
-    analyze(t, s); /* ids persist */
-    CHECK(blob_find(t, id) && blob_find(t, other->id) && blob_find(t, other->id)->parent == id);
+    uint32_t other_id = other->id; /* descriptors are replaced by the next analysis */
+    analyze(t, s);                 /* ids persist */
+    CHECK(blob_find(t, id) && blob_find(t, other_id) && blob_find(t, other_id)->parent == id);
     blob_tracker_destroy(t);
     sim_destroy(s);
 }
