@@ -147,6 +147,26 @@ class Ctl(unittest.TestCase):
         self.assertLess(time.time() - t, 5)
 
 
+class Watch(unittest.TestCase):
+    def test_watch_shows_blobs_and_status_until_interrupted(self):
+        cfg = dict(OPEN, run={"mode": "running", "rate": 300},
+                   telemetry={"enabled": True, "blobs_every": 10, "status_hz": 5})
+        d = Daemon(cfg)
+        try:
+            w = subprocess.Popen([CTL, "watch", "--prefix", "C_"], stdout=subprocess.PIPE,
+                                 text=True)
+            time.sleep(2.5)
+            w.send_signal(signal.SIGINT)
+            out, _ = w.communicate(timeout=10)
+            self.assertEqual(w.returncode, 0)
+            self.assertIn("blobs at step", out)
+            self.assertRegex(out, r"id 1 +centroid")
+            self.assertRegex(out, r"step \d+  \d+ steps/s  running")
+            self.assertIn("\033[", out)  # redrawn in place
+        finally:
+            d.stop()
+
+
 class Steer(unittest.TestCase):
     def test_open_arena_goal_deterministic(self):
         results = []
