@@ -21,7 +21,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/select.h>
 #include <unistd.h>
 #include <zmq.h>
 
@@ -384,15 +383,8 @@ static int watch(int argc, char **argv, int i)
     physarum_blobs_t_subscription_t *bs = physarum_blobs_t_subscribe(lcm, ch, on_blobs, &w);
     signal(SIGINT, on_int);
     signal(SIGTERM, on_int);
-    int fd = lcm_get_fileno(lcm);
-    while (!stop) {
-        fd_set fds;
-        FD_ZERO(&fds);
-        FD_SET(fd, &fds);
-        struct timeval tv = {0, 200000};
-        if (select(fd + 1, &fds, NULL, NULL, &tv) > 0)
-            lcm_handle(lcm);
-    }
+    while (!stop)
+        lcm_handle_timeout(lcm, 200);
     if (w.status)
         physarum_status_t_destroy(w.status);
     physarum_status_t_unsubscribe(lcm, ss);

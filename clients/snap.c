@@ -27,7 +27,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/select.h>
 #include <time.h>
 
 #define MAX_SHOTS 32
@@ -367,17 +366,11 @@ static int read_live(snap *s)
     signal(SIGINT, on_int);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    int fd = lcm_get_fileno(lcm);
     while (!s->done && !interrupted) {
         clock_gettime(CLOCK_MONOTONIC, &t);
         if ((t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) * 1e-9 > s->timeout)
             break;
-        fd_set fds;
-        FD_ZERO(&fds);
-        FD_SET(fd, &fds);
-        struct timeval tv = {0, 100000};
-        if (select(fd + 1, &fds, NULL, NULL, &tv) > 0)
-            lcm_handle(lcm);
+        lcm_handle_timeout(lcm, 100);
     }
     lcm_destroy(lcm);
     return 0;

@@ -20,7 +20,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/select.h>
 #include <time.h>
 #include <zmq.h>
 
@@ -363,18 +362,12 @@ static int run_live(controller *c, const options *o, int w, int h)
     physarum_blobs_t_subscription_t *sub = physarum_blobs_t_subscribe(lcm, ch, on_blobs, &l);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    int fd = lcm_get_fileno(lcm);
     while (!l.result && !interrupted) {
         clock_gettime(CLOCK_MONOTONIC, &t);
         double el = (t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) * 1e-9;
         if (el > o->timeout || c->steps > o->max_steps)
             break;
-        fd_set fds;
-        FD_ZERO(&fds);
-        FD_SET(fd, &fds);
-        struct timeval tv = {0, 200000};
-        if (select(fd + 1, &fds, NULL, NULL, &tv) > 0)
-            lcm_handle(lcm);
+        lcm_handle_timeout(lcm, 200);
     }
     physarum_blobs_t_unsubscribe(lcm, sub); /* the generated wrapper is ours to free */
     lcm_destroy(lcm);

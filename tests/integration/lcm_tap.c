@@ -17,7 +17,6 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/select.h>
 #include <time.h>
 
 static void json_str(const char *s)
@@ -144,18 +143,12 @@ int main(int argc, char **argv)
     double seconds = atof(argv[3]);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    int fd = lcm_get_fileno(lcm);
     for (;;) {
         clock_gettime(CLOCK_MONOTONIC, &t);
         double left = seconds - ((t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) * 1e-9);
         if (left <= 0)
             break;
-        fd_set fds;
-        FD_ZERO(&fds);
-        FD_SET(fd, &fds);
-        struct timeval tv = {(long)left, (long)((left - (long)left) * 1e6)};
-        if (select(fd + 1, &fds, NULL, NULL, &tv) > 0)
-            lcm_handle(lcm);
+        lcm_handle_timeout(lcm, (int)(left * 1000) + 1);
         fflush(stdout);
     }
     physarum_flux_frame_t_unsubscribe(lcm, fs);
