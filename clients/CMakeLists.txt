@@ -20,3 +20,6 @@ endif()
 
 add_executable(physarum-snap snap.c)
 target_link_libraries(physarum-snap PRIVATE physarum_msgs physarum_core PkgConfig::PNG m)
+
+add_executable(physarum-keygen keygen.c)
+target_link_libraries(physarum-keygen PRIVATE physarum_daemon)

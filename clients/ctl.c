@@ -8,6 +8,7 @@
  * and strings are told apart by their text). Exit status: 0 success, 1 the daemon
  * refused (its message on stderr), 2 bad usage, 3 no daemon answered in time.
  */
+#include "keys.h"
 #include "proto.h"
 
 #include "physarum_blobs_t.h"
@@ -56,12 +57,13 @@ static const spec specs[] = {
     {"step", "step", {"n"}, 0, false},
     {"reset", "reset", {"seed"}, 0, false},
     {"frame", "frame", {0}, 0, false},
+    {"telemetry", "telemetry", {0}, 0, false},
 };
 
 static void usage(FILE *f)
 {
-    fprintf(f, "usage: physarum-ctl [--endpoint E] [--timeout S] [--name N] COMMAND [ARGS] "
-               "[--FIELD VALUE]...\n"
+    fprintf(f, "usage: physarum-ctl [--endpoint E] [--timeout S] [--name N] "
+               "[--server-key K --key F] COMMAND [ARGS] [--FIELD VALUE]...\n"
                "  status | blobs | list | pause | resume | lockstep | clear [--owner O]\n"
                "  attract X Y [--radius R] [--value V] [--covered C] [--capacity C] [--expires N]\n"
                "  irradiate rect X Y W H | disc X Y R | polygon X1 Y1 X2 Y2 X3 Y3... [--weight W]\n"
@@ -73,6 +75,9 @@ static void usage(FILE *f)
                "[--out F.pgm]\n"
                "  raw JSON        send a JSON object as the request\n"
                "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
+               "  telemetry [--frame_hz F] [--frame_max_bytes B] [--blobs_every N] ...\n"
+               "CURVE: --server-key the daemon's public key (Z85, or its .pub file), --key this\n"
+               "  client's secret key file (physarum-keygen NAME makes NAME.key and NAME.pub).\n"
                "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
                "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time.\n"
                "See msgs/PROTOCOL.md for every command and field.\n");
@@ -247,14 +252,33 @@ static int write_pgm(const char *path, const msgpack_object *reply)
     return fclose(f) == 0 && n == d->via.bin.size ? 0 : -1;
 }
 
-static int exchange(const char *endpoint, double timeout, const char *name, request *r)
+/* How to reach the daemon: the command-line options. */
+typedef struct {
+    const char *endpoint, *name;
+    const char *server_key, *key; /* CURVE: both or neither */
+    double timeout;
+} link_opts;
+
+static int exchange(const link_opts *o, request *r)
 {
+    const char *endpoint = o->endpoint;
+    double timeout = o->timeout;
     void *ctx = zmq_ctx_new();
     void *s = zmq_socket(ctx, ZMQ_DEALER);
     int linger = 0;
     zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
-    if (name)
-        zmq_setsockopt(s, ZMQ_ROUTING_ID, name, strlen(name));
+    if (o->name)
+        zmq_setsockopt(s, ZMQ_ROUTING_ID, o->name, strlen(o->name));
+    ph_msg why;
+    void *mon = NULL;
+    bool bad_key = o->server_key && keys_client(s, o->server_key, o->key, &why);
+    if (!bad_key && o->server_key && !(mon = keys_monitor(ctx, s)))
+        bad_key = true, snprintf(why.text, sizeof why.text, "cannot monitor the handshake");
+    if (bad_key) {
+        fprintf(stderr, "physarum-ctl: %s\n", why.text);
+        zmq_close(s), zmq_ctx_term(ctx);
+        return 2;
+    }
     if (zmq_connect(s, endpoint) != 0) {
         fprintf(stderr, "physarum-ctl: bad endpoint '%s': %s\n", endpoint,
                 zmq_strerror(zmq_errno()));
@@ -265,8 +289,16 @@ static int exchange(const char *endpoint, double timeout, const char *name, requ
     zmq_pollitem_t it = {s, 0, ZMQ_POLLIN, 0};
     int rc = 3;
     if (zmq_poll(&it, 1, (long)(timeout * 1000)) <= 0) {
-        fprintf(stderr, "physarum-ctl: no reply from %s within %g s (is physarumd running?)\n",
-                endpoint, timeout);
+        if (keys_refused(mon)) {
+            fprintf(stderr,
+                    "physarum-ctl: %s refused this client's CURVE key (or the server "
+                    "key is wrong)\n",
+                    endpoint);
+            rc = 1;
+        } else {
+            fprintf(stderr, "physarum-ctl: no reply from %s within %g s (is physarumd running?)\n",
+                    endpoint, timeout);
+        }
     } else {
         zmq_msg_t m;
         zmq_msg_init(&m);
@@ -301,6 +333,8 @@ static int exchange(const char *endpoint, double timeout, const char *name, requ
         msgpack_unpacked_destroy(&u);
         zmq_msg_close(&m);
     }
+    if (mon)
+        zmq_close(mon);
     zmq_close(s);
     zmq_ctx_term(ctx);
     return rc;
@@ -395,8 +429,7 @@ static int watch(int argc, char **argv, int i)
 
 int main(int argc, char **argv)
 {
-    const char *endpoint = "tcp://127.0.0.1:7700", *name = NULL;
-    double timeout = 10;
+    link_opts o = {"tcp://127.0.0.1:7700", NULL, NULL, NULL, 10};
     int i = 1;
     for (; i < argc && !strncmp(argv[i], "--", 2); i++) {
         const char *a = argv[i];
@@ -409,13 +442,17 @@ int main(int argc, char **argv)
             return 2;
         }
         if (!strcmp(a, "--endpoint"))
-            endpoint = argv[++i];
+            o.endpoint = argv[++i];
         else if (!strcmp(a, "--name"))
-            name = argv[++i];
+            o.name = argv[++i];
+        else if (!strcmp(a, "--server-key"))
+            o.server_key = argv[++i];
+        else if (!strcmp(a, "--key"))
+            o.key = argv[++i];
         else if (!strcmp(a, "--timeout")) {
             char *end;
-            timeout = strtod(argv[++i], &end);
-            if (*end || !(timeout > 0 && timeout <= 3600)) {
+            o.timeout = strtod(argv[++i], &end);
+            if (*end || !(o.timeout > 0 && o.timeout <= 3600)) {
                 fprintf(stderr, "physarum-ctl: --timeout needs seconds in (0, 3600]\n");
                 return 2;
             }
@@ -426,6 +463,10 @@ int main(int argc, char **argv)
     }
     if (i >= argc) {
         usage(stderr);
+        return 2;
+    }
+    if (!o.server_key != !o.key) {
+        fprintf(stderr, "physarum-ctl: CURVE needs both --server-key and --key\n");
         return 2;
     }
     const char *cmd = argv[i++];
@@ -454,7 +495,7 @@ int main(int argc, char **argv)
         }
     }
     if (rc == 0)
-        rc = exchange(endpoint, timeout, name, &r);
+        rc = exchange(&o, &r);
     else
         rc = 2;
     msgpack_sbuffer_destroy(&r.sb);

@@ -10,6 +10,7 @@
  * step or time budget ran out (a summary says how close it got); 2 bad usage; 3 the
  * daemon did not answer.
  */
+#include "keys.h"
 #include "proto.h"
 
 #include "physarum_blobs_t.h"
@@ -29,6 +30,7 @@ typedef enum { PUSH = 1, PULL = 2, BOTH = 3 } strategy;
 
 typedef struct {
     const char *endpoint, *lcm_url, *prefix;
+    const char *server_key, *key; /* CURVE: both or neither */
     double gx[MAX_WAYPOINTS], gy[MAX_WAYPOINTS];
     int ngoals;
     strategy how;
@@ -392,6 +394,8 @@ static void usage(FILE *f)
                "  --lead L           attractant this many cells ahead of the edge (6)\n"
                "  --value V          attractant projection (10)\n"
                "  --endpoint E --lcm-url U --prefix P   where the daemon is\n"
+               "  --server-key K --key F   CURVE: the daemon's public key (Z85 or .pub file)\n"
+               "                           and this client's secret key file\n"
                "  --quiet            only the summary\n");
 }
 
@@ -434,6 +438,8 @@ static int parse(int argc, char **argv, options *o)
     *o = (options){"tcp://127.0.0.1:7700",
                    "udpm://239.255.76.67:7667?ttl=0",
                    "PHYSARUM_",
+                   NULL,
+                   NULL,
                    {0},
                    {0},
                    0,
@@ -479,6 +485,9 @@ static int parse(int argc, char **argv, options *o)
                 return -1;
             }
             i++;
+        } else if (!strcmp(a, "--server-key") || !strcmp(a, "--key")) {
+            *(a[2] == 's' ? &o->server_key : &o->key) = v;
+            i++;
         } else if (!strcmp(a, "--endpoint") || !strcmp(a, "--lcm-url") || !strcmp(a, "--prefix")) {
             *(a[2] == 'e' ? &o->endpoint : a[2] == 'l' ? &o->lcm_url : &o->prefix) = v;
             i++;
@@ -521,6 +530,10 @@ static int parse(int argc, char **argv, options *o)
             i++;
         }
     }
+    if (!o->server_key != !o->key) {
+        fprintf(stderr, "physarum-steer: CURVE needs both --server-key and --key\n");
+        return -1;
+    }
     if (!o->ngoals) {
         fprintf(stderr, "physarum-steer: give --goal X,Y or --waypoints X1,Y1:X2,Y2:...\n");
         return -1;
@@ -543,7 +556,11 @@ int main(int argc, char **argv)
     zmq_setsockopt(c.sock, ZMQ_ROUTING_ID, "steer", 5);
     signal(SIGINT, on_int);
     int w, h, rc;
-    if (zmq_connect(c.sock, o.endpoint) != 0) {
+    ph_msg m;
+    if (o.server_key && keys_client(c.sock, o.server_key, o.key, &m)) {
+        fprintf(stderr, "physarum-steer: %s\n", m.text);
+        rc = 2;
+    } else if (zmq_connect(c.sock, o.endpoint) != 0) {
         fprintf(stderr, "physarum-steer: bad endpoint '%s'\n", o.endpoint);
         rc = 2;
     } else if (!lattice_size(&c, &w, &h)) {

@@ -32,3 +32,8 @@ add_test(NAME experiments.paper
                  ${CMAKE_SOURCE_DIR} --seeds 3 --known-failures
                  8b.beyond)
 set_tests_properties(experiments.paper PROPERTIES TIMEOUT 900 LABELS experiments)
+
+add_test(NAME integration.security
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/security_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.security PROPERTIES TIMEOUT 300 LABELS integration)

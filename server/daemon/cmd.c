@@ -204,10 +204,24 @@ static ph_err get_expires(call *c, stim_t *st)
     return err;
 }
 
+static uint32_t owned_by(const stim_store *ss, const char *owner)
+{
+    uint32_t n = 0;
+    for (uint32_t i = 0; i < stim_count(ss); i++)
+        n += strcmp(stim_at(ss, i)->owner, owner) == 0;
+    return n;
+}
+
 static ph_err add_stim(call *c, stim_t *st)
 {
-    uint32_t id;
+    uint32_t id, cap = c->d->cfg->max_stimuli_per_client;
     ph_msg m;
+    /* The config is the operator, not a client: only the total limit binds it. */
+    if (strcmp(c->client, "config") && owned_by(sim_stimuli(c->d->sim), c->client) >= cap)
+        return proto_fail(c->e, PH_ELIMIT, "",
+                          "client %s already has %u stimuli "
+                          "(max_stimuli_per_client)",
+                          c->client, cap);
     ph_err err = sim_stim_add(c->d->sim, st, c->d->cfg->max_stimuli, &id, &m);
     if (err)
         return core_error(c, err, "", &m);
@@ -596,6 +610,38 @@ static ph_err h_reset(call *c)
     return PH_OK;
 }
 
+/* h_telemetry changes what is published, within the configured limits. All fields are
+ * checked before any is applied. */
+static ph_err h_telemetry(call *c)
+{
+    cfg_t *cfg = c->d->cfg;
+    double frame_hz = cfg->frame_hz, blobs_hz = cfg->blobs_hz;
+    int64_t bytes = cfg->frame_max_bytes, down = cfg->frame_downsample, every = cfg->blobs_every;
+    ph_err err;
+    if ((err = proto_get_num(c->req, "frame_hz", false, 0, 1e6, &frame_hz, c->e)) ||
+        (err = proto_get_int(c->req, "frame_max_bytes", false, 1024, INT32_MAX, &bytes, c->e)) ||
+        (err = proto_get_int(c->req, "frame_downsample", false, 0, 64, &down, c->e)) ||
+        (err = proto_get_int(c->req, "blobs_every", false, 1, 1000000, &every, c->e)) ||
+        (err = proto_get_num(c->req, "blobs_hz", false, 0, 10000, &blobs_hz, c->e)))
+        return err;
+    if (frame_hz > cfg->max_frame_hz)
+        return proto_fail(c->e, PH_ELIMIT, "frame_hz", "%g frames/s exceeds max_frame_hz %g",
+                          frame_hz, cfg->max_frame_hz);
+    if (bytes > cfg->max_frame_bytes)
+        return proto_fail(c->e, PH_ELIMIT, "frame_max_bytes",
+                          "%" PRId64 " bytes exceeds max_frame_bytes %u", bytes,
+                          cfg->max_frame_bytes);
+    cfg->frame_hz = frame_hz, cfg->blobs_hz = blobs_hz;
+    cfg->frame_max_bytes = (uint32_t)bytes, cfg->frame_downsample = (uint32_t)down;
+    cfg->blobs_every = (uint32_t)every;
+    proto_kv_num(c->r, "frame_hz", frame_hz);
+    proto_kv_int(c->r, "frame_max_bytes", bytes);
+    proto_kv_int(c->r, "frame_downsample", down);
+    proto_kv_int(c->r, "blobs_every", every);
+    proto_kv_num(c->r, "blobs_hz", blobs_hz);
+    return PH_OK;
+}
+
 /* ---- queries ------------------------------------------------------------------------- */
 
 static ph_err h_status(call *c)
@@ -612,6 +658,9 @@ static ph_err h_status(call *c)
     proto_kv_int(c->r, "clients", d->clients);
     proto_kv_int(c->r, "commands_served", (int64_t)d->served);
     proto_kv_int(c->r, "commands_rejected", (int64_t)d->rejected);
+    proto_kv_str(c->r, "auth", d->cfg->curve ? "curve" : "none");
+    proto_kv_int(c->r, "clients_refused", (int64_t)d->refused);
+    proto_kv_int(c->r, "stimuli_released", (int64_t)d->released);
     char hex[24];
     bool want_hash = false;
     ph_err err = proto_get_bool(c->req, "hash", false, &want_hash, c->e);
@@ -717,6 +766,10 @@ static const command commands[] = {
     {"reset", h_reset, true, {"seed"}},
     {"status", h_status, false, {"hash"}},
     {"blobs", h_blobs, false, {NULL}},
+    {"telemetry",
+     h_telemetry,
+     true,
+     {"frame_hz", "frame_max_bytes", "frame_downsample", "blobs_every", "blobs_hz"}},
     {"frame", h_frame, false, {"kind", "x0", "y0", "w", "h", "downsample", "scale"}},
 };
 
@@ -850,6 +903,22 @@ void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
     d->rejected++;
     proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), NULL);
     log_event(d, client, "?", NULL, &e, NULL);
+}
+
+uint32_t cmd_release(physd *d, const char *client, const char *why)
+{
+    uint32_t n = sim_stim_clear(d->sim, client);
+    if (!n)
+        return 0;
+    d->released += n;
+    d->status_dirty = true;
+    log_info("released %u stimuli of client %s (%s)", n, client, why);
+    if (d->tele) {
+        char args[96];
+        snprintf(args, sizeof args, "{\"removed\":%u}", n);
+        tele_event(d->tele, sim_step_count(d->sim), client, "release", args, "ok", why);
+    }
+    return n;
 }
 
 bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg)

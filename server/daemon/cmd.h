@@ -39,6 +39,10 @@ bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg);
  * step (so queries and step replies see fresh descriptors). */
 void cmd_blobs_now(physd *d);
 
+/* cmd_release removes the stimuli of client (which left: why says how) and publishes
+ * the event; returns how many were removed. */
+uint32_t cmd_release(physd *d, const char *client, const char *why);
+
 /* cmd_reset rebuilds the world from the config with seed; false with msg on failure. */
 bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg);
 

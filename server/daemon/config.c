@@ -45,7 +45,11 @@ static const char default_text[] =
     "    \"max_step\": 100000,\n"
     "    \"max_stimuli\": 1024,\n"
     "    \"max_particles\": 4000000,\n"
-    "    \"max_frame_bytes\": 4194304\n"
+    "    \"max_frame_bytes\": 4194304,\n"
+    "    \"max_stimuli_per_client\": 256,\n"
+    "    \"max_frame_hz\": 60,\n"
+    "    \"release_on_disconnect\": false,\n"
+    "    \"release_after_s\": 0\n"
     "  }\n"
     "}\n";
 
@@ -94,7 +98,7 @@ static const setting telemetry_rows[] = {
     STR("prefix", prefix),
     U32("blobs_every", blobs_every, 1, 1e6),
     NUM("blobs_hz", blobs_hz, 0, 10000),
-    NUM("frame_hz", frame_hz, 0, 60),
+    NUM("frame_hz", frame_hz, 0, 1000),
     U32("frame_max_bytes", frame_max_bytes, 1024, 4194304),
     U32("frame_downsample", frame_downsample, 0, 64),
     NUM("status_hz", status_hz, 0.1, 100),
@@ -109,6 +113,10 @@ static const setting command_rows[] = {
     U32("max_stimuli", max_stimuli, 1, 1e6),
     U32("max_particles", max_particles, 1, 16777216),
     U32("max_frame_bytes", max_frame_bytes, 1024, 67108864),
+    U32("max_stimuli_per_client", max_stimuli_per_client, 1, 1e6),
+    NUM("max_frame_hz", max_frame_hz, 0, 1000),
+    BOOL("release_on_disconnect", release_on_disconnect),
+    NUM("release_after_s", release_after_s, 0, 1e7),
     {NULL, 0, 0, 0, 0},
 };
 
@@ -254,6 +262,13 @@ static ph_err read_params(ctx *c, cfg_t *cfg, const cJSON *j)
     return e;
 }
 
+/* resolve makes a path relative to the config's directory. */
+static bool resolve(const char *dir, const char *p, char *out, size_t cap)
+{
+    int n = p[0] == '/' ? snprintf(out, cap, "%s", p) : snprintf(out, cap, "%s/%s", dir, p);
+    return n >= 0 && (size_t)n < cap;
+}
+
 static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
 {
     static const char *const allowed[] = {"width", "height", "image", NULL};
@@ -268,10 +283,7 @@ static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
             return bad(c, PH_EINVAL, "arena", "give either \"image\" or \"width\" and \"height\"");
         if (!cJSON_IsString(img) || !img->valuestring[0])
             return bad(c, PH_ETYPE, "arena.image", "must be a file path");
-        const char *p = img->valuestring;
-        int n = p[0] == '/' ? snprintf(cfg->arena_image, sizeof cfg->arena_image, "%s", p)
-                            : snprintf(cfg->arena_image, sizeof cfg->arena_image, "%s/%s", dir, p);
-        if (n < 0 || (size_t)n >= sizeof cfg->arena_image)
+        if (!resolve(dir, img->valuestring, cfg->arena_image, sizeof cfg->arena_image))
             return bad(c, PH_ERANGE, "arena.image", "path too long");
         FILE *f = fopen(cfg->arena_image, "rb");
         if (!f)
@@ -291,6 +303,83 @@ static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
             return bad(c, PH_ERANGE, names[i], "must be a whole number in [8, %d]", ARENA_MAX_SIDE);
         *out[i] = (int)dims[i]->valuedouble;
     }
+    return PH_OK;
+}
+
+#define CURVE_MAX_KEYS 4096
+
+static ph_err add_keys_from_file(ctx *c, cfg_t *cfg, const cJSON *v, const char *dir)
+{
+    char path[CFG_PATH_MAX];
+    if (!cJSON_IsString(v) || !v->valuestring[0])
+        return bad(c, PH_ETYPE, "curve.allowed_keys_file", "must be a file path");
+    if (!resolve(dir, v->valuestring, path, sizeof path))
+        return bad(c, PH_ERANGE, "curve.allowed_keys_file", "path too long");
+    keys_key *keys = NULL;
+    ph_msg m;
+    int n = keys_read_list(path, &keys, CURVE_MAX_KEYS, &m);
+    if (n < 0)
+        return bad(c, PH_EFORMAT, "curve.allowed_keys_file", "%s", m.text);
+    if (n + cfg->ncurve_allowed > CURVE_MAX_KEYS) {
+        free(keys);
+        return bad(c, PH_ELIMIT, "curve", "at most %d allowed keys", CURVE_MAX_KEYS);
+    }
+    memcpy(cfg->curve_allowed + cfg->ncurve_allowed, keys, (size_t)n * sizeof *keys);
+    cfg->ncurve_allowed += n;
+    free(keys);
+    return PH_OK;
+}
+
+static ph_err add_keys_inline(ctx *c, cfg_t *cfg, const cJSON *v)
+{
+    if (!cJSON_IsArray(v))
+        return bad(c, PH_ETYPE, "curve.allowed_keys", "must be an array of Z85 public keys");
+    int i = 0;
+    for (const cJSON *k = v->child; k; k = k->next, i++) {
+        if (cfg->ncurve_allowed == CURVE_MAX_KEYS)
+            return bad(c, PH_ELIMIT, "curve", "at most %d allowed keys", CURVE_MAX_KEYS);
+        if (!cJSON_IsString(k) ||
+            !keys_parse(k->valuestring, &cfg->curve_allowed[cfg->ncurve_allowed]))
+            return bad(c, PH_EFORMAT, "curve.allowed_keys",
+                       "entry %d is not a Z85 public key (40 characters)", i);
+        cfg->ncurve_allowed++;
+    }
+    return PH_OK;
+}
+
+/* read_curve: the section's presence turns CURVE on; it needs the daemon's secret key
+ * and at least one allowed client key, since admitting nobody is surely a mistake. */
+static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
+{
+    static const char *const allowed[] = {"secret_key_file", "allowed_keys", "allowed_keys_file",
+                                          NULL};
+    ph_err e = check_object(c, j, "curve", allowed);
+    if (e)
+        return e;
+    const cJSON *sk = cJSON_GetObjectItemCaseSensitive(j, "secret_key_file");
+    if (!sk)
+        return bad(c, PH_EMISSING, "curve.secret_key_file",
+                   "missing (make one with physarum-keygen)");
+    char path[CFG_PATH_MAX];
+    if (!cJSON_IsString(sk) || !sk->valuestring[0])
+        return bad(c, PH_ETYPE, "curve.secret_key_file", "must be a file path");
+    if (!resolve(dir, sk->valuestring, path, sizeof path))
+        return bad(c, PH_ERANGE, "curve.secret_key_file", "path too long");
+    ph_msg m;
+    if (keys_read_one(path, &cfg->curve_secret, &m))
+        return bad(c, PH_EFORMAT, "curve.secret_key_file", "%s", m.text);
+    cfg->curve_allowed = calloc(CURVE_MAX_KEYS, sizeof *cfg->curve_allowed);
+    if (!cfg->curve_allowed)
+        return bad(c, PH_ENOMEM, "curve", "no memory");
+    const cJSON *list = cJSON_GetObjectItemCaseSensitive(j, "allowed_keys");
+    const cJSON *file = cJSON_GetObjectItemCaseSensitive(j, "allowed_keys_file");
+    if ((list && (e = add_keys_inline(c, cfg, list))) ||
+        (file && (e = add_keys_from_file(c, cfg, file, dir))))
+        return e;
+    if (cfg->ncurve_allowed == 0)
+        return bad(c, PH_EMISSING, "curve",
+                   "no client may connect: give allowed_keys or allowed_keys_file");
+    cfg->curve = true;
     return PH_OK;
 }
 
@@ -454,6 +543,8 @@ static void set_defaults(cfg_t *cfg)
     cfg->max_stimuli = 1024;
     cfg->max_particles = 4000000;
     cfg->max_frame_bytes = 4194304;
+    cfg->max_stimuli_per_client = 256;
+    cfg->max_frame_hz = 60;
 }
 
 static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
@@ -465,10 +556,25 @@ static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
     return PH_OK;
 }
 
+/* check_limits: the configured telemetry must itself respect the limits a client would
+ * be held to. */
+static ph_err check_limits(ctx *c, const cfg_t *cfg)
+{
+    if (cfg->frame_hz > cfg->max_frame_hz)
+        return bad(c, PH_ELIMIT, "telemetry.frame_hz", "%g exceeds commands.max_frame_hz %g",
+                   cfg->frame_hz, cfg->max_frame_hz);
+    if (cfg->frame_max_bytes > cfg->max_frame_bytes)
+        return bad(c, PH_ELIMIT, "telemetry.frame_max_bytes",
+                   "%u exceeds commands.max_frame_bytes %u", cfg->frame_max_bytes,
+                   cfg->max_frame_bytes);
+    return PH_OK;
+}
+
 static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
 {
-    static const char *const allowed[] = {"seed", "params", "arena",     "setup",    "schedule",
-                                          "run",  "blobs",  "telemetry", "commands", NULL};
+    static const char *const allowed[] = {"seed",     "params", "arena", "setup",
+                                          "schedule", "run",    "blobs", "telemetry",
+                                          "commands", "curve",  NULL};
     ph_err e = check_object(c, root, "(top level)", allowed);
     for (const cJSON *v = root->child; !e && v; v = v->next) {
         const char *k = v->string;
@@ -490,7 +596,11 @@ static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
             e = read_section(c, cfg, v, "telemetry", telemetry_rows);
         else if (!strcmp(k, "commands"))
             e = read_section(c, cfg, v, "commands", command_rows);
+        else if (!strcmp(k, "curve"))
+            e = read_curve(c, cfg, v, dir);
     }
+    if (!e)
+        e = check_limits(c, cfg);
     if (!e && cfg->nschedule)
         qsort(cfg->schedule, cfg->nschedule, sizeof *cfg->schedule, by_step);
     return e;
@@ -579,5 +689,6 @@ void cfg_destroy(cfg_t *c)
         return;
     free_actions(c->setup, c->nsetup);
     free_actions(c->schedule, c->nschedule);
+    free(c->curve_allowed);
     free(c);
 }

@@ -9,6 +9,7 @@
 #define CONFIG_H
 
 #include "blob.h"
+#include "keys.h"
 #include "params.h"
 #include "ph_err.h"
 
@@ -58,8 +59,17 @@ typedef struct {
     uint32_t max_step;
     uint32_t max_stimuli;
     uint32_t max_particles;
-    uint32_t max_frame_bytes; /* largest frame in a query reply */
-    uint64_t hash;            /* of the config text */
+    uint32_t max_frame_bytes; /* largest flux frame, queried or published */
+    uint32_t max_stimuli_per_client;
+    double max_frame_hz;        /* the telemetry command may not ask for more */
+    bool release_on_disconnect; /* remove a client's stimuli when its connection closes */
+    double release_after_s;     /* ... or when it has been silent this long; 0 = never */
+    /* CURVE: on when curve_secret is set */
+    bool curve;
+    keys_key curve_secret;
+    keys_key *curve_allowed; /* owned */
+    int ncurve_allowed;
+    uint64_t hash; /* of the config text */
 } cfg_t;
 
 /* cfg_default_text returns the embedded default configuration (JSON). */

@@ -347,10 +347,14 @@ static tele_t *start_telemetry(physd *d, int *rc)
 
 static void warn_if_exposed(const cfg_t *c)
 {
+    if (c->curve) {
+        log_info("CURVE on: %d client keys allowed", c->ncurve_allowed);
+        return;
+    }
     if (strncmp(c->endpoint, "tcp://127.", 10) && strncmp(c->endpoint, "tcp://localhost:", 16) &&
         strncmp(c->endpoint, "ipc://", 6) && strncmp(c->endpoint, "inproc://", 9))
         log_warn("the command endpoint %s is not loopback: anyone who can reach it can "
-                 "command the blob",
+                 "command the blob (configure \"curve\" to admit only known keys)",
                  c->endpoint);
 }
 

@@ -23,6 +23,8 @@ typedef struct {
     cfg_mode mode;
     double rate; /* target steps/s, 0 = unlimited */
     uint64_t served, rejected;
+    uint64_t refused;       /* connections refused by CURVE authentication (srv.c) */
+    uint64_t released;      /* stimuli released for clients that left or fell silent */
     uint64_t blob_step;     /* step of the last blob analysis; UINT64_MAX = never */
     uint32_t schedule_next; /* next scheduled action to apply */
     uint32_t clients;       /* clients heard from recently (kept by srv.c) */

@@ -5,6 +5,7 @@
 #include "log.h"
 
 #include <errno.h>
+#include <inttypes.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -14,6 +15,10 @@
 #define MAX_FRAMES 4     /* identity, delimiter, body; more is a malformed request */
 #define BATCH 256        /* requests handled per poll before the model steps again */
 #define MAX_CLIENTS 4096 /* distinct clients remembered for the status count */
+#define ZAP_ENDPOINT "inproc://zeromq.zap.01" /* fixed by the ZAP specification (RFC 27) */
+#define MONITOR_ENDPOINT "inproc://physarum.monitor"
+#define ZAP_DOMAIN "physarum"
+#define LOGGED_REFUSALS 20 /* then one line per 1000, so a flood cannot flood the log */
 
 typedef struct {
     zmq_msg_t env[MAX_FRAMES - 1];
@@ -29,14 +34,20 @@ typedef struct waiting {
 typedef struct {
     char name[STIM_OWNER_MAX];
     double seen;
+    int fd;        /* the connection its last request came on; -1 once it closed */
+    bool released; /* its stimuli were released; cleared when it is heard again */
 } client_seen;
 
 struct srv {
     void *ctx, *sock;
+    void *zap;     /* the ZAP handler's REP socket, when CURVE is on */
+    void *monitor; /* PAIR receiving the ROUTER's connection events */
     const cfg_t *cfg;
     waiting *head, *tail;
     client_seen *clients;
     uint32_t nclients;
+    uint64_t refused;
+    double next_sweep; /* when to look for silent clients next */
 };
 
 static double now_s(void)
@@ -44,6 +55,31 @@ static double now_s(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* start_zap binds the ZAP handler before the ROUTER binds, so no handshake can happen
+ * without it: libzmq admits every CURVE client when no handler is bound. */
+static bool start_zap(srv_t *s)
+{
+    const cfg_t *cfg = s->cfg;
+    int server = 1;
+    s->zap = zmq_socket(s->ctx, ZMQ_REP);
+    return s->zap && zmq_bind(s->zap, ZAP_ENDPOINT) == 0 &&
+           !zmq_setsockopt(s->sock, ZMQ_CURVE_SERVER, &server, sizeof server) &&
+           !zmq_setsockopt(s->sock, ZMQ_CURVE_SECRETKEY, cfg->curve_secret.z85, KEYS_Z85_LEN + 1) &&
+           !zmq_setsockopt(s->sock, ZMQ_ZAP_DOMAIN, ZAP_DOMAIN, strlen(ZAP_DOMAIN));
+}
+
+/* start_monitor subscribes to the ROUTER's events: closed connections (to release a
+ * client's stimuli) and failed handshakes (refusals to count). */
+static bool start_monitor(srv_t *s)
+{
+    int events = ZMQ_EVENT_DISCONNECTED | ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL |
+                 ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL;
+    if (zmq_socket_monitor(s->sock, MONITOR_ENDPOINT, events) != 0)
+        return false;
+    s->monitor = zmq_socket(s->ctx, ZMQ_PAIR);
+    return s->monitor && zmq_connect(s->monitor, MONITOR_ENDPOINT) == 0;
 }
 
 srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
@@ -64,8 +100,17 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
-        zmq_setsockopt(s->sock, ZMQ_SNDHWM, &hwm, sizeof hwm) ||
-        zmq_bind(s->sock, cfg->endpoint) != 0) {
+        zmq_setsockopt(s->sock, ZMQ_SNDHWM, &hwm, sizeof hwm) || !start_monitor(s)) {
+        ph_fail(msg, PH_EIO, "cannot create the command socket: %s", zmq_strerror(zmq_errno()));
+        srv_destroy(s);
+        return NULL;
+    }
+    if (cfg->curve && !start_zap(s)) {
+        ph_fail(msg, PH_EIO, "cannot start CURVE authentication: %s", zmq_strerror(zmq_errno()));
+        srv_destroy(s);
+        return NULL;
+    }
+    if (zmq_bind(s->sock, cfg->endpoint) != 0) {
         ph_fail(msg, PH_EIO, "cannot bind the command endpoint '%s': %s", cfg->endpoint,
                 zmq_strerror(zmq_errno()));
         srv_destroy(s);
@@ -94,6 +139,10 @@ void srv_destroy(srv_t *s)
     }
     if (s->sock)
         zmq_close(s->sock);
+    if (s->zap)
+        zmq_close(s->zap);
+    if (s->monitor)
+        zmq_close(s->monitor);
     if (s->ctx)
         zmq_ctx_term(s->ctx);
     free(s->clients);
@@ -119,21 +168,49 @@ static void client_name(const zmq_msg_t *id, char *out, size_t cap)
         o += (size_t)snprintf(out + o, cap - o, "%02x", b[i]);
 }
 
-static void note_client(srv_t *s, const char *name)
+/* release gives up a client's stimuli, when the config asks for it (for controllers
+ * that crash and leave a light burning). */
+static void release(srv_t *s, physd *d, client_seen *c, const char *why)
+{
+    if (c->released)
+        return;
+    c->released = true;
+    cmd_release(d, c->name, why);
+}
+
+static void note_client(srv_t *s, physd *d, const char *name, int fd)
 {
     double t = now_s();
     uint32_t oldest = 0;
     for (uint32_t i = 0; i < s->nclients; i++) {
-        if (!strcmp(s->clients[i].name, name)) {
-            s->clients[i].seen = t;
+        client_seen *c = &s->clients[i];
+        if (!strcmp(c->name, name)) {
+            c->seen = t, c->fd = fd, c->released = false;
             return;
         }
-        if (s->clients[i].seen < s->clients[oldest].seen)
+        if (c->seen < s->clients[oldest].seen)
             oldest = i;
     }
     uint32_t slot = s->nclients < MAX_CLIENTS ? s->nclients++ : oldest;
-    snprintf(s->clients[slot].name, sizeof s->clients[slot].name, "%s", name);
-    s->clients[slot].seen = t;
+    client_seen *c = &s->clients[slot];
+    /* A client forgotten to make room can no longer be watched: release it now. */
+    if (slot == oldest && s->nclients == MAX_CLIENTS && c->name[0] &&
+        (s->cfg->release_on_disconnect || s->cfg->release_after_s > 0))
+        release(s, d, c, "forgotten (too many clients)");
+    snprintf(c->name, sizeof c->name, "%s", name);
+    c->seen = t, c->fd = fd, c->released = false;
+}
+
+/* sweep_silent releases the stimuli of clients silent for release_after_s. */
+static void sweep_silent(srv_t *s, physd *d)
+{
+    double t = now_s();
+    if (s->cfg->release_after_s <= 0 || t < s->next_sweep)
+        return;
+    s->next_sweep = t + 0.25;
+    for (uint32_t i = 0; i < s->nclients; i++)
+        if (t - s->clients[i].seen > s->cfg->release_after_s)
+            release(s, d, &s->clients[i], "silent");
 }
 
 uint32_t srv_clients(srv_t *s)
@@ -212,7 +289,7 @@ static void handle(srv_t *s, physd *d, envelope *e, zmq_msg_t *body, bool malfor
     char name[STIM_OWNER_MAX] = "?";
     if (e->nenv)
         client_name(&e->env[0], name, sizeof name);
-    note_client(s, name);
+    note_client(s, d, name, zmq_msg_get(body, ZMQ_SRCFD));
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(body);
@@ -236,12 +313,142 @@ static void handle(srv_t *s, physd *d, envelope *e, zmq_msg_t *body, bool malfor
     msgpack_sbuffer_destroy(&out);
 }
 
+static void refused(srv_t *s, physd *d, const char *why, const char *who)
+{
+    d->refused = ++s->refused;
+    d->status_dirty = true;
+    if (s->refused <= LOGGED_REFUSALS || s->refused % 1000 == 0)
+        log_warn("refused a client (%" PRIu64 " so far): %s %s", s->refused, why, who);
+}
+
+static bool key_allowed(const cfg_t *cfg, const keys_key *k)
+{
+    for (int i = 0; i < cfg->ncurve_allowed; i++)
+        if (!memcmp(cfg->curve_allowed[i].z85, k->z85, KEYS_Z85_LEN))
+            return true;
+    return false;
+}
+
+/* zap_frame: the i-th of the request's frames (RFC 27: version, request id, domain,
+ * address, identity, mechanism, credentials). */
+typedef struct {
+    zmq_msg_t f[8];
+    int n;
+} zap_request;
+
+static void zap_reply(srv_t *s, zap_request *q, const char *code, const char *text)
+{
+    zmq_send(s->zap, "1.0", 3, ZMQ_SNDMORE);
+    if (q->n >= 2)
+        zmq_send(s->zap, zmq_msg_data(&q->f[1]), zmq_msg_size(&q->f[1]), ZMQ_SNDMORE);
+    else
+        zmq_send(s->zap, "", 0, ZMQ_SNDMORE);
+    zmq_send(s->zap, code, 3, ZMQ_SNDMORE);
+    zmq_send(s->zap, text, strlen(text), ZMQ_SNDMORE);
+    zmq_send(s->zap, "", 0, ZMQ_SNDMORE); /* user id */
+    zmq_send(s->zap, "", 0, 0);           /* metadata */
+}
+
+static bool frame_is(zmq_msg_t *m, const char *text)
+{
+    return zmq_msg_size(m) == strlen(text) && !memcmp(zmq_msg_data(m), text, strlen(text));
+}
+
+static void zap_answer(srv_t *s, physd *d, zap_request *q)
+{
+    char peer[64] = "?";
+    if (q->n >= 4)
+        snprintf(peer, sizeof peer, "%.*s", (int)zmq_msg_size(&q->f[3]),
+                 (const char *)zmq_msg_data(&q->f[3]));
+    keys_key k = {""};
+    bool curve = q->n == 7 && frame_is(&q->f[0], "1.0") && frame_is(&q->f[5], "CURVE") &&
+                 zmq_msg_size(&q->f[6]) == 32;
+    if (curve)
+        zmq_z85_encode(k.z85, zmq_msg_data(&q->f[6]), 32);
+    if (curve && key_allowed(s->cfg, &k)) {
+        zap_reply(s, q, "200", "OK");
+        log_debug("admitted %s with key %s", peer, k.z85);
+        return;
+    }
+    char what[128];
+    snprintf(what, sizeof what, "%s (key %s)", peer, curve ? k.z85 : "none");
+    refused(s, d, "unlisted CURVE key from", what);
+    zap_reply(s, q, "400", "key not allowed"); /* a REP socket must answer every request */
+}
+
+static void serve_zap(srv_t *s, physd *d)
+{
+    for (;;) {
+        zap_request q;
+        q.n = 0;
+        int more = 1;
+        while (more) {
+            zmq_msg_t m;
+            zmq_msg_init(&m);
+            if (zmq_msg_recv(&m, s->zap, q.n ? 0 : ZMQ_DONTWAIT) < 0) {
+                zmq_msg_close(&m);
+                break;
+            }
+            more = zmq_msg_more(&m);
+            if (q.n < 8)
+                q.f[q.n++] = m;
+            else
+                zmq_msg_close(&m);
+        }
+        if (q.n == 0)
+            return;
+        zap_answer(s, d, &q);
+        for (int i = 0; i < q.n; i++)
+            zmq_msg_close(&q.f[i]);
+    }
+}
+
+/* serve_monitor handles the ROUTER's events: 6 bytes (event, value) then an address. */
+static void serve_monitor(srv_t *s, physd *d)
+{
+    zmq_msg_t m;
+    zmq_msg_init(&m);
+    while (zmq_msg_recv(&m, s->monitor, ZMQ_DONTWAIT) >= 0) {
+        uint16_t event = 0;
+        uint32_t value = 0;
+        bool first = zmq_msg_size(&m) == 6;
+        if (first) {
+            memcpy(&event, zmq_msg_data(&m), 2);
+            memcpy(&value, (char *)zmq_msg_data(&m) + 2, 4);
+        }
+        while (zmq_msg_more(&m) && zmq_msg_recv(&m, s->monitor, 0) >= 0) {
+        }
+        if (!first)
+            continue;
+        if (event == ZMQ_EVENT_DISCONNECTED) {
+            for (uint32_t i = 0; i < s->nclients; i++)
+                if (s->clients[i].fd == (int)value) {
+                    s->clients[i].fd = -1;
+                    if (s->cfg->release_on_disconnect)
+                        release(s, d, &s->clients[i], "disconnected");
+                }
+        } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
+                   event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
+            refused(s, d, "failed handshake:",
+                    s->cfg->curve ? "no CURVE, a wrong server key, or garbage" : "not a ZMTP peer");
+        }
+    }
+    zmq_msg_close(&m);
+}
+
 void srv_poll(srv_t *s, physd *d, long timeout_ms)
 {
-    zmq_pollitem_t item = {s->sock, 0, ZMQ_POLLIN, 0};
-    if (zmq_poll(&item, 1, timeout_ms) <= 0)
+    zmq_pollitem_t items[3] = {
+        {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
+    int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms);
+    sweep_silent(s, d);
+    if (n <= 0)
         return;
-    for (int i = 0; i < BATCH; i++) {
+    if (s->zap && (items[2].revents & ZMQ_POLLIN))
+        serve_zap(s, d);
+    if (items[1].revents & ZMQ_POLLIN)
+        serve_monitor(s, d);
+    for (int i = 0; i < BATCH && (items[0].revents & ZMQ_POLLIN); i++) {
         envelope e;
         zmq_msg_t body;
         bool malformed;

@@ -21,7 +21,8 @@ struct tele {
     const cfg_t *cfg;
     char prefix[32];
     tele_stats stats;
-    uint8_t *frame; /* pixel buffer, frame_max_bytes */
+    uint8_t *frame; /* pixel buffer of frame_cap bytes; grows when a client asks */
+    size_t frame_cap;
 };
 
 static int64_t utime_now(void)
@@ -41,6 +42,7 @@ tele_t *tele_create(const cfg_t *cfg, ph_msg *msg)
     t->cfg = cfg;
     snprintf(t->prefix, sizeof t->prefix, "%s", cfg->prefix);
     t->frame = malloc(cfg->frame_max_bytes);
+    t->frame_cap = cfg->frame_max_bytes;
     t->lcm = t->frame ? lcm_create(cfg->lcm_url) : NULL;
     if (!t->lcm) {
         ph_fail(msg, PH_EIO,
@@ -134,6 +136,14 @@ void tele_frame(tele_t *t, physd *d)
     fs.downsample = tele_frame_downsample(t->cfg, v.w, v.h);
     frame_info fi;
     ph_msg m;
+    if (t->cfg->frame_max_bytes > t->frame_cap) { /* the telemetry command raised it */
+        uint8_t *bigger = realloc(t->frame, t->cfg->frame_max_bytes);
+        if (!bigger) {
+            t->stats.errors++;
+            return;
+        }
+        t->frame = bigger, t->frame_cap = t->cfg->frame_max_bytes;
+    }
     if (frame_render(&v, &fs, t->frame, t->cfg->frame_max_bytes, &fi, &m) != PH_OK) {
         /* A configured downsample too small for frame_max_bytes: skip, and say so once. */
         if (!t->stats.frames_skipped++)
@@ -206,6 +216,8 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .clients = (int32_t)d->clients,
         .commands_served = (int64_t)d->served,
         .commands_rejected = (int64_t)d->rejected,
+        .clients_refused = (int64_t)d->refused,
+        .stimuli_released = (int64_t)d->released,
         .messages_sent = (int64_t)t->stats.sent + 1, /* this one included */
         .frames_skipped = (int64_t)t->stats.frames_skipped,
         .publish_errors = (int64_t)t->stats.errors,

@@ -13,7 +13,8 @@ static void setup(void)
     ph_msg m;
     static const char cfg[] = "{\"arena\": {\"width\": 48, \"height\": 48}, \"setup\": "
                               "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}],"
-                              "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096}}";
+                              "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096},"
+                              "\"telemetry\": {\"frame_max_bytes\": 4096}}";
     world.cfg = cfg_parse(cfg, strlen(cfg), "fuzz", ".", &m);
     world.mode = CFG_LOCKSTEP;
     if (!world.cfg || !cmd_reset(&world, 1, &m))

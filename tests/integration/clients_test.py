@@ -122,6 +122,7 @@ class Ctl(unittest.TestCase):
             data = open(out, "rb").read()
             self.assertTrue(data.startswith(b"P5\n50 50\n255\n"))
             self.assertEqual(len(data), len(b"P5\n50 50\n255\n") + 2500)
+        self.assertEqual(d.ok("telemetry", "--frame_hz", "2", "--blobs_every", "5")["frame_hz"], 2)
         self.assertEqual(d.ok("reset", "4")["seed"], 4)
 
     def test_exit_codes(self):

@@ -20,130 +20,13 @@ import warnings
 import msgpack
 import zmq
 
+import harness
+from harness import LCM_URL, Client, Daemon, Tap, next_endpoint
+
 warnings.simplefilter("ignore", ResourceWarning)
 
 PHYSARUMD, LCM_TAP, SOURCE = sys.argv[1:4]
-LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
-_port = [7710]
-
-
-def next_endpoint():
-    _port[0] += 1
-    return f"tcp://127.0.0.1:{_port[0]}"
-
-
-class Client:
-    """A DEALER client; every request must get exactly one reply."""
-
-    def __init__(self, endpoint, name=None, ctx=None):
-        self.ctx = ctx or zmq.Context.instance()
-        self.sock = self.ctx.socket(zmq.DEALER)
-        self.sock.setsockopt(zmq.LINGER, 0)
-        if name:
-            self.sock.setsockopt(zmq.ROUTING_ID, name.encode())
-        self.sock.connect(endpoint)
-
-    def send_raw(self, data):
-        self.sock.send(data)
-
-    def recv(self, timeout=10.0):
-        if not self.sock.poll(int(timeout * 1000)):
-            raise TimeoutError("no reply")
-        return msgpack.unpackb(self.sock.recv(), raw=False)
-
-    def call(self, timeout=10.0, **req):
-        self.send_raw(msgpack.packb(req, use_bin_type=True))
-        return self.recv(timeout)
-
-    def close(self):
-        self.sock.close()
-
-
-class Daemon:
-    def __init__(self, config=None, args=(), endpoint=None, prefix="T_"):
-        self.endpoint = endpoint or next_endpoint()
-        self.prefix = prefix
-        self.tmp = tempfile.TemporaryDirectory()
-        cmd = [PHYSARUMD, "--endpoint", self.endpoint, "--prefix", prefix, "--lcm-url", LCM_URL]
-        if config is not None:
-            path = os.path.join(self.tmp.name, "config.json")
-            with open(path, "w") as f:
-                f.write(config if isinstance(config, str) else json.dumps(config))
-            cmd += ["--config", path]
-        self.log = open(os.path.join(self.tmp.name, "log"), "w+")
-        self.proc = subprocess.Popen(cmd + list(args), stderr=self.log)
-        self.client = Client(self.endpoint, "tester")
-        deadline = time.time() + 10
-        while True:
-            try:
-                if self.client.call(timeout=0.5, cmd="status")["ok"]:
-                    break
-            except TimeoutError:
-                if self.proc.poll() is not None or time.time() > deadline:
-                    raise RuntimeError("daemon did not start: " + self.log_text())
-
-    def call(self, **req):
-        return self.client.call(**req)
-
-    def log_text(self):
-        self.log.flush()
-        self.log.seek(0)
-        return self.log.read()
-
-    def stop(self):
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self.client.close()
-        return self.proc.returncode
-
-
-class Tap:
-    """Records the daemon's telemetry through lcm_tap, in the background."""
-
-    def __init__(self, prefix="T_", seconds=30):
-        self.proc = subprocess.Popen([LCM_TAP, LCM_URL, prefix, str(seconds)],
-                                     stdout=subprocess.PIPE, text=True)
-        self.prefix = prefix
-        self.lines = []
-        self.lock = threading.Lock()
-        ready = self.proc.stdout.readline()
-        assert "(ready)" in ready, ready
-        self.thread = threading.Thread(target=self._read, daemon=True)
-        self.thread.start()
-
-    def _read(self):
-        for line in self.proc.stdout:
-            with self.lock:
-                self.lines.append(json.loads(line))
-
-    def mark(self):
-        """The position after which wait_for(..., since=mark) looks."""
-        with self.lock:
-            return len(self.lines)
-
-    def messages(self, suffix, since=0):
-        with self.lock:
-            return [m for m in self.lines[since:] if m["channel"] == self.prefix + suffix]
-
-    def wait_for(self, suffix, pred=lambda m: True, timeout=10.0, since=0):
-        deadline = time.time() + timeout
-        while time.time() < deadline:
-            found = [m for m in self.messages(suffix, since) if pred(m)]
-            if found:
-                return found[-1]
-            time.sleep(0.02)
-        raise AssertionError(f"no {suffix} message matched within {timeout} s")
-
-    def stop(self):
-        self.proc.terminate()
-        self.proc.wait()
-
-
+harness.setup(PHYSARUMD, LCM_TAP)
 LOCKSTEP = {
     "seed": 3,
     "params": {"oscillatory": True, "pID": 0.02},
@@ -442,7 +325,8 @@ class Config(unittest.TestCase):
         self.check('{"params": {"pID": 7}}', "params.pID", "[0, 1]")
         self.check('{"seed": 1, "seed": 2}', "duplicate", '"seed"')
         self.check('{"arena": {"image": "nowhere.png"}}', "arena.image", "nowhere.png")
-        self.check('{"telemetry": {"frame_hz": 1000}}', "telemetry.frame_hz", "[0, 60]")
+        self.check('{"telemetry": {"frame_hz": 1001}}', "telemetry.frame_hz", "[0, 1000]")
+        self.check('{"telemetry": {"frame_hz": 61}}', "telemetry.frame_hz", "max_frame_hz 60")
         self.check('{"commands": {"max_step": 1.5}}', "commands.max_step", "whole")
         self.check('{"run": {"mode": "sprint"}}', "run.mode")
         self.check('{"setup": [{"cmd": "add_blob", "x": 1, "y": 1, "n": 99999999}]}', "setup[0]")

@@ -1,0 +1,350 @@
+#!/usr/bin/python3
+"""security_test.py - who may command the blob, and the limits every client is held to.
+
+The real physarumd over real ZeroMQ (CURVE with the daemon's own ZAP handler) and LCM
+udpm, inside a private network namespace (netns_run.sh). Usage:
+    security_test.py BUILD_DIR [TestName ...]
+"""
+import json
+import os
+import stat
+import subprocess
+import sys
+import tempfile
+import time
+import unittest
+import warnings
+
+import zmq
+
+import harness
+from harness import Client, Daemon, Tap
+
+warnings.simplefilter("ignore", ResourceWarning)
+
+BUILD = sys.argv[1]
+PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
+CTL = os.path.join(BUILD, "clients", "physarum-ctl")
+KEYGEN = os.path.join(BUILD, "clients", "physarum-keygen")
+harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
+
+LOCKSTEP = {
+    "seed": 5,
+    "arena": {"width": 96, "height": 96},
+    "setup": [{"cmd": "add_blob", "x": 48, "y": 48, "n": 800}],
+    "run": {"mode": "lockstep"},
+}
+
+
+def read_key(path):
+    lines = [l.strip() for l in open(path) if l.strip() and not l.startswith("#")]
+    assert len(lines) == 1, lines
+    return lines[0].encode()
+
+
+class Keys:
+    """Key pairs made by physarum-keygen in a temporary directory."""
+
+    def __init__(self, *names):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.public, self.secret, self.path = {}, {}, {}
+        for n in names:
+            base = os.path.join(self.tmp.name, n)
+            p = subprocess.run([KEYGEN, base], capture_output=True, text=True)
+            assert p.returncode == 0, p.stderr
+            self.path[n] = base
+            self.public[n] = read_key(base + ".pub")
+            self.secret[n] = read_key(base + ".key")
+            assert p.stdout.strip().encode() == self.public[n]
+
+    def curve(self, client):
+        return (self.public["server"], self.public[client], self.secret[client])
+
+    def files(self, *allowed):
+        return {"server.key": open(self.path["server"] + ".key").read(),
+                "clients.pub": "".join(open(self.path[a] + ".pub").read() for a in allowed)}
+
+
+CURVE_CONFIG = dict(LOCKSTEP, curve={"secret_key_file": "server.key",
+                                     "allowed_keys_file": "clients.pub"})
+
+
+class KeyTool(unittest.TestCase):
+    def test_keygen_writes_a_private_secret_and_never_overwrites(self):
+        k = Keys("a")
+        mode = stat.S_IMODE(os.stat(k.path["a"] + ".key").st_mode)
+        self.assertEqual(mode, 0o600)
+        self.assertNotEqual(k.public["a"], k.secret["a"])
+        self.assertEqual(zmq.curve_public(k.secret["a"]), k.public["a"])
+        p = subprocess.run([KEYGEN, k.path["a"]], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 1)
+        self.assertIn("not overwriting", p.stderr)
+        self.assertEqual(read_key(k.path["a"] + ".key"), k.secret["a"])
+        self.assertEqual(subprocess.run([KEYGEN], capture_output=True).returncode, 2)
+
+
+class Curve(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.k = Keys("server", "alice", "bob", "mallory")
+        cls.d = Daemon(CURVE_CONFIG, files=cls.k.files("alice", "bob"), curve=cls.k.curve("alice"))
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+
+    def refused_count(self):
+        return self.d.call(cmd="status")["clients_refused"]
+
+    def wait_refused(self, before, timeout=5):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if self.refused_count() > before:
+                return
+            time.sleep(0.05)
+        self.fail("the refusal was not counted")
+
+    def test_listed_keys_are_admitted(self):
+        st = self.d.call(cmd="status")
+        self.assertEqual(st["auth"], "curve")
+        bob = Client(self.d.endpoint, "bob", zmq.Context(), curve=self.k.curve("bob"))
+        self.assertTrue(bob.call(cmd="attract", x=10, y=10)["ok"])
+        bob.close()
+
+    def test_unlisted_key_is_refused_logged_and_counted(self):
+        before = self.refused_count()
+        m = Client(self.d.endpoint, "mallory", zmq.Context(), curve=self.k.curve("mallory"))
+        m.send_raw(b"\x81\xa3cmd\xa5pause")
+        with self.assertRaises(TimeoutError):
+            m.recv(timeout=1.0)
+        m.close()
+        self.wait_refused(before)
+        self.assertIn(self.k.public["mallory"].decode(), self.d.log_text())
+        self.assertEqual(self.d.call(cmd="status")["mode"], "lockstep")  # the pause never ran
+
+    def test_client_without_curve_is_refused_and_counted(self):
+        before = self.refused_count()
+        plain = Client(self.d.endpoint, "plain", zmq.Context())
+        plain.send_raw(b"\x81\xa3cmd\xa5pause")
+        with self.assertRaises(TimeoutError):
+            plain.recv(timeout=1.0)
+        plain.close()
+        self.wait_refused(before)
+        self.assertEqual(self.d.call(cmd="status")["mode"], "lockstep")
+
+    def test_wrong_server_key_is_refused(self):
+        before = self.refused_count()
+        wrong = (self.k.public["bob"], self.k.public["alice"], self.k.secret["alice"])
+        c = Client(self.d.endpoint, "confused", zmq.Context(), curve=wrong)
+        c.send_raw(b"\x81\xa3cmd\xa6status")
+        with self.assertRaises(TimeoutError):
+            c.recv(timeout=1.0)
+        c.close()
+        self.wait_refused(before)
+
+    def test_ctl_accepts_keys_and_says_when_refused(self):
+        base = [CTL, "--endpoint", self.d.endpoint, "--timeout", "2",
+                "--server-key", self.k.path["server"] + ".pub"]
+        p = subprocess.run(base + ["--key", self.k.path["bob"] + ".key", "status"],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 0, p.stderr)
+        self.assertEqual(json.loads(p.stdout)["auth"], "curve")
+        # The server key may also be given as the key itself.
+        p = subprocess.run(base[:-1] + [self.k.public["server"].decode(), "--key",
+                                        self.k.path["bob"] + ".key", "status"],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 0, p.stderr)
+        p = subprocess.run(base + ["--key", self.k.path["mallory"] + ".key", "status"],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 1)
+        self.assertIn("refused", p.stderr)
+        p = subprocess.run(base + ["status"], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 2)
+        self.assertIn("--key", p.stderr)
+        p = subprocess.run(base + ["--key", "/nonexistent.key", "status"],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 2)
+        self.assertIn("/nonexistent.key", p.stderr)
+
+
+class CurveConfig(unittest.TestCase):
+    def check(self, curve, files, *expect):
+        with tempfile.TemporaryDirectory() as tmp:
+            for name, text in files.items():
+                with open(os.path.join(tmp, name), "w") as f:
+                    f.write(text)
+            path = os.path.join(tmp, "c.json")
+            with open(path, "w") as f:
+                json.dump(dict(LOCKSTEP, curve=curve), f)
+            p = subprocess.run([PHYSARUMD, "--check-config", path], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 2, p.stdout + p.stderr)
+        for e in expect:
+            self.assertIn(e, p.stderr)
+
+    def test_bad_curve_configs_are_named(self):
+        k = Keys("server", "alice")
+        f = k.files("alice")
+        self.check({"allowed_keys_file": "clients.pub"}, f, "curve.secret_key_file", "missing")
+        self.check({"secret_key_file": "nope.key", "allowed_keys_file": "clients.pub"}, f,
+                   "curve.secret_key_file", "nope.key")
+        self.check({"secret_key_file": "server.key"}, f, "curve", "allowed_keys")
+        self.check({"secret_key_file": "server.key", "allowed_keys": ["short"]}, f,
+                   "curve.allowed_keys", "entry 0")
+        self.check({"secret_key_file": "server.key", "allowed_keys_file": "clients.pub"},
+                   dict(f, **{"clients.pub": "# two keys\n" + "~" * 40 + "\n"}),
+                   "curve.allowed_keys_file", "line 2")
+        self.check({"secret_key_file": "server.key", "allowed_keys": [k.public["alice"].decode()],
+                    "extra": 1}, f, "unknown key", "extra")
+
+
+class Limits(unittest.TestCase):
+    """Each configurable limit refuses with limit_exceeded and changes nothing."""
+
+    @classmethod
+    def setUpClass(cls):
+        cls.d = Daemon(dict(LOCKSTEP, commands={
+            "max_stimuli": 6, "max_stimuli_per_client": 3, "max_step": 500,
+            "max_particles": 1000, "max_message_bytes": 2048, "max_frame_hz": 10,
+            "max_frame_bytes": 8192}, telemetry={"frame_hz": 2, "frame_max_bytes": 4096}))
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+
+    def refused(self, client, field, **req):
+        before = self.d.call(cmd="status", hash=True)
+        r = client.call(**req)
+        self.assertFalse(r["ok"], r)
+        self.assertEqual(r["error"], "limit_exceeded", r)
+        self.assertEqual(r.get("field"), field, r)
+        after = self.d.call(cmd="status", hash=True)
+        self.assertEqual(before["state_hash"], after["state_hash"])
+        self.assertEqual(before["stimuli"], after["stimuli"])
+        return r
+
+    def test_stimuli_per_client_and_in_total(self):
+        a = Client(self.d.endpoint, "ann", zmq.Context())
+        b = Client(self.d.endpoint, "ben", zmq.Context())
+        c = Client(self.d.endpoint, "cat", zmq.Context())
+        try:
+            for i in range(3):
+                self.assertTrue(a.call(cmd="attract", x=10 + i, y=10)["ok"])
+            r = self.refused(a, "", cmd="irradiate", x=1, y=1, w=4, h=4)
+            self.assertIn("max_stimuli_per_client", r["message"])
+            for i in range(3):  # another client is not held to ann's count
+                self.assertTrue(b.call(cmd="attract", x=20 + i, y=10)["ok"])
+            r = self.refused(c, "", cmd="attract", x=30, y=30)  # six in total
+            self.assertIn("6", r["message"])
+        finally:
+            self.d.call(cmd="clear")
+            for s in (a, b, c):
+                s.close()
+
+    def test_lockstep_n_particles_and_message_size(self):
+        self.assertEqual(self.d.call(cmd="step", n=501)["error"], "out_of_range")
+        self.assertTrue(self.d.call(cmd="step", n=500)["ok"])
+        self.refused(self.d.client, "n", cmd="add_blob", x=20, y=20, n=300)
+        self.d.client.send_raw(b"\x82\xa3cmd\xa6status\xa3pad\xda\x09\x00" + b"x" * 2304)
+        r = self.d.client.recv()
+        self.assertEqual(r["error"], "limit_exceeded")
+        self.assertIn("max_message_bytes", r["message"])
+
+    def test_flux_frame_rate_and_size(self):
+        tap = Tap(prefix="T_", seconds=30)
+        try:
+            self.refused(self.d.client, "frame_hz", cmd="telemetry", frame_hz=11)
+            self.refused(self.d.client, "frame_max_bytes", cmd="telemetry", frame_max_bytes=9000)
+            r = self.d.call(cmd="frame")  # 96x96 = 9216 bytes > 8192
+            self.assertEqual((r["error"], r["field"]), ("limit_exceeded", "downsample"))
+            self.assertTrue(self.d.call(cmd="frame", downsample=2)["ok"])
+            # Within the limits the new rate and size apply to the published frames.
+            r = self.d.call(cmd="telemetry", frame_hz=10, frame_max_bytes=8192, frame_downsample=0)
+            self.assertTrue(r["ok"], r)
+            self.assertEqual((r["frame_hz"], r["frame_max_bytes"]), (10, 8192))
+            mark = tap.mark()
+            time.sleep(2.0)
+            frames = tap.messages("FLUX", mark)
+            self.assertGreaterEqual(len(frames), 12)
+            self.assertLessEqual(len(frames), 24)
+            self.assertEqual(frames[-1]["downsample"], 2)  # 96/2 fits 8192 bytes, 96/1 not
+        finally:
+            self.d.call(cmd="telemetry", frame_hz=2, frame_max_bytes=4096)
+            tap.stop()
+
+    def test_config_must_respect_its_limits(self):
+        for telemetry, key in [({"frame_hz": 20}, "telemetry.frame_hz"),
+                               ({"frame_max_bytes": 9000}, "telemetry.frame_max_bytes")]:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = os.path.join(tmp, "c.json")
+                with open(path, "w") as f:
+                    json.dump(dict(LOCKSTEP, telemetry=telemetry,
+                                   commands={"max_frame_hz": 10, "max_frame_bytes": 8192}), f)
+                p = subprocess.run([PHYSARUMD, "--check-config", path], capture_output=True,
+                                   text=True)
+            self.assertEqual(p.returncode, 2)
+            self.assertIn(key, p.stderr)
+
+
+class Release(unittest.TestCase):
+    """A crashed controller's stimuli are removed, when the config asks for it."""
+
+    def count_owned(self, d, owner):
+        return sum(1 for s in d.call(cmd="list")["stimuli"] if s["owner"] == owner)
+
+    def wait_owned(self, d, owner, n, timeout=5):
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if self.count_owned(d, owner) == n:
+                return
+            time.sleep(0.05)
+        self.fail(f"{owner} still has {self.count_owned(d, owner)} stimuli, not {n}")
+
+    def test_on_disconnect(self):
+        tap = Tap(prefix="T_", seconds=30)
+        d = Daemon(dict(LOCKSTEP, commands={"release_on_disconnect": True}))
+        try:
+            c = Client(d.endpoint, "crashy", zmq.Context())
+            for i in range(3):
+                self.assertTrue(c.call(cmd="irradiate", x=i, y=0, w=5, h=5)["ok"])
+            self.assertTrue(d.call(cmd="attract", x=50, y=50)["ok"])
+            self.assertEqual(self.count_owned(d, "crashy"), 3)
+            c.close()
+            self.wait_owned(d, "crashy", 0)
+            self.assertEqual(self.count_owned(d, "tester"), 1)  # still connected: kept
+            self.assertEqual(d.call(cmd="status")["stimuli_released"], 3)
+            ev = tap.wait_for("EVENTS", lambda m: m["command"] == "release")
+            self.assertEqual(ev["client"], "crashy")
+            self.assertIn("disconnected", d.log_text())
+        finally:
+            d.stop()
+            tap.stop()
+
+    def test_after_silence(self):
+        d = Daemon(dict(LOCKSTEP, commands={"release_after_s": 1.0}))
+        try:
+            quiet = Client(d.endpoint, "quiet", zmq.Context())
+            self.assertTrue(quiet.call(cmd="attract", x=5, y=5)["ok"])
+            self.assertTrue(d.call(cmd="attract", x=50, y=50)["ok"])
+            for _ in range(8):  # the tester keeps talking; quiet does not
+                time.sleep(0.25)
+                d.call(cmd="status")
+            self.assertEqual(self.count_owned(d, "quiet"), 0)
+            self.assertEqual(self.count_owned(d, "tester"), 1)
+            quiet.close()
+        finally:
+            d.stop()
+
+    def test_off_by_default(self):
+        d = Daemon(LOCKSTEP)
+        try:
+            c = Client(d.endpoint, "leaver", zmq.Context())
+            self.assertTrue(c.call(cmd="attract", x=5, y=5)["ok"])
+            c.close()
+            time.sleep(0.5)
+            self.assertEqual(self.count_owned(d, "leaver"), 1)
+        finally:
+            d.stop()
+
+
+if __name__ == "__main__":
+    unittest.main(argv=[sys.argv[0]] + sys.argv[2:], verbosity=2, warnings="ignore")
