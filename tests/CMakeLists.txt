@@ -37,3 +37,4 @@ add_test(NAME integration.security
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/security_test.py ${CMAKE_BINARY_DIR})
 set_tests_properties(integration.security PROPERTIES TIMEOUT 300 LABELS integration)
+add_subdirectory(load)

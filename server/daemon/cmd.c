@@ -976,10 +976,9 @@ static sim_t *build_world(const cfg_t *cfg, uint64_t seed, ph_msg *msg)
 bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg)
 {
     sim_t *s = build_world(d->cfg, seed, msg);
-    sim_view v;
     blob_tracker *t = NULL;
     if (s) {
-        v = sim_get_view(s);
+        sim_view v = sim_get_view(s);
         t = blob_tracker_create(v.w, v.h, &d->cfg->blob, msg);
     }
     if (!t) {

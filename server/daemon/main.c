@@ -187,6 +187,7 @@ typedef struct {
     double rate_t0; /* steps/s measurement */
     uint64_t rate_steps0;
     double steps_per_s;
+    double step_cost; /* seconds a step takes, smoothed */
 } schedule;
 
 static void apply_scheduled(physd *d)
@@ -249,6 +250,7 @@ static void do_step(physd *d, srv_t *srv, schedule *sc, double t)
 {
     apply_scheduled(d);
     sim_step(d->sim);
+    sc->step_cost = 0.9 * sc->step_cost + 0.1 * (now_s() - t);
     if (blobs_due(d, sc, t)) {
         cmd_blobs_now(d);
         if (d->tele)
@@ -283,13 +285,24 @@ static void publish_due(physd *d, schedule *sc, double t)
     }
 }
 
+/* serve_budget: how long requests may be served before the model steps again. While
+ * the model waits to step, requests get as much time as a step takes (and always at
+ * least one request), so a flood of clients shares the daemon with the model instead
+ * of stopping it. */
+static double serve_budget(const physd *d, const srv_t *srv, const schedule *sc)
+{
+    if (d->mode != CFG_RUNNING && !srv_want_step(srv))
+        return 0.05;
+    return sc->step_cost;
+}
+
 static void run(physd *d, srv_t *srv)
 {
     double t = now_s();
-    schedule sc = {t, t, t, t, t, UINT64_MAX, t, sim_step_count(d->sim), 0};
+    schedule sc = {t, t, t, t, t, UINT64_MAX, t, sim_step_count(d->sim), 0, 0};
     double last_log = t;
     while (!stop_requested) {
-        srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()));
+        srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()), serve_budget(d, srv, &sc));
         t = now_s();
         if (step_due(d, srv, &sc, t))
             do_step(d, srv, &sc, t);
@@ -371,7 +384,7 @@ int main(int argc, char **argv)
         return rc;
     }
     if (o.check_only) {
-        printf("%s: valid (%ux%u arena, %u particles after setup, %u scheduled actions)\n",
+        printf("%s: valid (%dx%d arena, %u particles after setup, %u scheduled actions)\n",
                d.cfg->source, sim_get_view(d.sim).w, sim_get_view(d.sim).h,
                sim_particle_count(d.sim), d.cfg->nschedule);
     } else {

@@ -436,7 +436,7 @@ static void serve_monitor(srv_t *s, physd *d)
     zmq_msg_close(&m);
 }
 
-void srv_poll(srv_t *s, physd *d, long timeout_ms)
+void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
 {
     zmq_pollitem_t items[3] = {
         {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
@@ -448,7 +448,9 @@ void srv_poll(srv_t *s, physd *d, long timeout_ms)
         serve_zap(s, d);
     if (items[1].revents & ZMQ_POLLIN)
         serve_monitor(s, d);
-    for (int i = 0; i < BATCH && (items[0].revents & ZMQ_POLLIN); i++) {
+    double until = now_s() + budget_s;
+    for (int i = 0; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || now_s() < until);
+         i++) {
         envelope e;
         zmq_msg_t body;
         bool malformed;

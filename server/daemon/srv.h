@@ -19,9 +19,10 @@ typedef struct srv srv_t;
 srv_t *srv_create(const cfg_t *cfg, ph_msg *msg);
 void srv_destroy(srv_t *s);
 
-/* srv_poll waits up to timeout_ms (0 = do not wait) for requests and handles every
- * request that has arrived, up to a batch limit that keeps the model stepping. */
-void srv_poll(srv_t *s, physd *d, long timeout_ms);
+/* srv_poll waits up to timeout_ms (0 = do not wait) for requests and handles those that
+ * have arrived, until budget_s seconds are spent or a batch limit is reached, so that a
+ * flood of requests cannot stop the model. */
+void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s);
 
 /* srv_want_step tells whether a queued step request needs another step. */
 bool srv_want_step(const srv_t *s);

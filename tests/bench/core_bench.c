@@ -56,8 +56,9 @@ static void bench_steps(const char *name, int side, uint32_t n, int warm, int st
     sim_t *s = make_world(side, n, 1);
     for (int i = 0; i < warm; i++)
         sim_step(s);
-    double dt[32], total = 0;
-    for (int r = 0; r < reps && r < 32; r++) {
+    double dt[32] = {0}, total = 0;
+    reps = reps < 1 ? 1 : reps > 32 ? 32 : reps;
+    for (int r = 0; r < reps; r++) {
         double t0 = now();
         for (int i = 0; i < steps; i++)
             sim_step(s);

@@ -307,6 +307,77 @@ class BadInput(unittest.TestCase):
         self.d.call(cmd="lockstep")
 
 
+class Faults(unittest.TestCase):
+    """Broken peers on the wire and telemetry receivers that stop reading harm neither
+    the daemon nor its other clients."""
+
+    def setUp(self):
+        self.d = Daemon(dict(LOCKSTEP, run={"mode": "running", "rate": 0}))
+        self.host, self.port = "127.0.0.1", int(self.d.endpoint.rsplit(":", 1)[1])
+
+    def tearDown(self):
+        self.assertEqual(self.d.stop(), 0)
+
+    def serving(self):
+        a = self.d.call(cmd="status")["step"]
+        time.sleep(0.2)
+        b = self.d.call(cmd="status")["step"]
+        self.assertGreater(b, a)  # still stepping, still answering
+
+    def test_broken_peers_on_the_wire(self):
+        import socket
+        peers = []
+        for payload in (b"", b"\xff\x00\x00\x00\x00\x00\x00\x00\x01\x7f",  # greeting, cut
+                        b"GET / HTTP/1.0\r\n\r\n", os.urandom(4096)):
+            s = socket.create_connection((self.host, self.port))
+            s.sendall(payload)
+            peers.append(s)  # kept open, silent
+        # A real ZMTP 3.0 peer that sends a frame with MORE set, then half of a second
+        # frame, and stalls: a multipart message never finished.
+        z = socket.create_connection((self.host, self.port))
+        z.sendall(b"\xff" + b"\x00" * 8 + b"\x7f\x03\x00NULL" + b"\x00" * 16 + b"\x00" + b"\x00" * 31)
+        z.sendall(b"\x04\x1c\x05READY\x0bSocket-Type\x00\x00\x00\x06DEALER")
+        z.sendall(b"\x01\x03abc" + b"\x00\x40" + b"x" * 10)  # MORE frame, then 10 of 64 bytes
+        peers.append(z)
+        self.serving()
+        for p in peers[:2]:
+            p.close()  # vanish
+        self.serving()
+        for p in peers[2:]:
+            p.close()
+        self.serving()
+
+    def test_telemetry_receivers_that_stop_reading(self):
+        import socket
+        import struct
+        # A subscriber that joins the group and never reads, with a tiny buffer.
+        dead = socket.socket(socket.AF_INET, socket.SOCK_DGRAM, socket.IPPROTO_UDP)
+        dead.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        dead.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
+        dead.bind(("", 7667))
+        dead.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                        struct.pack("4s4s", socket.inet_aton("239.255.76.67"),
+                                    socket.inet_aton("127.0.0.1")))
+        # An LCM receiver stopped mid-run.
+        frozen = Tap(prefix="T_", seconds=60)
+        frozen.proc.send_signal(signal.SIGSTOP)
+        live = Tap(prefix="T_", seconds=60)
+        try:
+            self.d.call(cmd="telemetry", frame_hz=60)
+            self.serving()
+            time.sleep(1.5)
+            self.serving()
+            mark = live.mark()
+            live.wait_for("FLUX", since=mark, timeout=3)  # others still get telemetry
+            st = self.d.call(cmd="status")
+            self.assertTrue(st["ok"])
+        finally:
+            frozen.proc.send_signal(signal.SIGCONT)
+            frozen.stop()
+            live.stop()
+            dead.close()
+
+
 class Config(unittest.TestCase):
     def check(self, text, *expect, rc=2):
         with tempfile.TemporaryDirectory() as tmp:
