@@ -167,6 +167,32 @@ class Curve(unittest.TestCase):
         self.assertIn("/nonexistent.key", p.stderr)
 
 
+class Exposure(unittest.TestCase):
+    """Beyond loopback without CURVE the daemon warns loudly; with CURVE it does not.
+    (All interfaces of this private namespace are loopback only.)"""
+
+    def test_warns_when_exposed_without_curve(self):
+        d = Daemon(LOCKSTEP, endpoint="tcp://0.0.0.0:7791", files={})
+        try:
+            self.assertIn("WARN the command endpoint tcp://0.0.0.0:7791 is not loopback",
+                          d.log_text())
+        finally:
+            d.stop()
+        d = Daemon(LOCKSTEP)
+        try:
+            self.assertNotIn("not loopback", d.log_text())
+        finally:
+            d.stop()
+        k = Keys("server", "alice")
+        d = Daemon(CURVE_CONFIG, endpoint="tcp://0.0.0.0:7792", files=k.files("alice"),
+                   curve=k.curve("alice"))
+        try:
+            self.assertNotIn("not loopback", d.log_text())
+            self.assertIn("CURVE on: 1 client keys allowed", d.log_text())
+        finally:
+            d.stop()
+
+
 class CurveConfig(unittest.TestCase):
     def check(self, curve, files, *expect):
         with tempfile.TemporaryDirectory() as tmp:
