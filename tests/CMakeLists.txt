@@ -4,8 +4,7 @@ add_subdirectory(fuzz)
 
 # The tests must be able to fail: each deliberately broken model must be caught.
 add_test(NAME mutants COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mutants/run_mutants.py
-         ${CMAKE_SOURCE_DIR} --experiments
-         8b.beyond)
+         ${CMAKE_SOURCE_DIR} --experiments)
 set_tests_properties(mutants PROPERTIES TIMEOUT 600 LABELS mutants)
 
 add_executable(lcm_tap integration/lcm_tap.c)
@@ -23,14 +22,12 @@ add_test(NAME integration.clients
                  ${CMAKE_SOURCE_DIR})
 set_tests_properties(integration.clients PROPERTIES TIMEOUT 600 LABELS integration)
 
-# The paper's experiments at reduced scale (tests/experiments/paper.py). The checks that
-# do not reproduce yet are listed (README "The paper's experiments"); any other failure
-# fails the test, so what reproduces stays reproduced.
+# The paper's experiments at reduced scale (tests/experiments/paper.py): every check of
+# every figure, on three seeds; any failure fails the test.
 add_test(NAME experiments.paper
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/experiments/paper.py ${CMAKE_BINARY_DIR}
-                 ${CMAKE_SOURCE_DIR} --seeds 3 --known-failures
-                 8b.beyond)
+                 ${CMAKE_SOURCE_DIR} --seeds 3)
 set_tests_properties(experiments.paper PROPERTIES TIMEOUT 900 LABELS experiments)
 
 add_test(NAME integration.security

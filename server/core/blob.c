@@ -261,7 +261,10 @@ static uint32_t prev_count(const blob_tracker *t, uint32_t id)
     return d ? d->count : 0;
 }
 
-/* claim_owners: each listed component claims the largest previous blob it overlaps. */
+/* claim_owners: each listed component claims the previous blob most of its particles
+ * came from (ties: the larger previous blob, then the lower id). By majority, not by
+ * the size of whatever it touches: two blobs side by side swap a few particles between
+ * analyses, and the smaller must not lose its id to the larger for that. */
 static void claim_owners(blob_tracker *t)
 {
     for (uint32_t i = 0; i < t->nc; i++) {
@@ -269,12 +272,13 @@ static void claim_owners(blob_tracker *t)
         c->owner = 0, c->id = 0;
         if (c->count < t->o.min_particles)
             continue;
-        uint32_t best = 0, best_n = 0;
+        uint32_t best = 0, best_shared = 0, best_n = 0;
         for (int k = 0; k < c->nov; k++) {
-            uint32_t n = prev_count(t, c->ov[k].id);
-            if (n > best_n || (n == best_n && c->ov[k].id < best)) {
+            uint32_t shared = c->ov[k].n, n = prev_count(t, c->ov[k].id);
+            if (shared > best_shared || (shared == best_shared && n > best_n) ||
+                (shared == best_shared && n == best_n && c->ov[k].id < best)) {
                 best = c->ov[k].id;
-                best_n = n;
+                best_shared = shared, best_n = n;
             }
         }
         c->owner = best;

@@ -10,11 +10,11 @@
  * particles are counted, not listed.
  *
  * Identity. Each analysis is matched with the previous one by where the particles of a
- * new blob stood in the previous blob map. A new blob takes the id of the largest (by
- * previous particle count) previous blob it overlaps; when several new blobs claim one
- * id (a split), the one with most particles keeps it and the others get new ids whose
- * parent is it; previous blobs merged into a blob that kept another id are recorded as
- * absorbed (a fusion).
+ * new blob stood in the previous blob map. A new blob takes the id of the previous blob
+ * most of its particles stood on (ties: the larger previous blob); when several new
+ * blobs claim one id (a split), the one with most particles keeps it and the others get
+ * new ids whose parent is it; previous blobs merged into a blob that kept another id are
+ * recorded as absorbed (a fusion).
  *
  * Measures. Count, centroid, mean flux and velocity come from the particles; area,
  * bounding box and the shape measures (second moments: orientation, eccentricity, axes,

@@ -104,7 +104,9 @@ class World:
         if self.record and CURRENT[0]:
             LAST_STEP[CURRENT[0]] = self.step_no
         self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(20)
+        rc = self.proc.wait(20)
+        if rc != 0:  # a clean shutdown is part of every run (under LeakSanitizer: no leaks)
+            raise RuntimeError(f"physarumd exited with {rc}")
         if self.logger:
             time.sleep(0.3)
             self.logger.send_signal(signal.SIGINT)
@@ -449,28 +451,59 @@ def push_parts(r, target, rounds, min_count):  # target(blob) -> (x, y)
 
 def fig8b(seed, w):
     """As in the paper: the blob is split by light at the entrance of two channels, the two
-    parts are guided separately through them, and they re-fuse near the exit."""
+    parts are guided separately through them, and they re-fuse near the exit.
+
+    Arena (configs/paper/arenas/two_channels.pgm): open left and right regions, a wall
+    block at x 130-189 pierced by two 24-cell channels (y 50-73 and 106-129), and a
+    divider tip at x 110-129, y 80-99. The blob is pushed against the tip, a band of light
+    from the left wall to the tip cleaves it, and then each part has a light of its own:
+    a screen from the left wall up to just behind the part, over its half of the arena,
+    advanced step by step as the part moves on, which drives the part through its channel
+    and out (a light beside a part in a 24-cell channel would lie on the walls)."""
     r = World(arena_config(seed, "two_channels.pgm", 2500, 60, 90), w)
     try:
         r.step(200)
-        r.steer("--goal", "85,90", "--tolerance", "6", "--max-steps", "4000")
+        r.steer("--goal", "98,90", "--tolerance", "6", "--max-steps", "4000")
         r.call(cmd="clear")
-        band = r.call(cmd="irradiate", shape="rect", x=0, y=84, w=130, h=12, weight=0.1)["stimulus"]
-        most = 1
+        band = r.call(cmd="irradiate", shape="rect", x=0, y=82, w=112, h=16, weight=0.1)
+        parts, most = [], 1
         for _ in range(40):
             parts = [b for b in r.step(50) if b["count"] >= 300]
             most = max(most, len(parts))
             if len(parts) >= 2:
                 break
-        # Each part into the channel on its side, then out towards the exit.
-        def target(b):
-            if b["cx"] < 200:
-                return (210, 62) if b["cy"] < 90 else (210, 118)
-            return (250, 90)
-        most = max(most, push_parts(r, target, scaled(300, 400), 300))
-        main = largest(r.step(scaled(1500, 2500)))
-        return {"most_parts": most, "beyond": main["cx"], "share": main["count"] / 2500,
-                "absorbed": len(main["absorbed"])}
+        r.call(cmd="remove", stimulus=band["stimulus"])
+        halves = [(0, 90), (90, 90)]  # (y, h) of each part's screen: above and below the tip
+        screens = []
+        for y, h in halves:
+            mine = [b for b in parts if (b["cy"] < 90) == (y == 0)]
+            x = max(1.0, min(b["x0"] for b in mine) - 4.0) if mine else 1.0
+            sid = r.call(cmd="irradiate", shape="rect", x=0, y=y, w=x, h=h, weight=0.1)["stimulus"]
+            screens.append([sid, x])
+        # Each screen advances 8 cells per 40 steps (a part's pace in its channel) and
+        # stops 10 cells past the exit, so both parts leave their channels.
+        ids = {b["id"] for b in parts}
+        separate, fused_at = 0, None
+        while min(x for _, x in screens) < 200:
+            blobs = r.step(40)
+            big = [b for b in blobs if b["count"] >= 300]
+            most = max(most, len(big))
+            in_channels = [b for b in big if 130 <= b["cx"] < 190]
+            separate |= (len(in_channels) == 2 and min(b["cy"] for b in in_channels) < 74
+                         and max(b["cy"] for b in in_channels) > 105)
+            for b in big:  # the first blob holding both parts: where they re-fused
+                if fused_at is None and b["id"] in ids and ids - {b["id"]} <= set(b["absorbed"]):
+                    fused_at = b["cx"]
+            for s in screens:
+                s[1] = min(200.0, s[1] + 8.0)
+                r.call(cmd="change", stimulus=s[0], w=s[1])
+        r.step(scaled(200, 300))
+        r.call(cmd="clear")
+        main = largest(r.step(scaled(200, 300)))
+        refused = int(len(ids) == 2 and main["id"] in ids and ids - {main["id"]} <= set(main["absorbed"]))
+        return {"most_parts": most, "separate": int(separate), "beyond": main["cx"],
+                "x0": main["x0"], "share": main["count"] / 2500, "refused": refused,
+                "fused_at": fused_at if fused_at is not None else -1}
     finally:
         r.close()
 
@@ -546,10 +579,14 @@ CHECKS = {
          lambda m: m["circ_reformed"] > 0.8)]),
     "8b": ("split at two channels, re-fused", fig8b, [
         ("most_parts", "split in two at the entrance", lambda m: m["most_parts"] >= 2),
+        ("separate", "guided separately: one part in each channel at once",
+         lambda m: m["separate"] == 1),
+        ("fused_at", "re-fused near the exit (x = 190): centroid of the fused blob in 170..240",
+         lambda m: 170 <= m["fused_at"] <= 240),
         ("beyond", "through: the re-fused blob beyond the channels' exit (x > 190)",
          lambda m: m["beyond"] > 190),
-        ("absorbed", "re-fused: one blob with most particles, fusion in its lineage",
-         lambda m: m["share"] > 0.8 and m["absorbed"] >= 1)]),
+        ("refused", "one blob with most particles (> 0.8); the other part absorbed in its lineage",
+         lambda m: m["share"] > 0.8 and m["refused"] == 1)]),
     "8c": ("a tortuous grating", fig8c, [
         ("arrived", "traversed (centroid within 12 cells of the far goal)", lambda m: m["arrived"] == 1),
         ("share", "most of the blob came through (> 0.8)", lambda m: m["share"] > 0.8),
@@ -576,8 +613,10 @@ def write_configs(fig):
 
 def montage(fig, log, steps, out):
     snap = os.path.join(A.build, "clients", "physarum-snap")
+    image = (CONFIGS.get(fig) or [{}])[0].get("arena", {}).get("image")
+    walls = ["--arena", image] if image and os.path.isabs(image) else []
     p = subprocess.run([snap, "montage", "--log", log, "--prefix", "P_", "--scale", "1",
-                        "--steps", ",".join(str(s) for s in steps), "--out", out],
+                        "--steps", ",".join(str(s) for s in steps), "--out", out] + walls,
                        capture_output=True, text=True, timeout=120)
     return p.returncode == 0
 

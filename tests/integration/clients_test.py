@@ -63,10 +63,15 @@ class Daemon:
         return max(self.ok("blobs")["blobs"], key=lambda b: b["count"])
 
     def stop(self):
+        """A daemon must shut down cleanly (under LeakSanitizer: without leaks)."""
         self.proc.send_signal(signal.SIGTERM)
-        self.proc.wait(10)
+        rc = self.proc.wait(10)
+        self.log.seek(0)
+        text = self.log.read()
         self.log.close()
         self.tmp.cleanup()
+        if rc != 0:
+            raise RuntimeError(f"the daemon exited with {rc}: {text[-3000:]}")
 
 
 OPEN = {"seed": 2, "params": {"oscillatory": True, "pID": 0.05},

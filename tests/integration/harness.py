@@ -100,6 +100,8 @@ class Daemon:
         return self.log.read()
 
     def stop(self):
+        """Stops the daemon with SIGTERM. A daemon must shut down cleanly: a non-zero exit
+        (under LeakSanitizer, a leak) is an error, with its log."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -107,7 +109,11 @@ class Daemon:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
+                raise RuntimeError("the daemon did not stop within 10 s: " + self.log_text())
         self.client.close()
+        if self.proc.returncode != 0:
+            raise RuntimeError(f"the daemon exited with {self.proc.returncode}: "
+                               + self.log_text()[-3000:])
         return self.proc.returncode
 
 

@@ -8,7 +8,7 @@ if the paper's experiment suite (tests/experiments/paper.py, one seed) fails on 
 beyond the checks known not to reproduce. A mutation point that is
 no longer in the source is an error: update the mutant together with the code.
 
-Usage: run_mutants.py SOURCE_DIR [--experiments KNOWN_FAILURES]
+Usage: run_mutants.py SOURCE_DIR [--experiments [KNOWN_FAILURES]]
 """
 import os
 import shutil
@@ -63,8 +63,9 @@ def check_mutant(src, work, name, original, broken, expect):
             ok = ok and caught
     if KNOWN is not None:
         netns = os.path.join(src, "tests", "integration", "netns_run.sh")
-        r = run(f"{netns} /usr/bin/python3 tests/experiments/paper.py build . --seeds 1 "
-                f"--known-failures {KNOWN}", work)
+        known = f" --known-failures {KNOWN}" if KNOWN else ""
+        r = run(f"{netns} /usr/bin/python3 tests/experiments/paper.py build . --seeds 1{known}",
+                work)
         lines = [x for x in r.stdout.splitlines() if x.startswith("unexpected failures")]
         caught = r.returncode == 1 and lines and "none" not in lines[-1]
         print(f"{'ok' if caught else 'not ok'} {name}: paper experiments "
@@ -79,8 +80,8 @@ KNOWN = None
 def main():
     global KNOWN
     src = os.path.abspath(sys.argv[1])
-    if len(sys.argv) == 4 and sys.argv[2] == "--experiments":
-        KNOWN = sys.argv[3]
+    if len(sys.argv) >= 3 and sys.argv[2] == "--experiments":
+        KNOWN = sys.argv[3] if len(sys.argv) == 4 else ""
     with tempfile.TemporaryDirectory() as tmp:
         work = os.path.join(tmp, "tree")
         shutil.copytree(src, work, ignore=shutil.ignore_patterns("build", ".git"))
