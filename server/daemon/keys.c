@@ -7,6 +7,8 @@
 #include <string.h>
 #include <zmq.h>
 
+#define KEYS_MAX_LINES 100000
+
 bool keys_parse(const char *text, keys_key *out)
 {
     while (*text == ' ' || *text == '\t')
@@ -42,7 +44,12 @@ int keys_read_list(const char *path, keys_key **out, int max, ph_msg *msg)
     if (!ok)
         ph_fail(msg, PH_ENOMEM, "no memory for the keys of \"%s\"", path);
     while (ok && fgets(line, sizeof line, f)) {
-        lineno++;
+        /* A bound on lines, not only on keys: a path like /dev/zero must not hang. */
+        if (++lineno > KEYS_MAX_LINES) {
+            ok = false;
+            ph_fail(msg, PH_ELIMIT, "%s: more than %d lines", path, KEYS_MAX_LINES);
+            break;
+        }
         const char *p = line + strspn(line, " \t");
         if (*p == '#' || *p == '\n' || *p == '\r' || !*p)
             continue;

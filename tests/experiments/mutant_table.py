@@ -19,7 +19,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "mutants"))
 from run_mutants import MUTANTS  # noqa: E402
 
-SHORT = ["no-osc", "whole-light", "deposit-always"]
+SHORT = ["no-osc", "whole-light", "deposit-always", "turn-away", "no-attract", "round-down",
+         "no-damping"]
 LINE = re.compile(r"^(PASS|FAIL) fig (\S+) (\S+): ")
 TITLE = "## Which broken model each check catches"
 
@@ -73,11 +74,15 @@ def main():
                 caught[(fig, metric)].append(short)
     fails = {s: sum(s in v for v in caught.values()) for s in SHORT}
     lines = [TITLE, "",
-             f"The same suite ({seeds} seeds) run on three deliberately broken models, each one "
+             f"The same suite ({seeds} seeds) run on seven deliberately broken models, each one "
              "edit to `server/core/sim.c` (the mutants of `tests/mutants/run_mutants.py`): "
              "**no-osc** (oscillatory mode disabled), **whole-light** (light weighting applied "
              "to whole particles, not per sample), **deposit-always** (deposits on failed moves "
-             f"too). Made by `tests/experiments/mutant_table.py`. The real model fails "
+             "too), **turn-away** (particles turn away from the strongest sensor), "
+             "**no-attract** (attractants not projected into the trail), **round-down** (moves "
+             "rounded down instead of to the nearest cell), **no-damping** (diffusion without "
+             "its damping). Made by "
+             f"`tests/experiments/mutant_table.py`. The real model fails "
              f"{sum(not ok for _, _, ok in real)} of {len(real)} checks; the mutants fail "
              + ", ".join(f"{s} {fails[s]}" for s in SHORT) + ".", "",
              "| figure | metric | real model | fails under |", "|---|---|---|---|"]

@@ -179,9 +179,8 @@ def block_series(r, steps, ds):
 
 
 def spectrum(series):
-    """Mean power spectrum of the linearly detrended series, periods of 4 steps to a
-    quarter of the window. Returns (dominant period, its power over the mean power,
-    mean relative fluctuation)."""
+    """Mean power spectrum of the linearly detrended series (index k: period n/k steps),
+    and their mean relative fluctuation."""
     n = len(series[0])
     ts = range(n)
     tm = (n - 1) / 2
@@ -190,21 +189,31 @@ def spectrum(series):
         m = statistics.mean(s)
         slope = sum((t - tm) * (v - m) for t, v in zip(ts, s)) / sum((t - tm) ** 2 for t in ts)
         x = [v - m - slope * (t - tm) for t, v in zip(ts, s)]
-        for k in range(4, n // 4 + 1):
+        for k in range(1, n // 2):
             re = sum(x[t] * math.cos(2 * math.pi * k * t / n) for t in ts)
             im = sum(x[t] * math.sin(2 * math.pi * k * t / n) for t in ts)
             power[k] += (re * re + im * im) / n
-    band = range(4, n // 4 + 1)
-    k = max(band, key=lambda i: power[i])
-    mean_power = sum(power[i] for i in band) / len(band)
     amp = statistics.mean(statistics.pstdev(s) / max(1e-9, statistics.mean(s)) for s in series)
-    return n / k, power[k] / mean_power, amp
+    return power, amp
+
+
+def dominant_period(osc, base, n):
+    """The period at which the oscillatory spectrum exceeds the non-oscillatory one most
+    (both smoothed over three bins), over periods of 8 steps to a quarter of the window,
+    and how far that excess stands above its median over the band. Against the baseline,
+    because a flux series has most power at its longest periods whether it oscillates or
+    not: the raw spectrum's peak is only the edge of the band."""
+    band = range(4, n // 8 + 1)
+    smooth = lambda p, k: (p[k - 1] + p[k] + p[k + 1]) / 3
+    excess = {k: smooth(osc, k) / max(1e-12, smooth(base, k)) for k in band}
+    k = max(band, key=lambda i: excess[i])
+    return n / k, excess[k] / statistics.median(excess.values()), k in (band[0], band[-1])
 
 
 def fig3b(seed, w):
     """Onset of oscillation: regional flux series, oscillatory pID 0.05 against baseline."""
-    side, n = scaled((128, 2000), (256, 9380))
-    out = {}
+    side, n, window = scaled((128, 2000, 512), (256, 9380, 1024))
+    spectra, out = {}, {}
     for osc in (False, True):
         r = World(base_config(seed, side, n, osc=False), w if osc else None)
         try:
@@ -212,12 +221,12 @@ def fig3b(seed, w):
             if osc:
                 r.call(cmd="set", params={"oscillatory": True, "pID": 0.05})
                 r.step(300)  # onset within a few hundred steps
-            series = block_series(r, scaled(128, 256), 8)
-            period, strength, amp = spectrum(series)
             key = "osc" if osc else "base"
-            out[key + "_period"], out[key + "_strength"], out[key + "_amplitude"] = period, strength, amp
+            spectra[key], out[key + "_amplitude"] = spectrum(block_series(r, window, 8))
         finally:
             r.close()
+    period, strength, at_edge = dominant_period(spectra["osc"], spectra["base"], window)
+    out.update(osc_period=period, osc_strength=strength, osc_at_edge=int(at_edge))
     return out
 
 
@@ -541,9 +550,10 @@ CHECKS = {
     "3b": ("onset of oscillation", fig3b, [
         ("osc_amplitude", "regional flux fluctuates (1.5x the non-oscillatory baseline)",
          lambda m: m["osc_amplitude"] > 1.5 * m["base_amplitude"]),
-        ("osc_strength", "a dominant period stands out (peak > 3x mean power)",
-         lambda m: m["osc_strength"] > 3),
-        ("osc_period", "period in steps (reported)", lambda m: m["osc_period"] > 2)]),
+        ("osc_strength", "a dominant period stands out: the power over the baseline's peaks "
+         "at > 1.6x its median over periods 8 to 128", lambda m: m["osc_strength"] > 1.6),
+        ("osc_period", "period in steps (reported; the paper gives none): inside the band, "
+         "not at its edge", lambda m: m["osc_at_edge"] == 0)]),
     "3c": ("amoeboid movement with pID 0.01", fig3c, [
         ("p01_move", "net movement (more than pID 0.05, and > 10 cells)",
          lambda m: m["p01_move"] > 10 and m["p01_move"] > m["p05_move"]),

@@ -214,6 +214,8 @@ class CurveConfig(unittest.TestCase):
         self.check({"secret_key_file": "nope.key", "allowed_keys_file": "clients.pub"}, f,
                    "curve.secret_key_file", "nope.key")
         self.check({"secret_key_file": "server.key"}, f, "curve", "allowed_keys")
+        self.check({"secret_key_file": "/dev/zero", "allowed_keys_file": "clients.pub"}, f,
+                   "curve.secret_key_file", "more than 100000 lines")  # no hang
         self.check({"secret_key_file": "server.key", "allowed_keys": ["short"]}, f,
                    "curve.allowed_keys", "entry 0")
         self.check({"secret_key_file": "server.key", "allowed_keys_file": "clients.pub"},

@@ -32,6 +32,23 @@ MUTANTS = [
      "    } else if ((m->trail[to] += (c != SIM_WALL ? m->dep : 0)), "
      "c == SIM_WALL || (!osc && to != from)) {",
      {"sim_test": ["deposit_equals_moves"]}),
+    ("particles turn away from the strongest sensor",
+     "q->heading = hd + (uint32_t)t * ra;",
+     "q->heading = hd - (uint32_t)t * ra;",
+     {"behaviour_test": ["nonoscillatory_stays_round_and_in_place"]}),
+    ("attractants not projected into the trail",
+     "    stim_project(s->stim, s->cell, s->trail);",
+     "    (void)stim_project;",
+     {"behaviour_test": ["attractant_draws_centroid"],
+      "sim_test": ["attractant_capacity_and_expiry"]}),
+    ("moves rounded down instead of to the nearest cell",
+     "    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;",
+     "    int tx = (int)(nx + 1.0f) - 1, ty = (int)(ny + 1.0f) - 1;",
+     {"behaviour_test": ["nonoscillatory_stays_round_and_in_place"]}),
+    ("diffusion without damping",
+     "s->keep = (float)((1.0 - s->par.damping) / 9.0);",
+     "s->keep = (float)(1.0 / 9.0);",
+     {"sim_test": ["diffusion_keeps_one_minus_damping"]}),
 ]
 
 
@@ -47,7 +64,8 @@ def check_mutant(src, work, name, original, broken, expect):
         return False
     with open(path, "w") as f:
         f.write(text.replace(original, broken))
-    targets = "" if KNOWN is not None else "--target sim_test behaviour_test"
+    targets = "--target sim_test behaviour_test" + (" physarumd physarum-steer"
+                                                    if KNOWN is not None else "")
     b = run("cmake -S . -B build -DPHYSARUM_WERROR=OFF >/dev/null && "
             f"cmake --build build -j2 {targets} >/dev/null", work)
     if b.returncode != 0:
