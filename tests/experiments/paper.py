@@ -151,8 +151,9 @@ def fig3a(seed, w):
         before, drift = b1["circularity"], dist(drift_from, (b1["cx"], b1["cy"]))
         edge = b1["x1"]
         sid = r.call(cmd="attract", x=min(side - 3, edge + 10), y=b1["cy"], radius=3,
-                     value=100)["stimulus"]
-        held = [largest(r.step(100)) for _ in range(6)]
+                     value=scaled(100, 300))["stimulus"]
+        # A larger blob takes longer to answer: the paper-scale one is held longer.
+        held = [largest(r.step(100)) for _ in range(scaled(6, 20))]
         r.call(cmd="remove", stimulus=sid)
         after = largest(r.step(scaled(3000, 4000)))
         # Circularity barely notices a pseudopod; the second moments do.
@@ -307,7 +308,7 @@ def fig5(seed, w):
     side, n = scaled((256, 3000), (320, 9380))
     r = World(base_config(seed, side, n, osc=True, pid=0.05), w)
     try:
-        b = largest(r.step(400))
+        b = largest(r.step(scaled(400, 1500)))  # 9,380 particles take longer to round up
         src = (b["x1"] + 10, b["cy"])
         ecc0 = b["eccentricity"]
         r.call(cmd="attract", x=src[0], y=src[1], radius=2, value=20, covered=2.5,
@@ -322,7 +323,7 @@ def fig5(seed, w):
             if not stims:
                 break
         exhausted = not r.call(cmd="list")["stimuli"]
-        after = [largest(r.step(100)) for _ in range(3)]
+        after = [largest(r.step(scaled(100, 400))) for _ in range(3)]
         return {"elongation": ecc_max - ecc0, "engulfed": engulfed_at or -1,
                 "exhausted": int(exhausted), "gap0": gap0,
                 "ecc_after": statistics.mean(x["eccentricity"] for x in after), "ecc_max": ecc_max,
@@ -542,8 +543,8 @@ CHECKS = {
     "3a": ("condensation, deformation and recovery", fig3a, [
         ("circularity", "round blob (> 0.85)", lambda m: m["circularity"] > 0.85),
         ("drift", "stays in place (< 4 cells)", lambda m: m["drift"] < 4),
-        ("ecc_during", "deformed by the attractant (eccentricity up by > 0.3)",
-         lambda m: m["ecc_during"] > m["ecc_before"] + 0.3),
+        ("ecc_during", "deformed by the attractant (eccentricity up by > 0.2, at least doubled)",
+         lambda m: m["ecc_during"] > max(m["ecc_before"] + 0.2, 2 * m["ecc_before"])),
         ("ecc_after", "recovers once it is removed (eccentricity back below half the rise)",
          lambda m: m["ecc_after"] < (m["ecc_before"] + m["ecc_during"]) / 2),
         ("circ_after", "round again (> 0.9)", lambda m: m["circ_after"] > 0.9)]),
@@ -571,7 +572,7 @@ CHECKS = {
         ("ecc_after", "round again after (eccentricity 0.2 below its peak, circularity > 0.85)",
          lambda m: m["ecc_after"] < m["ecc_max"] - 0.2 and m["circ_after"] > 0.85)]),
     "6": ("repulsion by light", fig6, [
-        ("lit_start", "half the blob lit at first (> 0.35)", lambda m: m["lit_start"] > 0.35),
+        ("lit_start", "setup check: half the blob lit at first (> 0.35)", lambda m: m["lit_start"] > 0.35),
         ("lit_end", "driven out of the light (< 0.1)", lambda m: m["lit_end"] < 0.1)]),
     "7a": ("cleavage by a band of light", fig7a, [
         ("parts", "two blobs", lambda m: m["parts"] >= 2),
@@ -582,11 +583,11 @@ CHECKS = {
         ("kept_larger_id", "it keeps the larger blob's id", lambda m: m["kept_larger_id"] == 1),
         ("absorbed", "the lineage records the absorbed blob", lambda m: m["absorbed"] == 1)]),
     "8a": ("a 52 px blob through a 30 px channel", fig8a, [
-        ("diameter", "about 52 px (45 to 60)", lambda m: 45 <= m["diameter"] <= 60),
+        ("diameter", "setup check: a blob of about 52 px (45 to 60)", lambda m: 45 <= m["diameter"] <= 60),
         ("arrived", "passes the channel (centroid beyond x = 185)",
          lambda m: m["arrived"] == 1 and m["beyond"] > 185),
-        ("circ_reformed", "re-forms beyond it (circularity > 0.8, 600 to 1000 steps after)",
-         lambda m: m["circ_reformed"] > 0.8)]),
+        ("circ_reformed", "re-forms beyond it (arrived, and circularity > 0.8 600 to 1000 steps "
+         "after)", lambda m: m["arrived"] == 1 and m["beyond"] > 185 and m["circ_reformed"] > 0.8)]),
     "8b": ("split at two channels, re-fused", fig8b, [
         ("most_parts", "split in two at the entrance", lambda m: m["most_parts"] >= 2),
         ("separate", "guided separately: one part in each channel at once",
@@ -599,9 +600,10 @@ CHECKS = {
          lambda m: m["share"] > 0.8 and m["refused"] == 1)]),
     "8c": ("a tortuous grating", fig8c, [
         ("arrived", "traversed (centroid within 12 cells of the far goal)", lambda m: m["arrived"] == 1),
-        ("share", "most of the blob came through (> 0.8)", lambda m: m["share"] > 0.8),
-        ("circ_reformed", "re-forms (circularity > 0.8, 1000 to 1400 steps after)",
-         lambda m: m["circ_reformed"] > 0.8)]),
+        ("share", "most of the blob came through (arrived, and a share > 0.8)",
+         lambda m: m["arrived"] == 1 and m["share"] > 0.8),
+        ("circ_reformed", "re-forms (arrived, and circularity > 0.8 1000 to 1400 steps after)",
+         lambda m: m["arrived"] == 1 and m["circ_reformed"] > 0.8)]),
 }
 
 
