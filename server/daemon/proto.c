@@ -22,10 +22,12 @@ ph_err proto_fail(proto_error *e, ph_err code, const char *field, const char *fm
 static bool key_is(const msgpack_object *k, const char *key)
 {
     size_t n = strlen(key);
+    /* An empty str or bin comes with a NULL pointer, which memcmp may not see even for
+     * zero bytes (found by fuzz_command). */
     if (k->type == MSGPACK_OBJECT_STR)
-        return k->via.str.size == n && memcmp(k->via.str.ptr, key, n) == 0;
+        return k->via.str.size == n && (n == 0 || memcmp(k->via.str.ptr, key, n) == 0);
     if (k->type == MSGPACK_OBJECT_BIN)
-        return k->via.bin.size == n && memcmp(k->via.bin.ptr, key, n) == 0;
+        return k->via.bin.size == n && (n == 0 || memcmp(k->via.bin.ptr, key, n) == 0);
     return false;
 }
 
