@@ -661,14 +661,19 @@ def main():
                 log = os.path.join(A.report, f"fig{fig}.lcmlog")
             t = time.time()
             CURRENT[0] = fig if seed == 1 else None
-            m = fn(seed, log)
+            try:
+                m = fn(seed, log)
+            except Exception as e:  # a broken model can leave nothing to measure
+                m = None
+                print(f"fig {fig} seed {seed}: the experiment failed: {e!r}", flush=True)
             CURRENT[0] = None
             results.append(m)
-            print(f"fig {fig} seed {seed} ({time.time() - t:.1f} s): " +
-                  ", ".join(f"{k} {v:.3g}" for k, v in m.items()), flush=True)
+            if m is not None:
+                print(f"fig {fig} seed {seed} ({time.time() - t:.1f} s): " +
+                      ", ".join(f"{k} {v:.3g}" for k, v in m.items()), flush=True)
         for metric, expect, pred in checks:
-            ok = all(pred(m) for m in results)
-            vals = [m[metric] for m in results]
+            ok = all(m is not None and pred(m) for m in results)
+            vals = [m[metric] for m in results if m is not None] or [math.nan]
             rows.append((fig, title, metric, expect, statistics.mean(vals),
                          statistics.pstdev(vals), ok))
             passed, failed = passed + ok, failed + (not ok)

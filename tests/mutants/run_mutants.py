@@ -84,10 +84,18 @@ def check_mutant(src, work, name, original, broken, expect):
         known = f" --known-failures {KNOWN}" if KNOWN else ""
         r = run(f"{netns} /usr/bin/python3 tests/experiments/paper.py build . --seeds 1{known}",
                 work)
+        # Caught: the suite fails, on checks it printed (not on a crash of its own), and
+        # with a list of known failures, on others than those.
+        fails = [x.split(":")[0][5:] for x in r.stdout.splitlines() if x.startswith("FAIL fig")]
         lines = [x for x in r.stdout.splitlines() if x.startswith("unexpected failures")]
-        caught = r.returncode == 1 and lines and "none" not in lines[-1]
-        print(f"{'ok' if caught else 'not ok'} {name}: paper experiments "
-              f"{lines[-1] if lines else r.stdout[-300:]}")
+        caught = r.returncode == 1 and bool(fails) and (not KNOWN or "none" not in lines[-1])
+        verdict = "ok" if caught else "not ok"
+        if fails:
+            shown = ", ".join(fails[:6]) + (", ..." if len(fails) > 6 else "")
+            print(f"{verdict} {name}: paper experiments: {len(fails)} checks fail ({shown})")
+        else:
+            print(f"{verdict} {name}: paper experiments: no check failed\n"
+                  f"{r.stdout[-300:]}{r.stderr[-300:]}")
         ok = ok and caught
     return ok
 
