@@ -37,7 +37,8 @@ static inline int tcase_main(const tcase *cases, int argc, char **argv)
 {
     int ran = 0, failed = 0;
     for (const tcase *c = cases; c->name; c++) {
-        if (argc > 1 && strcmp(argv[1], c->name) != 0) continue;
+        if (argc > 1 && strcmp(argv[1], c->name) != 0)
+            continue;
         int before = tcase_failures;
         c->fn();
         ran++;

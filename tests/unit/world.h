@@ -54,10 +54,12 @@ static inline void world_centroid(const sim_t *s, double *cx, double *cy)
 static inline const blob_desc *world_largest(blob_tracker *t, const sim_t *s)
 {
     sim_view v = sim_get_view(s);
-    if (blob_analyze(t, &v) != PH_OK) return NULL;
+    if (blob_analyze(t, &v) != PH_OK)
+        return NULL;
     const blob_desc *best = NULL;
     for (uint32_t i = 0; i < blob_count(t); i++)
-        if (!best || blob_at(t, i)->count > best->count) best = blob_at(t, i);
+        if (!best || blob_at(t, i)->count > best->count)
+            best = blob_at(t, i);
     return best;
 }
 
