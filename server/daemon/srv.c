@@ -329,8 +329,8 @@ static bool key_allowed(const cfg_t *cfg, const keys_key *k)
     return false;
 }
 
-/* zap_frame: the i-th of the request's frames (RFC 27: version, request id, domain,
- * address, identity, mechanism, credentials). */
+/* zap_request: the frames of one ZAP request (RFC 27: version, request id, domain,
+ * address, identity, mechanism, credentials); more than 8 are dropped. */
 typedef struct {
     zmq_msg_t f[8];
     int n;
@@ -376,64 +376,77 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     zap_reply(s, q, "400", "key not allowed"); /* a REP socket must answer every request */
 }
 
+/* zap_receive reads one whole request if one is waiting; false if none is. */
+static bool zap_receive(srv_t *s, zap_request *q)
+{
+    q->n = 0;
+    for (int more = 1; more;) {
+        zmq_msg_t m;
+        zmq_msg_init(&m);
+        if (zmq_msg_recv(&m, s->zap, q->n ? 0 : ZMQ_DONTWAIT) < 0) {
+            zmq_msg_close(&m);
+            break;
+        }
+        more = zmq_msg_more(&m);
+        if (q->n < 8)
+            q->f[q->n++] = m;
+        else
+            zmq_msg_close(&m);
+    }
+    return q->n > 0;
+}
+
 static void serve_zap(srv_t *s, physd *d)
 {
-    for (;;) {
-        zap_request q;
-        q.n = 0;
-        int more = 1;
-        while (more) {
-            zmq_msg_t m;
-            zmq_msg_init(&m);
-            if (zmq_msg_recv(&m, s->zap, q.n ? 0 : ZMQ_DONTWAIT) < 0) {
-                zmq_msg_close(&m);
-                break;
-            }
-            more = zmq_msg_more(&m);
-            if (q.n < 8)
-                q.f[q.n++] = m;
-            else
-                zmq_msg_close(&m);
-        }
-        if (q.n == 0)
-            return;
+    zap_request q;
+    while (zap_receive(s, &q)) {
         zap_answer(s, d, &q);
         for (int i = 0; i < q.n; i++)
             zmq_msg_close(&q.f[i]);
     }
 }
 
-/* serve_monitor handles the ROUTER's events: 6 bytes (event, value) then an address. */
-static void serve_monitor(srv_t *s, physd *d)
+/* closed forgets a connection: its clients' fd, and their stimuli if so configured. */
+static void closed(srv_t *s, physd *d, int fd)
+{
+    for (uint32_t i = 0; i < s->nclients; i++)
+        if (s->clients[i].fd == fd) {
+            s->clients[i].fd = -1;
+            if (s->cfg->release_on_disconnect)
+                release(s, d, &s->clients[i], "disconnected");
+        }
+}
+
+/* next_event reads one monitor event (6 bytes: event, value; then an address frame);
+ * false when none is waiting. */
+static bool next_event(srv_t *s, uint16_t *event, uint32_t *value)
 {
     zmq_msg_t m;
     zmq_msg_init(&m);
-    while (zmq_msg_recv(&m, s->monitor, ZMQ_DONTWAIT) >= 0) {
-        uint16_t event = 0;
-        uint32_t value = 0;
-        bool first = zmq_msg_size(&m) == 6;
-        if (first) {
-            memcpy(&event, zmq_msg_data(&m), 2);
-            memcpy(&value, (char *)zmq_msg_data(&m) + 2, 4);
-        }
-        while (zmq_msg_more(&m) && zmq_msg_recv(&m, s->monitor, 0) >= 0) {
-        }
-        if (!first)
-            continue;
-        if (event == ZMQ_EVENT_DISCONNECTED) {
-            for (uint32_t i = 0; i < s->nclients; i++)
-                if (s->clients[i].fd == (int)value) {
-                    s->clients[i].fd = -1;
-                    if (s->cfg->release_on_disconnect)
-                        release(s, d, &s->clients[i], "disconnected");
-                }
-        } else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
-                   event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
-            refused(s, d, "failed handshake:",
-                    s->cfg->curve ? "no CURVE, a wrong server key, or garbage" : "not a ZMTP peer");
-        }
+    bool got = zmq_msg_recv(&m, s->monitor, ZMQ_DONTWAIT) >= 0;
+    *event = 0, *value = 0;
+    if (got && zmq_msg_size(&m) == 6) {
+        memcpy(event, zmq_msg_data(&m), 2);
+        memcpy(value, (char *)zmq_msg_data(&m) + 2, 4);
+    }
+    while (got && zmq_msg_more(&m) && zmq_msg_recv(&m, s->monitor, 0) >= 0) {
     }
     zmq_msg_close(&m);
+    return got;
+}
+
+static void serve_monitor(srv_t *s, physd *d)
+{
+    uint16_t event;
+    uint32_t value;
+    while (next_event(s, &event, &value)) {
+        if (event == ZMQ_EVENT_DISCONNECTED)
+            closed(s, d, (int)value);
+        else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
+                 event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL)
+            refused(s, d, "failed handshake:",
+                    s->cfg->curve ? "no CURVE, a wrong server key, or garbage" : "not a ZMTP peer");
+    }
 }
 
 void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
