@@ -284,12 +284,30 @@ static void enqueue(srv_t *s, envelope *e, const cmd_pending *p)
     e->nenv = 0; /* the frames now belong to the queue */
 }
 
+static void serve_monitor(srv_t *s, physd *d);
+
+/* fd_reused: another client was last heard on this connection's descriptor, so its
+ * connection has closed and the kernel gave the number to this one. */
+static bool fd_reused(const srv_t *s, const char *name, int fd)
+{
+    for (uint32_t i = 0; fd >= 0 && i < s->nclients; i++)
+        if (s->clients[i].fd == fd && strcmp(s->clients[i].name, name))
+            return true;
+    return false;
+}
+
 static void handle(srv_t *s, physd *d, envelope *e, zmq_msg_t *body, bool malformed)
 {
     char name[STIM_OWNER_MAX] = "?";
     if (e->nenv)
         client_name(&e->env[0], name, sizeof name);
-    note_client(s, d, name, zmq_msg_get(body, ZMQ_SRCFD));
+    int fd = zmq_msg_get(body, ZMQ_SRCFD);
+    /* libzmq queues a connection's DISCONNECTED event before it closes the descriptor,
+     * so before the number can be reused that event is already waiting. Handle it now:
+     * read later, it would be taken for this client's connection and release it. */
+    if (fd_reused(s, name, fd))
+        serve_monitor(s, d);
+    note_client(s, d, name, fd);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(body);

@@ -11,10 +11,12 @@ import stat
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import unittest
 import warnings
 
+import msgpack
 import zmq
 
 import harness
@@ -346,6 +348,47 @@ class Release(unittest.TestCase):
         finally:
             d.stop()
             tap.stop()
+
+    def test_the_next_client_on_a_reused_descriptor_keeps_its_stimuli(self):
+        # The kernel gives a closed connection's descriptor number to the next one; the
+        # daemon must release the client that left, never the one that just arrived,
+        # even while another client keeps its request loop busy.
+        d = Daemon(dict(LOCKSTEP, run={"mode": "running"},
+                        commands={"release_on_disconnect": True, "max_stimuli": 256,
+                                  "max_stimuli_per_client": 256}))
+        busy = threading.Event()
+
+        def flood():
+            f = Client(d.endpoint, "flooder", zmq.Context())
+            while not busy.is_set():
+                for _ in range(50):
+                    f.send_raw(msgpack.packb({"cmd": "status"}))
+                for _ in range(50):
+                    f.recv()
+            f.close()
+
+        flooder = threading.Thread(target=flood)
+        flooder.start()
+        stayers, ctx = [], zmq.Context()
+        try:
+            for i in range(40):
+                leaver = Client(d.endpoint, f"leaver{i}", ctx)
+                self.assertTrue(leaver.call(cmd="attract", x=5, y=5)["ok"])
+                leaver.close()
+                stayers.append(Client(d.endpoint, f"stayer{i}", ctx))
+                self.assertTrue(stayers[-1].call(cmd="attract", x=9, y=9)["ok"])
+            for i in range(40):
+                self.wait_owned(d, f"leaver{i}", 0)
+            time.sleep(0.3)
+            owners = [s["owner"] for s in d.call(cmd="list")["stimuli"]]
+            self.assertEqual(sorted(owners), sorted(f"stayer{i}" for i in range(40)))
+            self.assertEqual(d.call(cmd="status")["stimuli_released"], 40)
+        finally:
+            busy.set()
+            flooder.join()
+            for c in stayers:
+                c.close()
+            d.stop()
 
     def test_after_silence(self):
         d = Daemon(dict(LOCKSTEP, commands={"release_after_s": 1.0}))
