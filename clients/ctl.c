@@ -272,7 +272,9 @@ static int exchange(const link_opts *o, request *r)
     ph_msg why;
     void *mon = NULL;
     bool bad_key = o->server_key && keys_client(s, o->server_key, o->key, &why);
-    if (!bad_key && o->server_key && !(mon = keys_monitor(ctx, s)))
+    /* Watched with or without CURVE: a daemon that requires CURVE fails a plain client's
+     * handshake without a word, and the monitor is the only way to tell the user why. */
+    if (!bad_key && !(mon = keys_monitor(ctx, s)))
         bad_key = true, snprintf(why.text, sizeof why.text, "cannot monitor the handshake");
     if (bad_key) {
         fprintf(stderr, "physarum-ctl: %s\n", why.text);
@@ -289,7 +291,14 @@ static int exchange(const link_opts *o, request *r)
     zmq_pollitem_t it = {s, 0, ZMQ_POLLIN, 0};
     int rc = 3;
     if (zmq_poll(&it, 1, (long)(timeout * 1000)) <= 0) {
-        if (keys_refused(mon)) {
+        bool refused = keys_refused(mon);
+        if (refused && !o->server_key) {
+            fprintf(stderr,
+                    "physarum-ctl: %s failed the handshake: a daemon with CURVE on needs "
+                    "--server-key and --key (or it is not physarumd)\n",
+                    endpoint);
+            rc = 1;
+        } else if (refused) {
             fprintf(stderr,
                     "physarum-ctl: %s refused this client's CURVE key (or the server "
                     "key is wrong)\n",

@@ -147,7 +147,10 @@ def fig3a(seed, w):
         r.step(scaled(400, 800))
         b0 = largest(r.step(10))
         drift_from = (b0["cx"], b0["cy"])
-        b1 = largest(r.step(scaled(600, 1000)))
+        r.step(scaled(100, 500))
+        # A resting blob's eccentricity wanders by about 0.1: it is judged over 500 steps.
+        pre = [largest(r.step(100)) for _ in range(5)]
+        b1 = pre[-1]
         before, drift = b1["circularity"], dist(drift_from, (b1["cx"], b1["cy"]))
         edge = b1["x1"]
         sid = r.call(cmd="attract", x=min(side - 3, edge + 10), y=b1["cy"], radius=3,
@@ -155,12 +158,16 @@ def fig3a(seed, w):
         # A larger blob takes longer to answer: the paper-scale one is held longer.
         held = [largest(r.step(100)) for _ in range(scaled(6, 20))]
         r.call(cmd="remove", stimulus=sid)
-        after = largest(r.step(scaled(3000, 4000)))
+        # The paper-scale blob takes 6,000 to 8,000 steps to settle back (measured).
+        r.step(scaled(4000, 8500))
+        post = [largest(r.step(100)) for _ in range(5)]
         # Circularity barely notices a pseudopod; the second moments do.
         return {"circularity": before, "drift": drift,
-                "circ_during": min(b["circularity"] for b in held), "circ_after": after["circularity"],
-                "ecc_before": b1["eccentricity"], "ecc_during": max(b["eccentricity"] for b in held),
-                "ecc_after": after["eccentricity"]}
+                "circ_during": min(b["circularity"] for b in held),
+                "circ_after": post[-1]["circularity"],
+                "ecc_before": statistics.mean(b["eccentricity"] for b in pre),
+                "ecc_during": max(b["eccentricity"] for b in held),
+                "ecc_after": statistics.mean(b["eccentricity"] for b in post)}
     finally:
         r.close()
 

@@ -163,6 +163,11 @@ class Curve(unittest.TestCase):
         p = subprocess.run(base + ["status"], capture_output=True, text=True)
         self.assertEqual(p.returncode, 2)
         self.assertIn("--key", p.stderr)
+        # Without CURVE libzmq just fails the handshake; ctl says what the daemon wants.
+        p = subprocess.run(base[:5] + ["status"], capture_output=True, text=True)
+        self.assertEqual(p.returncode, 1, p.stderr)
+        self.assertIn("CURVE", p.stderr)
+        self.assertIn("--server-key", p.stderr)
         p = subprocess.run(base + ["--key", "/nonexistent.key", "status"],
                            capture_output=True, text=True)
         self.assertEqual(p.returncode, 2)
