@@ -309,34 +309,65 @@ def fig4(seed, w):
         r.close()
 
 
-def fig5(seed, w):
-    """Attraction: a pseudopod towards a source near the edge, engulfing, consumption,
-    and the return to a round shape."""
-    side, n = scaled((256, 3000), (320, 9380))
-    r = World(base_config(seed, side, n, osc=True, pid=0.05), w)
+def twin(config):
+    """A World on the same config, left out of the configs written out: a control run."""
+    saved, CURRENT[0] = CURRENT[0], None
     try:
-        b = largest(r.step(scaled(400, 1500)))  # 9,380 particles take longer to round up
+        return World(config)
+    finally:
+        CURRENT[0] = saved
+
+
+def reach(r, b, y, side):
+    """How far a blob extends beyond its centroid towards +x along the row band y +- 3
+    (the source's): its farthest occupied cell there, in cells."""
+    x0, y0 = int(b["cx"]), max(0, int(y) - 3)
+    f = r.call(cmd="frame", kind="occupancy", x0=x0, y0=y0, w=side - x0, h=7, downsample=1)
+    cols = [i % f["width"] for i, v in enumerate(f["data"]) if v]
+    return x0 + max(cols) - b["cx"] if cols else 0.0
+
+
+def fig5(seed, w):
+    """Attraction: a pseudopod towards a source near the edge, engulfing, consumption, and
+    the return to its previous shape. A twin run without the source is the control: on the
+    same seed it is the same blob until the source appears, and an oscillating blob's
+    shape wanders by itself (at paper scale its eccentricity spans 0.3 to 0.8), so only the
+    difference from the twin is the source's doing."""
+    side, n = scaled((256, 3000), (400, 9380))
+    # Left of centre: drawn to the source the blob travels right, and at the bare lattice
+    # edge it would spread along it (see Fig 4) instead of rounding up.
+    cfg = base_config(seed, side, n, osc=True, pid=0.05, x=side * scaled(0.35, 0.4))
+    r, c = World(cfg, w), twin(cfg)
+    try:
+        settle = scaled(400, 1500)  # 9,380 particles take longer to round up
+        b = largest(r.step(settle))
+        c.step(settle)
         src = (b["x1"] + 10, b["cy"])
-        ecc0 = b["eccentricity"]
         r.call(cmd="attract", x=src[0], y=src[1], radius=2, value=20, covered=2.5,
                capacity=scaled(1500, 3000))
-        engulfed_at, ecc_max, gap0 = None, 0.0, dist(src, (b["cx"], b["cy"]))
-        for i in range(scaled(60, 100)):
-            b = largest(r.step(50))
-            ecc_max = max(ecc_max, b["eccentricity"])
+        engulfed_at, gap0, lead = None, dist(src, (b["cx"], b["cy"])), [0.0]
+        for i in range(scaled(300, 500)):
+            b, bc = largest(r.step(10)), largest(c.step(10))
             stims = r.call(cmd="list")["stimuli"]
-            if engulfed_at is None and stims and stims[0]["is_covered"]:
-                engulfed_at = r.step_no
+            if engulfed_at is None:
+                lead.append(reach(r, b, src[1], side) - reach(c, bc, src[1], side))
+                if stims and stims[0]["is_covered"]:
+                    engulfed_at = r.step_no
             if not stims:
                 break
         exhausted = not r.call(cmd="list")["stimuli"]
-        after = [largest(r.step(scaled(100, 400))) for _ in range(3)]
-        return {"elongation": ecc_max - ecc0, "engulfed": engulfed_at or -1,
+        after, ctrl = [], []
+        for _ in range(scaled(10, 20)):
+            after.append(largest(r.step(100)))
+            ctrl.append(largest(c.step(100)))
+        return {"elongation": max(lead), "engulfed": engulfed_at or -1,
                 "exhausted": int(exhausted), "gap0": gap0,
-                "ecc_after": statistics.mean(x["eccentricity"] for x in after), "ecc_max": ecc_max,
+                "ecc_after": statistics.mean(x["eccentricity"] for x in after),
+                "ecc_control": statistics.mean(x["eccentricity"] for x in ctrl),
                 "circ_after": statistics.mean(x["circularity"] for x in after)}
     finally:
         r.close()
+        c.close()
 
 
 def fig6(seed, w):
@@ -573,11 +604,15 @@ CHECKS = {
         ("speed", "moves (> 0.05 cells/step)", lambda m: m["speed"] > 0.05),
         ("reversals", "reverses at the boundary (at least once)", lambda m: m["reversals"] >= 1)]),
     "5": ("attraction, engulfing and consumption", fig5, [
-        ("elongation", "pseudopod: eccentricity grows (> 0.1)", lambda m: m["elongation"] > 0.1),
+        ("elongation", "pseudopod: the front reaches towards the source (beyond the centroid, "
+         "> 3 cells further than in the twin without a source, before engulfing)",
+         lambda m: m["elongation"] > 3),
         ("engulfed", "the blob engulfs the source", lambda m: m["engulfed"] > 0),
         ("exhausted", "the source is consumed", lambda m: m["exhausted"] == 1),
-        ("ecc_after", "round again after (eccentricity 0.2 below its peak, circularity > 0.85)",
-         lambda m: m["ecc_after"] < m["ecc_max"] - 0.2 and m["circ_after"] > 0.85)]),
+        ("ecc_after", "its previous shape again once the source is consumed (mean eccentricity "
+         "within 0.1 of the twin's over the next 1,000 steps, 2,000 at paper scale; "
+         "circularity > 0.85)",
+         lambda m: m["ecc_after"] < m["ecc_control"] + 0.1 and m["circ_after"] > 0.85)]),
     "6": ("repulsion by light", fig6, [
         ("lit_start", "setup check: half the blob lit at first (> 0.35)", lambda m: m["lit_start"] > 0.35),
         ("lit_end", "driven out of the light (< 0.1)", lambda m: m["lit_end"] < 0.1)]),
@@ -705,6 +740,9 @@ def main():
                 f.write(f"| {fig}: {title} | {metric} | {expect} | {mean:.3g} +- {sd:.2g} | "
                         f"{'pass' if ok else 'FAIL'} |\n")
             f.write("\nEach check runs every seed; a metric passes when every seed passes.\n\n")
+            if known:
+                f.write("Known not to reproduce at this scale (the README says why): " +
+                        ", ".join(sorted(known)) + ".\n\n")
             for x in figs:
                 f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1, four moments of the run "
                         f"(physarum-snap montage):\n\n![fig {x}](fig{x}.png)\n\n")
