@@ -8,7 +8,7 @@
  *
  * Exit status: 0 the blob's centroid came within --tolerance of the last goal; 1 the
  * step or time budget ran out (a summary says how close it got); 2 bad usage; 3 the
- * daemon did not answer.
+ * daemon did not answer (or refused the CURVE handshake: stderr says which).
  */
 #include "keys.h"
 #include "proto.h"
@@ -49,6 +49,7 @@ typedef struct {
 
 typedef struct {
     void *ctx, *sock;
+    void *mon;               /* the socket's failed handshakes, to say why nothing answers */
     uint32_t light, attract; /* our stimuli, 0 = not yet placed */
     uint32_t blob;
     int goal;
@@ -269,7 +270,25 @@ static int read_blobs(const msgpack_object *reply, blob *out, int cap)
     return n;
 }
 
-static bool lattice_size(controller *c, int *w, int *h)
+/* explain_silence says why the daemon did not answer: libzmq gives a refused CURVE
+ * client nothing but a failed handshake, which only the socket's monitor reports. */
+static void explain_silence(controller *c, const options *o, const char *why)
+{
+    if (!keys_refused(c->mon))
+        fprintf(stderr, "physarum-steer: %s (endpoint: is physarumd running?)\n", why);
+    else if (o->server_key)
+        fprintf(stderr,
+                "physarum-steer: %s refused this client's CURVE key (or the server key is "
+                "wrong)\n",
+                o->endpoint);
+    else
+        fprintf(stderr,
+                "physarum-steer: %s failed the handshake: a daemon with CURVE on needs "
+                "--server-key and --key (or it is not physarumd)\n",
+                o->endpoint);
+}
+
+static bool lattice_size(controller *c, const options *o, int *w, int *h)
 {
     req q;
     req_begin(&q, "status", 0);
@@ -283,7 +302,7 @@ static bool lattice_size(controller *c, int *w, int *h)
         *w = (v = proto_field(&u.data, "width")) && proto_obj_num(v, &x) ? (int)x : 0;
         *h = (v = proto_field(&u.data, "height")) && proto_obj_num(v, &x) ? (int)x : 0;
     } else {
-        fprintf(stderr, "physarum-steer: %s (endpoint: is physarumd running?)\n", why);
+        explain_silence(c, o, why);
     }
     msgpack_unpacked_destroy(&u);
     return ok && *w > 0;
@@ -560,10 +579,13 @@ int main(int argc, char **argv)
     if (o.server_key && keys_client(c.sock, o.server_key, o.key, &m)) {
         fprintf(stderr, "physarum-steer: %s\n", m.text);
         rc = 2;
+    } else if (!(c.mon = keys_monitor(c.ctx, c.sock))) {
+        fprintf(stderr, "physarum-steer: cannot monitor the handshake\n");
+        rc = 2;
     } else if (zmq_connect(c.sock, o.endpoint) != 0) {
         fprintf(stderr, "physarum-steer: bad endpoint '%s'\n", o.endpoint);
         rc = 2;
-    } else if (!lattice_size(&c, &w, &h)) {
+    } else if (!lattice_size(&c, &o, &w, &h)) {
         rc = 3;
     } else {
         c.reply_ms = 120000; /* a step request may take a while */
@@ -576,6 +598,8 @@ int main(int argc, char **argv)
                      : "error",
            c.goal + 1, o.ngoals, c.steps, c.blob, isfinite(c.best) ? c.best : -1.0);
     zmq_msg_close(&c.reply);
+    if (c.mon)
+        zmq_close(c.mon);
     zmq_close(c.sock);
     zmq_ctx_term(c.ctx);
     return rc;

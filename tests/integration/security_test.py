@@ -27,6 +27,7 @@ warnings.simplefilter("ignore", ResourceWarning)
 BUILD = sys.argv[1]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 CTL = os.path.join(BUILD, "clients", "physarum-ctl")
+STEER = os.path.join(BUILD, "clients", "physarum-steer")
 KEYGEN = os.path.join(BUILD, "clients", "physarum-keygen")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 
@@ -172,6 +173,25 @@ class Curve(unittest.TestCase):
                            capture_output=True, text=True)
         self.assertEqual(p.returncode, 2)
         self.assertIn("/nonexistent.key", p.stderr)
+
+
+    def test_steer_says_why_it_is_refused(self):
+        base = [STEER, "--endpoint", self.d.endpoint, "--lockstep", "--goal", "10,10",
+                "--max-steps", "10", "--quiet"]
+        p = subprocess.run(base + ["--server-key", self.k.path["server"] + ".pub", "--key",
+                                   self.k.path["mallory"] + ".key"],
+                           capture_output=True, text=True, timeout=30)
+        self.assertEqual(p.returncode, 3, p.stderr)
+        self.assertIn("refused this client's CURVE key", p.stderr)
+        p = subprocess.run(base, capture_output=True, text=True, timeout=30)
+        self.assertEqual(p.returncode, 3, p.stderr)
+        self.assertIn("needs --server-key and --key", p.stderr)
+        # An admitted key steers.
+        p = subprocess.run(base + ["--server-key", self.k.path["server"] + ".pub", "--key",
+                                   self.k.path["bob"] + ".key"],
+                           capture_output=True, text=True, timeout=60)
+        self.assertIn(p.returncode, (0, 1), p.stderr)
+        self.assertNotEqual(json.loads(p.stdout.strip().splitlines()[-1])["result"], "error")
 
 
 class Exposure(unittest.TestCase):
