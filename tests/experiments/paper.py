@@ -255,9 +255,12 @@ def fig3c(seed, w):
             key = "p01" if pid == 0.01 else "p05"
             out[key + "_move"] = dist((b0["cx"], b0["cy"]), (cur["cx"], cur["cy"]))
             # Distortion of the boundary: how much the outline surges in and out, as the
-            # relative fluctuation of the blob's area. (Its mean shape stays near a disc
-            # for both pIDs: circularity and eccentricity do not separate them.)
-            out[key + "_distortion"] = statistics.pstdev(area) / statistics.mean(area)
+            # blob's area changes from one sample to the next, relative to its mean. The
+            # successive changes leave out the area's slow drift as the blob moves, which
+            # a standard deviation counts too. (Its mean shape stays near a disc for both
+            # pIDs: circularity and eccentricity do not separate them.)
+            surge = statistics.mean(abs(a - b) for a, b in zip(area, area[1:]))
+            out[key + "_distortion"] = surge / statistics.mean(area)
         finally:
             r.close()
     return out
@@ -596,8 +599,9 @@ CHECKS = {
     "3c": ("amoeboid movement with pID 0.01", fig3c, [
         ("p01_move", "net movement (more than pID 0.05, and > 10 cells)",
          lambda m: m["p01_move"] > 10 and m["p01_move"] > m["p05_move"]),
-        ("p01_distortion", "larger boundary distortion: the outline surges (area fluctuation "
-         "1.5x that of pID 0.05)", lambda m: m["p01_distortion"] > 1.5 * m["p05_distortion"])]),
+        ("p01_distortion", "larger boundary distortion: the outline surges (the area's change "
+         "between samples 60 steps apart 1.5x that of pID 0.05)",
+         lambda m: m["p01_distortion"] > 1.5 * m["p05_distortion"])]),
     "4": ("a small fragment moving persistently", fig4, [
         ("straightness", "persistent direction (median net / path over 200 steps in the open > 0.8)",
          lambda m: m["straightness"] > 0.8),
