@@ -225,8 +225,12 @@ class Steer(unittest.TestCase):
             b = d.largest()
             summary = json.loads(p.stdout.strip().splitlines()[-1])
             self.assertEqual(p.returncode, 0, summary)
-            # The daemon runs on while we ask, and the light still pushes: some slack.
-            self.assertLess(((b["cx"] - 150) ** 2 + (b["cy"] - 100) ** 2) ** 0.5, 14, b)
+            self.assertLessEqual(summary["closest"], 8, summary)  # the default tolerance
+            # The daemon's own view: the blob came the 100 cells from x = 50. It runs on
+            # while we ask and steer leaves its light on, which pushes the blob on past the
+            # goal (under sanitizers for longer): so the slack.
+            self.assertGreater(b["cx"], 130, b)
+            self.assertLess(((b["cx"] - 150) ** 2 + (b["cy"] - 100) ** 2) ** 0.5, 30, b)
         finally:
             d.stop()
 
