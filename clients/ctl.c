@@ -291,18 +291,9 @@ static int exchange(const link_opts *o, request *r)
     zmq_pollitem_t it = {s, 0, ZMQ_POLLIN, 0};
     int rc = 3;
     if (zmq_poll(&it, 1, (long)(timeout * 1000)) <= 0) {
-        bool refused = keys_refused(mon);
-        if (refused && !o->server_key) {
-            fprintf(stderr,
-                    "physarum-ctl: %s failed the handshake: a daemon with CURVE on needs "
-                    "--server-key and --key (or it is not physarumd)\n",
-                    endpoint);
-            rc = 1;
-        } else if (refused) {
-            fprintf(stderr,
-                    "physarum-ctl: %s refused this client's CURVE key (or the server "
-                    "key is wrong)\n",
-                    endpoint);
+        const char *refusal = keys_refusal(mon, o->server_key != NULL);
+        if (refusal) {
+            fprintf(stderr, "physarum-ctl: %s %s\n", endpoint, refusal);
             rc = 1;
         } else {
             fprintf(stderr, "physarum-ctl: no reply from %s within %g s (is physarumd running?)\n",

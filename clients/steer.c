@@ -274,18 +274,11 @@ static int read_blobs(const msgpack_object *reply, blob *out, int cap)
  * client nothing but a failed handshake, which only the socket's monitor reports. */
 static void explain_silence(controller *c, const options *o, const char *why)
 {
-    if (!keys_refused(c->mon))
-        fprintf(stderr, "physarum-steer: %s (endpoint: is physarumd running?)\n", why);
-    else if (o->server_key)
-        fprintf(stderr,
-                "physarum-steer: %s refused this client's CURVE key (or the server key is "
-                "wrong)\n",
-                o->endpoint);
+    const char *refusal = keys_refusal(c->mon, o->server_key != NULL);
+    if (refusal)
+        fprintf(stderr, "physarum-steer: %s %s\n", o->endpoint, refusal);
     else
-        fprintf(stderr,
-                "physarum-steer: %s failed the handshake: a daemon with CURVE on needs "
-                "--server-key and --key (or it is not physarumd)\n",
-                o->endpoint);
+        fprintf(stderr, "physarum-steer: %s (endpoint: is physarumd running?)\n", why);
 }
 
 static bool lattice_size(controller *c, const options *o, int *w, int *h)

@@ -130,7 +130,7 @@ void *keys_monitor(void *ctx, void *sock)
     return mon;
 }
 
-bool keys_refused(void *monitor)
+const char *keys_refusal(void *monitor, bool curve)
 {
     bool refused = false;
     zmq_msg_t m;
@@ -141,5 +141,9 @@ bool keys_refused(void *monitor)
         }
     }
     zmq_msg_close(&m);
-    return refused;
+    if (!refused)
+        return NULL;
+    return curve ? "refused this client's CURVE key (or the server key is wrong)"
+                 : "failed the handshake: a daemon with CURVE on needs --server-key and --key "
+                   "(or it is not physarumd)";
 }

@@ -43,8 +43,9 @@ ph_err keys_client(void *sock, const char *server_key, const char *secret_file, 
  * daemon can say so instead of timing out silently; NULL if monitoring fails. */
 void *keys_monitor(void *ctx, void *sock);
 
-/* keys_refused tells whether the monitored socket was refused (authentication failed);
- * it does not wait. */
-bool keys_refused(void *monitor);
+/* keys_refusal says why the monitored socket's handshake failed, for a client that got
+ * no reply: its CURVE key refused when it has one (curve), else the daemon wanting CURVE.
+ * NULL when no handshake failed; it does not wait. */
+const char *keys_refusal(void *monitor, bool curve);
 
 #endif

@@ -178,18 +178,33 @@ static void release(srv_t *s, physd *d, client_seen *c, const char *why)
     cmd_release(d, c->name, why);
 }
 
+static void serve_monitor(srv_t *s, physd *d);
+
+/* note_client records that name was heard on descriptor fd, now. */
 static void note_client(srv_t *s, physd *d, const char *name, int fd)
 {
     double t = now_s();
-    uint32_t oldest = 0;
+    uint32_t oldest = 0, self = s->nclients;
+    bool reused = false; /* another client was last heard on this descriptor */
     for (uint32_t i = 0; i < s->nclients; i++) {
         client_seen *c = &s->clients[i];
-        if (!strcmp(c->name, name)) {
-            c->seen = t, c->fd = fd, c->released = false;
-            return;
-        }
+        if (!strcmp(c->name, name))
+            self = i;
+        else if (fd >= 0 && c->fd == fd)
+            reused = true;
         if (c->seen < s->clients[oldest].seen)
             oldest = i;
+    }
+    /* That client's connection has closed and the kernel gave its number to this one.
+     * libzmq queues a connection's DISCONNECTED event before it closes the descriptor,
+     * so the event is already waiting: handle it now, or, read later, it would be taken
+     * for this client's connection and release it. */
+    if (reused)
+        serve_monitor(s, d);
+    if (self < s->nclients) {
+        client_seen *c = &s->clients[self];
+        c->seen = t, c->fd = fd, c->released = false;
+        return;
     }
     uint32_t slot = s->nclients < MAX_CLIENTS ? s->nclients++ : oldest;
     client_seen *c = &s->clients[slot];
@@ -284,30 +299,12 @@ static void enqueue(srv_t *s, envelope *e, const cmd_pending *p)
     e->nenv = 0; /* the frames now belong to the queue */
 }
 
-static void serve_monitor(srv_t *s, physd *d);
-
-/* fd_reused: another client was last heard on this connection's descriptor, so its
- * connection has closed and the kernel gave the number to this one. */
-static bool fd_reused(const srv_t *s, const char *name, int fd)
-{
-    for (uint32_t i = 0; fd >= 0 && i < s->nclients; i++)
-        if (s->clients[i].fd == fd && strcmp(s->clients[i].name, name))
-            return true;
-    return false;
-}
-
 static void handle(srv_t *s, physd *d, envelope *e, zmq_msg_t *body, bool malformed)
 {
     char name[STIM_OWNER_MAX] = "?";
     if (e->nenv)
         client_name(&e->env[0], name, sizeof name);
-    int fd = zmq_msg_get(body, ZMQ_SRCFD);
-    /* libzmq queues a connection's DISCONNECTED event before it closes the descriptor,
-     * so before the number can be reused that event is already waiting. Handle it now:
-     * read later, it would be taken for this client's connection and release it. */
-    if (fd_reused(s, name, fd))
-        serve_monitor(s, d);
-    note_client(s, d, name, fd);
+    note_client(s, d, name, zmq_msg_get(body, ZMQ_SRCFD));
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(body);

@@ -358,7 +358,7 @@ def fig5(seed, w):
                     engulfed_at = r.step_no
             if not stims:
                 break
-        exhausted = not r.call(cmd="list")["stimuli"]
+        exhausted = not stims
         after, ctrl = [], []
         for _ in range(scaled(10, 20)):
             after.append(largest(r.step(100)))

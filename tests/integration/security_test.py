@@ -174,7 +174,6 @@ class Curve(unittest.TestCase):
         self.assertEqual(p.returncode, 2)
         self.assertIn("/nonexistent.key", p.stderr)
 
-
     def test_steer_says_why_it_is_refused(self):
         base = [STEER, "--endpoint", self.d.endpoint, "--lockstep", "--goal", "10,10",
                 "--max-steps", "10", "--quiet"]
