@@ -1,9 +1,12 @@
-# The programs users reach for; each is a real client of the documented protocol.
+# The programs users reach for; each is a real client of the documented protocol, built
+# on the client library (lib/phc.h) and never on the daemon's own code.
+add_subdirectory(lib)
+
 add_executable(physarum-ctl ctl.c)
-target_link_libraries(physarum-ctl PRIVATE physarum_daemon)
+target_link_libraries(physarum-ctl PRIVATE phc PkgConfig::CJSON)
 
 add_executable(physarum-steer steer.c)
-target_link_libraries(physarum-steer PRIVATE physarum_daemon)
+target_link_libraries(physarum-steer PRIVATE phc)
 
 # The headless check of the lcm-spy types (tests/integration/clients_test.py).
 if(TARGET physarum_java)
@@ -18,8 +21,9 @@ if(TARGET physarum_java)
   add_custom_target(decode_log ALL DEPENDS ${decode_dir}/DecodeLog.class)
 endif()
 
+# snap draws arena walls with the core's arena.h (physarum_core comes through phc).
 add_executable(physarum-snap snap.c)
-target_link_libraries(physarum-snap PRIVATE physarum_msgs physarum_core PkgConfig::PNG m)
+target_link_libraries(physarum-snap PRIVATE phc PkgConfig::PNG m)
 
 add_executable(physarum-keygen keygen.c)
-target_link_libraries(physarum-keygen PRIVATE physarum_daemon)
+target_link_libraries(physarum-keygen PRIVATE phc)

@@ -8,8 +8,7 @@
  * and strings are told apart by their text). Exit status: 0 success, 1 the daemon
  * refused (its message on stderr), 2 bad usage, 3 no daemon answered in time.
  */
-#include "keys.h"
-#include "proto.h"
+#include "phc.h"
 
 #include "physarum_blobs_t.h"
 #include "physarum_status_t.h"
@@ -105,7 +104,7 @@ static void pack_token(msgpack_packer *pk, const char *t)
         msgpack_pack_double(pk, v); /* let the daemon say what it thinks of NaN */
         return;
     }
-    proto_pack_str(pk, t);
+    phc_pack_str(pk, t);
 }
 
 static int shape_fields(const char *shape, const char **names)
@@ -123,18 +122,13 @@ static int shape_fields(const char *shape, const char **names)
 }
 
 typedef struct {
-    msgpack_sbuffer sb;
-    msgpack_packer pk;
-    uint32_t n;
-    msgpack_sbuffer body;
-    msgpack_packer bpk;
-    const char *out_file;
+    phc_req *req;
+    const char *out_file; /* --out: where a frame reply's pixels go */
 } request;
 
-static void field(request *r, const char *key)
+static msgpack_packer *field(request *r, const char *key)
 {
-    proto_pack_str(&r->bpk, key);
-    r->n++;
+    return phc_req_key(r->req, key);
 }
 
 static int pack_shape(request *r, int argc, char **argv, int *i)
@@ -145,8 +139,7 @@ static int pack_shape(request *r, int argc, char **argv, int *i)
         return -1;
     }
     const char *shape = argv[(*i)++];
-    field(r, "shape");
-    proto_pack_str(&r->bpk, shape);
+    phc_req_str(r->req, "shape", shape);
     if (!strcmp(shape, "polygon")) {
         int start = *i;
         while (*i < argc && strncmp(argv[*i], "--", 2))
@@ -156,12 +149,12 @@ static int pack_shape(request *r, int argc, char **argv, int *i)
             fprintf(stderr, "physarum-ctl: a polygon needs at least 3 points: X1 Y1 X2 Y2 X3 Y3\n");
             return -1;
         }
-        field(r, "points");
-        msgpack_pack_array(&r->bpk, n / 2);
+        msgpack_packer *pk = field(r, "points");
+        msgpack_pack_array(pk, n / 2);
         for (int k = 0; k < n; k += 2) {
-            msgpack_pack_array(&r->bpk, 2);
-            pack_token(&r->bpk, argv[start + k]);
-            pack_token(&r->bpk, argv[start + k + 1]);
+            msgpack_pack_array(pk, 2);
+            pack_token(pk, argv[start + k]);
+            pack_token(pk, argv[start + k + 1]);
         }
         return 0;
     }
@@ -176,17 +169,16 @@ static int pack_shape(request *r, int argc, char **argv, int *i)
             fprintf(stderr, "physarum-ctl: %s needs %d numbers\n", shape, n);
             return -1;
         }
-        field(r, names[k]);
-        pack_token(&r->bpk, argv[*i]);
+        pack_token(field(r, names[k]), argv[*i]);
     }
     return 0;
 }
 
-/* build packs the request for argv[i...] into r->sb; returns -1 on bad usage. */
+/* build packs the request for argv[i...] into r->req; returns -1 on bad usage. */
 static int build(request *r, const spec *s, int argc, char **argv, int i)
 {
     int npos = 0;
-    if (s->shape && pack_shape(r, argc, argv, &i))
+    if (!(r->req = phc_req_new(s->cmd)) || (s->shape && pack_shape(r, argc, argv, &i)))
         return -1;
     for (; i < argc; i++) {
         const char *a = argv[i];
@@ -199,11 +191,9 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
                 r->out_file = argv[++i];
                 continue;
             }
-            field(r, a + 2);
-            pack_token(&r->bpk, argv[++i]);
+            pack_token(field(r, a + 2), argv[++i]);
         } else if (npos < 4 && s->pos[npos]) {
-            field(r, s->pos[npos++]);
-            pack_token(&r->bpk, a);
+            pack_token(field(r, s->pos[npos++]), a);
         } else {
             fprintf(stderr, "physarum-ctl: unexpected argument '%s' for %s\n", a, s->name);
             return -1;
@@ -216,22 +206,46 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
         fprintf(stderr, " (see --help)\n");
         return -1;
     }
-    msgpack_pack_map(&r->pk, r->n + 1);
-    proto_pack_str(&r->pk, "cmd");
-    proto_pack_str(&r->pk, s->cmd);
-    msgpack_sbuffer_write(&r->sb, r->body.data, r->body.size);
     return 0;
 }
 
+/* pack_json packs a JSON value as msgpack, integral numbers as integers. */
+static void pack_json(msgpack_packer *pk, const cJSON *j)
+{
+    const cJSON *v;
+    if (cJSON_IsObject(j) || cJSON_IsArray(j)) {
+        size_t n = (size_t)cJSON_GetArraySize(j);
+        cJSON_IsObject(j) ? msgpack_pack_map(pk, n) : msgpack_pack_array(pk, n);
+        for (v = j->child; v; v = v->next) {
+            if (cJSON_IsObject(j))
+                phc_pack_str(pk, v->string);
+            pack_json(pk, v);
+        }
+    } else if (cJSON_IsString(j)) {
+        phc_pack_str(pk, j->valuestring);
+    } else if (cJSON_IsBool(j)) {
+        cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+    } else if (cJSON_IsNumber(j) && j->valuedouble == floor(j->valuedouble) &&
+               fabs(j->valuedouble) < 9.0e15) {
+        msgpack_pack_int64(pk, (int64_t)j->valuedouble);
+    } else if (cJSON_IsNumber(j)) {
+        msgpack_pack_double(pk, j->valuedouble);
+    } else {
+        msgpack_pack_nil(pk);
+    }
+}
+
+/* build_raw sends a JSON object as it is, "cmd" and all. */
 static int build_raw(request *r, const char *json)
 {
-    cJSON *j = cJSON_Parse(json);
-    if (!j || !cJSON_IsObject(j)) {
+    cJSON *j = cJSON_Parse(json), *v;
+    if (!j || !cJSON_IsObject(j) || !(r->req = phc_req_new(NULL))) {
         fprintf(stderr, "physarum-ctl: raw needs a JSON object, e.g. '{\"cmd\": \"status\"}'\n");
         cJSON_Delete(j);
         return -1;
     }
-    proto_pack_json(&r->pk, j, NULL);
+    for (v = j->child; v; v = v->next)
+        pack_json(phc_req_key(r->req, v->string), v);
     cJSON_Delete(j);
     return 0;
 }
@@ -240,103 +254,59 @@ static int build_raw(request *r, const char *json)
 
 static int write_pgm(const char *path, const msgpack_object *reply)
 {
-    const msgpack_object *w = proto_field(reply, "width"), *h = proto_field(reply, "height"),
-                         *d = proto_field(reply, "data");
-    if (!w || !h || !d || d->type != MSGPACK_OBJECT_BIN)
+    const msgpack_object *d = phc_field(reply, "data");
+    double w, h;
+    /* The header must say what the pixels are, or the file is not a picture. */
+    if (!phc_num(reply, "width", &w) || !phc_num(reply, "height", &h) || !d ||
+        d->type != MSGPACK_OBJECT_BIN || w * h != d->via.bin.size)
         return -1;
     FILE *f = fopen(path, "wb");
     if (!f)
         return -1;
-    fprintf(f, "P5\n%lu %lu\n255\n", (unsigned long)w->via.u64, (unsigned long)h->via.u64);
+    fprintf(f, "P5\n%.0f %.0f\n255\n", w, h);
     size_t n = fwrite(d->via.bin.ptr, 1, d->via.bin.size, f);
     return fclose(f) == 0 && n == d->via.bin.size ? 0 : -1;
 }
 
 /* How to reach the daemon: the command-line options. */
 typedef struct {
-    const char *endpoint, *name;
-    const char *server_key, *key; /* CURVE: both or neither */
+    phc_link_opts link;
     double timeout;
 } link_opts;
 
-static int exchange(const link_opts *o, request *r)
+/* answer prints the reply as JSON and judges it: 0 ok, 1 refused. */
+static int answer(const phc_reply *reply, const request *r)
 {
-    const char *endpoint = o->endpoint;
-    double timeout = o->timeout;
-    void *ctx = zmq_ctx_new();
-    void *s = zmq_socket(ctx, ZMQ_DEALER);
-    int linger = 0;
-    zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
-    if (o->name)
-        zmq_setsockopt(s, ZMQ_ROUTING_ID, o->name, strlen(o->name));
+    const msgpack_object *map = phc_reply_map(reply);
     ph_msg why;
-    void *mon = NULL;
-    bool bad_key = o->server_key && keys_client(s, o->server_key, o->key, &why);
-    /* Watched with or without CURVE: a daemon that requires CURVE fails a plain client's
-     * handshake without a word, and the monitor is the only way to tell the user why. */
-    if (!bad_key && !(mon = keys_monitor(ctx, s)))
-        bad_key = true, snprintf(why.text, sizeof why.text, "cannot monitor the handshake");
-    if (bad_key) {
+    phc_print_json(stdout, map);
+    putchar('\n');
+    if (!phc_reply_ok(reply, &why)) {
         fprintf(stderr, "physarum-ctl: %s\n", why.text);
-        zmq_close(s), zmq_ctx_term(ctx);
+        return 1;
+    }
+    if (r->out_file && write_pgm(r->out_file, map)) {
+        fprintf(stderr, "physarum-ctl: cannot write '%s'\n", r->out_file);
+        return 1;
+    }
+    return 0;
+}
+
+static int exchange(const link_opts *o, const request *r)
+{
+    ph_msg why;
+    phc_link *l = phc_link_open(&o->link, &why);
+    if (!l) {
+        fprintf(stderr, "physarum-ctl: %s\n", why.text);
         return 2;
     }
-    if (zmq_connect(s, endpoint) != 0) {
-        fprintf(stderr, "physarum-ctl: bad endpoint '%s': %s\n", endpoint,
-                zmq_strerror(zmq_errno()));
-        zmq_close(s), zmq_ctx_term(ctx);
-        return 2;
-    }
-    zmq_send(s, r->sb.data, r->sb.size, 0);
-    zmq_pollitem_t it = {s, 0, ZMQ_POLLIN, 0};
-    int rc = 3;
-    if (zmq_poll(&it, 1, (long)(timeout * 1000)) <= 0) {
-        const char *refusal = keys_refusal(mon, o->server_key != NULL);
-        if (refusal) {
-            fprintf(stderr, "physarum-ctl: %s %s\n", endpoint, refusal);
-            rc = 1;
-        } else {
-            fprintf(stderr, "physarum-ctl: no reply from %s within %g s (is physarumd running?)\n",
-                    endpoint, timeout);
-        }
-    } else {
-        zmq_msg_t m;
-        zmq_msg_init(&m);
-        zmq_msg_recv(&m, s, 0);
-        msgpack_unpacked u;
-        msgpack_unpacked_init(&u);
-        size_t off = 0;
-        if (msgpack_unpack_next(&u, zmq_msg_data(&m), zmq_msg_size(&m), &off) !=
-                MSGPACK_UNPACK_SUCCESS ||
-            u.data.type != MSGPACK_OBJECT_MAP) {
-            fprintf(stderr, "physarum-ctl: the reply is not a msgpack map\n");
-            rc = 1;
-        } else {
-            size_t cap = zmq_msg_size(&m) * 2 + 4096;
-            char *json = malloc(cap);
-            proto_to_json(&u.data, json, cap);
-            puts(json);
-            free(json);
-            const msgpack_object *ok = proto_field(&u.data, "ok");
-            rc = ok && ok->type == MSGPACK_OBJECT_BOOLEAN && ok->via.boolean ? 0 : 1;
-            if (rc) {
-                char text[512] = "(no message)";
-                const msgpack_object *msg = proto_field(&u.data, "message");
-                if (msg)
-                    proto_obj_str(msg, text, sizeof text);
-                fprintf(stderr, "physarum-ctl: %s\n", text);
-            } else if (r->out_file && write_pgm(r->out_file, &u.data)) {
-                fprintf(stderr, "physarum-ctl: cannot write '%s'\n", r->out_file);
-                rc = 1;
-            }
-        }
-        msgpack_unpacked_destroy(&u);
-        zmq_msg_close(&m);
-    }
-    if (mon)
-        zmq_close(mon);
-    zmq_close(s);
-    zmq_ctx_term(ctx);
+    phc_reply *reply;
+    ph_err e = phc_call(l, r->req, (long)(o->timeout * 1000), &reply, &why);
+    int rc = e == PH_OK ? answer(reply, r) : e == PH_EIO ? 3 : 1;
+    if (e)
+        fprintf(stderr, "physarum-ctl: %s\n", why.text);
+    phc_reply_free(reply);
+    phc_link_close(l);
     return rc;
 }
 
@@ -355,26 +325,27 @@ typedef struct {
     int lines; /* printed last time, to redraw in place */
 } watch_state;
 
-static void on_status(const lcm_recv_buf_t *rb, const char *ch, const physarum_status_t *m, void *u)
+static void on_status(const char *ch, const void *msg, void *u)
 {
-    (void)rb, (void)ch;
     watch_state *w = u;
     if (w->status)
         physarum_status_t_destroy(w->status);
-    w->status = physarum_status_t_copy(m);
+    w->status = physarum_status_t_copy(msg);
 }
 
-static void on_blobs(const lcm_recv_buf_t *rb, const char *ch, const physarum_blobs_t *m, void *u)
+static void on_blobs(const char *ch, const void *msg, void *u)
 {
-    (void)rb, (void)ch;
+    const physarum_blobs_t *m = msg;
     watch_state *w = u;
     if (w->lines)
         printf("\033[%dA\033[J", w->lines); /* back to the top of the last block */
     int lines = 0;
     if (w->status) {
+        char mode[64]; /* anyone's bytes: escaped, never sent raw to the terminal */
         printf("step %lld  %.0f steps/s  %s  particles %d  clients %d\n",
-               (long long)w->status->step, w->status->steps_per_s, w->status->mode,
-               w->status->particles, w->status->clients);
+               (long long)w->status->step, w->status->steps_per_s,
+               phc_escape(w->status->mode, mode, sizeof mode), w->status->particles,
+               w->status->clients);
         lines++;
     }
     printf("blobs at step %lld: %d (strays %d)\n", (long long)m->step, m->nblobs, m->strays);
@@ -412,24 +383,24 @@ static int watch(int argc, char **argv, int i)
     watch_state w = {NULL, 0};
     char ch[80];
     snprintf(ch, sizeof ch, "%sSTATUS", prefix);
-    physarum_status_t_subscription_t *ss = physarum_status_t_subscribe(lcm, ch, on_status, &w);
+    phc_sub *ss = phc_subscribe(lcm, ch, PHC_STATUS, on_status, &w);
     snprintf(ch, sizeof ch, "%sBLOBS", prefix);
-    physarum_blobs_t_subscription_t *bs = physarum_blobs_t_subscribe(lcm, ch, on_blobs, &w);
+    phc_sub *bs = phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &w);
     signal(SIGINT, on_int);
     signal(SIGTERM, on_int);
     while (!stop)
         lcm_handle_timeout(lcm, 200);
     if (w.status)
         physarum_status_t_destroy(w.status);
-    physarum_status_t_unsubscribe(lcm, ss);
-    physarum_blobs_t_unsubscribe(lcm, bs);
+    phc_unsubscribe(lcm, ss);
+    phc_unsubscribe(lcm, bs);
     lcm_destroy(lcm);
     return 0;
 }
 
 int main(int argc, char **argv)
 {
-    link_opts o = {"tcp://127.0.0.1:7700", NULL, NULL, NULL, 10};
+    link_opts o = {{"tcp://127.0.0.1:7700", NULL, NULL, NULL}, 10};
     int i = 1;
     for (; i < argc && !strncmp(argv[i], "--", 2); i++) {
         const char *a = argv[i];
@@ -442,13 +413,13 @@ int main(int argc, char **argv)
             return 2;
         }
         if (!strcmp(a, "--endpoint"))
-            o.endpoint = argv[++i];
+            o.link.endpoint = argv[++i];
         else if (!strcmp(a, "--name"))
-            o.name = argv[++i];
+            o.link.name = argv[++i];
         else if (!strcmp(a, "--server-key"))
-            o.server_key = argv[++i];
+            o.link.server_key = argv[++i];
         else if (!strcmp(a, "--key"))
-            o.key = argv[++i];
+            o.link.key = argv[++i];
         else if (!strcmp(a, "--timeout")) {
             char *end;
             o.timeout = strtod(argv[++i], &end);
@@ -465,18 +436,14 @@ int main(int argc, char **argv)
         usage(stderr);
         return 2;
     }
-    if (!o.server_key != !o.key) {
+    if (!o.link.server_key != !o.link.key) {
         fprintf(stderr, "physarum-ctl: CURVE needs both --server-key and --key\n");
         return 2;
     }
     const char *cmd = argv[i++];
     if (!strcmp(cmd, "watch"))
         return watch(argc, argv, i);
-    request r = {.n = 0, .out_file = NULL};
-    msgpack_sbuffer_init(&r.sb);
-    msgpack_packer_init(&r.pk, &r.sb, msgpack_sbuffer_write);
-    msgpack_sbuffer_init(&r.body);
-    msgpack_packer_init(&r.bpk, &r.body, msgpack_sbuffer_write);
+    request r = {NULL, NULL};
     int rc = -1;
     if (!strcmp(cmd, "raw")) {
         rc = i + 1 == argc ? build_raw(&r, argv[i]) : -1;
@@ -498,7 +465,6 @@ int main(int argc, char **argv)
         rc = exchange(&o, &r);
     else
         rc = 2;
-    msgpack_sbuffer_destroy(&r.sb);
-    msgpack_sbuffer_destroy(&r.body);
+    phc_req_free(r.req);
     return rc;
 }

@@ -7,13 +7,10 @@
  * client passes --server-key SERVER.pub --key NAME.key. Existing files are never
  * overwritten: a lost secret key is a lost identity.
  */
-#include "keys.h"
+#include "phc.h"
 
-#include <errno.h>
-#include <fcntl.h>
 #include <stdio.h>
 #include <string.h>
-#include <sys/stat.h>
 #include <unistd.h>
 #include <zmq.h>
 
@@ -24,30 +21,13 @@ static int usage(FILE *f, int rc)
     return rc;
 }
 
-/* write_new creates path (failing if it exists) with one key line under a comment. */
-static int write_new(const char *path, mode_t mode, const char *comment, const char *z85)
-{
-    int fd = open(path, O_WRONLY | O_CREAT | O_EXCL, mode);
-    if (fd < 0) {
-        fprintf(stderr, "physarum-keygen: cannot create %s: %s\n", path, strerror(errno));
-        return -1;
-    }
-    char text[256];
-    int n = snprintf(text, sizeof text, "# %s\n%s\n", comment, z85);
-    bool ok = write(fd, text, (size_t)n) == n;
-    ok = close(fd) == 0 && ok;
-    if (!ok)
-        fprintf(stderr, "physarum-keygen: cannot write %s: %s\n", path, strerror(errno));
-    return ok ? 0 : -1;
-}
-
 int main(int argc, char **argv)
 {
     if (argc == 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h")))
         return usage(stdout, 0);
     if (argc != 2 || !argv[1][0] || argv[1][0] == '-')
         return usage(stderr, 2);
-    char pub[KEYS_Z85_LEN + 1], sec[KEYS_Z85_LEN + 1];
+    char pub[PHC_Z85_LEN + 1], sec[PHC_Z85_LEN + 1];
     if (zmq_curve_keypair(pub, sec) != 0) {
         fprintf(stderr, "physarum-keygen: %s\n", zmq_strerror(zmq_errno()));
         return 1;
@@ -62,8 +42,9 @@ int main(int argc, char **argv)
         fprintf(stderr, "physarum-keygen: %s or %s exists; not overwriting\n", kpath, ppath);
         return 1;
     }
-    if (write_new(kpath, 0600, "physarum CURVE secret key: keep it private", sec) ||
-        write_new(ppath, 0644, "physarum CURVE public key", pub)) {
+    ph_msg m;
+    if (phc_key_write(kpath, true, sec, &m) || phc_key_write(ppath, false, pub, &m)) {
+        fprintf(stderr, "physarum-keygen: %s\n", m.text);
         unlink(kpath);
         return 1;
     }

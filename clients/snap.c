@@ -11,10 +11,12 @@
  * non-zero pixels is black. Overlays: lights as translucent yellow regions, attractants as
  * red discs, blobs as a blue cross at the centroid with their id. Exit: 0 written, 1 the
  * requested frames never came, 2 bad usage, 3 no LCM or unreadable log.
- * A log is trusted to come from physarumd (LCM's generated decoders trust their length
- * fields): do not feed it files from elsewhere.
+ * Live or logged, every message is checked by phc_lcm_decode before it is used: anyone
+ * on the multicast group can publish on the channels, and a log holds what they sent.
  */
 #include "arena.h"
+#include "phc.h"
+
 #include "physarum_blobs_t.h"
 #include "physarum_flux_frame_t.h"
 #include "physarum_stimuli_t.h"
@@ -89,7 +91,7 @@ static void label(canvas *c, int x, int y, int v, int k)
 {
     char s[12];
     snprintf(s, sizeof s, "%d", v);
-    for (int i = 0; s[i]; i++)
+    for (int i = 0; s[i] >= '0' && s[i] <= '9'; i++)
         for (int row = 0; row < 5; row++)
             for (int col = 0; col < 3; col++)
                 if (digits[s[i] - '0'] >> (14 - row * 3 - col) & 1)
@@ -153,6 +155,7 @@ static void draw_blobs(canvas *c, const mapping *m, const physarum_blobs_t *b)
 {
     int k = m->k >= 3 ? 2 : 1;
     for (int i = 0; b && i < b->nblobs; i++) {
+        /* phc_lcm_decode keeps centroids finite and on a lattice: the casts are defined. */
         int x = (int)px(m, b->blobs[i].cx, m->x0), y = (int)px(m, b->blobs[i].cy, m->y0);
         for (int d = -4 * k; d <= 4 * k; d++) {
             put(c, x + d, y, 0, 0, 255, 1);
@@ -310,36 +313,28 @@ static void on_stimuli(snap *s, const physarum_stimuli_t *st)
     s->stimuli = physarum_stimuli_t_copy(st);
 }
 
-static void dispatch(snap *s, const char *channel, const void *data, int len)
+static void dispatch(snap *s, const char *channel, const void *data, size_t len)
 {
     size_t pl = strlen(s->prefix);
     if (strncmp(channel, s->prefix, pl))
         return;
     const char *suffix = channel + pl;
-    if (!strcmp(suffix, "FLUX")) {
-        physarum_flux_frame_t m;
-        if (physarum_flux_frame_t_decode(data, 0, len, &m) >= 0) {
-            on_frame(s, &m);
-            physarum_flux_frame_t_decode_cleanup(&m);
-        }
-    } else if (!strcmp(suffix, "BLOBS")) {
-        physarum_blobs_t m;
-        if (physarum_blobs_t_decode(data, 0, len, &m) >= 0) {
-            on_blobs(s, &m);
-            physarum_blobs_t_decode_cleanup(&m);
-        }
-    } else if (!strcmp(suffix, "STIMULI")) {
-        physarum_stimuli_t m;
-        if (physarum_stimuli_t_decode(data, 0, len, &m) >= 0) {
-            on_stimuli(s, &m);
-            physarum_stimuli_t_decode_cleanup(&m);
-        }
+    phc_msg m;
+    if (!strcmp(suffix, "FLUX") && !phc_lcm_decode(PHC_FLUX_FRAME, data, len, &m, NULL)) {
+        on_frame(s, &m.flux_frame);
+        phc_lcm_release(PHC_FLUX_FRAME, &m);
+    } else if (!strcmp(suffix, "BLOBS") && !phc_lcm_decode(PHC_BLOBS, data, len, &m, NULL)) {
+        on_blobs(s, &m.blobs);
+        phc_lcm_release(PHC_BLOBS, &m);
+    } else if (!strcmp(suffix, "STIMULI") && !phc_lcm_decode(PHC_STIMULI, data, len, &m, NULL)) {
+        on_stimuli(s, &m.stimuli);
+        phc_lcm_release(PHC_STIMULI, &m);
     }
 }
 
 static void on_raw(const lcm_recv_buf_t *rb, const char *channel, void *user)
 {
-    dispatch(user, channel, rb->data, (int)rb->data_size);
+    dispatch(user, channel, rb->data, rb->data_size);
 }
 
 static volatile sig_atomic_t interrupted;
@@ -385,7 +380,7 @@ static int read_log(snap *s)
     }
     lcm_eventlog_event_t *ev;
     while (!s->done && (ev = lcm_eventlog_read_next_event(log))) {
-        dispatch(s, ev->channel, ev->data, ev->datalen);
+        dispatch(s, ev->channel, ev->data, ev->datalen > 0 ? (size_t)ev->datalen : 0);
         lcm_eventlog_free_event(ev);
     }
     lcm_eventlog_destroy(log);
@@ -407,7 +402,10 @@ static int output(snap *s)
     int fw = s->shots[0].frame->width * s->scale, fh = s->shots[0].frame->height * s->scale;
     int gap = n > 1 ? 4 : 0;
     canvas c = {fw * n + gap * (n - 1), fh, NULL};
-    c.rgb = malloc((size_t)c.w * c.h * 3);
+    if (!(c.rgb = malloc((size_t)c.w * c.h * 3))) {
+        fprintf(stderr, "physarum-snap: no memory for a %d x %d picture\n", c.w, c.h);
+        return 3;
+    }
     memset(c.rgb, 255, (size_t)c.w * c.h * 3);
     for (int i = 0; i < n; i++) {
         shot sh = s->shots[i];

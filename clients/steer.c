@@ -4,27 +4,29 @@
  *
  * Lockstep (--lockstep): it puts the daemon in lockstep and steps it itself, reading the
  * descriptors from each step reply, so a run is deterministic. Free-running: it reads the
- * descriptors from LCM and updates its stimuli on each BLOBS message.
+ * descriptors from LCM and updates its stimuli on each BLOBS message. Anyone on the
+ * multicast group can publish there, so descriptors that are not finite, off the lattice
+ * or inconsistent are ignored, and neither an arrival nor a spent step budget is believed
+ * until the daemon confirms it over the command channel (msgs/PROTOCOL.md "Trust").
  *
  * Exit status: 0 the blob's centroid came within --tolerance of the last goal; 1 the
  * step or time budget ran out (a summary says how close it got); 2 bad usage; 3 the
  * daemon did not answer (or refused the CURVE handshake: stderr says which).
  */
-#include "keys.h"
-#include "proto.h"
+#include "phc.h"
 
 #include "physarum_blobs_t.h"
 
-#include <lcm/lcm.h>
 #include <math.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
-#include <zmq.h>
 
 #define MAX_WAYPOINTS 64
+#define MAX_BLOBS 256
+#define CONFIRM_GAP_S 0.2 /* at most five confirmations a second, whatever LCM claims */
 
 typedef enum { PUSH = 1, PULL = 2, BOTH = 3 } strategy;
 
@@ -48,99 +50,54 @@ typedef struct {
 } options;
 
 typedef struct {
-    void *ctx, *sock;
-    void *mon;               /* the socket's failed handshakes, to say why nothing answers */
+    phc_link *link;
     uint32_t light, attract; /* our stimuli, 0 = not yet placed */
     uint32_t blob;
     int goal;
-    long steps;
-    double best;     /* closest approach to the current goal */
-    long reply_ms;   /* how long to wait for a reply */
-    zmq_msg_t reply; /* the last reply: unpacked strings point into it */
+    int w, h;         /* the lattice, from the daemon's status */
+    long steps;       /* since start_step */
+    long start_step;  /* the daemon's step when we began */
+    double best;      /* closest confirmed approach to the current goal */
+    long reply_ms;    /* how long to wait for a reply */
+    bool trusted;     /* descriptors come over the command channel (lockstep) */
+    double confirmed; /* when we last asked the daemon to confirm, s */
+    long ignored;     /* LCM messages ignored as implausible */
+    long unconfirmed; /* arrivals LCM claimed that the daemon did not confirm */
 } controller;
 
 /* ---- requests ------------------------------------------------------------------------ */
 
-typedef struct {
-    msgpack_sbuffer sb;
-    msgpack_packer pk;
-} req;
-
-static void req_begin(req *r, const char *cmd, int fields)
+static double now_s(void)
 {
-    msgpack_sbuffer_init(&r->sb);
-    msgpack_packer_init(&r->pk, &r->sb, msgpack_sbuffer_write);
-    msgpack_pack_map(&r->pk, fields + 1);
-    proto_pack_str(&r->pk, "cmd");
-    proto_pack_str(&r->pk, cmd);
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + t.tv_nsec * 1e-9;
 }
 
-static void req_num(req *r, const char *k, double v)
+/* call sends r (and frees it) and returns the daemon's reply when it says ok; NULL with
+ * why otherwise. */
+static phc_reply *call(controller *c, phc_req *r, ph_msg *why)
 {
-    proto_pack_str(&r->pk, k);
-    msgpack_pack_double(&r->pk, v);
+    phc_reply *reply = NULL;
+    if (!r)
+        snprintf(why->text, sizeof why->text, "no memory");
+    else if (phc_call(c->link, r, c->reply_ms, &reply, why) == PH_OK && !phc_reply_ok(reply, why))
+        phc_reply_free(reply), reply = NULL;
+    phc_req_free(r);
+    return reply;
 }
 
-static void req_int(req *r, const char *k, int64_t v)
+static bool call_simple(controller *c, phc_req *r, uint32_t *id_out)
 {
-    proto_pack_str(&r->pk, k);
-    msgpack_pack_int64(&r->pk, v);
-}
-
-static void req_str(req *r, const char *k, const char *v)
-{
-    proto_pack_str(&r->pk, k);
-    proto_pack_str(&r->pk, v);
-}
-
-/* call sends r and unpacks the reply into u; false (and a message) when the daemon does
- * not answer or refuses. */
-static bool call(controller *c, req *r, msgpack_unpacked *u, const char **why)
-{
-    static char text[300];
-    zmq_send(c->sock, r->sb.data, r->sb.size, 0);
-    msgpack_sbuffer_destroy(&r->sb);
-    zmq_pollitem_t it = {c->sock, 0, ZMQ_POLLIN, 0};
-    *why = NULL;
-    if (zmq_poll(&it, 1, c->reply_ms) <= 0) {
-        *why = "no reply from the daemon";
-        return false;
-    }
-    /* msgpack-c's strings point into the received bytes, so the message stays open in
-     * the controller until the next call replaces it. */
-    zmq_msg_close(&c->reply);
-    zmq_msg_init(&c->reply);
-    zmq_msg_recv(&c->reply, c->sock, 0);
-    size_t off = 0;
-    bool ok = msgpack_unpack_next(u, zmq_msg_data(&c->reply), zmq_msg_size(&c->reply), &off) ==
-                  MSGPACK_UNPACK_SUCCESS &&
-              u->data.type == MSGPACK_OBJECT_MAP;
-    const msgpack_object *okv = ok ? proto_field(&u->data, "ok") : NULL;
-    if (!okv || okv->type != MSGPACK_OBJECT_BOOLEAN || !okv->via.boolean) {
-        const msgpack_object *msg = ok ? proto_field(&u->data, "message") : NULL;
-        snprintf(text, sizeof text, "refused");
-        if (msg)
-            proto_obj_str(msg, text, sizeof text);
-        *why = text;
-        return false;
-    }
-    return true;
-}
-
-static bool call_simple(controller *c, req *r, uint32_t *id_out)
-{
-    msgpack_unpacked u;
-    msgpack_unpacked_init(&u);
-    const char *why;
-    bool ok = call(c, r, &u, &why);
-    if (ok && id_out) {
-        const msgpack_object *id = proto_field(&u.data, "stimulus");
-        *id_out = id ? (uint32_t)id->via.u64 : 0;
-    }
-    if (!ok)
-        fprintf(stderr, "physarum-steer: %s\n", why);
-    msgpack_unpacked_destroy(&u);
-    return ok;
+    ph_msg why;
+    phc_reply *reply = call(c, r, &why);
+    double id;
+    if (reply && id_out)
+        *id_out = phc_num(phc_reply_map(reply), "stimulus", &id) ? (uint32_t)id : 0;
+    if (!reply)
+        fprintf(stderr, "physarum-steer: %s\n", why.text);
+    phc_reply_free(reply);
+    return reply != NULL;
 }
 
 /* ---- control ------------------------------------------------------------------------- */
@@ -172,34 +129,34 @@ static bool pick(controller *c, const blob *b, int n, blob *out)
 /* place_or_move keeps one stimulus of each kind: placed once, then moved. */
 static bool place_light(controller *c, const options *o, double x, double y, double r)
 {
-    req q;
+    phc_req *q;
     if (!c->light) {
-        req_begin(&q, "irradiate", 5);
-        req_str(&q, "shape", "disc");
-        req_num(&q, "x", x), req_num(&q, "y", y), req_num(&q, "r", r);
-        req_num(&q, "weight", o->weight);
-        return call_simple(c, &q, &c->light);
+        q = phc_req_new("irradiate");
+        phc_req_str(q, "shape", "disc");
+        phc_req_num(q, "x", x), phc_req_num(q, "y", y), phc_req_num(q, "r", r);
+        phc_req_num(q, "weight", o->weight);
+        return call_simple(c, q, &c->light);
     }
-    req_begin(&q, "move", 3);
-    req_int(&q, "stimulus", c->light), req_num(&q, "x", x), req_num(&q, "y", y);
-    if (!call_simple(c, &q, NULL))
+    q = phc_req_new("move");
+    phc_req_int(q, "stimulus", c->light), phc_req_num(q, "x", x), phc_req_num(q, "y", y);
+    if (!call_simple(c, q, NULL))
         return false;
-    req_begin(&q, "change", 2);
-    req_int(&q, "stimulus", c->light), req_num(&q, "r", r);
-    return call_simple(c, &q, NULL);
+    q = phc_req_new("change");
+    phc_req_int(q, "stimulus", c->light), phc_req_num(q, "r", r);
+    return call_simple(c, q, NULL);
 }
 
 static bool place_attract(controller *c, const options *o, double x, double y)
 {
-    req q;
+    phc_req *q;
     if (!c->attract) {
-        req_begin(&q, "attract", 3);
-        req_num(&q, "x", x), req_num(&q, "y", y), req_num(&q, "value", o->value);
-        return call_simple(c, &q, &c->attract);
+        q = phc_req_new("attract");
+        phc_req_num(q, "x", x), phc_req_num(q, "y", y), phc_req_num(q, "value", o->value);
+        return call_simple(c, q, &c->attract);
     }
-    req_begin(&q, "move", 3);
-    req_int(&q, "stimulus", c->attract), req_num(&q, "x", x), req_num(&q, "y", y);
-    return call_simple(c, &q, NULL);
+    q = phc_req_new("move");
+    phc_req_int(q, "stimulus", c->attract), phc_req_num(q, "x", x), phc_req_num(q, "y", y);
+    return call_simple(c, q, NULL);
 }
 
 static double clampd(double v, double lo, double hi)
@@ -207,36 +164,83 @@ static double clampd(double v, double lo, double hi)
     return v < lo ? lo : (v > hi ? hi : v);
 }
 
+static int read_blobs(const msgpack_object *reply, blob *out, int cap)
+{
+    const msgpack_object *arr = phc_field(reply, "blobs");
+    int n = 0;
+    if (!arr || arr->type != MSGPACK_OBJECT_ARRAY)
+        return 0;
+    for (uint32_t i = 0; i < arr->via.array.size && n < cap; i++) {
+        const msgpack_object *m = &arr->via.array.ptr[i];
+        double id = 0, count = 0;
+        blob b = {0, 0, 0, 0, 0};
+        phc_num(m, "id", &id), phc_num(m, "cx", &b.cx), phc_num(m, "cy", &b.cy);
+        phc_num(m, "area", &b.area), phc_num(m, "count", &count);
+        b.id = (uint32_t)fmax(0, fmin(id, 4e9)), b.count = (int)fmax(0, fmin(count, 2e9));
+        out[n++] = b;
+    }
+    return n;
+}
+
+/* confirm asks the daemon where the followed blob is: 1 when it is within tolerance of
+ * the current goal, 0 when not (or asked too recently), -1 when the daemon fails us. */
+static int confirm(controller *c, const options *o)
+{
+    if (c->trusted)
+        return 1;
+    if (now_s() - c->confirmed < CONFIRM_GAP_S)
+        return 0;
+    c->confirmed = now_s();
+    ph_msg why;
+    phc_reply *reply = call(c, phc_req_new("blobs"), &why);
+    if (!reply) {
+        fprintf(stderr, "physarum-steer: blobs: %s\n", why.text);
+        return -1;
+    }
+    blob bs[MAX_BLOBS], b;
+    int n = read_blobs(phc_reply_map(reply), bs, MAX_BLOBS);
+    phc_reply_free(reply);
+    if (!pick(c, bs, n, &b))
+        return 0;
+    double d = hypot(o->gx[c->goal] - b.cx, o->gy[c->goal] - b.cy);
+    c->best = fmin(c->best, d);
+    c->unconfirmed += d > o->tolerance;
+    return d <= o->tolerance;
+}
+
 /* control: one update from the blobs. Returns 1 when the last goal is reached, 0 to go
  * on, -1 on a daemon error. */
-static int control(controller *c, const options *o, const blob *bs, int n, int w, int h)
+static int control(controller *c, const options *o, const blob *bs, int n)
 {
     blob b;
     if (!pick(c, bs, n, &b))
         return 0;
     double dx = o->gx[c->goal] - b.cx, dy = o->gy[c->goal] - b.cy, d = hypot(dx, dy);
-    if (d < c->best)
-        c->best = d;
     if (!o->quiet)
         printf("step %ld blob %u at %.1f %.1f: %.1f cells to goal %d (%.0f, %.0f)\n", c->steps,
                b.id, b.cx, b.cy, d, c->goal + 1, o->gx[c->goal], o->gy[c->goal]);
     if (d <= o->tolerance) {
+        int sure = confirm(c, o);
+        if (sure <= 0)
+            return sure; /* a claimed arrival the daemon denies: nothing to steer by */
+        c->best = fmin(c->best, d);
         if (c->goal + 1 == o->ngoals)
             return 1;
         c->goal++;
         c->best = INFINITY;
-        return control(c, o, bs, n, w, h);
+        return control(c, o, bs, n);
     }
+    c->best = fmin(c->best, d);
     double ux = dx / d, uy = dy / d, r = sqrt(b.area / M_PI);
     if (o->how & PUSH) {
-        double lx = clampd(b.cx - ux * r * o->light_offset, 0, w - 1);
-        double ly = clampd(b.cy - uy * r * o->light_offset, 0, h - 1);
+        double lx = clampd(b.cx - ux * r * o->light_offset, 0, c->w - 1);
+        double ly = clampd(b.cy - uy * r * o->light_offset, 0, c->h - 1);
         if (!place_light(c, o, lx, ly, fmax(2.0, r * o->light_size)))
             return -1;
     }
     if (o->how & PULL) {
-        double ax = clampd(b.cx + ux * (r + o->lead), 0, w - 1);
-        double ay = clampd(b.cy + uy * (r + o->lead), 0, h - 1);
+        double ax = clampd(b.cx + ux * (r + o->lead), 0, c->w - 1);
+        double ay = clampd(b.cy + uy * (r + o->lead), 0, c->h - 1);
         if (!place_attract(c, o, ax, ay))
             return -1;
     }
@@ -245,84 +249,44 @@ static int control(controller *c, const options *o, const blob *bs, int n, int w
 
 /* ---- the two loops ------------------------------------------------------------------- */
 
-static int read_blobs(const msgpack_object *reply, blob *out, int cap)
+/* status asks the daemon for its lattice and step: the first call, which shows whether
+ * a daemon is there at all. */
+static bool status(controller *c, int *w, int *h, long *step)
 {
-    const msgpack_object *arr = proto_field(reply, "blobs");
-    int n = 0;
-    if (!arr || arr->type != MSGPACK_OBJECT_ARRAY)
-        return 0;
-    for (uint32_t i = 0; i < arr->via.array.size && n < cap; i++) {
-        const msgpack_object *m = &arr->via.array.ptr[i], *v;
-        double x;
-        blob b = {0, 0, 0, 0, 0};
-        if ((v = proto_field(m, "id")) && proto_obj_num(v, &x))
-            b.id = (uint32_t)x;
-        if ((v = proto_field(m, "cx")) && proto_obj_num(v, &x))
-            b.cx = x;
-        if ((v = proto_field(m, "cy")) && proto_obj_num(v, &x))
-            b.cy = x;
-        if ((v = proto_field(m, "area")) && proto_obj_num(v, &x))
-            b.area = x;
-        if ((v = proto_field(m, "count")) && proto_obj_num(v, &x))
-            b.count = (int)x;
-        out[n++] = b;
-    }
-    return n;
-}
-
-/* explain_silence says why the daemon did not answer: libzmq gives a refused CURVE
- * client nothing but a failed handshake, which only the socket's monitor reports. */
-static void explain_silence(controller *c, const options *o, const char *why)
-{
-    const char *refusal = keys_refusal(c->mon, o->server_key != NULL);
-    if (refusal)
-        fprintf(stderr, "physarum-steer: %s %s\n", o->endpoint, refusal);
-    else
-        fprintf(stderr, "physarum-steer: %s (endpoint: is physarumd running?)\n", why);
-}
-
-static bool lattice_size(controller *c, const options *o, int *w, int *h)
-{
-    req q;
-    req_begin(&q, "status", 0);
-    msgpack_unpacked u;
-    msgpack_unpacked_init(&u);
-    const char *why;
-    bool ok = call(c, &q, &u, &why);
-    double x;
-    if (ok) {
-        const msgpack_object *v;
-        *w = (v = proto_field(&u.data, "width")) && proto_obj_num(v, &x) ? (int)x : 0;
-        *h = (v = proto_field(&u.data, "height")) && proto_obj_num(v, &x) ? (int)x : 0;
+    ph_msg why;
+    phc_reply *reply = call(c, phc_req_new("status"), &why);
+    double x = 0, y = 0, s = 0;
+    if (reply) {
+        const msgpack_object *map = phc_reply_map(reply);
+        phc_num(map, "width", &x), phc_num(map, "height", &y), phc_num(map, "step", &s);
+        *w = (int)fmin(x, PHC_LATTICE_MAX), *h = (int)fmin(y, PHC_LATTICE_MAX);
+        *step = (long)fmin(fmax(s, 0), 9e18);
     } else {
-        explain_silence(c, o, why);
+        fprintf(stderr, "physarum-steer: %s\n", why.text);
     }
-    msgpack_unpacked_destroy(&u);
-    return ok && *w > 0;
+    phc_reply_free(reply);
+    return reply && x >= 1 && y >= 1;
 }
 
-static int run_lockstep(controller *c, const options *o, int w, int h)
+static int run_lockstep(controller *c, const options *o)
 {
-    req q;
-    req_begin(&q, "lockstep", 0);
-    if (!call_simple(c, &q, NULL))
+    if (!call_simple(c, phc_req_new("lockstep"), NULL))
         return 3;
-    blob bs[256];
+    c->trusted = true;
+    blob bs[MAX_BLOBS];
     while (c->steps < o->max_steps) {
-        req_begin(&q, "step", 1);
-        req_int(&q, "n", o->every);
-        msgpack_unpacked u;
-        msgpack_unpacked_init(&u);
-        const char *why;
-        if (!call(c, &q, &u, &why)) {
-            fprintf(stderr, "physarum-steer: step: %s\n", why);
-            msgpack_unpacked_destroy(&u);
+        phc_req *q = phc_req_new("step");
+        phc_req_int(q, "n", o->every);
+        ph_msg why;
+        phc_reply *reply = call(c, q, &why);
+        if (!reply) {
+            fprintf(stderr, "physarum-steer: step: %s\n", why.text);
             return 3;
         }
         c->steps += o->every;
-        int n = read_blobs(&u.data, bs, 256);
-        msgpack_unpacked_destroy(&u);
-        int r = control(c, o, bs, n, w, h);
+        int n = read_blobs(phc_reply_map(reply), bs, MAX_BLOBS);
+        phc_reply_free(reply);
+        int r = control(c, o, bs, n);
         if (r)
             return r > 0 ? 0 : 3;
     }
@@ -332,24 +296,53 @@ static int run_lockstep(controller *c, const options *o, int w, int h)
 typedef struct {
     controller *c;
     const options *o;
-    int w, h, result;
-    long last_step;
+    int result;
 } live;
 
-static void on_blobs(const lcm_recv_buf_t *rb, const char *ch, const physarum_blobs_t *m, void *u)
+/* plausible: a descriptor the daemon could have sent for this lattice. */
+static bool plausible(const physarum_blob_t *b, const controller *c)
 {
-    (void)rb, (void)ch;
+    return b->cx >= -0.5 && b->cx <= c->w - 0.5 && b->cy >= -0.5 && b->cy <= c->h - 0.5 &&
+           b->area <= (int64_t)c->w * c->h && b->x0 <= b->x1 && b->y0 <= b->y1 && b->x0 >= 0 &&
+           b->y0 >= 0 && b->x1 < c->w && b->y1 < c->h;
+}
+
+static void on_blobs(const char *ch, const void *msg, void *u)
+{
+    const physarum_blobs_t *m = msg; /* finite, counts adding up: phc_lcm_decode checked */
     live *l = u;
-    blob bs[256];
+    blob bs[MAX_BLOBS];
     int n = 0;
-    for (int i = 0; i < m->nblobs && n < 256; i++)
-        bs[n++] = (blob){(uint32_t)m->blobs[i].id, m->blobs[i].cx, m->blobs[i].cy, m->blobs[i].area,
-                         m->blobs[i].count};
-    if (l->last_step < 0)
-        l->last_step = m->step;
-    l->c->steps = m->step - l->last_step;
+    for (int i = 0; i < m->nblobs && n < MAX_BLOBS; i++) {
+        const physarum_blob_t *b = &m->blobs[i];
+        if (!plausible(b, l->c)) {
+            l->c->ignored++; /* one impossible descriptor: the whole message is not the daemon's */
+            return;
+        }
+        bs[n++] = (blob){(uint32_t)b->id, b->cx, b->cy, b->area, b->count};
+    }
+    long long since;
+    if (__builtin_sub_overflow(m->step, (long long)l->c->start_step, &since)) {
+        l->c->ignored++; /* a step no daemon reaches */
+        return;
+    }
+    l->c->steps = (long)since;
     if (!l->result)
-        l->result = control(l->c, l->o, bs, n, l->w, l->h);
+        l->result = control(l->c, l->o, bs, n);
+}
+
+/* budget_spent: LCM says the step budget is spent; the daemon's own step decides. */
+static bool budget_spent(controller *c, const options *o)
+{
+    if (now_s() - c->confirmed < CONFIRM_GAP_S)
+        return false;
+    c->confirmed = now_s();
+    long step;
+    int w, h;
+    bool ok = status(c, &w, &h, &step);
+    if (ok)
+        c->steps = step - c->start_step;
+    return !ok || c->steps > o->max_steps;
 }
 
 static volatile sig_atomic_t interrupted;
@@ -360,7 +353,7 @@ static void on_int(int sig)
     interrupted = 1;
 }
 
-static int run_live(controller *c, const options *o, int w, int h)
+static int run_live(controller *c, const options *o)
 {
     lcm_t *lcm = lcm_create(o->lcm_url);
     if (!lcm) {
@@ -372,18 +365,16 @@ static int run_live(controller *c, const options *o, int w, int h)
     }
     char ch[80];
     snprintf(ch, sizeof ch, "%sBLOBS", o->prefix);
-    live l = {c, o, w, h, 0, -1};
-    physarum_blobs_t_subscription_t *sub = physarum_blobs_t_subscribe(lcm, ch, on_blobs, &l);
-    struct timespec t0, t;
-    clock_gettime(CLOCK_MONOTONIC, &t0);
-    while (!l.result && !interrupted) {
-        clock_gettime(CLOCK_MONOTONIC, &t);
-        double el = (t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) * 1e-9;
-        if (el > o->timeout || c->steps > o->max_steps)
+    live l = {c, o, 0};
+    phc_sub *sub = phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &l);
+    double t0 = now_s();
+    while (sub && !l.result && !interrupted && now_s() - t0 <= o->timeout) {
+        if (c->steps > o->max_steps && budget_spent(c, o))
             break;
         lcm_handle_timeout(lcm, 200);
     }
-    physarum_blobs_t_unsubscribe(lcm, sub); /* the generated wrapper is ours to free */
+    c->ignored += phc_sub_dropped(sub);
+    phc_unsubscribe(lcm, sub);
     lcm_destroy(lcm);
     return l.result > 0 ? 0 : l.result < 0 ? 3 : 1;
 }
@@ -559,41 +550,27 @@ int main(int argc, char **argv)
     if (parse(argc, argv, &o))
         return 2;
     /* The first reply shows whether a daemon is there at all: wait briefly for it. */
-    controller c = {
-        .ctx = zmq_ctx_new(), .blob = (uint32_t)o.blob, .best = INFINITY, .reply_ms = 5000};
-    zmq_msg_init(&c.reply);
-    c.sock = zmq_socket(c.ctx, ZMQ_DEALER);
-    int linger = 0;
-    zmq_setsockopt(c.sock, ZMQ_LINGER, &linger, sizeof linger);
-    zmq_setsockopt(c.sock, ZMQ_ROUTING_ID, "steer", 5);
+    controller c = {.blob = (uint32_t)o.blob, .best = INFINITY, .reply_ms = 5000};
     signal(SIGINT, on_int);
-    int w, h, rc;
+    phc_link_opts lo = {o.endpoint, "steer", o.server_key, o.key};
     ph_msg m;
-    if (o.server_key && keys_client(c.sock, o.server_key, o.key, &m)) {
+    int rc;
+    if (!(c.link = phc_link_open(&lo, &m))) {
         fprintf(stderr, "physarum-steer: %s\n", m.text);
         rc = 2;
-    } else if (!(c.mon = keys_monitor(c.ctx, c.sock))) {
-        fprintf(stderr, "physarum-steer: cannot monitor the handshake\n");
-        rc = 2;
-    } else if (zmq_connect(c.sock, o.endpoint) != 0) {
-        fprintf(stderr, "physarum-steer: bad endpoint '%s'\n", o.endpoint);
-        rc = 2;
-    } else if (!lattice_size(&c, &o, &w, &h)) {
+    } else if (!status(&c, &c.w, &c.h, &c.start_step)) {
         rc = 3;
     } else {
         c.reply_ms = 120000; /* a step request may take a while */
-        rc = o.lockstep ? run_lockstep(&c, &o, w, h) : run_live(&c, &o, w, h);
+        rc = o.lockstep ? run_lockstep(&c, &o) : run_live(&c, &o);
     }
     printf("{\"result\":\"%s\",\"goal\":%d,\"goals\":%d,\"steps\":%ld,\"blob\":%u,"
-           "\"closest\":%.2f}\n",
+           "\"closest\":%.2f,\"ignored\":%ld,\"unconfirmed\":%ld}\n",
            rc == 0   ? "arrived"
            : rc == 1 ? "timeout"
                      : "error",
-           c.goal + 1, o.ngoals, c.steps, c.blob, isfinite(c.best) ? c.best : -1.0);
-    zmq_msg_close(&c.reply);
-    if (c.mon)
-        zmq_close(c.mon);
-    zmq_close(c.sock);
-    zmq_ctx_term(c.ctx);
+           c.goal + 1, o.ngoals, c.steps, c.blob, isfinite(c.best) ? c.best : -1.0, c.ignored,
+           c.unconfirmed);
+    phc_link_close(c.link);
     return rc;
 }

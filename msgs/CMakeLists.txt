@@ -44,3 +44,8 @@ if(JAVAC AND JAR AND EXISTS ${LCM_JAR})
     COMMENT "lcm-gen: Java types for lcm-spy")
   add_custom_target(physarum_java ALL DEPENDS ${PHYSARUM_JAR})
 endif()
+# The fuzz_lcm_* targets reach the generated decoders and encoders: instrumented, they
+# give the fuzzer coverage of what it drives them into.
+if(PHYSARUM_FUZZ)
+  target_compile_options(physarum_msgs PRIVATE -fsanitize=fuzzer-no-link)
+endif()

@@ -1,6 +1,7 @@
 add_subdirectory(unit)
 add_subdirectory(bench)
 add_subdirectory(fuzz)
+add_subdirectory(adversary)
 
 # The tests must be able to fail: each deliberately broken model must be caught.
 add_test(NAME mutants COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mutants/run_mutants.py

@@ -1,6 +1,8 @@
 /* image.c - PGM and PNG decoding for arenas. PNG goes through libpng from memory. */
 #include "image.h"
 
+#include "file.h"
+
 #include <png.h>
 #include <setjmp.h>
 #include <stdbool.h>
@@ -218,25 +220,15 @@ ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 
 ph_err image_load(const char *path, image_t *out, ph_msg *msg)
 {
-    FILE *f = fopen(path, "rb");
-    if (!f)
-        return ph_fail(msg, PH_EIO, "cannot open image '%s'", path);
-    uint8_t *buf = malloc(IMAGE_MAX_FILE);
-    size_t len = buf ? fread(buf, 1, IMAGE_MAX_FILE, f) : 0;
-    bool too_big = buf && len == IMAGE_MAX_FILE && fgetc(f) != EOF;
-    fclose(f);
-    ph_err e;
-    if (!buf)
-        e = ph_fail(msg, PH_ENOMEM, "no memory to read '%s'", path);
-    else if (too_big)
-        e = ph_fail(msg, PH_ELIMIT, "image '%s' is larger than %u bytes", path, IMAGE_MAX_FILE);
-    else {
-        ph_msg inner;
-        e = image_decode(buf, len, out, &inner);
-        if (e)
-            ph_fail(msg, e, "image '%s': %s", path, inner.text);
-    }
-    free(buf);
+    file_data f;
+    ph_err e = file_read(path, "arena image", IMAGE_MAX_FILE, &f, msg);
+    if (e)
+        return e;
+    ph_msg inner;
+    e = image_decode((const uint8_t *)f.data, f.len, out, &inner);
+    if (e)
+        ph_fail(msg, e, "image '%s': %s", path, inner.text);
+    file_free(&f);
     return e;
 }
 

@@ -25,7 +25,8 @@ typedef struct {
  * caller owns out->px and frees it with image_free. */
 ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg);
 
-/* image_load reads and decodes the file at path (PH_EIO if it cannot be read). */
+/* image_load reads and decodes the file at path: PH_EIO (naming the path) if it is not
+ * a regular file of at most IMAGE_MAX_FILE bytes that opens at once (see file.h). */
 ph_err image_load(const char *path, image_t *out, ph_msg *msg);
 
 /* image_write_pgm writes grey pixels as a binary PGM; used by tests and tools. */

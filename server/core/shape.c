@@ -85,14 +85,20 @@ ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg)
     return PH_OK;
 }
 
+/* crossing_x is where the edge from vertex i to j crosses row py: shared by
+ * polygon_contains and the row scan, so that both decide every cell alike. */
+static double crossing_x(const shape_t *s, int i, int j, double py)
+{
+    double xi = s->vx[i], yi = s->vy[i], xj = s->vx[j], yj = s->vy[j];
+    return (xj - xi) * (py - yi) / (yj - yi) + xi;
+}
+
 static bool polygon_contains(const shape_t *s, double px, double py)
 {
     bool in = false;
-    for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++) {
-        double xi = s->vx[i], yi = s->vy[i], xj = s->vx[j], yj = s->vy[j];
-        if ((yi > py) != (yj > py) && px < (xj - xi) * (py - yi) / (yj - yi) + xi)
+    for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++)
+        if ((s->vy[i] > py) != (s->vy[j] > py) && px < crossing_x(s, i, j, py))
             in = !in;
-    }
     return in;
 }
 
@@ -111,6 +117,32 @@ bool shape_contains(const shape_t *s, double cx, double cy)
         return polygon_contains(s, cx, cy);
     }
     return false;
+}
+
+void shape_row_start(const shape_t *s, double cy, shape_row *row)
+{
+    row->s = s, row->cy = cy, row->ncross = 0, row->passed = 0;
+    if (s->kind != SHAPE_POLYGON)
+        return;
+    for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++) {
+        if ((s->vy[i] > cy) == (s->vy[j] > cy))
+            continue;
+        double x = crossing_x(s, i, j, cy);
+        int k = row->ncross++;
+        for (; k > 0 && row->cross[k - 1] > x; k--) /* insertion: at most 64 */
+            row->cross[k] = row->cross[k - 1];
+        row->cross[k] = x;
+    }
+}
+
+bool shape_row_contains(shape_row *row, double cx)
+{
+    if (row->s->kind != SHAPE_POLYGON)
+        return shape_contains(row->s, cx, row->cy);
+    /* polygon_contains counts the crossings with cx < x: the ones not yet passed. */
+    while (row->passed < row->ncross && row->cross[row->passed] <= cx)
+        row->passed++;
+    return (row->ncross - row->passed) & 1;
 }
 
 static void raw_bounds(const shape_t *s, double *x0, double *y0, double *x1, double *y1)

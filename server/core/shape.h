@@ -45,6 +45,24 @@ ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg);
 /* shape_contains tells whether the cell centre (cx, cy) lies in s. */
 bool shape_contains(const shape_t *s, double cx, double cy);
 
+/* A row of cells being scanned for membership, left to right. A polygon's crossings
+ * with the row are found once (O(vertices)), so a scan of a polygon costs O(cells +
+ * rows x vertices) instead of O(cells x vertices): 64 vertices over a 4096 x 4096
+ * lattice took 1.7 s a request. */
+typedef struct {
+    const shape_t *s;
+    double cy;
+    int ncross, passed;               /* crossings, and how many lie at or left of cx */
+    double cross[SHAPE_MAX_VERTICES]; /* a polygon's crossings with the row, sorted */
+} shape_row;
+
+/* shape_row_start prepares the scan of row cy of s (s must outlive the row). */
+void shape_row_start(const shape_t *s, double cy, shape_row *row);
+
+/* shape_row_contains answers exactly as shape_contains(s, cx, cy) does, bit for bit;
+ * successive calls on one row must come with cx not decreasing. */
+bool shape_row_contains(shape_row *row, double cx);
+
 /* shape_bounds gives the cell range [*x0, *x1] x [*y0, *y1] that may hold cells of s,
  * clipped to a w x h lattice; returns false when that range is empty. */
 bool shape_bounds(const shape_t *s, int w, int h, int *x0, int *y0, int *x1, int *y1);

@@ -755,16 +755,20 @@ static ph_err candidates(const sim_t *s, sim_place_kind where, const shape_t *sh
     if (!c)
         return ph_fail(msg, PH_ENOMEM, "no memory for placement");
     uint32_t n = 0;
-    for (int y = y0; y <= y1; y++)
+    shape_row row;
+    for (int y = y0; y <= y1; y++) {
+        if (where == SIM_PLACE_SHAPE)
+            shape_row_start(shape, y, &row);
         for (int x = x0; x <= x1; x++) {
             if (s->cell[pidx(s, x, y)] != SIM_FREE)
                 continue;
             if (where == SIM_PLACE_START && arena_at(s->arena, x, y) != ARENA_START)
                 continue;
-            if (where == SIM_PLACE_SHAPE && !shape_contains(shape, x, y))
+            if (where == SIM_PLACE_SHAPE && !shape_row_contains(&row, x))
                 continue;
             c[n++] = (uint32_t)y * s->w + x;
         }
+    }
     *out = c, *count = n;
     return PH_OK;
 }
@@ -877,15 +881,74 @@ static bool on_wall(const sim_t *s, const sim_particle *q, const void *unused)
     return s->cell[pidx(s, q->x, q->y)] == SIM_WALL;
 }
 
+/* A polygon's cells as a mask over its bounds: tested particle by particle, 64 edges
+ * each, 4 million particles cost a third of a second. */
+typedef struct {
+    int x0, y0, x1, y1;
+    uint8_t *in;
+} cell_mask;
+
+static bool in_mask(const sim_t *s, const sim_particle *q, const void *mask)
+{
+    const cell_mask *m = mask;
+    (void)s;
+    if (q->x < m->x0 || q->x > m->x1 || q->y < m->y0 || q->y > m->y1)
+        return false;
+    return m->in[(size_t)(q->y - m->y0) * (m->x1 - m->x0 + 1) + (q->x - m->x0)];
+}
+
+/* mask_polygon fills m with the cells of shape; false without memory. A shape off the
+ * lattice gets an empty mask (no cells). */
+static bool mask_polygon(const sim_t *s, const shape_t *shape, cell_mask *m)
+{
+    if (!shape_bounds(shape, s->w, s->h, &m->x0, &m->y0, &m->x1, &m->y1)) {
+        m->x0 = m->y0 = 1, m->x1 = m->y1 = 0; /* holds nothing */
+        return true;
+    }
+    size_t w = (size_t)(m->x1 - m->x0 + 1);
+    if (!(m->in = malloc(w * (size_t)(m->y1 - m->y0 + 1))))
+        return false;
+    shape_row row;
+    for (int y = m->y0; y <= m->y1; y++) {
+        shape_row_start(shape, y, &row);
+        for (int x = m->x0; x <= m->x1; x++)
+            m->in[(size_t)(y - m->y0) * w + (size_t)(x - m->x0)] = shape_row_contains(&row, x);
+    }
+    return true;
+}
+
 ph_err sim_remove_particles(sim_t *s, const shape_t *shape, uint32_t *removed, ph_msg *msg)
 {
     ph_err e = shape_validate(shape, s->w, s->h, msg);
     if (e)
         return e;
-    uint32_t r = remove_where(s, in_shape, shape);
+    cell_mask m = {0, 0, 0, 0, NULL};
+    uint32_t r;
+    if (shape->kind == SHAPE_POLYGON && mask_polygon(s, shape, &m))
+        r = remove_where(s, in_mask, &m);
+    else
+        r = remove_where(s, in_shape, shape); /* and if the mask could not be made */
+    free(m.in);
     if (removed)
         *removed = r;
     return PH_OK;
+}
+
+/* set_wall_cell makes cell (x, y) a wall or free; new walls lose their trail (their
+ * particles are removed afterwards). */
+static void set_wall_cell(sim_t *s, int x, int y, bool wall)
+{
+    size_t i = pidx(s, x, y);
+    bool is_wall = s->cell[i] == SIM_WALL;
+    if (wall && !is_wall) {
+        /* Occupied cells become walls too; their particles go below. */
+        s->cell[i] = SIM_WALL;
+        s->trail[i] = s->next[i] = 0.0f;
+        arena_set(s->arena, x, y, ARENA_WALL);
+    } else if (!wall && is_wall) {
+        s->cell[i] = SIM_FREE;
+        arena_set(s->arena, x, y, ARENA_FREE);
+    }
 }
 
 ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *removed, ph_msg *msg)
@@ -896,22 +959,13 @@ ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *remove
     int x0, y0, x1, y1;
     uint32_t r = 0;
     if (shape_bounds(shape, s->w, s->h, &x0, &y0, &x1, &y1)) {
-        for (int y = y0; y <= y1; y++)
-            for (int x = x0; x <= x1; x++) {
-                if (!shape_contains(shape, x, y))
-                    continue;
-                size_t i = pidx(s, x, y);
-                bool is_wall = s->cell[i] == SIM_WALL;
-                if (wall && !is_wall) {
-                    /* Occupied cells become walls too; their particles go below. */
-                    s->cell[i] = SIM_WALL;
-                    s->trail[i] = s->next[i] = 0.0f;
-                    arena_set(s->arena, x, y, ARENA_WALL);
-                } else if (!wall && is_wall) {
-                    s->cell[i] = SIM_FREE;
-                    arena_set(s->arena, x, y, ARENA_FREE);
-                }
-            }
+        shape_row row;
+        for (int y = y0; y <= y1; y++) {
+            shape_row_start(shape, y, &row);
+            for (int x = x0; x <= x1; x++)
+                if (shape_row_contains(&row, x))
+                    set_wall_cell(s, x, y, wall);
+        }
         if (wall)
             r = remove_where(s, on_wall, NULL);
         derive_keep(s);

@@ -99,11 +99,14 @@ static ph_err footprint(const stim_store *s, entry *en)
     en->cells = malloc(cap * sizeof *en->cells);
     if (!en->cells)
         return PH_ENOMEM;
-    for (int y = y0; y <= y1; y++)
+    shape_row row;
+    for (int y = y0; y <= y1; y++) {
+        shape_row_start(&en->st.shape, y, &row);
         for (int x = x0; x <= x1; x++)
-            if (shape_contains(&en->st.shape, x, y))
+            if (shape_row_contains(&row, x))
                 en->cells[en->ncells++] =
                     (uint32_t)((size_t)(y + s->border) * s->stride + x + s->border);
+    }
     return PH_OK;
 }
 
@@ -290,10 +293,13 @@ static void paint_light(const stim_store *s, const stim_t *st, float *light)
     if (!shape_bounds(&st->shape, s->w, s->h, &x0, &y0, &x1, &y1))
         return;
     float wgt = (float)st->weight;
-    for (int y = y0; y <= y1; y++)
+    shape_row row;
+    for (int y = y0; y <= y1; y++) {
+        shape_row_start(&st->shape, y, &row);
         for (int x = x0; x <= x1; x++)
-            if (shape_contains(&st->shape, x, y))
+            if (shape_row_contains(&row, x))
                 light[(size_t)(y + s->border) * s->stride + x + s->border] *= wgt;
+    }
 }
 
 bool stim_build_light(const stim_store *s, float *light)

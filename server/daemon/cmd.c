@@ -2,6 +2,7 @@
  * before it changes anything, so a refused command leaves the state as it was. */
 #include "cmd.h"
 
+#include "file.h"
 #include "frame.h"
 #include "log.h"
 #include "proto.h"
@@ -32,6 +33,8 @@ typedef struct {
 } command;
 
 #define COORD 1e6 /* coordinates are validated against the lattice by the core */
+#define MIN_HZ 0.01 /* the slowest rate that is not 0 ("off", or for steps "unlimited") */
+#define REJECT_EVENTS_PER_S 20 /* rejections published one by one; the rest are counted */
 
 /* ---- shared field readers ------------------------------------------------------------ */
 
@@ -569,10 +572,21 @@ static ph_err h_lockstep(call *c)
     return set_mode(c, CFG_LOCKSTEP);
 }
 
+/* get_hz reads a rate that is 0 or at least MIN_HZ: a tiny positive rate would put the
+ * next deadline centuries away. */
+static ph_err get_hz(call *c, const char *key, bool required, double hi, double *out)
+{
+    ph_err err = proto_get_num(c->req, key, required, 0, hi, out, c->e);
+    if (!err && *out > 0 && *out < MIN_HZ)
+        return proto_fail(c->e, PH_ERANGE, key, "%s must be 0 or in [%g, %g], got %g", key,
+                          MIN_HZ, hi, *out);
+    return err;
+}
+
 static ph_err h_rate(call *c)
 {
     double rate;
-    ph_err err = proto_get_num(c->req, "steps_per_s", true, 0, 1e6, &rate, c->e);
+    ph_err err = get_hz(c, "steps_per_s", true, 1e6, &rate);
     if (err)
         return err;
     c->d->rate = rate;
@@ -591,6 +605,8 @@ static ph_err h_step(call *c)
         return proto_fail(c->e, PH_ESTATE, "",
                           "step needs the daemon paused or in lockstep; "
                           "send pause or lockstep first");
+    if (c->d->step_refusal)
+        return proto_fail(c->e, PH_ELIMIT, "", "%s", c->d->step_refusal);
     c->steps = (uint64_t)n;
     return PH_OK;
 }
@@ -604,6 +620,11 @@ static ph_err h_reset(call *c)
         return err;
     if (c->d->in_setup)
         return proto_fail(c->e, PH_ESTATE, "", "reset cannot run inside the setup");
+    /* A reset reads the arena image again: one that has since become unreadable (gone,
+     * a FIFO, too large) is an io_error naming it, and the world stays as it was. */
+    const char *image = c->d->cfg->arena_image;
+    if (image[0] && (err = file_check(image, "arena image", IMAGE_MAX_FILE, &m)))
+        return core_error(c, err, "", &m);
     if (!cmd_reset(c->d, (uint64_t)seed, &m))
         return core_error(c, PH_ESTATE, "", &m);
     proto_kv_int(c->r, "seed", seed);
@@ -618,11 +639,11 @@ static ph_err h_telemetry(call *c)
     double frame_hz = cfg->frame_hz, blobs_hz = cfg->blobs_hz;
     int64_t bytes = cfg->frame_max_bytes, down = cfg->frame_downsample, every = cfg->blobs_every;
     ph_err err;
-    if ((err = proto_get_num(c->req, "frame_hz", false, 0, 1e6, &frame_hz, c->e)) ||
+    if ((err = get_hz(c, "frame_hz", false, 1e6, &frame_hz)) ||
         (err = proto_get_int(c->req, "frame_max_bytes", false, 1024, INT32_MAX, &bytes, c->e)) ||
         (err = proto_get_int(c->req, "frame_downsample", false, 0, 64, &down, c->e)) ||
         (err = proto_get_int(c->req, "blobs_every", false, 1, 1000000, &every, c->e)) ||
-        (err = proto_get_num(c->req, "blobs_hz", false, 0, 10000, &blobs_hz, c->e)))
+        (err = get_hz(c, "blobs_hz", false, 10000, &blobs_hz)))
         return err;
     if (frame_hz > cfg->max_frame_hz)
         return proto_fail(c->e, PH_ELIMIT, "frame_hz", "%g frames/s exceeds max_frame_hz %g",
@@ -631,6 +652,16 @@ static ph_err h_telemetry(call *c)
         return proto_fail(c->e, PH_ELIMIT, "frame_max_bytes",
                           "%" PRId64 " bytes exceeds max_frame_bytes %u", bytes,
                           cfg->max_frame_bytes);
+    sim_view v = sim_get_view(c->d->sim);
+    char why[160];
+    const char *field =
+        tele_frame_misfit(v.w, v.h, (uint32_t)bytes, (uint32_t)down, why, sizeof why);
+    if (field) /* such settings could never publish a frame */
+        return proto_fail(c->e, PH_EINVAL,
+                          proto_field(c->req, field) ? field
+                          : !strcmp(field, "frame_downsample") ? "frame_max_bytes"
+                                                               : "frame_downsample",
+                          "%s", why);
     cfg->frame_hz = frame_hz, cfg->blobs_hz = blobs_hz;
     cfg->frame_max_bytes = (uint32_t)bytes, cfg->frame_downsample = (uint32_t)down;
     cfg->blobs_every = (uint32_t)every;
@@ -661,6 +692,14 @@ static ph_err h_status(call *c)
     proto_kv_str(c->r, "auth", d->cfg->curve ? "curve" : "none");
     proto_kv_int(c->r, "clients_refused", (int64_t)d->refused);
     proto_kv_int(c->r, "stimuli_released", (int64_t)d->released);
+    proto_kv_int(c->r, "connections", d->net.connections);
+    proto_kv_int(c->r, "connections_refused", (int64_t)d->net.connections_refused);
+    proto_kv_int(c->r, "connections_shed", (int64_t)d->net.connections_shed);
+    proto_kv_int(c->r, "held_in_bytes", (int64_t)d->net.in_held);
+    proto_kv_int(c->r, "held_out_bytes", (int64_t)d->net.out_held);
+    proto_kv_int(c->r, "queued_steps", d->net.queued_steps);
+    proto_kv_int(c->r, "frames_too_large",
+                 d->tele ? (int64_t)tele_get_stats(d->tele).frames_skipped : 0);
     char hex[24];
     bool want_hash = false;
     ph_err err = proto_get_bool(c->req, "hash", false, &want_hash, c->e);
@@ -807,10 +846,60 @@ static ph_err dispatch(call *c, const command **cmd, char *name, size_t cap)
     return (*cmd)->fn(c);
 }
 
+/* coalesced counts a rejected request instead of publishing its event: always when it
+ * could not be parsed, and beyond REJECT_EVENTS_PER_S rejections a second. Garbage costs
+ * a peer nothing to send, and one event each would multiply it into every log. */
+static bool coalesced(physd *d, const char *client, const proto_error *e, bool unparsable)
+{
+    physd_rejects *r = &d->rejects;
+    if (!unparsable && r->published < REJECT_EVENTS_PER_S) {
+        r->published++;
+        return false;
+    }
+    uint32_t i = 0;
+    while (i < r->n && strcmp(r->slot[i].client, client))
+        i++;
+    if (i == r->n && r->n < PHYSD_REJECT_SLOTS) {
+        r->n++;
+        snprintf(r->slot[i].client, sizeof r->slot[i].client, "%s", client);
+        snprintf(r->slot[i].code, sizeof r->slot[i].code, "%s", ph_errcode(e->code));
+        r->slot[i].count = 0;
+    }
+    if (i < r->n)
+        r->slot[i].count++;
+    else
+        r->others++;
+    return true;
+}
+
+static void publish_count(physd *d, const char *client, const char *code, uint64_t n)
+{
+    char args[64], text[160];
+    snprintf(args, sizeof args, "{\"rejected\":%" PRIu64 "}", n);
+    snprintf(text, sizeof text, "%" PRIu64 " requests rejected in the last second, counted "
+             "rather than published one by one (the first: %s)", n, code);
+    tele_event(d->tele, sim_step_count(d->sim), client, "?", args, "rejected", text);
+}
+
+void cmd_flush_rejections(physd *d, double now)
+{
+    physd_rejects *r = &d->rejects;
+    if (now - r->window_start < 1.0)
+        return;
+    for (uint32_t i = 0; d->tele && i < r->n; i++)
+        publish_count(d, r->slot[i].client, r->slot[i].code, r->slot[i].count);
+    if (d->tele && r->others)
+        publish_count(d, "(other clients)", "various", r->others);
+    r->n = 0, r->others = 0, r->published = 0;
+    r->window_start = now;
+}
+
 static void log_event(physd *d, const char *client, const char *name, const msgpack_object *req,
                       const proto_error *e, const char *what)
 {
     if (!d->tele)
+        return;
+    if (e && coalesced(d, client, e, !req || !find_command(name)))
         return;
     char args[512] = "";
     if (req)

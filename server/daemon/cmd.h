@@ -32,6 +32,10 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out);
 void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
                 msgpack_sbuffer *out);
 
+/* cmd_flush_rejections publishes, once a second, how many rejections of each client
+ * were counted instead of published (now: a monotonic clock in seconds). */
+void cmd_flush_rejections(physd *d, double now);
+
 /* cmd_apply_config runs a config action as client "config"; false with msg on refusal. */
 bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg);
 

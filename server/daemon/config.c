@@ -3,11 +3,13 @@
  * keys are errors that name the file and the key path. */
 #include "config.h"
 
+#include "dupkey.h"
+#include "file.h"
 #include "hash.h"
+#include "image.h"
 #include "proto.h"
 
 #include <cjson/cJSON.h>
-#include <errno.h>
 #include <math.h>
 #include <msgpack.h>
 #include <stdarg.h>
@@ -49,7 +51,12 @@ static const char default_text[] =
     "    \"max_stimuli_per_client\": 256,\n"
     "    \"max_frame_hz\": 60,\n"
     "    \"release_on_disconnect\": false,\n"
-    "    \"release_after_s\": 0\n"
+    "    \"release_after_s\": 0,\n"
+    "    \"max_connections\": 256,\n"
+    "    \"max_connections_per_address\": 64,\n"
+    "    \"memory_budget_mib\": 64,\n"
+    "    \"max_queued_steps\": 64,\n"
+    "    \"max_queued_steps_per_client\": 4\n"
     "  }\n"
     "}\n";
 
@@ -117,6 +124,11 @@ static const setting command_rows[] = {
     NUM("max_frame_hz", max_frame_hz, 0, 1000),
     BOOL("release_on_disconnect", release_on_disconnect),
     NUM("release_after_s", release_after_s, 0, 1e7),
+    U32("max_connections", max_connections, 1, 1e6),
+    U32("max_connections_per_address", max_connections_per_address, 1, 1e6),
+    U32("memory_budget_mib", memory_budget_mib, 16, 1 << 20),
+    U32("max_queued_steps", max_queued_steps, 1, 1e6),
+    U32("max_queued_steps_per_client", max_queued_steps_per_client, 1, 1e6),
     {NULL, 0, 0, 0, 0},
 };
 
@@ -154,27 +166,57 @@ static const char *type_name(const cJSON *j)
     return "an object";
 }
 
-/* check_object: j is an object, its keys are unique and all in allowed (NULL ends). */
+/* first_repeat returns the position of the first key of object j that repeats an
+ * earlier one, or DUPKEY_NONE or DUPKEY_NOMEM; in time linear in the keys, since a
+ * config may hold hundreds of thousands. */
+static size_t first_repeat(const cJSON *j)
+{
+    size_t n = 0, i = 0;
+    for (const cJSON *v = j->child; v; v = v->next)
+        n++;
+    dupkey_span small[DUPKEY_SMALL] = {{NULL, 0, 0}};
+    dupkey_span *keys = n <= DUPKEY_SMALL ? small : malloc(n * sizeof *keys);
+    if (!keys)
+        return DUPKEY_NOMEM;
+    for (const cJSON *v = j->child; v; v = v->next, i++)
+        keys[i] = (dupkey_span){v->string, strlen(v->string), i};
+    size_t at = dupkey_first(keys, n);
+    if (keys != small)
+        free(keys);
+    return at;
+}
+
+static bool is_allowed(const char *key, const char *const *allowed)
+{
+    for (const char *const *k = allowed; *k; k++)
+        if (strcmp(*k, key) == 0)
+            return true;
+    return false;
+}
+
+static ph_err unknown_key(ctx *c, const char *path, const char *key, const char *const *allowed)
+{
+    char list[256] = "";
+    for (const char *const *k = allowed; *k; k++)
+        snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s", k == allowed ? "" : ", ",
+                 *k);
+    return bad(c, PH_EUNKNOWN, path, "unknown key \"%s\" (allowed: %s)", key, list);
+}
+
+/* check_object: j is an object, its keys are unique and all in allowed (NULL ends).
+ * The first fault in file order is the one named, as a reader would come to it. */
 static ph_err check_object(ctx *c, const cJSON *j, const char *path, const char *const *allowed)
 {
     if (!cJSON_IsObject(j))
         return bad(c, PH_ETYPE, path, "must be an object, not %s", type_name(j));
-    for (const cJSON *a = j->child; a; a = a->next) {
-        for (const cJSON *b = j->child; b != a; b = b->next)
-            if (strcmp(a->string, b->string) == 0)
-                return bad(c, PH_EFORMAT, path, "duplicate key \"%s\"", a->string);
-        if (!allowed)
-            continue;
-        bool known = false;
-        for (const char *const *k = allowed; *k && !known; k++)
-            known = strcmp(*k, a->string) == 0;
-        if (!known) {
-            char list[256] = "";
-            for (const char *const *k = allowed; *k; k++)
-                snprintf(list + strlen(list), sizeof list - strlen(list), "%s%s",
-                         k == allowed ? "" : ", ", *k);
-            return bad(c, PH_EUNKNOWN, path, "unknown key \"%s\" (allowed: %s)", a->string, list);
-        }
+    size_t repeat = first_repeat(j), i = 0;
+    if (repeat == DUPKEY_NOMEM)
+        return bad(c, PH_ENOMEM, path, "no memory to check the keys");
+    for (const cJSON *a = j->child; a; a = a->next, i++) {
+        if (i == repeat)
+            return bad(c, PH_EFORMAT, path, "duplicate key \"%s\"", a->string);
+        if (allowed && !is_allowed(a->string, allowed))
+            return unknown_key(c, path, a->string, allowed);
     }
     return PH_OK;
 }
@@ -285,11 +327,9 @@ static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
             return bad(c, PH_ETYPE, "arena.image", "must be a file path");
         if (!resolve(dir, img->valuestring, cfg->arena_image, sizeof cfg->arena_image))
             return bad(c, PH_ERANGE, "arena.image", "path too long");
-        FILE *f = fopen(cfg->arena_image, "rb");
-        if (!f)
-            return bad(c, PH_EIO, "arena.image", "cannot open \"%s\": %s", cfg->arena_image,
-                       strerror(errno));
-        fclose(f);
+        ph_msg m; /* read at every reset; checked now so that a bad one is named now */
+        if (file_check(cfg->arena_image, "arena image", IMAGE_MAX_FILE, &m))
+            return bad(c, PH_EIO, "arena.image", "%s", m.text);
         return PH_OK;
     }
     const cJSON *dims[2] = {w, h};
@@ -347,6 +387,16 @@ static ph_err add_keys_inline(ctx *c, cfg_t *cfg, const cJSON *v)
     return PH_OK;
 }
 
+/* secret_is_listed: the daemon's "secret" is one of the client public keys, which is
+ * what a config naming a .pub file as the secret looks like. */
+static bool secret_is_listed(const cfg_t *cfg)
+{
+    for (int i = 0; i < cfg->ncurve_allowed; i++)
+        if (!strcmp(cfg->curve_allowed[i].z85, cfg->curve_secret.z85))
+            return true;
+    return false;
+}
+
 /* read_curve: the section's presence turns CURVE on; it needs the daemon's secret key
  * and at least one allowed client key, since admitting nobody is surely a mistake. */
 static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
@@ -366,8 +416,8 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
     if (!resolve(dir, sk->valuestring, path, sizeof path))
         return bad(c, PH_ERANGE, "curve.secret_key_file", "path too long");
     ph_msg m;
-    if (keys_read_one(path, &cfg->curve_secret, &m))
-        return bad(c, PH_EFORMAT, "curve.secret_key_file", "%s", m.text);
+    if ((e = keys_read_secret(path, &cfg->curve_secret, &m)))
+        return bad(c, e, "curve.secret_key_file", "%s", m.text);
     cfg->curve_allowed = calloc(CURVE_MAX_KEYS, sizeof *cfg->curve_allowed);
     if (!cfg->curve_allowed)
         return bad(c, PH_ENOMEM, "curve", "no memory");
@@ -379,6 +429,10 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
     if (cfg->ncurve_allowed == 0)
         return bad(c, PH_EMISSING, "curve",
                    "no client may connect: give allowed_keys or allowed_keys_file");
+    if (secret_is_listed(cfg))
+        return bad(c, PH_EINVAL, "curve.secret_key_file",
+                   "holds a key listed as an allowed client key: a public key, not the "
+                   "daemon's secret key");
     cfg->curve = true;
     return PH_OK;
 }
@@ -464,6 +518,24 @@ static ph_err check_tree(ctx *c, const cJSON *j, const char *path)
     return PH_OK;
 }
 
+/* pack_action packs v as the action's msgpack request. A packer's buffer starts at
+ * 8 KiB, so the action keeps an exact copy: 100,000 small actions (a 4 MiB config)
+ * would otherwise hold 800 MB. */
+static bool pack_action(cfg_action *a, const cJSON *v, bool timed)
+{
+    msgpack_sbuffer sb;
+    msgpack_sbuffer_init(&sb);
+    msgpack_packer pk;
+    msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
+    proto_pack_json(&pk, v, timed ? "step" : NULL);
+    a->data = malloc(sb.size ? sb.size : 1); /* owned by the action */
+    if (a->data && sb.size)
+        memcpy(a->data, sb.data, sb.size);
+    a->len = a->data ? sb.size : 0;
+    msgpack_sbuffer_destroy(&sb);
+    return a->data != NULL;
+}
+
 static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed, cfg_action **out,
                            uint32_t *count)
 {
@@ -497,12 +569,10 @@ static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed,
             *count = (uint32_t)i;
             return e;
         }
-        msgpack_sbuffer sb;
-        msgpack_sbuffer_init(&sb);
-        msgpack_packer pk;
-        msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
-        proto_pack_json(&pk, v, timed ? "step" : NULL);
-        a->data = sb.data, a->len = sb.size; /* ownership moves to the action */
+        if (!pack_action(a, v, timed)) {
+            *count = (uint32_t)i;
+            return bad(c, PH_ENOMEM, a->where, "no memory");
+        }
     }
     *count = (uint32_t)n;
     return PH_OK;
@@ -545,6 +615,11 @@ static void set_defaults(cfg_t *cfg)
     cfg->max_frame_bytes = 4194304;
     cfg->max_stimuli_per_client = 256;
     cfg->max_frame_hz = 60;
+    cfg->max_connections = 256;
+    cfg->max_connections_per_address = 64;
+    cfg->memory_budget_mib = 64;
+    cfg->max_queued_steps = 64;
+    cfg->max_queued_steps_per_client = 4;
 }
 
 static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
@@ -560,6 +635,16 @@ static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
  * be held to. */
 static ph_err check_limits(ctx *c, const cfg_t *cfg)
 {
+    /* A tiny positive rate puts the next deadline centuries away: 0 means off. */
+    const struct {
+        const char *path;
+        double v;
+    } hz[] = {{"run.rate", cfg->rate},
+              {"telemetry.frame_hz", cfg->frame_hz},
+              {"telemetry.blobs_hz", cfg->blobs_hz}};
+    for (size_t i = 0; i < sizeof hz / sizeof hz[0]; i++)
+        if (hz[i].v > 0 && hz[i].v < 0.01)
+            return bad(c, PH_ERANGE, hz[i].path, "must be 0 or at least 0.01, not %g", hz[i].v);
     if (cfg->frame_hz > cfg->max_frame_hz)
         return bad(c, PH_ELIMIT, "telemetry.frame_hz", "%g exceeds commands.max_frame_hz %g",
                    cfg->frame_hz, cfg->max_frame_hz);
@@ -648,31 +733,18 @@ cfg_t *cfg_load(const char *path, ph_msg *msg)
 {
     if (!path)
         return cfg_parse(default_text, strlen(default_text), "(embedded default)", ".", msg);
-    FILE *f = fopen(path, "rb");
-    if (!f) {
-        ph_fail(msg, PH_EIO, "%s: cannot open: %s", path, strerror(errno));
+    file_data f;
+    if (file_read(path, "config", CFG_MAX_FILE, &f, msg))
         return NULL;
-    }
-    char *buf = malloc(4u << 20);
-    size_t len = buf ? fread(buf, 1, 4u << 20, f) : 0;
-    bool big = buf && len == 4u << 20;
-    fclose(f);
-    cfg_t *cfg = NULL;
-    if (!buf)
-        ph_fail(msg, PH_ENOMEM, "%s: no memory", path);
-    else if (big)
-        ph_fail(msg, PH_ELIMIT, "%s: larger than 4 MiB", path);
-    else {
-        char dir[CFG_PATH_MAX];
-        snprintf(dir, sizeof dir, "%s", path);
-        char *slash = strrchr(dir, '/');
-        if (slash)
-            *slash = 0;
-        else
-            strcpy(dir, ".");
-        cfg = cfg_parse(buf, len, path, dir, msg);
-    }
-    free(buf);
+    char dir[CFG_PATH_MAX];
+    snprintf(dir, sizeof dir, "%s", path);
+    char *slash = strrchr(dir, '/');
+    if (slash)
+        *slash = 0;
+    else
+        strcpy(dir, ".");
+    cfg_t *cfg = cfg_parse(f.data, f.len, path, dir, msg);
+    file_free(&f);
     return cfg;
 }
 

@@ -19,6 +19,7 @@
 #include <stdint.h>
 
 #define CFG_PATH_MAX 1024
+#define CFG_MAX_FILE (4u << 20) /* the largest config file, bytes */
 
 typedef enum { CFG_RUNNING = 0, CFG_PAUSED = 1, CFG_LOCKSTEP = 2 } cfg_mode;
 
@@ -64,6 +65,11 @@ typedef struct {
     double max_frame_hz;        /* the telemetry command may not ask for more */
     bool release_on_disconnect; /* remove a client's stimuli when its connection closes */
     double release_after_s;     /* ... or when it has been silent this long; 0 = never */
+    uint32_t max_connections;             /* at once, in total */
+    uint32_t max_connections_per_address; /* at once, from one peer address */
+    uint32_t memory_budget_mib; /* what peers can make the daemon hold (srv.c, conn.h) */
+    uint32_t max_queued_steps;  /* lockstep step requests waiting, in total */
+    uint32_t max_queued_steps_per_client;
     /* CURVE: on when curve_secret is set */
     bool curve;
     keys_key curve_secret;
@@ -79,7 +85,8 @@ const char *cfg_default_text(void);
  * source, the key path and what is allowed. dir is where relative paths start. */
 cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *dir, ph_msg *msg);
 
-/* cfg_load reads and parses a file (NULL path: the embedded default). */
+/* cfg_load reads and parses a file (NULL path: the embedded default): a regular file
+ * of at most CFG_MAX_FILE bytes, else PH_EIO naming it (file.h). */
 cfg_t *cfg_load(const char *path, ph_msg *msg);
 
 void cfg_destroy(cfg_t *c);

@@ -3,7 +3,8 @@
  * A key file holds one Z85-encoded 32-byte key (40 characters) on a line of its own;
  * lines starting with '#' are comments. physarum-keygen writes NAME.key (the secret,
  * mode 0600) and NAME.pub (the public key). A list of allowed keys is the same format
- * with one key per line.
+ * with one key per line. A key file is read as file.h says: a regular file of at most
+ * KEYS_MAX_FILE bytes.
  */
 #ifndef KEYS_H
 #define KEYS_H
@@ -14,6 +15,7 @@
 #include <stdint.h>
 
 #define KEYS_Z85_LEN 40
+#define KEYS_MAX_FILE (1u << 20) /* the largest key file, bytes (4,096 keys need 168 KB) */
 
 typedef struct {
     char z85[KEYS_Z85_LEN + 1];
@@ -28,6 +30,13 @@ int keys_read_list(const char *path, keys_key **out, int max, ph_msg *msg);
 
 /* keys_read_one reads a file holding exactly one key. */
 ph_err keys_read_one(const char *path, keys_key *out, ph_msg *msg);
+
+/* keys_read_secret reads a file holding exactly one secret key, and refuses (naming the
+ * file and why) one that group or others may access ("chmod 600"), and a public key
+ * given as the secret: a .pub file, a file whose comments call it public (as
+ * physarum-keygen writes them), or one holding the key of its NAME.pub sibling or not
+ * matching it (checked with the public key derived from the secret). */
+ph_err keys_read_secret(const char *path, keys_key *out, ph_msg *msg);
 
 /* keys_public derives the public key of a secret key. */
 ph_err keys_public(const keys_key *secret, keys_key *pub, ph_msg *msg);

@@ -6,6 +6,7 @@
  * final status and exits 0.
  */
 #include "cmd.h"
+#include "endpoint.h"
 #include "log.h"
 #include "srv.h"
 #include "tele.h"
@@ -17,6 +18,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/resource.h>
 #include <time.h>
 
 #define PHYSARUMD_VERSION "0.2.0"
@@ -127,6 +129,11 @@ static int parse_args(int argc, char **argv, options *o)
         } else if (!strcmp(a, "--rate")) {
             if (!(v = need(argc, argv, &i)) || parse_number(a, v, 0, 1e6, &o->rate))
                 return -1;
+            if (o->rate > 0 && o->rate < 0.01) {
+                fprintf(stderr, "physarumd: --rate must be 0 (unlimited) or at least 0.01, "
+                                "got '%s'\n", v);
+                return -1;
+            }
             o->has_rate = true;
         } else if (!strcmp(a, "--mode")) {
             if (!(v = need(argc, argv, &i)))
@@ -183,6 +190,7 @@ static void apply_overrides(cfg_t *c, const options *o)
 typedef struct {
     double next_step; /* when the next free-running step is due */
     double next_frame, next_status, next_stimuli, next_blobs;
+    double rate, frame_hz, blobs_hz; /* the rates the deadlines were set for */
     uint64_t stim_version;
     double rate_t0; /* steps/s measurement */
     uint64_t rate_steps0;
@@ -296,14 +304,35 @@ static double serve_budget(const physd *d, const srv_t *srv, const schedule *sc)
     return sc->step_cost;
 }
 
+/* retime brings a deadline forward when its rate rose: set for the old rate, it could
+ * lie hours away (a rate of 0.01 a second is one step per 100 s). */
+static void retime_one(double *next, double *seen, double now_rate, double t)
+{
+    if (now_rate == *seen)
+        return;
+    if (now_rate > 0 && *next > t + 1.0 / now_rate)
+        *next = t + 1.0 / now_rate;
+    *seen = now_rate;
+}
+
+static void retime(const physd *d, schedule *sc, double t)
+{
+    retime_one(&sc->next_step, &sc->rate, d->rate, t);
+    retime_one(&sc->next_frame, &sc->frame_hz, d->cfg->frame_hz, t);
+    retime_one(&sc->next_blobs, &sc->blobs_hz, d->cfg->blobs_hz, t);
+}
+
 static void run(physd *d, srv_t *srv)
 {
     double t = now_s();
-    schedule sc = {t, t, t, t, t, UINT64_MAX, t, sim_step_count(d->sim), 0, 0};
+    schedule sc = {t, t, t, t, t, d->rate, d->cfg->frame_hz, d->cfg->blobs_hz, UINT64_MAX, t,
+                   sim_step_count(d->sim), 0, 0};
     double last_log = t;
     while (!stop_requested) {
         srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()), serve_budget(d, srv, &sc));
         t = now_s();
+        retime(d, &sc, t);
+        cmd_flush_rejections(d, t);
         if (step_due(d, srv, &sc, t))
             do_step(d, srv, &sc, t);
         else if (d->mode != CFG_RUNNING)
@@ -337,7 +366,41 @@ static int start(physd *d, const options *o)
         fprintf(stderr, "physarumd: %s\n", m.text);
         return 2;
     }
+    sim_view v = sim_get_view(d->sim);
+    const char *field = d->cfg->frame_hz > 0 ? tele_frame_misfit(v.w, v.h, d->cfg->frame_max_bytes,
+                                                                 d->cfg->frame_downsample, m.text,
+                                                                 sizeof m.text)
+                                             : NULL;
+    if (field) {
+        fprintf(stderr, "physarumd: %s: telemetry.%s: %s\n", d->cfg->source, field, m.text);
+        return 2;
+    }
     return 0;
+}
+
+/* raise_fd_limit: every connection is a descriptor, and the soft limit (often 1024) is
+ * what locks clients out first. Raise it to the hard limit, and keep the connection cap
+ * below it, with room for the daemon's own files and sockets. */
+static void raise_fd_limit(cfg_t *c)
+{
+    struct rlimit rl;
+    if (getrlimit(RLIMIT_NOFILE, &rl) != 0)
+        return;
+    if (rl.rlim_cur < rl.rlim_max) {
+        rlim_t was = rl.rlim_cur;
+        rl.rlim_cur = rl.rlim_max;
+        if (setrlimit(RLIMIT_NOFILE, &rl) != 0)
+            getrlimit(RLIMIT_NOFILE, &rl);
+        else
+            log_debug("descriptor limit raised from %lu to %lu", (unsigned long)was,
+                      (unsigned long)rl.rlim_cur);
+    }
+    rlim_t room = rl.rlim_cur > 128 ? rl.rlim_cur - 64 : rl.rlim_cur / 2;
+    if (rl.rlim_cur != RLIM_INFINITY && c->max_connections > room) {
+        log_warn("commands.max_connections lowered from %u to %lu: the descriptor limit is %lu",
+                 c->max_connections, (unsigned long)room, (unsigned long)rl.rlim_cur);
+        c->max_connections = (uint32_t)room;
+    }
 }
 
 static tele_t *start_telemetry(physd *d, int *rc)
@@ -361,14 +424,17 @@ static tele_t *start_telemetry(physd *d, int *rc)
 static void warn_if_exposed(const cfg_t *c)
 {
     if (c->curve) {
-        log_info("CURVE on: %d client keys allowed", c->ncurve_allowed);
+        keys_key pub = {""}; /* logged so that clients' server keys can be checked */
+        keys_public(&c->curve_secret, &pub, NULL);
+        log_info("CURVE on: %d client keys allowed, server public key %s", c->ncurve_allowed,
+                 pub.z85);
         return;
     }
-    if (strncmp(c->endpoint, "tcp://127.", 10) && strncmp(c->endpoint, "tcp://localhost:", 16) &&
-        strncmp(c->endpoint, "ipc://", 6) && strncmp(c->endpoint, "inproc://", 9))
-        log_warn("the command endpoint %s is not loopback: anyone who can reach it can "
+    char why[96];
+    if (endpoint_exposed(c->endpoint, why, sizeof why)) /* by what it binds, not its spelling */
+        log_warn("the command endpoint %s is not loopback (%s): anyone who can reach it can "
                  "command the blob (configure \"curve\" to admit only known keys)",
-                 c->endpoint);
+                 c->endpoint, why);
 }
 
 int main(int argc, char **argv)
@@ -391,6 +457,7 @@ int main(int argc, char **argv)
         signal(SIGINT, on_signal);
         signal(SIGTERM, on_signal);
         signal(SIGPIPE, SIG_IGN);
+        raise_fd_limit(d.cfg);
         ph_msg m;
         srv_t *srv = srv_create(d.cfg, &m);
         if (!srv) {

@@ -15,6 +15,28 @@
 
 typedef struct tele tele_t;
 
+/* What the command socket holds (srv.c, conn.h), for status. */
+typedef struct {
+    uint32_t connections;
+    uint64_t connections_refused, connections_shed;
+    uint64_t in_held, out_held, in_peak, out_peak; /* bytes */
+    uint32_t queued_steps;
+} physd_net;
+
+/* Rejected requests cost a peer nothing, so their EVENTS are coalesced (cmd.c). */
+#define PHYSD_REJECT_SLOTS 32
+typedef struct {
+    double window_start;
+    uint32_t published; /* individual rejection events in this window */
+    uint32_t n;
+    struct {
+        char client[STIM_OWNER_MAX];
+        char code[24]; /* the first rejection's error code */
+        uint64_t count;
+    } slot[PHYSD_REJECT_SLOTS];
+    uint64_t others; /* rejections of clients beyond the slots */
+} physd_rejects;
+
 typedef struct {
     cfg_t *cfg;          /* owned */
     sim_t *sim;          /* owned; rebuilt by reset */
@@ -31,6 +53,9 @@ typedef struct {
     bool status_dirty;      /* something status reports changed: publish now */
     bool in_setup;          /* applying the config's setup: reset is refused */
     tele_t *tele;           /* may be NULL: no telemetry */
+    physd_net net;          /* kept by srv.c */
+    const char *step_refusal; /* set by srv.c while a request runs: why a step cannot queue */
+    physd_rejects rejects;
 } physd;
 
 #endif

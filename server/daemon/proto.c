@@ -1,11 +1,15 @@
 /* proto.c - strict msgpack decoding and reply building for the command protocol. */
 #include "proto.h"
 
+#include "dupkey.h"
+
 #include <cjson/cJSON.h>
 #include <inttypes.h>
 #include <math.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
 ph_err proto_fail(proto_error *e, ph_err code, const char *field, const char *fmt, ...)
@@ -67,21 +71,91 @@ bool proto_obj_num(const msgpack_object *o, double *out)
     }
 }
 
-/* check_keys: every key a string, none twice. Requests are small (the size is capped
- * before parsing), so the quadratic scan is cheap. */
+/* key_span points at a str or bin key's bytes; false for other keys. */
+static bool key_span(const msgpack_object *k, dupkey_span *out)
+{
+    if (k->type == MSGPACK_OBJECT_STR)
+        out->p = k->via.str.ptr, out->n = k->via.str.size;
+    else if (k->type == MSGPACK_OBJECT_BIN)
+        out->p = k->via.bin.ptr, out->n = k->via.bin.size;
+    else
+        return false;
+    return true;
+}
+
+/* first_repeat returns the index of the first string key of map that repeats an
+ * earlier one, or DUPKEY_NONE or DUPKEY_NOMEM. Other keys (possible in nested maps)
+ * are not compared. */
+static size_t first_repeat(const msgpack_object *map)
+{
+    uint32_t n = map->via.map.size, m = 0;
+    dupkey_span small[DUPKEY_SMALL] = {{NULL, 0, 0}};
+    dupkey_span *keys = n <= DUPKEY_SMALL ? small : malloc(n * sizeof *keys);
+    if (!keys)
+        return DUPKEY_NOMEM;
+    for (uint32_t i = 0; i < n; i++)
+        if (key_span(&map->via.map.ptr[i].key, &keys[m]))
+            keys[m++].at = i;
+    size_t at = dupkey_first(keys, m);
+    if (keys != small)
+        free(keys);
+    return at;
+}
+
+/* repeat_error names the repeated key at index `at` of map: a request key as the field,
+ * a nested one (which may be long) after the request field it is in. */
+static ph_err repeat_error(const msgpack_object *map, size_t at, const char *field, proto_error *e)
+{
+    if (at == DUPKEY_NOMEM)
+        return proto_fail(e, PH_ENOMEM, field, "no memory to check the request's keys");
+    if (!*field) {
+        char name[48]; /* already checked to be short and without NUL */
+        proto_obj_str(&map->via.map.ptr[at].key, name, sizeof name);
+        return proto_fail(e, PH_EFORMAT, name, "duplicate key '%s'", name);
+    }
+    dupkey_span k = {"", 0, 0};
+    key_span(&map->via.map.ptr[at].key, &k);
+    return proto_fail(e, PH_EFORMAT, field, "duplicate key '%.*s' in field '%s'",
+                      k.n > 40 ? 40 : (int)k.n, k.n ? k.p : "", field);
+}
+
+/* check_nested refuses duplicate keys in any map inside o (a value of field). Depth is
+ * bounded by msgpack-c (32 levels), the work by the size of the request. */
+static ph_err check_nested(const msgpack_object *o, const char *field, proto_error *e)
+{
+    ph_err err = PH_OK;
+    if (o->type == MSGPACK_OBJECT_ARRAY) {
+        for (uint32_t i = 0; !err && i < o->via.array.size; i++)
+            err = check_nested(&o->via.array.ptr[i], field, e);
+    } else if (o->type == MSGPACK_OBJECT_MAP) {
+        size_t at = first_repeat(o);
+        if (at != DUPKEY_NONE)
+            return repeat_error(o, at, field, e);
+        for (uint32_t i = 0; !err && i < o->via.map.size; i++)
+            if (!(err = check_nested(&o->via.map.ptr[i].key, field, e)))
+                err = check_nested(&o->via.map.ptr[i].val, field, e);
+    }
+    return err;
+}
+
+/* check_keys: every key a string, none twice, here or in any map of a field's value. */
 static ph_err check_keys(const msgpack_object *map, proto_error *e)
 {
     const msgpack_object_kv *kv = map->via.map.ptr;
     uint32_t n = map->via.map.size;
-    for (uint32_t i = 0; i < n; i++) {
-        char name[48];
+    char name[48];
+    for (uint32_t i = 0; i < n; i++)
         if (!proto_obj_str(&kv[i].key, name, sizeof name))
             return proto_fail(e, PH_EFORMAT, "", "request keys must be strings under 48 bytes");
-        for (uint32_t j = 0; j < i; j++)
-            if (key_is(&kv[j].key, name))
-                return proto_fail(e, PH_EFORMAT, name, "duplicate key '%s'", name);
+    size_t at = first_repeat(map);
+    if (at != DUPKEY_NONE)
+        return repeat_error(map, at, "", e);
+    ph_err err = PH_OK;
+    for (uint32_t i = 0; !err && i < n; i++) {
+        proto_obj_str(&kv[i].key, name, sizeof name);
+        err = check_nested(&kv[i].val, name, e);
     }
-    return PH_OK;
+    return err;
 }
 
 /* be reads an n-byte big-endian length at p. */
@@ -170,6 +244,8 @@ ph_err proto_parse(const char *data, size_t len, msgpack_unpacked *u, const msgp
     msgpack_unpack_return rc = msgpack_unpack_next(u, data, len, &off);
     if (rc == MSGPACK_UNPACK_CONTINUE)
         return proto_fail(e, PH_EFORMAT, "", "truncated msgpack: the request ends mid-object");
+    if (rc == MSGPACK_UNPACK_NOMEM_ERROR) /* also what msgpack-c says past 32 levels */
+        return proto_fail(e, PH_EFORMAT, "", "nested deeper than 32 levels (or no memory)");
     if (rc != MSGPACK_UNPACK_SUCCESS)
         return proto_fail(e, PH_EFORMAT, "", "not msgpack");
     if (off != len)

@@ -2,10 +2,12 @@
 #include "srv.h"
 
 #include "cmd.h"
+#include "conn.h"
 #include "log.h"
 
 #include <errno.h>
 #include <inttypes.h>
+#include <malloc.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -19,6 +21,10 @@
 #define MONITOR_ENDPOINT "inproc://physarum.monitor"
 #define ZAP_DOMAIN "physarum"
 #define LOGGED_REFUSALS 20 /* then one line per 1000, so a flood cannot flood the log */
+#define CHECK_S 0.01       /* how often connections are measured (conn.h) */
+#define TRIM_QUIET_S 0.5   /* memory freed by closed peers is returned once closing stops */
+#define HELD_READER 65536  /* a client holding less at the last check is reading its replies */
+#define SNDHWM 10000       /* replies queued per connection; their bytes are bounded too */
 
 typedef struct {
     zmq_msg_t env[MAX_FRAMES - 1];
@@ -28,6 +34,8 @@ typedef struct {
 typedef struct waiting {
     envelope env;
     cmd_pending p;
+    int fd;                     /* the connection it came on */
+    char name[STIM_OWNER_MAX]; /* its client */
     struct waiting *next;
 } waiting;
 
@@ -44,10 +52,15 @@ struct srv {
     void *monitor; /* PAIR receiving the ROUTER's connection events */
     const cfg_t *cfg;
     waiting *head, *tail;
+    uint32_t queued; /* step requests waiting, the head included */
     client_seen *clients;
     uint32_t nclients;
     uint64_t refused;
     double next_sweep; /* when to look for silent clients next */
+    conn_table *conns;
+    double next_check;
+    double last_close; /* when a connection last closed */
+    bool trim_due;     /* a peer's memory was freed: give it back to the system */
 };
 
 static double now_s(void)
@@ -57,35 +70,78 @@ static double now_s(void)
     return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
+static void serve_monitor(srv_t *s, physd *d);
+
 /* start_zap binds the ZAP handler before the ROUTER binds, so no handshake can happen
- * without it: libzmq admits every CURVE client when no handler is bound. */
+ * without it: libzmq admits every CURVE client when no handler is bound. Without CURVE
+ * the handler still sees every handshake, before the peer may send its first message:
+ * that is where a peer address in its cool-down (conn.h) is refused at no cost. */
 static bool start_zap(srv_t *s)
 {
     const cfg_t *cfg = s->cfg;
     int server = 1;
     s->zap = zmq_socket(s->ctx, ZMQ_REP);
-    return s->zap && zmq_bind(s->zap, ZAP_ENDPOINT) == 0 &&
-           !zmq_setsockopt(s->sock, ZMQ_CURVE_SERVER, &server, sizeof server) &&
-           !zmq_setsockopt(s->sock, ZMQ_CURVE_SECRETKEY, cfg->curve_secret.z85, KEYS_Z85_LEN + 1) &&
-           !zmq_setsockopt(s->sock, ZMQ_ZAP_DOMAIN, ZAP_DOMAIN, strlen(ZAP_DOMAIN));
+    if (!s->zap || zmq_bind(s->zap, ZAP_ENDPOINT) != 0)
+        return false;
+    if (cfg->curve &&
+        (zmq_setsockopt(s->sock, ZMQ_CURVE_SERVER, &server, sizeof server) ||
+         zmq_setsockopt(s->sock, ZMQ_CURVE_SECRETKEY, cfg->curve_secret.z85, KEYS_Z85_LEN + 1)))
+        return false;
+    return !zmq_setsockopt(s->sock, ZMQ_ZAP_DOMAIN, ZAP_DOMAIN, strlen(ZAP_DOMAIN));
 }
 
 /* start_monitor subscribes to the ROUTER's events: closed connections (to release a
  * client's stimuli) and failed handshakes (refusals to count). */
 static bool start_monitor(srv_t *s)
 {
-    int events = ZMQ_EVENT_DISCONNECTED | ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL |
-                 ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL;
+    int events = ZMQ_EVENT_ACCEPTED | ZMQ_EVENT_DISCONNECTED |
+                 ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL;
     if (zmq_socket_monitor(s->sock, MONITOR_ENDPOINT, events) != 0)
         return false;
     s->monitor = zmq_socket(s->ctx, ZMQ_PAIR);
     return s->monitor && zmq_connect(s->monitor, MONITOR_ENDPOINT) == 0;
 }
 
+/* limits divides commands.memory_budget_mib between the two kinds of bytes a peer
+ * can make libzmq hold (conn.h). An unfinished message costs up to 32 times its wire
+ * size (an empty frame is 2 bytes on the wire and a 64-byte zmq_msg_t in the queue), so
+ * half the budget allows 1/64 of it on the wire. Unread replies get a quarter, and 1/16
+ * per connection: a queued reply costs more than its bytes (allocator slack, the copy
+ * being packed), measured at about twice. Neither total is below what one legitimate
+ * request or reply needs. The rest is for the connections themselves (about 25 KiB
+ * each) and the step queue. */
+static conn_limits limits(const cfg_t *cfg)
+{
+    uint64_t budget = (uint64_t)cfg->memory_budget_mib << 20;
+    uint64_t frame_in = (uint64_t)cfg->max_message_bytes * 4 + 8192;
+    uint64_t frame_out = (uint64_t)cfg->max_frame_bytes + 65536;
+    conn_limits l = {
+        .max_total = cfg->max_connections,
+        .max_per_addr = cfg->max_connections_per_address,
+        .in_per_conn = frame_in,
+        .in_total = budget / 64 > frame_in ? budget / 64 : frame_in,
+        .out_per_conn = budget / 16 > frame_out ? budget / 16 : frame_out,
+        .out_total = budget / 4 > 2 * frame_out ? budget / 4 : 2 * frame_out,
+        .curve = cfg->curve,
+    };
+    return l;
+}
+
+/* Large replies are allocated on one thread and freed on libzmq's, in bursts a peer can
+ * time; glibc's heap then grows where freed blocks are not reused (measured: 70 MiB of
+ * RSS above idle while 13 MiB were queued). Blocks from 24 KiB up are mapped instead,
+ * and go back to the system when freed. (libzmq's 16 KiB queue chunks stay below.) */
+#define MMAP_FROM (24 << 10)
+
 srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
 {
+    mallopt(M_MMAP_THRESHOLD, MMAP_FROM);
     srv_t *s = calloc(1, sizeof *s);
-    if (!s || !(s->clients = calloc(MAX_CLIENTS, sizeof *s->clients))) {
+    conn_limits lim = limits(cfg);
+    if (!s || !(s->clients = calloc(MAX_CLIENTS, sizeof *s->clients)) ||
+        !(s->conns = conn_create(&lim))) {
+        if (s)
+            free(s->clients);
         free(s);
         ph_fail(msg, PH_ENOMEM, "no memory for the command server");
         return NULL;
@@ -96,7 +152,7 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
     /* Protect memory with a hard cap well above the protocol's own limit, so a request
      * between the two still gets a proper "limit_exceeded" reply. */
     int64_t hard = (int64_t)cfg->max_message_bytes * 4 + 1024;
-    int linger = 0, mandatory = 1, hwm = 10000;
+    int linger = 0, mandatory = 1, hwm = SNDHWM;
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
@@ -105,8 +161,9 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
         srv_destroy(s);
         return NULL;
     }
-    if (cfg->curve && !start_zap(s)) {
-        ph_fail(msg, PH_EIO, "cannot start CURVE authentication: %s", zmq_strerror(zmq_errno()));
+    if (!start_zap(s)) {
+        ph_fail(msg, PH_EIO, "cannot start the handshake handler (ZAP): %s",
+                zmq_strerror(zmq_errno()));
         srv_destroy(s);
         return NULL;
     }
@@ -145,6 +202,7 @@ void srv_destroy(srv_t *s)
         zmq_close(s->monitor);
     if (s->ctx)
         zmq_ctx_term(s->ctx);
+    conn_destroy(s->conns);
     free(s->clients);
     free(s);
 }
@@ -177,8 +235,6 @@ static void release(srv_t *s, physd *d, client_seen *c, const char *why)
     c->released = true;
     cmd_release(d, c->name, why);
 }
-
-static void serve_monitor(srv_t *s, physd *d);
 
 /* note_client records that name was heard on descriptor fd, now. */
 static void note_client(srv_t *s, physd *d, const char *name, int fd)
@@ -237,14 +293,19 @@ uint32_t srv_clients(srv_t *s)
     return n;
 }
 
-/* send_reply sends the envelope then the body; a client that left is not an error. */
-static void send_reply(srv_t *s, envelope *e, const msgpack_sbuffer *body)
+/* send_reply sends the envelope then the body to the connection fd; a client that
+ * left is not an error. The identity frame is the ROUTER's and not on the wire. */
+static void send_reply(srv_t *s, envelope *e, int fd, const msgpack_sbuffer *body)
 {
+    uint64_t wire = conn_frame_bytes(s->conns, body->size);
+    for (int i = 1; i < e->nenv; i++)
+        wire += conn_frame_bytes(s->conns, zmq_msg_size(&e->env[i]));
     for (int i = 0; i < e->nenv; i++)
         if (zmq_msg_send(&e->env[i], s->sock, ZMQ_SNDMORE | ZMQ_DONTWAIT) < 0)
             goto gone;
     if (zmq_send(s->sock, body->data, body->size, ZMQ_DONTWAIT) < 0)
         goto gone;
+    conn_sent(s->conns, fd, wire);
     envelope_close(e);
     return;
 gone:
@@ -252,79 +313,152 @@ gone:
     envelope_close(e);
 }
 
-/* receive reads one multipart message: all frames but the last into e, the last into
- * body. Returns false when nothing was waiting. */
-static bool receive(srv_t *s, envelope *e, zmq_msg_t *body, bool *malformed)
+/* a request as received: its envelope and body, the connection it came on, and what
+ * it was on the wire. */
+typedef struct {
+    envelope env;
+    zmq_msg_t body;
+    int fd;
+    uint64_t wire;
+    bool malformed;
+    bool gone; /* its connection has closed: no one is left to answer */
+} request;
+
+/* receive reads one multipart message: all frames but the last into the envelope, the
+ * last into the body. Returns false when nothing was waiting. */
+static bool receive(srv_t *s, physd *d, request *q)
 {
+    envelope *e = &q->env;
     e->nenv = 0;
-    *malformed = false;
-    zmq_msg_init(body);
-    if (zmq_msg_recv(body, s->sock, ZMQ_DONTWAIT) < 0) {
-        zmq_msg_close(body);
+    q->malformed = false;
+    q->wire = 0;
+    zmq_msg_init(&q->body);
+    if (zmq_msg_recv(&q->body, s->sock, ZMQ_DONTWAIT) < 0) {
+        zmq_msg_close(&q->body);
         return false;
     }
     /* Frames arrive whole: once the first is here, the rest of the message is too. */
-    while (zmq_msg_more(body)) {
+    for (int n = 0; zmq_msg_more(&q->body); n++) {
+        if (n)
+            q->wire += conn_frame_bytes(s->conns, zmq_msg_size(&q->body));
         if (e->nenv == MAX_FRAMES - 1) {
-            *malformed = true;
-            zmq_msg_close(body);
+            q->malformed = true;
+            zmq_msg_close(&q->body);
         } else {
-            e->env[e->nenv++] = *body;
+            e->env[e->nenv++] = q->body;
         }
-        zmq_msg_init(body);
-        if (zmq_msg_recv(body, s->sock, 0) < 0)
+        zmq_msg_init(&q->body);
+        if (zmq_msg_recv(&q->body, s->sock, 0) < 0)
             break;
     }
+    q->wire += conn_frame_bytes(s->conns, zmq_msg_size(&q->body));
     if (e->nenv == 0)
-        *malformed = true; /* ROUTER always prepends an identity; be safe anyway */
+        q->malformed = true; /* ROUTER always prepends an identity; be safe anyway */
+    q->fd = zmq_msg_get(&q->body, ZMQ_SRCFD);
+    /* Its connection's ACCEPTED event may still be queued: read it first, or the
+     * message's bytes would count for no connection. */
+    if (q->fd >= 0 && !conn_known(s->conns, q->fd))
+        serve_monitor(s, d);
+    q->gone = q->fd >= 0 && !conn_alive(s->conns, q->fd);
+    conn_read(s->conns, q->fd, q->wire);
     return true;
 }
 
-static void enqueue(srv_t *s, envelope *e, const cmd_pending *p)
+static void enqueue(srv_t *s, request *q, const char *name, const cmd_pending *p)
 {
     waiting *w = calloc(1, sizeof *w);
     if (!w) {
         free(p->id);
-        envelope_close(e);
+        envelope_close(&q->env);
         log_error("no memory to queue a step request; its client gets no reply");
         return;
     }
-    w->env = *e;
+    w->env = q->env;
     w->p = *p;
+    w->fd = q->fd;
+    snprintf(w->name, sizeof w->name, "%s", name);
     if (s->tail)
         s->tail->next = w;
     else
         s->head = w;
     s->tail = w;
-    e->nenv = 0; /* the frames now belong to the queue */
+    s->queued++;
+    q->env.nenv = 0; /* the frames now belong to the queue */
 }
 
-static void handle(srv_t *s, physd *d, envelope *e, zmq_msg_t *body, bool malformed)
+static uint32_t queued_by(const srv_t *s, const char *name)
 {
-    char name[STIM_OWNER_MAX] = "?";
+    uint32_t n = 0;
+    for (const waiting *w = s->head; w; w = w->next)
+        n += !strcmp(w->name, name);
+    return n;
+}
+
+/* step_room says why another step request of name cannot be queued, or NULL: the queue
+ * is capped in total and per client, so that no client can hold the model's steps. */
+static const char *step_room(const srv_t *s, const char *name, char *buf, size_t cap)
+{
+    uint32_t mine = queued_by(s, name);
+    if (s->queued >= s->cfg->max_queued_steps)
+        snprintf(buf, cap, "%u step requests are queued (commands.max_queued_steps)", s->queued);
+    else if (mine >= s->cfg->max_queued_steps_per_client)
+        snprintf(buf, cap, "this client has %u step requests queued "
+                 "(commands.max_queued_steps_per_client): wait for their replies", mine);
+    else
+        return NULL;
+    return buf;
+}
+
+/* unread_refusal says why a client with too many unread replies is refused, or NULL. */
+static const char *unread_refusal(const srv_t *s, int fd, char *buf, size_t cap)
+{
+    conn_limits l = limits(s->cfg);
+    uint64_t unread = conn_unread(s->conns, fd), all = conn_unread_total(s->conns);
+    if (unread >= l.out_per_conn)
+        snprintf(buf, cap, "%" PRIu64 " bytes of replies to this connection are unread (limit "
+                 "%" PRIu64 "): read them first", unread, l.out_per_conn);
+    else if (conn_held(s->conns, fd) >= HELD_READER && all >= l.out_total)
+        snprintf(buf, cap, "%" PRIu64 " bytes of replies are unread by all clients (limit %" PRIu64
+                 "), %" PRIu64 " of them by this connection: read them first", all, l.out_total,
+                 unread);
+    else
+        return NULL;
+    return buf;
+}
+
+static void handle(srv_t *s, physd *d, request *q)
+{
+    envelope *e = &q->env;
+    char name[STIM_OWNER_MAX] = "?", why[160];
     if (e->nenv)
         client_name(&e->env[0], name, sizeof name);
-    note_client(s, d, name, zmq_msg_get(body, ZMQ_SRCFD));
+    note_client(s, d, name, q->fd);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
-    size_t len = zmq_msg_size(body);
-    if (malformed) {
+    size_t len = zmq_msg_size(&q->body);
+    const char *unread = unread_refusal(s, q->fd, why, sizeof why);
+    if (q->malformed) {
         cmd_reject(d, name, PH_EFORMAT, "a request is one frame after the envelope", &out);
     } else if (len > s->cfg->max_message_bytes) {
-        char m[128];
-        snprintf(m, sizeof m, "request of %zu bytes exceeds max_message_bytes %u", len,
+        snprintf(why, sizeof why, "request of %zu bytes exceeds max_message_bytes %u", len,
                  s->cfg->max_message_bytes);
-        cmd_reject(d, name, PH_ELIMIT, m, &out);
+        cmd_reject(d, name, PH_ELIMIT, why, &out);
+    } else if (unread) {
+        cmd_reject(d, name, PH_ELIMIT, unread, &out);
     } else {
         cmd_pending p = {0, NULL, 0};
-        if (!cmd_execute(d, name, zmq_msg_data(body), len, &out, &p)) {
-            enqueue(s, e, &p);
+        char room[160];
+        d->step_refusal = step_room(s, name, room, sizeof room);
+        bool done = cmd_execute(d, name, zmq_msg_data(&q->body), len, &out, &p);
+        d->step_refusal = NULL;
+        if (!done) {
+            enqueue(s, q, name, &p);
             msgpack_sbuffer_destroy(&out);
             return;
         }
     }
     if (e->nenv)
-        send_reply(s, e, &out);
+        send_reply(s, e, q->fd, &out);
     msgpack_sbuffer_destroy(&out);
 }
 
@@ -375,6 +509,16 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     if (q->n >= 4)
         snprintf(peer, sizeof peer, "%.*s", (int)zmq_msg_size(&q->f[3]),
                  (const char *)zmq_msg_data(&q->f[3]));
+    if (conn_cooling(s->conns, peer)) {
+        refused(s, d, "cooling down after one of its connections was closed for what it held:",
+                peer);
+        zap_reply(s, q, "400", "address cooling down");
+        return;
+    }
+    if (!s->cfg->curve) {
+        zap_reply(s, q, "200", "OK");
+        return;
+    }
     keys_key k = {""};
     bool curve = q->n == 7 && frame_is(&q->f[0], "1.0") && frame_is(&q->f[5], "CURVE") &&
                  zmq_msg_size(&q->f[6]) == 32;
@@ -421,9 +565,34 @@ static void serve_zap(srv_t *s, physd *d)
     }
 }
 
-/* closed forgets a connection: its clients' fd, and their stimuli if so configured. */
+/* drop_queued forgets the step requests that came on fd: no one is left to answer, and
+ * the model should not go on stepping for a client that left. */
+static void drop_queued(srv_t *s, int fd)
+{
+    waiting **link = &s->head, *last = NULL;
+    while (*link) {
+        waiting *w = *link;
+        if (w->fd != fd) {
+            last = w, link = &w->next;
+            continue;
+        }
+        *link = w->next;
+        envelope_close(&w->env);
+        free(w->p.id);
+        free(w);
+        s->queued--;
+    }
+    s->tail = last;
+}
+
+/* closed forgets a connection: its queued steps, its clients' fd, and their stimuli if
+ * so configured. */
 static void closed(srv_t *s, physd *d, int fd)
 {
+    conn_closed(s->conns, fd);
+    drop_queued(s, fd);
+    s->trim_due = true;
+    s->last_close = now_s();
     for (uint32_t i = 0; i < s->nclients; i++)
         if (s->clients[i].fd == fd) {
             s->clients[i].fd = -1;
@@ -454,13 +623,35 @@ static void serve_monitor(srv_t *s, physd *d)
 {
     uint16_t event;
     uint32_t value;
+    char why[160];
     while (next_event(s, &event, &value)) {
-        if (event == ZMQ_EVENT_DISCONNECTED)
+        if (event == ZMQ_EVENT_ACCEPTED)
+            conn_accepted(s->conns, (int)value, why, sizeof why);
+        else if (event == ZMQ_EVENT_DISCONNECTED)
             closed(s, d, (int)value);
-        else if (event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
-                 event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL)
+        else if ((event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
+                  event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) &&
+                 !conn_was_shut(s->conns))
             refused(s, d, "failed handshake:",
                     s->cfg->curve ? "no CURVE, a wrong server key, or garbage" : "not a ZMTP peer");
+    }
+}
+
+/* housekeeping measures the connections (shedding those that hold too much) and
+ * returns freed memory to the system: glibc keeps what a closed peer's queues used.
+ * Trimming walks every heap (about 5 ms after an attack), so it waits until connections
+ * stop closing: during a flood the freed memory is reused, within the budget. */
+static void housekeeping(srv_t *s)
+{
+    double t = now_s();
+    if (t >= s->next_check) {
+        s->next_check = t + CHECK_S;
+        if (conn_check(s->conns))
+            s->trim_due = true, s->last_close = t;
+    }
+    if (s->trim_due && t - s->last_close >= TRIM_QUIET_S) {
+        malloc_trim(0);
+        s->trim_due = false;
     }
 }
 
@@ -468,32 +659,56 @@ void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
 {
     zmq_pollitem_t items[3] = {
         {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
+    if (timeout_ms > (long)(CHECK_S * 1000))
+        timeout_ms = (long)(CHECK_S * 1000);
     int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms);
     sweep_silent(s, d);
+    housekeeping(s);
     if (n <= 0)
         return;
+    if (items[1].revents & ZMQ_POLLIN) /* first: a handshake's connection is known */
+        serve_monitor(s, d);
     if (s->zap && (items[2].revents & ZMQ_POLLIN))
         serve_zap(s, d);
-    if (items[1].revents & ZMQ_POLLIN)
-        serve_monitor(s, d);
     double until = now_s() + budget_s;
     for (int i = 0; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || now_s() < until);
          i++) {
-        envelope e;
-        zmq_msg_t body;
-        bool malformed;
-        if (!receive(s, &e, &body, &malformed))
+        request q;
+        if (!receive(s, d, &q))
             break;
-        handle(s, d, &e, &body, malformed);
-        zmq_msg_close(&body);
-        envelope_close(&e);
+        /* What a closed connection left unread is dropped, as the network would have:
+         * unanswerable, its replies could only pile up in a dying pipe. */
+        if (!q.gone)
+            handle(s, d, &q);
+        zmq_msg_close(&q.body);
+        envelope_close(&q.env);
     }
     d->clients = srv_clients(s);
+    d->net = srv_get_stats(s);
 }
 
 bool srv_want_step(const srv_t *s)
 {
     return s->head != NULL;
+}
+
+/* next_turn puts at the head the oldest request of a client other than the one just
+ * answered, so that clients take turns and none waits behind another's whole queue. */
+static void next_turn(srv_t *s, const char *last)
+{
+    waiting *prev = NULL;
+    for (waiting *w = s->head; w; prev = w, w = w->next) {
+        if (!strcmp(w->name, last))
+            continue;
+        if (prev) {
+            prev->next = w->next;
+            if (s->tail == w)
+                s->tail = prev;
+            w->next = s->head;
+            s->head = w;
+        }
+        return;
+    }
 }
 
 void srv_stepped(srv_t *s, physd *d)
@@ -504,11 +719,13 @@ void srv_stepped(srv_t *s, physd *d)
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     cmd_finish_step(d, &w->p, &out);
-    send_reply(s, &w->env, &out);
+    send_reply(s, &w->env, w->fd, &out);
     msgpack_sbuffer_destroy(&out);
     s->head = w->next;
     if (!s->head)
         s->tail = NULL;
+    s->queued--;
+    next_turn(s, w->name);
     free(w);
 }
 
@@ -519,11 +736,20 @@ void srv_drain(srv_t *s, physd *d, const char *why)
         msgpack_sbuffer out;
         msgpack_sbuffer_init(&out);
         cmd_reject(d, "?", PH_ESTATE, why, &out);
-        send_reply(s, &w->env, &out);
+        send_reply(s, &w->env, w->fd, &out);
         msgpack_sbuffer_destroy(&out);
         free(w->p.id);
         s->head = w->next;
         free(w);
     }
     s->tail = NULL;
+    s->queued = 0;
+}
+
+physd_net srv_get_stats(const srv_t *s)
+{
+    conn_stats c = conn_get_stats(s->conns);
+    physd_net st = {c.open, c.refused, c.shed, c.in_held, c.out_held, c.in_peak, c.out_peak,
+                    s->queued};
+    return st;
 }

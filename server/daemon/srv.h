@@ -1,8 +1,10 @@
 /* srv.h - the command endpoint: a ZeroMQ ROUTER socket serving any number of clients.
  *
  * Each request (a REQ client's [identity, "", body] or a DEALER's [identity, body]) is
- * answered exactly once, with the same envelope. Lockstep step requests wait in a FIFO
- * queue; the main loop runs their steps and srv_stepped answers them when done.
+ * answered exactly once, with the same envelope. Lockstep step requests wait in a queue,
+ * capped in total and per client, that clients take turns in; the main loop runs their
+ * steps and srv_stepped answers them when done. A connection's queued steps are dropped
+ * when it closes. Connections are capped and measured by conn.h.
  */
 #ifndef SRV_H
 #define SRV_H
@@ -32,6 +34,9 @@ void srv_stepped(srv_t *s, physd *d);
 
 /* srv_drain answers every queued step request with an error (at shutdown or reset). */
 void srv_drain(srv_t *s, physd *d, const char *why);
+
+/* srv_get_stats: connections, what they hold, and the step queue (status reports it). */
+physd_net srv_get_stats(const srv_t *s);
 
 /* srv_clients returns the number of clients heard from in the last 60 seconds. */
 uint32_t srv_clients(srv_t *s);

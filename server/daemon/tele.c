@@ -119,14 +119,33 @@ void tele_blobs(tele_t *t, physd *d)
     free(items);
 }
 
+#define MAX_DOWNSAMPLE 64
+
+static size_t frame_bytes(int w, int h, int f)
+{
+    return (size_t)((w + f - 1) / f) * (size_t)((h + f - 1) / f);
+}
+
 int tele_frame_downsample(const cfg_t *cfg, int w, int h)
 {
     if (cfg->frame_downsample)
         return (int)cfg->frame_downsample;
     int f = 1;
-    while (f < 64 && (size_t)((w + f - 1) / f) * ((h + f - 1) / f) > cfg->frame_max_bytes)
+    while (f < MAX_DOWNSAMPLE && frame_bytes(w, h, f) > cfg->frame_max_bytes)
         f++;
     return f;
+}
+
+const char *tele_frame_misfit(int w, int h, uint32_t max_bytes, uint32_t downsample, char *why,
+                              size_t cap)
+{
+    int f = downsample ? (int)downsample : MAX_DOWNSAMPLE;
+    size_t n = frame_bytes(w, h, f);
+    if (n <= max_bytes)
+        return NULL;
+    snprintf(why, cap, "a %dx%d lattice downsampled by %d is a %zu-byte frame, more than "
+             "frame_max_bytes %u: no flux frame could ever be published", w, h, f, n, max_bytes);
+    return downsample ? "frame_downsample" : "frame_max_bytes";
 }
 
 void tele_frame(tele_t *t, physd *d)

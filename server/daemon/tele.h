@@ -38,4 +38,10 @@ tele_stats tele_get_stats(const tele_t *t);
  * or the smallest whose frame fits frame_max_bytes. */
 int tele_frame_downsample(const cfg_t *cfg, int w, int h);
 
+/* tele_frame_misfit: whether settings can publish a w x h lattice's frames at all. NULL
+ * when they can; else the field at fault ("frame_downsample" when the one given is too
+ * small for max_bytes, "frame_max_bytes" when no downsample fits), with why filled. */
+const char *tele_frame_misfit(int w, int h, uint32_t max_bytes, uint32_t downsample, char *why,
+                              size_t cap);
+
 #endif

@@ -65,14 +65,16 @@ class Client:
 class Daemon:
     def __init__(self, config=None, args=(), endpoint=None, prefix="T_", files=None,
                  curve=None):
-        """files: {name: text} written beside the config (keys, arenas); curve: the
-        test client's keys, as for Client."""
+        """files: {name: text} written beside the config (keys, arenas), mode 0600;
+        curve: the test client's keys, as for Client."""
         self.endpoint = endpoint or next_endpoint()
         self.prefix = prefix
         self.tmp = tempfile.TemporaryDirectory()
         for name, text in (files or {}).items():
-            with open(os.path.join(self.tmp.name, name), "w") as f:
+            path = os.path.join(self.tmp.name, name)
+            with open(path, "w") as f:
                 f.write(text)
+            os.chmod(path, 0o600)  # the daemon refuses a secret key others may read
         cmd = [PHYSARUMD, "--endpoint", self.endpoint, "--prefix", prefix, "--lcm-url", LCM_URL]
         if config is not None:
             path = os.path.join(self.tmp.name, "config.json")

@@ -214,17 +214,46 @@ class Exposure(unittest.TestCase):
                    curve=k.curve("alice"))
         try:
             self.assertNotIn("not loopback", d.log_text())
-            self.assertIn("CURVE on: 1 client keys allowed", d.log_text())
+            self.assertIn("CURVE on: 1 client keys allowed, server public key "
+                          + k.public["server"].decode(), d.log_text())
         finally:
             d.stop()
 
+    def test_decided_by_what_binds_not_by_spelling(self):
+        """The daemon binds `bind`; the test connects to `host` on the same port."""
+        cases = [("tcp://*:7793", "127.0.0.1", "it binds every interface"),
+                 ("tcp://0:7794", "127.0.0.1", "it binds every interface"),  # 0.0.0.0
+                 ("tcp://lo:7795", "127.0.0.1", None),  # the loopback interface
+                 ("tcp://127.0.0.2:7796", "127.0.0.2", None),
+                 ("tcp://2130706433:7797", "127.0.0.1", None),  # 127.0.0.1, as a number
+                 ("tcp://[::ffff:127.0.0.1]:7798", "127.0.0.1", None)]
+        for bind, host, why in cases:
+            port = bind.rsplit(":", 1)[1]
+            d = Daemon(LOCKSTEP, endpoint=f"tcp://{host}:{port}", args=["--endpoint", bind])
+            try:
+                log = d.log_text()
+                self.assertIn(f"commands on {bind}", log)
+                if why:
+                    self.assertIn(f"WARN the command endpoint {bind} is not loopback ({why})",
+                                  log)
+                else:
+                    self.assertNotIn("not loopback", log, bind)
+            finally:
+                d.stop()
+        # What does not bind never gets as far as a warning: libzmq looks up no names.
+        p = subprocess.run([PHYSARUMD, "--endpoint", "tcp://localhost:7799", "--no-telemetry"],
+                           capture_output=True, text=True, timeout=10)
+        self.assertEqual(p.returncode, 1, p.stderr)
+        self.assertIn("tcp://localhost:7799", p.stderr)
+
 
 class CurveConfig(unittest.TestCase):
-    def check(self, curve, files, *expect):
+    def check(self, curve, files, *expect, modes=None):
         with tempfile.TemporaryDirectory() as tmp:
             for name, text in files.items():
                 with open(os.path.join(tmp, name), "w") as f:
                     f.write(text)
+                os.chmod(os.path.join(tmp, name), (modes or {}).get(name, 0o600))
             path = os.path.join(tmp, "c.json")
             with open(path, "w") as f:
                 json.dump(dict(LOCKSTEP, curve=curve), f)
@@ -241,7 +270,7 @@ class CurveConfig(unittest.TestCase):
                    "curve.secret_key_file", "nope.key")
         self.check({"secret_key_file": "server.key"}, f, "curve", "allowed_keys")
         self.check({"secret_key_file": "/dev/zero", "allowed_keys_file": "clients.pub"}, f,
-                   "curve.secret_key_file", "more than 100000 lines")  # no hang
+                   "curve.secret_key_file", "/dev/zero", "not a regular file")  # no hang
         self.check({"secret_key_file": "server.key", "allowed_keys": ["short"]}, f,
                    "curve.allowed_keys", "entry 0")
         self.check({"secret_key_file": "server.key", "allowed_keys_file": "clients.pub"},
@@ -249,6 +278,36 @@ class CurveConfig(unittest.TestCase):
                    "curve.allowed_keys_file", "line 2")
         self.check({"secret_key_file": "server.key", "allowed_keys": [k.public["alice"].decode()],
                     "extra": 1}, f, "unknown key", "extra")
+
+    def test_secret_keys_others_may_read_are_refused(self):
+        k = Keys("server", "alice")
+        ok = {"secret_key_file": "server.key", "allowed_keys_file": "clients.pub"}
+        for mode in (0o644, 0o640, 0o604, 0o620):
+            self.check(ok, k.files("alice"), "curve.secret_key_file", "server.key",
+                       f"mode {mode:04o}: the secret key is", "by group/others; chmod 600",
+                       modes={"server.key": mode})
+
+    def test_a_public_key_given_as_the_secret_is_refused(self):
+        k = Keys("server", "alice")
+        f = k.files("alice")
+        pub = open(k.path["server"] + ".pub").read()
+        ok = {"secret_key_file": "server.key", "allowed_keys_file": "clients.pub"}
+        # physarum-keygen's NAME.pub, under any name: its comment says what it holds.
+        self.check(ok, dict(f, **{"server.key": pub}), "curve.secret_key_file", "server.key",
+                   "holds a public key", "its comment says so")
+        self.check(dict(ok, secret_key_file="server.pub"), dict(f, **{"server.pub": pub}),
+                   "curve.secret_key_file", "server.pub", "holds a public key")
+        # The bare key of server.pub, beside it; and a secret whose public key (derived
+        # with zmq_curve_public) is not the server.pub beside it.
+        bare = k.public["server"].decode() + "\n"
+        self.check(ok, dict(f, **{"server.key": bare, "server.pub": pub}),
+                   "curve.secret_key_file", "server.key", "holds a public key (the one in")
+        self.check(ok, dict(f, **{"server.key": open(k.path["alice"] + ".key").read(),
+                                  "server.pub": pub}),
+                   "curve.secret_key_file", "is not the secret key of", "server.pub")
+        # A client's public key as the daemon's secret.
+        self.check(ok, dict(f, **{"server.key": k.public["alice"].decode() + "\n"}),
+                   "curve.secret_key_file", "allowed client key")
 
 
 class Limits(unittest.TestCase):

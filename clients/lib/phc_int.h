@@ -1,0 +1,10 @@
+/* phc_int.h - what the modules of the client library share with each other only. */
+#ifndef PHC_INT_H
+#define PHC_INT_H
+
+#include "phc.h"
+
+/* phc_req_bytes appends r, the map header then its fields, to out (initialised). */
+void phc_req_bytes(const phc_req *r, msgpack_sbuffer *out);
+
+#endif

@@ -1,0 +1,279 @@
+/* phc_req.c - the msgpack side of the command protocol for clients: requests built field
+ * by field (the map's size is known only at the end, so the fields go to a body buffer
+ * and the header is written when the request is sent), replies unpacked strictly, and
+ * msgpack rendered as JSON. msgs/PROTOCOL.md describes both.
+ */
+#include "phc.h"
+#include "phc_int.h"
+
+#include <inttypes.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+struct phc_req {
+    msgpack_sbuffer body;
+    msgpack_packer pk;
+    uint32_t n; /* fields in body */
+};
+
+struct phc_reply {
+    char *data; /* the bytes the unpacked strings point into */
+    msgpack_unpacked u;
+};
+
+void phc_pack_str(msgpack_packer *pk, const char *s)
+{
+    size_t n = strlen(s);
+    msgpack_pack_str(pk, n);
+    msgpack_pack_str_body(pk, s, n);
+}
+
+phc_req *phc_req_new(const char *cmd)
+{
+    phc_req *r = calloc(1, sizeof *r);
+    if (!r)
+        return NULL;
+    msgpack_sbuffer_init(&r->body);
+    msgpack_packer_init(&r->pk, &r->body, msgpack_sbuffer_write);
+    if (cmd)
+        phc_req_str(r, "cmd", cmd);
+    return r;
+}
+
+void phc_req_free(phc_req *r)
+{
+    if (!r)
+        return;
+    msgpack_sbuffer_destroy(&r->body);
+    free(r);
+}
+
+msgpack_packer *phc_req_key(phc_req *r, const char *key)
+{
+    phc_pack_str(&r->pk, key);
+    r->n++;
+    return &r->pk;
+}
+
+void phc_req_num(phc_req *r, const char *key, double v)
+{
+    msgpack_pack_double(phc_req_key(r, key), v);
+}
+
+void phc_req_int(phc_req *r, const char *key, int64_t v)
+{
+    msgpack_pack_int64(phc_req_key(r, key), v);
+}
+
+void phc_req_str(phc_req *r, const char *key, const char *v)
+{
+    phc_pack_str(phc_req_key(r, key), v);
+}
+
+void phc_req_bytes(const phc_req *r, msgpack_sbuffer *out)
+{
+    msgpack_packer pk;
+    msgpack_packer_init(&pk, out, msgpack_sbuffer_write);
+    msgpack_pack_map(&pk, r->n);
+    msgpack_sbuffer_write(out, r->body.data, r->body.size);
+}
+
+/* ---- replies ------------------------------------------------------------------------- */
+
+phc_reply *phc_reply_parse(const void *data, size_t len, ph_msg *msg)
+{
+    phc_reply *r = calloc(1, sizeof *r);
+    if (!r || !(r->data = malloc(len ? len : 1))) {
+        free(r);
+        ph_fail(msg, PH_ENOMEM, "no memory for a %zu-byte reply", len);
+        return NULL;
+    }
+    memcpy(r->data, data, len);
+    msgpack_unpacked_init(&r->u);
+    size_t off = 0;
+    if (msgpack_unpack_next(&r->u, r->data, len, &off) != MSGPACK_UNPACK_SUCCESS || off != len ||
+        r->u.data.type != MSGPACK_OBJECT_MAP) {
+        ph_fail(msg, PH_EFORMAT, "the reply is not one msgpack map");
+        phc_reply_free(r);
+        return NULL;
+    }
+    return r;
+}
+
+void phc_reply_free(phc_reply *r)
+{
+    if (!r)
+        return;
+    msgpack_unpacked_destroy(&r->u);
+    free(r->data);
+    free(r);
+}
+
+const msgpack_object *phc_reply_map(const phc_reply *r)
+{
+    return &r->u.data;
+}
+
+bool phc_reply_ok(const phc_reply *r, ph_msg *msg)
+{
+    const msgpack_object *ok = phc_field(&r->u.data, "ok"), *text;
+    if (ok && ok->type == MSGPACK_OBJECT_BOOLEAN && ok->via.boolean)
+        return true;
+    if (!(text = phc_field(&r->u.data, "message")) ||
+        !phc_obj_str(text, msg->text, sizeof msg->text))
+        snprintf(msg->text, sizeof msg->text, "refused (no message)");
+    return false;
+}
+
+/* str_of points at a str or bin object's bytes; false for other types. */
+static bool str_of(const msgpack_object *o, const char **p, size_t *n)
+{
+    if (o->type == MSGPACK_OBJECT_STR)
+        *p = o->via.str.ptr, *n = o->via.str.size;
+    else if (o->type == MSGPACK_OBJECT_BIN)
+        *p = o->via.bin.ptr, *n = o->via.bin.size;
+    else
+        return false;
+    return true;
+}
+
+const msgpack_object *phc_field(const msgpack_object *map, const char *key)
+{
+    size_t klen = strlen(key), n;
+    const char *p;
+    if (map->type != MSGPACK_OBJECT_MAP)
+        return NULL;
+    for (uint32_t i = 0; i < map->via.map.size; i++)
+        /* An empty str may come with a NULL pointer, which memcmp must not see. */
+        if (str_of(&map->via.map.ptr[i].key, &p, &n) && n == klen && (!n || !memcmp(p, key, n)))
+            return &map->via.map.ptr[i].val;
+    return NULL;
+}
+
+bool phc_obj_str(const msgpack_object *o, char *out, size_t cap)
+{
+    const char *p;
+    size_t n;
+    if (!str_of(o, &p, &n) || n >= cap || (n && memchr(p, 0, n)))
+        return false;
+    if (n)
+        memcpy(out, p, n);
+    out[n] = 0;
+    return true;
+}
+
+bool phc_obj_num(const msgpack_object *o, double *out)
+{
+    if (o->type == MSGPACK_OBJECT_POSITIVE_INTEGER)
+        *out = (double)o->via.u64;
+    else if (o->type == MSGPACK_OBJECT_NEGATIVE_INTEGER)
+        *out = (double)o->via.i64;
+    else if (o->type == MSGPACK_OBJECT_FLOAT32 || o->type == MSGPACK_OBJECT_FLOAT64)
+        *out = o->via.f64;
+    else
+        return false;
+    return isfinite(*out);
+}
+
+bool phc_num(const msgpack_object *map, const char *key, double *out)
+{
+    const msgpack_object *o = phc_field(map, key);
+    return o && phc_obj_num(o, out);
+}
+
+/* ---- JSON ---------------------------------------------------------------------------- */
+
+static void json_str(FILE *f, const char *s, size_t n)
+{
+    fputc('"', f);
+    for (size_t i = 0; i < n; i++) {
+        unsigned char c = (unsigned char)s[i];
+        if (c == '"' || c == '\\')
+            fprintf(f, "\\%c", c);
+        else if (c < 0x20 || c == 0x7f)
+            fprintf(f, "\\u%04x", c); /* also keeps the terminal's escapes out */
+        else
+            fputc(c, f);
+    }
+    fputc('"', f);
+}
+
+/* json_base64: binary values (frame pixels) become base64 strings. */
+static void json_base64(FILE *f, const unsigned char *p, size_t n)
+{
+    static const char t[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    fputc('"', f);
+    for (size_t i = 0; i < n; i += 3) {
+        uint32_t v = (uint32_t)p[i] << 16 | (i + 1 < n ? (uint32_t)p[i + 1] << 8 : 0) |
+                     (i + 2 < n ? p[i + 2] : 0);
+        fprintf(f, "%c%c%c%c", t[v >> 18], t[(v >> 12) & 63], i + 1 < n ? t[(v >> 6) & 63] : '=',
+                i + 2 < n ? t[v & 63] : '=');
+    }
+    fputc('"', f);
+}
+
+static void json_obj(FILE *f, const msgpack_object *o, int depth);
+
+static void json_container(FILE *f, const msgpack_object *o, int depth)
+{
+    bool map = o->type == MSGPACK_OBJECT_MAP;
+    uint32_t n = map ? o->via.map.size : o->via.array.size;
+    fputc(map ? '{' : '[', f);
+    for (uint32_t i = 0; i < n; i++) {
+        if (i)
+            fputc(',', f);
+        if (map) {
+            const char *p;
+            size_t len;
+            /* JSON keys are strings: others are shown as "?". */
+            if (str_of(&o->via.map.ptr[i].key, &p, &len))
+                json_str(f, p, len);
+            else
+                fputs("\"?\"", f);
+            fputc(':', f);
+        }
+        json_obj(f, map ? &o->via.map.ptr[i].val : &o->via.array.ptr[i], depth + 1);
+    }
+    fputc(map ? '}' : ']', f);
+}
+
+static void json_obj(FILE *f, const msgpack_object *o, int depth)
+{
+    if (depth > 32) {
+        fputs("null", f);
+        return;
+    }
+    switch (o->type) {
+    case MSGPACK_OBJECT_BOOLEAN:
+        fputs(o->via.boolean ? "true" : "false", f);
+        break;
+    case MSGPACK_OBJECT_POSITIVE_INTEGER:
+        fprintf(f, "%" PRIu64, o->via.u64);
+        break;
+    case MSGPACK_OBJECT_NEGATIVE_INTEGER:
+        fprintf(f, "%" PRId64, o->via.i64);
+        break;
+    case MSGPACK_OBJECT_FLOAT32:
+    case MSGPACK_OBJECT_FLOAT64:
+        isfinite(o->via.f64) ? fprintf(f, "%.17g", o->via.f64) : fputs("null", f);
+        break;
+    case MSGPACK_OBJECT_STR:
+        json_str(f, o->via.str.ptr, o->via.str.size);
+        break;
+    case MSGPACK_OBJECT_BIN:
+        json_base64(f, (const unsigned char *)o->via.bin.ptr, o->via.bin.size);
+        break;
+    case MSGPACK_OBJECT_ARRAY:
+    case MSGPACK_OBJECT_MAP:
+        json_container(f, o, depth);
+        break;
+    default:
+        fputs("null", f);
+    }
+}
+
+void phc_print_json(FILE *f, const msgpack_object *o)
+{
+    json_obj(f, o, 0);
+}

@@ -1,0 +1,406 @@
+/* conn.c - connections of the command socket and the bytes each makes the daemon hold. */
+#include "conn.h"
+
+#include "log.h"
+
+#include <arpa/inet.h>
+#include <inttypes.h>
+#include <linux/sockios.h>
+#include <linux/tcp.h>
+#include <netinet/in.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/ioctl.h>
+#include <sys/socket.h>
+#include <time.h>
+
+#define REFINE_BYTES 4096 /* below this, the cheap upper bound is taken as it is */
+#define LOGGED 20         /* log lines of each kind; then one per 1000 */
+#define COOL_S 1.0        /* a shed peer's address is refused this long */
+#define COOL_SLOTS 64     /* addresses remembered as cooling; the oldest is forgotten */
+
+typedef struct {
+    int fd;
+    bool tcp;
+    bool shut; /* shed by the daemon; libzmq has yet to report it closed */
+    char addr[INET6_ADDRSTRLEN]; /* the peer, without the port */
+    uint16_t port;
+    uint64_t read_wire, sent_wire; /* counted by the daemon */
+    uint64_t in_held, out_held;    /* measured at the last check */
+    uint64_t out_since;            /* sent since the last check */
+} conn;
+
+typedef struct {
+    char addr[INET6_ADDRSTRLEN];
+    double until;
+} cooling;
+
+struct conn_table {
+    cooling cool[COOL_SLOTS];
+    conn_limits lim;
+    conn **by_fd; /* indexed by descriptor */
+    int nby_fd;
+    int *open; /* descriptors of the open connections, in no order */
+    uint32_t nopen, cap_open;
+    conn_stats st;
+    uint64_t out_now;         /* reply bytes queued in all: the last check plus sends since */
+    uint64_t shut_unreported; /* shut connections whose failed handshake is not yet read */
+    uint64_t logged_total, logged_addr, logged_cool; /* refusals of each kind, for pacing */
+};
+
+conn_table *conn_create(const conn_limits *l)
+{
+    conn_table *t = calloc(1, sizeof *t);
+    if (!t)
+        return NULL;
+    t->lim = *l;
+    return t;
+}
+
+void conn_destroy(conn_table *t)
+{
+    if (!t)
+        return;
+    for (int i = 0; i < t->nby_fd; i++)
+        free(t->by_fd[i]);
+    free(t->by_fd);
+    free(t->open);
+    free(t);
+}
+
+static conn *find(const conn_table *t, int fd)
+{
+    return fd >= 0 && fd < t->nby_fd ? t->by_fd[fd] : NULL;
+}
+
+bool conn_known(const conn_table *t, int fd)
+{
+    return find(t, fd) != NULL;
+}
+
+bool conn_alive(const conn_table *t, int fd)
+{
+    const conn *c = find(t, fd);
+    return c && !c->shut;
+}
+
+/* peer reads fd's peer address; false when fd is not a connected inet socket. */
+static bool peer(int fd, char *addr, size_t cap, uint16_t *port)
+{
+    struct sockaddr_storage ss;
+    socklen_t len = sizeof ss;
+    if (getpeername(fd, (struct sockaddr *)&ss, &len) != 0)
+        return false;
+    if (ss.ss_family == AF_INET) {
+        const struct sockaddr_in *a = (const struct sockaddr_in *)&ss;
+        *port = ntohs(a->sin_port);
+        return inet_ntop(AF_INET, &a->sin_addr, addr, (socklen_t)cap) != NULL;
+    }
+    if (ss.ss_family == AF_INET6) {
+        const struct sockaddr_in6 *a = (const struct sockaddr_in6 *)&ss;
+        *port = ntohs(a->sin6_port);
+        return inet_ntop(AF_INET6, &a->sin6_addr, addr, (socklen_t)cap) != NULL;
+    }
+    return false;
+}
+
+/* same_peer: fd is still the connection c describes. libzmq closes a descriptor on its
+ * own thread, and the kernel may give the number to a newer connection before the
+ * daemon reads the DISCONNECTED event: never shut a descriptor that changed hands. */
+static bool same_peer(const conn *c)
+{
+    char addr[INET6_ADDRSTRLEN];
+    uint16_t port;
+    return c->tcp && peer(c->fd, addr, sizeof addr, &port) && port == c->port &&
+           !strcmp(addr, c->addr);
+}
+
+/* hang_up makes libzmq close fd: it reads end-of-file and drops the connection with all
+ * it held. A zero linger turns libzmq's close into a reset, so the peer learns at once
+ * and no half-closed socket lingers in the kernel with a full window. */
+static void hang_up(int fd)
+{
+    struct linger lg = {1, 0};
+    setsockopt(fd, SOL_SOCKET, SO_LINGER, &lg, sizeof lg);
+    shutdown(fd, SHUT_RDWR);
+}
+
+static bool logged(uint64_t n)
+{
+    return n <= LOGGED || n % 1000 == 0;
+}
+
+static bool grow(conn_table *t, int fd)
+{
+    if (fd >= t->nby_fd) {
+        int n = fd + 64;
+        conn **b = realloc(t->by_fd, (size_t)n * sizeof *b);
+        if (!b)
+            return false;
+        memset(b + t->nby_fd, 0, (size_t)(n - t->nby_fd) * sizeof *b);
+        t->by_fd = b, t->nby_fd = n;
+    }
+    if (t->nopen == t->cap_open) {
+        uint32_t n = t->cap_open ? t->cap_open * 2 : 64;
+        int *o = realloc(t->open, n * sizeof *o);
+        if (!o)
+            return false;
+        t->open = o, t->cap_open = n;
+    }
+    return true;
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* cool_down refuses addr's new connections for COOL_S: a peer shed for what it held
+ * would otherwise come straight back, and each round costs the daemon a connection's
+ * worth of decoding. Connections already open are not touched. */
+static void cool_down(conn_table *t, const char *addr)
+{
+    uint32_t slot = 0;
+    for (uint32_t i = 0; i < COOL_SLOTS; i++) {
+        if (!strcmp(t->cool[i].addr, addr)) {
+            slot = i;
+            break;
+        }
+        if (t->cool[i].until < t->cool[slot].until)
+            slot = i;
+    }
+    snprintf(t->cool[slot].addr, sizeof t->cool[slot].addr, "%s", addr);
+    t->cool[slot].until = now_s() + COOL_S;
+}
+
+bool conn_cooling(const conn_table *t, const char *addr)
+{
+    double now = now_s();
+    for (uint32_t i = 0; i < COOL_SLOTS; i++)
+        if (t->cool[i].until > now && !strcmp(t->cool[i].addr, addr))
+            return true;
+    return false;
+}
+
+static uint32_t from_addr(const conn_table *t, const char *addr)
+{
+    uint32_t n = 0;
+    for (uint32_t i = 0; i < t->nopen; i++)
+        n += !strcmp(t->by_fd[t->open[i]]->addr, addr);
+    return n;
+}
+
+/* refuse shuts a connection a cap refuses. Each cap's refusals are logged at their own
+ * pace, so that a flood of one kind does not hide the other. */
+static void refuse(conn_table *t, int fd, uint64_t *kind, const char *why)
+{
+    hang_up(fd);
+    t->st.refused++;
+    t->shut_unreported++;
+    if (logged(++*kind))
+        log_warn("refused a connection (%" PRIu64 " so far): %s", t->st.refused, why);
+}
+
+bool conn_was_shut(conn_table *t)
+{
+    if (!t->shut_unreported)
+        return false;
+    t->shut_unreported--;
+    return true;
+}
+
+bool conn_accepted(conn_table *t, int fd, char *why, size_t cap)
+{
+    char addr[INET6_ADDRSTRLEN] = "local";
+    uint16_t port = 0;
+    bool tcp = peer(fd, addr, sizeof addr, &port);
+    if (find(t, fd)) /* its DISCONNECTED event was lost: the number is reused */
+        conn_closed(t, fd);
+    if (t->nopen >= t->lim.max_total) {
+        snprintf(why, cap, "from %s: the daemon already has %u connections "
+                 "(commands.max_connections)", addr, t->nopen);
+        refuse(t, fd, &t->logged_total, why);
+        return false;
+    }
+    if (tcp && conn_cooling(t, addr)) {
+        snprintf(why, cap, "%s was closed for holding too much less than %g s ago", addr, COOL_S);
+        refuse(t, fd, &t->logged_cool, why);
+        return false;
+    }
+    uint32_t same = tcp ? from_addr(t, addr) : 0;
+    if (tcp && same >= t->lim.max_per_addr) {
+        snprintf(why, cap, "%s already has %u connections (commands.max_connections_per_address)",
+                 addr, same);
+        refuse(t, fd, &t->logged_addr, why);
+        return false;
+    }
+    conn *c = calloc(1, sizeof *c);
+    if (!c || !grow(t, fd)) {
+        free(c);
+        snprintf(why, cap, "no memory for another connection");
+        hang_up(fd);
+        return false;
+    }
+    c->fd = fd, c->tcp = tcp, c->port = port;
+    snprintf(c->addr, sizeof c->addr, "%s", addr);
+    t->by_fd[fd] = c;
+    t->open[t->nopen++] = fd;
+    t->st.open = t->nopen;
+    return true;
+}
+
+void conn_closed(conn_table *t, int fd)
+{
+    conn *c = find(t, fd);
+    if (!c)
+        return;
+    for (uint32_t i = 0; i < t->nopen; i++)
+        if (t->open[i] == fd) {
+            t->open[i] = t->open[--t->nopen];
+            break;
+        }
+    t->by_fd[fd] = NULL;
+    free(c);
+    t->st.open = t->nopen;
+}
+
+/* ZMTP 3: a frame is a flags byte, a 1- or 8-byte size, then the body. CURVE wraps each
+ * frame's flags and payload in a MESSAGE command: name (8), nonce (8), MAC (16) and
+ * the flags byte (1). */
+uint64_t conn_frame_bytes(const conn_table *t, size_t n)
+{
+    uint64_t body = t->lim.curve ? n + 33 : n;
+    return body + (body > 255 ? 9 : 2);
+}
+
+void conn_read(conn_table *t, int fd, uint64_t wire)
+{
+    conn *c = find(t, fd);
+    if (c)
+        c->read_wire += wire;
+}
+
+void conn_sent(conn_table *t, int fd, uint64_t wire)
+{
+    conn *c = find(t, fd);
+    if (c) {
+        c->sent_wire += wire;
+        c->out_since += wire;
+        t->out_now += wire;
+    }
+}
+
+uint64_t conn_held(const conn_table *t, int fd)
+{
+    const conn *c = find(t, fd);
+    return c ? c->out_held : 0;
+}
+
+uint64_t conn_unread_total(const conn_table *t)
+{
+    return t->out_now;
+}
+
+uint64_t conn_unread(const conn_table *t, int fd)
+{
+    const conn *c = find(t, fd);
+    return c ? c->out_held + c->out_since : 0;
+}
+
+static uint64_t minus(uint64_t a, uint64_t b)
+{
+    return a > b ? a - b : 0;
+}
+
+/* measure: what libzmq holds for c, from the kernel's counts. Data still in the kernel's
+ * buffers is not the daemon's memory; it is asked for only when the cheap bound is big. */
+static void measure(conn *c)
+{
+    struct tcp_info ti;
+    socklen_t len = sizeof ti;
+    c->out_since = 0;
+    if (!c->tcp || getsockopt(c->fd, IPPROTO_TCP, TCP_INFO, &ti, &len) != 0 ||
+        len < offsetof(struct tcp_info, tcpi_bytes_received) + sizeof ti.tcpi_bytes_received) {
+        c->in_held = c->out_held = 0;
+        return;
+    }
+    c->in_held = minus(ti.tcpi_bytes_received, c->read_wire);
+    c->out_held = minus(c->sent_wire, ti.tcpi_bytes_acked);
+    int q = 0;
+    if (c->in_held > REFINE_BYTES && ioctl(c->fd, SIOCINQ, &q) == 0)
+        c->in_held = minus(c->in_held, (uint64_t)q);
+    if (c->out_held > REFINE_BYTES && ioctl(c->fd, SIOCOUTQ, &q) == 0)
+        c->out_held = minus(c->out_held, (uint64_t)q);
+}
+
+static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64_t limit)
+{
+    bool same = same_peer(c);
+    c->tcp = false; /* shut (or gone): measure it no more until libzmq reports it closed */
+    c->shut = true;
+    c->in_held = c->out_held = 0;
+    if (!same)
+        return;
+    hang_up(c->fd);
+    cool_down(t, c->addr);
+    t->shut_unreported++;
+    if (logged(++t->st.shed))
+        log_warn("closed the connection from %s:%u (%" PRIu64 " so far): it holds %" PRIu64
+                 " bytes of %s (limit %" PRIu64 ")",
+                 c->addr, c->port, t->st.shed, held, what, limit);
+}
+
+/* shed_largest sheds the largest holders until the total is within limit. */
+static uint32_t shed_largest(conn_table *t, bool in, uint64_t total, uint64_t limit)
+{
+    uint32_t n = 0;
+    while (total > limit) {
+        conn *worst = NULL;
+        for (uint32_t i = 0; i < t->nopen; i++) {
+            conn *c = t->by_fd[t->open[i]];
+            uint64_t h = in ? c->in_held : c->out_held;
+            if (h && (!worst || h > (in ? worst->in_held : worst->out_held)))
+                worst = c;
+        }
+        if (!worst)
+            break;
+        uint64_t h = in ? worst->in_held : worst->out_held;
+        total -= h;
+        shed(t, worst, in ? "unfinished messages (all connections)" : "unread replies (all connections)",
+             h, limit);
+        n++;
+    }
+    return n;
+}
+
+uint32_t conn_check(conn_table *t)
+{
+    uint64_t in = 0, out = 0;
+    uint32_t n = 0;
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        conn *c = t->by_fd[t->open[i]];
+        measure(c);
+        if (c->in_held > t->lim.in_per_conn) {
+            shed(t, c, "unfinished messages", c->in_held, t->lim.in_per_conn), n++;
+            continue;
+        }
+        in += c->in_held, out += c->out_held;
+    }
+    t->st.in_held = in, t->st.out_held = out;
+    t->out_now = out;
+    if (in > t->st.in_peak)
+        t->st.in_peak = in;
+    if (out > t->st.out_peak)
+        t->st.out_peak = out;
+    n += shed_largest(t, true, in, t->lim.in_total);
+    n += shed_largest(t, false, out, t->lim.out_total);
+    return n;
+}
+
+conn_stats conn_get_stats(const conn_table *t)
+{
+    return t->st;
+}

@@ -1,0 +1,95 @@
+/* conn.h - the command socket's connections, each with the bytes a peer makes the
+ * daemon hold, and the caps that bound them.
+ *
+ * libzmq bounds neither of the two ways a peer can make a ROUTER hold memory: the
+ * parts of a multi-part message that never ends (the high-water mark counts whole
+ * messages only, so the parts pile up where the daemon cannot read them), and replies
+ * that are never read (the high-water mark counts messages, not bytes). It does tell
+ * the daemon each connection's descriptor (monitor events, ZMQ_SRCFD), and the kernel
+ * counts each TCP connection's bytes (TCP_INFO). The difference between what arrived
+ * and what the daemon has read is what libzmq holds for that peer; likewise between
+ * what the daemon sent and what left the socket. conn measures both, and sheds the
+ * connection that holds the most when a total is exceeded: shutdown(2) on its
+ * descriptor makes libzmq close it and free what it held, and its address is refused for
+ * a second, so that the same peer cannot make the daemon decode its flood again at once.
+ *
+ * Connections that are not TCP (ipc://) carry no byte counts and are only counted.
+ */
+#ifndef CONN_H
+#define CONN_H
+
+#include <stdbool.h>
+#include <stddef.h>
+#include <stdint.h>
+
+typedef struct conn_table conn_table;
+
+typedef struct {
+    uint32_t max_total;    /* connections at once */
+    uint32_t max_per_addr; /* connections at once from one peer address */
+    uint64_t in_per_conn;  /* wire bytes received but not yet read, per connection */
+    uint64_t in_total;     /* ... over all connections */
+    uint64_t out_per_conn; /* reply bytes queued in libzmq, per connection */
+    uint64_t out_total;    /* ... over all connections */
+    bool curve;            /* frames carry CURVE's MESSAGE framing */
+} conn_limits;
+
+typedef struct {
+    uint32_t open;          /* connections now */
+    uint64_t refused;       /* connections shut at accept by a cap */
+    uint64_t shed;          /* connections shut for holding too many bytes */
+    uint64_t in_held;       /* bytes received and unread, at the last check */
+    uint64_t out_held;      /* reply bytes queued, at the last check */
+    uint64_t in_peak, out_peak;
+} conn_stats;
+
+conn_table *conn_create(const conn_limits *l);
+void conn_destroy(conn_table *t);
+
+/* conn_accepted registers a new connection. When a cap refuses it, it is shut down,
+ * why says which cap, and false is returned. */
+bool conn_accepted(conn_table *t, int fd, char *why, size_t cap);
+
+/* conn_cooling: addr had a connection shed less than a second ago; its new ones are
+ * refused (at the handshake, or at accept). */
+bool conn_cooling(const conn_table *t, const char *addr);
+
+/* conn_closed forgets fd's connection. */
+void conn_closed(conn_table *t, int fd);
+
+/* conn_was_shut: whether a failed handshake just reported is of a connection the table
+ * shut (its cap refused it, or it held too much). Each call accounts for one. */
+bool conn_was_shut(conn_table *t);
+
+/* conn_known tells whether fd is a connection of the table. */
+bool conn_known(const conn_table *t, int fd);
+
+/* conn_alive: fd is known and was not shed (a shed connection's unread requests are
+ * dropped: its replies could only pile up in a pipe that is closing). */
+bool conn_alive(const conn_table *t, int fd);
+
+/* conn_frame_bytes is the size on the wire of one frame of n payload bytes. */
+uint64_t conn_frame_bytes(const conn_table *t, size_t n);
+
+/* conn_read counts wire bytes of a message the daemon read from fd; conn_sent, of one
+ * it queued for fd. */
+void conn_read(conn_table *t, int fd, uint64_t wire);
+void conn_sent(conn_table *t, int fd, uint64_t wire);
+
+/* conn_unread returns the reply bytes fd's peer has not taken yet (as of the last
+ * check, plus what was sent since). */
+uint64_t conn_unread(const conn_table *t, int fd);
+
+/* conn_held: fd's unread reply bytes at the last check only. */
+uint64_t conn_held(const conn_table *t, int fd);
+
+/* conn_unread_total: the same over all connections. */
+uint64_t conn_unread_total(const conn_table *t);
+
+/* conn_check measures every connection and sheds those over a limit, the largest
+ * holders first while a total is exceeded. Returns how many it shed; each is logged. */
+uint32_t conn_check(conn_table *t);
+
+conn_stats conn_get_stats(const conn_table *t);
+
+#endif

@@ -1,0 +1,363 @@
+#!/usr/bin/python3
+"""bounds_test.py - attacks on the command port, each judged by the bound it must keep.
+
+The real physarumd, attacked over real TCP by raw ZMTP peers and pyzmq clients, inside a
+private network namespace (netns_run.sh). For every attack:
+  - the daemon's RSS stays within commands.memory_budget_mib of idle, during and after;
+  - a well-behaved client's status round trip p99 stays under 20 ms;
+  - stepping recovers to at least half of idle within 2 s of the attack's end;
+  - where requests are refused, the state is unchanged.
+Usage: bounds_test.py BUILD_DIR [--full] [TestName ...]
+"""
+import json
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+import unittest
+import warnings
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "integration"))
+import msgpack  # noqa: E402
+import zmq  # noqa: E402
+
+import harness  # noqa: E402
+from harness import Client, Daemon, Tap  # noqa: E402
+import adv  # noqa: E402
+from adv import MIB, Prober, RawPeer, frame, rss_kib, steps_per_s  # noqa: E402
+
+warnings.simplefilter("ignore", ResourceWarning)
+
+BUILD = sys.argv[1]
+FULL = "--full" in sys.argv
+PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
+harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
+BUDGET_MIB = 64
+SCALE = 4 if FULL else 1  # --full: the attacks at four times the bytes
+
+RUNNING = {
+    "seed": 3,
+    "arena": {"width": 200, "height": 200},
+    "setup": [{"cmd": "add_blob", "x": 100, "y": 100, "n": 3000}],
+    "run": {"mode": "running", "rate": 200},
+    "telemetry": {"frame_hz": 2},
+}
+LOCKSTEP = dict(RUNNING, run={"mode": "lockstep"})
+
+
+class RssWatch:
+    """Samples the daemon's RSS every 5 ms in the background; keeps the peak."""
+
+    def __init__(self, pid):
+        self.pid, self.peak, self.stop_flag = pid, rss_kib(pid), False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while not self.stop_flag:
+            self.peak = max(self.peak, rss_kib(self.pid))
+            time.sleep(0.005)
+
+    def stop(self):
+        self.stop_flag = True
+        self.thread.join(5)
+        return self.peak
+
+
+FIGURES = {}
+
+
+class Attack(unittest.TestCase):
+    """Runs one attack between idle and recovery measurements, and asserts the bounds."""
+
+    config = RUNNING
+
+    def setUp(self):
+        self.d = Daemon(self.config)
+        time.sleep(0.5)  # past start-up allocations
+        self.idle_rss = rss_kib(self.d.proc.pid)
+        self.idle_sps = (steps_per_s(self.d.call, 1.0)
+                         if self.config["run"]["mode"] == "running" else None)
+        self.prober = Prober(self.d.endpoint)
+        self.watch = RssWatch(self.d.proc.pid)
+
+    def tearDown(self):
+        self.prober.finish()
+        self.watch.stop()
+        self.d.stop()
+
+    def judge(self, name, settle=2.0):
+        """The bounds every attack must keep; called when the attack has ended."""
+        peak = self.watch.stop()
+        self.prober.finish()
+        p99, errors, n = self.prober.p99(), self.prober.errors, len(self.prober.rtts)
+        time.sleep(settle)
+        after = rss_kib(self.d.proc.pid)
+        sps = steps_per_s(self.d.call, 1.0) if self.idle_sps else None
+        st = self.d.call(cmd="status")
+        FIGURES[name] = {
+            "idle_rss_kib": self.idle_rss, "peak_rss_kib": peak, "after_rss_kib": after,
+            "peak_above_idle_mib": round((peak - self.idle_rss) / 1024, 1),
+            "after_above_idle_mib": round((after - self.idle_rss) / 1024, 1),
+            "probe_p99_ms": round(p99 * 1000, 2), "probes": n,
+            "idle_steps_per_s": self.idle_sps and round(self.idle_sps),
+            "steps_per_s_after": sps and round(sps),
+            "shed": st["connections_shed"], "refused": st["connections_refused"],
+        }
+        print(f"\n  {name}: {json.dumps(FIGURES[name])}", file=sys.stderr)
+        self.assertEqual(errors, [], "the well-behaved client was not served")
+        self.assertGreater(n, 10, "too few round trips measured")
+        self.assertLess(p99, adv.RTT_P99_S, "status round trip p99 during the attack")
+        if not adv.SANITIZED:
+            self.assertLess(peak - self.idle_rss, BUDGET_MIB * 1024, "RSS above idle, peak")
+            self.assertLess(after - self.idle_rss, BUDGET_MIB * 1024, "RSS above idle, after")
+        if sps is not None:
+            self.assertGreater(sps, 0.5 * self.idle_sps, "stepping did not recover")
+        return st
+
+
+class Multipart(Attack):
+    def test_unfinished_multipart(self):
+        """Frames with MORE and never a last one: libzmq queues them where the daemon
+        cannot read them. 21 MB per attacker on the wire grew the daemon by 640 MB."""
+        h0 = self.d.call(cmd="status", hash=True)
+        chunk = frame(b"", more=True) * 32768  # 64 KiB of empty frames
+        sent = 0
+        goal = 4 * 21 * MIB * SCALE
+        peers = [RawPeer(self.d.endpoint, name=b"mp%d" % i) for i in range(4)]
+        deadline = time.time() + 20
+        while sent < goal and time.time() < deadline:
+            for i, p in enumerate(peers):
+                try:
+                    if p is None:  # shed: come back, as an attacker would
+                        p = peers[i] = RawPeer(self.d.endpoint, name=b"mp%d" % i)
+                    p.send(chunk)
+                    sent += len(chunk)
+                except OSError:
+                    if p:
+                        p.close()
+                    peers[i] = None
+        time.sleep(0.3)
+        for p in peers:
+            if p:
+                p.close()
+        st = self.judge("unfinished multipart (%d MB sent)" % (sent // 1000000))
+        self.assertGreater(st["connections_shed"], 0)
+        self.assertLess(st["held_in_bytes"], 4 * 65536 + 8192)
+        # Nothing complete was sent, so nothing was applied (the world free-runs, so
+        # compare the config and the stimuli rather than the moving state).
+        self.assertEqual(st["config_hash"], h0["config_hash"])
+        self.assertEqual(st["stimuli"], h0["stimuli"])
+        self.assertIn("unfinished messages", self.d.log_text())
+
+
+class UnreadReplies(Attack):
+    def test_unread_replies(self):
+        """Frame requests whose replies are never read: 40 KB each, queued per
+        connection without a byte limit before."""
+        req = frame(msgpack.packb({"cmd": "frame"}))
+        peers = [RawPeer(self.d.endpoint, name=b"ur%d" % i, rcvbuf=4096) for i in range(8)]
+        deadline = time.time() + 3.0 * SCALE  # long enough for a p99 of the probes
+        while time.time() < deadline:
+            for p in peers:
+                try:
+                    p.send(req * 10)
+                except OSError:
+                    pass
+            time.sleep(0.002)
+        time.sleep(1.0)
+        st_during = self.d.call(cmd="status")
+        self.assertLess(st_during["held_out_bytes"], BUDGET_MIB * 3 // 8 * MIB + 8 * MIB)
+        for p in peers:
+            p.close()
+        st = self.judge("unread frame replies (8 connections)")
+        self.assertLess(st["held_out_bytes"], 1 * MIB)
+
+    def test_refused_while_unread(self):
+        """A client past its unread-reply budget is refused, and says so, until it reads."""
+        c = Client(self.d.endpoint, "slow", zmq.Context())
+        c.sock.setsockopt(zmq.RCVHWM, 1)
+        c.sock.setsockopt(zmq.RCVBUF, 4096)
+        for _ in range(600):
+            c.send_raw(msgpack.packb({"cmd": "frame"}))
+        time.sleep(1.0)
+        replies = []
+        while c.sock.poll(500):
+            replies.append(msgpack.unpackb(c.sock.recv(), raw=False))
+        refused = [r for r in replies if not r["ok"]]
+        self.assertEqual(len(replies), 600, "every request gets exactly one reply")
+        self.assertTrue(refused, "no request was refused for unread replies")
+        self.assertEqual(refused[0]["error"], "limit_exceeded")
+        self.assertIn("unread", refused[0]["message"])
+        self.assertTrue(c.call(cmd="frame")["ok"], "served again once it read")
+        c.close()
+        self.judge("unread replies, one pyzmq client")
+
+
+class QueuedSteps(Attack):
+    config = LOCKSTEP
+
+    def test_queued_steps(self):
+        """20,000 queued step requests took 660 MB, starved other clients, and ran on
+        after their sender left."""
+        h0 = self.d.call(cmd="status", hash=True)
+        flood = Client(self.d.endpoint, "flooder", zmq.Context())
+        n = 20000 * SCALE
+        for _ in range(n):
+            flood.send_raw(msgpack.packb({"cmd": "step", "n": 50}))
+        time.sleep(0.2)
+        other = Client(self.d.endpoint, "other", zmq.Context())
+        t = time.time()
+        r = other.call(timeout=5, cmd="step", n=1)
+        waited = time.time() - t
+        self.assertTrue(r["ok"], r)
+        self.assertLess(waited, 2.0, "another client's step waited behind the flood")
+        replies = []
+        while flood.sock.poll(1000):
+            replies.append(msgpack.unpackb(flood.sock.recv(), raw=False))
+        ok = [x for x in replies if x["ok"]]
+        refused = [x for x in replies if not x["ok"]]
+        self.assertEqual(len(replies), n)
+        self.assertTrue(all(x["error"] == "limit_exceeded" for x in refused))
+        self.assertLess(len(ok), n // 4, "the queue cap did not hold")
+        st = self.d.call(cmd="status")
+        self.assertEqual(st["step"] - h0["step"], 50 * len(ok) + 1, "refused steps ran")
+        # A client that leaves takes its queued steps with it.
+        for _ in range(4):
+            flood.send_raw(msgpack.packb({"cmd": "step", "n": 100000}))
+        time.sleep(0.3)
+        flood.close()
+        time.sleep(0.5)
+        s1 = self.d.call(cmd="status")
+        time.sleep(0.5)
+        s2 = self.d.call(cmd="status")
+        self.assertEqual(s2["queued_steps"], 0)
+        self.assertEqual(s1["step"], s2["step"], "steps ran on after their client left")
+        other.close()
+        self.judge("queued steps (%d requests)" % n)
+
+
+class Connections(Attack):
+    config = dict(RUNNING, commands={"max_connections": 300, "max_connections_per_address": 64})
+
+    def test_connections(self):
+        """At the descriptor limit, about 1,000 connections locked every client out."""
+        keeper = Client(self.d.endpoint, "keeper", zmq.Context())
+        self.assertTrue(keeper.call(cmd="status")["ok"])
+        peers = []
+        for i in range(1200):
+            src = "127.0.0.2" if i < 200 else "127.0.1.%d" % (i % 50 + 1)
+            try:
+                peers.append(RawPeer(self.d.endpoint, src=src))
+            except OSError:
+                pass
+        time.sleep(1.0)
+        st = self.d.call(cmd="status")
+        self.assertLessEqual(st["connections"], 300)
+        self.assertGreaterEqual(st["connections_refused"], 800)
+        t = time.time()
+        self.assertTrue(keeper.call(cmd="status")["ok"])
+        self.assertLess(time.time() - t, 0.2)
+        log = self.d.log_text()
+        self.assertIn("commands.max_connections_per_address", log)
+        self.assertIn("commands.max_connections)", log)
+        limits = open(f"/proc/{self.d.proc.pid}/limits").read()
+        soft, hard = re.search(r"Max open files\s+(\d+)\s+(\d+)", limits).groups()
+        self.assertEqual(soft, hard, "the descriptor soft limit was not raised")
+        for p in peers:
+            p.close()
+        time.sleep(0.5)
+        fresh = Client(self.d.endpoint, "fresh", zmq.Context())
+        self.assertTrue(fresh.call(timeout=3, cmd="status")["ok"], "a new client after the attack")
+        fresh.close()
+        keeper.close()
+        self.judge("1,200 connections (cap 300, 64 per address)")
+
+
+class Events(Attack):
+    def test_garbage_events(self):
+        """200 KB of empty frames became 62,000 events: now a count per client a second."""
+        tap = Tap(prefix="T_", seconds=20)
+        try:
+            g = Client(self.d.endpoint, "garbage", zmq.Context())
+            mark = tap.mark()
+            n, got = 100000, 0
+            for _ in range(n // 1000):
+                for _ in range(1000):
+                    g.send_raw(b"")
+                while g.sock.poll(0 if got < n - 20000 else 1):
+                    g.sock.recv()
+                    got += 1
+            while got < n and g.sock.poll(5000):
+                g.sock.recv()
+                got += 1
+            self.assertEqual(got, n, "every request gets one reply")
+            time.sleep(2.5)
+            events = tap.messages("EVENTS", since=mark)
+            counted = 0
+            for e in events:
+                if e["client"] == "garbage":
+                    counted += json.loads(e["args"] or "{}").get("rejected", 1)
+            self.assertLess(len(events), 20, "events were not coalesced")
+            self.assertEqual(counted, n, "every rejection is counted in some event")
+            g.close()
+        finally:
+            tap.stop()
+        self.judge("100,000 empty requests")
+
+
+class Rates(unittest.TestCase):
+    def test_tiny_rates(self):
+        d = Daemon(RUNNING)
+        try:
+            tap = Tap(prefix="T_", seconds=20)
+            r = d.call(cmd="rate", steps_per_s=1e-300)
+            self.assertEqual((r["ok"], r["error"], r["field"]), (False, "out_of_range", "steps_per_s"))
+            self.assertTrue(d.call(cmd="rate", steps_per_s=0.01)["ok"])
+            time.sleep(0.5)
+            self.assertTrue(d.call(cmd="rate", steps_per_s=200)["ok"])
+            time.sleep(0.2)
+            self.assertGreater(steps_per_s(d.call, 1.0), 100, "a rate change did not retime")
+            for f in ("frame_hz", "blobs_hz"):
+                r = d.call(cmd="telemetry", **{f: 0.001})
+                self.assertEqual((r["ok"], r["field"]), (False, f))
+            self.assertTrue(d.call(cmd="telemetry", frame_hz=0.01)["ok"])
+            time.sleep(0.5)
+            self.assertTrue(d.call(cmd="telemetry", frame_hz=5)["ok"])
+            mark = tap.mark()
+            tap.wait_for("FLUX", timeout=1.0, since=mark)
+            tap.stop()
+            h = d.call(cmd="telemetry", frame_downsample=1, frame_max_bytes=1024)
+            self.assertEqual((h["ok"], h["error"], h["field"]), (False, "invalid_argument",
+                                                                  "frame_downsample"))
+            self.assertIn("no flux frame could ever be published", h["message"])
+        finally:
+            d.stop()
+
+    def test_config_and_flags(self):
+        d = Daemon(RUNNING)
+        d.stop()
+        path = os.path.join(d.tmp.name, "bad.json")
+        for run, tele, what in (({"rate": 0.001}, {}, "run.rate"),
+                                ({}, {"frame_hz": 1e-9}, "telemetry.frame_hz"),
+                                ({}, {"frame_downsample": 1, "frame_max_bytes": 1024},
+                                 "telemetry.frame_downsample")):
+            with open(path, "w") as f:
+                json.dump(dict(RUNNING, run=dict(RUNNING["run"], **run),
+                               telemetry=dict(RUNNING["telemetry"], **tele)), f)
+            p = subprocess.run([PHYSARUMD, "--check-config", path], capture_output=True, text=True,
+                               timeout=10)
+            self.assertEqual(p.returncode, 2, p.stderr)
+            self.assertIn(what, p.stderr)
+        p = subprocess.run([PHYSARUMD, "--rate", "1e-300", "--check-config", path],
+                           capture_output=True, text=True, timeout=10)
+        self.assertEqual(p.returncode, 2)
+        self.assertIn("--rate", p.stderr)
+
+
+if __name__ == "__main__":
+    args = [a for a in sys.argv[2:] if a != "--full"]
+    result = unittest.main(argv=[sys.argv[0]] + args, verbosity=2, warnings="ignore", exit=False)
+    sys.exit(0 if result.result.wasSuccessful() else 1)

@@ -1,0 +1,295 @@
+/* phc_test.c - the client library: safe LCM decoding of every type (round trips, every
+ * truncation, lying counts and lengths, the daemon's invariants), key files as untrusted
+ * input, strict replies, terminal escaping. Under LeakSanitizer a refused message that
+ * leaked would fail it too. */
+#include "lcm_samples.h"
+#include "phc.h"
+#include "tcase.h"
+
+#include <fcntl.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <sys/stat.h>
+#include <unistd.h>
+#include <zmq.h>
+
+static void put32(uint8_t *p, int32_t v)
+{
+    uint32_t u = (uint32_t)v;
+    p[0] = (uint8_t)(u >> 24), p[1] = (uint8_t)(u >> 16), p[2] = (uint8_t)(u >> 8),
+    p[3] = (uint8_t)u;
+}
+
+static int32_t get32(const uint8_t *p)
+{
+    return (int32_t)((uint32_t)p[0] << 24 | (uint32_t)p[1] << 16 | (uint32_t)p[2] << 8 | p[3]);
+}
+
+static ph_err decode(phc_type t, const uint8_t *buf, size_t len)
+{
+    phc_msg m;
+    ph_err e = phc_lcm_decode(t, buf, len, &m, NULL);
+    if (!e)
+        phc_lcm_release(t, &m);
+    return e;
+}
+
+static void test_every_type_round_trips(void)
+{
+    for (int t = 0; t < PHC_NTYPES; t++) {
+        int len;
+        uint8_t *buf = sample_encode(t, &len), again[4096];
+        phc_msg m;
+        ph_msg msg = {""};
+        CHECKF(len > 8 && phc_lcm_check(t, buf, (size_t)len, &msg) == PH_OK, "%s: %s",
+               phc_lcm_type_name(t), msg.text);
+        CHECKF(phc_lcm_decode(t, buf, (size_t)len, &m, &msg) == PH_OK, "%s: %s",
+               phc_lcm_type_name(t), msg.text);
+        /* The walk and lcm-gen's decoder agree byte for byte: decoded and encoded again,
+         * the sample is what it was. */
+        CHECKF(sample_reencode(t, &m, again, sizeof again) == len &&
+                   !memcmp(buf, again, (size_t)len),
+               "%s", phc_lcm_type_name(t));
+        phc_lcm_release(t, &m);
+        free(buf);
+    }
+}
+
+static void test_every_truncation_and_extension_is_refused(void)
+{
+    for (int t = 0; t < PHC_NTYPES; t++) {
+        int len;
+        uint8_t *buf = sample_encode(t, &len);
+        for (int n = 0; n < len; n++)
+            CHECKF(decode(t, buf, (size_t)n) == PH_EFORMAT, "%s cut to %d bytes",
+                   phc_lcm_type_name(t), n);
+        buf[len] = 0;
+        CHECKF(decode(t, buf, (size_t)len + 1) == PH_EFORMAT, "%s + 1 byte", phc_lcm_type_name(t));
+        free(buf);
+    }
+}
+
+static void test_lying_counts_and_lengths_are_refused(void)
+{
+    const int32_t lies[] = {INT32_MAX, INT32_MIN, -1, 0x10000000};
+    for (int t = 0; t < PHC_NTYPES; t++) {
+        int len;
+        uint8_t *buf = sample_encode(t, &len);
+        sample_count c[8];
+        int n = sample_counts(t, c);
+        for (int k = 0; k < n; k++) {
+            /* Not a lie if the sample does not hold the honest value there. */
+            CHECKF(get32(buf + c[k].offset) == c[k].value, "%s: offset %d holds %d",
+                   phc_lcm_type_name(t), c[k].offset, get32(buf + c[k].offset));
+            for (size_t l = 0; l < sizeof lies / sizeof lies[0]; l++) {
+                put32(buf + c[k].offset, lies[l]);
+                CHECKF(decode(t, buf, (size_t)len) != PH_OK, "%s: %d at %d", phc_lcm_type_name(t),
+                       lies[l], c[k].offset);
+            }
+            put32(buf + c[k].offset, c[k].value + 1);
+            CHECKF(decode(t, buf, (size_t)len) != PH_OK, "%s: one more at %d", phc_lcm_type_name(t),
+                   c[k].offset);
+            put32(buf + c[k].offset, c[k].value);
+        }
+        CHECK(decode(t, buf, (size_t)len) == PH_OK);
+        free(buf);
+    }
+}
+
+/* The datagram: a 168-byte BLOBS with one blob that claims 2^31-1 of them. */
+static void test_the_168_byte_blobs_is_refused(void)
+{
+    physarum_blob_t b = sample_blob(1);
+    b.nabsorbed = 0;
+    physarum_blobs_t bs = {1, 2, 150, 0, 1, &b};
+    uint8_t buf[256];
+    int len = physarum_blobs_t_encode(buf, 0, sizeof buf, &bs);
+    CHECK(len == 168 && decode(PHC_BLOBS, buf, 168) == PH_OK);
+    put32(buf + 32, INT32_MAX);
+    ph_msg msg;
+    CHECK(phc_lcm_check(PHC_BLOBS, buf, 168, &msg) == PH_EFORMAT);
+    CHECKF(strstr(msg.text, "nblobs") || strstr(msg.text, "blobs"), "%s", msg.text);
+}
+
+static void test_wrong_fingerprint_and_oversize(void)
+{
+    int len;
+    uint8_t *buf = sample_encode(PHC_BLOBS, &len);
+    CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_EFORMAT); /* another type's bytes */
+    buf[3] ^= 1;
+    CHECK(decode(PHC_BLOBS, buf, (size_t)len) == PH_EFORMAT);
+    CHECK(phc_lcm_check(PHC_BLOBS, buf, PHC_LCM_MAX_BYTES + 1, NULL) == PH_ELIMIT);
+    CHECK(phc_lcm_check(PHC_NTYPES, buf, (size_t)len, NULL) == PH_EINVAL);
+    free(buf);
+}
+
+static void test_strings_end_in_their_only_nul(void)
+{
+    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+    uint8_t buf[512];
+    int len = physarum_status_t_encode(buf, 0, sizeof buf, &s);
+    CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_OK);
+    buf[44 + 7] = 'x'; /* the NUL of "running" (length at 40, bytes from 44) */
+    CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_EFORMAT);
+    buf[44 + 7] = 0, buf[44 + 2] = 0; /* an inner NUL: not something LCM can encode */
+    CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_EFORMAT);
+}
+
+/* blobs_verdict encodes bs and decodes it, invariants and all. */
+static ph_err blobs_verdict(physarum_blobs_t *bs)
+{
+    uint8_t buf[1024];
+    int len = physarum_blobs_t_encode(buf, 0, sizeof buf, bs);
+    return decode(PHC_BLOBS, buf, (size_t)len);
+}
+
+static void test_daemon_invariants_are_kept(void)
+{
+    physarum_blob_t b[2] = {sample_blob(1), sample_blob(2)};
+    physarum_blobs_t bs = {1, 2, 400, 100, 2, b};
+    CHECK(blobs_verdict(&bs) == PH_OK);
+    bs.particles = 401; /* the counts do not add up */
+    CHECK(blobs_verdict(&bs) == PH_EFORMAT);
+    bs.particles = 400, b[1].cx = NAN;
+    CHECK(blobs_verdict(&bs) == PH_EFORMAT);
+    b[1].cx = 1e300;
+    CHECK(blobs_verdict(&bs) == PH_EFORMAT);
+    b[1] = sample_blob(2), b[1].area = -5;
+    CHECK(blobs_verdict(&bs) == PH_EFORMAT);
+    b[1] = sample_blob(2), b[1].id = -3;
+    CHECK(blobs_verdict(&bs) == PH_EFORMAT);
+    uint8_t px[6] = {0}, buf[256];
+    physarum_flux_frame_t f = {2, 422, 0, 0, 0, 6, 4, 2, 3, 2, 40.0, 1, 6, px};
+    int len = physarum_flux_frame_t_encode(buf, 0, sizeof buf, &f);
+    CHECK(decode(PHC_FLUX_FRAME, buf, (size_t)len) == PH_OK);
+    f.width = 1000; /* readers would index 2000 pixels of 6 */
+    len = physarum_flux_frame_t_encode(buf, 0, sizeof buf, &f);
+    CHECK(decode(PHC_FLUX_FRAME, buf, (size_t)len) == PH_EFORMAT);
+    f.width = 3, f.downsample = 0;
+    len = physarum_flux_frame_t_encode(buf, 0, sizeof buf, &f);
+    CHECK(decode(PHC_FLUX_FRAME, buf, (size_t)len) == PH_EFORMAT);
+}
+
+/* ---- keys ---------------------------------------------------------------------------- */
+
+static const char *write_file(const char *name, const char *text, mode_t mode)
+{
+    static char path[256];
+    snprintf(path, sizeof path, "/tmp/phc_test.%d.%s", (int)getpid(), name);
+    unlink(path);
+    int fd = open(path, O_WRONLY | O_CREAT | O_EXCL, mode);
+    if (fd >= 0) {
+        CHECK(write(fd, text, strlen(text)) == (ssize_t)strlen(text));
+        close(fd);
+        chmod(path, mode);
+    }
+    return path;
+}
+
+static void test_key_files_are_untrusted_input(void)
+{
+    char pub[41], sec[41], text[200];
+    CHECK(zmq_curve_keypair(pub, sec) == 0);
+    phc_key k;
+    ph_msg msg;
+    snprintf(text, sizeof text, "%s\n%s\n", PHC_SECRET_MARK, sec);
+    const char *p = write_file("a.key", text, 0600);
+    CHECK(phc_key_read(p, true, &k, &msg) == PH_OK && !strcmp(k.z85, sec));
+    chmod(p, 0644); /* anyone may read it: refused, saying which file and why */
+    CHECK(phc_key_read(p, true, &k, &msg) == PH_EDENIED);
+    CHECKF(strstr(msg.text, p) && strstr(msg.text, "mode 0644") && strstr(msg.text, "chmod 600"),
+           "%s", msg.text);
+    CHECK(phc_key_read(p, false, &k, &msg) == PH_OK); /* a public key may be public */
+    unlink(p);
+    p = write_file("two.key", "# x\n\nnot a key\n", 0600);
+    CHECK(phc_key_read(p, true, &k, &msg) == PH_EFORMAT && strstr(msg.text, "line 3"));
+    unlink(p);
+    CHECK(phc_key_read("/dev/zero", false, &k, &msg) == PH_EIO); /* no hang */
+    CHECK(phc_key_read("/tmp", false, &k, &msg) == PH_EIO);
+    char fifo[256];
+    snprintf(fifo, sizeof fifo, "/tmp/phc_test.%d.fifo", (int)getpid());
+    unlink(fifo);
+    CHECK(mkfifo(fifo, 0600) == 0);
+    CHECK(phc_key_read(fifo, true, &k, &msg) == PH_EIO); /* no writer: no hang either */
+    unlink(fifo);
+    char big[8192];
+    memset(big, '#', sizeof big - 1), big[sizeof big - 1] = 0;
+    p = write_file("big.key", big, 0600);
+    CHECK(phc_key_read(p, true, &k, &msg) == PH_ELIMIT);
+    unlink(p);
+    CHECK(phc_key_parse(pub, &k) && !phc_key_parse("short", &k));
+}
+
+static void test_a_public_key_is_not_a_secret(void)
+{
+    char pub[41], sec[41], other_pub[41], other_sec[41], text[200], key_path[256];
+    CHECK(zmq_curve_keypair(pub, sec) == 0 && zmq_curve_keypair(other_pub, other_sec) == 0);
+    phc_key k;
+    ph_msg msg;
+    /* keygen's NAME.pub (mode 0644) as --key: named for what it is, not for its mode. */
+    snprintf(text, sizeof text, "%s\n%s\n", PHC_PUBLIC_MARK, pub);
+    const char *p = write_file("b.pub", text, 0644);
+    CHECK(phc_key_read(p, true, &k, &msg) == PH_EINVAL);
+    CHECKF(strstr(msg.text, "holds a public key"), "%s", msg.text);
+    CHECK(phc_key_arg(p, &k, &msg) == PH_OK && !strcmp(k.z85, pub));
+    /* The bare public key saved as b.key beside b.pub; then another pair's secret. */
+    snprintf(text, sizeof text, "%s\n", pub);
+    snprintf(key_path, sizeof key_path, "%s", write_file("b.key", text, 0600));
+    CHECK(phc_key_read(key_path, true, &k, &msg) == PH_EINVAL);
+    CHECKF(strstr(msg.text, "holds a public key (the one in"), "%s", msg.text);
+    snprintf(text, sizeof text, "%s\n", other_sec);
+    write_file("b.key", text, 0600);
+    CHECK(phc_key_read(key_path, true, &k, &msg) == PH_EINVAL);
+    CHECKF(strstr(msg.text, "is not the secret key of"), "%s", msg.text);
+    snprintf(text, sizeof text, "%s\n", sec); /* its own pair: fine */
+    write_file("b.key", text, 0600);
+    CHECK(phc_key_read(key_path, true, &k, &msg) == PH_OK && !strcmp(k.z85, sec));
+    unlink(key_path);
+    unlink(p);
+}
+
+/* ---- replies and text ---------------------------------------------------------------- */
+
+static void test_replies_are_one_map(void)
+{
+    const char ok[] = "\x82\xa2ok\xc3\xa4step\x05", junk[] = "\x82\xa2ok\xc3\xa4step\x05\x00",
+               arr[] = "\x91\x01", trunc[] = "\x82\xa2ok\xc3";
+    ph_msg msg;
+    phc_reply *r = phc_reply_parse(ok, sizeof ok - 1, &msg);
+    double step;
+    CHECK(r && phc_reply_ok(r, &msg) && phc_num(phc_reply_map(r), "step", &step) && step == 5);
+    phc_reply_free(r);
+    CHECK(!phc_reply_parse(junk, sizeof junk - 1, &msg));
+    CHECK(!phc_reply_parse(arr, sizeof arr - 1, &msg));
+    CHECK(!phc_reply_parse(trunc, sizeof trunc - 1, &msg));
+    phc_reply_free(NULL);
+}
+
+static void test_escape_keeps_terminal_sequences_out(void)
+{
+    char out[64];
+    CHECK(!strcmp(phc_escape("running", out, sizeof out), "running"));
+    CHECK(!strcmp(phc_escape("\x1b]0;x\x07\\", out, sizeof out), "\\x1b]0;x\\x07\\\\"));
+    CHECK(!strcmp(phc_escape("\x9b\x7f", out, sizeof out), "\\x9b\\x7f"));
+    CHECK(!strcmp(phc_escape("\x1b\x1b", out, 6), "\\x1b")); /* never half an escape */
+}
+
+int main(int argc, char **argv)
+{
+    static const tcase cases[] = {
+        {"every_type_round_trips", test_every_type_round_trips},
+        {"every_truncation_and_extension_is_refused",
+         test_every_truncation_and_extension_is_refused},
+        {"lying_counts_and_lengths_are_refused", test_lying_counts_and_lengths_are_refused},
+        {"the_168_byte_blobs_is_refused", test_the_168_byte_blobs_is_refused},
+        {"wrong_fingerprint_and_oversize", test_wrong_fingerprint_and_oversize},
+        {"strings_end_in_their_only_nul", test_strings_end_in_their_only_nul},
+        {"daemon_invariants_are_kept", test_daemon_invariants_are_kept},
+        {"key_files_are_untrusted_input", test_key_files_are_untrusted_input},
+        {"a_public_key_is_not_a_secret", test_a_public_key_is_not_a_secret},
+        {"replies_are_one_map", test_replies_are_one_map},
+        {"escape_keeps_terminal_sequences_out", test_escape_keeps_terminal_sequences_out},
+        {NULL, NULL}};
+    return tcase_main(cases, argc, argv);
+}
