@@ -24,7 +24,7 @@ typedef struct {
 } physd_net;
 
 /* Rejected requests cost a peer nothing, so their EVENTS are coalesced (cmd.c). */
-#define PHYSD_REJECT_SLOTS 32
+#define PHYSD_REJECT_SLOTS 64
 typedef struct {
     double window_start;
     uint32_t published; /* individual rejection events in this window */

@@ -358,6 +358,13 @@ static void on_event(const lcm_recv_buf_t *rb, const char *ch, const physarum_ev
         l->other++;
         return;
     }
+    /* Rejections beyond the daemon's per-second allowance arrive counted, one event per
+     * client a second (PROTOCOL.md, EVENTS). */
+    const char *counted = strstr(m->args, "\"rejected\":");
+    if (!strcmp(m->result, "rejected") && counted) {
+        l->count[k] += atoll(counted + 11);
+        return;
+    }
     l->count[k]++;
     const char *at = strstr(m->args, "\"id\":");
     if (!at)
