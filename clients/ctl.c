@@ -6,7 +6,8 @@
  *
  * Each `--field value` after the command becomes a request field (numbers, true/false
  * and strings are told apart by their text). Exit status: 0 success, 1 the daemon
- * refused (its message on stderr), 2 bad usage, 3 no daemon answered in time.
+ * refused (its message on stderr, with a "did you mean" for a mistyped name), 2 bad
+ * usage, 3 no daemon answered in time, 4 the --out file could not be written.
  */
 #include "phc.h"
 
@@ -21,6 +22,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <unistd.h>
 #include <zmq.h>
 
@@ -71,14 +73,15 @@ static void usage(FILE *f)
                "  remove-particles SHAPE... | add-walls SHAPE... | clear-walls SHAPE...\n"
                "  set NAME VALUE | get [NAME] | rate STEPS_PER_S | step [N] | reset [SEED]\n"
                "  frame [--kind flux|occupancy] [--downsample D] [--x0 X --y0 Y --w W --h H] "
-               "[--out F.pgm]\n"
+               "[--out F.pgm [--invert]]\n"
                "  raw JSON        send a JSON object as the request\n"
                "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
                "  telemetry [--frame_hz F] [--frame_max_bytes B] [--blobs_every N] ...\n"
                "CURVE: --server-key the daemon's public key (Z85, or its .pub file), --key this\n"
                "  client's secret key file (physarum-keygen NAME makes NAME.key and NAME.pub).\n"
                "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
-               "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time.\n"
+               "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time,\n"
+               "  4 the --out file could not be written.\n"
                "See msgs/PROTOCOL.md for every command and field.\n");
 }
 
@@ -124,7 +127,18 @@ static int shape_fields(const char *shape, const char **names)
 typedef struct {
     phc_req *req;
     const char *out_file; /* --out: where a frame reply's pixels go */
+    bool invert;          /* --invert: the paper's style, dark flux on white */
+    char param[64];       /* the parameter named (set, get), for a did-you-mean */
 } request;
+
+/* Every request field of msgs/PROTOCOL.md: what a mistyped --FIELD is matched against. */
+static const char *const known_fields[] = {
+    "x",         "y",         "w",           "h",         "r",          "radius",
+    "value",     "covered",   "capacity",    "expires",   "shape",      "points",
+    "weight",    "stimulus",  "owner",       "n",         "where",      "name",
+    "params",    "steps_per_s", "seed",      "kind",      "x0",         "y0",
+    "downsample", "scale",    "frame_hz",    "frame_max_bytes", "frame_downsample",
+    "blobs_every", "blobs_hz", "hash",       "id",        "cmd"};
 
 static msgpack_packer *field(request *r, const char *key)
 {
@@ -182,6 +196,10 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
         return -1;
     for (; i < argc; i++) {
         const char *a = argv[i];
+        if (!strcmp(a, "--invert")) {
+            r->invert = true; /* ours, not a field: it takes no value */
+            continue;
+        }
         if (!strncmp(a, "--", 2) && a[2] && !(a[2] >= '0' && a[2] <= '9')) {
             if (i + 1 >= argc) {
                 fprintf(stderr, "physarum-ctl: %s needs a value\n", a);
@@ -193,6 +211,8 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
             }
             pack_token(field(r, a + 2), argv[++i]);
         } else if (npos < 4 && s->pos[npos]) {
+            if (!strcmp(s->pos[npos], "name"))
+                snprintf(r->param, sizeof r->param, "%s", a);
             pack_token(field(r, s->pos[npos++]), a);
         } else {
             fprintf(stderr, "physarum-ctl: unexpected argument '%s' for %s\n", a, s->name);
@@ -252,10 +272,18 @@ static int build_raw(request *r, const char *json)
 
 /* ---- the exchange -------------------------------------------------------------------- */
 
-static int write_pgm(const char *path, const msgpack_object *reply)
+/* How to reach the daemon: the command-line options. */
+typedef struct {
+    phc_link_opts link;
+    double timeout;
+} link_opts;
+
+/* write_pgm writes a frame reply's pixels as a PGM; inverted, as the paper shows flux. */
+static int write_pgm(const char *path, const msgpack_object *reply, bool invert)
 {
     const msgpack_object *d = phc_field(reply, "data");
     double w, h;
+    errno = 0; /* a reply without a frame fails with errno 0, and says so */
     /* The header must say what the pixels are, or the file is not a picture. */
     if (!phc_num(reply, "width", &w) || !phc_num(reply, "height", &h) || !d ||
         d->type != MSGPACK_OBJECT_BIN || w * h != d->via.bin.size)
@@ -264,30 +292,88 @@ static int write_pgm(const char *path, const msgpack_object *reply)
     if (!f)
         return -1;
     fprintf(f, "P5\n%.0f %.0f\n255\n", w, h);
-    size_t n = fwrite(d->via.bin.ptr, 1, d->via.bin.size, f);
+    size_t n = 0;
+    for (uint32_t i = 0; i < d->via.bin.size; i++) {
+        unsigned char v = (unsigned char)d->via.bin.ptr[i];
+        n += fputc(invert ? 255 - v : v, f) != EOF;
+    }
     return fclose(f) == 0 && n == d->via.bin.size ? 0 : -1;
 }
 
-/* How to reach the daemon: the command-line options. */
-typedef struct {
-    phc_link_opts link;
-    double timeout;
-} link_opts;
+/* print_reply prints the reply as JSON; with --out, without the pixels, which go to
+ * the file instead of filling the terminal with base64. */
+static void print_reply(const msgpack_object *map, const request *r)
+{
+    msgpack_object_kv kv[64];
+    msgpack_object shown = *map;
+    if (r->out_file && map->type == MSGPACK_OBJECT_MAP && map->via.map.size <= 64) {
+        uint32_t n = 0;
+        for (uint32_t i = 0; i < map->via.map.size; i++) {
+            const msgpack_object *k = &map->via.map.ptr[i].key;
+            if (!(k->type == MSGPACK_OBJECT_STR && k->via.str.size == 4 &&
+                  !memcmp(k->via.str.ptr, "data", 4)))
+                kv[n++] = map->via.map.ptr[i];
+        }
+        shown.via.map.ptr = kv, shown.via.map.size = n;
+    }
+    phc_print_json(stdout, &shown);
+    putchar('\n');
+}
 
-/* answer prints the reply as JSON and judges it: 0 ok, 1 refused. */
-static int answer(const phc_reply *reply, const request *r)
+/* param_names asks the daemon for its parameters' names (into out, of cap); how many. */
+static size_t param_names(phc_link *l, const link_opts *o, char (*out)[32], size_t cap)
+{
+    phc_req *q = phc_req_new("get");
+    phc_reply *reply = NULL;
+    ph_msg why;
+    size_t n = 0;
+    if (q && phc_call(l, q, (long)(o->timeout * 1000), &reply, &why) == PH_OK) {
+        const msgpack_object *p = phc_field(phc_reply_map(reply), "params");
+        for (uint32_t i = 0; p && p->type == MSGPACK_OBJECT_MAP && i < p->via.map.size && n < cap;
+             i++)
+            n += phc_obj_str(&p->via.map.ptr[i].key, out[n], sizeof out[n]);
+    }
+    phc_reply_free(reply);
+    phc_req_free(q);
+    return n;
+}
+
+/* suggest prints "did you mean" for a refused name: a parameter (against the daemon's
+ * own list) or a field (against the protocol's). */
+static void suggest(phc_link *l, const link_opts *o, const msgpack_object *map, const request *r)
+{
+    char err[32] = "", fld[64] = "", names[64][32];
+    const char *ptrs[64], *best = NULL;
+    if (!phc_obj_str(phc_field(map, "error"), err, sizeof err) || strcmp(err, "unknown_name") ||
+        !phc_obj_str(phc_field(map, "field"), fld, sizeof fld))
+        return;
+    if (!strcmp(fld, "name") && r->param[0]) {
+        size_t n = param_names(l, o, names, 64);
+        for (size_t i = 0; i < n; i++)
+            ptrs[i] = names[i];
+        best = phc_closest(r->param, ptrs, n);
+    } else {
+        best = phc_closest(fld, known_fields, sizeof known_fields / sizeof known_fields[0]);
+    }
+    if (best)
+        fprintf(stderr, "physarum-ctl: did you mean '%s'?\n", best);
+}
+
+/* answer prints the reply and judges it: 0 ok, 1 refused, 4 the --out file failed. */
+static int answer(phc_link *l, const link_opts *o, const phc_reply *reply, const request *r)
 {
     const msgpack_object *map = phc_reply_map(reply);
     ph_msg why;
-    phc_print_json(stdout, map);
-    putchar('\n');
+    print_reply(map, r);
     if (!phc_reply_ok(reply, &why)) {
         fprintf(stderr, "physarum-ctl: %s\n", why.text);
+        suggest(l, o, map, r);
         return 1;
     }
-    if (r->out_file && write_pgm(r->out_file, map)) {
-        fprintf(stderr, "physarum-ctl: cannot write '%s'\n", r->out_file);
-        return 1;
+    if (r->out_file && write_pgm(r->out_file, map, r->invert)) {
+        fprintf(stderr, "physarum-ctl: cannot write '%s': %s\n", r->out_file,
+                errno ? strerror(errno) : "the reply holds no frame");
+        return 4;
     }
     return 0;
 }
@@ -302,7 +388,7 @@ static int exchange(const link_opts *o, const request *r)
     }
     phc_reply *reply;
     ph_err e = phc_call(l, r->req, (long)(o->timeout * 1000), &reply, &why);
-    int rc = e == PH_OK ? answer(reply, r) : e == PH_EIO ? 3 : 1;
+    int rc = e == PH_OK ? answer(l, o, reply, r) : e == PH_EIO ? 3 : 1;
     if (e)
         fprintf(stderr, "physarum-ctl: %s\n", why.text);
     phc_reply_free(reply);
@@ -322,12 +408,14 @@ static void on_int(int sig)
 
 typedef struct {
     physarum_status_t *status;
-    int lines; /* printed last time, to redraw in place */
+    int lines;     /* printed last time, to redraw in place */
+    long received; /* messages so far: none yet means the user needs to be told */
 } watch_state;
 
 static void on_status(const char *ch, const void *msg, void *u)
 {
     watch_state *w = u;
+    w->received++;
     if (w->status)
         physarum_status_t_destroy(w->status);
     w->status = physarum_status_t_copy(msg);
@@ -337,6 +425,7 @@ static void on_blobs(const char *ch, const void *msg, void *u)
 {
     const physarum_blobs_t *m = msg;
     watch_state *w = u;
+    w->received++;
     if (w->lines)
         printf("\033[%dA\033[J", w->lines); /* back to the top of the last block */
     int lines = 0;
@@ -380,7 +469,7 @@ static int watch(int argc, char **argv, int i)
                 url);
         return 3;
     }
-    watch_state w = {NULL, 0};
+    watch_state w = {NULL, 0, 0};
     char ch[80];
     snprintf(ch, sizeof ch, "%sSTATUS", prefix);
     phc_sub *ss = phc_subscribe(lcm, ch, PHC_STATUS, on_status, &w);
@@ -388,14 +477,34 @@ static int watch(int argc, char **argv, int i)
     phc_sub *bs = phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &w);
     signal(SIGINT, on_int);
     signal(SIGTERM, on_int);
-    while (!stop)
+    /* Silence looks like a hang: after a second without a message, say what we wait for
+     * (and again every 10 s), on stderr so that stdout stays the display. */
+    for (int ticks = 0; !stop; ticks++) {
         lcm_handle_timeout(lcm, 200);
+        if (!w.received && ticks % 50 == 5)
+            fprintf(stderr, "physarum-ctl: waiting for %sSTATUS and %sBLOBS on %s (%d s)...\n",
+                    prefix, prefix, url, (ticks + 1) / 5);
+    }
     if (w.status)
         physarum_status_t_destroy(w.status);
     phc_unsubscribe(lcm, ss);
     phc_unsubscribe(lcm, bs);
     lcm_destroy(lcm);
     return 0;
+}
+
+/* unknown_command says so, with the command most likely meant. */
+static void unknown_command(const char *cmd)
+{
+    const char *names[sizeof specs / sizeof specs[0] + 2] = {"raw", "watch"};
+    size_t n = 2;
+    for (size_t k = 0; k < sizeof specs / sizeof specs[0]; k++)
+        names[n++] = specs[k].name;
+    const char *best = phc_closest(cmd, names, n);
+    fprintf(stderr, "physarum-ctl: unknown command '%s'", cmd);
+    if (best)
+        fprintf(stderr, " (did you mean '%s'?)", best);
+    fprintf(stderr, " (see --help)\n");
 }
 
 int main(int argc, char **argv)
@@ -443,7 +552,7 @@ int main(int argc, char **argv)
     const char *cmd = argv[i++];
     if (!strcmp(cmd, "watch"))
         return watch(argc, argv, i);
-    request r = {NULL, NULL};
+    request r = {0};
     int rc = -1;
     if (!strcmp(cmd, "raw")) {
         rc = i + 1 == argc ? build_raw(&r, argv[i]) : -1;
@@ -458,7 +567,7 @@ int main(int argc, char **argv)
             for (size_t k = 0; k < sizeof specs / sizeof specs[0]; k++)
                 known |= !strcmp(specs[k].name, cmd);
             if (!known)
-                fprintf(stderr, "physarum-ctl: unknown command '%s' (see --help)\n", cmd);
+                unknown_command(cmd);
         }
     }
     if (rc == 0)

@@ -10,7 +10,8 @@
  * until the daemon confirms it over the command channel (msgs/PROTOCOL.md "Trust").
  *
  * Exit status: 0 the blob's centroid came within --tolerance of the last goal; 1 the
- * step or time budget ran out (a summary says how close it got); 2 bad usage; 3 the
+ * step or time budget ran out (a summary says how close it got); 2 bad usage (also a goal
+ * off the lattice, or a --blob that does not exist); 3 the
  * daemon did not answer (or refused the CURVE handshake: stderr says which).
  */
 #include "phc.h"
@@ -63,6 +64,7 @@ typedef struct {
     double confirmed; /* when we last asked the daemon to confirm, s */
     long ignored;     /* LCM messages ignored as implausible */
     long unconfirmed; /* arrivals LCM claimed that the daemon did not confirm */
+    double t0;        /* when we began, s (monotonic) */
 } controller;
 
 /* ---- requests ------------------------------------------------------------------------ */
@@ -217,13 +219,18 @@ static int control(controller *c, const options *o, const blob *bs, int n)
         return 0;
     double dx = o->gx[c->goal] - b.cx, dy = o->gy[c->goal] - b.cy, d = hypot(dx, dy);
     if (!o->quiet)
-        printf("step %ld blob %u at %.1f %.1f: %.1f cells to goal %d (%.0f, %.0f)\n", c->steps,
-               b.id, b.cx, b.cy, d, c->goal + 1, o->gx[c->goal], o->gy[c->goal]);
+        printf("%.1f s step %ld blob %u at %.1f %.1f: %.1f cells to goal %d (%.0f, %.0f)\n",
+               now_s() - c->t0, c->steps, b.id, b.cx, b.cy, d, c->goal + 1, o->gx[c->goal],
+               o->gy[c->goal]);
     if (d <= o->tolerance) {
         int sure = confirm(c, o);
         if (sure <= 0)
             return sure; /* a claimed arrival the daemon denies: nothing to steer by */
         c->best = fmin(c->best, d);
+        if (!o->quiet)
+            printf("%.1f s step %ld: %s %d of %d (%.0f, %.0f) reached\n", now_s() - c->t0,
+                   c->steps, o->ngoals > 1 ? "waypoint" : "goal", c->goal + 1, o->ngoals,
+                   o->gx[c->goal], o->gy[c->goal]);
         if (c->goal + 1 == o->ngoals)
             return 1;
         c->goal++;
@@ -266,6 +273,57 @@ static bool status(controller *c, int *w, int *h, long *step)
     }
     phc_reply_free(reply);
     return reply && x >= 1 && y >= 1;
+}
+
+/* goals_on_lattice refuses, before anything moves, a goal the blob can never reach
+ * because it is off the daemon's lattice. */
+static bool goals_on_lattice(const controller *c, const options *o)
+{
+    for (int k = 0; k < o->ngoals; k++)
+        if (!(o->gx[k] >= 0 && o->gx[k] <= c->w - 1 && o->gy[k] >= 0 && o->gy[k] <= c->h - 1)) {
+            fprintf(stderr,
+                    "physarum-steer: %s %d (%g, %g) is off the daemon's %d x %d lattice "
+                    "(x in [0, %d], y in [0, %d])\n",
+                    o->ngoals > 1 ? "waypoint" : "goal", k + 1, o->gx[k], o->gy[k], c->w, c->h,
+                    c->w - 1, c->h - 1);
+            return false;
+        }
+    return true;
+}
+
+/* blob_exists: --blob ID names a blob the daemon has now (else it is a mistake, not a
+ * request to drive the largest). 1 yes, 0 no, -1 the daemon failed us. */
+static int blob_exists(controller *c)
+{
+    ph_msg why;
+    phc_reply *reply = call(c, phc_req_new("blobs"), &why);
+    if (!reply) {
+        fprintf(stderr, "physarum-steer: blobs: %s\n", why.text);
+        return -1;
+    }
+    blob bs[MAX_BLOBS];
+    int n = read_blobs(phc_reply_map(reply), bs, MAX_BLOBS), found = 0;
+    phc_reply_free(reply);
+    for (int i = 0; i < n; i++)
+        found |= bs[i].id == c->blob;
+    if (!found) {
+        fprintf(stderr, "physarum-steer: there is no blob %u (%d blob%s now:", c->blob, n,
+                n == 1 ? "" : "s");
+        for (int i = 0; i < n && i < 10; i++)
+            fprintf(stderr, " %u", bs[i].id);
+        fprintf(stderr, "; see physarum-ctl blobs)\n");
+    }
+    return found;
+}
+
+/* preflight checks the request against the daemon's world: 0 go, 2 bad usage, 3 the
+ * daemon failed us. */
+static int preflight(controller *c, const options *o)
+{
+    if (!goals_on_lattice(c, o))
+        return 2;
+    int found = c->blob ? blob_exists(c) : 1;
+    return found < 0 ? 3 : found ? 0 : 2;
 }
 
 static int run_lockstep(controller *c, const options *o)
@@ -550,7 +608,7 @@ int main(int argc, char **argv)
     if (parse(argc, argv, &o))
         return 2;
     /* The first reply shows whether a daemon is there at all: wait briefly for it. */
-    controller c = {.blob = (uint32_t)o.blob, .best = INFINITY, .reply_ms = 5000};
+    controller c = {.blob = (uint32_t)o.blob, .best = INFINITY, .reply_ms = 5000, .t0 = now_s()};
     signal(SIGINT, on_int);
     phc_link_opts lo = {o.endpoint, "steer", o.server_key, o.key};
     ph_msg m;
@@ -560,17 +618,20 @@ int main(int argc, char **argv)
         rc = 2;
     } else if (!status(&c, &c.w, &c.h, &c.start_step)) {
         rc = 3;
+    } else if ((rc = preflight(&c, &o)) != 0) {
+        /* refused before anything was placed */
     } else {
         c.reply_ms = 120000; /* a step request may take a while */
         rc = o.lockstep ? run_lockstep(&c, &o) : run_live(&c, &o);
     }
     printf("{\"result\":\"%s\",\"goal\":%d,\"goals\":%d,\"steps\":%ld,\"blob\":%u,"
-           "\"closest\":%.2f,\"ignored\":%ld,\"unconfirmed\":%ld}\n",
+           "\"closest\":%.2f,\"ignored\":%ld,\"unconfirmed\":%ld,\"seconds\":%.1f}\n",
            rc == 0   ? "arrived"
            : rc == 1 ? "timeout"
+           : rc == 2 ? "bad_usage"
                      : "error",
            c.goal + 1, o.ngoals, c.steps, c.blob, isfinite(c.best) ? c.best : -1.0, c.ignored,
-           c.unconfirmed);
+           c.unconfirmed, now_s() - c.t0);
     phc_link_close(c.link);
     return rc;
 }

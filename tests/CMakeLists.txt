@@ -31,6 +31,14 @@ add_test(NAME experiments.paper
                  ${CMAKE_SOURCE_DIR} --seeds 3)
 set_tests_properties(experiments.paper PROPERTIES TIMEOUT 900 LABELS experiments)
 
+# The embedded default world stays a blob (README "The default world"): 12,000 lockstep
+# steps on 3 seeds; the old 200 x 200 box without walls smeared along its edges by 4,000.
+add_test(NAME integration.default_world
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/default_world.py $<TARGET_FILE:physarumd>
+                 --steps 12000 --seeds 1,2,3)
+set_tests_properties(integration.default_world PROPERTIES TIMEOUT 300 LABELS integration)
+
 add_test(NAME integration.security
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/security_test.py ${CMAKE_BINARY_DIR})

@@ -5,7 +5,7 @@
  *   link   (phc_link.c)  a DEALER connection, CURVE on request, its handshake watched
  *   req    (phc_req.c)   msgpack requests, strict replies, replies as JSON
  *   lcm    (phc_lcm.c)   telemetry decoded only after its lengths were checked
- *   text   (phc_text.c)  strings from the network made safe for a terminal
+ *   text   (phc_text.c)  strings from the network made safe for a terminal; did-you-mean
  *
  * Trust: the command channel can be authenticated (CURVE); telemetry cannot. Anybody on
  * the multicast group can publish on PHYSARUM_*, so every datagram is checked against
@@ -192,5 +192,10 @@ long phc_sub_dropped(const phc_sub *s);
  * (control characters, DEL, bytes >= 0x80) as \xHH text, and '\' as \\; truncated to
  * fit cap (>= 1). Returns out. */
 char *phc_escape(const char *s, char *out, size_t cap);
+
+/* phc_closest is the one of names[0..n) the user most likely meant by word: one that
+ * differs only in case, else the nearest within an edit or two (one for words of up to
+ * four letters); NULL when none is that near. */
+const char *phc_closest(const char *word, const char *const *names, size_t n);
 
 #endif

@@ -8,6 +8,7 @@
 
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <zmq.h>
 
 /* Replies are at most a frame of commands.max_frame_bytes (64 MiB) and its map. */
@@ -98,6 +99,11 @@ void phc_link_close(phc_link *l)
 {
     if (!l)
         return;
+    /* The monitor is stopped before either socket closes: its inproc pair otherwise can
+     * outlive them and hold zmq_ctx_term (and the user) forever, e.g. after a bad
+     * endpoint. */
+    if (l->sock && l->mon)
+        zmq_socket_monitor(l->sock, NULL, 0);
     if (l->mon)
         zmq_close(l->mon);
     if (l->sock)
@@ -105,6 +111,13 @@ void phc_link_close(phc_link *l)
     if (l->ctx)
         zmq_ctx_term(l->ctx);
     free(l);
+}
+
+static long now_ms(void)
+{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return (long)t.tv_sec * 1000 + t.tv_nsec / 1000000;
 }
 
 /* refused is true when the monitor saw a handshake fail; it does not wait. */
@@ -137,6 +150,26 @@ static ph_err silence(phc_link *l, long timeout_ms, ph_msg *msg)
                    l->endpoint);
 }
 
+/* wait_reply waits up to timeout_ms for a reply: true when one is there. It watches the
+ * monitor too, and gives up at once when a handshake failed: the daemon will never
+ * answer a client it refused, so waiting out the timeout would only hide why. */
+static bool wait_reply(phc_link *l, long timeout_ms)
+{
+    zmq_pollitem_t it[2] = {{l->sock, 0, ZMQ_POLLIN, 0}, {l->mon, 0, ZMQ_POLLIN, 0}};
+    long left = timeout_ms;
+    while (left > 0) {
+        long t0 = now_ms();
+        if (zmq_poll(it, 2, left) <= 0)
+            return false; /* timed out (or interrupted) */
+        if (it[0].revents & ZMQ_POLLIN)
+            return true;
+        if (it[1].revents & ZMQ_POLLIN)
+            return false; /* silence() reads the event and says what failed */
+        left -= now_ms() - t0;
+    }
+    return false;
+}
+
 ph_err phc_call(phc_link *l, const phc_req *r, long timeout_ms, phc_reply **out, ph_msg *msg)
 {
     msgpack_sbuffer sb;
@@ -148,8 +181,7 @@ ph_err phc_call(phc_link *l, const phc_req *r, long timeout_ms, phc_reply **out,
     if (sent < 0)
         return ph_fail(msg, PH_EIO, "cannot send to %s: %s", l->endpoint,
                        zmq_strerror(zmq_errno()));
-    zmq_pollitem_t it = {l->sock, 0, ZMQ_POLLIN, 0};
-    if (zmq_poll(&it, 1, timeout_ms) <= 0)
+    if (!wait_reply(l, timeout_ms))
         return silence(l, timeout_ms, msg);
     zmq_msg_t m;
     zmq_msg_init(&m);

@@ -1,7 +1,12 @@
 /* phc_text.c - strings from the network shown on a terminal. A status message's mode is
  * any bytes anyone on the multicast group chose: printed raw, ESC sequences in it could
- * retitle, clear or reprogram the user's terminal. */
+ * retitle, clear or reprogram the user's terminal. And names a user typed, matched
+ * against the names a client knows, for "did you mean" suggestions. */
 #include "phc.h"
+
+#include <ctype.h>
+#include <string.h>
+#include <strings.h>
 
 char *phc_escape(const char *s, char *out, size_t cap)
 {
@@ -23,4 +28,44 @@ char *phc_escape(const char *s, char *out, size_t cap)
     }
     out[o] = 0;
     return out;
+}
+
+/* distance is the Levenshtein distance of a and b ignoring case, capped at 99 (names on a
+ * command line are short; a long one is no typo of a known name anyway). */
+static int distance(const char *a, const char *b)
+{
+    size_t la = strlen(a), lb = strlen(b);
+    int row[64];
+    if (la >= 63 || lb >= 63)
+        return 99;
+    for (size_t j = 0; j <= lb; j++)
+        row[j] = (int)j;
+    for (size_t i = 1; i <= la; i++) {
+        int diag = row[0];
+        row[0] = (int)i;
+        for (size_t j = 1; j <= lb; j++) {
+            int up = row[j];
+            int same = tolower((unsigned char)a[i - 1]) == tolower((unsigned char)b[j - 1]);
+            int best = diag + !same;
+            best = up + 1 < best ? up + 1 : best;
+            best = row[j - 1] + 1 < best ? row[j - 1] + 1 : best;
+            row[j] = best;
+            diag = up;
+        }
+    }
+    return row[lb];
+}
+
+const char *phc_closest(const char *word, const char *const *names, size_t n)
+{
+    const char *best = NULL;
+    int bd = 99, limit = strlen(word) <= 4 ? 1 : 2; /* more would suggest anything for "x" */
+    for (size_t i = 0; i < n; i++) {
+        if (!strcasecmp(word, names[i]))
+            return names[i]; /* only the case differs: surely meant */
+        int d = distance(word, names[i]);
+        if (d < bd)
+            bd = d, best = names[i];
+    }
+    return bd <= limit ? best : NULL;
 }

@@ -1002,6 +1002,11 @@ const stim_store *sim_stimuli(const sim_t *s)
     return s->stim;
 }
 
+bool sim_stim_set_base(sim_t *s, uint32_t base)
+{
+    return stim_set_base(s->stim, base);
+}
+
 stim_t sim_stim_attract(const sim_t *s, shape_t shape)
 {
     stim_t st;

@@ -129,6 +129,8 @@ ph_err sim_stim_update(sim_t *s, uint32_t id, const stim_t *st, ph_msg *msg);
 ph_err sim_stim_remove(sim_t *s, uint32_t id, ph_msg *msg);
 uint32_t sim_stim_clear(sim_t *s, const char *owner);
 const stim_store *sim_stimuli(const sim_t *s);
+/* sim_stim_set_base: stim_set_base on the simulation's store. */
+bool sim_stim_set_base(sim_t *s, uint32_t base);
 
 /* sim_stim_attract / sim_stim_light fill a stimulus description with the defaults
  * (attractant projections from the parameters; light weight 0.5). */

@@ -20,6 +20,7 @@ struct stim_store {
     entry *e;
     uint32_t n, cap;
     uint32_t next_id;
+    uint32_t base; /* ids start after it (stim_set_base); hashed relative to it */
     uint64_t version, light_version;
 };
 
@@ -317,10 +318,10 @@ bool stim_build_light(const stim_store *s, float *light)
     return any;
 }
 
-static uint64_t hash_stim(uint64_t h, const stim_t *st)
+static uint64_t hash_stim(uint64_t h, const stim_t *st, uint32_t base)
 {
     const shape_t *sh = &st->shape;
-    h = hash_u64(h, st->id);
+    h = hash_u64(h, st->id - base);
     h = hash_u64(h, (uint64_t)st->kind << 8 | (uint64_t)sh->kind << 1 | st->is_covered);
     double f[] = {sh->x,     sh->y,       sh->w,        sh->h,         sh->r,
                   st->value, st->covered, st->capacity, st->remaining, st->weight};
@@ -335,8 +336,28 @@ static uint64_t hash_stim(uint64_t h, const stim_t *st)
 
 uint64_t stim_hash_into(const stim_store *s, uint64_t h)
 {
-    h = hash_u64(hash_u64(h, s->n), s->next_id);
+    /* Relative ids: the same commands give the same state whatever the base. */
+    h = hash_u64(hash_u64(h, s->n), s->next_id - s->base);
     for (uint32_t i = 0; i < s->n; i++)
-        h = hash_stim(h, &s->e[i].st);
+        h = hash_stim(h, &s->e[i].st, s->base);
     return h;
+}
+
+bool stim_set_base(stim_store *s, uint32_t base)
+{
+    if (s->n || s->next_id != s->base + 1 || base > UINT32_MAX / 2)
+        return false;
+    s->base = base;
+    s->next_id = base + 1;
+    return true;
+}
+
+uint32_t stim_base(const stim_store *s)
+{
+    return s->base;
+}
+
+uint32_t stim_next_id(const stim_store *s)
+{
+    return s->next_id;
 }

@@ -14,7 +14,9 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-#define STIM_OWNER_MAX 32
+/* An owner name with its NUL: the daemon's names reach 2 + 2 * 255 bytes (the hex of the
+ * longest ZeroMQ identity). */
+#define STIM_OWNER_MAX 520
 
 typedef enum { STIM_ATTRACT = 0, STIM_LIGHT = 1 } stim_kind;
 
@@ -83,6 +85,14 @@ void stim_project(stim_store *s, const uint8_t *cell, float *trail);
  * shines, border included; the product of the weights where several overlap); returns whether any
  * light is active. */
 bool stim_build_light(const stim_store *s, float *light);
+
+/* stim_set_base makes ids start at base + 1 (base <= UINT32_MAX / 2), so that ids of
+ * different runs need not meet; the hash sees ids relative to the base. Only on a store
+ * that has never issued an id; false otherwise. */
+bool stim_set_base(stim_store *s, uint32_t base);
+/* stim_base and stim_next_id: the base, and the id the next stimulus will get. */
+uint32_t stim_base(const stim_store *s);
+uint32_t stim_next_id(const stim_store *s);
 
 /* stim_hash_into mixes the store's complete state into a running hash. */
 uint64_t stim_hash_into(const stim_store *s, uint64_t h);

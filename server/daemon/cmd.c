@@ -29,7 +29,7 @@ typedef struct {
     const char *name;
     handler fn;
     bool mutates; /* applied commands are logged on the events channel */
-    const char *fields[16];
+    cmd_field fields[CMD_MAX_FIELDS];
 } command;
 
 #define COORD 1e6 /* coordinates are validated against the lattice by the core */
@@ -48,9 +48,11 @@ static ph_err get_shape(call *c, const char *default_kind, shape_t *s)
     memset(s, 0, sizeof *s);
     if (!strcmp(kind, "polygon")) {
         const msgpack_object *pts = proto_field(c->req, "points");
-        if (!pts || pts->type != MSGPACK_OBJECT_ARRAY)
+        if (!pts)
             return proto_fail(c->e, PH_EMISSING, "points",
                               "a polygon needs \"points\": [[x, y], ...]");
+        if (pts->type != MSGPACK_OBJECT_ARRAY)
+            return proto_fail(c->e, PH_ETYPE, "points", "\"points\" must be [[x, y], ...]");
         if (pts->via.array.size < 3 || pts->via.array.size > SHAPE_MAX_VERTICES)
             return proto_fail(c->e, PH_ERANGE, "points", "a polygon needs 3 to %d points",
                               SHAPE_MAX_VERTICES);
@@ -84,6 +86,35 @@ static ph_err get_shape(call *c, const char *default_kind, shape_t *s)
                           kind);
     }
     return err;
+}
+
+/* shape_field names the request field a refused shape is at fault in: its size, its
+ * points, or else its position (the core checks sizes and that coordinates stay near). */
+static const char *shape_field(const shape_t *s, bool attract)
+{
+    switch (s->kind) {
+    case SHAPE_POLYGON:
+        return "points";
+    case SHAPE_RECT:
+        return !(s->w > 0) ? "w" : !(s->h > 0) ? "h" : fabs(s->x) > fabs(s->y) ? "x" : "y";
+    case SHAPE_DISC:
+        return !(s->r > 0) ? (attract ? "radius" : "r") : fabs(s->x) > fabs(s->y) ? "x" : "y";
+    default:
+        return fabs(s->x) > fabs(s->y) ? "x" : "y";
+    }
+}
+
+/* off_lattice refuses an attractant with no cell on the lattice: it would do nothing.
+ * (Lights may lie partly or wholly outside: PROTOCOL.md "Coordinates and shapes".) */
+static ph_err off_lattice(call *c, const stim_t *st)
+{
+    sim_view v = sim_get_view(c->d->sim);
+    int x0, y0, x1, y1;
+    if (st->kind != STIM_ATTRACT || shape_bounds(&st->shape, v.w, v.h, &x0, &y0, &x1, &y1))
+        return PH_OK;
+    return proto_fail(c->e, PH_ERANGE, shape_field(&st->shape, true),
+                      "an attractant at (%g, %g) covers no cell of the %dx%d lattice", st->shape.x,
+                      st->shape.y, v.w, v.h);
 }
 
 /* core_error turns a core failure into a reply error; field names the request field. */
@@ -220,14 +251,16 @@ static ph_err add_stim(call *c, stim_t *st)
     uint32_t id, cap = c->d->cfg->max_stimuli_per_client;
     ph_msg m;
     /* The config is the operator, not a client: only the total limit binds it. */
-    if (strcmp(c->client, "config") && owned_by(sim_stimuli(c->d->sim), c->client) >= cap)
+    if (!c->d->from_config && owned_by(sim_stimuli(c->d->sim), c->client) >= cap)
         return proto_fail(c->e, PH_ELIMIT, "",
                           "client %s already has %u stimuli "
                           "(max_stimuli_per_client)",
                           c->client, cap);
-    ph_err err = sim_stim_add(c->d->sim, st, c->d->cfg->max_stimuli, &id, &m);
+    ph_err err = off_lattice(c, st);
     if (err)
-        return core_error(c, err, "", &m);
+        return err;
+    if ((err = sim_stim_add(c->d->sim, st, c->d->cfg->max_stimuli, &id, &m)))
+        return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(&st->shape, !st->kind), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
 }
@@ -258,6 +291,8 @@ static ph_err h_irradiate(call *c)
     ph_err err = get_shape(c, "rect", &s);
     if (err || (err = proto_get_num(c->req, "weight", false, -COORD, COORD, &weight, c->e)))
         return err;
+    if (s.kind == SHAPE_POINT)
+        return proto_fail(c->e, PH_EINVAL, "shape", "a light's shape must be rect, disc or polygon");
     stim_t st = sim_stim_light(s, weight);
     if ((err = get_expires(c, &st)))
         return err;
@@ -265,11 +300,24 @@ static ph_err h_irradiate(call *c)
     return add_stim(c, &st);
 }
 
+/* not_found refuses an unknown id, saying when no id of this instance can be it: ids
+ * are never reused, even across restarts (cmd_stim_base). */
+static ph_err not_found(call *c, const stim_store *ss, uint32_t id)
+{
+    if (id <= stim_base(ss) || id >= stim_next_id(ss))
+        return proto_fail(c->e, PH_ENOTFOUND, "stimulus",
+                          "no stimulus with id %u: this instance (%016" PRIx64 ") issued ids %u to "
+                          "%u; an id from before a restart names nothing",
+                          id, c->d->instance, stim_base(ss) + 1, stim_next_id(ss) - 1);
+    return proto_fail(c->e, PH_ENOTFOUND, "stimulus", "no stimulus with id %u (removed)", id);
+}
+
 static ph_err find_stim(call *c, uint32_t id, stim_t *out)
 {
-    const stim_t *st = stim_find(sim_stimuli(c->d->sim), id);
+    const stim_store *ss = sim_stimuli(c->d->sim);
+    const stim_t *st = stim_find(ss, id);
     if (!st)
-        return proto_fail(c->e, PH_ENOTFOUND, "stimulus", "no stimulus with id %u", id);
+        return not_found(c, ss, id);
     *out = *st;
     return PH_OK;
 }
@@ -277,9 +325,11 @@ static ph_err find_stim(call *c, uint32_t id, stim_t *out)
 static ph_err update_stim(call *c, uint32_t id, const stim_t *st)
 {
     ph_msg m;
-    ph_err err = sim_stim_update(c->d->sim, id, st, &m);
+    ph_err err = off_lattice(c, st);
     if (err)
-        return core_error(c, err, "", &m);
+        return err;
+    if ((err = sim_stim_update(c->d->sim, id, st, &m)))
+        return core_error(c, err, shape_field(&st->shape, !st->kind), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
 }
@@ -298,12 +348,52 @@ static ph_err h_move(call *c)
     return update_stim(c, id, &st);
 }
 
+/* change_applies says whether field applies to stimulus st: a change that names a
+ * field the stimulus does not have is refused, not stored where nothing reads it. */
+static bool change_applies(const stim_t *st, const char *field)
+{
+    static const char *const attract[] = {"value", "covered", "capacity", "radius", "expires"};
+    static const char *const light[] = {"weight", "expires"};
+    bool is_attract = st->kind == STIM_ATTRACT;
+    const char *const *list = is_attract ? attract : light;
+    size_t n = is_attract ? 5 : 2;
+    for (size_t i = 0; i < n; i++)
+        if (!strcmp(field, list[i]))
+            return true;
+    /* Sizes: a disc's r, a rect's w and h (an attractant's size is its radius). */
+    if (!strcmp(field, "r"))
+        return st->shape.kind == SHAPE_DISC;
+    if (!strcmp(field, "w") || !strcmp(field, "h"))
+        return !is_attract && st->shape.kind == SHAPE_RECT;
+    return !strcmp(field, "stimulus") || !strcmp(field, "cmd") || !strcmp(field, "id");
+}
+
+/* change_fields refuses a change with nothing to change or with a field that does not
+ * apply to the stimulus. */
+static ph_err change_fields(call *c, const stim_t *st)
+{
+    const msgpack_object *req = c->req;
+    uint32_t changes = 0;
+    char name[48];
+    for (uint32_t i = 0; i < req->via.map.size; i++) {
+        proto_obj_str(&req->via.map.ptr[i].key, name, sizeof name); /* checked by proto_parse */
+        if (!change_applies(st, name))
+            return proto_fail(c->e, PH_EINVAL, name, "field '%s' does not apply to a %s %s",
+                              name, shape_kind_name(st->shape.kind),
+                              st->kind == STIM_LIGHT ? "light" : "attractant");
+        changes += strcmp(name, "stimulus") && strcmp(name, "cmd") && strcmp(name, "id");
+    }
+    if (!changes)
+        return proto_fail(c->e, PH_EMISSING, "", "change needs at least one field to change");
+    return PH_OK;
+}
+
 static ph_err h_change(call *c)
 {
     ph_err err;
     uint32_t id = get_stim_id(c, &err);
     stim_t st;
-    if (err || (err = find_stim(c, id, &st)))
+    if (err || (err = find_stim(c, id, &st)) || (err = change_fields(c, &st)))
         return err;
     shape_t *sh = &st.shape;
     double radius = sh->kind == SHAPE_DISC ? sh->r : 0;
@@ -317,7 +407,7 @@ static ph_err h_change(call *c)
         (err = proto_get_num(c->req, "radius", false, 0, COORD, &radius, c->e)) ||
         (err = get_expires(c, &st)))
         return err;
-    if (st.kind == STIM_ATTRACT && proto_field(c->req, "radius")) {
+    if (proto_field(c->req, "radius")) {
         /* An attractant's radius switches it between a point (0) and a disc. */
         sh->kind = radius > 0 ? SHAPE_DISC : SHAPE_POINT;
         sh->r = radius;
@@ -332,6 +422,8 @@ static ph_err h_remove(call *c)
     ph_msg m;
     if (err)
         return err;
+    if (!stim_find(sim_stimuli(c->d->sim), id))
+        return not_found(c, sim_stimuli(c->d->sim), id);
     if ((err = sim_stim_remove(c->d->sim, id, &m)))
         return core_error(c, err, "stimulus", &m);
     proto_kv_int(c->r, "stimulus", id);
@@ -344,6 +436,11 @@ static ph_err h_clear(call *c)
     ph_err err = proto_get_str(c->req, "owner", false, owner, sizeof owner, c->e);
     if (err)
         return err;
+    /* "" would read as "everyone's": leave the field out for that, so a bug that loses a
+     * client's name cannot clear all stimuli. */
+    if (proto_field(c->req, "owner") && !owner[0])
+        return proto_fail(c->e, PH_EINVAL, "owner",
+                          "owner must not be empty; leave it out to clear every stimulus");
     proto_kv_int(c->r, "removed", sim_stim_clear(c->d->sim, owner[0] ? owner : NULL));
     return PH_OK;
 }
@@ -375,10 +472,11 @@ static ph_err get_count(call *c, uint32_t *n)
     return PH_OK;
 }
 
-static ph_err report_population(call *c, ph_err err, const ph_msg *m, const char *key, uint32_t n)
+static ph_err report_population(call *c, ph_err err, const ph_msg *m, const char *key, uint32_t n,
+                                const char *field)
 {
     if (err)
-        return core_error(c, err, "", m);
+        return core_error(c, err, field, m);
     proto_kv_int(c->r, key, n);
     proto_kv_int(c->r, "particles", sim_particle_count(c->d->sim));
     return PH_OK;
@@ -406,7 +504,8 @@ static ph_err h_place(call *c)
         return err;
     ph_msg m;
     err = sim_place(c->d->sim, kind, &s, n, &m);
-    return report_population(c, err, &m, "placed", n);
+    return report_population(c, err, &m, "placed", n,
+                             err == PH_ENOSPACE ? "n" : shape_field(&s, false));
 }
 
 static ph_err h_add_blob(call *c)
@@ -419,7 +518,8 @@ static ph_err h_add_blob(call *c)
         return err;
     ph_msg m;
     err = sim_add_blob(c->d->sim, x, y, n, &m);
-    return report_population(c, err, &m, "added", n);
+    return report_population(c, err, &m, "added", n,
+                             err == PH_ENOSPACE ? "n" : x < 0 || x >= sim_get_view(c->d->sim).w ? "x" : "y");
 }
 
 static ph_err h_remove_particles(call *c)
@@ -431,7 +531,7 @@ static ph_err h_remove_particles(call *c)
     if (err)
         return err;
     err = sim_remove_particles(c->d->sim, &s, &removed, &m);
-    return report_population(c, err, &m, "removed", removed);
+    return report_population(c, err, &m, "removed", removed, shape_field(&s, false));
 }
 
 static ph_err walls(call *c, bool wall)
@@ -443,7 +543,7 @@ static ph_err walls(call *c, bool wall)
     if (err)
         return err;
     err = sim_set_walls(c->d->sim, &s, wall, &removed, &m);
-    return report_population(c, err, &m, "removed", removed);
+    return report_population(c, err, &m, "removed", removed, shape_field(&s, false));
 }
 
 static ph_err h_add_walls(call *c)
@@ -463,9 +563,16 @@ static ph_err param_value(call *c, const char *name, const msgpack_object *v, do
     const param_info *pi = params_find(name);
     if (!pi)
         return proto_fail(c->e, PH_EUNKNOWN, "name", "unknown parameter '%s'", name);
-    if (pi->type == PARAM_BOOL && v->type == MSGPACK_OBJECT_BOOLEAN) {
+    /* One rule for booleans everywhere: msgpack true or false, never 0 or 1. */
+    if (pi->type == PARAM_BOOL) {
+        if (v->type != MSGPACK_OBJECT_BOOLEAN)
+            return proto_fail(c->e, PH_ETYPE, "value", "parameter %s needs true or false", name);
         *out = v->via.boolean;
         return PH_OK;
+    }
+    if (v->type == MSGPACK_OBJECT_FLOAT32 || v->type == MSGPACK_OBJECT_FLOAT64) {
+        if (!isfinite(v->via.f64))
+            return proto_fail(c->e, PH_ERANGE, "value", "parameter %s must be finite", name);
     }
     if (!proto_obj_num(v, out))
         return proto_fail(c->e, PH_ETYPE, "value", "parameter %s needs %s", name,
@@ -481,7 +588,7 @@ static ph_err h_set(call *c)
     ph_msg m;
     ph_err err;
     if (many) {
-        if (many->type != MSGPACK_OBJECT_MAP || proto_field(c->req, "name"))
+        if (proto_field(c->req, "name") || proto_field(c->req, "value"))
             return proto_fail(c->e, PH_EINVAL, "params",
                               "give \"params\": {name: value} or "
                               "\"name\" and \"value\", not both");
@@ -598,9 +705,12 @@ static ph_err h_rate(call *c)
 static ph_err h_step(call *c)
 {
     int64_t n = 1;
-    ph_err err = proto_get_int(c->req, "n", false, 1, c->d->cfg->max_step, &n, c->e);
+    ph_err err = proto_get_int(c->req, "n", false, 1, INT64_MAX, &n, c->e);
     if (err)
         return err;
+    if (n > c->d->cfg->max_step)
+        return proto_fail(c->e, PH_ELIMIT, "n", "%" PRId64 " steps exceed commands.max_step %u", n,
+                          c->d->cfg->max_step);
     if (c->d->mode == CFG_RUNNING)
         return proto_fail(c->e, PH_ESTATE, "",
                           "step needs the daemon paused or in lockstep; "
@@ -678,6 +788,9 @@ static ph_err h_telemetry(call *c)
 static ph_err h_status(call *c)
 {
     physd *d = c->d;
+    char hex[24];
+    snprintf(hex, sizeof hex, "%016" PRIx64, d->instance);
+    proto_kv_str(c->r, "instance", hex);
     proto_kv_str(c->r, "mode", cfg_mode_name(d->mode));
     proto_kv_num(c->r, "rate", d->rate);
     proto_kv_int(c->r, "particles", sim_particle_count(d->sim));
@@ -700,7 +813,6 @@ static ph_err h_status(call *c)
     proto_kv_int(c->r, "queued_steps", d->net.queued_steps);
     proto_kv_int(c->r, "frames_too_large",
                  d->tele ? (int64_t)tele_get_stats(d->tele).frames_skipped : 0);
-    char hex[24];
     bool want_hash = false;
     ph_err err = proto_get_bool(c->req, "hash", false, &want_hash, c->e);
     if (err)
@@ -736,6 +848,14 @@ static ph_err h_frame(call *c)
     fs.kind = strcmp(kind, "flux") ? FRAME_OCCUPANCY : FRAME_FLUX;
     const char *ints[] = {"x0", "y0", "w", "h", "downsample"};
     int *dst[] = {&fs.x0, &fs.y0, &fs.w, &fs.h, &fs.downsample};
+    int crop = 0;
+    for (int i = 0; i < 4; i++)
+        crop += proto_field(c->req, ints[i]) != NULL;
+    for (int i = 0; crop && crop < 4 && i < 4; i++) /* a half-given crop is a mistake */
+        if (!proto_field(c->req, ints[i]))
+            return proto_fail(c->e, PH_EMISSING, ints[i],
+                              "a crop needs all of x0, y0, w and h (or none): '%s' is missing",
+                              ints[i]);
     for (int i = 0; i < 5; i++) {
         v = *dst[i];
         if ((err = proto_get_int(c->req, ints[i], false, 0, 1 << 20, &v, c->e)))
@@ -751,7 +871,12 @@ static ph_err h_frame(call *c)
     frame_info fi;
     ph_msg m;
     if ((err = frame_size(&view, &fs, &fi, &m)))
-        return core_error(c, err, "", &m);
+        return core_error(c, err,
+                          fs.x0 >= view.w   ? "x0"
+                          : fs.y0 >= view.h ? "y0"
+                          : fs.x0 + fs.w > view.w ? "w"
+                                                  : "h",
+                          &m);
     size_t n = (size_t)fi.out_w * fi.out_h;
     if (n > c->d->cfg->max_frame_bytes)
         return proto_fail(c->e, PH_ELIMIT, "downsample",
@@ -777,40 +902,76 @@ static ph_err h_frame(call *c)
 
 /* ---- the table ----------------------------------------------------------------------- */
 
-#define SHAPE_FIELDS "shape", "x", "y", "w", "h", "r", "points"
+/* Each field's type, range and whether it is required: validate_fields checks every
+ * field given against it before the handler runs, and tests/daemon/cmd_test.c derives
+ * its cases from it (cmd_info). Handlers check only what depends on other fields or on
+ * the state (a shape's own fields, config limits, the lattice). */
+#define NUM(n, lo, hi) {n, CMD_NUM, lo, hi, false, false}
+#define NUMO(n, lo, hi) {n, CMD_NUM, lo, hi, false, true} /* open interval */
+#define INT(n, lo, hi) {n, CMD_INT, lo, hi, false, false}
+#define STR(n) {n, CMD_STR, 0, 0, false, false}
+#define SHAPE_FIELDS                                                                               \
+    STR("shape"), NUM("x", -COORD, COORD), NUM("y", -COORD, COORD), NUM("w", 0, COORD),          \
+        NUM("h", 0, COORD), NUM("r", 0, COORD), {"points", CMD_POINTS, 0, 0, false, false}
+#define STIM_ID {"stimulus", CMD_INT, 1, UINT32_MAX, true, false}
+#define EXPIRES INT("expires", 0, 9007199254740992.0)
+#define WEIGHT NUMO("weight", 0, 1)
+#define COUNT {"n", CMD_INT, 1, UINT32_MAX, true, false}
 
 static const command commands[] = {
-    {"attract", h_attract, true, {"x", "y", "radius", "value", "covered", "capacity", "expires"}},
-    {"irradiate", h_irradiate, true, {SHAPE_FIELDS, "weight", "expires"}},
-    {"move", h_move, true, {"stimulus", "x", "y"}},
-    {"change",
-     h_change,
-     true,
-     {"stimulus", "value", "covered", "capacity", "weight", "w", "h", "r", "radius", "expires"}},
-    {"remove", h_remove, true, {"stimulus"}},
-    {"clear", h_clear, true, {"owner"}},
-    {"list", h_list, false, {NULL}},
-    {"place", h_place, true, {"n", "where", SHAPE_FIELDS}},
-    {"add_blob", h_add_blob, true, {"n", "x", "y"}},
+    {"attract", h_attract, true,
+     {{"x", CMD_NUM, -COORD, COORD, true, false}, {"y", CMD_NUM, -COORD, COORD, true, false},
+      NUM("radius", 0, COORD), NUM("value", 0, 1e6), NUM("covered", 0, 1e6),
+      NUM("capacity", 0, 1e12), EXPIRES}},
+    {"irradiate", h_irradiate, true, {SHAPE_FIELDS, WEIGHT, EXPIRES}},
+    {"move", h_move, true,
+     {STIM_ID, {"x", CMD_NUM, -COORD, COORD, true, false},
+      {"y", CMD_NUM, -COORD, COORD, true, false}}},
+    {"change", h_change, true,
+     {STIM_ID, NUM("value", 0, 1e6), NUM("covered", 0, 1e6), NUM("capacity", 0, 1e12), WEIGHT,
+      NUM("w", 0, COORD), NUM("h", 0, COORD), NUM("r", 0, COORD), NUM("radius", 0, COORD),
+      EXPIRES}},
+    {"remove", h_remove, true, {STIM_ID}},
+    {"clear", h_clear, true, {STR("owner")}},
+    {"list", h_list, false, {{NULL}}},
+    {"place", h_place, true, {COUNT, STR("where"), SHAPE_FIELDS}},
+    {"add_blob", h_add_blob, true,
+     {COUNT, {"x", CMD_NUM, -COORD, COORD, true, false},
+      {"y", CMD_NUM, -COORD, COORD, true, false}}},
     {"remove_particles", h_remove_particles, true, {SHAPE_FIELDS}},
     {"add_walls", h_add_walls, true, {SHAPE_FIELDS}},
     {"clear_walls", h_clear_walls, true, {SHAPE_FIELDS}},
-    {"set", h_set, true, {"name", "value", "params"}},
-    {"get", h_get, false, {"name"}},
-    {"pause", h_pause, true, {NULL}},
-    {"resume", h_resume, true, {NULL}},
-    {"lockstep", h_lockstep, true, {NULL}},
-    {"rate", h_rate, true, {"steps_per_s"}},
-    {"step", h_step, true, {"n"}},
-    {"reset", h_reset, true, {"seed"}},
-    {"status", h_status, false, {"hash"}},
-    {"blobs", h_blobs, false, {NULL}},
-    {"telemetry",
-     h_telemetry,
-     true,
-     {"frame_hz", "frame_max_bytes", "frame_downsample", "blobs_every", "blobs_hz"}},
-    {"frame", h_frame, false, {"kind", "x0", "y0", "w", "h", "downsample", "scale"}},
+    {"set", h_set, true,
+     {STR("name"), {"value", CMD_ANY, 0, 0, false, false}, {"params", CMD_MAP, 0, 0, false, false}}},
+    {"get", h_get, false, {STR("name")}},
+    {"pause", h_pause, true, {{NULL}}},
+    {"resume", h_resume, true, {{NULL}}},
+    {"lockstep", h_lockstep, true, {{NULL}}},
+    {"rate", h_rate, true, {{"steps_per_s", CMD_NUM, 0, 1e6, true, false}}},
+    {"step", h_step, true, {INT("n", 1, INT64_MAX)}},
+    {"reset", h_reset, true, {INT("seed", 0, INT64_MAX)}},
+    {"status", h_status, false, {{"hash", CMD_BOOL, 0, 0, false, false}}},
+    {"blobs", h_blobs, false, {{NULL}}},
+    {"telemetry", h_telemetry, true,
+     {NUM("frame_hz", 0, 1e6), INT("frame_max_bytes", 1024, INT32_MAX),
+      INT("frame_downsample", 0, 64), INT("blobs_every", 1, 1000000), NUM("blobs_hz", 0, 10000)}},
+    {"frame", h_frame, false,
+     {STR("kind"), INT("x0", 0, 1 << 20), INT("y0", 0, 1 << 20), INT("w", 1, 1 << 20),
+      INT("h", 1, 1 << 20), INT("downsample", 1, 64), NUMO("scale", 0, 1e30)}},
 };
+
+#define NCOMMANDS (sizeof commands / sizeof commands[0])
+
+const char *cmd_info(size_t i, const cmd_field **fields, size_t *nfields)
+{
+    if (i >= NCOMMANDS)
+        return NULL;
+    size_t n = 0;
+    while (n < CMD_MAX_FIELDS && commands[i].fields[n].name)
+        n++;
+    *fields = commands[i].fields, *nfields = n;
+    return commands[i].name;
+}
 
 static const command *find_command(const char *name)
 {
@@ -822,14 +983,65 @@ static const command *find_command(const char *name)
 
 static ph_err check_fields(call *c, const command *cmd)
 {
-    const char *allowed[20];
+    const char *allowed[CMD_MAX_FIELDS + 3];
     int n = 0;
     allowed[n++] = "cmd";
     allowed[n++] = "id";
-    for (int i = 0; i < 16 && cmd->fields[i]; i++)
-        allowed[n++] = cmd->fields[i];
+    for (int i = 0; i < CMD_MAX_FIELDS && cmd->fields[i].name; i++)
+        allowed[n++] = cmd->fields[i].name;
     allowed[n] = NULL;
     return proto_check_fields(c->req, allowed, c->e);
+}
+
+/* check_value checks one field given against its row of the table. */
+static ph_err check_value(call *c, const cmd_field *f)
+{
+    const msgpack_object *o = proto_field(c->req, f->name);
+    double v;
+    int64_t i;
+    char buf[STIM_OWNER_MAX];
+    switch (f->type) {
+    case CMD_NUM:
+        if (proto_get_num(c->req, f->name, false, f->lo, f->hi, &v, c->e))
+            return c->e->code;
+        if (f->open && (v <= f->lo || v >= f->hi))
+            return proto_fail(c->e, PH_ERANGE, f->name, "field '%s' must be in (%g, %g), got %g",
+                              f->name, f->lo, f->hi, v);
+        return PH_OK;
+    case CMD_INT:
+        return proto_get_int(c->req, f->name, false, (int64_t)f->lo,
+                             f->hi >= 9.2e18 ? INT64_MAX : (int64_t)f->hi, &i, c->e);
+    case CMD_STR:
+        return proto_get_str(c->req, f->name, false, buf, sizeof buf, c->e);
+    case CMD_BOOL:
+        return proto_get_bool(c->req, f->name, false, (bool *)buf, c->e);
+    case CMD_POINTS:
+        if (o->type != MSGPACK_OBJECT_ARRAY)
+            return proto_fail(c->e, PH_ETYPE, f->name, "field '%s' must be a list of [x, y]",
+                              f->name);
+        return PH_OK;
+    case CMD_MAP:
+        if (o->type != MSGPACK_OBJECT_MAP)
+            return proto_fail(c->e, PH_ETYPE, f->name, "field '%s' must be a map", f->name);
+        return PH_OK;
+    default:
+        return PH_OK;
+    }
+}
+
+/* validate_fields checks every field of the request against the command's table: types
+ * and ranges of those given, then that the required ones are there. */
+static ph_err validate_fields(call *c, const command *cmd)
+{
+    ph_err err;
+    for (int i = 0; i < CMD_MAX_FIELDS && cmd->fields[i].name; i++)
+        if (proto_field(c->req, cmd->fields[i].name) && (err = check_value(c, &cmd->fields[i])))
+            return err;
+    for (int i = 0; i < CMD_MAX_FIELDS && cmd->fields[i].name; i++)
+        if (cmd->fields[i].required && !proto_field(c->req, cmd->fields[i].name))
+            return proto_fail(c->e, PH_EMISSING, cmd->fields[i].name, "missing field '%s'",
+                              cmd->fields[i].name);
+    return PH_OK;
 }
 
 /* dispatch validates the envelope and runs the handler; on success r holds the result
@@ -841,7 +1053,7 @@ static ph_err dispatch(call *c, const command **cmd, char *name, size_t cap)
         return err;
     if (!(*cmd = find_command(name)))
         return proto_fail(c->e, PH_EUNKNOWN, "cmd", "unknown command '%s'", name);
-    if ((err = check_fields(c, *cmd)))
+    if ((err = check_fields(c, *cmd)) || (err = validate_fields(c, *cmd)))
         return err;
     return (*cmd)->fn(c);
 }
@@ -938,7 +1150,7 @@ bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msg
     bool done = true;
     if (err) {
         d->rejected++;
-        proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), id);
+        proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), d->instance, id);
         if (!cmd || cmd->mutates)
             log_event(d, client, name, req, &e, NULL);
     } else {
@@ -953,7 +1165,7 @@ bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msg
                 pack_id(&idbuf, id, &pending->id, &pending->id_len);
             done = false;
         } else {
-            proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), id);
+            proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance, id);
         }
     }
     proto_reply_destroy(&r);
@@ -977,7 +1189,7 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
     if (pending->id &&
         msgpack_unpack_next(&u, pending->id, pending->id_len, &off) == MSGPACK_UNPACK_SUCCESS)
         id = &u.data;
-    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), id);
+    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance, id);
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
     free(pending->id);
@@ -990,7 +1202,7 @@ void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
     proto_error e;
     proto_fail(&e, code, "", "%s", message);
     d->rejected++;
-    proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), NULL);
+    proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), d->instance, NULL);
     log_event(d, client, "?", NULL, &e, NULL);
 }
 
@@ -1015,7 +1227,9 @@ bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg)
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     cmd_pending pending = {0, NULL, 0};
-    bool done = cmd_execute(d, "config", data, len, &out, &pending);
+    d->from_config = true;
+    bool done = cmd_execute(d, CMD_CONFIG_OWNER, data, len, &out, &pending);
+    d->from_config = false;
     bool ok = true;
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
@@ -1053,6 +1267,11 @@ void cmd_blobs_now(physd *d)
         d->blob_step = step;
 }
 
+uint32_t cmd_stim_base(const physd *d)
+{
+    return (uint32_t)(d->instance >> 34); /* below 2^30: ids stay positive int32 in LCM */
+}
+
 static sim_t *build_world(const cfg_t *cfg, uint64_t seed, ph_msg *msg)
 {
     arena_t *a = cfg->arena_image[0] ? arena_load(cfg->arena_image, msg)
@@ -1074,6 +1293,9 @@ bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg)
         sim_destroy(s);
         return false;
     }
+    /* Stimulus ids go on from the last world's, or, in a new instance, from a base drawn
+     * from its id, so that an id a client kept from before a restart names nothing. */
+    sim_stim_set_base(s, d->sim ? stim_next_id(sim_stimuli(d->sim)) - 1 : cmd_stim_base(d));
     sim_t *old_sim = d->sim;
     blob_tracker *old_blobs = d->blobs;
     d->sim = s, d->blobs = t, d->seed = seed;

@@ -19,6 +19,20 @@ typedef struct {
     size_t id_len;
 } cmd_pending;
 
+/* The command table's field types (cmd.c), for validation and for tests. */
+typedef enum { CMD_NUM, CMD_INT, CMD_STR, CMD_BOOL, CMD_POINTS, CMD_MAP, CMD_ANY } cmd_type;
+#define CMD_MAX_FIELDS 16
+typedef struct {
+    const char *name;
+    cmd_type type;
+    double lo, hi;  /* CMD_NUM, CMD_INT: the range (closed, or open when `open`) */
+    bool required;
+    bool open;
+} cmd_field;
+
+/* cmd_info returns the name of command i and its fields, or NULL past the last one. */
+const char *cmd_info(size_t i, const cmd_field **fields, size_t *nfields);
+
 /* cmd_execute handles request data[0..len) from client `client` and packs the reply
  * into out (initialised by the caller). Returns true when the reply is complete, false
  * when it is pending in *pending (a step command). */
@@ -36,7 +50,11 @@ void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
  * were counted instead of published (now: a monotonic clock in seconds). */
 void cmd_flush_rejections(physd *d, double now);
 
-/* cmd_apply_config runs a config action as client "config"; false with msg on refusal. */
+/* The owner of the config's own stimuli. No client can take this name (srv.c). */
+#define CMD_CONFIG_OWNER "config"
+
+/* cmd_apply_config runs a config action as the config (owner CMD_CONFIG_OWNER, exempt
+ * from the per-client limit); false with msg on refusal. */
 bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg);
 
 /* cmd_blobs_now analyses the collective if the last analysis is older than the current
@@ -46,6 +64,9 @@ void cmd_blobs_now(physd *d);
 /* cmd_release removes the stimuli of client (which left: why says how) and publishes
  * the event; returns how many were removed. */
 uint32_t cmd_release(physd *d, const char *client, const char *why);
+
+/* cmd_stim_base: where the stimulus ids of a new instance start (from d->instance). */
+uint32_t cmd_stim_base(const physd *d);
 
 /* cmd_reset rebuilds the world from the config with seed; false with msg on failure. */
 bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg);

@@ -18,8 +18,10 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/random.h>
 #include <sys/resource.h>
 #include <time.h>
+#include <unistd.h>
 
 #define PHYSARUMD_VERSION "0.2.0"
 
@@ -437,6 +439,19 @@ static void warn_if_exposed(const cfg_t *c)
                  c->endpoint, why);
 }
 
+/* new_instance draws the instance id: random at each start, so that clients can tell a
+ * restart (PROTOCOL.md "Instance"). A state restored by persistence would keep its own. */
+static uint64_t new_instance(void)
+{
+    uint64_t v = 0;
+    if (getrandom(&v, sizeof v, 0) != (ssize_t)sizeof v) {
+        struct timespec ts;
+        clock_gettime(CLOCK_REALTIME, &ts);
+        v = (uint64_t)ts.tv_sec * 1000000007u ^ (uint64_t)ts.tv_nsec ^ (uint64_t)getpid() << 40;
+    }
+    return v;
+}
+
 int main(int argc, char **argv)
 {
     options o;
@@ -445,6 +460,7 @@ int main(int argc, char **argv)
         return rc > 0 ? 0 : 2;
     physd d;
     memset(&d, 0, sizeof d);
+    d.instance = new_instance();
     if ((rc = start(&d, &o))) {
         cfg_destroy(d.cfg);
         return rc;

@@ -38,6 +38,7 @@ typedef struct {
 } physd_rejects;
 
 typedef struct {
+    uint64_t instance;   /* random at each start (main.c); a restored state would keep it */
     cfg_t *cfg;          /* owned */
     sim_t *sim;          /* owned; rebuilt by reset */
     blob_tracker *blobs; /* owned */
@@ -52,6 +53,7 @@ typedef struct {
     uint32_t clients;       /* clients heard from recently (kept by srv.c) */
     bool status_dirty;      /* something status reports changed: publish now */
     bool in_setup;          /* applying the config's setup: reset is refused */
+    bool from_config;       /* the request running is the config's own (cmd.c), not a client's */
     tele_t *tele;           /* may be NULL: no telemetry */
     physd_net net;          /* kept by srv.c */
     const char *step_refusal; /* set by srv.c while a request runs: why a step cannot queue */

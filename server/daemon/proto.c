@@ -413,11 +413,12 @@ void proto_kv_str(proto_reply *r, const char *key, const char *v)
 }
 
 void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error *e, int64_t step,
-                  const msgpack_object *id)
+                  uint64_t instance, const msgpack_object *id)
 {
     msgpack_packer pk;
     msgpack_packer_init(&pk, out, msgpack_sbuffer_write);
-    uint32_t n = 2 + (id ? 1 : 0) + (e ? 3 : (r ? r->n : 0));
+    uint32_t n = 3 + (id ? 1 : 0) + (e ? 3 : (r ? r->n : 0));
+    char hex[20];
     msgpack_pack_map(&pk, n);
     proto_pack_str(&pk, "ok");
     if (e)
@@ -426,6 +427,9 @@ void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error 
         msgpack_pack_true(&pk);
     proto_pack_str(&pk, "step");
     msgpack_pack_int64(&pk, step);
+    snprintf(hex, sizeof hex, "%016" PRIx64, instance);
+    proto_pack_str(&pk, "instance");
+    proto_pack_str(&pk, hex);
     if (id) {
         proto_pack_str(&pk, "id");
         msgpack_pack_object(&pk, *id);

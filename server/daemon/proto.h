@@ -77,10 +77,11 @@ void proto_kv_str(proto_reply *r, const char *key, const char *v);
 void proto_pack_str(msgpack_packer *pk, const char *s);
 
 /* proto_finish writes the complete reply map into out (initialised by the caller):
- * "ok", "step", the echoed "id" if the request had one (id may be NULL), then r's
- * entries; for an error (e != NULL) "error", "message" and "field" instead of them. */
+ * "ok", "step", "instance" (the daemon's instance id as 16 hex digits, so a client sees
+ * a restart in any reply), the echoed "id" if the request had one (id may be NULL), then
+ * r's entries; for an error (e != NULL) "error", "message" and "field" instead of them. */
 void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error *e, int64_t step,
-                  const msgpack_object *id);
+                  uint64_t instance, const msgpack_object *id);
 
 /* proto_to_json renders a msgpack object as compact JSON into out (for event logs and
  * for physarum-ctl): bin values become base64 strings; truncates with "..." when it does

@@ -16,7 +16,7 @@
 
 #define MAX_FRAMES 4     /* identity, delimiter, body; more is a malformed request */
 #define BATCH 256        /* requests handled per poll before the model steps again */
-#define MAX_CLIENTS 4096 /* distinct clients remembered for the status count */
+#define MAX_CLIENTS 4096 /* client records kept at first; more only while all are live */
 #define ZAP_ENDPOINT "inproc://zeromq.zap.01" /* fixed by the ZAP specification (RFC 27) */
 #define MONITOR_ENDPOINT "inproc://physarum.monitor"
 #define ZAP_DOMAIN "physarum"
@@ -54,7 +54,7 @@ struct srv {
     waiting *head, *tail;
     uint32_t queued; /* step requests waiting, the head included */
     client_seen *clients;
-    uint32_t nclients;
+    uint32_t nclients, cap_clients;
     uint64_t refused;
     double next_sweep; /* when to look for silent clients next */
     conn_table *conns;
@@ -146,17 +146,23 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
         ph_fail(msg, PH_ENOMEM, "no memory for the command server");
         return NULL;
     }
+    s->cap_clients = MAX_CLIENTS;
     s->cfg = cfg;
     s->ctx = zmq_ctx_new();
     s->sock = s->ctx ? zmq_socket(s->ctx, ZMQ_ROUTER) : NULL;
     /* Protect memory with a hard cap well above the protocol's own limit, so a request
      * between the two still gets a proper "limit_exceeded" reply. */
     int64_t hard = (int64_t)cfg->max_message_bytes * 4 + 1024;
-    int linger = 0, mandatory = 1, hwm = SNDHWM;
+    /* Handover: a connection under a routing id already in use takes it over, and the
+     * older connection is closed. Without it libzmq ignores the newcomer's identity
+     * race and a reconnecting controller may never be answered (PROTOCOL.md). */
+    int linger = 0, mandatory = 1, hwm = SNDHWM, handover = 1;
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
-        zmq_setsockopt(s->sock, ZMQ_SNDHWM, &hwm, sizeof hwm) || !start_monitor(s)) {
+        zmq_setsockopt(s->sock, ZMQ_SNDHWM, &hwm, sizeof hwm) ||
+        zmq_setsockopt(s->sock, ZMQ_ROUTER_HANDOVER, &handover, sizeof handover) ||
+        !start_monitor(s)) {
         ph_fail(msg, PH_EIO, "cannot create the command socket: %s", zmq_strerror(zmq_errno()));
         srv_destroy(s);
         return NULL;
@@ -207,16 +213,61 @@ void srv_destroy(srv_t *s)
     free(s);
 }
 
-/* client_name makes a printable name of the identity frame: itself when printable (a
- * client may choose it with ZMQ_ROUTING_ID), else "c-" and hex. */
-static void client_name(const zmq_msg_t *id, char *out, size_t cap)
+/* utf8_seq returns the length of the valid UTF-8 sequence at b[0..n) encoding a
+ * printable code point (U+00A0 and up; no C1 controls, surrogates or overlongs), or 0. */
+static size_t utf8_seq(const unsigned char *b, size_t n)
 {
+    size_t len = b[0] >= 0xf0 ? 4 : b[0] >= 0xe0 ? 3 : b[0] >= 0xc2 ? 2 : 0;
+    if (!len || len > n || b[0] > 0xf4)
+        return 0;
+    uint32_t cp = b[0] & (0x7f >> len);
+    for (size_t i = 1; i < len; i++) {
+        if ((b[i] & 0xc0) != 0x80)
+            return 0;
+        cp = cp << 6 | (b[i] & 0x3f);
+    }
+    bool overlong = (len == 3 && cp < 0x800) || (len == 4 && cp < 0x10000);
+    bool bad = cp < 0xa0 || (cp >= 0xd800 && cp < 0xe000) || cp > 0x10ffff;
+    return overlong || bad ? 0 : len;
+}
+
+/* name_printable: printable ASCII without spaces, or printable UTF-8. */
+static bool name_printable(const unsigned char *b, size_t n)
+{
+    for (size_t i = 0, k; i < n; i += k) {
+        k = b[i] > 32 && b[i] < 127 ? 1 : utf8_seq(b + i, n - i);
+        if (!k)
+            return false;
+    }
+    return n > 0;
+}
+
+/* name_reserved: names a client's identity must not take verbatim. "c-" starts the hex
+ * form, so a chosen "c-01" cannot pass for the identity 0x01; "config" owns the config's
+ * own stimuli (exempt from the per-client limit); "?" marks requests with no identity;
+ * "k-" starts the names of CURVE keys. */
+static bool name_reserved(const unsigned char *b, size_t n)
+{
+    return (n >= 2 && (!memcmp(b, "c-", 2) || !memcmp(b, "k-", 2))) ||
+           (n == 6 && !memcmp(b, CMD_CONFIG_OWNER, 6)) || (n == 1 && b[0] == '?');
+}
+
+/* client_name makes the client's name. With CURVE it is "k-" and the public key the
+ * handshake proved (the ZAP user id, srv.c zap_answer), whatever identity the client
+ * chose, so every per-client limit and every owner follows the key. Without CURVE it
+ * is the identity frame itself when printable and not reserved, else "c-" and its full
+ * hex: distinct identities always give distinct names (STIM_OWNER_MAX holds the hex of
+ * the longest identity libzmq accepts, 255 bytes). */
+static void client_name(const zmq_msg_t *id, zmq_msg_t *body, bool curve, char *out, size_t cap)
+{
+    const char *key = curve ? zmq_msg_gets(body, "User-Id") : NULL;
+    if (curve) {
+        snprintf(out, cap, "k-%s", key && *key ? key : "?");
+        return;
+    }
     const unsigned char *b = zmq_msg_data((zmq_msg_t *)id);
     size_t n = zmq_msg_size((zmq_msg_t *)id);
-    bool printable = n > 0 && n < cap;
-    for (size_t i = 0; i < n && printable; i++)
-        printable = b[i] > 32 && b[i] < 127;
-    if (printable) {
+    if (n < cap && name_printable(b, n) && !name_reserved(b, n)) {
         memcpy(out, b, n);
         out[n] = 0;
         return;
@@ -236,11 +287,37 @@ static void release(srv_t *s, physd *d, client_seen *c, const char *why)
     cmd_release(d, c->name, why);
 }
 
+/* client_slot finds room for a new client record: a free slot, else the oldest record
+ * of a client whose connection has closed (released now if it was watched, as it can be
+ * watched no longer). A live connection's record is never taken: when every record is
+ * live the table grows, which max_connections bounds (one name a connection at most). */
+static client_seen *client_slot(srv_t *s, physd *d)
+{
+    if (s->nclients < s->cap_clients)
+        return &s->clients[s->nclients++];
+    uint32_t oldest = UINT32_MAX;
+    for (uint32_t i = 0; i < s->nclients; i++)
+        if (s->clients[i].fd < 0 &&
+            (oldest == UINT32_MAX || s->clients[i].seen < s->clients[oldest].seen))
+            oldest = i;
+    if (oldest != UINT32_MAX) {
+        client_seen *c = &s->clients[oldest];
+        if (s->cfg->release_on_disconnect || s->cfg->release_after_s > 0)
+            release(s, d, c, "forgotten (too many clients)");
+        return c;
+    }
+    client_seen *grown = realloc(s->clients, 2 * (size_t)s->cap_clients * sizeof *grown);
+    if (!grown)
+        return NULL;
+    s->clients = grown, s->cap_clients *= 2;
+    return &s->clients[s->nclients++];
+}
+
 /* note_client records that name was heard on descriptor fd, now. */
 static void note_client(srv_t *s, physd *d, const char *name, int fd)
 {
     double t = now_s();
-    uint32_t oldest = 0, self = s->nclients;
+    uint32_t self = s->nclients;
     bool reused = false; /* another client was last heard on this descriptor */
     for (uint32_t i = 0; i < s->nclients; i++) {
         client_seen *c = &s->clients[i];
@@ -248,8 +325,6 @@ static void note_client(srv_t *s, physd *d, const char *name, int fd)
             self = i;
         else if (fd >= 0 && c->fd == fd)
             reused = true;
-        if (c->seen < s->clients[oldest].seen)
-            oldest = i;
     }
     /* That client's connection has closed and the kernel gave its number to this one.
      * libzmq queues a connection's DISCONNECTED event before it closes the descriptor,
@@ -257,18 +332,14 @@ static void note_client(srv_t *s, physd *d, const char *name, int fd)
      * for this client's connection and release it. */
     if (reused)
         serve_monitor(s, d);
-    if (self < s->nclients) {
-        client_seen *c = &s->clients[self];
-        c->seen = t, c->fd = fd, c->released = false;
+    bool known = self < s->nclients;
+    client_seen *c = known ? &s->clients[self] : client_slot(s, d);
+    if (!c) {
+        log_error("no memory to remember client %s", name);
         return;
     }
-    uint32_t slot = s->nclients < MAX_CLIENTS ? s->nclients++ : oldest;
-    client_seen *c = &s->clients[slot];
-    /* A client forgotten to make room can no longer be watched: release it now. */
-    if (slot == oldest && s->nclients == MAX_CLIENTS && c->name[0] &&
-        (s->cfg->release_on_disconnect || s->cfg->release_after_s > 0))
-        release(s, d, c, "forgotten (too many clients)");
-    snprintf(c->name, sizeof c->name, "%s", name);
+    if (!known)
+        snprintf(c->name, sizeof c->name, "%s", name);
     c->seen = t, c->fd = fd, c->released = false;
 }
 
@@ -431,7 +502,7 @@ static void handle(srv_t *s, physd *d, request *q)
     envelope *e = &q->env;
     char name[STIM_OWNER_MAX] = "?", why[160];
     if (e->nenv)
-        client_name(&e->env[0], name, sizeof name);
+        client_name(&e->env[0], &q->body, s->cfg->curve, name, sizeof name);
     note_client(s, d, name, q->fd);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
@@ -485,7 +556,8 @@ typedef struct {
     int n;
 } zap_request;
 
-static void zap_reply(srv_t *s, zap_request *q, const char *code, const char *text)
+static void zap_reply(srv_t *s, zap_request *q, const char *code, const char *text,
+                      const char *user)
 {
     zmq_send(s->zap, "1.0", 3, ZMQ_SNDMORE);
     if (q->n >= 2)
@@ -494,7 +566,7 @@ static void zap_reply(srv_t *s, zap_request *q, const char *code, const char *te
         zmq_send(s->zap, "", 0, ZMQ_SNDMORE);
     zmq_send(s->zap, code, 3, ZMQ_SNDMORE);
     zmq_send(s->zap, text, strlen(text), ZMQ_SNDMORE);
-    zmq_send(s->zap, "", 0, ZMQ_SNDMORE); /* user id */
+    zmq_send(s->zap, user, strlen(user), ZMQ_SNDMORE); /* user id: messages carry it */
     zmq_send(s->zap, "", 0, 0);           /* metadata */
 }
 
@@ -512,11 +584,11 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     if (conn_cooling(s->conns, peer)) {
         refused(s, d, "cooling down after one of its connections was closed for what it held:",
                 peer);
-        zap_reply(s, q, "400", "address cooling down");
+        zap_reply(s, q, "400", "address cooling down", "");
         return;
     }
     if (!s->cfg->curve) {
-        zap_reply(s, q, "200", "OK");
+        zap_reply(s, q, "200", "OK", "");
         return;
     }
     keys_key k = {""};
@@ -525,14 +597,14 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     if (curve)
         zmq_z85_encode(k.z85, zmq_msg_data(&q->f[6]), 32);
     if (curve && key_allowed(s->cfg, &k)) {
-        zap_reply(s, q, "200", "OK");
+        zap_reply(s, q, "200", "OK", k.z85); /* the owner of what this client places */
         log_debug("admitted %s with key %s", peer, k.z85);
         return;
     }
     char what[128];
     snprintf(what, sizeof what, "%s (key %s)", peer, curve ? k.z85 : "none");
     refused(s, d, "unlisted CURVE key from", what);
-    zap_reply(s, q, "400", "key not allowed"); /* a REP socket must answer every request */
+    zap_reply(s, q, "400", "key not allowed", ""); /* a REP socket must answer every request */
 }
 
 /* zap_receive reads one whole request if one is waiting; false if none is. */

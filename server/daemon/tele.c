@@ -243,6 +243,7 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .seed = (int64_t)d->seed,
         .config_hash = (int64_t)d->cfg->hash,
         .state_hash = (int64_t)sim_hash(d->sim),
+        .instance_id = (int64_t)d->instance,
     };
     char ch[64];
     tele_channel(t, "STATUS", ch, sizeof ch);

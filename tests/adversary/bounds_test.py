@@ -88,14 +88,16 @@ class Attack(unittest.TestCase):
         self.watch.stop()
         self.d.stop()
 
-    def judge(self, name, settle=2.0):
-        """The bounds every attack must keep; called when the attack has ended."""
+    def judge(self, name):
+        """The bounds every attack must keep; called when the attack has ended. Stepping
+        is measured over the 2 s after it; RSS at their end."""
         peak = self.watch.stop()
         self.prober.finish()
         p99, errors, n = self.prober.p99(), self.prober.errors, len(self.prober.rtts)
-        time.sleep(settle)
+        sps = steps_per_s(self.d.call, 2.0) if self.idle_sps else None
+        if not self.idle_sps:
+            time.sleep(2.0)
         after = rss_kib(self.d.proc.pid)
-        sps = steps_per_s(self.d.call, 1.0) if self.idle_sps else None
         st = self.d.call(cmd="status")
         FIGURES[name] = {
             "idle_rss_kib": self.idle_rss, "peak_rss_kib": peak, "after_rss_kib": after,
@@ -277,8 +279,12 @@ class Connections(Attack):
 
 
 class Events(Attack):
+    config = dict(RUNNING, run={"mode": "paused"})
+
     def test_garbage_events(self):
-        """200 KB of empty frames became 62,000 events: now a count per client a second."""
+        """200 KB of empty frames became 62,000 events: now a count per client a second.
+        Paused, so that the state hash shows the refused requests changed nothing."""
+        h0 = self.d.call(cmd="status", hash=True)["state_hash"]
         tap = Tap(prefix="T_", seconds=20)
         try:
             g = Client(self.d.endpoint, "garbage", zmq.Context())
@@ -302,6 +308,7 @@ class Events(Attack):
                     counted += json.loads(e["args"] or "{}").get("rejected", 1)
             self.assertLess(len(events), 20, "events were not coalesced")
             self.assertEqual(counted, n, "every rejection is counted in some event")
+            self.assertEqual(self.d.call(cmd="status", hash=True)["state_hash"], h0)
             g.close()
         finally:
             tap.stop()

@@ -124,9 +124,18 @@ class Ctl(unittest.TestCase):
             out = os.path.join(tmp, "f.pgm")
             f = d.ok("frame", "--downsample", "4", "--out", out)
             self.assertEqual((f["width"], f["height"]), (50, 50))
+            self.assertNotIn("data", f)  # the pixels went to the file, not the terminal
             data = open(out, "rb").read()
             self.assertTrue(data.startswith(b"P5\n50 50\n255\n"))
             self.assertEqual(len(data), len(b"P5\n50 50\n255\n") + 2500)
+            inv = os.path.join(tmp, "i.pgm")
+            d.ok("frame", "--downsample", "4", "--scale", "5", "--out", out)
+            d.ok("frame", "--downsample", "4", "--scale", "5", "--out", inv, "--invert")
+            plain, dark = open(out, "rb").read()[13:], open(inv, "rb").read()[13:]
+            self.assertEqual(bytes(255 - v for v in plain), dark)
+            rc, reply, err = d.ctl("frame", "--out", os.path.join(tmp, "no", "such", "f.pgm"))
+            self.assertEqual(rc, 4, err)  # not 1: the daemon did not refuse anything
+            self.assertIn("No such file", err)
         self.assertEqual(d.ok("telemetry", "--frame_hz", "2", "--blobs_every", "5")["frame_hz"], 2)
         self.assertEqual(d.ok("reset", "4")["seed"], 4)
 
@@ -143,6 +152,26 @@ class Ctl(unittest.TestCase):
             rc, reply, err = self.d.ctl(*args)
             self.assertEqual(rc, 2, args)
             self.assertTrue(err.strip(), args)
+
+    def test_did_you_mean(self):
+        for args, hint in ((["set", "pid", "0.01"], "did you mean 'pID'?"),
+                           (["get", "OSCILATORY"], "did you mean 'oscillatory'?"),
+                           (["attract", "1", "2", "--radiu", "3"], "did you mean 'radius'?")):
+            rc, reply, err = self.d.ctl(*args)
+            self.assertEqual((rc, reply["error"]), (1, "unknown_name"), args)
+            self.assertIn(hint, err, args)
+        rc, reply, err = self.d.ctl("stauts")
+        self.assertEqual(rc, 2)
+        self.assertIn("did you mean 'status'?", err)
+
+    def test_bad_endpoint_fails_at_once(self):
+        for ep in ("127.0.0.1:7700", "localhost:7700"):
+            t = time.time()
+            p = subprocess.run([CTL, "--endpoint", ep, "status"], capture_output=True, text=True,
+                               timeout=20)
+            self.assertEqual(p.returncode, 2, p.stderr)
+            self.assertIn("bad endpoint", p.stderr)
+            self.assertLess(time.time() - t, 3)
 
     def test_no_daemon(self):
         t = time.time()
@@ -237,6 +266,15 @@ class Steer(unittest.TestCase):
     def test_timeout_and_usage(self):
         d = Daemon(OPEN)
         try:
+            # refused before anything is placed: off the 200 x 200 lattice, or no such blob
+            for args, why in ((["--goal", "230,80"], "off the daemon's 200 x 200 lattice"),
+                              (["--waypoints", "50,50:120,-3"], "waypoint 2 (120, -3) is off"),
+                              (["--goal", "100,100", "--blob", "999"], "there is no blob 999")):
+                p = subprocess.run([STEER, "--endpoint", d.endpoint, "--lockstep"] + args,
+                                   capture_output=True, text=True, timeout=60)
+                self.assertEqual(p.returncode, 2, (args, p.stderr))
+                self.assertIn(why, p.stderr, args)
+            self.assertEqual(d.ok("list")["stimuli"], [])
             rc, summary = d.steer("--lockstep", "--goal", "190,190", "--max-steps", "100")
             self.assertEqual((rc, summary["result"]), (1, "timeout"))
             self.assertGreater(summary["closest"], 8)

@@ -126,7 +126,7 @@ static void test_wrong_fingerprint_and_oversize(void)
 
 static void test_strings_end_in_their_only_nul(void)
 {
-    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
     uint8_t buf[512];
     int len = physarum_status_t_encode(buf, 0, sizeof buf, &s);
     CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_OK);
@@ -275,6 +275,19 @@ static void test_escape_keeps_terminal_sequences_out(void)
     CHECK(!strcmp(phc_escape("\x1b\x1b", out, 6), "\\x1b")); /* never half an escape */
 }
 
+static void test_closest_suggests_what_was_meant(void)
+{
+    static const char *const names[] = {"SA", "RA", "SO", "pID", "pCD", "oscillatory", "status"};
+    size_t n = sizeof names / sizeof names[0];
+    CHECK(!strcmp(phc_closest("pid", names, n), "pID"));  /* case only */
+    CHECK(!strcmp(phc_closest("PID", names, n), "pID"));
+    CHECK(!strcmp(phc_closest("stauts", names, n), "status")); /* two edits */
+    CHECK(!strcmp(phc_closest("oscilatory", names, n), "oscillatory"));
+    CHECK(!phc_closest("explode", names, n));
+    CHECK(!phc_closest("xyzzy", names, n));
+    CHECK(!phc_closest("", names, 0));
+}
+
 int main(int argc, char **argv)
 {
     static const tcase cases[] = {
@@ -290,6 +303,7 @@ int main(int argc, char **argv)
         {"a_public_key_is_not_a_secret", test_a_public_key_is_not_a_secret},
         {"replies_are_one_map", test_replies_are_one_map},
         {"escape_keeps_terminal_sequences_out", test_escape_keeps_terminal_sequences_out},
+        {"closest_suggests_what_was_meant", test_closest_suggests_what_was_meant},
         {NULL, NULL}};
     return tcase_main(cases, argc, argv);
 }
