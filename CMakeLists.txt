@@ -17,7 +17,11 @@ set(CMAKE_C_FLAGS_RELEASE "-O3 -g")
 option(PHYSARUM_WERROR "Treat warnings as errors (CI)" OFF)
 option(PHYSARUM_FUZZ "Build the libFuzzer targets with ASan and UBSan (needs clang)" OFF)
 if(PHYSARUM_FUZZ)
-  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all)
+  # fuzzer-no-link on everything: libFuzzer is guided by the coverage of the code a target
+  # reaches (the core, the daemon's adapters, the client library), not of its harness
+  # alone. The targets link -fsanitize=fuzzer (tests/fuzz/CMakeLists.txt).
+  add_compile_options(-fsanitize=address,undefined,fuzzer-no-link -fno-omit-frame-pointer
+                      -fno-sanitize-recover=all)
   add_link_options(-fsanitize=address,undefined)
 endif()
 if(PHYSARUM_WERROR)

@@ -1,4 +1,5 @@
 add_subdirectory(unit)
+add_subdirectory(daemon)
 add_subdirectory(bench)
 add_subdirectory(fuzz)
 add_subdirectory(adversary)

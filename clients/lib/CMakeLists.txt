@@ -4,7 +4,5 @@ add_library(phc STATIC phc_keys.c phc_link.c phc_req.c phc_lcm.c phc_text.c)
 target_include_directories(phc PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(phc PUBLIC physarum_msgs physarum_core PkgConfig::ZMQ PkgConfig::MSGPACK
                       PkgConfig::LCM m)
-if(PHYSARUM_FUZZ)
-  # Coverage for the fuzz_lcm_* targets: the code they reach must be instrumented too.
-  target_compile_options(phc PRIVATE -fsanitize=fuzzer-no-link)
-endif()
+# With PHYSARUM_FUZZ it is instrumented for coverage like everything else (top-level
+# CMakeLists.txt), so the fuzz_lcm_* targets are guided by the code they reach.

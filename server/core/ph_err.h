@@ -23,7 +23,8 @@
     X(PH_ETYPE, 10, "wrong_type", "wrong type")                                                    \
     X(PH_EMISSING, 11, "missing_field", "missing field")                                           \
     X(PH_ESTATE, 12, "bad_state", "not possible in the current state")                             \
-    X(PH_EDENIED, 13, "denied", "not allowed")
+    X(PH_EDENIED, 13, "denied", "not allowed")                                                     \
+    X(PH_EINTR, 14, "interrupted", "stopped before it was done")
 
 typedef enum {
 #define PH_ERR_ENUM(name, num, code, text) name = num,

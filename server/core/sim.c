@@ -103,6 +103,8 @@ static void derive_keep(sim_t *s)
     s->keep = (float)((1.0 - s->par.damping) / 9.0);
 }
 
+static void set_ring(const sim_t *s, float *t, float v);
+
 /* derive recomputes everything that depends on the parameters. */
 static void derive(sim_t *s, const params_t *old)
 {
@@ -115,6 +117,10 @@ static void derive(sim_t *s, const params_t *old)
         derive_tables(s);
     if (!old || old->damping != s->par.damping)
         derive_keep(s);
+    /* A periodic run leaves the wrapped trail in the ring; fixed boundaries need it to
+     * read as off-lattice before the next sensing, which comes before diffusion. */
+    if (old && old->periodic && !s->par.periodic)
+        set_ring(s, s->trail, -1.0f);
 }
 
 /* fill_sentinel sets the border of a field to -1 and the lattice to 0. */

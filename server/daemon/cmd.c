@@ -1173,6 +1173,34 @@ bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msg
     return done;
 }
 
+/* unpack_id unpacks a pending request's id into u; NULL when it had none. */
+static const msgpack_object *unpack_id(const cmd_pending *pending, msgpack_unpacked *u)
+{
+    size_t off = 0;
+    if (pending->id &&
+        msgpack_unpack_next(u, pending->id, pending->id_len, &off) == MSGPACK_UNPACK_SUCCESS)
+        return &u->data;
+    return NULL;
+}
+
+void cmd_interrupt_step(physd *d, cmd_pending *pending, uint64_t done, const char *why,
+                        msgpack_sbuffer *out)
+{
+    proto_reply r;
+    proto_reply_init(&r);
+    proto_kv_int(&r, "steps_done", (int64_t)done);
+    proto_error e;
+    proto_fail(&e, done ? PH_EINTR : PH_ESTATE, "", "%s after %" PRIu64 " of its steps", why, done);
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    d->rejected++;
+    proto_finish(out, &r, &e, (int64_t)sim_step_count(d->sim), d->instance, unpack_id(pending, &u));
+    msgpack_unpacked_destroy(&u);
+    proto_reply_destroy(&r);
+    free(pending->id);
+    pending->id = NULL;
+}
+
 void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
 {
     proto_reply r;
@@ -1184,12 +1212,7 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
     proto_kv_str(&r, "state_hash", hex);
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
-    const msgpack_object *id = NULL;
-    size_t off = 0;
-    if (pending->id &&
-        msgpack_unpack_next(&u, pending->id, pending->id_len, &off) == MSGPACK_UNPACK_SUCCESS)
-        id = &u.data;
-    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance, id);
+    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance, unpack_id(pending, &u));
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
     free(pending->id);

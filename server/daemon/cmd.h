@@ -42,6 +42,12 @@ bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msg
 /* cmd_finish_step packs the reply of a completed step command and frees pending's id. */
 void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out);
 
+/* cmd_interrupt_step answers a step request stopped by shutdown after `done` of its
+ * steps: ok false, error "interrupted" (or "bad_state" when none ran, as nothing
+ * changed), steps_done; frees pending's id. */
+void cmd_interrupt_step(physd *d, cmd_pending *pending, uint64_t done, const char *why,
+                        msgpack_sbuffer *out);
+
 /* cmd_reject packs an error reply without a request (e.g. an oversized message). */
 void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
                 msgpack_sbuffer *out);

@@ -331,10 +331,16 @@ ph_err proto_get_int(const msgpack_object *map, const char *key, bool required, 
         v = (int64_t)o->via.u64;
     } else if (o->type == MSGPACK_OBJECT_NEGATIVE_INTEGER) {
         v = o->via.i64;
-    } else if ((o->type == MSGPACK_OBJECT_FLOAT64 || o->type == MSGPACK_OBJECT_FLOAT32) &&
-               isfinite(o->via.f64) && o->via.f64 == floor(o->via.f64) &&
-               fabs(o->via.f64) < 9.0e15) {
-        v = (int64_t)o->via.f64; /* JSON-born clients send 3.0 for 3 */
+    } else if (o->type == MSGPACK_OBJECT_FLOAT64 || o->type == MSGPACK_OBJECT_FLOAT32) {
+        /* JSON-born clients send 3.0 for 3. NaN, infinity and floats too large to be
+         * exact integers are out of range, as for numbers; 2.5 is not an integer. */
+        double f = o->via.f64;
+        if (!isfinite(f) || fabs(f) >= 9.0e15)
+            return proto_fail(e, PH_ERANGE, key, "field '%s' must be a finite integer in "
+                              "[%" PRId64 ", %" PRId64 "]", key, lo, hi);
+        if (f != floor(f))
+            return proto_fail(e, PH_ETYPE, key, "field '%s' must be an integer", key);
+        v = (int64_t)f;
     } else {
         return proto_fail(e, PH_ETYPE, key, "field '%s' must be an integer", key);
     }
@@ -417,7 +423,7 @@ void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error 
 {
     msgpack_packer pk;
     msgpack_packer_init(&pk, out, msgpack_sbuffer_write);
-    uint32_t n = 3 + (id ? 1 : 0) + (e ? 3 : (r ? r->n : 0));
+    uint32_t n = 3 + (id ? 1 : 0) + (e ? 3 : 0) + (r ? r->n : 0);
     char hex[20];
     msgpack_pack_map(&pk, n);
     proto_pack_str(&pk, "ok");
@@ -441,9 +447,9 @@ void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error 
         proto_pack_str(&pk, e->msg.text);
         proto_pack_str(&pk, "field");
         proto_pack_str(&pk, e->field);
-    } else if (r && r->body.size) {
-        msgpack_sbuffer_write(out, r->body.data, r->body.size);
     }
+    if (r && r->body.size)
+        msgpack_sbuffer_write(out, r->body.data, r->body.size);
 }
 
 void proto_pack_json(msgpack_packer *pk, const cJSON *j, const char *skip)

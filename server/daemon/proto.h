@@ -79,7 +79,8 @@ void proto_pack_str(msgpack_packer *pk, const char *s);
 /* proto_finish writes the complete reply map into out (initialised by the caller):
  * "ok", "step", "instance" (the daemon's instance id as 16 hex digits, so a client sees
  * a restart in any reply), the echoed "id" if the request had one (id may be NULL), then
- * r's entries; for an error (e != NULL) "error", "message" and "field" instead of them. */
+ * r's entries; for an error (e != NULL) "error", "message" and "field" first (an error
+ * reply may carry entries too, such as an interrupted step's steps_done). */
 void proto_finish(msgpack_sbuffer *out, const proto_reply *r, const proto_error *e, int64_t step,
                   uint64_t instance, const msgpack_object *id);
 

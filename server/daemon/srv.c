@@ -35,6 +35,7 @@ typedef struct waiting {
     envelope env;
     cmd_pending p;
     int fd;                     /* the connection it came on */
+    uint64_t asked;             /* the steps it asked for */
     char name[STIM_OWNER_MAX]; /* its client */
     struct waiting *next;
 } waiting;
@@ -446,6 +447,7 @@ static void enqueue(srv_t *s, request *q, const char *name, const cmd_pending *p
     }
     w->env = q->env;
     w->p = *p;
+    w->asked = p->remaining;
     w->fd = q->fd;
     snprintf(w->name, sizeof w->name, "%s", name);
     if (s->tail)
@@ -807,10 +809,9 @@ void srv_drain(srv_t *s, physd *d, const char *why)
         waiting *w = s->head;
         msgpack_sbuffer out;
         msgpack_sbuffer_init(&out);
-        cmd_reject(d, "?", PH_ESTATE, why, &out);
+        cmd_interrupt_step(d, &w->p, w->asked - w->p.remaining, why, &out);
         send_reply(s, &w->env, w->fd, &out);
         msgpack_sbuffer_destroy(&out);
-        free(w->p.id);
         s->head = w->next;
         free(w);
     }

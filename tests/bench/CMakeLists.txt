@@ -3,4 +3,4 @@ add_executable(core_bench core_bench.c)
 target_link_libraries(core_bench PRIVATE physarum_core)
 
 add_executable(rtt_bench rtt_bench.c)
-target_link_libraries(rtt_bench PRIVATE PkgConfig::ZMQ PkgConfig::MSGPACK Threads::Threads)
+target_link_libraries(rtt_bench PRIVATE phc PkgConfig::ZMQ PkgConfig::MSGPACK Threads::Threads)

@@ -1,10 +1,15 @@
 /* rtt_bench.c - command round trips against a running physarumd: N client threads, each
  * sending M requests one after another (status, attract with a short expiry, get, list),
  * timing each reply. Prints one JSON line: requests, errors, p50, p99 and max in ms.
- * A C client, so the figures are the daemon's and not a scripting runtime's.
+ * A C client, so the figures are the daemon's and not a scripting runtime's. An error is
+ * a reply that is missing, not one map (phc_reply_parse), or not "ok": true; the reply is
+ * decoded, not judged by a byte at a fixed offset (a status reply of 18 fields starts
+ * with a map16 header, and was once counted as an error for it).
  *
  * Usage: rtt_bench ENDPOINT CLIENTS REQUESTS_PER_CLIENT
  */
+#include "phc.h"
+
 #include <msgpack.h>
 #include <pthread.h>
 #include <stdio.h>
@@ -51,6 +56,16 @@ static void pack_request(msgpack_sbuffer *sb, int k, int i)
     }
 }
 
+/* reply_ok: data[0..len) is one map saying "ok": true. */
+static bool reply_ok(const void *data, size_t len)
+{
+    ph_msg why;
+    phc_reply *r = data ? phc_reply_parse(data, len, &why) : NULL;
+    bool ok = r && phc_reply_ok(r, &why);
+    phc_reply_free(r);
+    return ok;
+}
+
 static void *client(void *arg)
 {
     job *j = arg;
@@ -59,19 +74,19 @@ static void *client(void *arg)
     zmq_setsockopt(s, ZMQ_LINGER, &linger, sizeof linger);
     zmq_setsockopt(s, ZMQ_RCVTIMEO, &timeout, sizeof timeout);
     zmq_connect(s, j->endpoint);
-    char buf[65536];
     for (int i = 0; i < j->n; i++) {
         msgpack_sbuffer sb;
         msgpack_sbuffer_init(&sb);
         pack_request(&sb, j->k, i);
         double t = now();
         zmq_send(s, sb.data, sb.size, 0);
-        int got = zmq_recv(s, buf, sizeof buf, 0);
+        zmq_msg_t m;
+        zmq_msg_init(&m);
+        int got = zmq_msg_recv(&m, s, 0);
         j->times[i] = now() - t;
         msgpack_sbuffer_destroy(&sb);
-        /* {"ok": true ...}: a fixmap, then "ok", then 0xc3 */
-        if (got < 5 || (unsigned char)buf[4] != 0xc3)
-            j->errors++;
+        j->errors += !reply_ok(got >= 0 ? zmq_msg_data(&m) : NULL, got >= 0 ? (size_t)got : 0);
+        zmq_msg_close(&m);
     }
     zmq_close(s);
     return NULL;

@@ -201,6 +201,15 @@ class Watch(unittest.TestCase):
         finally:
             d.stop()
 
+    def test_watch_says_what_it_waits_for(self):
+        w = subprocess.Popen([CTL, "watch", "--prefix", "NOBODY_"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+        time.sleep(1.8)
+        w.send_signal(signal.SIGINT)
+        out, err = w.communicate(timeout=10)
+        self.assertEqual((w.returncode, out), (0, ""))
+        self.assertIn("waiting for NOBODY_STATUS and NOBODY_BLOBS on udpm://239.255.76.67", err)
+
 
 class Steer(unittest.TestCase):
     def test_open_arena_goal_deterministic(self):

@@ -272,7 +272,7 @@ class BadInput(unittest.TestCase):
         self.refused("out_of_range", "n", cmd="add_blob", x=5, y=5, n=10**12)
         self.refused("limit_exceeded", "n", cmd="add_blob", x=5, y=5, n=5_000_000)
         self.refused("no_space", cmd="add_blob", x=5, y=5, n=100000)
-        self.refused("out_of_range", "n", cmd="step", n=10**9)
+        self.refused("limit_exceeded", "n", cmd="step", n=10**9)  # above commands.max_step
         self.refused("out_of_range", "n", cmd="step", n=-1)
         self.refused("not_found", "stimulus", cmd="remove", stimulus=424242)
 
@@ -431,7 +431,12 @@ class Lifecycle(unittest.TestCase):
         time.sleep(0.2)
         self.assertEqual(d.stop(), 0)
         r = waiting.recv(5)
-        self.assertEqual((r["ok"], r["error"]), (False, "bad_state"))
+        # Its steps had begun: it says how many ran (refused changes nothing, and this
+        # one changed something).
+        self.assertEqual((r["ok"], r["error"]), (False, "interrupted"))
+        self.assertGreater(r["steps_done"], 0)
+        self.assertLess(r["steps_done"], 100000)
+        self.assertEqual(r["step"], r["steps_done"])
         self.assertIn("stopped at step", d.log_text())
         tap.wait_for("STATUS")
         tap.stop()

@@ -1,0 +1,6 @@
+# The daemon's command layer in process (cmd.c, proto.c): tests/daemon/*_test.c.
+add_executable(cmd_test cmd_test.c)
+target_include_directories(cmd_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_link_libraries(cmd_test PRIVATE physarum_daemon)
+add_test(NAME daemon.cmd COMMAND cmd_test)
+set_tests_properties(daemon.cmd PROPERTIES TIMEOUT 60 LABELS unit)
