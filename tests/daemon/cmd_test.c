@@ -339,7 +339,7 @@ static void test_instance_in_replies(void)
     req_start(&q, "nonsense", 0);
     run(&q, &r);
     o = proto_field(&r.u.data, "instance");
-    CHECK(!r.ok && o && proto_obj_str(o, s, sizeof s) && !strcmp(s, "1234567890abcdef"));
+    CHECKF(!r.ok && o && proto_obj_str(o, s, sizeof s) && !strcmp(s, "1234567890abcdef"), "%d %s %s", r.ok, r.error, s);
     done(&r);
 }
 
