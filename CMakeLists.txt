@@ -1,5 +1,6 @@
 cmake_minimum_required(VERSION 3.18)
-project(physarumd VERSION 0.1.0 LANGUAGES C)
+# The version, here only: physarumd --version and its start-up line say it (server/).
+project(physarumd VERSION 0.2.0 LANGUAGES C)
 
 set(CMAKE_C_STANDARD 11)
 set(CMAKE_C_STANDARD_REQUIRED ON)

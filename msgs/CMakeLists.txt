@@ -16,6 +16,12 @@ add_custom_command(
   OUTPUT ${gen_c} ${gen_h}
   COMMAND ${CMAKE_COMMAND} -E make_directory ${gen_dir}
   COMMAND ${LCM_GEN} -c --c-cpath ${gen_dir} --c-hpath ${gen_dir} ${lcm_files}
+  # lcm-gen writes the types in alphabetical order, so blob_t's files come out older
+  # than flux_frame_t.c, the rule's first output; make then "touches" every output older
+  # than the first on the next build, and ~40 objects that include their headers rebuild
+  # once more for nothing (.ci/setup's second run). Touched here, first output first,
+  # none is older than it.
+  COMMAND ${CMAKE_COMMAND} -E touch ${gen_c} ${gen_h}
   DEPENDS ${lcm_files}
   COMMENT "lcm-gen: C types")
 add_library(physarum_msgs STATIC ${gen_c})
@@ -44,8 +50,5 @@ if(JAVAC AND JAR AND EXISTS ${LCM_JAR})
     COMMENT "lcm-gen: Java types for lcm-spy")
   add_custom_target(physarum_java ALL DEPENDS ${PHYSARUM_JAR})
 endif()
-# The fuzz_lcm_* targets reach the generated decoders and encoders: instrumented, they
-# give the fuzzer coverage of what it drives them into.
-if(PHYSARUM_FUZZ)
-  target_compile_options(physarum_msgs PRIVATE -fsanitize=fuzzer-no-link)
-endif()
+# The fuzz_lcm_* targets reach the generated decoders and encoders: with PHYSARUM_FUZZ
+# they are instrumented for coverage like everything else (top-level CMakeLists.txt).

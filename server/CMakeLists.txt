@@ -15,3 +15,4 @@ target_link_libraries(physarum_daemon PUBLIC physarum_core physarum_msgs
 
 add_executable(physarumd daemon/main.c)
 target_link_libraries(physarumd PRIVATE physarum_daemon)
+target_compile_definitions(physarumd PRIVATE PHYSARUMD_VERSION="${PROJECT_VERSION}")

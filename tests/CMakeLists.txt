@@ -9,6 +9,11 @@ add_test(NAME mutants COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mutan
          ${CMAKE_SOURCE_DIR} --experiments)
 set_tests_properties(mutants PROPERTIES TIMEOUT 600 LABELS mutants)
 
+# One version: what the daemon says is project(VERSION) of CMakeLists.txt.
+add_test(NAME unit.version COMMAND physarumd --version)
+set_tests_properties(unit.version PROPERTIES LABELS unit
+                     PASS_REGULAR_EXPRESSION "^physarumd ${PROJECT_VERSION}\n$")
+
 add_executable(lcm_tap integration/lcm_tap.c)
 target_link_libraries(lcm_tap PRIVATE physarum_msgs)
 
@@ -45,3 +50,15 @@ add_test(NAME integration.security
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/security_test.py ${CMAKE_BINARY_DIR})
 set_tests_properties(integration.security PROPERTIES TIMEOUT 300 LABELS integration)
 add_subdirectory(load)
+
+add_test(NAME integration.identity
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/identity_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.identity PROPERTIES TIMEOUT 300 LABELS integration)
+
+# The example controller of msgs/PROTOCOL.md "Writing a controller", against the daemon.
+add_test(NAME integration.controller_example
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/controller_run.sh $<TARGET_FILE:physarumd>
+                 ${CMAKE_SOURCE_DIR} --goal 110,100 --steps 3000)
+set_tests_properties(integration.controller_example PROPERTIES TIMEOUT 120 LABELS integration)

@@ -1,8 +1,10 @@
 /* sim.c - the scheduler step of MODEL.md and the edits made between steps.
  *
  * Data layout, chosen for speed at paper scale (9,380 particles on 256x256):
- * - particles are 16-byte structs in one array, visited through a shuffled index array,
- *   so a visit touches one cache line;
+ * - particles are 16-byte structs in one array. The motor stage shuffles the array
+ *   itself as it goes (Fisher-Yates, moving each particle as it is drawn), so a visit
+ *   touches one cache line and the sensory stage that follows reads the fresh order in
+ *   storage; only the random-turning sensory stage uses an index array;
  * - headings are exact binary angles; direction vectors and sensor offsets come from
  *   tables of 2^12 directions (0.088 degree apart, far below any angle that matters:
  *   at SO 15 a sensor moves by 0.02 cells), so no step calls sin or cos, and the tables
@@ -35,6 +37,10 @@
  * decision that matters can see the difference. */
 #define TRAIL_FLOOR 1e-20f
 
+/* Grids larger than this (bytes of one field; 1024x1024 cells) no longer fit the caches:
+ * the stages then prefetch, which costs more instructions than it saves below it. */
+#define CACHE_BYTES ((size_t)1 << 22)
+
 struct sim {
     int w, h, stride;
     size_t ncells;       /* padded cells: stride * (h + 2 * SIM_BORDER) */
@@ -63,6 +69,7 @@ struct sim {
     uint32_t moves_last;
     uint64_t moves_total;
     bool literal_order; /* shuffle the sensory stage even when order cannot matter */
+    size_t cache_bytes; /* CACHE_BYTES; tests lower it to run the prefetching variants */
 };
 
 static inline size_t pidx(const sim_t *s, int x, int y)
@@ -175,6 +182,7 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
     }
     s->par = *p;
     s->seed = seed;
+    s->cache_bytes = CACHE_BYTES;
     rng_seed(&s->rng, seed);
     /* A second stream for visiting orders lets the motor stage draw its order ahead of
      * the particles it visits (see sim_stage_motor) without reordering model draws. */
@@ -345,6 +353,7 @@ static inline void swap_particles(sim_particle *a, sim_particle *b)
  * particle and, AHEAD positions early, the cells it will probably move to are already
  * being fetched when it is its turn. */
 #define PICKS (2 * AHEAD)
+_Static_assert((PICKS & (PICKS - 1)) == 0, "PICKS indexes a ring by masking: a power of two");
 
 /* motor_pass is the loop of the motor stage; osc, pcd and far are constants at each
  * call below, so each of the variants compiles without their tests. */
@@ -389,7 +398,7 @@ void sim_stage_motor(sim_t *s)
                    .moves = 0};
     bool osc = s->par.oscillatory, pcd = s->pcd_thr != 0;
     /* Within the caches the target prefetch costs more instructions than it saves. */
-    bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
+    bool far = s->ncells * sizeof(float) > s->cache_bytes;
     if (far)
         motor_pass(s, &m, osc, pcd, true);
     else if (osc && !pcd)
@@ -488,7 +497,7 @@ static inline void prefetch_sensors(const sim_t *s, const sim_particle *q)
     __builtin_prefetch(&s->trail[c + s->sens_off[(hd + s->sa_b) >> DIR_SHIFT]]);
 }
 
-/* sense_fast is the sensory stage for the common case (storage order, deterministic
+/* sense_pass is the sensory stage for the common case (storage order, deterministic
  * turning, fixed boundaries) with every loop invariant in a local. It has no branch a
  * particle can mispredict and no bounds test: a sensor off the lattice lands in the
  * border, reads -1, and turn_of_bits applies the +RA rule. */
@@ -520,7 +529,7 @@ static inline __attribute__((always_inline)) void sense_pass(sim_t *s, const boo
 static void sense_fast(sim_t *s)
 {
     /* Past the caches the three reads are memory round trips: ask for them early. */
-    bool far = s->ncells * sizeof(float) > ((size_t)1 << 22);
+    bool far = s->ncells * sizeof(float) > s->cache_bytes;
     if (far)
         sense_pass(s, s->lit, true);
     else if (s->lit)
@@ -555,6 +564,11 @@ void sim_stage_sensory(sim_t *s)
 void sim_set_literal_order(sim_t *s, bool literal)
 {
     s->literal_order = literal;
+}
+
+void sim_set_cache_bytes(sim_t *s, size_t bytes)
+{
+    s->cache_bytes = bytes;
 }
 
 /* set_ring writes v into the ring of cells just outside the lattice. */

@@ -11,6 +11,7 @@
 #define SIM_H
 
 #include "arena.h"
+#include "cell.h"
 #include "params.h"
 #include "ph_err.h"
 #include "shape.h"
@@ -22,7 +23,6 @@
 typedef struct sim sim_t;
 
 /* The cell states of the lattice grid seen through sim_view. */
-enum { SIM_FREE = 0, SIM_OCCUPIED = 1, SIM_WALL = 2 };
 
 /* One particle. The heading is a binary angle: a full turn is 2^32, so turning wraps for
  * free and sums of turns are exact (degrees = heading * 360 / 2^32). */
@@ -74,6 +74,10 @@ void sim_stage_diffuse(sim_t *s);
  * cannot change the result (see sim_stage_sensory in sim.c); for tests that prove that
  * claim. The random stream then advances differently, so hashes differ. */
 void sim_set_literal_order(sim_t *s, bool literal);
+
+/* sim_set_cache_bytes sets the field size above which the stages prefetch (for tests:
+ * both variants must give the same bits). */
+void sim_set_cache_bytes(sim_t *s, size_t bytes);
 
 sim_view sim_get_view(const sim_t *s);
 

@@ -1,13 +1,12 @@
 /* stim.c - storage, validation, projection and light maps of the stimuli. */
 #include "stim.h"
 
+#include "cell.h"
 #include "hash.h"
 
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-
-enum { CELL_FREE = 0, CELL_OCC = 1, CELL_WALL = 2 }; /* must match sim.c */
 
 typedef struct {
     stim_t st;
@@ -264,10 +263,10 @@ static bool project_one(entry *en, const uint8_t *cell, float *trail)
     stim_t *st = &en->st;
     bool covered = false;
     for (uint32_t k = 0; k < en->ncells && !covered; k++)
-        covered = cell[en->cells[k]] == CELL_OCC;
+        covered = cell[en->cells[k]] == SIM_OCCUPIED;
     float v = (float)(covered ? st->covered : st->value);
     for (uint32_t k = 0; k < en->ncells; k++)
-        if (cell[en->cells[k]] != CELL_WALL)
+        if (cell[en->cells[k]] != SIM_WALL)
             trail[en->cells[k]] += v;
     st->is_covered = covered;
     if (covered && st->capacity > 0) {

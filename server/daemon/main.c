@@ -23,7 +23,10 @@
 #include <time.h>
 #include <unistd.h>
 
-#define PHYSARUMD_VERSION "0.2.0"
+/* PHYSARUMD_VERSION comes from project(VERSION) in CMakeLists.txt, its one source. */
+#ifndef PHYSARUMD_VERSION
+#error "PHYSARUMD_VERSION is defined by the build (server/CMakeLists.txt)"
+#endif
 
 static volatile sig_atomic_t stop_requested;
 

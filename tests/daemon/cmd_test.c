@@ -48,6 +48,7 @@ static void req_start(req *q, const char *cmd, uint32_t extra)
 
 /* reply holds one decoded reply. */
 typedef struct {
+    msgpack_sbuffer out; /* u's strings point into it */
     msgpack_unpacked u;
     bool ok;
     char error[32], field[48], message[300];
@@ -55,8 +56,8 @@ typedef struct {
 
 static void run(req *q, reply *r)
 {
-    msgpack_sbuffer out;
-    msgpack_sbuffer_init(&out);
+    msgpack_sbuffer_init(&r->out);
+    msgpack_sbuffer out = r->out;
     cmd_pending p = {0, NULL, 0};
     if (!cmd_execute(&world, "tester", q->sb.data, q->sb.size, &out, &p)) {
         for (uint64_t i = 0; i < p.remaining; i++)
@@ -79,12 +80,13 @@ static void run(req *q, reply *r)
         if ((o = proto_field(&r->u.data, "message")))
             proto_obj_str(o, r->message, sizeof r->message);
     }
-    msgpack_sbuffer_destroy(&out);
+    r->out = out;
 }
 
 static void done(reply *r)
 {
     msgpack_unpacked_destroy(&r->u);
+    msgpack_sbuffer_destroy(&r->out);
 }
 
 /* A value to pack for a field. */
@@ -339,7 +341,7 @@ static void test_instance_in_replies(void)
     req_start(&q, "nonsense", 0);
     run(&q, &r);
     o = proto_field(&r.u.data, "instance");
-    CHECKF(!r.ok && o && proto_obj_str(o, s, sizeof s) && !strcmp(s, "1234567890abcdef"), "%d %s %s", r.ok, r.error, s);
+    CHECK(!r.ok && o && proto_obj_str(o, s, sizeof s) && !strcmp(s, "1234567890abcdef"));
     done(&r);
 }
 

@@ -105,6 +105,104 @@ static void test_pcd_changes_direction_in_place(void)
     sim_destroy(s);
 }
 
+/* The fast sensory pass with light (per-sample weights read from the light map) must
+ * decide as the slow path does (sample(), which the literal order forces): the same
+ * particles, bit for bit, after one sensory stage on identical states. */
+static void test_lit_fast_path_matches_slow(void)
+{
+    params_t p = params_default();
+    p.oscillatory = true;
+    sim_t *s1 = world_box(96, &p, 9), *s2 = world_box(96, &p, 9);
+    sim_t *both[2] = {s1, s2};
+    for (int i = 0; i < 2; i++) {
+        world_blob(both[i], 48, 48, 1500);
+        stim_t l = sim_stim_light(shape_rect(30, 30, 20, 40), 0.3);
+        CHECK(sim_stim_add(both[i], &l, 10, NULL, NULL) == PH_OK);
+        world_run(both[i], 30);
+    }
+    sim_set_literal_order(s2, true);
+    sim_stage_sensory(s1);
+    sim_stage_sensory(s2);
+    sim_view v1 = sim_get_view(s1), v2 = sim_get_view(s2);
+    CHECK(v1.n == v2.n && memcmp(v1.p, v2.p, v1.n * sizeof *v1.p) == 0);
+    sim_destroy(s1);
+    sim_destroy(s2);
+}
+
+/* The prefetching variants of the motor and sensory stages, which run on grids past the
+ * caches, must give the same bits as the plain ones. */
+static void test_prefetch_variants_same_bits(void)
+{
+    for (int lit = 0; lit < 2; lit++) {
+        params_t p = params_default();
+        p.oscillatory = lit;
+        uint64_t h[2];
+        for (int far = 0; far < 2; far++) {
+            sim_t *s = world_box(128, &p, 4);
+            if (far)
+                sim_set_cache_bytes(s, 0);
+            world_blob(s, 64, 64, 2500);
+            stim_t l = sim_stim_light(shape_disc(50, 64, 12), 0.4);
+            if (lit)
+                CHECK(sim_stim_add(s, &l, 10, NULL, NULL) == PH_OK);
+            world_run(s, 60);
+            h[far] = sim_hash(s);
+            sim_destroy(s);
+        }
+        CHECKF(h[0] == h[1], "lit %d: plain %016" PRIx64 ", prefetching %016" PRIx64, lit, h[0],
+               h[1]);
+    }
+}
+
+/* Periodic sensing: a sensor past the right edge reads the left edge's trail. With
+ * fixed boundaries the same sensor is off the lattice, and the particle turns +RA. */
+static void test_periodic_sensing_wraps(void)
+{
+    for (int periodic = 0; periodic < 2; periodic++) {
+        params_t p = params_default();
+        p.pID = 0, p.SA = 45, p.RA = 45, p.SO = 9;
+        p.periodic = periodic;
+        sim_t *s = world_box(64, &p, 2);
+        CHECK(sim_put_particle(s, 58, 20, 0.0, NULL) == PH_OK);
+        stim_t a = sim_stim_attract(s, shape_disc(3, 20, 1)); /* 58 + 9 = 67 = 3 mod 64 */
+        CHECK(sim_stim_add(s, &a, 10, NULL, NULL) == PH_OK);
+        sim_stage_project(s);
+        sim_stage_sensory(s);
+        double deg = sim_heading_to_deg(sim_get_view(s).p[0].heading);
+        if (periodic)
+            CHECKF(fabs(deg) < 1e-6, "periodic: heading %g, want 0 (the front sees the trail)", deg);
+        else
+            CHECKF(fabs(deg - 45.0) < 1e-6, "fixed: heading %g, want +RA", deg);
+        sim_destroy(s);
+    }
+}
+
+/* Periodic diffusion over many steps loses only the damping: what crosses an edge comes
+ * back on the other side. With fixed boundaries the same field also leaks at the edge. */
+static void test_periodic_diffusion_conserves(void)
+{
+    double ratio[2];
+    for (int periodic = 0; periodic < 2; periodic++) {
+        params_t p = params_default();
+        p.periodic = periodic;
+        sim_t *s = world_box(48, &p, 6);
+        world_blob(s, 1, 24, 150); /* across the left edge, when periodic */
+        world_run(s, 100);
+        double worst = 1.0;
+        for (int k = 0; k < 50; k++) { /* diffusion alone, step after step */
+            double before = sim_trail_mass(s);
+            sim_stage_diffuse(s);
+            double r = sim_trail_mass(s) / before / (1.0 - p.damping);
+            if (fabs(r - 1.0) > fabs(worst - 1.0))
+                worst = r;
+        }
+        ratio[periodic] = worst;
+        sim_destroy(s);
+    }
+    CHECKF(fabs(ratio[1] - 1.0) < 1e-4, "periodic diffusion kept %.6f of 1 - damping", ratio[1]);
+    CHECKF(ratio[0] < 0.999, "fixed diffusion kept %.6f: no leak at the edge?", ratio[0]);
+}
+
 /* A short scripted run with its hash written here: any change that reorders random
  * draws or alters an operation fails this test, and must be made on purpose (then
  * update the value, and say why in the commit). */
@@ -135,6 +233,10 @@ static const tcase cases[] = {
     {"periodic_off_clears_ring", test_periodic_off_clears_ring},
     {"turn_random_both_ways", test_turn_random_both_ways},
     {"pcd_changes_direction_in_place", test_pcd_changes_direction_in_place},
+    {"lit_fast_path_matches_slow", test_lit_fast_path_matches_slow},
+    {"prefetch_variants_same_bits", test_prefetch_variants_same_bits},
+    {"periodic_sensing_wraps", test_periodic_sensing_wraps},
+    {"periodic_diffusion_conserves", test_periodic_diffusion_conserves},
     {"pinned_hash", test_pinned_hash},
     {NULL, NULL},
 };

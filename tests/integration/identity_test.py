@@ -1,0 +1,164 @@
+"""identity_test.py - who is who (issue 11): reconnects under one name, names of any
+identity, ownership by CURVE key, the client table under a flood of names, the instance
+id and stimulus ids across restarts.
+
+usage: identity_test.py BUILD_DIR   (inside tests/integration/netns_run.sh)
+"""
+import os
+import sys
+import time
+import unittest
+import warnings
+
+import msgpack
+import zmq
+
+import harness
+from harness import Client, Daemon
+
+warnings.simplefilter("ignore", ResourceWarning)
+BUILD = sys.argv[1]
+harness.setup(os.path.join(BUILD, "server", "physarumd"))
+
+LOCKSTEP = {"seed": 5, "arena": {"width": 96, "height": 96},
+            "setup": [{"cmd": "add_blob", "x": 48, "y": 48, "n": 800}],
+            "run": {"mode": "lockstep"}}
+
+
+def raw_client(endpoint, identity, ctx, curve=None):
+    s = ctx.socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    if curve:
+        s.curve_serverkey, s.curve_publickey, s.curve_secretkey = curve
+    s.setsockopt(zmq.ROUTING_ID, identity)
+    s.connect(endpoint)
+    return s
+
+
+def call(sock, timeout=2.0, **req):
+    sock.send(msgpack.packb(req))
+    if not sock.poll(int(timeout * 1000)):
+        raise TimeoutError("no reply within %g s" % timeout)
+    return msgpack.unpackb(sock.recv())
+
+
+class Names(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.d = Daemon(LOCKSTEP)
+
+    @classmethod
+    def tearDownClass(cls):
+        cls.d.stop()
+
+    def test_200_reconnects_under_one_name_are_all_answered(self):
+        ctx = zmq.Context()
+        slow = 0
+        for i in range(200):
+            s = raw_client(self.d.endpoint, b"reconnector", ctx)
+            t = time.time()
+            r = call(s, timeout=1.0, cmd="status", id=i)
+            self.assertEqual((r["ok"], r["id"]), (True, i))
+            slow = max(slow, time.time() - t)
+            s.close()
+        print(f"200 reconnects under one name: slowest reply {slow * 1000:.1f} ms")
+
+    def test_second_live_socket_takes_the_name(self):
+        ctx = zmq.Context()
+        a = raw_client(self.d.endpoint, b"twin", ctx)
+        self.assertTrue(call(a, cmd="status")["ok"])
+        b = raw_client(self.d.endpoint, b"twin", ctx)
+        self.assertTrue(call(b, cmd="status")["ok"])  # the newest takes over
+        a.close(), b.close()
+
+    def test_distinct_identities_give_distinct_owners(self):
+        ctx = zmq.Context()
+        ids = [b"\x01" * 39 + b"A", b"\x01" * 39 + b"B", "ameba-\u00e9".encode(), b"c-01", b"\x01",
+               b"config", b"x" * 200]
+        owners = []
+        for ident in ids:
+            s = raw_client(self.d.endpoint, ident, ctx)
+            r = call(s, cmd="attract", x=10, y=10)
+            self.assertTrue(r["ok"], r)
+            owners.append([x["owner"] for x in call(s, cmd="list")["stimuli"]
+                           if x["stimulus"] == r["stimulus"]][0])
+            s.close()
+        self.assertEqual(len(set(owners)), len(owners), owners)
+        self.assertEqual(owners[2], "ameba-\u00e9")  # printable UTF-8 is kept
+        self.assertNotIn("config", owners)
+        self.assertEqual(owners[4], "c-01")
+        self.assertEqual(owners[3], "c-" + b"c-01".hex())
+        self.d.call(cmd="clear")
+
+    def test_instance_in_every_reply_and_status(self):
+        st = self.d.call(cmd="status")
+        self.assertRegex(st["instance"], "^[0-9a-f]{16}$")
+        self.assertEqual(self.d.call(cmd="nonsense")["instance"], st["instance"])
+
+
+class Restarts(unittest.TestCase):
+    def test_new_instance_and_ids_never_reused(self):
+        d = Daemon(LOCKSTEP)
+        first = d.call(cmd="status")["instance"]
+        old = d.call(cmd="attract", x=10, y=10)["stimulus"]
+        endpoint = d.endpoint
+        d.stop()
+        d = Daemon(LOCKSTEP, endpoint=endpoint)
+        try:
+            self.assertNotEqual(d.call(cmd="status")["instance"], first)
+            new = d.call(cmd="attract", x=20, y=20)["stimulus"]
+            self.assertNotEqual(new, old)
+            r = d.call(cmd="move", stimulus=old, x=30, y=30)
+            self.assertEqual((r["ok"], r["error"], r["field"]), (False, "not_found", "stimulus"))
+            self.assertIn("before a restart", r["message"])
+        finally:
+            d.stop()
+
+
+class Flood(unittest.TestCase):
+    def test_4100_names_do_not_evict_a_live_client(self):
+        d = Daemon(dict(LOCKSTEP, commands={"release_on_disconnect": True}))
+        try:
+            ctx = zmq.Context()
+            live = raw_client(d.endpoint, b"live", ctx)
+            self.assertTrue(call(live, cmd="attract", x=10, y=10)["ok"])
+            for i in range(4100):
+                s = raw_client(d.endpoint, b"flood%d" % i, ctx)
+                call(s, cmd="status")
+                s.close()
+            owners = [x["owner"] for x in d.call(cmd="list")["stimuli"]]
+            self.assertIn("live", owners)
+            self.assertEqual(d.call(cmd="status")["stimuli_released"], 0)
+        finally:
+            d.stop()
+
+
+class CurveOwnership(unittest.TestCase):
+    def test_owner_and_limits_follow_the_key(self):
+        server_pub, server_sec = zmq.curve_keypair()
+        alice_pub, alice_sec = zmq.curve_keypair()
+        cfg = dict(LOCKSTEP, curve={"secret_key_file": "server.key",
+                                    "allowed_keys": [alice_pub.decode()]},
+                   commands={"max_stimuli_per_client": 3})
+        d = Daemon(cfg, files={"server.key": server_sec.decode() + "\n"},
+                   curve=(server_pub, alice_pub, alice_sec))
+        try:
+            ctx = zmq.Context()
+            keys = (server_pub, alice_pub, alice_sec)
+            placed = 0
+            for i in range(6):  # six names, one key: three stimuli at most
+                s = raw_client(d.endpoint, b"name%d" % i, ctx, curve=keys)
+                r = call(s, cmd="attract", x=10 + i, y=10)
+                placed += r["ok"]
+                if not r["ok"]:
+                    self.assertEqual(r["error"], "limit_exceeded")
+                s.close()
+            self.assertEqual(placed, 3)
+            owners = {x["owner"] for x in d.call(cmd="list")["stimuli"]}
+            self.assertEqual(owners, {"k-" + alice_pub.decode()})
+        finally:
+            d.stop()
+
+
+if __name__ == "__main__":
+    unittest.main(argv=sys.argv[:1], verbosity=2)
