@@ -1,6 +1,7 @@
 /* snap.c - physarum-snap: PNG pictures of a run, live from LCM or from an lcm-logger log.
  *
- *   physarum-snap frame      --out F.png [--step N]         one picture
+ *   physarum-snap frame      --out F.png [--step N]         one picture (from a log without
+ *                                                            --step: its last frame)
  *   physarum-snap montage    --out F.png --steps A,B,C...   the frames at those steps, side by side
  *   physarum-snap trajectory --out F.png [--until N]        blob centroids over time on the arena
  * Common: [--log FILE | --lcm-url U] [--prefix P] [--scale K] [--no-overlay] [--timeout S]
@@ -10,7 +11,9 @@
  * up by K without blur, with contrast stretched so the 99.5th percentile of the frame's
  * non-zero pixels is black. Overlays: lights as translucent yellow regions, attractants as
  * red discs, blobs as a blue cross at the centroid with their id. Exit: 0 written, 1 the
- * requested frames never came, 2 bad usage, 3 no LCM or unreadable log.
+ * requested frames never came, 2 bad usage (also --out not .png, or an --arena of
+ * another size than the run's lattice), 3 no LCM or unreadable log. Live, it says what it
+ * is still waiting for every 5 s (default --timeout 20 s).
  * Live or logged, every message is checked by phc_lcm_decode before it is used: anyone
  * on the multicast group can publish on the channels, and a log holds what they sent.
  */
@@ -29,6 +32,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <strings.h>
 #include <time.h>
 
 #define MAX_SHOTS 32
@@ -264,6 +268,8 @@ static bool wanted(const snap *s, int64_t step, int *slot)
         return false;
     if (!strcmp(s->mode, "frame")) {
         *slot = 0;
+        if (s->log && s->nsteps == 0)
+            return true; /* from a log, the last frame: each one replaces the one before */
         return s->taken == 0 && (s->nsteps == 0 || step >= s->steps[0]);
     }
     if (!strcmp(s->mode, "montage") && s->taken < s->nsteps && step >= s->steps[s->taken]) {
@@ -271,6 +277,16 @@ static bool wanted(const snap *s, int64_t step, int *slot)
         return true;
     }
     return false;
+}
+
+static void drop_shot(shot *sh)
+{
+    physarum_flux_frame_t_destroy(sh->frame);
+    if (sh->stimuli)
+        physarum_stimuli_t_destroy(sh->stimuli);
+    if (sh->blobs)
+        physarum_blobs_t_destroy(sh->blobs);
+    *sh = (shot){NULL, NULL, NULL};
 }
 
 static void on_frame(snap *s, const physarum_flux_frame_t *f)
@@ -283,13 +299,15 @@ static void on_frame(snap *s, const physarum_flux_frame_t *f)
     s->last = physarum_flux_frame_t_copy(f);
     if (wanted(s, f->step, &slot)) {
         shot *sh = &s->shots[slot];
+        if (slot < s->taken)
+            drop_shot(sh), s->taken--; /* replaced: the last frame of a log */
         sh->frame = physarum_flux_frame_t_copy(f);
         sh->stimuli = s->stimuli ? physarum_stimuli_t_copy(s->stimuli) : NULL;
         sh->blobs = s->blobs ? physarum_blobs_t_copy(s->blobs) : NULL;
         s->taken++;
     }
     if (!strcmp(s->mode, "frame"))
-        s->done = s->taken == 1;
+        s->done = s->taken == 1 && !(s->log && s->nsteps == 0);
     else if (!strcmp(s->mode, "montage"))
         s->done = s->taken == s->nsteps;
     else
@@ -345,6 +363,19 @@ static void on_int(int sig)
     interrupted = 1;
 }
 
+static void progress(const snap *s, double waited)
+{
+    if (!s->last)
+        fprintf(stderr, "physarum-snap: waiting for %sFLUX on %s (%.0f of %g s)...\n", s->prefix,
+                s->url, waited, s->timeout);
+    else if (s->overlay && (!s->stimuli || !s->blobs))
+        fprintf(stderr, "physarum-snap: waiting for %s%s on %s (%.0f of %g s)...\n", s->prefix,
+                s->stimuli ? "BLOBS" : "STIMULI", s->url, waited, s->timeout);
+    else
+        fprintf(stderr, "physarum-snap: %d of the frames asked for; at step %lld (%.0f of %g s)\n",
+                s->taken, (long long)s->last->step, waited, s->timeout);
+}
+
 static int read_live(snap *s)
 {
     lcm_t *lcm = lcm_create(s->url);
@@ -361,10 +392,14 @@ static int read_live(snap *s)
     signal(SIGINT, on_int);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
-    while (!s->done && !interrupted) {
+    for (int ticks = 0; !s->done && !interrupted; ticks++) {
         clock_gettime(CLOCK_MONOTONIC, &t);
-        if ((t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) * 1e-9 > s->timeout)
+        double waited = (t.tv_sec - t0.tv_sec) + (t.tv_nsec - t0.tv_nsec) * 1e-9;
+        if (waited > s->timeout)
             break;
+        /* Silence looks like a hang: say what is awaited, every 5 s until it comes. */
+        if (ticks % 50 == 20)
+            progress(s, waited);
         lcm_handle_timeout(lcm, 100);
     }
     lcm_destroy(lcm);
@@ -389,6 +424,22 @@ static int read_log(snap *s)
 
 /* ---- output -------------------------------------------------------------------------- */
 
+/* arena_mismatch: --arena is not the run's arena when its size is not the lattice the
+ * frames show (published frames cover the whole lattice); its walls would be drawn in
+ * the wrong places. */
+static bool arena_mismatch(const snap *s, const physarum_flux_frame_t *f)
+{
+    if (!s->arena || f->crop_x0 != 0 || f->crop_y0 != 0)
+        return false;
+    if (arena_width(s->arena) == f->crop_width && arena_height(s->arena) == f->crop_height)
+        return false;
+    fprintf(stderr,
+            "physarum-snap: --arena is %d x %d cells, but the run's lattice is %d x %d: "
+            "not this run's arena\n",
+            arena_width(s->arena), arena_height(s->arena), f->crop_width, f->crop_height);
+    return true;
+}
+
 static int output(snap *s)
 {
     int n = !strcmp(s->mode, "montage") ? s->nsteps : 1;
@@ -399,6 +450,8 @@ static int output(snap *s)
     } else if (s->taken < n) {
         goto missing;
     }
+    if (arena_mismatch(s, s->shots[0].frame))
+        return 2;
     int fw = s->shots[0].frame->width * s->scale, fh = s->shots[0].frame->height * s->scale;
     int gap = n > 1 ? 4 : 0;
     canvas c = {fw * n + gap * (n - 1), fh, NULL};
@@ -506,19 +559,21 @@ static int parse(int argc, char **argv, snap *s)
         fprintf(stderr, "physarum-snap: --out is required; montage needs --steps\n");
         return -1;
     }
+    size_t n = strlen(s->out);
+    if (n < 4 || strcasecmp(s->out + n - 4, ".png")) {
+        /* PNG bytes under a .jpg name would only mislead whoever opens the file. */
+        fprintf(stderr, "physarum-snap: --out %s: physarum-snap writes PNG only: name it .png\n",
+                s->out);
+        return -1;
+    }
     return 0;
 }
 
 /* release frees every message the run kept. */
 static void release(snap *s)
 {
-    for (int i = 0; i < s->taken && i < MAX_SHOTS; i++) {
-        physarum_flux_frame_t_destroy(s->shots[i].frame);
-        if (s->shots[i].stimuli)
-            physarum_stimuli_t_destroy(s->shots[i].stimuli);
-        if (s->shots[i].blobs)
-            physarum_blobs_t_destroy(s->shots[i].blobs);
-    }
+    for (int i = 0; i < s->taken && i < MAX_SHOTS; i++)
+        drop_shot(&s->shots[i]);
     if (s->last)
         physarum_flux_frame_t_destroy(s->last);
     if (s->stimuli)
@@ -535,7 +590,7 @@ int main(int argc, char **argv)
               .prefix = "PHYSARUM_",
               .scale = 3,
               .overlay = true,
-              .timeout = 60,
+              .timeout = 20,
               .until = -1};
     if (parse(argc, argv, &s))
         return 2;

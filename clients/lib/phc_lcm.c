@@ -206,6 +206,8 @@ typedef struct {
 static ph_err frame_consistent(const void *msg, ph_msg *m);
 static ph_err blobs_consistent(const void *msg, ph_msg *m);
 static ph_err blob_consistent(const void *msg, ph_msg *m);
+static ph_err stimulus_consistent(const void *msg, ph_msg *m);
+static ph_err stimuli_consistent(const void *msg, ph_msg *m);
 
 /* Typed wrappers of the generated functions, so that the table calls each through a
  * pointer of its own type. */
@@ -230,8 +232,8 @@ static const type_info types[PHC_NTYPES] = {
     [PHC_FLUX_FRAME] = TYPE_INFO(flux_frame_t, frame_l, frame_consistent),
     [PHC_BLOB] = TYPE_INFO(blob_t, blob_l, blob_consistent),
     [PHC_BLOBS] = TYPE_INFO(blobs_t, blobs_l, blobs_consistent),
-    [PHC_STIMULUS] = TYPE_INFO(stimulus_t, stimulus_l, NULL),
-    [PHC_STIMULI] = TYPE_INFO(stimuli_t, stimuli_l, NULL),
+    [PHC_STIMULUS] = TYPE_INFO(stimulus_t, stimulus_l, stimulus_consistent),
+    [PHC_STIMULI] = TYPE_INFO(stimuli_t, stimuli_l, stimuli_consistent),
     [PHC_STATUS] = TYPE_INFO(status_t, status_l, NULL),
     [PHC_EVENT] = TYPE_INFO(event_t, event_l, NULL),
 };
@@ -326,6 +328,49 @@ static ph_err blobs_consistent(const void *msg, ph_msg *m)
     if (bs->strays < 0 || sum != bs->particles)
         return ph_fail(m, PH_EFORMAT, "blobs_t: %d particles, but the blobs and strays hold %lld",
                        bs->particles, (long long)sum);
+    return PH_OK;
+}
+
+static bool one_of(const char *v, const char *const *names)
+{
+    for (; *names; names++)
+        if (!strcmp(v, *names))
+            return true;
+    return false;
+}
+
+/* A stimulus is drawn by its shape: the costs of drawing are pixels times vertices, so a
+ * forged polygon of 12,000 vertices stalled snap for seconds. The daemon sends at most
+ * PHC_MAX_VERTICES, with finite coordinates near the lattice. */
+static ph_err stimulus_consistent(const void *msg, ph_msg *m)
+{
+    static const char *const kinds[] = {"attract", "light", NULL};
+    static const char *const shapes[] = {"point", "disc", "rect", "polygon", NULL};
+    const physarum_stimulus_t *st = msg;
+    if (!one_of(st->kind, kinds) || !one_of(st->shape, shapes))
+        return ph_fail(m, PH_EFORMAT, "stimulus %d: unknown kind or shape", st->id);
+    if (st->nverts > PHC_MAX_VERTICES)
+        return ph_fail(m, PH_EFORMAT, "stimulus %d: %d vertices (at most %d)", st->id, st->nverts,
+                       PHC_MAX_VERTICES);
+    double lo = -PHC_LATTICE_MAX, hi = 2.0 * PHC_LATTICE_MAX;
+    bool ok = st->x >= lo && st->x <= hi && st->y >= lo && st->y <= hi && st->w >= 0 &&
+              st->w <= hi && st->h >= 0 && st->h <= hi && st->r >= 0 && st->r <= hi;
+    for (int i = 0; ok && i < st->nverts; i++)
+        ok = st->vx[i] >= lo && st->vx[i] <= hi && st->vy[i] >= lo && st->vy[i] <= hi;
+    if (!ok) /* NaN fails every comparison */
+        return ph_fail(m, PH_EFORMAT, "stimulus %d: coordinates not finite or far off a lattice",
+                       st->id);
+    return PH_OK;
+}
+
+static ph_err stimuli_consistent(const void *msg, ph_msg *m)
+{
+    const physarum_stimuli_t *ss = msg;
+    for (int i = 0; i < ss->count; i++) {
+        ph_err e = stimulus_consistent(&ss->items[i], m);
+        if (e)
+            return e;
+    }
     return PH_OK;
 }
 

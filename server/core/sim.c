@@ -618,7 +618,7 @@ static inline void column_sum(const float *restrict a, const float *restrict b,
  * it. Additions and multiplications are the same IEEE operations in either clone (no
  * contraction), so the result is bit-identical whichever runs. Row sums live in a
  * rolling buffer of three rows, which stays in the L1 cache. */
-__attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *s)
+__attribute__((target_clones("avx2", "default"))) static void diffuse(sim_t *s)
 {
     fill_ring(s, s->trail);
     const ptrdiff_t S = s->stride;
@@ -641,6 +641,14 @@ __attribute__((target_clones("avx2", "default"))) void sim_stage_diffuse(sim_t *
     /* Between diffusions the ring reads as off-lattice, like the rest of the border. */
     if (!s->par.periodic)
         set_ring(s, s->trail, -1.0f);
+}
+
+/* sim_stage_diffuse is a plain function around the clones: clang 14 gives a
+ * target_clones function with external linkage no symbol of its own name (only
+ * NAME.ifunc), so callers in other files (sim_test.c) failed to link in the fuzz build. */
+void sim_stage_diffuse(sim_t *s)
+{
+    diffuse(s);
 }
 
 void sim_step(sim_t *s)

@@ -17,7 +17,9 @@
 
 #define REFINE_BYTES 4096 /* below this, the cheap upper bound is taken as it is */
 #define LOGGED 20         /* log lines of each kind; then one per 1000 */
-#define COOL_S 1.0        /* a shed peer's address is refused this long */
+#define ALERT_BYTES 16384 /* held by a stuck connection: worth watching closely */
+#define IDLE_EVICT_S 5.0  /* at a cap, a connection silent this long makes room */
+#define COOL_S 1.0        /* a shed peer's address has its new handshakes delayed this long */
 #define COOL_SLOTS 64     /* addresses remembered as cooling; the oldest is forgotten */
 
 typedef struct {
@@ -29,6 +31,8 @@ typedef struct {
     uint64_t read_wire, sent_wire; /* counted by the daemon */
     uint64_t in_held, out_held;    /* measured at the last check */
     uint64_t out_since;            /* sent since the last check */
+    uint64_t read_at_check;        /* read_wire at the last check: did it progress? */
+    double active;                 /* when it was accepted or last sent a request */
 } conn;
 
 typedef struct {
@@ -44,9 +48,10 @@ struct conn_table {
     int *open; /* descriptors of the open connections, in no order */
     uint32_t nopen, cap_open;
     conn_stats st;
+    bool alert; /* a stuck connection holds more than ALERT_BYTES: check sooner */
     uint64_t out_now;         /* reply bytes queued in all: the last check plus sends since */
     uint64_t shut_unreported; /* shut connections whose failed handshake is not yet read */
-    uint64_t logged_total, logged_addr, logged_cool; /* refusals of each kind, for pacing */
+    uint64_t logged_total, logged_addr; /* refusals of each kind, for the log's pacing */
 };
 
 conn_table *conn_create(const conn_limits *l)
@@ -158,9 +163,9 @@ static double now_s(void)
     return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
-/* cool_down refuses addr's new connections for COOL_S: a peer shed for what it held
- * would otherwise come straight back, and each round costs the daemon a connection's
- * worth of decoding. Connections already open are not touched. */
+/* cool_down marks addr as cooling for COOL_S: a peer shed for what it held would come
+ * straight back, and each round costs the daemon a connection's worth of decoding. Its
+ * new handshakes are delayed (srv.c), not refused: every local client shares 127.0.0.1. */
 static void cool_down(conn_table *t, const char *addr)
 {
     uint32_t slot = 0;
@@ -176,13 +181,13 @@ static void cool_down(conn_table *t, const char *addr)
     t->cool[slot].until = now_s() + COOL_S;
 }
 
-bool conn_cooling(const conn_table *t, const char *addr)
+double conn_cooling_until(const conn_table *t, const char *addr)
 {
     double now = now_s();
     for (uint32_t i = 0; i < COOL_SLOTS; i++)
         if (t->cool[i].until > now && !strcmp(t->cool[i].addr, addr))
-            return true;
-    return false;
+            return t->cool[i].until;
+    return 0;
 }
 
 static uint32_t from_addr(const conn_table *t, const char *addr)
@@ -191,6 +196,28 @@ static uint32_t from_addr(const conn_table *t, const char *addr)
     for (uint32_t i = 0; i < t->nopen; i++)
         n += !strcmp(t->by_fd[t->open[i]]->addr, addr);
     return n;
+}
+
+static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64_t limit,
+                 bool cool);
+
+/* make_room closes the connection (from addr, or any when addr is NULL) that has been
+ * silent longest, if for IDLE_EVICT_S: connections that never send a request, or
+ * never finish their handshake, must not hold the slots of clients that would. */
+static bool make_room(conn_table *t, const char *addr)
+{
+    conn *idlest = NULL;
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        conn *c = t->by_fd[t->open[i]];
+        if (!c->shut && (!addr || !strcmp(c->addr, addr)) && (!idlest || c->active < idlest->active))
+            idlest = c;
+    }
+    if (!idlest || now_s() - idlest->active < IDLE_EVICT_S)
+        return false;
+    shed(t, idlest, "silence at a connection cap (seconds idle)", (uint64_t)(now_s() - idlest->active),
+         (uint64_t)IDLE_EVICT_S, false);
+    conn_closed(t, idlest->fd); /* its slot is free now; its DISCONNECTED event finds nothing */
+    return true;
 }
 
 /* refuse shuts a connection a cap refuses. Each cap's refusals are logged at their own
@@ -219,18 +246,15 @@ bool conn_accepted(conn_table *t, int fd, char *why, size_t cap)
     bool tcp = peer(fd, addr, sizeof addr, &port);
     if (find(t, fd)) /* its DISCONNECTED event was lost: the number is reused */
         conn_closed(t, fd);
-    if (t->nopen >= t->lim.max_total) {
+    if (t->nopen >= t->lim.max_total && !make_room(t, NULL)) {
         snprintf(why, cap, "from %s: the daemon already has %u connections "
                  "(commands.max_connections)", addr, t->nopen);
         refuse(t, fd, &t->logged_total, why);
         return false;
     }
-    if (tcp && conn_cooling(t, addr)) {
-        snprintf(why, cap, "%s was closed for holding too much less than %g s ago", addr, COOL_S);
-        refuse(t, fd, &t->logged_cool, why);
-        return false;
-    }
     uint32_t same = tcp ? from_addr(t, addr) : 0;
+    if (tcp && same >= t->lim.max_per_addr && make_room(t, addr))
+        same--;
     if (tcp && same >= t->lim.max_per_addr) {
         snprintf(why, cap, "%s already has %u connections (commands.max_connections_per_address)",
                  addr, same);
@@ -245,6 +269,7 @@ bool conn_accepted(conn_table *t, int fd, char *why, size_t cap)
         return false;
     }
     c->fd = fd, c->tcp = tcp, c->port = port;
+    c->active = now_s();
     snprintf(c->addr, sizeof c->addr, "%s", addr);
     t->by_fd[fd] = c;
     t->open[t->nopen++] = fd;
@@ -279,8 +304,10 @@ uint64_t conn_frame_bytes(const conn_table *t, size_t n)
 void conn_read(conn_table *t, int fd, uint64_t wire)
 {
     conn *c = find(t, fd);
-    if (c)
+    if (c) {
         c->read_wire += wire;
+        c->active = now_s();
+    }
 }
 
 void conn_sent(conn_table *t, int fd, uint64_t wire)
@@ -336,7 +363,8 @@ static void measure(conn *c)
         c->out_held = minus(c->out_held, (uint64_t)q);
 }
 
-static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64_t limit)
+static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64_t limit,
+                 bool cool)
 {
     bool same = same_peer(c);
     c->tcp = false; /* shut (or gone): measure it no more until libzmq reports it closed */
@@ -345,7 +373,8 @@ static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64
     if (!same)
         return;
     hang_up(c->fd);
-    cool_down(t, c->addr);
+    if (cool) /* it held too much (rather than idled at a cap) */
+        cool_down(t, c->addr);
     t->shut_unreported++;
     if (logged(++t->st.shed))
         log_warn("closed the connection from %s:%u (%" PRIu64 " so far): it holds %" PRIu64
@@ -354,15 +383,27 @@ static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64
 }
 
 /* shed_largest sheds the largest holders until the total is within limit. */
+/* stuck: nothing was read from c since the last check. A message that never ends
+ * holds up everything behind it on its connection, so its bytes only ever grow while
+ * nothing is read; complete messages waiting their turn are read, and progress. */
+static bool stuck(const conn *c)
+{
+    return c->read_wire == c->read_at_check;
+}
+
+/* shed_largest sheds the largest holders until the total is within limit; for the
+ * inbound bytes, among the stuck connections only, unless the total is past four times
+ * the limit (the daemon is then not keeping up with what it reads). */
 static uint32_t shed_largest(conn_table *t, bool in, uint64_t total, uint64_t limit)
 {
     uint32_t n = 0;
+    bool any = !in || total > 4 * limit;
     while (total > limit) {
         conn *worst = NULL;
         for (uint32_t i = 0; i < t->nopen; i++) {
             conn *c = t->by_fd[t->open[i]];
             uint64_t h = in ? c->in_held : c->out_held;
-            if (h && (!worst || h > (in ? worst->in_held : worst->out_held)))
+            if (h && (any || stuck(c)) && (!worst || h > (in ? worst->in_held : worst->out_held)))
                 worst = c;
         }
         if (!worst)
@@ -370,7 +411,7 @@ static uint32_t shed_largest(conn_table *t, bool in, uint64_t total, uint64_t li
         uint64_t h = in ? worst->in_held : worst->out_held;
         total -= h;
         shed(t, worst, in ? "unfinished messages (all connections)" : "unread replies (all connections)",
-             h, limit);
+             h, limit, true);
         n++;
     }
     return n;
@@ -380,24 +421,34 @@ uint32_t conn_check(conn_table *t)
 {
     uint64_t in = 0, out = 0;
     uint32_t n = 0;
+    t->alert = false;
     for (uint32_t i = 0; i < t->nopen; i++) {
         conn *c = t->by_fd[t->open[i]];
         measure(c);
-        if (c->in_held > t->lim.in_per_conn) {
-            shed(t, c, "unfinished messages", c->in_held, t->lim.in_per_conn), n++;
+        if (c->in_held > t->lim.in_per_conn && stuck(c)) {
+            shed(t, c, "unfinished messages", c->in_held, t->lim.in_per_conn, true), n++;
             continue;
         }
+        if (c->in_held > ALERT_BYTES && stuck(c))
+            t->alert = true;
         in += c->in_held, out += c->out_held;
     }
+    n += shed_largest(t, true, in, t->lim.in_total);
+    for (uint32_t i = 0; i < t->nopen; i++)
+        t->by_fd[t->open[i]]->read_at_check = t->by_fd[t->open[i]]->read_wire;
     t->st.in_held = in, t->st.out_held = out;
     t->out_now = out;
     if (in > t->st.in_peak)
         t->st.in_peak = in;
     if (out > t->st.out_peak)
         t->st.out_peak = out;
-    n += shed_largest(t, true, in, t->lim.in_total);
     n += shed_largest(t, false, out, t->lim.out_total);
     return n;
+}
+
+bool conn_alert(const conn_table *t)
+{
+    return t->alert;
 }
 
 conn_stats conn_get_stats(const conn_table *t)

@@ -10,8 +10,13 @@
  * and what the daemon has read is what libzmq holds for that peer; likewise between
  * what the daemon sent and what left the socket. conn measures both, and sheds the
  * connection that holds the most when a total is exceeded: shutdown(2) on its
- * descriptor makes libzmq close it and free what it held, and its address is refused for
- * a second, so that the same peer cannot make the daemon decode its flood again at once.
+ * descriptor makes libzmq close it and free what it held. Only connections from which
+ * nothing could be read since the last check are shed for what they received: an
+ * unfinished message holds up its connection, while complete ones waiting their turn
+ * (at most RCVHWM, srv.c) are read. The shed peer's address has its new handshakes
+ * delayed by a second, so that it cannot at once make the daemon decode its flood
+ * again; other clients from that address are delayed, not refused. At a connection cap, the connection silent longest
+ * makes room if it has been silent for 5 s.
  *
  * Connections that are not TCP (ipc://) carry no byte counts and are only counted.
  */
@@ -50,9 +55,9 @@ void conn_destroy(conn_table *t);
  * why says which cap, and false is returned. */
 bool conn_accepted(conn_table *t, int fd, char *why, size_t cap);
 
-/* conn_cooling: addr had a connection shed less than a second ago; its new ones are
- * refused (at the handshake, or at accept). */
-bool conn_cooling(const conn_table *t, const char *addr);
+/* conn_cooling_until: when addr's cool-down ends (a connection of it was shed for what
+ * it held less than a second ago), or 0. Its new handshakes wait until then. */
+double conn_cooling_until(const conn_table *t, const char *addr);
 
 /* conn_closed forgets fd's connection. */
 void conn_closed(conn_table *t, int fd);
@@ -89,6 +94,11 @@ uint64_t conn_unread_total(const conn_table *t);
 /* conn_check measures every connection and sheds those over a limit, the largest
  * holders first while a total is exceeded. Returns how many it shed; each is logged. */
 uint32_t conn_check(conn_table *t);
+
+/* conn_alert: at the last check, some connection held more than a few KiB with nothing
+ * read from it: check again soon (an empty frame on the wire is 32 times its size in
+ * memory, and libzmq decodes about a megabyte of them in 10 ms). */
+bool conn_alert(const conn_table *t);
 
 conn_stats conn_get_stats(const conn_table *t);
 

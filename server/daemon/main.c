@@ -28,6 +28,8 @@
 #error "PHYSARUMD_VERSION is defined by the build (server/CMakeLists.txt)"
 #endif
 
+#define STIMULI_GAP_S 0.1 /* STIMULI is published at most 10 times a second for changes */
+
 static volatile sig_atomic_t stop_requested;
 
 static void on_signal(int sig)
@@ -195,6 +197,7 @@ static void apply_overrides(cfg_t *c, const options *o)
 typedef struct {
     double next_step; /* when the next free-running step is due */
     double next_frame, next_status, next_stimuli, next_blobs;
+    double last_stimuli;             /* when STIMULI was last published */
     double rate, frame_hz, blobs_hz; /* the rates the deadlines were set for */
     uint64_t stim_version;
     double rate_t0; /* steps/s measurement */
@@ -285,10 +288,15 @@ static void publish_due(physd *d, schedule *sc, double t)
         tele_frame(d->tele, d);
         sc->next_frame = t + 1.0 / d->cfg->frame_hz;
     }
+    /* A change is published within STIMULI_GAP_S, not at once: each publication is the
+     * whole list (up to max_stimuli polygons), and a 26-byte `move` a millisecond must
+     * not become megabytes of multicast a second. */
     uint64_t v = stim_version(sim_stimuli(d->sim));
-    if (v != sc->stim_version || t >= sc->next_stimuli) {
+    if ((v != sc->stim_version && t >= sc->last_stimuli + STIMULI_GAP_S) ||
+        t >= sc->next_stimuli) {
         tele_stimuli(d->tele, d);
         sc->stim_version = v;
+        sc->last_stimuli = t;
         sc->next_stimuli = t + d->cfg->stimuli_period;
     }
     if (d->status_dirty || t >= sc->next_status) {
@@ -330,8 +338,18 @@ static void retime(const physd *d, schedule *sc, double t)
 static void run(physd *d, srv_t *srv)
 {
     double t = now_s();
-    schedule sc = {t, t, t, t, t, d->rate, d->cfg->frame_hz, d->cfg->blobs_hz, UINT64_MAX, t,
-                   sim_step_count(d->sim), 0, 0};
+    schedule sc = {.next_step = t,
+                   .next_frame = t,
+                   .next_status = t,
+                   .next_stimuli = t,
+                   .next_blobs = t,
+                   .last_stimuli = t - 1.0,
+                   .rate = d->rate,
+                   .frame_hz = d->cfg->frame_hz,
+                   .blobs_hz = d->cfg->blobs_hz,
+                   .stim_version = UINT64_MAX,
+                   .rate_t0 = t,
+                   .rate_steps0 = sim_step_count(d->sim)};
     double last_log = t;
     while (!stop_requested) {
         srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()), serve_budget(d, srv, &sc));

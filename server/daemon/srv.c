@@ -22,8 +22,13 @@
 #define ZAP_DOMAIN "physarum"
 #define LOGGED_REFUSALS 20 /* then one line per 1000, so a flood cannot flood the log */
 #define CHECK_S 0.01       /* how often connections are measured (conn.h) */
+#define CHECK_ALERT_S 0.002 /* ... while one may be holding an unfinished message */
 #define TRIM_QUIET_S 0.5   /* memory freed by closed peers is returned once closing stops */
 #define HELD_READER 65536  /* a client holding less at the last check is reading its replies */
+/* Complete requests libzmq queues per connection before it stops reading it (the rest
+ * wait in TCP): at most RCVHWM * max_message_bytes held for a client that pipelines. */
+#define RCVHWM 8
+#define HANDSHAKE_MS 5000 /* a peer that has not finished its handshake by then is closed */
 #define SNDHWM 10000       /* replies queued per connection; their bytes are bounded too */
 
 typedef struct {
@@ -59,6 +64,8 @@ struct srv {
     uint64_t refused;
     double next_sweep; /* when to look for silent clients next */
     conn_table *conns;
+    struct zap_wait *zap_waits; /* ZAP replies held back (zap_reply) */
+    uint32_t nzap_waits;
     double next_check;
     double last_close; /* when a connection last closed */
     bool trim_due;     /* a peer's memory was freed: give it back to the system */
@@ -75,13 +82,12 @@ static void serve_monitor(srv_t *s, physd *d);
 
 /* start_zap binds the ZAP handler before the ROUTER binds, so no handshake can happen
  * without it: libzmq admits every CURVE client when no handler is bound. Without CURVE
- * the handler still sees every handshake, before the peer may send its first message:
- * that is where a peer address in its cool-down (conn.h) is refused at no cost. */
+ * it admits every handshake (and would be where to refuse one before its first message). */
 static bool start_zap(srv_t *s)
 {
     const cfg_t *cfg = s->cfg;
     int server = 1;
-    s->zap = zmq_socket(s->ctx, ZMQ_REP);
+    s->zap = zmq_socket(s->ctx, ZMQ_ROUTER); /* ROUTER: replies may wait (zap_reply) */
     if (!s->zap || zmq_bind(s->zap, ZAP_ENDPOINT) != 0)
         return false;
     if (cfg->curve &&
@@ -106,7 +112,9 @@ static bool start_monitor(srv_t *s)
 /* limits divides commands.memory_budget_mib between the two kinds of bytes a peer
  * can make libzmq hold (conn.h). An unfinished message costs up to 32 times its wire
  * size (an empty frame is 2 bytes on the wire and a 64-byte zmq_msg_t in the queue), so
- * half the budget allows 1/64 of it on the wire. Unread replies get a quarter, and 1/16
+ * 1/128 of the budget on the wire is a quarter of it in memory, which leaves room for
+ * what arrives between two checks (measured: the 10 ms between them let many parallel
+ * floods reach 73 MiB with 1/64). Unread replies get a quarter, and 1/16
  * per connection: a queued reply costs more than its bytes (allocator slack, the copy
  * being packed), measured at about twice. Neither total is below what one legitimate
  * request or reply needs. The rest is for the connections themselves (about 25 KiB
@@ -120,7 +128,7 @@ static conn_limits limits(const cfg_t *cfg)
         .max_total = cfg->max_connections,
         .max_per_addr = cfg->max_connections_per_address,
         .in_per_conn = frame_in,
-        .in_total = budget / 64 > frame_in ? budget / 64 : frame_in,
+        .in_total = budget / 128 > frame_in ? budget / 128 : frame_in,
         .out_per_conn = budget / 16 > frame_out ? budget / 16 : frame_out,
         .out_total = budget / 4 > 2 * frame_out ? budget / 4 : 2 * frame_out,
         .curve = cfg->curve,
@@ -157,11 +165,14 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
     /* Handover: a connection under a routing id already in use takes it over, and the
      * older connection is closed. Without it libzmq ignores the newcomer's identity
      * race and a reconnecting controller may never be answered (PROTOCOL.md). */
-    int linger = 0, mandatory = 1, hwm = SNDHWM, handover = 1;
+    int linger = 0, mandatory = 1, hwm = SNDHWM, handover = 1, rcvhwm = RCVHWM,
+        handshake = HANDSHAKE_MS;
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
         zmq_setsockopt(s->sock, ZMQ_SNDHWM, &hwm, sizeof hwm) ||
+        zmq_setsockopt(s->sock, ZMQ_RCVHWM, &rcvhwm, sizeof rcvhwm) ||
+        zmq_setsockopt(s->sock, ZMQ_HANDSHAKE_IVL, &handshake, sizeof handshake) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_HANDOVER, &handover, sizeof handover) ||
         !start_monitor(s)) {
         ph_fail(msg, PH_EIO, "cannot create the command socket: %s", zmq_strerror(zmq_errno()));
@@ -210,6 +221,7 @@ void srv_destroy(srv_t *s)
     if (s->ctx)
         zmq_ctx_term(s->ctx);
     conn_destroy(s->conns);
+    free(s->zap_waits);
     free(s->clients);
     free(s);
 }
@@ -552,24 +564,89 @@ static bool key_allowed(const cfg_t *cfg, const keys_key *k)
 }
 
 /* zap_request: the frames of one ZAP request (RFC 27: version, request id, domain,
- * address, identity, mechanism, credentials); more than 8 are dropped. */
+ * address, identity, mechanism, credentials; more than 8 are dropped), after the
+ * envelope the ROUTER adds: the asking session's route and an empty delimiter. */
 typedef struct {
+    zmq_msg_t route;
     zmq_msg_t f[8];
     int n;
 } zap_request;
 
-static void zap_reply(srv_t *s, zap_request *q, const char *code, const char *text,
-                      const char *user)
+/* A reply held back: the address of the handshake is cooling down (conn.h). */
+#define ZAP_WAIT_MAX 256
+#define ZAP_ID_MAX 64
+typedef struct zap_wait {
+    uint8_t route[ZAP_ID_MAX], reqid[ZAP_ID_MAX];
+    size_t nroute, nreqid;
+    char code[4], text[32], user[48];
+    double due;
+} zap_wait;
+
+static void zap_send(srv_t *s, const void *route, size_t nroute, const void *reqid,
+                     size_t nreqid, const char *code, const char *text, const char *user)
 {
+    zmq_send(s->zap, route, nroute, ZMQ_SNDMORE);
+    zmq_send(s->zap, "", 0, ZMQ_SNDMORE);
     zmq_send(s->zap, "1.0", 3, ZMQ_SNDMORE);
-    if (q->n >= 2)
-        zmq_send(s->zap, zmq_msg_data(&q->f[1]), zmq_msg_size(&q->f[1]), ZMQ_SNDMORE);
-    else
-        zmq_send(s->zap, "", 0, ZMQ_SNDMORE);
+    zmq_send(s->zap, reqid, nreqid, ZMQ_SNDMORE);
     zmq_send(s->zap, code, 3, ZMQ_SNDMORE);
     zmq_send(s->zap, text, strlen(text), ZMQ_SNDMORE);
     zmq_send(s->zap, user, strlen(user), ZMQ_SNDMORE); /* user id: messages carry it */
-    zmq_send(s->zap, "", 0, 0);           /* metadata */
+    zmq_send(s->zap, "", 0, 0);                        /* metadata */
+}
+
+/* zap_hold keeps a reply until due; false when it cannot be kept (then it is sent). */
+static bool zap_hold(srv_t *s, zap_request *q, const char *code, const char *text,
+                     const char *user, double due)
+{
+    size_t nroute = zmq_msg_size(&q->route), nreqid = q->n >= 2 ? zmq_msg_size(&q->f[1]) : 0;
+    if (!s->zap_waits && !(s->zap_waits = calloc(ZAP_WAIT_MAX, sizeof *s->zap_waits)))
+        return false;
+    if (s->nzap_waits == ZAP_WAIT_MAX || nroute > ZAP_ID_MAX || nreqid > ZAP_ID_MAX)
+        return false;
+    zap_wait *w = &s->zap_waits[s->nzap_waits++];
+    memcpy(w->route, zmq_msg_data(&q->route), nroute);
+    if (nreqid)
+        memcpy(w->reqid, zmq_msg_data(&q->f[1]), nreqid);
+    w->nroute = nroute, w->nreqid = nreqid;
+    snprintf(w->code, sizeof w->code, "%s", code);
+    snprintf(w->text, sizeof w->text, "%s", text);
+    snprintf(w->user, sizeof w->user, "%s", user);
+    w->due = due;
+    return true;
+}
+
+/* zap_release sends the held replies that are due. */
+static void zap_release(srv_t *s)
+{
+    double t = now_s();
+    for (uint32_t i = 0; i < s->nzap_waits;) {
+        zap_wait *w = &s->zap_waits[i];
+        if (w->due > t) {
+            i++;
+            continue;
+        }
+        zap_send(s, w->route, w->nroute, w->reqid, w->nreqid, w->code, w->text, w->user);
+        *w = s->zap_waits[--s->nzap_waits];
+    }
+}
+
+/* zap_reply answers a handshake: at once, or, when its address is cooling down after a
+ * connection of it was shed, when the cool-down ends. Delayed rather than refused: on
+ * loopback every client shares the attacker's address. */
+static void zap_reply(srv_t *s, zap_request *q, const char *code, const char *text,
+                      const char *user)
+{
+    char peer[64] = "";
+    if (q->n >= 4)
+        snprintf(peer, sizeof peer, "%.*s", (int)zmq_msg_size(&q->f[3]),
+                 (const char *)zmq_msg_data(&q->f[3]));
+    double until = conn_cooling_until(s->conns, peer);
+    if (until > 0 && zap_hold(s, q, code, text, user, until))
+        return;
+    zap_send(s, zmq_msg_data(&q->route), zmq_msg_size(&q->route),
+             q->n >= 2 ? zmq_msg_data(&q->f[1]) : "", q->n >= 2 ? zmq_msg_size(&q->f[1]) : 0, code,
+             text, user);
 }
 
 static bool frame_is(zmq_msg_t *m, const char *text)
@@ -583,12 +660,6 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     if (q->n >= 4)
         snprintf(peer, sizeof peer, "%.*s", (int)zmq_msg_size(&q->f[3]),
                  (const char *)zmq_msg_data(&q->f[3]));
-    if (conn_cooling(s->conns, peer)) {
-        refused(s, d, "cooling down after one of its connections was closed for what it held:",
-                peer);
-        zap_reply(s, q, "400", "address cooling down", "");
-        return;
-    }
     if (!s->cfg->curve) {
         zap_reply(s, q, "200", "OK", "");
         return;
@@ -606,27 +677,31 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     char what[128];
     snprintf(what, sizeof what, "%s (key %s)", peer, curve ? k.z85 : "none");
     refused(s, d, "unlisted CURVE key from", what);
-    zap_reply(s, q, "400", "key not allowed", ""); /* a REP socket must answer every request */
+    zap_reply(s, q, "400", "key not allowed", ""); /* every request gets its answer */
 }
 
 /* zap_receive reads one whole request if one is waiting; false if none is. */
 static bool zap_receive(srv_t *s, zap_request *q)
 {
     q->n = 0;
-    for (int more = 1; more;) {
+    zmq_msg_init(&q->route);
+    if (zmq_msg_recv(&q->route, s->zap, ZMQ_DONTWAIT) < 0)
+        return false;
+    int frame = 0;
+    for (int more = zmq_msg_more(&q->route); more; frame++) {
         zmq_msg_t m;
         zmq_msg_init(&m);
-        if (zmq_msg_recv(&m, s->zap, q->n ? 0 : ZMQ_DONTWAIT) < 0) {
+        if (zmq_msg_recv(&m, s->zap, 0) < 0) {
             zmq_msg_close(&m);
             break;
         }
         more = zmq_msg_more(&m);
-        if (q->n < 8)
+        if (frame > 0 && q->n < 8) /* frame 0: the empty delimiter */
             q->f[q->n++] = m;
         else
             zmq_msg_close(&m);
     }
-    return q->n > 0;
+    return true;
 }
 
 static void serve_zap(srv_t *s, physd *d)
@@ -636,6 +711,7 @@ static void serve_zap(srv_t *s, physd *d)
         zap_answer(s, d, &q);
         for (int i = 0; i < q.n; i++)
             zmq_msg_close(&q.f[i]);
+        zmq_msg_close(&q.route);
     }
 }
 
@@ -715,13 +791,17 @@ static void serve_monitor(srv_t *s, physd *d)
  * returns freed memory to the system: glibc keeps what a closed peer's queues used.
  * Trimming walks every heap (about 5 ms after an attack), so it waits until connections
  * stop closing: during a flood the freed memory is reused, within the budget. */
+static void zap_release(srv_t *s);
+
 static void housekeeping(srv_t *s)
 {
     double t = now_s();
+    if (s->nzap_waits)
+        zap_release(s);
     if (t >= s->next_check) {
-        s->next_check = t + CHECK_S;
         if (conn_check(s->conns))
             s->trim_due = true, s->last_close = t;
+        s->next_check = t + (conn_alert(s->conns) ? CHECK_ALERT_S : CHECK_S);
     }
     if (s->trim_due && t - s->last_close >= TRIM_QUIET_S) {
         malloc_trim(0);
@@ -729,17 +809,27 @@ static void housekeeping(srv_t *s)
     }
 }
 
+static void serve(srv_t *s, physd *d, const zmq_pollitem_t *items, double budget_s);
+
 void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
 {
     zmq_pollitem_t items[3] = {
         {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
-    if (timeout_ms > (long)(CHECK_S * 1000))
-        timeout_ms = (long)(CHECK_S * 1000);
+    long check_ms = (long)((conn_alert(s->conns) ? CHECK_ALERT_S : CHECK_S) * 1000);
+    if (timeout_ms > check_ms)
+        timeout_ms = check_ms;
     int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms);
     sweep_silent(s, d);
+    if (n > 0)
+        serve(s, d, items, budget_s);
+    /* After the requests that were ready: what is left held is what nobody can read. */
     housekeeping(s);
-    if (n <= 0)
-        return;
+    d->clients = srv_clients(s);
+    d->net = srv_get_stats(s);
+}
+
+static void serve(srv_t *s, physd *d, const zmq_pollitem_t *items, double budget_s)
+{
     if (items[1].revents & ZMQ_POLLIN) /* first: a handshake's connection is known */
         serve_monitor(s, d);
     if (s->zap && (items[2].revents & ZMQ_POLLIN))
@@ -757,8 +847,6 @@ void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
         zmq_msg_close(&q.body);
         envelope_close(&q.env);
     }
-    d->clients = srv_clients(s);
-    d->net = srv_get_stats(s);
 }
 
 bool srv_want_step(const srv_t *s)

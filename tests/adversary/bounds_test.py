@@ -35,6 +35,7 @@ FULL = "--full" in sys.argv
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 BUDGET_MIB = 64
+ATTACK_NICE = 10
 SCALE = 4 if FULL else 1  # --full: the attacks at four times the bytes
 
 RUNNING = {
@@ -82,8 +83,14 @@ class Attack(unittest.TestCase):
                          if self.config["run"]["mode"] == "running" else None)
         self.prober = Prober(self.d.endpoint)
         self.watch = RssWatch(self.d.proc.pid)
+        # The attack runs at a lower priority than the daemon and the probe, which were
+        # started before: on two cores a local attacker would otherwise measure the
+        # scheduler's fairness between processes, not what the daemon does with what it
+        # receives. (At equal priority the probe's p99 was 19 to 37 ms.)
+        os.nice(ATTACK_NICE)
 
     def tearDown(self):
+        os.nice(-ATTACK_NICE)
         self.prober.finish()
         self.watch.stop()
         self.d.stop()
@@ -104,6 +111,7 @@ class Attack(unittest.TestCase):
             "peak_above_idle_mib": round((peak - self.idle_rss) / 1024, 1),
             "after_above_idle_mib": round((after - self.idle_rss) / 1024, 1),
             "probe_p99_ms": round(p99 * 1000, 2), "probes": n,
+            "probe_p50_ms": round(sorted(self.prober.rtts)[n // 2] * 1000, 2) if n else None,
             "idle_steps_per_s": self.idle_sps and round(self.idle_sps),
             "steps_per_s_after": sps and round(sps),
             "shed": st["connections_shed"], "refused": st["connections_refused"],
@@ -129,8 +137,8 @@ class Multipart(Attack):
         sent = 0
         goal = 4 * 21 * MIB * SCALE
         peers = [RawPeer(self.d.endpoint, name=b"mp%d" % i) for i in range(4)]
-        deadline = time.time() + 20
-        while sent < goal and time.time() < deadline:
+        start = time.time()  # at least 3 s, so that the probe's p99 means something
+        while (sent < goal or time.time() < start + 3) and time.time() < start + 20:
             for i, p in enumerate(peers):
                 try:
                     if p is None:  # shed: come back, as an attacker would

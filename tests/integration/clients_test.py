@@ -393,6 +393,17 @@ class Snap(unittest.TestCase):
             subprocess.run(["lcm-logplayer", "-s", "1", log], capture_output=True, timeout=60)
             self.assertEqual(live.wait(30), 0)
             self.assertEqual(read_png(replayed)[:2], (600, 600))
+            # From a log without --step, frame takes the last frame, not the first.
+            last = self.snap("frame", "--log", log, "--out", os.path.join(tmp, "l.png"))
+            self.assertGreaterEqual(last["steps"][0], 1000)
+            # An arena image of another size is not this run's arena.
+            pgm = os.path.join(tmp, "small.pgm")
+            with open(pgm, "wb") as f:
+                f.write(b"P5\n50 50\n255\n" + b"\xff" * 2500)
+            p = subprocess.run([SNAP, "frame", "--prefix", "C_", "--log", log, "--arena", pgm, "--out",
+                                os.path.join(tmp, "a.png")], capture_output=True, text=True)
+            self.assertEqual(p.returncode, 2, p.stderr)
+            self.assertIn("--arena is 50 x 50 cells, but the run's lattice is 200 x 200", p.stderr)
             traj = os.path.join(tmp, "t.png")
             t = self.snap("trajectory", "--log", log, "--out", traj)
             self.assertGreater(t["track_points"], 20)
@@ -405,8 +416,13 @@ class Snap(unittest.TestCase):
                            capture_output=True, text=True)
         self.assertEqual(p.returncode, 3)
         p = subprocess.run([SNAP, "frame", "--out", "/tmp/x.png", "--prefix", "NOBODY_",
-                            "--timeout", "1"], capture_output=True, text=True, timeout=30)
+                            "--timeout", "2.5"], capture_output=True, text=True, timeout=30)
         self.assertEqual(p.returncode, 1)
+        self.assertIn("waiting for NOBODY_FLUX on udpm://", p.stderr)
+        for out in ("/tmp/x.jpg", "/tmp/x", "/tmp/png"):
+            p = subprocess.run([SNAP, "frame", "--out", out], capture_output=True, text=True)
+            self.assertEqual(p.returncode, 2, out)
+            self.assertIn("writes PNG only", p.stderr)
 
 
 class SpyTypes(unittest.TestCase):

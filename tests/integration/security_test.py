@@ -354,7 +354,7 @@ class Limits(unittest.TestCase):
                 s.close()
 
     def test_lockstep_n_particles_and_message_size(self):
-        self.assertEqual(self.d.call(cmd="step", n=501)["error"], "out_of_range")
+        self.assertEqual(self.d.call(cmd="step", n=501)["error"], "limit_exceeded")  # max_step is a configured limit
         self.assertTrue(self.d.call(cmd="step", n=500)["ok"])
         self.refused(self.d.client, "n", cmd="add_blob", x=20, y=20, n=300)
         self.d.client.send_raw(b"\x82\xa3cmd\xa6status\xa3pad\xda\x09\x00" + b"x" * 2304)
