@@ -292,7 +292,8 @@ static ph_err h_irradiate(call *c)
     if (err || (err = proto_get_num(c->req, "weight", false, -COORD, COORD, &weight, c->e)))
         return err;
     if (s.kind == SHAPE_POINT)
-        return proto_fail(c->e, PH_EINVAL, "shape", "a light's shape must be rect, disc or polygon");
+        return proto_fail(c->e, PH_EINVAL, "shape",
+                          "a light's shape must be rect, disc or polygon");
     stim_t st = sim_stim_light(s, weight);
     if ((err = get_expires(c, &st)))
         return err;
@@ -518,8 +519,8 @@ static ph_err h_add_blob(call *c)
         return err;
     ph_msg m;
     err = sim_add_blob(c->d->sim, x, y, n, &m);
-    return report_population(c, err, &m, "added", n,
-                             err == PH_ENOSPACE ? "n" : x < 0 || x >= sim_get_view(c->d->sim).w ? "x" : "y");
+    bool off_x = x < 0 || x >= sim_get_view(c->d->sim).w;
+    return report_population(c, err, &m, "added", n, err == PH_ENOSPACE ? "n" : off_x ? "x" : "y");
 }
 
 static ph_err h_remove_particles(call *c)
@@ -942,7 +943,8 @@ static const command commands[] = {
     {"add_walls", h_add_walls, true, {SHAPE_FIELDS}},
     {"clear_walls", h_clear_walls, true, {SHAPE_FIELDS}},
     {"set", h_set, true,
-     {STR("name"), {"value", CMD_ANY, 0, 0, false, false}, {"params", CMD_MAP, 0, 0, false, false}}},
+     {STR("name"), {"value", CMD_ANY, 0, 0, false, false},
+      {"params", CMD_MAP, 0, 0, false, false}}},
     {"get", h_get, false, {STR("name")}},
     {"pause", h_pause, true, {{NULL}}},
     {"resume", h_resume, true, {{NULL}}},
@@ -1212,7 +1214,8 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
     proto_kv_str(&r, "state_hash", hex);
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
-    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance, unpack_id(pending, &u));
+    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance,
+                 unpack_id(pending, &u));
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
     free(pending->id);

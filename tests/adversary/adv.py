@@ -95,12 +95,14 @@ class Prober:
         self.proc = subprocess.Popen([sys.executable, PROBE, endpoint], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, text=True)
         self.rtts, self.errors = [], []
+        if self.proc.stdout.readline().strip() != "ready":
+            raise RuntimeError("the probe did not connect")
 
     def finish(self):
         """Stops it and collects its figures."""
         if self.proc.poll() is None:
             out, _ = self.proc.communicate("", timeout=15)
-            got = json.loads(out)
+            got = json.loads(out.strip().splitlines()[-1])
             self.rtts, self.errors = got["rtts"], got["errors"]
         return self
 

@@ -12,6 +12,7 @@ Usage: bounds_test.py BUILD_DIR [--full] [TestName ...]
 import json
 import os
 import re
+import socket
 import subprocess
 import sys
 import threading
@@ -137,8 +138,8 @@ class Multipart(Attack):
         sent = 0
         goal = 4 * 21 * MIB * SCALE
         peers = [RawPeer(self.d.endpoint, name=b"mp%d" % i) for i in range(4)]
-        start = time.time()  # at least 3 s, so that the probe's p99 means something
-        while (sent < goal or time.time() < start + 3) and time.time() < start + 20:
+        start = time.time()  # at least 2 s, so that the probe's p99 means something
+        while (sent < goal or time.time() < start + 2) and time.time() < start + 20:
             for i, p in enumerate(peers):
                 try:
                     if p is None:  # shed: come back, as an attacker would
@@ -149,6 +150,13 @@ class Multipart(Attack):
                     if p:
                         p.close()
                     peers[i] = None
+        # A new client from the attacker's own address, while it is cooling down, is
+        # delayed by at most the cool-down, not refused.
+        t = time.time()
+        fresh = Client(self.d.endpoint, "newcomer", zmq.Context())
+        self.assertTrue(fresh.call(timeout=3, cmd="status")["ok"])
+        self.assertLess(time.time() - t, 2.0)
+        fresh.close()
         time.sleep(0.3)
         for p in peers:
             if p:
@@ -163,13 +171,109 @@ class Multipart(Attack):
         self.assertIn("unfinished messages", self.d.log_text())
 
 
+class ParallelMultipart(Attack):
+    def test_many_addresses(self):
+        """The same attack from 64 connections on 64 addresses at once, each just under
+        the per-connection share: the total over all connections bounds them."""
+        chunk = frame(b"", more=True) * 16384  # 32 KiB
+        peers, sent, start = {}, 0, time.time()
+        while time.time() < start + 2:
+            for i in range(64):
+                try:
+                    if i not in peers:
+                        peers[i] = RawPeer(self.d.endpoint, src="127.0.3.%d" % (i + 1))
+                    peers[i].send(chunk)
+                    sent += len(chunk)
+                except OSError:
+                    peers.pop(i).close() if i in peers else None
+        for p in peers.values():
+            p.close()
+        st = self.judge("unfinished multipart, 64 addresses (%d MB sent)" % (sent // 1000000))
+        self.assertGreater(st["connections_shed"], 0)
+
+
+class Pipelining(Attack):
+    def test_large_requests_in_flight(self):
+        """A client that keeps 8 requests of almost max_message_bytes in flight is served,
+        not taken for one holding an unfinished message."""
+        c = Client(self.d.endpoint, "pipeliner", zmq.Context())
+        big = msgpack.packb({"cmd": "get", "name": "SA", "id": "x" * 64000})
+        got = 0
+        for _ in range(8):
+            c.send_raw(big)
+        for _ in range(400):
+            r = c.recv(timeout=5)
+            got += 1
+            self.assertTrue(r["ok"], r)
+            c.send_raw(big)
+        for _ in range(8):
+            c.recv(timeout=5)
+        c.close()
+        st = self.judge("8 requests of 64 KB in flight")
+        self.assertEqual(st["connections_shed"], 0)
+
+
+class IdleSlots(Attack):
+    config = dict(RUNNING, commands={"max_connections": 100, "max_connections_per_address": 100})
+
+    def test_silent_connections_make_room(self):
+        """Connections that never speak held every slot, locking new clients out until
+        they closed: at the cap, one silent for 5 s now makes room."""
+        silent = []
+        for i in range(120):
+            try:
+                silent.append(socket.create_connection(("127.0.0.1", adv.port_of(self.d.endpoint)),
+                                                       source_address=("127.0.4.%d" % (i % 200 + 1), 0)))
+            except OSError:
+                pass
+        time.sleep(0.5)
+        self.assertGreaterEqual(self.d.call(cmd="status")["connections"], 99)
+        time.sleep(5.5)
+        t = time.time()
+        fresh = Client(self.d.endpoint, "newcomer", zmq.Context())
+        self.assertTrue(fresh.call(timeout=3, cmd="status")["ok"], "a new client at the cap")
+        self.assertLess(time.time() - t, 2.0)
+        fresh.close()
+        for sk in silent:
+            sk.close()
+        self.judge("120 silent connections (cap 100)")
+
+
+class Stimuli(Attack):
+    def test_moves_do_not_multiply_stimuli(self):
+        """Each change republished the whole stimulus list: 26-byte moves became 60 MB/s
+        of multicast. Changes are now published at most 10 times a second."""
+        tap = Tap(prefix="T_", seconds=20)
+        try:
+            c = Client(self.d.endpoint, "mover", zmq.Context())
+            ids = [c.call(cmd="irradiate", shape="polygon", weight=0.5,
+                          points=[[10 + k, 10], [60 + k, 12], [40 + k, 60]])["stimulus"]
+                   for k in range(50)]
+            mark = tap.mark()
+            t0 = time.time()
+            n = 0
+            while time.time() < t0 + 2.0:
+                c.send_raw(msgpack.packb({"cmd": "move", "stimulus": ids[n % 50], "x": 20 + n % 7,
+                                          "y": 20}))
+                c.recv(timeout=5)
+                n += 1
+            elapsed = time.time() - t0
+            published = len(tap.messages("STIMULI", since=mark))
+            self.assertGreater(n, 200)
+            self.assertLessEqual(published, 10 * elapsed + 3, "%d STIMULI for %d moves" % (published, n))
+            c.close()
+        finally:
+            tap.stop()
+        self.judge("STIMULI for moves (%d in 2 s)" % n)
+
+
 class UnreadReplies(Attack):
     def test_unread_replies(self):
         """Frame requests whose replies are never read: 40 KB each, queued per
         connection without a byte limit before."""
         req = frame(msgpack.packb({"cmd": "frame"}))
         peers = [RawPeer(self.d.endpoint, name=b"ur%d" % i, rcvbuf=4096) for i in range(8)]
-        deadline = time.time() + 3.0 * SCALE  # long enough for a p99 of the probes
+        deadline = time.time() + 2.0 * SCALE  # long enough for a p99 of the probes
         while time.time() < deadline:
             for p in peers:
                 try:

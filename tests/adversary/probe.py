@@ -27,5 +27,7 @@ while not stop.is_set():
     if not r.get("ok"):
         errors.append(r)
     rtts.append(time.perf_counter() - t)
+    if len(rtts) == 1:
+        print("ready", flush=True)  # the attack starts once the probe is connected
     time.sleep(0.005)
 print(json.dumps({"rtts": rtts, "errors": errors}))

@@ -97,7 +97,11 @@ static void pack_valid(msgpack_packer *pk, const cmd_field *f)
     switch (f->type) {
     case CMD_NUM:
     case CMD_INT:
-        msgpack_pack_double(pk, f->open ? (f->lo + f->hi) / 2 : f->lo > 0 ? f->lo : f->hi < 1 ? f->hi : 1);
+        /* inside the range: its middle if open, else lo when positive, else 1 or hi */
+        msgpack_pack_double(pk, f->open   ? (f->lo + f->hi) / 2
+                                : f->lo > 0 ? f->lo
+                                : f->hi < 1 ? f->hi
+                                            : 1);
         break;
     case CMD_STR:
         proto_pack_str(pk, "x");
@@ -254,7 +258,7 @@ static void test_uniform(void)
     expect(NULL, "", "frame", 4, "x0", "i:0", "y0", "i:0", "w", "i:4", "h", "i:4");
 }
 
-/* first_stimulus returns the id of a new stimulus placed by `what`. */
+/* place returns the id of a new stimulus placed by cmd with npairs numeric fields. */
 static int64_t place(const char *cmd, int npairs, const char *k1, double v1, const char *k2,
                      double v2, const char *k3, double v3, const char *k4, double v4)
 {
@@ -269,7 +273,8 @@ static int64_t place(const char *cmd, int npairs, const char *k1, double v1, con
     }
     run(&q, &r);
     const msgpack_object *id = proto_field(&r.u.data, "stimulus");
-    int64_t out = r.ok && id && id->type == MSGPACK_OBJECT_POSITIVE_INTEGER ? (int64_t)id->via.u64 : -1;
+    bool got = r.ok && id && id->type == MSGPACK_OBJECT_POSITIVE_INTEGER;
+    int64_t out = got ? (int64_t)id->via.u64 : -1;
     done(&r);
     return out;
 }
@@ -306,11 +311,9 @@ static void test_ids(void)
     expect("not_found", "stimulus", "move", 3, "stimulus", "i:1", "x", "i:5", "y", "i:5");
     expect("not_found", "stimulus", "remove", 1, "stimulus", "i:1");
     ph_msg m;
-    uint64_t h0 = sim_hash(world.sim);
     CHECK(cmd_reset(&world, 1, &m));
     int64_t b = place("attract", 2, "x", 10, "y", 10, 0, 0, 0, 0);
     CHECKF(b > a, "after a reset: %" PRId64 " <= %" PRId64, b, a);
-    (void)h0;
     /* The hash does not see the base: two instances, same commands, same state. */
     physd other = world;
     other.instance = 0xfedcba9876543210ULL;
@@ -357,7 +360,8 @@ static void test_interrupted(void)
     size_t off = 0;
     CHECK(msgpack_unpack_next(&u, out.data, out.size, &off) == MSGPACK_UNPACK_SUCCESS);
     char e[32] = "";
-    const msgpack_object *o = proto_field(&u.data, "error"), *n = proto_field(&u.data, "steps_done");
+    const msgpack_object *o = proto_field(&u.data, "error");
+    const msgpack_object *n = proto_field(&u.data, "steps_done");
     CHECK(o && proto_obj_str(o, e, sizeof e) && !strcmp(e, "interrupted"));
     CHECK(n && n->type == MSGPACK_OBJECT_POSITIVE_INTEGER && n->via.u64 == 3);
     msgpack_unpacked_destroy(&u);
