@@ -19,6 +19,33 @@ if(TARGET physarum_java)
     DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/java/DecodeLog.java physarum_java
     COMMENT "javac: DecodeLog")
   add_custom_target(decode_log ALL DEPENDS ${decode_dir}/DecodeLog.class)
+
+  # The lcm-spy plugins (java/spy): flux frames as images, blobs as drawings. physarum-spy
+  # puts this jar on lcm-spy's classpath, where spy finds the SpyPlugin classes.
+  set(spy_sources BlobsSpyPlugin BlobsView FluxSpyPlugin FluxView Launch LiveView)
+  list(TRANSFORM spy_sources PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/java/spy/)
+  list(TRANSFORM spy_sources APPEND .java)
+  set(spy_dir ${CMAKE_CURRENT_BINARY_DIR}/spy)
+  set(PHYSARUM_SPY_JAR ${CMAKE_CURRENT_BINARY_DIR}/physarum_spy.jar CACHE INTERNAL "")
+  add_custom_command(
+    OUTPUT ${PHYSARUM_SPY_JAR}
+    COMMAND ${CMAKE_COMMAND} -E rm -rf ${spy_dir}
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${spy_dir}
+    COMMAND ${JAVAC} -Xlint:all -Werror -cp ${LCM_JAR}:${PHYSARUM_JAR} -d ${spy_dir} ${spy_sources}
+    COMMAND ${JAR} cf ${PHYSARUM_SPY_JAR} -C ${spy_dir} .
+    DEPENDS ${spy_sources} physarum_java ${PHYSARUM_JAR}
+    COMMENT "javac: lcm-spy plugins")
+  add_custom_target(physarum_spy_jar ALL DEPENDS ${PHYSARUM_SPY_JAR})
+
+  # Their headless test (tests/CMakeLists.txt unit.spy_render).
+  add_custom_command(
+    OUTPUT ${decode_dir}/SpyRenderTest.class
+    COMMAND ${CMAKE_COMMAND} -E make_directory ${decode_dir}
+    COMMAND ${JAVAC} -nowarn -cp ${LCM_JAR}:${PHYSARUM_JAR}:${PHYSARUM_SPY_JAR} -d ${decode_dir}
+            ${CMAKE_CURRENT_SOURCE_DIR}/java/SpyRenderTest.java
+    DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/java/SpyRenderTest.java physarum_spy_jar ${PHYSARUM_SPY_JAR}
+    COMMENT "javac: SpyRenderTest")
+  add_custom_target(spy_render_test ALL DEPENDS ${decode_dir}/SpyRenderTest.class)
 endif()
 
 # snap draws arena walls with the core's arena.h (physarum_core comes through phc).

@@ -76,7 +76,7 @@ static void usage(FILE *f)
                "[--out F.pgm [--invert]]\n"
                "  raw JSON        send a JSON object as the request\n"
                "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
-               "  telemetry [--frame_hz F] [--frame_max_bytes B] [--blobs_every N] ...\n"
+               "  telemetry [--frame_hz F] [--frame_every N] [--frame_max_bytes B] [--blobs_every N] ...\n"
                "CURVE: --server-key the daemon's public key (Z85, or its .pub file), --key this\n"
                "  client's secret key file (physarum-keygen NAME makes NAME.key and NAME.pub).\n"
                "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
@@ -138,7 +138,7 @@ static const char *const known_fields[] = {
     "weight",    "stimulus",  "owner",       "n",         "where",      "name",
     "params",    "steps_per_s", "seed",      "kind",      "x0",         "y0",
     "downsample", "scale",    "frame_hz",    "frame_max_bytes", "frame_downsample",
-    "blobs_every", "blobs_hz", "hash",       "id",        "cmd"};
+    "blobs_every", "blobs_hz", "frame_every", "hash",     "id",        "cmd"};
 
 static msgpack_packer *field(request *r, const char *key)
 {

@@ -3,6 +3,8 @@
  *   physarum-snap frame      --out F.png [--step N]         one picture (from a log without
  *                                                            --step: its last frame)
  *   physarum-snap montage    --out F.png --steps A,B,C...   the frames at those steps, side by side
+ *                                                            (the first at or after each; how
+ *                                                            far off is reported: "off")
  *   physarum-snap trajectory --out F.png [--until N]        blob centroids over time on the arena
  * Common: [--log FILE | --lcm-url U] [--prefix P] [--scale K] [--no-overlay] [--timeout S]
  *         [--arena IMAGE]   draw the walls of the run's arena image
@@ -263,8 +265,11 @@ static void draw_track(canvas *c, const snap *s, const physarum_flux_frame_t *f)
 
 static bool wanted(const snap *s, int64_t step, int *slot)
 {
-    /* A picture with overlays waits until it knows the stimuli and the blobs. */
-    if (s->overlay && (!s->stimuli || !s->blobs))
+    /* A picture with overlays waits until it knows the stimuli and the blobs, except a
+     * montage panel's exact step (telemetry frame_every), which comes once: step 0 is
+     * published before any blobs are. */
+    bool exact = !strcmp(s->mode, "montage") && s->taken < s->nsteps && step == s->steps[s->taken];
+    if (s->overlay && (!s->stimuli || !s->blobs) && !exact)
         return false;
     if (!strcmp(s->mode, "frame")) {
         *slot = 0;
@@ -440,6 +445,32 @@ static bool arena_mismatch(const snap *s, const physarum_flux_frame_t *f)
     return true;
 }
 
+/* off_by returns how many steps panel i's frame lies after the step asked for (0 = the
+ * exact step; montage only). */
+static int64_t off_by(const snap *s, int i)
+{
+    if (strcmp(s->mode, "montage"))
+        return 0;
+    return s->shots[i].frame->step - s->steps[i];
+}
+
+/* report_off says which panels are not at their step, and how to get exact ones. */
+static void report_off(const snap *s, int n)
+{
+    bool any = false;
+    for (int i = 0; i < n; i++) {
+        int64_t d = off_by(s, i);
+        if (d != 0)
+            fprintf(stderr, "physarum-snap: panel %d: asked step %lld, got %lld (%+lld steps)\n",
+                    i + 1, (long long)s->steps[i], (long long)s->shots[i].frame->step,
+                    (long long)d);
+        any |= d != 0;
+    }
+    if (any)
+        fprintf(stderr, "physarum-snap: for exact steps, publish them: physarum-ctl telemetry "
+                        "--frame_every N (README \"Exact steps\")\n");
+}
+
 static int output(snap *s)
 {
     int n = !strcmp(s->mode, "montage") ? s->nsteps : 1;
@@ -476,6 +507,7 @@ static int output(snap *s)
     }
     int rc = write_png(s->out, &c);
     free(c.rgb);
+    report_off(s, n);
     if (rc) {
         fprintf(stderr, "physarum-snap: cannot write '%s'\n", s->out);
         return 3;
@@ -484,6 +516,9 @@ static int output(snap *s)
            n);
     for (int i = 0; i < n; i++)
         printf("%s%lld", i ? "," : "", (long long)s->shots[i].frame->step);
+    printf("],\"off\":[");
+    for (int i = 0; i < n; i++)
+        printf("%s%lld", i ? "," : "", (long long)off_by(s, i));
     printf("],\"track_points\":%d}\n", s->ntrack);
     return 0;
 missing:

@@ -14,6 +14,21 @@ add_test(NAME unit.version COMMAND physarumd --version)
 set_tests_properties(unit.version PROPERTIES LABELS unit
                      PASS_REGULAR_EXPRESSION "^physarumd ${PROJECT_VERSION}\n$")
 
+# The lcm-spy plugins (clients/java/spy): their drawing checked pixel by pixel against
+# the frames, headless; then physarum-spy itself, with and without a display (Xvfb).
+if(TARGET spy_render_test)
+  set(spy_cp /usr/share/java/lcm.jar:${PHYSARUM_JAR}:${PHYSARUM_SPY_JAR}:${CMAKE_BINARY_DIR}/clients/java)
+  add_test(NAME unit.spy_render
+           COMMAND java -Djava.awt.headless=true -cp ${spy_cp} SpyRenderTest)
+  add_test(NAME unit.spy_plugins
+           COMMAND java -Djava.awt.headless=true -cp ${spy_cp} SpyRenderTest --plugins)
+  set_tests_properties(unit.spy_render unit.spy_plugins PROPERTIES TIMEOUT 60 LABELS unit)
+  add_test(NAME integration.spy
+           COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/integration/spy_test.py
+                   ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
+  set_tests_properties(integration.spy PROPERTIES TIMEOUT 120 LABELS integration)
+endif()
+
 add_executable(lcm_tap integration/lcm_tap.c)
 target_link_libraries(lcm_tap PRIVATE physarum_msgs)
 

@@ -749,13 +749,17 @@ static ph_err h_telemetry(call *c)
     cfg_t *cfg = c->d->cfg;
     double frame_hz = cfg->frame_hz, blobs_hz = cfg->blobs_hz;
     int64_t bytes = cfg->frame_max_bytes, down = cfg->frame_downsample, every = cfg->blobs_every;
+    int64_t frame_every = cfg->frame_every;
     ph_err err;
     if ((err = get_hz(c, "frame_hz", false, 1e6, &frame_hz)) ||
         (err = proto_get_int(c->req, "frame_max_bytes", false, 1024, INT32_MAX, &bytes, c->e)) ||
         (err = proto_get_int(c->req, "frame_downsample", false, 0, 64, &down, c->e)) ||
         (err = proto_get_int(c->req, "blobs_every", false, 1, 1000000, &every, c->e)) ||
-        (err = get_hz(c, "blobs_hz", false, 10000, &blobs_hz)))
+        (err = get_hz(c, "blobs_hz", false, 10000, &blobs_hz)) ||
+        (err = proto_get_int(c->req, "frame_every", false, 0, 1000000, &frame_every, c->e)))
         return err;
+    if (frame_every > 0 && cfg->max_frame_hz <= 0) /* it is paced by max_frame_hz */
+        return proto_fail(c->e, PH_ELIMIT, "frame_every", "needs max_frame_hz > 0");
     if (frame_hz > cfg->max_frame_hz)
         return proto_fail(c->e, PH_ELIMIT, "frame_hz", "%g frames/s exceeds max_frame_hz %g",
                           frame_hz, cfg->max_frame_hz);
@@ -775,8 +779,9 @@ static ph_err h_telemetry(call *c)
                           "%s", why);
     cfg->frame_hz = frame_hz, cfg->blobs_hz = blobs_hz;
     cfg->frame_max_bytes = (uint32_t)bytes, cfg->frame_downsample = (uint32_t)down;
-    cfg->blobs_every = (uint32_t)every;
+    cfg->blobs_every = (uint32_t)every, cfg->frame_every = (uint32_t)frame_every;
     proto_kv_num(c->r, "frame_hz", frame_hz);
+    proto_kv_int(c->r, "frame_every", frame_every);
     proto_kv_int(c->r, "frame_max_bytes", bytes);
     proto_kv_int(c->r, "frame_downsample", down);
     proto_kv_int(c->r, "blobs_every", every);
@@ -956,7 +961,8 @@ static const command commands[] = {
     {"blobs", h_blobs, false, {{NULL}}},
     {"telemetry", h_telemetry, true,
      {NUM("frame_hz", 0, 1e6), INT("frame_max_bytes", 1024, INT32_MAX),
-      INT("frame_downsample", 0, 64), INT("blobs_every", 1, 1000000), NUM("blobs_hz", 0, 10000)}},
+      INT("frame_downsample", 0, 64), INT("blobs_every", 1, 1000000), NUM("blobs_hz", 0, 10000),
+      INT("frame_every", 0, 1000000)}},
     {"frame", h_frame, false,
      {STR("kind"), INT("x0", 0, 1 << 20), INT("y0", 0, 1 << 20), INT("w", 1, 1 << 20),
       INT("h", 1, 1 << 20), INT("downsample", 1, 64), NUMO("scale", 0, 1e30)}},

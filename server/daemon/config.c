@@ -39,6 +39,7 @@ static const char default_text[] =
     "    \"blobs_every\": 10,\n"
     "    \"blobs_hz\": 30,\n"
     "    \"frame_hz\": 5,\n"
+    "    \"frame_every\": 0,\n"
     "    \"frame_max_bytes\": 60000,\n"
     "    \"frame_downsample\": 0,\n"
     "    \"status_hz\": 1,\n"
@@ -110,6 +111,7 @@ static const setting telemetry_rows[] = {
     U32("blobs_every", blobs_every, 1, 1e6),
     NUM("blobs_hz", blobs_hz, 0, 10000),
     NUM("frame_hz", frame_hz, 0, 1000),
+    U32("frame_every", frame_every, 0, 1e6),
     U32("frame_max_bytes", frame_max_bytes, 1024, 4194304),
     U32("frame_downsample", frame_downsample, 0, 64),
     NUM("status_hz", status_hz, 0.1, 100),
@@ -606,6 +608,7 @@ static void set_defaults(cfg_t *cfg)
     cfg->blobs_every = 10;
     cfg->blobs_hz = 30;
     cfg->frame_hz = 5;
+    cfg->frame_every = 0;
     cfg->frame_max_bytes = 60000;
     cfg->frame_downsample = 0;
     cfg->status_hz = 1;
@@ -652,6 +655,9 @@ static ph_err check_limits(ctx *c, const cfg_t *cfg)
     if (cfg->frame_hz > cfg->max_frame_hz)
         return bad(c, PH_ELIMIT, "telemetry.frame_hz", "%g exceeds commands.max_frame_hz %g",
                    cfg->frame_hz, cfg->max_frame_hz);
+    /* frame_every is paced by max_frame_hz (README "Exact steps"): 0 would stop the run. */
+    if (cfg->frame_every > 0 && cfg->max_frame_hz <= 0)
+        return bad(c, PH_ELIMIT, "telemetry.frame_every", "needs commands.max_frame_hz > 0");
     if (cfg->frame_max_bytes > cfg->max_frame_bytes)
         return bad(c, PH_ELIMIT, "telemetry.frame_max_bytes",
                    "%u exceeds commands.max_frame_bytes %u", cfg->frame_max_bytes,

@@ -49,6 +49,7 @@ typedef struct {
     uint32_t blobs_every; /* steps between blob analyses */
     double blobs_hz;      /* running: at most this many analyses a second; 0 = no cap */
     double frame_hz;      /* 0 = no flux frames */
+    uint32_t frame_every; /* also a frame after every step that is a multiple; 0 = off */
     uint32_t frame_max_bytes;
     uint32_t frame_downsample; /* 0 = the smallest that fits frame_max_bytes */
     double status_hz;

@@ -197,6 +197,9 @@ static void apply_overrides(cfg_t *c, const options *o)
 typedef struct {
     double next_step; /* when the next free-running step is due */
     double next_frame, next_status, next_stimuli, next_blobs;
+    double next_every;   /* frame_every: the earliest its next frame may go (max_frame_hz) */
+    uint64_t every_last; /* frame_every: the step of its last frame, UINT64_MAX = none */
+    const void *every_sim; /* ... and of which model: a reset starts again at step 0 */
     double last_stimuli;             /* when STIMULI was last published */
     double rate, frame_hz, blobs_hz; /* the rates the deadlines were set for */
     uint64_t stim_version;
@@ -220,8 +223,18 @@ static void apply_scheduled(physd *d)
     }
 }
 
+/* every_waits: the next step is a multiple of frame_every and its frame would exceed
+ * max_frame_hz, so the step waits: an exact-step frame is delayed, never skipped. */
+static bool every_waits(const physd *d, const schedule *sc, double t)
+{
+    uint32_t n = d->cfg->frame_every;
+    return d->tele && n > 0 && (sim_step_count(d->sim) + 1) % n == 0 && t < sc->next_every;
+}
+
 static bool step_due(physd *d, srv_t *srv, schedule *sc, double t)
 {
+    if (every_waits(d, sc, t))
+        return false;
     if (d->mode != CFG_RUNNING)
         return srv_want_step(srv);
     if (d->rate <= 0)
@@ -236,13 +249,16 @@ static bool step_due(physd *d, srv_t *srv, schedule *sc, double t)
 
 static long poll_timeout(physd *d, srv_t *srv, const schedule *sc, double t)
 {
-    if (srv_want_step(srv) && d->mode != CFG_RUNNING)
+    bool waits = every_waits(d, sc, t);
+    if (!waits && srv_want_step(srv) && d->mode != CFG_RUNNING)
         return 0;
-    if (d->mode == CFG_RUNNING && d->rate <= 0)
+    if (!waits && d->mode == CFG_RUNNING && d->rate <= 0)
         return 0;
     double until = fmin(sc->next_status, sc->next_frame) - t;
-    if (d->mode == CFG_RUNNING)
+    if (d->mode == CFG_RUNNING && !waits)
         until = fmin(until, sc->next_step - t);
+    if (waits)
+        until = fmin(until, sc->next_every - t);
     long ms = (long)ceil(until * 1000.0);
     return ms < 0 ? 0 : (ms > 100 ? 100 : ms);
 }
@@ -276,6 +292,21 @@ static void do_step(physd *d, srv_t *srv, schedule *sc, double t)
         srv_stepped(srv, d);
 }
 
+/* every_frame publishes the frame of a step that is a multiple of frame_every (step 0
+ * included), once. The loop steps at most once between two calls, so this is the frame
+ * right after that step; it is in addition to frame_hz's, which keep their own clock. */
+static void every_frame(physd *d, schedule *sc)
+{
+    uint32_t n = d->cfg->frame_every;
+    uint64_t step = sim_step_count(d->sim);
+    /* reset builds the new model before freeing the old, so a new model has a new address */
+    if (n == 0 || step % n != 0 || (step == sc->every_last && d->sim == sc->every_sim))
+        return;
+    tele_frame(d->tele, d);
+    sc->every_last = step, sc->every_sim = d->sim;
+    sc->next_every = now_s() + 1.0 / d->cfg->max_frame_hz;
+}
+
 static void publish_due(physd *d, schedule *sc, double t)
 {
     if (t - sc->rate_t0 >= 1.0) {
@@ -288,6 +319,7 @@ static void publish_due(physd *d, schedule *sc, double t)
         tele_frame(d->tele, d);
         sc->next_frame = t + 1.0 / d->cfg->frame_hz;
     }
+    every_frame(d, sc);
     /* A change is published within STIMULI_GAP_S, not at once: each publication is the
      * whole list (up to max_stimuli polygons), and a 26-byte `move` a millisecond must
      * not become megabytes of multicast a second. */
@@ -343,6 +375,8 @@ static void run(physd *d, srv_t *srv)
                    .next_status = t,
                    .next_stimuli = t,
                    .next_blobs = t,
+                   .next_every = t,
+                   .every_last = UINT64_MAX,
                    .last_stimuli = t - 1.0,
                    .rate = d->rate,
                    .frame_hz = d->cfg->frame_hz,
@@ -390,10 +424,10 @@ static int start(physd *d, const options *o)
         return 2;
     }
     sim_view v = sim_get_view(d->sim);
-    const char *field = d->cfg->frame_hz > 0 ? tele_frame_misfit(v.w, v.h, d->cfg->frame_max_bytes,
-                                                                 d->cfg->frame_downsample, m.text,
-                                                                 sizeof m.text)
-                                             : NULL;
+    bool frames = d->cfg->frame_hz > 0 || d->cfg->frame_every > 0;
+    const char *field = frames ? tele_frame_misfit(v.w, v.h, d->cfg->frame_max_bytes,
+                                                   d->cfg->frame_downsample, m.text, sizeof m.text)
+                               : NULL;
     if (field) {
         fprintf(stderr, "physarumd: %s: telemetry.%s: %s\n", d->cfg->source, field, m.text);
         return 2;
@@ -483,6 +517,8 @@ int main(int argc, char **argv)
     memset(&d, 0, sizeof d);
     d.instance = new_instance();
     if ((rc = start(&d, &o))) {
+        blob_tracker_destroy(d.blobs); /* built when only a later check failed */
+        sim_destroy(d.sim);
         cfg_destroy(d.cfg);
         return rc;
     }

@@ -409,6 +409,43 @@ class Snap(unittest.TestCase):
             self.assertGreater(t["track_points"], 20)
             self.assertEqual(read_png(traj)[:2], (600, 600))
 
+    def test_exact_steps_with_frame_every(self):
+        # Frames only at multiples of 300 (frame_hz 0): a montage gets exactly its steps,
+        # with overlays, step 0 included although no blobs precede it.
+        cfg = dict(OPEN, telemetry={"enabled": True, "frame_hz": 0, "frame_every": 300,
+                                    "blobs_every": 10})
+        with tempfile.TemporaryDirectory() as tmp:
+            log = os.path.join(tmp, "run.lcmlog")
+            logger = subprocess.Popen(["lcm-logger", "-q", "-f", log, "-c", "C_.*"])
+            time.sleep(0.5)
+            d = Daemon(cfg)
+            try:
+                d.ok("step", "100")
+                d.ok("reset", "2")  # back at step 0: its frame is published again
+                self.assertEqual(d.ok("telemetry")["frame_every"], 300)
+                d.ok("step", "450")  # frames at 300 and 600 fall inside one command
+                d.ok("step", "450")
+                self.assertEqual(d.ok("telemetry", "--frame_every", "0")["frame_every"], 0)
+                d.ok("step", "300")  # no frame at 1200
+                time.sleep(0.5)
+            finally:
+                d.stop()
+                time.sleep(0.3)
+                logger.send_signal(signal.SIGINT)
+                logger.wait(10)
+            m = self.snap("montage", "--log", log, "--steps", "0,300,600,900",
+                          "--out", os.path.join(tmp, "m.png"))
+            self.assertEqual(m["steps"], [0, 300, 600, 900])
+            self.assertEqual(m["off"], [0, 0, 0, 0])
+            p = subprocess.run([SNAP, "montage", "--prefix", "C_", "--log", log, "--steps",
+                                "100,900", "--out", os.path.join(tmp, "o.png")],
+                               capture_output=True, text=True, timeout=60)
+            self.assertEqual(p.returncode, 0, p.stderr)
+            self.assertEqual(json.loads(p.stdout)["off"], [200, 0])
+            self.assertIn("panel 1: asked step 100, got 300 (+200 steps)", p.stderr)
+            self.assertNotIn("panel 2", p.stderr)
+            self.assertIn("--frame_every", p.stderr)
+
     def test_bad_usage_and_missing_frames(self):
         p = subprocess.run([SNAP, "sideways"], capture_output=True, text=True)
         self.assertEqual(p.returncode, 2)
@@ -450,12 +487,19 @@ class SpyTypes(unittest.TestCase):
             p = subprocess.run(["java", "-cp", f"/usr/share/java/lcm.jar:{jar}:{classes}",
                                 "DecodeLog", log, "C_"], capture_output=True, text=True,
                                timeout=60)
+            # The lcm-spy plugins draw the recorded frame and blobs as they are.
+            spy = os.path.join(BUILD, "clients", "physarum_spy.jar")
+            r = subprocess.run(["java", "-Djava.awt.headless=true", "-cp",
+                                f"/usr/share/java/lcm.jar:{jar}:{spy}:{classes}", "SpyRenderTest",
+                                log, "C_"], capture_output=True, text=True, timeout=60)
         self.assertEqual(p.returncode, 0, p.stdout + p.stderr)
         counts = json.loads(p.stdout)
         for channel in ("FLUX", "BLOBS", "STIMULI", "STATUS", "EVENTS"):
             self.assertGreater(counts.get(channel, 0), 0, counts)
         self.assertEqual(counts["failures"], 0)
         self.assertGreater(counts["last_status_step"], 100)
+        self.assertEqual(r.returncode, 0, r.stdout + r.stderr)  # SpyRenderTest.recorded
+        self.assertIn("darkest pixel", r.stdout)
 
 
 if __name__ == "__main__":
