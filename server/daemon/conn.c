@@ -33,6 +33,7 @@ typedef struct {
     uint64_t out_since;            /* sent since the last check */
     uint64_t read_at_check;        /* read_wire at the last check: did it progress? */
     double active;                 /* when it was accepted or last sent a request */
+    uint64_t owner;                /* hash of its client's name (the key's, with CURVE) */
 } conn;
 
 typedef struct {
@@ -318,6 +319,24 @@ void conn_sent(conn_table *t, int fd, uint64_t wire)
         c->out_since += wire;
         t->out_now += wire;
     }
+}
+
+void conn_set_owner(conn_table *t, int fd, uint64_t owner)
+{
+    conn *c = find(t, fd);
+    if (c)
+        c->owner = owner;
+}
+
+uint64_t conn_owner_unread(const conn_table *t, uint64_t owner)
+{
+    uint64_t n = 0;
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        const conn *c = t->by_fd[t->open[i]];
+        if (c->owner == owner)
+            n += c->out_held + c->out_since;
+    }
+    return n;
 }
 
 uint64_t conn_held(const conn_table *t, int fd)

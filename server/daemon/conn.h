@@ -85,6 +85,12 @@ void conn_sent(conn_table *t, int fd, uint64_t wire);
  * check, plus what was sent since). */
 uint64_t conn_unread(const conn_table *t, int fd);
 
+/* conn_set_owner records whose fd is (a hash of the client's name: with CURVE, of its
+ * key), and conn_owner_unread sums the unread replies of all of that owner's connections:
+ * the unread-reply budget is the client's, however many connections it opens. */
+void conn_set_owner(conn_table *t, int fd, uint64_t owner);
+uint64_t conn_owner_unread(const conn_table *t, uint64_t owner);
+
 /* conn_held: fd's unread reply bytes at the last check only. */
 uint64_t conn_held(const conn_table *t, int fd);
 

@@ -3,6 +3,7 @@
 
 #include "cmd.h"
 #include "conn.h"
+#include "hash.h"
 #include "log.h"
 
 #include <errno.h>
@@ -29,6 +30,9 @@
  * wait in TCP): at most RCVHWM * max_message_bytes held for a client that pipelines. */
 #define RCVHWM 8
 #define HANDSHAKE_MS 5000 /* a peer that has not finished its handshake by then is closed */
+/* The kernel's send buffer per connection. Autotuned, it grows to 4 MiB for a peer that
+ * does not read: kernel memory the budgets cannot see, per connection. */
+#define SNDBUF (256 << 10)
 #define SNDHWM 10000       /* replies queued per connection; their bytes are bounded too */
 
 typedef struct {
@@ -166,13 +170,14 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
      * older connection is closed. Without it libzmq ignores the newcomer's identity
      * race and a reconnecting controller may never be answered (PROTOCOL.md). */
     int linger = 0, mandatory = 1, hwm = SNDHWM, handover = 1, rcvhwm = RCVHWM,
-        handshake = HANDSHAKE_MS;
+        handshake = HANDSHAKE_MS, sndbuf = SNDBUF;
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
         zmq_setsockopt(s->sock, ZMQ_SNDHWM, &hwm, sizeof hwm) ||
         zmq_setsockopt(s->sock, ZMQ_RCVHWM, &rcvhwm, sizeof rcvhwm) ||
         zmq_setsockopt(s->sock, ZMQ_HANDSHAKE_IVL, &handshake, sizeof handshake) ||
+        zmq_setsockopt(s->sock, ZMQ_SNDBUF, &sndbuf, sizeof sndbuf) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_HANDOVER, &handover, sizeof handover) ||
         !start_monitor(s)) {
         ph_fail(msg, PH_EIO, "cannot create the command socket: %s", zmq_strerror(zmq_errno()));
@@ -495,13 +500,14 @@ static const char *step_room(const srv_t *s, const char *name, char *buf, size_t
 }
 
 /* unread_refusal says why a client with too many unread replies is refused, or NULL. */
-static const char *unread_refusal(const srv_t *s, int fd, char *buf, size_t cap)
+static const char *unread_refusal(const srv_t *s, int fd, uint64_t owner, char *buf, size_t cap)
 {
     conn_limits l = limits(s->cfg);
     uint64_t unread = conn_unread(s->conns, fd), all = conn_unread_total(s->conns);
-    if (unread >= l.out_per_conn)
-        snprintf(buf, cap, "%" PRIu64 " bytes of replies to this connection are unread (limit "
-                 "%" PRIu64 "): read them first", unread, l.out_per_conn);
+    uint64_t mine = conn_owner_unread(s->conns, owner);
+    if (mine >= l.out_per_conn)
+        snprintf(buf, cap, "%" PRIu64 " bytes of replies to this client are unread (limit "
+                 "%" PRIu64 "): read them first", mine, l.out_per_conn);
     else if (conn_held(s->conns, fd) >= HELD_READER && all >= l.out_total)
         snprintf(buf, cap, "%" PRIu64 " bytes of replies are unread by all clients (limit %" PRIu64
                  "), %" PRIu64 " of them by this connection: read them first", all, l.out_total,
@@ -518,10 +524,12 @@ static void handle(srv_t *s, physd *d, request *q)
     if (e->nenv)
         client_name(&e->env[0], &q->body, s->cfg->curve, name, sizeof name);
     note_client(s, d, name, q->fd);
+    uint64_t owner = hash_bytes(HASH_INIT, name, strlen(name));
+    conn_set_owner(s->conns, q->fd, owner);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(&q->body);
-    const char *unread = unread_refusal(s, q->fd, why, sizeof why);
+    const char *unread = unread_refusal(s, q->fd, owner, why, sizeof why);
     if (q->malformed) {
         cmd_reject(d, name, PH_EFORMAT, "a request is one frame after the envelope", &out);
     } else if (len > s->cfg->max_message_bytes) {

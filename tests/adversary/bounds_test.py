@@ -319,8 +319,14 @@ class QueuedSteps(Attack):
         h0 = self.d.call(cmd="status", hash=True)
         flood = Client(self.d.endpoint, "flooder", zmq.Context())
         n = 20000 * SCALE
-        for _ in range(n):
+        replies = []
+        # Sent as fast as it can, reading what came back now and then: a client that
+        # never reads loses replies past libzmq's 10,000 (PROTOCOL.md, "Limits").
+        for k in range(n):
             flood.send_raw(msgpack.packb({"cmd": "step", "n": 50}))
+            if k % 500 == 499:
+                while flood.sock.poll(0):
+                    replies.append(msgpack.unpackb(flood.sock.recv(), raw=False))
         time.sleep(0.2)
         other = Client(self.d.endpoint, "other", zmq.Context())
         t = time.time()
@@ -328,7 +334,6 @@ class QueuedSteps(Attack):
         waited = time.time() - t
         self.assertTrue(r["ok"], r)
         self.assertLess(waited, 2.0, "another client's step waited behind the flood")
-        replies = []
         while flood.sock.poll(1000):
             replies.append(msgpack.unpackb(flood.sock.recv(), raw=False))
         ok = [x for x in replies if x["ok"]]

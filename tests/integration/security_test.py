@@ -107,6 +107,36 @@ class Curve(unittest.TestCase):
             time.sleep(0.05)
         self.fail("the refusal was not counted")
 
+    def test_unread_budget_follows_the_key(self):
+        """One key on four connections (four routing ids) shares one unread-reply budget:
+        frames asked for and never read are refused once the key's 4 MiB is unread, where
+        four budgets of their own would take four times as many."""
+        ctx = zmq.Context()
+        socks = []
+        for i in range(4):
+            c = Client(self.d.endpoint, "bob-%d" % i, ctx, curve=self.k.curve("bob"))
+            c.sock.setsockopt(zmq.RCVHWM, 1)
+            c.sock.setsockopt(zmq.RCVBUF, 4096)
+            socks.append(c)
+        frame = msgpack.packb({"cmd": "frame"})  # 96x96: about 9 KB a reply
+        for _ in range(300):
+            for c in socks:
+                c.send_raw(frame)
+        time.sleep(1.5)
+        replies = []
+        for c in socks:
+            while c.sock.poll(300):
+                replies.append(msgpack.unpackb(c.sock.recv(), raw=False))
+        ok = sum(1 for r in replies if r["ok"])
+        refused = [r for r in replies if not r["ok"]]
+        self.assertEqual(len(replies), 1200)
+        self.assertTrue(refused and all(r["error"] == "limit_exceeded" for r in refused))
+        self.assertIn("replies to this client are unread", refused[0]["message"])
+        # 4 MiB of 9 KB replies is about 450, plus what each connection had in flight.
+        self.assertLess(ok, 700, "the four connections had a budget each")
+        for c in socks:
+            c.close()
+
     def test_listed_keys_are_admitted(self):
         st = self.d.call(cmd="status")
         self.assertEqual(st["auth"], "curve")
