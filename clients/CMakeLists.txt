@@ -49,7 +49,7 @@ if(TARGET physarum_java)
 endif()
 
 # snap draws arena walls with the core's arena.h (physarum_core comes through phc).
-add_executable(physarum-snap snap.c)
+add_executable(physarum-snap snap.c draw.c)
 target_link_libraries(physarum-snap PRIVATE phc PkgConfig::PNG m)
 
 add_executable(physarum-keygen keygen.c)

@@ -343,11 +343,12 @@ static size_t param_names(phc_link *l, const link_opts *o, char (*out)[32], size
 static void suggest(phc_link *l, const link_opts *o, const msgpack_object *map, const request *r)
 {
     char err[32] = "", fld[64] = "", names[64][32];
-    const char *ptrs[64], *best = NULL;
+    const char *best = NULL;
     if (!phc_obj_str(phc_field(map, "error"), err, sizeof err) || strcmp(err, "unknown_name") ||
         !phc_obj_str(phc_field(map, "field"), fld, sizeof fld))
         return;
     if (!strcmp(fld, "name") && r->param[0]) {
+        const char *ptrs[64];
         size_t n = param_names(l, o, names, 64);
         for (size_t i = 0; i < n; i++)
             ptrs[i] = names[i];

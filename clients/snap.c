@@ -6,13 +6,18 @@
  *                                                            (the first at or after each; how
  *                                                            far off is reported: "off")
  *   physarum-snap trajectory --out F.png [--until N]        blob centroids over time on the arena
+ *                [--goal X,Y | --waypoints X1,Y1:X2,Y2:...]   and the goal steer was given
  * Common: [--log FILE | --lcm-url U] [--prefix P] [--scale K] [--no-overlay] [--timeout S]
  *         [--arena IMAGE]   draw the walls of the run's arena image
+ *         [--label [step|time]]   the step (and the time) on each panel
  *
  * The flux is drawn as the paper shows it: inverted greyscale (dark = more flux), scaled
  * up by K without blur, with contrast stretched so the 99.5th percentile of the frame's
  * non-zero pixels is black. Overlays: lights as translucent yellow regions, attractants as
- * red discs, blobs as a blue cross at the centroid with their id. Exit: 0 written, 1 the
+ * red discs, blobs as a blue cross at the centroid with their id; lines, markers and
+ * text are sized by K (draw.c). A trajectory is each blob's path coloured by time, blue
+ * to red, from a green disc at its start to an orange square at its end, with the
+ * goal and waypoints as purple rings and the stimuli as outlines. Exit: 0 written, 1 the
  * requested frames never came, 2 bad usage (also --out not .png, or an --arena of
  * another size than the run's lattice), 3 no LCM or unreadable log. Live, it says what it
  * is still waiting for every 5 s (default --timeout 20 s).
@@ -20,6 +25,7 @@
  * on the multicast group can publish on the channels, and a log holds what they sent.
  */
 #include "arena.h"
+#include "draw.h"
 #include "phc.h"
 
 #include "physarum_blobs_t.h"
@@ -39,6 +45,7 @@
 
 #define MAX_SHOTS 32
 #define MAX_TRACK 200000
+#define MAX_GOALS 64
 
 typedef struct {
     physarum_flux_frame_t *frame;
@@ -61,6 +68,9 @@ typedef struct {
     int64_t steps[MAX_SHOTS];
     int nsteps;
     int64_t until;
+    int label;                           /* --label: 0 none, 1 the step, 2 step and time */
+    double gx[MAX_GOALS], gy[MAX_GOALS]; /* --goal, --waypoints: cells; the last is the goal */
+    int ngoals;
     /* state */
     physarum_stimuli_t *stimuli;
     physarum_blobs_t *blobs;
@@ -69,45 +79,27 @@ typedef struct {
     int taken;
     point *track;
     int ntrack;
+    int64_t utime0; /* the first frame's utime: --label time counts from it; 0 = none yet */
     bool done;
 } snap;
 
 /* ---- drawing ------------------------------------------------------------------------- */
 
-typedef struct {
-    int w, h;
-    uint8_t *rgb;
-} canvas;
+typedef draw_canvas canvas;
 
-static void put(canvas *c, int x, int y, uint8_t r, uint8_t g, uint8_t b, double a)
+static const draw_rgb BLUE = {0, 0, 255}, LIGHT = {255, 210, 0}, ATTRACT = {220, 0, 0},
+                      START = {0, 170, 0}, END = {240, 120, 0}, GOAL = {110, 0, 160},
+                      BORDER = {150, 150, 150}, WALL = {120, 120, 140};
+
+/* unit returns the width in pixels of overlay lines and font dots at output scale k. */
+static int unit(int k)
 {
-    if (x < 0 || y < 0 || x >= c->w || y >= c->h)
-        return;
-    uint8_t *p = c->rgb + 3 * ((size_t)y * c->w + x);
-    p[0] = (uint8_t)(p[0] * (1 - a) + r * a);
-    p[1] = (uint8_t)(p[1] * (1 - a) + g * a);
-    p[2] = (uint8_t)(p[2] * (1 - a) + b * a);
-}
-
-/* The 3x5 digits of the blob labels, one row of three bits per nibble. */
-static const uint16_t digits[10] = {0x7B6F, 0x2492, 0x73E7, 0x73CF, 0x5BC9,
-                                    0x79CF, 0x79EF, 0x7249, 0x7BEF, 0x7BCF};
-
-static void label(canvas *c, int x, int y, int v, int k)
-{
-    char s[12];
-    snprintf(s, sizeof s, "%d", v);
-    for (int i = 0; s[i] >= '0' && s[i] <= '9'; i++)
-        for (int row = 0; row < 5; row++)
-            for (int col = 0; col < 3; col++)
-                if (digits[s[i] - '0'] >> (14 - row * 3 - col) & 1)
-                    for (int dy = 0; dy < k; dy++)
-                        for (int dx = 0; dx < k; dx++)
-                            put(c, x + (i * 4 + col) * k + dx, y + row * k + dy, 0, 0, 200, 1);
+    return (k + 1) / 2;
 }
 
 typedef struct {
     double x0, y0, ds, k; /* lattice -> pixel: (v - origin) / downsample * k */
+    int u;                /* overlay line width and font dot, pixels (unit) */
 } mapping;
 
 static double px(const mapping *m, double v, double origin)
@@ -131,17 +123,37 @@ static bool inside_stim(const physarum_stimulus_t *s, double x, double y)
     return in;
 }
 
-static void draw_stimuli(canvas *c, const mapping *m, const physarum_stimuli_t *st)
+/* in_stim_px says whether canvas pixel (x, y) lies in stimulus st. */
+static bool in_stim_px(const mapping *m, const physarum_stimulus_t *st, int x, int y)
+{
+    double lx = m->x0 + (x + 0.5) / m->k * m->ds - 0.5;
+    double ly = m->y0 + (y + 0.5) / m->k * m->ds - 0.5;
+    return inside_stim(st, lx, ly);
+}
+
+/* on_outline says whether pixel (x, y) of st lies within u pixels of its edge. */
+static bool on_outline(const mapping *m, const physarum_stimulus_t *st, int x, int y)
+{
+    int u = m->u;
+    return !in_stim_px(m, st, x - u, y) || !in_stim_px(m, st, x + u, y) ||
+           !in_stim_px(m, st, x, y - u) || !in_stim_px(m, st, x, y + u);
+}
+
+/* draw_stimuli fills each stimulus (translucent, if fill) and outlines it, u wide. */
+static void draw_stimuli(canvas *c, const mapping *m, const physarum_stimuli_t *st, bool fill)
 {
     for (int i = 0; st && i < st->count; i++) {
         const physarum_stimulus_t *s = &st->items[i];
         bool light = !strcmp(s->kind, "light");
+        draw_rgb col = light ? LIGHT : ATTRACT;
         for (int y = 0; y < c->h; y++)
             for (int x = 0; x < c->w; x++) {
-                double lx = m->x0 + (x + 0.5) / m->k * m->ds - 0.5;
-                double ly = m->y0 + (y + 0.5) / m->k * m->ds - 0.5;
-                if (inside_stim(s, lx, ly))
-                    light ? put(c, x, y, 255, 210, 0, 0.35) : put(c, x, y, 220, 0, 0, 0.8);
+                if (!in_stim_px(m, s, x, y))
+                    continue;
+                if (on_outline(m, s, x, y))
+                    draw_put(c, x, y, col, 1);
+                else if (fill)
+                    draw_put(c, x, y, col, light ? 0.35 : 0.8);
             }
     }
 }
@@ -153,21 +165,22 @@ static void draw_walls(canvas *c, const mapping *m, const arena_t *a)
             int lx = (int)floor(m->x0 + (x + 0.5) / m->k * m->ds);
             int ly = (int)floor(m->y0 + (y + 0.5) / m->k * m->ds);
             if (lx < arena_width(a) && ly < arena_height(a) && arena_at(a, lx, ly) == ARENA_WALL)
-                put(c, x, y, 120, 120, 140, 1);
+                draw_put(c, x, y, WALL, 1);
         }
 }
 
 static void draw_blobs(canvas *c, const mapping *m, const physarum_blobs_t *b)
 {
-    int k = m->k >= 3 ? 2 : 1;
+    int u = m->u;
     for (int i = 0; b && i < b->nblobs; i++) {
         /* phc_lcm_decode keeps centroids finite and on a lattice: the casts are defined. */
         int x = (int)px(m, b->blobs[i].cx, m->x0), y = (int)px(m, b->blobs[i].cy, m->y0);
-        for (int d = -4 * k; d <= 4 * k; d++) {
-            put(c, x + d, y, 0, 0, 255, 1);
-            put(c, x, y + d, 0, 0, 255, 1);
-        }
-        label(c, x + 3 * k, y + 3 * k, b->blobs[i].id, k);
+        int lo = x - (u - 1) / 2, top = y - (u - 1) / 2;
+        draw_rect(c, x - 4 * u, top, 8 * u + 1, u, BLUE);
+        draw_rect(c, lo, y - 4 * u, u, 8 * u + 1, BLUE);
+        char id[12];
+        snprintf(id, sizeof id, "%d", b->blobs[i].id);
+        draw_text(c, x + 3 * u, y + 3 * u, id, u, (draw_rgb){0, 0, 200});
     }
 }
 
@@ -228,7 +241,7 @@ static void render(canvas *c, const snap *s, const shot *sh, int ox)
 {
     const physarum_flux_frame_t *f = sh->frame;
     draw_flux(c, f, s->scale, ox);
-    mapping m = {f->crop_x0, f->crop_y0, f->downsample, s->scale};
+    mapping m = {f->crop_x0, f->crop_y0, f->downsample, s->scale, unit(s->scale)};
     if (!s->overlay && !s->arena)
         return;
     canvas win = {f->width * s->scale, c->h, malloc((size_t)f->width * s->scale * c->h * 3)};
@@ -239,7 +252,7 @@ static void render(canvas *c, const snap *s, const shot *sh, int ox)
         memcpy(win.rgb + y * row, c->rgb + 3 * ((size_t)y * c->w + ox), row);
     draw_walls(&win, &m, s->arena);
     if (s->overlay) {
-        draw_stimuli(&win, &m, sh->stimuli);
+        draw_stimuli(&win, &m, sh->stimuli, true);
         draw_blobs(&win, &m, sh->blobs);
     }
     for (int y = 0; y < win.h; y++)
@@ -247,18 +260,76 @@ static void render(canvas *c, const snap *s, const shot *sh, int ox)
     free(win.rgb);
 }
 
-static void draw_track(canvas *c, const snap *s, const physarum_flux_frame_t *f)
+static int by_id_then_step(const void *a, const void *b)
 {
-    mapping m = {f->crop_x0, f->crop_y0, f->downsample, s->scale};
-    for (int i = 0; i < s->ntrack; i++) {
-        const point *p = &s->track[i];
-        uint8_t r = (uint8_t)(60 * p->id), g = (uint8_t)(120 + 40 * p->id),
-                b = (uint8_t)(200 - 30 * p->id);
-        int x = (int)px(&m, p->x, m.x0), y = (int)px(&m, p->y, m.y0);
-        for (int dy = -1; dy <= 1; dy++)
-            for (int dx = -1; dx <= 1; dx++)
-                put(c, x + dx, y + dy, r, g, b, 1);
+    const point *p = a, *q = b;
+    if (p->id != q->id)
+        return p->id < q->id ? -1 : 1;
+    return (p->step > q->step) - (p->step < q->step);
+}
+
+/* time_colour is blue at the track's first step, red at its last. */
+static draw_rgb time_colour(int64_t step, int64_t first, int64_t last)
+{
+    double f = last > first ? (double)(step - first) / (double)(last - first) : 0;
+    return (draw_rgb){(uint8_t)lround(255 * f), 0, (uint8_t)lround(255 * (1 - f))};
+}
+
+/* draw_paths draws each blob's path, sorted (by id, then step), coloured by time. */
+static void draw_paths(canvas *c, const mapping *m, const point *t, int n)
+{
+    int64_t first = INT64_MAX, last = INT64_MIN;
+    for (int i = 0; i < n; i++)
+        first = t[i].step < first ? t[i].step : first, last = t[i].step > last ? t[i].step : last;
+    for (int i = 0; i < n; i++) {
+        const point *a = i > 0 && t[i - 1].id == t[i].id ? &t[i - 1] : &t[i], *b = &t[i];
+        draw_line(c, px(m, a->x, m->x0), px(m, a->y, m->y0), px(m, b->x, m->x0), px(m, b->y, m->y0),
+                  m->u, time_colour(a->step, first, last), time_colour(b->step, first, last));
     }
+}
+
+/* draw_ends marks where each blob's path starts (green disc) and ends (orange square). */
+static void draw_ends(canvas *c, const mapping *m, const point *t, int n)
+{
+    int r = 3 * m->u;
+    for (int i = 0; i < n; i++)
+        if (i == 0 || t[i - 1].id != t[i].id)
+            draw_disc(c, (int)px(m, t[i].x, m->x0), (int)px(m, t[i].y, m->y0), r, START);
+    for (int i = 0; i < n; i++)
+        if (i == n - 1 || t[i + 1].id != t[i].id)
+            draw_rect(c, (int)px(m, t[i].x, m->x0) - r, (int)px(m, t[i].y, m->y0) - r, 2 * r + 1,
+                      2 * r + 1, END);
+}
+
+/* draw_goals marks the waypoints as numbered rings and the goal, the last, as a ring
+ * around a dot. */
+static void draw_goals(canvas *c, const mapping *m, const snap *s)
+{
+    int u = m->u;
+    for (int i = 0; i < s->ngoals; i++) {
+        int x = (int)px(m, s->gx[i], m->x0), y = (int)px(m, s->gy[i], m->y0);
+        draw_ring(c, x, y, 5 * u, u, GOAL);
+        if (i == s->ngoals - 1) {
+            draw_disc(c, x, y, u, GOAL);
+        } else {
+            char k[12];
+            snprintf(k, sizeof k, "%d", i + 1);
+            draw_text(c, x + 5 * u, y + 5 * u, k, u, GOAL);
+        }
+    }
+}
+
+/* draw_track draws the trajectory picture's overlays over the last frame: stimuli as
+ * outlines, the paths, their ends, the goals. The track is sorted in place. */
+static void draw_track(canvas *c, snap *s, const physarum_flux_frame_t *f)
+{
+    mapping m = {f->crop_x0, f->crop_y0, f->downsample, s->scale, unit(s->scale)};
+    if (s->overlay)
+        draw_stimuli(c, &m, s->stimuli, false);
+    qsort(s->track, (size_t)s->ntrack, sizeof *s->track, by_id_then_step);
+    draw_paths(c, &m, s->track, s->ntrack);
+    draw_ends(c, &m, s->track, s->ntrack);
+    draw_goals(c, &m, s);
 }
 
 /* ---- messages ------------------------------------------------------------------------ */
@@ -302,6 +373,8 @@ static void on_frame(snap *s, const physarum_flux_frame_t *f)
     if (s->last)
         physarum_flux_frame_t_destroy(s->last);
     s->last = physarum_flux_frame_t_copy(f);
+    if (!s->utime0)
+        s->utime0 = f->utime;
     if (wanted(s, f->step, &slot)) {
         shot *sh = &s->shots[slot];
         if (slot < s->taken)
@@ -471,6 +544,68 @@ static void report_off(const snap *s, int n)
                         "--frame_every N (README \"Exact steps\")\n");
 }
 
+/* draw_caption writes the panel's step (and, with --label time, the seconds since the
+ * first frame) on a white box at its top-left corner, 2 units in. */
+static void draw_caption(canvas *c, const snap *s, const physarum_flux_frame_t *f, int ox)
+{
+    char text[64];
+    int n = snprintf(text, sizeof text, "STEP %lld", (long long)f->step);
+    if (s->label == 2)
+        snprintf(text + n, sizeof text - n, " T %.1fS", (f->utime - s->utime0) * 1e-6);
+    int u = unit(s->scale);
+    draw_label(c, ox + 2 * u, 2 * u, text, u, (draw_rgb){0, 0, 0});
+}
+
+/* draw_panel draws shot i at horizontal offset ox: the picture, its caption, and in a
+ * montage a 1-pixel frame, so that panels of white open arena stay apart. */
+static void draw_panel(canvas *c, snap *s, int i, int ox, int n)
+{
+    shot sh = s->shots[i];
+    if (!strcmp(s->mode, "trajectory")) {
+        bool keep = s->overlay;
+        s->overlay = false;
+        render(c, s, &sh, 0);
+        s->overlay = keep;
+        draw_track(c, s, sh.frame);
+    } else {
+        render(c, s, &sh, ox);
+    }
+    if (s->label)
+        draw_caption(c, s, sh.frame, ox);
+    if (n > 1)
+        draw_frame(c, ox, 0, sh.frame->width * s->scale, c->h, 1, BORDER);
+}
+
+/* print_tracks prints each blob's first and last centroid, cells, and their steps
+ * (trajectory only; the track is sorted by draw_track). */
+static void print_tracks(const snap *s)
+{
+    printf(",\"tracks\":[");
+    for (int i = 0, j; i < s->ntrack; i = j + 1) {
+        for (j = i; j + 1 < s->ntrack && s->track[j + 1].id == s->track[i].id;)
+            j++;
+        const point *a = &s->track[i], *b = &s->track[j];
+        printf("%s{\"id\":%d,\"start\":[%.3f,%.3f,%lld],\"end\":[%.3f,%.3f,%lld]}", i ? "," : "",
+               a->id, a->x, a->y, (long long)a->step, b->x, b->y, (long long)b->step);
+    }
+    printf("]");
+}
+
+static void print_result(const snap *s, const canvas *c, int n)
+{
+    printf("{\"out\":\"%s\",\"width\":%d,\"height\":%d,\"frames\":%d,\"steps\":[", s->out, c->w,
+           c->h, n);
+    for (int i = 0; i < n; i++)
+        printf("%s%lld", i ? "," : "", (long long)s->shots[i].frame->step);
+    printf("],\"off\":[");
+    for (int i = 0; i < n; i++)
+        printf("%s%lld", i ? "," : "", (long long)off_by(s, i));
+    printf("],\"track_points\":%d", s->ntrack);
+    if (!strcmp(s->mode, "trajectory"))
+        print_tracks(s);
+    printf("}\n");
+}
+
 static int output(snap *s)
 {
     int n = !strcmp(s->mode, "montage") ? s->nsteps : 1;
@@ -492,18 +627,10 @@ static int output(snap *s)
     }
     memset(c.rgb, 255, (size_t)c.w * c.h * 3);
     for (int i = 0; i < n; i++) {
-        shot sh = s->shots[i];
-        if (sh.frame->width * s->scale != fw || sh.frame->height * s->scale != fh)
-            continue; /* a frame of another size (a reset to another arena): leave blank */
-        if (!strcmp(s->mode, "trajectory")) {
-            bool keep = s->overlay;
-            s->overlay = false;
-            render(&c, s, &sh, 0);
-            s->overlay = keep;
-            draw_track(&c, s, sh.frame);
-        } else {
-            render(&c, s, &sh, i * (fw + gap));
-        }
+        const physarum_flux_frame_t *f = s->shots[i].frame;
+        /* a frame of another size (a reset to another arena): leave its panel blank */
+        if (f->width * s->scale == fw && f->height * s->scale == fh)
+            draw_panel(&c, s, i, i * (fw + gap), n);
     }
     int rc = write_png(s->out, &c);
     free(c.rgb);
@@ -512,14 +639,7 @@ static int output(snap *s)
         fprintf(stderr, "physarum-snap: cannot write '%s'\n", s->out);
         return 3;
     }
-    printf("{\"out\":\"%s\",\"width\":%d,\"height\":%d,\"frames\":%d,\"steps\":[", s->out, c.w, c.h,
-           n);
-    for (int i = 0; i < n; i++)
-        printf("%s%lld", i ? "," : "", (long long)s->shots[i].frame->step);
-    printf("],\"off\":[");
-    for (int i = 0; i < n; i++)
-        printf("%s%lld", i ? "," : "", (long long)off_by(s, i));
-    printf("],\"track_points\":%d}\n", s->ntrack);
+    print_result(s, &c, n);
     return 0;
 missing:
     fprintf(stderr, "physarum-snap: the frames asked for never came (%d of %d)\n", s->taken, n);
@@ -532,7 +652,30 @@ static void usage(FILE *f)
         f,
         "usage: physarum-snap frame|montage|trajectory --out F.png [--step N] [--steps A,B,...]\n"
         "       [--until N] [--log FILE | --lcm-url U] [--prefix P] [--scale K]\n"
-        "       [--no-overlay] [--timeout S] [--arena IMAGE]\n");
+        "       [--no-overlay] [--timeout S] [--arena IMAGE] [--label [step|time]]\n"
+        "       [--goal X,Y | --waypoints X1,Y1:X2,Y2:...]   (trajectory)\n");
+}
+
+/* parse_points reads "X1,Y1:X2,Y2:..." (cells) into s's goals, as physarum-steer takes
+ * them. Returns 0, or -1 when v is not such a list. */
+static int parse_points(const char *v, snap *s)
+{
+    s->ngoals = 0;
+    while (*v && s->ngoals < MAX_GOALS) {
+        char *end;
+        double x = strtod(v, &end);
+        if (end == v || *end != ',')
+            return -1;
+        v = end + 1;
+        double y = strtod(v, &end);
+        if (end == v || !isfinite(x) || !isfinite(y) || fabs(x) > 1e6 || fabs(y) > 1e6)
+            return -1;
+        s->gx[s->ngoals] = x, s->gy[s->ngoals] = y, s->ngoals++;
+        v = *end == ':' ? end + 1 : end;
+        if (*end && *end != ':')
+            return -1;
+    }
+    return s->ngoals ? 0 : -1;
 }
 
 static int parse(int argc, char **argv, snap *s)
@@ -547,6 +690,12 @@ static int parse(int argc, char **argv, snap *s)
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--no-overlay")) {
             s->overlay = false;
+            continue;
+        }
+        if (!strcmp(a, "--label")) { /* its value is optional: step (the default) or time */
+            bool given = v && (!strcmp(v, "step") || !strcmp(v, "time"));
+            s->label = given && !strcmp(v, "time") ? 2 : 1;
+            i += given;
             continue;
         }
         if (!v) {
@@ -567,6 +716,11 @@ static int parse(int argc, char **argv, snap *s)
             ph_msg msg;
             if (!(s->arena = arena_load(v, &msg))) {
                 fprintf(stderr, "physarum-snap: --arena: %s\n", msg.text);
+                return -1;
+            }
+        } else if (!strcmp(a, "--goal") || !strcmp(a, "--waypoints")) {
+            if (parse_points(v, s)) {
+                fprintf(stderr, "physarum-snap: %s needs points like 120,60:150,140\n", a);
                 return -1;
             }
         } else if (!strcmp(a, "--scale") && (s->scale = (int)strtol(v, &end, 10), !*end) &&

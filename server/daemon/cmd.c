@@ -576,8 +576,7 @@ static ph_err param_value(call *c, const char *name, const msgpack_object *v, do
             return proto_fail(c->e, PH_ERANGE, "value", "parameter %s must be finite", name);
     }
     if (!proto_obj_num(v, out))
-        return proto_fail(c->e, PH_ETYPE, "value", "parameter %s needs %s", name,
-                          pi->type == PARAM_BOOL ? "true or false" : "a finite number");
+        return proto_fail(c->e, PH_ETYPE, "value", "parameter %s needs a finite number", name);
     return PH_OK;
 }
 
@@ -1041,10 +1040,11 @@ static ph_err check_value(call *c, const cmd_field *f)
  * and ranges of those given, then that the required ones are there. */
 static ph_err validate_fields(call *c, const command *cmd)
 {
-    ph_err err;
-    for (int i = 0; i < CMD_MAX_FIELDS && cmd->fields[i].name; i++)
+    for (int i = 0; i < CMD_MAX_FIELDS && cmd->fields[i].name; i++) {
+        ph_err err;
         if (proto_field(c->req, cmd->fields[i].name) && (err = check_value(c, &cmd->fields[i])))
             return err;
+    }
     for (int i = 0; i < CMD_MAX_FIELDS && cmd->fields[i].name; i++)
         if (cmd->fields[i].required && !proto_field(c->req, cmd->fields[i].name))
             return proto_fail(c->e, PH_EMISSING, cmd->fields[i].name, "missing field '%s'",

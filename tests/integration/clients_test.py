@@ -446,6 +446,108 @@ class Snap(unittest.TestCase):
             self.assertNotIn("panel 2", p.stderr)
             self.assertIn("--frame_every", p.stderr)
 
+    def record(self, tmp, cfg, steps):
+        """A log of a lockstep run: steps is a list of commands, each run in turn."""
+        log = os.path.join(tmp, "run.lcmlog")
+        logger = subprocess.Popen(["lcm-logger", "-q", "-f", log, "-c", "C_.*"])
+        time.sleep(0.5)
+        d = Daemon(cfg)
+        try:
+            for cmd in steps:
+                d.ok(*cmd)
+                time.sleep(0.2)
+        finally:
+            d.stop()
+            time.sleep(0.3)
+            logger.send_signal(signal.SIGINT)
+            logger.wait(10)
+        return log
+
+    def test_labels_borders_trajectory_markers(self):
+        cfg = dict(OPEN, telemetry={"enabled": True, "frame_hz": 0, "frame_every": 100,
+                                    "blobs_every": 10})
+        with tempfile.TemporaryDirectory() as tmp:
+            log = self.record(tmp, cfg, [("irradiate", "disc", "30", "100", "15"),
+                                         ("attract", "170", "100", "--radius", "4")] +
+                              [("step", "100")] * 8)
+            out = lambda name: os.path.join(tmp, name)
+            # --label: the two pictures differ only inside the label's white box, at 2
+            # units (u = (scale + 1) / 2 pixels) from the corner, 7 units high, as wide as
+            # the text (4 units a glyph, less one, plus a unit each side), and the box
+            # holds only the white ground and the black text.
+            plain = self.snap("frame", "--log", log, "--out", out("p.png"))
+            self.snap("frame", "--log", log, "--label", "--out", out("l.png"))
+            self.snap("frame", "--log", log, "--label", "time", "--out", out("t.png"))
+            u, text = 2, "STEP %d" % plain["steps"][0]
+            box = (2 * u, 2 * u, (4 * len(text) - 1) * u + 2 * u, 7 * u)
+            _, _, prow = read_png(out("p.png"))
+            _, _, lrow = read_png(out("l.png"))
+            diff = [(x, y) for y in range(len(prow)) for x in range(len(prow[0]) // 3)
+                    if prow[y][3 * x:3 * x + 3] != lrow[y][3 * x:3 * x + 3]]
+            self.assertTrue(diff)
+            xs, ys = [x for x, _ in diff], [y for _, y in diff]
+            self.assertGreaterEqual((min(xs), min(ys)), box[:2])
+            self.assertLess(max(xs), box[0] + box[2])
+            self.assertLess(max(ys), box[1] + box[3])
+            inside = {tuple(lrow[y][3 * x:3 * x + 3]) for y in range(box[1], box[1] + box[3])
+                      for x in range(box[0], box[0] + box[2])}
+            self.assertEqual(inside, {(255, 255, 255), (0, 0, 0)})
+            # The text's first dot: the S's top row is .XX, and starts a unit inside the box.
+            self.assertEqual(tuple(lrow[3 * u][12 * u:12 * u + 3]), (0, 0, 0))
+            self.assertEqual(tuple(lrow[3 * u][9 * u:9 * u + 3]), (255, 255, 255))
+            # With time, the box is longer ("STEP N T 1.2S") and starts where it did.
+            _, _, trow = read_png(out("t.png"))
+            right = box[0] + box[2]
+            self.assertNotEqual(trow[4 * u][3 * (right + 4 * u):3 * (right + 6 * u)],
+                                prow[4 * u][3 * (right + 4 * u):3 * (right + 6 * u)])
+            # Montage panels in an open arena: a grey 1-pixel frame around each, white
+            # gaps between; each panel labelled with its own step.
+            m = self.snap("montage", "--log", log, "--steps", "300,600", "--no-overlay",
+                          "--scale", "2", "--label", "--out", out("m.png"))
+            self.assertEqual(m["steps"], [300, 600])
+            mw, mh, mrow = read_png(out("m.png"))
+            fw, grey, white = 400, (150, 150, 150), (255, 255, 255)
+            px = lambda x, y: tuple(mrow[y][3 * x:3 * x + 3])
+            for y in range(0, mh, 9):
+                self.assertEqual([px(x, y) for x in (0, fw - 1, fw + 4, mw - 1)], [grey] * 4)
+                self.assertEqual([px(x, y) for x in range(fw, fw + 4)], [white] * 4)
+            for x in list(range(0, fw, 9)) + list(range(fw + 4, mw, 9)):
+                self.assertEqual((px(x, 0), px(x, mh - 1)), (grey, grey))
+            # The label of panel 2 is there, at its own corner (u = 1 at scale 2).
+            self.assertEqual(px(fw + 4 + 2 + 1 + 1, 2 + 1), (0, 0, 0))
+            # Overlays grow with the scale: the blob's cross is u pixels thick and 8u + 1
+            # long (u = 1 at scale 2, 3 at scale 5), (16u + 2 - u) * u pixels of blue.
+            blue = {}
+            for k in (2, 5):
+                self.snap("frame", "--log", log, "--scale", str(k), "--out", out("s.png"))
+                blue[k] = sum(row[i:i + 3] == b"\x00\x00\xff" for row in read_png(out("s.png"))[2]
+                              for i in range(0, len(row), 3))
+            self.assertGreater(blue[2], 0)
+            self.assertAlmostEqual(blue[5] / blue[2], (16 * 3 + 2 - 3) * 3 / 17, delta=0.5)
+            # A trajectory: a green disc at each path's start, an orange square at its end,
+            # the goal and waypoints in purple, the path blue at its start and red at its end.
+            t = self.snap("trajectory", "--log", log, "--waypoints", "20,20:180,20",
+                          "--out", out("tr.png"))
+            _, _, trow = read_png(out("tr.png"))
+            tp = lambda x, y: tuple(trow[int((y + 0.5) * 3)][3 * int((x + 0.5) * 3):][:3])
+            track = max(t["tracks"], key=lambda k: k["end"][2] - k["start"][2])
+            (sx, sy, s0), (ex, ey, s1) = track["start"], track["end"]
+            self.assertGreater(s1 - s0, 400)
+            self.assertGreater(((ex - sx) ** 2 + (ey - sy) ** 2) ** 0.5, 10, track)
+            self.assertEqual(tp(sx, sy), (0, 170, 0))
+            self.assertEqual(tp(ex, ey), (240, 120, 0))
+            self.assertEqual(tp(180, 20), (110, 0, 160))  # the goal's dot
+            self.assertEqual(tuple(trow[int(20.5 * 3)][3 * (int(20.5 * 3) + 9):][:3]),
+                             (110, 0, 160))  # the waypoint's ring, 5 units out
+            path = [(x, y, r, b) for y, row in enumerate(trow) for x in range(len(row) // 3)
+                    for r, g, b in [row[3 * x:3 * x + 3]] if g == 0 and 250 <= r + b <= 256]
+            near = lambda cx, cy: [(r, b) for x, y, r, b in path
+                                   if (x - (cx + 0.5) * 3) ** 2 + (y - (cy + 0.5) * 3) ** 2 < 20 ** 2]
+            start, end = near(sx, sy), near(ex, ey)
+            self.assertTrue(start and end)
+            self.assertGreater(sum(b - r for r, b in start), 0)  # blue near the start
+            self.assertGreater(sum(r - b for r, b in end), 0)  # red near the end
+
     def test_bad_usage_and_missing_frames(self):
         p = subprocess.run([SNAP, "sideways"], capture_output=True, text=True)
         self.assertEqual(p.returncode, 2)
