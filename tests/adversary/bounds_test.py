@@ -325,7 +325,7 @@ class QueuedSteps(Attack):
         for k in range(n):
             flood.send_raw(msgpack.packb({"cmd": "step", "n": 50}))
             if k % 500 == 499:
-                while flood.sock.poll(0):
+                while len(replies) < k + 1 - 2000 and flood.sock.poll(5000):
                     replies.append(msgpack.unpackb(flood.sock.recv(), raw=False))
         time.sleep(0.2)
         other = Client(self.d.endpoint, "other", zmq.Context())
@@ -407,10 +407,12 @@ class Events(Attack):
             g = Client(self.d.endpoint, "garbage", zmq.Context())
             mark = tap.mark()
             n, got = 100000, 0
-            for _ in range(n // 1000):
+            for b in range(n // 1000):
                 for _ in range(1000):
                     g.send_raw(b"")
-                while g.sock.poll(0 if got < n - 20000 else 1):
+                # Keep at most 2,000 replies outstanding: a client that reads loses none
+                # (one that never reads loses those past libzmq's 10,000).
+                while got < (b + 1) * 1000 - 2000 and g.sock.poll(5000):
                     g.sock.recv()
                     got += 1
             while got < n and g.sock.poll(5000):
