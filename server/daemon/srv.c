@@ -71,6 +71,8 @@ struct srv {
     struct zap_wait *zap_waits; /* ZAP replies held back (zap_reply) */
     uint32_t nzap_waits;
     double next_check;
+    double next_count;  /* when to count recent clients again (status reads it) */
+    conn_limits lim;    /* the budgets, derived once from the config */
     double last_close; /* when a connection last closed */
     bool trim_due;     /* a peer's memory was freed: give it back to the system */
 };
@@ -161,6 +163,7 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
     }
     s->cap_clients = MAX_CLIENTS;
     s->cfg = cfg;
+    s->lim = lim;
     s->ctx = zmq_ctx_new();
     s->sock = s->ctx ? zmq_socket(s->ctx, ZMQ_ROUTER) : NULL;
     /* Protect memory with a hard cap well above the protocol's own limit, so a request
@@ -502,7 +505,7 @@ static const char *step_room(const srv_t *s, const char *name, char *buf, size_t
 /* unread_refusal says why a client with too many unread replies is refused, or NULL. */
 static const char *unread_refusal(const srv_t *s, int fd, uint64_t owner, char *buf, size_t cap)
 {
-    conn_limits l = limits(s->cfg);
+    const conn_limits l = s->lim;
     uint64_t unread = conn_unread(s->conns, fd), all = conn_unread_total(s->conns);
     uint64_t mine = conn_owner_unread(s->conns, owner);
     if (mine >= l.out_per_conn)
@@ -832,7 +835,13 @@ void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
         serve(s, d, items, budget_s);
     /* After the requests that were ready: what is left held is what nobody can read. */
     housekeeping(s);
-    d->clients = srv_clients(s);
+    /* A scan of the client table: a few times a second is fresh enough for status, and
+     * keeps it off the loop that runs once per step. */
+    double t = now_s();
+    if (t >= s->next_count) {
+        d->clients = srv_clients(s);
+        s->next_count = t + 0.25;
+    }
     d->net = srv_get_stats(s);
 }
 
