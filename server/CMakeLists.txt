@@ -8,7 +8,8 @@ target_link_libraries(physarum_core PUBLIC PkgConfig::PNG m)
 # The daemon's adapters: configuration (cJSON), protocol (msgpack), commands, telemetry
 # (LCM) and the command socket (ZeroMQ). A library, so tests and fuzzers link them too.
 add_library(physarum_daemon STATIC
-  daemon/log.c daemon/keys.c daemon/dupkey.c daemon/config.c daemon/proto.c daemon/cmd.c daemon/tele.c daemon/conn.c daemon/srv.c daemon/endpoint.c)
+  daemon/log.c daemon/keys.c daemon/dupkey.c daemon/config.c daemon/proto.c daemon/cmd.c daemon/tele.c daemon/conn.c daemon/srv.c daemon/endpoint.c
+  daemon/world.c daemon/physd.c)
 target_include_directories(physarum_daemon PUBLIC daemon)
 target_link_libraries(physarum_daemon PUBLIC physarum_core physarum_msgs
   PkgConfig::ZMQ PkgConfig::MSGPACK PkgConfig::CJSON)

@@ -77,3 +77,10 @@ add_test(NAME integration.controller_example
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/controller_run.sh $<TARGET_FILE:physarumd>
                  ${CMAKE_SOURCE_DIR} --goal 110,100 --steps 3000)
 set_tests_properties(integration.controller_example PROPERTIES TIMEOUT 120 LABELS integration)
+
+# The world's one owner end to end: queued steps against resume and reset, a failed
+# reset, and the settings the config and the telemetry command share (issue 19).
+add_test(NAME integration.world
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/world_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.world PROPERTIES TIMEOUT 300 LABELS integration)

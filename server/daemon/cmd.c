@@ -20,6 +20,7 @@ typedef struct {
     proto_reply *r;
     proto_error *e;
     const char *client;
+    cmd_origin origin;
     uint64_t steps; /* set by step: the reply waits for this many steps */
 } call;
 
@@ -33,8 +34,13 @@ typedef struct {
 } command;
 
 #define COORD 1e6 /* coordinates are validated against the lattice by the core */
-#define MIN_HZ 0.01 /* the slowest rate that is not 0 ("off", or for steps "unlimited") */
 #define REJECT_EVENTS_PER_S 20 /* rejections published one by one; the rest are counted */
+
+/* csim: the model the call acts on. */
+static sim_t *csim(const call *c)
+{
+    return world_sim(c->d->world);
+}
 
 /* ---- shared field readers ------------------------------------------------------------ */
 
@@ -108,7 +114,7 @@ static const char *shape_field(const shape_t *s, bool attract)
  * (Lights may lie partly or wholly outside: PROTOCOL.md "Coordinates and shapes".) */
 static ph_err off_lattice(call *c, const stim_t *st)
 {
-    sim_view v = sim_get_view(c->d->sim);
+    sim_view v = sim_get_view(csim(c));
     int x0, y0, x1, y1;
     if (st->kind != STIM_ATTRACT || shape_bounds(&st->shape, v.w, v.h, &x0, &y0, &x1, &y1))
         return PH_OK;
@@ -173,14 +179,15 @@ static void pack_blob(msgpack_packer *pk, const blob_desc *b)
         msgpack_pack_uint32(pk, b->absorbed[i]);
 }
 
-static void pack_blobs(physd *d, proto_reply *r)
+static void pack_blobs(const physd *d, proto_reply *r)
 {
+    const blob_tracker *t = world_blobs(d->world);
     proto_key(r, "blobs");
-    msgpack_pack_array(&r->pk, blob_count(d->blobs));
-    for (uint32_t i = 0; i < blob_count(d->blobs); i++)
-        pack_blob(&r->pk, blob_at(d->blobs, i));
-    proto_kv_int(r, "strays", blob_strays(d->blobs));
-    proto_kv_int(r, "blobs_step", (int64_t)blob_step(d->blobs));
+    msgpack_pack_array(&r->pk, blob_count(t));
+    for (uint32_t i = 0; i < blob_count(t); i++)
+        pack_blob(&r->pk, blob_at(t, i));
+    proto_kv_int(r, "strays", blob_strays(t));
+    proto_kv_int(r, "blobs_step", (int64_t)blob_step(t));
 }
 
 static void pack_stimulus(msgpack_packer *pk, const stim_t *s)
@@ -251,7 +258,7 @@ static ph_err add_stim(call *c, stim_t *st)
     uint32_t id, cap = c->d->cfg->max_stimuli_per_client;
     ph_msg m;
     /* The config is the operator, not a client: only the total limit binds it. */
-    if (!c->d->from_config && owned_by(sim_stimuli(c->d->sim), c->client) >= cap)
+    if (c->origin != CMD_FROM_CONFIG && owned_by(sim_stimuli(csim(c)), c->client) >= cap)
         return proto_fail(c->e, PH_ELIMIT, "",
                           "client %s already has %u stimuli "
                           "(max_stimuli_per_client)",
@@ -259,7 +266,7 @@ static ph_err add_stim(call *c, stim_t *st)
     ph_err err = off_lattice(c, st);
     if (err)
         return err;
-    if ((err = sim_stim_add(c->d->sim, st, c->d->cfg->max_stimuli, &id, &m)))
+    if ((err = sim_stim_add(csim(c), st, c->d->cfg->max_stimuli, &id, &m)))
         return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(&st->shape, !st->kind), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
@@ -274,7 +281,7 @@ static ph_err h_attract(call *c)
         (err = proto_get_num(c->req, "radius", false, 0, COORD, &radius, c->e)))
         return err;
     stim_t st =
-        sim_stim_attract(c->d->sim, radius > 0 ? shape_disc(x, y, radius) : shape_point(x, y));
+        sim_stim_attract(csim(c), radius > 0 ? shape_disc(x, y, radius) : shape_point(x, y));
     if ((err = proto_get_num(c->req, "value", false, 0, 1e6, &st.value, c->e)) ||
         (err = proto_get_num(c->req, "covered", false, 0, 1e6, &st.covered, c->e)) ||
         (err = proto_get_num(c->req, "capacity", false, 0, 1e12, &st.capacity, c->e)) ||
@@ -315,7 +322,7 @@ static ph_err not_found(call *c, const stim_store *ss, uint32_t id)
 
 static ph_err find_stim(call *c, uint32_t id, stim_t *out)
 {
-    const stim_store *ss = sim_stimuli(c->d->sim);
+    const stim_store *ss = sim_stimuli(csim(c));
     const stim_t *st = stim_find(ss, id);
     if (!st)
         return not_found(c, ss, id);
@@ -329,7 +336,7 @@ static ph_err update_stim(call *c, uint32_t id, const stim_t *st)
     ph_err err = off_lattice(c, st);
     if (err)
         return err;
-    if ((err = sim_stim_update(c->d->sim, id, st, &m)))
+    if ((err = sim_stim_update(csim(c), id, st, &m)))
         return core_error(c, err, shape_field(&st->shape, !st->kind), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
@@ -423,9 +430,9 @@ static ph_err h_remove(call *c)
     ph_msg m;
     if (err)
         return err;
-    if (!stim_find(sim_stimuli(c->d->sim), id))
-        return not_found(c, sim_stimuli(c->d->sim), id);
-    if ((err = sim_stim_remove(c->d->sim, id, &m)))
+    if (!stim_find(sim_stimuli(csim(c)), id))
+        return not_found(c, sim_stimuli(csim(c)), id);
+    if ((err = sim_stim_remove(csim(c), id, &m)))
         return core_error(c, err, "stimulus", &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
@@ -442,13 +449,13 @@ static ph_err h_clear(call *c)
     if (proto_field(c->req, "owner") && !owner[0])
         return proto_fail(c->e, PH_EINVAL, "owner",
                           "owner must not be empty; leave it out to clear every stimulus");
-    proto_kv_int(c->r, "removed", sim_stim_clear(c->d->sim, owner[0] ? owner : NULL));
+    proto_kv_int(c->r, "removed", sim_stim_clear(csim(c), owner[0] ? owner : NULL));
     return PH_OK;
 }
 
 static ph_err h_list(call *c)
 {
-    const stim_store *ss = sim_stimuli(c->d->sim);
+    const stim_store *ss = sim_stimuli(csim(c));
     proto_key(c->r, "stimuli");
     msgpack_pack_array(&c->r->pk, stim_count(ss));
     for (uint32_t i = 0; i < stim_count(ss); i++)
@@ -461,7 +468,7 @@ static ph_err h_list(call *c)
 static ph_err get_count(call *c, uint32_t *n)
 {
     int64_t v;
-    uint32_t have = sim_particle_count(c->d->sim), max = c->d->cfg->max_particles;
+    uint32_t have = sim_particle_count(csim(c)), max = c->d->cfg->max_particles;
     ph_err err = proto_get_int(c->req, "n", true, 1, UINT32_MAX, &v, c->e);
     if (err)
         return err;
@@ -479,7 +486,7 @@ static ph_err report_population(call *c, ph_err err, const ph_msg *m, const char
     if (err)
         return core_error(c, err, field, m);
     proto_kv_int(c->r, key, n);
-    proto_kv_int(c->r, "particles", sim_particle_count(c->d->sim));
+    proto_kv_int(c->r, "particles", sim_particle_count(csim(c)));
     return PH_OK;
 }
 
@@ -504,7 +511,7 @@ static ph_err h_place(call *c)
     if (kind == SIM_PLACE_SHAPE && (err = get_shape(c, "disc", &s)))
         return err;
     ph_msg m;
-    err = sim_place(c->d->sim, kind, &s, n, &m);
+    err = sim_place(csim(c), kind, &s, n, &m);
     return report_population(c, err, &m, "placed", n,
                              err == PH_ENOSPACE ? "n" : shape_field(&s, false));
 }
@@ -518,8 +525,8 @@ static ph_err h_add_blob(call *c)
         (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)))
         return err;
     ph_msg m;
-    err = sim_add_blob(c->d->sim, x, y, n, &m);
-    bool off_x = x < 0 || x >= sim_get_view(c->d->sim).w;
+    err = sim_add_blob(csim(c), x, y, n, &m);
+    bool off_x = x < 0 || x >= sim_get_view(csim(c)).w;
     return report_population(c, err, &m, "added", n, err == PH_ENOSPACE ? "n" : off_x ? "x" : "y");
 }
 
@@ -531,7 +538,7 @@ static ph_err h_remove_particles(call *c)
     ph_err err = get_shape(c, "rect", &s);
     if (err)
         return err;
-    err = sim_remove_particles(c->d->sim, &s, &removed, &m);
+    err = sim_remove_particles(csim(c), &s, &removed, &m);
     return report_population(c, err, &m, "removed", removed, shape_field(&s, false));
 }
 
@@ -543,7 +550,7 @@ static ph_err walls(call *c, bool wall)
     ph_err err = get_shape(c, "rect", &s);
     if (err)
         return err;
-    err = sim_set_walls(c->d->sim, &s, wall, &removed, &m);
+    err = sim_set_walls(csim(c), &s, wall, &removed, &m);
     return report_population(c, err, &m, "removed", removed, shape_field(&s, false));
 }
 
@@ -582,7 +589,7 @@ static ph_err param_value(call *c, const char *name, const msgpack_object *v, do
 
 static ph_err h_set(call *c)
 {
-    params_t p = *sim_params(c->d->sim);
+    params_t p = *sim_params(csim(c));
     const msgpack_object *many = proto_field(c->req, "params");
     char name[32];
     ph_msg m;
@@ -613,7 +620,7 @@ static ph_err h_set(call *c)
         if ((err = params_set(&p, name, value, &m)))
             return core_error(c, err, "value", &m);
     }
-    if ((err = sim_set_params(c->d->sim, &p, &m)))
+    if ((err = sim_set_params(csim(c), &p, &m)))
         return core_error(c, err, "", &m);
     return PH_OK;
 }
@@ -634,7 +641,7 @@ static ph_err h_get(call *c)
     ph_err err = proto_get_str(c->req, "name", false, name, sizeof name, c->e);
     if (err)
         return err;
-    const params_t *p = sim_params(c->d->sim);
+    const params_t *p = sim_params(csim(c));
     if (name[0]) {
         const param_info *pi = params_find(name);
         if (!pi)
@@ -657,9 +664,9 @@ static ph_err h_get(call *c)
 
 static ph_err set_mode(call *c, cfg_mode mode)
 {
-    if (c->d->mode != mode)
+    /* Leaving lockstep or paused for running answers the queued step requests (world.h). */
+    if (world_set_mode(c->d->world, mode))
         c->d->status_dirty = true;
-    c->d->mode = mode;
     proto_kv_str(c->r, "mode", cfg_mode_name(mode));
     return PH_OK;
 }
@@ -684,9 +691,9 @@ static ph_err h_lockstep(call *c)
 static ph_err get_hz(call *c, const char *key, bool required, double hi, double *out)
 {
     ph_err err = proto_get_num(c->req, key, required, 0, hi, out, c->e);
-    if (!err && *out > 0 && *out < MIN_HZ)
+    if (!err && *out > 0 && *out < CFG_MIN_HZ)
         return proto_fail(c->e, PH_ERANGE, key, "%s must be 0 or in [%g, %g], got %g", key,
-                          MIN_HZ, hi, *out);
+                          CFG_MIN_HZ, hi, *out);
     return err;
 }
 
@@ -696,7 +703,7 @@ static ph_err h_rate(call *c)
     ph_err err = get_hz(c, "steps_per_s", true, 1e6, &rate);
     if (err)
         return err;
-    c->d->rate = rate;
+    world_set_rate(c->d->world, rate);
     c->d->status_dirty = true;
     proto_kv_num(c->r, "rate", rate);
     return PH_OK;
@@ -711,80 +718,80 @@ static ph_err h_step(call *c)
     if (n > c->d->cfg->max_step)
         return proto_fail(c->e, PH_ELIMIT, "n", "%" PRId64 " steps exceed commands.max_step %u", n,
                           c->d->cfg->max_step);
-    if (c->d->mode == CFG_RUNNING)
+    if (c->origin == CMD_FROM_CONFIG)
+        return proto_fail(c->e, PH_EINVAL, "",
+                          "step cannot be scheduled; use run.mode and the schedule");
+    if (world_mode(c->d->world) == CFG_RUNNING)
         return proto_fail(c->e, PH_ESTATE, "",
                           "step needs the daemon paused or in lockstep; "
                           "send pause or lockstep first");
-    if (c->d->step_refusal)
-        return proto_fail(c->e, PH_ELIMIT, "", "%s", c->d->step_refusal);
+    char why[160];
+    const char *full = world_step_room(c->d->world, c->client, why, sizeof why);
+    if (full)
+        return proto_fail(c->e, PH_ELIMIT, "", "%s", full);
     c->steps = (uint64_t)n;
     return PH_OK;
 }
 
 static ph_err h_reset(call *c)
 {
-    int64_t seed = (int64_t)c->d->seed;
-    ph_err err = proto_get_int(c->req, "seed", false, 0, INT64_MAX, &seed, c->e);
+    int64_t seed = (int64_t)world_seed(c->d->world);
+    ph_err err = proto_get_int(c->req, "seed", false, 0, (int64_t)CFG_SEED_MAX, &seed, c->e);
     ph_msg m;
     if (err)
         return err;
-    if (c->d->in_setup)
+    if (world_in_setup(c->d->world))
         return proto_fail(c->e, PH_ESTATE, "", "reset cannot run inside the setup");
-    /* A reset reads the arena image again: one that has since become unreadable (gone,
-     * a FIFO, too large) is an io_error naming it, and the world stays as it was. */
-    const char *image = c->d->cfg->arena_image;
-    if (image[0] && (err = file_check(image, "arena image", IMAGE_MAX_FILE, &m)))
+    if ((err = cmd_reset(c->d, (uint64_t)seed, &m)))
         return core_error(c, err, "", &m);
-    if (!cmd_reset(c->d, (uint64_t)seed, &m))
-        return core_error(c, PH_ESTATE, "", &m);
     proto_kv_int(c->r, "seed", seed);
     return PH_OK;
 }
 
-/* h_telemetry changes what is published, within the configured limits. All fields are
- * checked before any is applied. */
+/* h_telemetry changes what is published, within the configured limits. Every field is
+ * read into a copy and checked, with the copy as a whole, before any is applied. */
 static ph_err h_telemetry(call *c)
 {
     cfg_t *cfg = c->d->cfg;
-    double frame_hz = cfg->frame_hz, blobs_hz = cfg->blobs_hz;
-    int64_t bytes = cfg->frame_max_bytes, down = cfg->frame_downsample, every = cfg->blobs_every;
-    int64_t frame_every = cfg->frame_every;
+    cfg_live next = cfg->live;
+    size_t n;
+    const cfg_live_row *rows = cfg_live_rows(&n);
     ph_err err;
-    if ((err = get_hz(c, "frame_hz", false, 1e6, &frame_hz)) ||
-        (err = proto_get_int(c->req, "frame_max_bytes", false, 1024, INT32_MAX, &bytes, c->e)) ||
-        (err = proto_get_int(c->req, "frame_downsample", false, 0, 64, &down, c->e)) ||
-        (err = proto_get_int(c->req, "blobs_every", false, 1, 1000000, &every, c->e)) ||
-        (err = get_hz(c, "blobs_hz", false, 10000, &blobs_hz)) ||
-        (err = proto_get_int(c->req, "frame_every", false, 0, 1000000, &frame_every, c->e)))
-        return err;
-    if (frame_every > 0 && cfg->max_frame_hz <= 0) /* it is paced by max_frame_hz */
-        return proto_fail(c->e, PH_ELIMIT, "frame_every", "needs max_frame_hz > 0");
-    if (frame_hz > cfg->max_frame_hz)
-        return proto_fail(c->e, PH_ELIMIT, "frame_hz", "%g frames/s exceeds max_frame_hz %g",
-                          frame_hz, cfg->max_frame_hz);
-    if (bytes > cfg->max_frame_bytes)
-        return proto_fail(c->e, PH_ELIMIT, "frame_max_bytes",
-                          "%" PRId64 " bytes exceeds max_frame_bytes %u", bytes,
-                          cfg->max_frame_bytes);
-    sim_view v = sim_get_view(c->d->sim);
+    for (size_t i = 0; i < n; i++) {
+        char *at = (char *)&next + rows[i].offset;
+        if (rows[i].hz) {
+            if ((err = get_hz(c, rows[i].name, false, rows[i].hi, (double *)(void *)at)))
+                return err;
+            continue;
+        }
+        uint32_t *u = (uint32_t *)(void *)at;
+        int64_t v = *u;
+        if ((err = proto_get_int(c->req, rows[i].name, false, (int64_t)rows[i].lo,
+                                 (int64_t)rows[i].hi, &v, c->e)))
+            return err;
+        *u = (uint32_t)v;
+    }
     char why[160];
-    const char *field =
-        tele_frame_misfit(v.w, v.h, (uint32_t)bytes, (uint32_t)down, why, sizeof why);
+    const char *field = cfg_check_live(&next, cfg, &err, why, sizeof why);
+    if (field)
+        return proto_fail(c->e, err, field, "%s", why);
+    sim_view v = sim_get_view(csim(c));
+    field = tele_frame_misfit(v.w, v.h, next.frame_max_bytes, next.frame_downsample, why,
+                              sizeof why);
     if (field) /* such settings could never publish a frame */
         return proto_fail(c->e, PH_EINVAL,
                           proto_field(c->req, field) ? field
                           : !strcmp(field, "frame_downsample") ? "frame_max_bytes"
                                                                : "frame_downsample",
                           "%s", why);
-    cfg->frame_hz = frame_hz, cfg->blobs_hz = blobs_hz;
-    cfg->frame_max_bytes = (uint32_t)bytes, cfg->frame_downsample = (uint32_t)down;
-    cfg->blobs_every = (uint32_t)every, cfg->frame_every = (uint32_t)frame_every;
-    proto_kv_num(c->r, "frame_hz", frame_hz);
-    proto_kv_int(c->r, "frame_every", frame_every);
-    proto_kv_int(c->r, "frame_max_bytes", bytes);
-    proto_kv_int(c->r, "frame_downsample", down);
-    proto_kv_int(c->r, "blobs_every", every);
-    proto_kv_num(c->r, "blobs_hz", blobs_hz);
+    cfg->live = next;
+    for (size_t i = 0; i < n; i++) {
+        const char *at = (const char *)&next + rows[i].offset;
+        if (rows[i].hz)
+            proto_kv_num(c->r, rows[i].name, *(const double *)(const void *)at);
+        else
+            proto_kv_int(c->r, rows[i].name, *(const uint32_t *)(const void *)at);
+    }
     return PH_OK;
 }
 
@@ -796,14 +803,16 @@ static ph_err h_status(call *c)
     char hex[24];
     snprintf(hex, sizeof hex, "%016" PRIx64, d->instance);
     proto_kv_str(c->r, "instance", hex);
-    proto_kv_str(c->r, "mode", cfg_mode_name(d->mode));
-    proto_kv_num(c->r, "rate", d->rate);
-    proto_kv_int(c->r, "particles", sim_particle_count(d->sim));
+    const world_t *w = d->world;
+    sim_t *sim = world_sim(w);
+    proto_kv_str(c->r, "mode", cfg_mode_name(world_mode(w)));
+    proto_kv_num(c->r, "rate", world_rate(w));
+    proto_kv_int(c->r, "particles", sim_particle_count(sim));
     /* Status is polled often: it reports the last analysis rather than forcing one. */
-    proto_kv_int(c->r, "blobs", blob_count(d->blobs));
-    proto_kv_int(c->r, "blobs_step", d->blob_step == UINT64_MAX ? -1 : (int64_t)d->blob_step);
-    proto_kv_int(c->r, "stimuli", stim_count(sim_stimuli(d->sim)));
-    proto_kv_int(c->r, "seed", (int64_t)d->seed);
+    proto_kv_int(c->r, "blobs", blob_count(world_blobs(w)));
+    proto_kv_int(c->r, "blobs_step", world_blob_step(w));
+    proto_kv_int(c->r, "stimuli", stim_count(sim_stimuli(sim)));
+    proto_kv_int(c->r, "seed", (int64_t)world_seed(w));
     proto_kv_int(c->r, "clients", d->clients);
     proto_kv_int(c->r, "commands_served", (int64_t)d->served);
     proto_kv_int(c->r, "commands_rejected", (int64_t)d->rejected);
@@ -815,7 +824,7 @@ static ph_err h_status(call *c)
     proto_kv_int(c->r, "connections_shed", (int64_t)d->net.connections_shed);
     proto_kv_int(c->r, "held_in_bytes", (int64_t)d->net.in_held);
     proto_kv_int(c->r, "held_out_bytes", (int64_t)d->net.out_held);
-    proto_kv_int(c->r, "queued_steps", d->net.queued_steps);
+    proto_kv_int(c->r, "queued_steps", world_queued(w));
     proto_kv_int(c->r, "frames_too_large",
                  d->tele ? (int64_t)tele_get_stats(d->tele).frames_skipped : 0);
     bool want_hash = false;
@@ -823,19 +832,19 @@ static ph_err h_status(call *c)
     if (err)
         return err;
     if (want_hash) { /* hashing the whole state costs about 0.1 ms at paper scale */
-        snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(d->sim));
+        snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(sim));
         proto_kv_str(c->r, "state_hash", hex);
     }
     snprintf(hex, sizeof hex, "%016" PRIx64, d->cfg->hash);
     proto_kv_str(c->r, "config_hash", hex);
-    proto_kv_int(c->r, "width", sim_get_view(d->sim).w);
-    proto_kv_int(c->r, "height", sim_get_view(d->sim).h);
+    proto_kv_int(c->r, "width", sim_get_view(sim).w);
+    proto_kv_int(c->r, "height", sim_get_view(sim).h);
     return PH_OK;
 }
 
 static ph_err h_blobs(call *c)
 {
-    cmd_blobs_now(c->d);
+    world_blobs_now(c->d->world);
     pack_blobs(c->d, c->r);
     return PH_OK;
 }
@@ -872,7 +881,7 @@ static ph_err h_frame(call *c)
         if ((err = proto_get_num(c->req, "scale", true, 1e-30, 1e30, &fs.scale, c->e)))
             return err;
     }
-    sim_view view = sim_get_view(c->d->sim);
+    sim_view view = sim_get_view(csim(c));
     frame_info fi;
     ph_msg m;
     if ((err = frame_size(&view, &fs, &fi, &m)))
@@ -922,6 +931,9 @@ static ph_err h_frame(call *c)
 #define EXPIRES INT("expires", 0, 9007199254740992.0)
 #define WEIGHT NUMO("weight", 0, 1)
 #define COUNT {"n", CMD_INT, 1, UINT32_MAX, true, false}
+#define LIVE_FIELD_HZ(n, lo, hi) NUM(#n, lo, hi)
+#define LIVE_FIELD_U32(n, lo, hi) INT(#n, lo, hi)
+#define LIVE_FIELD(n, kind, lo, hi) LIVE_FIELD_##kind(n, lo, hi),
 
 static const command commands[] = {
     {"attract", h_attract, true,
@@ -955,13 +967,10 @@ static const command commands[] = {
     {"lockstep", h_lockstep, true, {{NULL}}},
     {"rate", h_rate, true, {{"steps_per_s", CMD_NUM, 0, 1e6, true, false}}},
     {"step", h_step, true, {INT("n", 1, INT64_MAX)}},
-    {"reset", h_reset, true, {INT("seed", 0, INT64_MAX)}},
+    {"reset", h_reset, true, {INT("seed", 0, CFG_SEED_MAX)}},
     {"status", h_status, false, {{"hash", CMD_BOOL, 0, 0, false, false}}},
     {"blobs", h_blobs, false, {{NULL}}},
-    {"telemetry", h_telemetry, true,
-     {NUM("frame_hz", 0, 1e6), INT("frame_max_bytes", 1024, INT32_MAX),
-      INT("frame_downsample", 0, 64), INT("blobs_every", 1, 1000000), NUM("blobs_hz", 0, 10000),
-      INT("frame_every", 0, 1000000)}},
+    {"telemetry", h_telemetry, true, {CFG_LIVE_SETTINGS(LIVE_FIELD)}},
     {"frame", h_frame, false,
      {STR("kind"), INT("x0", 0, 1 << 20), INT("y0", 0, 1 << 20), INT("w", 1, 1 << 20),
       INT("h", 1, 1 << 20), INT("downsample", 1, 64), NUMO("scale", 0, 1e30)}},
@@ -1098,7 +1107,7 @@ static void publish_count(physd *d, const char *client, const char *code, uint64
     snprintf(args, sizeof args, "{\"rejected\":%" PRIu64 "}", n);
     snprintf(text, sizeof text, "%" PRIu64 " requests rejected in the last second, counted "
              "rather than published one by one (the first: %s)", n, code);
-    tele_event(d->tele, sim_step_count(d->sim), client, "?", args, "rejected", text);
+    tele_event(d->tele, sim_step_count(world_sim(d->world)), client, "?", args, "rejected", text);
 }
 
 void cmd_flush_rejections(physd *d, double now)
@@ -1124,7 +1133,7 @@ static void log_event(physd *d, const char *client, const char *name, const msgp
     char args[512] = "";
     if (req)
         proto_to_json(req, args, sizeof args);
-    tele_event(d->tele, sim_step_count(d->sim), client, name, args, e ? ph_errcode(e->code) : "ok",
+    tele_event(d->tele, sim_step_count(world_sim(d->world)), client, name, args, e ? ph_errcode(e->code) : "ok",
                e ? e->msg.text : what);
 }
 
@@ -1137,6 +1146,36 @@ static void pack_id(msgpack_sbuffer *sb, const msgpack_object *id, char **out, s
     *out = sb->data, *len = sb->size;
 }
 
+/* run validates the request map and runs its handler; on success r holds the result's
+ * entries and *steps the steps a step command waits for, on failure e the error. */
+static ph_err run(physd *d, cmd_origin origin, const char *client, const msgpack_object *req,
+                  proto_reply *r, proto_error *e, const command **cmd, uint64_t *steps)
+{
+    char name[32] = "?";
+    call c = {d, req, r, e, client, origin, 0};
+    ph_err err = dispatch(&c, cmd, name, sizeof name);
+    *steps = c.steps;
+    bool logged = !*cmd || (*cmd)->mutates;
+    if (logged)
+        log_event(d, client, *cmd ? (*cmd)->name : name, req, err ? e : NULL, "");
+    if (err)
+        d->rejected++;
+    else
+        d->served++;
+    return err;
+}
+
+ph_err cmd_run(physd *d, cmd_origin origin, const char *client, const msgpack_object *req,
+               proto_reply *r, proto_error *e)
+{
+    const command *cmd = NULL;
+    uint64_t steps = 0;
+    ph_err err = proto_check_request(req, e);
+    if (!err)
+        err = run(d, origin, client, req, r, e, &cmd, &steps);
+    return err;
+}
+
 bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msgpack_sbuffer *out,
                  cmd_pending *pending)
 {
@@ -1147,34 +1186,25 @@ bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msg
     proto_reply_init(&r);
     const msgpack_object *req = NULL, *id = NULL;
     const command *cmd = NULL;
-    char name[32] = "?";
-    call c = {d, NULL, &r, &e, client, 0};
+    uint64_t steps = 0;
     ph_err err = proto_parse(data, len, &u, &req, &e);
-    if (!err) {
-        c.req = req;
-        id = proto_field(req, "id");
-        err = dispatch(&c, &cmd, name, sizeof name);
-    }
-    bool done = true;
     if (err) {
         d->rejected++;
-        proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), d->instance, id);
-        if (!cmd || cmd->mutates)
-            log_event(d, client, name, req, &e, NULL);
+        log_event(d, client, "?", NULL, &e, NULL);
     } else {
-        d->served++;
-        if (cmd->mutates)
-            log_event(d, client, name, req, NULL, "");
-        if (c.steps) {
-            msgpack_sbuffer idbuf;
-            pending->remaining = c.steps;
-            pending->id = NULL, pending->id_len = 0;
-            if (id)
-                pack_id(&idbuf, id, &pending->id, &pending->id_len);
-            done = false;
-        } else {
-            proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance, id);
-        }
+        id = proto_field(req, "id");
+        err = run(d, CMD_FROM_CLIENT, client, req, &r, &e, &cmd, &steps);
+    }
+    bool done = !(steps && !err);
+    if (!done) {
+        msgpack_sbuffer idbuf;
+        pending->remaining = steps;
+        pending->id = NULL, pending->id_len = 0;
+        if (id)
+            pack_id(&idbuf, id, &pending->id, &pending->id_len);
+    } else {
+        proto_finish(out, err ? NULL : &r, err ? &e : NULL,
+                     (int64_t)sim_step_count(world_sim(d->world)), d->instance, id);
     }
     proto_reply_destroy(&r);
     msgpack_unpacked_destroy(&u);
@@ -1202,7 +1232,8 @@ void cmd_interrupt_step(physd *d, cmd_pending *pending, uint64_t done, const cha
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
     d->rejected++;
-    proto_finish(out, &r, &e, (int64_t)sim_step_count(d->sim), d->instance, unpack_id(pending, &u));
+    proto_finish(out, &r, &e, (int64_t)sim_step_count(world_sim(d->world)), d->instance,
+                 unpack_id(pending, &u));
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
     free(pending->id);
@@ -1213,15 +1244,15 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
 {
     proto_reply r;
     proto_reply_init(&r);
-    cmd_blobs_now(d);
+    world_blobs_now(d->world);
     pack_blobs(d, &r);
     char hex[24];
-    snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(d->sim));
+    sim_t *sim = world_sim(d->world);
+    snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(sim));
     proto_kv_str(&r, "state_hash", hex);
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
-    proto_finish(out, &r, NULL, (int64_t)sim_step_count(d->sim), d->instance,
-                 unpack_id(pending, &u));
+    proto_finish(out, &r, NULL, (int64_t)sim_step_count(sim), d->instance, unpack_id(pending, &u));
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
     free(pending->id);
@@ -1234,13 +1265,14 @@ void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
     proto_error e;
     proto_fail(&e, code, "", "%s", message);
     d->rejected++;
-    proto_finish(out, NULL, &e, (int64_t)sim_step_count(d->sim), d->instance, NULL);
+    proto_finish(out, NULL, &e, (int64_t)sim_step_count(world_sim(d->world)), d->instance, NULL);
     log_event(d, client, "?", NULL, &e, NULL);
 }
 
 uint32_t cmd_release(physd *d, const char *client, const char *why)
 {
-    uint32_t n = sim_stim_clear(d->sim, client);
+    sim_t *sim = world_sim(d->world);
+    uint32_t n = sim_stim_clear(sim, client);
     if (!n)
         return 0;
     d->released += n;
@@ -1249,105 +1281,58 @@ uint32_t cmd_release(physd *d, const char *client, const char *why)
     if (d->tele) {
         char args[96];
         snprintf(args, sizeof args, "{\"removed\":%u}", n);
-        tele_event(d->tele, sim_step_count(d->sim), client, "release", args, "ok", why);
+        tele_event(d->tele, sim_step_count(sim), client, "release", args, "ok", why);
     }
     return n;
 }
 
-bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg)
+ph_err cmd_run_action(physd *d, const cfg_action *a, ph_msg *msg)
 {
-    msgpack_sbuffer out;
-    msgpack_sbuffer_init(&out);
-    cmd_pending pending = {0, NULL, 0};
-    d->from_config = true;
-    bool done = cmd_execute(d, CMD_CONFIG_OWNER, data, len, &out, &pending);
-    d->from_config = false;
-    bool ok = true;
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
     size_t off = 0;
-    if (!done) {
-        ok = false;
-        free(pending.id);
-        ph_fail(msg, PH_EINVAL, "step cannot be scheduled; use run.mode and the schedule");
-    } else if (msgpack_unpack_next(&u, out.data, out.size, &off) == MSGPACK_UNPACK_SUCCESS) {
-        const msgpack_object *okv = proto_field(&u.data, "ok");
-        ok = okv && okv->type == MSGPACK_OBJECT_BOOLEAN && okv->via.boolean;
-        if (!ok) {
-            char text[200] = "", code[32] = "";
-            const msgpack_object *m = proto_field(&u.data, "message"),
-                                 *c = proto_field(&u.data, "error");
-            if (m)
-                proto_obj_str(m, text, sizeof text);
-            if (c)
-                proto_obj_str(c, code, sizeof code);
-            ph_fail(msg, PH_EINVAL, "%s (%s)", text, code);
-        }
-    }
+    proto_error e = {PH_OK, "", {""}};
+    proto_reply r;
+    proto_reply_init(&r);
+    ph_err err = PH_EFORMAT;
+    if (msgpack_unpack_next(&u, a->data, a->len, &off) != MSGPACK_UNPACK_SUCCESS)
+        ph_fail(msg, err, "the action is not a request"); /* config.c packed it: cannot be */
+    else if ((err = cmd_run(d, CMD_FROM_CONFIG, CMD_CONFIG_OWNER, &u.data, &r, &e)))
+        ph_fail(msg, err, "%s (%s)", e.msg.text, ph_errcode(err));
+    proto_reply_destroy(&r);
     msgpack_unpacked_destroy(&u);
-    msgpack_sbuffer_destroy(&out);
-    return ok;
+    return err;
 }
 
-void cmd_blobs_now(physd *d)
+uint32_t cmd_stim_base(uint64_t instance)
 {
-    uint64_t step = sim_step_count(d->sim);
-    if (d->blob_step == step)
-        return;
-    sim_view v = sim_get_view(d->sim);
-    if (blob_analyze(d->blobs, &v) == PH_OK)
-        d->blob_step = step;
+    return (uint32_t)(instance >> 34); /* below 2^30: ids stay positive int32 in LCM */
 }
 
-uint32_t cmd_stim_base(const physd *d)
+/* run_setup applies the config's setup to the world being built (world_reset). */
+static bool run_setup(void *ctx, world_t *w, ph_err *code, ph_msg *msg)
 {
-    return (uint32_t)(d->instance >> 34); /* below 2^30: ids stay positive int32 in LCM */
-}
-
-static sim_t *build_world(const cfg_t *cfg, uint64_t seed, ph_msg *msg)
-{
-    arena_t *a = cfg->arena_image[0] ? arena_load(cfg->arena_image, msg)
-                                     : arena_box(cfg->arena_w, cfg->arena_h, msg);
-    sim_t *s = a ? sim_create(a, &cfg->params, seed, msg) : NULL;
-    arena_destroy(a);
-    return s;
-}
-
-bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg)
-{
-    sim_t *s = build_world(d->cfg, seed, msg);
-    blob_tracker *t = NULL;
-    if (s) {
-        sim_view v = sim_get_view(s);
-        t = blob_tracker_create(v.w, v.h, &d->cfg->blob, msg);
-    }
-    if (!t) {
-        sim_destroy(s);
-        return false;
-    }
-    /* Stimulus ids go on from the last world's, or, in a new instance, from a base drawn
-     * from its id, so that an id a client kept from before a restart names nothing. */
-    sim_stim_set_base(s, d->sim ? stim_next_id(sim_stimuli(d->sim)) - 1 : cmd_stim_base(d));
-    sim_t *old_sim = d->sim;
-    blob_tracker *old_blobs = d->blobs;
-    d->sim = s, d->blobs = t, d->seed = seed;
-    d->blob_step = UINT64_MAX;
-    d->in_setup = true;
+    physd *d = ctx;
+    (void)w;
     for (uint32_t i = 0; i < d->cfg->nsetup; i++) {
         ph_msg inner;
         const cfg_action *a = &d->cfg->setup[i];
-        if (!cmd_apply_config(d, a->data, a->len, &inner)) {
-            ph_fail(msg, PH_EINVAL, "%s: %s: %s", d->cfg->source, a->where, inner.text);
-            sim_destroy(d->sim), blob_tracker_destroy(d->blobs);
-            d->sim = old_sim, d->blobs = old_blobs;
-            d->in_setup = false;
+        if ((*code = cmd_run_action(d, a, &inner))) {
+            ph_fail(msg, *code, "%s: %s: %s", d->cfg->source, a->where, inner.text);
             return false;
         }
     }
-    d->in_setup = false;
-    sim_destroy(old_sim);
-    blob_tracker_destroy(old_blobs);
-    d->schedule_next = 0;
-    d->status_dirty = true;
     return true;
+}
+
+ph_err cmd_reset(physd *d, uint64_t seed, ph_msg *msg)
+{
+    /* The setup may change the telemetry settings: a failed reset puts them back too. */
+    cfg_live live = d->cfg->live;
+    ph_err err = world_reset(d->world, seed, run_setup, d, msg);
+    if (err)
+        d->cfg->live = live;
+    else
+        d->status_dirty = true;
+    return err;
 }

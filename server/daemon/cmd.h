@@ -9,6 +9,7 @@
 #define CMD_H
 
 #include "physd.h"
+#include "proto.h"
 
 #include <msgpack.h>
 #include <stdbool.h>
@@ -32,6 +33,17 @@ typedef struct {
 
 /* cmd_info returns the name of command i and its fields, or NULL past the last one. */
 const char *cmd_info(size_t i, const cmd_field **fields, size_t *nfields);
+
+/* Who a command comes from: a client over the wire, or the config's setup and schedule
+ * (the operator: exempt from per-client limits, and its stimuli are owned by
+ * CMD_CONFIG_OWNER, a name no client can take). */
+typedef enum { CMD_FROM_CLIENT, CMD_FROM_CONFIG } cmd_origin;
+
+/* cmd_run runs one request given as a msgpack map, in process: it validates it as
+ * cmd_execute does, applies it, and leaves the result's entries in r (initialised by the
+ * caller) or the error in e. A step cannot run this way (it waits for the loop). */
+ph_err cmd_run(physd *d, cmd_origin origin, const char *client, const msgpack_object *req,
+               proto_reply *r, proto_error *e);
 
 /* cmd_execute handles request data[0..len) from client `client` and packs the reply
  * into out (initialised by the caller). Returns true when the reply is complete, false
@@ -57,24 +69,22 @@ void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
 void cmd_flush_rejections(physd *d, double now);
 
 /* The owner of the config's own stimuli. No client can take this name (srv.c). */
-#define CMD_CONFIG_OWNER "config"
+#define CMD_CONFIG_OWNER CFG_OWNER
 
-/* cmd_apply_config runs a config action as the config (owner CMD_CONFIG_OWNER, exempt
- * from the per-client limit); false with msg on refusal. */
-bool cmd_apply_config(physd *d, const char *data, size_t len, ph_msg *msg);
-
-/* cmd_blobs_now analyses the collective if the last analysis is older than the current
- * step (so queries and step replies see fresh descriptors). */
-void cmd_blobs_now(physd *d);
+/* cmd_run_action runs a config action (setup or schedule) with cmd_run; its error code
+ * with msg on refusal. */
+ph_err cmd_run_action(physd *d, const cfg_action *a, ph_msg *msg);
 
 /* cmd_release removes the stimuli of client (which left: why says how) and publishes
  * the event; returns how many were removed. */
 uint32_t cmd_release(physd *d, const char *client, const char *why);
 
-/* cmd_stim_base: where the stimulus ids of a new instance start (from d->instance). */
-uint32_t cmd_stim_base(const physd *d);
+/* cmd_stim_base: where the stimulus ids of an instance start (from its id). */
+uint32_t cmd_stim_base(uint64_t instance);
 
-/* cmd_reset rebuilds the world from the config with seed; false with msg on failure. */
-bool cmd_reset(physd *d, uint64_t seed, ph_msg *msg);
+/* cmd_reset rebuilds the world from the config with seed and runs its setup. On failure
+ * it returns the cause's code with msg, and nothing changed (world_reset), the
+ * telemetry settings included. */
+ph_err cmd_reset(physd *d, uint64_t seed, ph_msg *msg);
 
 #endif

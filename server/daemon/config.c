@@ -70,9 +70,36 @@ const char *cfg_default_text(void)
     return default_text;
 }
 
+static const char *const mode_names[] = {[CFG_RUNNING] = "running",
+                                         [CFG_PAUSED] = "paused",
+                                         [CFG_LOCKSTEP] = "lockstep"};
+#define NMODES (sizeof mode_names / sizeof mode_names[0])
+
 const char *cfg_mode_name(cfg_mode m)
 {
-    return m == CFG_PAUSED ? "paused" : m == CFG_LOCKSTEP ? "lockstep" : "running";
+    return (size_t)m < NMODES ? mode_names[m] : "running";
+}
+
+bool cfg_mode_parse(const char *name, cfg_mode *out)
+{
+    for (size_t i = 0; i < NMODES; i++)
+        if (!strcmp(name, mode_names[i])) {
+            *out = (cfg_mode)i;
+            return true;
+        }
+    return false;
+}
+
+const char *cfg_mode_names(void)
+{
+    static char list[64];
+    if (!list[0]) {
+        size_t used = 0;
+        for (size_t i = 0; i < NMODES; i++)
+            used += (size_t)snprintf(list + used, sizeof list - used, "%s\"%s\"",
+                                     i == 0 ? "" : i + 1 == NMODES ? " or " : ", ", mode_names[i]);
+    }
+    return list;
 }
 
 /* ---- the settings tables ------------------------------------------------------------- */
@@ -108,16 +135,25 @@ static const setting telemetry_rows[] = {
     BOOL("required", telemetry_required),
     STR("lcm_url", lcm_url),
     STR("prefix", prefix),
-    U32("blobs_every", blobs_every, 1, 1e6),
-    NUM("blobs_hz", blobs_hz, 0, 10000),
-    NUM("frame_hz", frame_hz, 0, 1000),
-    U32("frame_every", frame_every, 0, 1e6),
-    U32("frame_max_bytes", frame_max_bytes, 1024, 4194304),
-    U32("frame_downsample", frame_downsample, 0, 64),
+#define LIVE_HZ(n, lo, hi) NUM(#n, live.n, lo, hi)
+#define LIVE_U32(n, lo, hi) U32(#n, live.n, lo, hi)
+#define LIVE_ROW(n, kind, lo, hi) LIVE_##kind(n, lo, hi),
+    CFG_LIVE_SETTINGS(LIVE_ROW)
     NUM("status_hz", status_hz, 0.1, 100),
     NUM("stimuli_period", stimuli_period, 0.05, 3600),
     {NULL, 0, 0, 0, 0},
 };
+
+static const cfg_live_row live_rows[] = {
+#define LIVE_PUBLIC(n, kind, lo, hi) {#n, #kind[0] == 'H', lo, hi, offsetof(cfg_live, n)},
+    CFG_LIVE_SETTINGS(LIVE_PUBLIC)
+};
+
+const cfg_live_row *cfg_live_rows(size_t *n)
+{
+    *n = sizeof live_rows / sizeof live_rows[0];
+    return live_rows;
+}
 
 static const setting command_rows[] = {
     STR("endpoint", endpoint),
@@ -451,15 +487,8 @@ static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
         return e;
     const cJSON *m = cJSON_GetObjectItemCaseSensitive(j, "mode");
     if (m) {
-        const char *s = cJSON_IsString(m) ? m->valuestring : "";
-        if (!strcmp(s, "running"))
-            cfg->mode = CFG_RUNNING;
-        else if (!strcmp(s, "paused"))
-            cfg->mode = CFG_PAUSED;
-        else if (!strcmp(s, "lockstep"))
-            cfg->mode = CFG_LOCKSTEP;
-        else
-            return bad(c, PH_EINVAL, "run.mode", "must be \"running\", \"paused\" or \"lockstep\"");
+        if (!cfg_mode_parse(cJSON_IsString(m) ? m->valuestring : "", &cfg->mode))
+            return bad(c, PH_EINVAL, "run.mode", "must be %s", cfg_mode_names());
     }
     const cJSON *r = cJSON_GetObjectItemCaseSensitive(j, "rate");
     if (r) {
@@ -605,12 +634,12 @@ static void set_defaults(cfg_t *cfg)
     cfg->telemetry_required = true;
     strcpy(cfg->lcm_url, "udpm://239.255.76.67:7667?ttl=0");
     strcpy(cfg->prefix, "PHYSARUM_");
-    cfg->blobs_every = 10;
-    cfg->blobs_hz = 30;
-    cfg->frame_hz = 5;
-    cfg->frame_every = 0;
-    cfg->frame_max_bytes = 60000;
-    cfg->frame_downsample = 0;
+    cfg->live.blobs_every = 10;
+    cfg->live.blobs_hz = 30;
+    cfg->live.frame_hz = 5;
+    cfg->live.frame_every = 0;
+    cfg->live.frame_max_bytes = 60000;
+    cfg->live.frame_downsample = 0;
     cfg->status_hz = 1;
     cfg->stimuli_period = 1;
     cfg->blob = blob_default_options();
@@ -632,37 +661,61 @@ static void set_defaults(cfg_t *cfg)
 static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
 {
     if (!cJSON_IsNumber(v) || v->valuedouble != floor(v->valuedouble) || v->valuedouble < 0 ||
-        v->valuedouble > 9007199254740992.0)
+        v->valuedouble > CFG_SEED_MAX)
         return bad(c, PH_ERANGE, "seed", "must be a whole number in [0, 2^53]");
     cfg->seed = (uint64_t)v->valuedouble;
     return PH_OK;
+}
+
+/* fault names the live setting at fault, with why formatted; for cfg_check_live. */
+static const char *fault(const char *field, char *why, size_t cap, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static const char *fault(const char *field, char *why, size_t cap, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(why, cap, fmt, ap);
+    va_end(ap);
+    return field;
+}
+
+const char *cfg_check_live(const cfg_live *l, const cfg_t *cfg, ph_err *code, char *why,
+                           size_t cap)
+{
+    const double hz[] = {l->frame_hz, l->blobs_hz};
+    const char *const hz_name[] = {"frame_hz", "blobs_hz"};
+    *code = PH_ERANGE;
+    for (int i = 0; i < 2; i++) /* 0 means off */
+        if (hz[i] > 0 && hz[i] < CFG_MIN_HZ)
+            return fault(hz_name[i], why, cap, "must be 0 or at least %g, not %g", CFG_MIN_HZ,
+                         hz[i]);
+    *code = PH_ELIMIT;
+    if (l->frame_hz > cfg->max_frame_hz)
+        return fault("frame_hz", why, cap, "%g frames/s exceeds commands.max_frame_hz %g",
+                     l->frame_hz, cfg->max_frame_hz);
+    /* frame_every is paced by max_frame_hz (README "Exact steps"): 0 would stop the run. */
+    if (l->frame_every > 0 && cfg->max_frame_hz <= 0)
+        return fault("frame_every", why, cap, "needs commands.max_frame_hz > 0");
+    if (l->frame_max_bytes > cfg->max_frame_bytes)
+        return fault("frame_max_bytes", why, cap, "%u bytes exceeds commands.max_frame_bytes %u",
+                     l->frame_max_bytes, cfg->max_frame_bytes);
+    return NULL;
 }
 
 /* check_limits: the configured telemetry must itself respect the limits a client would
  * be held to. */
 static ph_err check_limits(ctx *c, const cfg_t *cfg)
 {
-    /* A tiny positive rate puts the next deadline centuries away: 0 means off. */
-    const struct {
-        const char *path;
-        double v;
-    } hz[] = {{"run.rate", cfg->rate},
-              {"telemetry.frame_hz", cfg->frame_hz},
-              {"telemetry.blobs_hz", cfg->blobs_hz}};
-    for (size_t i = 0; i < sizeof hz / sizeof hz[0]; i++)
-        if (hz[i].v > 0 && hz[i].v < 0.01)
-            return bad(c, PH_ERANGE, hz[i].path, "must be 0 or at least 0.01, not %g", hz[i].v);
-    if (cfg->frame_hz > cfg->max_frame_hz)
-        return bad(c, PH_ELIMIT, "telemetry.frame_hz", "%g exceeds commands.max_frame_hz %g",
-                   cfg->frame_hz, cfg->max_frame_hz);
-    /* frame_every is paced by max_frame_hz (README "Exact steps"): 0 would stop the run. */
-    if (cfg->frame_every > 0 && cfg->max_frame_hz <= 0)
-        return bad(c, PH_ELIMIT, "telemetry.frame_every", "needs commands.max_frame_hz > 0");
-    if (cfg->frame_max_bytes > cfg->max_frame_bytes)
-        return bad(c, PH_ELIMIT, "telemetry.frame_max_bytes",
-                   "%u exceeds commands.max_frame_bytes %u", cfg->frame_max_bytes,
-                   cfg->max_frame_bytes);
-    return PH_OK;
+    if (cfg->rate > 0 && cfg->rate < CFG_MIN_HZ) /* 0 means as fast as possible */
+        return bad(c, PH_ERANGE, "run.rate", "must be 0 or at least %g, not %g", CFG_MIN_HZ,
+                   cfg->rate);
+    char why[160], path[48];
+    ph_err code;
+    const char *field = cfg_check_live(&cfg->live, cfg, &code, why, sizeof why);
+    if (!field)
+        return PH_OK;
+    snprintf(path, sizeof path, "telemetry.%s", field);
+    return bad(c, code, path, "%s", why);
 }
 
 static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)

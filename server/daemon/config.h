@@ -23,6 +23,45 @@
 
 typedef enum { CFG_RUNNING = 0, CFG_PAUSED = 1, CFG_LOCKSTEP = 2 } cfg_mode;
 
+/* The largest seed: 2^53, so that every seed survives JSON (a double) and the flags, and
+ * a seed a client chose can be given again with --seed or in a config. */
+#define CFG_SEED_MAX 9007199254740992.0
+
+/* The telemetry settings that both the config's "telemetry" section and the telemetry
+ * command change: one row each, one range, expanded by config.c into its settings table
+ * and by cmd.c into the command's fields. X(name, kind, lo, hi); kind U32 is a whole
+ * number, HZ a rate that is 0 (off) or at least CFG_MIN_HZ. The limits in commands.*
+ * (max_frame_hz, max_frame_bytes) bind both as well (cfg_check_live). */
+#define CFG_LIVE_SETTINGS(X)                                                                       \
+    X(blobs_every, U32, 1, 1e6)                                                                    \
+    X(blobs_hz, HZ, 0, 10000)                                                                      \
+    X(frame_hz, HZ, 0, 1000)                                                                       \
+    X(frame_every, U32, 0, 1e6)                                                                    \
+    X(frame_max_bytes, U32, 1024, 67108864)                                                        \
+    X(frame_downsample, U32, 0, 64)
+
+/* The name that owns the config's own stimuli: no client can take it (srv.c). */
+#define CFG_OWNER "config"
+
+#define CFG_MIN_HZ 0.01 /* the slowest rate that is not 0: a tinier one is centuries a step */
+
+typedef struct {
+    uint32_t blobs_every; /* steps between blob analyses */
+    double blobs_hz;      /* running: at most this many analyses a second; 0 = no cap */
+    double frame_hz;      /* 0 = no flux frames */
+    uint32_t frame_every; /* also a frame after every step that is a multiple; 0 = off */
+    uint32_t frame_max_bytes;
+    uint32_t frame_downsample; /* 0 = the smallest that fits frame_max_bytes */
+} cfg_live;
+
+/* One row of CFG_LIVE_SETTINGS, for code that walks them (cfg_live_rows). */
+typedef struct {
+    const char *name;
+    bool hz; /* else a whole number */
+    double lo, hi;
+    size_t offset; /* in cfg_live; a uint32_t or, for hz, a double */
+} cfg_live_row;
+
 /* A command of the config: msgpack bytes of one request map, applied at `step`. */
 typedef struct {
     uint64_t step;
@@ -46,12 +85,7 @@ typedef struct {
     bool telemetry_required; /* exit if LCM cannot start, instead of running without */
     char lcm_url[256];
     char prefix[32];
-    uint32_t blobs_every; /* steps between blob analyses */
-    double blobs_hz;      /* running: at most this many analyses a second; 0 = no cap */
-    double frame_hz;      /* 0 = no flux frames */
-    uint32_t frame_every; /* also a frame after every step that is a multiple; 0 = off */
-    uint32_t frame_max_bytes;
-    uint32_t frame_downsample; /* 0 = the smallest that fits frame_max_bytes */
+    cfg_live live; /* the telemetry command changes these */
     double status_hz;
     double stimuli_period; /* seconds between unchanged stimuli messages */
     blob_options blob;
@@ -92,6 +126,23 @@ cfg_t *cfg_load(const char *path, ph_msg *msg);
 
 void cfg_destroy(cfg_t *c);
 
+/* The run modes' names, written once: "running", "paused", "lockstep". */
 const char *cfg_mode_name(cfg_mode m);
+
+/* cfg_mode_parse reads a mode's name; false when it names none. */
+bool cfg_mode_parse(const char *name, cfg_mode *out);
+
+/* cfg_mode_names lists the names for messages: "running", "paused" or "lockstep". */
+const char *cfg_mode_names(void);
+
+/* cfg_live_rows returns the rows of CFG_LIVE_SETTINGS and their count. */
+const cfg_live_row *cfg_live_rows(size_t *n);
+
+/* cfg_check_live checks live settings against each other and against the limits of
+ * cfg's commands section: a rate in (0, CFG_MIN_HZ), frame_hz over max_frame_hz,
+ * frame_every without max_frame_hz, frame_max_bytes over max_frame_bytes. Returns the
+ * setting at fault (its name), or NULL, with why filled. */
+const char *cfg_check_live(const cfg_live *l, const cfg_t *cfg, ph_err *code, char *why,
+                           size_t cap);
 
 #endif

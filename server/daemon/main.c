@@ -44,7 +44,9 @@ typedef struct {
     bool has_seed, has_rate;
     uint64_t seed;
     double rate;
-    const char *endpoint, *lcm_url, *prefix, *mode;
+    const char *endpoint, *lcm_url, *prefix;
+    bool has_mode;
+    cfg_mode mode;
     bool no_telemetry;
 } options;
 
@@ -91,6 +93,21 @@ static int parse_number(const char *flag, const char *text, double lo, double hi
     return 0;
 }
 
+/* parse_seed reads a whole number in [0, 2^53] exactly: as a double, 2^53 + 1 would
+ * silently become 2^53. */
+static int parse_seed(const char *text, uint64_t *out)
+{
+    char *end;
+    errno = 0;
+    unsigned long long v = strtoull(text, &end, 10);
+    if (!*text || *text == '-' || *end || errno || v > (unsigned long long)CFG_SEED_MAX) {
+        fprintf(stderr, "physarumd: --seed needs a whole number in [0, 2^53], got '%s'\n", text);
+        return -1;
+    }
+    *out = (uint64_t)v;
+    return 0;
+}
+
 static const char *need(int argc, char **argv, int *i)
 {
     if (*i + 1 >= argc) {
@@ -106,7 +123,6 @@ static int parse_args(int argc, char **argv, options *o)
     memset(o, 0, sizeof *o);
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i], *v = NULL;
-        double num;
         if (!strcmp(a, "--help") || !strcmp(a, "-h")) {
             usage(stdout);
             return 1;
@@ -126,13 +142,9 @@ static int parse_args(int argc, char **argv, options *o)
             o->config = v;
             o->check_only = !strcmp(a, "--check-config");
         } else if (!strcmp(a, "--seed")) {
-            if (!(v = need(argc, argv, &i)) || parse_number(a, v, 0, 9007199254740992.0, &num))
+            if (!(v = need(argc, argv, &i)) || parse_seed(v, &o->seed))
                 return -1;
-            if (num != floor(num)) {
-                fprintf(stderr, "physarumd: --seed needs a whole number, got '%s'\n", v);
-                return -1;
-            }
-            o->seed = (uint64_t)num, o->has_seed = true;
+            o->has_seed = true;
         } else if (!strcmp(a, "--rate")) {
             if (!(v = need(argc, argv, &i)) || parse_number(a, v, 0, 1e6, &o->rate))
                 return -1;
@@ -145,12 +157,11 @@ static int parse_args(int argc, char **argv, options *o)
         } else if (!strcmp(a, "--mode")) {
             if (!(v = need(argc, argv, &i)))
                 return -1;
-            if (strcmp(v, "running") && strcmp(v, "paused") && strcmp(v, "lockstep")) {
-                fprintf(stderr, "physarumd: --mode must be running, paused or lockstep, got '%s'\n",
-                        v);
+            if (!cfg_mode_parse(v, &o->mode)) {
+                fprintf(stderr, "physarumd: --mode must be %s, got '%s'\n", cfg_mode_names(), v);
                 return -1;
             }
-            o->mode = v;
+            o->has_mode = true;
         } else if (!strcmp(a, "--endpoint") || !strcmp(a, "--lcm-url") || !strcmp(a, "--prefix")) {
             if (!(v = need(argc, argv, &i)))
                 return -1;
@@ -178,10 +189,8 @@ static void apply_overrides(cfg_t *c, const options *o)
         c->seed = o->seed;
     if (o->has_rate)
         c->rate = o->rate;
-    if (o->mode)
-        c->mode = !strcmp(o->mode, "paused")     ? CFG_PAUSED
-                  : !strcmp(o->mode, "lockstep") ? CFG_LOCKSTEP
-                                                 : CFG_RUNNING;
+    if (o->has_mode)
+        c->mode = o->mode;
     if (o->endpoint)
         snprintf(c->endpoint, sizeof c->endpoint, "%s", o->endpoint);
     if (o->lcm_url)
@@ -209,53 +218,53 @@ typedef struct {
     double step_cost; /* seconds a step takes, smoothed */
 } schedule;
 
-static void apply_scheduled(physd *d)
+/* scheduled runs one scheduled action of the config, as the config (world_run_schedule). */
+static void scheduled(void *ctx, world_t *w, const cfg_action *a)
 {
-    uint64_t step = sim_step_count(d->sim);
-    while (d->schedule_next < d->cfg->nschedule &&
-           d->cfg->schedule[d->schedule_next].step <= step) {
-        const cfg_action *a = &d->cfg->schedule[d->schedule_next++];
-        ph_msg m;
-        if (!cmd_apply_config(d, a->data, a->len, &m))
-            log_warn("%s (step %" PRIu64 ") refused: %s", a->where, a->step, m.text);
-        else
-            log_info("%s applied at step %" PRIu64, a->where, step);
-    }
+    ph_msg m;
+    if (cmd_run_action(ctx, a, &m))
+        log_warn("%s (step %" PRIu64 ") refused: %s", a->where, a->step, m.text);
+    else
+        log_info("%s applied at step %" PRIu64, a->where, sim_step_count(world_sim(w)));
 }
 
 /* every_waits: the next step is a multiple of frame_every and its frame would exceed
  * max_frame_hz, so the step waits: an exact-step frame is delayed, never skipped. */
 static bool every_waits(const physd *d, const schedule *sc, double t)
 {
-    uint32_t n = d->cfg->frame_every;
-    return d->tele && n > 0 && (sim_step_count(d->sim) + 1) % n == 0 && t < sc->next_every;
+    uint32_t n = d->cfg->live.frame_every;
+    return d->tele && n > 0 && (sim_step_count(world_sim(d->world)) + 1) % n == 0 &&
+           t < sc->next_every;
 }
 
-static bool step_due(physd *d, srv_t *srv, schedule *sc, double t)
+static bool step_due(physd *d, schedule *sc, double t)
 {
+    const world_t *w = d->world;
+    double rate = world_rate(w);
     if (every_waits(d, sc, t))
         return false;
-    if (d->mode != CFG_RUNNING)
-        return srv_want_step(srv);
-    if (d->rate <= 0)
+    if (world_mode(w) != CFG_RUNNING)
+        return world_wants_step(w);
+    if (rate <= 0)
         return true;
     if (t < sc->next_step)
         return false;
     /* Fall behind by more than a quarter second and the schedule restarts rather than
      * bursting to catch up. */
-    sc->next_step = t - sc->next_step > 0.25 ? t + 1.0 / d->rate : sc->next_step + 1.0 / d->rate;
+    sc->next_step = t - sc->next_step > 0.25 ? t + 1.0 / rate : sc->next_step + 1.0 / rate;
     return true;
 }
 
-static long poll_timeout(physd *d, srv_t *srv, const schedule *sc, double t)
+static long poll_timeout(physd *d, const schedule *sc, double t)
 {
-    bool waits = every_waits(d, sc, t);
-    if (!waits && srv_want_step(srv) && d->mode != CFG_RUNNING)
+    const world_t *w = d->world;
+    bool waits = every_waits(d, sc, t), running = world_mode(w) == CFG_RUNNING;
+    if (!waits && world_wants_step(w))
         return 0;
-    if (!waits && d->mode == CFG_RUNNING && d->rate <= 0)
+    if (!waits && running && world_rate(w) <= 0)
         return 0;
     double until = fmin(sc->next_status, sc->next_frame) - t;
-    if (d->mode == CFG_RUNNING && !waits)
+    if (running && !waits)
         until = fmin(until, sc->next_step - t);
     if (waits)
         until = fmin(until, sc->next_every - t);
@@ -268,28 +277,27 @@ static long poll_timeout(physd *d, srv_t *srv, const schedule *sc, double t)
  * analyse on every due step, which keeps their descriptors deterministic. */
 static bool blobs_due(const physd *d, schedule *sc, double t)
 {
-    if (sim_step_count(d->sim) % d->cfg->blobs_every)
+    if (sim_step_count(world_sim(d->world)) % d->cfg->live.blobs_every)
         return false;
-    if (d->mode == CFG_RUNNING && d->cfg->blobs_hz > 0) {
+    if (world_mode(d->world) == CFG_RUNNING && d->cfg->live.blobs_hz > 0) {
         if (t < sc->next_blobs)
             return false;
-        sc->next_blobs = t + 1.0 / d->cfg->blobs_hz;
+        sc->next_blobs = t + 1.0 / d->cfg->live.blobs_hz;
     }
     return true;
 }
 
-static void do_step(physd *d, srv_t *srv, schedule *sc, double t)
+static void do_step(physd *d, schedule *sc, double t)
 {
-    apply_scheduled(d);
-    sim_step(d->sim);
+    world_step(d->world, scheduled, d);
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * (now_s() - t);
     if (blobs_due(d, sc, t)) {
-        cmd_blobs_now(d);
+        world_blobs_now(d->world);
         if (d->tele)
             tele_blobs(d->tele, d);
     }
-    if (d->mode != CFG_RUNNING && srv_want_step(srv))
-        srv_stepped(srv, d);
+    if (world_wants_step(d->world))
+        world_stepped(d->world);
 }
 
 /* every_frame publishes the frame of a step that is a multiple of frame_every (step 0
@@ -297,33 +305,35 @@ static void do_step(physd *d, srv_t *srv, schedule *sc, double t)
  * right after that step; it is in addition to frame_hz's, which keep their own clock. */
 static void every_frame(physd *d, schedule *sc)
 {
-    uint32_t n = d->cfg->frame_every;
-    uint64_t step = sim_step_count(d->sim);
+    uint32_t n = d->cfg->live.frame_every;
+    const sim_t *sim = world_sim(d->world);
+    uint64_t step = sim_step_count(sim);
     /* reset builds the new model before freeing the old, so a new model has a new address */
-    if (n == 0 || step % n != 0 || (step == sc->every_last && d->sim == sc->every_sim))
+    if (n == 0 || step % n != 0 || (step == sc->every_last && sim == sc->every_sim))
         return;
     tele_frame(d->tele, d);
-    sc->every_last = step, sc->every_sim = d->sim;
+    sc->every_last = step, sc->every_sim = sim;
     sc->next_every = now_s() + 1.0 / d->cfg->max_frame_hz;
 }
 
 static void publish_due(physd *d, schedule *sc, double t)
 {
+    uint64_t step = sim_step_count(world_sim(d->world));
     if (t - sc->rate_t0 >= 1.0) {
-        sc->steps_per_s = (sim_step_count(d->sim) - sc->rate_steps0) / (t - sc->rate_t0);
-        sc->rate_t0 = t, sc->rate_steps0 = sim_step_count(d->sim);
+        sc->steps_per_s = (double)(step - sc->rate_steps0) / (t - sc->rate_t0);
+        sc->rate_t0 = t, sc->rate_steps0 = step;
     }
     if (!d->tele)
         return;
-    if (d->cfg->frame_hz > 0 && t >= sc->next_frame) {
+    if (d->cfg->live.frame_hz > 0 && t >= sc->next_frame) {
         tele_frame(d->tele, d);
-        sc->next_frame = t + 1.0 / d->cfg->frame_hz;
+        sc->next_frame = t + 1.0 / d->cfg->live.frame_hz;
     }
     every_frame(d, sc);
     /* A change is published within STIMULI_GAP_S, not at once: each publication is the
      * whole list (up to max_stimuli polygons), and a 26-byte `move` a millisecond must
      * not become megabytes of multicast a second. */
-    uint64_t v = stim_version(sim_stimuli(d->sim));
+    uint64_t v = stim_version(sim_stimuli(world_sim(d->world)));
     if ((v != sc->stim_version && t >= sc->last_stimuli + STIMULI_GAP_S) ||
         t >= sc->next_stimuli) {
         tele_stimuli(d->tele, d);
@@ -342,9 +352,9 @@ static void publish_due(physd *d, schedule *sc, double t)
  * the model waits to step, requests get as much time as a step takes (and always at
  * least one request), so a flood of clients shares the daemon with the model instead
  * of stopping it. */
-static double serve_budget(const physd *d, const srv_t *srv, const schedule *sc)
+static double serve_budget(const physd *d, const schedule *sc)
 {
-    if (d->mode != CFG_RUNNING && !srv_want_step(srv))
+    if (world_mode(d->world) != CFG_RUNNING && !world_wants_step(d->world))
         return 0.05;
     return sc->step_cost;
 }
@@ -362,14 +372,15 @@ static void retime_one(double *next, double *seen, double now_rate, double t)
 
 static void retime(const physd *d, schedule *sc, double t)
 {
-    retime_one(&sc->next_step, &sc->rate, d->rate, t);
-    retime_one(&sc->next_frame, &sc->frame_hz, d->cfg->frame_hz, t);
-    retime_one(&sc->next_blobs, &sc->blobs_hz, d->cfg->blobs_hz, t);
+    retime_one(&sc->next_step, &sc->rate, world_rate(d->world), t);
+    retime_one(&sc->next_frame, &sc->frame_hz, d->cfg->live.frame_hz, t);
+    retime_one(&sc->next_blobs, &sc->blobs_hz, d->cfg->live.blobs_hz, t);
 }
 
 static void run(physd *d, srv_t *srv)
 {
     double t = now_s();
+    sim_t *sim = world_sim(d->world);
     schedule sc = {.next_step = t,
                    .next_frame = t,
                    .next_status = t,
@@ -378,61 +389,67 @@ static void run(physd *d, srv_t *srv)
                    .next_every = t,
                    .every_last = UINT64_MAX,
                    .last_stimuli = t - 1.0,
-                   .rate = d->rate,
-                   .frame_hz = d->cfg->frame_hz,
-                   .blobs_hz = d->cfg->blobs_hz,
+                   .rate = world_rate(d->world),
+                   .frame_hz = d->cfg->live.frame_hz,
+                   .blobs_hz = d->cfg->live.blobs_hz,
                    .stim_version = UINT64_MAX,
                    .rate_t0 = t,
-                   .rate_steps0 = sim_step_count(d->sim)};
+                   .rate_steps0 = sim_step_count(sim)};
     double last_log = t;
     while (!stop_requested) {
-        srv_poll(srv, d, poll_timeout(d, srv, &sc, now_s()), serve_budget(d, srv, &sc));
+        srv_poll(srv, poll_timeout(d, &sc, now_s()), serve_budget(d, &sc));
+        d->net = srv_get_stats(srv);
+        d->clients = srv_clients(srv);
         t = now_s();
         retime(d, &sc, t);
         cmd_flush_rejections(d, t);
-        if (step_due(d, srv, &sc, t))
-            do_step(d, srv, &sc, t);
-        else if (d->mode != CFG_RUNNING)
-            apply_scheduled(d); /* paused at a scheduled step: apply it now */
+        if (step_due(d, &sc, t))
+            do_step(d, &sc, t);
+        else if (world_mode(d->world) != CFG_RUNNING)
+            world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
         publish_due(d, &sc, t);
         if (t - last_log >= 10.0) {
+            sim = world_sim(d->world);
             log_info("step %" PRIu64 ", %.0f steps/s, %s, %u particles, %u clients",
-                     sim_step_count(d->sim), sc.steps_per_s, cfg_mode_name(d->mode),
-                     sim_particle_count(d->sim), d->clients);
+                     sim_step_count(sim), sc.steps_per_s, cfg_mode_name(world_mode(d->world)),
+                     sim_particle_count(sim), d->clients);
             last_log = t;
         }
     }
-    srv_drain(srv, d, "the daemon is shutting down");
+    world_drain(d->world, "the daemon is shutting down");
     if (d->tele)
         tele_status(d->tele, d, sc.steps_per_s);
 }
 
 /* ---- start-up ------------------------------------------------------------------------ */
 
-static int start(physd *d, const options *o)
+/* start loads the config and builds the daemon on it; NULL with the reason printed. */
+static physd *start(const options *o, uint64_t instance)
 {
     ph_msg m;
-    if (!(d->cfg = cfg_load(o->config, &m))) {
+    cfg_t *cfg = cfg_load(o->config, &m);
+    if (!cfg) {
         fprintf(stderr, "physarumd: %s\n", m.text);
-        return 2;
+        return NULL;
     }
-    apply_overrides(d->cfg, o);
-    d->mode = d->cfg->mode;
-    d->rate = d->cfg->rate;
-    if (!cmd_reset(d, d->cfg->seed, &m)) {
+    apply_overrides(cfg, o);
+    physd *d = physd_create(cfg, instance, &m);
+    if (!d) {
         fprintf(stderr, "physarumd: %s\n", m.text);
-        return 2;
+        return NULL;
     }
-    sim_view v = sim_get_view(d->sim);
-    bool frames = d->cfg->frame_hz > 0 || d->cfg->frame_every > 0;
-    const char *field = frames ? tele_frame_misfit(v.w, v.h, d->cfg->frame_max_bytes,
-                                                   d->cfg->frame_downsample, m.text, sizeof m.text)
+    sim_view v = sim_get_view(world_sim(d->world));
+    const cfg_live *l = &d->cfg->live;
+    bool frames = l->frame_hz > 0 || l->frame_every > 0;
+    const char *field = frames ? tele_frame_misfit(v.w, v.h, l->frame_max_bytes,
+                                                   l->frame_downsample, m.text, sizeof m.text)
                                : NULL;
     if (field) {
         fprintf(stderr, "physarumd: %s: telemetry.%s: %s\n", d->cfg->source, field, m.text);
-        return 2;
+        physd_destroy(d);
+        return NULL;
     }
-    return 0;
+    return d;
 }
 
 /* raise_fd_limit: every connection is a descriptor, and the soft limit (often 1024) is
@@ -507,49 +524,55 @@ static uint64_t new_instance(void)
     return v;
 }
 
+/* serve runs the daemon until a signal: returns the exit code. */
+static int serve(physd *d)
+{
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    signal(SIGPIPE, SIG_IGN);
+    raise_fd_limit(d->cfg);
+    ph_msg m;
+    int rc = 0;
+    srv_t *srv = srv_create(d->cfg, &m);
+    if (!srv) {
+        log_error("%s", m.text);
+        return 1;
+    }
+    physd_serve(d, srv);
+    if ((d->tele = start_telemetry(d, &rc)), rc == 0) {
+        warn_if_exposed(d->cfg);
+        log_info("physarumd %s: %s, seed %" PRIu64 ", %s, commands on %s, telemetry %s %s",
+                 PHYSARUMD_VERSION, d->cfg->source, world_seed(d->world),
+                 cfg_mode_name(world_mode(d->world)), d->cfg->endpoint,
+                 d->tele ? d->cfg->lcm_url : "off", d->tele ? d->cfg->prefix : "");
+        run(d, srv);
+        sim_t *sim = world_sim(d->world);
+        log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(sim),
+                 sim_hash(sim));
+    }
+    srv_destroy(srv);
+    tele_destroy(d->tele);
+    d->tele = NULL, d->srv = NULL;
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     options o;
     int rc = parse_args(argc, argv, &o);
     if (rc)
         return rc > 0 ? 0 : 2;
-    physd d;
-    memset(&d, 0, sizeof d);
-    d.instance = new_instance();
-    if ((rc = start(&d, &o))) {
-        blob_tracker_destroy(d.blobs); /* built when only a later check failed */
-        sim_destroy(d.sim);
-        cfg_destroy(d.cfg);
-        return rc;
-    }
+    physd *d = start(&o, new_instance());
+    if (!d)
+        return 2;
     if (o.check_only) {
+        sim_t *sim = world_sim(d->world);
         printf("%s: valid (%dx%d arena, %u particles after setup, %u scheduled actions)\n",
-               d.cfg->source, sim_get_view(d.sim).w, sim_get_view(d.sim).h,
-               sim_particle_count(d.sim), d.cfg->nschedule);
+               d->cfg->source, sim_get_view(sim).w, sim_get_view(sim).h,
+               sim_particle_count(sim), d->cfg->nschedule);
     } else {
-        signal(SIGINT, on_signal);
-        signal(SIGTERM, on_signal);
-        signal(SIGPIPE, SIG_IGN);
-        raise_fd_limit(d.cfg);
-        ph_msg m;
-        srv_t *srv = srv_create(d.cfg, &m);
-        if (!srv) {
-            log_error("%s", m.text);
-            rc = 1;
-        } else if ((d.tele = start_telemetry(&d, &rc)), rc == 0) {
-            warn_if_exposed(d.cfg);
-            log_info("physarumd %s: %s, seed %" PRIu64 ", %s, commands on %s, telemetry %s %s",
-                     PHYSARUMD_VERSION, d.cfg->source, d.seed, cfg_mode_name(d.mode),
-                     d.cfg->endpoint, d.tele ? d.cfg->lcm_url : "off", d.tele ? d.cfg->prefix : "");
-            run(&d, srv);
-            log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(d.sim),
-                     sim_hash(d.sim));
-        }
-        srv_destroy(srv);
-        tele_destroy(d.tele);
+        rc = serve(d);
     }
-    blob_tracker_destroy(d.blobs);
-    sim_destroy(d.sim);
-    cfg_destroy(d.cfg);
+    physd_destroy(d);
     return rc;
 }

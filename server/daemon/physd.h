@@ -10,18 +10,12 @@
 #include "blob.h"
 #include "config.h"
 #include "sim.h"
+#include "srv.h"
+#include "world.h"
 
 #include <stdint.h>
 
 typedef struct tele tele_t;
-
-/* What the command socket holds (srv.c, conn.h), for status. */
-typedef struct {
-    uint32_t connections;
-    uint64_t connections_refused, connections_shed;
-    uint64_t in_held, out_held, in_peak, out_peak; /* bytes */
-    uint32_t queued_steps;
-} physd_net;
 
 /* Rejected requests cost a peer nothing, so their EVENTS are coalesced (cmd.c). */
 #define PHYSD_REJECT_SLOTS 64
@@ -38,26 +32,31 @@ typedef struct {
 } physd_rejects;
 
 typedef struct {
-    uint64_t instance;   /* random at each start (main.c); a restored state would keep it */
-    cfg_t *cfg;          /* owned */
-    sim_t *sim;          /* owned; rebuilt by reset */
-    blob_tracker *blobs; /* owned */
-    uint64_t seed;       /* the current seed (reset may change it) */
-    cfg_mode mode;
-    double rate; /* target steps/s, 0 = unlimited */
+    uint64_t instance; /* random at each start (main.c); a restored state would keep it */
+    cfg_t *cfg;        /* owned */
+    world_t *world;    /* owned: the model, mode, rate, setup, schedule, step queue */
     uint64_t served, rejected;
-    uint64_t refused;       /* connections refused by CURVE authentication (srv.c) */
-    uint64_t released;      /* stimuli released for clients that left or fell silent */
-    uint64_t blob_step;     /* step of the last blob analysis; UINT64_MAX = never */
-    uint32_t schedule_next; /* next scheduled action to apply */
-    uint32_t clients;       /* clients heard from recently (kept by srv.c) */
-    bool status_dirty;      /* something status reports changed: publish now */
-    bool in_setup;          /* applying the config's setup: reset is refused */
-    bool from_config;       /* the request running is the config's own (cmd.c), not a client's */
-    tele_t *tele;           /* may be NULL: no telemetry */
-    physd_net net;          /* kept by srv.c */
-    const char *step_refusal; /* set by srv.c while a request runs: why a step cannot queue */
+    uint64_t refused;  /* connections refused by CURVE authentication (srv.c) */
+    uint64_t released; /* stimuli released for clients that left or fell silent */
+    uint32_t clients;  /* clients heard from recently (srv.c counts them) */
+    bool status_dirty; /* something status reports changed: publish now */
+    tele_t *tele;      /* may be NULL: no telemetry */
+    srv_t *srv;        /* borrowed, may be NULL: where kept step requests are answered */
+    srv_stats net;     /* what the command socket holds (srv.c) */
     physd_rejects rejects;
 } physd;
+
+/* physd_create builds a daemon in memory on cfg (owned from here on, also on failure):
+ * the world reset to the config's seed with its setup run. NULL with msg on failure.
+ * Tests and fuzzers use it as main does. */
+physd *physd_create(cfg_t *cfg, uint64_t instance, ph_msg *msg);
+
+/* physd_destroy frees the world and the config; telemetry is the caller's. */
+void physd_destroy(physd *d);
+
+/* physd_serve connects the command socket to the commands: its requests, closed
+ * connections, silent clients and refusals, and the step requests that wait in the
+ * world's queue for their replies. */
+void physd_serve(physd *d, srv_t *srv);
 
 #endif

@@ -250,10 +250,17 @@ ph_err proto_parse(const char *data, size_t len, msgpack_unpacked *u, const msgp
         return proto_fail(e, PH_EFORMAT, "", "not msgpack");
     if (off != len)
         return proto_fail(e, PH_EFORMAT, "", "%zu trailing bytes after the request", len - off);
-    if (u->data.type != MSGPACK_OBJECT_MAP)
+    ph_err err = proto_check_request(&u->data, e);
+    if (!err)
+        *map = &u->data;
+    return err;
+}
+
+ph_err proto_check_request(const msgpack_object *req, proto_error *e)
+{
+    if (req->type != MSGPACK_OBJECT_MAP)
         return proto_fail(e, PH_EFORMAT, "", "a request must be a msgpack map");
-    *map = &u->data;
-    return check_keys(&u->data, e);
+    return check_keys(req, e);
 }
 
 const msgpack_object *proto_field(const msgpack_object *map, const char *key)
@@ -479,7 +486,7 @@ void proto_pack_json(msgpack_packer *pk, const cJSON *j, const char *skip)
         cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
     } else if (cJSON_IsNumber(j)) {
         double d = j->valuedouble;
-        if (d == floor(d) && fabs(d) < 9.0e15)
+        if (d == floor(d) && fabs(d) <= 9007199254740992.0) /* 2^53: every integer exact */
             msgpack_pack_int64(pk, (int64_t)d);
         else
             msgpack_pack_double(pk, d);

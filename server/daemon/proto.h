@@ -32,6 +32,10 @@ ph_err proto_fail(proto_error *e, ph_err code, const char *field, const char *fm
 ph_err proto_parse(const char *data, size_t len, msgpack_unpacked *u, const msgpack_object **map,
                    proto_error *e);
 
+/* proto_check_request makes proto_parse's checks of the request object itself (a map,
+ * string keys, no duplicates), for requests built in process (cmd_run). */
+ph_err proto_check_request(const msgpack_object *req, proto_error *e);
+
 /* proto_field returns the value of key in map, or NULL when absent. */
 const msgpack_object *proto_field(const msgpack_object *map, const char *key);
 

@@ -1,7 +1,6 @@
-/* srv.c - the ROUTER socket: receiving requests, envelopes, replies, queued steps. */
+/* srv.c - the ROUTER socket: receiving requests, envelopes, replies kept for later. */
 #include "srv.h"
 
-#include "cmd.h"
 #include "conn.h"
 #include "hash.h"
 #include "log.h"
@@ -40,14 +39,11 @@ typedef struct {
     int nenv;
 } envelope;
 
-typedef struct waiting {
+/* A request whose reply waits (srv_keep): its envelope and connection. */
+struct srv_kept {
     envelope env;
-    cmd_pending p;
-    int fd;                     /* the connection it came on */
-    uint64_t asked;             /* the steps it asked for */
-    char name[STIM_OWNER_MAX]; /* its client */
-    struct waiting *next;
-} waiting;
+    int fd;
+};
 
 typedef struct {
     char name[STIM_OWNER_MAX];
@@ -61,8 +57,7 @@ struct srv {
     void *zap;     /* the ZAP handler's REP socket, when CURVE is on */
     void *monitor; /* PAIR receiving the ROUTER's connection events */
     const cfg_t *cfg;
-    waiting *head, *tail;
-    uint32_t queued; /* step requests waiting, the head included */
+    srv_hooks hooks;
     client_seen *clients;
     uint32_t nclients, cap_clients;
     uint64_t refused;
@@ -72,6 +67,7 @@ struct srv {
     uint32_t nzap_waits;
     double next_check;
     double next_count;  /* when to count recent clients again (status reads it) */
+    uint32_t recent;    /* clients heard from in the last minute, as last counted */
     conn_limits lim;    /* the budgets, derived once from the config */
     double last_close; /* when a connection last closed */
     bool trim_due;     /* a peer's memory was freed: give it back to the system */
@@ -84,7 +80,7 @@ static double now_s(void)
     return ts.tv_sec + ts.tv_nsec * 1e-9;
 }
 
-static void serve_monitor(srv_t *s, physd *d);
+static void serve_monitor(srv_t *s);
 
 /* start_zap binds the ZAP handler before the ROUTER binds, so no handshake can happen
  * without it: libzmq admits every CURVE client when no handler is bound. Without CURVE
@@ -213,13 +209,6 @@ void srv_destroy(srv_t *s)
 {
     if (!s)
         return;
-    while (s->head) {
-        waiting *w = s->head;
-        s->head = w->next;
-        envelope_close(&w->env);
-        free(w->p.id);
-        free(w);
-    }
     if (s->sock)
         zmq_close(s->sock);
     if (s->zap)
@@ -270,7 +259,7 @@ static bool name_printable(const unsigned char *b, size_t n)
 static bool name_reserved(const unsigned char *b, size_t n)
 {
     return (n >= 2 && (!memcmp(b, "c-", 2) || !memcmp(b, "k-", 2))) ||
-           (n == 6 && !memcmp(b, CMD_CONFIG_OWNER, 6)) || (n == 1 && b[0] == '?');
+           (n == strlen(CFG_OWNER) && !memcmp(b, CFG_OWNER, n)) || (n == 1 && b[0] == '?');
 }
 
 /* client_name makes the client's name. With CURVE it is "k-" and the public key the
@@ -300,19 +289,19 @@ static void client_name(const zmq_msg_t *id, zmq_msg_t *body, bool curve, char *
 
 /* release gives up a client's stimuli, when the config asks for it (for controllers
  * that crash and leave a light burning). */
-static void release(srv_t *s, physd *d, client_seen *c, const char *why)
+static void release(srv_t *s, client_seen *c, const char *why)
 {
     if (c->released)
         return;
     c->released = true;
-    cmd_release(d, c->name, why);
+    s->hooks.release(s->hooks.ctx, c->name, why);
 }
 
 /* client_slot finds room for a new client record: a free slot, else the oldest record
  * of a client whose connection has closed (released now if it was watched, as it can be
  * watched no longer). A live connection's record is never taken: when every record is
  * live the table grows, which max_connections bounds (one name a connection at most). */
-static client_seen *client_slot(srv_t *s, physd *d)
+static client_seen *client_slot(srv_t *s)
 {
     if (s->nclients < s->cap_clients)
         return &s->clients[s->nclients++];
@@ -324,7 +313,7 @@ static client_seen *client_slot(srv_t *s, physd *d)
     if (oldest != UINT32_MAX) {
         client_seen *c = &s->clients[oldest];
         if (s->cfg->release_on_disconnect || s->cfg->release_after_s > 0)
-            release(s, d, c, "forgotten (too many clients)");
+            release(s, c, "forgotten (too many clients)");
         return c;
     }
     client_seen *grown = realloc(s->clients, 2 * (size_t)s->cap_clients * sizeof *grown);
@@ -335,7 +324,7 @@ static client_seen *client_slot(srv_t *s, physd *d)
 }
 
 /* note_client records that name was heard on descriptor fd, now. */
-static void note_client(srv_t *s, physd *d, const char *name, int fd)
+static void note_client(srv_t *s, const char *name, int fd)
 {
     double t = now_s();
     uint32_t self = s->nclients;
@@ -352,9 +341,9 @@ static void note_client(srv_t *s, physd *d, const char *name, int fd)
      * so the event is already waiting: handle it now, or, read later, it would be taken
      * for this client's connection and release it. */
     if (reused)
-        serve_monitor(s, d);
+        serve_monitor(s);
     bool known = self < s->nclients;
-    client_seen *c = known ? &s->clients[self] : client_slot(s, d);
+    client_seen *c = known ? &s->clients[self] : client_slot(s);
     if (!c) {
         log_error("no memory to remember client %s", name);
         return;
@@ -365,7 +354,7 @@ static void note_client(srv_t *s, physd *d, const char *name, int fd)
 }
 
 /* sweep_silent releases the stimuli of clients silent for release_after_s. */
-static void sweep_silent(srv_t *s, physd *d)
+static void sweep_silent(srv_t *s)
 {
     double t = now_s();
     if (s->cfg->release_after_s <= 0 || t < s->next_sweep)
@@ -373,16 +362,21 @@ static void sweep_silent(srv_t *s, physd *d)
     s->next_sweep = t + 0.25;
     for (uint32_t i = 0; i < s->nclients; i++)
         if (t - s->clients[i].seen > s->cfg->release_after_s)
-            release(s, d, &s->clients[i], "silent");
+            release(s, &s->clients[i], "silent");
 }
 
-uint32_t srv_clients(srv_t *s)
+/* count_recent counts the clients heard from in the last minute. */
+static uint32_t count_recent(const srv_t *s, double t)
 {
-    double t = now_s();
     uint32_t n = 0;
     for (uint32_t i = 0; i < s->nclients; i++)
         n += t - s->clients[i].seen < 60.0;
     return n;
+}
+
+uint32_t srv_clients(const srv_t *s)
+{
+    return s->recent;
 }
 
 /* send_reply sends the envelope then the body to the connection fd; a client that
@@ -407,18 +401,19 @@ gone:
 
 /* a request as received: its envelope and body, the connection it came on, and what
  * it was on the wire. */
-typedef struct {
+struct srv_call {
     envelope env;
     zmq_msg_t body;
     int fd;
     uint64_t wire;
     bool malformed;
     bool gone; /* its connection has closed: no one is left to answer */
-} request;
+};
+typedef struct srv_call request;
 
 /* receive reads one multipart message: all frames but the last into the envelope, the
  * last into the body. Returns false when nothing was waiting. */
-static bool receive(srv_t *s, physd *d, request *q)
+static bool receive(srv_t *s, request *q)
 {
     envelope *e = &q->env;
     e->nenv = 0;
@@ -450,56 +445,33 @@ static bool receive(srv_t *s, physd *d, request *q)
     /* Its connection's ACCEPTED event may still be queued: read it first, or the
      * message's bytes would count for no connection. */
     if (q->fd >= 0 && !conn_known(s->conns, q->fd))
-        serve_monitor(s, d);
+        serve_monitor(s);
     q->gone = q->fd >= 0 && !conn_alive(s->conns, q->fd);
     conn_read(s->conns, q->fd, q->wire);
     return true;
 }
 
-static void enqueue(srv_t *s, request *q, const char *name, const cmd_pending *p)
+srv_kept *srv_keep(srv_call *q)
 {
-    waiting *w = calloc(1, sizeof *w);
-    if (!w) {
-        free(p->id);
-        envelope_close(&q->env);
-        log_error("no memory to queue a step request; its client gets no reply");
-        return;
-    }
-    w->env = q->env;
-    w->p = *p;
-    w->asked = p->remaining;
-    w->fd = q->fd;
-    snprintf(w->name, sizeof w->name, "%s", name);
-    if (s->tail)
-        s->tail->next = w;
-    else
-        s->head = w;
-    s->tail = w;
-    s->queued++;
-    q->env.nenv = 0; /* the frames now belong to the queue */
-}
-
-static uint32_t queued_by(const srv_t *s, const char *name)
-{
-    uint32_t n = 0;
-    for (const waiting *w = s->head; w; w = w->next)
-        n += !strcmp(w->name, name);
-    return n;
-}
-
-/* step_room says why another step request of name cannot be queued, or NULL: the queue
- * is capped in total and per client, so that no client can hold the model's steps. */
-static const char *step_room(const srv_t *s, const char *name, char *buf, size_t cap)
-{
-    uint32_t mine = queued_by(s, name);
-    if (s->queued >= s->cfg->max_queued_steps)
-        snprintf(buf, cap, "%u step requests are queued (commands.max_queued_steps)", s->queued);
-    else if (mine >= s->cfg->max_queued_steps_per_client)
-        snprintf(buf, cap, "this client has %u step requests queued "
-                 "(commands.max_queued_steps_per_client): wait for their replies", mine);
-    else
+    srv_kept *k = malloc(sizeof *k);
+    if (!k)
         return NULL;
-    return buf;
+    k->env = q->env;
+    k->fd = q->fd;
+    q->env.nenv = 0; /* the frames now belong to the kept request */
+    return k;
+}
+
+void srv_answer(srv_t *s, srv_kept *k, const msgpack_sbuffer *reply)
+{
+    send_reply(s, &k->env, k->fd, reply);
+    free(k);
+}
+
+void srv_forget(srv_kept *k)
+{
+    envelope_close(&k->env);
+    free(k);
 }
 
 /* unread_refusal says why a client with too many unread replies is refused, or NULL. */
@@ -520,48 +492,40 @@ static const char *unread_refusal(const srv_t *s, int fd, uint64_t owner, char *
     return buf;
 }
 
-static void handle(srv_t *s, physd *d, request *q)
+static void handle(srv_t *s, request *q)
 {
     envelope *e = &q->env;
     char name[STIM_OWNER_MAX] = "?", why[160];
     if (e->nenv)
         client_name(&e->env[0], &q->body, s->cfg->curve, name, sizeof name);
-    note_client(s, d, name, q->fd);
+    note_client(s, name, q->fd);
     uint64_t owner = hash_bytes(HASH_INIT, name, strlen(name));
     conn_set_owner(s->conns, q->fd, owner);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(&q->body);
     const char *unread = unread_refusal(s, q->fd, owner, why, sizeof why);
+    const srv_hooks *h = &s->hooks;
     if (q->malformed) {
-        cmd_reject(d, name, PH_EFORMAT, "a request is one frame after the envelope", &out);
+        h->reject(h->ctx, name, PH_EFORMAT, "a request is one frame after the envelope", &out);
     } else if (len > s->cfg->max_message_bytes) {
         snprintf(why, sizeof why, "request of %zu bytes exceeds max_message_bytes %u", len,
                  s->cfg->max_message_bytes);
-        cmd_reject(d, name, PH_ELIMIT, why, &out);
+        h->reject(h->ctx, name, PH_ELIMIT, why, &out);
     } else if (unread) {
-        cmd_reject(d, name, PH_ELIMIT, unread, &out);
-    } else {
-        cmd_pending p = {0, NULL, 0};
-        char room[160];
-        d->step_refusal = step_room(s, name, room, sizeof room);
-        bool done = cmd_execute(d, name, zmq_msg_data(&q->body), len, &out, &p);
-        d->step_refusal = NULL;
-        if (!done) {
-            enqueue(s, q, name, &p);
-            msgpack_sbuffer_destroy(&out);
-            return;
-        }
+        h->reject(h->ctx, name, PH_ELIMIT, unread, &out);
+    } else if (!h->request(h->ctx, q, name, q->fd, zmq_msg_data(&q->body), len, &out)) {
+        msgpack_sbuffer_destroy(&out); /* kept: answered later */
+        return;
     }
     if (e->nenv)
         send_reply(s, e, q->fd, &out);
     msgpack_sbuffer_destroy(&out);
 }
 
-static void refused(srv_t *s, physd *d, const char *why, const char *who)
+static void refused(srv_t *s, const char *why, const char *who)
 {
-    d->refused = ++s->refused;
-    d->status_dirty = true;
+    s->hooks.refused(s->hooks.ctx, ++s->refused);
     if (s->refused <= LOGGED_REFUSALS || s->refused % 1000 == 0)
         log_warn("refused a client (%" PRIu64 " so far): %s %s", s->refused, why, who);
 }
@@ -665,7 +629,7 @@ static bool frame_is(zmq_msg_t *m, const char *text)
     return zmq_msg_size(m) == strlen(text) && !memcmp(zmq_msg_data(m), text, strlen(text));
 }
 
-static void zap_answer(srv_t *s, physd *d, zap_request *q)
+static void zap_answer(srv_t *s, zap_request *q)
 {
     char peer[64] = "?";
     if (q->n >= 4)
@@ -687,7 +651,7 @@ static void zap_answer(srv_t *s, physd *d, zap_request *q)
     }
     char what[128];
     snprintf(what, sizeof what, "%s (key %s)", peer, curve ? k.z85 : "none");
-    refused(s, d, "unlisted CURVE key from", what);
+    refused(s, "unlisted CURVE key from", what);
     zap_reply(s, q, "400", "key not allowed", ""); /* every request gets its answer */
 }
 
@@ -715,50 +679,30 @@ static bool zap_receive(srv_t *s, zap_request *q)
     return true;
 }
 
-static void serve_zap(srv_t *s, physd *d)
+static void serve_zap(srv_t *s)
 {
     zap_request q;
     while (zap_receive(s, &q)) {
-        zap_answer(s, d, &q);
+        zap_answer(s, &q);
         for (int i = 0; i < q.n; i++)
             zmq_msg_close(&q.f[i]);
         zmq_msg_close(&q.route);
     }
 }
 
-/* drop_queued forgets the step requests that came on fd: no one is left to answer, and
- * the model should not go on stepping for a client that left. */
-static void drop_queued(srv_t *s, int fd)
-{
-    waiting **link = &s->head, *last = NULL;
-    while (*link) {
-        waiting *w = *link;
-        if (w->fd != fd) {
-            last = w, link = &w->next;
-            continue;
-        }
-        *link = w->next;
-        envelope_close(&w->env);
-        free(w->p.id);
-        free(w);
-        s->queued--;
-    }
-    s->tail = last;
-}
-
-/* closed forgets a connection: its queued steps, its clients' fd, and their stimuli if
- * so configured. */
-static void closed(srv_t *s, physd *d, int fd)
+/* closed forgets a connection: what the commands kept of it (its queued steps), its
+ * clients' fd, and their stimuli if so configured. */
+static void closed(srv_t *s, int fd)
 {
     conn_closed(s->conns, fd);
-    drop_queued(s, fd);
+    s->hooks.closed(s->hooks.ctx, fd);
     s->trim_due = true;
     s->last_close = now_s();
     for (uint32_t i = 0; i < s->nclients; i++)
         if (s->clients[i].fd == fd) {
             s->clients[i].fd = -1;
             if (s->cfg->release_on_disconnect)
-                release(s, d, &s->clients[i], "disconnected");
+                release(s, &s->clients[i], "disconnected");
         }
 }
 
@@ -780,7 +724,7 @@ static bool next_event(srv_t *s, uint16_t *event, uint32_t *value)
     return got;
 }
 
-static void serve_monitor(srv_t *s, physd *d)
+static void serve_monitor(srv_t *s)
 {
     uint16_t event;
     uint32_t value;
@@ -789,11 +733,11 @@ static void serve_monitor(srv_t *s, physd *d)
         if (event == ZMQ_EVENT_ACCEPTED)
             conn_accepted(s->conns, (int)value, why, sizeof why);
         else if (event == ZMQ_EVENT_DISCONNECTED)
-            closed(s, d, (int)value);
+            closed(s, (int)value);
         else if ((event == ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL ||
                   event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) &&
                  !conn_was_shut(s->conns))
-            refused(s, d, "failed handshake:",
+            refused(s, "failed handshake:",
                     s->cfg->curve ? "no CURVE, a wrong server key, or garbage" : "not a ZMTP peer");
     }
 }
@@ -820,114 +764,61 @@ static void housekeeping(srv_t *s)
     }
 }
 
-static void serve(srv_t *s, physd *d, const zmq_pollitem_t *items, double budget_s);
+static void serve(srv_t *s, const zmq_pollitem_t *items, double budget_s);
 
-void srv_poll(srv_t *s, physd *d, long timeout_ms, double budget_s)
+void srv_set_hooks(srv_t *s, const srv_hooks *h)
 {
+    s->hooks = *h;
+}
+
+void srv_poll(srv_t *s, long timeout_ms, double budget_s)
+{
+    if (!s->hooks.request) /* not connected to the commands yet (srv_set_hooks) */
+        return;
     zmq_pollitem_t items[3] = {
         {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
     long check_ms = (long)((conn_alert(s->conns) ? CHECK_ALERT_S : CHECK_S) * 1000);
     if (timeout_ms > check_ms)
         timeout_ms = check_ms;
     int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms);
-    sweep_silent(s, d);
+    sweep_silent(s);
     if (n > 0)
-        serve(s, d, items, budget_s);
+        serve(s, items, budget_s);
     /* After the requests that were ready: what is left held is what nobody can read. */
     housekeeping(s);
     /* A scan of the client table: a few times a second is fresh enough for status, and
      * keeps it off the loop that runs once per step. */
     double t = now_s();
     if (t >= s->next_count) {
-        d->clients = srv_clients(s);
+        s->recent = count_recent(s, t);
         s->next_count = t + 0.25;
     }
-    d->net = srv_get_stats(s);
 }
 
-static void serve(srv_t *s, physd *d, const zmq_pollitem_t *items, double budget_s)
+static void serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
 {
     if (items[1].revents & ZMQ_POLLIN) /* first: a handshake's connection is known */
-        serve_monitor(s, d);
+        serve_monitor(s);
     if (s->zap && (items[2].revents & ZMQ_POLLIN))
-        serve_zap(s, d);
+        serve_zap(s);
     double until = now_s() + budget_s;
     for (int i = 0; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || now_s() < until);
          i++) {
         request q;
-        if (!receive(s, d, &q))
+        if (!receive(s, &q))
             break;
         /* What a closed connection left unread is dropped, as the network would have:
          * unanswerable, its replies could only pile up in a dying pipe. */
         if (!q.gone)
-            handle(s, d, &q);
+            handle(s, &q);
         zmq_msg_close(&q.body);
         envelope_close(&q.env);
     }
 }
 
-bool srv_want_step(const srv_t *s)
-{
-    return s->head != NULL;
-}
-
-/* next_turn puts at the head the oldest request of a client other than the one just
- * answered, so that clients take turns and none waits behind another's whole queue. */
-static void next_turn(srv_t *s, const char *last)
-{
-    waiting *prev = NULL;
-    for (waiting *w = s->head; w; prev = w, w = w->next) {
-        if (!strcmp(w->name, last))
-            continue;
-        if (prev) {
-            prev->next = w->next;
-            if (s->tail == w)
-                s->tail = prev;
-            w->next = s->head;
-            s->head = w;
-        }
-        return;
-    }
-}
-
-void srv_stepped(srv_t *s, physd *d)
-{
-    waiting *w = s->head;
-    if (!w || --w->p.remaining > 0)
-        return;
-    msgpack_sbuffer out;
-    msgpack_sbuffer_init(&out);
-    cmd_finish_step(d, &w->p, &out);
-    send_reply(s, &w->env, w->fd, &out);
-    msgpack_sbuffer_destroy(&out);
-    s->head = w->next;
-    if (!s->head)
-        s->tail = NULL;
-    s->queued--;
-    next_turn(s, w->name);
-    free(w);
-}
-
-void srv_drain(srv_t *s, physd *d, const char *why)
-{
-    while (s->head) {
-        waiting *w = s->head;
-        msgpack_sbuffer out;
-        msgpack_sbuffer_init(&out);
-        cmd_interrupt_step(d, &w->p, w->asked - w->p.remaining, why, &out);
-        send_reply(s, &w->env, w->fd, &out);
-        msgpack_sbuffer_destroy(&out);
-        s->head = w->next;
-        free(w);
-    }
-    s->tail = NULL;
-    s->queued = 0;
-}
-
-physd_net srv_get_stats(const srv_t *s)
+srv_stats srv_get_stats(const srv_t *s)
 {
     conn_stats c = conn_get_stats(s->conns);
-    physd_net st = {c.open, c.refused, c.shed, c.in_held, c.out_held, c.in_peak, c.out_peak,
-                    s->queued};
+    srv_stats st = {c.open, c.refused, c.shed, c.in_held, c.out_held, c.in_peak, c.out_peak};
     return st;
 }

@@ -41,8 +41,8 @@ tele_t *tele_create(const cfg_t *cfg, ph_msg *msg)
     }
     t->cfg = cfg;
     snprintf(t->prefix, sizeof t->prefix, "%s", cfg->prefix);
-    t->frame = malloc(cfg->frame_max_bytes);
-    t->frame_cap = cfg->frame_max_bytes;
+    t->frame = malloc(cfg->live.frame_max_bytes);
+    t->frame_cap = cfg->live.frame_max_bytes;
     t->lcm = t->frame ? lcm_create(cfg->lcm_url) : NULL;
     if (!t->lcm) {
         ph_fail(msg, PH_EIO,
@@ -99,18 +99,18 @@ static void fill_blob(physarum_blob_t *o, const blob_desc *b)
 
 void tele_blobs(tele_t *t, physd *d)
 {
-    uint32_t n = blob_count(d->blobs);
+    uint32_t n = blob_count(world_blobs(d->world));
     physarum_blob_t *items = calloc(n ? n : 1, sizeof *items);
     if (!items) {
         t->stats.errors++;
         return;
     }
     for (uint32_t i = 0; i < n; i++)
-        fill_blob(&items[i], blob_at(d->blobs, i));
+        fill_blob(&items[i], blob_at(world_blobs(d->world), i));
     physarum_blobs_t m = {utime_now(),
-                          (int64_t)blob_step(d->blobs),
-                          (int32_t)sim_particle_count(d->sim),
-                          (int32_t)blob_strays(d->blobs),
+                          (int64_t)blob_step(world_blobs(d->world)),
+                          (int32_t)sim_particle_count(world_sim(d->world)),
+                          (int32_t)blob_strays(world_blobs(d->world)),
                           (int32_t)n,
                           items};
     char ch[64];
@@ -128,10 +128,10 @@ static size_t frame_bytes(int w, int h, int f)
 
 int tele_frame_downsample(const cfg_t *cfg, int w, int h)
 {
-    if (cfg->frame_downsample)
-        return (int)cfg->frame_downsample;
+    if (cfg->live.frame_downsample)
+        return (int)cfg->live.frame_downsample;
     int f = 1;
-    while (f < MAX_DOWNSAMPLE && frame_bytes(w, h, f) > cfg->frame_max_bytes)
+    while (f < MAX_DOWNSAMPLE && frame_bytes(w, h, f) > cfg->live.frame_max_bytes)
         f++;
     return f;
 }
@@ -150,20 +150,20 @@ const char *tele_frame_misfit(int w, int h, uint32_t max_bytes, uint32_t downsam
 
 void tele_frame(tele_t *t, physd *d)
 {
-    sim_view v = sim_get_view(d->sim);
+    sim_view v = sim_get_view(world_sim(d->world));
     frame_spec fs = frame_default_spec();
     fs.downsample = tele_frame_downsample(t->cfg, v.w, v.h);
     frame_info fi;
     ph_msg m;
-    if (t->cfg->frame_max_bytes > t->frame_cap) { /* the telemetry command raised it */
-        uint8_t *bigger = realloc(t->frame, t->cfg->frame_max_bytes);
+    if (t->cfg->live.frame_max_bytes > t->frame_cap) { /* the telemetry command raised it */
+        uint8_t *bigger = realloc(t->frame, t->cfg->live.frame_max_bytes);
         if (!bigger) {
             t->stats.errors++;
             return;
         }
-        t->frame = bigger, t->frame_cap = t->cfg->frame_max_bytes;
+        t->frame = bigger, t->frame_cap = t->cfg->live.frame_max_bytes;
     }
-    if (frame_render(&v, &fs, t->frame, t->cfg->frame_max_bytes, &fi, &m) != PH_OK) {
+    if (frame_render(&v, &fs, t->frame, t->cfg->live.frame_max_bytes, &fi, &m) != PH_OK) {
         /* A configured downsample too small for frame_max_bytes: skip, and say so once. */
         if (!t->stats.frames_skipped++)
             log_warn("flux frames skipped: %s", m.text);
@@ -206,7 +206,7 @@ static void fill_stimulus(physarum_stimulus_t *o, const stim_t *s)
 
 void tele_stimuli(tele_t *t, physd *d)
 {
-    const stim_store *ss = sim_stimuli(d->sim);
+    const stim_store *ss = sim_stimuli(world_sim(d->world));
     uint32_t n = stim_count(ss);
     physarum_stimulus_t *items = calloc(n ? n : 1, sizeof *items);
     if (!items) {
@@ -215,7 +215,7 @@ void tele_stimuli(tele_t *t, physd *d)
     }
     for (uint32_t i = 0; i < n; i++)
         fill_stimulus(&items[i], stim_at(ss, i));
-    physarum_stimuli_t m = {utime_now(), (int64_t)sim_step_count(d->sim), (int32_t)n, items};
+    physarum_stimuli_t m = {utime_now(), (int64_t)sim_step_count(world_sim(d->world)), (int32_t)n, items};
     char ch[64];
     tele_channel(t, "STIMULI", ch, sizeof ch);
     count(t, physarum_stimuli_t_publish(t->lcm, ch, &m));
@@ -226,12 +226,12 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
 {
     physarum_status_t m = {
         .utime = utime_now(),
-        .step = (int64_t)sim_step_count(d->sim),
+        .step = (int64_t)sim_step_count(world_sim(d->world)),
         .steps_per_s = steps_per_s,
-        .target_rate = d->rate,
-        .mode = (char *)cfg_mode_name(d->mode),
-        .particles = (int32_t)sim_particle_count(d->sim),
-        .blobs = (int32_t)blob_count(d->blobs),
+        .target_rate = world_rate(d->world),
+        .mode = (char *)cfg_mode_name(world_mode(d->world)),
+        .particles = (int32_t)sim_particle_count(world_sim(d->world)),
+        .blobs = (int32_t)blob_count(world_blobs(d->world)),
         .clients = (int32_t)d->clients,
         .commands_served = (int64_t)d->served,
         .commands_rejected = (int64_t)d->rejected,
@@ -240,9 +240,9 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .messages_sent = (int64_t)t->stats.sent + 1, /* this one included */
         .frames_skipped = (int64_t)t->stats.frames_skipped,
         .publish_errors = (int64_t)t->stats.errors,
-        .seed = (int64_t)d->seed,
+        .seed = (int64_t)world_seed(d->world),
         .config_hash = (int64_t)d->cfg->hash,
-        .state_hash = (int64_t)sim_hash(d->sim),
+        .state_hash = (int64_t)sim_hash(world_sim(d->world)),
         .instance_id = (int64_t)d->instance,
     };
     char ch[64];

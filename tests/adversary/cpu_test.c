@@ -50,21 +50,22 @@ static double now_s(void)
 
 /* ---- the world ----------------------------------------------------------------------- */
 
-static physd world;
+static physd *world;
 
 static physd *get_world(void)
 {
-    if (world.cfg)
-        return &world;
+    if (world)
+        return world;
     ph_msg m = {""};
-    const char *text = cfg_default_text(); /* 200 x 200, 3000 particles */
-    world.cfg = cfg_parse(text, strlen(text), "cpu_test", ".", &m);
-    world.mode = CFG_LOCKSTEP;
-    if (!world.cfg || !cmd_reset(&world, 1, &m)) {
+    const char *text = cfg_default_text();
+    cfg_t *c = cfg_parse(text, strlen(text), "cpu_test", ".", &m);
+    if (c)
+        c->mode = CFG_LOCKSTEP;
+    if (!c || !(world = physd_create(c, 0, &m))) {
         fprintf(stderr, "cannot build the world: %s\n", m.text);
         exit(2);
     }
-    return &world;
+    return world;
 }
 
 /* ---- building requests --------------------------------------------------------------- */
@@ -339,8 +340,8 @@ static void run_request(const req_case *rc)
     req_init(&r);
     rc->build(&r);
     CHECKF(r.sb.size <= REQUEST_MAX, "%s is %zu bytes", rc->name, r.sb.size);
-    uint64_t hash = sim_hash(d->sim);
-    uint32_t stimuli = stim_count(sim_stimuli(d->sim));
+    uint64_t hash = sim_hash(world_sim(d->world));
+    uint32_t stimuli = stim_count(sim_stimuli(world_sim(d->world)));
     double best = 1e9;
     char code[48] = "";
     for (int i = 0; i < 3; i++) {
@@ -354,8 +355,8 @@ static void run_request(const req_case *rc)
             r.sb.size, best * 1e3, render * 1e3);
     CHECKF(best < budget(REQUEST_BUDGET_S), "%s costs %.3f ms", rc->name, best * 1e3);
     CHECKF(render < budget(REQUEST_BUDGET_S), "%s renders in %.3f ms", rc->name, render * 1e3);
-    CHECK(sim_hash(d->sim) == hash);
-    CHECK(stim_count(sim_stimuli(d->sim)) == stimuli);
+    CHECK(sim_hash(world_sim(d->world)) == hash);
+    CHECK(stim_count(sim_stimuli(world_sim(d->world))) == stimuli);
     msgpack_sbuffer_destroy(&r.sb);
 }
 
@@ -495,10 +496,6 @@ static const tcase cases[] = {
 int main(int argc, char **argv)
 {
     int rc = tcase_main(cases, argc, argv);
-    if (world.cfg) {
-        blob_tracker_destroy(world.blobs);
-        sim_destroy(world.sim);
-        cfg_destroy(world.cfg);
-    }
+    physd_destroy(world);
     return rc;
 }

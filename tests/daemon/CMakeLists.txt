@@ -4,3 +4,11 @@ target_include_directories(cmd_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
 target_link_libraries(cmd_test PRIVATE physarum_daemon)
 add_test(NAME daemon.cmd COMMAND cmd_test)
 set_tests_properties(daemon.cmd PROPERTIES TIMEOUT 60 LABELS unit)
+
+# The world's owner (world.c): the step queue against mode changes and resets, failed
+# resets, and the settings the config and the telemetry command share.
+add_executable(world_test world_test.c)
+target_include_directories(world_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_link_libraries(world_test PRIVATE physarum_daemon)
+add_test(NAME daemon.world COMMAND world_test)
+set_tests_properties(daemon.world PROPERTIES TIMEOUT 60 LABELS unit)

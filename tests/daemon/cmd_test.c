@@ -13,22 +13,29 @@
 #include <stdlib.h>
 #include <string.h>
 
-static physd world;
+static physd *world;
+
+static const char test_cfg[] = "{\"arena\": {\"width\": 48, \"height\": 48}, \"setup\": "
+                               "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}],"
+                               "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096},"
+                               "\"telemetry\": {\"frame_max_bytes\": 4096}}";
+
+static physd *build(uint64_t instance)
+{
+    ph_msg m;
+    cfg_t *c = cfg_parse(test_cfg, strlen(test_cfg), "cmd_test", ".", &m);
+    if (c)
+        c->mode = CFG_LOCKSTEP;
+    physd *d = c ? physd_create(c, instance, &m) : NULL;
+    if (!d)
+        abort();
+    return d;
+}
 
 static void setup(void)
 {
-    ph_msg m;
-    static const char cfg[] = "{\"arena\": {\"width\": 48, \"height\": 48}, \"setup\": "
-                              "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}],"
-                              "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096},"
-                              "\"telemetry\": {\"frame_max_bytes\": 4096}}";
-    if (world.cfg)
-        return;
-    world.instance = 0x1234567890abcdefULL;
-    world.cfg = cfg_parse(cfg, strlen(cfg), "cmd_test", ".", &m);
-    world.mode = CFG_LOCKSTEP;
-    if (!world.cfg || !cmd_reset(&world, 1, &m))
-        abort();
+    if (!world)
+        world = build(0x1234567890abcdefULL);
 }
 
 /* A request under construction: a map of up to 16 entries. */
@@ -59,10 +66,10 @@ static void run(req *q, reply *r)
     msgpack_sbuffer_init(&r->out);
     msgpack_sbuffer out = r->out;
     cmd_pending p = {0, NULL, 0};
-    if (!cmd_execute(&world, "tester", q->sb.data, q->sb.size, &out, &p)) {
+    if (!cmd_execute(world, "tester", q->sb.data, q->sb.size, &out, &p)) {
         for (uint64_t i = 0; i < p.remaining; i++)
-            sim_step(world.sim);
-        cmd_finish_step(&world, &p, &out);
+            sim_step(world_sim(world->world));
+        cmd_finish_step(world, &p, &out);
     }
     msgpack_sbuffer_destroy(&q->sb);
     msgpack_unpacked_init(&r->u);
@@ -306,28 +313,24 @@ static void test_ids(void)
     /* Ids start from the instance's base, are refused outside this instance's range, and
      * go on (not restart) after a reset. */
     int64_t a = place("attract", 2, "x", 10, "y", 10, 0, 0, 0, 0);
-    uint32_t base = cmd_stim_base(&world);
+    uint32_t base = cmd_stim_base(world->instance);
     CHECKF(a > (int64_t)base && base > 0, "id %" PRId64 " base %u", a, base);
     expect("not_found", "stimulus", "move", 3, "stimulus", "i:1", "x", "i:5", "y", "i:5");
     expect("not_found", "stimulus", "remove", 1, "stimulus", "i:1");
     ph_msg m;
-    CHECK(cmd_reset(&world, 1, &m));
+    CHECK(cmd_reset(world, 1, &m) == PH_OK);
     int64_t b = place("attract", 2, "x", 10, "y", 10, 0, 0, 0, 0);
     CHECKF(b > a, "after a reset: %" PRId64 " <= %" PRId64, b, a);
     /* The hash does not see the base: two instances, same commands, same state. */
-    physd other = world;
-    other.instance = 0xfedcba9876543210ULL;
-    other.sim = NULL, other.blobs = NULL;
-    CHECK(cmd_reset(&other, 1, &m));
-    physd keep = world;
-    world = other;
+    physd *keep = world;
+    world = build(0xfedcba9876543210ULL);
     place("attract", 2, "x", 10, "y", 10, 0, 0, 0, 0);
-    uint64_t h_other = sim_hash(world.sim);
-    sim_destroy(world.sim), blob_tracker_destroy(world.blobs);
+    uint64_t h_other = sim_hash(world_sim(world->world));
+    physd_destroy(world);
     world = keep;
-    CHECK(cmd_reset(&world, 1, &m));
+    CHECK(cmd_reset(world, 1, &m) == PH_OK);
     place("attract", 2, "x", 10, "y", 10, 0, 0, 0, 0);
-    CHECKF(sim_hash(world.sim) == h_other, "hash depends on the instance");
+    CHECKF(sim_hash(world_sim(world->world)) == h_other, "hash depends on the instance");
 }
 
 static void test_instance_in_replies(void)
@@ -354,7 +357,7 @@ static void test_interrupted(void)
     cmd_pending p = {7, NULL, 0};
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
-    cmd_interrupt_step(&world, &p, 3, "shutting down", &out);
+    cmd_interrupt_step(world, &p, 3, "shutting down", &out);
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
     size_t off = 0;
@@ -378,8 +381,6 @@ int main(int argc, char **argv)
                                   {"interrupted", test_interrupted},
                                   {NULL, NULL}};
     int rc = tcase_main(cases, argc, argv);
-    sim_destroy(world.sim);
-    blob_tracker_destroy(world.blobs);
-    cfg_destroy(world.cfg);
+    physd_destroy(world);
     return rc;
 }

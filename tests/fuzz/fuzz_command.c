@@ -6,7 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-static physd world;
+static physd *world;
 
 static void setup(void)
 {
@@ -15,34 +15,36 @@ static void setup(void)
                               "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}],"
                               "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096},"
                               "\"telemetry\": {\"frame_max_bytes\": 4096}}";
-    world.cfg = cfg_parse(cfg, strlen(cfg), "fuzz", ".", &m);
-    world.mode = CFG_LOCKSTEP;
-    if (!world.cfg || !cmd_reset(&world, 1, &m))
+    cfg_t *c = cfg_parse(cfg, strlen(cfg), "fuzz", ".", &m);
+    if (c)
+        c->mode = CFG_LOCKSTEP;
+    if (!c || !(world = physd_create(c, 0, &m)))
         abort();
 }
 
 int LLVMFuzzerTestOneInput(const unsigned char *data, size_t len)
 {
-    if (!world.cfg)
+    if (!world)
         setup();
     if (len > 65536)
         return 0;
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     cmd_pending p = {0, NULL, 0};
-    bool done = cmd_execute(&world, "fuzzer", (const char *)data, len, &out, &p);
+    bool done = cmd_execute(world, "fuzzer", (const char *)data, len, &out, &p);
     if (!done) {
         for (uint64_t i = 0; i < p.remaining; i++)
-            sim_step(world.sim);
-        cmd_finish_step(&world, &p, &out);
+            sim_step(world_sim(world->world));
+        cmd_finish_step(world, &p, &out);
     }
     if (out.size == 0)
         abort(); /* every request gets a reply */
     msgpack_sbuffer_destroy(&out);
     /* Keep the world small and bounded across inputs. */
-    if (sim_particle_count(world.sim) > 2000 || stim_count(sim_stimuli(world.sim)) > 200) {
+    sim_t *sim = world_sim(world->world);
+    if (sim_particle_count(sim) > 2000 || stim_count(sim_stimuli(sim)) > 200) {
         ph_msg m;
-        cmd_reset(&world, 1, &m);
+        cmd_reset(world, 1, &m);
     }
     return 0;
 }

@@ -1,0 +1,136 @@
+/* physd.c - building the daemon's state, and connecting the command socket (srv.c, a
+ * transport) to the commands (cmd.c) and to the world's step queue (world.c).
+ *
+ * A lockstep step request travels: srv hands it to on_request; cmd_execute accepts it
+ * as pending; it is kept (srv_keep) and queued in the world with a token; the world
+ * gives the token back through on_finished (its steps ran, or a reset, resume or
+ * shutdown stopped it) or on_forget (its connection closed).
+ */
+#include "physd.h"
+
+#include "cmd.h"
+#include "log.h"
+
+#include <stdlib.h>
+
+/* A queued step request, as the world holds it. */
+typedef struct {
+    srv_kept *kept;
+    cmd_pending p;
+} token;
+
+physd *physd_create(cfg_t *cfg, uint64_t instance, ph_msg *msg)
+{
+    physd *d = calloc(1, sizeof *d);
+    if (!d || !(d->world = world_create(cfg, cmd_stim_base(instance)))) {
+        free(d);
+        cfg_destroy(cfg);
+        ph_fail(msg, PH_ENOMEM, "no memory for the daemon");
+        return NULL;
+    }
+    d->cfg = cfg;
+    d->instance = instance;
+    if (cmd_reset(d, cfg->seed, msg)) {
+        physd_destroy(d);
+        return NULL;
+    }
+    return d;
+}
+
+void physd_destroy(physd *d)
+{
+    if (!d)
+        return;
+    world_destroy(d->world);
+    cfg_destroy(d->cfg);
+    free(d);
+}
+
+/* ---- the world's queue --------------------------------------------------------------- */
+
+static void on_finished(void *ctx, void *tok, uint64_t done, uint64_t asked, const char *why)
+{
+    physd *d = ctx;
+    token *t = tok;
+    msgpack_sbuffer out;
+    msgpack_sbuffer_init(&out);
+    if (why)
+        cmd_interrupt_step(d, &t->p, done, why, &out);
+    else
+        cmd_finish_step(d, &t->p, &out);
+    (void)asked;
+    srv_answer(d->srv, t->kept, &out);
+    msgpack_sbuffer_destroy(&out);
+    free(t);
+}
+
+static void on_forget(void *ctx, void *tok)
+{
+    token *t = tok;
+    (void)ctx;
+    srv_forget(t->kept);
+    free(t->p.id);
+    free(t);
+}
+
+/* ---- the transport's hooks ----------------------------------------------------------- */
+
+/* on_request runs a request; a lockstep step is kept and queued in the world, to be
+ * answered when its steps have run. */
+static bool on_request(void *ctx, srv_call *call, const char *client, int conn, const char *data,
+                       size_t len, msgpack_sbuffer *out)
+{
+    physd *d = ctx;
+    cmd_pending p = {0, NULL, 0};
+    if (cmd_execute(d, client, data, len, out, &p))
+        return true;
+    token *t = malloc(sizeof *t);
+    srv_kept *k = t ? srv_keep(call) : NULL;
+    if (!k) {
+        free(t);
+        log_error("no memory to queue a step request of %s", client);
+        cmd_interrupt_step(d, &p, 0, "no memory to queue it", out);
+        return true;
+    }
+    t->kept = k, t->p = p;
+    if (world_enqueue(d->world, client, conn, p.remaining, t))
+        return false;
+    log_error("no memory to queue a step request of %s", client);
+    cmd_interrupt_step(d, &t->p, 0, "no memory to queue it", out);
+    srv_answer(d->srv, k, out);
+    free(t);
+    return false;
+}
+
+static void on_reject(void *ctx, const char *client, ph_err code, const char *why,
+                      msgpack_sbuffer *out)
+{
+    cmd_reject(ctx, client, code, why, out);
+}
+
+static void on_closed(void *ctx, int conn)
+{
+    physd *d = ctx;
+    world_drop_conn(d->world, conn);
+}
+
+static void on_release(void *ctx, const char *client, const char *why)
+{
+    cmd_release(ctx, client, why);
+}
+
+static void on_refused(void *ctx, uint64_t so_far)
+{
+    physd *d = ctx;
+    d->refused = so_far;
+    d->status_dirty = true;
+}
+
+void physd_serve(physd *d, srv_t *srv)
+{
+    srv_hooks h = {d, on_request, on_reject, on_closed, on_release, on_refused};
+    world_queue_ops ops = {d, on_finished, on_forget};
+    d->srv = srv;
+    srv_set_hooks(srv, &h);
+    world_set_queue_ops(d->world, &ops);
+}

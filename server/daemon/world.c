@@ -1,0 +1,337 @@
+/* world.c - the world's one owner: building and resetting it, its mode, its schedule,
+ * and the queue of lockstep step requests (world.h). */
+#include "world.h"
+
+#include "file.h"
+#include "image.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct waiting {
+    void *token;               /* the transport's; given back exactly once */
+    int conn;                  /* the connection it came on */
+    uint64_t asked, remaining; /* steps */
+    char owner[STIM_OWNER_MAX];
+    struct waiting *next;
+} waiting;
+
+/* What a reset replaces as one: the swap and the restore cannot forget a field. */
+typedef struct {
+    sim_t *sim;
+    blob_tracker *blobs;
+    uint64_t seed;
+    int64_t blob_step;      /* -1: no analysis of this model yet */
+    uint32_t schedule_next; /* the next scheduled action to run */
+    cfg_mode mode;          /* the setup may change these two */
+    double rate;
+} model;
+
+struct world {
+    const cfg_t *cfg;
+    uint32_t stim_base; /* where the first model's stimulus ids start */
+    model m;
+    bool in_setup;
+    world_queue_ops ops;
+    waiting *head, *tail;
+    uint32_t queued;
+};
+
+world_t *world_create(const cfg_t *cfg, uint32_t stim_base)
+{
+    world_t *w = calloc(1, sizeof *w);
+    if (!w)
+        return NULL;
+    w->cfg = cfg;
+    w->stim_base = stim_base;
+    w->m.mode = cfg->mode;
+    w->m.rate = cfg->rate;
+    w->m.blob_step = -1;
+    return w;
+}
+
+static void free_model(model *m)
+{
+    blob_tracker_destroy(m->blobs);
+    sim_destroy(m->sim);
+    m->blobs = NULL, m->sim = NULL;
+}
+
+void world_destroy(world_t *w)
+{
+    if (!w)
+        return;
+    while (w->head) {
+        waiting *q = w->head;
+        w->head = q->next;
+        if (w->ops.forget)
+            w->ops.forget(w->ops.ctx, q->token);
+        free(q);
+    }
+    free_model(&w->m);
+    free(w);
+}
+
+void world_set_queue_ops(world_t *w, const world_queue_ops *ops)
+{
+    w->ops = *ops;
+}
+
+sim_t *world_sim(const world_t *w)
+{
+    return w->m.sim;
+}
+
+blob_tracker *world_blobs(const world_t *w)
+{
+    return w->m.blobs;
+}
+
+uint64_t world_seed(const world_t *w)
+{
+    return w->m.seed;
+}
+
+cfg_mode world_mode(const world_t *w)
+{
+    return w->m.mode;
+}
+
+double world_rate(const world_t *w)
+{
+    return w->m.rate;
+}
+
+bool world_in_setup(const world_t *w)
+{
+    return w->in_setup;
+}
+
+int64_t world_blob_step(const world_t *w)
+{
+    return w->m.blob_step;
+}
+
+/* ---- building ------------------------------------------------------------------------ */
+
+/* build makes a model and its tracker from the config; the arena image is read again, so
+ * one that has become unreadable since (gone, a FIFO, too large) is an io_error naming
+ * it. */
+static ph_err build(const cfg_t *cfg, uint64_t seed, model *out, ph_msg *msg)
+{
+    const char *image = cfg->arena_image;
+    ph_err err = image[0] ? file_check(image, "arena image", IMAGE_MAX_FILE, msg) : PH_OK;
+    if (err)
+        return err;
+    arena_t *a = image[0] ? arena_load(image, msg) : arena_box(cfg->arena_w, cfg->arena_h, msg);
+    if (!a) /* the config's arena was valid at start: now its image is not, or no memory */
+        return image[0] ? PH_EFORMAT : PH_ENOMEM;
+    sim_t *s = sim_create(a, &cfg->params, seed, msg); /* the config validated all else */
+    arena_destroy(a);
+    blob_tracker *t = NULL;
+    if (s) {
+        sim_view v = sim_get_view(s);
+        t = blob_tracker_create(v.w, v.h, &cfg->blob, msg);
+    }
+    if (!t) {
+        sim_destroy(s);
+        return PH_ENOMEM;
+    }
+    out->sim = s, out->blobs = t, out->seed = seed;
+    out->blob_step = -1, out->schedule_next = 0;
+    return PH_OK;
+}
+
+ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, ph_msg *msg)
+{
+    model fresh = w->m, old = w->m;
+    ph_err err = build(w->cfg, seed, &fresh, msg);
+    if (err)
+        return err;
+    /* Stimulus ids go on from the last model's, or, in a new instance, from a base drawn
+     * from its id, so that an id a client kept from before names nothing. */
+    sim_stim_set_base(fresh.sim, old.sim ? stim_next_id(sim_stimuli(old.sim)) - 1 : w->stim_base);
+    w->m = fresh;
+    w->in_setup = true;
+    bool ok = !setup || setup(ctx, w, &err, msg);
+    w->in_setup = false;
+    if (!ok) {
+        free_model(&w->m);
+        w->m = old;
+        return err ? err : PH_EINVAL;
+    }
+    free_model(&old);
+    world_drain(w, "interrupted by a reset: the world it stepped is gone");
+    return PH_OK;
+}
+
+/* ---- mode and schedule --------------------------------------------------------------- */
+
+bool world_set_mode(world_t *w, cfg_mode mode)
+{
+    if (w->m.mode == mode)
+        return false;
+    w->m.mode = mode;
+    if (mode == CFG_RUNNING && !w->in_setup)
+        world_drain(w, "interrupted by resume: the model now runs freely");
+    return true;
+}
+
+void world_set_rate(world_t *w, double steps_per_s)
+{
+    w->m.rate = steps_per_s;
+}
+
+void world_run_schedule(world_t *w, world_action_fn run, void *ctx)
+{
+    const cfg_t *cfg = w->cfg;
+    uint64_t step = sim_step_count(w->m.sim);
+    if (!run) /* a world with no commands layer (tests): no schedule to run */
+        return;
+    /* An action may reset the world, which starts the schedule again: re-read it each
+     * time round. */
+    while (w->m.schedule_next < cfg->nschedule && cfg->schedule[w->m.schedule_next].step <= step) {
+        const cfg_action *a = &cfg->schedule[w->m.schedule_next++];
+        run(ctx, w, a);
+        step = sim_step_count(w->m.sim);
+    }
+}
+
+void world_step(world_t *w, world_action_fn run, void *ctx)
+{
+    world_run_schedule(w, run, ctx);
+    sim_step(w->m.sim);
+}
+
+void world_blobs_now(world_t *w)
+{
+    uint64_t step = sim_step_count(w->m.sim);
+    if (w->m.blob_step == (int64_t)step)
+        return;
+    sim_view v = sim_get_view(w->m.sim);
+    if (blob_analyze(w->m.blobs, &v) == PH_OK)
+        w->m.blob_step = (int64_t)step;
+}
+
+/* ---- the step queue ------------------------------------------------------------------ */
+
+static uint32_t queued_by(const world_t *w, const char *owner)
+{
+    uint32_t n = 0;
+    for (const waiting *q = w->head; q; q = q->next)
+        n += !strcmp(q->owner, owner);
+    return n;
+}
+
+const char *world_step_room(const world_t *w, const char *owner, char *buf, size_t cap)
+{
+    const cfg_t *cfg = w->cfg;
+    if (w->queued >= cfg->max_queued_steps)
+        snprintf(buf, cap, "%u step requests are queued (commands.max_queued_steps)", w->queued);
+    else if (queued_by(w, owner) >= cfg->max_queued_steps_per_client)
+        snprintf(buf, cap, "this client has %u step requests queued "
+                 "(commands.max_queued_steps_per_client): wait for their replies",
+                 queued_by(w, owner));
+    else
+        return NULL;
+    return buf;
+}
+
+bool world_enqueue(world_t *w, const char *owner, int conn, uint64_t n, void *token)
+{
+    waiting *q = calloc(1, sizeof *q);
+    if (!q)
+        return false;
+    q->token = token, q->conn = conn;
+    q->asked = q->remaining = n;
+    snprintf(q->owner, sizeof q->owner, "%s", owner);
+    if (w->tail)
+        w->tail->next = q;
+    else
+        w->head = q;
+    w->tail = q;
+    w->queued++;
+    return true;
+}
+
+bool world_wants_step(const world_t *w)
+{
+    return w->head && w->m.mode != CFG_RUNNING;
+}
+
+/* pop removes the head of the queue and returns it. */
+static waiting *pop(world_t *w)
+{
+    waiting *q = w->head;
+    w->head = q->next;
+    if (!w->head)
+        w->tail = NULL;
+    w->queued--;
+    return q;
+}
+
+/* next_turn puts at the head the oldest request of a client other than the one just
+ * answered, so that clients take turns and none waits behind another's whole queue. */
+static void next_turn(world_t *w, const char *last)
+{
+    waiting *prev = NULL;
+    for (waiting *q = w->head; q; prev = q, q = q->next) {
+        if (!strcmp(q->owner, last))
+            continue;
+        if (prev) {
+            prev->next = q->next;
+            if (w->tail == q)
+                w->tail = prev;
+            q->next = w->head;
+            w->head = q;
+        }
+        return;
+    }
+}
+
+void world_stepped(world_t *w)
+{
+    if (!w->head || --w->head->remaining > 0)
+        return;
+    waiting *q = pop(w);
+    next_turn(w, q->owner);
+    w->ops.finished(w->ops.ctx, q->token, q->asked, q->asked, NULL);
+    free(q);
+}
+
+void world_drop_conn(world_t *w, int conn)
+{
+    waiting **link = &w->head, *last = NULL;
+    while (*link) {
+        waiting *q = *link;
+        if (q->conn != conn) {
+            last = q, link = &q->next;
+            continue;
+        }
+        *link = q->next;
+        w->queued--;
+        w->ops.forget(w->ops.ctx, q->token);
+        free(q);
+    }
+    w->tail = last;
+}
+
+void world_drain(world_t *w, const char *why)
+{
+    /* Detach the queue first: answering may run a client's code paths that look at it. */
+    waiting *q = w->head;
+    w->head = w->tail = NULL;
+    w->queued = 0;
+    while (q) {
+        waiting *next = q->next;
+        w->ops.finished(w->ops.ctx, q->token, q->asked - q->remaining, q->asked, why);
+        free(q);
+        q = next;
+    }
+}
+
+uint32_t world_queued(const world_t *w)
+{
+    return w->queued;
+}

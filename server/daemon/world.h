@@ -1,0 +1,112 @@
+/* world.h - the world the daemon serves: the model, its blob tracker, the seed, the run
+ * mode and rate, the config's setup and schedule, and the queue of lockstep step
+ * requests. One owner for all of them, so that a reset, a mode change and a step each
+ * leave them consistent with one another:
+ *   - a reset builds the new world aside and swaps it in only when its setup succeeded,
+ *     so a failed reset changes nothing (not even the seed), and a successful one answers
+ *     every queued step request, whose steps were meant for the old world;
+ *   - a switch to running answers the queued step requests with the steps they got,
+ *     since a free-running model would otherwise run them on top later;
+ *   - the queue is capped in total and per client, and clients take turns in it.
+ *
+ * The world knows nothing of commands or sockets. A queued request is the transport's
+ * opaque token, handed back through world_queue_ops; the setup and schedule are run by
+ * the commands layer through the callbacks given to world_reset and world_run_schedule.
+ */
+#ifndef WORLD_H
+#define WORLD_H
+
+#include "blob.h"
+#include "config.h"
+#include "sim.h"
+
+#include <stdbool.h>
+#include <stdint.h>
+
+typedef struct world world_t;
+
+/* What becomes of a queued step request: finished answers it after `done` of its `asked`
+ * steps (why is NULL when all ran, else what stopped it); forget drops it unanswered
+ * (its connection closed). Each token is given back exactly once. */
+typedef struct {
+    void *ctx;
+    void (*finished)(void *ctx, void *token, uint64_t done, uint64_t asked, const char *why);
+    void (*forget)(void *ctx, void *token);
+} world_queue_ops;
+
+/* world_create makes a world with the config's mode and rate and no model yet: build one
+ * with world_reset. cfg is borrowed and must outlive the world. Stimulus ids of the
+ * first model start after stim_base. */
+world_t *world_create(const cfg_t *cfg, uint32_t stim_base);
+
+/* world_destroy forgets any queued request (ops.forget) and frees the model. */
+void world_destroy(world_t *w);
+
+void world_set_queue_ops(world_t *w, const world_queue_ops *ops);
+
+sim_t *world_sim(const world_t *w);
+blob_tracker *world_blobs(const world_t *w);
+uint64_t world_seed(const world_t *w);
+cfg_mode world_mode(const world_t *w);
+double world_rate(const world_t *w);
+bool world_in_setup(const world_t *w);
+
+/* world_blob_step: the step of the last blob analysis, or -1 when none ran yet. */
+int64_t world_blob_step(const world_t *w);
+
+/* The config's setup, run on a freshly built model (the world's model is the new one
+ * while it runs): false with msg naming the action that failed and why, and *code its
+ * error code. */
+typedef bool (*world_setup_fn)(void *ctx, world_t *w, ph_err *code, ph_msg *msg);
+
+/* world_reset builds the world again from the config with seed and runs the setup. On
+ * failure it returns the cause's code (PH_EIO for an unreadable arena image, the failing
+ * action's code for the setup, PH_ENOMEM) with msg, and the world is exactly as it was.
+ * On success the schedule starts again and queued step requests are answered. */
+ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, ph_msg *msg);
+
+/* world_set_mode changes the run mode; returns whether it changed. Switching to running
+ * answers the queued step requests (outside a setup, which a failed reset undoes). */
+bool world_set_mode(world_t *w, cfg_mode mode);
+
+void world_set_rate(world_t *w, double steps_per_s);
+
+/* A scheduled action of the config, run when its step comes (world_run_schedule). */
+typedef void (*world_action_fn)(void *ctx, world_t *w, const cfg_action *a);
+
+/* world_run_schedule runs every scheduled action whose step has come, in order. */
+void world_run_schedule(world_t *w, world_action_fn run, void *ctx);
+
+/* world_step runs the due scheduled actions, then one step of the model. */
+void world_step(world_t *w, world_action_fn run, void *ctx);
+
+/* world_blobs_now analyses the collective unless the last analysis is of this step. */
+void world_blobs_now(world_t *w);
+
+/* ---- the step queue ------------------------------------------------------------------ */
+
+/* world_step_room says why owner cannot queue another step request (into buf), or NULL
+ * when it can. */
+const char *world_step_room(const world_t *w, const char *owner, char *buf, size_t cap);
+
+/* world_enqueue queues a request of n steps from owner on connection conn; false when
+ * there is no memory (the caller still holds the token). Check world_step_room first. */
+bool world_enqueue(world_t *w, const char *owner, int conn, uint64_t n, void *token);
+
+/* world_wants_step: a queued request waits for a step, and the mode lets it run. */
+bool world_wants_step(const world_t *w);
+
+/* world_stepped counts one step against the head of the queue and, when that request
+ * has all its steps, answers it and gives the next client its turn. */
+void world_stepped(world_t *w);
+
+/* world_drop_conn forgets the requests that came on conn: no one is left to answer, and
+ * the model should not go on stepping for a client that left. */
+void world_drop_conn(world_t *w, int conn);
+
+/* world_drain answers every queued request, with why (at shutdown). */
+void world_drain(world_t *w, const char *why);
+
+uint32_t world_queued(const world_t *w);
+
+#endif
