@@ -5,7 +5,7 @@
  * morphological closing with a square of radius `close_radius` (default 2): occupied
  * cells are dilated by the radius, then the dilation is eroded by it. The closing fills
  * the vacancy domains and gaps narrower than 2 * radius + 1 cells inside a blob, and
- * keeps apart collectives separated by a wider gap (more than 5 cells by default). A
+ * keeps apart collectives separated by a wider gap (5 cells or more by default). A
  * component with fewer than `min_particles` particles (default 20) is stray: its
  * particles are counted, not listed.
  *

@@ -312,6 +312,11 @@ static ph_err h_irradiate(call *c)
  * are never reused, even across restarts (cmd_stim_base). */
 static ph_err not_found(call *c, const stim_store *ss, uint32_t id)
 {
+    if (stim_next_id(ss) == stim_base(ss) + 1)
+        return proto_fail(c->e, PH_ENOTFOUND, "stimulus",
+                          "no stimulus with id %u: this instance (%016" PRIx64 ") has issued no "
+                          "ids yet; an id from before a restart names nothing",
+                          id, c->d->instance);
     if (id <= stim_base(ss) || id >= stim_next_id(ss))
         return proto_fail(c->e, PH_ENOTFOUND, "stimulus",
                           "no stimulus with id %u: this instance (%016" PRIx64 ") issued ids %u to "
@@ -775,9 +780,12 @@ static ph_err h_telemetry(call *c)
     const char *field = cfg_check_live(&next, cfg, &err, why, sizeof why);
     if (field)
         return proto_fail(c->e, err, field, "%s", why);
+    /* As at start (main.c): settings that publish no frames need not fit one. */
     sim_view v = sim_get_view(csim(c));
-    field = tele_frame_misfit(v.w, v.h, next.frame_max_bytes, next.frame_downsample, why,
-                              sizeof why);
+    bool frames = next.frame_hz > 0 || next.frame_every > 0;
+    field = frames ? tele_frame_misfit(v.w, v.h, next.frame_max_bytes, next.frame_downsample,
+                                       why, sizeof why)
+                   : NULL;
     if (field) /* such settings could never publish a frame */
         return proto_fail(c->e, PH_EINVAL,
                           proto_field(c->req, field) ? field

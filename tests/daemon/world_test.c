@@ -292,6 +292,14 @@ static void test_config_and_command_agree(void)
                    by_config);
         }
     }
+    /* Settings that publish no frame need not fit one, in the config as in the command;
+     * asking for frames then is refused, as a config asking for them is. */
+    CHECK(ask(d, "{\"cmd\": \"telemetry\", \"frame_hz\": 0, \"frame_every\": 0, "
+                 "\"frame_downsample\": 1, \"frame_max_bytes\": 1024}") == PH_OK);
+    CHECK(ask(d, "{\"cmd\": \"telemetry\", \"frame_hz\": 5}") == PH_EINVAL);
+    CHECK(d->cfg->live.frame_hz == 0);
+    CHECK(ask(d, "{\"cmd\": \"telemetry\", \"frame_downsample\": 0, \"frame_max_bytes\": "
+                 "60000}") == PH_OK);
     /* 8 MiB frames: refused by --check-config before, accepted by the command */
     CHECK(config_with("frame_max_bytes", 8388608) == PH_OK);
     CHECK(ask(d, "{\"cmd\": \"telemetry\", \"frame_max_bytes\": 8388608}") == PH_OK);
