@@ -3,7 +3,8 @@
 
 # adversary.cpu: the costliest requests and configs within the size limits are cheap.
 add_executable(cpu_test cpu_test.c)
-target_include_directories(cpu_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_include_directories(cpu_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit
+                           ${CMAKE_CURRENT_SOURCE_DIR}/../daemon)
 target_link_libraries(cpu_test PRIVATE physarum_daemon)
 add_test(NAME adversary.cpu COMMAND cpu_test)
 set_tests_properties(adversary.cpu PROPERTIES TIMEOUT 120 LABELS adversary)

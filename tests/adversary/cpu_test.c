@@ -1,16 +1,15 @@
 /* cpu_test.c - adversary: the most expensive requests and configs an attacker can build
  * within the size limits cost little. Each request is at most 64 KiB (the default
  * commands.max_message_bytes; larger ones are refused by srv.c before parsing) and runs
- * through cmd_execute on a live in-memory world, as the daemon runs it: it must take
- * under 5 ms, be refused with the expected error, and leave the state hash as it was.
+ * through cmd_execute on a live in-memory world (tests/daemon/memd.h), as the daemon
+ * runs it: it must take under 5 ms, be refused with the expected error, and leave the
+ * state hash as it was.
  * Rendering it for the events channel (proto_to_json) must be as cheap. A config of
  * several MiB (the loader's limit is 4 MiB) must load, or be refused, in under a second.
  *
  *   cpu_test [CASE]     prints each case's cost
  */
-#include "cmd.h"
-#include "proto.h"
-
+#include "memd.h"
 #include "tcase.h"
 
 #include <inttypes.h>
@@ -46,25 +45,6 @@ static double now_s(void)
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
     return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
-
-/* ---- the world ----------------------------------------------------------------------- */
-
-static physd world;
-
-static physd *get_world(void)
-{
-    if (world.cfg)
-        return &world;
-    ph_msg m = {""};
-    const char *text = cfg_default_text(); /* 200 x 200, 3000 particles */
-    world.cfg = cfg_parse(text, strlen(text), "cpu_test", ".", &m);
-    world.mode = CFG_LOCKSTEP;
-    if (!world.cfg || !cmd_reset(&world, 1, &m)) {
-        fprintf(stderr, "cannot build the world: %s\n", m.text);
-        exit(2);
-    }
-    return &world;
 }
 
 /* ---- building requests --------------------------------------------------------------- */
@@ -254,6 +234,37 @@ static void build_big_id(req *r)
         msgpack_pack_int(&r->pk, 1000 + i);
 }
 
+/* ---- the world ----------------------------------------------------------------------- */
+
+static memd *world;
+
+/* The embedded default world (200 x 200, 3000 particles), in lockstep. */
+static memd *get_world(void)
+{
+    if (world)
+        return world;
+    ph_msg m = {""};
+    if (!(world = memd_open(cfg_default_text(), 1, &m))) {
+        fprintf(stderr, "cannot build the world: %s\n", m.text);
+        exit(2);
+    }
+    req q;
+    req_init(&q);
+    msgpack_pack_map(&q.pk, 1);
+    pack_s(&q, "cmd"), pack_s(&q, "lockstep");
+    memd_reply r;
+    memd_request(world, "cpu_test", q.sb.data, q.sb.size, &r);
+    msgpack_sbuffer_destroy(&q.sb);
+    char outcome[64];
+    memd_outcome(&r, outcome, sizeof outcome);
+    memd_reply_free(&r);
+    if (strcmp(outcome, "ok") || memd_mode(world) != CFG_LOCKSTEP) {
+        fprintf(stderr, "cannot enter lockstep: %s\n", outcome);
+        exit(2);
+    }
+    return world;
+}
+
 /* ---- running one ----------------------------------------------------------------------- */
 
 typedef struct {
@@ -279,38 +290,19 @@ static const req_case requests[] = {
     {NULL, NULL, NULL},
 };
 
-/* reply_error copies the reply's error code into code ("" when it succeeded). */
-static void reply_error(const msgpack_sbuffer *out, char *code, size_t cap)
+/* execute_once runs the request and returns its cost in seconds; code gets its outcome
+ * ("ok", or the error code and the field at fault). */
+static double execute_once(memd *d, const req *r, char *code, size_t cap)
 {
-    msgpack_unpacked u;
-    msgpack_unpacked_init(&u);
-    size_t off = 0;
-    code[0] = 0;
-    if (msgpack_unpack_next(&u, out->data, out->size, &off) == MSGPACK_UNPACK_SUCCESS &&
-        u.data.type == MSGPACK_OBJECT_MAP) {
-        const msgpack_object *e = proto_field(&u.data, "error");
-        if (!e || !proto_obj_str(e, code, cap))
-            snprintf(code, cap, "%s", e ? "?" : "");
-    } else {
-        snprintf(code, cap, "(no reply map)");
-    }
-    msgpack_unpacked_destroy(&u);
-}
-
-/* execute_once runs the request and returns its cost in seconds. */
-static double execute_once(physd *d, const req *r, char *code, size_t cap)
-{
-    msgpack_sbuffer out;
-    msgpack_sbuffer_init(&out);
-    cmd_pending p = {0, NULL, 0};
+    memd_reply rep;
     double t0 = now_s();
-    bool done = cmd_execute(d, "attacker", r->sb.data, r->sb.size, &out, &p);
+    memd_request(d, "attacker", r->sb.data, r->sb.size, &rep);
     double cost = now_s() - t0;
-    if (done)
-        reply_error(&out, code, cap);
-    else
-        snprintf(code, cap, "(pending)"), free(p.id);
-    msgpack_sbuffer_destroy(&out);
+    memd_outcome(&rep, code, cap);
+    code[strcspn(code, " ")] = 0; /* the code alone: some fields here are binary keys */
+    if (rep.waited)
+        snprintf(code, cap, "(a step ran)");
+    memd_reply_free(&rep);
     return cost;
 }
 
@@ -334,13 +326,13 @@ static double render_cost(const req *r)
 /* A cost is the best of three runs: the algorithm's, not the scheduler's. */
 static void run_request(const req_case *rc)
 {
-    physd *d = get_world();
+    memd *d = get_world();
     req r;
     req_init(&r);
     rc->build(&r);
     CHECKF(r.sb.size <= REQUEST_MAX, "%s is %zu bytes", rc->name, r.sb.size);
-    uint64_t hash = sim_hash(d->sim);
-    uint32_t stimuli = stim_count(sim_stimuli(d->sim));
+    uint64_t hash = memd_hash(d);
+    uint32_t stimuli = stim_count(sim_stimuli(memd_sim(d)));
     double best = 1e9;
     char code[48] = "";
     for (int i = 0; i < 3; i++) {
@@ -354,8 +346,8 @@ static void run_request(const req_case *rc)
             r.sb.size, best * 1e3, render * 1e3);
     CHECKF(best < budget(REQUEST_BUDGET_S), "%s costs %.3f ms", rc->name, best * 1e3);
     CHECKF(render < budget(REQUEST_BUDGET_S), "%s renders in %.3f ms", rc->name, render * 1e3);
-    CHECK(sim_hash(d->sim) == hash);
-    CHECK(stim_count(sim_stimuli(d->sim)) == stimuli);
+    CHECK(memd_hash(d) == hash);
+    CHECK(stim_count(sim_stimuli(memd_sim(d))) == stimuli);
     msgpack_sbuffer_destroy(&r.sb);
 }
 
@@ -495,10 +487,6 @@ static const tcase cases[] = {
 int main(int argc, char **argv)
 {
     int rc = tcase_main(cases, argc, argv);
-    if (world.cfg) {
-        blob_tracker_destroy(world.blobs);
-        sim_destroy(world.sim);
-        cfg_destroy(world.cfg);
-    }
+    memd_close(world);
     return rc;
 }

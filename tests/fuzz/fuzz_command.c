@@ -1,48 +1,50 @@
 /* fuzz_command.c - libFuzzer target: arbitrary bytes as a command request, executed on a
- * small live world (decoder, validator and handlers together). Every input must produce
- * exactly one reply map, or a pending step, and never crash or leak. */
-#include "cmd.h"
+ * small live world (decoder, validator and handlers together), built in memory by
+ * tests/daemon/memd.h. Every input must produce exactly one reply map, or a pending step,
+ * and never crash or leak. */
+#include "fuzz.h"
+#include "memd.h"
 
 #include <stdlib.h>
 #include <string.h>
 
-static physd world;
+static const char config[] = "{\"seed\": 1, \"arena\": {\"width\": 48, \"height\": 48},"
+                             "\"run\": {\"mode\": \"lockstep\"}, \"setup\": "
+                             "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}],"
+                             "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096},"
+                             "\"telemetry\": {\"frame_max_bytes\": 4096}}";
+static memd *world;
+static char outcome[96] = "(none)";
 
-static void setup(void)
+void fuzz_fresh(void)
 {
     ph_msg m;
-    static const char cfg[] = "{\"arena\": {\"width\": 48, \"height\": 48}, \"setup\": "
-                              "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}],"
-                              "\"commands\": {\"max_step\": 20, \"max_frame_bytes\": 4096},"
-                              "\"telemetry\": {\"frame_max_bytes\": 4096}}";
-    world.cfg = cfg_parse(cfg, strlen(cfg), "fuzz", ".", &m);
-    world.mode = CFG_LOCKSTEP;
-    if (!world.cfg || !cmd_reset(&world, 1, &m))
+    memd_close(world);
+    if (!(world = memd_open(config, 0, &m)))
         abort();
+}
+
+const char *fuzz_outcome(void)
+{
+    return outcome;
 }
 
 int LLVMFuzzerTestOneInput(const unsigned char *data, size_t len)
 {
-    if (!world.cfg)
-        setup();
+    if (!world)
+        fuzz_fresh();
+    snprintf(outcome, sizeof outcome, "(too long)");
     if (len > 65536)
         return 0;
-    msgpack_sbuffer out;
-    msgpack_sbuffer_init(&out);
-    cmd_pending p = {0, NULL, 0};
-    bool done = cmd_execute(&world, "fuzzer", (const char *)data, len, &out, &p);
-    if (!done) {
-        for (uint64_t i = 0; i < p.remaining; i++)
-            sim_step(world.sim);
-        cmd_finish_step(&world, &p, &out);
-    }
-    if (out.size == 0)
-        abort(); /* every request gets a reply */
-    msgpack_sbuffer_destroy(&out);
+    memd_reply r;
+    memd_request(world, "fuzzer", data, len, &r);
+    if (!r.map)
+        abort(); /* every request gets one reply map */
+    memd_outcome(&r, outcome, sizeof outcome);
+    memd_reply_free(&r);
     /* Keep the world small and bounded across inputs. */
-    if (sim_particle_count(world.sim) > 2000 || stim_count(sim_stimuli(world.sim)) > 200) {
-        ph_msg m;
-        cmd_reset(&world, 1, &m);
-    }
+    const sim_t *s = memd_sim(world);
+    if (sim_particle_count(s) > 2000 || stim_count(sim_stimuli(s)) > 200)
+        fuzz_fresh();
     return 0;
 }

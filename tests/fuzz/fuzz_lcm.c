@@ -4,6 +4,7 @@
  * (ctl and snap keep copies; ctl prints the status's mode escaped). It must never crash,
  * leak or allocate beyond the bytes it was given; and what it accepts must be exactly
  * what lcm-gen's encoder writes: decoded and encoded again, it comes back byte for byte. */
+#include "fuzz.h"
 #include "lcm_samples.h"
 #include "phc.h"
 
@@ -41,11 +42,22 @@ static void keep(const phc_msg *m)
     }
 }
 
+static const char *outcome = "(none)";
+
+void fuzz_fresh(void) {}
+
+const char *fuzz_outcome(void)
+{
+    return outcome;
+}
+
 int LLVMFuzzerTestOneInput(const unsigned char *data, size_t len)
 {
     phc_msg m;
+    outcome = "refused";
     if (phc_lcm_decode(PHC_FUZZ_TYPE, data, len, &m, NULL) != PH_OK)
         return 0;
+    outcome = "accepted";
     uint8_t *again = malloc(len);
     if (!again || sample_reencode(PHC_FUZZ_TYPE, &m, again, (int)len) != (int)len ||
         memcmp(again, data, len))

@@ -207,17 +207,40 @@ class ManyClients(unittest.TestCase):
         self.assertGreaterEqual(st["commands_rejected"], 16 * 20)
 
 
+BAD_INPUT = dict(LOCKSTEP, commands={"max_message_bytes": 4096})
+
+
+def observable(d):
+    """What a client can see of a daemon's state, but the counters and connections."""
+    st = d.call(cmd="status", hash=True)
+    seen = {k: st[k] for k in ("state_hash", "step", "mode", "rate", "seed", "particles",
+                               "stimuli", "queued_steps")}
+    seen["list"] = d.call(cmd="list")["stimuli"]
+    seen["params"] = d.call(cmd="get")["params"]
+    seen["telemetry"] = {k: v for k, v in d.call(cmd="telemetry").items()
+                         if k not in ("step", "instance")}
+    return seen
+
+
 class BadInput(unittest.TestCase):
     """Each class of bad input gets an error reply, changes nothing, and the daemon goes
-    on serving."""
+    on serving. The tests share one daemon, and each must leave it as it found it
+    (checked after every test), so that none depends on another or on their order; the
+    one that changes the state (vanished clients pause it and queue steps) has its own."""
 
     @classmethod
     def setUpClass(cls):
-        cls.d = Daemon(dict(LOCKSTEP, commands={"max_message_bytes": 4096}))
+        cls.d = Daemon(BAD_INPUT)
 
     @classmethod
     def tearDownClass(cls):
         cls.d.stop()
+
+    def setUp(self):
+        self.seen = observable(self.d)
+
+    def tearDown(self):
+        self.assertEqual(observable(self.d), self.seen, "the test changed the shared daemon")
 
     def raw(self, data):
         self.d.client.send_raw(data)
@@ -293,18 +316,39 @@ class BadInput(unittest.TestCase):
         self.assertEqual(r["name"], "pID")
 
     def test_vanished_clients(self):
-        for _ in range(5):
-            c = Client(self.d.endpoint, None, zmq.Context())
-            c.call(cmd="pause")
-            c.send_raw(msgpack.packb({"cmd": "step", "n": 2000}))
-            c.close()  # gone before the reply
-        half = zmq.Context().socket(zmq.DEALER)
-        half.connect(self.d.endpoint)
-        half.send(b"x", zmq.SNDMORE)  # a multipart message never finished
-        half.close(linger=0)
-        st = self.d.call(cmd="status")
-        self.assertTrue(st["ok"])
-        self.d.call(cmd="lockstep")
+        d = Daemon(BAD_INPUT)  # its own: these clients pause it and queue steps
+        try:
+            clients = [Client(d.endpoint, None, zmq.Context()) for _ in range(5)]
+            for c in clients:
+                c.call(cmd="pause")
+                c.send_raw(msgpack.packb({"cmd": "step", "n": 2000}))  # 10 s each at 200/s
+            deadline = time.time() + 5
+            while d.call(cmd="status")["queued_steps"] < 5:  # all taken, and waiting
+                self.assertLess(time.time(), deadline, "the step requests were not queued")
+                time.sleep(0.02)
+            for c in clients:
+                c.close()  # gone before the reply
+            half = zmq.Context().socket(zmq.DEALER)
+            half.connect(d.endpoint)
+            half.send(b"x", zmq.SNDMORE)  # a multipart message never finished
+            half.close(linger=0)
+            # Their steps go with their connections (PROTOCOL.md "step"): nothing stays
+            # queued and the model stops, short of the 10,000 steps they asked for.
+            deadline = time.time() + 5
+            while True:
+                a = d.call(cmd="status")
+                time.sleep(0.2)
+                b = d.call(cmd="status")
+                if b["queued_steps"] == 0 and b["step"] == a["step"]:
+                    break
+                self.assertLess(time.time(), deadline, f"vanished clients' steps still run: {b}")
+            self.assertLess(b["step"], 10000)
+            self.assertEqual(b["mode"], "paused")
+            r = d.call(cmd="step", n=3)  # and a client still here is served
+            self.assertTrue(r["ok"], r)
+            self.assertEqual(r["step"], b["step"] + 3)
+        finally:
+            self.assertEqual(d.stop(), 0)
 
 
 class Faults(unittest.TestCase):
