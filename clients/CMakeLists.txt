@@ -36,6 +36,7 @@ if(TARGET physarum_java)
     DEPENDS ${spy_sources} physarum_java ${PHYSARUM_JAR}
     COMMENT "javac: lcm-spy plugins")
   add_custom_target(physarum_spy_jar ALL DEPENDS ${PHYSARUM_SPY_JAR})
+  install(FILES ${PHYSARUM_SPY_JAR} DESTINATION ${PHYSARUM_INSTALL_JAVADIR})
 
   # Their headless test (tests/CMakeLists.txt unit.spy_render).
   add_custom_command(
@@ -54,3 +55,26 @@ target_link_libraries(physarum-snap PRIVATE phc PkgConfig::PNG m)
 
 add_executable(physarum-keygen keygen.c)
 target_link_libraries(physarum-keygen PRIVATE phc)
+
+install(TARGETS physarum-ctl physarum-steer physarum-snap physarum-keygen
+        RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(PROGRAMS physarum-netns DESTINATION ${CMAKE_INSTALL_BINDIR})
+# physarum-spy finds the jars of a build tree beside the sources; its installed copy is
+# this script with the one line `jar_dir=""` set to the installed jars, relative to the
+# script's own directory (so a prefix can move).
+if(TARGET physarum_spy_jar)
+  set(spy_jar_full ${PHYSARUM_INSTALL_JAVADIR})
+  if(NOT IS_ABSOLUTE ${spy_jar_full})
+    set(spy_jar_full ${CMAKE_INSTALL_PREFIX}/${spy_jar_full})
+  endif()
+  file(RELATIVE_PATH spy_jar_dir ${CMAKE_INSTALL_FULL_BINDIR} ${spy_jar_full})
+  file(READ ${CMAKE_CURRENT_SOURCE_DIR}/physarum-spy spy_text)
+  string(REPLACE "\njar_dir=\"\"\n" "\njar_dir=\"${spy_jar_dir}\"\n" spy_installed "${spy_text}")
+  if(spy_installed STREQUAL spy_text)
+    message(FATAL_ERROR "clients/physarum-spy: no line jar_dir=\"\" to set for its install")
+  endif()
+  file(WRITE ${CMAKE_CURRENT_BINARY_DIR}/install/physarum-spy "${spy_installed}")
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS physarum-spy)
+  install(PROGRAMS ${CMAKE_CURRENT_BINARY_DIR}/install/physarum-spy
+          DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()

@@ -32,6 +32,8 @@ target_compile_options(physarum_msgs PRIVATE -w)
 # LCM's own lcm_coretypes.h memcpy()s zero-length arrays from NULL pointers, which
 # UBSan reports; it is theirs, harmless, and not checked here.
 target_compile_options(physarum_msgs PRIVATE -fno-sanitize=nonnull-attribute)
+# The types, for clients in other languages (lcm-gen them; msgs/PROTOCOL.md).
+install(FILES ${lcm_files} DESTINATION ${CMAKE_INSTALL_DATADIR}/physarumd/lcm)
 
 find_program(JAVAC javac)
 find_program(JAR jar)
@@ -49,6 +51,7 @@ if(JAVAC AND JAR AND EXISTS ${LCM_JAR})
     DEPENDS ${lcm_files}
     COMMENT "lcm-gen: Java types for lcm-spy")
   add_custom_target(physarum_java ALL DEPENDS ${PHYSARUM_JAR})
+  install(FILES ${PHYSARUM_JAR} DESTINATION ${PHYSARUM_INSTALL_JAVADIR})
 endif()
 # The fuzz_lcm_* targets reach the generated decoders and encoders: with PHYSARUM_FUZZ
 # they are instrumented for coverage like everything else (top-level CMakeLists.txt).

@@ -1,9 +1,26 @@
 # The simulation core: pure C, no I/O but image decoding from memory and file reading.
-add_library(physarum_core STATIC
-  core/ph_err.c core/rng.c core/params.c core/shape.c core/image.c core/arena.c
-  core/hash.c core/stim.c core/sim.c core/blob.c core/frame.c core/file.c)
-target_include_directories(physarum_core PUBLIC core)
-target_link_libraries(physarum_core PUBLIC PkgConfig::PNG m)
+# physarum_core_library(NAME [BASELINE]) builds it as the static library NAME, with the
+# determinism flags (top-level CMakeLists.txt) on its own sources only. BASELINE (or
+# PHYSARUM_BASELINE_ONLY) compiles it without the AVX2 clone of the diffusion stage
+# (sim.c, PHYSARUM_NO_CLONES): tests/unit compares the two builds' bits.
+function(physarum_core_library name)
+  cmake_parse_arguments(arg "BASELINE" "" "" ${ARGN})
+  set(dir ${PROJECT_SOURCE_DIR}/server/core)
+  add_library(${name} STATIC
+    ${dir}/ph_err.c ${dir}/rng.c ${dir}/params.c ${dir}/shape.c ${dir}/image.c ${dir}/arena.c
+    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c)
+  target_include_directories(${name} PUBLIC ${dir})
+  target_compile_options(${name} PRIVATE ${PHYSARUM_DETERMINISM_FLAGS})
+  if(arg_BASELINE OR PHYSARUM_BASELINE_ONLY)
+    target_compile_definitions(${name} PRIVATE PHYSARUM_NO_CLONES)
+  endif()
+  target_link_libraries(${name} PUBLIC PkgConfig::PNG m)
+endfunction()
+physarum_core_library(physarum_core)
+
+if(PHYSARUM_CORE_ONLY)
+  return()
+endif()
 
 # The daemon's adapters: configuration (cJSON), protocol (msgpack), commands, telemetry
 # (LCM) and the command socket (ZeroMQ). A library, so tests and fuzzers link them too.
@@ -16,3 +33,4 @@ target_link_libraries(physarum_daemon PUBLIC physarum_core physarum_msgs
 add_executable(physarumd daemon/main.c)
 target_link_libraries(physarumd PRIVATE physarum_daemon)
 target_compile_definitions(physarumd PRIVATE PHYSARUMD_VERSION="${PROJECT_VERSION}")
+install(TARGETS physarumd RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

@@ -14,6 +14,13 @@ add_test(NAME unit.version COMMAND physarumd --version)
 set_tests_properties(unit.version PROPERTIES LABELS unit
                      PASS_REGULAR_EXPRESSION "^physarumd ${PROJECT_VERSION}\n$")
 
+# cmake --install gives a usable prefix: the installed daemon, clients, jars and configs,
+# checked from a temporary prefix (tests/install_test.sh), in a private network namespace.
+add_test(NAME install.prefix
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh bash
+                 ${CMAKE_CURRENT_SOURCE_DIR}/install_test.sh ${CMAKE_BINARY_DIR} ${PROJECT_VERSION})
+set_tests_properties(install.prefix PROPERTIES TIMEOUT 120 LABELS install)
+
 # The lcm-spy plugins (clients/java/spy): their drawing checked pixel by pixel against
 # the frames, headless; then physarum-spy itself, with and without a display (Xvfb).
 if(TARGET spy_render_test)

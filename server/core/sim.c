@@ -616,9 +616,15 @@ static inline void column_sum(const float *restrict a, const float *restrict b,
 
 /* Diffusion is the one stage that vectorises; AVX2 doubles its width where the CPU has
  * it. Additions and multiplications are the same IEEE operations in either clone (no
- * contraction), so the result is bit-identical whichever runs. Row sums live in a
- * rolling buffer of three rows, which stays in the L1 cache. */
-__attribute__((target_clones("avx2", "default"))) static void diffuse(sim_t *s)
+ * contraction), so the result is bit-identical whichever runs (unit.avx2_baseline
+ * compares a build without the clone, PHYSARUM_NO_CLONES, to this one). Row sums live in
+ * a rolling buffer of three rows, which stays in the L1 cache. */
+#ifdef PHYSARUM_NO_CLONES
+#define DIFFUSE_CLONES
+#else
+#define DIFFUSE_CLONES __attribute__((target_clones("avx2", "default")))
+#endif
+DIFFUSE_CLONES static void diffuse(sim_t *s)
 {
     fill_ring(s, s->trail);
     const ptrdiff_t S = s->stride;
@@ -702,11 +708,11 @@ double sim_trail_mass(const sim_t *s)
     return m;
 }
 
-double sim_light_at(const sim_t *s, int x, int y)
+double sim_light_at(sim_t *s, int x, int y)
 {
     if (x < 0 || y < 0 || x >= s->w || y >= s->h)
         return 1.0;
-    refresh_light((sim_t *)s);
+    refresh_light(s);
     return s->lit ? s->light[pidx(s, x, y)] : 1.0;
 }
 

@@ -141,8 +141,10 @@ bool sim_stim_set_base(sim_t *s, uint32_t base);
 stim_t sim_stim_attract(const sim_t *s, shape_t shape);
 stim_t sim_stim_light(shape_t shape, double weight);
 
-/* sim_light_at returns the light weight of cell (x, y) (1 = unlit). */
-double sim_light_at(const sim_t *s, int x, int y);
+/* sim_light_at returns the light weight of cell (x, y) (1 = unlit), as the sensory stage
+ * reads it: from the light map, which it first rebuilds if the lights changed since (so
+ * it may write to s; the map derives from the stimuli, which sim_hash covers). */
+double sim_light_at(sim_t *s, int x, int y);
 
 /* sim_hash returns a 64-bit hash of the complete state: parameters, step, random
  * stream, particles (in storage order), lattice, trail and stimuli. */

@@ -279,15 +279,15 @@ static bool name_reserved(const unsigned char *b, size_t n)
  * is the identity frame itself when printable and not reserved, else "c-" and its full
  * hex: distinct identities always give distinct names (STIM_OWNER_MAX holds the hex of
  * the longest identity libzmq accepts, 255 bytes). */
-static void client_name(const zmq_msg_t *id, zmq_msg_t *body, bool curve, char *out, size_t cap)
+static void client_name(zmq_msg_t *id, zmq_msg_t *body, bool curve, char *out, size_t cap)
 {
     const char *key = curve ? zmq_msg_gets(body, "User-Id") : NULL;
     if (curve) {
         snprintf(out, cap, "k-%s", key && *key ? key : "?");
         return;
     }
-    const unsigned char *b = zmq_msg_data((zmq_msg_t *)id);
-    size_t n = zmq_msg_size((zmq_msg_t *)id);
+    const unsigned char *b = zmq_msg_data(id); /* libzmq takes no const message */
+    size_t n = zmq_msg_size(id);
     if (n < cap && name_printable(b, n) && !name_reserved(b, n)) {
         memcpy(out, b, n);
         out[n] = 0;

@@ -83,7 +83,29 @@ tele_stats tele_get_stats(const tele_t *t)
     return t->stats;
 }
 
-static void fill_blob(physarum_blob_t *o, const blob_desc *b)
+/* LCM's generated types declare strings `char *` and arrays `T *`, though publishing only
+ * reads them. What a message describes is const here (the core's blobs and stimuli, the
+ * callers' strings), so a message points into copies made for it, never into that data
+ * through a cast. copy_text and copy_nums append to such a copy and advance its cursor. */
+static char *copy_text(char **cursor, const char *s)
+{
+    size_t n = strlen(s) + 1;
+    char *out = memcpy(*cursor, s, n);
+    *cursor += n;
+    return out;
+}
+
+static double *copy_nums(double **cursor, const double *v, int n)
+{
+    double *out = *cursor;
+    if (n > 0)
+        memcpy(out, v, (size_t)n * sizeof *v);
+    *cursor += n;
+    return out;
+}
+
+/* fill_blob fills o from b; absorbed holds BLOB_MAX_ABSORBED ids for it. */
+static void fill_blob(physarum_blob_t *o, const blob_desc *b, int32_t *absorbed)
 {
     o->id = (int32_t)b->id, o->parent = (int32_t)b->parent;
     o->count = (int32_t)b->count, o->area = (int32_t)b->area;
@@ -93,20 +115,24 @@ static void fill_blob(physarum_blob_t *o, const blob_desc *b)
     o->major = b->major, o->minor = b->minor, o->circularity = b->circularity;
     o->mean_flux = b->mean_flux, o->vx = b->vx, o->vy = b->vy;
     o->born = (int64_t)b->born, o->lineage_step = (int64_t)b->lineage_step;
-    o->nabsorbed = (int32_t)b->nabsorbed;
-    o->absorbed = (int32_t *)b->absorbed; /* same layout: uint32 ids below 2^31 */
+    o->nabsorbed = (int32_t)(b->nabsorbed < BLOB_MAX_ABSORBED ? b->nabsorbed : BLOB_MAX_ABSORBED);
+    for (int32_t k = 0; k < o->nabsorbed; k++)
+        absorbed[k] = (int32_t)b->absorbed[k]; /* ids stay below 2^31 */
+    o->absorbed = absorbed;
 }
 
 void tele_blobs(tele_t *t, physd *d)
 {
     uint32_t n = blob_count(d->blobs);
     physarum_blob_t *items = calloc(n ? n : 1, sizeof *items);
-    if (!items) {
+    int32_t *absorbed = calloc((size_t)(n ? n : 1) * BLOB_MAX_ABSORBED, sizeof *absorbed);
+    if (!items || !absorbed) {
+        free(items), free(absorbed);
         t->stats.errors++;
         return;
     }
     for (uint32_t i = 0; i < n; i++)
-        fill_blob(&items[i], blob_at(d->blobs, i));
+        fill_blob(&items[i], blob_at(d->blobs, i), absorbed + (size_t)i * BLOB_MAX_ABSORBED);
     physarum_blobs_t m = {utime_now(),
                           (int64_t)blob_step(d->blobs),
                           (int32_t)sim_particle_count(d->sim),
@@ -117,6 +143,7 @@ void tele_blobs(tele_t *t, physd *d)
     tele_channel(t, "BLOBS", ch, sizeof ch);
     count(t, physarum_blobs_t_publish(t->lcm, ch, &m));
     free(items);
+    free(absorbed);
 }
 
 #define MAX_DOWNSAMPLE 64
@@ -188,48 +215,80 @@ void tele_frame(tele_t *t, physd *d)
     count(t, physarum_flux_frame_t_publish(t->lcm, ch, &f));
 }
 
-static void fill_stimulus(physarum_stimulus_t *o, const stim_t *s)
+static const char *stim_kind_name(const stim_t *s)
+{
+    return s->kind == STIM_LIGHT ? "light" : "attract";
+}
+
+static int stim_vertices(const stim_t *s)
+{
+    return s->shape.kind == SHAPE_POLYGON ? s->shape.nverts : 0;
+}
+
+/* stim_text_bytes is what fill_stimulus copies to the text cursor for s. */
+static size_t stim_text_bytes(const stim_t *s)
+{
+    size_t names = strlen(stim_kind_name(s)) + strlen(shape_kind_name(s->shape.kind));
+    return names + strlen(s->owner) + 3; /* three strings, each with its NUL */
+}
+
+/* fill_stimulus fills o from s, copying its strings and vertices (stim_text_bytes and
+ * 2 stim_vertices) to the cursors. */
+static void fill_stimulus(physarum_stimulus_t *o, const stim_t *s, char **text, double **nums)
 {
     memset(o, 0, sizeof *o);
     o->id = (int32_t)s->id;
-    o->kind = (char *)(s->kind == STIM_LIGHT ? "light" : "attract");
-    o->shape = (char *)shape_kind_name(s->shape.kind);
+    o->kind = copy_text(text, stim_kind_name(s));
+    o->shape = copy_text(text, shape_kind_name(s->shape.kind));
     o->x = s->shape.x, o->y = s->shape.y, o->w = s->shape.w, o->h = s->shape.h;
     o->r = s->shape.r;
-    o->nverts = s->shape.kind == SHAPE_POLYGON ? s->shape.nverts : 0;
-    o->vx = (double *)s->shape.vx, o->vy = (double *)s->shape.vy;
+    o->nverts = stim_vertices(s);
+    o->vx = copy_nums(nums, s->shape.vx, o->nverts);
+    o->vy = copy_nums(nums, s->shape.vy, o->nverts);
     o->value = s->value, o->covered = s->covered, o->capacity = s->capacity;
     o->remaining = s->remaining, o->is_covered = s->is_covered, o->weight = s->weight;
     o->placed = (int64_t)s->placed, o->expires = (int64_t)s->expires;
-    o->owner = (char *)s->owner;
+    o->owner = copy_text(text, s->owner);
 }
 
 void tele_stimuli(tele_t *t, physd *d)
 {
     const stim_store *ss = sim_stimuli(d->sim);
     uint32_t n = stim_count(ss);
+    size_t text_bytes = 1, vertices = 1;
+    for (uint32_t i = 0; i < n; i++) {
+        text_bytes += stim_text_bytes(stim_at(ss, i));
+        vertices += 2 * (size_t)stim_vertices(stim_at(ss, i));
+    }
     physarum_stimulus_t *items = calloc(n ? n : 1, sizeof *items);
-    if (!items) {
+    char *text = malloc(text_bytes), *tc = text;
+    double *nums = malloc(vertices * sizeof *nums), *nc = nums;
+    if (!items || !text || !nums) {
+        free(items), free(text), free(nums);
         t->stats.errors++;
         return;
     }
     for (uint32_t i = 0; i < n; i++)
-        fill_stimulus(&items[i], stim_at(ss, i));
+        fill_stimulus(&items[i], stim_at(ss, i), &tc, &nc);
     physarum_stimuli_t m = {utime_now(), (int64_t)sim_step_count(d->sim), (int32_t)n, items};
     char ch[64];
     tele_channel(t, "STIMULI", ch, sizeof ch);
     count(t, physarum_stimuli_t_publish(t->lcm, ch, &m));
     free(items);
+    free(text);
+    free(nums);
 }
 
 void tele_status(tele_t *t, physd *d, double steps_per_s)
 {
+    char mode[16]; /* a copy: see copy_text */
+    snprintf(mode, sizeof mode, "%s", cfg_mode_name(d->mode));
     physarum_status_t m = {
         .utime = utime_now(),
         .step = (int64_t)sim_step_count(d->sim),
         .steps_per_s = steps_per_s,
         .target_rate = d->rate,
-        .mode = (char *)cfg_mode_name(d->mode),
+        .mode = mode,
         .particles = (int32_t)sim_particle_count(d->sim),
         .blobs = (int32_t)blob_count(d->blobs),
         .clients = (int32_t)d->clients,
@@ -253,14 +312,20 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
 void tele_event(tele_t *t, uint64_t step, const char *client, const char *command, const char *args,
                 const char *result, const char *message)
 {
-    physarum_event_t m = {utime_now(),
-                          (int64_t)step,
-                          (char *)client,
-                          (char *)command,
-                          (char *)args,
-                          (char *)result,
-                          (char *)(message ? message : "")};
+    const char *in[5] = {client, command, args, result, message ? message : ""};
+    size_t bytes = 0;
+    for (int i = 0; i < 5; i++)
+        bytes += strlen(in[i]) + 1;
+    char *text = malloc(bytes), *tc = text, *out[5]; /* copies: see copy_text */
+    if (!text) {
+        t->stats.errors++;
+        return;
+    }
+    for (int i = 0; i < 5; i++)
+        out[i] = copy_text(&tc, in[i]);
+    physarum_event_t m = {utime_now(), (int64_t)step, out[0], out[1], out[2], out[3], out[4]};
     char ch[64];
     tele_channel(t, "EVENTS", ch, sizeof ch);
     count(t, physarum_event_t_publish(t->lcm, ch, &m));
+    free(text);
 }

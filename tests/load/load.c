@@ -454,7 +454,7 @@ static int parse(int argc, char **argv)
                     8,
                     0,
                     1};
-    for (int i = 1; i < argc; i++) {
+    for (int i = 1; i < argc; i += 2) { /* every option takes a value */
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
         int seed = 0, rc = 0;
         if (!strcmp(a, "--endpoint") && v)
@@ -483,7 +483,6 @@ static int parse(int argc, char **argv)
         }
         if (rc)
             return -1;
-        i++;
     }
     return 0;
 }

@@ -257,9 +257,9 @@ static void touch_stimulus(churn *c)
 /* status returns the daemon's step and its count of stimuli owned by "soak". */
 static int64_t status(churn *c, int *owned)
 {
-    static const char req[] = "\x81\xa3"
-                              "cmd\xa4list";
-    msgpack_sbuffer sb = {sizeof req - 1, (char *)req, 0};
+    char req[] = "\x81\xa3" /* not const: msgpack_sbuffer holds a char * (call only reads it) */
+                 "cmd\xa4list";
+    msgpack_sbuffer sb = {sizeof req - 1, req, 0};
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
     int64_t step = -1;

@@ -6,8 +6,33 @@ foreach(t sim blob frame image behaviour shape file invariants)
   set_tests_properties(unit.${t} PROPERTIES TIMEOUT 300 LABELS unit)
 endforeach()
 
+# The AVX2 and baseline builds give the same bits: core_hashes prints the hashes of a few
+# scripted runs (fixed and periodic, lit, the prefetching variants, a lattice past the
+# cache threshold), linked once with the core as built (its diffusion has an AVX2 clone,
+# chosen at run time by the CPU) and once with a second core built without the clone.
+# avx2_baseline.sh compares them; it is skipped, saying so, on a CPU without AVX2.
+if(NOT PHYSARUM_BASELINE_ONLY)
+  physarum_core_library(physarum_core_baseline BASELINE)
+  foreach(v clones baseline)
+    set(core physarum_core)
+    if(v STREQUAL baseline)
+      set(core physarum_core_baseline)
+    endif()
+    add_executable(core_hashes_${v} core_hashes.c)
+    target_compile_definitions(core_hashes_${v} PRIVATE CORE_VARIANT="${v}")
+    target_link_libraries(core_hashes_${v} PRIVATE ${core})
+  endforeach()
+  add_test(NAME unit.avx2_baseline
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/avx2_baseline.sh
+                   $<TARGET_FILE:core_hashes_clones> $<TARGET_FILE:core_hashes_baseline>)
+  set_tests_properties(unit.avx2_baseline PROPERTIES TIMEOUT 120 LABELS unit
+                       SKIP_RETURN_CODE 77)
+endif()
+
 # The client library (clients/lib): safe LCM decoding of every type, key files, replies.
-add_executable(phc_test phc_test.c)
-target_link_libraries(phc_test PRIVATE phc)
-add_test(NAME unit.phc COMMAND phc_test)
-set_tests_properties(unit.phc PROPERTIES TIMEOUT 60 LABELS unit)
+if(TARGET phc)
+  add_executable(phc_test phc_test.c)
+  target_link_libraries(phc_test PRIVATE phc)
+  add_test(NAME unit.phc COMMAND phc_test)
+  set_tests_properties(unit.phc PROPERTIES TIMEOUT 60 LABELS unit)
+endif()
