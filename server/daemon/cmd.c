@@ -939,6 +939,8 @@ static ph_err h_frame(call *c)
 #define EXPIRES INT("expires", 0, 9007199254740992.0)
 #define WEIGHT NUMO("weight", 0, 1)
 #define COUNT {"n", CMD_INT, 1, UINT32_MAX, true, false}
+#define NO_FIELDS {NULL, CMD_ANY, 0, 0, false, false}
+#define INT_UNBOUNDED 9.3e18 /* above INT64_MAX as a double: check_value reads it as no bound */
 #define LIVE_FIELD_HZ(n, lo, hi) NUM(#n, lo, hi)
 #define LIVE_FIELD_U32(n, lo, hi) INT(#n, lo, hi)
 #define LIVE_FIELD(n, kind, lo, hi) LIVE_FIELD_##kind(n, lo, hi),
@@ -958,7 +960,7 @@ static const command commands[] = {
       EXPIRES}},
     {"remove", h_remove, true, {STIM_ID}},
     {"clear", h_clear, true, {STR("owner")}},
-    {"list", h_list, false, {{NULL}}},
+    {"list", h_list, false, {NO_FIELDS}},
     {"place", h_place, true, {COUNT, STR("where"), SHAPE_FIELDS}},
     {"add_blob", h_add_blob, true,
      {COUNT, {"x", CMD_NUM, -COORD, COORD, true, false},
@@ -970,14 +972,14 @@ static const command commands[] = {
      {STR("name"), {"value", CMD_ANY, 0, 0, false, false},
       {"params", CMD_MAP, 0, 0, false, false}}},
     {"get", h_get, false, {STR("name")}},
-    {"pause", h_pause, true, {{NULL}}},
-    {"resume", h_resume, true, {{NULL}}},
-    {"lockstep", h_lockstep, true, {{NULL}}},
+    {"pause", h_pause, true, {NO_FIELDS}},
+    {"resume", h_resume, true, {NO_FIELDS}},
+    {"lockstep", h_lockstep, true, {NO_FIELDS}},
     {"rate", h_rate, true, {{"steps_per_s", CMD_NUM, 0, 1e6, true, false}}},
-    {"step", h_step, true, {INT("n", 1, INT64_MAX)}},
+    {"step", h_step, true, {INT("n", 1, INT_UNBOUNDED)}},
     {"reset", h_reset, true, {INT("seed", 0, CFG_SEED_MAX)}},
     {"status", h_status, false, {{"hash", CMD_BOOL, 0, 0, false, false}}},
-    {"blobs", h_blobs, false, {{NULL}}},
+    {"blobs", h_blobs, false, {NO_FIELDS}},
     {"telemetry", h_telemetry, true, {CFG_LIVE_SETTINGS(LIVE_FIELD)}},
     {"frame", h_frame, false,
      {STR("kind"), INT("x0", 0, 1 << 20), INT("y0", 0, 1 << 20), INT("w", 1, 1 << 20),
@@ -1034,7 +1036,7 @@ static ph_err check_value(call *c, const cmd_field *f)
         return PH_OK;
     case CMD_INT:
         return proto_get_int(c->req, f->name, false, (int64_t)f->lo,
-                             f->hi >= 9.2e18 ? INT64_MAX : (int64_t)f->hi, &i, c->e);
+                             f->hi >= INT_UNBOUNDED ? INT64_MAX : (int64_t)f->hi, &i, c->e);
     case CMD_STR:
         return proto_get_str(c->req, f->name, false, buf, sizeof buf, c->e);
     case CMD_BOOL:
