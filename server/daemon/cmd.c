@@ -808,9 +808,7 @@ static ph_err h_telemetry(call *c)
 static ph_err h_status(call *c)
 {
     physd *d = c->d;
-    char hex[24];
-    snprintf(hex, sizeof hex, "%016" PRIx64, d->instance);
-    proto_kv_str(c->r, "instance", hex);
+    char hex[24]; /* "instance" is in every reply (proto_finish) */
     const world_t *w = d->world;
     sim_t *sim = world_sim(w);
     proto_kv_str(c->r, "mode", cfg_mode_name(world_mode(w)));

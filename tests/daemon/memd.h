@@ -100,14 +100,16 @@ static inline void memd_step_pending(memd *m, cmd_pending *p, msgpack_sbuffer *o
     cmd_finish_step(m->d, p, out);
 }
 
-/* memd_decode decodes r->out: one map and nothing after it, or r->map stays NULL. */
+/* memd_decode decodes r->out: one map with string keys, none twice (what the daemon
+ * asks of requests, it gives in replies), and nothing after it; else r->map stays NULL. */
 static inline void memd_decode(memd_reply *r)
 {
     msgpack_unpacked_init(&r->u);
     size_t off = 0;
+    proto_error e;
     r->map = NULL;
     if (msgpack_unpack_next(&r->u, r->out.data, r->out.size, &off) == MSGPACK_UNPACK_SUCCESS &&
-        off == r->out.size && r->u.data.type == MSGPACK_OBJECT_MAP)
+        off == r->out.size && proto_check_request(&r->u.data, &e) == PH_OK)
         r->map = &r->u.data;
 }
 
