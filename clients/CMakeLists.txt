@@ -52,5 +52,7 @@ endif()
 add_executable(physarum-snap snap.c draw.c)
 target_link_libraries(physarum-snap PRIVATE phc PkgConfig::PNG m)
 
+add_subdirectory(web)
+
 add_executable(physarum-keygen keygen.c)
 target_link_libraries(physarum-keygen PRIVATE phc)

@@ -229,32 +229,6 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
     return 0;
 }
 
-/* pack_json packs a JSON value as msgpack, integral numbers as integers. */
-static void pack_json(msgpack_packer *pk, const cJSON *j)
-{
-    const cJSON *v;
-    if (cJSON_IsObject(j) || cJSON_IsArray(j)) {
-        size_t n = (size_t)cJSON_GetArraySize(j);
-        cJSON_IsObject(j) ? msgpack_pack_map(pk, n) : msgpack_pack_array(pk, n);
-        for (v = j->child; v; v = v->next) {
-            if (cJSON_IsObject(j))
-                phc_pack_str(pk, v->string);
-            pack_json(pk, v);
-        }
-    } else if (cJSON_IsString(j)) {
-        phc_pack_str(pk, j->valuestring);
-    } else if (cJSON_IsBool(j)) {
-        cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
-    } else if (cJSON_IsNumber(j) && j->valuedouble == floor(j->valuedouble) &&
-               fabs(j->valuedouble) < 9.0e15) {
-        msgpack_pack_int64(pk, (int64_t)j->valuedouble);
-    } else if (cJSON_IsNumber(j)) {
-        msgpack_pack_double(pk, j->valuedouble);
-    } else {
-        msgpack_pack_nil(pk);
-    }
-}
-
 /* build_raw sends a JSON object as it is, "cmd" and all. */
 static int build_raw(request *r, const char *json)
 {
@@ -265,7 +239,7 @@ static int build_raw(request *r, const char *json)
         return -1;
     }
     for (v = j->child; v; v = v->next)
-        pack_json(phc_req_key(r->req, v->string), v);
+        phc_pack_json(phc_req_key(r->req, v->string), v);
     cJSON_Delete(j);
     return 0;
 }

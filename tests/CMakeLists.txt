@@ -77,3 +77,20 @@ add_test(NAME integration.controller_example
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/controller_run.sh $<TARGET_FILE:physarumd>
                  ${CMAKE_SOURCE_DIR} --goal 110,100 --steps 3000)
 set_tests_properties(integration.controller_example PROPERTIES TIMEOUT 120 LABELS integration)
+
+# physarum-web (clients/web): the Foxglove protocol's own npm client, admission and
+# hostile input, 20 clients with one that never reads, and a real browser (Chromium via
+# Selenium). Each runs a real daemon and bridge in a private namespace.
+foreach(mode client hostile admission load browser)
+  add_test(NAME web.${mode}
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                   ${CMAKE_CURRENT_SOURCE_DIR}/web/web_test.py ${CMAKE_BINARY_DIR}
+                   ${CMAKE_SOURCE_DIR} ${mode})
+  set_tests_properties(web.${mode} PROPERTIES TIMEOUT 120 LABELS web)
+endforeach()
+# The README's launcher (clients/physarum-web-netns): daemon and bridge in a named
+# namespace of the test's own, the page and a command through its loopback forward.
+add_test(NAME web.launcher
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh
+                 ${CMAKE_CURRENT_SOURCE_DIR}/web/launcher_test.sh ${CMAKE_BINARY_DIR} ${CMAKE_SOURCE_DIR})
+set_tests_properties(web.launcher PROPERTIES TIMEOUT 60 LABELS web)

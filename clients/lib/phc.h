@@ -102,6 +102,16 @@ bool phc_num(const msgpack_object *map, const char *key, double *out);
 /* phc_print_json writes o as compact JSON: bin as base64, control characters escaped. */
 void phc_print_json(FILE *f, const msgpack_object *o);
 
+/* phc_json_text is phc_print_json into a new NUL-terminated string (caller frees), its
+ * length in *len; NULL when out of memory. */
+char *phc_json_text(const msgpack_object *o, size_t *len);
+
+/* phc_pack_json packs a cJSON value as msgpack: objects as maps (keys as str, in order,
+ * duplicates kept for the daemon to refuse), integral numbers below 2^53 as integers,
+ * other numbers as floats, null as nil. */
+struct cJSON;
+void phc_pack_json(msgpack_packer *pk, const struct cJSON *j);
+
 /* ---- the command link ---------------------------------------------------------------- */
 
 typedef struct phc_link phc_link;

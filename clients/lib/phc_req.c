@@ -6,6 +6,7 @@
 #include "phc.h"
 #include "phc_int.h"
 
+#include <cjson/cJSON.h>
 #include <inttypes.h>
 #include <math.h>
 #include <stdlib.h>
@@ -276,4 +277,45 @@ static void json_obj(FILE *f, const msgpack_object *o, int depth)
 void phc_print_json(FILE *f, const msgpack_object *o)
 {
     json_obj(f, o, 0);
+}
+
+char *phc_json_text(const msgpack_object *o, size_t *len)
+{
+    char *text = NULL;
+    size_t n = 0;
+    FILE *f = open_memstream(&text, &n);
+    if (!f)
+        return NULL;
+    phc_print_json(f, o);
+    if (fclose(f) != 0) {
+        free(text);
+        return NULL;
+    }
+    *len = n;
+    return text;
+}
+
+void phc_pack_json(msgpack_packer *pk, const cJSON *j)
+{
+    const cJSON *v;
+    if (cJSON_IsObject(j) || cJSON_IsArray(j)) {
+        size_t n = (size_t)cJSON_GetArraySize(j);
+        cJSON_IsObject(j) ? msgpack_pack_map(pk, n) : msgpack_pack_array(pk, n);
+        for (v = j->child; v; v = v->next) {
+            if (cJSON_IsObject(j))
+                phc_pack_str(pk, v->string ? v->string : "");
+            phc_pack_json(pk, v);
+        }
+    } else if (cJSON_IsString(j)) {
+        phc_pack_str(pk, j->valuestring);
+    } else if (cJSON_IsBool(j)) {
+        cJSON_IsTrue(j) ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+    } else if (cJSON_IsNumber(j) && j->valuedouble == floor(j->valuedouble) &&
+               fabs(j->valuedouble) < 9.0e15) {
+        msgpack_pack_int64(pk, (int64_t)j->valuedouble);
+    } else if (cJSON_IsNumber(j)) {
+        msgpack_pack_double(pk, j->valuedouble);
+    } else {
+        msgpack_pack_nil(pk);
+    }
 }

@@ -24,7 +24,7 @@ ph_err frame_size(const sim_view *v, const frame_spec *spec, frame_info *info, p
         (!isfinite(spec->scale) || spec->scale <= 0))
         return ph_fail(msg, PH_ERANGE, "a fixed flux scale must be finite and > 0, got %g",
                        spec->scale);
-    if (spec->kind != FRAME_FLUX && spec->kind != FRAME_OCCUPANCY)
+    if (spec->kind != FRAME_FLUX && spec->kind != FRAME_OCCUPANCY && spec->kind != FRAME_WALLS)
         return ph_fail(msg, PH_EINVAL, "unknown frame kind %d", (int)spec->kind);
     int f = spec->downsample;
     info->x0 = x0, info->y0 = y0, info->w = w, info->h = h;
@@ -37,7 +37,7 @@ static double cell_value(const sim_view *v, frame_kind kind, size_t i)
 {
     if (kind == FRAME_FLUX)
         return v->trail[i];
-    return v->cell[i] == SIM_OCCUPIED ? 1.0 : 0.0;
+    return v->cell[i] == (kind == FRAME_WALLS ? SIM_WALL : SIM_OCCUPIED) ? 1.0 : 0.0;
 }
 
 /* block_mean averages output pixel (ox, oy) of the crop. */
@@ -76,7 +76,7 @@ ph_err frame_render(const sim_view *v, const frame_spec *spec, uint8_t *out, siz
             vals[(size_t)oy * info->out_w + ox] = m;
             mx = m > mx ? m : mx;
         }
-    double scale = spec->kind == FRAME_OCCUPANCY ? 1.0
+    double scale = spec->kind != FRAME_FLUX       ? 1.0
                    : spec->auto_scale            ? (mx > 0 ? mx : 1.0)
                                                  : spec->scale;
     for (size_t i = 0; i < n; i++) {

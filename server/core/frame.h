@@ -9,6 +9,7 @@
  * crop (1 when the crop is all zero). The scale used is reported, so a receiver can map
  * pixels back to trail values: value ~= pixel * scale / 255.
  * Occupancy: pixel = round(255 * occupied fraction of the block); walls count as empty.
+ * Walls: pixel = round(255 * wall fraction of the block), for clients that draw the arena.
  */
 #ifndef FRAME_H
 #define FRAME_H
@@ -19,7 +20,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-typedef enum { FRAME_FLUX = 0, FRAME_OCCUPANCY = 1 } frame_kind;
+typedef enum { FRAME_FLUX = 0, FRAME_OCCUPANCY = 1, FRAME_WALLS = 2 } frame_kind;
 
 typedef struct {
     frame_kind kind;

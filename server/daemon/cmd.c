@@ -628,12 +628,46 @@ static void pack_param(msgpack_packer *pk, const params_t *p, const param_info *
         msgpack_pack_double(pk, v);
 }
 
+/* pack_info packs what the parameter table says of one parameter (get "describe"), so
+ * that a client (physarum-web's sliders) shows the daemon's ranges, not copies of them. */
+static void pack_info(msgpack_packer *pk, const param_info *pi)
+{
+    bool real = pi->type == PARAM_REAL;
+    msgpack_pack_map(pk, real ? 6 : 3);
+    proto_pack_str(pk, "type");
+    proto_pack_str(pk, real ? "number" : "boolean");
+    proto_pack_str(pk, "unit");
+    proto_pack_str(pk, pi->unit);
+    proto_pack_str(pk, "help");
+    proto_pack_str(pk, pi->help);
+    if (!real)
+        return;
+    proto_pack_str(pk, "min");
+    msgpack_pack_double(pk, pi->min);
+    proto_pack_str(pk, "max");
+    msgpack_pack_double(pk, pi->max);
+    proto_pack_str(pk, "min_open");
+    pi->min_open ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+}
+
 static ph_err h_get(call *c)
 {
     char name[32] = "";
+    bool describe = false;
     ph_err err = proto_get_str(c->req, "name", false, name, sizeof name, c->e);
+    const msgpack_object *d = proto_field(c->req, "describe");
     if (err)
         return err;
+    if (d) /* the table made it a boolean */
+        describe = d->via.boolean;
+    if (describe && !name[0]) {
+        proto_key(c->r, "info");
+        msgpack_pack_map(&c->r->pk, params_count());
+        for (int i = 0; i < params_count(); i++) {
+            proto_pack_str(&c->r->pk, params_info(i)->name);
+            pack_info(&c->r->pk, params_info(i));
+        }
+    }
     const params_t *p = sim_params(c->d->sim);
     if (name[0]) {
         const param_info *pi = params_find(name);
@@ -642,6 +676,10 @@ static ph_err h_get(call *c)
         proto_kv_str(c->r, "name", name);
         proto_key(c->r, "value");
         pack_param(&c->r->pk, p, pi);
+        if (describe) {
+            proto_key(c->r, "info");
+            pack_info(&c->r->pk, pi);
+        }
         return PH_OK;
     }
     proto_key(c->r, "params");
@@ -848,9 +886,11 @@ static ph_err h_frame(call *c)
     ph_err err = proto_get_str(c->req, "kind", false, kind, sizeof kind, c->e);
     if (err)
         return err;
-    if (strcmp(kind, "flux") && strcmp(kind, "occupancy"))
-        return proto_fail(c->e, PH_EINVAL, "kind", "kind must be \"flux\" or \"occupancy\"");
-    fs.kind = strcmp(kind, "flux") ? FRAME_OCCUPANCY : FRAME_FLUX;
+    if (strcmp(kind, "flux") && strcmp(kind, "occupancy") && strcmp(kind, "walls"))
+        return proto_fail(c->e, PH_EINVAL, "kind",
+                          "kind must be \"flux\", \"occupancy\" or \"walls\"");
+    fs.kind = !strcmp(kind, "flux") ? FRAME_FLUX : !strcmp(kind, "walls") ? FRAME_WALLS
+                                                                        : FRAME_OCCUPANCY;
     const char *ints[] = {"x0", "y0", "w", "h", "downsample"};
     int *dst[] = {&fs.x0, &fs.y0, &fs.w, &fs.h, &fs.downsample};
     int crop = 0;
@@ -949,7 +989,7 @@ static const command commands[] = {
     {"set", h_set, true,
      {STR("name"), {"value", CMD_ANY, 0, 0, false, false},
       {"params", CMD_MAP, 0, 0, false, false}}},
-    {"get", h_get, false, {STR("name")}},
+    {"get", h_get, false, {STR("name"), {"describe", CMD_BOOL, 0, 0, false, false}}},
     {"pause", h_pause, true, {{NULL}}},
     {"resume", h_resume, true, {{NULL}}},
     {"lockstep", h_lockstep, true, {{NULL}}},

@@ -4,6 +4,7 @@
  * escape them: for every command and field, a wrong type, a value out of range, NaN
  * and a missing required field each give their error code and name the field. */
 #include "cmd.h"
+#include "params.h"
 #include "proto.h"
 #include "tcase.h"
 
@@ -368,6 +369,54 @@ static void test_interrupted(void)
     msgpack_sbuffer_destroy(&out);
 }
 
+/* get "describe": every parameter's range and unit as the parameter table has them (the
+ * sliders of physarum-web read them); frame "walls": the arena's walls. */
+static void test_describe_and_walls(void)
+{
+    setup();
+    req q;
+    reply r;
+    req_start(&q, "get", 1);
+    proto_pack_str(&q.pk, "describe");
+    msgpack_pack_true(&q.pk);
+    run(&q, &r);
+    const msgpack_object *info = proto_field(&r.u.data, "info");
+    CHECK(r.ok && info && info->type == MSGPACK_OBJECT_MAP &&
+          info->via.map.size == (uint32_t)params_count());
+    for (int i = 0; info && i < params_count(); i++) {
+        const param_info *pi = params_info(i);
+        const msgpack_object *one = proto_field(info, pi->name), *o;
+        char type[16] = "";
+        double lo = NAN, hi = NAN;
+        CHECKF(one && (o = proto_field(one, "type")) && proto_obj_str(o, type, sizeof type) &&
+                   !strcmp(type, pi->type == PARAM_REAL ? "number" : "boolean"),
+               "%s: type", pi->name);
+        if (one && pi->type == PARAM_REAL)
+            CHECKF((o = proto_field(one, "min")) && proto_obj_num(o, &lo) && lo == pi->min &&
+                       (o = proto_field(one, "max")) && proto_obj_num(o, &hi) && hi == pi->max,
+                   "%s: [%g, %g] described as [%g, %g]", pi->name, pi->min, pi->max, lo, hi);
+    }
+    CHECK(proto_field(&r.u.data, "params") != NULL);
+    done(&r);
+    req_start(&q, "get", 2);
+    proto_pack_str(&q.pk, "name");
+    proto_pack_str(&q.pk, "SS");
+    proto_pack_str(&q.pk, "describe");
+    msgpack_pack_true(&q.pk);
+    run(&q, &r);
+    info = proto_field(&r.u.data, "info");
+    const msgpack_object *open = info ? proto_field(info, "min_open") : NULL;
+    CHECK(r.ok && open && open->type == MSGPACK_OBJECT_BOOLEAN && open->via.boolean);
+    done(&r);
+    req_start(&q, "frame", 1);
+    proto_pack_str(&q.pk, "kind");
+    proto_pack_str(&q.pk, "walls");
+    run(&q, &r);
+    const msgpack_object *d = proto_field(&r.u.data, "data");
+    CHECK(r.ok && d && d->type == MSGPACK_OBJECT_BIN && d->via.bin.size == 48 * 48);
+    done(&r);
+}
+
 int main(int argc, char **argv)
 {
     static const tcase cases[] = {{"table", test_table},
@@ -376,6 +425,7 @@ int main(int argc, char **argv)
                                   {"ids", test_ids},
                                   {"instance_in_replies", test_instance_in_replies},
                                   {"interrupted", test_interrupted},
+                                  {"describe_and_walls", test_describe_and_walls},
                                   {NULL, NULL}};
     int rc = tcase_main(cases, argc, argv);
     sim_destroy(world.sim);

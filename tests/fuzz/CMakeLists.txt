@@ -51,6 +51,28 @@ foreach(pair ${lcm_fuzz_types})
   target_link_libraries(${exe} PRIVATE phc)
 endforeach()
 
+# fuzz_web: what browsers send physarum-web, through its message handler (wsp_handle)
+# into a browser's bounded queue. Seeds: tests/fuzz/corpus/web/ (messages of the
+# Foxglove protocol, good and bad, split as fuzz_web.c says).
+if(PHYSARUM_FUZZ)
+  add_executable(fuzz_web fuzz_web.c)
+  target_compile_options(fuzz_web PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_web PRIVATE -fsanitize=fuzzer)
+else()
+  add_executable(replay_web fuzz_web.c replay.c)
+  set(inputs ${CMAKE_CURRENT_SOURCE_DIR}/corpus/web)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/regressions/web)
+    list(APPEND inputs ${CMAKE_CURRENT_SOURCE_DIR}/regressions/web)
+  endif()
+  add_test(NAME fuzz.replay.web COMMAND replay_web ${inputs})
+  set_tests_properties(fuzz.replay.web PROPERTIES TIMEOUT 120 LABELS fuzz)
+endif()
+foreach(exe fuzz_web replay_web)
+  if(TARGET ${exe})
+    target_link_libraries(${exe} PRIVATE web_proto)
+  endif()
+endforeach()
+
 # lcm_seeds writes the seeds above; run by hand when a type changes.
 add_executable(lcm_seeds lcm_seeds.c)
 target_include_directories(lcm_seeds PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)

@@ -11,3 +11,10 @@ add_executable(phc_test phc_test.c)
 target_link_libraries(phc_test PRIVATE phc)
 add_test(NAME unit.phc COMMAND phc_test)
 set_tests_properties(unit.phc PROPERTIES TIMEOUT 60 LABELS unit)
+
+# physarum-web's per-browser queue (clients/web/wq.c): what a slow browser can make the
+# bridge hold.
+add_executable(wq_test wq_test.c)
+target_link_libraries(wq_test PRIVATE web_proto)
+add_test(NAME unit.web_queue COMMAND wq_test)
+set_tests_properties(unit.web_queue PROPERTIES TIMEOUT 60 LABELS unit)

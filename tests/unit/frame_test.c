@@ -1,4 +1,4 @@
-/* frame_test.c - flux and occupancy frames: scaling, downsampling, cropping, limits. */
+/* frame_test.c - flux, occupancy and walls frames: scaling, downsampling, cropping, limits. */
 #include "frame.h"
 #include "tcase.h"
 #include "world.h"
@@ -71,6 +71,28 @@ static void test_occupancy_frame(void)
     sim_destroy(s);
 }
 
+/* Walls frames: the wall fraction of each block, whatever the particles and the trail. */
+static void test_walls_frame(void)
+{
+    params_t p = params_default();
+    sim_t *s = world_box(16, &p, 1);
+    shape_t r = shape_rect(0, 0, 3, 16);
+    uint32_t removed;
+    CHECK(sim_set_walls(s, &r, true, &removed, NULL) == PH_OK);
+    sim_put_particle(s, 8, 8, 0, NULL);
+    sim_view v = sim_get_view(s);
+    uint8_t px[256];
+    frame_info fi;
+    frame_spec fs = frame_default_spec();
+    fs.kind = FRAME_WALLS;
+    fs.downsample = 2;
+    CHECK(frame_render(&v, &fs, px, sizeof px, &fi, NULL) == PH_OK);
+    CHECK(fi.out_w == 8 && fi.scale == 1.0);
+    /* columns 0-1 walls, 2 wall and 3 free, then free (the particle is not a wall) */
+    CHECK(px[0] == 255 && px[1] == 128 && px[2] == 0 && px[4 * 8 + 4] == 0);
+    sim_destroy(s);
+}
+
 static void test_rejections(void)
 {
     sim_t *s = spike_world();
@@ -96,6 +118,7 @@ static const tcase cases[] = {
     {"auto_and_fixed_scale", test_auto_and_fixed_scale},
     {"downsample_and_crop", test_downsample_and_crop},
     {"occupancy_frame", test_occupancy_frame},
+    {"walls_frame", test_walls_frame},
     {"rejections", test_rejections},
     {NULL, NULL},
 };

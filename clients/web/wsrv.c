@@ -1,0 +1,506 @@
+/* wsrv.c - physarum-web's libwebsockets side (web.h): the page as static files, the
+ * Foxglove WebSocket with its admission checks, and one bounded queue per browser. */
+#include "web.h"
+
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+
+/* Each telemetry channel's cap on the messages waiting for one browser: a flux frame
+ * waits alone (a newer one replaces it), events are kept longer. wq.h explains. */
+static const size_t chan_cap[WCH_N + 1] = {
+    [WCH_FLUX] = 1,   [WCH_WALLS] = 1,  [WCH_ANNOTATIONS] = 1, [WCH_BLOBS] = 4,
+    [WCH_STIMULI] = 2, [WCH_STATUS] = 2, [WCH_EVENTS] = 64,    [WCH_BRIDGE] = 1,
+    [WEB_STATUS_CHAN] = 16};
+
+struct conn {
+    web *w;
+    struct lws *wsi;
+    uint64_t serial; /* names the connection to the command worker, never reused */
+    wsp_sess *sess;
+    wq *q;
+    int calls;       /* service calls waiting for the daemon */
+    uint8_t *rx;     /* a message being assembled from its fragments */
+    size_t rxlen;
+    bool rx_over;    /* it passed WEB_MAX_MESSAGE: discarded to its end */
+    size_t rx_total;
+    bool closing;
+    uint64_t dropped_told;
+    conn *next;
+};
+
+typedef struct {
+    conn *c;
+} pss;
+
+/* ---- sending ------------------------------------------------------------------------- */
+
+static void close_soon(conn *c, const char *why)
+{
+    if (!c->closing)
+        lwsl_user("physarum-web: closing a browser connection: %s\n", why);
+    c->closing = true;
+    lws_callback_on_writable(c->wsi);
+}
+
+static void send_control(conn *c, const char *json)
+{
+    if (!json || !wq_push(c->q, WQ_CONTROL, 0, false, NULL, 0, json, strlen(json)))
+        close_soon(c, "it does not read what it is sent");
+    lws_callback_on_writable(c->wsi);
+}
+
+static void send_status(conn *c, int level, const char *text)
+{
+    char *m = wsp_status(level, text, NULL);
+    if (m)
+        wq_push(c->q, WEB_STATUS_CHAN, chan_cap[WEB_STATUS_CHAN], false, NULL, 0, m, strlen(m));
+    free(m);
+    lws_callback_on_writable(c->wsi);
+}
+
+static void send_data(conn *c, uint32_t sub, wch_id ch, const web_cache *m)
+{
+    uint8_t head[WSP_DATA_HEADER];
+    wsp_data_header(head, sub, m->time_ns);
+    wq_push(c->q, (int)ch, chan_cap[ch], true, head, sizeof head, m->json, m->len);
+    lws_callback_on_writable(c->wsi);
+}
+
+void wsrv_publish(web *w, wch_id ch, char *json, size_t len)
+{
+    web_cache *m = &w->cache[ch];
+    free(m->json);
+    *m = (web_cache){json, len, web_wall_ns()};
+    if (!json)
+        return;
+    for (conn *c = w->conns; c; c = c->next) {
+        uint32_t sub;
+        if (!c->closing && wsp_subscription(c->sess, WCH_FOX_ID(ch), &sub))
+            send_data(c, sub, ch, m);
+    }
+}
+
+/* ---- the protocol's callbacks (wsp_out) ---------------------------------------------- */
+
+static void out_status(void *u, int level, const char *text)
+{
+    send_status(u, level, text);
+}
+
+static void out_failure(void *u, uint32_t call, const char *text)
+{
+    char *m = wsp_call_failure(call, text);
+    send_control(u, m);
+    free(m);
+}
+
+static bool out_call(void *u, uint32_t call, phc_req *req, char *why, size_t cap)
+{
+    conn *c = u;
+    if (c->calls >= WEB_CALLS_PER_CONN) {
+        phc_req_free(req);
+        snprintf(why, cap, "busy: %d calls of this client are waiting for physarumd; wait for "
+                           "their replies", c->calls);
+        return false;
+    }
+    if (!wcmd_submit(c->w->cmd, c->serial, call, req)) {
+        snprintf(why, cap, "busy: %d calls of all clients are waiting for physarumd",
+                 WEB_CALLS_TOTAL);
+        return false;
+    }
+    c->calls++;
+    return true;
+}
+
+/* A new subscriber gets the channel's latest message at once: the walls and a paused
+ * run's last frame would otherwise come late or never. */
+static void out_subscribed(void *u, unsigned fox_id, uint32_t sub)
+{
+    conn *c = u;
+    wch_id ch = (wch_id)(fox_id - 1);
+    if (ch != WCH_EVENTS && c->w->cache[ch].json)
+        send_data(c, sub, ch, &c->w->cache[ch]);
+}
+
+static const wsp_out outs = {out_status, out_failure, out_call, out_subscribed};
+
+/* ---- replies from the daemon --------------------------------------------------------- */
+
+static conn *find(web *w, uint64_t serial)
+{
+    for (conn *c = w->conns; c; c = c->next)
+        if (c->serial == serial)
+            return c;
+    return NULL;
+}
+
+static void deliver(web *w, wcmd_done *d)
+{
+    conn *c = find(w, d->conn);
+    if (c) {
+        c->calls--;
+        if (d->ok && d->len > WEB_MAX_REPLY) {
+            snprintf(d->why, sizeof d->why,
+                     "the daemon's reply is %zu bytes as JSON; the bridge forwards at most %u "
+                     "(ask for a smaller frame)",
+                     d->len, WEB_MAX_REPLY);
+            d->ok = false;
+        }
+        if (d->ok) {
+            uint8_t head[WSP_RESPONSE_HEADER];
+            wsp_response_header(head, d->call);
+            if (!wq_push(c->q, WQ_CONTROL, 0, true, head, sizeof head, d->json, d->len))
+                close_soon(c, "it does not read its replies");
+            lws_callback_on_writable(c->wsi);
+        } else {
+            out_failure(c, d->call, d->why);
+        }
+    }
+    free(d->json);
+}
+
+static void drain_replies(web *w)
+{
+    wcmd_done d;
+    while (wcmd_take(w->cmd, &d)) {
+        if (d.conn == WCMD_OWN)
+            wtele_reply(w, d.call, d.reply, d.ok ? NULL : d.why);
+        else
+            deliver(w, &d);
+        phc_reply_free(d.reply);
+    }
+}
+
+bool wsrv_own_call(web *w, uint32_t call, phc_req *req)
+{
+    return wcmd_submit(w->cmd, WCMD_OWN, call, req);
+}
+
+/* ---- admission ----------------------------------------------------------------------- */
+
+static bool same_text(const char *a, const char *b)
+{
+    /* constant time in the length of the token, whatever matches */
+    size_t n = strlen(b), m = strlen(a);
+    unsigned diff = (unsigned)(n ^ m);
+    for (size_t i = 0; i < n; i++)
+        diff |= (unsigned)(unsigned char)b[i] ^ (unsigned)(unsigned char)(i < m ? a[i] : 0);
+    return diff == 0;
+}
+
+/* loopback_host: a Host header naming this machine's loopback (no DNS: a rebinding
+ * attack's name resolves to 127.0.0.1 but is not spelt like it). */
+static bool loopback_host(const char *host)
+{
+    static const char *const names[] = {"127.0.0.1", "localhost", "[::1]"};
+    for (size_t i = 0; i < 3; i++) {
+        size_t n = strlen(names[i]);
+        if (!strncasecmp(host, names[i], n) && (host[n] == ':' || !host[n]))
+            return true;
+    }
+    return false;
+}
+
+/* origin_ok: no Origin (not a browser: browsers always send one), one of --allow-origin,
+ * or the page's own origin: http:// and the Host the browser asked, on a loopback name
+ * when the bridge is bound to loopback. */
+static bool origin_ok(const web *w, struct lws *wsi, char *origin, size_t cap)
+{
+    char host[128];
+    origin[0] = 0;
+    if (lws_hdr_copy(wsi, origin, (int)cap, WSI_TOKEN_ORIGIN) <= 0)
+        return lws_hdr_total_length(wsi, WSI_TOKEN_ORIGIN) == 0;
+    for (int i = 0; i < w->norigins; i++)
+        if (!strcmp(origin, w->origins[i]))
+            return true;
+    if (lws_hdr_copy(wsi, host, sizeof host, WSI_TOKEN_HOST) <= 0)
+        return false;
+    if (w->loopback && !loopback_host(host))
+        return false;
+    return !strncmp(origin, "http://", 7) && !strcasecmp(origin + 7, host);
+}
+
+static void note_refusal(long *count, const char *fmt, const char *what)
+{
+    if (++*count <= 20 || *count % 1000 == 0) {
+        char shown[96];
+        fprintf(stderr, "physarum-web: refused a WebSocket (%ld so far): ", *count);
+        fprintf(stderr, fmt, phc_escape(what, shown, sizeof shown));
+        fputc('\n', stderr);
+    }
+}
+
+/* admit checks a WebSocket upgrade; 0 lets it in. A refusal is answered 403 (or 503
+ * when full) with the reason in the body. */
+static int admit(web *w, struct lws *wsi)
+{
+    char origin[256], token[80];
+    const char *why = NULL;
+    int status = HTTP_STATUS_FORBIDDEN;
+    if (!origin_ok(w, wsi, origin, sizeof origin)) {
+        note_refusal(&w->refused_origin, "origin '%s' is not allowed (see --allow-origin)",
+                     origin);
+        why = "this origin may not connect (physarum-web --allow-origin)";
+    } else if (lws_get_urlarg_by_name(wsi, "token=", token, sizeof token) == NULL ||
+               !same_text(token + strlen("token="), w->token)) {
+        note_refusal(&w->refused_token, "%s", "no token, or a wrong one");
+        why = "a token is required: open the URL physarum-web printed (?token=...)";
+    } else if (w->nconns >= w->max_clients) {
+        note_refusal(&w->refused_full, "%s", "--max-clients reached");
+        why = "too many clients (--max-clients)";
+        status = HTTP_STATUS_SERVICE_UNAVAILABLE;
+    }
+    if (!why)
+        return 0;
+    lws_return_http_status(wsi, (unsigned)status, why);
+    return -1;
+}
+
+/* ---- connections --------------------------------------------------------------------- */
+
+static conn *open_conn(web *w, struct lws *wsi)
+{
+    wsp_conf pc = {WCH_N, w->read_only, WEB_MAX_MESSAGE, 50, 200};
+    conn *c = calloc(1, sizeof *c);
+    if (!c)
+        return NULL;
+    c->w = w, c->wsi = wsi, c->serial = ++w->next_serial;
+    c->sess = wsp_create(&pc);
+    c->q = wq_create(LWS_PRE, WEB_QUEUE_ITEMS, WEB_QUEUE_BYTES);
+    c->rx = malloc(WEB_MAX_MESSAGE);
+    if (!c->sess || !c->q || !c->rx) {
+        wsp_destroy(c->sess), wq_destroy(c->q), free(c->rx), free(c);
+        return NULL;
+    }
+    c->next = w->conns, w->conns = c, w->nconns++;
+    char *m[3] = {wsp_server_info("physarum-web", w->read_only, w->link.endpoint, w->session),
+                  wch_advertise(), wsp_advertise_services(w->read_only)};
+    for (int i = 0; i < 3; i++) {
+        send_control(c, m[i]);
+        free(m[i]);
+    }
+    return c;
+}
+
+static void close_conn(web *w, conn *c)
+{
+    for (conn **p = &w->conns; *p; p = &(*p)->next)
+        if (*p == c) {
+            *p = c->next;
+            w->nconns--;
+            break;
+        }
+    wsp_destroy(c->sess);
+    wq_destroy(c->q);
+    free(c->rx);
+    free(c);
+}
+
+/* receive assembles a message from its fragments and hands it to the protocol. */
+static void receive(conn *c, const void *in, size_t len)
+{
+    if (!c->rx_over && c->rxlen + len <= WEB_MAX_MESSAGE) {
+        memcpy(c->rx + c->rxlen, in, len);
+        c->rxlen += len;
+    } else {
+        c->rx_over = true;
+    }
+    c->rx_total += len;
+    if (!lws_is_final_fragment(c->wsi) || lws_remaining_packet_payload(c->wsi))
+        return;
+    if (c->rx_over) {
+        char text[160];
+        snprintf(text, sizeof text, "a message of %zu bytes was refused: at most %d",
+                 c->rx_total, WEB_MAX_MESSAGE);
+        send_status(c, WSP_ERROR, text);
+    } else {
+        wsp_handle(c->sess, web_now(), lws_frame_is_binary(c->wsi), c->rx, c->rxlen, &outs, c);
+    }
+    c->rxlen = c->rx_total = 0;
+    c->rx_over = false;
+}
+
+/* writeable sends the oldest message waiting: one per callback, at the browser's pace. */
+static int writeable(conn *c)
+{
+    if (c->closing) {
+        lws_close_reason(c->wsi, LWS_CLOSE_STATUS_POLICY_VIOLATION, (unsigned char *)"too slow",
+                         8);
+        return -1;
+    }
+    const wq_item *it = wq_front(c->q);
+    if (!it)
+        return 0;
+    int n = lws_write(c->wsi, it->buf + LWS_PRE, it->len,
+                      it->binary ? LWS_WRITE_BINARY : LWS_WRITE_TEXT);
+    wq_pop(c->q);
+    if (n < 0)
+        return -1;
+    if (wq_front(c->q))
+        lws_callback_on_writable(c->wsi);
+    return 0;
+}
+
+static int cb_fox(struct lws *wsi, enum lws_callback_reasons reason, void *user, void *in,
+                  size_t len)
+{
+    web *w = lws_context_user(lws_get_context(wsi));
+    pss *p = user;
+    switch (reason) {
+    case LWS_CALLBACK_FILTER_PROTOCOL_CONNECTION:
+        return admit(w, wsi);
+    case LWS_CALLBACK_ESTABLISHED:
+        if (!(p->c = open_conn(w, wsi)))
+            return -1;
+        break;
+    case LWS_CALLBACK_RECEIVE:
+        if (p->c)
+            receive(p->c, in, len);
+        break;
+    case LWS_CALLBACK_SERVER_WRITEABLE:
+        return p->c ? writeable(p->c) : -1;
+    case LWS_CALLBACK_CLOSED:
+        if (p->c)
+            close_conn(w, p->c);
+        p->c = NULL;
+        break;
+    case LWS_CALLBACK_EVENT_WAIT_CANCELLED:
+        drain_replies(w);
+        break;
+    default:
+        break;
+    }
+    return 0;
+}
+
+/* ---- HTTP: the page ------------------------------------------------------------------ */
+
+/* Every asset is the bridge's own: nothing from elsewhere may load, and no other site
+ * may frame the page (a framed page could be clicked through to steer the blob). */
+static const char csp[] = "default-src 'self'; connect-src 'self'; img-src 'self' data:; "
+                          "frame-ancestors 'none'; base-uri 'none'; form-action 'none'";
+
+/* Sent with every HTTP response (lws: context creation info "headers"). */
+static const struct lws_protocol_vhost_options hdr_cache = {NULL, NULL, "cache-control:",
+                                                            "no-cache"};
+static const struct lws_protocol_vhost_options hdr_nosniff = {&hdr_cache, NULL,
+                                                              "x-content-type-options:",
+                                                              "nosniff"};
+static const struct lws_protocol_vhost_options hdr_csp = {&hdr_nosniff, NULL,
+                                                          "content-security-policy:", csp};
+
+static int cb_http(struct lws *wsi, enum lws_callback_reasons reason, void *user, void *in,
+                   size_t len)
+{
+    if (reason == LWS_CALLBACK_FILTER_PROTOCOL_CONNECTION) {
+        /* a WebSocket that did not ask for foxglove.websocket.v1 */
+        lws_return_http_status(wsi, HTTP_STATUS_BAD_REQUEST,
+                               "WebSockets here speak the subprotocol " WSP_SUBPROTOCOL);
+        return -1;
+    }
+    return lws_callback_http_dummy(wsi, reason, user, in, len);
+}
+
+static int cb_lcm(struct lws *wsi, enum lws_callback_reasons reason, void *user, void *in,
+                  size_t len)
+{
+    if (reason == LWS_CALLBACK_RAW_RX_FILE)
+        wtele_handle(lws_context_user(lws_get_context(wsi)));
+    return 0;
+}
+
+static const struct lws_protocols protocols[] = {
+    {"http", cb_http, 0, 0, 0, NULL, 0},
+    {WSP_SUBPROTOCOL, cb_fox, sizeof(pss), 16384, 0, NULL, 0},
+    {"physarum-lcm", cb_lcm, 0, 0, 0, NULL, 0},
+    {NULL, NULL, 0, 0, 0, NULL, 0}};
+
+static struct lws_http_mount mount;
+
+bool wsrv_start(web *w)
+{
+    struct lws_context_creation_info info;
+    memset(&info, 0, sizeof info);
+    memset(&mount, 0, sizeof mount);
+    mount.mountpoint = "/";
+    mount.mountpoint_len = 1;
+    mount.origin = w->page_dir;
+    mount.def = "index.html";
+    mount.origin_protocol = LWSMPRO_FILE;
+    info.port = w->port;
+    info.iface = w->host;
+    info.protocols = protocols;
+    info.mounts = &mount;
+    info.headers = &hdr_csp;
+    info.user = w;
+    info.gid = (gid_t)-1;
+    info.uid = (uid_t)-1;
+    info.options = 0;
+    if (!strchr(w->host, ':'))
+        info.options |= LWS_SERVER_OPTION_DISABLE_IPV6;
+    lws_set_log_level(LLL_ERR | LLL_USER, NULL);
+    if (!(w->ctx = lws_create_context(&info))) {
+        fprintf(stderr, "physarum-web: cannot serve on %s port %d (in use? a bad address?)\n",
+                w->host, w->port);
+        return false;
+    }
+    w->vh = lws_get_vhost_by_name(w->ctx, "default");
+    if (w->vh && w->port == 0)
+        w->port = lws_get_vhost_listen_port(w->vh);
+    return w->vh != NULL;
+}
+
+void wsrv_stop(web *w)
+{
+    if (w->ctx)
+        lws_context_destroy(w->ctx);
+    w->ctx = NULL;
+    for (int c = 0; c < WCH_N; c++)
+        free(w->cache[c].json), w->cache[c].json = NULL;
+}
+
+/* ---- once a second ------------------------------------------------------------------- */
+
+static void report_drops(conn *c)
+{
+    uint64_t d = wq_dropped(c->q);
+    if (d == c->dropped_told)
+        return;
+    char text[200];
+    snprintf(text, sizeof text,
+             "%llu messages dropped for this client so far: it reads more slowly than "
+             "they come (the newest of each channel is kept)",
+             (unsigned long long)d);
+    c->dropped_told = d;
+    char *m = wsp_status(WSP_WARNING, text, "drops");
+    if (m)
+        wq_push(c->q, WEB_STATUS_CHAN, chan_cap[WEB_STATUS_CHAN], false, NULL, 0, m, strlen(m));
+    free(m);
+    lws_callback_on_writable(c->wsi);
+}
+
+void wsrv_tick(web *w)
+{
+    long rejected = 0;
+    for (int i = 0; i < 5; i++)
+        rejected += phc_sub_dropped(w->subs[i]);
+    uint64_t dropped = 0;
+    size_t held = 0;
+    for (conn *c = w->conns; c; c = c->next)
+        dropped += wq_dropped(c->q), held = wq_bytes(c->q) > held ? wq_bytes(c->q) : held;
+    char text[400];
+    double age = w->tele_at > 0 ? (web_now() - w->tele_at) * 1000 : -1;
+    int n = snprintf(text, sizeof text,
+                     "{\"utime\":%llu,\"browsers\":%d,\"read_only\":%s,\"telemetry_age_ms\":%.0f,"
+                     "\"lcm_rejected\":%ld,\"commands_waiting\":%zu,\"dropped\":%llu,"
+                     "\"queued_bytes_max\":%zu}",
+                     (unsigned long long)(web_wall_ns() / 1000), w->nconns,
+                     w->read_only ? "true" : "false", age, rejected, wcmd_waiting(w->cmd),
+                     (unsigned long long)dropped, held);
+    char *json = n > 0 && (size_t)n < sizeof text ? strdup(text) : NULL;
+    wsrv_publish(w, WCH_BRIDGE, json, json ? (size_t)n : 0);
+    for (conn *c = w->conns; c; c = c->next)
+        report_drops(c);
+}
