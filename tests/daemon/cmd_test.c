@@ -17,6 +17,7 @@
  * instances and resets, a step interrupted by shutdown.
  */
 #include "memd.h"
+#include "params.h"
 #include "tcase.h"
 
 #include <cJSON.h>
@@ -1377,11 +1378,52 @@ static void make_image_config(void)
              image_path);
 }
 
+/* get's describe gives every parameter's type and range from the parameter table (the
+ * web page builds its sliders from it), and frame kind "walls" the arena's walls. */
+static void test_describe_and_walls(void)
+{
+    ph_msg msg;
+    char config[2048];
+    json_text(BASE, 0, config, sizeof config);
+    memd *m = memd_open(config, INSTANCE, &msg);
+    CHECK(m);
+    if (!m)
+        return;
+    reply r;
+    const msgpack_object *o = ask(m, "{'cmd': 'get', 'describe': true}", &r);
+    const msgpack_object *info = entry(o, "info");
+    CHECK(is_ok(o) && info && info->type == MSGPACK_OBJECT_MAP &&
+          info->via.map.size == (uint32_t)params_count() && entry(o, "params"));
+    for (int i = 0; info && i < params_count(); i++) {
+        const param_info *pi = params_info(i);
+        const msgpack_object *one = entry(info, pi->name);
+        char type[16] = "";
+        CHECKF(entry_str(one, "type", type, sizeof type) &&
+                   !strcmp(type, pi->type == PARAM_REAL ? "number" : "boolean"),
+               "%s: type", pi->name);
+        if (one && pi->type == PARAM_REAL)
+            CHECKF(num(one, "min") == pi->min && num(one, "max") == pi->max,
+                   "%s: [%g, %g] described as [%g, %g]", pi->name, pi->min, pi->max,
+                   num(one, "min"), num(one, "max"));
+    }
+    done(&r);
+    o = ask(m, "{'cmd': 'get', 'name': 'SS', 'describe': true}", &r);
+    const msgpack_object *open = entry(entry(o, "info"), "min_open");
+    CHECK(is_ok(o) && open && open->type == MSGPACK_OBJECT_BOOLEAN && open->via.boolean);
+    done(&r);
+    o = ask(m, "{'cmd': 'frame', 'kind': 'walls', 'downsample': 2}", &r); /* BASE: 2 KB */
+    const msgpack_object *px = entry(o, "data");
+    CHECK(is_ok(o) && px && px->type == MSGPACK_OBJECT_BIN && px->via.bin.size == 24 * 24);
+    done(&r);
+    memd_close(m);
+}
+
 int main(int argc, char **argv)
 {
     static const tcase tests[] = {{"cases", test_cases}, {"coverage", test_coverage},
                                   {"table", test_table}, {"reset_in_setup", test_reset_in_setup},
                                   {"ids", test_ids},     {"interrupted", test_interrupted},
+                                  {"describe_and_walls", test_describe_and_walls},
                                   {NULL, NULL}};
     make_image_config();
     int rc = tcase_main(tests, argc, argv);
