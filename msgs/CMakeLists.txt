@@ -52,3 +52,23 @@ if(JAVAC AND JAR AND EXISTS ${LCM_JAR})
 endif()
 # The fuzz_lcm_* targets reach the generated decoders and encoders: with PHYSARUM_FUZZ
 # they are instrumented for coverage like everything else (top-level CMakeLists.txt).
+
+# The Python classes of the physarum package (clients/python): modules physarum.blobs_t
+# and so on, in build/msgs/python/physarum/. lcm-gen's own __init__.py is removed: this
+# directory is a portion of the package, whose __init__ is clients/python/physarum's
+# (README "The Python package").
+set(py_dir ${CMAKE_CURRENT_BINARY_DIR}/python)
+set(gen_py "")
+foreach(t ${PHYSARUM_TYPES})
+  list(APPEND gen_py ${py_dir}/physarum/${t}.py)
+endforeach()
+add_custom_command(
+  OUTPUT ${gen_py}
+  COMMAND ${CMAKE_COMMAND} -E make_directory ${py_dir}
+  COMMAND ${LCM_GEN} --python --ppath ${py_dir} ${lcm_files}
+  COMMAND ${CMAKE_COMMAND} -E rm -f ${py_dir}/physarum/__init__.py
+  COMMAND ${CMAKE_COMMAND} -E touch ${gen_py}
+  DEPENDS ${lcm_files}
+  COMMENT "lcm-gen: Python types")
+add_custom_target(physarum_python ALL DEPENDS ${gen_py})
+set(PHYSARUM_PY_TYPES ${py_dir} CACHE INTERNAL "")

@@ -77,3 +77,25 @@ add_test(NAME integration.controller_example
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/controller_run.sh $<TARGET_FILE:physarumd>
                  ${CMAKE_SOURCE_DIR} --goal 110,100 --steps 3000)
 set_tests_properties(integration.controller_example PROPERTIES TIMEOUT 120 LABELS integration)
+
+# The Python package (clients/python, issue 14): pytest suites against the real daemon,
+# each in a namespace of its own, with the package and its lcm-gen classes on PYTHONPATH
+# (README "The Python package"). test_<name>.py for each python.<name>.
+set(py_tests ${CMAKE_SOURCE_DIR}/clients/python/tests)
+set(py_env "PYTHONPATH=${CMAKE_SOURCE_DIR}/clients/python:${PHYSARUM_PY_TYPES}"
+           "PHYSARUM_BUILD=${CMAKE_BINARY_DIR}" "PHYSARUM_SOURCE=${CMAKE_SOURCE_DIR}"
+           "PYTHONDONTWRITEBYTECODE=1")
+foreach(t commands check client telemetry spoof examples notebook install)
+  set(suite test_${t}.py)
+  if(t STREQUAL "notebook")
+    set(suite test_examples.py -k notebook)
+  elseif(t STREQUAL "examples")
+    set(suite test_examples.py -k "not notebook")
+  endif()
+  add_test(NAME python.${t}
+           COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3 -m pytest
+                   -q -p no:cacheprovider --rootdir ${py_tests} ${suite}
+           WORKING_DIRECTORY ${py_tests})
+  set_tests_properties(python.${t} PROPERTIES ENVIRONMENT "${py_env}" TIMEOUT 180
+                       LABELS python)
+endforeach()

@@ -35,3 +35,8 @@ add_test(NAME adversary.files
          COMMAND ${CMAKE_SOURCE_DIR}/tests/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/files_test.py ${CMAKE_BINARY_DIR})
 set_tests_properties(adversary.files PROPERTIES TIMEOUT 120 LABELS adversary)
+
+# lcm_verdict: phc_lcm_decode's verdict on datagrams, against which the Python package's
+# decoder is compared (clients/python/tests/test_check.py: both refuse the same).
+add_executable(lcm_verdict lcm_verdict.c)
+target_link_libraries(lcm_verdict PRIVATE phc)

@@ -4,3 +4,7 @@ target_include_directories(cmd_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
 target_link_libraries(cmd_test PRIVATE physarum_daemon)
 add_test(NAME daemon.cmd COMMAND cmd_test)
 set_tests_properties(daemon.cmd PROPERTIES TIMEOUT 60 LABELS unit)
+
+# The command table as JSON, for clients' tests (clients/python/tests/test_commands.py).
+add_executable(cmd_table cmd_table.c)
+target_link_libraries(cmd_table PRIVATE physarum_daemon)

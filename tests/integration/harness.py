@@ -85,13 +85,23 @@ class Daemon:
         self.proc = subprocess.Popen(cmd + list(args), stderr=self.log)
         self.client = Client(self.endpoint, "tester", curve=curve)
         deadline = time.time() + 10
+        unanswered = 0
         while True:
             try:
                 if self.client.call(timeout=0.5, cmd="status")["ok"]:
                     break
             except TimeoutError:
+                unanswered += 1
                 if self.proc.poll() is not None or time.time() > deadline:
                     raise RuntimeError("daemon did not start: " + self.log_text())
+        # The probes that timed out were queued by libzmq and are answered too (replies come
+        # in order, so the one just read was the first's): read the rest, or call() would
+        # take a stale status reply for its own (seen under ASan, whose start is slower).
+        for _ in range(unanswered):
+            try:
+                self.client.recv(timeout=2)
+            except TimeoutError:
+                break
 
     def call(self, **req):
         return self.client.call(**req)

@@ -191,6 +191,15 @@ class Curve(unittest.TestCase):
                            capture_output=True, text=True)
         self.assertEqual(p.returncode, 1)
         self.assertIn("refused", p.stderr)
+        # A wrong server key: said at once, not after the timeout (it used to be)
+        t0 = time.time()
+        p = subprocess.run([CTL, "--endpoint", self.d.endpoint, "--timeout", "20",
+                            "--server-key", self.k.path["mallory"] + ".pub",
+                            "--key", self.k.path["bob"] + ".key", "status"],
+                           capture_output=True, text=True)
+        self.assertEqual(p.returncode, 1, p.stderr)
+        self.assertIn("refused", p.stderr)
+        self.assertLess(time.time() - t0, 10)
         p = subprocess.run(base + ["status"], capture_output=True, text=True)
         self.assertEqual(p.returncode, 2)
         self.assertIn("--key", p.stderr)

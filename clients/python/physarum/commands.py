@@ -1,0 +1,88 @@
+"""commands.py - every command of the protocol (msgs/PROTOCOL.md "Commands"), one row each:
+its fields with their types and whether they are required, the order of its positional
+arguments, and a line of documentation. Client builds one method from each row
+(client.py); tests/test_commands.py compares the rows with the daemon's own table
+(server/daemon/cmd.c, printed by build/tests/daemon/cmd_table) and with PROTOCOL.md, so
+that a command or a field added to the daemon cannot be missed here.
+
+Types are the daemon's: num, int, str, bool, points ([[x, y], ...]), map, any.
+The daemon validates every value; this table only names what may be sent.
+"""
+from collections import namedtuple
+
+Field = namedtuple("Field", "name type required")
+Command = namedtuple("Command", "name fields positional doc")
+
+
+def _f(spec):
+    """'x:num!' is a required number field; 'radius:num' an optional one."""
+    name, _, t = spec.partition(":")
+    return Field(name, t.rstrip("!"), t.endswith("!"))
+
+
+def _cmd(name, fields, positional=(), doc=""):
+    return Command(name, tuple(_f(s) for s in fields.split()), tuple(positional), doc)
+
+
+SHAPE = "shape:str x:num y:num w:num h:num r:num points:points"
+SHAPES = {"point": ("x", "y"), "disc": ("x", "y", "r"), "rect": ("x", "y", "w", "h"),
+          "polygon": ("points",)}
+SHAPE_FIELDS = ("shape", "x", "y", "w", "h", "r", "points")
+# Commands that take a region (PROTOCOL.md "Coordinates and shapes") and the shapes they
+# accept: each also gets one method per shape, e.g. irradiate_rect(x, y, w, h, weight=0.4).
+REGION_COMMANDS = {"irradiate": ("rect", "disc", "polygon"),
+                   "remove_particles": tuple(SHAPES), "add_walls": tuple(SHAPES),
+                   "clear_walls": tuple(SHAPES)}
+
+COMMANDS = (
+    _cmd("attract", "x:num! y:num! radius:num value:num covered:num capacity:num expires:int",
+         ("x", "y"), "Place an attractant (a nutrient source) at (x, y). Reply: stimulus."),
+    _cmd("irradiate", SHAPE + " weight:num expires:int", (),
+         "Place a light region (shape rect, disc or polygon; weight in (0, 1), lower is "
+         "stronger). Reply: stimulus."),
+    _cmd("move", "stimulus:int! x:num! y:num!", ("stimulus", "x", "y"),
+         "Move a stimulus rigidly so that its reference point is at (x, y). Reply: stimulus."),
+    _cmd("change", "stimulus:int! value:num covered:num capacity:num weight:num w:num h:num "
+         "r:num radius:num expires:int", ("stimulus",),
+         "Change a stimulus in place (at least one field that applies to it). Reply: stimulus."),
+    _cmd("remove", "stimulus:int!", ("stimulus",), "Remove a stimulus. Reply: stimulus."),
+    _cmd("clear", "owner:str", ("owner",),
+         "Remove all stimuli, or only those of owner. Reply: removed."),
+    _cmd("list", "", (), "Every active stimulus. Reply: stimuli."),
+    _cmd("place", "n:int! where:str " + SHAPE, ("n",),
+         "Place n particles on random free cells of where (all, start or shape). "
+         "Reply: placed, particles."),
+    _cmd("add_blob", "n:int! x:num! y:num!", ("x", "y", "n"),
+         "Add n particles in a loose disc around (x, y), as physarum-ctl add-blob X Y N. "
+         "Reply: added, particles."),
+    _cmd("remove_particles", SHAPE, (), "Remove the particles of a region. "
+         "Reply: removed, particles."),
+    _cmd("add_walls", SHAPE, (), "Make the cells of a region walls. Reply: removed, particles."),
+    _cmd("clear_walls", SHAPE, (), "Make the cells of a region free. "
+         "Reply: removed, particles."),
+    _cmd("set", "name:str value:any params:map", (),
+         "Set parameters: set(pID=0.01, SO=9), or set(name='pID', value=0.01), or "
+         "set(params={...}); all or nothing."),
+    _cmd("get", "name:str", ("name",),
+         "One parameter (reply name, value), or without name every one (reply params)."),
+    _cmd("pause", "", (), "Stop free-running; step advances the model. Reply: mode."),
+    _cmd("resume", "", (), "Run free at the set rate. Reply: mode."),
+    _cmd("lockstep", "", (), "Lockstep mode: the model advances only by step. Reply: mode."),
+    _cmd("rate", "steps_per_s:num!", ("steps_per_s",),
+         "The free-running rate in steps a second (0: as fast as possible). Reply: rate."),
+    _cmd("step", "n:int", ("n",),
+         "Run n steps (paused or lockstep). Reply after them: blobs, strays, blobs_step, "
+         "state_hash."),
+    _cmd("reset", "seed:int", ("seed",),
+         "Rebuild the world from the configuration at step 0. Reply: seed."),
+    _cmd("status", "hash:bool", (),
+         "The daemon's status (with hash=True also state_hash)."),
+    _cmd("blobs", "", (), "The blobs now. Reply: blobs, strays, blobs_step."),
+    _cmd("telemetry", "frame_hz:num frame_max_bytes:int frame_downsample:int blobs_every:int "
+         "blobs_hz:num frame_every:int", (),
+         "Change what is published on LCM. Reply: the six current values."),
+    _cmd("frame", "kind:str x0:int y0:int w:int h:int downsample:int scale:num", (),
+         "One frame in the reply (data: width x height bytes; Frame.of(reply) for numpy)."),
+)
+
+BY_NAME = {c.name: c for c in COMMANDS}
