@@ -12,3 +12,7 @@ target_include_directories(world_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../uni
 target_link_libraries(world_test PRIVATE physarum_daemon)
 add_test(NAME daemon.world COMMAND world_test)
 set_tests_properties(daemon.world PROPERTIES TIMEOUT 60 LABELS unit)
+
+# The command table as JSON, for clients' tests (clients/python/tests/test_commands.py).
+add_executable(cmd_table cmd_table.c)
+target_link_libraries(cmd_table PRIVATE physarum_daemon)
