@@ -85,8 +85,10 @@ class Bridge:
 def npm_setup():
     """@foxglove/ws-protocol and ws into the build tree (what .ci/setup does)."""
     if not os.path.isdir(os.path.join(NODE_DIR, "node_modules", "@foxglove", "ws-protocol")):
+        # Inside the test's namespace there is no network: fail in seconds, not at ctest's
+        # timeout, when .ci/setup (or npm_setup.sh BUILD) has not installed them.
         subprocess.run(["bash", os.path.join(SOURCE, "tests", "web", "npm_setup.sh"), BUILD],
-                       check=True)
+                       check=True, timeout=30)
 
 
 def fox(*args, timeout=120):
