@@ -3,6 +3,7 @@
  *   physarum-ctl [--endpoint E] [--timeout S] [--name N] COMMAND [ARGS] [--FIELD VALUE]...
  *   physarum-ctl raw '{"cmd": "status"}'
  *   physarum-ctl watch [--lcm-url U] [--prefix P]
+ *   physarum-ctl discover [--lcm-url U] [--seconds S]
  *
  * Each `--field value` after the command becomes a request field (numbers, true/false
  * and strings are told apart by their text). Exit status: 0 success, 1 the daemon
@@ -23,6 +24,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <time.h>
 #include <unistd.h>
 #include <zmq.h>
 
@@ -59,6 +61,9 @@ static const spec specs[] = {
     {"reset", "reset", {"seed"}, 0, false},
     {"frame", "frame", {0}, 0, false},
     {"telemetry", "telemetry", {0}, 0, false},
+    {"barrier-join", "barrier_join", {"quorum"}, 0, false},
+    {"barrier-leave", "barrier_leave", {0}, 0, false},
+    {"barrier-step", "barrier_step", {"n"}, 0, false},
 };
 
 static void usage(FILE *f)
@@ -74,13 +79,19 @@ static void usage(FILE *f)
                "  set NAME VALUE | get [NAME] | rate STEPS_PER_S | step [N] | reset [SEED]\n"
                "  frame [--kind flux|occupancy] [--downsample D] [--x0 X --y0 Y --w W --h H] "
                "[--out F.pgm [--invert]]\n"
+               "  barrier-join [QUORUM] | barrier-leave | barrier-step [N]   the shared lockstep\n"
+               "                  (a barrier_step's commands: use raw)\n"
                "  raw JSON        send a JSON object as the request\n"
                "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
+               "  discover [--lcm-url U] [--seconds S]   every daemon heard on the LCM group in S\n"
+               "                  seconds (3): one JSON object each (prefix, endpoint, ...)\n"
                "  telemetry [--frame_hz F] [--frame_every N] [--frame_max_bytes B] [--blobs_every N] ...\n"
                "CURVE: --server-key the daemon's public key (Z85, or its .pub file), --key this\n"
                "  client's secret key file (physarum-keygen NAME makes NAME.key and NAME.pub).\n"
-               "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
-               "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time,\n"
+               "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds),\n"
+               "  --name ctl-HOST-PID (the daemon's name for this client, and its stimuli's owner).\n"
+               "Exit: 0 ok, 1 refused by the daemon, 2 bad usage, 3 no reply in time (discover:\n"
+               "  no daemon heard),\n"
                "  4 the --out file could not be written.\n"
                "See msgs/PROTOCOL.md for every command and field.\n");
 }
@@ -138,7 +149,8 @@ static const char *const known_fields[] = {
     "weight",    "stimulus",  "owner",       "n",         "where",      "name",
     "params",    "steps_per_s", "seed",      "kind",      "x0",         "y0",
     "downsample", "scale",    "frame_hz",    "frame_max_bytes", "frame_downsample",
-    "blobs_every", "blobs_hz", "frame_every", "hash",     "id",        "cmd"};
+    "blobs_every", "blobs_hz", "frame_every", "hash",     "id",        "cmd",
+    "quorum",    "commands"};
 
 static msgpack_packer *field(request *r, const char *key)
 {
@@ -494,11 +506,144 @@ static int watch(int argc, char **argv, int i)
     return 0;
 }
 
+/* ---- discover ------------------------------------------------------------------------ */
+
+#define MAX_DAEMONS 256 /* forged STATUS messages cannot make discover hold more */
+
+/* One daemon heard: its latest STATUS, and on which channel. */
+typedef struct {
+    physarum_status_t *last;
+    char channel[64];
+    long heard;
+} heard;
+
+typedef struct {
+    heard d[MAX_DAEMONS];
+    int n;
+    long mismatched, beyond; /* prefix not the channel's; daemons past MAX_DAEMONS */
+} discovery;
+
+static void on_announce(const char *ch, const void *msg, void *u)
+{
+    const physarum_status_t *m = msg;
+    discovery *dv = u;
+    size_t plen = strlen(m->prefix);
+    /* A daemon publishes STATUS on its own prefix: a message that says otherwise is not
+     * one (or was relayed under another name), and would send a client the wrong way. */
+    if (strncmp(ch, m->prefix, plen) || strcmp(ch + plen, "STATUS")) {
+        dv->mismatched++;
+        return;
+    }
+    int i = 0;
+    while (i < dv->n &&
+           !(dv->d[i].last->instance_id == m->instance_id && !strcmp(dv->d[i].channel, ch)))
+        i++;
+    if (i == dv->n) {
+        if (dv->n == MAX_DAEMONS) {
+            dv->beyond++;
+            return;
+        }
+        dv->n++;
+        dv->d[i].heard = 0;
+        dv->d[i].last = NULL;
+        snprintf(dv->d[i].channel, sizeof dv->d[i].channel, "%s", ch);
+    }
+    if (dv->d[i].last)
+        physarum_status_t_destroy(dv->d[i].last);
+    dv->d[i].last = physarum_status_t_copy(m);
+    dv->d[i].heard++;
+}
+
+static int by_prefix(const void *a, const void *b)
+{
+    const heard *x = a, *y = b;
+    int c = strcmp(x->last->prefix, y->last->prefix);
+    return c ? c : x->last->instance_id < y->last->instance_id ? -1 : 1;
+}
+
+static void print_daemon(const heard *h)
+{
+    const physarum_status_t *m = h->last;
+    printf("{\"prefix\":");
+    phc_print_json_str(stdout, m->prefix);
+    printf(",\"endpoint\":");
+    phc_print_json_str(stdout, m->endpoint);
+    printf(",\"instance\":\"%016llx\",\"auth\":", (unsigned long long)m->instance_id);
+    phc_print_json_str(stdout, m->auth);
+    printf(",\"width\":%d,\"height\":%d,\"mode\":", m->width, m->height);
+    phc_print_json_str(stdout, m->mode);
+    printf(",\"step\":%lld,\"steps_per_s\":%.1f,\"particles\":%d,\"blobs\":%d,\"clients\":%d,"
+           "\"seed\":%lld,\"heard\":%ld}\n",
+           (long long)m->step, m->steps_per_s, m->particles, m->blobs, m->clients,
+           (long long)m->seed, h->heard);
+}
+
+/* discover listens to every STATUS channel on the group for a few seconds and lists the
+ * daemons heard, one JSON object each, by prefix. STATUS comes once a second by
+ * default, so 3 s hears every daemon at least twice. What it lists is what the daemons
+ * claim: telemetry is not authenticated (PROTOCOL.md "Trust"). */
+static int discover(int argc, char **argv, int i)
+{
+    const char *url = "udpm://239.255.76.67:7667?ttl=0";
+    double seconds = 3;
+    for (; i < argc; i++) {
+        char *end = NULL;
+        if (!strcmp(argv[i], "--lcm-url") && i + 1 < argc) {
+            url = argv[++i];
+        } else if (!strcmp(argv[i], "--seconds") && i + 1 < argc &&
+                   (seconds = strtod(argv[++i], &end), !*end) && seconds >= 0.1 &&
+                   seconds <= 3600) {
+        } else {
+            fprintf(stderr, "physarum-ctl: discover takes --lcm-url U and --seconds S "
+                            "(0.1 to 3600)\n");
+            return 2;
+        }
+    }
+    lcm_t *lcm = lcm_create(url);
+    if (!lcm) {
+        fprintf(stderr,
+                "physarum-ctl: LCM could not start on %s (a multicast route is "
+                "needed: run it through clients/physarum-netns)\n",
+                url);
+        return 3;
+    }
+    discovery *dv = calloc(1, sizeof *dv);
+    phc_sub *sub = dv ? phc_subscribe(lcm, ".*STATUS", PHC_STATUS, on_announce, dv) : NULL;
+    struct timespec t0, t;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    signal(SIGINT, on_int);
+    for (double left = seconds; sub && left > 0 && !stop;) {
+        lcm_handle_timeout(lcm, (int)fmin(200, ceil(left * 1000)));
+        clock_gettime(CLOCK_MONOTONIC, &t);
+        left = seconds - (t.tv_sec - t0.tv_sec) - (t.tv_nsec - t0.tv_nsec) * 1e-9;
+    }
+    int rc = 3;
+    if (dv && dv->n) {
+        qsort(dv->d, (size_t)dv->n, sizeof dv->d[0], by_prefix);
+        for (int k = 0; k < dv->n; k++)
+            print_daemon(&dv->d[k]);
+        rc = 0;
+    } else {
+        fprintf(stderr, "physarum-ctl: no daemon heard on %s within %g s\n", url, seconds);
+    }
+    if (dv && (dv->mismatched || dv->beyond))
+        fprintf(stderr,
+                "physarum-ctl: ignored %ld STATUS messages whose prefix is not their "
+                "channel's, and %ld from daemons beyond the first %d\n",
+                dv->mismatched, dv->beyond, MAX_DAEMONS);
+    for (int k = 0; dv && k < dv->n; k++)
+        physarum_status_t_destroy(dv->d[k].last);
+    phc_unsubscribe(lcm, sub);
+    free(dv);
+    lcm_destroy(lcm);
+    return rc;
+}
+
 /* unknown_command says so, with the command most likely meant. */
 static void unknown_command(const char *cmd)
 {
-    const char *names[sizeof specs / sizeof specs[0] + 2] = {"raw", "watch"};
-    size_t n = 2;
+    const char *names[sizeof specs / sizeof specs[0] + 3] = {"raw", "watch", "discover"};
+    size_t n = 3;
     for (size_t k = 0; k < sizeof specs / sizeof specs[0]; k++)
         names[n++] = specs[k].name;
     const char *best = phc_closest(cmd, names, n);
@@ -510,7 +655,7 @@ static void unknown_command(const char *cmd)
 
 int main(int argc, char **argv)
 {
-    link_opts o = {{"tcp://127.0.0.1:7700", NULL, NULL, NULL}, 10};
+    link_opts o = {{"tcp://127.0.0.1:7700", NULL, NULL, NULL, false}, 10};
     int i = 1;
     for (; i < argc && !strncmp(argv[i], "--", 2); i++) {
         const char *a = argv[i];
@@ -553,6 +698,12 @@ int main(int argc, char **argv)
     const char *cmd = argv[i++];
     if (!strcmp(cmd, "watch"))
         return watch(argc, argv, i);
+    if (!strcmp(cmd, "discover"))
+        return discover(argc, argv, i);
+    if (!o.link.name) { /* distinct from every other client's, and readable in events */
+        static char name[128];
+        o.link.name = phc_default_name("ctl", name, sizeof name);
+    }
     request r = {0};
     int rc = -1;
     if (!strcmp(cmd, "raw")) {

@@ -84,3 +84,33 @@ add_test(NAME integration.world
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/world_test.py ${CMAKE_BINARY_DIR})
 set_tests_properties(integration.world PROPERTIES TIMEOUT 300 LABELS integration)
+
+# Several controllers in one world (issue 17): names, cleanup, lineage, --avoid, and two
+# and four controllers free-running and in barrier lockstep (about 10 s).
+add_test(NAME integration.multi
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/multi_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.multi PROPERTIES TIMEOUT 240 LABELS integration)
+
+# The shared lockstep barrier: the same final state hash whatever the members' timing,
+# late joiners, drops with their events, refusals, and the round trip (about 10 s).
+add_test(NAME integration.barrier
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/barrier_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.barrier PROPERTIES TIMEOUT 240 LABELS integration)
+
+# Several robots on one LCM group: discover finds three daemons (one with CURVE), a
+# controller steers each, watch --prefix shows each apart (about 10 s).
+add_test(NAME integration.discover
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/discover_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.discover PROPERTIES TIMEOUT 180 LABELS integration)
+
+# Two hosts: network namespaces A and B inside the test's own, joined by a veth pair; the
+# daemon on A with CURVE, controller, discover, watch and lcm-logger on B, a montage from
+# B's log (about 10 s). Its own mount namespace keeps ip netns's /run/netns private.
+add_test(NAME integration.twohost
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh unshare -m
+                 --propagation private /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/twohost_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(integration.twohost PROPERTIES TIMEOUT 180 LABELS integration)

@@ -102,6 +102,9 @@ bool phc_num(const msgpack_object *map, const char *key, double *out);
 /* phc_print_json writes o as compact JSON: bin as base64, control characters escaped. */
 void phc_print_json(FILE *f, const msgpack_object *o);
 
+/* phc_print_json_str writes the C string s as a JSON string, escaped likewise. */
+void phc_print_json_str(FILE *f, const char *s);
+
 /* ---- the command link ---------------------------------------------------------------- */
 
 typedef struct phc_link phc_link;
@@ -111,7 +114,16 @@ typedef struct {
     const char *name;       /* ZMQ_ROUTING_ID, the daemon's name for us; NULL: its own */
     const char *server_key; /* CURVE: the daemon's public key, Z85 or its file; NULL: off */
     const char *key;        /* CURVE: this client's secret key file */
+    /* Tag every request with an "id" of the link's own (the request must have none) and
+     * take only the reply that echoes it: a call given up on (timed out, or interrupted
+     * by a signal) leaves its reply behind, which must not pass for the next call's. */
+    bool tag_ids;
 } phc_link_opts;
+
+/* phc_default_name writes "PROGRAM-HOST-PID" into out (host name bytes outside
+ * [A-Za-z0-9._-] become '_'): a name no other client on the network has, as the daemon
+ * tells clients apart by name (PROTOCOL.md "Names"). Returns out. */
+char *phc_default_name(const char *program, char *out, size_t cap);
 
 /* phc_link_open connects a DEALER (CURVE when server_key is given) and watches its
  * handshakes. NULL with msg on bad keys or endpoint. phc_link_close(NULL) is harmless. */
@@ -120,7 +132,8 @@ void phc_link_close(phc_link *l);
 
 /* phc_call sends r and waits up to timeout_ms for its reply (caller frees). Fails with
  * PH_EDENIED when the daemon refused our handshake, PH_EIO when nothing answered,
- * PH_EFORMAT for a reply that is not one map; msg says which, in words for a user. */
+ * PH_EINTR when a signal interrupted the wait, PH_EFORMAT for a reply that is not one
+ * map; msg says which, in words for a user. */
 ph_err phc_call(phc_link *l, const phc_req *r, long timeout_ms, phc_reply **out, ph_msg *msg);
 
 /* ---- telemetry ----------------------------------------------------------------------- */

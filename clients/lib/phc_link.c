@@ -6,9 +6,12 @@
 #include "phc.h"
 #include "phc_int.h"
 
+#include <ctype.h>
+#include <errno.h>
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <unistd.h>
 #include <zmq.h>
 
 /* Replies are at most a frame of commands.max_frame_bytes (64 MiB) and its map. */
@@ -18,6 +21,8 @@ struct phc_link {
     void *ctx, *sock;
     void *mon; /* PAIR: the socket's failed handshakes */
     bool curve;
+    bool tag_ids;  /* phc_link_opts.tag_ids */
+    uint64_t next; /* the next request's id when tagging */
     char endpoint[200];
 };
 
@@ -87,6 +92,8 @@ phc_link *phc_link_open(const phc_link_opts *o, ph_msg *msg)
     }
     l->ctx = zmq_ctx_new();
     l->curve = o->server_key != NULL;
+    l->tag_ids = o->tag_ids;
+    l->next = 1;
     snprintf(l->endpoint, sizeof l->endpoint, "%s", o->endpoint);
     if (setup(l, o, msg)) {
         phc_link_close(l);
@@ -150,45 +157,91 @@ static ph_err silence(phc_link *l, long timeout_ms, ph_msg *msg)
                    l->endpoint);
 }
 
-/* wait_reply waits up to timeout_ms for a reply: true when one is there. It watches the
- * monitor too, and gives up at once when a handshake failed: the daemon will never
- * answer a client it refused, so waiting out the timeout would only hide why. */
-static bool wait_reply(phc_link *l, long timeout_ms)
+/* wait_reply waits until deadline (now_ms) for a reply: 1 when one is there, 0 when
+ * none came, -1 when a signal interrupted the wait. It watches the monitor too, and
+ * gives up at once when a handshake failed: the daemon will never answer a client it
+ * refused, so waiting out the timeout would only hide why. */
+static int wait_reply(phc_link *l, long deadline)
 {
     zmq_pollitem_t it[2] = {{l->sock, 0, ZMQ_POLLIN, 0}, {l->mon, 0, ZMQ_POLLIN, 0}};
-    long left = timeout_ms;
-    while (left > 0) {
-        long t0 = now_ms();
-        if (zmq_poll(it, 2, left) <= 0)
-            return false; /* timed out (or interrupted) */
+    long left;
+    while ((left = deadline - now_ms()) > 0) {
+        int n = zmq_poll(it, 2, left);
+        if (n < 0)
+            return zmq_errno() == EINTR ? -1 : 0;
+        if (n == 0)
+            return 0;
         if (it[0].revents & ZMQ_POLLIN)
-            return true;
+            return 1;
         if (it[1].revents & ZMQ_POLLIN)
-            return false; /* silence() reads the event and says what failed */
-        left -= now_ms() - t0;
+            return 0; /* silence() reads the event and says what failed */
     }
-    return false;
+    return 0;
+}
+
+/* echoes: the reply carries id as its "id" (the daemon echoes it unchanged). */
+static bool echoes(const phc_reply *reply, uint64_t id)
+{
+    const msgpack_object *o = phc_field(phc_reply_map(reply), "id");
+    return o && o->type == MSGPACK_OBJECT_POSITIVE_INTEGER && o->via.u64 == id;
+}
+
+/* receive takes the next reply, or NULL with msg when it is not one map. */
+static phc_reply *receive(phc_link *l, ph_msg *msg)
+{
+    phc_reply *reply = NULL;
+    zmq_msg_t m;
+    zmq_msg_init(&m);
+    if (zmq_msg_recv(&m, l->sock, 0) >= 0)
+        reply = phc_reply_parse(zmq_msg_data(&m), zmq_msg_size(&m), msg);
+    else
+        ph_fail(msg, PH_EIO, "cannot receive from %s", l->endpoint);
+    zmq_msg_close(&m);
+    return reply;
 }
 
 ph_err phc_call(phc_link *l, const phc_req *r, long timeout_ms, phc_reply **out, ph_msg *msg)
 {
     msgpack_sbuffer sb;
     msgpack_sbuffer_init(&sb);
-    phc_req_bytes(r, &sb);
+    uint64_t id = l->next++;
+    if (l->tag_ids)
+        phc_req_bytes_id(r, id, &sb);
+    else
+        phc_req_bytes(r, &sb);
     int sent = zmq_send(l->sock, sb.data, sb.size, 0);
     msgpack_sbuffer_destroy(&sb);
     *out = NULL;
     if (sent < 0)
         return ph_fail(msg, PH_EIO, "cannot send to %s: %s", l->endpoint,
                        zmq_strerror(zmq_errno()));
-    if (!wait_reply(l, timeout_ms))
-        return silence(l, timeout_ms, msg);
-    zmq_msg_t m;
-    zmq_msg_init(&m);
-    if (zmq_msg_recv(&m, l->sock, 0) >= 0)
-        *out = phc_reply_parse(zmq_msg_data(&m), zmq_msg_size(&m), msg);
-    else
-        ph_fail(msg, PH_EIO, "cannot receive from %s", l->endpoint);
-    zmq_msg_close(&m);
-    return *out ? PH_OK : PH_EFORMAT;
+    long deadline = now_ms() + timeout_ms;
+    for (;;) {
+        int got = wait_reply(l, deadline);
+        if (got < 0)
+            return ph_fail(msg, PH_EINTR, "interrupted while waiting for %s", l->endpoint);
+        if (!got)
+            return silence(l, timeout_ms, msg);
+        phc_reply *reply = receive(l, msg);
+        if (!reply)
+            return PH_EFORMAT;
+        if (!l->tag_ids || echoes(reply, id)) {
+            *out = reply;
+            return PH_OK;
+        }
+        phc_reply_free(reply); /* the reply to a call given up on */
+    }
+}
+
+char *phc_default_name(const char *program, char *out, size_t cap)
+{
+    char host[64] = "";
+    if (gethostname(host, sizeof host) != 0 || !host[0])
+        snprintf(host, sizeof host, "host");
+    host[sizeof host - 1] = 0;
+    for (char *p = host; *p; p++)
+        if (!isalnum((unsigned char)*p) && *p != '.' && *p != '-' && *p != '_')
+            *p = '_';
+    snprintf(out, cap, "%s-%s-%ld", program, host, (long)getpid());
+    return out;
 }

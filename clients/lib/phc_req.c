@@ -79,6 +79,16 @@ void phc_req_bytes(const phc_req *r, msgpack_sbuffer *out)
     msgpack_sbuffer_write(out, r->body.data, r->body.size);
 }
 
+void phc_req_bytes_id(const phc_req *r, uint64_t id, msgpack_sbuffer *out)
+{
+    msgpack_packer pk;
+    msgpack_packer_init(&pk, out, msgpack_sbuffer_write);
+    msgpack_pack_map(&pk, r->n + 1);
+    msgpack_sbuffer_write(out, r->body.data, r->body.size);
+    phc_pack_str(&pk, "id");
+    msgpack_pack_uint64(&pk, id);
+}
+
 /* ---- replies ------------------------------------------------------------------------- */
 
 phc_reply *phc_reply_parse(const void *data, size_t len, ph_msg *msg)
@@ -276,4 +286,9 @@ static void json_obj(FILE *f, const msgpack_object *o, int depth)
 void phc_print_json(FILE *f, const msgpack_object *o)
 {
     json_obj(f, o, 0);
+}
+
+void phc_print_json_str(FILE *f, const char *s)
+{
+    json_str(f, s, strlen(s));
 }

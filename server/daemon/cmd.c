@@ -22,6 +22,9 @@ typedef struct {
     const char *client;
     cmd_origin origin;
     uint64_t steps; /* set by step: the reply waits for this many steps */
+    bool barrier;   /* set by barrier_step: the steps are the barrier's */
+    char *batch;    /* ... and its commands, packed (NULL: none) */
+    size_t batch_len;
 } call;
 
 typedef ph_err (*handler)(call *c);
@@ -725,11 +728,130 @@ static ph_err h_step(call *c)
         return proto_fail(c->e, PH_ESTATE, "",
                           "step needs the daemon paused or in lockstep; "
                           "send pause or lockstep first");
+    if (world_barrier_count(c->d->world))
+        return proto_fail(c->e, PH_ESTATE, "",
+                          "the barrier has %u members, who step the world together: join it "
+                          "(barrier_join) and send barrier_step",
+                          world_barrier_count(c->d->world));
     char why[160];
     const char *full = world_step_room(c->d->world, c->client, why, sizeof why);
     if (full)
         return proto_fail(c->e, PH_ELIMIT, "", "%s", full);
     c->steps = (uint64_t)n;
+    return PH_OK;
+}
+
+/* ---- the barrier (world.h, PROTOCOL.md "Barrier") ------------------------------------ */
+
+#define BARRIER_MAX_COMMANDS 64
+
+static const command *find_command(const char *name);
+
+/* Commands that cannot ride in a barrier_step: run control and the barrier itself would
+ * change the round they are part of, and a frame would make the reply unbounded. */
+static const char *const unbatched[] = {
+    "step",         "reset",         "pause",        "resume", "lockstep", "rate",
+    "barrier_join", "barrier_leave", "barrier_step", "frame",  NULL};
+
+static void pack_members(call *c)
+{
+    const world_t *w = c->d->world;
+    bool waiting;
+    proto_key(c->r, "members");
+    msgpack_pack_array(&c->r->pk, world_barrier_count(w));
+    for (uint32_t i = 0; i < world_barrier_count(w); i++)
+        proto_pack_str(&c->r->pk, world_barrier_at(w, i, &waiting));
+}
+
+static ph_err h_barrier_join(call *c)
+{
+    int64_t quorum = 1;
+    uint32_t cap = c->d->cfg->max_barrier_members;
+    ph_err err = proto_get_int(c->req, "quorum", false, 1, 1024, &quorum, c->e);
+    if (err)
+        return err;
+    if (quorum > cap)
+        return proto_fail(c->e, PH_ERANGE, "quorum",
+                          "a quorum of %" PRId64 " can never be reached: the barrier takes at "
+                          "most %u members (commands.max_barrier_members)",
+                          quorum, cap);
+    if (c->origin == CMD_FROM_CONFIG)
+        return proto_fail(c->e, PH_EINVAL, "", "the config cannot join the barrier");
+    char why[160];
+    if ((err = world_barrier_join(c->d->world, c->client, (uint32_t)quorum, why, sizeof why)))
+        return proto_fail(c->e, err, "", "%s", why);
+    pack_members(c);
+    proto_kv_int(c->r, "quorum", world_barrier_quorum(c->d->world));
+    proto_kv_bool(c->r, "started", world_barrier_started(c->d->world));
+    proto_kv_num(c->r, "timeout_s", c->d->cfg->barrier_timeout_s);
+    return PH_OK;
+}
+
+static ph_err h_barrier_leave(call *c)
+{
+    if (!world_barrier_leave(c->d->world, c->client, "its member left the barrier"))
+        return proto_fail(c->e, PH_ESTATE, "", "%s is not a member of the barrier", c->client);
+    pack_members(c);
+    return PH_OK;
+}
+
+/* check_batch refuses a barrier_step whose commands could not run: not requests, unknown,
+ * or commands that cannot ride in a barrier_step. Their fields are checked when they
+ * run, against the world as it is then. */
+static ph_err check_batch(call *c, const msgpack_object *list)
+{
+    if (list->via.array.size > BARRIER_MAX_COMMANDS)
+        return proto_fail(c->e, PH_ELIMIT, "commands",
+                          "%u commands in one barrier_step; at most %d", list->via.array.size,
+                          BARRIER_MAX_COMMANDS);
+    for (uint32_t i = 0; i < list->via.array.size; i++) {
+        const msgpack_object *q = &list->via.array.ptr[i], *name;
+        char cmd[32];
+        if (q->type != MSGPACK_OBJECT_MAP)
+            return proto_fail(c->e, PH_ETYPE, "commands", "commands[%u] must be a request map", i);
+        if (!(name = proto_field(q, "cmd")) || !proto_obj_str(name, cmd, sizeof cmd))
+            return proto_fail(c->e, PH_EMISSING, "commands",
+                              "commands[%u] needs \"cmd\", the command's name", i);
+        if (!find_command(cmd))
+            return proto_fail(c->e, PH_EUNKNOWN, "commands", "commands[%u]: unknown command '%s'",
+                              i, cmd);
+        for (const char *const *u = unbatched; *u; u++)
+            if (!strcmp(cmd, *u))
+                return proto_fail(c->e, PH_EINVAL, "commands",
+                                  "commands[%u]: %s cannot run inside a barrier_step", i, cmd);
+    }
+    return PH_OK;
+}
+
+static ph_err h_barrier_step(call *c)
+{
+    int64_t n = 1;
+    const msgpack_object *list = proto_field(c->req, "commands");
+    ph_err err = proto_get_int(c->req, "n", false, 1, INT64_MAX, &n, c->e);
+    if (err || (list && (err = check_batch(c, list))))
+        return err;
+    if (n > c->d->cfg->max_step)
+        return proto_fail(c->e, PH_ELIMIT, "n", "%" PRId64 " steps exceed commands.max_step %u", n,
+                          c->d->cfg->max_step);
+    if (c->origin == CMD_FROM_CONFIG)
+        return proto_fail(c->e, PH_EINVAL, "", "barrier_step cannot be scheduled");
+    if (world_mode(c->d->world) == CFG_RUNNING)
+        return proto_fail(c->e, PH_ESTATE, "",
+                          "barrier_step needs the daemon paused or in lockstep; "
+                          "send lockstep first");
+    char why[200];
+    if ((err = world_barrier_room(c->d->world, c->client, why, sizeof why)))
+        return proto_fail(c->e, err, "", "%s", why);
+    if (list && list->via.array.size) {
+        msgpack_sbuffer sb;
+        msgpack_packer pk;
+        msgpack_sbuffer_init(&sb);
+        msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
+        msgpack_pack_object(&pk, *list);
+        c->batch = sb.data, c->batch_len = sb.size;
+    }
+    c->steps = (uint64_t)n;
+    c->barrier = true;
     return PH_OK;
 }
 
@@ -825,6 +947,7 @@ static ph_err h_status(call *c)
     proto_kv_int(c->r, "held_in_bytes", (int64_t)d->net.in_held);
     proto_kv_int(c->r, "held_out_bytes", (int64_t)d->net.out_held);
     proto_kv_int(c->r, "queued_steps", world_queued(w));
+    proto_kv_int(c->r, "barrier_members", world_barrier_count(w));
     proto_kv_int(c->r, "frames_too_large",
                  d->tele ? (int64_t)tele_get_stats(d->tele).frames_skipped : 0);
     bool want_hash = false;
@@ -967,6 +1090,10 @@ static const command commands[] = {
     {"lockstep", h_lockstep, true, {{NULL}}},
     {"rate", h_rate, true, {{"steps_per_s", CMD_NUM, 0, 1e6, true, false}}},
     {"step", h_step, true, {INT("n", 1, INT64_MAX)}},
+    {"barrier_join", h_barrier_join, true, {INT("quorum", 1, 1024)}},
+    {"barrier_leave", h_barrier_leave, true, {{NULL}}},
+    {"barrier_step", h_barrier_step, true,
+     {INT("n", 1, INT64_MAX), {"commands", CMD_LIST, 0, 0, false, false}}},
     {"reset", h_reset, true, {INT("seed", 0, CFG_SEED_MAX)}},
     {"status", h_status, false, {{"hash", CMD_BOOL, 0, 0, false, false}}},
     {"blobs", h_blobs, false, {{NULL}}},
@@ -1039,6 +1166,10 @@ static ph_err check_value(call *c, const cmd_field *f)
     case CMD_MAP:
         if (o->type != MSGPACK_OBJECT_MAP)
             return proto_fail(c->e, PH_ETYPE, f->name, "field '%s' must be a map", f->name);
+        return PH_OK;
+    case CMD_LIST:
+        if (o->type != MSGPACK_OBJECT_ARRAY)
+            return proto_fail(c->e, PH_ETYPE, f->name, "field '%s' must be a list", f->name);
         return PH_OK;
     default:
         return PH_OK;
@@ -1149,12 +1280,19 @@ static void pack_id(msgpack_sbuffer *sb, const msgpack_object *id, char **out, s
 /* run validates the request map and runs its handler; on success r holds the result's
  * entries and *steps the steps a step command waits for, on failure e the error. */
 static ph_err run(physd *d, cmd_origin origin, const char *client, const msgpack_object *req,
-                  proto_reply *r, proto_error *e, const command **cmd, uint64_t *steps)
+                  proto_reply *r, proto_error *e, const command **cmd, uint64_t *steps,
+                  cmd_pending *pending)
 {
     char name[32] = "?";
-    call c = {d, req, r, e, client, origin, 0};
+    call c = {d, req, r, e, client, origin, 0, false, NULL, 0};
     ph_err err = dispatch(&c, cmd, name, sizeof name);
     *steps = c.steps;
+    if (pending) {
+        pending->barrier = c.barrier;
+        pending->batch = c.batch, pending->batch_len = c.batch_len;
+    } else {
+        free(c.batch); /* in process: a barrier_step is refused before it packs any */
+    }
     bool logged = !*cmd || (*cmd)->mutates;
     if (logged)
         log_event(d, client, *cmd ? (*cmd)->name : name, req, err ? e : NULL, "");
@@ -1172,7 +1310,7 @@ ph_err cmd_run(physd *d, cmd_origin origin, const char *client, const msgpack_ob
     uint64_t steps = 0;
     ph_err err = proto_check_request(req, e);
     if (!err)
-        err = run(d, origin, client, req, r, e, &cmd, &steps);
+        err = run(d, origin, client, req, r, e, &cmd, &steps, NULL);
     return err;
 }
 
@@ -1193,7 +1331,7 @@ bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msg
         log_event(d, client, "?", NULL, &e, NULL);
     } else {
         id = proto_field(req, "id");
-        err = run(d, CMD_FROM_CLIENT, client, req, &r, &e, &cmd, &steps);
+        err = run(d, CMD_FROM_CLIENT, client, req, &r, &e, &cmd, &steps, pending);
     }
     bool done = !(steps && !err);
     if (!done) {
@@ -1221,12 +1359,67 @@ static const msgpack_object *unpack_id(const cmd_pending *pending, msgpack_unpac
     return NULL;
 }
 
+void cmd_pending_free(cmd_pending *pending)
+{
+    free(pending->id);
+    free(pending->batch);
+    msgpack_sbuffer_destroy(&pending->results);
+    pending->id = pending->batch = NULL;
+    pending->nresults = 0;
+    msgpack_sbuffer_init(&pending->results);
+}
+
+void cmd_barrier_start(physd *d, cmd_pending *pending, const char *member)
+{
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    size_t off = 0;
+    if (pending->batch &&
+        msgpack_unpack_next(&u, pending->batch, pending->batch_len, &off) ==
+            MSGPACK_UNPACK_SUCCESS &&
+        u.data.type == MSGPACK_OBJECT_ARRAY) {
+        for (uint32_t i = 0; i < u.data.via.array.size; i++) {
+            const msgpack_object *q = &u.data.via.array.ptr[i];
+            proto_reply r;
+            proto_error e = {PH_OK, "", {""}};
+            proto_reply_init(&r);
+            ph_err err = cmd_run(d, CMD_FROM_CLIENT, member, q, &r, &e);
+            proto_finish(&pending->results, err ? NULL : &r, err ? &e : NULL,
+                         (int64_t)sim_step_count(world_sim(d->world)), d->instance,
+                         proto_field(q, "id"));
+            pending->nresults++;
+            proto_reply_destroy(&r);
+        }
+    }
+    msgpack_unpacked_destroy(&u);
+    free(pending->batch);
+    pending->batch = NULL;
+}
+
+/* pack_results adds a barrier_step's "results" (its commands' replies, in their order)
+ * and "members" to its reply. */
+static void pack_results(physd *d, const cmd_pending *pending, proto_reply *r)
+{
+    if (!pending->barrier)
+        return;
+    proto_key(r, "results");
+    msgpack_pack_array(&r->pk, pending->nresults);
+    if (pending->results.size)
+        msgpack_sbuffer_write(&r->body, pending->results.data, pending->results.size);
+    bool waiting;
+    proto_key(r, "members");
+    msgpack_pack_array(&r->pk, world_barrier_count(d->world));
+    for (uint32_t i = 0; i < world_barrier_count(d->world); i++)
+        proto_pack_str(&r->pk, world_barrier_at(d->world, i, &waiting));
+}
+
 void cmd_interrupt_step(physd *d, cmd_pending *pending, uint64_t done, const char *why,
                         msgpack_sbuffer *out)
 {
     proto_reply r;
     proto_reply_init(&r);
     proto_kv_int(&r, "steps_done", (int64_t)done);
+    pack_results(d, pending, &r);
     proto_error e;
     proto_fail(&e, done ? PH_EINTR : PH_ESTATE, "", "%s after %" PRIu64 " of its steps", why, done);
     msgpack_unpacked u;
@@ -1236,8 +1429,7 @@ void cmd_interrupt_step(physd *d, cmd_pending *pending, uint64_t done, const cha
                  unpack_id(pending, &u));
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
-    free(pending->id);
-    pending->id = NULL;
+    cmd_pending_free(pending);
 }
 
 void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
@@ -1250,13 +1442,13 @@ void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out)
     sim_t *sim = world_sim(d->world);
     snprintf(hex, sizeof hex, "%016" PRIx64, sim_hash(sim));
     proto_kv_str(&r, "state_hash", hex);
+    pack_results(d, pending, &r);
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
     proto_finish(out, &r, NULL, (int64_t)sim_step_count(sim), d->instance, unpack_id(pending, &u));
     msgpack_unpacked_destroy(&u);
     proto_reply_destroy(&r);
-    free(pending->id);
-    pending->id = NULL;
+    cmd_pending_free(pending);
 }
 
 void cmd_reject(physd *d, const char *client, ph_err code, const char *message,

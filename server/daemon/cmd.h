@@ -18,10 +18,34 @@ typedef struct {
     uint64_t remaining; /* steps still to run */
     char *id;           /* the request's packed "id", echoed in the reply (owned) */
     size_t id_len;
+    /* barrier_step: it goes to the world's barrier, not its step queue; its commands
+     * (packed, owned; NULL for none) apply when its first step starts
+     * (cmd_barrier_start), and their replies go into its own, as "results". */
+    bool barrier;
+    char *batch;
+    size_t batch_len;
+    msgpack_sbuffer results;
+    uint32_t nresults;
 } cmd_pending;
 
+/* cmd_pending_free frees what a pending request holds, unanswered. */
+void cmd_pending_free(cmd_pending *pending);
+
+/* cmd_barrier_start applies the commands of a barrier_step of member, in their order,
+ * keeping their replies for the barrier_step's own (world.h: members in name order). */
+void cmd_barrier_start(physd *d, cmd_pending *pending, const char *member);
+
 /* The command table's field types (cmd.c), for validation and for tests. */
-typedef enum { CMD_NUM, CMD_INT, CMD_STR, CMD_BOOL, CMD_POINTS, CMD_MAP, CMD_ANY } cmd_type;
+typedef enum {
+    CMD_NUM,
+    CMD_INT,
+    CMD_STR,
+    CMD_BOOL,
+    CMD_POINTS,
+    CMD_MAP,
+    CMD_ANY,
+    CMD_LIST
+} cmd_type;
 #define CMD_MAX_FIELDS 16
 typedef struct {
     const char *name;
@@ -51,12 +75,13 @@ ph_err cmd_run(physd *d, cmd_origin origin, const char *client, const msgpack_ob
 bool cmd_execute(physd *d, const char *client, const char *data, size_t len, msgpack_sbuffer *out,
                  cmd_pending *pending);
 
-/* cmd_finish_step packs the reply of a completed step command and frees pending's id. */
+/* cmd_finish_step packs the reply of a completed step command and frees what pending
+ * holds. */
 void cmd_finish_step(physd *d, cmd_pending *pending, msgpack_sbuffer *out);
 
 /* cmd_interrupt_step answers a step request stopped by shutdown after `done` of its
  * steps: ok false, error "interrupted" (or "bad_state" when none ran, as nothing
- * changed), steps_done; frees pending's id. */
+ * changed), steps_done; frees what pending holds. */
 void cmd_interrupt_step(physd *d, cmd_pending *pending, uint64_t done, const char *why,
                         msgpack_sbuffer *out);
 

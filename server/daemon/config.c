@@ -61,7 +61,9 @@ static const char default_text[] =
     "    \"max_connections_per_address\": 64,\n"
     "    \"memory_budget_mib\": 64,\n"
     "    \"max_queued_steps\": 64,\n"
-    "    \"max_queued_steps_per_client\": 4\n"
+    "    \"max_queued_steps_per_client\": 4,\n"
+    "    \"max_barrier_members\": 16,\n"
+    "    \"barrier_timeout_s\": 10\n"
     "  }\n"
     "}\n";
 
@@ -171,6 +173,8 @@ static const setting command_rows[] = {
     U32("memory_budget_mib", memory_budget_mib, 16, 1 << 20),
     U32("max_queued_steps", max_queued_steps, 1, 1e6),
     U32("max_queued_steps_per_client", max_queued_steps_per_client, 1, 1e6),
+    U32("max_barrier_members", max_barrier_members, 1, 1024),
+    NUM("barrier_timeout_s", barrier_timeout_s, 0.1, 86400),
     {NULL, 0, 0, 0, 0},
 };
 
@@ -656,6 +660,8 @@ static void set_defaults(cfg_t *cfg)
     cfg->memory_budget_mib = 64;
     cfg->max_queued_steps = 64;
     cfg->max_queued_steps_per_client = 4;
+    cfg->max_barrier_members = 16;
+    cfg->barrier_timeout_s = 10;
 }
 
 static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)

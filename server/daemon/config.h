@@ -105,6 +105,8 @@ typedef struct {
     uint32_t memory_budget_mib; /* what peers can make the daemon hold (srv.c, conn.h) */
     uint32_t max_queued_steps;  /* lockstep step requests waiting, in total */
     uint32_t max_queued_steps_per_client;
+    uint32_t max_barrier_members; /* clients stepping together (world.h "barrier") */
+    double barrier_timeout_s;     /* a member holding the others up longer is dropped */
     /* CURVE: on when curve_secret is set */
     bool curve;
     keys_key curve_secret;

@@ -403,6 +403,7 @@ static void run(physd *d, srv_t *srv)
         t = now_s();
         retime(d, &sc, t);
         cmd_flush_rejections(d, t);
+        world_barrier_expire(d->world, t); /* a silent member must not hold the others */
         if (step_due(d, &sc, t))
             do_step(d, &sc, t);
         else if (world_mode(d->world) != CFG_RUNNING)

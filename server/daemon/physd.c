@@ -4,12 +4,15 @@
  * A lockstep step request travels: srv hands it to on_request; cmd_execute accepts it
  * as pending; it is kept (srv_keep) and queued in the world with a token; the world
  * gives the token back through on_finished (its steps ran, or a reset, resume or
- * shutdown stopped it) or on_forget (its connection closed).
+ * shutdown stopped it) or on_forget (its connection closed). A barrier_step travels the
+ * same way into the world's barrier, and on_start applies its commands when its first
+ * step comes.
  */
 #include "physd.h"
 
 #include "cmd.h"
 #include "log.h"
+#include "tele.h"
 
 #include <stdlib.h>
 
@@ -69,8 +72,24 @@ static void on_forget(void *ctx, void *tok)
     token *t = tok;
     (void)ctx;
     srv_forget(t->kept);
-    free(t->p.id);
+    cmd_pending_free(&t->p);
     free(t);
+}
+
+static void on_start(void *ctx, void *tok, const char *member)
+{
+    token *t = tok;
+    cmd_barrier_start(ctx, &t->p, member);
+}
+
+/* on_dropped: the barrier dropped a member without its asking; everyone hears of it. */
+static void on_dropped(void *ctx, const char *member, const char *why)
+{
+    physd *d = ctx;
+    log_info("barrier: dropped %s: %s", member, why);
+    if (d->tele)
+        tele_event(d->tele, sim_step_count(world_sim(d->world)), member, "barrier_drop", "{}", "ok",
+                   why);
 }
 
 /* ---- the transport's hooks ----------------------------------------------------------- */
@@ -81,8 +100,10 @@ static bool on_request(void *ctx, srv_call *call, const char *client, int conn, 
                        size_t len, msgpack_sbuffer *out)
 {
     physd *d = ctx;
-    cmd_pending p = {0, NULL, 0};
-    if (cmd_execute(d, client, data, len, out, &p))
+    cmd_pending p = {0};
+    bool done = cmd_execute(d, client, data, len, out, &p);
+    world_barrier_seen(d->world, client, conn); /* a member is dropped with this connection */
+    if (done)
         return true;
     token *t = malloc(sizeof *t);
     srv_kept *k = t ? srv_keep(call) : NULL;
@@ -93,10 +114,11 @@ static bool on_request(void *ctx, srv_call *call, const char *client, int conn, 
         return true;
     }
     t->kept = k, t->p = p;
-    if (world_enqueue(d->world, client, conn, p.remaining, t))
+    if (p.barrier ? world_barrier_enqueue(d->world, client, p.remaining, t)
+                  : world_enqueue(d->world, client, conn, p.remaining, t))
         return false;
-    log_error("no memory to queue a step request of %s", client);
-    cmd_interrupt_step(d, &t->p, 0, "no memory to queue it", out);
+    log_error("could not queue a step request of %s", client); /* no memory */
+    cmd_interrupt_step(d, &t->p, 0, "it could not be queued", out);
     srv_answer(d->srv, k, out);
     free(t);
     return false;
@@ -129,7 +151,7 @@ static void on_refused(void *ctx, uint64_t so_far)
 void physd_serve(physd *d, srv_t *srv)
 {
     srv_hooks h = {d, on_request, on_reject, on_closed, on_release, on_refused};
-    world_queue_ops ops = {d, on_finished, on_forget};
+    world_queue_ops ops = {d, on_finished, on_forget, on_start, on_dropped};
     d->srv = srv;
     srv_set_hooks(srv, &h);
     world_set_queue_ops(d->world, &ops);

@@ -244,6 +244,11 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .config_hash = (int64_t)d->cfg->hash,
         .state_hash = (int64_t)sim_hash(world_sim(d->world)),
         .instance_id = (int64_t)d->instance,
+        .prefix = t->prefix,
+        .endpoint = (char *)d->cfg->endpoint,
+        .auth = (char *)(d->cfg->curve ? "curve" : "none"),
+        .width = sim_get_view(world_sim(d->world)).w,
+        .height = sim_get_view(world_sim(d->world)).h,
     };
     char ch[64];
     tele_channel(t, "STATUS", ch, sizeof ch);

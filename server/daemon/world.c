@@ -5,6 +5,7 @@
 #include "file.h"
 #include "image.h"
 
+#include <inttypes.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -16,6 +17,24 @@ typedef struct waiting {
     char owner[STIM_OWNER_MAX];
     struct waiting *next;
 } waiting;
+
+/* A member of the barrier; kept in name order (strcmp), the order their requests start. */
+typedef struct {
+    char name[STIM_OWNER_MAX];
+    int conn;        /* its latest request's connection; -1 none yet */
+    uint32_t quorum; /* what it asked for when joining */
+    void *token;     /* its request, NULL when it has none in */
+    uint64_t asked, remaining;
+    bool started;      /* its request's first step ran (its commands applied) */
+    double held_since; /* when it was first seen holding the others up; 0 = not */
+} member;
+
+typedef struct {
+    member *m;
+    uint32_t n, cap;
+    bool started; /* the quorum was reached; false again when the last member goes */
+    bool round;   /* the step being run is a barrier round's (world_step to world_stepped) */
+} barrier;
 
 /* What a reset replaces as one: the swap and the restore cannot forget a field. */
 typedef struct {
@@ -36,6 +55,7 @@ struct world {
     world_queue_ops ops;
     waiting *head, *tail;
     uint32_t queued;
+    barrier b;
 };
 
 world_t *world_create(const cfg_t *cfg, uint32_t stim_base)
@@ -69,6 +89,10 @@ void world_destroy(world_t *w)
             w->ops.forget(w->ops.ctx, q->token);
         free(q);
     }
+    for (uint32_t i = 0; i < w->b.n; i++)
+        if (w->b.m[i].token && w->ops.forget)
+            w->ops.forget(w->ops.ctx, w->b.m[i].token);
+    free(w->b.m);
     free_model(&w->m);
     free(w);
 }
@@ -198,8 +222,16 @@ void world_run_schedule(world_t *w, world_action_fn run, void *ctx)
     }
 }
 
+static bool barrier_due(const world_t *w);
+static void barrier_start(world_t *w);
+
 void world_step(world_t *w, world_action_fn run, void *ctx)
 {
+    /* The members' commands first, then the schedule, then the step: as the loop applies
+     * requests that arrived before the scheduled actions. */
+    w->b.round = barrier_due(w);
+    if (w->b.round)
+        barrier_start(w);
     world_run_schedule(w, run, ctx);
     sim_step(w->m.sim);
 }
@@ -257,7 +289,7 @@ bool world_enqueue(world_t *w, const char *owner, int conn, uint64_t n, void *to
 
 bool world_wants_step(const world_t *w)
 {
-    return w->head && w->m.mode != CFG_RUNNING;
+    return (w->head || barrier_due(w)) && w->m.mode != CFG_RUNNING;
 }
 
 /* pop removes the head of the queue and returns it. */
@@ -290,8 +322,14 @@ static void next_turn(world_t *w, const char *last)
     }
 }
 
+static void barrier_stepped(world_t *w);
+
 void world_stepped(world_t *w)
 {
+    if (w->b.round) {
+        barrier_stepped(w);
+        return;
+    }
     if (!w->head || --w->head->remaining > 0)
         return;
     waiting *q = pop(w);
@@ -300,8 +338,11 @@ void world_stepped(world_t *w)
     free(q);
 }
 
+static void barrier_drop_conn(world_t *w, int conn);
+
 void world_drop_conn(world_t *w, int conn)
 {
+    barrier_drop_conn(w, conn);
     waiting **link = &w->head, *last = NULL;
     while (*link) {
         waiting *q = *link;
@@ -329,9 +370,258 @@ void world_drain(world_t *w, const char *why)
         free(q);
         q = next;
     }
+    for (uint32_t i = 0; i < w->b.n; i++) {
+        member *m = &w->b.m[i];
+        void *token = m->token;
+        if (!token)
+            continue;
+        m->token = NULL, m->started = false;
+        w->ops.finished(w->ops.ctx, token, m->asked - m->remaining, m->asked, why);
+    }
 }
 
 uint32_t world_queued(const world_t *w)
 {
     return w->queued;
+}
+
+/* ---- the lockstep barrier ------------------------------------------------------------ */
+
+/* find returns the index of member name, or where it would go (*found false). */
+static uint32_t find(const barrier *b, const char *name, bool *found)
+{
+    uint32_t i = 0;
+    int c = 1;
+    while (i < b->n && (c = strcmp(b->m[i].name, name)) < 0)
+        i++;
+    *found = i < b->n && c == 0;
+    return i;
+}
+
+static uint32_t quorum_of(const barrier *b)
+{
+    uint32_t q = 0;
+    for (uint32_t i = 0; i < b->n; i++)
+        q = b->m[i].quorum > q ? b->m[i].quorum : q;
+    return q;
+}
+
+/* check_start starts the barrier once the quorum is there; it stays started while it
+ * has members, so a dropped member does not stop the others. */
+static void check_start(barrier *b)
+{
+    if (!b->n)
+        b->started = false;
+    else if (!b->started && b->n >= quorum_of(b))
+        b->started = true;
+}
+
+ph_err world_barrier_join(world_t *w, const char *name, uint32_t quorum, char *why, size_t cap)
+{
+    barrier *b = &w->b;
+    bool found;
+    uint32_t i = find(b, name, &found);
+    if (!found) {
+        if (b->n >= w->cfg->max_barrier_members) {
+            snprintf(why, cap, "the barrier has %u members (commands.max_barrier_members)", b->n);
+            return PH_ELIMIT;
+        }
+        if (b->n == b->cap) {
+            uint32_t more = b->cap ? b->cap * 2 : 4;
+            member *m = realloc(b->m, more * sizeof *m);
+            if (!m) {
+                snprintf(why, cap, "no memory for another member");
+                return PH_ENOMEM;
+            }
+            b->m = m, b->cap = more;
+        }
+        memmove(&b->m[i + 1], &b->m[i], (b->n - i) * sizeof *b->m);
+        b->n++;
+        b->m[i] = (member){.conn = -1};
+        snprintf(b->m[i].name, sizeof b->m[i].name, "%s", name);
+    }
+    b->m[i].quorum = quorum;
+    check_start(b);
+    return PH_OK;
+}
+
+/* remove_at takes member i out; its request is answered with why (finish) or forgotten. */
+static void remove_at(world_t *w, uint32_t i, const char *why, bool finish)
+{
+    barrier *b = &w->b;
+    member m = b->m[i];
+    memmove(&b->m[i], &b->m[i + 1], (b->n - i - 1) * sizeof *b->m);
+    b->n--;
+    check_start(b);
+    if (m.token && finish)
+        w->ops.finished(w->ops.ctx, m.token, m.asked - m.remaining, m.asked, why);
+    else if (m.token)
+        w->ops.forget(w->ops.ctx, m.token);
+}
+
+bool world_barrier_leave(world_t *w, const char *name, const char *why)
+{
+    bool found;
+    uint32_t i = find(&w->b, name, &found);
+    if (found)
+        remove_at(w, i, why, true);
+    return found;
+}
+
+void world_barrier_seen(world_t *w, const char *name, int conn)
+{
+    bool found;
+    uint32_t i = find(&w->b, name, &found);
+    if (found)
+        w->b.m[i].conn = conn;
+}
+
+uint32_t world_barrier_count(const world_t *w)
+{
+    return w->b.n;
+}
+
+const char *world_barrier_at(const world_t *w, uint32_t i, bool *asked)
+{
+    if (i >= w->b.n)
+        return NULL;
+    *asked = w->b.m[i].token != NULL;
+    return w->b.m[i].name;
+}
+
+bool world_barrier_started(const world_t *w)
+{
+    return w->b.started;
+}
+
+uint32_t world_barrier_quorum(const world_t *w)
+{
+    return quorum_of(&w->b);
+}
+
+ph_err world_barrier_room(const world_t *w, const char *name, char *buf, size_t cap)
+{
+    bool found;
+    uint32_t i = find(&w->b, name, &found);
+    if (!found) {
+        snprintf(buf, cap, "%s is not a member of the barrier: send barrier_join first", name);
+        return PH_ESTATE;
+    }
+    if (w->b.m[i].token) {
+        snprintf(buf, cap,
+                 "a barrier_step of %s is in (%" PRIu64 " of its %" PRIu64
+                 " steps to go): wait for its reply",
+                 name, w->b.m[i].remaining, w->b.m[i].asked);
+        return PH_ELIMIT;
+    }
+    return PH_OK;
+}
+
+bool world_barrier_enqueue(world_t *w, const char *name, uint64_t n, void *token)
+{
+    bool found;
+    uint32_t i = find(&w->b, name, &found);
+    if (!found || w->b.m[i].token)
+        return false;
+    member *m = &w->b.m[i];
+    m->token = token;
+    m->asked = m->remaining = n;
+    m->started = false;
+    m->held_since = 0;
+    return true;
+}
+
+/* barrier_due: a round can run: the plain queue is empty (those requests came first),
+ * the quorum was reached, and every member has steps left. */
+static bool barrier_due(const world_t *w)
+{
+    const barrier *b = &w->b;
+    if (w->head || !b->started || !b->n)
+        return false;
+    for (uint32_t i = 0; i < b->n; i++)
+        if (!b->m[i].token)
+            return false;
+    return true;
+}
+
+/* barrier_start starts the requests that begin with this step, in name order: their
+ * commands apply in an order no timing can change. */
+static void barrier_start(world_t *w)
+{
+    for (uint32_t i = 0; i < w->b.n; i++) {
+        member *m = &w->b.m[i];
+        if (m->started)
+            continue;
+        m->started = true;
+        if (w->ops.start)
+            w->ops.start(w->ops.ctx, m->token, m->name);
+    }
+}
+
+/* barrier_stepped counts the step against every member and answers, in name order, the
+ * requests it completed. A scheduled action of the step may have answered them already
+ * (a scheduled resume or reset): those have no token. */
+static void barrier_stepped(world_t *w)
+{
+    w->b.round = false;
+    for (uint32_t i = 0; i < w->b.n; i++) {
+        member *m = &w->b.m[i];
+        if (!m->token || --m->remaining > 0)
+            continue;
+        void *token = m->token;
+        m->token = NULL, m->started = false;
+        w->ops.finished(w->ops.ctx, token, m->asked, m->asked, NULL);
+    }
+}
+
+static void dropped(world_t *w, const char *name, const char *why)
+{
+    if (w->ops.dropped)
+        w->ops.dropped(w->ops.ctx, name, why);
+}
+
+static void barrier_drop_conn(world_t *w, int conn)
+{
+    for (uint32_t i = 0; i < w->b.n;) {
+        if (w->b.m[i].conn != conn) {
+            i++;
+            continue;
+        }
+        char name[STIM_OWNER_MAX];
+        snprintf(name, sizeof name, "%s", w->b.m[i].name);
+        remove_at(w, i, NULL, false);
+        dropped(w, name, "its connection closed");
+    }
+}
+
+void world_barrier_expire(world_t *w, double now)
+{
+    barrier *b = &w->b;
+    uint32_t in = 0;
+    for (uint32_t i = 0; i < b->n; i++)
+        in += b->m[i].token != NULL;
+    /* Only a started barrier with someone waiting is held up; then the time counts from
+     * when each silent member was first seen holding it. */
+    bool held = b->started && in > 0 && in < b->n && w->m.mode != CFG_RUNNING;
+    for (uint32_t i = 0; i < b->n;) {
+        member *m = &b->m[i];
+        if (!held || m->token) {
+            m->held_since = 0;
+            i++;
+        } else if (m->held_since == 0) {
+            m->held_since = now;
+            i++;
+        } else if (now - m->held_since >= w->cfg->barrier_timeout_s) {
+            char name[STIM_OWNER_MAX], why[160];
+            snprintf(name, sizeof name, "%s", m->name);
+            snprintf(why, sizeof why,
+                     "silent for %.1f s while %u member%s waited "
+                     "(commands.barrier_timeout_s)",
+                     now - m->held_since, in, in == 1 ? "" : "s");
+            remove_at(w, i, NULL, false);
+            dropped(w, name, why);
+        } else {
+            i++;
+        }
+    }
 }

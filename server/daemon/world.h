@@ -27,11 +27,17 @@ typedef struct world world_t;
 
 /* What becomes of a queued step request: finished answers it after `done` of its `asked`
  * steps (why is NULL when all ran, else what stopped it); forget drops it unanswered
- * (its connection closed). Each token is given back exactly once. */
+ * (its connection closed). Each token is given back exactly once. A barrier request
+ * (world_barrier_enqueue) is given to start when its first step is about to run (its
+ * commands apply then, members in name order); dropped hears of a member the barrier
+ * dropped (its connection closed, or it held the others up past the timeout). start
+ * and dropped may be NULL. */
 typedef struct {
     void *ctx;
     void (*finished)(void *ctx, void *token, uint64_t done, uint64_t asked, const char *why);
     void (*forget)(void *ctx, void *token);
+    void (*start)(void *ctx, void *token, const char *member);
+    void (*dropped)(void *ctx, const char *member, const char *why);
 } world_queue_ops;
 
 /* world_create makes a world with the config's mode and rate and no model yet: build one
@@ -77,7 +83,9 @@ typedef void (*world_action_fn)(void *ctx, world_t *w, const cfg_action *a);
 /* world_run_schedule runs every scheduled action whose step has come, in order. */
 void world_run_schedule(world_t *w, world_action_fn run, void *ctx);
 
-/* world_step runs the due scheduled actions, then one step of the model. */
+/* world_step runs the due scheduled actions, then one step of the model. When the step
+ * is a barrier round's (world_wants_step said so), the members' requests that begin with
+ * it are started first (ops.start, in name order). */
 void world_step(world_t *w, world_action_fn run, void *ctx);
 
 /* world_blobs_now analyses the collective unless the last analysis is of this step. */
@@ -108,5 +116,50 @@ void world_drop_conn(world_t *w, int conn);
 void world_drain(world_t *w, const char *why);
 
 uint32_t world_queued(const world_t *w);
+
+/* ---- the lockstep barrier ------------------------------------------------------------
+ * Members, known by client name, step the world together (msgs/PROTOCOL.md "Barrier").
+ * Each member's barrier request is a credit of steps: the world steps while every
+ * member has steps left, each step counts against all of them, and a request is answered
+ * when its steps are done. So the steps between two of a member's requests depend only
+ * on the members' own requests, never on who asked first. The first round waits for the
+ * quorum (the largest any member gave when joining); after that a member that joins
+ * takes part from the next step, and one that holds the others up (they have asked, it
+ * has not) for commands.barrier_timeout_s is dropped. While the barrier has members,
+ * plain step requests are refused (cmd.c) and those queued before run first. */
+
+/* world_barrier_join makes name a member (again: its quorum is updated); PH_ELIMIT with
+ * why when commands.max_barrier_members are members. */
+ph_err world_barrier_join(world_t *w, const char *name, uint32_t quorum, char *why, size_t cap);
+
+/* world_barrier_leave removes member name, answering its request (why); false when it
+ * was no member. */
+bool world_barrier_leave(world_t *w, const char *name, const char *why);
+
+/* world_barrier_seen: member name's latest request came on conn (a request of anyone
+ * else changes nothing); when that connection closes, the member is dropped. */
+void world_barrier_seen(world_t *w, const char *name, int conn);
+
+uint32_t world_barrier_count(const world_t *w);
+
+/* world_barrier_at: member i in name order (NULL past the last); *asked is whether it
+ * has a request in. */
+const char *world_barrier_at(const world_t *w, uint32_t i, bool *asked);
+
+/* world_barrier_started: the quorum was reached (and members remain since). */
+bool world_barrier_started(const world_t *w);
+uint32_t world_barrier_quorum(const world_t *w);
+
+/* world_barrier_room says whether name can send a barrier request now: PH_ESTATE when it
+ * is not a member, PH_ELIMIT when one of its requests is in (why, into buf), else PH_OK. */
+ph_err world_barrier_room(const world_t *w, const char *name, char *buf, size_t cap);
+
+/* world_barrier_enqueue puts member name's request of n steps in; false (the caller still
+ * holds the token) when world_barrier_room would not have let it. */
+bool world_barrier_enqueue(world_t *w, const char *name, uint64_t n, void *token);
+
+/* world_barrier_expire drops the members that have held the others up for longer than
+ * commands.barrier_timeout_s (now: a monotonic clock in seconds; called by the loop). */
+void world_barrier_expire(world_t *w, double now);
 
 #endif

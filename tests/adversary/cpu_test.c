@@ -303,14 +303,14 @@ static double execute_once(physd *d, const req *r, char *code, size_t cap)
 {
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
-    cmd_pending p = {0, NULL, 0};
+    cmd_pending p = {0};
     double t0 = now_s();
     bool done = cmd_execute(d, "attacker", r->sb.data, r->sb.size, &out, &p);
     double cost = now_s() - t0;
     if (done)
         reply_error(&out, code, cap);
     else
-        snprintf(code, cap, "(pending)"), free(p.id);
+        snprintf(code, cap, "(pending)"), cmd_pending_free(&p);
     msgpack_sbuffer_destroy(&out);
     return cost;
 }

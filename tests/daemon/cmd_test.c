@@ -65,7 +65,7 @@ static void run(req *q, reply *r)
 {
     msgpack_sbuffer_init(&r->out);
     msgpack_sbuffer out = r->out;
-    cmd_pending p = {0, NULL, 0};
+    cmd_pending p = {0};
     if (!cmd_execute(world, "tester", q->sb.data, q->sb.size, &out, &p)) {
         for (uint64_t i = 0; i < p.remaining; i++)
             sim_step(world_sim(world->world));
@@ -354,7 +354,7 @@ static void test_instance_in_replies(void)
 static void test_interrupted(void)
 {
     setup();
-    cmd_pending p = {7, NULL, 0};
+    cmd_pending p = {.remaining = 7};
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     cmd_interrupt_step(world, &p, 3, "shutting down", &out);

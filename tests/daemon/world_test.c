@@ -116,7 +116,7 @@ static physd *build_recorded(record *r)
 {
     physd *d = build(small);
     memset(r, 0, sizeof *r);
-    world_queue_ops ops = {r, on_finished, on_forget};
+    world_queue_ops ops = {r, on_finished, on_forget, NULL, NULL};
     if (d)
         world_set_queue_ops(d->world, &ops);
     return d;
@@ -317,6 +317,178 @@ static void test_seed_bound(void)
     physd_destroy(d);
 }
 
+
+/* ---- the lockstep barrier (world.h) -------------------------------------------------- */
+
+typedef struct {
+    record r;
+    char started[16][16]; /* members whose requests started, in order */
+    int nstarted;
+    char dropped[8][16], why[8][120];
+    int ndropped;
+} barrier_record;
+
+static void on_start(void *ctx, void *token, const char *member)
+{
+    barrier_record *b = ctx;
+    (void)token;
+    if (b->nstarted < 16)
+        snprintf(b->started[b->nstarted++], 16, "%s", member);
+}
+
+static void on_dropped(void *ctx, const char *member, const char *why)
+{
+    barrier_record *b = ctx;
+    if (b->ndropped < 8) {
+        snprintf(b->dropped[b->ndropped], 16, "%s", member);
+        snprintf(b->why[b->ndropped++], 120, "%s", why);
+    }
+}
+
+static void b_finished(void *ctx, void *token, uint64_t done, uint64_t asked, const char *why)
+{
+    on_finished(&((barrier_record *)ctx)->r, token, done, asked, why);
+}
+
+static void b_forget(void *ctx, void *token)
+{
+    on_forget(&((barrier_record *)ctx)->r, token);
+}
+
+static const char small_barrier[] =
+    "{\"arena\": {\"width\": 48, \"height\": 48}, \"setup\": "
+    "[{\"cmd\": \"add_blob\", \"x\": 24, \"y\": 24, \"n\": 200}], "
+    "\"commands\": {\"max_barrier_members\": 3, \"barrier_timeout_s\": 2}}";
+
+static physd *build_barrier(barrier_record *b)
+{
+    physd *d = build(small_barrier);
+    memset(b, 0, sizeof *b);
+    world_queue_ops ops = {b, b_finished, b_forget, on_start, on_dropped};
+    if (d)
+        world_set_queue_ops(d->world, &ops);
+    return d;
+}
+
+static void join(physd *d, const char *name, uint32_t quorum)
+{
+    char why[160];
+    CHECKF(world_barrier_join(d->world, name, quorum, why, sizeof why) == PH_OK, "%s", why);
+}
+
+/* Each request is a credit of steps: the world steps while every member has some, and
+ * who asked first changes nothing. */
+static void test_barrier_credits(void)
+{
+    barrier_record b;
+    physd *d = build_barrier(&b);
+    if (!d)
+        return;
+    world_t *w = d->world;
+    join(d, "zed", 1);
+    join(d, "amy", 1);
+    world_barrier_enqueue(w, "zed", 5, (void *)1);
+    CHECK(!world_wants_step(w)); /* amy has not asked */
+    world_barrier_enqueue(w, "amy", 3, (void *)2);
+    uint64_t s0 = sim_step_count(world_sim(w));
+    run_steps(w, 100);
+    /* amy's 3 steps ran, then the barrier waits for her again: zed has 2 left */
+    CHECK(sim_step_count(world_sim(w)) == s0 + 3);
+    CHECK(b.r.finished == 1 && b.r.order[0] == 2 && b.r.done[0] == 3);
+    /* the requests started in name order, whatever the order they came in */
+    CHECK(b.nstarted == 2 && !strcmp(b.started[0], "amy") && !strcmp(b.started[1], "zed"));
+    char why[200];
+    CHECK(world_barrier_room(w, "zed", why, sizeof why) == PH_ELIMIT); /* one at a time */
+    CHECK(!world_barrier_enqueue(w, "zed", 1, (void *)9));
+    CHECK(world_barrier_room(w, "bob", why, sizeof why) == PH_ESTATE); /* not a member */
+    CHECK(!world_barrier_enqueue(w, "bob", 1, (void *)9));
+    CHECK(world_barrier_room(w, "amy", why, sizeof why) == PH_OK);
+    world_barrier_enqueue(w, "amy", 4, (void *)3);
+    run_steps(w, 100);
+    CHECK(sim_step_count(world_sim(w)) == s0 + 5);
+    CHECK(b.r.finished == 2 && b.r.order[1] == 1 && b.r.done[1] == 5);
+    /* only amy's new request started: zed's was running already */
+    CHECK(b.nstarted == 3 && !strcmp(b.started[2], "amy"));
+    /* a plain step would step the members without their asking */
+    CHECK(ask(d, "{\"cmd\": \"step\", \"n\": 1}") == PH_ESTATE);
+    /* leaving answers one's own request; the others go on without */
+    world_barrier_enqueue(w, "zed", 1, (void *)4);
+    CHECK(world_barrier_leave(w, "amy", "left"));
+    CHECK(b.r.finished == 3 && b.r.order[2] == 3 && b.r.done[2] == 2 && b.r.asked[2] == 4);
+    CHECK(!world_barrier_leave(w, "amy", "left"));
+    run_steps(w, 100);
+    CHECK(sim_step_count(world_sim(w)) == s0 + 6 && b.r.finished == 4);
+    physd_destroy(d);
+}
+
+/* The first round waits for the quorum; a late joiner takes part from the next step. */
+static void test_barrier_quorum_and_late_joiner(void)
+{
+    barrier_record b;
+    physd *d = build_barrier(&b);
+    if (!d)
+        return;
+    world_t *w = d->world;
+    join(d, "a", 2);
+    world_barrier_enqueue(w, "a", 10, (void *)1);
+    CHECK(!world_barrier_started(w) && !world_wants_step(w));
+    join(d, "b", 1);
+    CHECK(world_barrier_started(w) && world_barrier_quorum(w) == 2);
+    world_barrier_enqueue(w, "b", 10, (void *)2);
+    uint64_t s0 = sim_step_count(world_sim(w));
+    run_steps(w, 4);
+    join(d, "c", 1); /* mid-request: the next step waits for c */
+    CHECK(!world_wants_step(w));
+    world_barrier_enqueue(w, "c", 2, (void *)3);
+    run_steps(w, 100);
+    CHECK(sim_step_count(world_sim(w)) == s0 + 6 && b.r.finished == 1 && b.r.order[0] == 3);
+    char why[160];
+    CHECK(world_barrier_join(w, "d", 1, why, sizeof why) == PH_ELIMIT); /* max 3 members */
+    CHECK(strstr(why, "max_barrier_members") != NULL);
+    join(d, "a", 1); /* joining again is no error, and keeps the request */
+    CHECK(world_barrier_count(w) == 3);
+    /* resume answers every member's request with the steps it got */
+    CHECK(world_set_mode(w, CFG_RUNNING));
+    CHECK(b.r.finished == 3 && b.r.done[1] == 6 && b.r.done[2] == 6);
+    CHECK(strstr(b.r.why[1], "resume") != NULL);
+    physd_destroy(d);
+}
+
+/* A member that holds the others up past the timeout, or whose connection closes, is
+ * dropped, with an event; the others go on. */
+static void test_barrier_drops(void)
+{
+    barrier_record b;
+    physd *d = build_barrier(&b);
+    if (!d)
+        return;
+    world_t *w = d->world;
+    join(d, "a", 1);
+    join(d, "b", 1);
+    join(d, "c", 1);
+    world_barrier_seen(w, "c", 7);
+    world_barrier_seen(w, "nobody", 8); /* not a member: nothing */
+    world_barrier_enqueue(w, "a", 3, (void *)1);
+    world_barrier_enqueue(w, "c", 3, (void *)2);
+    world_barrier_expire(w, 100.0); /* b holds a and c up from now */
+    world_barrier_expire(w, 101.9);
+    CHECK(b.ndropped == 0 && world_barrier_count(w) == 3);
+    world_barrier_expire(w, 102.1);
+    CHECK(b.ndropped == 1 && !strcmp(b.dropped[0], "b") &&
+          strstr(b.why[0], "barrier_timeout_s") != NULL);
+    run_steps(w, 100);
+    CHECK(b.r.finished == 2);
+    /* nobody waits: silence is no fault */
+    world_barrier_expire(w, 200.0);
+    world_barrier_expire(w, 300.0);
+    CHECK(b.ndropped == 1);
+    world_barrier_enqueue(w, "c", 5, (void *)3);
+    world_drop_conn(w, 7);
+    CHECK(b.ndropped == 2 && !strcmp(b.dropped[1], "c") && b.r.forgotten == 1);
+    CHECK(world_barrier_count(w) == 1);
+    physd_destroy(d);
+}
+
 int main(int argc, char **argv)
 {
     static const tcase cases[] = {
@@ -327,6 +499,9 @@ int main(int argc, char **argv)
         {"failed_reset_changes_nothing", test_failed_reset_changes_nothing},
         {"config_and_command_agree", test_config_and_command_agree},
         {"seed_bound", test_seed_bound},
+        {"barrier_credits", test_barrier_credits},
+        {"barrier_quorum_and_late_joiner", test_barrier_quorum_and_late_joiner},
+        {"barrier_drops", test_barrier_drops},
         {NULL, NULL}};
     return tcase_main(cases, argc, argv);
 }

@@ -30,7 +30,7 @@ int LLVMFuzzerTestOneInput(const unsigned char *data, size_t len)
         return 0;
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
-    cmd_pending p = {0, NULL, 0};
+    cmd_pending p = {0};
     bool done = cmd_execute(world, "fuzzer", (const char *)data, len, &out, &p);
     if (!done) {
         for (uint64_t i = 0; i < p.remaining; i++)

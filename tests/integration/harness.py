@@ -16,12 +16,45 @@ import msgpack
 import zmq
 
 LCM_URL = "udpm://239.255.76.67:7667?ttl=0"
-PHYSARUMD = LCM_TAP = None
+PHYSARUMD = LCM_TAP = KEYGEN = None
 
 
 def setup(physarumd, lcm_tap=None):
-    global PHYSARUMD, LCM_TAP
+    global PHYSARUMD, LCM_TAP, KEYGEN
     PHYSARUMD, LCM_TAP = physarumd, lcm_tap
+    build = os.path.dirname(os.path.dirname(os.path.abspath(physarumd)))
+    KEYGEN = os.path.join(build, "clients", "physarum-keygen")
+
+
+def read_key(path):
+    lines = [l.strip() for l in open(path) if l.strip() and not l.startswith("#")]
+    assert len(lines) == 1, lines
+    return lines[0].encode()
+
+
+class Keys:
+    """Key pairs made by physarum-keygen in a temporary directory."""
+
+    def __init__(self, *names):
+        self.tmp = tempfile.TemporaryDirectory()
+        self.public, self.secret, self.path = {}, {}, {}
+        for n in names:
+            base = os.path.join(self.tmp.name, n)
+            p = subprocess.run([KEYGEN, base], capture_output=True, text=True)
+            assert p.returncode == 0, p.stderr
+            self.path[n] = base
+            self.public[n] = read_key(base + ".pub")
+            self.secret[n] = read_key(base + ".key")
+            assert p.stdout.strip().encode() == self.public[n]
+
+    def curve(self, client):
+        """(server public, client public, client secret): a Client's or Daemon's curve."""
+        return (self.public["server"], self.public[client], self.secret[client])
+
+    def files(self, *allowed):
+        """The daemon's key files, for Daemon(files=...)."""
+        return {"server.key": open(self.path["server"] + ".key").read(),
+                "clients.pub": "".join(open(self.path[a] + ".pub").read() for a in allowed)}
 
 
 _port = [7710]
@@ -85,9 +118,13 @@ class Daemon:
         self.proc = subprocess.Popen(cmd + list(args), stderr=self.log)
         self.client = Client(self.endpoint, "tester", curve=curve)
         deadline = time.time() + 10
+        # One request, waited for: the DEALER delivers it once the daemon has bound, and a
+        # request sent again after a timeout would leave a reply behind that the test's
+        # next call would take for its own.
+        self.client.send_raw(msgpack.packb({"cmd": "status"}))
         while True:
             try:
-                if self.client.call(timeout=0.5, cmd="status")["ok"]:
+                if self.client.recv(timeout=0.5)["ok"]:
                     break
             except TimeoutError:
                 if self.proc.poll() is not None or time.time() > deadline:

@@ -20,7 +20,7 @@ import msgpack
 import zmq
 
 import harness
-from harness import Client, Daemon, Tap
+from harness import Client, Daemon, Keys, Tap, read_key
 
 warnings.simplefilter("ignore", ResourceWarning)
 
@@ -37,35 +37,6 @@ LOCKSTEP = {
     "setup": [{"cmd": "add_blob", "x": 48, "y": 48, "n": 800}],
     "run": {"mode": "lockstep"},
 }
-
-
-def read_key(path):
-    lines = [l.strip() for l in open(path) if l.strip() and not l.startswith("#")]
-    assert len(lines) == 1, lines
-    return lines[0].encode()
-
-
-class Keys:
-    """Key pairs made by physarum-keygen in a temporary directory."""
-
-    def __init__(self, *names):
-        self.tmp = tempfile.TemporaryDirectory()
-        self.public, self.secret, self.path = {}, {}, {}
-        for n in names:
-            base = os.path.join(self.tmp.name, n)
-            p = subprocess.run([KEYGEN, base], capture_output=True, text=True)
-            assert p.returncode == 0, p.stderr
-            self.path[n] = base
-            self.public[n] = read_key(base + ".pub")
-            self.secret[n] = read_key(base + ".key")
-            assert p.stdout.strip().encode() == self.public[n]
-
-    def curve(self, client):
-        return (self.public["server"], self.public[client], self.secret[client])
-
-    def files(self, *allowed):
-        return {"server.key": open(self.path["server"] + ".key").read(),
-                "clients.pub": "".join(open(self.path[a] + ".pub").read() for a in allowed)}
 
 
 CURVE_CONFIG = dict(LOCKSTEP, curve={"secret_key_file": "server.key",

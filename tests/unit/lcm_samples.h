@@ -45,8 +45,9 @@ static inline uint8_t *sample_encode(phc_type t, int *len)
     physarum_stimulus_t items[1] = {sample_stimulus()};
     physarum_stimuli_t st = {1, 421, 1, items};
     physarum_flux_frame_t f = {2, 422, 0, 0, 0, 6, 4, 2, 3, 2, 40.0, 1, 6, sample_pixels};
-    physarum_status_t s = {3, 423, 199.5, 200, "running", 400, 2, 1,  10,
-                           1, 0,   0,     99,  0,         0,   7, 11, 13, 17};
+    physarum_status_t s = {3,  423, 199.5, 200, "running", 400, 2, 1,  10, 1, 0, 0, 99, 0,
+                           0,  7,   11,    13,  17,        "PHYSARUM_", "tcp://127.0.0.1:7700",
+                           "none", 200, 120};
     physarum_event_t e = {4, 424, "steer", "attract", "{\"x\": 1}", "ok", "stimulus 5"};
     uint8_t *buf = malloc(4096);
     switch (t) {
@@ -120,12 +121,14 @@ static inline int sample_counts(phc_type t, sample_count *out)
     /* flux_frame_t: utime step (16), kind (1), 7 int32 (28), scale (8), auto_scale (1):
      * size at 8 + 54 = 62. */
     static const sample_count frame[] = {{62, 6}};
-    /* status_t: four 8-byte fields, then mode "running". */
-    static const sample_count status[] = {{40, 8}};
+    /* status_t: four 8-byte fields, then mode "running" (ending at 52); 3 int32 and 11
+     * int64 fields, then prefix "PHYSARUM_" at 152, endpoint "tcp://127.0.0.1:7700" at
+     * 166 and auth "none" at 191. */
+    static const sample_count status[] = {{40, 8}, {152, 10}, {166, 21}, {191, 5}};
     /* event_t: utime step, then "steer", "attract", "{\"x\": 1}", "ok", "stimulus 5". */
     static const sample_count event[] = {{24, 6}, {34, 8}, {46, 9}, {59, 3}, {66, 11}};
     const sample_count *src[PHC_NTYPES] = {frame, blob, blobs, stimulus, stimuli, status, event};
-    const int n[PHC_NTYPES] = {1, 1, 3, 4, 5, 1, 5};
+    const int n[PHC_NTYPES] = {1, 1, 3, 4, 5, 4, 5};
     for (int i = 0; i < n[t]; i++)
         out[i] = src[t][i];
     return n[t];

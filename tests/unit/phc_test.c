@@ -6,6 +6,7 @@
 #include "phc.h"
 #include "tcase.h"
 
+#include <ctype.h>
 #include <fcntl.h>
 #include <math.h>
 #include <stdint.h>
@@ -126,7 +127,8 @@ static void test_wrong_fingerprint_and_oversize(void)
 
 static void test_strings_end_in_their_only_nul(void)
 {
-    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                           "P_", "tcp://127.0.0.1:7700", "none", 10, 10};
     uint8_t buf[512];
     int len = physarum_status_t_encode(buf, 0, sizeof buf, &s);
     CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_OK);
@@ -288,6 +290,21 @@ static void test_closest_suggests_what_was_meant(void)
     CHECK(!phc_closest("", names, 0));
 }
 
+/* Default names: PROGRAM-HOST-PID, with nothing in them the daemon would rewrite. */
+static void test_default_name(void)
+{
+    char a[128], b[8];
+    phc_default_name("steer", a, sizeof a);
+    CHECK(!strncmp(a, "steer-", 6));
+    char want[32];
+    snprintf(want, sizeof want, "-%ld", (long)getpid());
+    CHECK(strlen(a) > strlen(want) && !strcmp(a + strlen(a) - strlen(want), want));
+    for (const char *p = a; *p; p++)
+        CHECK(isalnum((unsigned char)*p) || *p == '.' || *p == '-' || *p == '_');
+    phc_default_name("steer", b, sizeof b); /* truncated, still terminated */
+    CHECK(strlen(b) == sizeof b - 1);
+}
+
 int main(int argc, char **argv)
 {
     static const tcase cases[] = {
@@ -297,6 +314,7 @@ int main(int argc, char **argv)
         {"lying_counts_and_lengths_are_refused", test_lying_counts_and_lengths_are_refused},
         {"the_168_byte_blobs_is_refused", test_the_168_byte_blobs_is_refused},
         {"wrong_fingerprint_and_oversize", test_wrong_fingerprint_and_oversize},
+        {"default_name", test_default_name},
         {"strings_end_in_their_only_nul", test_strings_end_in_their_only_nul},
         {"daemon_invariants_are_kept", test_daemon_invariants_are_kept},
         {"key_files_are_untrusted_input", test_key_files_are_untrusted_input},
