@@ -118,12 +118,17 @@ static const field status_fields[] = {
     FLD(T, clients_refused, F_I64, "connections refused by CURVE authentication"),
     FLD(T, stimuli_released, F_I64, "stimuli removed because their client left"),
     FLD(T, messages_sent, F_I64, "LCM messages published"),
-    FLD(T, frames_skipped, F_I64, "flux frames not sent because of the rate cap"),
+    FLD(T, frames_skipped, F_I64, "flux frames not published: larger than frame_max_bytes"),
     FLD(T, publish_errors, F_I64, "LCM publications that failed"),
     FLD(T, seed, F_I64, "seed"),
     FLD(T, config_hash, F_HEX64, "16 hex digits"),
     FLD(T, state_hash, F_HEX64, "16 hex digits"),
     FLD(T, instance_id, F_HEX64, "16 hex digits, random at each start of the daemon"),
+    FLD(T, prefix, F_STR, "telemetry.prefix: the channels are PREFIX + FLUX, BLOBS, ..."),
+    FLD(T, endpoint, F_STR, "the command endpoint as configured"),
+    FLD(T, auth, F_STR, "curve or none"),
+    FLD(T, width, F_I32, "the lattice's width, cells"),
+    FLD(T, height, F_I32, "the lattice's height, cells"),
     END};
 #undef T
 

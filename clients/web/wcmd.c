@@ -134,7 +134,7 @@ wcmd *wcmd_create(const phc_link_opts *o, long timeout_ms, size_t max_waiting,
     }
     w->endpoint = dup_or_null(o->endpoint), w->name = dup_or_null(o->name);
     w->server_key = dup_or_null(o->server_key), w->key = dup_or_null(o->key);
-    w->opts = (phc_link_opts){w->endpoint, w->name, w->server_key, w->key};
+    w->opts = (phc_link_opts){w->endpoint, w->name, w->server_key, w->key, false};
     w->timeout_ms = timeout_ms, w->max_waiting = max_waiting;
     w->wake = wake, w->wake_u = wake_u;
     pthread_mutex_init(&w->mu, NULL);

@@ -282,7 +282,7 @@ static int serve(web *w)
 int main(int argc, char **argv)
 {
     static web w;
-    w.link = (phc_link_opts){"tcp://127.0.0.1:7700", "physarum-web", NULL, NULL};
+    w.link = (phc_link_opts){"tcp://127.0.0.1:7700", "physarum-web", NULL, NULL, false};
     w.lcm_url = "udpm://239.255.76.67:7667?ttl=0";
     w.prefix = "PHYSARUM_";
     w.max_clients = 64;

@@ -8,7 +8,7 @@
 
 static const char *type_name(cmd_type t)
 {
-    static const char *const names[] = {"num", "int", "str", "bool", "points", "map", "any"};
+    static const char *const names[] = {"num", "int", "str", "bool", "points", "map", "any", "list"};
     return (unsigned)t < sizeof names / sizeof names[0] ? names[t] : "?";
 }
 

@@ -852,6 +852,27 @@ static const cmd_case cases[] = {
      .then = "[[{'cmd': 'status'}, {'rate': 0}]]"},
     {.req = "{'cmd': 'rate', 'steps_per_s': 0.001}", .refused = "out_of_range steps_per_s"},
     {.req = "{'cmd': 'rate'}", .refused = "missing_field steps_per_s"},
+    /* -- the barrier (BASE is in lockstep) -- */
+    {.req = "{'cmd': 'barrier_join', 'quorum': 2}",
+     .want = "{'members': ['tester'], 'quorum': 2, 'started': false}"},
+    {.req = "{'cmd': 'barrier_join', 'quorum': 17}", .refused = "out_of_range quorum"},
+    {.req = "{'cmd': 'barrier_join', 'quorum': 0}", .refused = "out_of_range quorum"},
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_leave'}",
+     .want = "{'members': []}"},
+    {.req = "{'cmd': 'barrier_leave'}", .refused = "bad_state"}, /* not a member */
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'n': 2}",
+     .want = "{'step': 2, 'state_hash': '~hex16'}"},
+    {.before = "[{'cmd': 'barrier_join'}, {'cmd': 'resume'}]",
+     .req = "{'cmd': 'barrier_step', 'n': 2}",
+     .refused = "bad_state"},
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'n': 21}",
+     .refused = "limit_exceeded n"},
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'nonsense'}]}",
+     .refused = "unknown_name commands"},
     /* -- step -- */
     {.req = "{'cmd': 'step', 'n': 3}",
      .want = "{'step': 3, 'blobs': '~array', 'strays': '~int', 'blobs_step': 3,"

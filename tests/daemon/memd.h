@@ -119,7 +119,7 @@ static inline void memd_request(memd *m, const char *client, const void *data, s
                                 memd_reply *r)
 {
     msgpack_sbuffer_init(&r->out);
-    cmd_pending p = {0, NULL, 0};
+    cmd_pending p = {0};
     r->waited = !cmd_execute(m->d, client, data, len, &r->out, &p);
     if (r->waited)
         memd_step_pending(m, &p, &r->out);
@@ -132,7 +132,8 @@ static inline void memd_step_interrupted(memd *m, uint64_t remaining, uint64_t d
                                          const char *why, memd_reply *r)
 {
     msgpack_sbuffer_init(&r->out);
-    cmd_pending p = {remaining, NULL, 0};
+    cmd_pending p = {0};
+    p.remaining = remaining;
     cmd_interrupt_step(m->d, &p, done, why, &r->out);
     r->waited = true;
     memd_decode(r);

@@ -71,7 +71,9 @@ LAYOUTS = {
                 + [(n, "i64") for n in ("commands_served", "commands_rejected",
                                         "clients_refused", "stimuli_released", "messages_sent",
                                         "frames_skipped", "publish_errors", "seed",
-                                        "config_hash", "state_hash", "instance_id")],
+                                        "config_hash", "state_hash", "instance_id")]
+                + [("prefix", "str"), ("endpoint", "str"), ("auth", "str"), ("width", "i32"),
+                   ("height", "i32")],
     "event_t": [("utime", "i64"), ("step", "i64"), ("client", "str"), ("command", "str"),
                 ("args", "str"), ("result", "str"), ("message", "str")],
 }

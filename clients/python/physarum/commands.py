@@ -5,7 +5,7 @@ arguments, and a line of documentation. Client builds one method from each row
 (server/daemon/cmd.c, printed by build/tests/daemon/cmd_table) and with PROTOCOL.md, so
 that a command or a field added to the daemon cannot be missed here.
 
-Types are the daemon's: num, int, str, bool, points ([[x, y], ...]), map, any.
+Types are the daemon's: num, int, str, bool, points ([[x, y], ...]), map, any, list.
 The daemon validates every value; this table only names what may be sent.
 """
 from collections import namedtuple
@@ -71,6 +71,14 @@ COMMANDS = (
     _cmd("lockstep", "", (), "Lockstep mode: the model advances only by step. Reply: mode."),
     _cmd("rate", "steps_per_s:num!", ("steps_per_s",),
          "The free-running rate in steps a second (0: as fast as possible). Reply: rate."),
+    _cmd("barrier_join", "quorum:int", ("quorum",),
+         "Join the shared lockstep barrier; the first round waits for quorum members. "
+         "Reply: members, quorum, started, timeout_s."),
+    _cmd("barrier_leave", "", (), "Leave the barrier. Reply: members."),
+    _cmd("barrier_step", "n:int commands:list", ("n",),
+         "Ask for n barrier steps, with commands (request maps) applied, by member name, "
+         "before the first; the reply comes when every member's steps ran. Reply: as step, "
+         "with results."),
     _cmd("step", "n:int", ("n",),
          "Run n steps (paused or lockstep). Reply after them: blobs, strays, blobs_step, "
          "state_hash."),

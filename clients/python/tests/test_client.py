@@ -179,6 +179,22 @@ def test_modes_rate_step_reset(clean):
     assert clean.reset(1)["seed"] == 1
 
 
+def test_barrier(clean):
+    """A member alone is the whole barrier: its barrier_step runs at once, with the
+    commands it carries applied before the first step."""
+    clean.lockstep()
+    r = clean.barrier_join(1)
+    assert r["members"] and r["quorum"] == 1
+    s0 = clean.status()["step"]
+    r = clean.barrier_step(3, commands=[{"cmd": "attract", "x": 30, "y": 30}])
+    assert r["step"] == s0 + 3 and r["state_hash"]
+    assert any(s["kind"] == "attract" for s in clean.list()["stimuli"])
+    assert clean.barrier_leave()["members"] == []
+    with pytest.raises(physarum.CommandError) as e:
+        clean.barrier_leave()
+    assert e.value.code == "bad_state"
+
+
 def test_blobs(clean):
     r = clean.blobs()
     b = max(r["blobs"], key=lambda b: b["count"])
