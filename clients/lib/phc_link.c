@@ -45,16 +45,16 @@ static ph_err set_curve(void *sock, const phc_link_opts *o, ph_msg *msg)
 }
 
 /* watch starts the monitor; it must exist before the connection does. An unlisted key
- * fails with AUTH, no keys with PROTOCOL; a wrong server key only with NO_DETAIL (the
- * daemon cannot decrypt the hello and hangs up), watched for CURVE links alone: to a
- * plain link it may be any early close. */
-static void *watch(void *ctx, void *sock, bool curve)
+ * fails with AUTH; no keys with PROTOCOL, or with NO_DETAIL when the CURVE daemon hangs
+ * up first (both seen); a wrong server key only with NO_DETAIL (the daemon cannot
+ * decrypt the hello and hangs up). */
+static void *watch(void *ctx, void *sock)
 {
     char ep[64];
-    int events = ZMQ_EVENT_HANDSHAKE_FAILED_AUTH | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL;
+    int events = ZMQ_EVENT_HANDSHAKE_FAILED_AUTH | ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL |
+                 ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL;
     snprintf(ep, sizeof ep, "inproc://phc.monitor.%p", sock);
-    if (zmq_socket_monitor(sock, ep,
-                           curve ? events | ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL : events))
+    if (zmq_socket_monitor(sock, ep, events))
         return NULL;
     void *mon = zmq_socket(ctx, ZMQ_PAIR);
     if (mon && zmq_connect(mon, ep) != 0) {
@@ -79,7 +79,7 @@ static ph_err setup(phc_link *l, const phc_link_opts *o, ph_msg *msg)
         return e;
     /* Watched with or without CURVE: a daemon that requires CURVE fails a plain client's
      * handshake without a word, and the monitor is the only way to tell the user why. */
-    if (!(l->mon = watch(l->ctx, l->sock, l->curve)))
+    if (!(l->mon = watch(l->ctx, l->sock)))
         return ph_fail(msg, PH_EINVAL, "cannot monitor the handshake");
     if (zmq_connect(l->sock, o->endpoint) != 0)
         return ph_fail(msg, PH_EINVAL, "bad endpoint '%s': %s", o->endpoint,
