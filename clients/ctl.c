@@ -435,6 +435,18 @@ static void on_blobs(const char *ch, const void *msg, void *u)
     w->lines = lines;
 }
 
+/* open_lcm starts LCM on url for watch and discover, saying why when it cannot. */
+static lcm_t *open_lcm(const char *url)
+{
+    lcm_t *lcm = lcm_create(url);
+    if (!lcm)
+        fprintf(stderr,
+                "physarum-ctl: LCM could not start on %s (a multicast route is "
+                "needed: run it through clients/physarum-netns)\n",
+                url);
+    return lcm;
+}
+
 static int watch(int argc, char **argv, int i)
 {
     const char *url = "udpm://239.255.76.67:7667?ttl=0", *prefix = "PHYSARUM_";
@@ -448,14 +460,9 @@ static int watch(int argc, char **argv, int i)
             return 2;
         }
     }
-    lcm_t *lcm = lcm_create(url);
-    if (!lcm) {
-        fprintf(stderr,
-                "physarum-ctl: LCM could not start on %s (a multicast route is "
-                "needed: run it through clients/physarum-netns)\n",
-                url);
+    lcm_t *lcm = open_lcm(url);
+    if (!lcm)
         return 3;
-    }
     watch_state w = {NULL, 0, 0};
     char ch[80];
     snprintf(ch, sizeof ch, "%sSTATUS", prefix);
@@ -573,14 +580,9 @@ static int discover(int argc, char **argv, int i)
             return 2;
         }
     }
-    lcm_t *lcm = lcm_create(url);
-    if (!lcm) {
-        fprintf(stderr,
-                "physarum-ctl: LCM could not start on %s (a multicast route is "
-                "needed: run it through clients/physarum-netns)\n",
-                url);
+    lcm_t *lcm = open_lcm(url);
+    if (!lcm)
         return 3;
-    }
     discovery *dv = calloc(1, sizeof *dv);
     phc_sub *sub = dv ? phc_subscribe(lcm, ".*STATUS", PHC_STATUS, on_announce, dv) : NULL;
     struct timespec t0, t;

@@ -25,6 +25,24 @@ static physd *build(const char *text)
     return d;
 }
 
+/* run_packed runs one packed request in process and returns its error code. */
+static ph_err run_packed(physd *d, const msgpack_sbuffer *sb)
+{
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    size_t off = 0;
+    ph_err err = PH_EFORMAT;
+    if (msgpack_unpack_next(&u, sb->data, sb->size, &off) == MSGPACK_UNPACK_SUCCESS) {
+        proto_reply r;
+        proto_error e;
+        proto_reply_init(&r);
+        err = cmd_run(d, CMD_FROM_CLIENT, "tester", &u.data, &r, &e);
+        proto_reply_destroy(&r);
+    }
+    msgpack_unpacked_destroy(&u);
+    return err;
+}
+
 /* ask runs one request given as JSON and returns its error code (PH_OK on success). */
 static ph_err ask(physd *d, const char *json)
 {
@@ -35,18 +53,7 @@ static ph_err ask(physd *d, const char *json)
     msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
     proto_pack_json(&pk, j, NULL);
     cJSON_Delete(j);
-    msgpack_unpacked u;
-    msgpack_unpacked_init(&u);
-    size_t off = 0;
-    ph_err err = PH_EFORMAT;
-    if (msgpack_unpack_next(&u, sb.data, sb.size, &off) == MSGPACK_UNPACK_SUCCESS) {
-        proto_reply r;
-        proto_error e;
-        proto_reply_init(&r);
-        err = cmd_run(d, CMD_FROM_CLIENT, "tester", &u.data, &r, &e);
-        proto_reply_destroy(&r);
-    }
-    msgpack_unpacked_destroy(&u);
+    ph_err err = run_packed(d, &sb);
     msgpack_sbuffer_destroy(&sb);
     return err;
 }
@@ -64,16 +71,7 @@ static ph_err reset_to(physd *d, uint64_t seed)
     proto_pack_str(&pk, "reset");
     proto_pack_str(&pk, "seed");
     msgpack_pack_uint64(&pk, seed);
-    msgpack_unpacked u;
-    msgpack_unpacked_init(&u);
-    size_t off = 0;
-    msgpack_unpack_next(&u, sb.data, sb.size, &off);
-    proto_reply r;
-    proto_error e;
-    proto_reply_init(&r);
-    ph_err err = cmd_run(d, CMD_FROM_CLIENT, "tester", &u.data, &r, &e);
-    proto_reply_destroy(&r);
-    msgpack_unpacked_destroy(&u);
+    ph_err err = run_packed(d, &sb);
     msgpack_sbuffer_destroy(&sb);
     return err;
 }
