@@ -59,6 +59,9 @@ static const spec specs[] = {
     {"reset", "reset", {"seed"}, 0, false},
     {"frame", "frame", {0}, 0, false},
     {"telemetry", "telemetry", {0}, 0, false},
+    {"save", "save", {"name"}, 0, false},
+    {"load", "load", {"name"}, 1, false},
+    {"snapshots", "snapshots", {0}, 0, false},
 };
 
 static void usage(FILE *f)
@@ -77,6 +80,7 @@ static void usage(FILE *f)
                "  raw JSON        send a JSON object as the request\n"
                "  watch [--lcm-url U] [--prefix P]   live blobs and status from LCM, until Ctrl-C\n"
                "  telemetry [--frame_hz F] [--frame_every N] [--frame_max_bytes B] [--blobs_every N] ...\n"
+               "  save [NAME] | load NAME [--ignore_config_hash true] | snapshots\n"
                "CURVE: --server-key the daemon's public key (Z85, or its .pub file), --key this\n"
                "  client's secret key file (physarum-keygen NAME makes NAME.key and NAME.pub).\n"
                "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds).\n"
@@ -138,7 +142,8 @@ static const char *const known_fields[] = {
     "weight",    "stimulus",  "owner",       "n",         "where",      "name",
     "params",    "steps_per_s", "seed",      "kind",      "x0",         "y0",
     "downsample", "scale",    "frame_hz",    "frame_max_bytes", "frame_downsample",
-    "blobs_every", "blobs_hz", "frame_every", "hash",     "id",        "cmd"};
+    "blobs_every", "blobs_hz", "frame_every", "hash",     "id",        "cmd",
+    "ignore_config_hash"};
 
 static msgpack_packer *field(request *r, const char *key)
 {
@@ -211,8 +216,11 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
             }
             pack_token(field(r, a + 2), argv[++i]);
         } else if (npos < 4 && s->pos[npos]) {
-            if (!strcmp(s->pos[npos], "name"))
+            if (!strcmp(s->pos[npos], "name")) { /* a name, even one made of digits */
                 snprintf(r->param, sizeof r->param, "%s", a);
+                phc_pack_str(field(r, s->pos[npos++]), a);
+                continue;
+            }
             pack_token(field(r, s->pos[npos++]), a);
         } else {
             fprintf(stderr, "physarum-ctl: unexpected argument '%s' for %s\n", a, s->name);

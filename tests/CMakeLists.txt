@@ -84,3 +84,19 @@ add_test(NAME integration.world
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/world_test.py ${CMAKE_BINARY_DIR})
 set_tests_properties(integration.world PROPERTIES TIMEOUT 300 LABELS integration)
+
+# Worlds that survive (issue 12), with the real daemon on real files: the crash test
+# (SIGKILL at 10 moments under 4 clients; every acknowledged command in effect; the
+# state equal to a lockstep twin fed the journal), then save/load/--restore round trips,
+# damage (a journal cut at every byte of its last record, a bit flipped in each snapshot
+# section), --replay, and a full disk (a 3 MiB tmpfs: hence the private mount namespace).
+add_test(NAME integration.persist_crash
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/persist_test.py ${CMAKE_BINARY_DIR} crash)
+add_test(NAME integration.persist
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh
+                 unshare -m --propagation private /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/integration/persist_test.py ${CMAKE_BINARY_DIR}
+                 roundtrip damage replay disk)
+set_tests_properties(integration.persist_crash integration.persist PROPERTIES TIMEOUT 240
+                     LABELS integration)

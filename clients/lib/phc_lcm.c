@@ -87,7 +87,8 @@ static const field status_f[] = {
     I32("particles"), I32("blobs"), I32("clients"), I64("commands_served"),
     I64("commands_rejected"), I64("clients_refused"), I64("stimuli_released"),
     I64("messages_sent"), I64("frames_skipped"), I64("publish_errors"), I64("seed"),
-    I64("config_hash"), I64("state_hash"), I64("instance_id")};
+    I64("config_hash"), I64("state_hash"), I64("instance_id"), I64("durable_step"),
+    I64("journal_bytes"), STR("last_snapshot"), STR("persistence_error")};
 static const layout status_l = LAYOUT("status_t", status_f);
 
 static const field event_f[] = {

@@ -107,3 +107,25 @@ long arena_count(const arena_t *a, arena_cell kind)
         n += a->cell[i] == kind;
     return n;
 }
+
+const uint8_t *arena_cells(const arena_t *a)
+{
+    return a->cell;
+}
+
+arena_t *arena_from_cells(int w, int h, const uint8_t *cells, ph_msg *msg)
+{
+    arena_t *a = arena_alloc(w, h, msg);
+    if (!a)
+        return NULL;
+    for (size_t i = 0; i < (size_t)w * h; i++) {
+        if (cells[i] > ARENA_START) {
+            ph_fail(msg, PH_EFORMAT, "arena cell (%zu, %zu) is %u, not 0 (free), 1 (wall) or "
+                    "2 (start)", i % (size_t)w, i / (size_t)w, cells[i]);
+            arena_destroy(a);
+            return NULL;
+        }
+        a->cell[i] = cells[i];
+    }
+    return a;
+}

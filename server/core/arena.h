@@ -47,6 +47,12 @@ arena_cell arena_at(const arena_t *a, int x, int y);
 /* arena_set changes cell (x, y) (ignored outside the lattice). */
 void arena_set(arena_t *a, int x, int y, arena_cell kind);
 
+/* arena_cells returns the w * h cells, row by row, as arena_cell values (for
+ * snapshots); arena_from_cells makes an arena of such cells, refusing (PH_EFORMAT) a
+ * value that is no arena_cell. */
+const uint8_t *arena_cells(const arena_t *a);
+arena_t *arena_from_cells(int w, int h, const uint8_t *cells, ph_msg *msg);
+
 /* arena_count returns how many cells are of the given kind. */
 long arena_count(const arena_t *a, arena_cell kind);
 

@@ -529,3 +529,127 @@ uint64_t blob_step(const blob_tracker *t)
 {
     return t->step;
 }
+
+/* ---- snapshots ----------------------------------------------------------------------- */
+
+/* One descriptor's bytes: 9 + 8 (absorbed) u32, 10 f64, 2 u64, the history's n and head
+ * and its HISTORY samples of step, cx and cy. */
+#define DESC_BYTES (17 * 4 + 10 * 8 + 2 * 8 + 2 * 4 + HISTORY * 24)
+
+static void save_desc(const blob_desc *d, const history *hs, snap_buf *b)
+{
+    uint32_t u[] = {d->id, d->parent, d->count, d->area, (uint32_t)d->x0, (uint32_t)d->y0,
+                    (uint32_t)d->x1, (uint32_t)d->y1, d->nabsorbed};
+    for (size_t i = 0; i < sizeof u / sizeof u[0]; i++)
+        snap_u32(b, u[i]);
+    snap_u32s(b, d->absorbed, BLOB_MAX_ABSORBED);
+    double f[] = {d->cx,     d->cy,        d->orientation, d->eccentricity, d->major,
+                  d->minor,  d->circularity, d->mean_flux, d->vx,           d->vy};
+    for (size_t i = 0; i < sizeof f / sizeof f[0]; i++)
+        snap_f64(b, f[i]);
+    snap_u64(b, d->born), snap_u64(b, d->lineage_step);
+    snap_u32(b, (uint32_t)hs->n), snap_u32(b, (uint32_t)hs->head);
+    for (int i = 0; i < HISTORY; i++)
+        snap_u64(b, hs->step[i]), snap_f64(b, hs->cx[i]), snap_f64(b, hs->cy[i]);
+}
+
+void blob_tracker_save(const blob_tracker *t, snap_buf *b)
+{
+    snap_begin(b, "BLOB");
+    snap_u32(b, (uint32_t)t->w), snap_u32(b, (uint32_t)t->h);
+    snap_u32(b, (uint32_t)t->o.close_radius), snap_u32(b, t->o.min_particles);
+    snap_u32(b, t->o.velocity_window);
+    snap_u64(b, t->step), snap_u32(b, t->next_id), snap_u32(b, t->strays), snap_u32(b, t->nd);
+    for (uint32_t i = 0; i < t->nd; i++)
+        save_desc(&t->d[i], &t->hist[i], b);
+    snap_u32s(b, t->idmap, (size_t)t->w * t->h);
+    snap_end(b);
+}
+
+/* load_desc reads one descriptor; false when it is impossible (the reader's bad flag
+ * covers a short section). */
+static bool load_desc(snap_reader *r, blob_desc *d, history *hs)
+{
+    uint32_t u[9];
+    for (size_t i = 0; i < 9; i++)
+        u[i] = snap_get_u32(r);
+    memset(d, 0, sizeof *d);
+    d->id = u[0], d->parent = u[1], d->count = u[2], d->area = u[3];
+    d->x0 = (int32_t)u[4], d->y0 = (int32_t)u[5], d->x1 = (int32_t)u[6], d->y1 = (int32_t)u[7];
+    d->nabsorbed = u[8];
+    snap_get_u32s(r, d->absorbed, BLOB_MAX_ABSORBED);
+    double *f[] = {&d->cx,    &d->cy,          &d->orientation, &d->eccentricity, &d->major,
+                   &d->minor, &d->circularity, &d->mean_flux,   &d->vx,           &d->vy};
+    for (size_t i = 0; i < sizeof f / sizeof f[0]; i++)
+        *f[i] = snap_get_f64(r);
+    d->born = snap_get_u64(r), d->lineage_step = snap_get_u64(r);
+    uint32_t n = snap_get_u32(r), head = snap_get_u32(r);
+    memset(hs, 0, sizeof *hs);
+    for (int i = 0; i < HISTORY; i++)
+        hs->step[i] = snap_get_u64(r), hs->cx[i] = snap_get_f64(r), hs->cy[i] = snap_get_f64(r);
+    hs->n = (int)(n <= HISTORY ? n : 0), hs->head = (int)(head < HISTORY ? head : 0);
+    return d->id && d->nabsorbed <= BLOB_MAX_ABSORBED && n <= HISTORY && head < HISTORY;
+}
+
+/* load_state reads what follows the options into t, which was made for them. */
+static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
+{
+    t->step = snap_get_u64(r), t->next_id = snap_get_u32(r), t->strays = snap_get_u32(r);
+    uint32_t nd = snap_get_u32(r);
+    /* A count the section cannot hold is refused before it is allocated. */
+    if (r->bad || t->next_id == 0 || nd > snap_left(r) / DESC_BYTES || nd >= t->next_id)
+        return snap_fail(r, msg, "%u blobs with next id %u do not fit", nd, t->next_id);
+    t->d = malloc((nd ? nd : 1) * sizeof *t->d);
+    t->hist = malloc((nd ? nd : 1) * sizeof *t->hist);
+    if (!t->d || !t->hist)
+        return ph_fail(msg, PH_ENOMEM, "no memory for %u blobs", nd);
+    t->capd = nd;
+    for (uint32_t i = 0; i < nd; i++) {
+        bool ok = load_desc(r, &t->d[i], &t->hist[i]);
+        if (r->bad)
+            break;
+        t->nd = i + 1;
+        if (!ok || t->d[i].id >= t->next_id || (i && t->d[i].id <= t->d[i - 1].id))
+            return snap_fail(r, msg, "blob %u (id %u) is impossible: ids rise below the next id "
+                             "%u, at most %d absorbed, a history of at most %d", i, t->d[i].id,
+                             t->next_id, BLOB_MAX_ABSORBED, HISTORY);
+    }
+    size_t cells = (size_t)t->w * t->h;
+    if (snap_left(r) != cells * sizeof *t->idmap)
+        return snap_fail(r, msg, "%zu bytes for the id map of %zu cells", snap_left(r), cells);
+    snap_get_u32s(r, t->idmap, cells);
+    for (size_t i = 0; i < cells; i++)
+        if (t->idmap[i] >= t->next_id)
+            return snap_fail(r, msg, "cell (%zu, %zu) holds blob id %u, beyond the next id %u",
+                             i % (size_t)t->w, i / (size_t)t->w, t->idmap[i], t->next_id);
+    return snap_done(r, msg);
+}
+
+ph_err blob_tracker_load(const snap_file *f, int w, int h, blob_tracker **out, ph_msg *msg)
+{
+    snap_reader r;
+    *out = NULL;
+    ph_err e = snap_section_reader(f, "BLOB", &r, msg);
+    if (e)
+        return e;
+    uint32_t tw = snap_get_u32(&r), th = snap_get_u32(&r);
+    blob_options o;
+    uint32_t radius = snap_get_u32(&r);
+    o.close_radius = radius <= 8 ? (int)radius : -1;
+    o.min_particles = snap_get_u32(&r), o.velocity_window = snap_get_u32(&r);
+    if (r.bad)
+        return snap_done(&r, msg);
+    if ((int)tw != w || (int)th != h)
+        return snap_fail(&r, msg, "blobs of a %ux%u lattice for a %dx%d model", tw, th, w, h);
+    ph_msg m;
+    blob_tracker *t = blob_tracker_create(w, h, &o, &m);
+    if (!t)
+        return strstr(m.text, "no memory") ? ph_fail(msg, PH_ENOMEM, "%s", m.text)
+                                           : snap_fail(&r, msg, "%s", m.text);
+    if ((e = load_state(&r, t, msg))) {
+        blob_tracker_destroy(t);
+        return e;
+    }
+    *out = t;
+    return PH_OK;
+}

@@ -27,6 +27,7 @@
 
 #include "ph_err.h"
 #include "sim.h"
+#include "snap.h"
 
 #include <stdint.h>
 
@@ -83,5 +84,13 @@ uint32_t blob_strays(const blob_tracker *t);
 
 /* blob_step returns the step of the last analysis. */
 uint64_t blob_step(const blob_tracker *t);
+
+/* blob_tracker_save appends the tracker's section (BLOB) to b: its options, the ids of
+ * the last analysis cell by cell, the descriptors with their lineage and velocity
+ * history, and the next id, which together decide every later id. blob_tracker_load
+ * makes a tracker of such a section for a w x h lattice into *out: PH_EFORMAT with msg
+ * naming what is wrong, or PH_ENOMEM, and *out NULL on refusal. */
+void blob_tracker_save(const blob_tracker *t, snap_buf *b);
+ph_err blob_tracker_load(const snap_file *f, int w, int h, blob_tracker **out, ph_msg *msg);
 
 #endif

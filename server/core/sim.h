@@ -15,6 +15,7 @@
 #include "params.h"
 #include "ph_err.h"
 #include "shape.h"
+#include "snap.h"
 #include "stim.h"
 
 #include <stdbool.h>
@@ -147,6 +148,27 @@ double sim_light_at(const sim_t *s, int x, int y);
 /* sim_hash returns a 64-bit hash of the complete state: parameters, step, random
  * stream, particles (in storage order), lattice, trail and stimuli. */
 uint64_t sim_hash(const sim_t *s);
+
+/* Snapshots (snap.h, msgs/SNAPSHOT.md). sim_save appends the model's sections (PARM,
+ * SIMS, ARNA, PART, TRAL, STIM) to b: everything that decides its future, so that
+ * sim_load of them gives a model with the same sim_hash that steps on to the same
+ * states. Only copies: safe to call between any two steps. */
+void sim_save(const sim_t *s, snap_buf *b);
+
+/* sim_load builds a model from a checked snapshot's sections, refusing (PH_EFORMAT,
+ * msg naming the section and what is wrong) anything a model could not have held: a
+ * particle on a wall or on another's cell, a position off the lattice, a negative or
+ * non-finite trail, a parameter out of range, a stimulus the store would refuse; or
+ * PH_ENOMEM. *out is the new model on success, else NULL. */
+ph_err sim_load(const snap_file *f, sim_t **out, ph_msg *msg);
+
+/* sim_reseed restarts both random streams from seed, as sim_create seeds them: the
+ * same state with another seed forks its future. */
+void sim_reseed(sim_t *s, uint64_t seed);
+
+/* sim_arena returns the model's arena: its walls (kept in step with wall edits) and its
+ * start region. */
+const arena_t *sim_arena(const sim_t *s);
 
 /* Conversions between degrees and binary angles. */
 uint32_t sim_heading_from_deg(double deg);

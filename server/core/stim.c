@@ -360,3 +360,109 @@ uint32_t stim_next_id(const stim_store *s)
 {
     return s->next_id;
 }
+
+/* ---- snapshots ----------------------------------------------------------------------- */
+
+static void save_one(const stim_t *st, snap_buf *b)
+{
+    const shape_t *sh = &st->shape;
+    snap_u32(b, st->id);
+    snap_u8(b, (uint8_t)st->kind), snap_u8(b, st->is_covered), snap_u8(b, (uint8_t)sh->kind);
+    snap_u8(b, (uint8_t)sh->nverts);
+    double g[] = {sh->x, sh->y, sh->w, sh->h, sh->r};
+    for (size_t i = 0; i < sizeof g / sizeof g[0]; i++)
+        snap_f64(b, g[i]);
+    for (int i = 0; i < sh->nverts; i++)
+        snap_f64(b, sh->vx[i]), snap_f64(b, sh->vy[i]);
+    double v[] = {st->value, st->covered, st->capacity, st->remaining, st->weight};
+    for (size_t i = 0; i < sizeof v / sizeof v[0]; i++)
+        snap_f64(b, v[i]);
+    snap_u64(b, st->expires), snap_u64(b, st->placed);
+    snap_str(b, st->owner);
+}
+
+void stim_save(const stim_store *s, snap_buf *b)
+{
+    snap_u32(b, s->base), snap_u32(b, s->next_id), snap_u32(b, s->n);
+    for (uint32_t i = 0; i < s->n; i++)
+        save_one(&s->e[i].st, b);
+}
+
+static ph_err load_one(snap_reader *r, stim_t *st)
+{
+    memset(st, 0, sizeof *st);
+    shape_t *sh = &st->shape;
+    st->id = snap_get_u32(r);
+    uint8_t kind = snap_get_u8(r), covered = snap_get_u8(r), shape = snap_get_u8(r);
+    sh->nverts = snap_get_u8(r);
+    st->kind = kind == STIM_LIGHT ? STIM_LIGHT : STIM_ATTRACT; /* others refused below */
+    st->is_covered = covered != 0;
+    sh->kind = shape <= SHAPE_POLYGON ? (shape_kind)shape : SHAPE_POINT;
+    double *g[] = {&sh->x, &sh->y, &sh->w, &sh->h, &sh->r};
+    for (size_t i = 0; i < sizeof g / sizeof g[0]; i++)
+        *g[i] = snap_get_f64(r);
+    if (sh->nverts > SHAPE_MAX_VERTICES)
+        return PH_EFORMAT;
+    for (int i = 0; i < sh->nverts; i++)
+        sh->vx[i] = snap_get_f64(r), sh->vy[i] = snap_get_f64(r);
+    double *v[] = {&st->value, &st->covered, &st->capacity, &st->remaining, &st->weight};
+    for (size_t i = 0; i < sizeof v / sizeof v[0]; i++)
+        *v[i] = snap_get_f64(r);
+    st->expires = snap_get_u64(r), st->placed = snap_get_u64(r);
+    snap_get_str(r, st->owner, sizeof st->owner);
+    return (kind > STIM_LIGHT || covered > 1 || shape > SHAPE_POLYGON) ? PH_EINVAL : PH_OK;
+}
+
+/* restore appends a stimulus exactly as it was saved: its id, placement, consumption
+ * and cover, which stim_add would set afresh. */
+static ph_err restore(stim_store *s, const stim_t *st)
+{
+    if (s->n == s->cap) {
+        uint32_t cap = s->cap ? s->cap * 2 : 16;
+        entry *ne = realloc(s->e, cap * sizeof *ne);
+        if (!ne)
+            return PH_ENOMEM;
+        s->e = ne, s->cap = cap;
+    }
+    entry *en = &s->e[s->n];
+    memset(en, 0, sizeof *en);
+    en->st = *st;
+    if (footprint(s, en) != PH_OK)
+        return PH_ENOMEM;
+    s->n++;
+    touch(s, st->kind);
+    return PH_OK;
+}
+
+ph_err stim_load(stim_store *s, snap_reader *r, ph_msg *msg)
+{
+    uint32_t base = snap_get_u32(r), next = snap_get_u32(r), n = snap_get_u32(r);
+    if (r->bad)
+        return snap_done(r, msg);
+    if (s->n || base > UINT32_MAX / 2 || next <= base || n > next - base - 1)
+        return snap_fail(r, msg, "id base %u, next id %u and %u stimuli do not fit together", base,
+                         next, n);
+    s->base = base, s->next_id = next;
+    uint32_t last = base;
+    for (uint32_t i = 0; i < n; i++) {
+        stim_t st;
+        ph_msg m;
+        ph_err e = load_one(r, &st);
+        if (r->bad)
+            return snap_done(r, msg);
+        if (e)
+            return snap_fail(r, msg, "stimulus %u: its kind, cover or shape has no meaning", i);
+        if (stim_validate(s, &st, &m))
+            return snap_fail(r, msg, "stimulus %u (id %u): %s", i, st.id, m.text);
+        if (st.id <= last || st.id >= next)
+            return snap_fail(r, msg, "stimulus %u has id %u, not in (%u, %u) after the one before",
+                             i, st.id, last, next);
+        if (!isfinite(st.remaining) || (st.kind == STIM_LIGHT && st.is_covered))
+            return snap_fail(r, msg, "stimulus %u (id %u): its consumption or cover is impossible",
+                             i, st.id);
+        if (restore(s, &st))
+            return ph_fail(msg, PH_ENOMEM, "no memory for stimulus %u", i);
+        last = st.id;
+    }
+    return PH_OK;
+}

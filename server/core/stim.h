@@ -10,6 +10,7 @@
 
 #include "ph_err.h"
 #include "shape.h"
+#include "snap.h"
 
 #include <stdbool.h>
 #include <stdint.h>
@@ -93,6 +94,13 @@ bool stim_set_base(stim_store *s, uint32_t base);
 /* stim_base and stim_next_id: the base, and the id the next stimulus will get. */
 uint32_t stim_base(const stim_store *s);
 uint32_t stim_next_id(const stim_store *s);
+
+/* stim_save writes the store's complete state (the id sequence, every stimulus with
+ * its consumption and cover) into the open section of b; stim_load reads it into an
+ * empty store, refusing (PH_EFORMAT, naming the stimulus) what stim_add would refuse
+ * and ids out of order or outside the sequence. */
+void stim_save(const stim_store *s, snap_buf *b);
+ph_err stim_load(stim_store *s, snap_reader *r, ph_msg *msg);
 
 /* stim_hash_into mixes the store's complete state into a running hash. */
 uint64_t stim_hash_into(const stim_store *s, uint64_t h);

@@ -5,6 +5,7 @@
 #include "file.h"
 #include "frame.h"
 #include "log.h"
+#include "persist.h"
 #include "proto.h"
 #include "tele.h"
 
@@ -795,6 +796,110 @@ static ph_err h_telemetry(call *c)
     return PH_OK;
 }
 
+/* ---- snapshots ----------------------------------------------------------------------- */
+
+/* pack_persistence adds what status says of persistence: off, or the last durable
+ * step, the last snapshot, the journal's size and its last error. */
+static void pack_persistence(const physd *d, proto_reply *r)
+{
+    persist_status st;
+    persist_get_status(d->persist, &st);
+    proto_kv_bool(r, "persistence", st.on);
+    if (!st.on)
+        return;
+    proto_kv_int(r, "durable_step", (int64_t)st.durable_step);
+    proto_kv_str(r, "last_snapshot", st.last_snapshot);
+    proto_kv_int(r, "journal_bytes", (int64_t)st.journal_bytes);
+    proto_kv_int(r, "generation", (int64_t)st.generation);
+    proto_kv_str(r, "persistence_error", st.error);
+}
+
+static void pack_saved(call *c, const persist_saved *s)
+{
+    char hex[24];
+    proto_kv_str(c->r, "name", s->name);
+    proto_kv_int(c->r, "snapshot_step", (int64_t)s->step);
+    snprintf(hex, sizeof hex, "%016" PRIx64, s->state_hash);
+    proto_kv_str(c->r, "state_hash", hex);
+    proto_kv_int(c->r, "bytes", (int64_t)s->bytes);
+}
+
+/* get_name reads the "name" field and refuses one that is not a snapshot name. */
+static ph_err get_name(call *c, bool required, char *name, size_t cap)
+{
+    char why[160];
+    ph_err err = proto_get_str(c->req, "name", required, name, cap, c->e);
+    if (err)
+        return err;
+    if ((required || proto_field(c->req, "name")) && !persist_name_check(name, why, sizeof why))
+        return proto_fail(c->e, PH_EINVAL, "name", "%s", why);
+    return PH_OK;
+}
+
+static ph_err h_save(call *c)
+{
+    char name[PERSIST_NAME_MAX + 2] = "";
+    persist_saved s;
+    ph_msg m;
+    ph_err err = get_name(c, false, name, sizeof name);
+    if (err)
+        return err;
+    if ((err = persist_save(c->d, name, &s, &m)))
+        return core_error(c, err, err == PH_EINVAL ? "name" : "", &m);
+    pack_saved(c, &s);
+    return PH_OK;
+}
+
+static ph_err h_load(call *c)
+{
+    char name[PERSIST_NAME_MAX + 2] = "";
+    bool any = false;
+    persist_saved s;
+    ph_msg m;
+    ph_err err = get_name(c, true, name, sizeof name);
+    if (err || (err = proto_get_bool(c->req, "ignore_config_hash", false, &any, c->e)))
+        return err;
+    if (world_in_setup(c->d->world))
+        return proto_fail(c->e, PH_ESTATE, "", "load cannot run inside the setup");
+    if ((err = persist_load(c->d, name, any, &s, &m)))
+        return core_error(c, err, err == PH_EINVAL || err == PH_ENOTFOUND ? "name" : "", &m);
+    pack_saved(c, &s);
+    c->d->status_dirty = true;
+    return PH_OK;
+}
+
+#define LIST_MAX 256 /* snapshots listed in one reply */
+
+static ph_err h_snapshots(call *c)
+{
+    if (!c->d->persist)
+        return proto_fail(c->e, PH_ESTATE, "", "persistence is off: start the daemon with "
+                          "--data-dir DIR or persistence.dir");
+    persist_entry *e = malloc(LIST_MAX * sizeof *e);
+    size_t total = 0;
+    if (!e)
+        return proto_fail(c->e, PH_ENOMEM, "", "no memory for the list");
+    size_t n = persist_list(c->d->persist, e, LIST_MAX, &total);
+    proto_key(c->r, "snapshots");
+    msgpack_pack_array(&c->r->pk, (uint32_t)n);
+    for (size_t i = 0; i < n; i++) {
+        msgpack_packer *pk = &c->r->pk;
+        msgpack_pack_map(pk, 6);
+        proto_pack_str(pk, "name");
+        proto_pack_str(pk, e[i].name);
+        proto_pack_str(pk, "automatic");
+        e[i].automatic ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+        pack_kv_int(pk, "step", (int64_t)e[i].step);
+        pack_kv_int(pk, "bytes", (int64_t)e[i].bytes);
+        pack_kv_num(pk, "mtime", e[i].mtime);
+        proto_pack_str(pk, "valid");
+        e[i].valid ? msgpack_pack_true(pk) : msgpack_pack_false(pk);
+    }
+    proto_kv_int(c->r, "total", (int64_t)total);
+    free(e);
+    return PH_OK;
+}
+
 /* ---- queries ------------------------------------------------------------------------- */
 
 static ph_err h_status(call *c)
@@ -839,12 +944,14 @@ static ph_err h_status(call *c)
     proto_kv_str(c->r, "config_hash", hex);
     proto_kv_int(c->r, "width", sim_get_view(sim).w);
     proto_kv_int(c->r, "height", sim_get_view(sim).h);
+    pack_persistence(d, c->r);
     return PH_OK;
 }
 
 static ph_err h_blobs(call *c)
 {
     world_blobs_now(c->d->world);
+    persist_sync(c->d->persist); /* the analysis the reply shows is on disk first */
     pack_blobs(c->d, c->r);
     return PH_OK;
 }
@@ -974,6 +1081,10 @@ static const command commands[] = {
     {"frame", h_frame, false,
      {STR("kind"), INT("x0", 0, 1 << 20), INT("y0", 0, 1 << 20), INT("w", 1, 1 << 20),
       INT("h", 1, 1 << 20), INT("downsample", 1, 64), NUMO("scale", 0, 1e30)}},
+    {"save", h_save, true, {STR("name")}},
+    {"load", h_load, true,
+     {{"name", CMD_STR, 0, 0, true, false}, {"ignore_config_hash", CMD_BOOL, 0, 0, false, false}}},
+    {"snapshots", h_snapshots, false, {{NULL}}},
 };
 
 #define NCOMMANDS (sizeof commands / sizeof commands[0])
@@ -1061,6 +1172,35 @@ static ph_err validate_fields(call *c, const command *cmd)
     return PH_OK;
 }
 
+/* journaled: whether the call, once it succeeds, goes into the journal (persist.h): a
+ * client's state-changing command. The config's own actions are not: the setup runs
+ * again with every reset, the schedule with every step of a replay. */
+static bool journaled(const call *c, const command *cmd)
+{
+    return c->d->persist && c->origin == CMD_FROM_CLIENT && cmd->mutates &&
+           persist_journaled(cmd->name);
+}
+
+/* needs_journal: whether the call needs room in the journal before it may run: the
+ * journaled commands, and a lockstep step, whose reply needs its step marker on disk. */
+static bool needs_journal(const call *c, const command *cmd)
+{
+    return journaled(c, cmd) || (c->d->persist && c->origin == CMD_FROM_CLIENT &&
+                                 !strcmp(cmd->name, "step"));
+}
+
+/* journal appends a successful call's request as msgpack bytes. */
+static void journal(const call *c)
+{
+    msgpack_sbuffer sb;
+    msgpack_packer pk;
+    msgpack_sbuffer_init(&sb);
+    msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
+    msgpack_pack_object(&pk, *c->req);
+    persist_command(c->d->persist, c->d->world, c->client, sb.data, sb.size);
+    msgpack_sbuffer_destroy(&sb);
+}
+
 /* dispatch validates the envelope and runs the handler; on success r holds the result
  * entries, on failure e the error. */
 static ph_err dispatch(call *c, const command **cmd, char *name, size_t cap)
@@ -1072,6 +1212,9 @@ static ph_err dispatch(call *c, const command **cmd, char *name, size_t cap)
         return proto_fail(c->e, PH_EUNKNOWN, "cmd", "unknown command '%s'", name);
     if ((err = check_fields(c, *cmd)) || (err = validate_fields(c, *cmd)))
         return err;
+    char why[320];
+    if (needs_journal(c, *cmd) && !persist_ready(c->d->persist, why, sizeof why))
+        return proto_fail(c->e, PH_EIO, "", "%s", why);
     return (*cmd)->fn(c);
 }
 
@@ -1155,6 +1298,8 @@ static ph_err run(physd *d, cmd_origin origin, const char *client, const msgpack
     call c = {d, req, r, e, client, origin, 0};
     ph_err err = dispatch(&c, cmd, name, sizeof name);
     *steps = c.steps;
+    if (!err && journaled(&c, *cmd))
+        journal(&c);
     bool logged = !*cmd || (*cmd)->mutates;
     if (logged)
         log_event(d, client, *cmd ? (*cmd)->name : name, req, err ? e : NULL, "");
@@ -1277,6 +1422,8 @@ uint32_t cmd_release(physd *d, const char *client, const char *why)
         return 0;
     d->released += n;
     d->status_dirty = true;
+    if (d->persist)
+        persist_release(d->persist, d->world, client, why);
     log_info("released %u stimuli of client %s (%s)", n, client, why);
     if (d->tele) {
         char args[96];

@@ -174,6 +174,17 @@ static const setting command_rows[] = {
     {NULL, 0, 0, 0, 0},
 };
 
+/* The persistence section: its dir is resolved like the arena image, its fsync policy
+ * read by name (read_persistence). */
+static const setting persistence_rows[] = {
+    NUM("mark_s", mark_s, 0.01, 3600),
+    NUM("snapshot_every_s", snapshot_every_s, 0, 1e7),
+    U32("snapshot_every_steps", snapshot_every_steps, 0, 4e9),
+    U32("keep", keep, 1, 1000),
+    U32("max_saved", max_saved, 0, 10000),
+    {NULL, 0, 0, 0, 0},
+};
+
 /* ---- helpers ------------------------------------------------------------------------- */
 
 typedef struct {
@@ -479,6 +490,39 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
     return PH_OK;
 }
 
+static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
+{
+    static const char *const allowed[] = {"dir", "fsync", "mark_s", "snapshot_every_s",
+                                          "snapshot_every_steps", "keep", "max_saved", NULL};
+    ph_err e = check_object(c, j, "persistence", allowed);
+    if (e)
+        return e;
+    const cJSON *d = cJSON_GetObjectItemCaseSensitive(j, "dir");
+    if (d) {
+        if (!cJSON_IsString(d) || !d->valuestring[0] ||
+            strlen(d->valuestring) >= sizeof cfg->data_dir / 2)
+            return bad(c, PH_EINVAL, "persistence.dir", "must be a directory's path, 1 to %d "
+                       "characters", (int)sizeof cfg->data_dir / 2 - 1);
+        if (!resolve(dir, d->valuestring, cfg->data_dir, sizeof cfg->data_dir))
+            return bad(c, PH_ERANGE, "persistence.dir", "the path is too long");
+    }
+    const cJSON *f = cJSON_GetObjectItemCaseSensitive(j, "fsync");
+    if (f) {
+        bool always = cJSON_IsString(f) && !strcmp(f->valuestring, "always");
+        if (!always && !(cJSON_IsString(f) && !strcmp(f->valuestring, "everysec")))
+            return bad(c, PH_EINVAL, "persistence.fsync", "must be \"always\" or \"everysec\"");
+        cfg->fsync_always = always;
+    }
+    for (const cJSON *v = j->child; !e && v; v = v->next) {
+        char path[96];
+        snprintf(path, sizeof path, "persistence.%s", v->string);
+        for (const setting *s = persistence_rows; s->name; s++)
+            if (!strcmp(s->name, v->string))
+                e = read_setting(c, cfg, s, v, path);
+    }
+    return e;
+}
+
 static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
 {
     static const char *const allowed[] = {"mode", "rate", NULL};
@@ -656,6 +700,11 @@ static void set_defaults(cfg_t *cfg)
     cfg->memory_budget_mib = 64;
     cfg->max_queued_steps = 64;
     cfg->max_queued_steps_per_client = 4;
+    cfg->mark_s = 1;
+    cfg->snapshot_every_s = 300;
+    cfg->snapshot_every_steps = 50000;
+    cfg->keep = 3;
+    cfg->max_saved = 64;
 }
 
 static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)
@@ -722,7 +771,7 @@ static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
 {
     static const char *const allowed[] = {"seed",     "params", "arena", "setup",
                                           "schedule", "run",    "blobs", "telemetry",
-                                          "commands", "curve",  NULL};
+                                          "commands", "curve",  "persistence", NULL};
     ph_err e = check_object(c, root, "(top level)", allowed);
     for (const cJSON *v = root->child; !e && v; v = v->next) {
         const char *k = v->string;
@@ -746,6 +795,8 @@ static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
             e = read_section(c, cfg, v, "commands", command_rows);
         else if (!strcmp(k, "curve"))
             e = read_curve(c, cfg, v, dir);
+        else if (!strcmp(k, "persistence"))
+            e = read_persistence(c, cfg, v, dir);
     }
     if (!e)
         e = check_limits(c, cfg);

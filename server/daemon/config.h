@@ -110,6 +110,14 @@ typedef struct {
     keys_key curve_secret;
     keys_key *curve_allowed; /* owned */
     int ncurve_allowed;
+    /* persistence (persist.h): off when data_dir is "" */
+    char data_dir[CFG_PATH_MAX];   /* resolved path; "" = no snapshots, no journal */
+    bool fsync_always;             /* "always": fsync before the reply; else "everysec" */
+    double mark_s;                 /* free-running: a step marker at least this often. Default 1. */
+    double snapshot_every_s;       /* 0 = never by time. Default 300. */
+    uint32_t snapshot_every_steps; /* 0 = never by steps. Default 50000. */
+    uint32_t keep;                 /* automatic snapshots kept. Default 3. */
+    uint32_t max_saved;            /* named snapshots (save) at most. Default 64. */
     uint64_t hash; /* of the config text */
 } cfg_t;
 

@@ -8,6 +8,8 @@
 #include "cmd.h"
 #include "endpoint.h"
 #include "log.h"
+#include "persist.h"
+#include "recover.h"
 #include "srv.h"
 #include "tele.h"
 
@@ -20,6 +22,7 @@
 #include <string.h>
 #include <sys/random.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -48,6 +51,9 @@ typedef struct {
     bool has_mode;
     cfg_mode mode;
     bool no_telemetry;
+    const char *data_dir, *restore, *replay; /* persistence (persist.h) */
+    bool ignore_config_hash, recover_truncate, has_until;
+    uint64_t until;
 } options;
 
 static double now_s(void)
@@ -75,6 +81,13 @@ static void usage(FILE *f)
             "  --lcm-url U            override the LCM URL\n"
             "  --prefix P             override the LCM channel prefix\n"
             "  --no-telemetry         run without LCM\n"
+            "  --data-dir DIR         keep snapshots and a journal in DIR, and recover from it\n"
+            "                         at start (overrides persistence.dir)\n"
+            "  --restore FILE         start from the snapshot FILE (with --seed: a fork)\n"
+            "  --ignore-config-hash   accept a snapshot or data dir of another config\n"
+            "  --recover-truncate     cut a journal damaged in its middle instead of stopping\n"
+            "  --replay DIR           re-run the run recorded in DIR, offline, publishing its\n"
+            "                         telemetry at --rate; --until STEP stops there and saves\n"
             "  --verbose              log debug lines\n"
             "  --help, --version\n");
 }
@@ -93,15 +106,16 @@ static int parse_number(const char *flag, const char *text, double lo, double hi
     return 0;
 }
 
-/* parse_seed reads a whole number in [0, 2^53] exactly: as a double, 2^53 + 1 would
- * silently become 2^53. */
-static int parse_seed(const char *text, uint64_t *out)
+/* parse_seed reads a whole number in [0, 2^53] exactly (for flag): as a double,
+ * 2^53 + 1 would silently become 2^53. */
+static int parse_seed(const char *flag, const char *text, uint64_t *out)
 {
     char *end;
     errno = 0;
     unsigned long long v = strtoull(text, &end, 10);
     if (!*text || *text == '-' || *end || errno || v > (unsigned long long)CFG_SEED_MAX) {
-        fprintf(stderr, "physarumd: --seed needs a whole number in [0, 2^53], got '%s'\n", text);
+        fprintf(stderr, "physarumd: %s needs a whole number in [0, 2^53], got '%s'\n", flag,
+                text);
         return -1;
     }
     *out = (uint64_t)v;
@@ -141,8 +155,26 @@ static int parse_args(int argc, char **argv, options *o)
                 return -1;
             o->config = v;
             o->check_only = !strcmp(a, "--check-config");
+        } else if (!strcmp(a, "--ignore-config-hash")) {
+            o->ignore_config_hash = true;
+        } else if (!strcmp(a, "--recover-truncate")) {
+            o->recover_truncate = true;
+        } else if (!strcmp(a, "--data-dir") || !strcmp(a, "--restore") || !strcmp(a, "--replay")) {
+            if (!(v = need(argc, argv, &i)))
+                return -1;
+            if (!*v || strlen(v) >= CFG_PATH_MAX / 2) {
+                fprintf(stderr, "physarumd: %s needs a path of 1 to %d characters\n", a,
+                        CFG_PATH_MAX / 2 - 1);
+                return -1;
+            }
+            *(!strcmp(a, "--data-dir") ? &o->data_dir
+              : !strcmp(a, "--restore") ? &o->restore : &o->replay) = v;
+        } else if (!strcmp(a, "--until")) {
+            if (!(v = need(argc, argv, &i)) || parse_seed(a, v, &o->until))
+                return -1;
+            o->has_until = true;
         } else if (!strcmp(a, "--seed")) {
-            if (!(v = need(argc, argv, &i)) || parse_seed(v, &o->seed))
+            if (!(v = need(argc, argv, &i)) || parse_seed(a, v, &o->seed))
                 return -1;
             o->has_seed = true;
         } else if (!strcmp(a, "--rate")) {
@@ -175,6 +207,15 @@ static int parse_args(int argc, char **argv, options *o)
             return -1;
         }
     }
+    if (o->replay && (o->data_dir || o->restore)) {
+        fprintf(stderr, "physarumd: --replay reads its own directory: not with --data-dir or "
+                        "--restore\n");
+        return -1;
+    }
+    if (o->has_until && !o->replay) {
+        fprintf(stderr, "physarumd: --until goes with --replay\n");
+        return -1;
+    }
     if (o->prefix && strlen(o->prefix) > 20) {
         fprintf(stderr, "physarumd: --prefix is at most 20 characters (channel names are "
                         "limited to 63)\n");
@@ -199,6 +240,10 @@ static void apply_overrides(cfg_t *c, const options *o)
         snprintf(c->prefix, sizeof c->prefix, "%s", o->prefix);
     if (o->no_telemetry)
         c->telemetry = false;
+    if (o->data_dir)
+        snprintf(c->data_dir, sizeof c->data_dir, "%s", o->data_dir);
+    if (o->replay)
+        c->data_dir[0] = 0; /* a replay journals nothing */
 }
 
 /* ---- the loop ------------------------------------------------------------------------ */
@@ -407,6 +452,7 @@ static void run(physd *d, srv_t *srv)
             do_step(d, &sc, t);
         else if (world_mode(d->world) != CFG_RUNNING)
             world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
+        persist_tick(d, t);
         publish_due(d, &sc, t);
         if (t - last_log >= 10.0) {
             sim = world_sim(d->world);
@@ -417,6 +463,8 @@ static void run(physd *d, srv_t *srv)
         }
     }
     world_drain(d->world, "the daemon is shutting down");
+    if (d->persist) /* a clean stop resumes where it stopped */
+        persist_mark(d->persist, d->world);
     if (d->tele)
         tele_status(d->tele, d, sc.steps_per_s);
 }
@@ -556,6 +604,115 @@ static int serve(physd *d)
     return rc;
 }
 
+/* ---- persistence at start, and replay ------------------------------------------------ */
+
+/* open_persistence recovers or restores the world (persist.h), puts the command line's
+ * mode and rate back over what was recovered, and starts the journal. */
+static int open_persistence(physd *d, const options *o)
+{
+    persist_start ps = {o->restore, o->ignore_config_hash, o->recover_truncate,
+                        o->restore && o->has_seed, o->seed};
+    ph_msg m;
+    if (persist_open(d, &ps, &m)) {
+        fprintf(stderr, "physarumd: %s\n", m.text);
+        return 2;
+    }
+    if ((d->persist || o->restore) && o->has_mode)
+        world_set_mode(d->world, o->mode);
+    if ((d->persist || o->restore) && o->has_rate)
+        world_set_rate(d->world, o->rate);
+    if (d->persist && o->has_seed && !o->restore)
+        log_warn("--seed is the seed of resets: the recovered world keeps seed %" PRIu64,
+                 world_seed(d->world));
+    if (persist_begin(d, &m)) {
+        fprintf(stderr, "physarumd: %s\n", m.text);
+        return 1;
+    }
+    return 0;
+}
+
+/* save_replayed writes the replayed world as DIR/saved/replay-STEP.snap. */
+static int save_replayed(const physd *d, const char *dir)
+{
+    char path[CFG_PATH_MAX * 2];
+    snprintf(path, sizeof path, "%s/saved", dir);
+    if (mkdir(path, 0700) != 0 && errno != EEXIST)
+        log_warn("cannot create %s: %s", path, strerror(errno));
+    uint64_t step = sim_step_count(world_sim(d->world));
+    snprintf(path, sizeof path, "%s/saved/replay-%" PRIu64 ".snap", dir, step);
+    snap_buf b;
+    persist_snapshot(d, 0, &b);
+    snap_seal(&b);
+    ph_msg m;
+    ph_err e = snap_buf_ok(&b) ? persist_write_file(path, &b, &m) : PH_ENOMEM;
+    snap_buf_free(&b);
+    if (e) {
+        log_error("%s", e == PH_ENOMEM ? "no memory for the snapshot" : m.text);
+        return 1;
+    }
+    log_info("saved %s", path);
+    return 0;
+}
+
+/* replay re-runs the run recorded in o->replay: its oldest snapshot, then its journals,
+ * a step at a time at the run's rate, with its telemetry. */
+static int replay(physd *d, const options *o)
+{
+    recover_opts ro = {o->recover_truncate, o->ignore_config_hash, true, true,
+                       d->cfg->fsync_always};
+    recover_cursor *c;
+    recover_result r;
+    ph_msg m;
+    ph_err e = recover_begin(d, o->replay, &ro, &c, &r, &m);
+    if (e || !c) {
+        fprintf(stderr, "physarumd: --replay %s: %s\n", o->replay,
+                e ? m.text : "no snapshot and no journal there: nothing was recorded");
+        return 2;
+    }
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    int rc = 0;
+    d->tele = start_telemetry(d, &rc);
+    log_info("replaying %s from generation %" PRIu64 " at step %" PRIu64 ", %s steps/s",
+             o->replay, r.generation, r.snapshot_step, o->has_rate ? "the given" : "the config's");
+    double rate = o->has_rate ? o->rate : d->cfg->rate, next = now_s();
+    schedule sc = {.next_frame = next, .next_status = next, .next_stimuli = next,
+                   .next_blobs = next, .next_every = next, .every_last = UINT64_MAX,
+                   .last_stimuli = next - 1.0, .stim_version = UINT64_MAX, .rate_t0 = next};
+    bool more = true;
+    while (!rc && more && !stop_requested) {
+        const sim_t *sim = world_sim(d->world);
+        if (o->has_until && sim_step_count(sim) >= o->until)
+            break;
+        int64_t analysed = world_blob_step(d->world);
+        more = recover_advance(c, d);
+        if (d->tele && world_blob_step(d->world) != analysed)
+            tele_blobs(d->tele, d);
+        double t = now_s();
+        publish_due(d, &sc, t);
+        if (rate > 0) {
+            next += 1.0 / rate;
+            if (next > t)
+                usleep((useconds_t)((next - t) * 1e6));
+            else if (t - next > 0.25)
+                next = t;
+        }
+    }
+    recover_settle(c, d); /* what was recorded at the step it stopped at */
+    recover_finish(c, &r);
+    const sim_t *sim = world_sim(d->world);
+    log_info("replay ended at step %" PRIu64 " with state hash %016" PRIx64 ": %" PRIu64
+             " records, %" PRIu64 " steps%s%s", sim_step_count(sim), sim_hash(sim), r.records,
+             r.steps, r.stopped ? "; " : "", r.stopped ? r.why.text : "");
+    if (d->tele)
+        tele_status(d->tele, d, sc.steps_per_s);
+    if (!rc && o->has_until)
+        rc = save_replayed(d, o->replay);
+    tele_destroy(d->tele);
+    d->tele = NULL;
+    return rc ? rc : (r.refused ? 1 : 0);
+}
+
 int main(int argc, char **argv)
 {
     options o;
@@ -570,7 +727,9 @@ int main(int argc, char **argv)
         printf("%s: valid (%dx%d arena, %u particles after setup, %u scheduled actions)\n",
                d->cfg->source, sim_get_view(sim).w, sim_get_view(sim).h,
                sim_particle_count(sim), d->cfg->nschedule);
-    } else {
+    } else if (o.replay) {
+        rc = replay(d, &o);
+    } else if (!(rc = open_persistence(d, &o))) {
         rc = serve(d);
     }
     physd_destroy(d);

@@ -10,6 +10,7 @@
 
 #include "cmd.h"
 #include "log.h"
+#include "persist.h"
 
 #include <stdlib.h>
 
@@ -41,6 +42,7 @@ void physd_destroy(physd *d)
 {
     if (!d)
         return;
+    persist_close(d->persist);
     world_destroy(d->world);
     cfg_destroy(d->cfg);
     free(d);
@@ -54,6 +56,10 @@ static void on_finished(void *ctx, void *tok, uint64_t done, uint64_t asked, con
     token *t = tok;
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
+    if (!why)
+        world_blobs_now(d->world); /* the reply's analysis, journaled before the marker */
+    if (done && d->persist) /* the steps the reply acknowledges are on disk first */
+        persist_mark(d->persist, d->world);
     if (why)
         cmd_interrupt_step(d, &t->p, done, why, &out);
     else

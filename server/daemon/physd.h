@@ -16,6 +16,7 @@
 #include <stdint.h>
 
 typedef struct tele tele_t;
+typedef struct persist persist_t;
 
 /* Rejected requests cost a peer nothing, so their EVENTS are coalesced (cmd.c). */
 #define PHYSD_REJECT_SLOTS 64
@@ -43,6 +44,7 @@ typedef struct {
     tele_t *tele;      /* may be NULL: no telemetry */
     srv_t *srv;        /* borrowed, may be NULL: where kept step requests are answered */
     srv_stats net;     /* what the command socket holds (srv.c) */
+    persist_t *persist; /* owned, may be NULL: snapshots and the journal (persist.h) */
     physd_rejects rejects;
 } physd;
 

@@ -3,6 +3,7 @@
 
 #include "frame.h"
 #include "log.h"
+#include "persist.h"
 
 #include "physarum_blobs_t.h"
 #include "physarum_event_t.h"
@@ -224,6 +225,8 @@ void tele_stimuli(tele_t *t, physd *d)
 
 void tele_status(tele_t *t, physd *d, double steps_per_s)
 {
+    persist_status ps;
+    persist_get_status(d->persist, &ps);
     physarum_status_t m = {
         .utime = utime_now(),
         .step = (int64_t)sim_step_count(world_sim(d->world)),
@@ -244,6 +247,10 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .config_hash = (int64_t)d->cfg->hash,
         .state_hash = (int64_t)sim_hash(world_sim(d->world)),
         .instance_id = (int64_t)d->instance,
+        .durable_step = ps.on ? (int64_t)ps.durable_step : -1,
+        .journal_bytes = (int64_t)ps.journal_bytes,
+        .last_snapshot = ps.last_snapshot,
+        .persistence_error = ps.error,
     };
     char ch[64];
     tele_channel(t, "STATUS", ch, sizeof ch);

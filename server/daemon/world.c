@@ -32,6 +32,9 @@ struct world {
     const cfg_t *cfg;
     uint32_t stim_base; /* where the first model's stimulus ids start */
     model m;
+    uint64_t ticks; /* steps run by world_step, never going back */
+    void (*analysed)(void *ctx);
+    void *analysed_ctx;
     bool in_setup;
     world_queue_ops ops;
     waiting *head, *tail;
@@ -202,6 +205,7 @@ void world_step(world_t *w, world_action_fn run, void *ctx)
 {
     world_run_schedule(w, run, ctx);
     sim_step(w->m.sim);
+    w->ticks++;
 }
 
 void world_blobs_now(world_t *w)
@@ -210,8 +214,11 @@ void world_blobs_now(world_t *w)
     if (w->m.blob_step == (int64_t)step)
         return;
     sim_view v = sim_get_view(w->m.sim);
-    if (blob_analyze(w->m.blobs, &v) == PH_OK)
+    if (blob_analyze(w->m.blobs, &v) == PH_OK) {
         w->m.blob_step = (int64_t)step;
+        if (w->analysed)
+            w->analysed(w->analysed_ctx);
+    }
 }
 
 /* ---- the step queue ------------------------------------------------------------------ */
@@ -334,4 +341,95 @@ void world_drain(world_t *w, const char *why)
 uint32_t world_queued(const world_t *w)
 {
     return w->queued;
+}
+
+/* ---- persistence --------------------------------------------------------------------- */
+
+uint64_t world_ticks(const world_t *w)
+{
+    return w->ticks;
+}
+
+void world_set_ticks(world_t *w, uint64_t ticks)
+{
+    w->ticks = ticks;
+}
+
+void world_reseed(world_t *w, uint64_t seed)
+{
+    sim_reseed(w->m.sim, seed);
+    w->m.seed = seed;
+}
+
+uint32_t world_schedule_next(const world_t *w)
+{
+    return w->m.schedule_next;
+}
+
+void world_set_analysed(world_t *w, void (*fn)(void *ctx), void *ctx)
+{
+    w->analysed = fn, w->analysed_ctx = ctx;
+}
+
+void world_save(const world_t *w, snap_buf *b)
+{
+    sim_save(w->m.sim, b);
+    blob_tracker_save(w->m.blobs, b);
+    snap_begin(b, "WRLD");
+    snap_u64(b, w->m.seed), snap_u64(b, (uint64_t)w->m.blob_step);
+    snap_u32(b, w->m.schedule_next), snap_u8(b, (uint8_t)w->m.mode), snap_f64(b, w->m.rate);
+    snap_end(b);
+}
+
+/* load_rest reads WRLD into m, whose model is the snapshot's. */
+static ph_err load_rest(const world_t *w, const snap_file *f, model *m, ph_msg *msg)
+{
+    snap_reader r;
+    ph_err e = snap_section_reader(f, "WRLD", &r, msg);
+    if (e)
+        return e;
+    m->seed = snap_get_u64(&r), m->blob_step = (int64_t)snap_get_u64(&r);
+    m->schedule_next = snap_get_u32(&r);
+    uint8_t mode = snap_get_u8(&r);
+    m->rate = snap_get_f64(&r);
+    if (r.bad)
+        return snap_done(&r, msg);
+    uint64_t step = sim_step_count(m->sim);
+    if (m->seed != sim_seed(m->sim))
+        return snap_fail(&r, msg, "seed %llu, the model's is %llu", (unsigned long long)m->seed,
+                         (unsigned long long)sim_seed(m->sim));
+    if (m->blob_step < -1 || m->blob_step > (int64_t)step)
+        return snap_fail(&r, msg, "last blob analysis at step %lld of a model at step %llu",
+                         (long long)m->blob_step, (unsigned long long)step);
+    if (mode > CFG_LOCKSTEP)
+        return snap_fail(&r, msg, "run mode %u, not 0 (running), 1 (paused) or 2 (lockstep)", mode);
+    if (!(m->rate == 0 || (m->rate >= CFG_MIN_HZ && m->rate <= 1e6)))
+        return snap_fail(&r, msg, "rate %g: 0 or in [%g, 1e6] steps/s", m->rate, CFG_MIN_HZ);
+    m->mode = (cfg_mode)mode;
+    /* A snapshot of another config (loaded on purpose) may be further on in its
+     * schedule than this one has actions: it has run them all. */
+    if (m->schedule_next > w->cfg->nschedule)
+        m->schedule_next = w->cfg->nschedule;
+    return snap_done(&r, msg);
+}
+
+ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
+{
+    model fresh = w->m;
+    fresh.blobs = NULL;
+    ph_err e = sim_load(f, &fresh.sim, msg);
+    if (e)
+        return e;
+    sim_view v = sim_get_view(fresh.sim);
+    if (!(e = blob_tracker_load(f, v.w, v.h, &fresh.blobs, msg)))
+        e = load_rest(w, f, &fresh, msg);
+    if (e) {
+        free_model(&fresh);
+        return e;
+    }
+    model old = w->m;
+    w->m = fresh;
+    free_model(&old);
+    world_drain(w, "interrupted by a load: the world it stepped is gone");
+    return PH_OK;
 }

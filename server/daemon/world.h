@@ -109,4 +109,33 @@ void world_drain(world_t *w, const char *why);
 
 uint32_t world_queued(const world_t *w);
 
+/* ---- persistence --------------------------------------------------------------------- */
+
+/* world_ticks counts the steps world_step has run since the world was created (or since
+ * world_set_ticks): unlike the model's step count it never goes back, not at a reset
+ * nor at a load, so it orders a journal (persist.h). */
+uint64_t world_ticks(const world_t *w);
+void world_set_ticks(world_t *w, uint64_t ticks);
+
+/* world_reseed restarts the model's random streams from seed (sim_reseed) and makes it
+ * the world's seed: the same state with another seed forks its future. */
+void world_reseed(world_t *w, uint64_t seed);
+
+/* world_schedule_next: the index of the config's next scheduled action to run. */
+uint32_t world_schedule_next(const world_t *w);
+
+/* world_set_analysed: fn(ctx) is called after each blob analysis (they decide blob ids,
+ * so a journal records when they ran); NULL to stop. */
+void world_set_analysed(world_t *w, void (*fn)(void *ctx), void *ctx);
+
+/* world_save appends the world's sections to b: the model's (sim_save), the blob
+ * tracker's and WRLD (seed, mode, rate, schedule position, last analysis step). */
+void world_save(const world_t *w, snap_buf *b);
+
+/* world_load replaces the model, tracker, seed, mode, rate and schedule position by a
+ * checked snapshot's. The new world is built aside: on refusal (PH_EFORMAT with msg
+ * naming the section, or PH_ENOMEM) the world is exactly as it was. On success queued
+ * step requests are answered, as after a reset. The ticks go on. */
+ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg);
+
 #endif

@@ -106,7 +106,8 @@ static payload status(void)
     physarum_status_t m = {1,    1, 100, 100, "\x1b]0;pwned\x07\x1b[2J\x1b[31mrunning\x1b[0m",
                            1500, 1, 1,   0,   0,
                            0,    0, 0,   0,   0,
-                           1,    0, 0, 0};
+                           1,    0, 0, 0,
+                           -1,   0, "", ""};
     payload out = {malloc(512), 0};
     out.len = physarum_status_t_encode(out.p, 0, 512, &m);
     return out;

@@ -12,3 +12,12 @@ target_include_directories(world_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../uni
 target_link_libraries(world_test PRIVATE physarum_daemon)
 add_test(NAME daemon.world COMMAND world_test)
 set_tests_properties(daemon.world PROPERTIES TIMEOUT 60 LABELS unit)
+
+# Persistence on real files, in process (persist.c, recover.c, journal.c): copies of a
+# live data directory recover exactly, a journal cut at every byte of its last record,
+# damage refused or fallen back from, save and load.
+add_executable(persist_test persist_test.c)
+target_include_directories(persist_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_link_libraries(persist_test PRIVATE physarum_daemon)
+add_test(NAME daemon.persist COMMAND persist_test)
+set_tests_properties(daemon.persist PROPERTIES TIMEOUT 120 LABELS unit)

@@ -3,7 +3,7 @@
 #   build-fuzz/tests/fuzz/fuzz_command -max_total_time=60 tests/fuzz/corpus/command
 # Without PHYSARUM_FUZZ the same entry points are built as replay_* programs, and ctest
 # runs them over the seed corpus and the kept reproducers (tests/fuzz/regressions/).
-foreach(t command config image)
+foreach(t command config image snapshot journal)
   if(PHYSARUM_FUZZ)
     add_executable(fuzz_${t} fuzz_${t}.c)
     target_link_libraries(fuzz_${t} PRIVATE physarum_daemon)
@@ -55,3 +55,8 @@ endforeach()
 add_executable(lcm_seeds lcm_seeds.c)
 target_include_directories(lcm_seeds PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
 target_link_libraries(lcm_seeds PRIVATE phc)
+
+# persist_seeds writes the seeds of fuzz_snapshot and fuzz_journal; run by hand when a
+# format of msgs/SNAPSHOT.md changes.
+add_executable(persist_seeds persist_seeds.c)
+target_link_libraries(persist_seeds PRIVATE physarum_daemon)

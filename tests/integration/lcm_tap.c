@@ -92,10 +92,16 @@ static void on_status(const lcm_recv_buf_t *rb, const char *ch, const physarum_s
     printf(",\"particles\":%d,\"blobs\":%d,\"clients\":%d,\"served\":%" PRId64
            ",\"rejected\":%" PRId64 ",\"refused\":%" PRId64 ",\"released\":%" PRId64
            ",\"sent\":%" PRId64 ",\"seed\":%" PRId64 ",\"state_hash\":\"%016" PRIx64
-           "\",\"instance\":\"%016" PRIx64 "\"}\n",
+           "\",\"instance\":\"%016" PRIx64 "\",\"durable_step\":%" PRId64
+           ",\"journal_bytes\":%" PRId64 ",\"last_snapshot\":",
            m->particles, m->blobs, m->clients, m->commands_served, m->commands_rejected,
            m->clients_refused, m->stimuli_released, m->messages_sent, m->seed,
-           (uint64_t)m->state_hash, (uint64_t)m->instance_id);
+           (uint64_t)m->state_hash, (uint64_t)m->instance_id, m->durable_step,
+           m->journal_bytes);
+    json_str(m->last_snapshot);
+    printf(",\"persistence_error\":");
+    json_str(m->persistence_error);
+    printf("}\n");
 }
 
 static void on_event(const lcm_recv_buf_t *rb, const char *ch, const physarum_event_t *m, void *u)

@@ -45,8 +45,9 @@ static inline uint8_t *sample_encode(phc_type t, int *len)
     physarum_stimulus_t items[1] = {sample_stimulus()};
     physarum_stimuli_t st = {1, 421, 1, items};
     physarum_flux_frame_t f = {2, 422, 0, 0, 0, 6, 4, 2, 3, 2, 40.0, 1, 6, sample_pixels};
-    physarum_status_t s = {3, 423, 199.5, 200, "running", 400, 2, 1,  10,
-                           1, 0,   0,     99,  0,         0,   7, 11, 13, 17};
+    physarum_status_t s = {3,  423, 199.5, 200, "running", 400, 2, 1,  10,
+                           1,  0,   0,     99,  0,         0,   7, 11, 13, 17,
+                           19, 23,  "snap-0000000002", ""};
     physarum_event_t e = {4, 424, "steer", "attract", "{\"x\": 1}", "ok", "stimulus 5"};
     uint8_t *buf = malloc(4096);
     switch (t) {

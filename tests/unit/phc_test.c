@@ -126,7 +126,8 @@ static void test_wrong_fingerprint_and_oversize(void)
 
 static void test_strings_end_in_their_only_nul(void)
 {
-    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0};
+    physarum_status_t s = {3, 423, 1, 1, "running", 400, 2, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                           -1, 0, "", ""};
     uint8_t buf[512];
     int len = physarum_status_t_encode(buf, 0, sizeof buf, &s);
     CHECK(decode(PHC_STATUS, buf, (size_t)len) == PH_OK);

@@ -1,0 +1,453 @@
+/* recover.c - a data directory's chain read back into a daemon (recover.h). */
+#include "recover.h"
+
+#include "cmd.h"
+#include "file.h"
+#include "journal.h"
+#include "log.h"
+#include "persist.h"
+
+#include <dirent.h>
+#include <inttypes.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#define JOURNAL_MAX_FILE ((size_t)1 << 31) /* the largest journal read back, bytes */
+
+/* One thing to do on the way: reach a generation's start, or apply a record. */
+typedef struct {
+    bool segment; /* the start of a generation, at base_ticks */
+    uint64_t base_ticks;
+    journal_record r;
+} event;
+
+struct recover_cursor {
+    recover_opts o;
+    char dir[CFG_PATH_MAX];
+    file_data *files; /* the journals' bytes, which the events point into */
+    size_t nfiles;
+    event *ev;
+    size_t n, cap, i;
+    recover_result res;
+    uint64_t config_hash;
+    char cut_path[CFG_PATH_MAX + 32]; /* a torn last journal, cut at cut_at */
+    size_t cut_at;
+};
+
+/* ---- the directory ------------------------------------------------------------------- */
+
+/* gens lists the generations of files named PREFIX-GGGGGGGGGG.SUFFIX in dir, sorted up. */
+static size_t gens(const char *dir, const char *prefix, const char *suffix, uint64_t **out)
+{
+    DIR *d = opendir(dir);
+    size_t n = 0, cap = 0;
+    *out = NULL;
+    struct dirent *e;
+    while (d && (e = readdir(d))) {
+        unsigned long long g;
+        char tail[16];
+        size_t pl = strlen(prefix);
+        if (strncmp(e->d_name, prefix, pl) || e->d_name[pl] != '-' ||
+            sscanf(e->d_name + pl + 1, "%10llu.%15s", &g, tail) != 2 || strcmp(tail, suffix) ||
+            strlen(e->d_name) != pl + 1 + 10 + 1 + strlen(suffix))
+            continue;
+        if (n == cap) {
+            uint64_t *ng = realloc(*out, (cap = cap ? cap * 2 : 16) * sizeof *ng);
+            if (!ng)
+                break;
+            *out = ng;
+        }
+        (*out)[n++] = g;
+    }
+    if (d)
+        closedir(d);
+    for (size_t i = 1; i < n; i++) /* few files: insertion sort */
+        for (size_t j = i; j > 0 && (*out)[j - 1] > (*out)[j]; j--) {
+            uint64_t t = (*out)[j];
+            (*out)[j] = (*out)[j - 1], (*out)[j - 1] = t;
+        }
+    return n;
+}
+
+static void gen_path(const char *dir, const char *prefix, uint64_t g, const char *suffix,
+                     char *out, size_t cap)
+{
+    snprintf(out, cap, "%s/%s-%010" PRIu64 ".%s", dir, prefix, g, suffix);
+}
+
+/* ---- choosing the snapshot ----------------------------------------------------------- */
+
+/* load_snapshot puts snapshot g into d; false (with a warning) when it cannot be used. */
+static bool load_snapshot(physd *d, const recover_cursor *c, uint64_t g, ph_msg *msg)
+{
+    char path[CFG_PATH_MAX + 32];
+    gen_path(c->dir, "snap", g, "snap", path, sizeof path);
+    uint8_t *data = NULL;
+    snap_file f;
+    ph_err e = persist_read_file(path, &data, &f, msg);
+    if (!e && f.h.generation != g)
+        e = ph_fail(msg, PH_EFORMAT, "%s: it says it is generation %" PRIu64, path,
+                    f.h.generation);
+    if (!e) {
+        ph_msg m;
+        e = persist_apply(d, &f, true, c->o.ignore_config_hash, &m);
+        if (e)
+            ph_fail(msg, e, "%s: %s", path, m.text);
+    }
+    if (!e)
+        world_set_ticks(d->world, f.h.ticks);
+    free(data);
+    return !e;
+}
+
+/* ---- reading the journals ------------------------------------------------------------ */
+
+static bool push(recover_cursor *c, const event *e)
+{
+    if (c->n == c->cap) {
+        size_t cap = c->cap ? c->cap * 2 : 256;
+        event *ne = realloc(c->ev, cap * sizeof *ne);
+        if (!ne)
+            return false;
+        c->ev = ne, c->cap = cap;
+    }
+    c->ev[c->n++] = *e;
+    return true;
+}
+
+static bool visit(void *ctx, const journal_record *r)
+{
+    event e = {false, 0, *r};
+    return push(ctx, &e);
+}
+
+/* A generation's journal as read: what to do with what follows its good part. */
+typedef enum { SEG_ON, SEG_LAST, SEG_STOP, SEG_FAIL } seg_verdict;
+
+/* judge decides what a journal's damage means: the last journal's torn tail is cut; a
+ * torn earlier one ends the chain there under everysec (its last second may not have
+ * reached the disk before the next one's did) and is damage under always; damage in the
+ * middle stops recovery unless truncate. */
+static seg_verdict judge(recover_cursor *c, const char *path, const journal_scan *s, bool last,
+                         size_t len, ph_msg *msg)
+{
+    size_t dropped = len - s->good;
+    if (s->end == JOURNAL_CLEAN)
+        return SEG_ON;
+    bool cut = s->end == JOURNAL_TORN && (last || !c->o.fsync_always);
+    if (!cut && !c->o.truncate) {
+        ph_fail(msg, PH_EFORMAT, "%s: %s; start with --recover-truncate to cut it there and "
+                "lose what follows", path, s->why.text);
+        return SEG_FAIL;
+    }
+    log_warn("%s: %s: cut at offset %zu, %zu bytes dropped", path, s->why.text, s->good, dropped);
+    c->res.dropped += dropped;
+    snprintf(c->cut_path, sizeof c->cut_path, "%s", path);
+    c->cut_at = s->good;
+    return SEG_LAST;
+}
+
+/* read_journal reads generation g's journal into events; its verdict. The first of a
+ * chain begins where its snapshot is (base_ticks); a later one must say that it
+ * continues the one before, which had prev_len bytes when it began. *len: its good
+ * bytes. */
+static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint64_t base_ticks,
+                                size_t prev_len, bool last, size_t *len, ph_msg *msg)
+{
+    char path[CFG_PATH_MAX + 32];
+    gen_path(c->dir, "journal", g, "log", path, sizeof path);
+    file_data *f = &c->files[c->nfiles];
+    if (file_read(path, "journal", JOURNAL_MAX_FILE, f, msg))
+        return SEG_FAIL;
+    c->nfiles++;
+    journal_scan s;
+    size_t first_ev = c->n;
+    event seg = {true, base_ticks, {0}};
+    if (!push(c, &seg)) {
+        ph_fail(msg, PH_ENOMEM, "no memory to read %s", path);
+        return SEG_FAIL;
+    }
+    journal_read((const uint8_t *)f->data, f->len, visit, c, &s);
+    *len = s.good;
+    if (s.end == JOURNAL_BAD_HEADER && (last || !first) && f->len < JOURNAL_HEADER_BYTES) {
+        /* created, and cut off while its header was being written: nothing in it */
+        log_warn("%s: %s: an empty journal", path, s.why.text);
+        c->n = first_ev;
+        return SEG_LAST;
+    }
+    if (s.end == JOURNAL_BAD_HEADER) {
+        ph_fail(msg, PH_EFORMAT, "%s: %s", path, s.why.text);
+        return SEG_FAIL;
+    }
+    if (!first && (!s.h.continues || s.h.prev_bytes != prev_len)) {
+        /* Its own snapshot, which recovery prefers, could not be used (or recovery cut
+         * the journal before): what happened from here on is lost. */
+        c->res.stopped = true;
+        ph_fail(&c->res.why, PH_ESTATE, "%s does not continue generation %" PRIu64 " (%s), and "
+                "its snapshot could not be used: the chain ends at the end of generation %"
+                PRIu64, path, g - 1, !s.h.continues ? "a load or a restore began it"
+                                                    : "that journal was cut", g - 1);
+        c->n = first_ev;
+        return SEG_STOP;
+    }
+    if (s.h.generation != g || (first && s.h.base_ticks != base_ticks) ||
+        (!c->o.ignore_config_hash && s.h.config_hash != c->config_hash)) {
+        ph_fail(msg, PH_EFORMAT, "%s: its header (generation %" PRIu64 ", from tick %" PRIu64
+                ", config %016" PRIx64 ") does not fit the chain (generation %" PRIu64
+                ", config %016" PRIx64 ")", path, s.h.generation, s.h.base_ticks,
+                s.h.config_hash, g, c->config_hash);
+        return SEG_FAIL;
+    }
+    c->ev[first_ev].base_ticks = s.h.base_ticks;
+    c->res.end_generation = g;
+    return judge(c, path, &s, last, f->len, msg);
+}
+
+/* read_chain reads the journals of generations base, base + 1, ... as far as they go on
+ * one from another. */
+static ph_err read_chain(recover_cursor *c, const uint64_t *jg, size_t nj, uint64_t base,
+                         uint64_t base_ticks, ph_msg *msg)
+{
+    c->files = calloc(nj ? nj : 1, sizeof *c->files);
+    if (!c->files)
+        return ph_fail(msg, PH_ENOMEM, "no memory to read the journals");
+    size_t k = 0, len = 0;
+    while (k < nj && jg[k] < base)
+        k++;
+    c->res.end_generation = base; /* a snapshot without its journal: nothing after it */
+    for (uint64_t g = base; k < nj && jg[k] == g; k++, g++) {
+        bool last = k + 1 == nj || jg[k + 1] != g + 1;
+        seg_verdict v = read_journal(c, g, g == base, base_ticks, len, last, &len, msg);
+        if (v == SEG_FAIL)
+            return PH_EFORMAT;
+        if (v != SEG_ON)
+            break;
+    }
+    return PH_OK;
+}
+
+/* ---- applying ------------------------------------------------------------------------ */
+
+static void scheduled(void *ctx, world_t *w, const cfg_action *a)
+{
+    ph_msg m;
+    (void)w;
+    if (cmd_run_action(ctx, a, &m))
+        log_debug("replay: %s refused again: %s", a->where, m.text);
+}
+
+static void apply_command(recover_cursor *c, physd *d, const journal_record *r, const char *who)
+{
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    proto_reply rep;
+    proto_error e = {PH_OK, "", {""}};
+    const msgpack_object *req = NULL;
+    proto_reply_init(&rep);
+    /* proto_parse, as for a request off the wire: a journal is a file, and a length in
+     * it must not make msgpack allocate what it claims. */
+    if (proto_parse(r->data, r->data_len, &u, &req, &e) ||
+        cmd_run(d, CMD_FROM_CLIENT, who, req, &rep, &e)) {
+        c->res.refused++;
+        log_warn("journal record at offset %zu (step %" PRIu64 "): the command of %s was "
+                 "refused on replay: %s", r->offset, r->step, who, e.msg.text);
+    }
+    proto_reply_destroy(&rep);
+    msgpack_unpacked_destroy(&u);
+}
+
+/* apply does one record. */
+static void apply(recover_cursor *c, physd *d, const journal_record *r)
+{
+    world_t *w = d->world;
+    char who[STIM_OWNER_MAX];
+    snprintf(who, sizeof who, "%.*s", (int)(r->client_len < sizeof who ? r->client_len : 0),
+             r->client);
+    /* Live, the due scheduled actions may have run at this step before the record. */
+    if (world_schedule_next(w) < r->schedule_next)
+        world_run_schedule(w, scheduled, d);
+    switch (r->kind) {
+    case JOURNAL_COMMAND:
+        apply_command(c, d, r, who);
+        break;
+    case JOURNAL_RELEASE: {
+        char why[200];
+        snprintf(why, sizeof why, "%.*s", (int)(r->data_len < sizeof why ? r->data_len : 0),
+                 r->data);
+        cmd_release(d, who, why);
+        break;
+    }
+    case JOURNAL_ANALYSIS:
+        world_blobs_now(w);
+        break;
+    case JOURNAL_MARK:
+        break;
+    }
+    c->res.records++;
+}
+
+bool recover_settle(recover_cursor *c, physd *d)
+{
+    world_t *w = d->world;
+    while (c->i < c->n) {
+        const event *e = &c->ev[c->i];
+        uint64_t target = e->segment ? e->base_ticks : e->r.ticks;
+        if (world_ticks(w) < target)
+            return true;
+        if (world_ticks(w) > target) {
+            c->res.stopped = true;
+            ph_fail(&c->res.why, PH_EFORMAT, "a journal record at tick %" PRIu64 " comes after "
+                    "tick %" PRIu64 ": the journal is out of order", target, world_ticks(w));
+            c->i = c->n;
+            return false;
+        }
+        c->i++;
+        if (!e->segment)
+            apply(c, d, &e->r);
+    }
+    return false;
+}
+
+bool recover_advance(recover_cursor *c, physd *d)
+{
+    if (!recover_settle(c, d))
+        return false;
+    world_step(d->world, scheduled, d);
+    c->res.steps++;
+    return true;
+}
+
+/* ---- begin and finish ---------------------------------------------------------------- */
+
+static void free_cursor(recover_cursor *c)
+{
+    for (size_t i = 0; i < c->nfiles; i++)
+        file_free(&c->files[i]);
+    free(c->files);
+    free(c->ev);
+    free(c);
+}
+
+/* choose loads the newest (or oldest) usable snapshot; its generation, or 0. */
+static uint64_t choose(physd *d, recover_cursor *c, const uint64_t *sg, size_t ns,
+                       bool *other_config, ph_msg *msg)
+{
+    for (size_t k = 0; k < ns; k++) {
+        uint64_t g = sg[c->o.oldest ? k : ns - 1 - k];
+        ph_msg m;
+        if (load_snapshot(d, c, g, &m))
+            return g;
+        *other_config |= strstr(m.text, "config") != NULL;
+        log_warn("%s%s", m.text, k + 1 < ns ? "; trying the one before" : "");
+        snprintf(msg->text, sizeof msg->text, "%s", m.text);
+    }
+    return 0;
+}
+
+ph_err recover_begin(physd *d, const char *dir, const recover_opts *o, recover_cursor **out,
+                     recover_result *res, ph_msg *msg)
+{
+    *out = NULL;
+    memset(res, 0, sizeof *res);
+    uint64_t *sg = NULL, *jg = NULL;
+    size_t ns = gens(dir, "snap", "snap", &sg), nj = gens(dir, "journal", "log", &jg);
+    recover_cursor *c = calloc(1, sizeof *c);
+    ph_err e = PH_OK;
+    if (!c) {
+        free(sg), free(jg);
+        return ph_fail(msg, PH_ENOMEM, "no memory for recovery");
+    }
+    c->o = *o;
+    c->config_hash = d->cfg->hash;
+    snprintf(c->dir, sizeof c->dir, "%s", dir);
+    c->res.last_generation = (ns ? sg[ns - 1] : 0) > (nj ? jg[nj - 1] : 0) ? sg[ns - 1]
+                             : nj ? jg[nj - 1] : 0;
+    if (ns || nj) {
+        bool other = false;
+        ph_msg why = {"no snapshot"};
+        uint64_t g = choose(d, c, sg, ns, &other, &why);
+        if (!g)
+            e = ph_fail(msg, other ? PH_ESTATE : PH_EFORMAT, "%s holds journals but no usable "
+                        "snapshot (%s)%s", dir, why.text, other ? "; start with "
+                        "--ignore-config-hash to recover it under this config" : "");
+        else {
+            c->res.generation = g;
+            c->res.snapshot_step = sim_step_count(world_sim(d->world));
+            e = read_chain(c, jg, nj, g, world_ticks(d->world), msg);
+        }
+    }
+    free(sg), free(jg);
+    *res = c->res;
+    if (e || !(ns || nj)) {
+        free_cursor(c);
+        return e;
+    }
+    *out = c;
+    return PH_OK;
+}
+
+void recover_finish(recover_cursor *c, recover_result *res)
+{
+    if (c->cut_path[0] && !c->o.read_only && truncate(c->cut_path, (off_t)c->cut_at) != 0)
+        log_error("%s: cannot cut it at offset %zu: %m", c->cut_path, c->cut_at);
+    *res = c->res;
+    free_cursor(c);
+}
+
+ph_err recover_bytes(physd *d, const uint8_t *p, size_t len, uint64_t max_steps,
+                     recover_result *res, ph_msg *msg)
+{
+    recover_cursor *c = calloc(1, sizeof *c);
+    memset(res, 0, sizeof *res);
+    if (!c)
+        return ph_fail(msg, PH_ENOMEM, "no memory");
+    journal_scan s;
+    memset(&s, 0, sizeof s);
+    event seg = {true, 0, {0}};
+    ph_err e = push(c, &seg) ? PH_OK : ph_fail(msg, PH_ENOMEM, "no memory");
+    if (!e)
+        journal_read(p, len, visit, c, &s);
+    if (!e && s.end == JOURNAL_BAD_HEADER)
+        e = ph_fail(msg, PH_EFORMAT, "%s", s.why.text);
+    c->ev[0].base_ticks = s.h.base_ticks;
+    if (!e) /* the journal begins where its snapshot was */
+        world_set_ticks(d->world, s.h.base_ticks);
+    while (!e && recover_settle(c, d)) {
+        if (c->res.steps >= max_steps) {
+            c->res.stopped = true;
+            break;
+        }
+        world_step(d->world, scheduled, d);
+        c->res.steps++;
+    }
+    c->res.dropped = len - s.good;
+    *res = c->res;
+    free_cursor(c);
+    return e;
+}
+
+uint64_t recover_last_generation(const char *dir)
+{
+    uint64_t *sg = NULL, *jg = NULL;
+    size_t ns = gens(dir, "snap", "snap", &sg), nj = gens(dir, "journal", "log", &jg);
+    uint64_t last = ns ? sg[ns - 1] : 0;
+    if (nj && jg[nj - 1] > last)
+        last = jg[nj - 1];
+    free(sg), free(jg);
+    return last;
+}
+
+ph_err recover_run(physd *d, const char *dir, const recover_opts *o, recover_result *res,
+                   ph_msg *msg)
+{
+    recover_cursor *c;
+    ph_err e = recover_begin(d, dir, o, &c, res, msg);
+    if (e || !c)
+        return e;
+    while (recover_advance(c, d))
+        ;
+    recover_finish(c, res);
+    return PH_OK;
+}

@@ -1,0 +1,623 @@
+/* persist_test.c - persistence in process, on real files (persist.c, recover.c, journal.c):
+ * a daemon's data directory copied at arbitrary moments, as a kill -9 would leave it,
+ * recovers to exactly the state of its last record (model, stimuli, blob ids and
+ * lineage, mode, rate, telemetry settings); a journal cut at every byte of its last
+ * record loses only that record; damage is refused or fallen back from; save and load
+ * give the same future. Requests go through cmd_run, as a client's would. */
+#include "cmd.h"
+#include "journal.h"
+#include "persist.h"
+#include "recover.h"
+#include "tcase.h"
+
+#include <cjson/cJSON.h>
+#include <dirent.h>
+#include <fcntl.h>
+#include <inttypes.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+/* ---- files --------------------------------------------------------------------------- */
+
+static char base[256];
+
+static void tmpdir(char *out, size_t cap, const char *what)
+{
+    static int n;
+    snprintf(out, cap, "%s/%s-%d", base, what, n++);
+    mkdir(out, 0700);
+}
+
+static void copy_file(const char *from, const char *to, long cut)
+{
+    int in = open(from, O_RDONLY), out = open(to, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    char buf[65536];
+    long total = 0;
+    ssize_t n;
+    while (in >= 0 && out >= 0 && (n = read(in, buf, sizeof buf)) > 0) {
+        if (cut >= 0 && total + n > cut)
+            n = cut - total;
+        if (n > 0 && write(out, buf, (size_t)n) != n)
+            break;
+        total += n;
+        if (cut >= 0 && total >= cut)
+            break;
+    }
+    if (in >= 0)
+        close(in);
+    if (out >= 0)
+        close(out);
+}
+
+/* copy_dir copies a data directory's files (not its lock), as they are now. */
+static void copy_dir(const char *from, const char *to)
+{
+    DIR *d = opendir(from);
+    struct dirent *e;
+    mkdir(to, 0700);
+    while (d && (e = readdir(d))) {
+        if (e->d_name[0] == '.' || !strcmp(e->d_name, "lock") || !strcmp(e->d_name, "saved"))
+            continue;
+        char a[600], b[600];
+        snprintf(a, sizeof a, "%s/%s", from, e->d_name);
+        snprintf(b, sizeof b, "%s/%s", to, e->d_name);
+        copy_file(a, b, -1);
+    }
+    if (d)
+        closedir(d);
+}
+
+static long file_size(const char *path)
+{
+    struct stat st;
+    return stat(path, &st) == 0 ? (long)st.st_size : -1;
+}
+
+/* ---- a daemon in memory -------------------------------------------------------------- */
+
+static const char config_fmt[] =
+    "{\"arena\": {\"width\": 56, \"height\": 48},"
+    " \"setup\": [{\"cmd\": \"add_blob\", \"x\": 20, \"y\": 24, \"n\": 250},"
+    "             {\"cmd\": \"add_blob\", \"x\": 40, \"y\": 24, \"n\": 150}],"
+    " \"schedule\": [{\"step\": 40, \"cmd\": \"attract\", \"x\": 10, \"y\": 10},"
+    "                {\"step\": 90, \"cmd\": \"set\", \"name\": \"RA\", \"value\": 40}],"
+    " \"run\": {\"mode\": \"running\", \"rate\": 0},"
+    " \"telemetry\": {\"enabled\": false},"
+    " \"persistence\": {\"dir\": \"%s\", \"fsync\": \"%s\", \"mark_s\": 0.1,"
+    "                   \"snapshot_every_s\": 0, \"snapshot_every_steps\": %d, \"keep\": 50}}";
+
+/* The config of the live daemon of a case: recovered copies are built of the same text
+ * (the same config hash), without persistence of their own. */
+static char live_text[2048];
+
+static physd *build(const char *dir, bool always, int every, bool begin)
+{
+    char text[2048];
+    if (dir)
+        snprintf(live_text, sizeof live_text, config_fmt, dir, always ? "always" : "everysec",
+                 every);
+    snprintf(text, sizeof text, "%s", live_text);
+    ph_msg m;
+    cfg_t *c = cfg_parse(text, strlen(text), "persist_test", ".", &m);
+    physd *d = c ? physd_create(c, 0x1234567800000000ull, &m) : NULL;
+    persist_start ps = {NULL, false, false, false, 0};
+    if (d && !dir)
+        d->cfg->data_dir[0] = 0;
+    if (d && (persist_open(d, &ps, &m) || (begin && persist_begin(d, &m)))) {
+        physd_destroy(d);
+        d = NULL;
+    }
+    if (!d)
+        fprintf(stderr, "cannot build: %s\n", m.text);
+    return d;
+}
+
+/* a bare daemon of the live one's config, without persistence, to recover into */
+static physd *bare(void)
+{
+    return build(NULL, false, 0, false);
+}
+
+static ph_err ask(physd *d, const char *client, const char *json)
+{
+    cJSON *j = cJSON_Parse(json);
+    msgpack_sbuffer sb;
+    msgpack_sbuffer_init(&sb);
+    msgpack_packer pk;
+    msgpack_packer_init(&pk, &sb, msgpack_sbuffer_write);
+    proto_pack_json(&pk, j, NULL);
+    cJSON_Delete(j);
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    size_t off = 0;
+    ph_err err = PH_EFORMAT;
+    if (msgpack_unpack_next(&u, sb.data, sb.size, &off) == MSGPACK_UNPACK_SUCCESS) {
+        proto_reply r;
+        proto_error e;
+        proto_reply_init(&r);
+        err = cmd_run(d, CMD_FROM_CLIENT, client, &u.data, &r, &e);
+        proto_reply_destroy(&r);
+    }
+    msgpack_unpacked_destroy(&u);
+    msgpack_sbuffer_destroy(&sb);
+    return err;
+}
+
+static void scheduled(void *ctx, world_t *w, const cfg_action *a)
+{
+    ph_msg m;
+    (void)w;
+    cmd_run_action(ctx, a, &m);
+}
+
+static uint64_t rng_state = 88172645463325252ull;
+static uint32_t draw(uint32_t n)
+{
+    rng_state ^= rng_state << 13, rng_state ^= rng_state >> 7, rng_state ^= rng_state << 17;
+    return (uint32_t)(rng_state % n);
+}
+
+/* poke sends one random state-changing command of a random client. */
+static void poke(physd *d)
+{
+    static const char *const who[] = {"ann", "bob", "cy"};
+    const char *c = who[draw(3)];
+    char req[256];
+    const stim_store *ss = sim_stimuli(world_sim(d->world));
+    uint32_t n = stim_count(ss);
+    uint32_t id = n ? stim_at(ss, draw(n))->id : 1;
+    switch (draw(8)) {
+    case 0:
+    case 1:
+        snprintf(req, sizeof req, "{\"cmd\": \"attract\", \"x\": %u, \"y\": %u, \"capacity\": 300}",
+                 draw(56), draw(48));
+        break;
+    case 2:
+        snprintf(req, sizeof req, "{\"cmd\": \"move\", \"stimulus\": %u, \"x\": %u, \"y\": %u}", id,
+                 draw(56), draw(48));
+        break;
+    case 3:
+        snprintf(req, sizeof req, "{\"cmd\": \"change\", \"stimulus\": %u, \"value\": %u}", id,
+                 1 + draw(20));
+        break;
+    case 4:
+        snprintf(req, sizeof req, "{\"cmd\": \"remove\", \"stimulus\": %u}", id);
+        break;
+    case 5:
+        snprintf(req, sizeof req, "{\"cmd\": \"set\", \"name\": \"SA\", \"value\": %u}",
+                 20 + draw(70));
+        break;
+    case 6:
+        snprintf(req, sizeof req, "{\"cmd\": \"irradiate\", \"x\": %u, \"y\": %u, \"w\": 6, "
+                 "\"h\": 6, \"weight\": 0.5}", draw(50), draw(42));
+        break;
+    default:
+        snprintf(req, sizeof req, "{\"cmd\": \"telemetry\", \"blobs_every\": %u}", 5 + draw(10));
+        break;
+    }
+    ask(d, c, req); /* refusals too: they must leave no trace */
+}
+
+/* same_state compares what recovery must restore; a load gives the state, not the
+ * ticks (the journal's clock goes on), so those are compared unless ignore_ticks. */
+static bool ignore_ticks;
+static bool same_state(const physd *a, const physd *b, char *why, size_t cap)
+{
+    const world_t *x = a->world, *y = b->world;
+    const blob_tracker *ta = world_blobs(x), *tb = world_blobs(y);
+    if (sim_hash(world_sim(x)) != sim_hash(world_sim(y)))
+        snprintf(why, cap, "state hash %016" PRIx64 " vs %016" PRIx64 " (steps %" PRIu64
+                 " and %" PRIu64 ")", sim_hash(world_sim(x)), sim_hash(world_sim(y)),
+                 sim_step_count(world_sim(x)), sim_step_count(world_sim(y)));
+    else if (world_mode(x) != world_mode(y) || world_rate(x) != world_rate(y) ||
+             world_seed(x) != world_seed(y) ||
+             (!ignore_ticks && world_ticks(x) != world_ticks(y)) ||
+             world_schedule_next(x) != world_schedule_next(y))
+        snprintf(why, cap, "mode, rate, seed, ticks or schedule differ");
+    else if (memcmp(&a->cfg->live, &b->cfg->live, sizeof a->cfg->live))
+        snprintf(why, cap, "telemetry settings differ");
+    else if (world_blob_step(x) != world_blob_step(y) || blob_count(ta) != blob_count(tb))
+        snprintf(why, cap, "blob analyses differ (%" PRId64 "/%u vs %" PRId64 "/%u)",
+                 world_blob_step(x), blob_count(ta), world_blob_step(y), blob_count(tb));
+    else {
+        for (uint32_t i = 0; i < blob_count(ta); i++) {
+            const blob_desc *p = blob_at(ta, i), *q = blob_at(tb, i);
+            if (p->id != q->id || p->parent != q->parent || p->nabsorbed != q->nabsorbed ||
+                memcmp(p->absorbed, q->absorbed, sizeof p->absorbed) || p->vx != q->vx) {
+                snprintf(why, cap, "blob %u differs", i);
+                return false;
+            }
+        }
+        return true;
+    }
+    return false;
+}
+
+/* recover_copy recovers a copy of dir into a bare daemon. */
+static physd *recover_copy(const char *dir, bool truncate, recover_result *r, ph_msg *m)
+{
+    physd *d = bare();
+    recover_opts o = {truncate, false, false, false, true};
+    if (d && recover_run(d, dir, &o, r, m)) {
+        physd_destroy(d);
+        return NULL;
+    }
+    return d;
+}
+
+/* run drives d for n loop passes: sometimes a command, a step, an analysis every 5th
+ * step, the persistence tick on a clock of 10 ms a pass. */
+static double clock_s = 1000.0;
+static void run(physd *d, int n)
+{
+    for (int i = 0; i < n; i++) {
+        if (draw(4) == 0)
+            poke(d);
+        if (world_mode(d->world) == CFG_RUNNING || draw(2)) {
+            world_step(d->world, scheduled, d);
+            if (sim_step_count(world_sim(d->world)) % 5 == 0)
+                world_blobs_now(d->world);
+        }
+        if (draw(40) == 0)
+            ask(d, "ann", draw(2) ? "{\"cmd\": \"pause\"}" : "{\"cmd\": \"resume\"}");
+        if (world_mode(d->world) != CFG_RUNNING)
+            world_run_schedule(d->world, scheduled, d);
+        clock_s += 0.01;
+        persist_tick(d, clock_s);
+    }
+}
+
+/* ---- cases --------------------------------------------------------------------------- */
+
+/* A directory copied between any two passes is what a kill -9 there leaves: recovered,
+ * it is the live state as of its last record. A marker is written first, so that the
+ * last record is now (the steps after a marker are not meant to survive). Snapshots are
+ * written in the background meanwhile, so some copies catch one half written. */
+static void test_copies_recover_exactly(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "live");
+    physd *d = build(dir, true, 60, true);
+    if (!d)
+        return;
+    int checked = 0;
+    for (int k = 0; k < 25; k++) {
+        run(d, 20 + (int)draw(40));
+        persist_mark(d->persist, d->world);
+        char copy[300];
+        tmpdir(copy, sizeof copy, "copy");
+        copy_dir(dir, copy);
+        recover_result r;
+        ph_msg m;
+        physd *c = recover_copy(copy, false, &r, &m);
+        CHECKF(c != NULL, "copy %d: %s", k, m.text);
+        char why[200] = "";
+        CHECKF(c && same_state(d, c, why, sizeof why), "copy %d (generation %" PRIu64
+               ", %" PRIu64 " records): %s", k, r.generation, r.records, why);
+        CHECK(r.refused == 0);
+        checked += c != NULL;
+        physd_destroy(c);
+    }
+    CHECK(checked == 25);
+    CHECKF(d->persist && recover_last_generation(dir) >= 5, "%" PRIu64 " generations",
+           recover_last_generation(dir));
+    physd_destroy(d);
+}
+
+/* The same under everysec: the files, if not the disk, hold every record at once. */
+static void test_copies_recover_everysec(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "every");
+    physd *d = build(dir, false, 100, true);
+    if (!d)
+        return;
+    for (int k = 0; k < 6; k++) {
+        run(d, 50);
+        persist_mark(d->persist, d->world);
+        char copy[300];
+        tmpdir(copy, sizeof copy, "copy");
+        copy_dir(dir, copy);
+        recover_result r;
+        ph_msg m;
+        physd *c = recover_copy(copy, false, &r, &m);
+        char why[200] = "";
+        CHECKF(c && same_state(d, c, why, sizeof why), "copy %d: %s %s", k, m.text, why);
+        physd_destroy(c);
+    }
+    physd_destroy(d);
+}
+
+/* The journal's last record cut at every byte: recovery succeeds, with the state from
+ * before that record (the attractant it added is not there). */
+static void test_cut_last_record_everywhere(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "cut");
+    physd *d = build(dir, true, 0, true);
+    if (!d)
+        return;
+    ask(d, "cy", "{\"cmd\": \"pause\"}");
+    run(d, 30);
+    persist_mark(d->persist, d->world);
+    physd *before = NULL;
+    char path[400];
+    snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", dir, (uint64_t)1);
+    long start = file_size(path);
+    CHECK(ask(d, "cy", "{\"cmd\": \"attract\", \"x\": 3, \"y\": 3}") == PH_OK);
+    long end = file_size(path);
+    CHECK(end > start);
+    {
+        char copy[300];
+        tmpdir(copy, sizeof copy, "whole");
+        copy_dir(dir, copy);
+        recover_result r;
+        ph_msg m;
+        physd *c = recover_copy(copy, false, &r, &m);
+        char why[200] = "";
+        CHECKF(c && same_state(d, c, why, sizeof why), "whole: %s", why);
+        physd_destroy(c);
+    }
+    int ok = 0;
+    for (long cut = start; cut < end; cut++) {
+        char copy[300], to[400];
+        tmpdir(copy, sizeof copy, "cut");
+        copy_dir(dir, copy);
+        snprintf(to, sizeof to, "%s/journal-%010" PRIu64 ".log", copy, (uint64_t)1);
+        copy_file(path, to, cut);
+        recover_result r;
+        ph_msg m;
+        physd *c = recover_copy(copy, false, &r, &m);
+        if (!before && c)
+            before = c, c = NULL;
+        char why[200] = "";
+        bool same = c ? same_state(before, c, why, sizeof why) : before != NULL;
+        bool gone = before && stim_count(sim_stimuli(world_sim(before->world))) + 1 ==
+                                  stim_count(sim_stimuli(world_sim(d->world)));
+        CHECKF(same && gone, "cut at %ld: %s %s", cut, m.text, why);
+        CHECKF(r.dropped == (uint64_t)(cut - start), "cut at %ld: %" PRIu64 " dropped", cut,
+               r.dropped);
+        CHECK(file_size(to) == start); /* cut back to the last good record */
+        ok += same && gone;
+        physd_destroy(c);
+    }
+    CHECKF(ok == end - start, "%d of %ld cuts", ok, end - start);
+    physd_destroy(before);
+    physd_destroy(d);
+}
+
+/* Damage with good records after it stops recovery, naming the offset, unless told to
+ * cut there. */
+static void test_middle_damage_refused(void)
+{
+    char dir[300], copy[300], path[400];
+    tmpdir(dir, sizeof dir, "mid");
+    physd *d = build(dir, true, 0, true);
+    if (!d)
+        return;
+    run(d, 60);
+    persist_mark(d->persist, d->world);
+    tmpdir(copy, sizeof copy, "mid");
+    copy_dir(dir, copy);
+    snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", copy, (uint64_t)1);
+    long size = file_size(path);
+    int fd = open(path, O_RDWR);
+    unsigned char b;
+    CHECK(pread(fd, &b, 1, size / 2) == 1);
+    b ^= 0x40;
+    CHECK(pwrite(fd, &b, 1, size / 2) == 1);
+    close(fd);
+    recover_result r;
+    ph_msg m;
+    physd *c = recover_copy(copy, false, &r, &m);
+    CHECKF(!c && strstr(m.text, "offset") && strstr(m.text, "--recover-truncate"), "%s", m.text);
+    CHECK(file_size(path) == size); /* refused: nothing cut */
+    c = recover_copy(copy, true, &r, &m);
+    CHECKF(c && r.dropped > 0 && file_size(path) < size, "%s", m.text);
+    physd_destroy(c);
+    physd_destroy(d);
+}
+
+/* A damaged snapshot falls back to the one before, whose journals lead to the same state. */
+static void test_bad_snapshot_falls_back(void)
+{
+    char dir[300], copy[300], path[400];
+    tmpdir(dir, sizeof dir, "snap");
+    physd *d = build(dir, true, 50, true);
+    if (!d)
+        return;
+    run(d, 160);
+    persist_mark(d->persist, d->world);
+    persist_close(d->persist); /* every snapshot written */
+    d->persist = NULL;
+    uint64_t last = recover_last_generation(dir);
+    CHECK(last >= 3);
+    tmpdir(copy, sizeof copy, "snap");
+    copy_dir(dir, copy);
+    snprintf(path, sizeof path, "%s/snap-%010" PRIu64 ".snap", copy, last);
+    long size = file_size(path);
+    int fd = open(path, O_RDWR);
+    unsigned char b = 0;
+    CHECK(pread(fd, &b, 1, size - 100) == 1); /* inside the last section */
+    b ^= 1;
+    CHECK(pwrite(fd, &b, 1, size - 100) == 1);
+    close(fd);
+    recover_result r;
+    ph_msg m;
+    physd *c = recover_copy(copy, false, &r, &m);
+    char why[200] = "";
+    CHECKF(c && r.generation == last - 1 && same_state(d, c, why, sizeof why),
+           "generation %" PRIu64 " of %" PRIu64 ": %s %s", r.generation, last, m.text, why);
+    physd_destroy(c);
+    physd_destroy(d);
+}
+
+/* save, then 1000 steps with commands; load, then the same: the same hash and blobs. */
+static void test_save_load_same_future(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "save");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    run(d, 200);
+    persist_saved s;
+    ph_msg m;
+    CHECKF(persist_save(d, "here", &s, &m) == PH_OK, "%s", m.text);
+    uint64_t at = sim_step_count(world_sim(d->world)), hash = sim_hash(world_sim(d->world));
+    CHECK(s.step == at && s.state_hash == hash);
+    uint64_t keep = rng_state;
+    ask(d, "ann", "{\"cmd\": \"resume\"}");
+    run(d, 1000);
+    persist_mark(d->persist, d->world);
+    uint64_t h1 = sim_hash(world_sim(d->world));
+    physd *first = bare();
+    recover_result r;
+    recover_opts o = {false, false, false, true, true};
+    CHECK(first && recover_run(first, dir, &o, &r, &m) == PH_OK); /* the state at h1 */
+    CHECKF(persist_load(d, "here", false, &s, &m) == PH_OK, "%s", m.text);
+    CHECK(sim_hash(world_sim(d->world)) == hash && sim_step_count(world_sim(d->world)) == at);
+    rng_state = keep;
+    ask(d, "ann", "{\"cmd\": \"resume\"}");
+    run(d, 1000);
+    char why[200] = "";
+    ignore_ticks = true;
+    CHECKF(first && same_state(first, d, why, sizeof why) && sim_hash(world_sim(d->world)) == h1,
+           "%s", why);
+    ignore_ticks = false;
+    /* and the loaded world survives a crash: recovered, it is the state now */
+    persist_mark(d->persist, d->world);
+    char copy[300];
+    tmpdir(copy, sizeof copy, "saved");
+    copy_dir(dir, copy);
+    physd *c = recover_copy(copy, false, &r, &m);
+    CHECKF(c && same_state(d, c, why, sizeof why), "%s %s", m.text, why);
+    physd_destroy(c);
+    physd_destroy(first);
+    physd_destroy(d);
+}
+
+static void test_names_and_limits(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "names");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    const char *bad[] = {"", ".", "..", "../x", "a/b", "/etc/passwd", ".hidden", "a b", "x\n",
+                         "snap-0000000001"};
+    persist_saved s;
+    ph_msg m;
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        char req[128];
+        snprintf(req, sizeof req, "{\"cmd\": \"save\", \"name\": \"%s\"}", bad[i]);
+        if (bad[i][0] == 'x') /* a raw newline is not JSON: straight to persist_save */
+            CHECK(persist_save(d, bad[i], &s, &m) == PH_EINVAL);
+        else if (bad[i][0])
+            CHECKF(ask(d, "ann", req) == PH_EINVAL, "%s", bad[i]);
+        CHECK(persist_save(d, bad[i][0] ? bad[i] : "a/b", &s, &m) == PH_EINVAL);
+    }
+    char long_name[80];
+    memset(long_name, 'n', 65);
+    long_name[65] = 0;
+    CHECK(persist_save(d, long_name, &s, &m) == PH_EINVAL);
+    long_name[64] = 0;
+    CHECK(persist_save(d, long_name, &s, &m) == PH_OK);
+    CHECK(ask(d, "ann", "{\"cmd\": \"load\", \"name\": \"../../etc\"}") == PH_EINVAL);
+    CHECK(ask(d, "ann", "{\"cmd\": \"load\", \"name\": \"absent\"}") == PH_ENOTFOUND);
+    /* persistence.max_saved bounds what clients can make the disk hold */
+    d->cfg->max_saved = 3;
+    CHECK(persist_save(d, "b", &s, &m) == PH_OK && persist_save(d, "c", &s, &m) == PH_OK);
+    CHECKF(persist_save(d, "d", &s, &m) == PH_ELIMIT, "%s", m.text);
+    CHECK(persist_save(d, "b", &s, &m) == PH_OK); /* replacing one is fine */
+    CHECK(ask(d, "ann", "{\"cmd\": \"save\"}") == PH_ELIMIT);
+    persist_entry e[8];
+    size_t total;
+    size_t n = persist_list(d->persist, e, 8, &total);
+    CHECKF(n == total && total == 4, "%zu of %zu", n, total); /* 3 saved + 1 automatic */
+    physd_destroy(d);
+}
+
+/* A snapshot of another config is refused, unless asked for. */
+static void test_other_config_refused(void)
+{
+    char dir[300], path[400];
+    tmpdir(dir, sizeof dir, "other");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    run(d, 20);
+    persist_saved s;
+    ph_msg m;
+    CHECK(persist_save(d, "mine", &s, &m) == PH_OK);
+    d->cfg->hash ^= 1; /* as if the config had changed */
+    CHECK(persist_load(d, "mine", false, &s, &m) == PH_ESTATE && strstr(m.text, "config"));
+    CHECK(persist_load(d, "mine", true, &s, &m) == PH_OK);
+    snprintf(path, sizeof path, "%s/saved/mine.snap", dir);
+    physd *e = bare();
+    persist_start ps = {path, false, false, true, 99};
+    e->cfg->hash ^= 1;
+    CHECK(e && persist_open(e, &ps, &m) == PH_ESTATE);
+    ps.ignore_config_hash = true;
+    CHECK(e && persist_open(e, &ps, &m) == PH_OK && world_seed(e->world) == 99);
+    physd_destroy(e);
+    physd_destroy(d);
+}
+
+/* Paused at a scheduled step, the schedule's action runs before the step (main.c), and a
+ * command at that step comes after it: replayed, the order must be the same (the
+ * config sets RA to 40 at step 90; the client then sets it to 30). */
+static void test_schedule_order_at_a_step(void)
+{
+    char dir[300], copy[300];
+    tmpdir(dir, sizeof dir, "order");
+    physd *d = build(dir, true, 0, true);
+    if (!d)
+        return;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    for (int i = 0; i < 90; i++)
+        world_step(d->world, scheduled, d);
+    world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
+    CHECK(sim_params(world_sim(d->world))->RA == 40);
+    CHECK(ask(d, "ann", "{\"cmd\": \"set\", \"name\": \"RA\", \"value\": 30}") == PH_OK);
+    tmpdir(copy, sizeof copy, "order");
+    copy_dir(dir, copy);
+    recover_result r;
+    ph_msg m;
+    physd *c = recover_copy(copy, false, &r, &m);
+    char why[200] = "";
+    CHECKF(c && same_state(d, c, why, sizeof why), "%s %s", m.text, why);
+    CHECK(c && sim_params(world_sim(c->world))->RA == 30);
+    physd_destroy(c);
+    physd_destroy(d);
+}
+
+static const tcase cases[] = {
+    {"schedule_order_at_a_step", test_schedule_order_at_a_step},
+    {"copies_recover_exactly", test_copies_recover_exactly},
+    {"copies_recover_everysec", test_copies_recover_everysec},
+    {"cut_last_record_everywhere", test_cut_last_record_everywhere},
+    {"middle_damage_refused", test_middle_damage_refused},
+    {"bad_snapshot_falls_back", test_bad_snapshot_falls_back},
+    {"save_load_same_future", test_save_load_same_future},
+    {"names_and_limits", test_names_and_limits},
+    {"other_config_refused", test_other_config_refused},
+    {NULL, NULL},
+};
+
+int main(int argc, char **argv)
+{
+    snprintf(base, sizeof base, "/tmp/persist_test-XXXXXX");
+    if (!mkdtemp(base))
+        return 2;
+    int rc = tcase_main(cases, argc, argv);
+    if (!getenv("KEEP")) {
+        char cmd[300];
+        snprintf(cmd, sizeof cmd, "rm -rf '%s'", base);
+        if (system(cmd) != 0)
+            fprintf(stderr, "could not remove %s\n", base);
+    }
+    return rc;
+}

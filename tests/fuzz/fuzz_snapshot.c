@@ -1,0 +1,107 @@
+/* fuzz_snapshot.c - libFuzzer target: arbitrary bytes as a snapshot file, checked
+ * (snap_open) and, when whole, loaded into a small live daemon (persist_apply: the
+ * model, its stimuli, the blob tracker, the world and the telemetry settings), which
+ * then steps and analyses. Every input must be refused with a message or load into a
+ * state the model can step without a sanitizer report.
+ *
+ * Mutated bytes rarely keep their checksums, so each input is also tried with every
+ * checksum recomputed (msgs/SNAPSHOT.md's frame): that is what takes the fuzzer past
+ * the frame into the sections' own checks. */
+#include "cmd.h"
+#include "persist.h"
+
+#include <stdlib.h>
+#include <string.h>
+#include <zlib.h>
+
+static physd *world;
+
+static void setup(void)
+{
+    ph_msg m;
+    static const char cfg[] = "{\"arena\": {\"width\": 40, \"height\": 40}, \"setup\": "
+                              "[{\"cmd\": \"add_blob\", \"x\": 20, \"y\": 20, \"n\": 100}],"
+                              "\"telemetry\": {\"enabled\": false}}";
+    cfg_t *c = cfg_parse(cfg, strlen(cfg), "fuzz", ".", &m);
+    if (c)
+        c->mode = CFG_LOCKSTEP;
+    if (!c || !(world = physd_create(c, 0, &m)))
+        abort();
+}
+
+static uint64_t le(const uint8_t *p, int n)
+{
+    uint64_t v = 0;
+    for (int i = 0; i < n; i++)
+        v |= (uint64_t)p[i] << (8 * i);
+    return v;
+}
+
+static void put(uint8_t *p, uint32_t v)
+{
+    for (int i = 0; i < 4; i++)
+        p[i] = (uint8_t)(v >> (8 * i));
+}
+
+/* reseal recomputes the checksums of a snapshot's sections and header, as far as its
+ * section lengths lead within the bytes. */
+static void reseal(uint8_t *p, size_t len)
+{
+    if (len < SNAP_HEADER_BYTES)
+        return;
+    uint32_t n = (uint32_t)le(p + 80, 4);
+    size_t at = SNAP_HEADER_BYTES;
+    for (uint32_t i = 0; i < n && i < SNAP_MAX_SECTIONS && len - at >= SNAP_SECTION_HEAD; i++) {
+        uint64_t body = le(p + at + 8, 8);
+        if (body > len - at - SNAP_SECTION_HEAD)
+            break;
+        uLong c = crc32(0, p + at, 4);
+        c = crc32(c, p + at + 8, 8);
+        c = crc32(c, p + at + SNAP_SECTION_HEAD, (uInt)body);
+        put(p + at + 4, (uint32_t)c);
+        at += SNAP_SECTION_HEAD + body;
+    }
+    put(p + 92, (uint32_t)crc32(0, p, 92));
+}
+
+static void load(const unsigned char *data, size_t len)
+{
+    snap_file f;
+    ph_msg m;
+    m.text[0] = 0;
+    if (snap_open(data, len, &f, &m) != PH_OK) {
+        if (!m.text[0])
+            abort(); /* a refusal always says why */
+        return;
+    }
+    m.text[0] = 0;
+    if (persist_apply(world, &f, true, true, &m) != PH_OK) {
+        if (!m.text[0])
+            abort();
+        return;
+    }
+    for (int i = 0; i < 3; i++)
+        world_step(world->world, NULL, NULL);
+    world_blobs_now(world->world);
+    sim_hash(world_sim(world->world));
+    /* A big world loaded stays loaded: shrink it back for the next input. */
+    if (sim_particle_count(world_sim(world->world)) > 5000) {
+        ph_msg r;
+        cmd_reset(world, 1, &r);
+    }
+}
+
+int LLVMFuzzerTestOneInput(const unsigned char *data, size_t len)
+{
+    if (!world)
+        setup();
+    load(data, len);
+    uint8_t *copy = malloc(len ? len : 1);
+    if (!copy)
+        return 0;
+    memcpy(copy, data, len);
+    reseal(copy, len);
+    load(copy, len);
+    free(copy);
+    return 0;
+}

@@ -1,0 +1,717 @@
+"""persist_test.py - worlds that survive, with the real daemon on real files (issue 12):
+
+  crash      fsync always, 4 clients placing, moving, changing and removing stimuli and
+             setting parameters while the model runs freely; SIGKILL at 10 random
+             moments, a restart on the same directory each time. Every command that got
+             an ok reply is in effect, and the recovered state hash equals that of a
+             lockstep twin fed the same journal (parsed here from msgs/SNAPSHOT.md).
+  roundtrip  save, then load or --restore: the same hash; 1,000 more steps with the
+             same commands give the same hash, blob ids and lineage; --seed forks.
+  damage     the journal cut at every byte of its last record (the start succeeds and
+             drops only that record); a bit flipped in each section of a snapshot (it is
+             refused, naming the section); durability figures in status.
+  replay     a recorded run (with a clean restart in it) re-run offline with --replay:
+             to a step (--until: the live hash there, its telemetry published, saved)
+             and to its end (the live run's last hash); a directory in use refused.
+  disk       a full disk (a small tmpfs, in the private mount namespace this test runs
+             in): save fails with io_error, commands are refused with io_error, status
+             and the log report it, the daemon keeps running, and nothing written
+             before is damaged.
+
+usage: persist_test.py BUILD_DIR [PART...]   (run inside `unshare -m` for disk)
+"""
+import os
+import random
+import re
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import zlib
+
+import msgpack
+import zmq
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import harness  # noqa: E402
+from harness import Client  # noqa: E402
+
+BUILD = sys.argv[1]
+PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "disk"]
+PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
+harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
+failures = []
+
+
+def check(cond, what):
+    if not cond:
+        failures.append(what)
+        print("  FAIL", what, flush=True)
+    return cond
+
+
+# ---- the daemon -------------------------------------------------------------------------
+
+RUNNING = []  # every daemon started, killed at the end whatever happened
+_ids = [0]
+
+
+def ask(client, timeout=20.0, **req):
+    """One request and its own reply: a reply to an earlier request that timed out (its
+    id shows it) is read and dropped, not taken for this one's."""
+    _ids[0] += 1
+    req["id"] = _ids[0]
+    client.send_raw(msgpack.packb(req, use_bin_type=True))
+    deadline = time.time() + timeout
+    while True:
+        rep = client.recv(timeout=max(0.01, deadline - time.time()))
+        if rep.get("id") == req["id"]:
+            return rep
+
+
+class Run:
+    """One physarumd process on a config (written to `where`), with its log."""
+
+    def __init__(self, config, where, args=(), endpoint=None, expect_fail=False,
+                 name="tester", telemetry=False):
+        self.endpoint = endpoint or harness.next_endpoint()
+        self.path = os.path.join(where, "config-%d.json" % random.randrange(1 << 30))
+        with open(self.path, "w") as f:
+            import json
+            json.dump(config, f)
+        self.logpath = self.path + ".log"
+        self.log = open(self.logpath, "w+")
+        tele = ["--lcm-url", harness.LCM_URL, "--prefix", "PT_"] if telemetry else \
+            ["--no-telemetry"]
+        self.proc = subprocess.Popen([PHYSARUMD, "--config", self.path, "--endpoint",
+                                      self.endpoint] + tele + list(args), stderr=self.log)
+        RUNNING.append(self.proc)
+        self.client = None
+        if expect_fail:
+            self.proc.wait(20)
+            return
+        self.client = Client(self.endpoint, name)
+        deadline = time.time() + 20
+        while True:
+            try:
+                if ask(self.client, timeout=0.5, cmd="status")["ok"]:
+                    break
+            except TimeoutError:
+                if self.proc.poll() is not None or time.time() > deadline:
+                    raise RuntimeError("daemon did not start: " + self.text())
+
+    def call(self, **req):
+        return ask(self.client, **req)
+
+    def text(self):
+        self.log.flush()
+        with open(self.logpath) as f:
+            return f.read()
+
+    def kill(self):
+        self.proc.send_signal(signal.SIGKILL)
+        self.proc.wait()
+        if self.client:
+            self.client.close()
+
+    def stop(self):
+        """A clean stop: exit status 0 (under LeakSanitizer, no leak), else a failure."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            self.proc.wait(60)
+        if self.client:
+            self.client.close()
+        check(self.proc.returncode == 0, "the daemon exited with %s: %s" %
+              (self.proc.returncode, self.text()[-1500:]))
+        return self.proc.returncode
+
+
+def small(data_dir=None, fsync="always", mode="running", rate=2000, every=3000, extra=None):
+    c = {"seed": 5, "arena": {"width": 64, "height": 64},
+         "setup": [{"cmd": "add_blob", "x": 32, "y": 32, "n": 600}],
+         "run": {"mode": mode, "rate": rate},
+         "commands": {"max_stimuli_per_client": 64, "max_step": 1000000}}
+    if data_dir:
+        c["persistence"] = {"dir": data_dir, "fsync": fsync, "mark_s": 0.2,
+                            "snapshot_every_s": 0, "snapshot_every_steps": every, "keep": 1000}
+    if extra:
+        for k, v in extra.items():
+            c.setdefault(k, {}).update(v)
+    return c
+
+
+# ---- the formats of msgs/SNAPSHOT.md ------------------------------------------------------
+
+JOURNAL_HEADER = 72
+KINDS = {1: "command", 2: "release", 3: "mark", 4: "analysis"}
+
+
+def read_journal(path):
+    """Returns (header dict, [records], good bytes) of a journal, by the documented format."""
+    data = open(path, "rb").read()
+    assert data[:8] == b"PHYJRNL\n", path
+    (ver, hbytes, gen, ticks, step, cfg, inst, prev, flags,
+     crc) = struct.unpack_from("<IIQQQQQQII", data, 8)
+    assert ver == 1 and hbytes == JOURNAL_HEADER and crc == zlib.crc32(data[:68]), path
+    head = {"generation": gen, "base_ticks": ticks, "base_step": step, "continues": flags & 1,
+            "prev_bytes": prev}
+    out, at = [], JOURNAL_HEADER
+    while at + 8 <= len(data):
+        n, crc = struct.unpack_from("<II", data, at)
+        body = data[at + 8:at + 8 + n]
+        if len(body) != n or zlib.crc32(data[at:at + 4] + body) != crc:
+            break
+        kind, ticks, step, sched, cl = struct.unpack_from("<BQQIH", body, 0)
+        client = body[23:23 + cl].decode()
+        (dl,) = struct.unpack_from("<I", body, 23 + cl)
+        payload = body[27 + cl:27 + cl + dl]
+        assert len(payload) == dl
+        out.append({"kind": KINDS[kind], "ticks": ticks, "step": step, "schedule": sched,
+                    "client": client, "data": payload})
+        at += 8 + n
+    return head, out, at
+
+
+def snapshot_sections(path):
+    """[(tag, offset of its payload, length)] of a snapshot, by the documented format."""
+    data = open(path, "rb").read()
+    assert data[:8] == b"PHYSNAP\n"
+    (nsec,) = struct.unpack_from("<I", data, 80)
+    (size,) = struct.unpack_from("<Q", data, 84)
+    assert size == len(data) and zlib.crc32(data[:92]) == struct.unpack_from("<I", data, 92)[0]
+    out, at = [], 96
+    for _ in range(nsec):
+        tag = data[at:at + 4].decode()
+        crc, n = struct.unpack_from("<IQ", data, at + 4)
+        assert crc == zlib.crc32(data[at + 16:at + 16 + n], zlib.crc32(data[at + 8:at + 16],
+                                                                       zlib.crc32(data[at:at + 4])))
+        out.append((tag, at + 16, n))
+        at += 16 + n
+    assert at == len(data)
+    return out
+
+
+def generations(d):
+    return sorted(int(m.group(1)) for m in
+                  (re.match(r"journal-(\d{10})\.log$", f) for f in os.listdir(d)) if m)
+
+
+# ---- the lockstep twin --------------------------------------------------------------------
+
+def stimulus_ids(path):
+    """The id base and the next id of a snapshot's stimuli (its STIM section)."""
+    data = open(path, "rb").read()
+    for tag, at, n in snapshot_sections(path):
+        if tag == "STIM":
+            return struct.unpack_from("<II", data, at)
+    raise AssertionError("no STIM section in " + path)
+
+
+class Twin:
+    """A lockstep daemon with the same world, built from the same config, fed the journal
+    record by record: each command sent, at its step, by a client of the same name. Its
+    stimulus ids start from its own instance's base: ids in requests are translated, the
+    k-th stimulus added live (ids go up by one from the first snapshot's next id) being
+    the k-th added here."""
+
+    def __init__(self, where):
+        self.run = Run(small(mode="lockstep"), where, name="twin")
+        self.clients = {}
+        self.at = 0  # ticks reached
+        self.done = {}  # generation: records applied
+        self.live_next = None
+        self.ids = {}  # live id: the twin's
+
+    def client(self, name):
+        if name not in self.clients:
+            self.clients[name] = Client(self.run.endpoint, name)
+        return self.clients[name]
+
+    def step_to(self, ticks):
+        assert ticks - self.at < 10 ** 7, (ticks, self.at)
+        while self.at < ticks:
+            n = min(ticks - self.at, 1000000)
+            r = self.run.call(cmd="step", n=n)
+            assert r["ok"], r
+            self.at += n
+
+    def feed(self, data_dir, upto):
+        """Applies the records of generations below `upto` not applied yet."""
+        for g in generations(data_dir):
+            if g >= upto:
+                break
+            head, recs, _ = read_journal(os.path.join(data_dir, "journal-%010d.log" % g))
+            if g not in self.done:
+                self.step_to(head["base_ticks"])
+            if self.live_next is None:
+                self.live_next = stimulus_ids(os.path.join(data_dir, "snap-%010d.snap" % g))[1]
+            for r in recs[self.done.get(g, 0):]:
+                self.step_to(r["ticks"])
+                if r["kind"] == "command":
+                    req = msgpack.unpackb(r["data"], raw=False)
+                    if req["cmd"] in ("pause", "resume", "lockstep", "rate"):
+                        continue  # the twin steps as the journal says: it stays in lockstep
+                    if "stimulus" in req:
+                        req["stimulus"] = self.ids[req["stimulus"]]
+                    rep = ask(self.client(r["client"]), **req)
+                    assert rep["ok"], (r, rep)
+                    if req["cmd"] in ("attract", "irradiate"):
+                        self.ids[self.live_next] = rep["stimulus"]
+                        self.live_next += 1
+                elif r["kind"] == "release":
+                    assert self.run.call(cmd="clear", owner=r["client"])["ok"]
+            self.done[g] = len(recs)
+
+    def hash(self):
+        return self.run.call(cmd="status", hash=True)["state_hash"]
+
+    def close(self):
+        for c in self.clients.values():
+            c.close()
+        self.run.stop()
+
+
+# ---- part 1: the crash test ---------------------------------------------------------------
+
+PARAMS = {"w0": ("SA", 20, 120), "w1": ("RA", 10, 90), "w2": ("depT", 1, 9),
+          "w3": ("attract_value", 1, 30)}
+
+
+class Worker(threading.Thread):
+    """A client that places, moves, changes and removes its stimuli and sets its own
+    parameter, one request at a time, remembering what was acknowledged and the one
+    request whose fate a kill left open."""
+
+    def __init__(self, name, seed):
+        super().__init__(daemon=True)
+        self.name, self.rnd = name, random.Random(seed)
+        self.acked = {}  # stimulus id: (x, y, value)
+        self.param = None  # the last acknowledged value
+        self.pending = None
+        self.go = threading.Event()
+        self.idle = threading.Event()
+        self.quit = False
+        self.endpoint = None
+        self.oks = 0
+
+    def op(self):
+        r = self.rnd
+        ids = sorted(self.acked)
+        choice = r.random()
+        if choice < 0.3 or not ids:
+            x, y = r.randrange(2, 62), r.randrange(2, 62)
+            return ("add", None, (x, y, 10.0)), {"cmd": "attract", "x": x, "y": y, "value": 10}
+        sid = r.choice(ids)
+        x, y, v = self.acked[sid]
+        if choice < 0.5:
+            nx, ny = r.randrange(2, 62), r.randrange(2, 62)
+            return ("move", sid, (nx, ny, v)), {"cmd": "move", "stimulus": sid, "x": nx, "y": ny}
+        if choice < 0.65:
+            nv = float(r.randrange(1, 50))
+            return ("change", sid, (x, y, nv)), {"cmd": "change", "stimulus": sid, "value": nv}
+        if choice < 0.8:
+            return ("remove", sid, None), {"cmd": "remove", "stimulus": sid}
+        pname, lo, hi = PARAMS[self.name]
+        val = float(r.randrange(lo, hi))
+        return ("set", pname, val), {"cmd": "set", "name": pname, "value": val}
+
+    def run(self):
+        while not self.quit:
+            self.idle.set()
+            self.go.wait()
+            self.idle.clear()
+            if self.quit:
+                break
+            sock = Client(self.endpoint, self.name)
+            while self.go.is_set() and self.pending is None:
+                what, req = self.op()
+                self.pending = what
+                try:
+                    rep = ask(sock, timeout=1.0, **req)
+                except TimeoutError:
+                    break  # killed, probably: its fate is open
+                kind, key, val = what
+                if rep["ok"]:
+                    self.oks += 1
+                    if kind == "add":
+                        self.acked[rep["stimulus"]] = val
+                    elif kind in ("move", "change"):
+                        self.acked[key] = val
+                    elif kind == "remove":
+                        self.acked.pop(key, None)
+                    else:
+                        self.param = val
+                self.pending = None
+            sock.close()  # and with it any request still queued in ZeroMQ
+
+    def reconcile(self, stimuli, params):
+        """Checks the recovered state against what was acknowledged, then takes it."""
+        mine = {s["stimulus"]: (s["geometry"][0], s["geometry"][1], s["value"])
+                for s in stimuli if s["owner"] == self.name}
+        kind, key, val = self.pending or (None, None, None)
+        for sid, g in self.acked.items():
+            if kind == "remove" and key == sid and sid not in mine:
+                continue
+            check(sid in mine, "%s: acknowledged stimulus %d is gone" % (self.name, sid))
+            if sid in mine:
+                allowed = [g] + ([val] if kind in ("move", "change") and key == sid else [])
+                check(mine[sid] in allowed, "%s: stimulus %d is %s, acknowledged %s" %
+                      (self.name, sid, mine[sid], g))
+        extra = set(mine) - set(self.acked)
+        check(len(extra) <= (1 if kind == "add" else 0),
+              "%s: stimuli %s were never acknowledged" % (self.name, sorted(extra)))
+        pname = PARAMS[self.name][0]
+        if self.param is not None:
+            allowed = [self.param] + ([val] if kind == "set" else [])
+            check(params[pname] in allowed, "%s: %s is %s, acknowledged %s" %
+                  (self.name, pname, params[pname], self.param))
+        self.acked = mine
+        self.param = params[pname] if self.param is not None or kind == "set" else None
+        self.pending = None
+
+
+def part_crash(tmp):
+    print("crash: 4 clients, fsync always, SIGKILL at 10 random moments", flush=True)
+    data = os.path.join(tmp, "crash")
+    rnd = random.Random(12)
+    cfg = small(data)
+    endpoint = harness.next_endpoint()
+    d = Run(cfg, tmp, endpoint=endpoint)
+    workers = [Worker("w%d" % i, 100 + i) for i in range(4)]
+    for w in workers:
+        w.endpoint = endpoint
+        w.start()
+    twin = Twin(tmp)
+    recoveries = []
+    for k in range(10):
+        for w in workers:
+            w.go.set()
+        time.sleep(rnd.uniform(0.3, 1.2))
+        d.kill()
+        for w in workers:
+            w.go.clear()
+        for w in workers:
+            w.idle.wait(5)
+        d = Run(cfg, tmp, endpoint=endpoint)
+        m = re.search(r"resumed at step (\d+) with state hash ([0-9a-f]{16}), in ([0-9.]+) s",
+                      d.text())
+        if not check(m, "restart %d: no recovery line in the log: %s" % (k, d.text()[-2000:])):
+            break
+        step, state, secs = int(m.group(1)), m.group(2), float(m.group(3))
+        recoveries.append(secs)
+        d.call(cmd="pause")  # look while nothing changes
+        stimuli = d.call(cmd="list")["stimuli"]
+        params = d.call(cmd="get")["params"]
+        for w in workers:
+            w.reconcile(stimuli, params)
+        newest = generations(data)[-1]
+        twin.feed(data, newest)
+        th = twin.hash()
+        check(th == state, "restart %d: recovered hash %s at step %d, the twin's %s at step %d" %
+              (k, state, step, th, twin.at))
+        d.call(cmd="resume")
+        print("  kill %d: resumed at step %d (%s), recovery %.3f s, twin agrees: %s" %
+              (k, step, state, secs, th == state), flush=True)
+    oks = sum(w.oks for w in workers)
+    for w in workers:
+        w.quit = True
+        w.go.set()
+    d.stop()
+    twin.close()
+    check(oks > 100, "only %d commands were acknowledged" % oks)
+    print("crash: %d acknowledged commands, recovery %.3f s at most, %.3f s mean" %
+          (oks, max(recoveries or [0]), sum(recoveries) / max(len(recoveries), 1)), flush=True)
+
+
+# ---- part 2: round trips ------------------------------------------------------------------
+
+def drive(d, steps=1000):
+    """The same commands at the same steps; returns the hash and the blobs after."""
+    done = 0
+    for at, req in [(100, {"cmd": "attract", "x": 10, "y": 50, "value": 20}),
+                    (400, {"cmd": "set", "name": "RA", "value": 30}),
+                    (steps - 1, "cut"), (steps, None)]:
+        r = d.call(cmd="step", n=at - done)
+        assert r["ok"], r
+        done = at
+        if req == "cut":  # through the largest blob: a split, lineage
+            big = max(r["blobs"], key=lambda b: b["count"])
+            x0, x1 = big["x0"], big["x1"]
+            req = {"cmd": "remove_particles", "x": (x0 + x1) // 2 - 4, "y": 0, "w": 9, "h": 64}
+            if x1 - x0 < big["y1"] - big["y0"]:
+                y0, y1 = big["y0"], big["y1"]
+                req = {"cmd": "remove_particles", "x": 0, "y": (y0 + y1) // 2 - 4, "w": 64, "h": 9}
+        if req:
+            assert d.call(**req)["ok"], req
+    blobs = [(b["id"], b["parent"], b["count"], tuple(b["absorbed"]), b["born"],
+              b["lineage_step"]) for b in r["blobs"]]
+    return r["state_hash"], blobs
+
+
+def part_roundtrip(tmp):
+    print("roundtrip: save, load, --restore, fork", flush=True)
+    data = os.path.join(tmp, "rt")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=300)["ok"]
+    assert d.call(cmd="attract", x=50, y=20)["ok"]
+    saved = d.call(cmd="save", name="rt")
+    check(saved["ok"] and saved["name"] == "rt" and saved["snapshot_step"] == 300, saved)
+    h0 = d.call(cmd="status", hash=True)["state_hash"]
+    check(saved["state_hash"] == h0, "save replied hash %s, status says %s" %
+          (saved.get("state_hash"), h0))
+    a = drive(d)
+    check(any(b[1] or b[3] for b in a[1]) or len(a[1]) > 1,
+          "the run should give blobs lineage: %s" % (a[1],))
+    loaded = d.call(cmd="load", name="rt")
+    check(loaded["ok"] and loaded["state_hash"] == h0, loaded)
+    check(d.call(cmd="status", hash=True)["state_hash"] == h0, "load: another hash")
+    b = drive(d)
+    check(a == b, "after load: %s, first run: %s" % (b, a))
+    listed = d.call(cmd="snapshots")
+    check(listed["ok"] and any(s["name"] == "rt" and not s["automatic"] and s["valid"]
+                               for s in listed["snapshots"]), listed)
+    d.stop()
+    path = os.path.join(data, "saved", "rt.snap")
+    r = Run(small(mode="lockstep"), tmp, ["--restore", path, "--ignore-config-hash"])
+    check(r.call(cmd="status", hash=True)["state_hash"] == h0, "--restore: another hash")
+    c = drive(r)
+    check(c == a, "after --restore: %s, first run: %s" % (c, a))
+    r.stop()
+    # same config, same hash: no override needed; a different --seed forks the future
+    r = Run(cfg, tmp, ["--restore", path, "--data-dir", os.path.join(tmp, "fork"), "--seed", "77"])
+    f = drive(r)
+    check(f[0] != a[0], "--seed 77 should fork the future")
+    r.stop()
+    # a snapshot of another config is refused without the override
+    r = Run(small(mode="lockstep", rate=7), tmp, ["--restore", path], expect_fail=True)
+    check(r.proc.returncode == 2 and "config" in r.text(), "another config: " + r.text()[-500:])
+    print("roundtrip: same hash and blobs after load and --restore (%d blobs)" % len(a[1]),
+          flush=True)
+
+
+# ---- part 3: damage -----------------------------------------------------------------------
+
+def part_damage(tmp):
+    print("damage: a journal cut everywhere in its last record, bit flips in each section",
+          flush=True)
+    data = os.path.join(tmp, "dmg")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=200)["ok"]
+    assert d.call(cmd="attract", x=5, y=5)["ok"]
+    st = d.call(cmd="status", hash=True)
+    before = st["state_hash"]
+    check(st["durable_step"] == 200 and st["journal_bytes"] > 0 and st["last_snapshot"],
+          "status under always: %s" % st)
+    last = d.call(cmd="attract", x=9, y=9)
+    assert last["ok"]
+    after = d.call(cmd="status", hash=True)["state_hash"]
+    saved = d.call(cmd="save", name="s")
+    d.kill()
+    g = generations(data)[-1]
+    jpath = os.path.join(data, "journal-%010d.log" % g)
+    _, recs, size = read_journal(jpath)
+    start = size - (8 + len(recs[-1]["data"]) + 27 + len(recs[-1]["client"]))
+    check(recs[-1]["kind"] == "command" and os.path.getsize(jpath) == size, "the last record")
+    ok = 0
+    for cut in range(start, size + 1):
+        copy = os.path.join(tmp, "cut")
+        shutil.rmtree(copy, ignore_errors=True)
+        shutil.copytree(data, copy)
+        with open(os.path.join(copy, os.path.basename(jpath)), "r+b") as f:
+            f.truncate(cut)
+        r = Run(cfg, tmp, ["--data-dir", copy])
+        h = r.call(cmd="status", hash=True)["state_hash"]
+        want = after if cut == size else before
+        good = h == want and (cut in (start, size) or
+                              "%d bytes dropped" % (cut - start) in r.text())
+        ok += good
+        check(good, "cut at %d of %d..%d: hash %s, wanted %s" % (cut, start, size, h, want))
+        r.stop()
+    print("  journal: %d cuts of its last record, each start dropped only it" % ok, flush=True)
+    # a bit flipped in each section: refused, the section named
+    snap = os.path.join(data, "saved", "s.snap")
+    check(saved["ok"], saved)
+    for tag, at, n in snapshot_sections(snap):
+        bad = os.path.join(tmp, "flipped.snap")
+        raw = bytearray(open(snap, "rb").read())
+        raw[at + n // 2] ^= 0x08
+        open(bad, "wb").write(bytes(raw))
+        r = Run(cfg, tmp, ["--restore", bad], expect_fail=True)
+        text = r.text()
+        check(r.proc.returncode == 2 and ("section %s" % tag) in text and "checksum" in text,
+              "flip in %s: rc %s, %s" % (tag, r.proc.returncode, text[-300:]))
+    print("  snapshot: a flip in each of %d sections refused, naming it" %
+          len(snapshot_sections(snap)), flush=True)
+    # everysec: the background sync brings the durable step along within about a second
+    data2 = os.path.join(tmp, "every")
+    r = Run(small(data2, fsync="everysec", rate=500), tmp)
+    time.sleep(2.5)
+    st = r.call(cmd="status")
+    check(st["durable_step"] > 0 and st["step"] - st["durable_step"] <= 1000,
+          "everysec: durable step %d at step %d" % (st["durable_step"], st["step"]))
+    r.stop()
+
+
+# ---- part 5: replay ------------------------------------------------------------------------
+
+def part_replay(tmp):
+    print("replay: a recorded run re-run offline, to a step and to its end", flush=True)
+    data = os.path.join(tmp, "rec")
+    cfg = small(data, mode="lockstep", every=300)
+    d = Run(cfg, tmp)
+    hashes = {}
+    for k in range(6):
+        r = d.call(cmd="step", n=97)
+        assert d.call(cmd="attract", x=5 + 9 * k, y=40)["ok"]
+        assert d.call(cmd="set", name="SA", value=40 + 5 * k)["ok"]
+        # --until stops after what was journaled at its step: these commands included
+        hashes[r["step"]] = d.call(cmd="status", hash=True)["state_hash"]
+        if k == 2:  # a clean restart in the middle: the chain goes on across it
+            check(d.stop() == 0, "a clean stop")
+            d = Run(cfg, tmp)
+    r = d.call(cmd="step", n=50)
+    final = r["state_hash"]
+    check(d.stop() == 0, "a clean stop")
+    until = sorted(hashes)[3]
+    tap = harness.Tap(prefix="PT_", seconds=60)
+    r = Run(cfg, tmp, ["--replay", data, "--until", str(until), "--rate", "2000"],
+            expect_fail=True, telemetry=True)
+    m = re.search(r"replay ended at step (\d+) with state hash ([0-9a-f]{16})", r.text())
+    check(r.proc.returncode == 0 and m and int(m.group(1)) == until and
+          m.group(2) == hashes[until], "replay --until %d: rc %s, %s (live: %s)" %
+          (until, r.proc.returncode, m and m.groups(), hashes[until]))
+    blobs = tap.messages("BLOBS")
+    check(len(blobs) >= until // 10 - 2 and len(tap.messages("STATUS")) > 0,
+          "replay publishes telemetry: %d BLOBS" % len(blobs))
+    tap.stop()
+    saved = os.path.join(data, "saved", "replay-%d.snap" % until)
+    check(os.path.exists(saved), "--until saves " + saved)
+    if os.path.exists(saved):
+        q = Run(cfg, tmp, ["--restore", saved, "--data-dir", os.path.join(tmp, "after")])
+        check(q.call(cmd="status", hash=True)["state_hash"] == hashes[until],
+              "the saved replay restores the same hash")
+        q.stop()
+    r = Run(cfg, tmp, ["--replay", data, "--rate", "0"], expect_fail=True)
+    m = re.search(r"replay ended at step (\d+) with state hash ([0-9a-f]{16})", r.text())
+    check(r.proc.returncode == 0 and m and m.group(2) == final,
+          "replay to the end: %s, live %s" % (m and m.groups(), final))
+    # and a second daemon cannot take a directory in use
+    d = Run(cfg, tmp)
+    other = Run(cfg, tmp, expect_fail=True)
+    check(other.proc.returncode == 2 and "in use" in other.text(), "a directory in use: " +
+          other.text()[-300:])
+    d.stop()
+    print("replay: the same hashes as live, at a step and at the end", flush=True)
+
+
+# ---- part 4: a full disk ------------------------------------------------------------------
+
+def part_disk(tmp):
+    print("disk: a 3 MiB tmpfs filled up", flush=True)
+    mnt = os.path.join(tmp, "disk")
+    os.makedirs(mnt)
+    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", mnt]) != 0:
+        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+        return
+    try:
+        data = os.path.join(mnt, "data")
+        cfg = small(data, mode="lockstep", extra={"commands": {
+            "max_message_bytes": 4096, "max_stimuli_per_client": 1000}})
+        tap = harness.Tap(prefix="PT_", seconds=60)
+        d = Run(cfg, tmp, telemetry=True)
+        assert d.call(cmd="step", n=50)["ok"]
+        assert d.call(cmd="attract", x=20, y=20)["ok"]
+        good = d.call(cmd="save", name="before")
+        check(good["ok"], good)
+        h_ok = d.call(cmd="status", hash=True)["state_hash"]
+        with open(os.path.join(mnt, "fill"), "wb") as f:
+            try:
+                while True:
+                    f.write(b"\0" * 65536)
+                    f.flush()
+            except OSError:
+                pass
+        r = d.call(cmd="save", name="after")
+        check(not r["ok"] and r["error"] == "io_error", "save on a full disk: %s" % r)
+        check(not os.path.exists(os.path.join(data, "saved", "after.snap")) and
+              not os.path.exists(os.path.join(data, "saved", "after.snap.tmp")),
+              "a failed save left a file behind")
+        refused, oks = None, 0
+        poly = [[1 + i % 60, 1 + (i * 7) % 60] for i in range(64)]
+        for i in range(400):
+            r = d.call(cmd="irradiate", shape="polygon", points=poly, weight=0.5)
+            if not r["ok"]:
+                refused = r
+                break
+            oks += 1
+            h_ok = d.call(cmd="status", hash=True)["state_hash"]
+        check(refused and refused["error"] == "io_error" and "journal" in refused["message"],
+              "commands on a full disk: %s after %d" % (refused, oks))
+        st = d.call(cmd="status", hash=True)
+        check(st["ok"] and st["persistence_error"], "status reports the error: %s" % st)
+        check("persistence:" in d.text(), "the log reports the error")
+        try:
+            m = tap.wait_for("STATUS", lambda m: m["persistence_error"] != "", timeout=5)
+            check(m["durable_step"] == 50 and m["last_snapshot"].startswith("snap-"),
+                  "STATUS: %s" % m)
+        except AssertionError as e:
+            check(False, "STATUS reports the journal's error: %s" % e)
+        tap.stop()
+        r = d.call(cmd="step", n=10)  # its marker could not be made durable either
+        check(not r["ok"] and r["error"] == "io_error", "a step on a full disk: %s" % r)
+        for q in ("status", "list", "blobs", "get"):
+            check(d.call(cmd=q)["ok"], "the daemon keeps serving %s" % q)
+        h_last = d.call(cmd="status", hash=True)["state_hash"]
+        check(h_last == h_ok, "refused commands changed the state")
+        # room again: commands are taken again, and the error is gone
+        os.unlink(os.path.join(mnt, "fill"))
+        r = d.call(cmd="set", name="SA", value=33)
+        check(r["ok"], "a command once the disk has room: %s" % r)
+        st = d.call(cmd="status", hash=True)
+        check(st["persistence_error"] == "", "the error stays: %s" % st["persistence_error"])
+        h_last = st["state_hash"]
+        d.kill()
+        # nothing written before is damaged: the saved snapshot reads, and the directory
+        # recovers to the last acknowledged state
+        snapshot_sections(os.path.join(data, "saved", "before.snap"))
+        r = Run(cfg, tmp)
+        h = r.call(cmd="status", hash=True)["state_hash"]
+        check(h == h_last, "recovered after the full disk: %s, last acknowledged %s" %
+              (h, h_last))
+        r.stop()
+        print("disk: save refused with io_error, commands refused after %d, recovered" % oks,
+              flush=True)
+    finally:
+        subprocess.call(["umount", mnt])
+
+
+def main():
+    tmp = tempfile.mkdtemp(prefix="persist_test-")
+    try:
+        for part in PARTS:
+            t0 = time.time()
+            globals()["part_" + part](tmp)
+            print("%s: %.1f s" % (part, time.time() - t0), flush=True)
+    finally:
+        for p in RUNNING:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+        if os.environ.get("KEEP"):
+            print("kept", tmp)
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    if failures:
+        print("%d failures" % len(failures))
+        sys.exit(1)
+    print("all passed")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,406 @@
+/* snap_test.c - snapshots of the core in memory (snap.c, sim_save/sim_load,
+ * blob_tracker_save/load): a round trip gives the same hash and the same future, blob
+ * ids and lineage included; every section is checked; a snapshot whose content a model
+ * could not hold is refused; and everything a snapshot holds is covered by sim_hash. */
+#include "tcase.h"
+#include "world.h"
+
+#include <inttypes.h>
+#include <stdint.h>
+#include <stdlib.h>
+#include <string.h>
+#include <zlib.h>
+
+/* ---- a world worth saving ------------------------------------------------------------ */
+
+/* busy builds a world with walls, a start region, two blobs, an exhaustible attractant,
+ * a polygon light and changed parameters, run for `steps`, analysed every 10 steps by t
+ * (made here when *t is NULL), with a split on the way so that blobs have lineage. */
+static sim_t *busy(int steps, blob_tracker **t)
+{
+    params_t p = params_default();
+    p.oscillatory = true;
+    ph_msg m;
+    arena_t *a = arena_box(96, 64, &m);
+    for (int y = 30; y < 40; y++)
+        for (int x = 5; x < 15; x++)
+            arena_set(a, x, y, ARENA_START);
+    sim_t *s = sim_create(a, &p, 77, &m);
+    arena_destroy(a);
+    shape_t wall = shape_rect(30, 0, 2, 12);
+    CHECK(sim_set_walls(s, &wall, true, NULL, NULL) == PH_OK);
+    world_blob(s, 24, 32, 300);
+    world_blob(s, 72, 32, 200);
+    CHECK(sim_place(s, SIM_PLACE_START, NULL, 20, NULL) == PH_OK);
+    stim_t at = sim_stim_attract(s, shape_disc(40, 10, 2));
+    at.capacity = 400;
+    stim_t li = sim_stim_light(shape_rect(0, 0, 3, 3), 0.5);
+    li.shape.kind = SHAPE_POLYGON, li.shape.nverts = 3;
+    li.shape.vx[0] = 2, li.shape.vy[0] = 40, li.shape.vx[1] = 20, li.shape.vy[1] = 46;
+    li.shape.vx[2] = 2, li.shape.vy[2] = 46;
+    snprintf(li.owner, sizeof li.owner, "someone");
+    CHECK(sim_stim_set_base(s, 1000));
+    CHECK(sim_stim_add(s, &at, 0, NULL, NULL) == PH_OK);
+    CHECK(sim_stim_add(s, &li, 0, NULL, NULL) == PH_OK);
+    CHECK(sim_set_param(s, "SO", 9, NULL) == PH_OK);
+    if (!*t)
+        *t = blob_tracker_create(96, 64, NULL, NULL);
+    for (int i = 0; i < steps; i++) {
+        if (i == steps / 2 - 1) { /* cut the first blob in two: a split, lineage */
+            shape_t cut = shape_rect(20, 0, 9, 64);
+            CHECK(sim_remove_particles(s, &cut, NULL, NULL) == PH_OK);
+        }
+        sim_step(s);
+        if (sim_step_count(s) % 10 == 0) {
+            sim_view v = sim_get_view(s);
+            CHECK(blob_analyze(*t, &v) == PH_OK);
+        }
+    }
+    return s;
+}
+
+/* save_all writes a sealed snapshot of s and t into b. */
+static void save_all(const sim_t *s, const blob_tracker *t, snap_buf *b)
+{
+    snap_buf_init(b, 0);
+    sim_save(s, b);
+    if (t)
+        blob_tracker_save(t, b);
+    sim_view v = sim_get_view(s);
+    snap_header h = {0};
+    h.step = v.step, h.seed = sim_seed(s), h.width = (uint32_t)v.w, h.height = (uint32_t)v.h;
+    h.particles = v.n, h.stimuli = stim_count(sim_stimuli(s));
+    snap_finish(b, &h);
+    snap_seal(b);
+    CHECK(snap_buf_ok(b));
+}
+
+static sim_t *load_all(const snap_buf *b, blob_tracker **t, ph_msg *m)
+{
+    snap_file f;
+    sim_t *s = NULL;
+    if (snap_open(b->p, b->len, &f, m) || sim_load(&f, &s, m))
+        return NULL;
+    if (t && blob_tracker_load(&f, (int)f.h.width, (int)f.h.height, t, m)) {
+        sim_destroy(s);
+        return NULL;
+    }
+    return s;
+}
+
+/* same_blobs compares every descriptor field that identity and lineage consist of. */
+static bool same_blobs(const blob_tracker *a, const blob_tracker *b)
+{
+    if (blob_count(a) != blob_count(b) || blob_strays(a) != blob_strays(b))
+        return false;
+    for (uint32_t i = 0; i < blob_count(a); i++) {
+        const blob_desc *x = blob_at(a, i), *y = blob_at(b, i);
+        if (x->id != y->id || x->parent != y->parent || x->born != y->born ||
+            x->lineage_step != y->lineage_step || x->nabsorbed != y->nabsorbed ||
+            memcmp(x->absorbed, y->absorbed, sizeof x->absorbed) || x->vx != y->vx ||
+            x->vy != y->vy || x->count != y->count)
+            return false;
+    }
+    return true;
+}
+
+/* ---- cases --------------------------------------------------------------------------- */
+
+static void test_round_trip_same_future(void)
+{
+    blob_tracker *t = NULL, *t2 = NULL;
+    sim_t *s = busy(400, &t);
+    snap_buf b;
+    save_all(s, t, &b);
+    ph_msg m;
+    sim_t *c = load_all(&b, &t2, &m);
+    CHECKF(c != NULL, "%s", m.text);
+    if (!c)
+        return;
+    CHECK(sim_hash(c) == sim_hash(s));
+    CHECK(same_blobs(t, t2));
+    bool lineage = false;
+    for (uint32_t i = 0; i < blob_count(t); i++)
+        lineage |= blob_at(t, i)->parent != 0 || blob_at(t, i)->nabsorbed != 0;
+    CHECKF(lineage, "the scenario must produce lineage for this test to mean anything");
+    /* 1000 more steps, with the same commands at the same steps, on both. */
+    sim_t *both[2] = {s, c};
+    blob_tracker *tr[2] = {t, t2};
+    for (int k = 0; k < 2; k++)
+        for (int i = 0; i < 1000; i++) {
+            if (i == 300) {
+                stim_t at = sim_stim_attract(both[k], shape_point(10, 10));
+                CHECK(sim_stim_add(both[k], &at, 0, NULL, NULL) == PH_OK);
+                CHECK(sim_set_param(both[k], "RA", 30, NULL) == PH_OK);
+            }
+            if (i == 600)
+                CHECK(sim_place(both[k], SIM_PLACE_START, NULL, 10, NULL) == PH_OK);
+            sim_step(both[k]);
+            if (sim_step_count(both[k]) % 10 == 0) {
+                sim_view v = sim_get_view(both[k]);
+                CHECK(blob_analyze(tr[k], &v) == PH_OK);
+            }
+        }
+    CHECKF(sim_hash(c) == sim_hash(s), "%016" PRIx64 " vs %016" PRIx64, sim_hash(c), sim_hash(s));
+    CHECK(same_blobs(t, t2));
+    /* The lineage went on: a tracker started afresh would know none of it. */
+    lineage = false;
+    for (uint32_t i = 0; i < blob_count(t2); i++)
+        lineage |= blob_at(t2, i)->id > 1 || blob_at(t2, i)->nabsorbed != 0;
+    CHECK(lineage);
+    snap_buf_free(&b);
+    sim_destroy(s), sim_destroy(c);
+    blob_tracker_destroy(t), blob_tracker_destroy(t2);
+}
+
+static void test_reseed_forks(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(100, &t);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    sim_t *c = load_all(&b, NULL, NULL), *d = load_all(&b, NULL, NULL);
+    sim_reseed(d, 5);
+    world_run(c, 100), world_run(d, 100), world_run(s, 100);
+    CHECK(sim_hash(c) == sim_hash(s));
+    CHECK(sim_hash(d) != sim_hash(s));
+    CHECK(sim_seed(d) == 5);
+    snap_buf_free(&b);
+    sim_destroy(s), sim_destroy(c), sim_destroy(d);
+    blob_tracker_destroy(t);
+}
+
+/* find_section returns the offset of the section head called tag in b. */
+static size_t find_section(const snap_buf *b, const char *tag)
+{
+    for (uint32_t i = 0; i < b->nsec; i++)
+        if (!memcmp(b->p + b->sec[i], tag, 4))
+            return b->sec[i];
+    return 0;
+}
+
+static void test_bit_flip_names_section(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(50, &t);
+    snap_buf b;
+    save_all(s, t, &b);
+    const char *tags[] = {"PARM", "SIMS", "ARNA", "PART", "TRAL", "STIM", "BLOB"};
+    for (size_t i = 0; i < sizeof tags / sizeof tags[0]; i++) {
+        size_t at = find_section(&b, tags[i]);
+        size_t len = 0;
+        for (int k = 0; k < 8; k++)
+            len |= (size_t)b.p[at + 8 + k] << (8 * k);
+        /* A bit of the payload's middle, and of the section's length. */
+        const size_t spots[] = {at + 16 + len / 2, at + 8};
+        for (int k = 0; k < 2; k++) {
+            b.p[spots[k]] ^= 0x10;
+            snap_file f;
+            ph_msg m;
+            ph_err e = snap_open(b.p, b.len, &f, &m);
+            CHECKF(e == PH_EFORMAT && strstr(m.text, tags[i]), "%s: %s", tags[i], m.text);
+            b.p[spots[k]] ^= 0x10;
+        }
+    }
+    snap_file f;
+    CHECK(snap_open(b.p, b.len, &f, NULL) == PH_OK);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+static void test_frame_refusals(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    save_all(s, t, &b);
+    snap_file f;
+    ph_msg m;
+    /* truncated, trailing bytes, wrong magic, newer version, damaged header */
+    CHECK(snap_open(b.p, b.len - 1, &f, &m) == PH_EFORMAT && strstr(m.text, "truncated"));
+    uint8_t *more = malloc(b.len + 3);
+    memcpy(more, b.p, b.len);
+    memset(more + b.len, 0, 3);
+    CHECK(snap_open(more, b.len + 3, &f, &m) == PH_EFORMAT && strstr(m.text, "trailing"));
+    free(more);
+    b.p[0] ^= 1;
+    CHECK(snap_open(b.p, b.len, &f, &m) == PH_EFORMAT && strstr(m.text, "magic"));
+    b.p[0] ^= 1;
+    b.p[8] = 2;
+    CHECK(snap_open(b.p, b.len, &f, &m) == PH_EFORMAT && strstr(m.text, "newer"));
+    b.p[8] = 1;
+    b.p[20] ^= 4; /* the step, under the header's checksum */
+    CHECK(snap_open(b.p, b.len, &f, &m) == PH_EFORMAT && strstr(m.text, "header checksum"));
+    b.p[20] ^= 4;
+    CHECK(snap_open(b.p, b.len, &f, &m) == PH_OK);
+    CHECK(snap_open(b.p, 10, &f, &m) == PH_EFORMAT && strstr(m.text, "offset"));
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* reseal recomputes the checksums after an edit of the content. */
+static void reseal(snap_buf *b)
+{
+    snap_seal(b);
+}
+
+static void test_impossible_content_refused(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    save_all(s, t, &b);
+    ph_msg m;
+    sim_view v = sim_get_view(s);
+    size_t part = find_section(&b, "PART") + 16 + 4; /* the first particle record */
+    /* onto a wall: the wall at x = 30, y = 0 */
+    uint8_t keep[16];
+    memcpy(keep, b.p + part, 16);
+    b.p[part + 12] = 30, b.p[part + 13] = 0, b.p[part + 14] = 0, b.p[part + 15] = 0;
+    reseal(&b);
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "PART") && strstr(m.text, "wall"));
+    /* onto another particle's cell */
+    memcpy(b.p + part + 12, &v.p[1].x, 2);
+    memcpy(b.p + part + 14, &v.p[1].y, 2);
+    reseal(&b);
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "another particle"));
+    /* a position off the lattice */
+    memcpy(b.p + part, keep, 16);
+    float far = 1e9f;
+    memcpy(b.p + part, &far, 4);
+    reseal(&b);
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "off the lattice"));
+    memcpy(b.p + part, keep, 16);
+    /* a negative trail */
+    size_t tral = find_section(&b, "TRAL") + 16;
+    float neg = -1.0f, tk;
+    memcpy(&tk, b.p + tral, 4);
+    memcpy(b.p + tral, &neg, 4);
+    reseal(&b);
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "TRAL"));
+    memcpy(b.p + tral, &tk, 4);
+    /* a parameter out of range: SA is the first, after its count and name */
+    size_t parm = find_section(&b, "PARM") + 16 + 4 + 2 + 2;
+    double sa, big = 500;
+    memcpy(&sa, b.p + parm, 8);
+    memcpy(b.p + parm, &big, 8);
+    reseal(&b);
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "PARM") && strstr(m.text, "SA"));
+    memcpy(b.p + parm, &sa, 8);
+    reseal(&b);
+    sim_t *c = load_all(&b, NULL, &m);
+    CHECKF(c && sim_hash(c) == sim_hash(s), "%s", m.text);
+    sim_destroy(c);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* Every byte of the model's sections decides the future (but the last motor stage's
+ * move count, a statistic). So any change to one that still loads must change sim_hash:
+ * one bit of every byte is flipped in turn, resealed and loaded. A change that loads
+ * and hashes the same is state the hash does not cover. */
+static void test_hash_covers_snapshot(void)
+{
+    params_t p = params_default();
+    ph_msg m;
+    arena_t *a = arena_box(12, 10, &m);
+    arena_set(a, 2, 2, ARENA_START);
+    sim_t *s = sim_create(a, &p, 3, &m);
+    arena_destroy(a);
+    world_blob(s, 6, 5, 12);
+    stim_t at = sim_stim_attract(s, shape_point(3, 3));
+    at.capacity = 50;
+    stim_t li = sim_stim_light(shape_disc(8, 8, 2), 0.5);
+    snprintf(li.owner, sizeof li.owner, "ab");
+    CHECK(sim_stim_add(s, &at, 0, NULL, NULL) == PH_OK);
+    CHECK(sim_stim_add(s, &li, 0, NULL, NULL) == PH_OK);
+    world_run(s, 7);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    uint64_t h0 = sim_hash(s);
+    size_t sims = find_section(&b, "SIMS") + 16, moves_last = sims + 40;
+    int loaded = 0, unhashed = 0;
+    for (size_t i = SNAP_HEADER_BYTES; i < b.len; i++) {
+        bool head = false;
+        for (uint32_t k = 0; k < b.nsec; k++)
+            head |= i >= b.sec[k] && i < b.sec[k] + 16;
+        if (head || (i >= moves_last && i < moves_last + 4))
+            continue;
+        uint8_t bit = (uint8_t)(1u << (i % 8));
+        b.p[i] ^= bit;
+        /* the header's counts are checked against the sections: keep them agreeing */
+        reseal(&b);
+        sim_t *c = load_all(&b, NULL, NULL);
+        if (c) {
+            loaded++;
+            if (sim_hash(c) == h0) {
+                unhashed++;
+                fprintf(stderr, "  byte %zu (bit %u) changes the state but not the hash\n", i,
+                        bit);
+            }
+            sim_destroy(c);
+        }
+        b.p[i] ^= bit;
+    }
+    CHECKF(unhashed == 0, "%d of %d loadable changes were not hashed", unhashed, loaded);
+    CHECKF(loaded > 500, "only %d changes loaded", loaded);
+    snap_buf_free(&b);
+    sim_destroy(s);
+}
+
+static void test_writer_reader(void)
+{
+    snap_buf b;
+    snap_buf_init(&b, 0);
+    snap_begin(&b, "TEST");
+    snap_u8(&b, 0xab), snap_u16(&b, 0x1234), snap_u32(&b, 0xdeadbeef);
+    snap_u64(&b, UINT64_C(0x0102030405060708)), snap_f32(&b, 1.5f), snap_f64(&b, -2.25);
+    snap_str(&b, "hello");
+    snap_end(&b);
+    snap_header h = {0};
+    snap_finish(&b, &h);
+    snap_seal(&b);
+    /* little-endian on the wire, whatever the host */
+    CHECK(b.p[SNAP_HEADER_BYTES + 16 + 1] == 0x34 && b.p[SNAP_HEADER_BYTES + 16 + 2] == 0x12);
+    snap_file f;
+    snap_reader r;
+    CHECK(snap_open(b.p, b.len, &f, NULL) == PH_OK);
+    CHECK(snap_section_reader(&f, "TEST", &r, NULL) == PH_OK);
+    CHECK(snap_get_u8(&r) == 0xab && snap_get_u16(&r) == 0x1234);
+    CHECK(snap_get_u32(&r) == 0xdeadbeef && snap_get_u64(&r) == UINT64_C(0x0102030405060708));
+    CHECK(snap_get_f32(&r) == 1.5f && snap_get_f64(&r) == -2.25);
+    char s[8];
+    snap_get_str(&r, s, sizeof s);
+    CHECK(!strcmp(s, "hello") && snap_done(&r, NULL) == PH_OK);
+    CHECK(snap_get_u8(&r) == 0 && r.bad); /* past the end: zero, and bad */
+    ph_msg m;
+    CHECK(snap_section_reader(&f, "NONE", &r, &m) == PH_EFORMAT && strstr(m.text, "NONE"));
+    /* the checksum is zlib's crc32 over tag, length and payload */
+    uLong c = crc32(0, b.p + SNAP_HEADER_BYTES, 4);
+    c = crc32(c, b.p + SNAP_HEADER_BYTES + 8, 8);
+    c = crc32(c, b.p + SNAP_HEADER_BYTES + 16, (uInt)(b.len - SNAP_HEADER_BYTES - 16));
+    uint32_t stored = 0;
+    for (int k = 0; k < 4; k++)
+        stored |= (uint32_t)b.p[SNAP_HEADER_BYTES + 4 + k] << (8 * k);
+    CHECK(stored == (uint32_t)c);
+    snap_buf_free(&b);
+}
+
+static const tcase cases[] = {
+    {"writer_reader", test_writer_reader},
+    {"round_trip_same_future", test_round_trip_same_future},
+    {"reseed_forks", test_reseed_forks},
+    {"bit_flip_names_section", test_bit_flip_names_section},
+    {"frame_refusals", test_frame_refusals},
+    {"impossible_content_refused", test_impossible_content_refused},
+    {"hash_covers_snapshot", test_hash_covers_snapshot},
+    {NULL, NULL},
+};
+
+int main(int argc, char **argv)
+{
+    return tcase_main(cases, argc, argv);
+}
