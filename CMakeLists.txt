@@ -51,6 +51,8 @@ endif()
 # PHYSARUM_CORE_ONLY does not look for them at all.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
+# zlib's crc32 checksums the snapshots' sections (server/core/snap.c).
+pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
 if(NOT PHYSARUM_CORE_ONLY)
   pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
   pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)

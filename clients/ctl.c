@@ -64,6 +64,9 @@ static const spec specs[] = {
     {"barrier-join", "barrier_join", {"quorum"}, 0, false},
     {"barrier-leave", "barrier_leave", {0}, 0, false},
     {"barrier-step", "barrier_step", {"n"}, 0, false},
+    {"save", "save", {"name"}, 0, false},
+    {"load", "load", {"name"}, 1, false},
+    {"snapshots", "snapshots", {0}, 0, false},
 };
 
 static void usage(FILE *f)
@@ -86,6 +89,7 @@ static void usage(FILE *f)
                "  discover [--lcm-url U] [--seconds S]   every daemon heard on the LCM group in S\n"
                "                  seconds (3): one JSON object each (prefix, endpoint, ...)\n"
                "  telemetry [--frame_hz F] [--frame_every N] [--frame_max_bytes B] [--blobs_every N] ...\n"
+               "  save [NAME] | load NAME [--ignore_config_hash true] | snapshots\n"
                "CURVE: --server-key the daemon's public key (Z85, or its .pub file), --key this\n"
                "  client's secret key file (physarum-keygen NAME makes NAME.key and NAME.pub).\n"
                "Defaults: --endpoint tcp://127.0.0.1:7700 --timeout 10 (seconds),\n"
@@ -150,7 +154,7 @@ static const char *const known_fields[] = {
     "params",    "steps_per_s", "seed",      "kind",      "x0",         "y0",
     "downsample", "scale",    "frame_hz",    "frame_max_bytes", "frame_downsample",
     "blobs_every", "blobs_hz", "frame_every", "hash",     "id",        "cmd",
-    "quorum",    "commands"};
+    "quorum",    "commands",  "ignore_config_hash"};
 
 static msgpack_packer *field(request *r, const char *key)
 {
@@ -223,8 +227,11 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
             }
             pack_token(field(r, a + 2), argv[++i]);
         } else if (npos < 4 && s->pos[npos]) {
-            if (!strcmp(s->pos[npos], "name"))
+            if (!strcmp(s->pos[npos], "name")) { /* a name, even one made of digits */
                 snprintf(r->param, sizeof r->param, "%s", a);
+                phc_pack_str(field(r, s->pos[npos++]), a);
+                continue;
+            }
             pack_token(field(r, s->pos[npos++]), a);
         } else {
             fprintf(stderr, "physarum-ctl: unexpected argument '%s' for %s\n", a, s->name);

@@ -8,13 +8,13 @@ function(physarum_core_library name)
   set(dir ${PROJECT_SOURCE_DIR}/server/core)
   add_library(${name} STATIC
     ${dir}/ph_err.c ${dir}/rng.c ${dir}/params.c ${dir}/shape.c ${dir}/image.c ${dir}/arena.c
-    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c)
+    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c ${dir}/snap.c)
   target_include_directories(${name} PUBLIC ${dir})
   target_compile_options(${name} PRIVATE ${PHYSARUM_DETERMINISM_FLAGS})
   if(arg_BASELINE OR PHYSARUM_BASELINE_ONLY)
     target_compile_definitions(${name} PRIVATE PHYSARUM_NO_CLONES)
   endif()
-  target_link_libraries(${name} PUBLIC PkgConfig::PNG m)
+  target_link_libraries(${name} PUBLIC PkgConfig::PNG PkgConfig::ZLIB m)
 endfunction()
 physarum_core_library(physarum_core)
 
@@ -26,10 +26,10 @@ endif()
 # (LCM) and the command socket (ZeroMQ). A library, so tests and fuzzers link them too.
 add_library(physarum_daemon STATIC
   daemon/log.c daemon/keys.c daemon/dupkey.c daemon/config.c daemon/proto.c daemon/cmd.c daemon/tele.c daemon/conn.c daemon/srv.c daemon/endpoint.c
-  daemon/world.c daemon/physd.c)
+  daemon/world.c daemon/physd.c daemon/journal.c daemon/persist.c daemon/recover.c)
 target_include_directories(physarum_daemon PUBLIC daemon)
 target_link_libraries(physarum_daemon PUBLIC physarum_core physarum_msgs
-  PkgConfig::ZMQ PkgConfig::MSGPACK PkgConfig::CJSON)
+  PkgConfig::ZMQ PkgConfig::MSGPACK PkgConfig::CJSON Threads::Threads)
 
 add_executable(physarumd daemon/main.c)
 target_link_libraries(physarumd PRIVATE physarum_daemon)

@@ -129,6 +129,10 @@ static const field status_fields[] = {
     FLD(T, auth, F_STR, "curve or none"),
     FLD(T, width, F_I32, "the lattice's width, cells"),
     FLD(T, height, F_I32, "the lattice's height, cells"),
+    FLD(T, durable_step, F_I64, "the step of the last journal record on disk; -1: no persistence"),
+    FLD(T, journal_bytes, F_I64, "the current journal's size, bytes"),
+    FLD(T, last_snapshot, F_STR, "the last snapshot written; empty: none yet"),
+    FLD(T, persistence_error, F_STR, "persistence's last error; empty: none"),
     END};
 #undef T
 

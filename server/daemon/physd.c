@@ -13,6 +13,7 @@
 #include "cmd.h"
 #include "log.h"
 #include "tele.h"
+#include "persist.h"
 
 #include <stdlib.h>
 
@@ -44,6 +45,7 @@ void physd_destroy(physd *d)
 {
     if (!d)
         return;
+    persist_close(d->persist);
     world_destroy(d->world);
     cfg_destroy(d->cfg);
     free(d);
@@ -57,6 +59,10 @@ static void on_finished(void *ctx, void *tok, uint64_t done, uint64_t asked, con
     token *t = tok;
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
+    if (!why)
+        world_blobs_now(d->world); /* the reply's analysis, journaled before the marker */
+    if (done && d->persist) /* the steps the reply acknowledges are on disk first */
+        persist_mark(d->persist, d->world);
     if (why)
         cmd_interrupt_step(d, &t->p, done, why, &out);
     else

@@ -3,6 +3,7 @@
 
 #include "frame.h"
 #include "log.h"
+#include "persist.h"
 
 #include "physarum_blobs_t.h"
 #include "physarum_event_t.h"
@@ -285,6 +286,8 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
 {
     char mode[16]; /* a copy: see copy_text */
     snprintf(mode, sizeof mode, "%s", cfg_mode_name(world_mode(d->world)));
+    persist_status ps;
+    persist_get_status(d->persist, &ps);
     physarum_status_t m = {
         .utime = utime_now(),
         .step = (int64_t)sim_step_count(world_sim(d->world)),
@@ -310,6 +313,10 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .auth = (char *)(d->cfg->curve ? "curve" : "none"),
         .width = sim_get_view(world_sim(d->world)).w,
         .height = sim_get_view(world_sim(d->world)).h,
+        .durable_step = ps.on ? (int64_t)ps.durable_step : -1,
+        .journal_bytes = (int64_t)ps.journal_bytes,
+        .last_snapshot = ps.last_snapshot,
+        .persistence_error = ps.error,
     };
     char ch[64];
     tele_channel(t, "STATUS", ch, sizeof ch);

@@ -107,7 +107,7 @@ static payload status(void)
                            1500, 1, 1,   0,   0,
                            0,    0, 0,   0,   0,
                            1,    0, 0, 0, "\x1b[2JPHYSARUM_", "tcp://\x1b[31mevil:1", "none",
-                           100, 100};
+                           100, 100, -1, 0, "", ""};
     payload out = {malloc(512), 0};
     out.len = physarum_status_t_encode(out.p, 0, 512, &m);
     return out;

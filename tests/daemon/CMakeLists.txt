@@ -16,3 +16,12 @@ set_tests_properties(daemon.world PROPERTIES TIMEOUT 60 LABELS unit)
 # The command table as JSON, for clients' tests (clients/python/tests/test_commands.py).
 add_executable(cmd_table cmd_table.c)
 target_link_libraries(cmd_table PRIVATE physarum_daemon)
+
+# Persistence on real files, in process (persist.c, recover.c, journal.c): copies of a
+# live data directory recover exactly, a journal cut at every byte of its last record,
+# damage refused or fallen back from, save and load.
+add_executable(persist_test persist_test.c)
+target_include_directories(persist_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_link_libraries(persist_test PRIVATE physarum_daemon)
+add_test(NAME daemon.persist COMMAND persist_test)
+set_tests_properties(daemon.persist PROPERTIES TIMEOUT 120 LABELS unit)

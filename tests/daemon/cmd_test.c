@@ -22,6 +22,7 @@
 
 #include <cJSON.h>
 #include <ctype.h>
+#include <dirent.h>
 #include <inttypes.h>
 #include <math.h>
 #include <stdlib.h>
@@ -57,6 +58,11 @@ static const char NO_FRAME_HZ[] =
 /* An arena read from an image (image_config, written at start): white, its bottom rows
  * grey (the start region). */
 static char image_dir[64], image_path[128], image_config[512];
+
+/* A world with a data directory (persist_config, under image_dir): each row of it starts
+ * on an empty directory (clear_data). */
+static char data_dir[96], persist_config[1024];
+static void clear_data(void);
 
 /* ---- requests as text ---------------------------------------------------------------- */
 
@@ -324,7 +330,8 @@ static bool same_fields(const msgpack_object *a, const msgpack_object *b, const 
 /* snap_same checks that nothing a client can see changed between a and b. */
 static void snap_same(const snapshot *a, const snapshot *b, const char *label)
 {
-    static const char *const counters[] = {"commands_served", "commands_rejected", NULL};
+    static const char *const counters[] = {"commands_served", "commands_rejected",
+                                           "journal_bytes", "durable_step", NULL};
     static const char *const none[] = {NULL};
     CHECKF(a->hash == b->hash, "%s: state hash %016" PRIx64 " -> %016" PRIx64, label, a->hash,
            b->hash);
@@ -873,6 +880,32 @@ static const cmd_case cases[] = {
     {.before = "[{'cmd': 'barrier_join'}]",
      .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'nonsense'}]}",
      .refused = "unknown_name commands"},
+    /* -- snapshots (persist_config has a data directory, BASE none) -- */
+    {.config = persist_config,
+     .before = "[{'cmd': 'step', 'n': 2}]",
+     .req = "{'cmd': 'save', 'name': 'condensed-1'}",
+     .want = "{'name': 'condensed-1', 'snapshot_step': 2, 'state_hash': '~hex16', 'bytes': '~int'}",
+     .then = "[[{'cmd': 'snapshots'}, {'snapshots': '~array'}]]"},
+    {.config = persist_config, .req = "{'cmd': 'save'}", .want = "{'name': '~str'}"},
+    {.req = "{'cmd': 'save', 'name': 'a'}", .refused = "bad_state"},
+    {.config = persist_config, .req = "{'cmd': 'save', 'name': '../out'}",
+     .refused = "invalid_argument name"},
+    {.config = persist_config, .req = "{'cmd': 'save', 'name': '/etc/passwd'}",
+     .refused = "invalid_argument name"},
+    {.config = persist_config, .req = "{'cmd': 'save', 'name': 7}", .refused = "wrong_type name"},
+    {.config = persist_config,
+     .before = "[{'cmd': 'save', 'name': 'start'}, {'cmd': 'step', 'n': 3}]",
+     .req = "{'cmd': 'load', 'name': 'start'}",
+     .want = "{'name': 'start', 'snapshot_step': 0, 'state_hash': '~hex16'}",
+     .then = "[[{'cmd': 'status'}, {'step': 0}]]"},
+    {.req = "{'cmd': 'load', 'name': 'start'}", .refused = "bad_state"},
+    {.config = persist_config, .req = "{'cmd': 'load', 'name': 'nothing-saved'}",
+     .refused = "not_found name"},
+    {.config = persist_config, .req = "{'cmd': 'load', 'name': '..'}",
+     .refused = "invalid_argument name"},
+    {.config = persist_config, .req = "{'cmd': 'load'}", .refused = "missing_field name"},
+    {.config = persist_config, .req = "{'cmd': 'snapshots'}", .want = "{'snapshots': '~array'}"},
+    {.req = "{'cmd': 'snapshots'}", .refused = "bad_state"},
     /* -- step -- */
     {.req = "{'cmd': 'step', 'n': 3}",
      .want = "{'step': 3, 'blobs': '~array', 'strays': '~int', 'blobs_step': 3,"
@@ -1066,6 +1099,8 @@ static void run_case(const cmd_case *k, int64_t id)
     ph_msg msg;
     if (k->config == image_config)
         write_image(48, 48);
+    if (k->config == persist_config)
+        clear_data();
     char config[2048];
     json_text(k->config ? k->config : BASE, 0, config, sizeof config);
     memd *m = memd_open(config, INSTANCE, &msg);
@@ -1386,6 +1421,30 @@ static void remove_image(void)
     unlink(image_path);
 }
 
+/* remove_tree removes path and what it holds (a data directory: files and one level of
+ * subdirectories, saved/). */
+static void remove_tree(const char *path)
+{
+    DIR *d = opendir(path);
+    struct dirent *e;
+    while (d && (e = readdir(d))) {
+        if (!strcmp(e->d_name, ".") || !strcmp(e->d_name, ".."))
+            continue;
+        char sub[512];
+        snprintf(sub, sizeof sub, "%s/%s", path, e->d_name);
+        if (unlink(sub) != 0)
+            remove_tree(sub);
+    }
+    if (d)
+        closedir(d);
+    rmdir(path);
+}
+
+static void clear_data(void)
+{
+    remove_tree(data_dir);
+}
+
 static void make_image_config(void)
 {
     snprintf(image_dir, sizeof image_dir, "/tmp/cmd_test.XXXXXX");
@@ -1397,6 +1456,12 @@ static void make_image_config(void)
              " 'setup': [{'cmd': 'add_blob', 'x': 24, 'y': 24, 'n': 200}],"
              " 'commands': {'max_frame_bytes': 4096}, 'telemetry': {'frame_max_bytes': 4096}}",
              image_path);
+    snprintf(data_dir, sizeof data_dir, "%s/data", image_dir);
+    char base[sizeof BASE];
+    snprintf(base, sizeof base, "%s", BASE);
+    base[strlen(base) - 1] = 0; /* BASE with one more section */
+    snprintf(persist_config, sizeof persist_config,
+             "%s, 'persistence': {'dir': '%s', 'fsync': 'always'}}", base, data_dir);
 }
 
 /* get's describe gives every parameter's type and range from the parameter table (the
@@ -1449,6 +1514,7 @@ int main(int argc, char **argv)
     make_image_config();
     int rc = tcase_main(tests, argc, argv);
     remove_image();
+    clear_data();
     rmdir(image_dir);
     return rc;
 }

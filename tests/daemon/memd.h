@@ -11,6 +11,7 @@
 #define MEMD_H
 
 #include "cmd.h"
+#include "persist.h"
 #include "proto.h"
 
 #include <inttypes.h>
@@ -23,18 +24,26 @@ typedef struct {
 } memd;
 
 /* memd_open builds a daemon from config text as physarumd's start does (physd_create:
- * mode, rate and seed from the config, then the setup), with no sockets and no
- * telemetry. NULL with msg when the config or its setup is refused. */
+ * mode, rate and seed from the config, then the setup; with persistence.dir set, its
+ * recovery from that directory and a new journal), with no sockets and no telemetry.
+ * NULL with msg when the config, its setup or its data directory is refused. */
 static inline memd *memd_open(const char *config_text, uint64_t instance, ph_msg *msg)
 {
     memd *m = calloc(1, sizeof *m);
     cfg_t *cfg = m ? cfg_parse(config_text, strlen(config_text), "memd", ".", msg) : NULL;
     if (!m)
         ph_fail(msg, PH_ENOMEM, "no memory for the daemon");
-    if (cfg && (m->d = physd_create(cfg, instance, msg))) /* owns cfg from here */
-        return m;
-    free(m);
-    return NULL;
+    if (!cfg || !(m->d = physd_create(cfg, instance, msg))) { /* owns cfg from here */
+        free(m);
+        return NULL;
+    }
+    persist_start none = {0};
+    if (persist_open(m->d, &none, msg) || persist_begin(m->d, msg)) {
+        physd_destroy(m->d);
+        free(m);
+        return NULL;
+    }
+    return m;
 }
 
 static inline void memd_close(memd *m)

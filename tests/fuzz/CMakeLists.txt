@@ -4,7 +4,7 @@
 # Without PHYSARUM_FUZZ the same entry points are built as replay_* programs, and ctest
 # runs them over the seed corpus and the kept reproducers (tests/fuzz/regressions/TARGET/),
 # each reproducer NAME with the outcome it must get recorded in NAME.expect (replay.c).
-foreach(t command config image)
+foreach(t command config image snapshot journal)
   if(PHYSARUM_FUZZ)
     set(exe fuzz_${t})
     add_executable(${exe} fuzz_${t}.c)
@@ -81,3 +81,8 @@ endforeach()
 add_executable(lcm_seeds lcm_seeds.c)
 target_include_directories(lcm_seeds PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
 target_link_libraries(lcm_seeds PRIVATE phc)
+
+# persist_seeds writes the seeds of fuzz_snapshot and fuzz_journal; run by hand when a
+# format of msgs/SNAPSHOT.md changes.
+add_executable(persist_seeds persist_seeds.c)
+target_link_libraries(persist_seeds PRIVATE physarum_daemon)

@@ -73,7 +73,8 @@ LAYOUTS = {
                                         "frames_skipped", "publish_errors", "seed",
                                         "config_hash", "state_hash", "instance_id")]
                 + [("prefix", "str"), ("endpoint", "str"), ("auth", "str"), ("width", "i32"),
-                   ("height", "i32")],
+                   ("height", "i32"), ("durable_step", "i64"), ("journal_bytes", "i64"),
+                   ("last_snapshot", "str"), ("persistence_error", "str")],
     "event_t": [("utime", "i64"), ("step", "i64"), ("client", "str"), ("command", "str"),
                 ("args", "str"), ("result", "str"), ("message", "str")],
 }

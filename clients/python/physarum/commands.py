@@ -84,6 +84,13 @@ COMMANDS = (
          "state_hash."),
     _cmd("reset", "seed:int", ("seed",),
          "Rebuild the world from the configuration at step 0. Reply: seed."),
+    _cmd("save", "name:str", ("name",),
+         "Write a snapshot of the world into the data directory (a name of letters, digits, "
+         "'-', '_' and '.'; default the step). Reply: name, snapshot_step, state_hash, bytes."),
+    _cmd("load", "name:str! ignore_config_hash:bool", ("name",),
+         "Replace the world by a saved snapshot (ignore_config_hash=True for one of "
+         "another config). Reply: name, snapshot_step, state_hash, bytes."),
+    _cmd("snapshots", "", (), "The snapshots of the data directory. Reply: snapshots, total."),
     _cmd("status", "hash:bool", (),
          "The daemon's status (with hash=True also state_hash)."),
     _cmd("blobs", "", (), "The blobs now. Reply: blobs, strays, blobs_step."),

@@ -195,6 +195,26 @@ def test_barrier(clean):
     assert e.value.code == "bad_state"
 
 
+def test_save_snapshots_load(daemon, tmp_path):
+    # A daemon with a data directory: a world saved, stepped on and loaded back is the
+    # saved one, bit for bit; names are names, not paths.
+    d = daemon(SMALL, args=("--data-dir", str(tmp_path / "data")))
+    with Recorder(d.endpoint, name="pytest-persist") as c:
+        c.step(5)
+        saved = c.save("five")
+        assert saved["name"] == "five" and saved["snapshot_step"] == 5
+        assert [s["name"] for s in c.snapshots()["snapshots"] if s["name"] == "five"]
+        c.step(7)
+        assert c.status(hash=True)["state_hash"] != saved["state_hash"]
+        loaded = c.load("five")
+        assert loaded["state_hash"] == saved["state_hash"]
+        assert c.status(hash=True)["state_hash"] == saved["state_hash"]
+        assert c.status()["step"] == 5
+        assert refusal("invalid_argument", c.save, "../escape").field == "name"
+        refusal("not_found", c.load, "never-saved")
+    assert not (tmp_path / "escape").exists() and not (tmp_path / "escape.snap").exists()
+
+
 def test_blobs(clean):
     r = clean.blobs()
     b = max(r["blobs"], key=lambda b: b["count"])
