@@ -39,6 +39,12 @@ endif()
 add_executable(lcm_tap integration/lcm_tap.c)
 target_link_libraries(lcm_tap PRIVATE physarum_msgs)
 
+# netns_run.sh itself: the command's exit status comes back, and what it started in the
+# background is gone after it (its PID namespace), so a failed test leaves no daemon.
+add_test(NAME integration.netns_cleanup
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_cleanup_test.sh)
+set_tests_properties(integration.netns_cleanup PROPERTIES TIMEOUT 30 LABELS integration)
+
 add_test(NAME integration.daemon
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/daemon_test.py
