@@ -1259,7 +1259,7 @@ static const command commands[] = {
     {"save", h_save, true, {STR("name")}},
     {"load", h_load, true,
      {{"name", CMD_STR, 0, 0, true, false}, {"ignore_config_hash", CMD_BOOL, 0, 0, false, false}}},
-    {"snapshots", h_snapshots, false, {{NULL}}},
+    {"snapshots", h_snapshots, false, {NO_FIELDS}},
 };
 
 #define NCOMMANDS (sizeof commands / sizeof commands[0])
