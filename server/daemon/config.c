@@ -186,6 +186,7 @@ static const setting persistence_rows[] = {
     U32("snapshot_every_steps", snapshot_every_steps, 0, 4e9),
     U32("keep", keep, 1, 1000),
     U32("max_saved", max_saved, 0, 10000),
+    NUM("save_interval_s", save_interval_s, 0, 3600),
     {NULL, 0, 0, 0, 0},
 };
 
@@ -497,7 +498,8 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
 static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
 {
     static const char *const allowed[] = {"dir", "fsync", "mark_s", "snapshot_every_s",
-                                          "snapshot_every_steps", "keep", "max_saved", NULL};
+                                          "snapshot_every_steps", "keep", "max_saved",
+                                          "save_interval_s", NULL};
     ph_err e = check_object(c, j, "persistence", allowed);
     if (e)
         return e;
@@ -711,6 +713,7 @@ static void set_defaults(cfg_t *cfg)
     cfg->snapshot_every_steps = 50000;
     cfg->keep = 3;
     cfg->max_saved = 64;
+    cfg->save_interval_s = 1;
 }
 
 static ph_err read_seed(ctx *c, cfg_t *cfg, const cJSON *v)

@@ -120,6 +120,8 @@ typedef struct {
     uint32_t snapshot_every_steps; /* 0 = never by steps. Default 50000. */
     uint32_t keep;                 /* automatic snapshots kept. Default 3. */
     uint32_t max_saved;            /* named snapshots (save) at most. Default 64. */
+    double save_interval_s;        /* save and load, which write or read the whole world on
+                                    * the loop, at most once in this long. Default 1. */
     uint64_t hash; /* of the config text */
 } cfg_t;
 

@@ -58,6 +58,7 @@ struct persist {
     bool room_error; /* the error is that the journal could not reserve room */
     uint64_t last_ticks, gen_ticks;
     double gen_time, last_mark, retry_at;
+    double last_user_io; /* when the last save or load began (too_soon); 0 = never */
     char error[200];
     uint8_t *rec;
     size_t rec_cap;
@@ -1082,6 +1083,21 @@ static size_t count_saved(const persist_t *p, const char *name, bool *exists)
     return n;
 }
 
+/* too_soon refuses a save or load within persistence.save_interval_s of the last one:
+ * each serializes (or reads) and fsyncs the whole world on the loop, a few ms at paper
+ * scale and about 0.3 s at 10^6 particles, so without a bound one client sending them
+ * back to back would stall the model and every other client. */
+static ph_err too_soon(persist_t *p, const char *what, ph_msg *msg)
+{
+    double now = now_s(), wait = p->last_user_io + p->cfg->save_interval_s - now;
+    if (p->last_user_io > 0 && wait > 0)
+        return ph_fail(msg, PH_ELIMIT, "%s: one save or load per %g s "
+                       "(persistence.save_interval_s): try again in %.2f s",
+                       what, p->cfg->save_interval_s, wait);
+    p->last_user_io = now;
+    return PH_OK;
+}
+
 ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg)
 {
     persist_t *p = d->persist;
@@ -1101,6 +1117,9 @@ ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg)
     if (count_saved(p, name, &exists) >= p->cfg->max_saved && !exists)
         return ph_fail(msg, PH_ELIMIT, "%u snapshots are saved (persistence.max_saved): replace "
                        "one by saving under its name, or remove some", p->cfg->max_saved);
+    ph_err soon = too_soon(p, "save", msg);
+    if (soon)
+        return soon;
     snap_buf b;
     persist_snapshot(d, 0, &b);
     snap_seal(&b);
@@ -1134,6 +1153,9 @@ ph_err persist_load(physd *d, const char *name, bool ignore_config_hash, persist
         return ph_fail(msg, PH_ENOTFOUND, "no snapshot called %s (see snapshots)", name);
     if (!persist_ready(p, why, sizeof why))
         return ph_fail(msg, PH_EIO, "%s", why);
+    ph_err soon = too_soon(p, "load", msg);
+    if (soon)
+        return soon;
     /* The world as it is, in memory: put back if the load cannot be made durable. */
     snap_buf old;
     persist_snapshot(d, 0, &old);

@@ -61,7 +61,7 @@ static char image_dir[64], image_path[128], image_config[512];
 
 /* A world with a data directory (persist_config, under image_dir): each row of it starts
  * on an empty directory (clear_data). */
-static char data_dir[96], persist_config[1024];
+static char data_dir[96], persist_config[1024], slow_saves_config[1024];
 static void clear_data(void);
 
 /* ---- requests as text ---------------------------------------------------------------- */
@@ -893,6 +893,11 @@ static const cmd_case cases[] = {
     {.config = persist_config, .req = "{'cmd': 'save', 'name': '/etc/passwd'}",
      .refused = "invalid_argument name"},
     {.config = persist_config, .req = "{'cmd': 'save', 'name': 7}", .refused = "wrong_type name"},
+    /* one save or load per persistence.save_interval_s: each writes the whole world */
+    {.config = slow_saves_config, .before = "[{'cmd': 'save', 'name': 'a'}]",
+     .req = "{'cmd': 'save', 'name': 'b'}", .refused = "limit_exceeded"},
+    {.config = slow_saves_config, .before = "[{'cmd': 'save', 'name': 'a'}]",
+     .req = "{'cmd': 'load', 'name': 'a'}", .refused = "limit_exceeded"},
     {.config = persist_config,
      .before = "[{'cmd': 'save', 'name': 'start'}, {'cmd': 'step', 'n': 3}]",
      .req = "{'cmd': 'load', 'name': 'start'}",
@@ -1099,7 +1104,7 @@ static void run_case(const cmd_case *k, int64_t id)
     ph_msg msg;
     if (k->config == image_config)
         write_image(48, 48);
-    if (k->config == persist_config)
+    if (k->config == persist_config || k->config == slow_saves_config)
         clear_data();
     char config[2048];
     json_text(k->config ? k->config : BASE, 0, config, sizeof config);
@@ -1461,7 +1466,10 @@ static void make_image_config(void)
     snprintf(base, sizeof base, "%s", BASE);
     base[strlen(base) - 1] = 0; /* BASE with one more section */
     snprintf(persist_config, sizeof persist_config,
-             "%s, 'persistence': {'dir': '%s', 'fsync': 'always'}}", base, data_dir);
+             "%s, 'persistence': {'dir': '%s', 'fsync': 'always', 'save_interval_s': 0}}",
+             base, data_dir);
+    snprintf(slow_saves_config, sizeof slow_saves_config,
+             "%s, 'persistence': {'dir': '%s', 'save_interval_s': 60}}", base, data_dir);
 }
 
 /* get's describe gives every parameter's type and range from the parameter table (the

@@ -86,7 +86,8 @@ static const char config_fmt[] =
     " \"run\": {\"mode\": \"running\", \"rate\": 0},"
     " \"telemetry\": {\"enabled\": false},"
     " \"persistence\": {\"dir\": \"%s\", \"fsync\": \"%s\", \"mark_s\": 0.1,"
-    "                   \"snapshot_every_s\": 0, \"snapshot_every_steps\": %d, \"keep\": 50}}";
+    "                   \"snapshot_every_s\": 0, \"snapshot_every_steps\": %d, \"keep\": 50,"
+    "                   \"save_interval_s\": 0}}";
 
 /* The config of the live daemon of a case: recovered copies are built of the same text
  * (the same config hash), without persistence of their own. */

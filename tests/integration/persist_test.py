@@ -137,7 +137,8 @@ def small(data_dir=None, fsync="always", mode="running", rate=2000, every=3000, 
          "commands": {"max_stimuli_per_client": 64, "max_step": 1000000}}
     if data_dir:
         c["persistence"] = {"dir": data_dir, "fsync": fsync, "mark_s": 0.2,
-                            "snapshot_every_s": 0, "snapshot_every_steps": every, "keep": 1000}
+                            "snapshot_every_s": 0, "snapshot_every_steps": every, "keep": 1000,
+                            "save_interval_s": 0}
     if extra:
         for k, v in extra.items():
             c.setdefault(k, {}).update(v)

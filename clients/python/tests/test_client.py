@@ -198,7 +198,8 @@ def test_barrier(clean):
 def test_save_snapshots_load(daemon, tmp_path):
     # A daemon with a data directory: a world saved, stepped on and loaded back is the
     # saved one, bit for bit; names are names, not paths.
-    d = daemon(SMALL, args=("--data-dir", str(tmp_path / "data")))
+    d = daemon(dict(SMALL, persistence={"save_interval_s": 0}),
+               args=("--data-dir", str(tmp_path / "data")))
     with Recorder(d.endpoint, name="pytest-persist") as c:
         c.step(5)
         saved = c.save("five")
