@@ -32,6 +32,10 @@ _port = [7900]
 CONFIGS = {}      # figure -> the configs its seed-1 run used, for --write-configs
 CURRENT = [None]  # the figure being run on seed 1, or None
 LAST_STEP = {}    # figure -> the last step of its recorded run
+FORKS = {}        # (config text, step) -> a snapshot of a world of that config at that step
+FORK_DIR = tempfile.TemporaryDirectory(prefix="paper-forks-")
+FORKED = {"worlds": 0, "steps": 0, "seconds": 0.0}  # runs started from a snapshot: their
+# steps not run again, and what running them took where they were run
 
 
 # ---- talking to the daemon -------------------------------------------------------------
@@ -39,7 +43,9 @@ LAST_STEP = {}    # figure -> the last step of its recorded run
 class World:
     """One physarumd in lockstep, on a config dict; every change goes through the protocol."""
 
-    def __init__(self, config, record=None):
+    def __init__(self, config, record=None, keep=False, restore=None):
+        """keep: with a data directory, so that save can keep a fork point; restore: start
+        from that snapshot (physarumd --restore) instead of the config's setup."""
         if CURRENT[0]:
             CONFIGS.setdefault(CURRENT[0], []).append(json.loads(json.dumps(config)))
         self.record = record
@@ -57,12 +63,16 @@ class World:
                 self.endpoint, "--prefix", "P_", "--mode", "lockstep"]
         if not record:
             args.append("--no-telemetry")
+        if keep:
+            args += ["--data-dir", os.path.join(self.tmp.name, "data")]
+        if restore:
+            args += ["--restore", restore]
         self.errlog = open(os.path.join(self.tmp.name, "daemon.log"), "w+")
         self.proc = subprocess.Popen(args, stderr=self.errlog)
         self.sock = zmq.Context.instance().socket(zmq.DEALER)
         self.sock.setsockopt(zmq.LINGER, 0)
         self.sock.connect(self.endpoint)
-        self.step_no = 0
+        self.step_no = self.call(cmd="status")["step"] if restore else 0
 
     def call(self, **req):
         self.sock.send(msgpack.packb(req))
@@ -142,9 +152,8 @@ def scaled(quick, full):
 def fig3a(seed, w):
     """Condensation, then an attractant held beside the blob and removed."""
     side, n = scaled((160, 3000), (256, 9380))
-    r = World(base_config(seed, side, n), w)
+    r, _ = condensed(base_config(seed, side, n), scaled(400, 800), w)
     try:
-        r.step(scaled(400, 800))
         b0 = largest(r.step(10))
         drift_from = (b0["cx"], b0["cy"])
         r.step(scaled(100, 500))
@@ -223,9 +232,9 @@ def fig3b(seed, w):
     side, n, window = scaled((128, 2000, 512), (256, 9380, 1024))
     spectra, out = {}, {}
     for osc in (False, True):
-        r = World(base_config(seed, side, n, osc=False), w if osc else None)
+        r, _ = condensed(base_config(seed, side, n, osc=False), scaled(400, 800),
+                         w if osc else None)
         try:
-            r.step(scaled(400, 800))
             if osc:
                 r.call(cmd="set", params={"oscillatory": True, "pID": 0.05})
                 r.step(300)  # onset within a few hundred steps
@@ -312,11 +321,40 @@ def fig4(seed, w):
         r.close()
 
 
-def twin(config):
+def condensed(config, steps, record=None, control=False):
+    """A World of config at step `steps`, and the blobs there. The same seed and config
+    give the same bits at every step, and a snapshot restores them exactly, so a world
+    that an earlier run of this suite already took there starts from that run's snapshot
+    (physarumd --restore) instead of running the steps again. A recorded run (its montage
+    starts at step 0) and the first run of a config always step from 0; the first keeps
+    its snapshot for the next. control: a control run (twin)."""
+    key = (json.dumps(config, sort_keys=True), steps)
+    if record is None and key in FORKS:
+        path, took = FORKS[key]
+        r = (twin if control else World)(config, restore=path)
+        FORKED["worlds"] += 1
+        FORKED["steps"] += steps
+        FORKED["seconds"] += took
+        return r, r.call(cmd="blobs")["blobs"]
+    make = twin if control else World
+    r = make(config, record, keep=key not in FORKS)
+    t = time.time()
+    blobs = r.step(steps)
+    took = time.time() - t
+    if key not in FORKS:
+        name = f"fork-{len(FORKS)}"
+        r.call(cmd="save", name=name)
+        path = os.path.join(FORK_DIR.name, name + ".snap")
+        os.replace(os.path.join(r.tmp.name, "data", "saved", name + ".snap"), path)
+        FORKS[key] = (path, took)
+    return r, blobs
+
+
+def twin(config, **kw):
     """A World on the same config, left out of the configs written out: a control run."""
     saved, CURRENT[0] = CURRENT[0], None
     try:
-        return World(config)
+        return World(config, **kw)
     finally:
         CURRENT[0] = saved
 
@@ -340,11 +378,12 @@ def fig5(seed, w):
     # Left of centre: drawn to the source the blob travels right, and at the bare lattice
     # edge it would spread along it (see Fig 4) instead of rounding up.
     cfg = base_config(seed, side, n, osc=True, pid=0.05, x=side * scaled(0.35, 0.4))
-    r, c = World(cfg, w), twin(cfg)
+    settle = scaled(400, 1500)  # 9,380 particles take longer to round up
+    r, blobs = condensed(cfg, settle, w)
+    c = None
     try:
-        settle = scaled(400, 1500)  # 9,380 particles take longer to round up
-        b = largest(r.step(settle))
-        c.step(settle)
+        b = largest(blobs)
+        c, _ = condensed(cfg, settle, control=True)  # the same world: forked from r's
         src = (b["x1"] + 10, b["cy"])
         r.call(cmd="attract", x=src[0], y=src[1], radius=2, value=20, covered=2.5,
                capacity=scaled(1500, 3000))
@@ -370,7 +409,8 @@ def fig5(seed, w):
                 "circ_after": statistics.mean(x["circularity"] for x in after)}
     finally:
         r.close()
-        c.close()
+        if c:
+            c.close()
 
 
 def fig6(seed, w):
@@ -750,6 +790,8 @@ def main():
             for x in figs:
                 f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1, four moments of the run "
                         f"(physarum-snap montage):\n\n![fig {x}](fig{x}.png)\n\n")
+    print(f"forks: {FORKED['worlds']} runs started from another run's snapshot, "
+          f"{FORKED['steps']} steps not run again ({FORKED['seconds']:.1f} s where they ran)")
     if known:
         print("known failures: " + ", ".join(sorted(known)))
         now_ok = sorted(k for k in known if k not in {f"{r[0]}.{r[2]}" for r in rows if not r[6]}
