@@ -10,7 +10,10 @@ a threshold judges on every seed.
 
 --quick (the default) runs every figure at a reduced scale for the normal test suite;
 --full runs the paper's scale. --report writes DIR/REPORT.md and a PNG montage per figure
-made by physarum-snap. Run inside a private network namespace (netns_run.sh).
+made by physarum-snap: moments of the measured seed-1 run, chosen by its state (shown()),
+labelled with their steps and captioned in the report. Each figure also has a `picture`
+check (PICTURES): its montage's last panel meets the metrics' conditions, judged on that
+panel's own blob descriptors. Run inside a private network namespace (netns_run.sh).
 The last line is "N passed, N failed".
 """
 import argparse
@@ -31,18 +34,26 @@ A = None  # parsed arguments
 _port = [7900]
 CONFIGS = {}      # figure -> the configs its seed-1 run used, for --write-configs
 CURRENT = [None]  # the figure being run on seed 1, or None
-LAST_STEP = {}    # figure -> the last step of its recorded run
+MOMENTS = {}      # figure -> [(step, caption, state)]: the panels of its seed-1 montage
+CAPTIONS = {}     # figure -> [(step asked, step drawn, caption)], for the report
+# A change of the stimuli reaches STIMULI within 0.1 s (the daemon's STIMULI_GAP_S): a
+# recorded run waits longer after each, so that a montage's overlay is of its panel's step.
+STIMULUS_CMDS = {"attract", "irradiate", "move", "change", "remove", "clear"}
+STIMULI_GAP = 0.15
 
 
 # ---- talking to the daemon -------------------------------------------------------------
 
 class World:
-    """One physarumd in lockstep, on a config dict; every change goes through the protocol."""
+    """One physarumd in lockstep, on a config dict; every change goes through the protocol.
+    main: the figure's measured run, whose moments its montage shows (a control run or a
+    baseline is not)."""
 
-    def __init__(self, config, record=None):
+    def __init__(self, config, record=None, main=True):
         if CURRENT[0]:
             CONFIGS.setdefault(CURRENT[0], []).append(json.loads(json.dumps(config)))
         self.record = record
+        self.main = main and CURRENT[0] is not None
         _port[0] += 1
         self.endpoint = f"tcp://127.0.0.1:{_port[0]}"
         self.tmp = tempfile.TemporaryDirectory()
@@ -62,7 +73,7 @@ class World:
         self.sock = zmq.Context.instance().socket(zmq.DEALER)
         self.sock.setsockopt(zmq.LINGER, 0)
         self.sock.connect(self.endpoint)
-        self.step_no = 0
+        self.step_no, self.blobs = 0, []
 
     def call(self, **req):
         self.sock.send(msgpack.packb(req))
@@ -75,11 +86,13 @@ class World:
         r = msgpack.unpackb(self.sock.recv())
         if not r["ok"]:
             raise RuntimeError(f"{req} refused: {r['message']}")
+        if self.logger and req["cmd"] in STIMULUS_CMDS:
+            time.sleep(STIMULI_GAP)  # the overlay of the next frames shows the change
         return r
 
     def step(self, n):
         r = self.call(cmd="step", n=n)
-        self.step_no = r["step"]
+        self.step_no, self.blobs = r["step"], r["blobs"]
         if self.logger:
             time.sleep(0.06)  # let a frame or two go out at this step
         return r["blobs"]
@@ -89,6 +102,8 @@ class World:
                             self.endpoint, "--lockstep", "--quiet"] + list(args),
                            capture_output=True, text=True, timeout=1800)
         self.step_no = self.call(cmd="status")["step"]
+        if self.logger:  # its last light removed: in STIMULI before the next frames
+            time.sleep(STIMULI_GAP)
         return p.returncode, json.loads(p.stdout.strip().splitlines()[-1])
 
     def frame(self, downsample=1, scale=None):
@@ -101,8 +116,6 @@ class World:
         return [d[y * w:(y + 1) * w] for y in range(r["height"])]
 
     def close(self):
-        if self.record and CURRENT[0]:
-            LAST_STEP[CURRENT[0]] = self.step_no
         self.proc.send_signal(signal.SIGTERM)
         rc = self.proc.wait(20)
         if rc != 0:  # a clean shutdown is part of every run (under LeakSanitizer: no leaks)
@@ -113,6 +126,16 @@ class World:
             self.logger.wait(20)
         self.sock.close()
         self.tmp.cleanup()
+
+
+def shown(r, caption, state, step=None):
+    """Marks a moment of the figure's seed-1 run (this step, or an earlier `step` at which
+    this run stepped) as a panel of its montage: chosen by the run's state, with a caption
+    of what it shows, and `state` (blob descriptors and numbers measured at that step) for
+    the figure's picture check. The last panel is the one the check judges."""
+    if r.main:
+        MOMENTS.setdefault(CURRENT[0], []).append(
+            (r.step_no if step is None else step, caption, state))
 
 
 def largest(blobs):
@@ -151,22 +174,35 @@ def fig3a(seed, w):
         # A resting blob's eccentricity wanders by about 0.1: it is judged over 500 steps.
         pre = [largest(r.step(100)) for _ in range(5)]
         b1 = pre[-1]
+        shown(r, "condensed: a round blob with regular vacancy domains", {"b": b1})
         before, drift = b1["circularity"], dist(drift_from, (b1["cx"], b1["cy"]))
         edge = b1["x1"]
         sid = r.call(cmd="attract", x=min(side - 3, edge + 10), y=b1["cy"], radius=3,
                      value=scaled(100, 300))["stimulus"]
         # A larger blob takes longer to answer: the paper-scale one is held longer.
-        held = [largest(r.step(100)) for _ in range(scaled(6, 20))]
+        held = []
+        for _ in range(scaled(6, 20)):
+            held.append((largest(r.step(100)), r.step_no))
+        most, most_at = max(held, key=lambda h: h[0]["eccentricity"])
+        shown(r, "deformed towards the attractant (red disc: its position)", {"b": most},
+              step=most_at)
+        held = [b for b, _ in held]
         r.call(cmd="remove", stimulus=sid)
         # The paper-scale blob takes 6,000 to 8,000 steps to settle back (measured).
-        r.step(scaled(4000, 8500))
+        settle = scaled(4000, 8500)
+        mid = largest(r.step(settle // 4))
+        shown(r, f"attractant removed {settle // 4} steps ago: recovering", {"b": mid})
+        r.step(settle - settle // 4)
         post = [largest(r.step(100)) for _ in range(5)]
+        ecc_before = statistics.mean(b["eccentricity"] for b in pre)
+        ecc_during = max(b["eccentricity"] for b in held)
+        shown(r, "recovered: its minimal round shape again",
+              {"b": post[-1], "limit": (ecc_before + ecc_during) / 2})
         # Circularity barely notices a pseudopod; the second moments do.
         return {"circularity": before, "drift": drift,
                 "circ_during": min(b["circularity"] for b in held),
                 "circ_after": post[-1]["circularity"],
-                "ecc_before": statistics.mean(b["eccentricity"] for b in pre),
-                "ecc_during": max(b["eccentricity"] for b in held),
+                "ecc_before": ecc_before, "ecc_during": ecc_during,
                 "ecc_after": statistics.mean(b["eccentricity"] for b in post)}
     finally:
         r.close()
@@ -223,14 +259,21 @@ def fig3b(seed, w):
     side, n, window = scaled((128, 2000, 512), (256, 9380, 1024))
     spectra, out = {}, {}
     for osc in (False, True):
-        r = World(base_config(seed, side, n, osc=False), w if osc else None)
+        r = World(base_config(seed, side, n, osc=False), w if osc else None, main=osc)
         try:
-            r.step(scaled(400, 800))
+            b = largest(r.step(scaled(400, 800)))
+            shown(r, "non-oscillatory: regular vacancy domains", {"b": b})
             if osc:
                 r.call(cmd="set", params={"oscillatory": True, "pID": 0.05})
-                r.step(300)  # onset within a few hundred steps
+                # onset within a few hundred steps
+                shown(r, "switched to oscillatory (pID 0.05) 100 steps ago",
+                      {"b": largest(r.step(100))})
+                shown(r, "300 steps on: the measured window begins",
+                      {"b": largest(r.step(200))})
             key = "osc" if osc else "base"
             spectra[key], out[key + "_amplitude"] = spectrum(block_series(r, window, 8))
+            shown(r, f"the end of the {window}-step window whose flux is measured",
+                  {"b": largest(r.blobs), "n": n})
         finally:
             r.close()
     period, strength, at_edge = dominant_period(spectra["osc"], spectra["base"], window)
@@ -244,15 +287,21 @@ def fig3c(seed, w):
     side, n = scaled((256, 3000), (384, 9380))
     out = {}
     for pid in (0.05, 0.01):
-        r = World(base_config(seed, side, n, osc=True, pid=pid), w if pid == 0.01 else None)
+        r = World(base_config(seed, side, n, osc=True, pid=pid), w if pid == 0.01 else None,
+                  main=pid == 0.01)
         try:
             r.step(300)
             b0 = largest(r.step(10))
-            area, cur = [], b0
-            for _ in range(scaled(10, 20)):
+            shown(r, "pID 0.01: the window's start (blue cross: its centroid)", {"b": b0})
+            area, cur, k = [], b0, scaled(10, 20)
+            for i in range(k):
                 cur = largest(r.step(60))
                 area.append(cur["area"])
+                if i == k // 2 - 1:
+                    shown(r, "half-way: the boundary surges, the blob moves", {"b": cur})
             key = "p01" if pid == 0.01 else "p05"
+            shown(r, "the window's end: moved away from where it was",
+                  {"b": cur, "b0": b0, "p05": out.get("p05_move", 0.0)})
             out[key + "_move"] = dist((b0["cx"], b0["cy"]), (cur["cx"], cur["cy"]))
             # Distortion of the boundary: how much the outline surges in and out, as the
             # blob's area changes from one sample to the next, relative to its mean. The
@@ -268,43 +317,66 @@ def fig3c(seed, w):
 
 def fig4(seed, w):
     """A small fragment moving persistently: straightness and speed in the open, and
-    whether it reverses at the wall (turns back whole, rather than spreading along it)."""
-    side = scaled(300, 400)
-    cfg = base_config(seed, side, 900, osc=False, so=9)
-    # The arena's boundary is a wall of cells, as in an arena image: at the bare lattice
-    # edge MODEL.md's rule for off-lattice sensors (+RA) makes fragments spread along it
-    # instead of turning back (README "The paper's experiments").
-    for x, y, w_, h in ((0, 0, side, 3), (0, side - 3, side, 3), (0, 0, 3, side),
-                        (side - 3, 0, 3, side)):
-        cfg["setup"].insert(0, {"cmd": "add_walls", "shape": "rect", "x": x, "y": y, "w": w_,
-                                "h": h})
+    whether it reverses at the arena's boundary (turns back whole, rather than spreading
+    along it).
+
+    The boundary is a wall SO (9) cells thick, the thinnest through which no sensor of a
+    particle on a free cell reaches off the lattice: a particle then perceives the
+    boundary as the paper's particles do an arena image's, as a region without trail,
+    and turns back to its collective. Within SO cells of the lattice's edge, MODEL.md's
+    rule for a sensor off the lattice (rotate +RA, whatever the trail says) takes over
+    instead: every particle there turns the same way, so the fragment runs along the edge,
+    flattens and breaks up (at the bare edge, and with a 1-cell wall). A 3-cell wall
+    leaves that rule 6 cells deep: the fragment turns back, but lingers (README "The
+    paper's experiments" has the measurements)."""
+    side, T = scaled(300, 400), 9
+    # The arena image (configs/paper/arenas/fig4_SIDE.pgm): free, walled by T cells.
+    image = os.path.join(A.source, "configs", "paper", "arenas", f"fig4_{side}.pgm")
+    cfg = base_config(seed, side, 900, osc=False, so=T, arena={"image": image})
+    free = side - 1 - T  # the last free cell
+
+    def wall_gap(x, y):  # cells from the nearest wall's face
+        return min(x - T, y - T, free - x, free - y)
+
     r = World(cfg, w)
     try:
         r.step(300)
         r.call(cmd="set", params={"oscillatory": True, "pID": 0.001})
-        r.step(100)
+        b = largest(r.step(100))
+        shown(r, "a fragment of 900 particles, just switched to pID 0.001", {"b": b})
         pts = []
         for _ in range(scaled(120, 200)):
             b = largest(r.step(25))
-            pts.append((b["cx"], b["cy"], b["id"], b["count"]))
-        ratios, speeds = [], []
+            pts.append((b["cx"], b["cy"], b["id"], b["count"], r.step_no, b))
+        ratios, speeds, first_open = [], [], None
         for i in range(len(pts) - 8):
             win = pts[i:i + 9]
-            if min(min(x, y, side - 1 - x, side - 1 - y) for x, y, _, _ in win) < 30:
+            if min(wall_gap(x, y) for x, y, *_ in win) < 30:
                 continue  # persistence is judged in the open
             path = sum(dist(win[k][:2], win[k + 1][:2]) for k in range(8))
             ratios.append(dist(win[0][:2], win[-1][:2]) / max(1e-9, path))
             speeds.append(path / 200)
+            if first_open is None and ratios[-1] > 0.8:
+                first_open = win[-1]
+        if first_open:
+            shown(r, "moving in a straight line in the open",
+                  {"b": first_open[5]}, step=first_open[4])
         # A reversal: the whole fragment (same id, > 80 % of its particles) comes within
         # 30 cells of a wall and then leaves that band again.
-        reversals, near = 0, False
-        for x, y, bid, count in pts:
-            d = min(x, y, side - 1 - x, side - 1 - y)
+        reversals, near, at_wall = 0, False, None
+        for x, y, bid, count, step, b in pts:
+            d = wall_gap(x, y)
             whole = count > 0.8 * 900 and bid == pts[0][2]
             if whole and d < 30:
                 near = True
+                at_wall = at_wall or (step, b)
             elif whole and near and d > 45:
                 reversals, near = reversals + 1, False
+                if reversals == 1:
+                    shown(r, "at the arena's boundary (a wall SO thick), whole", {"b": at_wall[1]},
+                          step=at_wall[0])
+                    shown(r, "turned back whole: moving away from the wall in the open",
+                          {"b": b, "id": pts[0][2], "gap": d}, step=step)
         return {"straightness": statistics.median(ratios) if ratios else 0.0,
                 "speed": statistics.mean(speeds) if speeds else 0.0, "reversals": reversals,
                 "open_windows": len(ratios)}
@@ -316,7 +388,7 @@ def twin(config):
     """A World on the same config, left out of the configs written out: a control run."""
     saved, CURRENT[0] = CURRENT[0], None
     try:
-        return World(config)
+        return World(config, main=False)
     finally:
         CURRENT[0] = saved
 
@@ -348,14 +420,21 @@ def fig5(seed, w):
         src = (b["x1"] + 10, b["cy"])
         r.call(cmd="attract", x=src[0], y=src[1], radius=2, value=20, covered=2.5,
                capacity=scaled(1500, 3000))
-        engulfed_at, gap0, lead = None, dist(src, (b["cx"], b["cy"])), [0.0]
+        engulfed_at, gap0, lead = None, dist(src, (b["cx"], b["cy"])), [(0.0, 0, b)]
         for i in range(scaled(300, 500)):
             b, bc = largest(r.step(10)), largest(c.step(10))
+            if i == 0:
+                shown(r, "the source placed beside the blob (red disc)", {"b": b})
             stims = r.call(cmd="list")["stimuli"]
             if engulfed_at is None:
-                lead.append(reach(r, b, src[1], side) - reach(c, bc, src[1], side))
+                lead.append((reach(r, b, src[1], side) - reach(c, bc, src[1], side), r.step_no, b))
                 if stims and stims[0]["is_covered"]:
                     engulfed_at = r.step_no
+                    most = max(lead, key=lambda x: x[0])
+                    if most[1]:
+                        shown(r, f"pseudopod: its front {most[0]:.0f} cells further towards "
+                              "the source than the twin's", {"b": most[2]}, step=most[1])
+                    shown(r, "the source engulfed", {"b": b})
             if not stims:
                 break
         exhausted = not stims
@@ -363,10 +442,13 @@ def fig5(seed, w):
         for _ in range(scaled(10, 20)):
             after.append(largest(r.step(100)))
             ctrl.append(largest(c.step(100)))
-        return {"elongation": max(lead), "engulfed": engulfed_at or -1,
+        ecc_control = statistics.mean(x["eccentricity"] for x in ctrl)
+        shown(r, "the source consumed: round again", {"b": after[-1], "ctrl": ecc_control,
+                                                      "exhausted": exhausted})
+        return {"elongation": max(x[0] for x in lead), "engulfed": engulfed_at or -1,
                 "exhausted": int(exhausted), "gap0": gap0,
                 "ecc_after": statistics.mean(x["eccentricity"] for x in after),
-                "ecc_control": statistics.mean(x["eccentricity"] for x in ctrl),
+                "ecc_control": ecc_control,
                 "circ_after": statistics.mean(x["circularity"] for x in after)}
     finally:
         r.close()
@@ -381,12 +463,18 @@ def fig6(seed, w):
         b = largest(r.step(400))
         lit = dict(x=0, y=0, w=b["cx"], h=side)
         r.call(cmd="irradiate", shape="rect", weight=0.5, **lit)
-        frac = []
-        for _ in range(scaled(8, 12)):
+        shown(r, "before the light: the blob at rest", {"b": b})
+        frac, k = [], scaled(8, 12)
+        for i in range(k):
             f = r.call(cmd="frame", kind="occupancy", x0=0, y0=0, w=max(1, int(b["cx"])), h=side,
                        downsample=1)
             inside = sum(f["data"]) / 255
             frac.append(inside / n)
+            if i in (1, k // 2, k - 1):
+                shown(r, ["its left half lit (yellow) 100 steps ago",
+                          "moving out of the light",
+                          "out of the light"][(i > 1) + (i == k - 1)],
+                      {"b": largest(r.blobs), "lit": frac[-1]})
             r.step(100)
         return {"lit_start": frac[0], "lit_end": frac[-1], "lit_mid": frac[len(frac) // 2]}
     finally:
@@ -399,13 +487,18 @@ def fig7a(seed, w):
     r = World(base_config(seed, side, n, osc=True, pid=0.05), w)
     try:
         b = largest(r.step(400))
+        shown(r, f"one blob of {n} particles", {"b": b})
         pid0 = b["id"]
         r.call(cmd="irradiate", shape="rect", x=b["cx"] - 7, y=0, w=14, h=side, weight=0.1)
         for i in range(scaled(30, 40)):
             blobs = [x for x in r.step(50) if x["count"] > 0.2 * n]
+            if i == 1:
+                shown(r, "a band of light (yellow) through its middle: it narrows",
+                      {"b": largest(blobs)})
             if len(blobs) >= 2:
                 break
         parts = sorted(blobs, key=lambda x: -x["count"])
+        shown(r, "cleaved into two blobs", {"parts": parts, "pid0": pid0, "n": n})
         split = len(parts) >= 2
         return {"parts": len(parts), "steps": r.step_no - 400,
                 "smaller_share": parts[1]["count"] / n if split else 0.0,
@@ -423,12 +516,15 @@ def fig7b(seed, w):
     try:
         blobs = sorted(r.step(300), key=lambda b: -b["count"])
         big, small = blobs[0], blobs[1]
+        shown(r, "two blobs; the smaller (right) is pushed by light at its rear", {"b": small})
         rc, summary = r.steer("--blob", str(small["id"]), "--goal", f"{big['cx']},{big['cy']}",
                               "--tolerance", str(math.sqrt(big["area"] / math.pi)),
                               "--max-steps", str(scaled(8000, 12000)), "--every", "20")
         r.call(cmd="clear")
-        after = r.step(300)
+        shown(r, "brought within sensing distance; the light removed", {"b": largest(r.step(20))})
+        after = r.step(280)
         merged = [b for b in after if b["count"] > 0.8 * 3700]
+        shown(r, "fused into one blob", {"merged": merged, "big": big["id"], "small": small["id"]})
         return {"fused": int(bool(merged)),
                 "absorbed": int(bool(merged) and small["id"] in merged[0]["absorbed"]),
                 "kept_larger_id": int(bool(merged) and merged[0]["id"] == big["id"]),
@@ -437,29 +533,52 @@ def fig7b(seed, w):
         r.close()
 
 
-def circularity_later(r, settle, steps):
-    """Mean circularity over `steps` steps after letting the blob settle `settle` steps."""
-    r.step(settle)
-    return statistics.mean(largest(r.step(steps // 4))["circularity"] for _ in range(4))
+def hold_beyond(r, exit_x, h, light_x0, what, window=(600, 1000)):
+    """After arrival: a light over the obstacle behind the blob (x from light_x0 to the
+    exit, the paper's light at its rear, held still) for the re-forming window, sampled
+    every 100 steps. Without it the blob goes back: the push leaves part of it behind
+    the exit (in 8a 6 to 10 %, in 8c up to 42 % among the posts), and the rest follows
+    that part back into the obstacle (README "The paper's experiments"). Returns the samples inside the window and how far
+    behind the exit the blob's centroid came, in blob radii beyond it (min over the
+    window: (cx - exit) / radius)."""
+    r.call(cmd="irradiate", shape="rect", x=light_x0, y=0, w=exit_x - light_x0, h=h, weight=0.1)
+    samples, start = [], r.step_no
+    for k in range(1, window[1] // 100 + 1):
+        b = largest(r.step(100))
+        if k * 100 >= window[0]:
+            samples.append((b, k * 100))
+    clear = min((b["cx"] - exit_x) / math.sqrt(b["area"] / math.pi) for b, _ in samples)
+    # The montage's re-formed panel: the window's sample of median circularity, a typical
+    # moment of what the mean judges (a single sample's circularity wanders by 0.1).
+    typical = sorted(samples, key=lambda s: s[0]["circularity"])[len(samples) // 2]
+    shown(r, f"{typical[1]} steps on: re-formed beyond {what} (light on it behind the blob; "
+          "the window's median circularity)", {"b": typical[0], "exit": exit_x},
+          step=start + typical[1])
+    return [b for b, _ in samples], clear
 
 
 def fig8a(seed, w):
-    """A 52 px blob pushed through a 30 px channel re-forms beyond it."""
+    """A 52 px blob pushed through a 30 px channel (x 120 to 160) re-forms beyond it."""
     cfg = json.load(open(os.path.join(A.source, "configs", "fig8a_channel.json")))
     cfg["seed"] = seed
     cfg["arena"]["image"] = os.path.join(A.source, "configs", "arenas", "channel.pgm")
     r = World(cfg, w)
     try:
         b = largest(r.step(200))
+        shown(r, "a blob of about 52 px before the channel", {"b": b})
         before, diameter = b["circularity"], 2 * math.sqrt(b["area"] / math.pi)
         # The goal is just past the exit, so that the blob has room to re-form before it
         # wanders into the far wall.
         rc, summary = r.steer("--goal", "200,80", "--tolerance", "10", "--max-steps", "20000")
         r.call(cmd="clear")
         after_b = largest(r.step(10))
-        reformed = circularity_later(r, 600, 400)
+        shown(r, "pushed through (light at its rear): arrived, its tail still in the channel",
+              {"b": after_b})
+        samples, clear = hold_beyond(r, 160, 160, 120, "the channel")
+        circ = statistics.mean(s["circularity"] for s in samples)
         return {"diameter": diameter, "arrived": int(rc == 0), "beyond": after_b["cx"],
-                "circ_arrival": after_b["circularity"], "circ_reformed": reformed,
+                "circ_arrival": after_b["circularity"], "circ_reformed": circ,
+                "stays": clear, "x0_min": min(s["x0"] for s in samples),
                 "circ_before": before, "steps": summary["steps"]}
     finally:
         r.close()
@@ -518,11 +637,15 @@ def fig8b(seed, w):
         r.call(cmd="clear")
         band = r.call(cmd="irradiate", shape="rect", x=0, y=82, w=112, h=16, weight=0.1)
         parts, most = [], 1
-        for _ in range(40):
+        for i in range(40):
             parts = [b for b in r.step(50) if b["count"] >= 300]
             most = max(most, len(parts))
+            if i == 0:
+                shown(r, "pushed against the divider's tip; a band of light cleaves it",
+                      {"b": largest(parts)})
             if len(parts) >= 2:
                 break
+        shown(r, "split in two at the entrance", {"parts": parts})
         r.call(cmd="remove", stimulus=band["stimulus"])
         halves = [(0, 90), (90, 90)]  # (y, h) of each part's screen: above and below the tip
         screens = []
@@ -540,11 +663,15 @@ def fig8b(seed, w):
             big = [b for b in blobs if b["count"] >= 300]
             most = max(most, len(big))
             in_channels = [b for b in big if 130 <= b["cx"] < 190]
-            separate |= (len(in_channels) == 2 and min(b["cy"] for b in in_channels) < 74
-                         and max(b["cy"] for b in in_channels) > 105)
+            both = (len(in_channels) == 2 and min(b["cy"] for b in in_channels) < 74
+                    and max(b["cy"] for b in in_channels) > 105)
+            if both and not separate:
+                shown(r, "guided separately: one part in each channel", {"parts": in_channels})
+            separate |= both
             for b in big:  # the first blob holding both parts: where they re-fused
                 if fused_at is None and b["id"] in ids and ids - {b["id"]} <= set(b["absorbed"]):
                     fused_at = b["cx"]
+                    shown(r, "re-fused near the exit", {"b": b})
             for s in screens:
                 s[1] = min(200.0, s[1] + 8.0)
                 r.call(cmd="change", stimulus=s[0], w=s[1])
@@ -552,6 +679,7 @@ def fig8b(seed, w):
         r.call(cmd="clear")
         main = largest(r.step(scaled(200, 300)))
         refused = int(len(ids) == 2 and main["id"] in ids and ids - {main["id"]} <= set(main["absorbed"]))
+        shown(r, "one blob again, beyond the channels", {"b": main, "refused": refused, "n": 2500})
         return {"most_parts": most, "separate": int(separate), "beyond": main["cx"],
                 "x0": main["x0"], "share": main["count"] / 2500, "refused": refused,
                 "fused_at": fused_at if fused_at is not None else -1}
@@ -560,21 +688,26 @@ def fig8b(seed, w):
 
 
 def fig8c(seed, w):
-    """A tortuous grating traversed; the blob re-forms beyond it."""
+    """A tortuous grating (posts at x 110 to 179) traversed; the blob re-forms beyond it."""
     r = World(arena_config(seed, "grating.pgm", 2000, 55, 90), w)
     try:
-        before = largest(r.step(200))["circularity"]
+        b = largest(r.step(200))
+        shown(r, "a blob of 2,000 particles before the grating", {"b": b})
+        before = b["circularity"]
         rc, summary = r.steer("--goal", "240,90", "--tolerance", "12", "--max-steps", "30000",
                               "--strategy", "both")
         r.call(cmd="clear")
-        at_arrival = largest(r.step(10))["count"] / 2000
-        reformed = circularity_later(r, 1000, 400)
-        # Parts the posts held back may rejoin by mutual attraction: the share is counted
-        # after the re-forming time, not on arrival.
-        b = largest(r.step(1))
+        b = largest(r.step(10))
+        at_arrival = b["count"] / 2000
+        shown(r, "pushed through the posts: arrived, parts still among them", {"b": b})
+        # The posts may hold parts back; lit, they rejoin by mutual attraction: the share
+        # is counted at the window's end, not on arrival.
+        samples, clear = hold_beyond(r, 180, 180, 105, "the grating")
+        circ = statistics.mean(s["circularity"] for s in samples)
+        b = samples[-1]
         return {"arrived": int(rc == 0), "share": b["count"] / 2000, "at_arrival": at_arrival,
-                "circ_before": before,
-                "circ_reformed": reformed, "steps": summary["steps"]}
+                "circ_before": before, "circ_reformed": circ, "stays": clear,
+                "x0_min": min(s["x0"] for s in samples), "steps": summary["steps"]}
     finally:
         r.close()
 
@@ -632,8 +765,13 @@ CHECKS = {
         ("diameter", "setup check: a blob of about 52 px (45 to 60)", lambda m: 45 <= m["diameter"] <= 60),
         ("arrived", "passes the channel (centroid beyond x = 185)",
          lambda m: m["arrived"] == 1 and m["beyond"] > 185),
-        ("circ_reformed", "re-forms beyond it (arrived, and circularity > 0.8 600 to 1000 steps "
-         "after)", lambda m: m["arrived"] == 1 and m["beyond"] > 185 and m["circ_reformed"] > 0.8)]),
+        ("stays", "stays beyond it for the re-forming window: at every sample 600 to 1000 steps "
+         "after arrival (every 100; light on the channel behind it), the centroid beyond the "
+         "exit (x = 160) by at least half a radius, so >= 80 % of a disc lies beyond",
+         lambda m: m["arrived"] == 1 and m["stays"] >= 0.5),
+        ("circ_reformed", "re-forms beyond it (arrived, stays, and mean circularity over those "
+         "samples > 0.8)", lambda m: m["arrived"] == 1 and m["beyond"] > 185 and m["stays"] >= 0.5
+         and m["circ_reformed"] > 0.8)]),
     "8b": ("split at two channels, re-fused", fig8b, [
         ("most_parts", "split in two at the entrance", lambda m: m["most_parts"] >= 2),
         ("separate", "guided separately: one part in each channel at once",
@@ -646,10 +784,56 @@ CHECKS = {
          lambda m: m["share"] > 0.8 and m["refused"] == 1)]),
     "8c": ("a tortuous grating", fig8c, [
         ("arrived", "traversed (centroid within 12 cells of the far goal)", lambda m: m["arrived"] == 1),
-        ("share", "most of the blob came through (arrived, and a share > 0.8)",
+        ("share", "most of the blob came through (arrived, and a share > 0.8 1,000 steps after)",
          lambda m: m["arrived"] == 1 and m["share"] > 0.8),
-        ("circ_reformed", "re-forms (arrived, and circularity > 0.8 1000 to 1400 steps after)",
-         lambda m: m["arrived"] == 1 and m["circ_reformed"] > 0.8)]),
+        ("stays", "clear of the grating for the re-forming window: at every sample 600 to 1000 "
+         "steps after arrival (every 100; light on the posts behind it), the centroid beyond "
+         "the last posts (x = 180) by at least half a radius",
+         lambda m: m["arrived"] == 1 and m["stays"] >= 0.5),
+        ("circ_reformed", "re-forms clear of it (arrived, stays, and mean circularity over those "
+         "samples > 0.8)",
+         lambda m: m["arrived"] == 1 and m["stays"] >= 0.5 and m["circ_reformed"] > 0.8)]),
+}
+
+
+def beyond(s):
+    """Radii by which a panel's blob lies beyond the obstacle's exit."""
+    b = s["b"]
+    return (b["cx"] - s["exit"]) / math.sqrt(b["area"] / math.pi)
+
+
+# figure: (what the last panel of its montage must show, predicate on that panel's state):
+# the picture judged by its own blob descriptors, with the conditions of the metrics.
+PICTURES = {
+    "3a": ("recovered: circularity > 0.9, eccentricity below half the rise",
+           lambda s: s["b"]["circularity"] > 0.9 and s["b"]["eccentricity"] < s["limit"]),
+    "3b": ("the measured window's end: one blob holds >= 95 % of the particles (the spectrum "
+           "is not a property of one frame; the series are this collective's)",
+           lambda s: s["b"]["count"] >= 0.95 * s["n"]),
+    "3c": ("moved: centroid > 10 cells from the first panel's, and further than pID 0.05's",
+           lambda s: dist((s["b"]["cx"], s["b"]["cy"]), (s["b0"]["cx"], s["b0"]["cy"])) >
+           max(10, s["p05"])),
+    "4": ("reversed: the whole fragment (its id, > 80 % of its particles) > 45 cells from "
+          "the walls after it was within 30",
+          lambda s: s["b"]["id"] == s["id"] and s["b"]["count"] > 0.8 * 900 and s["gap"] > 45),
+    "5": ("the source consumed (none left), circularity > 0.85, eccentricity within 0.1 of "
+          "the twin's mean", lambda s: s["exhausted"] and s["b"]["circularity"] > 0.85 and
+          s["b"]["eccentricity"] < s["ctrl"] + 0.1),
+    "6": ("< 10 % of the particles in the lit region", lambda s: s["lit"] < 0.1),
+    "7a": ("two blobs of > 20 % each; the smaller split off the original",
+           lambda s: len(s["parts"]) >= 2 and s["parts"][1]["count"] > 0.2 * s["n"] and
+           s["parts"][1]["parent"] == s["pid0"] and s["parts"][0]["id"] == s["pid0"]),
+    "7b": ("one blob that kept the larger's id and absorbed the smaller",
+           lambda s: bool(s["merged"]) and s["merged"][0]["id"] == s["big"] and
+           s["small"] in s["merged"][0]["absorbed"]),
+    "8a": ("beyond the exit by at least half a radius, circularity > 0.8",
+           lambda s: beyond(s) >= 0.5 and s["b"]["circularity"] > 0.8),
+    "8b": ("one blob beyond the exit (x > 190) with > 80 % of the particles, the other "
+           "part absorbed", lambda s: s["b"]["cx"] > 190 and s["b"]["count"] > 0.8 * s["n"]
+           and s["refused"] == 1),
+    "8c": ("beyond the last posts by at least half a radius, circularity > 0.8, > 80 % of "
+           "the particles", lambda s: beyond(s) >= 0.5 and s["b"]["circularity"] > 0.8 and
+           s["b"]["count"] > 0.8 * 2000),
 }
 
 
@@ -669,14 +853,36 @@ def write_configs(fig):
             f.write("\n")
 
 
+def panels(fig):
+    """The figure's montage moments, in step order, one per step."""
+    out = {}
+    for step, caption, state in MOMENTS.get(fig, []):
+        out[step] = (step, caption, state)
+    return [out[s] for s in sorted(out)]
+
+
+def picture_ok(fig):
+    """The figure's picture check: the last panel's state meets the metric's conditions."""
+    moments = panels(fig)
+    try:
+        return bool(moments) and bool(PICTURES[fig][1](moments[-1][2]))
+    except (KeyError, IndexError, TypeError, ZeroDivisionError):
+        return False  # a broken model can leave a panel without what the check reads
+
+
 def montage(fig, log, steps, out):
+    """Draws the panels (physarum-snap, each labelled with its step) and returns the steps
+    of the frames it drew, or None if it failed."""
     snap = os.path.join(A.build, "clients", "physarum-snap")
     image = (CONFIGS.get(fig) or [{}])[0].get("arena", {}).get("image")
     walls = ["--arena", image] if image and os.path.isabs(image) else []
     p = subprocess.run([snap, "montage", "--log", log, "--prefix", "P_", "--scale", "1",
-                        "--steps", ",".join(str(s) for s in steps), "--out", out] + walls,
-                       capture_output=True, text=True, timeout=120)
-    return p.returncode == 0
+                        "--label", "--steps", ",".join(str(s) for s in steps), "--out", out]
+                       + walls, capture_output=True, text=True, timeout=120)
+    if p.returncode != 0:
+        print(f"fig {fig}: physarum-snap failed: {p.stderr.strip()}", flush=True)
+        return None
+    return json.loads(p.stdout.strip().splitlines()[-1])["steps"]
 
 
 def main():
@@ -727,12 +933,25 @@ def main():
                 unexpected.append(f"{fig}.{metric}")
             print(f"{'PASS' if ok else 'FAIL'} fig {fig} {metric}: {expect}: "
                   f"{statistics.mean(vals):.3g} +- {statistics.pstdev(vals):.2g}", flush=True)
+        # The picture: the montage's panels are moments of the seed-1 run, chosen by its
+        # state; its last panel must show what the metrics say.
+        moments, drawn = panels(fig), None
         if A.report:
             log = os.path.join(A.report, f"fig{fig}.lcmlog")
-            last = LAST_STEP.get(fig, 1200)
-            montage(fig, log, [max(1, int(last * q)) for q in (0.05, 0.35, 0.65, 0.95)],
-                    os.path.join(A.report, f"fig{fig}.png"))
+            if moments:
+                drawn = montage(fig, log, [m[0] for m in moments],
+                                os.path.join(A.report, f"fig{fig}.png"))
             os.remove(log)
+        ok = results[0] is not None and picture_ok(fig)
+        if A.report:  # and the picture drawn is of that panel's very step
+            ok = ok and drawn is not None and drawn[-1] == moments[-1][0]
+        expect = "the montage's last panel (seed 1) shows it: " + PICTURES[fig][0]
+        rows.append((fig, title, "picture", expect, float(ok), 0.0, ok))
+        passed, failed = passed + ok, failed + (not ok)
+        if not ok and f"{fig}.picture" not in known:
+            unexpected.append(f"{fig}.picture")
+        print(f"{'PASS' if ok else 'FAIL'} fig {fig} picture: {expect}: {int(ok)}", flush=True)
+        CAPTIONS[fig] = [(m[0], d, m[1]) for m, d in zip(moments, drawn or [None] * len(moments))]
         if A.write_configs:
             write_configs(fig)
     if A.report:
@@ -747,9 +966,15 @@ def main():
             if known:
                 f.write("Known not to reproduce at this scale (the README says why): " +
                         ", ".join(sorted(known)) + ".\n\n")
+            f.write("Each montage shows moments of the seed-1 run that was measured, chosen by "
+                    "its state (physarum-snap, each panel labelled with its step); the "
+                    "`picture` check holds its last panel to the metrics' conditions.\n\n")
             for x in figs:
-                f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1, four moments of the run "
-                        f"(physarum-snap montage):\n\n![fig {x}](fig{x}.png)\n\n")
+                f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1:\n\n![fig {x}](fig{x}.png)\n\n")
+                for i, (step, got, caption) in enumerate(CAPTIONS.get(x, []), 1):
+                    at = f"step {step}" if got in (None, step) else f"step {got} (asked {step})"
+                    f.write(f"{i}. {at}: {caption}\n")
+                f.write("\n")
     if known:
         print("known failures: " + ", ".join(sorted(known)))
         now_ok = sorted(k for k in known if k not in {f"{r[0]}.{r[2]}" for r in rows if not r[6]}
