@@ -184,6 +184,7 @@ static const setting persistence_rows[] = {
     NUM("mark_s", mark_s, 0.01, 3600),
     NUM("snapshot_every_s", snapshot_every_s, 0, 1e7),
     U32("snapshot_every_steps", snapshot_every_steps, 0, 4e9),
+    U32("max_journal_mib", max_journal_mib, 1, 1024),
     U32("keep", keep, 1, 1000),
     U32("max_saved", max_saved, 0, 10000),
     NUM("save_interval_s", save_interval_s, 0, 3600),
@@ -498,7 +499,7 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
 static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
 {
     static const char *const allowed[] = {"dir", "fsync", "mark_s", "snapshot_every_s",
-                                          "snapshot_every_steps", "keep", "max_saved",
+                                          "snapshot_every_steps", "max_journal_mib", "keep", "max_saved",
                                           "save_interval_s", NULL};
     ph_err e = check_object(c, j, "persistence", allowed);
     if (e)
@@ -711,6 +712,7 @@ static void set_defaults(cfg_t *cfg)
     cfg->mark_s = 1;
     cfg->snapshot_every_s = 300;
     cfg->snapshot_every_steps = 50000;
+    cfg->max_journal_mib = 256;
     cfg->keep = 3;
     cfg->max_saved = 64;
     cfg->save_interval_s = 1;

@@ -118,6 +118,8 @@ typedef struct {
     double mark_s;                 /* free-running: a step marker at least this often. Default 1. */
     double snapshot_every_s;       /* 0 = never by time. Default 300. */
     uint32_t snapshot_every_steps; /* 0 = never by steps. Default 50000. */
+    uint32_t max_journal_mib;      /* ... or once the journal is this large (MiB): what
+                                    * commands can make one journal hold. Default 256. */
     uint32_t keep;                 /* automatic snapshots kept. Default 3. */
     uint32_t max_saved;            /* named snapshots (save) at most. Default 64. */
     double save_interval_s;        /* save and load, which write or read the whole world on

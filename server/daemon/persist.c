@@ -793,7 +793,12 @@ void persist_tick(physd *d, double now)
     bool by_time = p->cfg->snapshot_every_s > 0 && now - p->gen_time >= p->cfg->snapshot_every_s &&
                    (ran || p->jsize > JOURNAL_HEADER_BYTES);
     bool by_steps = p->cfg->snapshot_every_steps > 0 && ran >= p->cfg->snapshot_every_steps;
-    if ((by_time || by_steps) && !p->pending)
+    /* Commands alone (each with an id of up to max_message_bytes) can fill a journal
+     * faster than time or steps rotate it: tens of MB a second, paused. Past
+     * max_journal_mib a new generation starts, so no journal outgrows what recovery
+     * reads back (recover.c's 2 GiB) nor the disk between two rotations. */
+    bool by_size = p->jsize >= (uint64_t)p->cfg->max_journal_mib << 20;
+    if ((by_time || by_steps || by_size) && !p->pending)
         rotate(p, d);
 }
 

@@ -595,7 +595,56 @@ static void test_schedule_order_at_a_step(void)
     physd_destroy(d);
 }
 
+/* A paused world flooded with commands, each with an id of 60,000 bytes: time and steps
+ * never rotate it, persistence.max_journal_mib (1 here) does, so no journal grows much
+ * past 1 MiB (one of 2.3 GB made the daemon refuse to start: recovery reads 2 GiB at
+ * most), and the chain still recovers to the live state. */
+static void test_journal_size_bounded(void)
+{
+    char dir[300], copy[300], path[400];
+    tmpdir(dir, sizeof dir, "flood");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    d->cfg->max_journal_mib = 1;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    static char req[61000];
+    int n = snprintf(req, sizeof req, "{\"cmd\": \"set\", \"name\": \"SA\", \"value\": 30, \"id\": \"");
+    memset(req + n, 'x', 60000);
+    snprintf(req + n + 60000, sizeof req - (size_t)n - 60000, "\"}");
+    for (int i = 0; i < 100; i++) { /* 6 MB of requests */
+        CHECK(ask(d, "ann", req) == PH_OK);
+        clock_s += 0.01;
+        persist_tick(d, clock_s);
+        /* A loop pass takes time too: the background writer finishes a generation's
+         * snapshot before the next may begin, as it does between the daemon's passes. */
+        usleep(5000);
+    }
+    persist_sync(d->persist);
+    uint64_t last = recover_last_generation(dir);
+    CHECKF(last >= 5, "%" PRIu64 " generations for 6 MB of journal at 1 MiB each", last);
+    long most = 0;
+    for (uint64_t g = 1; g <= last; g++) {
+        snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", dir, g);
+        long size = file_size(path);
+        most = size > most ? size : most;
+    }
+    /* A generation begins once the last one's snapshot is written: what comes in
+     * meanwhile overshoots the bound a little. */
+    CHECKF(most > 0 && most < (2L << 20), "the largest journal holds %ld bytes", most);
+    tmpdir(copy, sizeof copy, "flood");
+    copy_dir(dir, copy);
+    recover_result r;
+    ph_msg m;
+    physd *c = recover_copy(copy, false, &r, &m);
+    char why[200] = "";
+    CHECKF(c && same_state(d, c, why, sizeof why), "%s %s", m.text, why);
+    physd_destroy(c);
+    physd_destroy(d);
+}
+
 static const tcase cases[] = {
+    {"journal_size_bounded", test_journal_size_bounded},
     {"schedule_order_at_a_step", test_schedule_order_at_a_step},
     {"copies_recover_exactly", test_copies_recover_exactly},
     {"copies_recover_everysec", test_copies_recover_everysec},
