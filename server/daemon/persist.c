@@ -724,6 +724,10 @@ static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
         snprintf(p->last_snapshot, sizeof p->last_snapshot, "snap-%010" PRIu64, g);
         keep_spare(p, &j->b);
         free(j);
+        /* A generation begun here (a load) is not the writer's, which prunes its own:
+         * without this, a load a second would keep every generation. A prune racing the
+         * writer's only removes generations older than the keep newest it sees. */
+        prune(p);
     } else {
         queue(p, j);
     }

@@ -643,7 +643,38 @@ static void test_journal_size_bounded(void)
     physd_destroy(d);
 }
 
+/* Each load begins a generation of its own: persistence.keep still bounds how many are
+ * kept (25 loads in a row kept all 26 snapshots and journals). */
+static void test_loads_keep_bounded(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "loads");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    d->cfg->keep = 3;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    persist_saved s;
+    ph_msg m;
+    CHECKF(persist_save(d, "here", &s, &m) == PH_OK, "%s", m.text);
+    for (int i = 0; i < 10; i++)
+        CHECKF(persist_load(d, "here", false, &s, &m) == PH_OK, "%s", m.text);
+    int snaps = 0, journals = 0;
+    DIR *dd = opendir(dir);
+    struct dirent *e;
+    while (dd && (e = readdir(dd))) {
+        snaps += !strncmp(e->d_name, "snap-", 5);
+        journals += !strncmp(e->d_name, "journal-", 8);
+    }
+    if (dd)
+        closedir(dd);
+    CHECKF(snaps == 3 && journals == 3, "%d snapshots and %d journals kept, keep is 3", snaps,
+           journals);
+    physd_destroy(d);
+}
+
 static const tcase cases[] = {
+    {"loads_keep_bounded", test_loads_keep_bounded},
     {"journal_size_bounded", test_journal_size_bounded},
     {"schedule_order_at_a_step", test_schedule_order_at_a_step},
     {"copies_recover_exactly", test_copies_recover_exactly},
