@@ -53,12 +53,13 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(PNG REQUIRED IMPORTED_TARGET libpng)
 # zlib's crc32 checksums the snapshots' sections (server/core/snap.c).
 pkg_check_modules(ZLIB REQUIRED IMPORTED_TARGET zlib)
+# The core's worker pool (server/core/pool.c) runs on pthreads.
+find_package(Threads REQUIRED)
 if(NOT PHYSARUM_CORE_ONLY)
   pkg_check_modules(LCM REQUIRED IMPORTED_TARGET lcm)
   pkg_check_modules(ZMQ REQUIRED IMPORTED_TARGET libzmq)
   pkg_check_modules(MSGPACK REQUIRED IMPORTED_TARGET msgpack)
   pkg_check_modules(CJSON REQUIRED IMPORTED_TARGET libcjson)
-  find_package(Threads REQUIRED)
 endif()
 
 # cmake --install: programs to bin/, the jars of the LCM types and of the lcm-spy plugins

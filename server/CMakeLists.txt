@@ -8,13 +8,14 @@ function(physarum_core_library name)
   set(dir ${PROJECT_SOURCE_DIR}/server/core)
   add_library(${name} STATIC
     ${dir}/ph_err.c ${dir}/rng.c ${dir}/params.c ${dir}/shape.c ${dir}/image.c ${dir}/arena.c
-    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c ${dir}/snap.c)
+    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c ${dir}/snap.c
+    ${dir}/pool.c)
   target_include_directories(${name} PUBLIC ${dir})
   target_compile_options(${name} PRIVATE ${PHYSARUM_DETERMINISM_FLAGS})
   if(arg_BASELINE OR PHYSARUM_BASELINE_ONLY)
     target_compile_definitions(${name} PRIVATE PHYSARUM_NO_CLONES)
   endif()
-  target_link_libraries(${name} PUBLIC PkgConfig::PNG PkgConfig::ZLIB m)
+  target_link_libraries(${name} PUBLIC PkgConfig::PNG PkgConfig::ZLIB Threads::Threads m)
 endfunction()
 physarum_core_library(physarum_core)
 

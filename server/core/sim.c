@@ -19,6 +19,7 @@
 #include "sim.h"
 
 #include "hash.h"
+#include "pool.h"
 #include "rng.h"
 
 #include <math.h>
@@ -42,19 +43,34 @@
  * the stages then prefetch, which costs more instructions than it saves below it. */
 #define CACHE_BYTES ((size_t)1 << 22)
 
+/* The strips scheduler (sim_stage_motor): K strips of rows, an even number. */
+#define STRIP_ROWS 8    /* the least height of a strip */
+#define MAX_CHUNKS 256  /* the particle array's most pieces in the parallel sort */
+typedef struct {
+    uint32_t k;           /* strips */
+    uint32_t *strip_of;   /* per row: its strip this step */
+    uint32_t *lo, *count; /* per strip (and the bucket K of particles that stay put) */
+    uint32_t *vacated, *moves; /* per strip: deferred vacates, successful moves */
+    uint32_t *list;       /* the strips of one colour, largest first */
+    uint32_t *cnt;        /* per chunk and bucket: particles, then where they go */
+    uint64_t draw_key, strip_key;
+    uint32_t chunks;
+} strip_plan;
+
 struct sim {
     int w, h, stride;
     size_t ncells;       /* padded cells: stride * (h + 2 * SIM_BORDER) */
     uint8_t *cell;       /* SIM_FREE / SIM_OCCUPIED / SIM_WALL; the border is wall */
     float *trail, *next; /* the field, and the buffer diffusion writes into */
-    float *rowsum;       /* diffusion scratch */
+    float *rowsum;       /* diffusion scratch: three rows per pool thread */
     float keep;          /* (1 - damping) / 9: what a free cell keeps of its 3x3 sum */
     float *light;        /* light weight per cell, valid when lit */
     bool lit;
     uint64_t light_version;
     arena_t *arena; /* walls and start region, kept in step with wall edits */
     sim_particle *p;
-    uint32_t *order;
+    uint32_t *order; /* a visiting order; the strips scheduler's buckets, then vacates */
+    sim_particle *tmp; /* the strips scheduler sorts p into it */
     uint32_t n, cap;
     rng_t rng;       /* the model's draws: pID, pCD, new headings, placement */
     rng_t order_rng; /* the visiting orders of the stages */
@@ -71,6 +87,9 @@ struct sim {
     uint64_t moves_total;
     bool literal_order; /* shuffle the sensory stage even when order cannot matter */
     size_t cache_bytes; /* CACHE_BYTES; tests lower it to run the prefetching variants */
+    pool_t *pool;       /* borrowed; NULL runs every stage on the caller */
+    sim_scheduler sched;
+    strip_plan sp; /* the strips scheduler's bookkeeping (see "strips" below) */
 };
 
 static inline size_t pidx(const sim_t *s, int x, int y)
@@ -160,8 +179,18 @@ static bool alloc_grids(sim_t *s)
     s->sens = malloc(DIR_N * sizeof *s->sens);
     s->sens_off = malloc(DIR_N * sizeof *s->sens_off);
     s->stim = stim_create(s->w, s->h, s->stride, SIM_BORDER);
+    strip_plan *sp = &s->sp;
+    sp->k = 2 * (uint32_t)(s->h / (2 * STRIP_ROWS) > 0 ? s->h / (2 * STRIP_ROWS) : 1);
+    sp->strip_of = malloc(sizeof(uint32_t) * s->h);
+    sp->lo = malloc(sizeof(uint32_t) * (sp->k + 1));
+    sp->count = malloc(sizeof(uint32_t) * (sp->k + 1));
+    sp->vacated = malloc(sizeof(uint32_t) * (sp->k + 1));
+    sp->moves = malloc(sizeof(uint32_t) * (sp->k + 1));
+    sp->list = malloc(sizeof(uint32_t) * sp->k);
+    sp->cnt = malloc(sizeof(uint32_t) * MAX_CHUNKS * (sp->k + 1));
     return s->cell && s->trail && s->next && s->rowsum && s->light && s->stepv && s->sens &&
-           s->sens_off && s->stim;
+           s->sens_off && s->stim && sp->strip_of && sp->lo && sp->count && sp->vacated &&
+           sp->moves && sp->list && sp->cnt;
 }
 
 sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg)
@@ -201,6 +230,8 @@ void sim_destroy(sim_t *s)
         return;
     free(s->cell), free(s->trail), free(s->next), free(s->rowsum);
     free(s->light), free(s->stepv), free(s->sens), free(s->sens_off), free(s->p), free(s->order);
+    free(s->tmp), free(s->sp.strip_of), free(s->sp.lo), free(s->sp.count), free(s->sp.vacated);
+    free(s->sp.moves), free(s->sp.list), free(s->sp.cnt);
     stim_destroy(s->stim);
     arena_destroy(s->arena);
     free(s);
@@ -384,7 +415,7 @@ static inline __attribute__((always_inline)) void motor_pass(sim_t *s, motor_ctx
     s->order_rng = order;
 }
 
-void sim_stage_motor(sim_t *s)
+static void motor_serial(sim_t *s)
 {
     motor_ctx m = {.cell = s->cell,
                    .trail = s->trail,
@@ -411,6 +442,246 @@ void sim_stage_motor(sim_t *s)
     s->rng = m.rng;
     s->moves_last = m.moves;
     s->moves_total += m.moves;
+}
+
+/* ---- the strips scheduler -------------------------------------------------------------
+ *
+ * The serial motor stage cannot be split: two particles may aim at one cell, and which
+ * moves depends on which goes first. The strips scheduler gives each particle to the
+ * strip of rows its target lies in (the cell its advanced internal position rounds to,
+ * which after MODEL.md's pID reset is one step from its own cell). Strips of one colour
+ * (even or odd) hold disjoint targets, so their particles can move at once: a strip's
+ * particles read and write only cells of their own strip, except that a mover leaves its
+ * old cell, which may lie in another strip. If that strip is of the other colour it is
+ * not being processed, and the cell is freed at once; if it is of the same colour (a
+ * particle whose internal position has run far ahead of its cell), the cell stays
+ * occupied until the phase ends, as if the mover had come after that strip's particles.
+ *
+ * What stays random: the strips' offset and which colour goes first are drawn each step,
+ * so that no row is a boundary for long; each strip visits its particles in a fresh
+ * uniformly random order from its own stream (derived from the model's stream, the step
+ * and the strip); the pID and pCD draws of particle i come from a hash of a per-step key
+ * and i. None of it depends on which thread runs what, so the state is the same for any
+ * number of threads (unit.threads).
+ *
+ * One step: plan (offset, colours, keys) -> classify and count per chunk (parallel) ->
+ * prefix sums -> scatter the particles into strip order (parallel) -> colour A's strips
+ * (parallel) -> its deferred vacates -> colour B's -> its vacates. The particle array
+ * ends in strip order, random within each strip, which also keeps a strip's cells in the
+ * cache at a million particles.
+ */
+
+#define GOLDEN 0x9e3779b97f4a7c15ULL
+
+/* draw_at is particle i's draw of this step: a wyrand step from a key spaced by i. */
+static inline uint64_t draw_at(uint64_t key, uint32_t i)
+{
+    rng_t r = {key + (uint64_t)i * GOLDEN};
+    return rng_u64(&r);
+}
+
+/* plan_strips draws the step's offset, colour order and keys, and maps rows to strips. */
+static uint32_t plan_strips(sim_t *s)
+{
+    strip_plan *sp = &s->sp;
+    uint32_t offset = rng_below(&s->order_rng, (uint32_t)s->h);
+    uint32_t first = rng_u32(&s->order_rng) >> 31;
+    sp->draw_key = rng_u64(&s->order_rng);
+    sp->strip_key = rng_u64(&s->rng);
+    for (int y = 0; y < s->h; y++) {
+        uint32_t r = ((uint32_t)y + (uint32_t)s->h - offset) % (uint32_t)s->h;
+        sp->strip_of[y] = (uint32_t)((uint64_t)r * sp->k / (uint32_t)s->h);
+    }
+    return first;
+}
+
+/* target_row is the row a particle will aim at, as motor_one computes it. */
+static inline int target_row(const sim_t *s, const sim_particle *q)
+{
+    uint32_t b = q->heading >> DIR_SHIFT, hd = q->heading;
+    float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
+    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    if ((unsigned)tx >= (unsigned)s->w || (unsigned)ty >= (unsigned)s->h) {
+        bound(s, &nx, &ny, &hd);
+        ty = (int)(ny + 1.5f) - 1;
+    }
+    /* One row off the lattice is border (a wall): reading it races with nothing. */
+    return ty < 0 ? 0 : ty >= s->h ? s->h - 1 : ty;
+}
+
+/* classify_one makes particle i's pID and pCD decisions and returns its bucket: the
+ * strip of its target, or k for a particle that turned at random and stays put. */
+static inline uint32_t classify_one(const sim_t *s, sim_particle *q, uint32_t i)
+{
+    const strip_plan *sp = &s->sp;
+    uint64_t d = draw_at(sp->draw_key, i);
+    if (s->par.oscillatory && (uint32_t)d < s->pid_thr)
+        reset_position(q);
+    if (s->pcd_thr && (uint32_t)(d >> 32) < s->pcd_thr) {
+        q->heading = (uint32_t)draw_at(sp->draw_key ^ GOLDEN, i);
+        reset_position(q);
+        return sp->k;
+    }
+    return sp->strip_of[target_row(s, q)];
+}
+
+static inline void chunk_range(const sim_t *s, uint32_t c, uint32_t *lo, uint32_t *hi)
+{
+    *lo = (uint32_t)((uint64_t)s->n * c / s->sp.chunks);
+    *hi = (uint32_t)((uint64_t)s->n * (c + 1) / s->sp.chunks);
+}
+
+static void classify_job(void *ctx, uint32_t c, uint32_t thread)
+{
+    (void)thread;
+    sim_t *s = ctx;
+    uint32_t lo, hi, nb = s->sp.k + 1;
+    uint32_t *cnt = s->sp.cnt + (size_t)c * nb;
+    memset(cnt, 0, sizeof(uint32_t) * nb);
+    chunk_range(s, c, &lo, &hi);
+    for (uint32_t i = lo; i < hi; i++) {
+        uint32_t b = classify_one(s, &s->p[i], i);
+        s->order[i] = b;
+        cnt[b]++;
+    }
+}
+
+/* place_buckets turns the per-chunk counts into where each chunk's particles of each
+ * bucket go: a stable counting sort, whose result does not depend on the chunks. */
+static void place_buckets(sim_t *s)
+{
+    strip_plan *sp = &s->sp;
+    uint32_t nb = sp->k + 1, at = 0;
+    for (uint32_t b = 0; b < nb; b++) {
+        sp->lo[b] = at;
+        for (uint32_t c = 0; c < sp->chunks; c++) {
+            uint32_t *v = &sp->cnt[(size_t)c * nb + b], m = *v;
+            *v = at;
+            at += m;
+        }
+        sp->count[b] = at - sp->lo[b];
+    }
+}
+
+static void scatter_job(void *ctx, uint32_t c, uint32_t thread)
+{
+    (void)thread;
+    sim_t *s = ctx;
+    uint32_t lo, hi, nb = s->sp.k + 1;
+    uint32_t *pos = s->sp.cnt + (size_t)c * nb;
+    chunk_range(s, c, &lo, &hi);
+    for (uint32_t i = lo; i < hi; i++)
+        s->tmp[pos[s->order[i]]++] = s->p[i];
+}
+
+/* strip_one is motor_one's steps 3 to 6 for a particle of strip k (steps 1 and 2 were
+ * taken when it was classified). Returns whether it moved. */
+static inline bool strip_one(sim_t *s, rng_t *r, sim_particle *q, uint32_t k, const bool osc)
+{
+    strip_plan *sp = &s->sp;
+    uint32_t b = q->heading >> DIR_SHIFT;
+    float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
+    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    if ((unsigned)tx >= (unsigned)s->w || (unsigned)ty >= (unsigned)s->h) {
+        bound(s, &nx, &ny, &q->heading);
+        tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    }
+    size_t from = pidx(s, q->x, q->y), to = (size_t)(ty + SIM_BORDER) * s->stride + tx + SIM_BORDER;
+    uint8_t c = s->cell[to];
+    if (c == SIM_FREE) {
+        uint32_t home = sp->strip_of[q->y];
+        if (home == k || ((home ^ k) & 1))
+            s->cell[from] = SIM_FREE;
+        else /* a cell of a strip being processed now: freed when the phase ends */
+            s->order[sp->lo[k] + sp->vacated[k]++] = (uint32_t)from;
+        s->cell[to] = SIM_OCCUPIED;
+        s->trail[to] += s->dep;
+        q->x = (uint16_t)tx, q->y = (uint16_t)ty;
+        q->fx = nx, q->fy = ny;
+        return true;
+    }
+    if (c == SIM_WALL || (!osc && to != from)) {
+        reset_position(q);
+        q->heading = rng_u32(r);
+    } else {
+        q->fx = nx, q->fy = ny; /* oscillatory and blocked: keep pushing */
+    }
+    return false;
+}
+
+/* run_strip visits strip k's particles in a fresh uniformly random order (forward
+ * Fisher-Yates on its range of the array, moving each particle as it is drawn). */
+static void run_strip(sim_t *s, uint32_t k)
+{
+    strip_plan *sp = &s->sp;
+    rng_t r;
+    rng_seed(&r, sp->strip_key + (uint64_t)k * GOLDEN);
+    sim_particle *p = s->p + sp->lo[k];
+    uint32_t n = sp->count[k], moves = 0;
+    const bool osc = s->par.oscillatory;
+    sp->vacated[k] = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        swap_particles(&p[i], &p[i + rng_below(&r, n - i)]);
+        moves += strip_one(s, &r, &p[i], k, osc);
+    }
+    sp->moves[k] = moves;
+}
+
+static void strip_job(void *ctx, uint32_t item, uint32_t thread)
+{
+    (void)thread;
+    sim_t *s = ctx;
+    run_strip(s, s->sp.list[item]);
+}
+
+/* run_colour moves the strips of one colour (largest first, so that the threads end
+ * together), then frees the cells their movers left in each other's strips. */
+static void run_colour(sim_t *s, uint32_t colour)
+{
+    strip_plan *sp = &s->sp;
+    uint32_t m = 0;
+    for (uint32_t k = colour; k < sp->k; k += 2) {
+        uint32_t j = m++;
+        while (j > 0 && sp->count[sp->list[j - 1]] < sp->count[k]) {
+            sp->list[j] = sp->list[j - 1];
+            j--;
+        }
+        sp->list[j] = k;
+    }
+    pool_run(s->pool, strip_job, s, m);
+    for (uint32_t i = 0; i < m; i++) {
+        uint32_t k = sp->list[i];
+        for (uint32_t v = 0; v < sp->vacated[k]; v++)
+            s->cell[s->order[sp->lo[k] + v]] = SIM_FREE;
+        s->moves_last += sp->moves[k];
+    }
+}
+
+static void motor_strips(sim_t *s)
+{
+    strip_plan *sp = &s->sp;
+    uint32_t first = plan_strips(s);
+    uint32_t t = pool_threads(s->pool);
+    sp->chunks = t == 1 ? 1 : 4 * t;
+    if (sp->chunks > MAX_CHUNKS)
+        sp->chunks = MAX_CHUNKS;
+    pool_run(s->pool, classify_job, s, sp->chunks);
+    place_buckets(s);
+    pool_run(s->pool, scatter_job, s, sp->chunks);
+    sim_particle *tmp = s->p;
+    s->p = s->tmp, s->tmp = tmp;
+    s->moves_last = 0;
+    run_colour(s, first);
+    run_colour(s, first ^ 1);
+    s->moves_total += s->moves_last;
+}
+
+void sim_stage_motor(sim_t *s)
+{
+    if (s->sched == SIM_SCHED_STRIPS)
+        motor_strips(s);
+    else
+        motor_serial(s);
 }
 
 static void refresh_light(sim_t *s)
@@ -502,8 +773,8 @@ static inline void prefetch_sensors(const sim_t *s, const sim_particle *q)
  * turning, fixed boundaries) with every loop invariant in a local. It has no branch a
  * particle can mispredict and no bounds test: a sensor off the lattice lands in the
  * border, reads -1, and turn_of_bits applies the +RA rule. */
-static inline __attribute__((always_inline)) void sense_pass(sim_t *s, const bool lit,
-                                                             const bool far)
+static inline __attribute__((always_inline)) void sense_pass(sim_t *s, uint32_t lo, uint32_t hi,
+                                                             const bool lit, const bool far)
 {
     const float *restrict trail = s->trail;
     const float *restrict light = s->light;
@@ -511,8 +782,8 @@ static inline __attribute__((always_inline)) void sense_pass(sim_t *s, const boo
     const ptrdiff_t S = s->stride;
     const uint32_t sa = s->sa_b, ra = s->ra_b;
     sim_particle *p = s->p;
-    for (uint32_t k = 0; k < s->n; k++) {
-        if (far && k + AHEAD < s->n)
+    for (uint32_t k = lo; k < hi; k++) {
+        if (far && k + AHEAD < hi)
             prefetch_sensors(s, &p[k + AHEAD]);
         sim_particle *q = &p[k];
         uint32_t hd = q->heading;
@@ -527,16 +798,48 @@ static inline __attribute__((always_inline)) void sense_pass(sim_t *s, const boo
     }
 }
 
-static void sense_fast(sim_t *s)
+static void sense_fast(sim_t *s, uint32_t lo, uint32_t hi)
 {
     /* Past the caches the three reads are memory round trips: ask for them early. */
     bool far = s->ncells * sizeof(float) > s->cache_bytes;
     if (far)
-        sense_pass(s, s->lit, true);
+        sense_pass(s, lo, hi, s->lit, true);
     else if (s->lit)
-        sense_pass(s, true, false);
+        sense_pass(s, lo, hi, true, false);
     else
-        sense_pass(s, false, false);
+        sense_pass(s, lo, hi, false, false);
+}
+
+/* The pieces the order-free stages are cut into: one on one thread, else a few per
+ * thread so that the threads end together. */
+static uint32_t pieces(const sim_t *s, uint32_t most)
+{
+    uint32_t t = pool_threads(s->pool), n = t == 1 ? 1 : 4 * t;
+    return n < most ? n : most > 0 ? most : 1;
+}
+
+typedef struct {
+    sim_t *s;
+    uint32_t pieces;
+    uint64_t key; /* the strips scheduler's random turns: particle i's is draw_at(key, i) */
+} sense_ctx;
+
+static void sense_job(void *ctx, uint32_t c, uint32_t thread)
+{
+    (void)thread;
+    const sense_ctx *x = ctx;
+    sim_t *s = x->s;
+    uint32_t lo = (uint32_t)((uint64_t)s->n * c / x->pieces);
+    uint32_t hi = (uint32_t)((uint64_t)s->n * (c + 1) / x->pieces);
+    if (s->par.turn_random) {
+        for (uint32_t k = lo; k < hi; k++)
+            sensory_one(s, &s->p[k], (int)(draw_at(x->key, k) >> 63));
+    } else if (s->par.periodic) {
+        for (uint32_t k = lo; k < hi; k++)
+            sensory_one(s, &s->p[k], -1);
+    } else {
+        sense_fast(s, lo, hi);
+    }
 }
 
 /* The sensory stage visits the particles in storage order, which the motor stage has
@@ -544,21 +847,22 @@ static void sense_fast(sim_t *s)
  * reads only the trail (unchanged during the stage) and writes only each particle's own
  * heading, so every order gives the identical state, bit for bit (tests/unit/sim_test.c
  * checks this against an independently shuffled run). With random turning, where each
- * particle draws from the stream, it is shuffled independently. */
+ * particle draws from the stream, the serial scheduler shuffles it independently; the
+ * strips scheduler gives particle i a draw of its own, hashed from a per-step key, so
+ * that the order is free again. Order-free, the stage is cut into pieces for the pool. */
 void sim_stage_sensory(sim_t *s)
 {
     refresh_light(s);
-    if (s->par.turn_random || s->literal_order) {
+    bool strips = s->sched == SIM_SCHED_STRIPS && !s->literal_order;
+    if (!strips && (s->par.turn_random || s->literal_order)) {
         shuffle(s);
         for (uint32_t k = 0; k < s->n; k++) {
             int r = s->par.turn_random ? (int)(rng_u32(&s->rng) >> 31) : -1;
             sensory_one(s, &s->p[s->order[k]], r);
         }
-    } else if (s->par.periodic) {
-        for (uint32_t k = 0; k < s->n; k++)
-            sensory_one(s, &s->p[k], -1);
     } else {
-        sense_fast(s);
+        sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0};
+        pool_run(s->pool, sense_job, &x, x.pieces);
     }
 }
 
@@ -570,6 +874,46 @@ void sim_set_literal_order(sim_t *s, bool literal)
 void sim_set_cache_bytes(sim_t *s, size_t bytes)
 {
     s->cache_bytes = bytes;
+}
+
+static const char *const sched_names[SIM_SCHED_COUNT] = {[SIM_SCHED_SERIAL] = "serial",
+                                                         [SIM_SCHED_STRIPS] = "strips"};
+
+const char *sim_scheduler_name(sim_scheduler k)
+{
+    return (unsigned)k < SIM_SCHED_COUNT ? sched_names[k] : "serial";
+}
+
+bool sim_scheduler_parse(const char *name, sim_scheduler *out)
+{
+    for (int k = 0; name && k < SIM_SCHED_COUNT; k++)
+        if (!strcmp(name, sched_names[k])) {
+            *out = (sim_scheduler)k;
+            return true;
+        }
+    return false;
+}
+
+void sim_set_scheduler(sim_t *s, sim_scheduler k)
+{
+    s->sched = (unsigned)k < SIM_SCHED_COUNT ? k : SIM_SCHED_SERIAL;
+}
+
+sim_scheduler sim_get_scheduler(const sim_t *s)
+{
+    return s->sched;
+}
+
+ph_err sim_set_pool(sim_t *s, pool_t *pool, ph_msg *msg)
+{
+    size_t t = pool_threads(pool);
+    float *r = calloc(t * 3 * (size_t)s->w, sizeof(float));
+    if (!r)
+        return ph_fail(msg, PH_ENOMEM, "no memory for the diffusion rows of %zu threads", t);
+    free(s->rowsum);
+    s->rowsum = r;
+    s->pool = pool;
+    return PH_OK;
 }
 
 /* set_ring writes v into the ring of cells just outside the lattice. */
@@ -625,23 +969,44 @@ static inline void column_sum(const float *restrict a, const float *restrict b,
 #else
 #define DIFFUSE_CLONES __attribute__((target_clones("avx2", "default")))
 #endif
-DIFFUSE_CLONES static void diffuse(sim_t *s)
+DIFFUSE_CLONES static void diffuse(const sim_t *s, int y0, int y1, float *scratch)
 {
-    fill_ring(s, s->trail);
     const ptrdiff_t S = s->stride;
-    const int w = s->w, h = s->h;
+    const int w = s->w;
     const float *t = s->trail + pidx(s, 0, 0);
     const uint8_t *cell = s->cell + pidx(s, 0, 0);
     float *out = s->next + pidx(s, 0, 0);
-    float *rows[3] = {s->rowsum, s->rowsum + w, s->rowsum + 2 * w};
-    row_sum(t - S, rows[0], w); /* the ring row above the lattice */
-    row_sum(t, rows[1], w);
-    for (int y = 0; y < h; y++) {
-        /* rows[y % 3] holds row y - 1 and rows[(y + 1) % 3] row y; add row y + 1. */
-        row_sum(t + (y + 1) * S, rows[(y + 2) % 3], w);
-        column_sum(rows[y % 3], rows[(y + 1) % 3], rows[(y + 2) % 3], cell + y * S, s->keep,
+    float *rows[3] = {scratch, scratch + w, scratch + 2 * w};
+    row_sum(t + (y0 - 1) * S, rows[(y0 + 2) % 3], w); /* row y0 - 1 (the ring for 0) */
+    row_sum(t + y0 * S, rows[y0 % 3], w);
+    for (int y = y0; y < y1; y++) {
+        /* rows[(y + 2) % 3] holds row y - 1 and rows[y % 3] row y; add row y + 1. */
+        row_sum(t + (y + 1) * S, rows[(y + 1) % 3], w);
+        column_sum(rows[(y + 2) % 3], rows[y % 3], rows[(y + 1) % 3], cell + y * S, s->keep,
                    out + y * S, w);
     }
+}
+
+typedef struct {
+    sim_t *s;
+    uint32_t bands;
+} diffuse_ctx;
+
+/* diffuse_job diffuses band c of rows, with the rolling buffer of its thread: a cell's
+ * value comes from the same sums in the same order in any band, so any cut is exact. */
+static void diffuse_job(void *ctx, uint32_t c, uint32_t thread)
+{
+    const diffuse_ctx *x = ctx;
+    const sim_t *s = x->s;
+    int y0 = (int)((int64_t)s->h * c / x->bands), y1 = (int)((int64_t)s->h * (c + 1) / x->bands);
+    diffuse(s, y0, y1, s->rowsum + (size_t)3 * s->w * thread);
+}
+
+static void diffuse_step(sim_t *s)
+{
+    fill_ring(s, s->trail);
+    diffuse_ctx x = {s, pool_threads(s->pool)};
+    pool_run(s->pool, diffuse_job, &x, x.bands);
     float *tmp = s->trail;
     s->trail = s->next;
     s->next = tmp;
@@ -655,7 +1020,7 @@ DIFFUSE_CLONES static void diffuse(sim_t *s)
  * NAME.ifunc), so callers in other files (sim_test.c) failed to link in the fuzz build. */
 void sim_stage_diffuse(sim_t *s)
 {
-    diffuse(s);
+    diffuse_step(s);
 }
 
 void sim_step(sim_t *s)
@@ -755,10 +1120,13 @@ static ph_err reserve(sim_t *s, uint32_t extra, ph_msg *msg)
     if (np)
         s->p = np;
     uint32_t *no = np ? realloc(s->order, cap * sizeof *no) : NULL;
-    if (!np || !no)
+    if (no)
+        s->order = no;
+    sim_particle *nt = no ? realloc(s->tmp, cap * sizeof *nt) : NULL;
+    if (!np || !no || !nt)
         return ph_fail(msg, PH_ENOMEM, "no memory for %llu particles",
                        (unsigned long long)(s->n + extra));
-    s->order = no;
+    s->tmp = nt;
     s->cap = (uint32_t)cap;
     return PH_OK;
 }
@@ -1076,6 +1444,8 @@ uint64_t sim_hash(const sim_t *s)
     h = hash_u64(hash_u64(h, s->step), s->seed);
     h = hash_u64(hash_u64(h, s->rng.s), s->order_rng.s);
     h = hash_u64(hash_u64(h, s->n), s->moves_total);
+    if (s->sched != SIM_SCHED_SERIAL) /* a serial world hashes as it always did */
+        h = hash_u64(h, 0x5343484400000000ULL | s->sched);
     h = hash_bytes(h, s->p, (size_t)s->n * sizeof *s->p);
     h = hash_bytes(h, s->cell, s->ncells);
     for (int y = 0; y < s->h; y++)
@@ -1148,6 +1518,8 @@ void sim_save(const sim_t *s, snap_buf *b)
     snap_u64(b, s->seed), snap_u64(b, s->step);
     snap_u64(b, s->rng.s), snap_u64(b, s->order_rng.s);
     snap_u64(b, s->moves_total), snap_u32(b, s->moves_last);
+    if (s->sched != SIM_SCHED_SERIAL) /* absent: serial, as in snapshots made before */
+        snap_u32(b, (uint32_t)s->sched);
     snap_end(b);
     snap_begin(b, "ARNA");
     snap_u32(b, (uint32_t)s->w), snap_u32(b, (uint32_t)s->h);
@@ -1235,6 +1607,12 @@ static ph_err load_counters(const snap_file *f, sim_t *s, ph_msg *msg)
     s->seed = snap_get_u64(&r), s->step = snap_get_u64(&r);
     s->rng.s = snap_get_u64(&r), s->order_rng.s = snap_get_u64(&r);
     s->moves_total = snap_get_u64(&r), s->moves_last = snap_get_u32(&r);
+    if (!r.bad && snap_left(&r) > 0) {
+        uint32_t k = snap_get_u32(&r);
+        if (!r.bad && (k == SIM_SCHED_SERIAL || k >= SIM_SCHED_COUNT))
+            return snap_fail(&r, msg, "scheduler %u: 1 (strips), or absent for serial", k);
+        s->sched = (sim_scheduler)k;
+    }
     if (!r.bad && s->step != f->h.step)
         return snap_fail(&r, msg, "step %llu, the header says %llu", (unsigned long long)s->step,
                          (unsigned long long)f->h.step);

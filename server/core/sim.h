@@ -22,6 +22,19 @@
 #include <stdint.h>
 
 typedef struct sim sim_t;
+typedef struct pool pool_t;
+
+/* The motor stage's schedulers (MODEL.md "One scheduler step", README "Threads").
+ * SIM_SCHED_SERIAL visits every particle once in one uniformly random order, on one
+ * thread. SIM_SCHED_STRIPS cuts the lattice into strips of rows at a random offset each
+ * step and moves the particles of every other strip at once, then the rest, each strip
+ * in its own uniformly random order: the same bits for any number of threads. */
+typedef enum { SIM_SCHED_SERIAL, SIM_SCHED_STRIPS, SIM_SCHED_COUNT } sim_scheduler;
+
+/* sim_scheduler_name gives "serial" or "strips"; sim_scheduler_parse the reverse (false
+ * for any other name). */
+const char *sim_scheduler_name(sim_scheduler k);
+bool sim_scheduler_parse(const char *name, sim_scheduler *out);
 
 /* The cell states of the lattice grid seen through sim_view. */
 
@@ -79,6 +92,17 @@ void sim_set_literal_order(sim_t *s, bool literal);
 /* sim_set_cache_bytes sets the field size above which the stages prefetch (for tests:
  * both variants must give the same bits). */
 void sim_set_cache_bytes(sim_t *s, size_t bytes);
+
+/* sim_set_scheduler chooses the motor stage's scheduler (part of the state: sim_hash and
+ * snapshots cover it). A new sim is SIM_SCHED_SERIAL. */
+void sim_set_scheduler(sim_t *s, sim_scheduler k);
+sim_scheduler sim_get_scheduler(const sim_t *s);
+
+/* sim_set_pool lends s a worker pool (pool.h) for its stages, or NULL for none; the
+ * caller keeps it alive while s uses it. Only the speed changes: every stage gives the
+ * same bits with any pool. PH_ENOMEM (and no change) if the per-thread scratch cannot
+ * be had. */
+ph_err sim_set_pool(sim_t *s, pool_t *pool, ph_msg *msg);
 
 sim_view sim_get_view(const sim_t *s);
 

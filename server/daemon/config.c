@@ -7,6 +7,7 @@
 #include "file.h"
 #include "hash.h"
 #include "image.h"
+#include "pool.h"
 #include "proto.h"
 
 #include <cjson/cJSON.h>
@@ -530,9 +531,27 @@ static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *d
     return e;
 }
 
+/* read_threads reads run.threads and run.scheduler (README "Threads"). */
+static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
+{
+    const cJSON *t = cJSON_GetObjectItemCaseSensitive(j, "threads");
+    if (t) {
+        double v = cJSON_IsNumber(t) ? t->valuedouble : -1;
+        if (!(v >= 0 && v <= POOL_MAX_THREADS && v == floor(v)))
+            return bad(c, PH_ERANGE, "run.threads",
+                       "must be a whole number in [0, %d] (0 = one per online CPU)",
+                       POOL_MAX_THREADS);
+        cfg->threads = (uint32_t)v;
+    }
+    const cJSON *k = cJSON_GetObjectItemCaseSensitive(j, "scheduler");
+    if (k && !sim_scheduler_parse(cJSON_IsString(k) ? k->valuestring : "", &cfg->scheduler))
+        return bad(c, PH_EINVAL, "run.scheduler", "must be \"serial\" or \"strips\"");
+    return PH_OK;
+}
+
 static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
 {
-    static const char *const allowed[] = {"mode", "rate", NULL};
+    static const char *const allowed[] = {"mode", "rate", "threads", "scheduler", NULL};
     ph_err e = check_object(c, j, "run", allowed);
     if (e)
         return e;
@@ -550,7 +569,7 @@ static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
                        "(0 = as fast as possible)");
         cfg->rate = r->valuedouble;
     }
-    return PH_OK;
+    return read_threads(c, cfg, j);
 }
 
 static ph_err read_blobs(ctx *c, cfg_t *cfg, const cJSON *j)

@@ -11,6 +11,7 @@
 #include "blob.h"
 #include "keys.h"
 #include "params.h"
+#include "sim.h"
 #include "ph_err.h"
 
 #include <limits.h>
@@ -79,7 +80,9 @@ typedef struct {
     cfg_action *setup, *schedule;   /* schedule sorted by step (stable) */
     uint32_t nsetup, nschedule;
     cfg_mode mode;
-    double rate; /* steps/s, 0 = as fast as possible */
+    double rate;           /* steps/s, 0 = as fast as possible */
+    uint32_t threads;      /* the step's threads; 0 (the default) = the online CPUs */
+    sim_scheduler scheduler; /* the motor stage's scheduler (sim.h) */
     /* telemetry */
     bool telemetry;
     bool telemetry_required; /* exit if LCM cannot start, instead of running without */

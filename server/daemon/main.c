@@ -7,8 +7,10 @@
  */
 #include "cmd.h"
 #include "endpoint.h"
+#include "hash.h"
 #include "log.h"
 #include "persist.h"
+#include "pool.h"
 #include "recover.h"
 #include "srv.h"
 #include "tele.h"
@@ -44,7 +46,9 @@ static void on_signal(int sig)
 typedef struct {
     const char *config; /* NULL: the embedded default */
     bool check_only;
-    bool has_seed, has_rate;
+    bool has_seed, has_rate, has_threads, has_scheduler;
+    uint32_t threads;
+    sim_scheduler scheduler;
     uint64_t seed;
     double rate;
     const char *endpoint, *lcm_url, *prefix;
@@ -77,6 +81,9 @@ static void usage(FILE *f)
             "  --seed N               override the seed\n"
             "  --rate R               override the target rate in steps/s (0 = unlimited)\n"
             "  --mode M               override the run mode: running, paused or lockstep\n"
+            "  --threads N            threads for the step (0 = one per online CPU; the state\n"
+            "                         is the same for any number)\n"
+            "  --scheduler S          the motor stage's scheduler: serial or strips\n"
             "  --endpoint E           override the command endpoint (e.g. tcp://127.0.0.1:7700)\n"
             "  --lcm-url U            override the LCM URL\n"
             "  --prefix P             override the LCM channel prefix\n"
@@ -186,6 +193,23 @@ static int parse_args(int argc, char **argv, options *o)
                 return -1;
             }
             o->has_rate = true;
+        } else if (!strcmp(a, "--threads")) {
+            double t;
+            if (!(v = need(argc, argv, &i)) || parse_number(a, v, 0, POOL_MAX_THREADS, &t))
+                return -1;
+            if (t != floor(t)) {
+                fprintf(stderr, "physarumd: --threads needs a whole number, got '%s'\n", v);
+                return -1;
+            }
+            o->threads = (uint32_t)t, o->has_threads = true;
+        } else if (!strcmp(a, "--scheduler")) {
+            if (!(v = need(argc, argv, &i)))
+                return -1;
+            if (!sim_scheduler_parse(v, &o->scheduler)) {
+                fprintf(stderr, "physarumd: --scheduler must be serial or strips, got '%s'\n", v);
+                return -1;
+            }
+            o->has_scheduler = true;
         } else if (!strcmp(a, "--mode")) {
             if (!(v = need(argc, argv, &i)))
                 return -1;
@@ -232,6 +256,15 @@ static void apply_overrides(cfg_t *c, const options *o)
         c->rate = o->rate;
     if (o->has_mode)
         c->mode = o->mode;
+    if (o->has_threads)
+        c->threads = o->threads;
+    /* The scheduler decides the states a run goes through, so it is part of the config's
+     * identity (snapshots and journals are checked against it); serial, the default,
+     * leaves the hash of the config's text as it was. */
+    if (o->has_scheduler && o->scheduler != c->scheduler) {
+        c->scheduler = o->scheduler;
+        c->hash = hash_u64(c->hash, 0x5343484400000000ULL | c->scheduler);
+    }
     if (o->endpoint)
         snprintf(c->endpoint, sizeof c->endpoint, "%s", o->endpoint);
     if (o->lcm_url)
@@ -594,6 +627,9 @@ static int serve(physd *d)
                  PHYSARUMD_VERSION, d->cfg->source, world_seed(d->world),
                  cfg_mode_name(world_mode(d->world)), d->cfg->endpoint,
                  d->tele ? d->cfg->lcm_url : "off", d->tele ? d->cfg->prefix : "");
+        log_info("stepping on %u thread%s, %s scheduler", world_threads(d->world),
+                 world_threads(d->world) == 1 ? "" : "s",
+                 sim_scheduler_name(sim_get_scheduler(world_sim(d->world))));
         run(d, srv);
         sim_t *sim = world_sim(d->world);
         log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(sim),

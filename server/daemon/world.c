@@ -4,6 +4,7 @@
 
 #include "file.h"
 #include "image.h"
+#include "pool.h"
 
 #include <inttypes.h>
 #include <stdio.h>
@@ -49,6 +50,7 @@ typedef struct {
 
 struct world {
     const cfg_t *cfg;
+    pool_t *pool; /* the step's threads, lent to every model */
     uint32_t stim_base; /* where the first model's stimulus ids start */
     model m;
     uint64_t ticks; /* steps run by world_step, never going back */
@@ -66,6 +68,12 @@ world_t *world_create(const cfg_t *cfg, uint32_t stim_base)
     world_t *w = calloc(1, sizeof *w);
     if (!w)
         return NULL;
+    ph_msg msg;
+    w->pool = pool_create(cfg->threads ? cfg->threads : pool_online_cpus(), &msg);
+    if (!w->pool) {
+        free(w);
+        return NULL;
+    }
     w->cfg = cfg;
     w->stim_base = stim_base;
     w->m.mode = cfg->mode;
@@ -97,6 +105,7 @@ void world_destroy(world_t *w)
             w->ops.forget(w->ops.ctx, w->b.m[i].token);
     free(w->b.m);
     free_model(&w->m);
+    pool_destroy(w->pool);
     free(w);
 }
 
@@ -108,6 +117,11 @@ void world_set_queue_ops(world_t *w, const world_queue_ops *ops)
 sim_t *world_sim(const world_t *w)
 {
     return w->m.sim;
+}
+
+uint32_t world_threads(const world_t *w)
+{
+    return pool_threads(w->pool);
 }
 
 blob_tracker *world_blobs(const world_t *w)
@@ -145,7 +159,7 @@ int64_t world_blob_step(const world_t *w)
 /* build makes a model and its tracker from the config; the arena image is read again, so
  * one that has become unreadable since (gone, a FIFO, too large) is an io_error naming
  * it. */
-static ph_err build(const cfg_t *cfg, uint64_t seed, model *out, ph_msg *msg)
+static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, ph_msg *msg)
 {
     const char *image = cfg->arena_image;
     ph_err err = image[0] ? file_check(image, "arena image", IMAGE_MAX_FILE, msg) : PH_OK;
@@ -157,7 +171,9 @@ static ph_err build(const cfg_t *cfg, uint64_t seed, model *out, ph_msg *msg)
     sim_t *s = sim_create(a, &cfg->params, seed, msg); /* the config validated all else */
     arena_destroy(a);
     blob_tracker *t = NULL;
-    if (s) {
+    if (s)
+        sim_set_scheduler(s, cfg->scheduler);
+    if (s && sim_set_pool(s, pool, msg) == PH_OK) {
         sim_view v = sim_get_view(s);
         t = blob_tracker_create(v.w, v.h, &cfg->blob, msg);
     }
@@ -173,7 +189,7 @@ static ph_err build(const cfg_t *cfg, uint64_t seed, model *out, ph_msg *msg)
 ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, ph_msg *msg)
 {
     model fresh = w->m, old = w->m;
-    ph_err err = build(w->cfg, seed, &fresh, msg);
+    ph_err err = build(w->cfg, w->pool, seed, &fresh, msg);
     if (err)
         return err;
     /* Stimulus ids go on from the last model's, or, in a new instance, from a base drawn
@@ -708,6 +724,8 @@ ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
     model fresh = w->m;
     fresh.blobs = NULL;
     ph_err e = sim_load(f, &fresh.sim, msg);
+    if (!e && (e = sim_set_pool(fresh.sim, w->pool, msg)))
+        sim_destroy(fresh.sim);
     if (e)
         return e;
     sim_view v = sim_get_view(fresh.sim);

@@ -51,6 +51,9 @@ void world_destroy(world_t *w);
 void world_set_queue_ops(world_t *w, const world_queue_ops *ops);
 
 sim_t *world_sim(const world_t *w);
+
+/* world_threads returns how many threads step the model (run.threads, resolved). */
+uint32_t world_threads(const world_t *w);
 blob_tracker *world_blobs(const world_t *w);
 uint64_t world_seed(const world_t *w);
 cfg_mode world_mode(const world_t *w);

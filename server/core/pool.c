@@ -1,0 +1,225 @@
+/* pool.c - the worker pool of pool.h.
+ *
+ * One job at a time. The caller writes the job (function, context) into one of two slots,
+ * by generation parity, and publishes it in one 64-bit word: the generation, the next
+ * item and the item count. A thread takes an item by a compare-and-swap on that word
+ * that also checks the generation, so a worker that wakes late cannot take an item of a
+ * later job, and reads the job's slot only after its claim succeeded (the slot is
+ * rewritten two generations on, which needs this item done first). Each finished item
+ * counts in `done` (release); the caller, which takes items too, waits until all are done
+ * (acquire), so it never waits for a worker that did not start, only for items begun:
+ * when another process holds the cores, the caller simply does the job itself.
+ */
+#include "pool.h"
+
+#include <pthread.h>
+#include <sched.h>
+#include <stdatomic.h>
+#include <stdbool.h>
+#include <stdlib.h>
+#include <time.h>
+#include <unistd.h>
+
+typedef struct {
+    pool_t *pool;
+    uint32_t index;
+} pool_worker;
+
+typedef struct {
+    pool_fn fn;
+    void *ctx;
+    uint32_t base; /* a job of more than ITEM_MASK items runs in rounds */
+} pool_job;
+
+/* The job word: generation (bits 40..63), next item (bits 20..39), items (bits 0..19). */
+#define ITEM_BITS 20
+#define ITEM_MASK ((1u << ITEM_BITS) - 1)
+#define GEN_SHIFT (2 * ITEM_BITS)
+#define WORD_GEN(w) ((w) >> GEN_SHIFT)
+#define WORD_NEXT(w) ((uint32_t)((w) >> ITEM_BITS) & ITEM_MASK)
+#define WORD_ITEMS(w) ((uint32_t)(w)&ITEM_MASK)
+#define GEN_MASK ((1u << (64 - GEN_SHIFT)) - 1)
+
+struct pool {
+    uint32_t n, started;
+    pthread_t tid[POOL_MAX_THREADS];
+    pool_worker arg[POOL_MAX_THREADS];
+    pthread_mutex_t mu;
+    pthread_cond_t cv;
+    pool_job job[2];
+    /* Each counter on a cache line of its own: workers poll the word while items end. */
+    _Alignas(64) _Atomic uint64_t word;
+    _Alignas(64) _Atomic uint32_t done;
+    _Alignas(64) _Atomic uint32_t sleepers;
+    _Atomic bool quit;
+};
+
+static inline void cpu_relax(void)
+{
+#if defined(__x86_64__) || defined(__i386__)
+    __builtin_ia32_pause();
+#endif
+}
+
+static uint64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
+}
+
+/* drain takes and runs items of generation gen until there are none left. */
+static void drain(pool_t *p, uint64_t gen, uint32_t thread)
+{
+    uint64_t w = atomic_load_explicit(&p->word, memory_order_acquire);
+    for (;;) {
+        if (WORD_GEN(w) != gen || WORD_NEXT(w) >= WORD_ITEMS(w))
+            return;
+        if (!atomic_compare_exchange_weak_explicit(&p->word, &w, w + (1u << ITEM_BITS),
+                                                   memory_order_acquire, memory_order_acquire))
+            continue; /* w now holds the word as it is */
+        const pool_job *j = &p->job[gen & 1];
+        j->fn(j->ctx, j->base + WORD_NEXT(w), thread);
+        atomic_fetch_add_explicit(&p->done, 1, memory_order_release);
+        w = atomic_load_explicit(&p->word, memory_order_acquire);
+    }
+}
+
+static uint64_t gen_of(pool_t *p)
+{
+    return WORD_GEN(atomic_load_explicit(&p->word, memory_order_acquire));
+}
+
+/* wait_job returns the generation after `seen`: polled for POOL_SPIN_NS, then slept
+ * for. The sleeper count is raised before the word is read again under the mutex, and
+ * the caller publishes before it reads the count (both sequentially consistent), so
+ * either the caller sees a sleeper and signals, or the worker sees the new generation. */
+static uint64_t wait_job(pool_t *p, uint64_t seen)
+{
+    uint64_t g, t0 = now_ns();
+    for (unsigned i = 1;; i++) {
+        if ((g = gen_of(p)) != seen || atomic_load_explicit(&p->quit, memory_order_relaxed))
+            return g;
+        cpu_relax();
+        if ((i & 255) == 0 && now_ns() - t0 > POOL_SPIN_NS)
+            break;
+    }
+    pthread_mutex_lock(&p->mu);
+    atomic_fetch_add(&p->sleepers, 1);
+    while ((g = WORD_GEN(atomic_load(&p->word))) == seen && !atomic_load(&p->quit))
+        pthread_cond_wait(&p->cv, &p->mu);
+    atomic_fetch_sub(&p->sleepers, 1);
+    pthread_mutex_unlock(&p->mu);
+    return g;
+}
+
+static void *worker_main(void *arg)
+{
+    pool_worker *w = arg;
+    pool_t *p = w->pool;
+    uint64_t seen = 0;
+    for (;;) {
+        seen = wait_job(p, seen);
+        if (atomic_load(&p->quit))
+            return NULL;
+        drain(p, seen, w->index);
+    }
+}
+
+/* wake signals the workers that sleep. */
+static void wake(pool_t *p)
+{
+    if (atomic_load(&p->sleepers)) {
+        pthread_mutex_lock(&p->mu);
+        pthread_cond_broadcast(&p->cv);
+        pthread_mutex_unlock(&p->mu);
+    }
+}
+
+void pool_destroy(pool_t *p)
+{
+    if (!p)
+        return;
+    atomic_store(&p->quit, true);
+    pthread_mutex_lock(&p->mu);
+    pthread_cond_broadcast(&p->cv);
+    pthread_mutex_unlock(&p->mu);
+    for (uint32_t i = 0; i < p->started; i++)
+        pthread_join(p->tid[i], NULL);
+    pthread_cond_destroy(&p->cv);
+    pthread_mutex_destroy(&p->mu);
+    free(p);
+}
+
+pool_t *pool_create(uint32_t threads, ph_msg *msg)
+{
+    if (threads < 1 || threads > POOL_MAX_THREADS) {
+        ph_fail(msg, PH_ERANGE, "threads must be in [1, %d], not %u", POOL_MAX_THREADS, threads);
+        return NULL;
+    }
+    pool_t *p = calloc(1, sizeof *p);
+    if (!p) {
+        ph_fail(msg, PH_ENOMEM, "out of memory for the thread pool");
+        return NULL;
+    }
+    p->n = threads;
+    pthread_mutex_init(&p->mu, NULL);
+    pthread_cond_init(&p->cv, NULL);
+    for (uint32_t i = 1; i < threads; i++) {
+        p->arg[i - 1] = (pool_worker){p, i};
+        if (pthread_create(&p->tid[i - 1], NULL, worker_main, &p->arg[i - 1]) != 0) {
+            ph_fail(msg, PH_ENOMEM, "cannot start worker thread %u of %u", i, threads - 1);
+            pool_destroy(p);
+            return NULL;
+        }
+        p->started++;
+    }
+    return p;
+}
+
+uint32_t pool_threads(const pool_t *p)
+{
+    return p ? p->n : 1;
+}
+
+/* wait_done waits for the items other threads began. They are normally a few
+ * microseconds from their end; if one's thread is not running (its core taken by another
+ * process), yielding lets it. */
+static void wait_done(pool_t *p, uint32_t items)
+{
+    for (unsigned i = 0; atomic_load_explicit(&p->done, memory_order_acquire) != items; i++) {
+        if (i < 4096)
+            cpu_relax();
+        else
+            sched_yield();
+    }
+}
+
+/* run_round runs items [base, base + items) as one generation. */
+static void run_round(pool_t *p, pool_fn fn, void *ctx, uint32_t base, uint32_t items)
+{
+    uint64_t gen = (gen_of(p) + 1) & GEN_MASK;
+    p->job[gen & 1] = (pool_job){fn, ctx, base};
+    atomic_store_explicit(&p->done, 0, memory_order_relaxed);
+    atomic_store(&p->word, (gen << GEN_SHIFT) | items);
+    wake(p);
+    drain(p, gen, 0);
+    wait_done(p, items);
+}
+
+void pool_run(pool_t *p, pool_fn fn, void *ctx, uint32_t items)
+{
+    if (!p || p->n == 1 || items <= 1) {
+        for (uint32_t i = 0; i < items; i++)
+            fn(ctx, i, 0);
+        return;
+    }
+    for (uint32_t base = 0; base < items; base += ITEM_MASK)
+        run_round(p, fn, ctx, base, items - base < ITEM_MASK ? items - base : ITEM_MASK);
+}
+
+uint32_t pool_online_cpus(void)
+{
+    long n = sysconf(_SC_NPROCESSORS_ONLN);
+    return n < 1 ? 1 : n > POOL_MAX_THREADS ? POOL_MAX_THREADS : (uint32_t)n;
+}

@@ -1,0 +1,238 @@
+/* threads_test.c - the step gives the same bits on any number of threads (issue 18).
+ *
+ * Every scenario runs under both schedulers: once with no pool (every stage on the
+ * caller), then with pools of 1, 2, 3, 4 and 8 threads, and the state hash must be the
+ * reference's at every step. The scenarios cover what the stages branch on: oscillatory
+ * and not, pCD, random turning, walls, stimuli (attractant and light), periodic and fixed
+ * boundaries, particles at the lattice's edge, and a lattice past the cache threshold
+ * (the prefetching variants). The strips scheduler must also keep the lattice
+ * consistent: one particle per occupied cell, no particle on a wall.
+ */
+#include "pool.h"
+#include "sim.h"
+#include "tcase.h"
+#include "world.h"
+
+#include <stdlib.h>
+
+#define STEPS 120
+
+typedef struct {
+    const char *name;
+    void (*build)(sim_t *s);
+    int side;
+    params_t (*params)(void);
+} scenario;
+
+static params_t osc(void)
+{
+    params_t p = params_default();
+    p.oscillatory = true;
+    p.pID = 0.05;
+    return p;
+}
+
+static params_t pcd_random(void)
+{
+    params_t p = params_default();
+    p.pCD = 0.02;
+    p.turn_random = true;
+    return p;
+}
+
+static params_t periodic_osc(void)
+{
+    params_t p = osc();
+    p.periodic = true;
+    p.pID = 0.01;
+    return p;
+}
+
+static void blob_centre(sim_t *s)
+{
+    world_blob(s, 64, 64, 2500);
+}
+
+static void walls_and_stimuli(sim_t *s)
+{
+    ph_msg msg;
+    shape_t wall = shape_rect(60, 10, 4, 60);
+    if (sim_set_walls(s, &wall, true, NULL, &msg) != PH_OK)
+        abort();
+    world_blob(s, 40, 64, 2000);
+    stim_t a = sim_stim_attract(s, shape_disc(90, 64, 4));
+    stim_t l = sim_stim_light(shape_rect(20, 50, 20, 30), 0.3);
+    if (sim_stim_add(s, &a, 0, NULL, &msg) != PH_OK || sim_stim_add(s, &l, 0, NULL, &msg) != PH_OK)
+        abort();
+}
+
+static void blob_at_corner(sim_t *s)
+{
+    world_blob(s, 8, 8, 600); /* reflections and sensors off the lattice */
+    world_blob(s, 120, 64, 900);
+}
+
+static void big_lattice(sim_t *s)
+{
+    sim_set_cache_bytes(s, 1024); /* the prefetching variants, as past the caches */
+    world_blob(s, 64, 64, 3000);
+}
+
+static const scenario scenarios[] = {
+    {"oscillatory", blob_centre, 128, osc},
+    {"pcd_random_turns", blob_centre, 128, pcd_random},
+    {"walls_stimuli", walls_and_stimuli, 128, osc},
+    {"periodic_corner", blob_at_corner, 128, periodic_osc},
+    {"fixed_corner_prefetch", blob_at_corner, 128, osc},
+    {"prefetch", big_lattice, 128, pcd_random},
+};
+
+static sim_t *make(const scenario *sc, sim_scheduler k, pool_t *pool)
+{
+    params_t p = sc->params();
+    sim_t *s = world_box(sc->side, &p, 7);
+    ph_msg msg;
+    sim_set_scheduler(s, k);
+    if (sim_set_pool(s, pool, &msg) != PH_OK)
+        abort();
+    sc->build(s);
+    return s;
+}
+
+/* consistent: the cells marked occupied are exactly the particles' cells. */
+static bool consistent(const sim_t *s)
+{
+    sim_view v = sim_get_view(s);
+    size_t occupied = 0;
+    for (int y = 0; y < v.h; y++)
+        for (int x = 0; x < v.w; x++)
+            occupied += v.cell[sim_view_index(&v, x, y)] == SIM_OCCUPIED;
+    if (occupied != v.n)
+        return false;
+    for (uint32_t i = 0; i < v.n; i++)
+        if (v.cell[sim_view_index(&v, v.p[i].x, v.p[i].y)] != SIM_OCCUPIED)
+            return false;
+    return true;
+}
+
+static void same_bits(sim_scheduler k)
+{
+    static const uint32_t counts[] = {1, 2, 3, 4, 8};
+    for (size_t c = 0; c < sizeof scenarios / sizeof scenarios[0]; c++) {
+        const scenario *sc = &scenarios[c];
+        uint64_t ref[STEPS];
+        sim_t *r = make(sc, k, NULL);
+        for (int i = 0; i < STEPS; i++) {
+            sim_step(r);
+            ref[i] = sim_hash(r);
+        }
+        CHECKF(k == SIM_SCHED_SERIAL || consistent(r), "%s: lattice and particles disagree",
+               sc->name);
+        sim_destroy(r);
+        for (size_t t = 0; t < sizeof counts / sizeof counts[0]; t++) {
+            ph_msg msg;
+            pool_t *pool = pool_create(counts[t], &msg);
+            sim_t *s = make(sc, k, pool);
+            int first_bad = -1;
+            for (int i = 0; i < STEPS && first_bad < 0; i++) {
+                sim_step(s);
+                if (sim_hash(s) != ref[i])
+                    first_bad = i;
+            }
+            CHECKF(first_bad < 0, "%s, %s, %u threads: differs from no pool at step %d",
+                   sc->name, sim_scheduler_name(k), counts[t], first_bad + 1);
+            sim_destroy(s);
+            pool_destroy(pool);
+        }
+    }
+}
+
+static void test_serial_same_bits(void)
+{
+    same_bits(SIM_SCHED_SERIAL);
+}
+
+static void test_strips_same_bits(void)
+{
+    same_bits(SIM_SCHED_STRIPS);
+}
+
+/* The scheduler is part of the state: the two give different runs, sim_hash tells them
+ * apart, and a snapshot carries it. */
+static void test_scheduler_in_state(void)
+{
+    params_t p = osc();
+    sim_t *a = world_box(96, &p, 3), *b = world_box(96, &p, 3);
+    sim_set_scheduler(b, SIM_SCHED_STRIPS);
+    CHECK(sim_hash(a) != sim_hash(b));
+    world_blob(a, 48, 48, 1500), world_blob(b, 48, 48, 1500);
+    world_run(b, 50);
+    snap_buf buf;
+    snap_buf_init(&buf, 1 << 16);
+    sim_save(b, &buf);
+    sim_view v = sim_get_view(b);
+    snap_header h = {0};
+    h.step = v.step, h.seed = sim_seed(b), h.width = (uint32_t)v.w, h.height = (uint32_t)v.h;
+    h.particles = v.n, h.stimuli = stim_count(sim_stimuli(b));
+    snap_finish(&buf, &h);
+    snap_seal(&buf);
+    snap_file f;
+    sim_t *c = NULL;
+    ph_msg msg;
+    CHECK(snap_buf_ok(&buf) && snap_open(buf.p, buf.len, &f, &msg) == PH_OK &&
+          sim_load(&f, &c, &msg) == PH_OK);
+    if (c) {
+        CHECK(sim_get_scheduler(c) == SIM_SCHED_STRIPS);
+        CHECK(sim_hash(c) == sim_hash(b));
+        world_run(b, 30), world_run(c, 30);
+        CHECK(sim_hash(c) == sim_hash(b));
+    }
+    snap_buf_free(&buf);
+    sim_destroy(a), sim_destroy(b), sim_destroy(c);
+}
+
+/* A pool of any size runs every item exactly once, whatever the item count. */
+static uint32_t seen[5000];
+static void count_item(void *ctx, uint32_t item, uint32_t thread)
+{
+    (void)ctx, (void)thread;
+    __atomic_add_fetch(&seen[item], 1, __ATOMIC_RELAXED);
+}
+
+static void test_pool_items_once(void)
+{
+    static const uint32_t counts[] = {1, 2, 3, 8};
+    static const uint32_t items[] = {0, 1, 2, 7, 64, 4999};
+    ph_msg msg;
+    CHECK(pool_create(0, &msg) == NULL && strstr(msg.text, "threads"));
+    CHECK(pool_create(POOL_MAX_THREADS + 1, &msg) == NULL);
+    for (size_t c = 0; c < 4; c++) {
+        pool_t *p = pool_create(counts[c], &msg);
+        CHECK(p && pool_threads(p) == counts[c]);
+        for (int round = 0; round < 200; round++)
+            for (size_t k = 0; k < 6; k++) {
+                memset(seen, 0, sizeof seen);
+                pool_run(p, count_item, NULL, items[k]);
+                for (uint32_t i = 0; i < items[k]; i++)
+                    if (seen[i] != 1) {
+                        CHECKF(seen[i] == 1, "%u threads, %u items: item %u ran %u times",
+                               counts[c], items[k], i, seen[i]);
+                        round = 200;
+                        break;
+                    }
+            }
+        pool_destroy(p);
+    }
+}
+
+int main(int argc, char **argv)
+{
+    static const tcase cases[] = {
+        {"pool_items_once", test_pool_items_once},
+        {"serial_same_bits", test_serial_same_bits},
+        {"strips_same_bits", test_strips_same_bits},
+        {"scheduler_in_state", test_scheduler_in_state},
+        {NULL, NULL},
+    };
+    return tcase_main(cases, argc, argv);
+}
