@@ -54,11 +54,15 @@ struct pool {
     _Atomic bool quit;
 };
 
+/* cpu_relax is the body of the polling loops. Not the x86 PAUSE instruction: under KVM a
+ * vCPU that executes many PAUSEs in a row is taken for a spinning lock waiter and
+ * descheduled (pause-loop exiting), and on this project's VMs that parked the workers
+ * for longer than POOL_SPIN_NS, after which they slept and the caller did the jobs
+ * alone (measured: the worker took 1 item in 10, and a step on 2 threads was slower
+ * than on 1). A compiler barrier keeps the loop re-reading the atomics. */
 static inline void cpu_relax(void)
 {
-#if defined(__x86_64__) || defined(__i386__)
-    __builtin_ia32_pause();
-#endif
+    __asm__ volatile("" ::: "memory");
 }
 
 static uint64_t now_ns(void)
