@@ -15,6 +15,17 @@ labelled with their steps and captioned in the report. Each figure also has a `p
 check (PICTURES): its montage's last panel meets the metrics' conditions, judged on that
 panel's own blob descriptors. Run inside a private network namespace (netns_run.sh).
 The last line is "N passed, N failed".
+
+Environment: PAPER_SCHEDULER (e.g. serial or strips) sets every world's config's
+run.scheduler, and PAPER_THREADS its run.threads (run_options()): schedulers.py runs the
+suite under two motor-stage schedulers and compares them. Unset, every config is as it
+was before them.
+
+Besides the checked metrics, some are reported only (no check judges them) so that runs
+can be compared: the blob's drift speed (Fig 3c's p01_speed, p05_speed; Fig 4's speed),
+the oscillation period (Fig 3b's osc_period) and the vacancy-domain count (Fig 3a's
+vacancy_domains, Fig 3b's base_vacancy_domains and osc_vacancy_domains: see
+vacancy_domains()).
 """
 import argparse
 import json
@@ -49,6 +60,19 @@ STIMULI_GAP = 0.15
 
 # ---- talking to the daemon -------------------------------------------------------------
 
+def run_options(config):
+    """config with the motor-stage scheduler options of the environment (PAPER_SCHEDULER,
+    PAPER_THREADS) in its run section, for comparing schedulers on the whole suite. A copy:
+    the caller's config (the key of a fork, the configs --write-configs writes) stays as
+    it is; unset, the copy is identical to it."""
+    config = json.loads(json.dumps(config))
+    if os.environ.get("PAPER_SCHEDULER"):
+        config.setdefault("run", {})["scheduler"] = os.environ["PAPER_SCHEDULER"]
+    if os.environ.get("PAPER_THREADS"):
+        config.setdefault("run", {})["threads"] = int(os.environ["PAPER_THREADS"])
+    return config
+
+
 class World:
     """One physarumd in lockstep, on a config dict; every change goes through the protocol.
     main: the figure's measured run, whose moments its montage shows (a control run or a
@@ -66,7 +90,7 @@ class World:
         self.tmp = tempfile.TemporaryDirectory()
         path = os.path.join(self.tmp.name, "config.json")
         with open(path, "w") as f:
-            json.dump(config, f)
+            json.dump(run_options(config), f)
         self.logger = None
         if record:
             self.logger = subprocess.Popen(["lcm-logger", "-q", "-f", record, "-c", "P_.*"])
@@ -119,10 +143,16 @@ class World:
             time.sleep(STIMULI_GAP)
         return p.returncode, json.loads(p.stdout.strip().splitlines()[-1])
 
-    def frame(self, downsample=1, scale=None):
+    def frame(self, downsample=1, scale=None, kind=None, crop=None):
+        """A frame's rows; kind and crop (x0, y0, w, h) as the protocol's, default the
+        whole lattice's flux."""
         req = dict(cmd="frame", downsample=downsample)
         if scale:
             req["scale"] = scale
+        if kind:
+            req["kind"] = kind
+        if crop:
+            req.update(zip(("x0", "y0", "w", "h"), crop))
         r = self.call(**req)
         w = r["width"]
         d = r["data"]
@@ -159,6 +189,42 @@ def dist(a, b):
     return math.hypot(a[0] - b[0], a[1] - b[1])
 
 
+def vacancy_domains(r, b):
+    """The vacancy domains of blob b now: the connected regions (4-neighbourhood) of free,
+    unoccupied cells that the blob's particles enclose. From the occupancy and walls frames
+    of its bounding box grown by a cell, at full resolution (queries: they change nothing,
+    and the blob analysis behind b, whose closing fills these holes, is not redone). An
+    empty region that reaches the crop's border or touches a wall is outside the blob, not
+    a domain; a domain may be a single cell. Returns their number."""
+    st = r.call(cmd="status")
+    x0, y0 = max(0, b["x0"] - 1), max(0, b["y0"] - 1)
+    crop = (x0, y0, min(st["width"] - 1, b["x1"] + 1) - x0 + 1,
+            min(st["height"] - 1, b["y1"] + 1) - y0 + 1)
+    rows, cols = r.frame(1, kind="occupancy", crop=crop), r.frame(1, kind="walls", crop=crop)
+    h, w = len(rows), len(rows[0])
+    empty = [[rows[y][x] == 0 and cols[y][x] == 0 for x in range(w)] for y in range(h)]
+    seen = [[False] * w for _ in range(h)]
+
+    def region(x, y):  # flood-fills the empty region at (x, y): is it enclosed?
+        stack, enclosed = [(x, y)], True
+        seen[y][x] = True
+        while stack:
+            x, y = stack.pop()
+            if x in (0, w - 1) or y in (0, h - 1):
+                enclosed = False
+            for nx, ny in ((x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)):
+                if 0 <= nx < w and 0 <= ny < h:
+                    if cols[ny][nx]:
+                        enclosed = False
+                    elif empty[ny][nx] and not seen[ny][nx]:
+                        seen[ny][nx] = True
+                        stack.append((nx, ny))
+        return enclosed
+
+    return sum(region(x, y) for y in range(h) for x in range(w)
+               if empty[y][x] and not seen[y][x])
+
+
 def base_config(seed, side, n, osc=False, pid=0.05, so=15, x=None, y=None, arena=None):
     cfg = {"seed": seed, "params": {"oscillatory": osc, "pID": pid, "SO": so},
            "arena": arena or {"width": side, "height": side},
@@ -188,6 +254,7 @@ def fig3a(seed, w):
         b1 = pre[-1]
         shown(r, "condensed: a round blob with regular vacancy domains", {"b": b1})
         before, drift = b1["circularity"], dist(drift_from, (b1["cx"], b1["cy"]))
+        holes = vacancy_domains(r, b1)  # reported only: the condensed blob's
         edge = b1["x1"]
         sid = r.call(cmd="attract", x=min(side - 3, edge + 10), y=b1["cy"], radius=3,
                      value=scaled(100, 300))["stimulus"]
@@ -211,7 +278,7 @@ def fig3a(seed, w):
         shown(r, "recovered: its minimal round shape again",
               {"b": post[-1], "limit": (ecc_before + ecc_during) / 2})
         # Circularity barely notices a pseudopod; the second moments do.
-        return {"circularity": before, "drift": drift,
+        return {"circularity": before, "drift": drift, "vacancy_domains": holes,
                 "circ_during": min(b["circularity"] for b in held),
                 "circ_after": post[-1]["circularity"],
                 "ecc_before": ecc_before, "ecc_during": ecc_during,
@@ -285,6 +352,7 @@ def fig3b(seed, w):
                       {"b": largest(r.step(200))})
             key = "osc" if osc else "base"
             spectra[key], out[key + "_amplitude"] = spectrum(block_series(r, window, 8))
+            out[key + "_vacancy_domains"] = vacancy_domains(r, largest(r.blobs))  # reported
             shown(r, f"the end of the {window}-step window whose flux is measured",
                   {"b": largest(r.blobs), "n": n})
         finally:
@@ -306,16 +374,20 @@ def fig3c(seed, w):
             r.step(300)
             b0 = largest(r.step(10))
             shown(r, "pID 0.01: the window's start (blue cross: its centroid)", {"b": b0})
-            area, cur, k = [], b0, scaled(10, 20)
+            area, cur, k, path = [], b0, scaled(10, 20), 0.0
             for i in range(k):
-                cur = largest(r.step(60))
+                prev, cur = cur, largest(r.step(60))
                 area.append(cur["area"])
+                path += dist((prev["cx"], prev["cy"]), (cur["cx"], cur["cy"]))
                 if i == k // 2 - 1:
                     shown(r, "half-way: the boundary surges, the blob moves", {"b": cur})
             key = "p01" if pid == 0.01 else "p05"
             shown(r, "the window's end: moved away from where it was",
                   {"b": cur, "b0": b0, "p05": out.get("p05_move", 0.0)})
             out[key + "_move"] = dist((b0["cx"], b0["cy"]), (cur["cx"], cur["cy"]))
+            # Reported only: the drift speed, cells/step along the centroid's path sampled
+            # every 60 steps (as Fig 4's speed, every 25); _move is the net displacement.
+            out[key + "_speed"] = path / (60 * k)
             # Distortion of the boundary: how much the outline surges in and out, as the
             # blob's area changes from one sample to the next, relative to its mean. The
             # successive changes leave out the area's slow drift as the blob moves, which
@@ -929,6 +1001,15 @@ def montage(fig, log, steps, out):
     return json.loads(p.stdout.strip().splitlines()[-1])["steps"]
 
 
+def mean_spread(vals):
+    """Mean and population standard deviation of a check's values; NaN for none (every
+    seed's experiment failed) or a NaN among them, which statistics.pstdev does not take
+    (Python 3.11 raises AttributeError: the suite crashed there instead of failing)."""
+    if not vals or any(math.isnan(v) for v in vals):
+        return math.nan, math.nan
+    return statistics.mean(vals), statistics.pstdev(vals)
+
+
 def main():
     global A
     ap = argparse.ArgumentParser()
@@ -969,14 +1050,13 @@ def main():
                       ", ".join(f"{k} {v:.3g}" for k, v in m.items()), flush=True)
         for metric, expect, pred in checks:
             ok = all(m is not None and pred(m) for m in results)
-            vals = [m[metric] for m in results if m is not None] or [math.nan]
-            rows.append((fig, title, metric, expect, statistics.mean(vals),
-                         statistics.pstdev(vals), ok))
+            mean, sd = mean_spread([m[metric] for m in results if m is not None])
+            rows.append((fig, title, metric, expect, mean, sd, ok))
             passed, failed = passed + ok, failed + (not ok)
             if not ok and f"{fig}.{metric}" not in known:
                 unexpected.append(f"{fig}.{metric}")
             print(f"{'PASS' if ok else 'FAIL'} fig {fig} {metric}: {expect}: "
-                  f"{statistics.mean(vals):.3g} +- {statistics.pstdev(vals):.2g}", flush=True)
+                  f"{mean:.3g} +- {sd:.2g}", flush=True)
         # The picture: the montage's panels are moments of the seed-1 run, chosen by its
         # state; its last panel must show what the metrics say.
         moments, drawn = panels(fig), None
