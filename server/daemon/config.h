@@ -81,7 +81,7 @@ typedef struct {
     uint32_t nsetup, nschedule;
     cfg_mode mode;
     double rate;           /* steps/s, 0 = as fast as possible */
-    uint32_t threads;      /* the step's threads; 0 (the default) = the online CPUs */
+    uint32_t threads;      /* the step's threads (default 1); 0 = one per online CPU */
     sim_scheduler scheduler; /* the motor stage's scheduler (sim.h) */
     /* telemetry */
     bool telemetry;

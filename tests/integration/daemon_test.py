@@ -144,8 +144,8 @@ class Commands(unittest.TestCase):
         self.assertEqual((st["step"], st["seed"], st["stimuli"], st["particles"]), (0, 11, 0, 1500))
 
 
-def scripted_lockstep_run(seed):
-    d = Daemon(dict(LOCKSTEP, seed=seed))
+def scripted_lockstep_run(seed, run=None):
+    d = Daemon(dict(LOCKSTEP, seed=seed, run=dict(LOCKSTEP["run"], **(run or {}))))
     try:
         out = []
         for i, req in enumerate([
@@ -170,6 +170,37 @@ class Lockstep(unittest.TestCase):
         self.assertEqual(a, b)
         c = scripted_lockstep_run(6)
         self.assertNotEqual(a[-1][1], c[-1][1])
+
+
+class Threads(unittest.TestCase):
+    """run.threads changes only the speed: the same seed and commands on 1, 2 or 4 threads
+    give the same state hashes and blob descriptors, under either scheduler."""
+
+    def test_same_run_on_any_thread_count(self):
+        for sched in ("serial", "strips"):
+            runs = [scripted_lockstep_run(5, {"scheduler": sched, "threads": t}) for t in (1, 2, 4)]
+            self.assertEqual(runs[0], runs[1], sched)
+            self.assertEqual(runs[0], runs[2], sched)
+            if sched == "serial":  # the default scheduler is the serial one
+                self.assertEqual(runs[0], scripted_lockstep_run(5))
+            else:
+                serial = scripted_lockstep_run(5, {"scheduler": "serial"})
+                self.assertNotEqual(runs[0][-1][1], serial[-1][1])
+
+    def test_bad_threads_and_scheduler(self):
+        check = Config.check
+        for text, key in (('{"run": {"threads": 1.5}}', "run.threads"),
+                          ('{"run": {"threads": -1}}', "run.threads"),
+                          ('{"run": {"threads": 65}}', "run.threads"),
+                          ('{"run": {"threads": "two"}}', "run.threads"),
+                          ('{"run": {"scheduler": "parallel"}}', "run.scheduler"),
+                          ('{"run": {"scheduler": 1}}', "run.scheduler")):
+            check(self, text, key)
+        for args in (["--threads", "abc"], ["--threads", "65"], ["--threads", "1.5"],
+                     ["--threads"], ["--scheduler", "fast"]):
+            p = subprocess.run([PHYSARUMD] + args, capture_output=True, text=True)
+            self.assertEqual(p.returncode, 2, args)
+            self.assertIn(args[0], p.stderr)
 
 
 class ManyClients(unittest.TestCase):

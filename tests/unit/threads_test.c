@@ -141,6 +141,8 @@ static void same_bits(sim_scheduler k)
             }
             CHECKF(first_bad < 0, "%s, %s, %u threads: differs from no pool at step %d",
                    sc->name, sim_scheduler_name(k), counts[t], first_bad + 1);
+            CHECKF(consistent(s), "%s, %s, %u threads: lattice and particles disagree",
+                   sc->name, sim_scheduler_name(k), counts[t]);
             sim_destroy(s);
             pool_destroy(pool);
         }
