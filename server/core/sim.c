@@ -45,6 +45,7 @@
 
 /* The strips scheduler (sim_stage_motor): K strips of rows, an even number. */
 #define STRIP_ROWS 8    /* the least height of a strip */
+#define COLOURS 4       /* strips k and k + COLOURS move at once; K is a multiple */
 #define MAX_CHUNKS 256  /* the particle array's most pieces in the parallel sort */
 typedef struct {
     uint32_t k;           /* strips */
@@ -180,7 +181,8 @@ static bool alloc_grids(sim_t *s)
     s->sens_off = malloc(DIR_N * sizeof *s->sens_off);
     s->stim = stim_create(s->w, s->h, s->stride, SIM_BORDER);
     strip_plan *sp = &s->sp;
-    sp->k = 2 * (uint32_t)(s->h / (2 * STRIP_ROWS) > 0 ? s->h / (2 * STRIP_ROWS) : 1);
+    int m = s->h / (COLOURS * STRIP_ROWS);
+    sp->k = COLOURS * (uint32_t)(m > 0 ? m : 1);
     sp->strip_of = malloc(sizeof(uint32_t) * s->h);
     sp->lo = malloc(sizeof(uint32_t) * (sp->k + 1));
     sp->count = malloc(sizeof(uint32_t) * (sp->k + 1));
@@ -481,18 +483,22 @@ static inline uint64_t draw_at(uint64_t key, uint32_t i)
 }
 
 /* plan_strips draws the step's offset, colour order and keys, and maps rows to strips. */
-static uint32_t plan_strips(sim_t *s)
+static void plan_strips(sim_t *s, uint32_t order[COLOURS])
 {
     strip_plan *sp = &s->sp;
     uint32_t offset = rng_below(&s->order_rng, (uint32_t)s->h);
-    uint32_t first = rng_u32(&s->order_rng) >> 31;
+    for (uint32_t c = 0; c < COLOURS; c++)
+        order[c] = c;
+    for (uint32_t c = COLOURS; c > 1; c--) {
+        uint32_t j = rng_below(&s->order_rng, c), t = order[c - 1];
+        order[c - 1] = order[j], order[j] = t;
+    }
     sp->draw_key = rng_u64(&s->order_rng);
     sp->strip_key = rng_u64(&s->rng);
     for (int y = 0; y < s->h; y++) {
         uint32_t r = ((uint32_t)y + (uint32_t)s->h - offset) % (uint32_t)s->h;
         sp->strip_of[y] = (uint32_t)((uint64_t)r * sp->k / (uint32_t)s->h);
     }
-    return first;
 }
 
 /* target_row is the row a particle will aim at, as motor_one computes it. */
@@ -590,7 +596,7 @@ static inline bool strip_one(sim_t *s, rng_t *r, sim_particle *q, uint32_t k, co
     uint8_t c = s->cell[to];
     if (c == SIM_FREE) {
         uint32_t home = sp->strip_of[q->y];
-        if (home == k || ((home ^ k) & 1))
+        if (home == k || home % COLOURS != k % COLOURS)
             s->cell[from] = SIM_FREE;
         else /* a cell of a strip being processed now: freed when the phase ends */
             s->order[sp->lo[k] + sp->vacated[k]++] = (uint32_t)from;
@@ -640,7 +646,7 @@ static void run_colour(sim_t *s, uint32_t colour)
 {
     strip_plan *sp = &s->sp;
     uint32_t m = 0;
-    for (uint32_t k = colour; k < sp->k; k += 2) {
+    for (uint32_t k = colour; k < sp->k; k += COLOURS) {
         uint32_t j = m++;
         while (j > 0 && sp->count[sp->list[j - 1]] < sp->count[k]) {
             sp->list[j] = sp->list[j - 1];
@@ -660,7 +666,8 @@ static void run_colour(sim_t *s, uint32_t colour)
 static void motor_strips(sim_t *s)
 {
     strip_plan *sp = &s->sp;
-    uint32_t first = plan_strips(s);
+    uint32_t order[COLOURS];
+    plan_strips(s, order);
     uint32_t t = pool_threads(s->pool);
     sp->chunks = t == 1 ? 1 : 4 * t;
     if (sp->chunks > MAX_CHUNKS)
@@ -671,8 +678,8 @@ static void motor_strips(sim_t *s)
     sim_particle *tmp = s->p;
     s->p = s->tmp, s->tmp = tmp;
     s->moves_last = 0;
-    run_colour(s, first);
-    run_colour(s, first ^ 1);
+    for (uint32_t c = 0; c < COLOURS; c++)
+        run_colour(s, order[c]);
     s->moves_total += s->moves_last;
 }
 

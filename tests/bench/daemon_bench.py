@@ -7,22 +7,34 @@
 2. Command round trips while it runs flat out, with 16 clients sending at once:
    p50, p99 and max.
 
+With --threads N and --scheduler S (default 1 and serial) the daemon runs with
+run.threads N and run.scheduler S, and the bare core with the same (core_bench --threads
+N --scheduler S): the ratio is the daemon's cost on that configuration.
+
 Run inside a private network namespace, as ctest does for the tests:
     tests/integration/netns_run.sh /usr/bin/python3 tests/bench/daemon_bench.py \\
-        build/server/physarumd build/tests/bench/core_bench build/tests/bench/rtt_bench
+        build/server/physarumd build/tests/bench/core_bench build/tests/bench/rtt_bench \\
+        [--threads N] [--scheduler serial|strips]
 """
+import argparse
 import json
 import math
 import os
 import subprocess
-import sys
 import tempfile
 import time
 
 import msgpack
 import zmq
 
-PHYSARUMD, CORE_BENCH, RTT_BENCH = sys.argv[1:4]
+ap = argparse.ArgumentParser()
+ap.add_argument("physarumd")
+ap.add_argument("core_bench")
+ap.add_argument("rtt_bench")
+ap.add_argument("--threads", type=int, default=1)
+ap.add_argument("--scheduler", default="serial")
+A = ap.parse_args()
+PHYSARUMD, CORE_BENCH, RTT_BENCH = A.physarumd, A.core_bench, A.rtt_bench
 ENDPOINT = "tcp://127.0.0.1:7750"
 # The same world as core_bench's scenario (a): same seed, same disc, same placement, so
 # the daemon steps through exactly the states the bare core does (the hashes agree).
@@ -32,7 +44,7 @@ PAPER = {
     "arena": {"width": 256, "height": 256},
     "setup": [{"cmd": "place", "n": 9380, "where": "shape", "shape": "disc", "x": 128, "y": 128,
                "r": math.sqrt(2.0 * 9380 / math.pi) + 1}],
-    "run": {"mode": "paused", "rate": 0},
+    "run": {"mode": "paused", "rate": 0, "threads": A.threads, "scheduler": A.scheduler},
 }
 WARM, STEPS = 500, 15000  # core_bench a: 500 warm-up steps, then 15 windows of 1,000
 
@@ -71,7 +83,8 @@ def round_trips(clients, per_client):
 
 
 def core_run():
-    p = subprocess.run([CORE_BENCH, "--only", "a"], capture_output=True, text=True, check=True)
+    p = subprocess.run([CORE_BENCH, "--only", "a", "--threads", str(A.threads), "--scheduler",
+                        A.scheduler], capture_output=True, text=True, check=True)
     return json.loads(p.stdout.strip().splitlines()[-1])["steps_per_s_overall"]
 
 
@@ -87,7 +100,8 @@ def main():
             daemon.append(rate)
             if len(daemon) < 3:
                 s.close(0), ctx.term(), d.terminate(), d.wait()
-        print(json.dumps({"bench": "daemon_paper_scale", "steps": STEPS,
+        print(json.dumps({"bench": "daemon_paper_scale", "steps": STEPS, "threads": A.threads,
+                          "scheduler": A.scheduler,
                           "core_steps_per_s": [round(c, 1) for c in core],
                           "daemon_steps_per_s": [round(r, 1) for r in daemon],
                           "ratio_best": round(max(daemon) / max(core), 3),
@@ -95,6 +109,7 @@ def main():
               flush=True)
         rt = round_trips(16, 2000)
         rt["bench"] = "daemon_round_trip_flat_out"
+        rt["threads"], rt["scheduler"] = A.threads, A.scheduler
         print(json.dumps(rt), flush=True)
         s.close(0)
         ctx.term()

@@ -6,7 +6,7 @@ config under configs/paper/, drives it only with protocol commands (lockstep ste
 stimuli, and for guided ones physarum-steer) and measures its behaviour with numbers that
 a threshold judges on every seed.
 
-    paper.py BUILD_DIR SOURCE_DIR [--full] [--seeds N] [--only 3a,6] [--report DIR]
+    paper.py BUILD_DIR SOURCE_DIR [--full] [--seeds N] [--first-seed S] [--only 3a,6] [--report DIR]
 
 --quick (the default) runs every figure at a reduced scale for the normal test suite;
 --full runs the paper's scale. --report writes DIR/REPORT.md and a PNG montage per figure
@@ -1017,6 +1017,10 @@ def main():
     ap.add_argument("source")
     ap.add_argument("--full", action="store_true")
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--first-seed", type=int, default=1,
+                    help="run seeds S to S + N - 1 (the montages are of seed S): the checks' "
+                         "thresholds were set on runs of seeds from 1, so later seeds test "
+                         "them on runs they were not set on")
     ap.add_argument("--only", default="")
     ap.add_argument("--report", default="")
     ap.add_argument("--write-configs", action="store_true")
@@ -1031,13 +1035,13 @@ def main():
     for fig in figs:
         title, fn, checks = CHECKS[fig]
         results = []
-        for seed in range(1, A.seeds + 1):
+        for seed in range(A.first_seed, A.first_seed + A.seeds):
             log = None
-            if A.report and seed == 1:
+            if A.report and seed == A.first_seed:
                 os.makedirs(A.report, exist_ok=True)
                 log = os.path.join(A.report, f"fig{fig}.lcmlog")
             t = time.time()
-            CURRENT[0] = fig if seed == 1 else None
+            CURRENT[0] = fig if seed == A.first_seed else None
             try:
                 m = fn(seed, log)
             except Exception as e:  # a broken model can leave nothing to measure
@@ -1069,7 +1073,7 @@ def main():
         ok = results[0] is not None and picture_ok(fig)
         if A.report:  # and the picture drawn is of that panel's very step
             ok = ok and drawn is not None and drawn[-1] == moments[-1][0]
-        expect = "the montage's last panel (seed 1) shows it: " + PICTURES[fig][0]
+        expect = f"the montage's last panel (seed {A.first_seed}) shows it: " + PICTURES[fig][0]
         rows.append((fig, title, "picture", expect, float(ok), 0.0, ok))
         passed, failed = passed + ok, failed + (not ok)
         if not ok and f"{fig}.picture" not in known:
@@ -1094,7 +1098,7 @@ def main():
                     "its state (physarum-snap, each panel labelled with its step); the "
                     "`picture` check holds its last panel to the metrics' conditions.\n\n")
             for x in figs:
-                f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed 1:\n\n![fig {x}](fig{x}.png)\n\n")
+                f.write(f"**Fig {x}** ({CHECKS[x][0]}), seed {A.first_seed}:\n\n![fig {x}](fig{x}.png)\n\n")
                 for i, (step, got, caption) in enumerate(CAPTIONS.get(x, []), 1):
                     at = f"step {step}" if got in (None, step) else f"step {got} (asked {step})"
                     f.write(f"{i}. {at}: {caption}\n")

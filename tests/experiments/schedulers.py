@@ -2,7 +2,7 @@
 """schedulers.py - the paper's suite under two motor-stage schedulers, compared metric by
 metric.
 
-    schedulers.py BUILD_DIR SOURCE_DIR [--full] [--seeds 5] [--only 3a,4] [--out FILE]
+    schedulers.py BUILD_DIR SOURCE_DIR [--full] [--seeds 5] [--first-seed 1] [--only 3a,4] [--out FILE]
                   [--schedulers serial,strips] [--threads N] [--jobs 1]
 
 Runs tests/experiments/paper.py once per scheduler (PAPER_SCHEDULER=NAME, and with
@@ -53,7 +53,7 @@ def suite_command(a):
     """The paper.py command line each run uses (inside its network namespace)."""
     cmd = [os.path.join(a.source, "tests", "integration", "netns_run.sh"), "/usr/bin/python3",
            os.path.join(a.source, "tests", "experiments", "paper.py"), a.build, a.source,
-           "--seeds", str(a.seeds)]
+           "--seeds", str(a.seeds), "--first-seed", str(a.first_seed)]
     if a.full:
         cmd.append("--full")
     if a.only:
@@ -286,7 +286,7 @@ def header(a, names, labs, results):
     env = ["PAPER_SCHEDULER=NAME"] + (["PAPER_THREADS=N"] if a.threads else [])
     out = [f"# The paper's suite under two schedulers: {labs[0]} against {labs[1]}\n",
            f"Made by `{made}` on {now} (commit {commit}): "
-           f"{'the paper' if a.full else 'reduced'} scale, seeds 1 to {a.seeds}" +
+           f"{'the paper' if a.full else 'reduced'} scale, seeds {a.first_seed} to {a.first_seed + a.seeds - 1}" +
            (f", figures {a.only}" if a.only else "") +
            (f", threads {a.threads} (not for serial)" if a.threads else "") + ".\n",
            "Each suite ran as `" + shlex.join(env + [shown_path(a, c) for c in suite_command(a)])
@@ -373,6 +373,8 @@ def arguments():
     ap.add_argument("source")
     ap.add_argument("--full", action="store_true", help="the paper's scale")
     ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--first-seed", type=int, default=1,
+                    help="paper.py's --first-seed: seeds the checks' thresholds were not set on")
     ap.add_argument("--only", default="", help="figures, e.g. 3a,4 (paper.py's --only)")
     ap.add_argument("--out", default="", help="the report (default "
                     "SOURCE/tests/experiments/report/SCHEDULERS.md)")
