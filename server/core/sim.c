@@ -298,6 +298,40 @@ static inline void reset_position(sim_particle *q)
     q->fy = q->y;
 }
 
+/* The pieces of the motor stage both schedulers share, so that a change to the model
+ * (or a mutant of tests/mutants) reaches both. */
+
+static inline bool oscillatory(const sim_t *s)
+{
+    return s->par.oscillatory;
+}
+
+/* nearest rounds a coordinate to the nearest cell: positions are > -1.5 (a step is at
+ * most one cell), so adding 1.5 makes truncation a floor. */
+static inline int nearest(float v)
+{
+    return (int)(v + 1.5f) - 1;
+}
+
+/* land is steps 5 and 6 at the target cell: a free one is taken and gets depT (the old
+ * cell is the caller's to free). Returns what the cell held: SIM_FREE means it moved. */
+static inline uint8_t land(uint8_t *restrict cell, float *restrict trail, size_t to, float dep)
+{
+    uint8_t c = cell[to];
+    if (c == SIM_FREE) {
+        cell[to] = SIM_OCCUPIED;
+        trail[to] += dep;
+    }
+    return c;
+}
+
+/* resets: a blocked particle resets its position and heading at a wall and, outside
+ * oscillatory mode, at any occupied cell but its own. */
+static inline bool resets(uint8_t c, bool osc, size_t to, size_t from)
+{
+    return c == SIM_WALL || (!osc && to != from);
+}
+
 /* motor_ctx holds the loop invariants of the motor stage in locals the compiler can
  * keep in registers (through `sim_t *` every store might alias them). */
 typedef struct {
@@ -327,27 +361,23 @@ motor_one(const sim_t *s, motor_ctx *m, sim_particle *q, const bool osc, const b
     }
     uint32_t b = q->heading >> DIR_SHIFT;
     float nx = q->fx + m->stepv[b][0], ny = q->fy + m->stepv[b][1];
-    /* Rounding to the nearest cell: positions are > -1.5 (a step is at most one cell),
-     * so adding 1.5 makes truncation a floor. */
-    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    int tx = nearest(nx), ty = nearest(ny);
     if ((unsigned)tx >= (unsigned)m->w || (unsigned)ty >= (unsigned)m->h) {
         bound(s, &nx, &ny, &q->heading);
         /* A position reflected onto the very edge may round one cell off the lattice:
          * that cell is border, a wall, and the particle is simply blocked. */
-        tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+        tx = nearest(nx), ty = nearest(ny);
     }
     size_t from = (q->y + SIM_BORDER) * m->S + q->x + SIM_BORDER;
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     /* Dense collectives block most moves, so "blocked" is the predicted branch. */
-    uint8_t c = m->cell[to];
+    uint8_t c = land(m->cell, m->trail, to, m->dep);
     if (c == SIM_FREE) {
         m->cell[from] = SIM_FREE;
-        m->cell[to] = SIM_OCCUPIED;
-        m->trail[to] += m->dep;
         q->x = (uint16_t)tx, q->y = (uint16_t)ty;
         q->fx = nx, q->fy = ny;
         m->moves++;
-    } else if (c == SIM_WALL || (!osc && to != from)) {
+    } else if (resets(c, osc, to, from)) {
         reset_position(q);
         q->heading = (uint32_t)(draw >> 32);
     } else {
@@ -430,7 +460,7 @@ static void motor_serial(sim_t *s)
                    .pcd_thr = s->pcd_thr,
                    .dep = s->dep,
                    .moves = 0};
-    bool osc = s->par.oscillatory, pcd = s->pcd_thr != 0;
+    bool osc = oscillatory(s), pcd = s->pcd_thr != 0;
     /* Within the caches the target prefetch costs more instructions than it saves. */
     bool far = s->ncells * sizeof(float) > s->cache_bytes;
     if (far)
@@ -506,10 +536,10 @@ static inline int target_row(const sim_t *s, const sim_particle *q)
 {
     uint32_t b = q->heading >> DIR_SHIFT, hd = q->heading;
     float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
-    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    int tx = nearest(nx), ty = nearest(ny);
     if ((unsigned)tx >= (unsigned)s->w || (unsigned)ty >= (unsigned)s->h) {
         bound(s, &nx, &ny, &hd);
-        ty = (int)(ny + 1.5f) - 1;
+        ty = nearest(ny);
     }
     /* One row off the lattice is border (a wall): reading it races with nothing. */
     return ty < 0 ? 0 : ty >= s->h ? s->h - 1 : ty;
@@ -521,7 +551,7 @@ static inline uint32_t classify_one(const sim_t *s, sim_particle *q, uint32_t i)
 {
     const strip_plan *sp = &s->sp;
     uint64_t d = draw_at(sp->draw_key, i);
-    if (s->par.oscillatory && (uint32_t)d < s->pid_thr)
+    if (oscillatory(s) && (uint32_t)d < s->pid_thr)
         reset_position(q);
     if (s->pcd_thr && (uint32_t)(d >> 32) < s->pcd_thr) {
         q->heading = (uint32_t)draw_at(sp->draw_key ^ GOLDEN, i);
@@ -587,26 +617,24 @@ static inline bool strip_one(sim_t *s, rng_t *r, sim_particle *q, uint32_t k, co
     strip_plan *sp = &s->sp;
     uint32_t b = q->heading >> DIR_SHIFT;
     float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
-    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+    int tx = nearest(nx), ty = nearest(ny);
     if ((unsigned)tx >= (unsigned)s->w || (unsigned)ty >= (unsigned)s->h) {
         bound(s, &nx, &ny, &q->heading);
-        tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;
+        tx = nearest(nx), ty = nearest(ny);
     }
     size_t from = pidx(s, q->x, q->y), to = (size_t)(ty + SIM_BORDER) * s->stride + tx + SIM_BORDER;
-    uint8_t c = s->cell[to];
+    uint8_t c = land(s->cell, s->trail, to, s->dep);
     if (c == SIM_FREE) {
         uint32_t home = sp->strip_of[q->y];
         if (home == k || home % COLOURS != k % COLOURS)
             s->cell[from] = SIM_FREE;
         else /* a cell of a strip being processed now: freed when the phase ends */
             s->order[sp->lo[k] + sp->vacated[k]++] = (uint32_t)from;
-        s->cell[to] = SIM_OCCUPIED;
-        s->trail[to] += s->dep;
         q->x = (uint16_t)tx, q->y = (uint16_t)ty;
         q->fx = nx, q->fy = ny;
         return true;
     }
-    if (c == SIM_WALL || (!osc && to != from)) {
+    if (resets(c, osc, to, from)) {
         reset_position(q);
         q->heading = rng_u32(r);
     } else {
@@ -624,7 +652,7 @@ static void run_strip(sim_t *s, uint32_t k)
     rng_seed(&r, sp->strip_key + (uint64_t)k * GOLDEN);
     sim_particle *p = s->p + sp->lo[k];
     uint32_t n = sp->count[k], moves = 0;
-    const bool osc = s->par.oscillatory;
+    const bool osc = oscillatory(s);
     sp->vacated[k] = 0;
     for (uint32_t i = 0; i < n; i++) {
         swap_particles(&p[i], &p[i + rng_below(&r, n - i)]);

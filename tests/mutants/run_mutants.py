@@ -2,7 +2,8 @@
 """run_mutants.py - proves that the core's tests and the paper's experiments can fail.
 
 Each mutant is a deliberately broken model: one edit to server/core/sim.c. The script
-copies the tree, applies the edit, builds, and runs the unit tests that must catch it.
+copies the tree, applies the edit, builds, and runs the unit tests that must catch it,
+under each motor-stage scheduler (PHYSARUM_TEST_SCHEDULER: serial and strips).
 It passes only if every mutant is caught by the named cases, and, with --experiments,
 if the paper's experiment suite (tests/experiments/paper.py, one seed) fails on it
 beyond the checks known not to reproduce. A mutation point that is
@@ -19,8 +20,8 @@ import tempfile
 MUTANTS = [
     # (name, original text, broken text, {test program: [cases that must fail]})
     ("oscillatory mode disabled",
-     "bool osc = s->par.oscillatory, pcd = s->pcd_thr != 0;",
-     "bool osc = false, pcd = s->pcd_thr != 0;",
+     "    return s->par.oscillatory;",
+     "    return (void)s, false;",
      {"sim_test": ["blocked_oscillatory_keeps_heading"],
       "behaviour_test": ["oscillatory_moves_more"]}),
     ("light weighting whole particles instead of per sample",
@@ -28,9 +29,9 @@ MUTANTS = [
      "f *= light[c], fl *= light[c], fr *= light[c];",
      {"behaviour_test": ["half_lit_blob_leaves_light"]}),
     ("deposits on failed moves",
-     "    } else if (c == SIM_WALL || (!osc && to != from)) {",
-     "    } else if ((m->trail[to] += (c != SIM_WALL ? m->dep : 0)), "
-     "c == SIM_WALL || (!osc && to != from)) {",
+     "        trail[to] += dep;\n    }\n    return c;",
+     "        trail[to] += dep;\n    } else if (c != SIM_WALL) {\n        trail[to] += dep;\n"
+     "    }\n    return c;",
      {"sim_test": ["deposit_equals_moves"]}),
     ("particles turn away from the strongest sensor",
      "q->heading = hd + (uint32_t)t * ra;",
@@ -42,8 +43,8 @@ MUTANTS = [
      {"behaviour_test": ["attractant_draws_centroid"],
       "sim_test": ["attractant_capacity_and_expiry"]}),
     ("moves rounded down instead of to the nearest cell",
-     "    int tx = (int)(nx + 1.5f) - 1, ty = (int)(ny + 1.5f) - 1;",
-     "    int tx = (int)(nx + 1.0f) - 1, ty = (int)(ny + 1.0f) - 1;",
+     "    return (int)(v + 1.5f) - 1;",
+     "    return (int)(v + 1.0f) - 1;",
      {"behaviour_test": ["nonoscillatory_stays_round_and_in_place"]}),
     ("diffusion without damping",
      "s->keep = (float)((1.0 - s->par.damping) / 9.0);",
@@ -74,11 +75,12 @@ def check_mutant(src, work, name, original, broken, expect):
     ok = True
     for prog, cases in expect.items():
         for case in cases:
-            r = run(f"./build/tests/unit/{prog} {case}", work)
-            caught = r.returncode == 1
-            print(f"{'ok' if caught else 'not ok'} {name}: {prog} {case} "
-                  f"{'fails' if caught else 'still passes'}")
-            ok = ok and caught
+            for sched in SCHEDULERS:  # the unit cases must catch it under either scheduler
+                r = run(f"PHYSARUM_TEST_SCHEDULER={sched} ./build/tests/unit/{prog} {case}", work)
+                caught = r.returncode == 1
+                print(f"{'ok' if caught else 'not ok'} {name}: {prog} {case} ({sched}) "
+                      f"{'fails' if caught else 'still passes'}")
+                ok = ok and caught
     if KNOWN is not None:
         netns = os.path.join(src, "tests", "integration", "netns_run.sh")
         known = f" --known-failures {KNOWN}" if KNOWN else ""
@@ -101,6 +103,7 @@ def check_mutant(src, work, name, original, broken, expect):
 
 
 KNOWN = None
+SCHEDULERS = ("serial", "strips")
 
 
 def main():

@@ -5,6 +5,13 @@ foreach(t sim blob frame image behaviour shape file invariants snap threads)
   add_test(NAME unit.${t} COMMAND ${t}_test)
   set_tests_properties(unit.${t} PROPERTIES TIMEOUT 300 LABELS unit)
 endforeach()
+# The model's tests again on the strips scheduler (tests/unit/world.h): what they assert
+# of the model holds under either.
+foreach(t sim behaviour)
+  add_test(NAME unit.${t}.strips COMMAND ${t}_test)
+  set_tests_properties(unit.${t}.strips PROPERTIES TIMEOUT 300 LABELS unit
+                       ENVIRONMENT PHYSARUM_TEST_SCHEDULER=strips)
+endforeach()
 
 # The AVX2 and baseline builds give the same bits: core_hashes prints the hashes of a few
 # scripted runs (fixed and periodic, lit, the prefetching variants, a lattice past the

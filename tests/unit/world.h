@@ -9,6 +9,22 @@
 #include <stdio.h>
 #include <stdlib.h>
 
+/* world_scheduler puts s on the scheduler PHYSARUM_TEST_SCHEDULER names, if set (ctest
+ * runs unit.sim and unit.behaviour under each, and tests/mutants catches its mutants
+ * under each); an unknown name aborts. */
+static inline void world_scheduler(sim_t *s)
+{
+    const char *name = getenv("PHYSARUM_TEST_SCHEDULER");
+    sim_scheduler k;
+    if (!name)
+        return;
+    if (!sim_scheduler_parse(name, &k)) {
+        fprintf(stderr, "PHYSARUM_TEST_SCHEDULER: no scheduler '%s'\n", name);
+        abort();
+    }
+    sim_set_scheduler(s, k);
+}
+
 /* world_box makes a side x side empty arena with parameters p and seed (aborts on
  * failure: a test that cannot build its world has nothing to say). */
 static inline sim_t *world_box(int side, const params_t *p, uint64_t seed)
@@ -21,6 +37,7 @@ static inline sim_t *world_box(int side, const params_t *p, uint64_t seed)
         fprintf(stderr, "world_box: %s\n", msg.text);
         abort();
     }
+    world_scheduler(s);
     return s;
 }
 
