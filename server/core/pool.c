@@ -20,6 +20,17 @@
 #include <time.h>
 #include <unistd.h>
 
+/* Built with -DPHYSARUM_HELGRIND, the pool tells Valgrind's race detector about the order
+ * its atomics create (which Helgrind cannot see), so that it reports only real races of
+ * the jobs themselves: `valgrind --tool=helgrind build/tests/unit/threads_test`
+ * (README "Threads and schedulers"). Otherwise these are no-ops. */
+#ifdef PHYSARUM_HELGRIND
+#include <valgrind/helgrind.h>
+#else
+#define ANNOTATE_HAPPENS_BEFORE(obj) ((void)(obj))
+#define ANNOTATE_HAPPENS_AFTER(obj) ((void)(obj))
+#endif
+
 typedef struct {
     pool_t *pool;
     uint32_t index;
@@ -82,8 +93,10 @@ static void drain(pool_t *p, uint64_t gen, uint32_t thread)
         if (!atomic_compare_exchange_weak_explicit(&p->word, &w, w + (1u << ITEM_BITS),
                                                    memory_order_acquire, memory_order_acquire))
             continue; /* w now holds the word as it is */
+        ANNOTATE_HAPPENS_AFTER(&p->word);
         const pool_job *j = &p->job[gen & 1];
         j->fn(j->ctx, j->base + WORD_NEXT(w), thread);
+        ANNOTATE_HAPPENS_BEFORE(&p->done);
         atomic_fetch_add_explicit(&p->done, 1, memory_order_release);
         w = atomic_load_explicit(&p->word, memory_order_acquire);
     }
@@ -197,6 +210,7 @@ static void wait_done(pool_t *p, uint32_t items)
         else
             sched_yield();
     }
+    ANNOTATE_HAPPENS_AFTER(&p->done);
 }
 
 /* run_round runs items [base, base + items) as one generation. */
@@ -205,6 +219,7 @@ static void run_round(pool_t *p, pool_fn fn, void *ctx, uint32_t base, uint32_t 
     uint64_t gen = (gen_of(p) + 1) & GEN_MASK;
     p->job[gen & 1] = (pool_job){fn, ctx, base};
     atomic_store_explicit(&p->done, 0, memory_order_relaxed);
+    ANNOTATE_HAPPENS_BEFORE(&p->word);
     atomic_store(&p->word, (gen << GEN_SHIFT) | items);
     wake(p);
     drain(p, gen, 0);

@@ -61,6 +61,33 @@ static void copy(const char *from, const char *to)
         fclose(out);
 }
 
+/* strips_seed saves a world on the strips scheduler, whose SIMS section is longer. */
+static int strips_seed(const char *dir, const char *corpus)
+{
+    char text[512], from[512], to[512];
+    snprintf(text, sizeof text,
+             "{\"arena\": {\"width\": 32, \"height\": 32}, \"params\": {\"oscillatory\": true},"
+             "\"setup\": [{\"cmd\": \"add_blob\", \"x\": 16, \"y\": 16, \"n\": 80}], "
+             "\"telemetry\": {\"enabled\": false}, \"run\": {\"mode\": \"lockstep\", "
+             "\"scheduler\": \"strips\"}, \"persistence\": {\"dir\": \"%s\"}}", dir);
+    ph_msg m;
+    cfg_t *c = cfg_parse(text, strlen(text), "seeds", ".", &m);
+    physd *d = c ? physd_create(c, 0, &m) : NULL;
+    persist_start ps = {NULL, false, false, false, 0};
+    persist_saved s;
+    if (!d || persist_open(d, &ps, &m) || persist_begin(d, &m) ||
+        (steps(d, 6), persist_save(d, "strips", &s, &m))) {
+        fprintf(stderr, "persist_seeds: %s\n", m.text);
+        return 1;
+    }
+    physd_destroy(d);
+    snprintf(from, sizeof from, "%s/saved/strips.snap", dir);
+    snprintf(to, sizeof to, "%s/snapshot/strips.snap", corpus);
+    copy(from, to);
+    snprintf(text, sizeof text, "rm -rf '%s'", dir);
+    return system(text) != 0;
+}
+
 int main(int argc, char **argv)
 {
     if (argc != 2) {
@@ -109,5 +136,7 @@ int main(int argc, char **argv)
     snprintf(to, sizeof to, "%s/journal/run.log", argv[1]);
     copy(from, to);
     snprintf(text, sizeof text, "rm -rf '%s'", dir);
-    return system(text) != 0;
+    if (system(text) != 0 || !mkdtemp(strcpy(dir, "/tmp/persist_seeds-XXXXXX")))
+        return 1;
+    return strips_seed(dir, argv[1]);
 }
