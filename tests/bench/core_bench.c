@@ -63,7 +63,7 @@ static int cmp_double(const void *a, const void *b)
 static void print_config(const char *name, int side, uint32_t n, int steps, int reps,
                          config *c, const config *base)
 {
-    double total = 0, sorted[32], bsorted[32];
+    double total = 0, sorted[32] = {0}, bsorted[32] = {0};
     for (int r = 0; r < reps; r++)
         total += c->dt[r], sorted[r] = c->dt[r], bsorted[r] = base->dt[r];
     qsort(sorted, reps, sizeof sorted[0], cmp_double);
