@@ -482,14 +482,16 @@ static void motor_serial(sim_t *s)
  * moves depends on which goes first. The strips scheduler gives each particle to the
  * strip of rows its target lies in (the cell its advanced internal position rounds to,
  * which after MODEL.md's pID reset is one step from its own cell). Strips of one colour
- * (even or odd) hold disjoint targets, so their particles can move at once: a strip's
+ * (k mod COLOURS) hold disjoint targets, so their particles can move at once: a strip's
  * particles read and write only cells of their own strip, except that a mover leaves its
- * old cell, which may lie in another strip. If that strip is of the other colour it is
- * not being processed, and the cell is freed at once; if it is of the same colour (a
- * particle whose internal position has run far ahead of its cell), the cell stays
+ * old cell, which may lie in another strip. If that strip is of another colour it is not
+ * being processed, and the cell is freed at once; if it is of the same colour (a particle
+ * whose internal position has run 3 strips or more ahead of its cell), the cell stays
  * occupied until the phase ends, as if the mover had come after that strip's particles.
+ * (With 2 colours that happened from 9 rows on, often in an oscillating blob; with 4,
+ * from 25.)
  *
- * What stays random: the strips' offset and which colour goes first are drawn each step,
+ * What stays random: the strips' offset and the colours' order are drawn each step,
  * so that no row is a boundary for long; each strip visits its particles in a fresh
  * uniformly random order from its own stream (derived from the model's stream, the step
  * and the strip); the pID and pCD draws of particle i come from a hash of a per-step key
@@ -497,8 +499,8 @@ static void motor_serial(sim_t *s)
  * number of threads (unit.threads).
  *
  * One step: plan (offset, colours, keys) -> classify and count per chunk (parallel) ->
- * prefix sums -> scatter the particles into strip order (parallel) -> colour A's strips
- * (parallel) -> its deferred vacates -> colour B's -> its vacates. The particle array
+ * prefix sums -> scatter the particles into strip order (parallel) -> for each colour in
+ * turn, its strips (parallel), then its deferred vacates. The particle array
  * ends in strip order, random within each strip, which also keeps a strip's cells in the
  * cache at a million particles.
  */
