@@ -14,7 +14,10 @@ typedef struct {
 
 /* comp: one connected component of the closed occupancy, being measured. */
 typedef struct {
-    double sx, sy, sxx, syy, sxy; /* cell moments */
+    /* Cell moments, in integers: every partial sum is a whole number below 2^53 (at most
+     * 4096^2 cells times 4095^2), so these are exactly the sums a double would hold, and
+     * integer arithmetic is cheaper per cell. */
+    int64_t sx, sy, sxx, syy, sxy;
     double px, py, flux;          /* particle sums */
     uint32_t area, count;
     int x0, y0, x1, y1;
@@ -33,6 +36,7 @@ struct blob_tracker {
     int w, h;
     blob_options o;
     uint8_t *occ, *tmp, *closed;
+    uint8_t *count; /* per column: set cells in the vertical window (closing) */
     int32_t *label, *stack;
     uint32_t *idmap, *idmap_next; /* blob id per cell at the last analysis, 0 = none */
     comp *c;
@@ -69,10 +73,11 @@ blob_tracker *blob_tracker_create(int w, int h, const blob_options *o, ph_msg *m
     if (t) {
         t->w = w, t->h = h, t->o = *o, t->next_id = 1;
         t->occ = malloc(n), t->tmp = malloc(n), t->closed = malloc(n);
+        t->count = malloc((size_t)w);
         t->label = malloc(n * sizeof *t->label), t->stack = malloc(n * sizeof *t->stack);
         t->idmap = calloc(n, sizeof *t->idmap), t->idmap_next = calloc(n, sizeof *t->idmap);
     }
-    if (!t || !t->occ || !t->tmp || !t->closed || !t->label || !t->stack || !t->idmap ||
+    if (!t || !t->occ || !t->tmp || !t->closed || !t->count || !t->label || !t->stack || !t->idmap ||
         !t->idmap_next) {
         blob_tracker_destroy(t);
         ph_fail(msg, PH_ENOMEM, "no memory for blob analysis of %dx%d", w, h);
@@ -85,7 +90,7 @@ void blob_tracker_destroy(blob_tracker *t)
 {
     if (!t)
         return;
-    free(t->occ), free(t->tmp), free(t->closed), free(t->label), free(t->stack);
+    free(t->occ), free(t->tmp), free(t->closed), free(t->count), free(t->label), free(t->stack);
     free(t->idmap), free(t->idmap_next), free(t->c), free(t->d), free(t->hist), free(t->kept);
     free(t);
 }
@@ -116,13 +121,36 @@ static void window_pass(const uint8_t *src, uint8_t *dst, int n, size_t step, in
     }
 }
 
+/* column_pass is window_pass down every column of src (w x h) at once, a row at a time:
+ * the same counts, but read along rows, so that a 2048-row lattice is not walked a
+ * column at a time (a cache miss per cell). */
+static void column_pass(const uint8_t *src, uint8_t *dst, uint8_t *count, int w, int h, int r,
+                        bool erode)
+{
+    memset(count, 0, (size_t)w);
+    for (int i = 0; i < r && i < h; i++)
+        for (int x = 0; x < w; x++)
+            count[x] += src[(size_t)i * w + x];
+    for (int y = 0; y < h; y++) {
+        if (y + r < h)
+            for (int x = 0; x < w; x++)
+                count[x] += src[(size_t)(y + r) * w + x];
+        if (y - r - 1 >= 0)
+            for (int x = 0; x < w; x++)
+                count[x] -= src[(size_t)(y - r - 1) * w + x];
+        int lo = y - r < 0 ? 0 : y - r, hi = y + r >= h ? h - 1 : y + r;
+        uint8_t full = (uint8_t)(hi - lo + 1), *out = dst + (size_t)y * w;
+        for (int x = 0; x < w; x++)
+            out[x] = erode ? count[x] == full : count[x] > 0;
+    }
+}
+
 static void filter2d(blob_tracker *t, const uint8_t *src, uint8_t *dst, bool erode)
 {
     int w = t->w, h = t->h, r = t->o.close_radius;
     for (int y = 0; y < h; y++)
         window_pass(src + (size_t)y * w, t->tmp + (size_t)y * w, w, 1, r, erode);
-    for (int x = 0; x < w; x++)
-        window_pass(t->tmp + x, dst + x, h, (size_t)w, r, erode);
+    column_pass(t->tmp, dst, t->count, w, h, r, erode);
 }
 
 static void close_occupancy(blob_tracker *t, const sim_view *v)
@@ -162,7 +190,7 @@ static void add_cell(comp *c, int x, int y)
 {
     c->area++;
     c->sx += x, c->sy += y;
-    c->sxx += (double)x * x, c->syy += (double)y * y, c->sxy += (double)x * y;
+    c->sxx += (int64_t)x * x, c->syy += (int64_t)y * y, c->sxy += (int64_t)x * y;
     if (x < c->x0)
         c->x0 = x;
     if (x > c->x1)
@@ -173,14 +201,16 @@ static void add_cell(comp *c, int x, int y)
         c->y1 = y;
 }
 
-/* flood labels the component containing seed with index id (8-neighbourhood). */
+/* flood labels the component containing seed with index id (8-neighbourhood). The stack
+ * holds cells as y << 16 | x (sides are at most 4096), which saves the two divisions per
+ * cell that recovering x and y from an index costs. */
 static void flood(blob_tracker *t, int seed, int32_t id, comp *c)
 {
     int w = t->w, h = t->h, top = 0;
-    t->stack[top++] = seed;
+    t->stack[top++] = (seed / w) << 16 | (seed % w);
     t->label[seed] = id;
     while (top) {
-        int i = t->stack[--top], x = i % w, y = i / w;
+        int xy = t->stack[--top], x = xy & 0xffff, y = xy >> 16;
         add_cell(c, x, y);
         for (int dy = -1; dy <= 1; dy++)
             for (int dx = -1; dx <= 1; dx++) {
@@ -190,7 +220,7 @@ static void flood(blob_tracker *t, int seed, int32_t id, comp *c)
                 int j = ny * w + nx;
                 if (t->closed[j] && t->label[j] < 0) {
                     t->label[j] = id;
-                    t->stack[top++] = j;
+                    t->stack[top++] = ny << 16 | nx;
                 }
             }
     }
@@ -224,9 +254,20 @@ static void note_overlap(comp *c, uint32_t id)
         c->ov[c->nov++] = (overlap){id, 1};
 }
 
+/* measure_particles adds each particle to its component. The particles come in no
+ * spatial order, so at 10^6 each one's label, id and trail are three cache misses in
+ * 40 MB of grids: they are asked for PREFETCH particles ahead. */
+#define PREFETCH 16
 static void measure_particles(blob_tracker *t, const sim_view *v)
 {
     for (uint32_t k = 0; k < v->n; k++) {
+        if (k + PREFETCH < v->n) {
+            const sim_particle *a = &v->p[k + PREFETCH];
+            size_t j = (size_t)a->y * t->w + a->x;
+            __builtin_prefetch(&t->label[j]);
+            __builtin_prefetch(&t->idmap[j]);
+            __builtin_prefetch(&v->trail[sim_view_index(v, a->x, a->y)]);
+        }
         const sim_particle *q = &v->p[k];
         size_t i = (size_t)q->y * t->w + q->x;
         if (t->label[i] < 0)
@@ -340,8 +381,9 @@ static bool id_kept(const blob_tracker *t, uint32_t id)
 
 static void shape_measures(const comp *c, blob_desc *d)
 {
-    double a = c->area, mx = c->sx / a, my = c->sy / a;
-    double vxx = c->sxx / a - mx * mx, vyy = c->syy / a - my * my, vxy = c->sxy / a - mx * my;
+    double a = c->area, mx = (double)c->sx / a, my = (double)c->sy / a;
+    double vxx = (double)c->sxx / a - mx * mx, vyy = (double)c->syy / a - my * my,
+           vxy = (double)c->sxy / a - mx * my;
     /* A single cell has zero variance; a cell is a square of variance 1/12 per axis. */
     vxx += 1.0 / 12, vyy += 1.0 / 12;
     double tr = vxx + vyy, det = vxx * vyy - vxy * vxy;
@@ -472,13 +514,19 @@ static ph_err build_descriptors(blob_tracker *t)
     return PH_OK;
 }
 
+/* write_idmap turns labels into ids through a table: ids[l + 1] is component l's id and
+ * ids[0] = 0 for cells of no component, one small read per cell instead of a branch and
+ * a component's cache line. The table is the flood's stack, free by now (n entries; an
+ * 8-connected component has at least one cell and no two touch, so nc < n). */
 static void write_idmap(blob_tracker *t)
 {
     size_t n = (size_t)t->w * t->h;
-    for (size_t i = 0; i < n; i++) {
-        int32_t l = t->label[i];
-        t->idmap_next[i] = l >= 0 ? t->c[l].id : 0;
-    }
+    int32_t *ids = t->stack;
+    ids[0] = 0;
+    for (uint32_t l = 0; l < t->nc && l + 1 < n; l++)
+        ids[l + 1] = (int32_t)t->c[l].id;
+    for (size_t i = 0; i < n; i++)
+        t->idmap_next[i] = (uint32_t)ids[t->label[i] + 1];
     uint32_t *tmp = t->idmap;
     t->idmap = t->idmap_next;
     t->idmap_next = tmp;
