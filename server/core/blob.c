@@ -207,11 +207,25 @@ static void add_cell(comp *c, int x, int y)
 static void flood(blob_tracker *t, int seed, int32_t id, comp *c)
 {
     int w = t->w, h = t->h, top = 0;
+    /* An interior cell's 8 neighbours, as index and as packed-coordinate offsets. */
+    const int di[8] = {-w - 1, -w, -w + 1, -1, 1, w - 1, w, w + 1};
+    const int dp[8] = {-65537, -65536, -65535, -1, 1, 65535, 65536, 65537};
     t->stack[top++] = (seed / w) << 16 | (seed % w);
     t->label[seed] = id;
     while (top) {
         int xy = t->stack[--top], x = xy & 0xffff, y = xy >> 16;
         add_cell(c, x, y);
+        if (x > 0 && y > 0 && x < w - 1 && y < h - 1) { /* no neighbour off the lattice */
+            int i = y * w + x;
+            for (int k = 0; k < 8; k++) {
+                int j = i + di[k];
+                if (t->closed[j] && t->label[j] < 0) {
+                    t->label[j] = id;
+                    t->stack[top++] = xy + dp[k];
+                }
+            }
+            continue;
+        }
         for (int dy = -1; dy <= 1; dy++)
             for (int dx = -1; dx <= 1; dx++) {
                 int nx = x + dx, ny = y + dy;
