@@ -53,6 +53,7 @@ typedef struct {
 
 struct pool {
     uint32_t n, started;
+    uint64_t spin_ns; /* POOL_SPIN_NS, or 0 when there are more threads than CPUs */
     pthread_t tid[POOL_MAX_THREADS];
     pool_worker arg[POOL_MAX_THREADS];
     pthread_mutex_t mu;
@@ -107,8 +108,7 @@ static uint64_t gen_of(pool_t *p)
     return WORD_GEN(atomic_load_explicit(&p->word, memory_order_acquire));
 }
 
-/* wait_job returns the generation after `seen`: polled for POOL_SPIN_NS, then slept
- * for. The sleeper count is raised before the word is read again under the mutex, and
+/* wait_job returns the generation after `seen`: polled for spin_ns, then slept for. The sleeper count is raised before the word is read again under the mutex, and
  * the caller publishes before it reads the count (both sequentially consistent), so
  * either the caller sees a sleeper and signals, or the worker sees the new generation. */
 static uint64_t wait_job(pool_t *p, uint64_t seen)
@@ -118,7 +118,7 @@ static uint64_t wait_job(pool_t *p, uint64_t seen)
         if ((g = gen_of(p)) != seen || atomic_load_explicit(&p->quit, memory_order_relaxed))
             return g;
         cpu_relax();
-        if ((i & 255) == 0 && now_ns() - t0 > POOL_SPIN_NS)
+        if ((i & 255) == 0 && now_ns() - t0 >= p->spin_ns)
             break;
     }
     pthread_mutex_lock(&p->mu);
@@ -180,6 +180,9 @@ pool_t *pool_create(uint32_t threads, ph_msg *msg)
         return NULL;
     }
     p->n = threads;
+    /* More threads than CPUs (the config allows up to 64): a polling worker would only
+     * take a CPU from the one with work, so every worker sleeps between jobs. */
+    p->spin_ns = threads <= pool_online_cpus() ? POOL_SPIN_NS : 0;
     pthread_mutex_init(&p->mu, NULL);
     pthread_cond_init(&p->cv, NULL);
     for (uint32_t i = 1; i < threads; i++) {

@@ -7,7 +7,8 @@
  *
  * Between jobs the workers poll for POOL_SPIN_NS (the stages of one step follow each
  * other within microseconds), then sleep on a condition variable, so an idle daemon's
- * pool costs no CPU and cannot starve its I/O thread.
+ * pool costs no CPU and cannot starve its I/O thread. A pool of more threads than online
+ * CPUs does not poll at all.
  */
 #ifndef POOL_H
 #define POOL_H
