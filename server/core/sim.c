@@ -533,16 +533,29 @@ static void plan_strips(sim_t *s, uint32_t order[COLOURS])
     }
 }
 
-/* target_row is the row a particle will aim at, as motor_one computes it. */
+/* aim is MODEL.md's step 3 as motor_one takes it: the advanced internal position
+ * (*nx, *ny), kept on the lattice (which may mirror *heading), and the cell (*tx, *ty) it
+ * rounds to. classify_one and strip_one both call it, so the strip a particle is given
+ * to is the strip of the cell it then aims at. */
+static inline void aim(const sim_t *s, const sim_particle *q, uint32_t *heading, float *nx,
+                       float *ny, int *tx, int *ty)
+{
+    uint32_t b = *heading >> DIR_SHIFT;
+    *nx = q->fx + s->stepv[b][0], *ny = q->fy + s->stepv[b][1];
+    *tx = nearest(*nx), *ty = nearest(*ny);
+    if ((unsigned)*tx >= (unsigned)s->w || (unsigned)*ty >= (unsigned)s->h) {
+        bound(s, nx, ny, heading);
+        *tx = nearest(*nx), *ty = nearest(*ny);
+    }
+}
+
+/* target_row is the row a particle will aim at. */
 static inline int target_row(const sim_t *s, const sim_particle *q)
 {
-    uint32_t b = q->heading >> DIR_SHIFT, hd = q->heading;
-    float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
-    int tx = nearest(nx), ty = nearest(ny);
-    if ((unsigned)tx >= (unsigned)s->w || (unsigned)ty >= (unsigned)s->h) {
-        bound(s, &nx, &ny, &hd);
-        ty = nearest(ny);
-    }
+    uint32_t hd = q->heading;
+    float nx, ny;
+    int tx, ty;
+    aim(s, q, &hd, &nx, &ny, &tx, &ty);
     /* One row off the lattice is border (a wall): reading it races with nothing. */
     return ty < 0 ? 0 : ty >= s->h ? s->h - 1 : ty;
 }
@@ -617,13 +630,9 @@ static void scatter_job(void *ctx, uint32_t c, uint32_t thread)
 static inline bool strip_one(sim_t *s, rng_t *r, sim_particle *q, uint32_t k, const bool osc)
 {
     strip_plan *sp = &s->sp;
-    uint32_t b = q->heading >> DIR_SHIFT;
-    float nx = q->fx + s->stepv[b][0], ny = q->fy + s->stepv[b][1];
-    int tx = nearest(nx), ty = nearest(ny);
-    if ((unsigned)tx >= (unsigned)s->w || (unsigned)ty >= (unsigned)s->h) {
-        bound(s, &nx, &ny, &q->heading);
-        tx = nearest(nx), ty = nearest(ny);
-    }
+    float nx, ny;
+    int tx, ty;
+    aim(s, q, &q->heading, &nx, &ny, &tx, &ty);
     size_t from = pidx(s, q->x, q->y), to = (size_t)(ty + SIM_BORDER) * s->stride + tx + SIM_BORDER;
     uint8_t c = land(s->cell, s->trail, to, s->dep);
     if (c == SIM_FREE) {

@@ -61,6 +61,20 @@ static void copy(const char *from, const char *to)
         fclose(out);
 }
 
+/* open_world starts a daemon in memory on the config text, with its data directory. */
+static physd *open_world(const char *text)
+{
+    ph_msg m;
+    cfg_t *c = cfg_parse(text, strlen(text), "seeds", ".", &m);
+    physd *d = c ? physd_create(c, 0, &m) : NULL;
+    persist_start ps = {NULL, false, false, false, 0};
+    if (!d || persist_open(d, &ps, &m) || persist_begin(d, &m)) {
+        fprintf(stderr, "persist_seeds: %s\n", m.text);
+        exit(1);
+    }
+    return d;
+}
+
 /* strips_seed saves a world on the strips scheduler, whose SIMS section is longer. */
 static int strips_seed(const char *dir, const char *corpus)
 {
@@ -70,13 +84,11 @@ static int strips_seed(const char *dir, const char *corpus)
              "\"setup\": [{\"cmd\": \"add_blob\", \"x\": 16, \"y\": 16, \"n\": 80}], "
              "\"telemetry\": {\"enabled\": false}, \"run\": {\"mode\": \"lockstep\", "
              "\"scheduler\": \"strips\"}, \"persistence\": {\"dir\": \"%s\"}}", dir);
+    physd *d = open_world(text);
     ph_msg m;
-    cfg_t *c = cfg_parse(text, strlen(text), "seeds", ".", &m);
-    physd *d = c ? physd_create(c, 0, &m) : NULL;
-    persist_start ps = {NULL, false, false, false, 0};
     persist_saved s;
-    if (!d || persist_open(d, &ps, &m) || persist_begin(d, &m) ||
-        (steps(d, 6), persist_save(d, "strips", &s, &m))) {
+    steps(d, 6);
+    if (persist_save(d, "strips", &s, &m)) {
         fprintf(stderr, "persist_seeds: %s\n", m.text);
         return 1;
     }
@@ -102,14 +114,8 @@ int main(int argc, char **argv)
              "\"x\": 20, \"y\": 20, \"n\": 120}], \"telemetry\": {\"enabled\": false},"
              "\"run\": {\"mode\": \"lockstep\"}, \"persistence\": {\"dir\": \"%s\", "
              "\"snapshot_every_s\": 0, \"snapshot_every_steps\": 0}}", dir);
+    physd *d = open_world(text);
     ph_msg m;
-    cfg_t *c = cfg_parse(text, strlen(text), "seeds", ".", &m);
-    physd *d = c ? physd_create(c, 0, &m) : NULL;
-    persist_start ps = {NULL, false, false, false, 0};
-    if (!d || persist_open(d, &ps, &m) || persist_begin(d, &m)) {
-        fprintf(stderr, "persist_seeds: %s\n", m.text);
-        return 1;
-    }
     steps(d, 12);
     ask(d, "ann", "{\"cmd\": \"attract\", \"x\": 8, \"y\": 30, \"capacity\": 50}");
     ask(d, "bob", "{\"cmd\": \"irradiate\", \"shape\": \"polygon\", \"points\": [[1, 1], "
