@@ -1,14 +1,23 @@
 /* pool.c - the worker pool of pool.h.
  *
  * One job at a time. The caller writes the job (function, context) into one of two slots,
- * by generation parity, and publishes it in one 64-bit word: the generation, the next
- * item and the item count. A thread takes an item by a compare-and-swap on that word
- * that also checks the generation, so a worker that wakes late cannot take an item of a
- * later job, and reads the job's slot only after its claim succeeded (the slot is
- * rewritten two generations on, which needs this item done first). Each finished item
- * counts in `done` (release); the caller, which takes items too, waits until all are done
- * (acquire), so it never waits for a worker that did not start, only for items begun:
- * when another process holds the cores, the caller simply does the job itself.
+ * by generation parity, and publishes it in one 64-bit word: the generation and the
+ * range [front, back) of items not yet taken. A thread takes an item by a
+ * compare-and-swap on that word that also checks the generation, so a worker that wakes
+ * late cannot take an item of a later job, and reads the job's slot only after its claim
+ * succeeded (the slot is rewritten two generations on, which needs this item done
+ * first). Each finished item counts in `done` (release); the caller, which takes items
+ * too, waits until all are done (acquire), so it never waits for a worker that did not
+ * start, only for items begun: when another process holds the cores, the caller simply
+ * does the job itself.
+ *
+ * The caller takes items from the front, odd-numbered workers from the back. The stages
+ * number their items in lattice order (bands of rows, strips, particles in strip order),
+ * so on two threads each thread keeps working on the same half of the lattice from stage
+ * to stage and step to step, and its data stays in its own core's cache. Handing items
+ * out in one order had the halves change cores at random: diffusion at the paper's scale
+ * took twice as long on two threads as on one (28 against 14 us), the time of moving the
+ * trail between the cores' caches.
  */
 #include "pool.h"
 
@@ -42,13 +51,14 @@ typedef struct {
     uint32_t base; /* a job of more than ITEM_MASK items runs in rounds */
 } pool_job;
 
-/* The job word: generation (bits 40..63), next item (bits 20..39), items (bits 0..19). */
+/* The job word: generation (bits 40..63), front (bits 20..39), back (bits 0..19); the
+ * items not yet taken are [front, back). */
 #define ITEM_BITS 20
 #define ITEM_MASK ((1u << ITEM_BITS) - 1)
 #define GEN_SHIFT (2 * ITEM_BITS)
 #define WORD_GEN(w) ((w) >> GEN_SHIFT)
-#define WORD_NEXT(w) ((uint32_t)((w) >> ITEM_BITS) & ITEM_MASK)
-#define WORD_ITEMS(w) ((uint32_t)(w)&ITEM_MASK)
+#define WORD_FRONT(w) ((uint32_t)((w) >> ITEM_BITS) & ITEM_MASK)
+#define WORD_BACK(w) ((uint32_t)(w)&ITEM_MASK)
 #define GEN_MASK ((1u << (64 - GEN_SHIFT)) - 1)
 
 struct pool {
@@ -84,19 +94,23 @@ static uint64_t now_ns(void)
     return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
 }
 
-/* drain takes and runs items of generation gen until there are none left. */
+/* drain takes and runs items of generation gen until there are none left: from the
+ * front on even threads (the caller is 0), from the back on odd ones. */
 static void drain(pool_t *p, uint64_t gen, uint32_t thread)
 {
+    const bool back = thread & 1;
+    const uint64_t step = back ? 1 : (uint64_t)1 << ITEM_BITS;
     uint64_t w = atomic_load_explicit(&p->word, memory_order_acquire);
     for (;;) {
-        if (WORD_GEN(w) != gen || WORD_NEXT(w) >= WORD_ITEMS(w))
+        if (WORD_GEN(w) != gen || WORD_FRONT(w) >= WORD_BACK(w))
             return;
-        if (!atomic_compare_exchange_weak_explicit(&p->word, &w, w + (1u << ITEM_BITS),
-                                                   memory_order_acquire, memory_order_acquire))
+        uint64_t taken = back ? w - step : w + step;
+        if (!atomic_compare_exchange_weak_explicit(&p->word, &w, taken, memory_order_acquire,
+                                                   memory_order_acquire))
             continue; /* w now holds the word as it is */
         ANNOTATE_HAPPENS_AFTER(&p->word);
         const pool_job *j = &p->job[gen & 1];
-        j->fn(j->ctx, j->base + WORD_NEXT(w), thread);
+        j->fn(j->ctx, j->base + (back ? WORD_BACK(w) - 1 : WORD_FRONT(w)), thread);
         ANNOTATE_HAPPENS_BEFORE(&p->done);
         atomic_fetch_add_explicit(&p->done, 1, memory_order_release);
         w = atomic_load_explicit(&p->word, memory_order_acquire);

@@ -3,7 +3,10 @@
  * pool_run hands out the items 0..n-1 of a job to the calling thread and the workers,
  * each item to exactly one of them, and returns when every item is done. Which thread
  * runs which item varies from run to run, so a job's items must be independent: the
- * stages that use it give the same bits for any number of threads.
+ * stages that use it give the same bits for any number of threads. The caller (and every
+ * even-numbered worker) takes items from the front, odd-numbered workers from the back:
+ * a job that numbers its items in lattice order keeps each of two threads on its own
+ * part of the lattice, and its data in its own core's cache.
  *
  * Between jobs the workers poll for POOL_SPIN_NS (the stages of one step follow each
  * other within microseconds), then sleep on a condition variable, so an idle daemon's

@@ -9,12 +9,11 @@
  *   tables of 2^12 directions (0.088 degree apart, far below any angle that matters:
  *   at SO 15 a sensor moves by 0.02 cells), so no step calls sin or cos, and the tables
  *   (32 KB and 8 KB) stay in the L1 cache;
- * - grids carry a border of SIM_BORDER cells. Its inner ring is what diffusion sees
- *   outside the lattice (0, or the opposite edge when periodic), which lets diffusion
- *   run as two branch-free passes the compiler vectorises. The rest of the border, and
- *   the inner ring between diffusions, holds -1 in the trail: no trail value is ever
- *   negative, so a sensor off a fixed lattice shows itself by reading a negative value,
- *   with no bounds test.
+ * - grids carry a border of SIM_BORDER cells, which holds -1 in the trail: no trail
+ *   value is ever negative, so a sensor off a fixed lattice shows itself by reading a
+ *   negative value, with no bounds test. With fixed boundaries diffusion counts the
+ *   outside as 0 without reading it (its edge columns and rows are summed apart); with
+ *   periodic ones it reads the opposite edge, copied into the border's inner ring.
  */
 #include "sim.h"
 
@@ -24,6 +23,7 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -42,6 +42,17 @@
 /* Grids larger than this (bytes of one field; 1024x1024 cells) no longer fit the caches:
  * the stages then prefetch, which costs more instructions than it saves below it. */
 #define CACHE_BYTES ((size_t)1 << 22)
+/* The smallest lattices (cells) on which the stages use the pool, by scheduler. Below
+ * them the step runs on the caller alone, because there two threads were slower than
+ * one: every stage cuts the work differently (particles, strips, rows), so each step
+ * most of the trail and the particles change cores, and on this project's VMs a cache
+ * line read from the other core's cache cost about 4 times a local one. Measured in
+ * steps/s, 2 threads against 1 (README "Threads and schedulers"): serial 0.66x at
+ * 256x256, 0.84x at 512x512, 1.38x at 1024x1024; strips 1.0x at 256x256, 1.24x at
+ * 384x384. The bits are the same either way. */
+#define SPLIT_CELLS_SERIAL ((size_t)1 << 20)
+#define SPLIT_CELLS_STRIPS ((size_t)1 << 17)
+#define SPLIT_DEFAULT SIZE_MAX
 
 /* The strips scheduler (sim_stage_motor): K strips of rows, an even number. */
 #define STRIP_ROWS 8    /* the least height of a strip */
@@ -89,9 +100,12 @@ struct sim {
     bool literal_order; /* shuffle the sensory stage even when order cannot matter */
     size_t cache_bytes; /* CACHE_BYTES; tests lower it to run the prefetching variants */
     pool_t *pool;       /* borrowed; NULL runs every stage on the caller */
+    size_t split_cells; /* SPLIT_DEFAULT, or the lattice size from which the pool is used */
     sim_scheduler sched;
     strip_plan sp; /* the strips scheduler's bookkeeping (see "strips" below) */
 };
+
+static pool_t *step_pool(const sim_t *s);
 
 static inline size_t pidx(const sim_t *s, int x, int y)
 {
@@ -145,10 +159,12 @@ static void derive(sim_t *s, const params_t *old)
         derive_tables(s);
     if (!old || old->damping != s->par.damping)
         derive_keep(s);
-    /* A periodic run leaves the wrapped trail in the ring; fixed boundaries need it to
-     * read as off-lattice before the next sensing, which comes before diffusion. */
-    if (old && old->periodic && !s->par.periodic)
+    /* A periodic run leaves the wrapped trail in the rings; fixed boundaries need them
+     * to read as off-lattice (diffusion writes no ring, so each buffer keeps its -1). */
+    if (old && old->periodic && !s->par.periodic) {
         set_ring(s, s->trail, -1.0f);
+        set_ring(s, s->next, -1.0f);
+    }
 }
 
 /* fill_sentinel sets the border of a field to -1 and the lattice to 0. */
@@ -215,6 +231,7 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
     s->par = *p;
     s->seed = seed;
     s->cache_bytes = CACHE_BYTES;
+    s->split_cells = SPLIT_DEFAULT;
     rng_seed(&s->rng, seed);
     /* A second stream for visiting orders lets the motor stage draw its order ahead of
      * the particles it visits (see sim_stage_motor) without reordering model draws. */
@@ -518,7 +535,12 @@ static inline uint64_t draw_at(uint64_t key, uint32_t i)
 static void plan_strips(sim_t *s, uint32_t order[COLOURS])
 {
     strip_plan *sp = &s->sp;
-    uint32_t offset = rng_below(&s->order_rng, (uint32_t)s->h);
+    /* An offset within one strip's height moves the boundaries as far as any offset
+     * would (the strips repeat with that period, and the colour order, drawn below, is
+     * a uniform permutation whatever colour a row gets), and keeps strip 0 at the top:
+     * the strips are in lattice order, which the pool's two ends rely on (pool.c). */
+    uint32_t period = ((uint32_t)s->h + sp->k - 1) / sp->k;
+    uint32_t offset = rng_below(&s->order_rng, period);
     for (uint32_t c = 0; c < COLOURS; c++)
         order[c] = c;
     for (uint32_t c = COLOURS; c > 1; c--) {
@@ -679,21 +701,19 @@ static void strip_job(void *ctx, uint32_t item, uint32_t thread)
     run_strip(s, s->sp.list[item]);
 }
 
-/* run_colour moves the strips of one colour (largest first, so that the threads end
- * together), then frees the cells their movers left in each other's strips. */
+/* run_colour moves the strips of one colour, then frees the cells their movers left in
+ * each other's strips. The strips go to the pool in lattice order, not largest first:
+ * the caller takes them from the top and a worker from the bottom (pool.c), so each
+ * keeps to its own part of the blob, whose cells stay in its core's cache; they meet
+ * where the work splits evenly. Only occupied strips are items. */
 static void run_colour(sim_t *s, uint32_t colour)
 {
     strip_plan *sp = &s->sp;
     uint32_t m = 0;
-    for (uint32_t k = colour; k < sp->k; k += COLOURS) {
-        uint32_t j = m++;
-        while (j > 0 && sp->count[sp->list[j - 1]] < sp->count[k]) {
-            sp->list[j] = sp->list[j - 1];
-            j--;
-        }
-        sp->list[j] = k;
-    }
-    pool_run(s->pool, strip_job, s, m);
+    for (uint32_t k = colour; k < sp->k; k += COLOURS)
+        if (sp->count[k])
+            sp->list[m++] = k;
+    pool_run(step_pool(s), strip_job, s, m);
     for (uint32_t i = 0; i < m; i++) {
         uint32_t k = sp->list[i];
         for (uint32_t v = 0; v < sp->vacated[k]; v++)
@@ -707,13 +727,13 @@ static void motor_strips(sim_t *s)
     strip_plan *sp = &s->sp;
     uint32_t order[COLOURS];
     plan_strips(s, order);
-    uint32_t t = pool_threads(s->pool);
+    uint32_t t = pool_threads(step_pool(s));
     sp->chunks = t == 1 ? 1 : 4 * t;
     if (sp->chunks > MAX_CHUNKS)
         sp->chunks = MAX_CHUNKS;
-    pool_run(s->pool, classify_job, s, sp->chunks);
+    pool_run(step_pool(s), classify_job, s, sp->chunks);
     place_buckets(s);
-    pool_run(s->pool, scatter_job, s, sp->chunks);
+    pool_run(step_pool(s), scatter_job, s, sp->chunks);
     sim_particle *tmp = s->p;
     s->p = s->tmp, s->tmp = tmp;
     s->moves_last = 0;
@@ -783,9 +803,14 @@ static inline int turn_of(float f, float fl, float fr, int random_right)
 static inline int turn_of_bits(int32_t f, int32_t fl, int32_t fr)
 {
     int keep = (f > fl) & (f > fr);
-    int minus = (fr < fl) | (f < fr);
-    int t = fl < fr ? 1 : -minus;
-    return (f | fl | fr) < 0 ? 1 : (keep ? 0 : t);
+    int right = fl < fr, minus = (fr < fl) | (f < fr);
+    int border = (f | fl | fr) < 0;
+    /* Masks rather than ?: (which gcc 12 compiled to two branches, mispredicted on about
+     * every second particle: the stage ran at a third of its speed). t is -1, 0 or +1,
+     * so "& -bit" keeps or zeroes it. */
+    int t = right | -(~right & minus);
+    t &= -(~keep & 1);
+    return (t & -(~border & 1)) | border;
 }
 
 static inline int32_t float_bits(float v)
@@ -860,7 +885,7 @@ static void sense_fast(sim_t *s, uint32_t lo, uint32_t hi)
  * thread so that the threads end together. */
 static uint32_t pieces(const sim_t *s, uint32_t most)
 {
-    uint32_t t = pool_threads(s->pool), n = t == 1 ? 1 : 4 * t;
+    uint32_t t = pool_threads(step_pool(s)), n = t == 1 ? 1 : 4 * t;
     return n < most ? n : most > 0 ? most : 1;
 }
 
@@ -908,13 +933,31 @@ void sim_stage_sensory(sim_t *s)
         }
     } else {
         sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0};
-        pool_run(s->pool, sense_job, &x, x.pieces);
+        pool_run(step_pool(s), sense_job, &x, x.pieces);
     }
 }
 
 void sim_set_literal_order(sim_t *s, bool literal)
 {
     s->literal_order = literal;
+}
+
+void sim_set_split_cells(sim_t *s, size_t cells)
+{
+    s->split_cells = cells;
+}
+
+size_t sim_split_cells(const sim_t *s)
+{
+    if (s->split_cells != SPLIT_DEFAULT)
+        return s->split_cells;
+    return s->sched == SIM_SCHED_STRIPS ? SPLIT_CELLS_STRIPS : SPLIT_CELLS_SERIAL;
+}
+
+/* step_pool is the pool this step's stages use: the sim's, on a lattice large enough. */
+static pool_t *step_pool(const sim_t *s)
+{
+    return (size_t)s->w * (size_t)s->h >= sim_split_cells(s) ? s->pool : NULL;
 }
 
 void sim_set_cache_bytes(sim_t *s, size_t bytes)
@@ -972,15 +1015,10 @@ static void set_ring(const sim_t *s, float *t, float v)
         t[pidx(s, -1, y)] = t[pidx(s, w, y)] = v;
 }
 
-/* fill_ring prepares the ring for diffusion: zero for fixed boundaries (the outside
- * counts as 0), the opposite edge for periodic ones. */
-static void fill_ring(const sim_t *s, float *t)
+/* wrap_ring copies the opposite edges into the ring, for periodic diffusion. */
+static void wrap_ring(const sim_t *s, float *t)
 {
     int w = s->w, h = s->h;
-    if (!s->par.periodic) {
-        set_ring(s, t, 0.0f);
-        return;
-    }
     memcpy(t + pidx(s, 0, -1), t + pidx(s, 0, h - 1), sizeof(float) * w);
     memcpy(t + pidx(s, 0, h), t + pidx(s, 0, 0), sizeof(float) * w);
     for (int y = -1; y <= h; y++) {
@@ -993,6 +1031,36 @@ static inline void row_sum(const float *restrict tr, float *restrict rr, int w)
 {
     for (int x = 0; x < w; x++)
         rr[x] = tr[x - 1] + tr[x] + tr[x + 1];
+}
+
+/* row_sum_fixed is row_sum with 0 outside the lattice, not read from the ring: the same
+ * bits, since 0 + a is a and a + 0 is a for any trail value (never negative). Writing no
+ * ring matters on two threads: the ring's cells share cache lines with the first and
+ * last cells of every row, and a ring written by the caller had each band's rows move
+ * between the cores' caches at every step (diffusion took twice as long on two threads
+ * as on one at the paper's scale). */
+static inline void row_sum_fixed(const float *restrict tr, float *restrict rr, int w)
+{
+    if (w == 1) {
+        rr[0] = tr[0];
+        return;
+    }
+    rr[0] = tr[0] + tr[1];
+    for (int x = 1; x < w - 1; x++)
+        rr[x] = tr[x - 1] + tr[x] + tr[x + 1];
+    rr[w - 1] = tr[w - 2] + tr[w - 1];
+}
+
+/* edge_sum is row y's sum into rr: zeros for the rows outside a fixed lattice. */
+static inline void edge_sum(const sim_t *s, const float *t, int y, float *restrict rr)
+{
+    const int w = s->w;
+    if (s->par.periodic)
+        row_sum(t + y * s->stride, rr, w);
+    else if (y < 0 || y >= s->h)
+        memset(rr, 0, sizeof(float) * w);
+    else
+        row_sum_fixed(t + y * s->stride, rr, w);
 }
 
 static inline void column_sum(const float *restrict a, const float *restrict b,
@@ -1023,11 +1091,11 @@ DIFFUSE_CLONES static void diffuse(const sim_t *s, int y0, int y1, float *scratc
     const uint8_t *cell = s->cell + pidx(s, 0, 0);
     float *out = s->next + pidx(s, 0, 0);
     float *rows[3] = {scratch, scratch + w, scratch + 2 * w};
-    row_sum(t + (y0 - 1) * S, rows[(y0 + 2) % 3], w); /* row y0 - 1 (the ring for 0) */
-    row_sum(t + y0 * S, rows[y0 % 3], w);
+    edge_sum(s, t, y0 - 1, rows[(y0 + 2) % 3]);
+    edge_sum(s, t, y0, rows[y0 % 3]);
     for (int y = y0; y < y1; y++) {
         /* rows[(y + 2) % 3] holds row y - 1 and rows[y % 3] row y; add row y + 1. */
-        row_sum(t + (y + 1) * S, rows[(y + 1) % 3], w);
+        edge_sum(s, t, y + 1, rows[(y + 1) % 3]);
         column_sum(rows[(y + 2) % 3], rows[y % 3], rows[(y + 1) % 3], cell + y * S, s->keep,
                    out + y * S, w);
     }
@@ -1050,15 +1118,13 @@ static void diffuse_job(void *ctx, uint32_t c, uint32_t thread)
 
 static void diffuse_step(sim_t *s)
 {
-    fill_ring(s, s->trail);
-    diffuse_ctx x = {s, pool_threads(s->pool)};
-    pool_run(s->pool, diffuse_job, &x, x.bands);
+    if (s->par.periodic)
+        wrap_ring(s, s->trail);
+    diffuse_ctx x = {s, pool_threads(step_pool(s))};
+    pool_run(step_pool(s), diffuse_job, &x, x.bands);
     float *tmp = s->trail;
     s->trail = s->next;
     s->next = tmp;
-    /* Between diffusions the ring reads as off-lattice, like the rest of the border. */
-    if (!s->par.periodic)
-        set_ring(s, s->trail, -1.0f);
 }
 
 /* sim_stage_diffuse is a plain function around the clones: clang 14 gives a

@@ -93,6 +93,15 @@ void sim_set_literal_order(sim_t *s, bool literal);
  * both variants must give the same bits). */
 void sim_set_cache_bytes(sim_t *s, size_t bytes);
 
+/* sim_set_split_cells sets the lattice size (cells) from which the stages use the pool,
+ * SIZE_MAX for the default of the scheduler (in sim.c: smaller lattices step faster on
+ * one thread). For tests and benchmarks: 0 uses the pool on any lattice. */
+void sim_set_split_cells(sim_t *s, size_t cells);
+
+/* sim_split_cells is the lattice size from which s's stages use the pool (its scheduler's
+ * default, or what sim_set_split_cells set). */
+size_t sim_split_cells(const sim_t *s);
+
 /* sim_set_scheduler chooses the motor stage's scheduler (part of the state: sim_hash and
  * snapshots cover it). A new sim is SIM_SCHED_SERIAL. */
 void sim_set_scheduler(sim_t *s, sim_scheduler k);

@@ -700,10 +700,10 @@ static void set_defaults(cfg_t *cfg)
     cfg->arena_w = cfg->arena_h = 200;
     cfg->mode = CFG_RUNNING;
     cfg->rate = 200;
-    /* One thread, not one per CPU: on this project's 2-vCPU machines two threads step
-     * slower than one (README "Threads"), and a second busy thread competes with the
-     * command and telemetry thread for the same cores. */
-    cfg->threads = 1;
+    /* One per online CPU. A lattice smaller than the scheduler's split size (sim.c)
+     * steps on one thread anyway, so that small worlds, which two threads step slower,
+     * and the command thread's core are left alone (README "Threads and schedulers"). */
+    cfg->threads = 0;
     cfg->telemetry = true;
     cfg->telemetry_required = true;
     strcpy(cfg->lcm_url, "udpm://239.255.76.67:7667?ttl=0");

@@ -294,7 +294,19 @@ typedef struct {
     uint64_t rate_steps0;
     double steps_per_s;
     double step_cost; /* seconds a step takes, smoothed */
+    double last_busy; /* when a poll last took a request */
 } schedule;
+
+/* Free-running with no request for QUIET_S, the loop steps for up to BURST_S between two
+ * polls of the sockets instead of polling after every step. A poll is a system call, and
+ * on this project's VMs (page-table isolation) one system call after each step made the
+ * steps 4 to 35 us slower at the paper's scale, where a step takes about 110 us (the call
+ * itself: under 2 us): the daemon stepped at 0.91 of the bare core, 0.92 to 0.94 with
+ * bursts. A request that arrives during a burst waits at most BURST_S;
+ * once one has come, the loop polls after every step again for QUIET_S, so a client
+ * sending requests back to back sees no burst at all. */
+#define QUIET_S 0.005
+#define BURST_S 0.0005
 
 /* scheduled runs one scheduled action of the config, as the config (world_run_schedule). */
 static void scheduled(void *ctx, world_t *w, const cfg_action *a)
@@ -363,6 +375,15 @@ static bool blobs_due(const physd *d, schedule *sc, double t)
         sc->next_blobs = t + 1.0 / d->cfg->live.blobs_hz;
     }
     return true;
+}
+
+/* burst_allows: another step before the next poll (see BURST_S). Never with frame_every,
+ * which takes its frame right after its step, in the loop. */
+static bool burst_allows(const physd *d, const schedule *sc, double polled, double t)
+{
+    return !stop_requested && world_mode(d->world) == CFG_RUNNING &&
+           d->cfg->live.frame_every == 0 && t - sc->last_busy >= QUIET_S &&
+           t - polled < BURST_S;
 }
 
 static void do_step(physd *d, schedule *sc, double t)
@@ -475,16 +496,20 @@ static void run(physd *d, srv_t *srv)
                    .rate_steps0 = sim_step_count(sim)};
     double last_log = t;
     while (!stop_requested) {
-        srv_poll(srv, poll_timeout(d, &sc, now_s()), serve_budget(d, &sc));
+        int served = srv_poll(srv, poll_timeout(d, &sc, now_s()), serve_budget(d, &sc));
         d->net = srv_get_stats(srv);
         d->clients = srv_clients(srv);
-        t = now_s();
+        double polled = t = now_s();
+        if (served)
+            sc.last_busy = t;
         retime(d, &sc, t);
         cmd_flush_rejections(d, t);
         world_barrier_expire(d->world, t); /* a silent member must not hold the others */
-        if (step_due(d, &sc, t))
+        if (step_due(d, &sc, t)) {
             do_step(d, &sc, t);
-        else if (world_mode(d->world) != CFG_RUNNING)
+            while (burst_allows(d, &sc, polled, t = now_s()) && step_due(d, &sc, t))
+                do_step(d, &sc, t);
+        } else if (world_mode(d->world) != CFG_RUNNING)
             world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
         persist_tick(d, t);
         publish_due(d, &sc, t);
@@ -606,6 +631,23 @@ static uint64_t new_instance(void)
     return v;
 }
 
+/* log_threads says what steps the model: a lattice smaller than the scheduler's split
+ * size steps on the calling thread alone, whatever run.threads is (sim.h). */
+static void log_threads(world_t *w)
+{
+    const sim_t *s = world_sim(w);
+    sim_view v = sim_get_view(s);
+    const char *sched = sim_scheduler_name(sim_get_scheduler(s));
+    uint32_t t = world_threads(w);
+    size_t least = sim_split_cells(s);
+    if (t > 1 && (size_t)v.w * (size_t)v.h < least)
+        log_info("stepping on 1 thread, %s scheduler (a pool of %u threads is kept, for "
+                 "lattices of %zu cells and more)", sched, t, least);
+    else
+        log_info("stepping on %u thread%s, %s scheduler", t, t == 1 ? "" : "s", sched);
+}
+
+
 /* serve runs the daemon until a signal: returns the exit code. */
 static int serve(physd *d)
 {
@@ -627,9 +669,7 @@ static int serve(physd *d)
                  PHYSARUMD_VERSION, d->cfg->source, world_seed(d->world),
                  cfg_mode_name(world_mode(d->world)), d->cfg->endpoint,
                  d->tele ? d->cfg->lcm_url : "off", d->tele ? d->cfg->prefix : "");
-        log_info("stepping on %u thread%s, %s scheduler", world_threads(d->world),
-                 world_threads(d->world) == 1 ? "" : "s",
-                 sim_scheduler_name(sim_get_scheduler(world_sim(d->world))));
+        log_threads(d->world);
         run(d, srv);
         sim_t *sim = world_sim(d->world);
         log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(sim),

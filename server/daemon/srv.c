@@ -764,26 +764,26 @@ static void housekeeping(srv_t *s)
     }
 }
 
-static void serve(srv_t *s, const zmq_pollitem_t *items, double budget_s);
+static int serve(srv_t *s, const zmq_pollitem_t *items, double budget_s);
 
 void srv_set_hooks(srv_t *s, const srv_hooks *h)
 {
     s->hooks = *h;
 }
 
-void srv_poll(srv_t *s, long timeout_ms, double budget_s)
+int srv_poll(srv_t *s, long timeout_ms, double budget_s)
 {
     if (!s->hooks.request) /* not connected to the commands yet (srv_set_hooks) */
-        return;
+        return 0;
     zmq_pollitem_t items[3] = {
         {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
     long check_ms = (long)((conn_alert(s->conns) ? CHECK_ALERT_S : CHECK_S) * 1000);
     if (timeout_ms > check_ms)
         timeout_ms = check_ms;
-    int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms);
+    int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms), served = 0;
     sweep_silent(s);
     if (n > 0)
-        serve(s, items, budget_s);
+        served = serve(s, items, budget_s);
     /* After the requests that were ready: what is left held is what nobody can read. */
     housekeeping(s);
     /* A scan of the client table: a few times a second is fresh enough for status, and
@@ -793,17 +793,18 @@ void srv_poll(srv_t *s, long timeout_ms, double budget_s)
         s->recent = count_recent(s, t);
         s->next_count = t + 0.25;
     }
+    return served;
 }
 
-static void serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
+static int serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
 {
     if (items[1].revents & ZMQ_POLLIN) /* first: a handshake's connection is known */
         serve_monitor(s);
     if (s->zap && (items[2].revents & ZMQ_POLLIN))
         serve_zap(s);
     double until = now_s() + budget_s;
-    for (int i = 0; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || now_s() < until);
-         i++) {
+    int i = 0;
+    for (; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || now_s() < until); i++) {
         request q;
         if (!receive(s, &q))
             break;
@@ -814,6 +815,7 @@ static void serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
         zmq_msg_close(&q.body);
         envelope_close(&q.env);
     }
+    return i + ((items[1].revents & ZMQ_POLLIN) ? 1 : 0);
 }
 
 srv_stats srv_get_stats(const srv_t *s)

@@ -62,8 +62,8 @@ void srv_forget(srv_kept *k);
 
 /* srv_poll waits up to timeout_ms (0 = do not wait) for requests and handles those that
  * have arrived, until budget_s seconds are spent or a batch limit is reached, so that a
- * flood of requests cannot stop the model. */
-void srv_poll(srv_t *s, long timeout_ms, double budget_s);
+ * flood of requests cannot stop the model. Returns how many requests it took. */
+int srv_poll(srv_t *s, long timeout_ms, double budget_s);
 
 /* srv_get_stats: connections and what they hold (status reports it). */
 srv_stats srv_get_stats(const srv_t *s);

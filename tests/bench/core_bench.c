@@ -7,7 +7,8 @@
  * one thread and on N, window by window in turn, and prints each one's ratio to one
  * thread. Not a test: it asserts nothing, it measures.
  *
- * Usage: core_bench [--quick] [--only NAME] [--threads N] [--scheduler serial|strips]
+ * Usage: core_bench [--quick] [--only NAME] [--threads N] [--scheduler serial|strips
+ * [--split]]
  */
 #include "blob.h"
 #include "frame.h"
@@ -50,6 +51,7 @@ typedef struct {
     sim_scheduler sched;
     uint32_t threads;
     pool_t *pool;
+    int split; /* use the pool on any lattice (sim_set_split_cells 0) */
     sim_t *s;
     double dt[32];
 } config;
@@ -94,6 +96,12 @@ static void bench_steps(const char *name, int side, uint32_t n, int warm, int st
         ph_msg msg;
         cs[k].s = make_world(side, n, 1);
         sim_set_scheduler(cs[k].s, cs[k].sched);
+        /* The comparison puts the pool to work on every lattice, to measure what the
+         * threads do; one configuration alone (--scheduler, what daemon_bench runs) steps
+         * as the daemon does, where a small lattice runs on the caller alone (sim.c's
+         * SPLIT_CELLS_*), unless --split. */
+        if (cs[k].split)
+            sim_set_split_cells(cs[k].s, 0);
         if (sim_set_pool(cs[k].s, cs[k].pool, &msg) != PH_OK) {
             fprintf(stderr, "core_bench: %s\n", msg.text);
             exit(1);
@@ -223,21 +231,25 @@ static void bench_machine(pool_t *pool, int quick)
 static void usage(void)
 {
     fprintf(stderr, "usage: core_bench [--quick] [--only a|b|c|analysis|machine] [--threads N] "
-                    "[--scheduler serial|strips]\n"
+                    "[--scheduler serial|strips [--split]]\n"
                     "  without --scheduler: both schedulers, on 1 thread and on N (default: the\n"
-                    "  online CPUs), windows taken in turn; with it: that one configuration\n");
+                    "  online CPUs), windows taken in turn, the pool used on every lattice; with\n"
+                    "  it: that one configuration, stepping as the daemon does (a small lattice\n"
+                    "  on one thread), or with --split the pool on any lattice\n");
     exit(2);
 }
 
 int main(int argc, char **argv)
 {
-    int quick = 0, one = 0;
+    int quick = 0, one = 0, split = 0;
     const char *only = NULL;
     uint32_t threads = pool_online_cpus();
     sim_scheduler sched = SIM_SCHED_SERIAL;
     for (int i = 1; i < argc; i++) {
         if (strcmp(argv[i], "--quick") == 0)
             quick = 1;
+        else if (strcmp(argv[i], "--split") == 0)
+            split = 1;
         else if (strcmp(argv[i], "--only") == 0 && i + 1 < argc)
             only = argv[++i];
         else if (strcmp(argv[i], "--threads") == 0 && i + 1 < argc) {
@@ -259,13 +271,13 @@ int main(int argc, char **argv)
         fprintf(stderr, "core_bench: %s\n", msg.text);
         return 1;
     }
-    config cs[4] = {{SIM_SCHED_SERIAL, 1, NULL, NULL, {0}},
-                    {SIM_SCHED_SERIAL, threads, pool, NULL, {0}},
-                    {SIM_SCHED_STRIPS, 1, NULL, NULL, {0}},
-                    {SIM_SCHED_STRIPS, threads, pool, NULL, {0}}};
+    config cs[4] = {{SIM_SCHED_SERIAL, 1, NULL, 1, NULL, {0}},
+                    {SIM_SCHED_SERIAL, threads, pool, 1, NULL, {0}},
+                    {SIM_SCHED_STRIPS, 1, NULL, 1, NULL, {0}},
+                    {SIM_SCHED_STRIPS, threads, pool, 1, NULL, {0}}};
     int ncs = 4;
     if (one) {
-        cs[0] = (config){sched, threads, threads > 1 ? pool : NULL, NULL, {0}};
+        cs[0] = (config){sched, threads, threads > 1 ? pool : NULL, split, NULL, {0}};
         ncs = 1;
     } else if (threads == 1) {
         cs[1] = cs[2], ncs = 2;

@@ -298,6 +298,47 @@ static void test_impossible_content_refused(void)
     blob_tracker_destroy(t);
 }
 
+/* The scheduler rides at the end of SIMS: absent means serial (so snapshots from before
+ * it read as before), 1 is strips, and anything else is refused by name rather than
+ * taken for some scheduler. */
+static void test_scheduler_field(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    sim_set_scheduler(s, SIM_SCHED_STRIPS);
+    world_run(s, 5);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    ph_msg m;
+    size_t field = find_section(&b, "SIMS") + 16 + 44; /* after seed .. moves_last */
+    uint32_t v;
+    memcpy(&v, b.p + field, 4);
+    CHECKF(v == SIM_SCHED_STRIPS, "the field holds %u", v);
+    sim_t *c = load_all(&b, NULL, &m);
+    CHECKF(c && sim_get_scheduler(c) == SIM_SCHED_STRIPS && sim_hash(c) == sim_hash(s), "%s",
+           c ? "" : m.text);
+    sim_destroy(c);
+    const uint32_t bad[] = {SIM_SCHED_SERIAL, SIM_SCHED_COUNT, 0xffffffffu};
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        memcpy(b.p + field, &bad[i], 4);
+        reseal(&b);
+        c = load_all(&b, NULL, &m);
+        CHECKF(!c && strstr(m.text, "SIMS") && strstr(m.text, "scheduler"),
+               "scheduler %u: %s", bad[i], c ? "loaded" : m.text);
+        sim_destroy(c);
+    }
+    snap_buf_free(&b);
+    /* a serial world writes no field, and loads as serial */
+    sim_set_scheduler(s, SIM_SCHED_SERIAL);
+    save_all(s, NULL, &b);
+    c = load_all(&b, NULL, &m);
+    CHECKF(c && sim_get_scheduler(c) == SIM_SCHED_SERIAL, "%s", c ? "strips" : m.text);
+    sim_destroy(c);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
 /* Every byte of the model's sections decides the future (but the last motor stage's
  * move count, a statistic). So any change to one that still loads must change sim_hash:
  * one bit of every byte is flipped in turn, resealed and loaded. A change that loads
@@ -396,6 +437,7 @@ static const tcase cases[] = {
     {"bit_flip_names_section", test_bit_flip_names_section},
     {"frame_refusals", test_frame_refusals},
     {"impossible_content_refused", test_impossible_content_refused},
+    {"scheduler_field", test_scheduler_field},
     {"hash_covers_snapshot", test_hash_covers_snapshot},
     {NULL, NULL},
 };

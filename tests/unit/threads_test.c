@@ -93,6 +93,7 @@ static sim_t *make(const scenario *sc, sim_scheduler k, pool_t *pool)
     sim_t *s = world_box(sc->side, &p, 7);
     ph_msg msg;
     sim_set_scheduler(s, k);
+    sim_set_split_cells(s, 0); /* the pool on these small lattices too */
     if (sim_set_pool(s, pool, &msg) != PH_OK)
         abort();
     sc->build(s);
