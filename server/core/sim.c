@@ -47,9 +47,9 @@
  * one: every stage cuts the work differently (particles, strips, rows), so each step
  * most of the trail and the particles change cores, and on this project's VMs a cache
  * line read from the other core's cache cost about 4 times a local one. Measured in
- * steps/s, 2 threads against 1 (README "Threads and schedulers"): serial 0.66x at
- * 256x256, 0.84x at 512x512, 1.38x at 1024x1024; strips 1.0x at 256x256, 1.24x at
- * 384x384. The bits are the same either way. */
+ * steps/s, 2 threads against 1 (README "Threads and schedulers"): serial 0.68x at
+ * 256x256, 0.84x at 512x512, 1.12x to 1.38x at 1024x1024; strips 0.93x to 1.0x at
+ * 256x256, 1.24x at 384x384, 1.75x at 1024x1024. The bits are the same either way. */
 #define SPLIT_CELLS_SERIAL ((size_t)1 << 20)
 #define SPLIT_CELLS_STRIPS ((size_t)1 << 17)
 #define SPLIT_DEFAULT SIZE_MAX
@@ -63,10 +63,11 @@ typedef struct {
     uint32_t *strip_of;   /* per row: its strip this step */
     uint32_t *lo, *count; /* per strip (and the bucket K of particles that stay put) */
     uint32_t *vacated, *moves; /* per strip: deferred vacates, successful moves */
-    uint32_t *list;       /* the strips of one colour, largest first */
+    uint32_t *list;       /* the strips of one colour, in lattice order from row 0 */
     uint32_t *cnt;        /* per chunk and bucket: particles, then where they go */
     uint64_t draw_key, strip_key;
     uint32_t chunks;
+    uint32_t top; /* where the particles of the strip holding row 0 begin, after a step */
 } strip_plan;
 
 struct sim {
@@ -535,12 +536,7 @@ static inline uint64_t draw_at(uint64_t key, uint32_t i)
 static void plan_strips(sim_t *s, uint32_t order[COLOURS])
 {
     strip_plan *sp = &s->sp;
-    /* An offset within one strip's height moves the boundaries as far as any offset
-     * would (the strips repeat with that period, and the colour order, drawn below, is
-     * a uniform permutation whatever colour a row gets), and keeps strip 0 at the top:
-     * the strips are in lattice order, which the pool's two ends rely on (pool.c). */
-    uint32_t period = ((uint32_t)s->h + sp->k - 1) / sp->k;
-    uint32_t offset = rng_below(&s->order_rng, period);
+    uint32_t offset = rng_below(&s->order_rng, (uint32_t)s->h);
     for (uint32_t c = 0; c < COLOURS; c++)
         order[c] = c;
     for (uint32_t c = COLOURS; c > 1; c--) {
@@ -702,17 +698,21 @@ static void strip_job(void *ctx, uint32_t item, uint32_t thread)
 }
 
 /* run_colour moves the strips of one colour, then frees the cells their movers left in
- * each other's strips. The strips go to the pool in lattice order, not largest first:
- * the caller takes them from the top and a worker from the bottom (pool.c), so each
- * keeps to its own part of the blob, whose cells stay in its core's cache; they meet
- * where the work splits evenly. Only occupied strips are items. */
+ * each other's strips. The strips go to the pool in lattice order from row 0 (strip
+ * numbers start at the step's offset), not largest first: the caller takes them from the
+ * top and a worker from the bottom (pool.c), so each keeps to its own part of the blob,
+ * whose cells stay in its core's cache; they meet where the work splits evenly. Only
+ * occupied strips are items. The order they run in changes nothing: a colour's strips
+ * touch disjoint cells. */
 static void run_colour(sim_t *s, uint32_t colour)
 {
     strip_plan *sp = &s->sp;
-    uint32_t m = 0;
-    for (uint32_t k = colour; k < sp->k; k += COLOURS)
-        if (sp->count[k])
+    uint32_t m = 0, top = sp->strip_of[0];
+    for (uint32_t j = 0; j < sp->k; j++) {
+        uint32_t k = (top + j) % sp->k;
+        if (k % COLOURS == colour && sp->count[k])
             sp->list[m++] = k;
+    }
     pool_run(step_pool(s), strip_job, s, m);
     for (uint32_t i = 0; i < m; i++) {
         uint32_t k = sp->list[i];
@@ -740,6 +740,7 @@ static void motor_strips(sim_t *s)
     for (uint32_t c = 0; c < COLOURS; c++)
         run_colour(s, order[c]);
     s->moves_total += s->moves_last;
+    sp->top = sp->lo[sp->strip_of[0]];
 }
 
 void sim_stage_motor(sim_t *s)
@@ -893,15 +894,11 @@ typedef struct {
     sim_t *s;
     uint32_t pieces;
     uint64_t key; /* the strips scheduler's random turns: particle i's is draw_at(key, i) */
+    uint32_t base; /* the first particle of piece 0 (pieces go round the array) */
 } sense_ctx;
 
-static void sense_job(void *ctx, uint32_t c, uint32_t thread)
+static void sense_range(sim_t *s, const sense_ctx *x, uint32_t lo, uint32_t hi)
 {
-    (void)thread;
-    const sense_ctx *x = ctx;
-    sim_t *s = x->s;
-    uint32_t lo = (uint32_t)((uint64_t)s->n * c / x->pieces);
-    uint32_t hi = (uint32_t)((uint64_t)s->n * (c + 1) / x->pieces);
     if (s->par.turn_random) {
         for (uint32_t k = lo; k < hi; k++)
             sensory_one(s, &s->p[k], (int)(draw_at(x->key, k) >> 63));
@@ -911,6 +908,27 @@ static void sense_job(void *ctx, uint32_t c, uint32_t thread)
     } else {
         sense_fast(s, lo, hi);
     }
+}
+
+/* sense_job senses piece c of the particles, counted from x->base round the array: the
+ * strips scheduler leaves the array in strip order from the step's offset, and starting
+ * the pieces at the strip that holds row 0 gives the caller (front) and a worker (back)
+ * the halves of the lattice whose rows they diffuse and whose strips they moved. Any cut
+ * gives the same bits (the stage is order-free). */
+static void sense_job(void *ctx, uint32_t c, uint32_t thread)
+{
+    (void)thread;
+    const sense_ctx *x = ctx;
+    sim_t *s = x->s;
+    uint32_t n = s->n, base = x->base;
+    uint32_t lo = base + (uint32_t)((uint64_t)n * c / x->pieces);
+    uint32_t hi = base + (uint32_t)((uint64_t)n * (c + 1) / x->pieces);
+    if (lo >= n)
+        sense_range(s, x, lo - n, hi - n);
+    else if (hi > n)
+        sense_range(s, x, lo, n), sense_range(s, x, 0, hi - n);
+    else
+        sense_range(s, x, lo, hi);
 }
 
 /* The sensory stage visits the particles in storage order, which the motor stage has
@@ -932,7 +950,8 @@ void sim_stage_sensory(sim_t *s)
             sensory_one(s, &s->p[s->order[k]], r);
         }
     } else {
-        sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0};
+        sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0,
+                       s->sched == SIM_SCHED_STRIPS && s->n ? s->sp.top % s->n : 0};
         pool_run(step_pool(s), sense_job, &x, x.pieces);
     }
 }
@@ -1785,8 +1804,9 @@ static ph_err load_trail(const snap_file *f, sim_t *s, ph_msg *msg)
     for (int y = 0; y < s->h; y++) {
         float *row = s->trail + pidx(s, 0, y);
         snap_get_f32s(&r, row, (size_t)s->w);
+        /* -0 too: the sensory stage reads a negative sign bit as off the lattice. */
         for (int x = 0; x < s->w; x++)
-            if (!(row[x] >= 0.0f) || !isfinite(row[x])) /* also NaN */
+            if (!(row[x] >= 0.0f) || !isfinite(row[x]) || signbit(row[x])) /* also NaN */
                 return snap_fail(&r, msg, "trail at (%d, %d) is %g: it is never negative or "
                                  "infinite", x, y, (double)row[x]);
     }

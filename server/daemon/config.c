@@ -531,7 +531,11 @@ static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *d
     return e;
 }
 
-/* read_threads reads run.threads and run.scheduler (README "Threads"). */
+/* The largest run.split_cells: larger than any lattice the config allows, so "never". */
+#define MAX_SPLIT_CELLS 1e12
+
+/* read_threads reads run.threads, run.scheduler and run.split_cells (README "Threads and
+ * schedulers"). */
 static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
 {
     const cJSON *t = cJSON_GetObjectItemCaseSensitive(j, "threads");
@@ -546,12 +550,22 @@ static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
     const cJSON *k = cJSON_GetObjectItemCaseSensitive(j, "scheduler");
     if (k && !sim_scheduler_parse(cJSON_IsString(k) ? k->valuestring : "", &cfg->scheduler))
         return bad(c, PH_EINVAL, "run.scheduler", "must be \"serial\" or \"strips\"");
+    const cJSON *sc = cJSON_GetObjectItemCaseSensitive(j, "split_cells");
+    if (sc) {
+        double v = cJSON_IsNumber(sc) ? sc->valuedouble : -1;
+        if (!(v >= 0 && v <= MAX_SPLIT_CELLS && v == floor(v)))
+            return bad(c, PH_ERANGE, "run.split_cells",
+                       "must be a whole number of cells in [0, 1e12] (0 = the threads on any "
+                       "lattice; absent = the scheduler's default)");
+        cfg->split_cells = (size_t)v;
+    }
     return PH_OK;
 }
 
 static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
 {
-    static const char *const allowed[] = {"mode", "rate", "threads", "scheduler", NULL};
+    static const char *const allowed[] = {"mode",      "rate",        "threads",
+                                          "scheduler", "split_cells", NULL};
     ph_err e = check_object(c, j, "run", allowed);
     if (e)
         return e;
@@ -704,6 +718,7 @@ static void set_defaults(cfg_t *cfg)
      * steps on one thread anyway, so that small worlds, which two threads step slower,
      * and the command thread's core are left alone (README "Threads and schedulers"). */
     cfg->threads = 0;
+    cfg->split_cells = SIZE_MAX;
     cfg->telemetry = true;
     cfg->telemetry_required = true;
     strcpy(cfg->lcm_url, "udpm://239.255.76.67:7667?ttl=0");

@@ -171,8 +171,10 @@ static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, p
     sim_t *s = sim_create(a, &cfg->params, seed, msg); /* the config validated all else */
     arena_destroy(a);
     blob_tracker *t = NULL;
-    if (s)
+    if (s) {
         sim_set_scheduler(s, cfg->scheduler);
+        sim_set_split_cells(s, cfg->split_cells);
+    }
     if (s && sim_set_pool(s, pool, msg) == PH_OK) {
         sim_view v = sim_get_view(s);
         t = blob_tracker_create(v.w, v.h, &cfg->blob, msg);
@@ -726,6 +728,8 @@ ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
     ph_err e = sim_load(f, &fresh.sim, msg);
     if (!e && (e = sim_set_pool(fresh.sim, w->pool, msg)))
         sim_destroy(fresh.sim);
+    if (!e)
+        sim_set_split_cells(fresh.sim, w->cfg->split_cells);
     if (e)
         return e;
     sim_view v = sim_get_view(fresh.sim);

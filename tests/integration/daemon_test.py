@@ -174,18 +174,38 @@ class Lockstep(unittest.TestCase):
 
 class Threads(unittest.TestCase):
     """run.threads changes only the speed: the same seed and commands on 1, 2 or 4 threads
-    give the same state hashes and blob descriptors, under either scheduler."""
+    give the same state hashes and blob descriptors, under either scheduler. split_cells 0
+    puts the threads to work on this small lattice (by default it steps on one)."""
 
     def test_same_run_on_any_thread_count(self):
         for sched in ("serial", "strips"):
-            runs = [scripted_lockstep_run(5, {"scheduler": sched, "threads": t}) for t in (1, 2, 4)]
+            runs = [scripted_lockstep_run(5, {"scheduler": sched, "threads": t, "split_cells": 0})
+                    for t in (1, 2, 4)]
             self.assertEqual(runs[0], runs[1], sched)
             self.assertEqual(runs[0], runs[2], sched)
+            self.assertEqual(runs[0], scripted_lockstep_run(5, {"scheduler": sched, "threads": 2}))
             if sched == "serial":  # the default scheduler is the serial one
                 self.assertEqual(runs[0], scripted_lockstep_run(5))
             else:
                 serial = scripted_lockstep_run(5, {"scheduler": "serial"})
                 self.assertNotEqual(runs[0][-1][1], serial[-1][1])
+
+    def test_log_says_what_steps(self):
+        """A small lattice steps on one thread unless split_cells says otherwise, and the
+        startup log says which."""
+        for run, text in (({"threads": 2}, "stepping on 1 thread, serial scheduler (a pool of "
+                                            "2 threads is kept, for lattices of 1048576 cells"),
+                          ({"threads": 2, "split_cells": 0}, "stepping on 2 threads, serial"),
+                          ({"threads": 2, "scheduler": "strips", "split_cells": 16385},
+                           "stepping on 1 thread, strips scheduler (a pool of 2 threads is "
+                           "kept, for lattices of 16385 cells"),
+                          ({"threads": 1}, "stepping on 1 thread, serial scheduler\n")):
+            d = Daemon(dict(LOCKSTEP, seed=1, run=dict(LOCKSTEP["run"], **run)))
+            try:
+                self.assertTrue(d.call(cmd="status")["ok"])
+                self.assertIn(text, d.log_text(), run)
+            finally:
+                d.stop()
 
     def test_bad_threads_and_scheduler(self):
         check = Config.check
@@ -194,7 +214,11 @@ class Threads(unittest.TestCase):
                           ('{"run": {"threads": 65}}', "run.threads"),
                           ('{"run": {"threads": "two"}}', "run.threads"),
                           ('{"run": {"scheduler": "parallel"}}', "run.scheduler"),
-                          ('{"run": {"scheduler": 1}}', "run.scheduler")):
+                          ('{"run": {"scheduler": 1}}', "run.scheduler"),
+                          ('{"run": {"split_cells": -1}}', "run.split_cells"),
+                          ('{"run": {"split_cells": 2.5}}', "run.split_cells"),
+                          ('{"run": {"split_cells": 1e13}}', "run.split_cells"),
+                          ('{"run": {"split_cells": "all"}}', "run.split_cells")):
             check(self, text, key)
         for args in (["--threads", "abc"], ["--threads", "65"], ["--threads", "1.5"],
                      ["--threads"], ["--scheduler", "fast"]):

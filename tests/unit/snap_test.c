@@ -280,6 +280,11 @@ static void test_impossible_content_refused(void)
     memcpy(b.p + tral, &neg, 4);
     reseal(&b);
     CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "TRAL"));
+    /* -0, which the sensory stage would read as off the lattice */
+    neg = -0.0f;
+    memcpy(b.p + tral, &neg, 4);
+    reseal(&b);
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "TRAL") && strstr(m.text, "-0"));
     memcpy(b.p + tral, &tk, 4);
     /* a parameter out of range: SA is the first, after its count and name */
     size_t parm = find_section(&b, "PARM") + 16 + 4 + 2 + 2;
