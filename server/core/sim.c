@@ -49,7 +49,7 @@
  * line read from the other core's cache cost about 4 times a local one. Measured in
  * steps/s, 2 threads against 1 (README "Threads and schedulers"): serial 0.68x at
  * 256x256, 0.84x at 512x512, 1.12x to 1.38x at 1024x1024; strips 0.93x to 1.0x at
- * 256x256, 1.24x at 384x384, 1.75x at 1024x1024. The bits are the same either way. */
+ * 256x256, 1.24x at 384x384, 1.64x at 1024x1024. The bits are the same either way. */
 #define SPLIT_CELLS_SERIAL ((size_t)1 << 20)
 #define SPLIT_CELLS_STRIPS ((size_t)1 << 17)
 #define SPLIT_DEFAULT SIZE_MAX

@@ -533,6 +533,7 @@ static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *d
 
 /* The largest run.split_cells: larger than any lattice the config allows, so "never". */
 #define MAX_SPLIT_CELLS 1e12
+_Static_assert(SIZE_MAX / 1000000 > 1000000, "run.split_cells needs a size_t above 1e12");
 
 /* read_threads reads run.threads, run.scheduler and run.split_cells (README "Threads and
  * schedulers"). */

@@ -202,6 +202,64 @@ static void count_item(void *ctx, uint32_t item, uint32_t thread)
     __atomic_add_fetch(&seen[item], 1, __ATOMIC_RELAXED);
 }
 
+static void add_stim(sim_t *s, stim_t st)
+{
+    ph_msg msg;
+    CHECKF(sim_stim_add(s, &st, 0, NULL, &msg) == PH_OK, "%s", msg.text);
+}
+
+static void set_params(sim_t *s, const params_t *p)
+{
+    ph_msg msg;
+    CHECKF(sim_set_params(s, p, &msg) == PH_OK, "%s", msg.text);
+}
+
+/* pinned_strips runs a fixed strips scenario (pID and pCD, an attractant and a light,
+ * periodic for a while, then random turning) on the given pool. */
+static uint64_t pinned_strips(pool_t *pool)
+{
+    params_t p = params_default();
+    p.oscillatory = true;
+    p.pID = 0.05;
+    p.pCD = 0.01;
+    sim_t *s = world_box(96, &p, 17);
+    sim_set_scheduler(s, SIM_SCHED_STRIPS);
+    sim_set_split_cells(s, 0);
+    ph_msg msg;
+    CHECKF(sim_set_pool(s, pool, &msg) == PH_OK, "%s", msg.text);
+    world_blob(s, 48, 48, 1500);
+    add_stim(s, sim_stim_attract(s, shape_point(80, 48)));
+    add_stim(s, sim_stim_light(shape_rect(10, 10, 20, 30), 0.5));
+    world_run(s, 60);
+    p.periodic = true;
+    set_params(s, &p);
+    world_run(s, 30);
+    p.periodic = false;
+    p.turn_random = true;
+    set_params(s, &p);
+    world_run(s, 30);
+    uint64_t h = sim_hash(s);
+    sim_destroy(s);
+    return h;
+}
+
+/* The strips scheduler's bits are pinned, as the serial one's are (invariants_test.c):
+ * a data directory of a strips world must replay the same after an upgrade, so a change
+ * of those bits must be a decision, not an accident. The hash is that of commit 3c1f504
+ * (1 thread), where the strips scheduler first landed; here on no pool and on 2 threads,
+ * which also starts the sensory stage's pieces at another particle. */
+static void test_strips_pinned(void)
+{
+    const uint64_t pinned = UINT64_C(0x1415140ca5dd7a75);
+    ph_msg msg;
+    pool_t *two = pool_create(2, &msg);
+    CHECKF(two, "%s", msg.text);
+    uint64_t a = pinned_strips(NULL), b = pinned_strips(two);
+    CHECKF(a == pinned && b == pinned, "hashes %016llx and %016llx, pinned %016llx",
+           (unsigned long long)a, (unsigned long long)b, (unsigned long long)pinned);
+    pool_destroy(two);
+}
+
 static void test_pool_items_once(void)
 {
     static const uint32_t counts[] = {1, 2, 3, 8};
@@ -235,6 +293,7 @@ int main(int argc, char **argv)
         {"serial_same_bits", test_serial_same_bits},
         {"strips_same_bits", test_strips_same_bits},
         {"scheduler_in_state", test_scheduler_in_state},
+        {"strips_pinned", test_strips_pinned},
         {NULL, NULL},
     };
     return tcase_main(cases, argc, argv);
