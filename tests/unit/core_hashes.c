@@ -21,24 +21,6 @@ static void print(const char *name, sim_t *s)
     sim_destroy(s);
 }
 
-static void add(sim_t *s, stim_t st)
-{
-    ph_msg msg;
-    if (sim_stim_add(s, &st, 0, NULL, &msg) != PH_OK) {
-        fprintf(stderr, "core_hashes: %s\n", msg.text);
-        exit(1);
-    }
-}
-
-static void set(sim_t *s, const params_t *p)
-{
-    ph_msg msg;
-    if (sim_set_params(s, p, &msg) != PH_OK) {
-        fprintf(stderr, "core_hashes: %s\n", msg.text);
-        exit(1);
-    }
-}
-
 /* The pinned run of invariants_test.c (test_pinned_hash): its hash is written there. */
 static void pinned(void)
 {
@@ -46,14 +28,14 @@ static void pinned(void)
     p.oscillatory = true;
     sim_t *s = world_box(64, &p, 11);
     world_blob(s, 32, 32, 400);
-    add(s, sim_stim_attract(s, shape_point(50, 32)));
-    add(s, sim_stim_light(shape_rect(5, 5, 10, 10), 0.5));
+    world_stim(s, sim_stim_attract(s, shape_point(50, 32)));
+    world_stim(s, sim_stim_light(shape_rect(5, 5, 10, 10), 0.5));
     world_run(s, 150);
     p.periodic = true;
-    set(s, &p);
+    world_params(s, &p);
     world_run(s, 50);
     p.periodic = false;
-    set(s, &p);
+    world_params(s, &p);
     world_run(s, 50);
     print("pinned", s);
 }
@@ -75,8 +57,8 @@ static void lit_fixed(void)
     params_t p = params_default();
     sim_t *s = world_box(128, &p, 5);
     world_blob(s, 64, 64, 3000);
-    add(s, sim_stim_light(shape_disc(50, 64, 15), 0.3));
-    add(s, sim_stim_attract(s, shape_disc(100, 64, 3)));
+    world_stim(s, sim_stim_light(shape_disc(50, 64, 15), 0.3));
+    world_stim(s, sim_stim_attract(s, shape_disc(100, 64, 3)));
     world_run(s, 300);
     print("lit_fixed", s);
 }
@@ -89,7 +71,7 @@ static void prefetch_hook(void)
     sim_t *s = world_box(128, &p, 8);
     sim_set_cache_bytes(s, 0);
     world_blob(s, 64, 64, 2500);
-    add(s, sim_stim_light(shape_rect(40, 40, 30, 20), 0.4));
+    world_stim(s, sim_stim_light(shape_rect(40, 40, 30, 20), 0.4));
     world_run(s, 200);
     print("prefetch_hook", s);
 }

@@ -202,18 +202,6 @@ static void count_item(void *ctx, uint32_t item, uint32_t thread)
     __atomic_add_fetch(&seen[item], 1, __ATOMIC_RELAXED);
 }
 
-static void add_stim(sim_t *s, stim_t st)
-{
-    ph_msg msg;
-    CHECKF(sim_stim_add(s, &st, 0, NULL, &msg) == PH_OK, "%s", msg.text);
-}
-
-static void set_params(sim_t *s, const params_t *p)
-{
-    ph_msg msg;
-    CHECKF(sim_set_params(s, p, &msg) == PH_OK, "%s", msg.text);
-}
-
 /* pinned_strips runs a fixed strips scenario (pID and pCD, an attractant and a light,
  * periodic for a while, then random turning) on the given pool. */
 static uint64_t pinned_strips(pool_t *pool)
@@ -228,15 +216,15 @@ static uint64_t pinned_strips(pool_t *pool)
     ph_msg msg;
     CHECKF(sim_set_pool(s, pool, &msg) == PH_OK, "%s", msg.text);
     world_blob(s, 48, 48, 1500);
-    add_stim(s, sim_stim_attract(s, shape_point(80, 48)));
-    add_stim(s, sim_stim_light(shape_rect(10, 10, 20, 30), 0.5));
+    world_stim(s, sim_stim_attract(s, shape_point(80, 48)));
+    world_stim(s, sim_stim_light(shape_rect(10, 10, 20, 30), 0.5));
     world_run(s, 60);
     p.periodic = true;
-    set_params(s, &p);
+    world_params(s, &p);
     world_run(s, 30);
     p.periodic = false;
     p.turn_random = true;
-    set_params(s, &p);
+    world_params(s, &p);
     world_run(s, 30);
     uint64_t h = sim_hash(s);
     sim_destroy(s);

@@ -51,6 +51,26 @@ static inline void world_blob(sim_t *s, double x, double y, uint32_t n)
     }
 }
 
+/* world_stim adds a stimulus (owned by the config), aborting on failure. */
+static inline void world_stim(sim_t *s, stim_t st)
+{
+    ph_msg msg;
+    if (sim_stim_add(s, &st, 0, NULL, &msg) != PH_OK) {
+        fprintf(stderr, "world_stim: %s\n", msg.text);
+        abort();
+    }
+}
+
+/* world_params sets the parameters, aborting on failure. */
+static inline void world_params(sim_t *s, const params_t *p)
+{
+    ph_msg msg;
+    if (sim_set_params(s, p, &msg) != PH_OK) {
+        fprintf(stderr, "world_params: %s\n", msg.text);
+        abort();
+    }
+}
+
 static inline void world_run(sim_t *s, int steps)
 {
     for (int i = 0; i < steps; i++)
