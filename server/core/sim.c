@@ -979,6 +979,11 @@ static pool_t *step_pool(const sim_t *s)
     return (size_t)s->w * (size_t)s->h >= sim_split_cells(s) ? s->pool : NULL;
 }
 
+uint32_t sim_step_threads(const sim_t *s)
+{
+    return pool_threads(step_pool(s));
+}
+
 void sim_set_cache_bytes(sim_t *s, size_t bytes)
 {
     s->cache_bytes = bytes;

@@ -102,6 +102,10 @@ void sim_set_split_cells(sim_t *s, size_t cells);
  * default, or what sim_set_split_cells set). */
 size_t sim_split_cells(const sim_t *s);
 
+/* sim_step_threads is how many threads s's steps use: its pool's, or 1 on a lattice
+ * below sim_split_cells (or with no pool). */
+uint32_t sim_step_threads(const sim_t *s);
+
 /* sim_set_scheduler chooses the motor stage's scheduler (part of the state: sim_hash and
  * snapshots cover it). A new sim is SIM_SCHED_SERIAL. */
 void sim_set_scheduler(sim_t *s, sim_scheduler k);

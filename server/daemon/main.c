@@ -636,13 +636,11 @@ static uint64_t new_instance(void)
 static void log_threads(world_t *w)
 {
     const sim_t *s = world_sim(w);
-    sim_view v = sim_get_view(s);
     const char *sched = sim_scheduler_name(sim_get_scheduler(s));
     uint32_t t = world_threads(w);
-    size_t least = sim_split_cells(s);
-    if (t > 1 && (size_t)v.w * (size_t)v.h < least)
+    if (t > 1 && sim_step_threads(s) == 1)
         log_info("stepping on 1 thread, %s scheduler (a pool of %u threads is kept, for "
-                 "lattices of %zu cells and more)", sched, t, least);
+                 "lattices of %zu cells and more)", sched, t, sim_split_cells(s));
     else
         log_info("stepping on %u thread%s, %s scheduler", t, t == 1 ? "" : "s", sched);
 }
