@@ -11,7 +11,8 @@
  * Between jobs the workers poll for POOL_SPIN_NS (the stages of one step follow each
  * other within microseconds), then sleep on a condition variable, so an idle daemon's
  * pool costs no CPU and cannot starve its I/O thread. A pool of more threads than online
- * CPUs does not poll at all.
+ * CPUs does not poll at all. The workers run POOL_NICE nicer than the process, so that
+ * when all CPUs step, the daemon's I/O threads take a worker's CPU, not the caller's.
  */
 #ifndef POOL_H
 #define POOL_H
@@ -31,6 +32,9 @@ typedef void (*pool_fn)(void *ctx, uint32_t item, uint32_t thread);
 
 /* How long a worker polls for the next job before it sleeps. */
 #define POOL_SPIN_NS 200000
+
+/* The workers' niceness above the process's (pool.c lower_priority). */
+#define POOL_NICE 10
 
 /* pool_create makes a pool of `threads` threads in all, the caller included (so 1 starts
  * none and runs every job inline), 1 <= threads <= POOL_MAX_THREADS. NULL with msg set

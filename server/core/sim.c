@@ -20,12 +20,14 @@
 #include "hash.h"
 #include "pool.h"
 #include "rng.h"
+#include "tune.h"
 
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 #define DIR_BITS 12
 #define DIR_N (1u << DIR_BITS)
@@ -42,18 +44,6 @@
 /* Grids larger than this (bytes of one field; 1024x1024 cells) no longer fit the caches:
  * the stages then prefetch, which costs more instructions than it saves below it. */
 #define CACHE_BYTES ((size_t)1 << 22)
-/* The smallest lattices (cells) on which the stages use the pool, by scheduler. Below
- * them the step runs on the caller alone, because there two threads were slower than
- * one: every stage cuts the work differently (particles, strips, rows), so each step
- * most of the trail and the particles change cores, and on this project's VMs a cache
- * line read from the other core's cache cost about 4 times a local one. Measured in
- * steps/s, 2 threads against 1 (README "Threads and schedulers"): serial 0.68x at
- * 256x256, 0.84x at 512x512, 1.12x to 1.38x at 1024x1024; strips 0.93x to 1.0x at
- * 256x256, 1.24x at 384x384, 1.64x at 1024x1024. The bits are the same either way. */
-#define SPLIT_CELLS_SERIAL ((size_t)1 << 20)
-#define SPLIT_CELLS_STRIPS ((size_t)1 << 17)
-#define SPLIT_DEFAULT SIZE_MAX
-
 /* The strips scheduler (sim_stage_motor): K strips of rows, an even number. */
 #define STRIP_ROWS 8    /* the least height of a strip */
 #define COLOURS 4       /* strips k and k + COLOURS move at once; K is a multiple */
@@ -101,7 +91,10 @@ struct sim {
     bool literal_order; /* shuffle the sensory stage even when order cannot matter */
     size_t cache_bytes; /* CACHE_BYTES; tests lower it to run the prefetching variants */
     pool_t *pool;       /* borrowed; NULL runs every stage on the caller */
-    size_t split_cells; /* SPLIT_DEFAULT, or the lattice size from which the pool is used */
+    size_t split_cells; /* SIM_SPLIT_AUTO, or the lattice size from which the pool is used */
+    bool on_pool;       /* whether this step's stages use the pool (choose_pool) */
+    tune_t tune;        /* with SIM_SPLIT_AUTO: the timings that choose */
+    uint32_t tune_n;    /* the particles when the tuner last began to measure */
     sim_scheduler sched;
     strip_plan sp; /* the strips scheduler's bookkeeping (see "strips" below) */
 };
@@ -232,7 +225,8 @@ sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg
     s->par = *p;
     s->seed = seed;
     s->cache_bytes = CACHE_BYTES;
-    s->split_cells = SPLIT_DEFAULT;
+    s->split_cells = SIM_SPLIT_AUTO;
+    tune_init(&s->tune);
     rng_seed(&s->rng, seed);
     /* A second stream for visiting orders lets the motor stage draw its order ahead of
      * the particles it visits (see sim_stage_motor) without reordering model draws. */
@@ -961,27 +955,46 @@ void sim_set_literal_order(sim_t *s, bool literal)
     s->literal_order = literal;
 }
 
+/* choose_pool decides whether this step's stages use the pool: never without a pool of
+ * two threads or more; by default as the tuner's timings say (tune.h); else from the
+ * lattice size sim_set_split_cells set. */
+static void choose_pool(sim_t *s)
+{
+    if (pool_threads(s->pool) < 2)
+        s->on_pool = false;
+    else if (s->split_cells == SIM_SPLIT_AUTO)
+        s->on_pool = tune_pool_next(&s->tune);
+    else
+        s->on_pool = (size_t)s->w * (size_t)s->h >= s->split_cells;
+}
+
 void sim_set_split_cells(sim_t *s, size_t cells)
 {
     s->split_cells = cells;
+    tune_again(&s->tune);
+    choose_pool(s);
 }
 
 size_t sim_split_cells(const sim_t *s)
 {
-    if (s->split_cells != SPLIT_DEFAULT)
-        return s->split_cells;
-    return s->sched == SIM_SCHED_STRIPS ? SPLIT_CELLS_STRIPS : SPLIT_CELLS_SERIAL;
+    return s->split_cells;
 }
 
-/* step_pool is the pool this step's stages use: the sim's, on a lattice large enough. */
 static pool_t *step_pool(const sim_t *s)
 {
-    return (size_t)s->w * (size_t)s->h >= sim_split_cells(s) ? s->pool : NULL;
+    return s->on_pool ? s->pool : NULL;
 }
 
 uint32_t sim_step_threads(const sim_t *s)
 {
     return pool_threads(step_pool(s));
+}
+
+sim_tuning sim_get_tuning(const sim_t *s)
+{
+    bool timed = s->split_cells == SIM_SPLIT_AUTO && pool_threads(s->pool) > 1;
+    return (sim_tuning){timed, timed ? s->tune.measurements : 0,
+                        timed ? s->tune.last_ns[0] : 0, timed ? s->tune.last_ns[1] : 0};
 }
 
 void sim_set_cache_bytes(sim_t *s, size_t bytes)
@@ -1010,6 +1023,7 @@ bool sim_scheduler_parse(const char *name, sim_scheduler *out)
 void sim_set_scheduler(sim_t *s, sim_scheduler k)
 {
     s->sched = (unsigned)k < SIM_SCHED_COUNT ? k : SIM_SCHED_SERIAL;
+    tune_again(&s->tune); /* the schedulers scale differently */
 }
 
 sim_scheduler sim_get_scheduler(const sim_t *s)
@@ -1026,6 +1040,8 @@ ph_err sim_set_pool(sim_t *s, pool_t *pool, ph_msg *msg)
     free(s->rowsum);
     s->rowsum = r;
     s->pool = pool;
+    tune_again(&s->tune);
+    choose_pool(s);
     return PH_OK;
 }
 
@@ -1159,13 +1175,40 @@ void sim_stage_diffuse(sim_t *s)
     diffuse_step(s);
 }
 
+static uint64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
+}
+
+/* retune starts a new measurement when the particles are a quarter more or fewer than
+ * when the last began: the way that was faster may not be now. */
+static void retune(sim_t *s)
+{
+    uint64_t n = s->n, was = s->tune_n;
+    if (s->tune.at > 0 && (4 * n < 3 * was || 4 * n > 5 * was))
+        tune_again(&s->tune);
+    if (s->tune.at == 0)
+        s->tune_n = s->n;
+}
+
+/* sim_step runs the four stages. With SIM_SPLIT_AUTO it times them for the tuner: the
+ * clock is read twice a step (about 50 ns), and neither way changes a bit. */
 void sim_step(sim_t *s)
 {
+    bool timed = s->split_cells == SIM_SPLIT_AUTO && pool_threads(s->pool) > 1;
+    if (timed)
+        retune(s);
+    choose_pool(s);
+    uint64_t t0 = timed ? now_ns() : 0;
     sim_stage_project(s);
     sim_stage_motor(s);
     sim_stage_sensory(s);
     sim_stage_diffuse(s);
     s->step++;
+    if (timed)
+        tune_took(&s->tune, now_ns() - t0);
 }
 
 /* ---- queries ------------------------------------------------------------------------- */

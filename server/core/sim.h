@@ -93,18 +93,29 @@ void sim_set_literal_order(sim_t *s, bool literal);
  * both variants must give the same bits). */
 void sim_set_cache_bytes(sim_t *s, size_t bytes);
 
-/* sim_set_split_cells sets the lattice size (cells) from which the stages use the pool,
- * SIZE_MAX for the default of the scheduler (in sim.c: smaller lattices step faster on
- * one thread). For tests and benchmarks: 0 uses the pool on any lattice. */
+/* sim_set_split_cells sets the lattice size (cells) from which the stages use the pool:
+ * 0 on any lattice, SIM_SPLIT_AUTO (the default) where the sim's own timings find it
+ * faster (tune.h: a short measurement of both ways every few thousand steps). Neither
+ * changes a bit of the state; only the speed. */
+#define SIM_SPLIT_AUTO SIZE_MAX
 void sim_set_split_cells(sim_t *s, size_t cells);
 
-/* sim_split_cells is the lattice size from which s's stages use the pool (its scheduler's
- * default, or what sim_set_split_cells set). */
+/* sim_split_cells is what sim_set_split_cells set (SIM_SPLIT_AUTO by default). */
 size_t sim_split_cells(const sim_t *s);
 
-/* sim_step_threads is how many threads s's steps use: its pool's, or 1 on a lattice
- * below sim_split_cells (or with no pool). */
+/* sim_step_threads is how many threads s's last step used (before any step: the first
+ * one's): its pool's, or 1. */
 uint32_t sim_step_threads(const sim_t *s);
+
+/* What the tuner measured: with SIM_SPLIT_AUTO and a pool of two threads or more,
+ * `timed` is true, and after the first measurement (`measurements` > 0) the mean step
+ * of the fastest block alone and on the pool, in ns. */
+typedef struct {
+    bool timed;
+    uint64_t measurements;
+    uint64_t alone_ns, pool_ns;
+} sim_tuning;
+sim_tuning sim_get_tuning(const sim_t *s);
 
 /* sim_set_scheduler chooses the motor stage's scheduler (part of the state: sim_hash and
  * snapshots cover it). A new sim is SIM_SCHED_SERIAL. */

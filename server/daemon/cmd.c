@@ -1070,6 +1070,19 @@ static ph_err h_snapshots(call *c)
 
 /* ---- queries ------------------------------------------------------------------------- */
 
+/* pack_threads says how the model steps: the pool's threads, the last step's, and what
+ * the tuner measured (tune.h; 0 before its first measurement, or when run.split_cells
+ * fixes the choice). */
+static void pack_threads(const physd *d, proto_reply *r)
+{
+    const sim_t *sim = world_sim(d->world);
+    sim_tuning t = sim_get_tuning(sim);
+    proto_kv_int(r, "threads", world_threads(d->world));
+    proto_kv_int(r, "step_threads", sim_step_threads(sim));
+    proto_kv_int(r, "step_ns_1_thread", (int64_t)t.alone_ns);
+    proto_kv_int(r, "step_ns_threads", (int64_t)t.pool_ns);
+}
+
 static ph_err h_status(call *c)
 {
     physd *d = c->d;
@@ -1109,6 +1122,7 @@ static ph_err h_status(call *c)
     }
     snprintf(hex, sizeof hex, "%016" PRIx64, d->cfg->hash);
     proto_kv_str(c->r, "config_hash", hex);
+    pack_threads(d, c->r);
     proto_kv_int(c->r, "width", sim_get_view(sim).w);
     proto_kv_int(c->r, "height", sim_get_view(sim).h);
     pack_persistence(d, c->r);

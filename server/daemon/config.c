@@ -552,12 +552,14 @@ static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
     if (k && !sim_scheduler_parse(cJSON_IsString(k) ? k->valuestring : "", &cfg->scheduler))
         return bad(c, PH_EINVAL, "run.scheduler", "must be \"serial\" or \"strips\"");
     const cJSON *sc = cJSON_GetObjectItemCaseSensitive(j, "split_cells");
-    if (sc) {
+    if (sc && cJSON_IsString(sc) && !strcmp(sc->valuestring, "auto")) {
+        cfg->split_cells = SIM_SPLIT_AUTO;
+    } else if (sc) {
         double v = cJSON_IsNumber(sc) ? sc->valuedouble : -1;
         if (!(v >= 0 && v <= MAX_SPLIT_CELLS && v == floor(v)))
             return bad(c, PH_ERANGE, "run.split_cells",
-                       "must be a whole number of cells in [0, 1e12] (0 = the threads on any "
-                       "lattice; absent = the scheduler's default)");
+                       "must be \"auto\" (the default: the step times both ways) or a whole "
+                       "number of cells in [0, 1e12] (0 = the threads on any lattice)");
         cfg->split_cells = (size_t)v;
     }
     return PH_OK;
@@ -715,11 +717,11 @@ static void set_defaults(cfg_t *cfg)
     cfg->arena_w = cfg->arena_h = 200;
     cfg->mode = CFG_RUNNING;
     cfg->rate = 200;
-    /* One per online CPU. A lattice smaller than the scheduler's split size (sim.c)
-     * steps on one thread anyway, so that small worlds, which two threads step slower,
-     * and the command thread's core are left alone (README "Threads and schedulers"). */
+    /* One per online CPU, used where the step's own timings find them faster
+     * (SIM_SPLIT_AUTO, tune.h): elsewhere the command thread's core is left alone
+     * (README "Threads and schedulers"). */
     cfg->threads = 0;
-    cfg->split_cells = SIZE_MAX;
+    cfg->split_cells = SIM_SPLIT_AUTO;
     cfg->telemetry = true;
     cfg->telemetry_required = true;
     strcpy(cfg->lcm_url, "udpm://239.255.76.67:7667?ttl=0");

@@ -14,6 +14,7 @@
 #include "recover.h"
 #include "srv.h"
 #include "tele.h"
+#include "tune.h"
 
 #include <errno.h>
 #include <inttypes.h>
@@ -631,20 +632,23 @@ static uint64_t new_instance(void)
     return v;
 }
 
-/* log_threads says what steps the model: a lattice smaller than the scheduler's split
- * size steps on the calling thread alone, whatever run.threads is (sim.h). */
+/* log_threads says what steps the model: by default the pool where the step's own
+ * timings find it faster, else as run.split_cells says (sim.h). */
 static void log_threads(world_t *w)
 {
     const sim_t *s = world_sim(w);
     const char *sched = sim_scheduler_name(sim_get_scheduler(s));
     uint32_t t = world_threads(w);
-    if (t > 1 && sim_step_threads(s) == 1)
+    size_t split = sim_split_cells(s);
+    if (t > 1 && split == SIM_SPLIT_AUTO)
+        log_info("stepping on 1 or %u threads, whichever the step measures faster (again "
+                 "every %d steps: status step_threads), %s scheduler", t, TUNE_HOLD, sched);
+    else if (t > 1 && sim_step_threads(s) == 1)
         log_info("stepping on 1 thread, %s scheduler (a pool of %u threads is kept, for "
-                 "lattices of %zu cells and more)", sched, t, sim_split_cells(s));
+                 "lattices of %zu cells and more)", sched, t, split);
     else
         log_info("stepping on %u thread%s, %s scheduler", t, t == 1 ? "" : "s", sched);
 }
-
 
 /* serve runs the daemon until a signal: returns the exit code. */
 static int serve(physd *d)

@@ -4,8 +4,9 @@
  * oscillatory, pID 0.05; (b) 100,000 on 1024x1024; (c) 1,000,000 on 2048x2048; and blob
  * analysis and frame extraction on their own; and the machine's own limits (a compute
  * loop and STREAM's copy, 1 thread against N). Each step scenario runs both schedulers on
- * one thread and on N, window by window in turn, and prints each one's ratio to one
- * thread. Not a test: it asserts nothing, it measures.
+ * one thread, on N (the pool on every step), and on N as the daemon steps (the pool where
+ * the step's own timings find it faster, tune.h), window by window in turn, and prints
+ * each one's ratio to one thread. Not a test: it asserts nothing, it measures.
  *
  * Usage: core_bench [--quick] [--only NAME] [--threads N] [--scheduler serial|strips
  * [--split]]
@@ -51,7 +52,7 @@ typedef struct {
     sim_scheduler sched;
     uint32_t threads;
     pool_t *pool;
-    int split; /* use the pool on any lattice (sim_set_split_cells 0) */
+    int split; /* use the pool on every step (sim_set_split_cells 0), else as the daemon */
     sim_t *s;
     double dt[32];
 } config;
@@ -71,13 +72,18 @@ static void print_config(const char *name, int side, uint32_t n, int steps, int 
     qsort(sorted, reps, sizeof sorted[0], cmp_double);
     qsort(bsorted, reps, sizeof bsorted[0], cmp_double);
     double best = sorted[0], median = sorted[reps / 2];
-    printf("{\"bench\":\"%s\",\"scheduler\":\"%s\",\"threads\":%u,\"lattice\":%d,"
+    sim_tuning tu = sim_get_tuning(c->s);
+    printf("{\"bench\":\"%s\",\"scheduler\":\"%s\",\"threads\":%u,\"pool\":\"%s\","
+           "\"last_step_threads\":%u,\"tuned_ns\":[%llu,%llu],\"lattice\":%d,"
            "\"particles\":%u,\"steps\":%d,\"windows\":%d,\"steps_per_s\":%.1f,"
            "\"steps_per_s_median\":%.1f,\"steps_per_s_overall\":%.1f,"
            "\"particle_steps_per_s\":%.4g,\"vs_1_thread_best\":%.3f,"
            "\"vs_1_thread_median\":%.3f,\"same_bits_as_1_thread\":%s,"
            "\"state_hash\":\"%016llx\"}\n",
-           name, sim_scheduler_name(c->sched), c->threads, side, n, steps, reps, steps / best,
+           name, sim_scheduler_name(c->sched), c->threads,
+           c->threads == 1 ? "none" : tu.timed ? "auto" : "every_step", sim_step_threads(c->s),
+           (unsigned long long)tu.alone_ns, (unsigned long long)tu.pool_ns,
+           side, n, steps, reps, steps / best,
            steps / median, steps * reps / total, (double)n * steps / best, bsorted[0] / best,
            bsorted[reps / 2] / median, sim_hash(c->s) == sim_hash(base->s) ? "true" : "false",
            (unsigned long long)sim_hash(c->s));
@@ -96,10 +102,8 @@ static void bench_steps(const char *name, int side, uint32_t n, int warm, int st
         ph_msg msg;
         cs[k].s = make_world(side, n, 1);
         sim_set_scheduler(cs[k].s, cs[k].sched);
-        /* The comparison puts the pool to work on every lattice, to measure what the
-         * threads do; one configuration alone (--scheduler, what daemon_bench runs) steps
-         * as the daemon does, where a small lattice runs on the caller alone (sim.c's
-         * SPLIT_CELLS_*), unless --split. */
+        /* split: the pool on every step, to measure what the threads do; else as the
+         * daemon steps, on the pool where the step's timings find it faster (tune.h). */
         if (cs[k].split)
             sim_set_split_cells(cs[k].s, 0);
         if (sim_set_pool(cs[k].s, cs[k].pool, &msg) != PH_OK) {
@@ -232,10 +236,11 @@ static void usage(void)
 {
     fprintf(stderr, "usage: core_bench [--quick] [--only a|b|c|analysis|machine] [--threads N] "
                     "[--scheduler serial|strips [--split]]\n"
-                    "  without --scheduler: both schedulers, on 1 thread and on N (default: the\n"
-                    "  online CPUs), windows taken in turn, the pool used on every lattice; with\n"
-                    "  it: that one configuration, stepping as the daemon does (a small lattice\n"
-                    "  on one thread), or with --split the pool on any lattice\n");
+                    "  without --scheduler: both schedulers, on 1 thread, on N (default: the\n"
+                    "  online CPUs) with the pool on every step, and on N as the daemon steps\n"
+                    "  (the pool where the step's own timings find it faster), windows taken in\n"
+                    "  turn; with it: that one configuration as the daemon steps, or with\n"
+                    "  --split the pool on every step\n");
     exit(2);
 }
 
@@ -271,16 +276,18 @@ int main(int argc, char **argv)
         fprintf(stderr, "core_bench: %s\n", msg.text);
         return 1;
     }
-    config cs[4] = {{SIM_SCHED_SERIAL, 1, NULL, 1, NULL, {0}},
+    config cs[6] = {{SIM_SCHED_SERIAL, 1, NULL, 1, NULL, {0}},
                     {SIM_SCHED_SERIAL, threads, pool, 1, NULL, {0}},
+                    {SIM_SCHED_SERIAL, threads, pool, 0, NULL, {0}},
                     {SIM_SCHED_STRIPS, 1, NULL, 1, NULL, {0}},
-                    {SIM_SCHED_STRIPS, threads, pool, 1, NULL, {0}}};
-    int ncs = 4;
+                    {SIM_SCHED_STRIPS, threads, pool, 1, NULL, {0}},
+                    {SIM_SCHED_STRIPS, threads, pool, 0, NULL, {0}}};
+    int ncs = 6;
     if (one) {
         cs[0] = (config){sched, threads, threads > 1 ? pool : NULL, split, NULL, {0}};
         ncs = 1;
     } else if (threads == 1) {
-        cs[1] = cs[2], ncs = 2;
+        cs[1] = cs[3], ncs = 2;
     }
     int k = quick ? 10 : 1;
     if (!only || !strcmp(only, "machine"))

@@ -9,12 +9,14 @@
 
 With --threads N and --scheduler S (default 1 and serial) the daemon runs with
 run.threads N and run.scheduler S, and the bare core with the same (core_bench --threads
-N --scheduler S): the ratio is the daemon's cost on that configuration.
+N --scheduler S): the ratio is the daemon's cost on that configuration. Both choose by
+their own timings whether a step uses the threads (run.split_cells "auto"); --split puts
+the threads to work on every step in both (run.split_cells 0, core_bench --split).
 
 Run inside a private network namespace, as ctest does for the tests:
     tests/integration/netns_run.sh /usr/bin/python3 tests/bench/daemon_bench.py \\
         build/server/physarumd build/tests/bench/core_bench build/tests/bench/rtt_bench \\
-        [--threads N] [--scheduler serial|strips]
+        [--threads N] [--scheduler serial|strips] [--split]
 """
 import argparse
 import json
@@ -33,6 +35,7 @@ ap.add_argument("core_bench")
 ap.add_argument("rtt_bench")
 ap.add_argument("--threads", type=int, default=1)
 ap.add_argument("--scheduler", default="serial")
+ap.add_argument("--split", action="store_true")
 A = ap.parse_args()
 PHYSARUMD, CORE_BENCH, RTT_BENCH = A.physarumd, A.core_bench, A.rtt_bench
 ENDPOINT = "tcp://127.0.0.1:7750"
@@ -44,7 +47,8 @@ PAPER = {
     "arena": {"width": 256, "height": 256},
     "setup": [{"cmd": "place", "n": 9380, "where": "shape", "shape": "disc", "x": 128, "y": 128,
                "r": math.sqrt(2.0 * 9380 / math.pi) + 1}],
-    "run": {"mode": "paused", "rate": 0, "threads": A.threads, "scheduler": A.scheduler},
+    "run": {"mode": "paused", "rate": 0, "threads": A.threads, "scheduler": A.scheduler,
+            "split_cells": 0 if A.split else "auto"},
 }
 WARM, STEPS = 500, 15000  # core_bench a: 500 warm-up steps, then 15 windows of 1,000
 
@@ -84,7 +88,8 @@ def round_trips(clients, per_client):
 
 def core_run():
     p = subprocess.run([CORE_BENCH, "--only", "a", "--threads", str(A.threads), "--scheduler",
-                        A.scheduler], capture_output=True, text=True, check=True)
+                        A.scheduler] + (["--split"] if A.split else []),
+                       capture_output=True, text=True, check=True)
     return json.loads(p.stdout.strip().splitlines()[-1])["steps_per_s_overall"]
 
 
@@ -101,7 +106,7 @@ def main():
             if len(daemon) < 3:
                 s.close(0), ctx.term(), d.terminate(), d.wait()
         print(json.dumps({"bench": "daemon_paper_scale", "steps": STEPS, "threads": A.threads,
-                          "scheduler": A.scheduler,
+                          "scheduler": A.scheduler, "split": A.split,
                           "core_steps_per_s": [round(c, 1) for c in core],
                           "daemon_steps_per_s": [round(r, 1) for r in daemon],
                           "ratio_best": round(max(daemon) / max(core), 3),
@@ -109,7 +114,10 @@ def main():
               flush=True)
         rt = round_trips(16, 2000)
         rt["bench"] = "daemon_round_trip_flat_out"
-        rt["threads"], rt["scheduler"] = A.threads, A.scheduler
+        rt["threads"], rt["scheduler"], rt["split"] = A.threads, A.scheduler, A.split
+        st = call(s, cmd="status")
+        rt["step_threads"] = st["step_threads"]
+        rt["step_ns"] = [st["step_ns_1_thread"], st["step_ns_threads"]]
         print(json.dumps(rt), flush=True)
         s.close(0)
         ctx.term()

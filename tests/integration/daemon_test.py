@@ -175,7 +175,8 @@ class Lockstep(unittest.TestCase):
 class Threads(unittest.TestCase):
     """run.threads changes only the speed: the same seed and commands on 1, 2 or 4 threads
     give the same state hashes and blob descriptors, under either scheduler. split_cells 0
-    puts the threads to work on this small lattice (by default it steps on one)."""
+    puts the threads to work on every step (by default the step uses them where its own
+    timings find them faster)."""
 
     def test_same_run_on_any_thread_count(self):
         for sched in ("serial", "strips"):
@@ -191,10 +192,12 @@ class Threads(unittest.TestCase):
                 self.assertNotEqual(runs[0][-1][1], serial[-1][1])
 
     def test_log_says_what_steps(self):
-        """A small lattice steps on one thread unless split_cells says otherwise, and the
-        startup log says which."""
-        for run, text in (({"threads": 2}, "stepping on 1 thread, serial scheduler (a pool of "
-                                            "2 threads is kept, for lattices of 1048576 cells"),
+        """By default the step times itself on one thread and on the pool and takes the
+        faster (tune.h); split_cells fixes the choice instead. The startup log says which,
+        and status what the last step used and what the timings were."""
+        auto = "stepping on 1 or 2 threads, whichever the step measures faster"
+        for run, text in (({"threads": 2}, auto),
+                          ({"threads": 2, "split_cells": "auto"}, auto),
                           ({"threads": 2, "split_cells": 0}, "stepping on 2 threads, serial"),
                           ({"threads": 2, "scheduler": "strips", "split_cells": 16385},
                            "stepping on 1 thread, strips scheduler (a pool of 2 threads is "
@@ -202,8 +205,15 @@ class Threads(unittest.TestCase):
                           ({"threads": 1}, "stepping on 1 thread, serial scheduler\n")):
             d = Daemon(dict(LOCKSTEP, seed=1, run=dict(LOCKSTEP["run"], **run)))
             try:
-                self.assertTrue(d.call(cmd="status")["ok"])
+                self.assertTrue(d.call(cmd="step", n=60)["ok"])  # a measurement is 54 steps
+                st = d.call(cmd="status")
                 self.assertIn(text, d.log_text(), run)
+                self.assertEqual(st["threads"], run["threads"], run)
+                timed = run["threads"] == 2 and run.get("split_cells", "auto") == "auto"
+                self.assertEqual(st["step_ns_1_thread"] > 0, timed, (run, st))
+                self.assertEqual(st["step_ns_threads"] > 0, timed, (run, st))
+                self.assertIn(st["step_threads"], (1, 2) if timed else
+                              (2 if run.get("split_cells") == 0 else 1,), (run, st))
             finally:
                 d.stop()
 
@@ -218,7 +228,9 @@ class Threads(unittest.TestCase):
                           ('{"run": {"split_cells": -1}}', "run.split_cells"),
                           ('{"run": {"split_cells": 2.5}}', "run.split_cells"),
                           ('{"run": {"split_cells": 1e13}}', "run.split_cells"),
-                          ('{"run": {"split_cells": "all"}}', "run.split_cells")):
+                          ('{"run": {"split_cells": "all"}}', "run.split_cells"),
+                          ('{"run": {"split_cells": "Auto"}}', "run.split_cells"),
+                          ('{"run": {"split_cells": true}}', "run.split_cells")):
             check(self, text, key)
         for args in (["--threads", "abc"], ["--threads", "65"], ["--threads", "1.5"],
                      ["--threads"], ["--scheduler", "fast"]):

@@ -1,0 +1,68 @@
+/* tune.c - the pool-or-alone tuner of tune.h.
+ *
+ * A measurement is 2 * TUNE_ROUNDS blocks of TUNE_BLOCK + 1 steps, alone and on the pool
+ * in turn. A block's first step is not timed: it is the one that moves the state between
+ * the cores' caches after a switch, which holding the choice then avoids. Each way keeps
+ * its fastest block (a block that an interrupt or the daemon's I/O thread slowed down says
+ * less about the way than about the moment).
+ */
+#include "tune.h"
+
+#define BLOCK_STEPS (TUNE_BLOCK + 1)
+#define PROBE_STEPS (2 * TUNE_ROUNDS * BLOCK_STEPS)
+
+void tune_init(tune_t *t)
+{
+    *t = (tune_t){0};
+    tune_again(t);
+}
+
+void tune_again(tune_t *t)
+{
+    t->at = 0;
+    t->held = 0;
+    t->block_ns = 0;
+    t->best_ns[0] = t->best_ns[1] = UINT64_MAX;
+}
+
+/* The block a measurement's step falls in alternates: alone, pool, alone, ... */
+static bool probe_pool(uint32_t at)
+{
+    return (at / BLOCK_STEPS) % 2 == 1;
+}
+
+bool tune_pool_next(const tune_t *t)
+{
+    return t->at < PROBE_STEPS ? probe_pool(t->at) : t->pool;
+}
+
+/* decide ends a measurement: the pool if its best block beats the caller's by
+ * TUNE_MARGIN. */
+static void decide(tune_t *t)
+{
+    uint64_t alone = t->best_ns[0], pool = t->best_ns[1];
+    t->pool = (double)pool < (double)alone * (1.0 - TUNE_MARGIN);
+    t->last_ns[0] = alone, t->last_ns[1] = pool;
+    t->measurements++;
+    t->held = 0;
+}
+
+void tune_took(tune_t *t, uint64_t ns)
+{
+    if (t->at >= PROBE_STEPS) {
+        if (++t->held >= TUNE_HOLD)
+            tune_again(t);
+        return;
+    }
+    uint32_t in_block = t->at % BLOCK_STEPS;
+    if (in_block > 0)
+        t->block_ns += ns;
+    if (in_block == TUNE_BLOCK) {
+        uint64_t mean = t->block_ns / TUNE_BLOCK, *best = &t->best_ns[probe_pool(t->at)];
+        if (mean < *best)
+            *best = mean;
+        t->block_ns = 0;
+    }
+    if (++t->at == PROBE_STEPS)
+        decide(t);
+}

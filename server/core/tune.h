@@ -1,0 +1,50 @@
+/* tune.h - whether the step uses the pool, chosen by timing both ways.
+ *
+ * A step on the pool and a step on the caller alone give the same bits (unit.threads),
+ * so the choice is only one of speed, and which is faster depends on the machine as much
+ * as on the world. At the paper's scale two threads were 0.68x of one on one of this
+ * project's VMs (a cache line written by the other core cost 4 times a local one) and
+ * 1.22x on another; at 10^6 particles they were faster on both. A fixed lattice size
+ * from which to use the pool was right on one machine and wrong on the next, so the
+ * sim times its own steps instead: a few short blocks of steps each way, taken in turn
+ * so that a world that changes meanwhile favours neither, then the faster way (the pool
+ * only if clearly faster, since the caller alone leaves a CPU to the daemon's I/O) for
+ * TUNE_HOLD steps, then again.
+ *
+ * The tuner is a plain value (like rng_t) with no clock of its own: the sim passes it
+ * each step's duration, so its decisions can be tested with any timings.
+ */
+#ifndef TUNE_H
+#define TUNE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#define TUNE_BLOCK 8    /* steps timed in one block; a block's first step is not timed */
+#define TUNE_ROUNDS 3   /* blocks each way per measurement */
+#define TUNE_HOLD 4096  /* steps the choice stands before it is measured again */
+#define TUNE_MARGIN 0.05 /* the pool must be this much faster (a fraction) to be chosen */
+
+typedef struct {
+    uint32_t at;           /* steps into the measurement; 2 * TUNE_ROUNDS * (TUNE_BLOCK + 1): done */
+    uint32_t held;         /* steps the choice has stood */
+    bool pool;             /* the choice (while holding) */
+    uint64_t block_ns;     /* the block being timed, so far */
+    uint64_t best_ns[2];   /* the fastest block's mean step each way [alone, pool] */
+    uint64_t last_ns[2];   /* the same, of the last finished measurement (0: none yet) */
+    uint64_t measurements; /* finished measurements */
+} tune_t;
+
+/* tune_init makes a tuner that starts by measuring. */
+void tune_init(tune_t *t);
+
+/* tune_pool_next says whether the next step should use the pool. */
+bool tune_pool_next(const tune_t *t);
+
+/* tune_took records that the step tune_pool_next asked for took ns nanoseconds. */
+void tune_took(tune_t *t, uint64_t ns);
+
+/* tune_again measures anew from the next step (the world changed much). */
+void tune_again(tune_t *t);
+
+#endif
