@@ -14,14 +14,14 @@
 void tune_init(tune_t *t)
 {
     *t = (tune_t){0};
+    t->hold_ns = TUNE_HOLD_MIN_NS;
     tune_again(t);
 }
 
 void tune_again(tune_t *t)
 {
     t->at = 0;
-    t->held = 0;
-    t->block_ns = 0;
+    t->probe_ns = t->held_ns = t->block_ns = 0;
     t->best_ns[0] = t->best_ns[1] = UINT64_MAX;
 }
 
@@ -37,23 +37,33 @@ bool tune_pool_next(const tune_t *t)
 }
 
 /* decide ends a measurement: the pool if its best block beats the caller's by
- * TUNE_MARGIN. */
+ * TUNE_MARGIN. A choice confirmed holds twice as long as the last; a changed one, the
+ * least time. */
 static void decide(tune_t *t)
 {
     uint64_t alone = t->best_ns[0], pool = t->best_ns[1];
+    bool was = t->pool, first = t->measurements == 0;
     t->pool = (double)pool < (double)alone * (1.0 - TUNE_MARGIN);
     t->last_ns[0] = alone, t->last_ns[1] = pool;
     t->measurements++;
-    t->held = 0;
+    if (first || t->pool != was)
+        t->hold_ns = TUNE_HOLD_MIN_NS;
+    else if (t->hold_ns < TUNE_HOLD_MAX_NS)
+        t->hold_ns = 2 * t->hold_ns < TUNE_HOLD_MAX_NS ? 2 * t->hold_ns : TUNE_HOLD_MAX_NS;
+    if (t->hold_ns < TUNE_HOLD_RATIO * t->probe_ns)
+        t->hold_ns = TUNE_HOLD_RATIO * t->probe_ns;
+    t->held_ns = 0;
 }
 
 void tune_took(tune_t *t, uint64_t ns)
 {
     if (t->at >= PROBE_STEPS) {
-        if (++t->held >= TUNE_HOLD)
+        t->held_ns += ns;
+        if (t->held_ns >= t->hold_ns)
             tune_again(t);
         return;
     }
+    t->probe_ns += ns;
     uint32_t in_block = t->at % BLOCK_STEPS;
     if (in_block > 0)
         t->block_ns += ns;

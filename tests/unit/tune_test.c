@@ -21,6 +21,21 @@ static void measure(tune_t *t, uint64_t alone_ns, uint64_t pool_ns, int asked[2]
     }
 }
 
+/* hold steps t through its hold with steps of ns each; returns how many it held, or -1
+ * if a held step went the other way. */
+static long hold(tune_t *t, uint64_t ns)
+{
+    bool way = tune_pool_next(t);
+    long steps = 0;
+    while (t->at >= MEASURE) {
+        if (tune_pool_next(t) != way)
+            return -1;
+        tune_took(t, ns);
+        steps++;
+    }
+    return steps;
+}
+
 static void test_measures_both_ways_then_holds(void)
 {
     tune_t t;
@@ -30,17 +45,33 @@ static void test_measures_both_ways_then_holds(void)
     CHECKF(asked[0] == MEASURE / 2 && asked[1] == MEASURE / 2, "asked %d alone, %d pool",
            asked[0], asked[1]);
     CHECK(t.measurements == 1 && t.last_ns[0] == 100000 && t.last_ns[1] == 70000);
-    for (int i = 0; i < TUNE_HOLD; i++) {
-        if (!tune_pool_next(&t)) {
-            CHECKF(false, "held step %d went alone, the slower way", i);
-            break;
-        }
-        tune_took(&t, 70000);
-    }
-    /* The choice stood TUNE_HOLD steps; the next measurement begins with a block alone. */
-    CHECK(!tune_pool_next(&t));
+    CHECK(tune_pool_next(&t));
+    long held = hold(&t, 70000); /* the pool for 1 s of its steps */
+    CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 70000) + 1, "held %ld steps", held);
+    /* Confirmed, the choice holds twice as long; changed, the least time again. */
+    measure(&t, 100000, 70000, asked);
+    CHECK(t.measurements == 2 && tune_pool_next(&t) && t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
+    CHECK(hold(&t, 70000) == (long)(2 * TUNE_HOLD_MIN_NS / 70000) + 1);
     measure(&t, 50000, 70000, asked); /* now the caller alone is the faster */
-    CHECK(t.measurements == 2 && !tune_pool_next(&t));
+    CHECK(t.measurements == 3 && !tune_pool_next(&t) && t.hold_ns == TUNE_HOLD_MIN_NS);
+    for (int i = 0; i < 12; i++) {
+        hold(&t, 50000);
+        measure(&t, 50000, 70000, asked);
+    }
+    CHECKF(t.hold_ns == TUNE_HOLD_MAX_NS, "hold %llu ns", (unsigned long long)t.hold_ns);
+}
+
+/* Slow steps (10^6 particles): a hold is at least TUNE_HOLD_RATIO measurements long, so
+ * that the slower way's steps stay a small part of the time. */
+static void test_hold_outlasts_the_measurement(void)
+{
+    tune_t t;
+    tune_init(&t);
+    int asked[2];
+    measure(&t, 30000000, 15000000, asked);
+    uint64_t probe = (uint64_t)MEASURE / 2 * (30000000 + 15000000);
+    CHECKF(t.hold_ns == TUNE_HOLD_RATIO * probe, "hold %llu ns after a measurement of %llu",
+           (unsigned long long)t.hold_ns, (unsigned long long)probe);
 }
 
 static void test_pool_must_be_clearly_faster(void)
@@ -123,6 +154,7 @@ int main(int argc, char **argv)
 {
     static const tcase cases[] = {
         {"measures_both_ways_then_holds", test_measures_both_ways_then_holds},
+        {"hold_outlasts_the_measurement", test_hold_outlasts_the_measurement},
         {"pool_must_be_clearly_faster", test_pool_must_be_clearly_faster},
         {"a_slow_block_does_not_decide", test_a_slow_block_does_not_decide},
         {"sim_auto_same_bits", test_sim_auto_same_bits},
