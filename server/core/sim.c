@@ -1207,8 +1207,10 @@ void sim_step(sim_t *s)
     sim_stage_sensory(s);
     sim_stage_diffuse(s);
     s->step++;
-    if (timed)
-        tune_took(&s->tune, now_ns() - t0);
+    if (timed) {
+        uint64_t t1 = now_ns();
+        tune_took(&s->tune, t1 - t0, t1);
+    }
 }
 
 /* ---- queries ------------------------------------------------------------------------- */
@@ -1276,6 +1278,7 @@ ph_err sim_set_params(sim_t *s, const params_t *p, ph_msg *msg)
     params_t old = s->par;
     s->par = *p;
     derive(s, &old);
+    tune_soon(&s->tune); /* a stage may cost otherwise (random turning, periodic, SO) */
     return PH_OK;
 }
 

@@ -95,7 +95,7 @@ void sim_set_cache_bytes(sim_t *s, size_t bytes);
 
 /* sim_set_split_cells sets the lattice size (cells) from which the stages use the pool:
  * 0 on any lattice, SIM_SPLIT_AUTO (the default) where the sim's own timings find it
- * faster (tune.h: a short measurement of both ways every few thousand steps). Neither
+ * faster (tune.h: a short measurement of both ways, again after 1 s to 32 s). Neither
  * changes a bit of the state; only the speed. */
 #define SIM_SPLIT_AUTO SIZE_MAX
 void sim_set_split_cells(sim_t *s, size_t cells);

@@ -21,8 +21,14 @@ void tune_init(tune_t *t)
 void tune_again(tune_t *t)
 {
     t->at = 0;
-    t->probe_ns = t->held_ns = t->block_ns = 0;
+    t->block_ns = 0;
     t->best_ns[0] = t->best_ns[1] = UINT64_MAX;
+}
+
+void tune_soon(tune_t *t)
+{
+    if (t->at >= PROBE_STEPS)
+        tune_again(t);
 }
 
 /* The block a measurement's step falls in alternates: alone, pool, alone, ... */
@@ -36,34 +42,41 @@ bool tune_pool_next(const tune_t *t)
     return t->at < PROBE_STEPS ? probe_pool(t->at) : t->pool;
 }
 
+/* hold_for is how long a choice holds: twice the last if it confirms the last, else the
+ * least; and at least TUNE_HOLD_RATIO measurements at the speeds just measured (the
+ * blocks' best means, not the raw sum, which a stopped process would make any size). */
+static uint64_t hold_for(const tune_t *t, bool confirmed)
+{
+    uint64_t h = TUNE_HOLD_MIN_NS;
+    if (confirmed)
+        h = 2 * t->hold_ns < TUNE_HOLD_MAX_NS ? 2 * t->hold_ns : TUNE_HOLD_MAX_NS;
+    double cost = (double)TUNE_ROUNDS * BLOCK_STEPS *
+                  ((double)t->best_ns[0] + (double)t->best_ns[1]) * TUNE_HOLD_RATIO;
+    if (cost > (double)TUNE_FLOOR_MAX_NS)
+        cost = (double)TUNE_FLOOR_MAX_NS;
+    return cost > (double)h ? (uint64_t)cost : h;
+}
+
 /* decide ends a measurement: the pool if its best block beats the caller's by
- * TUNE_MARGIN. A choice confirmed holds twice as long as the last; a changed one, the
- * least time. */
-static void decide(tune_t *t)
+ * TUNE_MARGIN. */
+static void decide(tune_t *t, uint64_t now_ns)
 {
     uint64_t alone = t->best_ns[0], pool = t->best_ns[1];
     bool was = t->pool, first = t->measurements == 0;
     t->pool = (double)pool < (double)alone * (1.0 - TUNE_MARGIN);
+    t->hold_ns = hold_for(t, !first && t->pool == was);
+    t->since_ns = now_ns;
     t->last_ns[0] = alone, t->last_ns[1] = pool;
     t->measurements++;
-    if (first || t->pool != was)
-        t->hold_ns = TUNE_HOLD_MIN_NS;
-    else if (t->hold_ns < TUNE_HOLD_MAX_NS)
-        t->hold_ns = 2 * t->hold_ns < TUNE_HOLD_MAX_NS ? 2 * t->hold_ns : TUNE_HOLD_MAX_NS;
-    if (t->hold_ns < TUNE_HOLD_RATIO * t->probe_ns)
-        t->hold_ns = TUNE_HOLD_RATIO * t->probe_ns;
-    t->held_ns = 0;
 }
 
-void tune_took(tune_t *t, uint64_t ns)
+void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns)
 {
     if (t->at >= PROBE_STEPS) {
-        t->held_ns += ns;
-        if (t->held_ns >= t->hold_ns)
+        if (now_ns - t->since_ns >= t->hold_ns)
             tune_again(t);
         return;
     }
-    t->probe_ns += ns;
     uint32_t in_block = t->at % BLOCK_STEPS;
     if (in_block > 0)
         t->block_ns += ns;
@@ -74,5 +87,5 @@ void tune_took(tune_t *t, uint64_t ns)
         t->block_ns = 0;
     }
     if (++t->at == PROBE_STEPS)
-        decide(t);
+        decide(t, now_ns);
 }

@@ -8,15 +8,18 @@
  * from which to use the pool was right on one machine and wrong on the next, so the
  * sim times its own steps instead: a few short blocks of steps each way, taken in turn
  * so that a world that changes meanwhile favours neither, then the faster way (the pool
- * only if clearly faster, since the caller alone leaves a CPU to the daemon's I/O) until
- * the steps have taken a hold time, then again. The hold starts at TUNE_HOLD_MIN_NS and
- * doubles each time a measurement confirms the choice, up to TUNE_HOLD_MAX_NS, and is at
- * least TUNE_HOLD_RATIO times the measurement itself: measuring steps the slower way too,
- * and on the pool it takes the CPU the daemon's I/O thread would have had, so at a fixed
- * 4,096 steps (0.6 s at the paper's scale) it showed in the command round trips' p99.
+ * only if clearly faster, since the caller alone leaves a CPU to the daemon's I/O) for a
+ * hold time, then again. The hold is wall-clock time, since what changes the answer (the
+ * hypervisor moving the vCPUs) happens in it: it starts at TUNE_HOLD_MIN_NS and doubles
+ * each time a measurement confirms the choice, up to TUNE_HOLD_MAX_NS. It is also at
+ * least TUNE_HOLD_RATIO times what a measurement costs at the measured speeds (up to
+ * TUNE_FLOOR_MAX_NS), for slow steps: measuring steps the slower way too, and on the pool
+ * it takes the CPU the daemon's I/O thread would have had, so at a fixed 4,096 steps
+ * (0.6 s at the paper's scale) it showed in the command round trips' p99.
  *
  * The tuner is a plain value (like rng_t) with no clock of its own: the sim passes it
- * each step's duration, so its decisions can be tested with any timings.
+ * each step's duration and the time it ended, so its decisions can be tested with any
+ * timings.
  */
 #ifndef TUNE_H
 #define TUNE_H
@@ -26,17 +29,17 @@
 
 #define TUNE_BLOCK 8    /* steps timed in one block; a block's first step is not timed */
 #define TUNE_ROUNDS 3   /* blocks each way per measurement */
-#define TUNE_HOLD_MIN_NS 1000000000ull  /* the first hold: 1 s of steps */
-#define TUNE_HOLD_MAX_NS 32000000000ull /* the longest: 32 s */
-#define TUNE_HOLD_RATIO 50              /* a hold is at least this many measurements long */
+#define TUNE_HOLD_MIN_NS 1000000000ull    /* the first hold: 1 s */
+#define TUNE_HOLD_MAX_NS 32000000000ull   /* the longest: 32 s */
+#define TUNE_HOLD_RATIO 50                /* a hold lasts this many measurements' cost... */
+#define TUNE_FLOOR_MAX_NS 600000000000ull /* ...up to 10 minutes */
 #define TUNE_MARGIN 0.05 /* the pool must be this much faster (a fraction) to be chosen */
 
 typedef struct {
     uint32_t at;           /* steps into the measurement; 2 * TUNE_ROUNDS * (TUNE_BLOCK + 1): done */
     bool pool;             /* the choice (while holding) */
-    uint64_t probe_ns;     /* the measurement's steps so far, all of them */
-    uint64_t held_ns;      /* the steps since the choice, while holding */
-    uint64_t hold_ns;      /* how long this hold lasts */
+    uint64_t since_ns;     /* when the choice was made (the clock the sim passes) */
+    uint64_t hold_ns;      /* how long it holds */
     uint64_t block_ns;     /* the block being timed, so far */
     uint64_t best_ns[2];   /* the fastest block's mean step each way [alone, pool] */
     uint64_t last_ns[2];   /* the same, of the last finished measurement (0: none yet) */
@@ -49,10 +52,15 @@ void tune_init(tune_t *t);
 /* tune_pool_next says whether the next step should use the pool. */
 bool tune_pool_next(const tune_t *t);
 
-/* tune_took records that the step tune_pool_next asked for took ns nanoseconds. */
-void tune_took(tune_t *t, uint64_t ns);
+/* tune_took records that the step tune_pool_next asked for took ns nanoseconds and ended
+ * at now_ns (a monotonic clock). */
+void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns);
 
 /* tune_again measures anew from the next step (the world changed much). */
 void tune_again(tune_t *t);
+
+/* tune_soon ends a hold at the next step, but lets a measurement under way go on (the
+ * parameters changed: a controller may change them every step). */
+void tune_soon(tune_t *t);
 
 #endif

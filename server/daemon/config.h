@@ -83,7 +83,8 @@ typedef struct {
     double rate;           /* steps/s, 0 = as fast as possible */
     uint32_t threads;      /* the step's threads (default 0: one per online CPU) */
     sim_scheduler scheduler; /* the motor stage's scheduler (sim.h) */
-    size_t split_cells;      /* lattices from which the step uses the threads; SIZE_MAX: sim.c's */
+    size_t split_cells;      /* lattices from which the step uses the threads; SIM_SPLIT_AUTO:
+                              * where the step's own timings find them faster */
     /* telemetry */
     bool telemetry;
     bool telemetry_required; /* exit if LCM cannot start, instead of running without */

@@ -642,7 +642,7 @@ static void log_threads(world_t *w)
     size_t split = sim_split_cells(s);
     if (t > 1 && split == SIM_SPLIT_AUTO)
         log_info("stepping on 1 or %u threads, whichever the step measures faster (again "
-                 "after %.0f s of steps, up to %.0f s while the choice stands: status "
+                 "after %.0f s, up to %.0f s while the choice stands: status "
                  "step_threads), %s scheduler", t, TUNE_HOLD_MIN_NS / 1e9,
                  TUNE_HOLD_MAX_NS / 1e9, sched);
     else if (t > 1 && sim_step_threads(s) == 1)

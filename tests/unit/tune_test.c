@@ -8,29 +8,50 @@
 #include "world.h"
 
 #define MEASURE (2 * TUNE_ROUNDS * (TUNE_BLOCK + 1)) /* steps of one measurement */
+#define BLOCK_STEPS (TUNE_BLOCK + 1)
 
-/* feed steps t through one measurement: a step alone takes alone_ns, on the pool pool_ns.
- * Returns how many steps each way it asked for. */
-static void measure(tune_t *t, uint64_t alone_ns, uint64_t pool_ns, int asked[2])
+/* A tuner and a made-up clock. */
+typedef struct {
+    tune_t t;
+    uint64_t now;
+} bench;
+
+static void bench_init(bench *b)
 {
-    asked[0] = asked[1] = 0;
-    for (int i = 0; i < MEASURE; i++) {
-        bool pool = tune_pool_next(t);
-        asked[pool]++;
-        tune_took(t, pool ? pool_ns : alone_ns);
-    }
+    tune_init(&b->t);
+    b->now = 1000;
 }
 
-/* hold steps t through its hold with steps of ns each; returns how many it held, or -1
- * if a held step went the other way. */
-static long hold(tune_t *t, uint64_t ns)
+/* step tells the tuner of a step of ns, ending gap ns after the last one ended. */
+static void step(bench *b, uint64_t ns, uint64_t gap)
 {
-    bool way = tune_pool_next(t);
+    b->now += gap;
+    tune_took(&b->t, ns, b->now);
+}
+
+/* measure steps b through one measurement, flat out: a step alone takes alone_ns, on the
+ * pool pool_ns. Returns whether every step went the way the blocks' turns say. */
+static bool measure(bench *b, uint64_t alone_ns, uint64_t pool_ns)
+{
+    bool in_turn = true;
+    for (int i = 0; i < MEASURE; i++) {
+        bool pool = tune_pool_next(&b->t);
+        in_turn &= pool == ((i / BLOCK_STEPS) % 2 == 1);
+        step(b, pool ? pool_ns : alone_ns, pool ? pool_ns : alone_ns);
+    }
+    return in_turn;
+}
+
+/* hold steps b through its hold, steps of ns every gap ns; returns how many steps it
+ * held, or -1 if a held step went the other way. */
+static long hold(bench *b, uint64_t ns, uint64_t gap)
+{
+    bool way = tune_pool_next(&b->t);
     long steps = 0;
-    while (t->at >= MEASURE) {
-        if (tune_pool_next(t) != way)
+    while (b->t.at >= MEASURE) {
+        if (tune_pool_next(&b->t) != way)
             return -1;
-        tune_took(t, ns);
+        step(b, ns, gap);
         steps++;
     }
     return steps;
@@ -38,74 +59,108 @@ static long hold(tune_t *t, uint64_t ns)
 
 static void test_measures_both_ways_then_holds(void)
 {
-    tune_t t;
-    tune_init(&t);
-    int asked[2];
-    measure(&t, 100000, 70000, asked);
-    CHECKF(asked[0] == MEASURE / 2 && asked[1] == MEASURE / 2, "asked %d alone, %d pool",
-           asked[0], asked[1]);
-    CHECK(t.measurements == 1 && t.last_ns[0] == 100000 && t.last_ns[1] == 70000);
-    CHECK(tune_pool_next(&t));
-    long held = hold(&t, 70000); /* the pool for 1 s of its steps */
-    CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 70000) + 1, "held %ld steps", held);
+    bench b;
+    bench_init(&b);
+    CHECK(measure(&b, 100000, 70000)); /* alone, pool, alone, ... in blocks */
+    CHECK(b.t.measurements == 1 && b.t.last_ns[0] == 100000 && b.t.last_ns[1] == 70000);
+    CHECK(tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
+    /* The hold is wall time: steps of 70 us every 5 ms (a daemon at 200 steps/s). */
+    long held = hold(&b, 70000, 5000000);
+    CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 5000000), "held %ld steps", held);
     /* Confirmed, the choice holds twice as long; changed, the least time again. */
-    measure(&t, 100000, 70000, asked);
-    CHECK(t.measurements == 2 && tune_pool_next(&t) && t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
-    CHECK(hold(&t, 70000) == (long)(2 * TUNE_HOLD_MIN_NS / 70000) + 1);
-    measure(&t, 50000, 70000, asked); /* now the caller alone is the faster */
-    CHECK(t.measurements == 3 && !tune_pool_next(&t) && t.hold_ns == TUNE_HOLD_MIN_NS);
+    CHECK(measure(&b, 100000, 70000));
+    CHECK(b.t.measurements == 2 && tune_pool_next(&b.t) && b.t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
+    CHECK(hold(&b, 70000, 70000) == (long)(2 * TUNE_HOLD_MIN_NS / 70000) + 1);
+    CHECK(measure(&b, 50000, 70000)); /* now the caller alone is the faster */
+    CHECK(b.t.measurements == 3 && !tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
     for (int i = 0; i < 12; i++) {
-        hold(&t, 50000);
-        measure(&t, 50000, 70000, asked);
+        hold(&b, 50000, 50000);
+        measure(&b, 50000, 70000);
     }
-    CHECKF(t.hold_ns == TUNE_HOLD_MAX_NS, "hold %llu ns", (unsigned long long)t.hold_ns);
+    CHECKF(b.t.hold_ns == TUNE_HOLD_MAX_NS, "hold %llu ns", (unsigned long long)b.t.hold_ns);
 }
 
-/* Slow steps (10^6 particles): a hold is at least TUNE_HOLD_RATIO measurements long, so
- * that the slower way's steps stay a small part of the time. */
+/* The first choice holds the least time, whichever it is. */
+static void test_first_choice_holds_least(void)
+{
+    bench b;
+    bench_init(&b);
+    measure(&b, 50000, 70000);
+    CHECK(!tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
+}
+
+/* Slow steps (10^6 particles): a hold lasts at least TUNE_HOLD_RATIO measurements at the
+ * measured speeds, up to TUNE_FLOOR_MAX_NS; a stopped process (one step of an hour) does
+ * not make it longer. */
 static void test_hold_outlasts_the_measurement(void)
 {
-    tune_t t;
-    tune_init(&t);
-    int asked[2];
-    measure(&t, 30000000, 15000000, asked);
-    uint64_t probe = (uint64_t)MEASURE / 2 * (30000000 + 15000000);
-    CHECKF(t.hold_ns == TUNE_HOLD_RATIO * probe, "hold %llu ns after a measurement of %llu",
-           (unsigned long long)t.hold_ns, (unsigned long long)probe);
+    bench b;
+    bench_init(&b);
+    for (int i = 0; i < MEASURE; i++) {
+        bool pool = tune_pool_next(&b.t);
+        uint64_t ns = i == BLOCK_STEPS * 2 ? 3600000000000ull : pool ? 15000000 : 30000000;
+        step(&b, ns, ns);
+    }
+    uint64_t want = (uint64_t)TUNE_HOLD_RATIO * TUNE_ROUNDS * BLOCK_STEPS * (30000000 + 15000000);
+    CHECKF(b.t.hold_ns == want, "hold %llu ns, want %llu", (unsigned long long)b.t.hold_ns,
+           (unsigned long long)want);
+    bench_init(&b);
+    measure(&b, 10000000000ull, 9000000000ull); /* 10 s steps */
+    CHECK(b.t.hold_ns == TUNE_FLOOR_MAX_NS);
 }
 
 static void test_pool_must_be_clearly_faster(void)
 {
-    tune_t t;
-    tune_init(&t);
-    int asked[2];
+    bench b;
+    bench_init(&b);
     uint64_t alone = 100000, close = (uint64_t)(alone * (1 - TUNE_MARGIN)) + 500;
-    measure(&t, alone, close, asked);
-    CHECKF(!tune_pool_next(&t), "the pool chosen at %llu ns against %llu alone",
+    measure(&b, alone, close);
+    CHECKF(!tune_pool_next(&b.t), "the pool chosen at %llu ns against %llu alone",
            (unsigned long long)close, (unsigned long long)alone);
-    tune_again(&t);
-    measure(&t, alone, (uint64_t)(alone * (1 - TUNE_MARGIN)) - 500, asked);
-    CHECK(tune_pool_next(&t));
+    tune_again(&b.t);
+    measure(&b, alone, (uint64_t)(alone * (1 - TUNE_MARGIN)) - 500);
+    CHECK(tune_pool_next(&b.t));
 }
 
-/* One slow block (the daemon's I/O thread took the CPU, say) and each block's first step
- * (the switch between the cores' caches) do not decide: each way keeps its best block. */
+/* Slow blocks (the daemon's I/O thread took the CPU, say), first, middle or last, and
+ * each block's first step (the switch between the cores' caches) do not decide: each way
+ * keeps its best block. */
 static void test_a_slow_block_does_not_decide(void)
 {
-    tune_t t;
-    tune_init(&t);
-    for (int i = 0; i < MEASURE; i++) {
-        bool pool = tune_pool_next(&t);
-        uint64_t ns = pool ? 80000 : 100000;
-        if (i % (TUNE_BLOCK + 1) == 0)
-            ns = 10000000; /* a block's first step */
-        if (pool && i < 2 * (TUNE_BLOCK + 1))
-            ns = 5000000; /* the pool's whole first block */
-        tune_took(&t, ns);
+    for (int slow = 0; slow < TUNE_ROUNDS; slow++) {
+        bench b;
+        bench_init(&b);
+        for (int i = 0; i < MEASURE; i++) {
+            bool pool = tune_pool_next(&b.t);
+            int round = i / (2 * BLOCK_STEPS);
+            uint64_t ns = pool ? 80000 : 100000;
+            if (i % BLOCK_STEPS == 0)
+                ns = 10000000; /* a block's first step */
+            if (pool && round == slow)
+                ns = 5000000; /* one of the pool's blocks */
+            step(&b, ns, ns);
+        }
+        CHECKF(tune_pool_next(&b.t) && b.t.last_ns[1] == 80000 && b.t.last_ns[0] == 100000,
+               "slow round %d: pool %d, best %llu alone and %llu pool", slow,
+               tune_pool_next(&b.t), (unsigned long long)b.t.last_ns[0],
+               (unsigned long long)b.t.last_ns[1]);
     }
-    CHECKF(tune_pool_next(&t) && t.last_ns[1] == 80000 && t.last_ns[0] == 100000,
-           "pool %d, best %llu alone and %llu pool", tune_pool_next(&t),
-           (unsigned long long)t.last_ns[0], (unsigned long long)t.last_ns[1]);
+}
+
+/* tune_soon ends a hold, but not a measurement under way. */
+static void test_soon(void)
+{
+    bench b;
+    bench_init(&b);
+    for (int i = 0; i < 20; i++)
+        step(&b, 1000, 1000);
+    tune_soon(&b.t);
+    CHECK(b.t.at == 20);
+    for (int i = 20; i < MEASURE; i++)
+        step(&b, 1000, 1000);
+    CHECK(b.t.at == MEASURE && b.t.measurements == 1);
+    tune_soon(&b.t);
+    CHECK(b.t.at == 0 && b.t.measurements == 1);
 }
 
 /* sim_step in its default, on a pool of 2: the bits of no pool at every step, both ways
@@ -140,6 +195,18 @@ static void test_sim_auto_same_bits(void)
     world_run(b, MEASURE);
     CHECKF(sim_get_tuning(b).measurements == 2, "measurements %llu",
            (unsigned long long)sim_get_tuning(b).measurements);
+    shape_t cut = shape_rect(0, 0, 128, 50);
+    uint32_t removed = 0;
+    CHECK(sim_remove_particles(b, &cut, &removed, &msg) == PH_OK);
+    CHECKF(removed * 4 > 3500, "removed %u of 3500", removed); /* a quarter fewer */
+    world_run(b, MEASURE);
+    CHECK(sim_get_tuning(b).measurements == 3);
+    sim_set_scheduler(b, sim_get_scheduler(b)); /* the schedulers scale differently */
+    world_run(b, MEASURE);
+    CHECK(sim_get_tuning(b).measurements == 4);
+    CHECK(sim_set_param(b, "SO", 12, &msg) == PH_OK); /* a stage may cost otherwise */
+    world_run(b, MEASURE);
+    CHECK(sim_get_tuning(b).measurements == 5);
     sim_set_split_cells(b, 0);
     world_run(b, 3);
     CHECK(sim_step_threads(b) == 2 && !sim_get_tuning(b).timed);
@@ -154,7 +221,9 @@ int main(int argc, char **argv)
 {
     static const tcase cases[] = {
         {"measures_both_ways_then_holds", test_measures_both_ways_then_holds},
+        {"first_choice_holds_least", test_first_choice_holds_least},
         {"hold_outlasts_the_measurement", test_hold_outlasts_the_measurement},
+        {"soon", test_soon},
         {"pool_must_be_clearly_faster", test_pool_must_be_clearly_faster},
         {"a_slow_block_does_not_decide", test_a_slow_block_does_not_decide},
         {"sim_auto_same_bits", test_sim_auto_same_bits},
