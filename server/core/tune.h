@@ -17,6 +17,11 @@
  * it takes the CPU the daemon's I/O thread would have had, so at a fixed 4,096 steps
  * (0.6 s at the paper's scale) it showed in the command round trips' p99.
  *
+ * The pool is for throughput: while the steps take less than half the time between them
+ * (a daemon at a rate, waiting in lockstep for its clients, or busy with their requests
+ * between steps) one thread keeps up, the tuner neither measures (an idle step abandons
+ * a measurement) nor keeps the pool, and the other CPUs are left to the I/O.
+ *
  * The tuner is a plain value (like rng_t) with no clock of its own: the sim passes it
  * each step's duration and the time it ended, so its decisions can be tested with any
  * timings.
@@ -39,6 +44,7 @@ typedef struct {
     uint32_t at;           /* steps into the measurement; 2 * TUNE_ROUNDS * (TUNE_BLOCK + 1): done */
     bool pool;             /* the choice (while holding) */
     uint64_t since_ns;     /* when the choice was made (the clock the sim passes) */
+    uint64_t last_end_ns;  /* when the last step ended (0: none yet) */
     uint64_t hold_ns;      /* how long it holds */
     uint64_t block_ns;     /* the block being timed, so far */
     uint64_t best_ns[2];   /* the fastest block's mean step each way [alone, pool] */

@@ -7,6 +7,8 @@
 #include "tune.h"
 #include "world.h"
 
+#include <time.h>
+
 #define MEASURE (2 * TUNE_ROUNDS * (TUNE_BLOCK + 1)) /* steps of one measurement */
 #define BLOCK_STEPS (TUNE_BLOCK + 1)
 
@@ -64,9 +66,9 @@ static void test_measures_both_ways_then_holds(void)
     CHECK(measure(&b, 100000, 70000)); /* alone, pool, alone, ... in blocks */
     CHECK(b.t.measurements == 1 && b.t.last_ns[0] == 100000 && b.t.last_ns[1] == 70000);
     CHECK(tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
-    /* The hold is wall time: steps of 70 us every 5 ms (a daemon at 200 steps/s). */
-    long held = hold(&b, 70000, 5000000);
-    CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 5000000), "held %ld steps", held);
+    /* The hold is wall time: steps of 70 us every 100 us (the daemon's loop between). */
+    long held = hold(&b, 70000, 100000);
+    CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 100000), "held %ld steps", held);
     /* Confirmed, the choice holds twice as long; changed, the least time again. */
     CHECK(measure(&b, 100000, 70000));
     CHECK(b.t.measurements == 2 && tune_pool_next(&b.t) && b.t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
@@ -78,6 +80,37 @@ static void test_measures_both_ways_then_holds(void)
         measure(&b, 50000, 70000);
     }
     CHECKF(b.t.hold_ns == TUNE_HOLD_MAX_NS, "hold %llu ns", (unsigned long long)b.t.hold_ns);
+}
+
+/* While the steps take less than half the time between them (200 steps/s of 70 us),
+ * one thread keeps up: no measurement begins, and a hold of the pool ends. */
+static void test_idle_steps_stay_alone(void)
+{
+    bench b;
+    bench_init(&b);
+    step(&b, 70000, 70000); /* a first step (it has no last to compare with: busy) */
+    CHECK(b.t.at == 1);
+    tune_again(&b.t);
+    bool alone = true;
+    for (int i = 0; i < 1000; i++) {
+        alone &= !tune_pool_next(&b.t);
+        step(&b, 70000, 5000000);
+    }
+    CHECK(alone && b.t.at == 0 && b.t.measurements == 0);
+    step(&b, 70000, 70000); /* flat out again: the measurement begins */
+    CHECK(b.t.at == 1);
+    for (int i = 1; i < 30; i++)
+        step(&b, 70000, 70000);
+    step(&b, 70000, 5000000); /* an idle step abandons it */
+    CHECK(b.t.at == 0 && b.t.measurements == 0);
+    step(&b, 70000, 70000);
+    for (int i = 1; i < MEASURE; i++)
+        step(&b, tune_pool_next(&b.t) ? 50000 : 70000, 70000);
+    CHECK(b.t.measurements == 1 && tune_pool_next(&b.t));
+    step(&b, 50000, 60000);
+    CHECK(tune_pool_next(&b.t)); /* busy: the pool holds */
+    step(&b, 50000, 5000000);
+    CHECK(!tune_pool_next(&b.t) && b.t.at == 0);
 }
 
 /* The first choice holds the least time, whichever it is. */
@@ -163,8 +196,39 @@ static void test_soon(void)
     CHECK(b.t.at == 0 && b.t.measurements == 1);
 }
 
-/* sim_step in its default, on a pool of 2: the bits of no pool at every step, both ways
- * measured, and a new measurement when the particles grow by half. */
+static uint64_t clock_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (uint64_t)ts.tv_sec * 1000000000u + (uint64_t)ts.tv_nsec;
+}
+
+/* until_measured steps b (its default, on a pool) back to back until its tuner has
+ * finished `want` measurements (at most 20 measurements' worth of steps: on a loaded
+ * machine a descheduled step counts as idle and abandons one, tune.h), counting the
+ * threads its steps used into used[]; then a (no pool) as many steps, and the two must
+ * have the same bits. Within the least hold (1 s), a new measurement is the edit's doing,
+ * not the hold's end: then `quick` is set. */
+static void until_measured(sim_t *a, sim_t *b, uint64_t want, int used[3], const char *phase,
+                           bool *quick)
+{
+    uint64_t t0 = clock_ns();
+    int n = 0;
+    while (sim_get_tuning(b).measurements < want && n < 20 * MEASURE) {
+        sim_step(b);
+        used[sim_step_threads(b)]++;
+        n++;
+    }
+    *quick = clock_ns() - t0 < TUNE_HOLD_MIN_NS;
+    CHECKF(sim_get_tuning(b).measurements == want, "%s: %llu measurements after %d steps",
+           phase, (unsigned long long)sim_get_tuning(b).measurements, n);
+    world_run(a, n);
+    CHECKF(sim_hash(a) == sim_hash(b), "%s: the hashes part", phase);
+}
+
+/* sim_step in its default, on a pool of 2: the bits of no pool, both ways measured, and a
+ * new measurement when the particles are a quarter more or fewer, the scheduler is set
+ * or a parameter changes. */
 static void test_sim_auto_same_bits(void)
 {
     params_t p = params_default();
@@ -179,34 +243,33 @@ static void test_sim_auto_same_bits(void)
     world_blob(a, 64, 64, 2000), world_blob(b, 64, 64, 2000);
     CHECK(!sim_get_tuning(a).timed && sim_get_tuning(b).timed);
     int used[3] = {0};
-    for (int i = 0; i < MEASURE + 20; i++) {
-        sim_step(a), sim_step(b);
-        used[sim_step_threads(b)]++;
-        if (sim_hash(a) != sim_hash(b)) {
-            CHECKF(false, "step %d: the hashes part", i);
-            break;
-        }
-    }
+    bool quick, all_quick = true;
+    until_measured(a, b, 1, used, "first", &quick);
     CHECKF(used[1] >= MEASURE / 2 && used[2] >= MEASURE / 2, "%d steps alone, %d on 2",
            used[1], used[2]);
     sim_tuning t = sim_get_tuning(b);
-    CHECK(t.measurements == 1 && t.alone_ns > 0 && t.pool_ns > 0);
-    world_blob(b, 30, 30, 1500); /* 75 % more particles: measured again, not held */
-    world_run(b, MEASURE);
-    CHECKF(sim_get_tuning(b).measurements == 2, "measurements %llu",
-           (unsigned long long)sim_get_tuning(b).measurements);
+    CHECK(t.alone_ns > 0 && t.pool_ns > 0);
+    world_blob(a, 30, 30, 1500), world_blob(b, 30, 30, 1500); /* 75 % more particles */
+    until_measured(a, b, 2, used, "more particles", &quick);
+    all_quick &= quick;
     shape_t cut = shape_rect(0, 0, 128, 50);
     uint32_t removed = 0;
+    CHECK(sim_remove_particles(a, &cut, &removed, &msg) == PH_OK);
     CHECK(sim_remove_particles(b, &cut, &removed, &msg) == PH_OK);
     CHECKF(removed * 4 > 3500, "removed %u of 3500", removed); /* a quarter fewer */
-    world_run(b, MEASURE);
-    CHECK(sim_get_tuning(b).measurements == 3);
+    until_measured(a, b, 3, used, "fewer particles", &quick);
+    all_quick &= quick;
     sim_set_scheduler(b, sim_get_scheduler(b)); /* the schedulers scale differently */
-    world_run(b, MEASURE);
-    CHECK(sim_get_tuning(b).measurements == 4);
-    CHECK(sim_set_param(b, "SO", 12, &msg) == PH_OK); /* a stage may cost otherwise */
-    world_run(b, MEASURE);
-    CHECK(sim_get_tuning(b).measurements == 5);
+    until_measured(a, b, 4, used, "scheduler", &quick);
+    all_quick &= quick;
+    CHECK(sim_set_param(a, "SO", 12, &msg) == PH_OK); /* a stage may cost otherwise */
+    CHECK(sim_set_param(b, "SO", 12, &msg) == PH_OK);
+    until_measured(a, b, 5, used, "parameter", &quick);
+    all_quick &= quick;
+    /* Each edit was measured again well before a hold could end (on a machine so slow
+     * that it was not, this says nothing, and says so). */
+    if (!all_quick)
+        fprintf(stderr, "  note: steps too slow to tell an edit's measurement from a hold's end\n");
     sim_set_split_cells(b, 0);
     world_run(b, 3);
     CHECK(sim_step_threads(b) == 2 && !sim_get_tuning(b).timed);
@@ -222,6 +285,7 @@ int main(int argc, char **argv)
     static const tcase cases[] = {
         {"measures_both_ways_then_holds", test_measures_both_ways_then_holds},
         {"first_choice_holds_least", test_first_choice_holds_least},
+        {"idle_steps_stay_alone", test_idle_steps_stay_alone},
         {"hold_outlasts_the_measurement", test_hold_outlasts_the_measurement},
         {"soon", test_soon},
         {"pool_must_be_clearly_faster", test_pool_must_be_clearly_faster},
