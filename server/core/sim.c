@@ -95,6 +95,7 @@ struct sim {
     bool on_pool;       /* whether this step's stages use the pool (choose_pool) */
     tune_t tune;        /* with SIM_SPLIT_AUTO: the timings that choose */
     uint32_t tune_n;    /* the particles when the tuner last began to measure */
+    bool waited;        /* sim_note_wait since the last step */
     sim_scheduler sched;
     strip_plan sp; /* the strips scheduler's bookkeeping (see "strips" below) */
 };
@@ -990,6 +991,11 @@ uint32_t sim_step_threads(const sim_t *s)
     return pool_threads(step_pool(s));
 }
 
+void sim_note_wait(sim_t *s)
+{
+    s->waited = true;
+}
+
 sim_tuning sim_get_tuning(const sim_t *s)
 {
     bool timed = s->split_cells == SIM_SPLIT_AUTO && pool_threads(s->pool) > 1;
@@ -1209,8 +1215,9 @@ void sim_step(sim_t *s)
     s->step++;
     if (timed) {
         uint64_t t1 = now_ns();
-        tune_took(&s->tune, t1 - t0, t1);
+        tune_took(&s->tune, t1 - t0, t1, s->waited);
     }
+    s->waited = false;
 }
 
 /* ---- queries ------------------------------------------------------------------------- */

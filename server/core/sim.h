@@ -107,6 +107,11 @@ size_t sim_split_cells(const sim_t *s);
  * one's): its pool's, or 1. */
 uint32_t sim_step_threads(const sim_t *s);
 
+/* sim_note_wait tells s that its caller waited since the last step (slept for a rate or
+ * for clients, or served requests): the next step is not part of a flat-out run, where
+ * one thread keeps up, and does not count for the tuner (tune.h). */
+void sim_note_wait(sim_t *s);
+
 /* What the tuner measured: with SIM_SPLIT_AUTO and a pool of two threads or more,
  * `timed` is true, and after the first measurement (`measurements` > 0) the mean step
  * of the fastest block alone and on the pool, in ns. */

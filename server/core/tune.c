@@ -70,25 +70,14 @@ static void decide(tune_t *t, uint64_t now_ns)
     t->measurements++;
 }
 
-/* idle_step says whether a step of ns that ended at now_ns took less than half the time
- * since the last one ended: then stepping is not what limits the rate. (The first step
- * has no last: it counts as busy.) */
-static bool idle_step(tune_t *t, uint64_t ns, uint64_t now_ns)
+void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns, bool idle)
 {
-    bool idle = t->last_end_ns && now_ns - t->last_end_ns > 2 * ns;
-    t->last_end_ns = now_ns;
-    return idle;
-}
-
-void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns)
-{
-    bool idle = idle_step(t, ns, now_ns);
     if (t->at >= PROBE_STEPS) {
         if ((idle && t->pool) || now_ns - t->since_ns >= t->hold_ns)
             tune_again(t);
         return;
     }
-    if (idle) { /* one thread keeps up: stay alone, and measure while the steps are busy */
+    if (idle) { /* one thread keeps up: stay alone, and measure when the steps run flat out */
         tune_again(t);
         return;
     }

@@ -17,10 +17,10 @@
  * it takes the CPU the daemon's I/O thread would have had, so at a fixed 4,096 steps
  * (0.6 s at the paper's scale) it showed in the command round trips' p99.
  *
- * The pool is for throughput: while the steps take less than half the time between them
- * (a daemon at a rate, waiting in lockstep for its clients, or busy with their requests
- * between steps) one thread keeps up, the tuner neither measures (an idle step abandons
- * a measurement) nor keeps the pool, and the other CPUs are left to the I/O.
+ * The pool is for throughput: a step that follows a wait (the caller slept for a rate,
+ * for its clients in lockstep, or served their requests: sim_note_wait) is not part of a
+ * flat-out run, where one thread keeps up; the tuner then neither measures (such a step
+ * abandons a measurement) nor keeps the pool, and the other CPUs are left to the I/O.
  *
  * The tuner is a plain value (like rng_t) with no clock of its own: the sim passes it
  * each step's duration and the time it ended, so its decisions can be tested with any
@@ -44,7 +44,6 @@ typedef struct {
     uint32_t at;           /* steps into the measurement; 2 * TUNE_ROUNDS * (TUNE_BLOCK + 1): done */
     bool pool;             /* the choice (while holding) */
     uint64_t since_ns;     /* when the choice was made (the clock the sim passes) */
-    uint64_t last_end_ns;  /* when the last step ended (0: none yet) */
     uint64_t hold_ns;      /* how long it holds */
     uint64_t block_ns;     /* the block being timed, so far */
     uint64_t best_ns[2];   /* the fastest block's mean step each way [alone, pool] */
@@ -59,8 +58,8 @@ void tune_init(tune_t *t);
 bool tune_pool_next(const tune_t *t);
 
 /* tune_took records that the step tune_pool_next asked for took ns nanoseconds and ended
- * at now_ns (a monotonic clock). */
-void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns);
+ * at now_ns (a monotonic clock); idle: it followed a wait. */
+void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns, bool idle);
 
 /* tune_again measures anew from the next step (the world changed much). */
 void tune_again(tune_t *t);

@@ -497,7 +497,10 @@ static void run(physd *d, srv_t *srv)
                    .rate_steps0 = sim_step_count(sim)};
     double last_log = t;
     while (!stop_requested) {
-        int served = srv_poll(srv, poll_timeout(d, &sc, now_s()), serve_budget(d, &sc));
+        long timeout = poll_timeout(d, &sc, now_s());
+        int served = srv_poll(srv, timeout, serve_budget(d, &sc));
+        if (timeout > 0 || served) /* the next step does not run flat out (tune.h) */
+            sim_note_wait(world_sim(d->world));
         d->net = srv_get_stats(srv);
         d->clients = srv_clients(srv);
         double polled = t = now_s();

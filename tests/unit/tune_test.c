@@ -24,11 +24,18 @@ static void bench_init(bench *b)
     b->now = 1000;
 }
 
-/* step tells the tuner of a step of ns, ending gap ns after the last one ended. */
+/* step tells the tuner of a step of ns, ending gap ns after the last one ended, run flat
+ * out; idle_step, of one that followed a wait. */
 static void step(bench *b, uint64_t ns, uint64_t gap)
 {
     b->now += gap;
-    tune_took(&b->t, ns, b->now);
+    tune_took(&b->t, ns, b->now, false);
+}
+
+static void idle_step(bench *b, uint64_t ns, uint64_t gap)
+{
+    b->now += gap;
+    tune_took(&b->t, ns, b->now, true);
 }
 
 /* measure steps b through one measurement, flat out: a step alone takes alone_ns, on the
@@ -82,34 +89,29 @@ static void test_measures_both_ways_then_holds(void)
     CHECKF(b.t.hold_ns == TUNE_HOLD_MAX_NS, "hold %llu ns", (unsigned long long)b.t.hold_ns);
 }
 
-/* While the steps take less than half the time between them (200 steps/s of 70 us),
- * one thread keeps up: no measurement begins, and a hold of the pool ends. */
+/* Steps that follow a wait (a daemon at 200 steps/s) do not run flat out: one thread
+ * keeps up, no measurement begins or goes on, and a hold of the pool ends. */
 static void test_idle_steps_stay_alone(void)
 {
     bench b;
     bench_init(&b);
-    step(&b, 70000, 70000); /* a first step (it has no last to compare with: busy) */
-    CHECK(b.t.at == 1);
-    tune_again(&b.t);
     bool alone = true;
     for (int i = 0; i < 1000; i++) {
         alone &= !tune_pool_next(&b.t);
-        step(&b, 70000, 5000000);
+        idle_step(&b, 70000, 5000000);
     }
     CHECK(alone && b.t.at == 0 && b.t.measurements == 0);
-    step(&b, 70000, 70000); /* flat out again: the measurement begins */
-    CHECK(b.t.at == 1);
-    for (int i = 1; i < 30; i++)
+    for (int i = 0; i < 30; i++) /* flat out: the measurement begins */
         step(&b, 70000, 70000);
-    step(&b, 70000, 5000000); /* an idle step abandons it */
+    CHECK(b.t.at == 30);
+    idle_step(&b, 70000, 5000000); /* a wait abandons it */
     CHECK(b.t.at == 0 && b.t.measurements == 0);
-    step(&b, 70000, 70000);
-    for (int i = 1; i < MEASURE; i++)
+    for (int i = 0; i < MEASURE; i++)
         step(&b, tune_pool_next(&b.t) ? 50000 : 70000, 70000);
     CHECK(b.t.measurements == 1 && tune_pool_next(&b.t));
     step(&b, 50000, 60000);
-    CHECK(tune_pool_next(&b.t)); /* busy: the pool holds */
-    step(&b, 50000, 5000000);
+    CHECK(tune_pool_next(&b.t)); /* flat out: the pool holds */
+    idle_step(&b, 50000, 5000000);
     CHECK(!tune_pool_next(&b.t) && b.t.at == 0);
 }
 
@@ -204,8 +206,7 @@ static uint64_t clock_ns(void)
 }
 
 /* until_measured steps b (its default, on a pool) back to back until its tuner has
- * finished `want` measurements (at most 20 measurements' worth of steps: on a loaded
- * machine a descheduled step counts as idle and abandons one, tune.h), counting the
+ * finished `want` measurements (at most 20 measurements' worth of steps), counting the
  * threads its steps used into used[]; then a (no pool) as many steps, and the two must
  * have the same bits. Within the least hold (1 s), a new measurement is the edit's doing,
  * not the hold's end: then `quick` is set. */
@@ -270,6 +271,16 @@ static void test_sim_auto_same_bits(void)
      * that it was not, this says nothing, and says so). */
     if (!all_quick)
         fprintf(stderr, "  note: steps too slow to tell an edit's measurement from a hold's end\n");
+    /* A caller that waits between steps (a rate, clients) never gets a measurement done:
+     * one thread keeps up. */
+    sim_set_split_cells(b, SIM_SPLIT_AUTO);
+    uint64_t m0 = sim_get_tuning(b).measurements;
+    for (int i = 0; i < 4 * MEASURE; i++) {
+        if (i % 20 == 0)
+            sim_note_wait(b);
+        sim_step(b);
+    }
+    CHECK(sim_get_tuning(b).measurements == m0);
     sim_set_split_cells(b, 0);
     world_run(b, 3);
     CHECK(sim_step_threads(b) == 2 && !sim_get_tuning(b).timed);
