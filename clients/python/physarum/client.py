@@ -28,11 +28,16 @@ from . import commands, keys
 
 DEFAULT_ENDPOINT = "tcp://127.0.0.1:7700"
 REPLY_MAX = 65 << 20  # a 64 MiB frame (commands.max_frame_bytes at most) and its map
-# Handshake failures the monitor reports: an unlisted key is AUTH, no keys to a CURVE
-# daemon PROTOCOL; a wrong server key only NO_DETAIL (the daemon cannot decrypt and hangs
-# up), which is watched for CURVE clients only: to a plain client it may be any early close.
+# Handshake failures the monitor reports: an unlisted key is AUTH; a wrong server key only
+# NO_DETAIL (the daemon cannot decrypt and hangs up). No keys to a CURVE daemon is PROTOCOL
+# when this side reads the daemon's greeting first, NO_DETAIL when the daemon hangs up
+# first, which is a race: on a loaded machine PROTOCOL took up to 10 s of retries to come.
+# To a plain client one NO_DETAIL may be any early close, so it fails on EARLY_CLOSES of
+# them in a row with no handshake between (about 0.3 s of libzmq's retries).
 _FAILED = zmq.EVENT_HANDSHAKE_FAILED_AUTH | zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL
-_FAILED_CURVE = _FAILED | zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+_NO_DETAIL = zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL
+_WATCHED = _FAILED | _NO_DETAIL | zmq.EVENT_HANDSHAKE_SUCCEEDED
+EARLY_CLOSES = 3
 
 
 class CommandError(Exception):
@@ -173,7 +178,8 @@ class Client(_Methods):
                 raise keys.KeyFileError("CURVE needs both server_key and key")
             curve = keys.curve_keys(server_key, key)
         self.curve = curve is not None
-        self._watched = _FAILED_CURVE if curve else _FAILED
+        self._watched = _WATCHED
+        self._early_closes = 0  # NO_DETAIL failures in a row (a plain client's)
         self._ctx = context or zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.DEALER)
         self._mon = None
@@ -297,7 +303,7 @@ class Client(_Methods):
             except zmq.Again:
                 break
             if len(frames[0]) == 6:  # the event frame: uint16 event, uint32 value
-                failed |= bool(struct.unpack("<HI", frames[0])[0] & self._watched)
+                failed |= self._failed_by(struct.unpack("<HI", frames[0])[0])
         if not failed:
             return
         self._pending.clear()
@@ -306,6 +312,18 @@ class Client(_Methods):
                                  "server key is wrong)")
         raise HandshakeError(f"{self.endpoint} failed the handshake: a daemon with CURVE on "
                              "needs server_key and key (or it is not physarumd)")
+
+    def _failed_by(self, event):
+        """Whether a monitor event says the handshake failed (see _FAILED above)."""
+        if event & zmq.EVENT_HANDSHAKE_SUCCEEDED:
+            self._early_closes = 0
+            return False
+        if event & _FAILED:
+            return True
+        if event & _NO_DETAIL:
+            self._early_closes += 1
+            return self.curve or self._early_closes >= EARLY_CLOSES
+        return False
 
     def _route(self, reply):
         rid = reply.get("id")
