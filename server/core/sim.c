@@ -991,6 +991,12 @@ uint32_t sim_step_threads(const sim_t *s)
     return pool_threads(step_pool(s));
 }
 
+/* tuned: the default (SIM_SPLIT_AUTO) with a pool to choose, so the steps are timed. */
+static bool tuned(const sim_t *s)
+{
+    return s->split_cells == SIM_SPLIT_AUTO && pool_threads(s->pool) > 1;
+}
+
 void sim_note_wait(sim_t *s)
 {
     s->waited = true;
@@ -998,7 +1004,7 @@ void sim_note_wait(sim_t *s)
 
 sim_tuning sim_get_tuning(const sim_t *s)
 {
-    bool timed = s->split_cells == SIM_SPLIT_AUTO && pool_threads(s->pool) > 1;
+    bool timed = tuned(s);
     return (sim_tuning){timed, timed ? s->tune.measurements : 0,
                         timed ? s->tune.last_ns[0] : 0, timed ? s->tune.last_ns[1] : 0};
 }
@@ -1203,7 +1209,7 @@ static void retune(sim_t *s)
  * clock is read twice a step (about 50 ns), and neither way changes a bit. */
 void sim_step(sim_t *s)
 {
-    bool timed = s->split_cells == SIM_SPLIT_AUTO && pool_threads(s->pool) > 1;
+    bool timed = tuned(s);
     if (timed)
         retune(s);
     choose_pool(s);

@@ -178,7 +178,6 @@ class Client(_Methods):
                 raise keys.KeyFileError("CURVE needs both server_key and key")
             curve = keys.curve_keys(server_key, key)
         self.curve = curve is not None
-        self._watched = _WATCHED
         self._early_closes = 0  # NO_DETAIL failures in a row (a plain client's)
         self._ctx = context or zmq.Context.instance()
         self._sock = self._ctx.socket(zmq.DEALER)
@@ -208,7 +207,7 @@ class Client(_Methods):
             s.curve_serverkey, s.curve_publickey, s.curve_secretkey = curve
         # Watched with or without CURVE: a daemon that requires CURVE fails a plain
         # client's handshake without a word, and the monitor is the only way to say why.
-        self._mon = s.get_monitor_socket(self._watched)
+        self._mon = s.get_monitor_socket(_WATCHED)
         try:
             s.connect(self.endpoint)
         except zmq.ZMQError as e:
