@@ -279,20 +279,35 @@ void sim_stage_project(sim_t *s)
     stim_project(s->stim, s->cell, s->trail);
 }
 
+/* geom is what a particle's step needs of the world, copied into locals by the motor
+ * loops: through `sim_t *` every byte store to the cells might alias it, and the compiler
+ * would reload it per particle. */
+typedef struct {
+    const float (*stepv)[2];
+    int w, h;
+    bool periodic;
+} geom;
+
+static inline geom geom_of(const sim_t *s)
+{
+    return (geom){.stepv = (const float(*)[2])s->stepv, .w = s->w, .h = s->h,
+                  .periodic = s->par.periodic};
+}
+
 /* bound keeps an advanced internal position on the lattice: fixed boundaries reflect it
  * and mirror the heading, periodic ones wrap it. */
-static inline void bound(const sim_t *s, float *nx, float *ny, uint32_t *heading)
+static inline void bound(const geom *g, float *nx, float *ny, uint32_t *heading)
 {
-    float hx = (float)s->w - 0.5f, hy = (float)s->h - 0.5f;
-    if (s->par.periodic) {
+    float hx = (float)g->w - 0.5f, hy = (float)g->h - 0.5f;
+    if (g->periodic) {
         if (*nx < -0.5f)
-            *nx += (float)s->w;
+            *nx += (float)g->w;
         else if (*nx >= hx)
-            *nx -= (float)s->w;
+            *nx -= (float)g->w;
         if (*ny < -0.5f)
-            *ny += (float)s->h;
+            *ny += (float)g->h;
         else if (*ny >= hy)
-            *ny -= (float)s->h;
+            *ny -= (float)g->h;
         return;
     }
     if (*nx < -0.5f || *nx >= hx) {
@@ -326,6 +341,24 @@ static inline int nearest(float v)
     return (int)(v + 1.5f) - 1;
 }
 
+/* aim is MODEL.md's step 3: the advanced internal position (*nx, *ny), kept on the
+ * lattice (which may mirror *heading), and the cell (*tx, *ty) it rounds to. Both
+ * schedulers call it; the strips scheduler twice, so that the strip a particle is given
+ * to is the strip of the cell it then aims at. */
+static inline void aim(const geom *g, const sim_particle *q, uint32_t *heading, float *nx,
+                       float *ny, int *tx, int *ty)
+{
+    uint32_t b = *heading >> DIR_SHIFT;
+    *nx = q->fx + g->stepv[b][0], *ny = q->fy + g->stepv[b][1];
+    *tx = nearest(*nx), *ty = nearest(*ny);
+    if ((unsigned)*tx >= (unsigned)g->w || (unsigned)*ty >= (unsigned)g->h) {
+        bound(g, nx, ny, heading);
+        /* A position reflected onto the very edge may round one cell off the lattice:
+         * that cell is border, a wall, and the particle is simply blocked. */
+        *tx = nearest(*nx), *ty = nearest(*ny);
+    }
+}
+
 /* land is steps 5 and 6 at the target cell: a free one is taken and gets depT (the old
  * cell is the caller's to free). Returns what the cell held: SIM_FREE means it moved. */
 static inline uint8_t land(uint8_t *restrict cell, float *restrict trail, size_t to, float dep)
@@ -350,17 +383,16 @@ static inline bool resets(uint8_t c, bool osc, size_t to, size_t from)
 typedef struct {
     uint8_t *restrict cell;
     float *restrict trail;
-    const float (*stepv)[2];
+    geom g;
     rng_t rng;
-    int w, h;
     size_t S;
     uint32_t pid_thr, pcd_thr;
     float dep;
     uint32_t moves;
 } motor_ctx;
 
-static inline __attribute__((always_inline)) void
-motor_one(const sim_t *s, motor_ctx *m, sim_particle *q, const bool osc, const bool pcd)
+static inline __attribute__((always_inline)) void motor_one(motor_ctx *m, sim_particle *q,
+                                                            const bool osc, const bool pcd)
 {
     /* One draw serves two decisions: its low half the pID reset, its high half the
      * heading a reset particle takes (used only then). */
@@ -372,15 +404,9 @@ motor_one(const sim_t *s, motor_ctx *m, sim_particle *q, const bool osc, const b
         reset_position(q);
         return;
     }
-    uint32_t b = q->heading >> DIR_SHIFT;
-    float nx = q->fx + m->stepv[b][0], ny = q->fy + m->stepv[b][1];
-    int tx = nearest(nx), ty = nearest(ny);
-    if ((unsigned)tx >= (unsigned)m->w || (unsigned)ty >= (unsigned)m->h) {
-        bound(s, &nx, &ny, &q->heading);
-        /* A position reflected onto the very edge may round one cell off the lattice:
-         * that cell is border, a wall, and the particle is simply blocked. */
-        tx = nearest(nx), ty = nearest(ny);
-    }
+    float nx, ny;
+    int tx, ty;
+    aim(&m->g, q, &q->heading, &nx, &ny, &tx, &ty);
     size_t from = (q->y + SIM_BORDER) * m->S + q->x + SIM_BORDER;
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     /* Dense collectives block most moves, so "blocked" is the predicted branch. */
@@ -406,8 +432,8 @@ motor_one(const sim_t *s, motor_ctx *m, sim_particle *q, const bool osc, const b
 static inline void prefetch_target(const motor_ctx *m, const sim_particle *q)
 {
     uint32_t b = q->heading >> DIR_SHIFT;
-    int tx = (int)(q->fx + m->stepv[b][0] + 0.5f);
-    int ty = (int)(q->fy + m->stepv[b][1] + 0.5f); /* a hint: any border cell will do */
+    int tx = (int)(q->fx + m->g.stepv[b][0] + 0.5f);
+    int ty = (int)(q->fy + m->g.stepv[b][1] + 0.5f); /* a hint: any border cell will do */
     size_t to = (ty + SIM_BORDER) * m->S + tx + SIM_BORDER;
     __builtin_prefetch(&m->cell[to], 1);
     __builtin_prefetch(&m->trail[to], 1);
@@ -455,7 +481,7 @@ static inline __attribute__((always_inline)) void motor_pass(sim_t *s, motor_ctx
         if (far && i + AHEAD < n)
             prefetch_target(m, &p[pick[(i + AHEAD) & (PICKS - 1)]]);
         swap_particles(&p[i], &p[j]);
-        motor_one(s, m, &p[i], osc, pcd);
+        motor_one(m, &p[i], osc, pcd);
     }
     s->order_rng = order;
 }
@@ -464,10 +490,8 @@ static void motor_serial(sim_t *s)
 {
     motor_ctx m = {.cell = s->cell,
                    .trail = s->trail,
-                   .stepv = (const float(*)[2])s->stepv,
+                   .g = geom_of(s),
                    .rng = s->rng,
-                   .w = s->w,
-                   .h = s->h,
                    .S = (size_t)s->stride,
                    .pid_thr = s->pid_thr,
                    .pcd_thr = s->pcd_thr,
@@ -546,47 +570,39 @@ static void plan_strips(sim_t *s, uint32_t order[COLOURS])
     }
 }
 
-/* aim is MODEL.md's step 3 as motor_one takes it: the advanced internal position
- * (*nx, *ny), kept on the lattice (which may mirror *heading), and the cell (*tx, *ty) it
- * rounds to. classify_one and strip_one both call it, so the strip a particle is given
- * to is the strip of the cell it then aims at. */
-static inline void aim(const sim_t *s, const sim_particle *q, uint32_t *heading, float *nx,
-                       float *ny, int *tx, int *ty)
-{
-    uint32_t b = *heading >> DIR_SHIFT;
-    *nx = q->fx + s->stepv[b][0], *ny = q->fy + s->stepv[b][1];
-    *tx = nearest(*nx), *ty = nearest(*ny);
-    if ((unsigned)*tx >= (unsigned)s->w || (unsigned)*ty >= (unsigned)s->h) {
-        bound(s, nx, ny, heading);
-        *tx = nearest(*nx), *ty = nearest(*ny);
-    }
-}
-
 /* target_row is the row a particle will aim at. */
-static inline int target_row(const sim_t *s, const sim_particle *q)
+static inline int target_row(const geom *g, const sim_particle *q)
 {
     uint32_t hd = q->heading;
     float nx, ny;
     int tx, ty;
-    aim(s, q, &hd, &nx, &ny, &tx, &ty);
+    aim(g, q, &hd, &nx, &ny, &tx, &ty);
     /* One row off the lattice is border (a wall): reading it races with nothing. */
-    return ty < 0 ? 0 : ty >= s->h ? s->h - 1 : ty;
+    return ty < 0 ? 0 : ty >= g->h ? g->h - 1 : ty;
 }
+
+/* classify_ctx is what classifying needs, in locals (see geom). */
+typedef struct {
+    geom g;
+    const uint32_t *strip_of;
+    uint64_t draw_key;
+    uint32_t k, pid_thr, pcd_thr;
+    bool osc;
+} classify_ctx;
 
 /* classify_one makes particle i's pID and pCD decisions and returns its bucket: the
  * strip of its target, or k for a particle that turned at random and stays put. */
-static inline uint32_t classify_one(const sim_t *s, sim_particle *q, uint32_t i)
+static inline uint32_t classify_one(const classify_ctx *x, sim_particle *q, uint32_t i)
 {
-    const strip_plan *sp = &s->sp;
-    uint64_t d = draw_at(sp->draw_key, i);
-    if (oscillatory(s) && (uint32_t)d < s->pid_thr)
+    uint64_t d = draw_at(x->draw_key, i);
+    if (x->osc && (uint32_t)d < x->pid_thr)
         reset_position(q);
-    if (s->pcd_thr && (uint32_t)(d >> 32) < s->pcd_thr) {
-        q->heading = (uint32_t)draw_at(sp->draw_key ^ GOLDEN, i);
+    if (x->pcd_thr && (uint32_t)(d >> 32) < x->pcd_thr) {
+        q->heading = (uint32_t)draw_at(x->draw_key ^ GOLDEN, i);
         reset_position(q);
-        return sp->k;
+        return x->k;
     }
-    return sp->strip_of[target_row(s, q)];
+    return x->strip_of[target_row(&x->g, q)];
 }
 
 static inline void chunk_range(const sim_t *s, uint32_t c, uint32_t *lo, uint32_t *hi)
@@ -600,12 +616,20 @@ static void classify_job(void *ctx, uint32_t c, uint32_t thread)
     (void)thread;
     sim_t *s = ctx;
     uint32_t lo, hi, nb = s->sp.k + 1;
-    uint32_t *cnt = s->sp.cnt + (size_t)c * nb;
+    uint32_t *restrict cnt = s->sp.cnt + (size_t)c * nb, *restrict bucket = s->order;
+    sim_particle *restrict p = s->p;
+    const classify_ctx x = {.g = geom_of(s),
+                            .strip_of = s->sp.strip_of,
+                            .draw_key = s->sp.draw_key,
+                            .k = s->sp.k,
+                            .pid_thr = s->pid_thr,
+                            .pcd_thr = s->pcd_thr,
+                            .osc = oscillatory(s)};
     memset(cnt, 0, sizeof(uint32_t) * nb);
     chunk_range(s, c, &lo, &hi);
     for (uint32_t i = lo; i < hi; i++) {
-        uint32_t b = classify_one(s, &s->p[i], i);
-        s->order[i] = b;
+        uint32_t b = classify_one(&x, &p[i], i);
+        bucket[i] = b;
         cnt[b]++;
     }
 }
@@ -632,39 +656,67 @@ static void scatter_job(void *ctx, uint32_t c, uint32_t thread)
     (void)thread;
     sim_t *s = ctx;
     uint32_t lo, hi, nb = s->sp.k + 1;
-    uint32_t *pos = s->sp.cnt + (size_t)c * nb;
+    uint32_t *restrict pos = s->sp.cnt + (size_t)c * nb;
+    const uint32_t *restrict bucket = s->order;
+    const sim_particle *restrict p = s->p;
+    sim_particle *restrict to = s->tmp;
     chunk_range(s, c, &lo, &hi);
     for (uint32_t i = lo; i < hi; i++)
-        s->tmp[pos[s->order[i]]++] = s->p[i];
+        to[pos[bucket[i]]++] = p[i];
 }
+
+/* strip_ctx is what moving strip k needs, in locals (see geom). */
+typedef struct {
+    uint8_t *restrict cell;
+    float *restrict trail;
+    uint32_t *restrict vacated; /* where the deferred vacates go */
+    const uint32_t *strip_of;
+    geom g;
+    rng_t rng;
+    size_t S;
+    float dep;
+    uint32_t k, deferred;
+} strip_ctx;
 
 /* strip_one is motor_one's steps 3 to 6 for a particle of strip k (steps 1 and 2 were
  * taken when it was classified). Returns whether it moved. */
-static inline bool strip_one(sim_t *s, rng_t *r, sim_particle *q, uint32_t k, const bool osc)
+static inline bool strip_one(strip_ctx *x, sim_particle *q, const bool osc)
 {
-    strip_plan *sp = &s->sp;
     float nx, ny;
     int tx, ty;
-    aim(s, q, &q->heading, &nx, &ny, &tx, &ty);
-    size_t from = pidx(s, q->x, q->y), to = (size_t)(ty + SIM_BORDER) * s->stride + tx + SIM_BORDER;
-    uint8_t c = land(s->cell, s->trail, to, s->dep);
+    aim(&x->g, q, &q->heading, &nx, &ny, &tx, &ty);
+    size_t from = (q->y + SIM_BORDER) * x->S + q->x + SIM_BORDER;
+    size_t to = (ty + SIM_BORDER) * x->S + tx + SIM_BORDER;
+    uint8_t c = land(x->cell, x->trail, to, x->dep);
     if (c == SIM_FREE) {
-        uint32_t home = sp->strip_of[q->y];
-        if (home == k || home % COLOURS != k % COLOURS)
-            s->cell[from] = SIM_FREE;
+        uint32_t home = x->strip_of[q->y];
+        if (home == x->k || home % COLOURS != x->k % COLOURS)
+            x->cell[from] = SIM_FREE;
         else /* a cell of a strip being processed now: freed when the phase ends */
-            s->order[sp->lo[k] + sp->vacated[k]++] = (uint32_t)from;
+            x->vacated[x->deferred++] = (uint32_t)from;
         q->x = (uint16_t)tx, q->y = (uint16_t)ty;
         q->fx = nx, q->fy = ny;
         return true;
     }
     if (resets(c, osc, to, from)) {
         reset_position(q);
-        q->heading = rng_u32(r);
+        q->heading = rng_u32(&x->rng);
     } else {
         q->fx = nx, q->fy = ny; /* oscillatory and blocked: keep pushing */
     }
     return false;
+}
+
+/* strip_pass is run_strip's loop; osc is a constant at each call, as in motor_pass. */
+static inline __attribute__((always_inline)) uint32_t strip_pass(strip_ctx *x, sim_particle *p,
+                                                                 uint32_t n, const bool osc)
+{
+    uint32_t moves = 0;
+    for (uint32_t i = 0; i < n; i++) {
+        swap_particles(&p[i], &p[i + rng_below(&x->rng, n - i)]);
+        moves += strip_one(x, &p[i], osc);
+    }
+    return moves;
 }
 
 /* run_strip visits strip k's particles in a fresh uniformly random order (forward
@@ -672,17 +724,20 @@ static inline bool strip_one(sim_t *s, rng_t *r, sim_particle *q, uint32_t k, co
 static void run_strip(sim_t *s, uint32_t k)
 {
     strip_plan *sp = &s->sp;
-    rng_t r;
-    rng_seed(&r, sp->strip_key + (uint64_t)k * GOLDEN);
+    strip_ctx x = {.cell = s->cell,
+                   .trail = s->trail,
+                   .vacated = s->order + sp->lo[k],
+                   .strip_of = sp->strip_of,
+                   .g = geom_of(s),
+                   .S = (size_t)s->stride,
+                   .dep = s->dep,
+                   .k = k,
+                   .deferred = 0};
+    rng_seed(&x.rng, sp->strip_key + (uint64_t)k * GOLDEN);
     sim_particle *p = s->p + sp->lo[k];
-    uint32_t n = sp->count[k], moves = 0;
-    const bool osc = oscillatory(s);
-    sp->vacated[k] = 0;
-    for (uint32_t i = 0; i < n; i++) {
-        swap_particles(&p[i], &p[i + rng_below(&r, n - i)]);
-        moves += strip_one(s, &r, &p[i], k, osc);
-    }
-    sp->moves[k] = moves;
+    uint32_t n = sp->count[k];
+    sp->moves[k] = oscillatory(s) ? strip_pass(&x, p, n, true) : strip_pass(&x, p, n, false);
+    sp->vacated[k] = x.deferred;
 }
 
 static void strip_job(void *ctx, uint32_t item, uint32_t thread)
