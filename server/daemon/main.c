@@ -747,10 +747,28 @@ static int replay(physd *d, const options *o)
     recover_cursor *c;
     recover_result r;
     ph_msg m;
+    char save_as[40];
+    snprintf(save_as, sizeof save_as, "replay-%" PRIu64, o->until);
+    int lock = persist_replay_hold(o->replay, d->cfg, o->has_until ? save_as : NULL, &m);
+    if (lock == -2) {
+        fprintf(stderr, "physarumd: --replay %s: %s\n", o->replay, m.text);
+        return 2;
+    }
     ph_err e = recover_begin(d, o->replay, &ro, &c, &r, &m);
     if (e || !c) {
         fprintf(stderr, "physarumd: --replay %s: %s\n", o->replay,
                 e ? m.text : "no snapshot and no journal there: nothing was recorded");
+        if (lock >= 0)
+            close(lock);
+        return 2;
+    }
+    uint64_t first = sim_step_count(world_sim(d->world));
+    if (o->has_until && first > o->until) {
+        fprintf(stderr, "physarumd: --replay %s: the recording begins at step %" PRIu64
+                ", after --until %" PRIu64 "\n", o->replay, first, o->until);
+        recover_finish(c, &r);
+        if (lock >= 0)
+            close(lock);
         return 2;
     }
     signal(SIGINT, on_signal);
@@ -790,10 +808,17 @@ static int replay(physd *d, const options *o)
              r.steps, r.stopped ? "; " : "", r.stopped ? r.why.text : "");
     if (d->tele)
         tele_status(d->tele, d, sc.steps_per_s);
-    if (!rc && o->has_until)
+    if (!rc && o->has_until && sim_step_count(sim) < o->until && !stop_requested) {
+        log_error("the recording ends at step %" PRIu64 ", before --until %" PRIu64
+                  ": nothing saved", sim_step_count(sim), o->until);
+        rc = 1;
+    } else if (!rc && o->has_until && !stop_requested) {
         rc = save_replayed(d, o->replay);
+    }
     tele_destroy(d->tele);
     d->tele = NULL;
+    if (lock >= 0)
+        close(lock);
     return rc ? rc : (r.refused ? 1 : 0);
 }
 

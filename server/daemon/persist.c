@@ -270,11 +270,21 @@ ph_err persist_read_file(const char *path, uint8_t **data, snap_file *f, ph_msg 
     return PH_OK;
 }
 
+/* create_new creates path as a new file of ours: whatever is there is removed first
+ * (unlink takes away a symlink, not what it points to), and O_EXCL | O_NOFOLLOW refuse
+ * anything planted between the two, so a write never goes through a link. */
+static int create_new(const char *path)
+{
+    if (unlink(path) != 0 && errno != ENOENT)
+        return -1;
+    return open(path, O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0600);
+}
+
 ph_err persist_write_file(const char *path, const snap_buf *b, ph_msg *msg)
 {
     char tmp[CFG_PATH_MAX + 80];
     snprintf(tmp, sizeof tmp, "%s.tmp", path);
-    int fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+    int fd = create_new(tmp);
     const char *step = fd < 0 ? "create" : !write_all(fd, b->p, b->len, 0) ? "write"
                                           : fsync(fd) != 0                 ? "fsync"
                                                                            : NULL;
@@ -639,7 +649,7 @@ static int open_journal(persist_t *p, const physd *d, uint64_t g, bool continues
 {
     char path[CFG_PATH_MAX + 64];
     gen_path(p, "journal", g, "log", path, sizeof path);
-    int fd = open(path, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
+    int fd = create_new(path);
     if (fd < 0)
         return -1;
     journal_header h = {g, world_ticks(d->world), sim_step_count(world_sim(d->world)),
@@ -808,15 +818,28 @@ void persist_tick(physd *d, double now)
 
 /* ---- opening and closing ------------------------------------------------------------- */
 
-/* make_dir creates dir (mode 0700) unless it exists as a directory. */
+/* make_dir creates dir (mode 0700) unless it exists as a directory. One that other users
+ * may write to is refused: they could plant links or files where snapshots and journals
+ * go (the daemon often runs as root), as sshd refuses a writable ~/.ssh. */
 static ph_err make_dir(const char *dir, ph_msg *msg)
 {
     struct stat st;
     if (mkdir(dir, 0700) != 0 && errno != EEXIST)
         return ph_fail(msg, PH_EIO, "cannot create the data directory \"%s\": %s", dir,
                        strerror(errno));
+    if (lstat(dir, &st) == 0 && S_ISLNK(st.st_mode) && stat(dir, &st) != 0)
+        return ph_fail(msg, PH_EIO, "the data directory \"%s\" is a dangling link", dir);
     if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode))
         return ph_fail(msg, PH_EIO, "the data directory \"%s\" is not a directory", dir);
+    if (st.st_mode & (S_IWGRP | S_IWOTH))
+        return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" is writable by %s (mode %04o): "
+                       "make it the daemon user's alone (chmod go-w)", dir,
+                       st.st_mode & S_IWOTH ? "every user" : "its group",
+                       (unsigned)(st.st_mode & 07777));
+    if (st.st_uid != geteuid() && st.st_uid != 0)
+        return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" belongs to uid %u, neither the "
+                       "daemon's user (uid %u) nor root: its owner could plant links in it", dir,
+                       (unsigned)st.st_uid, (unsigned)geteuid());
     return PH_OK;
 }
 
@@ -841,7 +864,7 @@ static ph_err lock_dir(persist_t *p, ph_msg *msg)
 {
     char path[CFG_PATH_MAX + 16];
     snprintf(path, sizeof path, "%s/lock", p->dir);
-    p->lock_fd = open(path, O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+    p->lock_fd = open(path, O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0600);
     if (p->lock_fd < 0)
         return ph_fail(msg, PH_EIO, "cannot open \"%s\": %s", path, strerror(errno));
     if (flock(p->lock_fd, LOCK_EX | LOCK_NB) != 0)
@@ -1071,11 +1094,12 @@ static void name_path(const persist_t *p, const char *name, char *out, size_t ca
         snprintf(out, cap, "%s/saved/%s.snap", p->dir, name);
 }
 
-/* count_saved counts the saved snapshots, and whether one called name is among them. */
-static size_t count_saved(const persist_t *p, const char *name, bool *exists)
+/* count_saved_in counts the saved snapshots of data directory data, and whether one
+ * called name is among them. */
+static size_t count_saved_in(const char *data, const char *name, bool *exists)
 {
     char dir[CFG_PATH_MAX + 16];
-    snprintf(dir, sizeof dir, "%s/saved", p->dir);
+    snprintf(dir, sizeof dir, "%s/saved", data);
     DIR *dd = opendir(dir);
     size_t n = 0, len = strlen(name);
     struct dirent *e;
@@ -1090,6 +1114,39 @@ static size_t count_saved(const persist_t *p, const char *name, bool *exists)
     if (dd)
         closedir(dd);
     return n;
+}
+
+static size_t count_saved(const persist_t *p, const char *name, bool *exists)
+{
+    return count_saved_in(p->dir, name, exists);
+}
+
+int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, ph_msg *msg)
+{
+    char path[CFG_PATH_MAX + 16];
+    snprintf(path, sizeof path, "%s/lock", dir);
+    /* Read-only: a directory no daemon ever used has no lock, and a replay makes none. */
+    int fd = open(path, O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
+    if (fd < 0 && errno != ENOENT) {
+        ph_fail(msg, PH_EIO, "cannot open \"%s\": %s", path, strerror(errno));
+        return -2;
+    }
+    if (fd >= 0 && flock(fd, LOCK_SH | LOCK_NB) != 0) {
+        close(fd);
+        ph_fail(msg, PH_ESTATE, "the data directory \"%s\" is in use by a running physarumd, "
+                "which may rotate away what the replay reads: stop it, or replay a copy "
+                "(cp -a)", dir);
+        return -2;
+    }
+    bool exists;
+    if (save_as && count_saved_in(dir, save_as, &exists) >= cfg->max_saved && !exists) {
+        if (fd >= 0)
+            close(fd);
+        ph_fail(msg, PH_ELIMIT, "%u snapshots are saved in \"%s/saved\" "
+                "(persistence.max_saved): --until would save one more", cfg->max_saved, dir);
+        return -2;
+    }
+    return fd;
 }
 
 /* too_soon refuses a save or load within persistence.save_interval_s of the last one:

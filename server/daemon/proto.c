@@ -298,10 +298,18 @@ ph_err proto_get_str(const msgpack_object *map, const char *key, bool required, 
     const msgpack_object *o = proto_field(map, key);
     if (!o)
         return absent(key, required, e);
-    if (!proto_obj_str(o, out, cap))
-        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a string of at most %zu bytes", key,
+    if (proto_obj_str(o, out, cap))
+        return PH_OK;
+    /* Say which of the three it is: a type, a length or a byte. */
+    if (o->type != MSGPACK_OBJECT_STR && o->type != MSGPACK_OBJECT_BIN)
+        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a string", key);
+    const char *p = o->type == MSGPACK_OBJECT_STR ? o->via.str.ptr : o->via.bin.ptr;
+    size_t n = o->type == MSGPACK_OBJECT_STR ? o->via.str.size : o->via.bin.size;
+    if (n >= cap)
+        return proto_fail(e, PH_ERANGE, key, "field '%s' is %zu bytes, at most %zu", key, n,
                           cap - 1);
-    return PH_OK;
+    return proto_fail(e, PH_EINVAL, key, "field '%s' holds a NUL byte (at byte %zu)", key,
+                      (size_t)((const char *)memchr(p, 0, n) - p));
 }
 
 ph_err proto_get_num(const msgpack_object *map, const char *key, bool required, double lo,

@@ -721,11 +721,28 @@ static ph_err load_rest(const world_t *w, const snap_file *f, model *m, ph_msg *
     return snap_done(&r, msg);
 }
 
+/* within_limits holds a snapshot to the limits commands are held to: a file is input too,
+ * and a hand-made one with 100,000 lights made one step take 22 s. The header's counts are
+ * checked here, before anything is built; sim_load checks that the sections agree. */
+static ph_err within_limits(const world_t *w, const snap_file *f, ph_msg *msg)
+{
+    if (f->h.stimuli > w->cfg->max_stimuli)
+        return ph_fail(msg, PH_ELIMIT, "it holds %u stimuli, more than this config's max_stimuli "
+                       "(%u)", f->h.stimuli, w->cfg->max_stimuli);
+    if (f->h.particles > w->cfg->max_particles)
+        return ph_fail(msg, PH_ELIMIT, "it holds %u particles, more than this config's "
+                       "max_particles (%u)", f->h.particles, w->cfg->max_particles);
+    return PH_OK;
+}
+
 ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
 {
     model fresh = w->m;
     fresh.blobs = NULL;
-    ph_err e = sim_load(f, &fresh.sim, msg);
+    ph_err e = within_limits(w, f, msg);
+    if (e)
+        return e;
+    e = sim_load(f, &fresh.sim, msg);
     if (!e && (e = sim_set_pool(fresh.sim, w->pool, msg)))
         sim_destroy(fresh.sim);
     if (!e)

@@ -351,6 +351,15 @@ class BadInput(unittest.TestCase):
         self.refused("wrong_type", "value", cmd="set", name="oscillatory", value="yes")
         self.refused("wrong_type", "points", cmd="irradiate", shape="polygon", points=[[1], [2], [3]])
 
+    def test_string_fields_say_what_is_wrong(self):
+        # a string field refused names the fault: its type, its length or a NUL byte
+        self.refused("wrong_type", "name", cmd="save", name=7)
+        self.refused("out_of_range", "name", cmd="save", name="n" * 600)
+        r = self.d.call(cmd="save", name="a\x00b")
+        self.assertEqual((r["error"], r["field"]), ("invalid_argument", "name"), r)
+        self.assertIn("NUL byte (at byte 1)", r["message"], r)
+        self.refused("invalid_argument", "name", cmd="get", name="SA\x00x")
+
     def test_nan_infinity_coordinates_sizes_counts(self):
         self.refused("out_of_range", "x", cmd="attract", x=float("nan"), y=1)
         self.refused("out_of_range", "y", cmd="attract", x=1, y=float("-inf"))

@@ -41,7 +41,7 @@ import harness  # noqa: E402
 from harness import Client  # noqa: E402
 
 BUILD = sys.argv[1]
-PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "disk"]
+PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "hostile", "disk"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -609,6 +609,88 @@ def part_replay(tmp):
           other.text()[-300:])
     d.stop()
     print("replay: the same hashes as live, at a step and at the end", flush=True)
+
+
+# ---- part 6: hostile files ----------------------------------------------------------------
+
+def part_hostile(tmp):
+    print("hostile: snapshots over the limits, planted links, open directories", flush=True)
+    data = os.path.join(tmp, "hs")
+    d = Run(small(data, mode="lockstep"), tmp)
+    for k in range(3):
+        assert d.call(cmd="attract", x=10 + 10 * k, y=10)["ok"]
+    check(d.call(cmd="save", name="three")["ok"], "save three")
+    d.stop()
+    snap = os.path.join(data, "saved", "three.snap")
+    # a snapshot holding more stimuli than this config's max_stimuli is refused at once,
+    # by --restore and by load, changing nothing
+    tight = small(mode="lockstep", extra={"commands": {"max_stimuli": 2}})
+    r = Run(tight, tmp, ["--restore", snap, "--ignore-config-hash"], expect_fail=True)
+    check(r.proc.returncode == 2 and "3 stimuli, more than this config's max_stimuli (2)"
+          in r.text(), "--restore over max_stimuli: rc %s, %s" % (r.proc.returncode,
+                                                                 r.text()[-300:]))
+    data2 = os.path.join(tmp, "hs2")
+    cfg2 = small(data2, mode="lockstep", extra={"commands": {"max_stimuli": 2}})
+    d = Run(cfg2, tmp)
+    shutil.copy(snap, os.path.join(data2, "saved", "three.snap"))
+    h0 = d.call(cmd="status", hash=True)["state_hash"]
+    r = d.call(cmd="load", name="three", ignore_config_hash=True)
+    check(not r["ok"] and r["error"] == "limit_exceeded" and "max_stimuli" in r["message"],
+          "load over max_stimuli: %s" % r)
+    check(d.call(cmd="status", hash=True)["state_hash"] == h0, "a refused load changed the state")
+    few = small(mode="lockstep", extra={"commands": {"max_particles": 500}})
+    few["setup"][0]["n"] = 100
+    r = Run(few, tmp, ["--restore", snap, "--ignore-config-hash"], expect_fail=True)
+    check(r.proc.returncode == 2 and "600 particles, more than this config's max_particles "
+          "(500)" in r.text(), "--restore over max_particles: %s" % r.text()[-300:])
+    # a link planted where a save writes its temporary: the save writes its own file, and
+    # what the link points at is untouched
+    victim = os.path.join(tmp, "victim")
+    with open(victim, "w") as f:
+        f.write("precious\n")
+    os.symlink(victim, os.path.join(data2, "saved", "planted.snap.tmp"))
+    r = d.call(cmd="save", name="planted")
+    check(r["ok"], "save next to a planted link: %s" % r)
+    check(open(victim).read() == "precious\n", "the save wrote through a planted link")
+    check(not os.path.islink(os.path.join(data2, "saved", "planted.snap")),
+          "the saved snapshot is a file of its own")
+    # the same for the next generation's journal, planted before a rotation
+    gens = sorted(f for f in os.listdir(data2) if f.startswith("journal-"))
+    nxt = int(gens[-1][8:18]) + 1
+    os.symlink(victim, os.path.join(data2, "journal-%010d.log" % nxt))
+    assert d.call(cmd="step", n=3100)["ok"]  # past snapshot_every_steps: a new generation
+    time.sleep(0.5)
+    check(open(victim).read() == "precious\n", "the journal wrote through a planted link")
+    st = d.call(cmd="status")
+    check(st["ok"], "the daemon still serves: %s" % st)
+    d.stop()
+    # a data directory other users may write to is refused, naming the remedy
+    for mode, who in ((0o777, "every user"), (0o770, "its group")):
+        os.chmod(data2, mode)
+        r = Run(cfg2, tmp, expect_fail=True)
+        check(r.proc.returncode == 2 and ("writable by %s (mode %04o)" % (who, mode)) in r.text()
+              and "chmod go-w" in r.text(), "mode %o: %s" % (mode, r.text()[-300:]))
+    os.chmod(data2, 0o700)
+    # --replay: not of a directory a daemon is writing, not past the recording's end,
+    # and not over max_saved
+    d = Run(cfg2, tmp)
+    step = d.call(cmd="step", n=20)["step"]
+    r = Run(cfg2, tmp, ["--replay", data2, "--rate", "0"], expect_fail=True)
+    check(r.proc.returncode == 2 and "in use by a running physarumd" in r.text(),
+          "--replay of a directory in use: %s" % r.text()[-300:])
+    d.stop()
+    r = Run(cfg2, tmp, ["--replay", data2, "--rate", "0", "--until",
+                                str(step + 1000)], expect_fail=True)
+    check(r.proc.returncode == 1 and ("the recording ends at step %d, before --until %d"
+                                      % (step, step + 1000)) in r.text() and
+          not os.path.exists(os.path.join(data2, "saved", "replay-%d.snap" % (step + 1000))),
+          "--until past the end: rc %s, %s" % (r.proc.returncode, r.text()[-300:]))
+    full = small(data2, mode="lockstep", extra={"commands": {"max_stimuli": 2},
+                                                "persistence": {"max_saved": 2}})  # 2 saved
+    r = Run(full, tmp, ["--replay", data2, "--rate", "0", "--until", "5"], expect_fail=True)
+    check(r.proc.returncode == 2 and "max_saved" in r.text(),
+          "--until over max_saved: rc %s, %s" % (r.proc.returncode, r.text()[-300:]))
+    print("hostile: limits, links, open directories and replays refused", flush=True)
 
 
 # ---- part 4: a full disk ------------------------------------------------------------------
