@@ -16,7 +16,9 @@ set_tests_properties(adversary.cpu PROPERTIES TIMEOUT 120 LABELS adversary)
 add_test(NAME adversary.bounds
          COMMAND ${CMAKE_SOURCE_DIR}/tests/integration/netns_run.sh /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/bounds_test.py ${CMAKE_BINARY_DIR})
-set_tests_properties(adversary.bounds PROPERTIES TIMEOUT 180 LABELS adversary)
+# It runs alone: its bound is a 20 ms p99 on a 2-core machine, and beside another test's
+# processes (ctest -j2) it twice measured the neighbour instead (20.22 ms).
+set_tests_properties(adversary.bounds PROPERTIES TIMEOUT 180 LABELS adversary RUN_SERIAL TRUE)
 
 # adversary.spoof (issue 10): hostile LCM telemetry, published with the real transport by
 # lcm_spoof, against ctl watch, free-running steer and live snap: none crashes, none grows
