@@ -58,6 +58,15 @@ typedef struct {
     uint64_t draw_key, strip_key;
     uint32_t chunks;
     uint32_t top; /* where the particles of the strip holding row 0 begin, after a step */
+    uint32_t first; /* the chunk holding top: the pool's item 0 (see chunk_of) */
+    /* This step's regions (plan_regions): region r is the strips [from[r], from[r + 1])
+     * in lattice order from the one holding row 0, the particles [at[r], at[r + 1])
+     * counted from top round the array, and the rows [row[r], row[r + 1]). */
+    uint32_t regions;
+    uint32_t from[POOL_MAX_THREADS + 1], at[POOL_MAX_THREADS + 1];
+    int row[POOL_MAX_THREADS + 1];
+    uint64_t planned_step; /* the step the regions were planned for, with ... */
+    uint32_t planned_n, planned_threads; /* ... this many particles and threads */
 } strip_plan;
 
 struct sim {
@@ -611,10 +620,21 @@ static inline void chunk_range(const sim_t *s, uint32_t c, uint32_t *lo, uint32_
     *hi = (uint32_t)((uint64_t)s->n * (c + 1) / s->sp.chunks);
 }
 
-static void classify_job(void *ctx, uint32_t c, uint32_t thread)
+/* chunk_of maps the pool's items onto chunks from the one holding row 0's particles, as
+ * sense_job does: the caller (items from the front) then sorts the particles of the rows
+ * from 0 down that it moved, sensed and diffused in the step before, and a worker (items
+ * from the back) those from the last row up, so each finds them in its own cache. Which
+ * thread sorts a chunk changes nothing: each chunk's places are its own (place_buckets). */
+static inline uint32_t chunk_of(const sim_t *s, uint32_t item)
+{
+    return (item + s->sp.first) % s->sp.chunks;
+}
+
+static void classify_job(void *ctx, uint32_t item, uint32_t thread)
 {
     (void)thread;
     sim_t *s = ctx;
+    uint32_t c = chunk_of(s, item);
     uint32_t lo, hi, nb = s->sp.k + 1;
     uint32_t *restrict cnt = s->sp.cnt + (size_t)c * nb, *restrict bucket = s->order;
     sim_particle *restrict p = s->p;
@@ -651,10 +671,11 @@ static void place_buckets(sim_t *s)
     }
 }
 
-static void scatter_job(void *ctx, uint32_t c, uint32_t thread)
+static void scatter_job(void *ctx, uint32_t item, uint32_t thread)
 {
     (void)thread;
     sim_t *s = ctx;
+    uint32_t c = chunk_of(s, item);
     uint32_t lo, hi, nb = s->sp.k + 1;
     uint32_t *restrict pos = s->sp.cnt + (size_t)c * nb;
     const uint32_t *restrict bucket = s->order;
@@ -740,20 +761,83 @@ static void run_strip(sim_t *s, uint32_t k)
     sp->vacated[k] = x.deferred;
 }
 
-static void strip_job(void *ctx, uint32_t item, uint32_t thread)
+/* ---- regions: one part of the lattice per thread, for every stage of a step ----------
+ *
+ * On this project's VMs a cache line written by one core costs the other 200 ns or more
+ * to read (a line's round trip between two threads: 370 to 440 ns), so what decides the
+ * speed of a step on two threads is whether each stage finds its data where the stage
+ * before left it. The strips scheduler therefore cuts each step once into regions, one
+ * per thread, of about equal particles, on strip boundaries, and gives region r to the
+ * pool as item r in every stage: the strips of each colour (region_job), the sensory
+ * stage's particles and diffusion's rows. The pool's caller takes items from the front
+ * and a worker from the back, so the same thread tends to take the same region in every
+ * stage (any thread may run any item: the bits never depend on it). */
+
+/* plan_regions cuts this step's strips into one region per pool thread. */
+static void plan_regions(sim_t *s)
 {
-    (void)thread;
-    sim_t *s = ctx;
-    run_strip(s, s->sp.list[item]);
+    strip_plan *sp = &s->sp;
+    uint32_t t = pool_threads(step_pool(s)), top = sp->strip_of[0], total = 0;
+    t = t < sp->k ? t : sp->k;
+    for (uint32_t k = 0; k < sp->k; k++)
+        total += sp->count[k];
+    uint32_t r = 0, sum = 0;
+    sp->from[0] = 0, sp->at[0] = 0;
+    for (uint32_t j = 0; j < sp->k && r + 1 < t; j++) {
+        /* Region r + 1 begins at the first strip past (r + 1) / t of the particles. */
+        if ((uint64_t)sum * t >= (uint64_t)total * (r + 1) && j > sp->from[r])
+            r++, sp->from[r] = j, sp->at[r] = sum;
+        sum += sp->count[(top + j) % sp->k];
+    }
+    sp->regions = r + 1;
+    sp->from[sp->regions] = sp->k, sp->at[sp->regions] = s->n;
+    /* Rows: a region's strips run down from row 0, but the strip holding row 0 also holds
+     * the last rows (strips are cut from the step's offset), which go to the last region. */
+    int y = 0;
+    sp->row[0] = 0;
+    for (uint32_t q = 1; q < sp->regions; q++) {
+        while (y < s->h && (sp->strip_of[y] + sp->k - top) % sp->k < sp->from[q])
+            y++;
+        sp->row[q] = y;
+    }
+    sp->row[sp->regions] = s->h;
+    sp->planned_step = s->step, sp->planned_n = s->n;
+    sp->planned_threads = pool_threads(step_pool(s));
 }
 
-/* run_colour moves the strips of one colour, then frees the cells their movers left in
- * each other's strips. The strips go to the pool in lattice order from row 0 (strip
- * numbers start at the step's offset), not largest first: the caller takes them from the
- * top and a worker from the bottom (pool.c), so each keeps to its own part of the blob,
- * whose cells stay in its core's cache; they meet where the work splits evenly. Only
- * occupied strips are items. The order they run in changes nothing: a colour's strips
- * touch disjoint cells. */
+/* regions_fresh: whether the regions were planned for this step's particles (the
+ * sensory and diffusion stages run alone in tests, and particles come and go between
+ * steps; stale regions would cost only speed, but a count that no longer fits must not
+ * be used). */
+static bool regions_fresh(const sim_t *s)
+{
+    return s->sched == SIM_SCHED_STRIPS && s->sp.planned_step == s->step &&
+           s->sp.planned_n == s->n && s->sp.planned_threads == pool_threads(step_pool(s));
+}
+
+typedef struct {
+    sim_t *s;
+    uint32_t colour;
+} colour_ctx;
+
+/* region_job moves the occupied strips of one colour in region `item`, in lattice order. */
+static void region_job(void *ctx, uint32_t item, uint32_t thread)
+{
+    (void)thread;
+    const colour_ctx *x = ctx;
+    sim_t *s = x->s;
+    const strip_plan *sp = &s->sp;
+    uint32_t top = sp->strip_of[0];
+    for (uint32_t j = sp->from[item]; j < sp->from[item + 1]; j++) {
+        uint32_t k = (top + j) % sp->k;
+        if (k % COLOURS == x->colour && sp->count[k])
+            run_strip(s, k);
+    }
+}
+
+/* run_colour moves the strips of one colour, region by region (see "regions"), then
+ * frees the cells their movers left in each other's strips. The order they run in
+ * changes nothing: a colour's strips touch disjoint cells. */
 static void run_colour(sim_t *s, uint32_t colour)
 {
     strip_plan *sp = &s->sp;
@@ -763,7 +847,8 @@ static void run_colour(sim_t *s, uint32_t colour)
         if (k % COLOURS == colour && sp->count[k])
             sp->list[m++] = k;
     }
-    pool_run(step_pool(s), strip_job, s, m);
+    colour_ctx x = {s, colour};
+    pool_run(step_pool(s), region_job, &x, sp->regions);
     for (uint32_t i = 0; i < m; i++) {
         uint32_t k = sp->list[i];
         for (uint32_t v = 0; v < sp->vacated[k]; v++)
@@ -781,8 +866,10 @@ static void motor_strips(sim_t *s)
     sp->chunks = t == 1 ? 1 : 4 * t;
     if (sp->chunks > MAX_CHUNKS)
         sp->chunks = MAX_CHUNKS;
+    sp->first = s->n ? (uint32_t)((uint64_t)(sp->top % s->n) * sp->chunks / s->n) : 0;
     pool_run(step_pool(s), classify_job, s, sp->chunks);
     place_buckets(s);
+    plan_regions(s);
     pool_run(step_pool(s), scatter_job, s, sp->chunks);
     sim_particle *tmp = s->p;
     s->p = s->tmp, s->tmp = tmp;
@@ -945,6 +1032,7 @@ typedef struct {
     uint32_t pieces;
     uint64_t key; /* the strips scheduler's random turns: particle i's is draw_at(key, i) */
     uint32_t base; /* the first particle of piece 0 (pieces go round the array) */
+    bool regions;  /* the pieces are the strips scheduler's regions */
 } sense_ctx;
 
 static void sense_range(sim_t *s, const sense_ctx *x, uint32_t lo, uint32_t hi)
@@ -970,9 +1058,13 @@ static void sense_job(void *ctx, uint32_t c, uint32_t thread)
     (void)thread;
     const sense_ctx *x = ctx;
     sim_t *s = x->s;
-    uint32_t n = s->n, base = x->base;
-    uint32_t lo = base + (uint32_t)((uint64_t)n * c / x->pieces);
-    uint32_t hi = base + (uint32_t)((uint64_t)n * (c + 1) / x->pieces);
+    uint32_t n = s->n, base = x->base, lo, hi;
+    if (x->regions) { /* the strips scheduler's region c (see "regions") */
+        lo = base + s->sp.at[c], hi = base + s->sp.at[c + 1];
+    } else {
+        lo = base + (uint32_t)((uint64_t)n * c / x->pieces);
+        hi = base + (uint32_t)((uint64_t)n * (c + 1) / x->pieces);
+    }
     if (lo >= n)
         sense_range(s, x, lo - n, hi - n);
     else if (hi > n)
@@ -1001,7 +1093,10 @@ void sim_stage_sensory(sim_t *s)
         }
     } else {
         sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0,
-                       s->sched == SIM_SCHED_STRIPS && s->n ? s->sp.top % s->n : 0};
+                       s->sched == SIM_SCHED_STRIPS && s->n ? s->sp.top % s->n : 0,
+                       regions_fresh(s)};
+        if (x.regions)
+            x.pieces = s->sp.regions;
         pool_run(step_pool(s), sense_job, &x, x.pieces);
     }
 }
@@ -1211,6 +1306,7 @@ DIFFUSE_CLONES static void diffuse(const sim_t *s, int y0, int y1, float *scratc
 typedef struct {
     sim_t *s;
     uint32_t bands;
+    bool regions; /* the bands are the strips scheduler's regions' rows */
 } diffuse_ctx;
 
 /* diffuse_job diffuses band c of rows, with the rolling buffer of its thread: a cell's
@@ -1220,6 +1316,8 @@ static void diffuse_job(void *ctx, uint32_t c, uint32_t thread)
     const diffuse_ctx *x = ctx;
     const sim_t *s = x->s;
     int y0 = (int)((int64_t)s->h * c / x->bands), y1 = (int)((int64_t)s->h * (c + 1) / x->bands);
+    if (x->regions)
+        y0 = s->sp.row[c], y1 = s->sp.row[c + 1];
     diffuse(s, y0, y1, s->rowsum + (size_t)3 * s->w * thread);
 }
 
@@ -1227,7 +1325,9 @@ static void diffuse_step(sim_t *s)
 {
     if (s->par.periodic)
         wrap_ring(s, s->trail);
-    diffuse_ctx x = {s, pool_threads(step_pool(s))};
+    diffuse_ctx x = {s, pieces(s, (uint32_t)s->h / 8), regions_fresh(s)};
+    if (x.regions)
+        x.bands = s->sp.regions;
     pool_run(step_pool(s), diffuse_job, &x, x.bands);
     float *tmp = s->trail;
     s->trail = s->next;
