@@ -784,10 +784,12 @@ static void plan_regions(sim_t *s)
     uint32_t r = 0, sum = 0;
     sp->from[0] = 0, sp->at[0] = 0;
     for (uint32_t j = 0; j < sp->k && r + 1 < t; j++) {
-        /* Region r + 1 begins at the first strip past (r + 1) / t of the particles. */
-        if ((uint64_t)sum * t >= (uint64_t)total * (r + 1) && j > sp->from[r])
+        /* Region r + 1 begins at the strip that holds the (r + 1) / t point of the
+         * particles if most of the strip lies past it (else at the strip after it). */
+        uint32_t c = sp->count[(top + j) % sp->k];
+        if ((2 * (uint64_t)sum + c) * t >= 2 * (uint64_t)total * (r + 1) && j > sp->from[r])
             r++, sp->from[r] = j, sp->at[r] = sum;
-        sum += sp->count[(top + j) % sp->k];
+        sum += c;
     }
     sp->regions = r + 1;
     sp->from[sp->regions] = sp->k, sp->at[sp->regions] = s->n;
