@@ -2041,10 +2041,7 @@ static ph_err load_stimuli(const snap_file *f, sim_t *s, ph_msg *msg)
     snap_reader r;
     ph_err e = snap_section_reader(f, "STIM", &r, msg);
     if (!e)
-        e = stim_load(s->stim, &r, msg);
-    if (!e && stim_count(s->stim) != f->h.stimuli)
-        e = snap_fail(&r, msg, "%u stimuli, the header says %u", stim_count(s->stim),
-                      f->h.stimuli);
+        e = stim_load(s->stim, &r, f->h.stimuli, msg);
     return e ? e : snap_done(&r, msg);
 }
 

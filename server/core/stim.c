@@ -434,11 +434,15 @@ static ph_err restore(stim_store *s, const stim_t *st)
     return PH_OK;
 }
 
-ph_err stim_load(stim_store *s, snap_reader *r, ph_msg *msg)
+ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, ph_msg *msg)
 {
     uint32_t base = snap_get_u32(r), next = snap_get_u32(r), n = snap_get_u32(r);
     if (r->bad)
         return snap_done(r, msg);
+    /* Before anything is built: each stimulus may hold a footprint of the whole lattice,
+     * and the count the caller checked against its limits is the header's. */
+    if (n != count)
+        return snap_fail(r, msg, "%u stimuli, the header says %u", n, count);
     if (s->n || base > UINT32_MAX / 2 || next <= base || n > next - base - 1)
         return snap_fail(r, msg, "id base %u, next id %u and %u stimuli do not fit together", base,
                          next, n);

@@ -611,7 +611,8 @@ static ph_err h_set(call *c)
         for (uint32_t i = 0; i < many->via.map.size; i++) {
             double v;
             if (!proto_obj_str(&many->via.map.ptr[i].key, name, sizeof name))
-                return proto_fail(c->e, PH_ETYPE, "params", "parameter names are strings");
+                return proto_str_refused(c->e, "params", "a parameter name",
+                                         &many->via.map.ptr[i].key, sizeof name);
             if ((err = param_value(c, name, &many->via.map.ptr[i].val, &v)))
                 return err;
             if ((err = params_set(&p, name, v, &m)))
@@ -853,9 +854,14 @@ static ph_err check_batch(call *c, const msgpack_object *list)
         char cmd[32];
         if (q->type != MSGPACK_OBJECT_MAP)
             return proto_fail(c->e, PH_ETYPE, "commands", "commands[%u] must be a request map", i);
-        if (!(name = proto_field(q, "cmd")) || !proto_obj_str(name, cmd, sizeof cmd))
+        if (!(name = proto_field(q, "cmd")))
             return proto_fail(c->e, PH_EMISSING, "commands",
                               "commands[%u] needs \"cmd\", the command's name", i);
+        if (!proto_obj_str(name, cmd, sizeof cmd)) {
+            char label[40];
+            snprintf(label, sizeof label, "commands[%u].cmd", i);
+            return proto_str_refused(c->e, "commands", label, name, sizeof cmd);
+        }
         if (!find_command(cmd))
             return proto_fail(c->e, PH_EUNKNOWN, "commands", "commands[%u]: unknown command '%s'",
                               i, cmd);

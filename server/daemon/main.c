@@ -808,11 +808,12 @@ static int replay(physd *d, const options *o)
              r.steps, r.stopped ? "; " : "", r.stopped ? r.why.text : "");
     if (d->tele)
         tele_status(d->tele, d, sc.steps_per_s);
-    if (!rc && o->has_until && sim_step_count(sim) < o->until && !stop_requested) {
-        log_error("the recording ends at step %" PRIu64 ", before --until %" PRIu64
-                  ": nothing saved", sim_step_count(sim), o->until);
+    if (!rc && o->has_until && sim_step_count(sim) < o->until) {
+        log_error("%s at step %" PRIu64 ", before --until %" PRIu64 ": nothing saved",
+                  stop_requested ? "interrupted" : "the recording ends", sim_step_count(sim),
+                  o->until);
         rc = 1;
-    } else if (!rc && o->has_until && !stop_requested) {
+    } else if (!rc && o->has_until) {
         rc = save_replayed(d, o->replay);
     }
     tele_destroy(d->tele);

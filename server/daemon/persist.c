@@ -818,29 +818,75 @@ void persist_tick(physd *d, double now)
 
 /* ---- opening and closing ------------------------------------------------------------- */
 
-/* make_dir creates dir (mode 0700) unless it exists as a directory. One that other users
- * may write to is refused: they could plant links or files where snapshots and journals
- * go (the daemon often runs as root), as sshd refuses a writable ~/.ssh. */
-static ph_err make_dir(const char *dir, ph_msg *msg)
+/* trusted: whether a file of owner uid can be trusted not to be turned against the
+ * daemon: its own user's, or root's. */
+static bool trusted(uid_t uid)
+{
+    return uid == geteuid() || uid == 0;
+}
+
+/* check_dir refuses a data directory (or its saved/) that other users could plant links
+ * or files in, where snapshots and journals go (the daemon often runs as root), as sshd
+ * refuses a writable ~/.ssh: one writable by its group or every user, one of another
+ * owner than the daemon's user or root, or a symbolic link of such an owner (which it
+ * could point anywhere). */
+static ph_err check_dir(const char *dir, ph_msg *msg)
 {
     struct stat st;
-    if (mkdir(dir, 0700) != 0 && errno != EEXIST)
-        return ph_fail(msg, PH_EIO, "cannot create the data directory \"%s\": %s", dir,
+    if (lstat(dir, &st) != 0)
+        return ph_fail(msg, PH_EIO, "cannot read the data directory \"%s\": %s", dir,
                        strerror(errno));
-    if (lstat(dir, &st) == 0 && S_ISLNK(st.st_mode) && stat(dir, &st) != 0)
+    if (S_ISLNK(st.st_mode) && !trusted(st.st_uid))
+        return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" is a symbolic link of uid %u, "
+                       "neither the daemon's user (uid %u) nor root: it could point anywhere",
+                       dir, (unsigned)st.st_uid, (unsigned)geteuid());
+    if (S_ISLNK(st.st_mode) && stat(dir, &st) != 0)
         return ph_fail(msg, PH_EIO, "the data directory \"%s\" is a dangling link", dir);
-    if (stat(dir, &st) != 0 || !S_ISDIR(st.st_mode))
+    if (!S_ISDIR(st.st_mode))
         return ph_fail(msg, PH_EIO, "the data directory \"%s\" is not a directory", dir);
     if (st.st_mode & (S_IWGRP | S_IWOTH))
         return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" is writable by %s (mode %04o): "
                        "make it the daemon user's alone (chmod go-w)", dir,
                        st.st_mode & S_IWOTH ? "every user" : "its group",
                        (unsigned)(st.st_mode & 07777));
-    if (st.st_uid != geteuid() && st.st_uid != 0)
+    if (!trusted(st.st_uid))
         return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" belongs to uid %u, neither the "
                        "daemon's user (uid %u) nor root: its owner could plant links in it", dir,
                        (unsigned)st.st_uid, (unsigned)geteuid());
     return PH_OK;
+}
+
+/* make_dir creates dir (mode 0700) unless it exists, and checks it (check_dir). */
+static ph_err make_dir(const char *dir, ph_msg *msg)
+{
+    if (mkdir(dir, 0700) != 0 && errno != EEXIST)
+        return ph_fail(msg, PH_EIO, "cannot create the data directory \"%s\": %s", dir,
+                       strerror(errno));
+    return check_dir(dir, msg);
+}
+
+/* open_lock opens DIR/lock (created if create) as a regular file of its own: never
+ * through a link, and without waiting for a writer if it is a FIFO. -1 with msg and
+ * *why (the open's errno, or EINVAL for what is not a regular file). */
+static int open_lock(const char *dir, bool create, int *why, ph_msg *msg)
+{
+    char path[CFG_PATH_MAX + 16];
+    snprintf(path, sizeof path, "%s/lock", dir);
+    int flags = (create ? O_RDWR | O_CREAT : O_RDONLY) | O_NOFOLLOW | O_NONBLOCK | O_CLOEXEC;
+    int fd = open(path, flags, 0600);
+    struct stat st;
+    if (fd < 0) {
+        *why = errno;
+        ph_fail(msg, PH_EIO, "cannot open \"%s\": %s", path, strerror(*why));
+        return -1;
+    }
+    if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+        close(fd);
+        *why = EINVAL;
+        ph_fail(msg, PH_EIO, "\"%s\" is not a regular file", path);
+        return -1;
+    }
+    return fd;
 }
 
 /* remove_temporaries deletes snapshots a crash left half written. */
@@ -862,11 +908,10 @@ static void remove_temporaries(const char *dir)
 
 static ph_err lock_dir(persist_t *p, ph_msg *msg)
 {
-    char path[CFG_PATH_MAX + 16];
-    snprintf(path, sizeof path, "%s/lock", p->dir);
-    p->lock_fd = open(path, O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0600);
+    int why;
+    p->lock_fd = open_lock(p->dir, true, &why, msg);
     if (p->lock_fd < 0)
-        return ph_fail(msg, PH_EIO, "cannot open \"%s\": %s", path, strerror(errno));
+        return PH_EIO;
     if (flock(p->lock_fd, LOCK_EX | LOCK_NB) != 0)
         return ph_fail(msg, PH_ESTATE, "the data directory \"%s\" is in use by another physarumd",
                        p->dir);
@@ -1123,14 +1168,20 @@ static size_t count_saved(const persist_t *p, const char *name, bool *exists)
 
 int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, ph_msg *msg)
 {
-    char path[CFG_PATH_MAX + 16];
-    snprintf(path, sizeof path, "%s/lock", dir);
-    /* Read-only: a directory no daemon ever used has no lock, and a replay makes none. */
-    int fd = open(path, O_RDONLY | O_NOFOLLOW | O_CLOEXEC);
-    if (fd < 0 && errno != ENOENT) {
-        ph_fail(msg, PH_EIO, "cannot open \"%s\": %s", path, strerror(errno));
+    char saved[CFG_PATH_MAX + 16];
+    snprintf(saved, sizeof saved, "%s/saved", dir);
+    struct stat st;
+    if (check_dir(dir, msg) || (save_as && lstat(saved, &st) == 0 && check_dir(saved, msg)))
         return -2;
-    }
+    /* The lock is made if it is missing, so that no daemon starts on the directory while it
+     * is read; on a directory the replay may not write (read-only media), no daemon can
+     * run either, and the lock is only read if it is there. */
+    int why = 0;
+    int fd = open_lock(dir, true, &why, msg);
+    if (fd < 0 && (why == EROFS || why == EACCES || why == EPERM))
+        fd = open_lock(dir, false, &why, msg);
+    if (fd < 0 && why != ENOENT)
+        return -2;
     if (fd >= 0 && flock(fd, LOCK_SH | LOCK_NB) != 0) {
         close(fd);
         ph_fail(msg, PH_ESTATE, "the data directory \"%s\" is in use by a running physarumd, "

@@ -156,11 +156,13 @@ ph_err persist_apply(physd *d, const snap_file *f, bool keep_identity, bool igno
  * f points into them. Errors name the file. */
 ph_err persist_read_file(const char *path, uint8_t **data, snap_file *f, ph_msg *msg);
 
-/* persist_replay_hold holds data directory dir for a --replay: a shared hold on its
- * lock, so that no daemon writes it, rotating away what is read, while the replay runs
- * (and none can start on it), and, with save_as (a name the replay will save under
- * saved/), room for it under cfg's max_saved. Returns the lock's fd to close when done,
- * -1 when dir has no lock (no daemon ever ran on it), or -2 with msg. */
+/* persist_replay_hold holds data directory dir for a --replay: dir (and, with save_as,
+ * its saved/) must pass the daemon's own checks (no other user may write to it); a
+ * shared hold on its lock (made if missing), so that no daemon writes it, rotating away
+ * what is read, while the replay runs, and none can start on it; and, with save_as (a
+ * name the replay will save under saved/), room for it under cfg's max_saved. Returns the
+ * lock's fd to close when done, -1 when dir has no lock and none can be made there (a
+ * read-only directory, where no daemon can run either), or -2 with msg. */
 int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, ph_msg *msg);
 
 /* persist_write_file writes a sealed snapshot atomically: path.tmp, fsync, rename,

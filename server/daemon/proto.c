@@ -292,6 +292,20 @@ static ph_err absent(const char *key, bool required, proto_error *e)
     return required ? proto_fail(e, PH_EMISSING, key, "missing field '%s'", key) : PH_OK;
 }
 
+ph_err proto_str_refused(proto_error *e, const char *field, const char *label,
+                         const msgpack_object *o, size_t cap)
+{
+    /* Say which of the three it is: a type, a length or a byte. */
+    if (o->type != MSGPACK_OBJECT_STR && o->type != MSGPACK_OBJECT_BIN)
+        return proto_fail(e, PH_ETYPE, field, "%s must be a string", label);
+    const char *p = o->type == MSGPACK_OBJECT_STR ? o->via.str.ptr : o->via.bin.ptr;
+    size_t n = o->type == MSGPACK_OBJECT_STR ? o->via.str.size : o->via.bin.size;
+    if (n >= cap)
+        return proto_fail(e, PH_ERANGE, field, "%s is %zu bytes, at most %zu", label, n, cap - 1);
+    return proto_fail(e, PH_EINVAL, field, "%s holds a NUL byte (at byte %zu)", label,
+                      (size_t)((const char *)memchr(p, 0, n) - p));
+}
+
 ph_err proto_get_str(const msgpack_object *map, const char *key, bool required, char *out,
                      size_t cap, proto_error *e)
 {
@@ -300,16 +314,9 @@ ph_err proto_get_str(const msgpack_object *map, const char *key, bool required, 
         return absent(key, required, e);
     if (proto_obj_str(o, out, cap))
         return PH_OK;
-    /* Say which of the three it is: a type, a length or a byte. */
-    if (o->type != MSGPACK_OBJECT_STR && o->type != MSGPACK_OBJECT_BIN)
-        return proto_fail(e, PH_ETYPE, key, "field '%s' must be a string", key);
-    const char *p = o->type == MSGPACK_OBJECT_STR ? o->via.str.ptr : o->via.bin.ptr;
-    size_t n = o->type == MSGPACK_OBJECT_STR ? o->via.str.size : o->via.bin.size;
-    if (n >= cap)
-        return proto_fail(e, PH_ERANGE, key, "field '%s' is %zu bytes, at most %zu", key, n,
-                          cap - 1);
-    return proto_fail(e, PH_EINVAL, key, "field '%s' holds a NUL byte (at byte %zu)", key,
-                      (size_t)((const char *)memchr(p, 0, n) - p));
+    char label[80];
+    snprintf(label, sizeof label, "field '%s'", key);
+    return proto_str_refused(e, key, label, o, cap);
 }
 
 ph_err proto_get_num(const msgpack_object *map, const char *key, bool required, double lo,

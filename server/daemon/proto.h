@@ -42,6 +42,13 @@ const msgpack_object *proto_field(const msgpack_object *map, const char *key);
 /* proto_check_fields refuses keys of map not listed in allowed (NULL-terminated). */
 ph_err proto_check_fields(const msgpack_object *map, const char *const *allowed, proto_error *e);
 
+/* proto_str_refused refuses o, which proto_obj_str would not take as a string of at most
+ * cap - 1 bytes, saying which fault it has: another type (PH_ETYPE), too long (PH_ERANGE)
+ * or a NUL byte (PH_EINVAL). label names it in the message ("field 'name'"), field in the
+ * reply's "field". */
+ph_err proto_str_refused(proto_error *e, const char *field, const char *label,
+                         const msgpack_object *o, size_t cap);
+
 /* Typed readers. With required = false an absent field leaves *out unchanged and
  * succeeds. Strings accept msgpack str and bin; numbers accept integers and floats. */
 ph_err proto_get_str(const msgpack_object *map, const char *key, bool required, char *out,

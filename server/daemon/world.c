@@ -54,6 +54,7 @@ struct world {
     uint32_t stim_base; /* where the first model's stimulus ids start */
     model m;
     uint64_t ticks; /* steps run by world_step, never going back */
+    int arena_w, arena_h; /* the config's arena, as the last reset built it */
     void (*analysed)(void *ctx);
     void *analysed_ctx;
     bool in_setup;
@@ -197,6 +198,8 @@ ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, p
     /* Stimulus ids go on from the last model's, or, in a new instance, from a base drawn
      * from its id, so that an id a client kept from before names nothing. */
     sim_stim_set_base(fresh.sim, old.sim ? stim_next_id(sim_stimuli(old.sim)) - 1 : w->stim_base);
+    sim_view v = sim_get_view(fresh.sim);
+    w->arena_w = v.w, w->arena_h = v.h;
     w->m = fresh;
     w->in_setup = true;
     bool ok = !setup || setup(ctx, w, &err, msg);
@@ -723,9 +726,16 @@ static ph_err load_rest(const world_t *w, const snap_file *f, model *m, ph_msg *
 
 /* within_limits holds a snapshot to the limits commands are held to: a file is input too,
  * and a hand-made one with 100,000 lights made one step take 22 s. The header's counts are
- * checked here, before anything is built; sim_load checks that the sections agree. */
+ * checked here, before anything is built; sim_load checks that the sections agree. The
+ * arena may not have more cells than the config's: every per-cell cost (a step, each
+ * stimulus's footprint, a light map's rebuild) grows with it, and a 64x64 config took a
+ * 4096x4096 snapshot, whose 64 full-lattice attractants held 4.4 GiB. */
 static ph_err within_limits(const world_t *w, const snap_file *f, ph_msg *msg)
 {
+    if ((uint64_t)f->h.width * f->h.height > (uint64_t)w->arena_w * (uint64_t)w->arena_h)
+        return ph_fail(msg, PH_ELIMIT, "its %ux%u arena has more cells than this config's "
+                       "(%dx%d): load it under a config whose arena is at least as large",
+                       f->h.width, f->h.height, w->arena_w, w->arena_h);
     if (f->h.stimuli > w->cfg->max_stimuli)
         return ph_fail(msg, PH_ELIMIT, "it holds %u stimuli, more than this config's max_stimuli "
                        "(%u)", f->h.stimuli, w->cfg->max_stimuli);

@@ -140,6 +140,13 @@ class Rules(unittest.TestCase):
         self.refused(self.a, "unknown_name", "commands", cmd="barrier_step",
                      commands=[{"cmd": "atract", "x": 1, "y": 1}])
         self.refused(self.a, "wrong_type", "commands", cmd="barrier_step", commands={"cmd": "x"})
+        # a command's name refused says why: its type, its length, a NUL byte
+        self.refused(self.a, "missing_field", "commands", cmd="barrier_step", commands=[{}])
+        self.refused(self.a, "wrong_type", "commands", cmd="barrier_step", commands=[{"cmd": 7}])
+        self.refused(self.a, "out_of_range", "commands", cmd="barrier_step",
+                     commands=[{"cmd": "l" * 40}])
+        self.refused(self.a, "invalid_argument", "commands", cmd="barrier_step",
+                     commands=[{"cmd": "li\x00st"}])
         self.refused(self.a, "limit_exceeded", "commands", cmd="barrier_step",
                      commands=[{"cmd": "list"}] * 65)
         # one request in at a time

@@ -359,6 +359,8 @@ class BadInput(unittest.TestCase):
         self.assertEqual((r["error"], r["field"]), ("invalid_argument", "name"), r)
         self.assertIn("NUL byte (at byte 1)", r["message"], r)
         self.refused("invalid_argument", "name", cmd="get", name="SA\x00x")
+        self.refused("invalid_argument", "params", cmd="set", params={"S\x00A": 40})
+        self.refused("out_of_range", "params", cmd="set", params={"S" * 40: 40})
 
     def test_nan_infinity_coordinates_sizes_counts(self):
         self.refused("out_of_range", "x", cmd="attract", x=float("nan"), y=1)

@@ -94,6 +94,8 @@ class Run:
         if expect_fail:
             self.proc.wait(20)
             return
+        if expect_fail is None:  # started, not waited for: a replay, say
+            return
         self.client = Client(self.endpoint, name)
         deadline = time.time() + 20
         while True:
@@ -194,6 +196,38 @@ def snapshot_sections(path):
         at += 16 + n
     assert at == len(data)
     return out
+
+
+def reseal(data, changes, stimuli=None):
+    """A snapshot's bytes with the payloads of some sections replaced ({tag: payload}) and
+    every checksum made good again, as a hand-made file would have them."""
+    data = bytearray(data)
+    (nsec,) = struct.unpack_from("<I", data, 80)
+    body, at = b"", 96
+    for _ in range(nsec):
+        tag = bytes(data[at:at + 4])
+        (n,) = struct.unpack_from("<Q", data, at + 8)
+        payload = changes.get(tag.decode(), bytes(data[at + 16:at + 16 + n]))
+        ln = struct.pack("<Q", len(payload))
+        body += tag + struct.pack("<I", zlib.crc32(payload, zlib.crc32(ln, zlib.crc32(tag))))
+        body += ln + payload
+        at += 16 + n
+    head = data[:96]
+    if stimuli is not None:
+        struct.pack_into("<I", head, 76, stimuli)
+    struct.pack_into("<Q", head, 84, 96 + len(body))
+    struct.pack_into("<I", head, 92, zlib.crc32(bytes(head[:92])))
+    return bytes(head) + body
+
+
+def stimulus_copies(stim, copies):
+    """A STIM payload holding `copies` copies of the first stimulus of `stim`, ids 1 up."""
+    (nv,) = struct.unpack_from("<B", stim, 12 + 7)
+    size = 8 + 40 + 16 * nv + 40 + 16
+    (olen,) = struct.unpack_from("<H", stim, 12 + size)
+    one = stim[12:12 + size + 2 + olen]
+    return struct.pack("<III", 0, copies + 1, copies) + b"".join(
+        struct.pack("<I", i + 1) + one[4:] for i in range(copies))
 
 
 def generations(d):
@@ -690,7 +724,80 @@ def part_hostile(tmp):
     r = Run(full, tmp, ["--replay", data2, "--rate", "0", "--until", "5"], expect_fail=True)
     check(r.proc.returncode == 2 and "max_saved" in r.text(),
           "--until over max_saved: rc %s, %s" % (r.proc.returncode, r.text()[-300:]))
+    part_hostile_more(tmp, data2, cfg2)
     print("hostile: limits, links, open directories and replays refused", flush=True)
+
+
+def part_hostile_more(tmp, data2, cfg2):
+    # a section's own count is checked before anything is built: 100,000 full-lattice
+    # attractants under a header saying 1 (before, 200,000 took 3.4 GB and 17 s first)
+    d = Run(small(os.path.join(tmp, "hs3"), mode="lockstep"), tmp)
+    assert d.call(cmd="attract", x=32, y=32, radius=200)["ok"]
+    check(d.call(cmd="save", name="one")["ok"], "save one")
+    d.stop()
+    one = os.path.join(tmp, "hs3", "saved", "one.snap")
+    raw = open(one, "rb").read()
+    stim = [raw[a:a + n] for tag, a, n in snapshot_sections(one) if tag == "STIM"][0]
+    many = os.path.join(tmp, "many.snap")
+    open(many, "wb").write(reseal(raw, {"STIM": stimulus_copies(stim, 100000)}, stimuli=1))
+    t0 = time.time()
+    r = Run(small(mode="lockstep"), tmp, ["--restore", many, "--ignore-config-hash"],
+            expect_fail=True)
+    took = time.time() - t0
+    check(r.proc.returncode == 2 and "100000 stimuli, the header says 1" in r.text()
+          and took < 2, "STIM's count over the header's: rc %s in %.1f s, %s" %
+          (r.proc.returncode, took, r.text()[-300:]))
+    # an arena larger than the config's is refused, naming both
+    big = small(os.path.join(tmp, "hs4"), mode="lockstep", extra={"arena": {"width": 96}})
+    d = Run(big, tmp)
+    check(d.call(cmd="save", name="big")["ok"], "save big")
+    d.stop()
+    r = Run(small(mode="lockstep"), tmp, ["--restore", os.path.join(tmp, "hs4", "saved",
+                                                                    "big.snap"),
+                                          "--ignore-config-hash"], expect_fail=True)
+    check(r.proc.returncode == 2 and "its 96x64 arena has more cells than this config's "
+          "(64x64)" in r.text(), "a larger arena: %s" % r.text()[-300:])
+    # a data directory that is another user's link; a FIFO for a lock; a replay of a
+    # directory others may write to, or with a planted saved/ link
+    link = os.path.join(tmp, "theirs")
+    os.symlink(data2, link)
+    os.lchown(link, 65534, 65534)
+    r = Run(small(link, mode="lockstep"), tmp, expect_fail=True)
+    check(r.proc.returncode == 2 and "is a symbolic link of uid 65534" in r.text(),
+          "another user's link as the data directory: %s" % r.text()[-300:])
+    lock = os.path.join(data2, "lock")
+    os.unlink(lock)
+    os.mkfifo(lock)
+    t0 = time.time()
+    r = Run(cfg2, tmp, expect_fail=True)
+    check(r.proc.returncode == 2 and "lock\" is not a regular file" in r.text(),
+          "a FIFO for the lock, daemon: %s" % r.text()[-300:])
+    r = Run(cfg2, tmp, ["--replay", data2, "--rate", "0"], expect_fail=True)
+    check(r.proc.returncode == 2 and "lock\" is not a regular file" in r.text() and
+          time.time() - t0 < 10, "a FIFO for the lock, replay: %s" % r.text()[-300:])
+    os.unlink(lock)
+    os.chmod(data2, 0o777)
+    r = Run(cfg2, tmp, ["--replay", data2, "--rate", "0"], expect_fail=True)
+    check(r.proc.returncode == 2 and "writable by every user" in r.text(),
+          "--replay of a directory others may write: %s" % r.text()[-300:])
+    os.chmod(data2, 0o700)
+    # a replay makes the lock it holds when there is none: no daemon starts beside it
+    r = Run(cfg2, tmp, ["--replay", data2, "--rate", "50"], expect_fail=None)
+    time.sleep(1.0)
+    other = Run(cfg2, tmp, expect_fail=True)
+    check(other.proc.returncode == 2 and "in use by another physarumd" in other.text(),
+          "a daemon beside a replay without a lock: %s" % other.text()[-300:])
+    # interrupted before --until: exit 1, nothing saved
+    r.proc.send_signal(signal.SIGTERM)
+    r.proc.wait(20)
+    q = Run(cfg2, tmp, ["--replay", data2, "--rate", "50", "--until", "100000"],
+            expect_fail=None)
+    time.sleep(1.0)
+    q.proc.send_signal(signal.SIGINT)
+    q.proc.wait(20)
+    check(q.proc.returncode == 1 and "interrupted at step" in q.text() and not
+          os.path.exists(os.path.join(data2, "saved", "replay-100000.snap")),
+          "an interrupted --until: rc %s, %s" % (q.proc.returncode, q.text()[-300:]))
 
 
 # ---- part 4: a full disk ------------------------------------------------------------------
