@@ -1744,6 +1744,11 @@ ph_err sim_stim_update(sim_t *s, uint32_t id, const stim_t *st, ph_msg *msg)
     return stim_update(s->stim, id, st, msg);
 }
 
+ph_err sim_stim_set_max_area(sim_t *s, uint64_t cells, ph_msg *msg)
+{
+    return stim_set_max_area(s->stim, cells, msg);
+}
+
 ph_err sim_stim_remove(sim_t *s, uint32_t id, ph_msg *msg)
 {
     return stim_remove(s->stim, id, msg);

@@ -184,6 +184,8 @@ ph_err sim_set_walls(sim_t *s, const shape_t *shape, bool wall, uint32_t *remove
  * light map in step. max_active: 0 = unlimited. */
 ph_err sim_stim_add(sim_t *s, const stim_t *st, uint32_t max_active, uint32_t *id, ph_msg *msg);
 ph_err sim_stim_update(sim_t *s, uint32_t id, const stim_t *st, ph_msg *msg);
+/* sim_stim_set_max_area: stim_set_max_area on the simulation's store. */
+ph_err sim_stim_set_max_area(sim_t *s, uint64_t cells, ph_msg *msg);
 ph_err sim_stim_remove(sim_t *s, uint32_t id, ph_msg *msg);
 uint32_t sim_stim_clear(sim_t *s, const char *owner);
 const stim_store *sim_stimuli(const sim_t *s);

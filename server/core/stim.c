@@ -12,12 +12,14 @@ typedef struct {
     stim_t st;
     uint32_t *cells; /* attractants: padded indices of the footprint inside the lattice */
     uint32_t ncells;
+    uint32_t area; /* cells of the lattice its shape covers (stim_area_of) */
 } entry;
 
 struct stim_store {
     int w, h, stride, border;
     entry *e;
     uint32_t n, cap;
+    uint64_t area, max_area; /* cells covered by all, counted with overlaps; 0 = no bound */
     uint32_t next_id;
     uint32_t base; /* ids start after it (stim_set_base); hashed relative to it */
     uint64_t version, light_version;
@@ -83,6 +85,57 @@ ph_err stim_validate(const stim_store *s, const stim_t *st, ph_msg *msg)
     return st->kind == STIM_ATTRACT ? validate_attract(st, msg) : validate_light(st, msg);
 }
 
+uint32_t stim_area_of(const stim_store *s, const stim_t *st)
+{
+    int x0, y0, x1, y1;
+    if (!shape_bounds(&st->shape, s->w, s->h, &x0, &y0, &x1, &y1))
+        return 0;
+    uint32_t n = 0;
+    shape_row row;
+    for (int y = y0; y <= y1; y++) {
+        shape_row_start(&st->shape, y, &row);
+        for (int x = x0; x <= x1; x++)
+            n += shape_row_contains(&row, x);
+    }
+    return n;
+}
+
+/* over_budget: whether covering `more` cells in place of `less` would pass the bound. */
+static bool over_budget(const stim_store *s, uint64_t less, uint64_t more, ph_msg *msg)
+{
+    if (!s->max_area || s->area - less + more <= s->max_area)
+        return false;
+    ph_fail(msg, PH_ELIMIT, "stimuli may cover at most %llu cells in all, overlaps counted "
+            "(commands.max_stimulus_lattices): %llu are covered, and this one covers %llu",
+            (unsigned long long)s->max_area, (unsigned long long)(s->area - less),
+            (unsigned long long)more);
+    return true;
+}
+
+ph_err stim_set_max_area(stim_store *s, uint64_t cells, ph_msg *msg)
+{
+    if (cells && s->area > cells)
+        return ph_fail(msg, PH_ELIMIT, "the stimuli cover %llu cells, overlaps counted; this "
+                       "config allows %llu (commands.max_stimulus_lattices)",
+                       (unsigned long long)s->area, (unsigned long long)cells);
+    s->max_area = cells;
+    return PH_OK;
+}
+
+uint64_t stim_area(const stim_store *s)
+{
+    return s->area;
+}
+
+uint64_t stim_area_owned(const stim_store *s, const char *owner)
+{
+    uint64_t n = 0;
+    for (uint32_t i = 0; i < s->n; i++)
+        if (!strcmp(s->e[i].st.owner, owner))
+            n += s->e[i].area;
+    return n;
+}
+
 /* footprint lists the lattice cells of an attractant's shape, so that projection costs
  * a pass over a short array instead of a shape test per cell per step. */
 static ph_err footprint(const stim_store *s, entry *en)
@@ -125,6 +178,9 @@ ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, ui
         return e;
     if (max && s->n >= max)
         return ph_fail(msg, PH_ELIMIT, "at most %u stimuli may be active", max);
+    uint32_t area = stim_area_of(s, st);
+    if (over_budget(s, 0, area, msg))
+        return PH_ELIMIT;
     if (s->n == s->cap) {
         uint32_t cap = s->cap ? s->cap * 2 : 16;
         entry *ne = realloc(s->e, cap * sizeof *ne);
@@ -141,6 +197,7 @@ ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, ui
     en->st.is_covered = false;
     if (footprint(s, en) != PH_OK)
         return ph_fail(msg, PH_ENOMEM, "no memory for the stimulus footprint");
+    en->area = area, s->area += area;
     s->n++;
     s->next_id++;
     touch(s, st->kind);
@@ -174,6 +231,9 @@ ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg)
     ph_err e = stim_validate(s, st, msg);
     if (e)
         return e;
+    uint32_t area = stim_area_of(s, st);
+    if (over_budget(s, en->area, area, msg))
+        return PH_ELIMIT;
     entry old = *en;
     en->st = *st;
     en->st.id = id;
@@ -188,6 +248,7 @@ ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg)
         return ph_fail(msg, PH_ENOMEM, "no memory for the stimulus footprint");
     }
     free(old.cells);
+    s->area = s->area - old.area + area, en->area = area;
     touch(s, st->kind);
     return PH_OK;
 }
@@ -195,6 +256,7 @@ ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg)
 static void remove_at(stim_store *s, uint32_t i)
 {
     stim_kind kind = s->e[i].st.kind;
+    s->area -= s->e[i].area;
     free(s->e[i].cells);
     memmove(&s->e[i], &s->e[i + 1], (s->n - i - 1) * sizeof *s->e);
     s->n--;
@@ -429,6 +491,7 @@ static ph_err restore(stim_store *s, const stim_t *st)
     en->st = *st;
     if (footprint(s, en) != PH_OK)
         return PH_ENOMEM;
+    en->area = stim_area_of(s, st), s->area += en->area;
     s->n++;
     touch(s, st->kind);
     return PH_OK;

@@ -52,6 +52,17 @@ ph_err stim_validate(const stim_store *s, const stim_t *st, ph_msg *msg);
 ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, uint32_t *id,
                 ph_msg *msg);
 
+/* The stimuli's cost per step (projecting each attractant) and per light change (painting
+ * each light) grows with the cells they cover: stim_area_of counts those of st (inside the
+ * lattice); stim_area is the total of the active ones, overlaps counted, and
+ * stim_area_owned that of one owner's. stim_set_max_area bounds the total (0 = no bound):
+ * stim_add and stim_update then fail with PH_ELIMIT past it, and it fails, changing
+ * nothing, if the stimuli already cover more. */
+uint32_t stim_area_of(const stim_store *s, const stim_t *st);
+uint64_t stim_area(const stim_store *s);
+uint64_t stim_area_owned(const stim_store *s, const char *owner);
+ph_err stim_set_max_area(stim_store *s, uint64_t cells, ph_msg *msg);
+
 /* stim_update replaces the description of stimulus id (a move or change), keeping its
  * id, kind, placement step and consumption so far. PH_ENOTFOUND for an unknown id. */
 ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg);

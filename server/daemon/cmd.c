@@ -257,6 +257,24 @@ static uint32_t owned_by(const stim_store *ss, const char *owner)
     return n;
 }
 
+/* client_area refuses a client's stimulus that would take its stimuli past
+ * max_stimulus_lattices_per_client, counting `less` cells it gives up (a stimulus it
+ * changes). The config's own setup and schedule are bound by the total only. */
+static ph_err client_area(call *c, const char *owner, const stim_t *st, uint64_t less)
+{
+    const sim_t *s = csim(c);
+    sim_view v = sim_get_view(s);
+    double cap = c->d->cfg->max_stimulus_lattices_per_client * (double)v.w * (double)v.h;
+    uint64_t have = stim_area_owned(sim_stimuli(s), owner) - less;
+    uint32_t more = stim_area_of(sim_stimuli(s), st);
+    if (c->origin == CMD_FROM_CONFIG || (double)(have + more) <= cap)
+        return PH_OK;
+    return proto_fail(c->e, PH_ELIMIT, "",
+                      "client %s's stimuli would cover %llu cells, overlaps counted; at most "
+                      "%.0f (max_stimulus_lattices_per_client)",
+                      owner, (unsigned long long)(have + more), cap);
+}
+
 static ph_err add_stim(call *c, stim_t *st)
 {
     uint32_t id, cap = c->d->cfg->max_stimuli_per_client;
@@ -268,7 +286,7 @@ static ph_err add_stim(call *c, stim_t *st)
                           "(max_stimuli_per_client)",
                           c->client, cap);
     ph_err err = off_lattice(c, st);
-    if (err)
+    if (err || (err = client_area(c, c->client, st, 0)))
         return err;
     if ((err = sim_stim_add(csim(c), st, c->d->cfg->max_stimuli, &id, &m)))
         return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(&st->shape, !st->kind), &m);
@@ -342,11 +360,13 @@ static ph_err find_stim(call *c, uint32_t id, stim_t *out)
 static ph_err update_stim(call *c, uint32_t id, const stim_t *st)
 {
     ph_msg m;
+    const stim_store *ss = sim_stimuli(csim(c));
+    const stim_t *old = stim_find(ss, id);
     ph_err err = off_lattice(c, st);
-    if (err)
+    if (err || (old && (err = client_area(c, old->owner, st, stim_area_of(ss, old)))))
         return err;
     if ((err = sim_stim_update(csim(c), id, st, &m)))
-        return core_error(c, err, shape_field(&st->shape, !st->kind), &m);
+        return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(&st->shape, !st->kind), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
 }

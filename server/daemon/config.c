@@ -166,6 +166,8 @@ static const setting command_rows[] = {
     U32("max_particles", max_particles, 1, 16777216),
     U32("max_frame_bytes", max_frame_bytes, 1024, 67108864),
     U32("max_stimuli_per_client", max_stimuli_per_client, 1, 1e6),
+    NUM("max_stimulus_lattices", max_stimulus_lattices, 0.01, 4096),
+    NUM("max_stimulus_lattices_per_client", max_stimulus_lattices_per_client, 0.01, 4096),
     NUM("max_frame_hz", max_frame_hz, 0, 1000),
     BOOL("release_on_disconnect", release_on_disconnect),
     NUM("release_after_s", release_after_s, 0, 1e7),
@@ -742,6 +744,8 @@ static void set_defaults(cfg_t *cfg)
     cfg->max_particles = 4000000;
     cfg->max_frame_bytes = 4194304;
     cfg->max_stimuli_per_client = 256;
+    cfg->max_stimulus_lattices = 8;
+    cfg->max_stimulus_lattices_per_client = 2;
     cfg->max_frame_hz = 60;
     cfg->max_connections = 256;
     cfg->max_connections_per_address = 64;

@@ -102,6 +102,9 @@ typedef struct {
     uint32_t max_particles;
     uint32_t max_frame_bytes; /* largest flux frame, queried or published */
     uint32_t max_stimuli_per_client;
+    /* The cells all stimuli may cover, overlaps counted, in lattices (w x h cells): each
+     * step projects every attractant and each light change paints every light. */
+    double max_stimulus_lattices, max_stimulus_lattices_per_client;
     double max_frame_hz;        /* the telemetry command may not ask for more */
     bool release_on_disconnect; /* remove a client's stimuli when its connection closes */
     double release_after_s;     /* ... or when it has been silent this long; 0 = never */

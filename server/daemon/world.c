@@ -160,6 +160,13 @@ int64_t world_blob_step(const world_t *w)
 /* build makes a model and its tracker from the config; the arena image is read again, so
  * one that has become unreadable since (gone, a FIFO, too large) is an io_error naming
  * it. */
+/* stimulus_cells is the config's bound on the cells all stimuli of a w x h world cover. */
+static uint64_t stimulus_cells(const cfg_t *cfg, int w, int h)
+{
+    double cells = cfg->max_stimulus_lattices * (double)w * (double)h;
+    return cells < 1 ? 1 : (uint64_t)cells;
+}
+
 static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, ph_msg *msg)
 {
     const char *image = cfg->arena_image;
@@ -178,6 +185,7 @@ static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, p
     }
     if (s && sim_set_pool(s, pool, msg) == PH_OK) {
         sim_view v = sim_get_view(s);
+        sim_stim_set_max_area(s, stimulus_cells(cfg, v.w, v.h), NULL); /* none yet */
         t = blob_tracker_create(v.w, v.h, &cfg->blob, msg);
     }
     if (!t) {
@@ -753,6 +761,12 @@ ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
     if (e)
         return e;
     e = sim_load(f, &fresh.sim, msg);
+    if (!e) {
+        sim_view v = sim_get_view(fresh.sim);
+        e = sim_stim_set_max_area(fresh.sim, stimulus_cells(w->cfg, v.w, v.h), msg);
+        if (e)
+            sim_destroy(fresh.sim);
+    }
     if (!e && (e = sim_set_pool(fresh.sim, w->pool, msg)))
         sim_destroy(fresh.sim);
     if (!e)

@@ -133,6 +133,51 @@ class Flood(unittest.TestCase):
             d.stop()
 
 
+class StimulusArea(unittest.TestCase):
+    """The cells stimuli cover bound what each step costs (every attractant is projected,
+    every light painted): 256 full-lattice attractants of one client, within
+    max_stimuli_per_client, made a step of the default 240x240 world take 11.4 ms
+    against 0.15."""
+
+    def test_budgets_per_client_and_in_all(self):
+        cfg = dict(LOCKSTEP, commands={"max_stimulus_lattices": 3,
+                                       "max_stimulus_lattices_per_client": 1.5})
+        d = Daemon(cfg)
+        try:
+            ctx = zmq.Context()
+            a, b, c = (raw_client(d.endpoint, n, ctx) for n in (b"a", b"b", b"c"))
+            whole = dict(cmd="irradiate", shape="rect", x=0, y=0, w=96, h=96, weight=0.5)
+            first = call(a, **whole)
+            self.assertTrue(first["ok"], first)
+            half = call(a, cmd="attract", x=48, y=24, radius=400)  # clipped: the lattice
+            self.assertFalse(half["ok"], half)
+            self.assertEqual(half["error"], "limit_exceeded", half)
+            self.assertIn("max_stimulus_lattices_per_client", half["message"])
+            self.assertTrue(call(a, cmd="irradiate", shape="rect", x=0, y=0, w=96, h=48,
+                                 weight=0.5)["ok"])  # 1.5 lattices: a's share, exactly
+            # growing one of a's past the share is refused too, and changes nothing
+            small = call(a, cmd="attract", x=10, y=10)
+            self.assertFalse(small["ok"], small)
+            h0 = d.call(cmd="status", hash=True)["state_hash"]
+            r = call(a, cmd="change", stimulus=first["stimulus"] + 1, h=96)
+            self.assertEqual(r.get("error"), "limit_exceeded", r)
+            self.assertEqual(d.call(cmd="status", hash=True)["state_hash"], h0)
+            # b takes the rest of the total; c, with none of its own, is refused by it
+            self.assertTrue(call(b, **whole)["ok"])
+            self.assertTrue(call(b, cmd="irradiate", shape="rect", x=0, y=0, w=96, h=48,
+                                 weight=0.5)["ok"])
+            r = call(c, cmd="attract", x=48, y=48, radius=2)
+            self.assertEqual(r.get("error"), "limit_exceeded", r)
+            self.assertIn("max_stimulus_lattices", r["message"])
+            # what a frees is anyone's again
+            self.assertTrue(call(a, cmd="remove", stimulus=first["stimulus"])["ok"])
+            self.assertTrue(call(c, cmd="attract", x=48, y=48, radius=2)["ok"])
+            for s in (a, b, c):
+                s.close()
+        finally:
+            d.stop()
+
+
 class CurveOwnership(unittest.TestCase):
     def test_owner_and_limits_follow_the_key(self):
         server_pub, server_sec = zmq.curve_keypair()

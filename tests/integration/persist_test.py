@@ -747,6 +747,12 @@ def part_hostile_more(tmp, data2, cfg2):
     check(r.proc.returncode == 2 and "100000 stimuli, the header says 1" in r.text()
           and took < 2, "STIM's count over the header's: rc %s in %.1f s, %s" %
           (r.proc.returncode, took, r.text()[-300:]))
+    # and a snapshot whose stimuli cover more than the config allows
+    r = Run(small(mode="lockstep", extra={"commands": {"max_stimulus_lattices": 0.5}}), tmp,
+            ["--restore", one, "--ignore-config-hash"], expect_fail=True)
+    check(r.proc.returncode == 2 and "the stimuli cover 4096 cells, overlaps counted; this "
+          "config allows 2048" in r.text(), "stimuli over max_stimulus_lattices: %s" %
+          r.text()[-300:])
     # an arena larger than the config's is refused, naming both
     big = small(os.path.join(tmp, "hs4"), mode="lockstep", extra={"arena": {"width": 96}})
     d = Run(big, tmp)
