@@ -818,7 +818,8 @@ def part_disk(tmp):
     try:
         data = os.path.join(mnt, "data")
         cfg = small(data, mode="lockstep", extra={"commands": {
-            "max_message_bytes": 4096, "max_stimuli_per_client": 1000}})
+            "max_message_bytes": 4096, "max_stimuli_per_client": 1000,
+            "max_stimulus_lattices": 4096, "max_stimulus_lattices_per_client": 4096}})
         tap = harness.Tap(prefix="PT_", seconds=60)
         d = Run(cfg, tmp, telemetry=True)
         assert d.call(cmd="step", n=50)["ok"]
