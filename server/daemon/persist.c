@@ -1139,9 +1139,9 @@ static void name_path(const persist_t *p, const char *name, char *out, size_t ca
         snprintf(out, cap, "%s/saved/%s.snap", p->dir, name);
 }
 
-/* count_saved_in counts the saved snapshots of data directory data, and whether one
- * called name is among them. */
-static size_t count_saved_in(const char *data, const char *name, bool *exists)
+/* count_saved counts the saved snapshots of data directory data, and whether one called
+ * name is among them. */
+static size_t count_saved(const char *data, const char *name, bool *exists)
 {
     char dir[CFG_PATH_MAX + 16];
     snprintf(dir, sizeof dir, "%s/saved", data);
@@ -1159,11 +1159,6 @@ static size_t count_saved_in(const char *data, const char *name, bool *exists)
     if (dd)
         closedir(dd);
     return n;
-}
-
-static size_t count_saved(const persist_t *p, const char *name, bool *exists)
-{
-    return count_saved_in(p->dir, name, exists);
 }
 
 int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, ph_msg *msg)
@@ -1190,7 +1185,7 @@ int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, 
         return -2;
     }
     bool exists;
-    if (save_as && count_saved_in(dir, save_as, &exists) >= cfg->max_saved && !exists) {
+    if (save_as && count_saved(dir, save_as, &exists) >= cfg->max_saved && !exists) {
         if (fd >= 0)
             close(fd);
         ph_fail(msg, PH_ELIMIT, "%u snapshots are saved in \"%s/saved\" "
@@ -1231,7 +1226,7 @@ ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg)
         return ph_fail(msg, PH_EINVAL, "%s", automatic(name) ? "names snap-GGGGGGGGGG are the "
                        "automatic snapshots'" : why);
     bool exists;
-    if (count_saved(p, name, &exists) >= p->cfg->max_saved && !exists)
+    if (count_saved(p->dir, name, &exists) >= p->cfg->max_saved && !exists)
         return ph_fail(msg, PH_ELIMIT, "%u snapshots are saved (persistence.max_saved): replace "
                        "one by saving under its name, or remove some", p->cfg->max_saved);
     ph_err soon = too_soon(p, "save", msg);

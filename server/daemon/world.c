@@ -157,9 +157,6 @@ int64_t world_blob_step(const world_t *w)
 
 /* ---- building ------------------------------------------------------------------------ */
 
-/* build makes a model and its tracker from the config; the arena image is read again, so
- * one that has become unreadable since (gone, a FIFO, too large) is an io_error naming
- * it. */
 /* stimulus_cells is the config's bound on the cells all stimuli of a w x h world cover. */
 static uint64_t stimulus_cells(const cfg_t *cfg, int w, int h)
 {
@@ -167,6 +164,9 @@ static uint64_t stimulus_cells(const cfg_t *cfg, int w, int h)
     return cells < 1 ? 1 : (uint64_t)cells;
 }
 
+/* build makes a model and its tracker from the config; the arena image is read again, so
+ * one that has become unreadable since (gone, a FIFO, too large) is an io_error naming
+ * it. */
 static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, ph_msg *msg)
 {
     const char *image = cfg->arena_image;
