@@ -295,19 +295,7 @@ typedef struct {
     uint64_t rate_steps0;
     double steps_per_s;
     double step_cost; /* seconds a step takes, smoothed */
-    double last_busy; /* when a poll last took a request */
 } schedule;
-
-/* Free-running with no request for QUIET_S, the loop steps for up to BURST_S between two
- * polls of the sockets instead of polling after every step. A poll is a system call, and
- * on this project's VMs (page-table isolation) one system call after each step made the
- * steps 4 to 35 us slower at the paper's scale, where a step takes about 110 us (the call
- * itself: under 2 us): the daemon stepped at 0.91 of the bare core, 0.92 to 0.94 with
- * bursts. A request that arrives during a burst waits at most BURST_S;
- * once one has come, the loop polls after every step again for QUIET_S, so a client
- * sending requests back to back sees no burst at all. */
-#define QUIET_S 0.005
-#define BURST_S 0.0005
 
 /* scheduled runs one scheduled action of the config, as the config (world_run_schedule). */
 static void scheduled(void *ctx, world_t *w, const cfg_action *a)
@@ -378,13 +366,17 @@ static bool blobs_due(const physd *d, schedule *sc, double t)
     return true;
 }
 
-/* burst_allows: another step before the next poll (see BURST_S). Never with frame_every,
- * which takes its frame right after its step, in the loop. */
-static bool burst_allows(const physd *d, const schedule *sc, double polled, double t)
+/* Free-running, the loop steps for up to BURST_S between two turns of its other work
+ * (the sockets, the timers) while no request is waiting (srv_idle): the turn costs about
+ * 2 % of a step at the paper's scale. A request ends the burst at the next step. */
+#define BURST_S 0.0005
+
+/* burst_allows: another step before the next turn. Never with frame_every, which takes
+ * its frame right after its step, in the loop. */
+static bool burst_allows(const physd *d, const srv_t *srv, double polled, double t)
 {
     return !stop_requested && world_mode(d->world) == CFG_RUNNING &&
-           d->cfg->live.frame_every == 0 && t - sc->last_busy >= QUIET_S &&
-           t - polled < BURST_S;
+           d->cfg->live.frame_every == 0 && t - polled < BURST_S && srv_idle(srv);
 }
 
 static void do_step(physd *d, schedule *sc, double t)
@@ -503,15 +495,14 @@ static void run(physd *d, srv_t *srv)
             sim_note_wait(world_sim(d->world));
         d->net = srv_get_stats(srv);
         d->clients = srv_clients(srv);
-        double polled = t = now_s();
-        if (served)
-            sc.last_busy = t;
+        t = now_s();
         retime(d, &sc, t);
         cmd_flush_rejections(d, t);
         world_barrier_expire(d->world, t); /* a silent member must not hold the others */
+        double polled = t;
         if (step_due(d, &sc, t)) {
             do_step(d, &sc, t);
-            while (burst_allows(d, &sc, polled, t = now_s()) && step_due(d, &sc, t))
+            while (burst_allows(d, srv, polled, t = now_s()) && step_due(d, &sc, t))
                 do_step(d, &sc, t);
         } else if (world_mode(d->world) != CFG_RUNNING)
             world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */

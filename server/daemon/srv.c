@@ -4,6 +4,7 @@
 #include "conn.h"
 #include "hash.h"
 #include "log.h"
+#include "wake.h"
 
 #include <errno.h>
 #include <inttypes.h>
@@ -23,6 +24,13 @@
 #define LOGGED_REFUSALS 20 /* then one line per 1000, so a flood cannot flood the log */
 #define CHECK_S 0.01       /* how often connections are measured (conn.h) */
 #define CHECK_ALERT_S 0.002 /* ... while one may be holding an unfinished message */
+/* A poll skipped because the watcher saw nothing (wake.h) is made anyway this long after
+ * the last: what a request waits at worst should the watcher ever miss one. */
+#define REAL_POLL_S 0.01
+/* ... and it is armed once no request has come for QUIET_S: each arming wakes the
+ * watcher, and clients sending back to back would pay two context switches a request
+ * on a machine whose CPUs they share. */
+#define QUIET_S 0.005
 #define TRIM_QUIET_S 0.5   /* memory freed by closed peers is returned once closing stops */
 #define HELD_READER 65536  /* a client holding less at the last check is reading its replies */
 /* Complete requests libzmq queues per connection before it stops reading it (the rest
@@ -71,6 +79,14 @@ struct srv {
     conn_limits lim;    /* the budgets, derived once from the config */
     double last_close; /* when a connection last closed */
     bool trim_due;     /* a peer's memory was freed: give it back to the system */
+    /* The watcher (wake.h) lets a poll with nothing to wait for be skipped. A socket
+     * operation may take libzmq's signal for a message from the watcher's eyes (a send
+     * processes the socket's pending commands), so after any operation the next poll
+     * is real: dirty. */
+    wake_t *wake;
+    bool dirty;
+    double next_real; /* the loop polls for real at least this often, watcher or not */
+    double last_busy; /* when a poll last found a request */
 };
 
 static double now_s(void)
@@ -109,6 +125,24 @@ static bool start_monitor(srv_t *s)
         return false;
     s->monitor = zmq_socket(s->ctx, ZMQ_PAIR);
     return s->monitor && zmq_connect(s->monitor, MONITOR_ENDPOINT) == 0;
+}
+
+/* start_watcher hands the descriptors libzmq signals each socket's activity on to the
+ * watcher (wake.h). */
+static bool start_watcher(srv_t *s, ph_msg *msg)
+{
+    void *socks[3] = {s->sock, s->monitor, s->zap};
+    int fds[3], n = 0;
+    for (int i = 0; i < 3; i++) {
+        size_t len = sizeof fds[n];
+        if (!socks[i])
+            continue;
+        if (zmq_getsockopt(socks[i], ZMQ_FD, &fds[n], &len) != 0)
+            return !ph_fail(msg, PH_EIO, "cannot watch the command socket: %s",
+                            zmq_strerror(zmq_errno()));
+        n++;
+    }
+    return (s->wake = wake_create(fds, n, msg)) != NULL;
 }
 
 /* limits divides commands.memory_budget_mib between the two kinds of bytes a peer
@@ -195,6 +229,10 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
         srv_destroy(s);
         return NULL;
     }
+    if (!start_watcher(s, msg)) {
+        srv_destroy(s);
+        return NULL;
+    }
     return s;
 }
 
@@ -209,6 +247,7 @@ void srv_destroy(srv_t *s)
 {
     if (!s)
         return;
+    wake_destroy(s->wake); /* first: it polls the sockets' descriptors */
     if (s->sock)
         zmq_close(s->sock);
     if (s->zap)
@@ -383,6 +422,7 @@ uint32_t srv_clients(const srv_t *s)
  * left is not an error. The identity frame is the ROUTER's and not on the wire. */
 static void send_reply(srv_t *s, envelope *e, int fd, const msgpack_sbuffer *body)
 {
+    s->dirty = true;
     uint64_t wire = conn_frame_bytes(s->conns, body->size);
     for (int i = 1; i < e->nenv; i++)
         wire += conn_frame_bytes(s->conns, zmq_msg_size(&e->env[i]));
@@ -560,6 +600,7 @@ typedef struct zap_wait {
 static void zap_send(srv_t *s, const void *route, size_t nroute, const void *reqid,
                      size_t nreqid, const char *code, const char *text, const char *user)
 {
+    s->dirty = true;
     zmq_send(s->zap, route, nroute, ZMQ_SNDMORE);
     zmq_send(s->zap, "", 0, ZMQ_SNDMORE);
     zmq_send(s->zap, "1.0", 3, ZMQ_SNDMORE);
@@ -771,19 +812,9 @@ void srv_set_hooks(srv_t *s, const srv_hooks *h)
     s->hooks = *h;
 }
 
-int srv_poll(srv_t *s, long timeout_ms, double budget_s)
+/* timers runs what srv_poll does after the requests, whether or not it polled. */
+static void timers(srv_t *s)
 {
-    if (!s->hooks.request) /* not connected to the commands yet (srv_set_hooks) */
-        return 0;
-    zmq_pollitem_t items[3] = {
-        {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
-    long check_ms = (long)((conn_alert(s->conns) ? CHECK_ALERT_S : CHECK_S) * 1000);
-    if (timeout_ms > check_ms)
-        timeout_ms = check_ms;
-    int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms), served = 0;
-    sweep_silent(s);
-    if (n > 0)
-        served = serve(s, items, budget_s);
     /* After the requests that were ready: what is left held is what nobody can read. */
     housekeeping(s);
     /* A scan of the client table: a few times a second is fresh enough for status, and
@@ -793,6 +824,49 @@ int srv_poll(srv_t *s, long timeout_ms, double budget_s)
         s->recent = count_recent(s, t);
         s->next_count = t + 0.25;
     }
+}
+
+/* skippable: a poll that would not wait need not be made. Nothing became readable
+ * since the last real poll found nothing (wake.h), no socket operation since could
+ * have hidden a message from the watcher, and the last real poll is recent. */
+static bool skippable(const srv_t *s, long timeout_ms)
+{
+    return timeout_ms == 0 && srv_idle(s) && now_s() < s->next_real;
+}
+
+bool srv_idle(const srv_t *s)
+{
+    return !s->dirty && wake_quiet(s->wake);
+}
+
+int srv_poll(srv_t *s, long timeout_ms, double budget_s)
+{
+    if (!s->hooks.request) /* not connected to the commands yet (srv_set_hooks) */
+        return 0;
+    if (skippable(s, timeout_ms)) {
+        sweep_silent(s);
+        timers(s);
+        return 0;
+    }
+    zmq_pollitem_t items[3] = {
+        {s->sock, 0, ZMQ_POLLIN, 0}, {s->monitor, 0, ZMQ_POLLIN, 0}, {s->zap, 0, ZMQ_POLLIN, 0}};
+    long check_ms = (long)((conn_alert(s->conns) ? CHECK_ALERT_S : CHECK_S) * 1000);
+    if (timeout_ms > check_ms)
+        timeout_ms = check_ms;
+    s->dirty = false;
+    int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms), served = 0;
+    s->next_real = now_s() + REAL_POLL_S;
+    sweep_silent(s);
+    if (n > 0) {
+        s->dirty = true; /* what it reads changes what the sockets have to say */
+        served = serve(s, items, budget_s);
+        s->last_busy = now_s();
+    }
+    timers(s);
+    /* Only a loop that would poll again at once needs the watcher: one that waited in
+     * the poll waits there again. */
+    if (n == 0 && timeout_ms == 0 && !s->dirty && now_s() - s->last_busy >= QUIET_S)
+        wake_arm(s->wake);
     return served;
 }
 

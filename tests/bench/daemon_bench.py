@@ -6,6 +6,9 @@
    core (core_bench a) on the same machine.
 2. Command round trips while it runs flat out, with 16 clients sending at once:
    p50, p99 and max.
+3. The round trips of a lone client while it runs flat out: one status request every
+   20 ms, then every 12 ms (between two, the loop steps without polling its sockets:
+   server/daemon/wake.h), 500 of each: p50, p90, p99 and max.
 
 With --threads N and --scheduler S (default 1 and serial) the daemon runs with
 run.threads N and run.scheduler S, and the bare core with the same (core_bench --threads
@@ -93,6 +96,20 @@ def core_run():
     return json.loads(p.stdout.strip().splitlines()[-1])["steps_per_s_overall"]
 
 
+def lone_client(sock, period, n=500):
+    """Round trips (ms) of one status request every period seconds."""
+    rtt = []
+    for _ in range(n):
+        time.sleep(period)
+        t = time.perf_counter()
+        call(sock, cmd="status")
+        rtt.append((time.perf_counter() - t) * 1000)
+    rtt.sort()
+    return {"bench": "daemon_lone_client", "period_ms": period * 1000, "requests": n,
+            "p50_ms": round(rtt[n // 2], 3), "p90_ms": round(rtt[n * 9 // 10], 3),
+            "p99_ms": round(rtt[n * 99 // 100], 3), "max_ms": round(rtt[-1], 3)}
+
+
 def main():
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "paper.json")
@@ -119,6 +136,8 @@ def main():
         rt["step_threads"] = st["step_threads"]
         rt["step_ns"] = [st["step_ns_1_thread"], st["step_ns_threads"]]
         print(json.dumps(rt), flush=True)
+        for period in (0.020, 0.012):
+            print(json.dumps(lone_client(s, period)), flush=True)
         s.close(0)
         ctx.term()
         d.terminate()

@@ -25,3 +25,11 @@ target_include_directories(persist_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../u
 target_link_libraries(persist_test PRIVATE physarum_daemon)
 add_test(NAME daemon.persist COMMAND persist_test)
 set_tests_properties(daemon.persist PROPERTIES TIMEOUT 120 LABELS unit)
+
+# The socket watcher (wake.c) on real pipes: quiet until a descriptor is readable, no
+# wake-up lost between arming and looking, a clean stop.
+add_executable(wake_test wake_test.c)
+target_include_directories(wake_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_link_libraries(wake_test PRIVATE physarum_daemon)
+add_test(NAME daemon.wake COMMAND wake_test)
+set_tests_properties(daemon.wake PROPERTIES TIMEOUT 60 LABELS unit)

@@ -274,6 +274,35 @@ class ManyClients(unittest.TestCase):
         self.assertGreaterEqual(st["commands_rejected"], 16 * 20)
 
 
+class FlatOut(unittest.TestCase):
+    """A lone controller while the model runs flat out. Between its requests the loop
+    steps without polling its sockets (a thread watches them: server/daemon/wake.h), and
+    each request must still be seen at the next step, not at the next periodic poll
+    (10 ms later, srv.c REAL_POLL_S): a lost wake-up shows as a median near 5 ms."""
+
+    def test_lone_requests_answered_at_once(self):
+        d = Daemon(dict(LOCKSTEP, run={"mode": "running", "rate": 0}))
+        try:
+            first = d.call(cmd="status")["step"]
+            rtts = []
+            for i in range(200):
+                # Past the 5 ms of quiet after which the watcher is armed, and past the
+                # periodic poll that follows the reply: only the watcher can see it in time.
+                time.sleep(0.012)
+                t = time.perf_counter()
+                r = d.call(cmd="status", id=i)
+                rtts.append((time.perf_counter() - t) * 1000)
+                self.assertEqual(r["id"], i)
+            last = r["step"]
+        finally:
+            d.stop()
+        rtts.sort()
+        median, p90 = rtts[100], rtts[180]
+        self.assertGreater(last - first, 1000, "the model did not run flat out")
+        self.assertLess(median, 2.5, f"round trips (ms): median {median:.2f}, p90 {p90:.2f}")
+        self.assertLess(p90, 5.0, f"round trips (ms): median {median:.2f}, p90 {p90:.2f}")
+
+
 BAD_INPUT = dict(LOCKSTEP, commands={"max_message_bytes": 4096})
 
 
