@@ -1118,7 +1118,7 @@ static void choose_pool(sim_t *s)
     if (pool_threads(s->pool) < 2)
         s->on_pool = false;
     else if (s->split_cells == SIM_SPLIT_AUTO)
-        s->on_pool = tune_pool_next(&s->tune);
+        s->on_pool = tune_pool_next(&s->tune, s->waited);
     else
         s->on_pool = (size_t)s->w * (size_t)s->h >= s->split_cells;
 }

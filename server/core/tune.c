@@ -37,8 +37,18 @@ static bool probe_pool(uint32_t at)
     return (at / BLOCK_STEPS) % 2 == 1;
 }
 
-bool tune_pool_next(const tune_t *t)
+/* quiet: the next step begins within TUNE_QUIET_NS of a step that followed a wait (the
+ * last step's end stands for the next one's start: the caller steps again at once, or
+ * else the next step is idle itself). */
+static bool quiet(const tune_t *t, bool idle)
 {
+    return idle || t->last_end_ns < t->quiet_until_ns;
+}
+
+bool tune_pool_next(const tune_t *t, bool idle)
+{
+    if (quiet(t, idle))
+        return false;
     return t->at < PROBE_STEPS ? probe_pool(t->at) : t->pool;
 }
 
@@ -72,15 +82,21 @@ static void decide(tune_t *t, uint64_t now_ns)
 
 void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns, bool idle)
 {
+    bool alone = quiet(t, idle); /* as tune_pool_next said: the state is the same */
+    t->last_end_ns = now_ns;
+    if (idle)
+        t->quiet_until_ns = now_ns + TUNE_QUIET_NS;
     if (t->at >= PROBE_STEPS) {
-        if ((idle && t->pool) || now_ns - t->since_ns >= t->hold_ns)
+        if (now_ns - t->since_ns >= t->hold_ns)
             tune_again(t);
         return;
     }
-    if (idle) { /* one thread keeps up: stay alone, and measure when the steps run flat out */
+    if (idle) { /* one thread keeps up: measure when the steps run flat out */
         tune_again(t);
         return;
     }
+    if (alone) /* a quiet step ran alone, outside the blocks' turns */
+        return;
     uint32_t in_block = t->at % BLOCK_STEPS;
     if (in_block > 0)
         t->block_ns += ns;

@@ -19,8 +19,11 @@
  *
  * The pool is for throughput: a step that follows a wait (the caller slept for a rate,
  * for its clients in lockstep, or served their requests: sim_note_wait) is not part of a
- * flat-out run, where one thread keeps up; the tuner then neither measures (such a step
- * abandons a measurement) nor keeps the pool, and the other CPUs are left to the I/O.
+ * flat-out run, where one thread keeps up. It runs alone, and so do the steps that begin
+ * within TUNE_QUIET_NS of its end: while clients send request after request, the other
+ * CPUs are left to the I/O. Such steps abandon a measurement, but not a hold: a client
+ * asking for status 50 times a second must not make the tuner measure 50 times a second
+ * (with the pool faster, that cost the daemon 6 % of its steps).
  *
  * The tuner is a plain value (like rng_t) with no clock of its own: the sim passes it
  * each step's duration and the time it ended, so its decisions can be tested with any
@@ -39,6 +42,7 @@
 #define TUNE_HOLD_RATIO 50                /* a hold lasts this many measurements' cost... */
 #define TUNE_FLOOR_MAX_NS 600000000000ull /* ...up to 10 minutes */
 #define TUNE_MARGIN 0.05 /* the pool must be this much faster (a fraction) to be chosen */
+#define TUNE_QUIET_NS 1000000ull /* after a step that followed a wait, steps stay alone this long */
 
 typedef struct {
     uint32_t at;           /* steps into the measurement; 2 * TUNE_ROUNDS * (TUNE_BLOCK + 1): done */
@@ -49,16 +53,19 @@ typedef struct {
     uint64_t best_ns[2];   /* the fastest block's mean step each way [alone, pool] */
     uint64_t last_ns[2];   /* the same, of the last finished measurement (0: none yet) */
     uint64_t measurements; /* finished measurements */
+    uint64_t last_end_ns;  /* when the last step ended */
+    uint64_t quiet_until_ns; /* steps beginning before this run alone (TUNE_QUIET_NS) */
 } tune_t;
 
 /* tune_init makes a tuner that starts by measuring. */
 void tune_init(tune_t *t);
 
-/* tune_pool_next says whether the next step should use the pool. */
-bool tune_pool_next(const tune_t *t);
+/* tune_pool_next says whether the next step should use the pool; idle: it follows a wait
+ * (then never). */
+bool tune_pool_next(const tune_t *t, bool idle);
 
 /* tune_took records that the step tune_pool_next asked for took ns nanoseconds and ended
- * at now_ns (a monotonic clock); idle: it followed a wait. */
+ * at now_ns (a monotonic clock); idle: it followed a wait (as told to tune_pool_next). */
 void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns, bool idle);
 
 /* tune_again measures anew from the next step (the world changed much). */

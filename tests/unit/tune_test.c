@@ -44,7 +44,7 @@ static bool measure(bench *b, uint64_t alone_ns, uint64_t pool_ns)
 {
     bool in_turn = true;
     for (int i = 0; i < MEASURE; i++) {
-        bool pool = tune_pool_next(&b->t);
+        bool pool = tune_pool_next(&b->t, false);
         in_turn &= pool == ((i / BLOCK_STEPS) % 2 == 1);
         step(b, pool ? pool_ns : alone_ns, pool ? pool_ns : alone_ns);
     }
@@ -55,10 +55,10 @@ static bool measure(bench *b, uint64_t alone_ns, uint64_t pool_ns)
  * held, or -1 if a held step went the other way. */
 static long hold(bench *b, uint64_t ns, uint64_t gap)
 {
-    bool way = tune_pool_next(&b->t);
+    bool way = tune_pool_next(&b->t, false);
     long steps = 0;
     while (b->t.at >= MEASURE) {
-        if (tune_pool_next(&b->t) != way)
+        if (tune_pool_next(&b->t, false) != way)
             return -1;
         step(b, ns, gap);
         steps++;
@@ -72,16 +72,16 @@ static void test_measures_both_ways_then_holds(void)
     bench_init(&b);
     CHECK(measure(&b, 100000, 70000)); /* alone, pool, alone, ... in blocks */
     CHECK(b.t.measurements == 1 && b.t.last_ns[0] == 100000 && b.t.last_ns[1] == 70000);
-    CHECK(tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
+    CHECK(tune_pool_next(&b.t, false) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
     /* The hold is wall time: steps of 70 us every 100 us (the daemon's loop between). */
     long held = hold(&b, 70000, 100000);
     CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 100000), "held %ld steps", held);
     /* Confirmed, the choice holds twice as long; changed, the least time again. */
     CHECK(measure(&b, 100000, 70000));
-    CHECK(b.t.measurements == 2 && tune_pool_next(&b.t) && b.t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
+    CHECK(b.t.measurements == 2 && tune_pool_next(&b.t, false) && b.t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
     CHECK(hold(&b, 70000, 70000) == (long)(2 * TUNE_HOLD_MIN_NS / 70000) + 1);
     CHECK(measure(&b, 50000, 70000)); /* now the caller alone is the faster */
-    CHECK(b.t.measurements == 3 && !tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
+    CHECK(b.t.measurements == 3 && !tune_pool_next(&b.t, false) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
     for (int i = 0; i < 12; i++) {
         hold(&b, 50000, 50000);
         measure(&b, 50000, 70000);
@@ -90,29 +90,65 @@ static void test_measures_both_ways_then_holds(void)
 }
 
 /* Steps that follow a wait (a daemon at 200 steps/s) do not run flat out: one thread
- * keeps up, no measurement begins or goes on, and a hold of the pool ends. */
+ * keeps up, and no measurement begins or goes on. */
 static void test_idle_steps_stay_alone(void)
 {
     bench b;
     bench_init(&b);
     bool alone = true;
     for (int i = 0; i < 1000; i++) {
-        alone &= !tune_pool_next(&b.t);
+        alone &= !tune_pool_next(&b.t, true);
         idle_step(&b, 70000, 5000000);
     }
     CHECK(alone && b.t.at == 0 && b.t.measurements == 0);
-    for (int i = 0; i < 30; i++) /* flat out: the measurement begins */
+    /* Flat out: after the quiet millisecond, the measurement begins. */
+    int q = (int)((TUNE_QUIET_NS + 69999) / 70000);
+    for (int i = 0; i < q + 30; i++)
         step(&b, 70000, 70000);
     CHECK(b.t.at == 30);
     idle_step(&b, 70000, 5000000); /* a wait abandons it */
     CHECK(b.t.at == 0 && b.t.measurements == 0);
-    for (int i = 0; i < MEASURE; i++)
-        step(&b, tune_pool_next(&b.t) ? 50000 : 70000, 70000);
-    CHECK(b.t.measurements == 1 && tune_pool_next(&b.t));
+    /* The steps of the millisecond after the wait run alone, outside the measurement. */
+    int steps = 0;
+    for (; steps < MEASURE + 100 && b.t.measurements == 0; steps++)
+        step(&b, tune_pool_next(&b.t, false) ? 50000 : 70000, 70000);
+    CHECKF(steps == MEASURE + q, "measured in %d steps", steps);
+    CHECK(b.t.measurements == 1 && tune_pool_next(&b.t, false));
     step(&b, 50000, 60000);
-    CHECK(tune_pool_next(&b.t)); /* flat out: the pool holds */
+    CHECK(tune_pool_next(&b.t, false)); /* flat out: the pool holds */
+    CHECK(!tune_pool_next(&b.t, true)); /* a step after a wait runs alone... */
     idle_step(&b, 50000, 5000000);
-    CHECK(!tune_pool_next(&b.t) && b.t.at == 0);
+    /* ... and so do those that begin within TUNE_QUIET_NS of its end (clients sending one
+     * request after another), but the hold goes on: no measurement for each request. */
+    int quiet = 0;
+    while (!tune_pool_next(&b.t, false) && quiet <= 100) {
+        step(&b, 70000, 70000);
+        quiet++;
+    }
+    CHECKF(quiet == q, "%d steps alone", quiet);
+    CHECK(b.t.at == MEASURE && b.t.measurements == 1);
+}
+
+/* A client asking for status 50 times a second, the pool faster: the pool steps all but
+ * the steps of the millisecond after each request, and the tuner measures only when its
+ * hold ends (it measured at each request before: 6 % of the daemon's steps lost). */
+static void test_sporadic_requests_keep_the_pool(void)
+{
+    bench b;
+    bench_init(&b);
+    measure(&b, 70000, 50000);
+    uint64_t pool_steps = 0, steps = 0, m0 = b.t.measurements;
+    for (int i = 0; i < 20000; i++) { /* about 1.1 s of steps */
+        bool idle = i % 400 == 0;        /* one request every 20 ms or so */
+        bool pool = tune_pool_next(&b.t, idle);
+        uint64_t ns = pool ? 50000 : 70000;
+        b.now += ns;
+        tune_took(&b.t, ns, b.now, idle);
+        pool_steps += pool, steps++;
+    }
+    CHECKF(pool_steps * 100 > steps * 90, "%llu of %llu steps on the pool",
+           (unsigned long long)pool_steps, (unsigned long long)steps);
+    CHECKF(b.t.measurements - m0 <= 1, "%llu measurements", (unsigned long long)(b.t.measurements - m0));
 }
 
 /* The first choice holds the least time, whichever it is. */
@@ -121,7 +157,7 @@ static void test_first_choice_holds_least(void)
     bench b;
     bench_init(&b);
     measure(&b, 50000, 70000);
-    CHECK(!tune_pool_next(&b.t) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
+    CHECK(!tune_pool_next(&b.t, false) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
 }
 
 /* Slow steps (10^6 particles): a hold lasts at least TUNE_HOLD_RATIO measurements at the
@@ -132,7 +168,7 @@ static void test_hold_outlasts_the_measurement(void)
     bench b;
     bench_init(&b);
     for (int i = 0; i < MEASURE; i++) {
-        bool pool = tune_pool_next(&b.t);
+        bool pool = tune_pool_next(&b.t, false);
         uint64_t ns = i == BLOCK_STEPS * 2 ? 3600000000000ull : pool ? 15000000 : 30000000;
         step(&b, ns, ns);
     }
@@ -150,11 +186,11 @@ static void test_pool_must_be_clearly_faster(void)
     bench_init(&b);
     uint64_t alone = 100000, close = (uint64_t)(alone * (1 - TUNE_MARGIN)) + 500;
     measure(&b, alone, close);
-    CHECKF(!tune_pool_next(&b.t), "the pool chosen at %llu ns against %llu alone",
+    CHECKF(!tune_pool_next(&b.t, false), "the pool chosen at %llu ns against %llu alone",
            (unsigned long long)close, (unsigned long long)alone);
     tune_again(&b.t);
     measure(&b, alone, (uint64_t)(alone * (1 - TUNE_MARGIN)) - 500);
-    CHECK(tune_pool_next(&b.t));
+    CHECK(tune_pool_next(&b.t, false));
 }
 
 /* Slow blocks (the daemon's I/O thread took the CPU, say), first, middle or last, and
@@ -166,7 +202,7 @@ static void test_a_slow_block_does_not_decide(void)
         bench b;
         bench_init(&b);
         for (int i = 0; i < MEASURE; i++) {
-            bool pool = tune_pool_next(&b.t);
+            bool pool = tune_pool_next(&b.t, false);
             int round = i / (2 * BLOCK_STEPS);
             uint64_t ns = pool ? 80000 : 100000;
             if (i % BLOCK_STEPS == 0)
@@ -175,9 +211,9 @@ static void test_a_slow_block_does_not_decide(void)
                 ns = 5000000; /* one of the pool's blocks */
             step(&b, ns, ns);
         }
-        CHECKF(tune_pool_next(&b.t) && b.t.last_ns[1] == 80000 && b.t.last_ns[0] == 100000,
+        CHECKF(tune_pool_next(&b.t, false) && b.t.last_ns[1] == 80000 && b.t.last_ns[0] == 100000,
                "slow round %d: pool %d, best %llu alone and %llu pool", slow,
-               tune_pool_next(&b.t), (unsigned long long)b.t.last_ns[0],
+               tune_pool_next(&b.t, false), (unsigned long long)b.t.last_ns[0],
                (unsigned long long)b.t.last_ns[1]);
     }
 }
@@ -297,6 +333,7 @@ int main(int argc, char **argv)
         {"measures_both_ways_then_holds", test_measures_both_ways_then_holds},
         {"first_choice_holds_least", test_first_choice_holds_least},
         {"idle_steps_stay_alone", test_idle_steps_stay_alone},
+        {"sporadic_requests_keep_the_pool", test_sporadic_requests_keep_the_pool},
         {"hold_outlasts_the_measurement", test_hold_outlasts_the_measurement},
         {"soon", test_soon},
         {"pool_must_be_clearly_faster", test_pool_must_be_clearly_faster},
