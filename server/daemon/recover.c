@@ -12,6 +12,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 #include <unistd.h>
 
 #define JOURNAL_MAX_FILE ((size_t)1 << 31) /* the largest journal read back, bytes */
@@ -439,6 +440,47 @@ uint64_t recover_last_generation(const char *dir)
     return last;
 }
 
+/* target_ticks: the tick of the chain's last event, where the replay ends (the events
+ * are in order: an event out of order stops the replay there). */
+static uint64_t target_ticks(const recover_cursor *c)
+{
+    if (!c->n)
+        return 0;
+    const event *e = &c->ev[c->n - 1];
+    return e->segment ? e->base_ticks : e->r.ticks;
+}
+
+static double mono_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* replay runs the chain to its end, saying how far it has to go and, every
+ * PROGRESS_S, how far it got: a journal is a file on disk, and one whose last record lies
+ * billions of steps on (written so, or damaged and resealed) would otherwise hold the
+ * daemon at start-up without a word. Before the loop starts, SIGTERM still ends the
+ * process at once. */
+#define PROGRESS_S 5.0
+static void replay(recover_cursor *c, physd *d)
+{
+    uint64_t from = world_ticks(d->world), to = target_ticks(c);
+    if (to > from)
+        log_info("recovery: %zu journal events to replay, over %" PRIu64 " steps (tick %" PRIu64
+                 " to %" PRIu64 ")", c->n, to - from, from, to);
+    double t0 = mono_s(), next = t0 + PROGRESS_S;
+    while (recover_advance(c, d)) {
+        if ((c->res.steps & 255) || mono_s() < next)
+            continue;
+        double rate = (double)c->res.steps / (mono_s() - t0);
+        uint64_t at = world_ticks(d->world), left = to > at ? to - at : 0;
+        log_info("recovery: tick %" PRIu64 " of %" PRIu64 ", %.0f steps/s, about %.0f s to go",
+                 at, to, rate, rate > 0 ? (double)left / rate : 0.0);
+        next += PROGRESS_S;
+    }
+}
+
 ph_err recover_run(physd *d, const char *dir, const recover_opts *o, recover_result *res,
                    ph_msg *msg)
 {
@@ -446,8 +488,7 @@ ph_err recover_run(physd *d, const char *dir, const recover_opts *o, recover_res
     ph_err e = recover_begin(d, dir, o, &c, res, msg);
     if (e || !c)
         return e;
-    while (recover_advance(c, d))
-        ;
+    replay(c, d);
     recover_finish(c, res);
     return PH_OK;
 }

@@ -804,6 +804,45 @@ def part_hostile_more(tmp, data2, cfg2):
     check(q.proc.returncode == 1 and "interrupted at step" in q.text() and not
           os.path.exists(os.path.join(data2, "saved", "replay-100000.snap")),
           "an interrupted --until: rc %s, %s" % (q.proc.returncode, q.text()[-300:]))
+    part_far_journal(tmp)
+
+
+def mark_record(ticks, step):
+    """A journal MARK record at ticks, sealed as msgs/SNAPSHOT.md says."""
+    body = struct.pack("<BQQIH", 3, ticks, step, 0, 0) + struct.pack("<I", 0)
+    n = struct.pack("<I", len(body))
+    return n + struct.pack("<I", zlib.crc32(n + body)) + body
+
+
+def part_far_journal(tmp):
+    # A journal whose last record lies 50 million steps on: recovery says so at once, then
+    # how far it got every 5 s, and SIGTERM ends it (before, not a word: the daemon just
+    # never came up)
+    data = os.path.join(tmp, "far")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=100)["ok"]
+    d.stop()
+    last = sorted(f for f in os.listdir(data) if f.startswith("journal-"))[-1]
+    path = os.path.join(data, last)
+    head, recs, good = read_journal(path)
+    at = recs[-1]["ticks"] if recs else head["base_ticks"]
+    with open(path, "r+b") as f:
+        f.truncate(good)
+        f.seek(good)
+        f.write(mark_record(at + 50000000, 0))
+    r = Run(cfg, tmp, expect_fail=None)
+    deadline = time.time() + 15
+    while time.time() < deadline and "recovery: tick" not in r.text():
+        time.sleep(0.2)
+    said = r.text()
+    r.proc.send_signal(signal.SIGTERM)
+    t0 = time.time()
+    r.proc.wait(10)
+    far, base = at + 50000000, head["base_ticks"]
+    check("over %d steps (tick %d to %d)" % (far - base, base, far) in said and
+          "recovery: tick" in said and "steps/s, about" in said and time.time() - t0 < 5,
+          "a journal 50 million steps long: %s" % said[-600:])
 
 
 # ---- part 4: a full disk ------------------------------------------------------------------
