@@ -1038,7 +1038,7 @@ static ph_err h_save(call *c)
     ph_err err = get_name(c, false, name, sizeof name);
     if (err)
         return err;
-    if ((err = persist_save(c->d, name, &s, &m)))
+    if ((err = persist_save(c->d, c->client ? c->client : "", name, &s, &m)))
         return core_error(c, err, err == PH_EINVAL ? "name" : "", &m);
     pack_saved(c, &s);
     return PH_OK;
@@ -1055,7 +1055,7 @@ static ph_err h_load(call *c)
         return err;
     if (world_in_setup(c->d->world))
         return proto_fail(c->e, PH_ESTATE, "", "load cannot run inside the setup");
-    if ((err = persist_load(c->d, name, any, &s, &m)))
+    if ((err = persist_load(c->d, c->client ? c->client : "", name, any, &s, &m)))
         return core_error(c, err, err == PH_EINVAL || err == PH_ENOTFOUND ? "name" : "", &m);
     pack_saved(c, &s);
     c->d->status_dirty = true;

@@ -45,6 +45,15 @@ typedef struct result {
     struct result *next;
 } result;
 
+/* Saves and loads (too_soon): each client at most one per save_interval_s, all together
+ * at most IO_SHARE per save_interval_s and a 1/IO_SHARE share of the loop's time. */
+#define IO_CLIENTS 64 /* clients whose last save or load is remembered */
+#define IO_SHARE 4
+typedef struct {
+    char client[STIM_OWNER_MAX];
+    double last; /* when its last save or load began; 0 = never */
+} io_seen;
+
 struct persist {
     const cfg_t *cfg;
     char dir[CFG_PATH_MAX];
@@ -58,7 +67,8 @@ struct persist {
     bool room_error; /* the error is that the journal could not reserve room */
     uint64_t last_ticks, gen_ticks;
     double gen_time, last_mark, retry_at;
-    double last_user_io; /* when the last save or load began (too_soon); 0 = never */
+    io_seen io[IO_CLIENTS]; /* who saved or loaded last, and when (too_soon) */
+    double io_next;         /* when anyone may save or load next (io_done) */
     char error[200];
     uint8_t *rec;
     size_t rec_cap;
@@ -1195,22 +1205,57 @@ int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, 
     return fd;
 }
 
-/* too_soon refuses a save or load within persistence.save_interval_s of the last one:
- * each serializes (or reads) and fsyncs the whole world on the loop, a few ms at paper
- * scale and about 0.3 s at 10^6 particles, so without a bound one client sending them
- * back to back would stall the model and every other client. */
-static ph_err too_soon(persist_t *p, const char *what, ph_msg *msg)
+/* io_slot is client's entry, or the one to give it: the least recently used. */
+static io_seen *io_slot(persist_t *p, const char *client)
 {
-    double now = now_s(), wait = p->last_user_io + p->cfg->save_interval_s - now;
-    if (p->last_user_io > 0 && wait > 0)
-        return ph_fail(msg, PH_ELIMIT, "%s: one save or load per %g s "
+    io_seen *oldest = &p->io[0];
+    for (int i = 0; i < IO_CLIENTS; i++) {
+        if (p->io[i].last > 0 && !strcmp(p->io[i].client, client))
+            return &p->io[i];
+        if (p->io[i].last < oldest->last)
+            oldest = &p->io[i];
+    }
+    return oldest;
+}
+
+/* too_soon refuses a save or load that comes within persistence.save_interval_s of the
+ * same client's last one, or while saves and loads have had their share of the loop
+ * (io_done): each serializes (or reads) and fsyncs the whole world on the loop, a few ms
+ * at paper scale and about 0.3 s at 10^6 particles, so without a bound one client
+ * sending them back to back would stall the model and every other client. Per client, so
+ * that one client saving each second cannot keep every other from saving (one slot for
+ * all clients did). */
+static ph_err too_soon(persist_t *p, const char *client, const char *what, ph_msg *msg)
+{
+    double now = now_s(), interval = p->cfg->save_interval_s;
+    if (interval <= 0)
+        return PH_OK;
+    io_seen *e = io_slot(p, client);
+    bool known = e->last > 0 && !strcmp(e->client, client);
+    if (known && now < e->last + interval)
+        return ph_fail(msg, PH_ELIMIT, "%s: one save or load per client per %g s "
                        "(persistence.save_interval_s): try again in %.2f s",
-                       what, p->cfg->save_interval_s, wait);
-    p->last_user_io = now;
+                       what, interval, e->last + interval - now);
+    if (now < p->io_next)
+        return ph_fail(msg, PH_ELIMIT, "%s: saves and loads of all clients take at most %d per "
+                       "%g s and a quarter of the daemon's time: try again in %.2f s", what,
+                       IO_SHARE, interval, p->io_next - now);
+    snprintf(e->client, sizeof e->client, "%s", client);
+    e->last = now;
     return PH_OK;
 }
 
-ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg)
+/* io_done: a save or load that began at t0 has ended; the next, of anyone, waits a
+ * quarter of the interval, and three times as long as this one took. */
+static void io_done(persist_t *p, double t0)
+{
+    double now = now_s(), spacing = p->cfg->save_interval_s / IO_SHARE;
+    double share = now + (IO_SHARE - 1) * (now - t0);
+    p->io_next = t0 + spacing > share ? t0 + spacing : share;
+}
+
+ph_err persist_save(physd *d, const char *client, const char *name, persist_saved *out,
+                    ph_msg *msg)
 {
     persist_t *p = d->persist;
     const sim_t *s = world_sim(d->world);
@@ -1229,9 +1274,10 @@ ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg)
     if (count_saved(p->dir, name, &exists) >= p->cfg->max_saved && !exists)
         return ph_fail(msg, PH_ELIMIT, "%u snapshots are saved (persistence.max_saved): replace "
                        "one by saving under its name, or remove some", p->cfg->max_saved);
-    ph_err soon = too_soon(p, "save", msg);
+    ph_err soon = too_soon(p, client, "save", msg);
     if (soon)
         return soon;
+    double t0 = now_s();
     snap_buf b;
     persist_snapshot(d, 0, &b);
     snap_seal(&b);
@@ -1247,27 +1293,14 @@ ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg)
         log_error("persistence: save: %s", msg->text);
     }
     snap_buf_free(&b);
+    io_done(p, t0);
     return e;
 }
 
-ph_err persist_load(physd *d, const char *name, bool ignore_config_hash, persist_saved *out,
-                    ph_msg *msg)
+/* load_now replaces d's world by the snapshot at path (persist_load). */
+static ph_err load_now(physd *d, persist_t *p, const char *path, const char *name,
+                       bool ignore_config_hash, persist_saved *out, ph_msg *msg)
 {
-    persist_t *p = d->persist;
-    char why[160], path[CFG_PATH_MAX + 96];
-    if (!p)
-        return ph_fail(msg, PH_ESTATE, "persistence is off: start the daemon with --data-dir "
-                       "DIR or persistence.dir to load snapshots");
-    if (!persist_name_check(name, why, sizeof why))
-        return ph_fail(msg, PH_EINVAL, "%s", why);
-    name_path(p, name, path, sizeof path);
-    if (access(path, F_OK) != 0)
-        return ph_fail(msg, PH_ENOTFOUND, "no snapshot called %s (see snapshots)", name);
-    if (!persist_ready(p, why, sizeof why))
-        return ph_fail(msg, PH_EIO, "%s", why);
-    ph_err soon = too_soon(p, "load", msg);
-    if (soon)
-        return soon;
     /* The world as it is, in memory: put back if the load cannot be made durable. */
     snap_buf old;
     persist_snapshot(d, 0, &old);
@@ -1306,6 +1339,30 @@ ph_err persist_load(physd *d, const char *name, bool ignore_config_hash, persist
     log_info("loaded snapshot %s: step %" PRIu64 ", state hash %016" PRIx64 ", generation %" PRIu64,
              name, out->step, out->state_hash, p->generation);
     return PH_OK;
+}
+
+ph_err persist_load(physd *d, const char *client, const char *name, bool ignore_config_hash,
+                    persist_saved *out, ph_msg *msg)
+{
+    persist_t *p = d->persist;
+    char why[160], path[CFG_PATH_MAX + 96];
+    if (!p)
+        return ph_fail(msg, PH_ESTATE, "persistence is off: start the daemon with --data-dir "
+                       "DIR or persistence.dir to load snapshots");
+    if (!persist_name_check(name, why, sizeof why))
+        return ph_fail(msg, PH_EINVAL, "%s", why);
+    name_path(p, name, path, sizeof path);
+    if (access(path, F_OK) != 0)
+        return ph_fail(msg, PH_ENOTFOUND, "no snapshot called %s (see snapshots)", name);
+    if (!persist_ready(p, why, sizeof why))
+        return ph_fail(msg, PH_EIO, "%s", why);
+    ph_err soon = too_soon(p, client, "load", msg);
+    if (soon)
+        return soon;
+    double t0 = now_s();
+    ph_err e = load_now(d, p, path, name, ignore_config_hash, out, msg);
+    io_done(p, t0);
+    return e;
 }
 
 static void entry_of(const char *path, const char *name, bool is_auto, persist_entry *out)

@@ -107,14 +107,17 @@ typedef struct {
 
 /* persist_save writes a snapshot of d's world as saved/NAME.snap (name NULL or "": one
  * made of the step). PH_EINVAL for a bad name, PH_ELIMIT past persistence.max_saved,
- * PH_ESTATE without a data dir, PH_EIO when the disk refuses (nothing is left behind). */
-ph_err persist_save(physd *d, const char *name, persist_saved *out, ph_msg *msg);
+ * PH_ESTATE without a data dir, PH_EIO when the disk refuses (nothing is left behind).
+ * Saves and loads are bounded per client (persistence.save_interval_s) and for all
+ * clients together: PH_ELIMIT, saying how long to wait. */
+ph_err persist_save(physd *d, const char *client, const char *name, persist_saved *out,
+                    ph_msg *msg);
 
 /* persist_load replaces d's world by saved/NAME.snap (or an automatic snap-G by its
  * name), refusing one of another config unless ignore_config_hash; then begins a new
  * generation, so that the load survives a crash. The world is unchanged on failure. */
-ph_err persist_load(physd *d, const char *name, bool ignore_config_hash, persist_saved *out,
-                    ph_msg *msg);
+ph_err persist_load(physd *d, const char *client, const char *name, bool ignore_config_hash,
+                    persist_saved *out, ph_msg *msg);
 
 typedef struct {
     char name[PERSIST_NAME_MAX + 16];

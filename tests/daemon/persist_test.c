@@ -15,6 +15,7 @@
 #include <fcntl.h>
 #include <inttypes.h>
 #include <stdlib.h>
+#include <time.h>
 #include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -466,7 +467,7 @@ static void test_save_load_same_future(void)
     run(d, 200);
     persist_saved s;
     ph_msg m;
-    CHECKF(persist_save(d, "here", &s, &m) == PH_OK, "%s", m.text);
+    CHECKF(persist_save(d, "", "here", &s, &m) == PH_OK, "%s", m.text);
     uint64_t at = sim_step_count(world_sim(d->world)), hash = sim_hash(world_sim(d->world));
     CHECK(s.step == at && s.state_hash == hash);
     uint64_t keep = rng_state;
@@ -478,7 +479,7 @@ static void test_save_load_same_future(void)
     recover_result r;
     recover_opts o = {false, false, false, true, true};
     CHECK(first && recover_run(first, dir, &o, &r, &m) == PH_OK); /* the state at h1 */
-    CHECKF(persist_load(d, "here", false, &s, &m) == PH_OK, "%s", m.text);
+    CHECKF(persist_load(d, "", "here", false, &s, &m) == PH_OK, "%s", m.text);
     CHECK(sim_hash(world_sim(d->world)) == hash && sim_step_count(world_sim(d->world)) == at);
     rng_state = keep;
     ask(d, "ann", "{\"cmd\": \"resume\"}");
@@ -500,6 +501,63 @@ static void test_save_load_same_future(void)
     physd_destroy(d);
 }
 
+static double mono_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* until_ok retries a save (name) or a load (load) of client every 10 ms until it is
+ * taken or the deadline passes; the time it was taken, or -1. */
+static double until_ok(physd *d, const char *client, const char *name, bool load,
+                       double deadline)
+{
+    persist_saved s;
+    ph_msg m;
+    struct timespec tick = {0, 10000000};
+    while (mono_s() < deadline) {
+        ph_err e = load ? persist_load(d, client, name, false, &s, &m)
+                        : persist_save(d, client, name, &s, &m);
+        if (e == PH_OK)
+            return mono_s();
+        CHECKF(e == PH_ELIMIT, "%s", m.text);
+        nanosleep(&tick, NULL);
+    }
+    return -1;
+}
+
+/* One client saving as often as it may does not shut the others out: each client has its
+ * own persistence.save_interval_s, and all together a quarter of it between two. */
+static void test_saves_per_client(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "fair");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    d->cfg->save_interval_s = 1.0;
+    persist_saved s;
+    ph_msg m;
+    double t0 = mono_s();
+    CHECKF(persist_save(d, "hog", "h", &s, &m) == PH_OK, "%s", m.text);
+    CHECKF(persist_save(d, "hog", "h", &s, &m) == PH_ELIMIT && strstr(m.text, "per client"), "%s",
+           m.text);
+    CHECKF(persist_save(d, "ann", "a", &s, &m) == PH_ELIMIT && strstr(m.text, "all clients"),
+           "%s", m.text);
+    double ann = until_ok(d, "ann", "a", false, t0 + 0.9);
+    CHECKF(ann >= t0 + 0.25 && ann < t0 + 0.9, "ann saved %.3f s after the hog", ann - t0);
+    CHECKF(persist_save(d, "hog", "h", &s, &m) == PH_ELIMIT && strstr(m.text, "per client"), "%s",
+           m.text); /* still inside its own interval */
+    double bob = until_ok(d, "bob", "a", true, t0 + 0.99);
+    CHECKF(bob >= ann + 0.25 && bob < t0 + 0.99, "bob loaded %.3f s after the hog", bob - t0);
+    CHECK(until_ok(d, "hog", "h", false, t0 + 3) >= t0 + 1.0); /* its turn again */
+    d->cfg->save_interval_s = 0; /* 0: no bound at all */
+    for (int i = 0; i < 3; i++)
+        CHECK(persist_save(d, "hog", "h", &s, &m) == PH_OK);
+    physd_destroy(d);
+}
+
 static void test_names_and_limits(void)
 {
     char dir[300];
@@ -515,24 +573,24 @@ static void test_names_and_limits(void)
         char req[128];
         snprintf(req, sizeof req, "{\"cmd\": \"save\", \"name\": \"%s\"}", bad[i]);
         if (bad[i][0] == 'x') /* a raw newline is not JSON: straight to persist_save */
-            CHECK(persist_save(d, bad[i], &s, &m) == PH_EINVAL);
+            CHECK(persist_save(d, "", bad[i], &s, &m) == PH_EINVAL);
         else if (bad[i][0])
             CHECKF(ask(d, "ann", req) == PH_EINVAL, "%s", bad[i]);
-        CHECK(persist_save(d, bad[i][0] ? bad[i] : "a/b", &s, &m) == PH_EINVAL);
+        CHECK(persist_save(d, "", bad[i][0] ? bad[i] : "a/b", &s, &m) == PH_EINVAL);
     }
     char long_name[80];
     memset(long_name, 'n', 65);
     long_name[65] = 0;
-    CHECK(persist_save(d, long_name, &s, &m) == PH_EINVAL);
+    CHECK(persist_save(d, "", long_name, &s, &m) == PH_EINVAL);
     long_name[64] = 0;
-    CHECK(persist_save(d, long_name, &s, &m) == PH_OK);
+    CHECK(persist_save(d, "", long_name, &s, &m) == PH_OK);
     CHECK(ask(d, "ann", "{\"cmd\": \"load\", \"name\": \"../../etc\"}") == PH_EINVAL);
     CHECK(ask(d, "ann", "{\"cmd\": \"load\", \"name\": \"absent\"}") == PH_ENOTFOUND);
     /* persistence.max_saved bounds what clients can make the disk hold */
     d->cfg->max_saved = 3;
-    CHECK(persist_save(d, "b", &s, &m) == PH_OK && persist_save(d, "c", &s, &m) == PH_OK);
-    CHECKF(persist_save(d, "d", &s, &m) == PH_ELIMIT, "%s", m.text);
-    CHECK(persist_save(d, "b", &s, &m) == PH_OK); /* replacing one is fine */
+    CHECK(persist_save(d, "", "b", &s, &m) == PH_OK && persist_save(d, "", "c", &s, &m) == PH_OK);
+    CHECKF(persist_save(d, "", "d", &s, &m) == PH_ELIMIT, "%s", m.text);
+    CHECK(persist_save(d, "", "b", &s, &m) == PH_OK); /* replacing one is fine */
     CHECK(ask(d, "ann", "{\"cmd\": \"save\"}") == PH_ELIMIT);
     persist_entry e[8];
     size_t total;
@@ -552,10 +610,10 @@ static void test_other_config_refused(void)
     run(d, 20);
     persist_saved s;
     ph_msg m;
-    CHECK(persist_save(d, "mine", &s, &m) == PH_OK);
+    CHECK(persist_save(d, "", "mine", &s, &m) == PH_OK);
     d->cfg->hash ^= 1; /* as if the config had changed */
-    CHECK(persist_load(d, "mine", false, &s, &m) == PH_ESTATE && strstr(m.text, "config"));
-    CHECK(persist_load(d, "mine", true, &s, &m) == PH_OK);
+    CHECK(persist_load(d, "", "mine", false, &s, &m) == PH_ESTATE && strstr(m.text, "config"));
+    CHECK(persist_load(d, "", "mine", true, &s, &m) == PH_OK);
     snprintf(path, sizeof path, "%s/saved/mine.snap", dir);
     physd *e = bare();
     persist_start ps = {path, false, false, true, 99};
@@ -656,9 +714,9 @@ static void test_loads_keep_bounded(void)
     CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
     persist_saved s;
     ph_msg m;
-    CHECKF(persist_save(d, "here", &s, &m) == PH_OK, "%s", m.text);
+    CHECKF(persist_save(d, "", "here", &s, &m) == PH_OK, "%s", m.text);
     for (int i = 0; i < 10; i++)
-        CHECKF(persist_load(d, "here", false, &s, &m) == PH_OK, "%s", m.text);
+        CHECKF(persist_load(d, "", "here", false, &s, &m) == PH_OK, "%s", m.text);
     int snaps = 0, journals = 0;
     DIR *dd = opendir(dir);
     struct dirent *e;
@@ -684,6 +742,7 @@ static const tcase cases[] = {
     {"bad_snapshot_falls_back", test_bad_snapshot_falls_back},
     {"save_load_same_future", test_save_load_same_future},
     {"names_and_limits", test_names_and_limits},
+    {"saves_per_client", test_saves_per_client},
     {"other_config_refused", test_other_config_refused},
     {NULL, NULL},
 };

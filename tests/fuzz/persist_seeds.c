@@ -88,7 +88,7 @@ static int strips_seed(const char *dir, const char *corpus)
     ph_msg m;
     persist_saved s;
     steps(d, 6);
-    if (persist_save(d, "strips", &s, &m)) {
+    if (persist_save(d, "", "strips", &s, &m)) {
         fprintf(stderr, "persist_seeds: %s\n", m.text);
         return 1;
     }
@@ -127,7 +127,7 @@ int main(int argc, char **argv)
     cmd_release(d, "bob", "disconnected");
     steps(d, 7);
     persist_saved s;
-    persist_save(d, "late", &s, &m);
+    persist_save(d, "", "late", &s, &m);
     ask(d, "ann", "{\"cmd\": \"remove\", \"stimulus\": 1}");
     ask(d, "cy", "{\"cmd\": \"add_walls\", \"x\": 0, \"y\": 0, \"w\": 40, \"h\": 2}");
     steps(d, 4);
