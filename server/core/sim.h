@@ -109,7 +109,8 @@ uint32_t sim_step_threads(const sim_t *s);
 
 /* sim_note_wait tells s that its caller waited since the last step (slept for a rate or
  * for clients, or served requests): the next step is not part of a flat-out run, where
- * one thread keeps up, and does not count for the tuner (tune.h). */
+ * one thread keeps up. It runs alone, and so do the steps of the next millisecond, none
+ * of them timed for the tuner (tune.h). */
 void sim_note_wait(sim_t *s);
 
 /* What the tuner measured: with SIM_SPLIT_AUTO and a pool of two threads or more,

@@ -91,8 +91,9 @@ void tune_took(tune_t *t, uint64_t ns, uint64_t now_ns, bool idle)
             tune_again(t);
         return;
     }
-    if (idle) { /* one thread keeps up: measure when the steps run flat out */
-        tune_again(t);
+    if (idle) { /* the block under way is void: it begins again when the steps run flat out */
+        t->at -= t->at % BLOCK_STEPS;
+        t->block_ns = 0;
         return;
     }
     if (alone) /* a quiet step ran alone, outside the blocks' turns */

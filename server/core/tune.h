@@ -21,9 +21,13 @@
  * for its clients in lockstep, or served their requests: sim_note_wait) is not part of a
  * flat-out run, where one thread keeps up. It runs alone, and so do the steps that begin
  * within TUNE_QUIET_NS of its end: while clients send request after request, the other
- * CPUs are left to the I/O. Such steps abandon a measurement, but not a hold: a client
- * asking for status 50 times a second must not make the tuner measure 50 times a second
- * (with the pool faster, that cost the daemon 6 % of its steps).
+ * CPUs are left to the I/O. The step after the wait voids the block of a measurement
+ * under way (the blocks done are kept, so slow steps between sporadic requests still get
+ * measured), the quiet steps are left out of it, and neither ends a hold: a client asking
+ * for status 50 times a second must not make the tuner measure 50 times a second (with
+ * the pool faster, that cost the daemon 6 % of its steps). A client sending a request
+ * every millisecond or so keeps every step alone: the pool's gain is given up for the
+ * CPU the I/O needs.
  *
  * The tuner is a plain value (like rng_t) with no clock of its own: the sim passes it
  * each step's duration and the time it ended, so its decisions can be tested with any
@@ -42,7 +46,7 @@
 #define TUNE_HOLD_RATIO 50                /* a hold lasts this many measurements' cost... */
 #define TUNE_FLOOR_MAX_NS 600000000000ull /* ...up to 10 minutes */
 #define TUNE_MARGIN 0.05 /* the pool must be this much faster (a fraction) to be chosen */
-#define TUNE_QUIET_NS 1000000ull /* after a step that followed a wait, steps stay alone this long */
+#define TUNE_QUIET_NS 1000000ull /* after a step that followed a wait, steps stay alone */
 
 typedef struct {
     uint32_t at;           /* steps into the measurement; 2 * TUNE_ROUNDS * (TUNE_BLOCK + 1): done */

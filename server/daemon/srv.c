@@ -87,6 +87,7 @@ struct srv {
     bool dirty;
     double next_real; /* the loop polls for real at least this often, watcher or not */
     double last_busy; /* when a poll last found a request */
+    uint64_t polls, polls_skipped; /* real polls made, and skipped (srv_stats) */
 };
 
 static double now_s(void)
@@ -844,6 +845,7 @@ int srv_poll(srv_t *s, long timeout_ms, double budget_s)
     if (!s->hooks.request) /* not connected to the commands yet (srv_set_hooks) */
         return 0;
     if (skippable(s, timeout_ms)) {
+        s->polls_skipped++;
         sweep_silent(s);
         timers(s);
         return 0;
@@ -857,8 +859,10 @@ int srv_poll(srv_t *s, long timeout_ms, double budget_s)
     int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms), served = 0;
     s->next_real = now_s() + REAL_POLL_S;
     sweep_silent(s);
+    s->polls++;
     if (n > 0) {
-        s->dirty = true; /* what it reads changes what the sockets have to say */
+        wake_disarm(s->wake); /* its signal may have been taken before the watcher saw it */
+        s->dirty = true;      /* what it reads changes what the sockets have to say */
         served = serve(s, items, budget_s);
         s->last_busy = now_s();
     }
@@ -895,6 +899,7 @@ static int serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
 srv_stats srv_get_stats(const srv_t *s)
 {
     conn_stats c = conn_get_stats(s->conns);
-    srv_stats st = {c.open, c.refused, c.shed, c.in_held, c.out_held, c.in_peak, c.out_peak};
+    srv_stats st = {c.open,    c.refused,  c.shed,   c.in_held,       c.out_held,
+                    c.in_peak, c.out_peak, s->polls, s->polls_skipped};
     return st;
 }

@@ -24,6 +24,7 @@ typedef struct {
     uint32_t connections;
     uint64_t connections_refused, connections_shed;
     uint64_t in_held, out_held, in_peak, out_peak; /* bytes */
+    uint64_t polls, polls_skipped; /* srv_poll's real polls, and those skipped (srv_idle) */
 } srv_stats;
 
 typedef struct {

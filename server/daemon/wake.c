@@ -119,6 +119,13 @@ void wake_arm(wake_t *w)
         (void)eventfd_write(w->ctl, 1);
 }
 
+void wake_disarm(wake_t *w)
+{
+    int armed = WAKE_ARMED;
+    /* The watcher, still in its poll, finds the state changed when it next wakes. */
+    atomic_compare_exchange_strong(&w->state, &armed, WAKE_IDLE);
+}
+
 bool wake_quiet(const wake_t *w)
 {
     return atomic_load(&w->state) == WAKE_ARMED;

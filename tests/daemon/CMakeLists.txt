@@ -33,3 +33,11 @@ target_include_directories(wake_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit
 target_link_libraries(wake_test PRIVATE physarum_daemon)
 add_test(NAME daemon.wake COMMAND wake_test)
 set_tests_properties(daemon.wake PROPERTIES TIMEOUT 60 LABELS unit)
+
+# The command socket with its watcher over real ZeroMQ on loopback TCP: quiet polls are
+# skipped, and a request that comes then is taken at once.
+add_executable(srv_test srv_test.c)
+target_include_directories(srv_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+target_link_libraries(srv_test PRIVATE physarum_daemon)
+add_test(NAME daemon.srv COMMAND srv_test)
+set_tests_properties(daemon.srv PROPERTIES TIMEOUT 60 LABELS unit)

@@ -205,7 +205,9 @@ class Threads(unittest.TestCase):
                           ({"threads": 1}, "stepping on 1 thread, serial scheduler\n")):
             d = Daemon(dict(LOCKSTEP, seed=1, run=dict(LOCKSTEP["run"], **run)))
             try:
-                self.assertTrue(d.call(cmd="step", n=60)["ok"])  # a measurement is 54 steps
+                # A measurement is 54 steps, after the steps of the millisecond that
+                # follows a request (they run alone: tune.h TUNE_QUIET_NS).
+                self.assertTrue(d.call(cmd="step", n=400)["ok"])
                 st = d.call(cmd="status")
                 self.assertIn(text, d.log_text(), run)
                 self.assertEqual(st["threads"], run["threads"], run)

@@ -78,7 +78,8 @@ static void test_measures_both_ways_then_holds(void)
     CHECKF(held == (long)(TUNE_HOLD_MIN_NS / 100000), "held %ld steps", held);
     /* Confirmed, the choice holds twice as long; changed, the least time again. */
     CHECK(measure(&b, 100000, 70000));
-    CHECK(b.t.measurements == 2 && tune_pool_next(&b.t, false) && b.t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
+    CHECK(b.t.measurements == 2 && tune_pool_next(&b.t, false) &&
+          b.t.hold_ns == 2 * TUNE_HOLD_MIN_NS);
     CHECK(hold(&b, 70000, 70000) == (long)(2 * TUNE_HOLD_MIN_NS / 70000) + 1);
     CHECK(measure(&b, 50000, 70000)); /* now the caller alone is the faster */
     CHECK(b.t.measurements == 3 && !tune_pool_next(&b.t, false) && b.t.hold_ns == TUNE_HOLD_MIN_NS);
@@ -106,13 +107,13 @@ static void test_idle_steps_stay_alone(void)
     for (int i = 0; i < q + 30; i++)
         step(&b, 70000, 70000);
     CHECK(b.t.at == 30);
-    idle_step(&b, 70000, 5000000); /* a wait abandons it */
-    CHECK(b.t.at == 0 && b.t.measurements == 0);
+    idle_step(&b, 70000, 5000000); /* a wait voids the block under way (the fourth) */
+    CHECK(b.t.at == 3 * (TUNE_BLOCK + 1) && b.t.measurements == 0);
     /* The steps of the millisecond after the wait run alone, outside the measurement. */
     int steps = 0;
     for (; steps < MEASURE + 100 && b.t.measurements == 0; steps++)
         step(&b, tune_pool_next(&b.t, false) ? 50000 : 70000, 70000);
-    CHECKF(steps == MEASURE + q, "measured in %d steps", steps);
+    CHECKF(steps == MEASURE - 3 * (TUNE_BLOCK + 1) + q, "measured in %d steps", steps);
     CHECK(b.t.measurements == 1 && tune_pool_next(&b.t, false));
     step(&b, 50000, 60000);
     CHECK(tune_pool_next(&b.t, false)); /* flat out: the pool holds */
@@ -129,26 +130,42 @@ static void test_idle_steps_stay_alone(void)
     CHECK(b.t.at == MEASURE && b.t.measurements == 1);
 }
 
-/* A client asking for status 50 times a second, the pool faster: the pool steps all but
- * the steps of the millisecond after each request, and the tuner measures only when its
- * hold ends (it measured at each request before: 6 % of the daemon's steps lost). */
-static void test_sporadic_requests_keep_the_pool(void)
+/* requests steps b for secs of its clock, a step alone taking alone_ns and on the pool
+ * pool_ns, with a request (a wait) every 20 ms; the fraction of steps on the pool. */
+static double requests(bench *b, uint64_t alone_ns, uint64_t pool_ns, double secs)
 {
-    bench b;
-    bench_init(&b);
-    measure(&b, 70000, 50000);
-    uint64_t pool_steps = 0, steps = 0, m0 = b.t.measurements;
-    for (int i = 0; i < 20000; i++) { /* about 1.1 s of steps */
-        bool idle = i % 400 == 0;        /* one request every 20 ms or so */
-        bool pool = tune_pool_next(&b.t, idle);
-        uint64_t ns = pool ? 50000 : 70000;
-        b.now += ns;
-        tune_took(&b.t, ns, b.now, idle);
+    uint64_t pool_steps = 0, steps = 0, end = b->now + (uint64_t)(secs * 1e9), next = b->now;
+    while (b->now < end) {
+        bool idle = b->now >= next;
+        if (idle)
+            next += 20000000;
+        bool pool = tune_pool_next(&b->t, idle);
+        uint64_t ns = pool ? pool_ns : alone_ns;
+        b->now += ns;
+        tune_took(&b->t, ns, b->now, idle);
         pool_steps += pool, steps++;
     }
-    CHECKF(pool_steps * 100 > steps * 90, "%llu of %llu steps on the pool",
-           (unsigned long long)pool_steps, (unsigned long long)steps);
-    CHECKF(b.t.measurements - m0 <= 1, "%llu measurements", (unsigned long long)(b.t.measurements - m0));
+    return (double)pool_steps / (double)steps;
+}
+
+/* A client asking for status 50 times a second, the pool faster: the pool steps all but
+ * the steps of the millisecond after each request, and the tuner measures only when its
+ * hold ends (it measured at each request before: 6 % of the daemon's steps lost). With
+ * slow steps too: a request voids only the block under way, so a measurement of 54 steps
+ * of 1 ms still ends between requests 20 ms apart. */
+static void test_sporadic_requests_keep_the_pool(void)
+{
+    static const uint64_t ways[][2] = {{70000, 50000}, {400000, 200000}, {1000000, 500000}};
+    for (int k = 0; k < 3; k++) {
+        bench b;
+        bench_init(&b);
+        double share = requests(&b, ways[k][0], ways[k][1], 16.0);
+        /* holds of 1, 2, 4 and 8 s: a measurement at each end, and the first */
+        CHECKF(b.t.measurements >= 2 && b.t.measurements <= 6, "%u us steps: %llu measurements",
+               (unsigned)(ways[k][0] / 1000), (unsigned long long)b.t.measurements);
+        CHECKF(share > 0.85, "%u us steps: %.3f of the steps on the pool",
+               (unsigned)(ways[k][0] / 1000), share);
+    }
 }
 
 /* The first choice holds the least time, whichever it is. */
@@ -257,8 +274,8 @@ static void until_measured(sim_t *a, sim_t *b, uint64_t want, int used[3], const
         n++;
     }
     *quick = clock_ns() - t0 < TUNE_HOLD_MIN_NS;
-    CHECKF(sim_get_tuning(b).measurements == want, "%s: %llu measurements after %d steps",
-           phase, (unsigned long long)sim_get_tuning(b).measurements, n);
+    CHECKF(sim_get_tuning(b).measurements == want, "%s: %llu measurements after %d steps", phase,
+           (unsigned long long)sim_get_tuning(b).measurements, n);
     world_run(a, n);
     CHECKF(sim_hash(a) == sim_hash(b), "%s: the hashes part", phase);
 }
@@ -282,8 +299,8 @@ static void test_sim_auto_same_bits(void)
     int used[3] = {0};
     bool quick, all_quick = true;
     until_measured(a, b, 1, used, "first", &quick);
-    CHECKF(used[1] >= MEASURE / 2 && used[2] >= MEASURE / 2, "%d steps alone, %d on 2",
-           used[1], used[2]);
+    CHECKF(used[1] >= MEASURE / 2 && used[2] >= MEASURE / 2, "%d steps alone, %d on 2", used[1],
+           used[2]);
     sim_tuning t = sim_get_tuning(b);
     CHECK(t.alone_ns > 0 && t.pool_ns > 0);
     world_blob(a, 30, 30, 1500), world_blob(b, 30, 30, 1500); /* 75 % more particles */
