@@ -28,9 +28,11 @@
  * the last: what a request waits at worst should the watcher ever miss one. */
 #define REAL_POLL_S 0.01
 /* ... and it is armed once no request has come for QUIET_S: each arming wakes the
- * watcher, and clients sending back to back would pay two context switches a request
- * on a machine whose CPUs they share. */
-#define QUIET_S 0.005
+ * watcher, and clients sending back to back (a round trip apart, under 1 ms) would pay
+ * two context switches a request on a machine whose CPUs they share. Until it is armed
+ * the loop polls for real after each step, which costs the step (README): 5 ms after
+ * each of 50 requests a second cost the daemon about 2 % of its steps. */
+#define QUIET_S 0.001
 #define TRIM_QUIET_S 0.5   /* memory freed by closed peers is returned once closing stops */
 #define HELD_READER 65536  /* a client holding less at the last check is reading its replies */
 /* Complete requests libzmq queues per connection before it stops reading it (the rest

@@ -67,7 +67,7 @@ void srv_forget(srv_kept *k);
 int srv_poll(srv_t *s, long timeout_ms, double budget_s);
 
 /* srv_idle: nothing has arrived since a poll last found nothing, and no request came
- * for a few milliseconds before it. A poll now would take no request, and srv_poll skips
+ * for a millisecond before it. A poll now would take no request, and srv_poll skips
  * it (a poll is a system call, and on this project's VMs one after each step slows the
  * step). A thread watches the sockets for this (wake.h), so it costs a load. */
 bool srv_idle(const srv_t *s);

@@ -122,7 +122,7 @@ static void test_quiet_polls_are_skipped(void)
         return;
     }
     CHECK(ask(&r) >= 0);
-    spin(&r, 0.02); /* past the 5 ms of quiet after which the watcher is armed */
+    spin(&r, 0.02); /* past the 1 ms of quiet after which the watcher is armed */
     srv_stats a = srv_get_stats(r.srv);
     long calls = spin(&r, 0.1);
     srv_stats b = srv_get_stats(r.srv);

@@ -288,7 +288,7 @@ class FlatOut(unittest.TestCase):
             first = d.call(cmd="status")["step"]
             rtts = []
             for i in range(200):
-                # Past the 5 ms of quiet after which the watcher is armed, and past the
+                # Past the 1 ms of quiet after which the watcher is armed, and past the
                 # periodic poll that follows the reply: only the watcher can see it in time.
                 time.sleep(0.012)
                 t = time.perf_counter()
