@@ -324,16 +324,18 @@ static void test_sim_auto_same_bits(void)
      * that it was not, this says nothing, and says so). */
     if (!all_quick)
         fprintf(stderr, "  note: steps too slow to tell an edit's measurement from a hold's end\n");
-    /* A caller that waits between steps (a rate, clients) never gets a measurement done:
-     * one thread keeps up. */
+    /* A caller that waits before each step (a rate, a client in lockstep) never gets a
+     * measurement done, and never the pool: one thread keeps up. (One that waits now and
+     * then does get measured, between its waits: tune.h, and the case above.) */
     sim_set_split_cells(b, SIM_SPLIT_AUTO);
     uint64_t m0 = sim_get_tuning(b).measurements;
+    bool alone = true;
     for (int i = 0; i < 4 * MEASURE; i++) {
-        if (i % 20 == 0)
-            sim_note_wait(b);
+        sim_note_wait(b);
         sim_step(b);
+        alone &= sim_step_threads(b) == 1;
     }
-    CHECK(sim_get_tuning(b).measurements == m0);
+    CHECK(sim_get_tuning(b).measurements == m0 && alone);
     sim_set_split_cells(b, 0);
     world_run(b, 3);
     CHECK(sim_step_threads(b) == 2 && !sim_get_tuning(b).timed);
