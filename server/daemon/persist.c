@@ -1205,16 +1205,18 @@ int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, 
     return fd;
 }
 
-/* io_slot is client's entry, or the one to give it: the least recently used. */
-static io_seen *io_slot(persist_t *p, const char *client)
+/* io_slot is client's entry (known), or the one to give it: the least recently used. */
+static io_seen *io_slot(persist_t *p, const char *client, bool *known)
 {
     io_seen *oldest = &p->io[0];
+    *known = true;
     for (int i = 0; i < IO_CLIENTS; i++) {
         if (p->io[i].last > 0 && !strcmp(p->io[i].client, client))
             return &p->io[i];
         if (p->io[i].last < oldest->last)
             oldest = &p->io[i];
     }
+    *known = false;
     return oldest;
 }
 
@@ -1230,8 +1232,8 @@ static ph_err too_soon(persist_t *p, const char *client, const char *what, ph_ms
     double now = now_s(), interval = p->cfg->save_interval_s;
     if (interval <= 0)
         return PH_OK;
-    io_seen *e = io_slot(p, client);
-    bool known = e->last > 0 && !strcmp(e->client, client);
+    bool known;
+    io_seen *e = io_slot(p, client, &known);
     if (known && now < e->last + interval)
         return ph_fail(msg, PH_ELIMIT, "%s: one save or load per client per %g s "
                        "(persistence.save_interval_s): try again in %.2f s",

@@ -450,7 +450,7 @@ static uint64_t target_ticks(const recover_cursor *c)
     return e->segment ? e->base_ticks : e->r.ticks;
 }
 
-static double mono_s(void)
+static double now_s(void)
 {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
@@ -469,11 +469,11 @@ static void replay(recover_cursor *c, physd *d)
     if (to > from)
         log_info("recovery: %zu journal events to replay, over %" PRIu64 " steps (tick %" PRIu64
                  " to %" PRIu64 ")", c->n, to - from, from, to);
-    double t0 = mono_s(), next = t0 + PROGRESS_S;
+    double t0 = now_s(), next = t0 + PROGRESS_S;
     while (recover_advance(c, d)) {
-        if ((c->res.steps & 255) || mono_s() < next)
+        if ((c->res.steps & 255) || now_s() < next)
             continue;
-        double rate = (double)c->res.steps / (mono_s() - t0);
+        double rate = (double)c->res.steps / (now_s() - t0);
         uint64_t at = world_ticks(d->world), left = to > at ? to - at : 0;
         log_info("recovery: tick %" PRIu64 " of %" PRIu64 ", %.0f steps/s, about %.0f s to go",
                  at, to, rate, rate > 0 ? (double)left / rate : 0.0);
