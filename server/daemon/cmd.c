@@ -1119,7 +1119,7 @@ static ph_err h_status(call *c)
     proto_kv_num(c->r, "rate", world_rate(w));
     proto_kv_int(c->r, "particles", sim_particle_count(sim));
     /* Status is polled often: it reports the last analysis rather than forcing one. */
-    proto_kv_int(c->r, "blobs", blob_count(world_blobs(w)));
+    proto_kv_int(c->r, "blobs", world_blob_count(w));
     proto_kv_int(c->r, "blobs_step", world_blob_step(w));
     proto_kv_int(c->r, "stimuli", stim_count(sim_stimuli(sim)));
     proto_kv_int(c->r, "seed", (int64_t)world_seed(w));

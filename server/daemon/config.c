@@ -537,8 +537,8 @@ static ph_err read_persistence(ctx *c, cfg_t *cfg, const cJSON *j, const char *d
 #define MAX_SPLIT_CELLS 1e12
 _Static_assert(SIZE_MAX / 1000000 > 1000000, "run.split_cells needs a size_t above 1e12");
 
-/* read_threads reads run.threads, run.scheduler and run.split_cells (README "Threads and
- * schedulers"). */
+/* read_threads reads run.threads, run.scheduler, run.split_cells and run.analysis_thread
+ * (README "Threads and schedulers"). */
 static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
 {
     const cJSON *t = cJSON_GetObjectItemCaseSensitive(j, "threads");
@@ -564,13 +564,24 @@ static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
                        "number of cells in [0, 1e12] (0 = the threads on any lattice)");
         cfg->split_cells = (size_t)v;
     }
+    static const char *const analysis[] = {"auto", "always", "never"};
+    const cJSON *a = cJSON_GetObjectItemCaseSensitive(j, "analysis_thread");
+    if (a) {
+        int i = 0;
+        while (i < 3 && !(cJSON_IsString(a) && !strcmp(a->valuestring, analysis[i])))
+            i++;
+        if (i == 3)
+            return bad(c, PH_EINVAL, "run.analysis_thread",
+                       "must be \"auto\" (the default), \"always\" or \"never\"");
+        cfg->analysis_thread = (cfg_analysis)i;
+    }
     return PH_OK;
 }
 
 static ph_err read_run(ctx *c, cfg_t *cfg, const cJSON *j)
 {
-    static const char *const allowed[] = {"mode",      "rate",        "threads",
-                                          "scheduler", "split_cells", NULL};
+    static const char *const allowed[] = {"mode",        "rate",            "threads", "scheduler",
+                                          "split_cells", "analysis_thread", NULL};
     ph_err e = check_object(c, j, "run", allowed);
     if (e)
         return e;

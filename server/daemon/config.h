@@ -24,6 +24,13 @@
 
 typedef enum { CFG_RUNNING = 0, CFG_PAUSED = 1, CFG_LOCKSTEP = 2 } cfg_mode;
 
+/* Where a free-running model's blob analyses run (run.analysis_thread, world.h). */
+typedef enum {
+    CFG_ANALYSIS_AUTO = 0, /* on a thread of their own once one takes over WORLD_ANALYST_S */
+    CFG_ANALYSIS_ALWAYS,
+    CFG_ANALYSIS_NEVER,
+} cfg_analysis;
+
 /* The largest seed: 2^53, so that every seed survives JSON (a double) and the flags, and
  * a seed a client chose can be given again with --seed or in a config. */
 #define CFG_SEED_MAX 9007199254740992.0
@@ -85,6 +92,7 @@ typedef struct {
     sim_scheduler scheduler; /* the motor stage's scheduler (sim.h) */
     size_t split_cells;      /* lattices from which the step uses the threads; SIM_SPLIT_AUTO:
                               * where the step's own timings find them faster */
+    cfg_analysis analysis_thread;
     /* telemetry */
     bool telemetry;
     bool telemetry_required; /* exit if LCM cannot start, instead of running without */

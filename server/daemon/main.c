@@ -347,8 +347,9 @@ static long poll_timeout(physd *d, const schedule *sc, double t)
         until = fmin(until, sc->next_step - t);
     if (waits)
         until = fmin(until, sc->next_every - t);
-    long ms = (long)ceil(until * 1000.0);
-    return ms < 0 ? 0 : (ms > 100 ? 100 : ms);
+    /* An analysis on its thread is published soon after it ends, not a step later. */
+    long cap = world_blobs_pending(w) ? 1 : 100, ms = (long)ceil(until * 1000.0);
+    return ms < 0 ? 0 : (ms > cap ? cap : ms);
 }
 
 /* blobs_due: every blobs_every steps; free-running, also at most blobs_hz a second, so
@@ -359,7 +360,9 @@ static bool blobs_due(const physd *d, schedule *sc, double t)
     if (sim_step_count(world_sim(d->world)) % d->cfg->live.blobs_every)
         return false;
     if (world_mode(d->world) == CFG_RUNNING && d->cfg->live.blobs_hz > 0) {
-        if (t < sc->next_blobs)
+        /* Capped, an analysis still under way on its thread makes this step's wait: it
+         * is the cap the analysis's own speed sets. */
+        if (t < sc->next_blobs || world_blobs_pending(d->world))
             return false;
         sc->next_blobs = t + 1.0 / d->cfg->live.blobs_hz;
     }
@@ -384,8 +387,12 @@ static void do_step(physd *d, schedule *sc, double t)
     world_step(d->world, scheduled, d);
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * (now_s() - t);
     if (blobs_due(d, sc, t)) {
-        world_blobs_now(d->world);
-        if (d->tele)
+        /* Uncapped, each due step is analysed: one still under way is waited for. */
+        if (world_blobs_collect(d->world, true) && d->tele)
+            tele_blobs(d->tele, d);
+        bool here = world_mode(d->world) == CFG_RUNNING ? world_blobs_soon(d->world)
+                                                         : (world_blobs_now(d->world), true);
+        if (here && d->tele)
             tele_blobs(d->tele, d);
     }
     if (world_wants_step(d->world))
@@ -507,6 +514,8 @@ static void run(physd *d, srv_t *srv)
         } else if (world_mode(d->world) != CFG_RUNNING)
             world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
         persist_tick(d, t);
+        if (world_blobs_collect(d->world, false) && d->tele)
+            tele_blobs(d->tele, d);
         publish_due(d, &sc, t);
         if (t - last_log >= 10.0) {
             sim = world_sim(d->world);

@@ -124,7 +124,8 @@ static void fill_blob(physarum_blob_t *o, const blob_desc *b, int32_t *absorbed)
 
 void tele_blobs(tele_t *t, physd *d)
 {
-    uint32_t n = blob_count(world_blobs(d->world));
+    const blob_tracker *bt = world_blobs(d->world);
+    uint32_t n = blob_count(bt);
     physarum_blob_t *items = calloc(n ? n : 1, sizeof *items);
     int32_t *absorbed = calloc((size_t)(n ? n : 1) * BLOB_MAX_ABSORBED, sizeof *absorbed);
     if (!items || !absorbed) {
@@ -133,12 +134,11 @@ void tele_blobs(tele_t *t, physd *d)
         return;
     }
     for (uint32_t i = 0; i < n; i++)
-        fill_blob(&items[i], blob_at(world_blobs(d->world), i),
-                  absorbed + (size_t)i * BLOB_MAX_ABSORBED);
+        fill_blob(&items[i], blob_at(bt, i), absorbed + (size_t)i * BLOB_MAX_ABSORBED);
     physarum_blobs_t m = {utime_now(),
-                          (int64_t)blob_step(world_blobs(d->world)),
+                          (int64_t)blob_step(bt),
                           (int32_t)sim_particle_count(world_sim(d->world)),
-                          (int32_t)blob_strays(world_blobs(d->world)),
+                          (int32_t)blob_strays(bt),
                           (int32_t)n,
                           items};
     char ch[64];
@@ -295,7 +295,7 @@ void tele_status(tele_t *t, physd *d, double steps_per_s)
         .target_rate = world_rate(d->world),
         .mode = mode,
         .particles = (int32_t)sim_particle_count(world_sim(d->world)),
-        .blobs = (int32_t)blob_count(world_blobs(d->world)),
+        .blobs = (int32_t)world_blob_count(d->world),
         .clients = (int32_t)d->clients,
         .commands_served = (int64_t)d->served,
         .commands_rejected = (int64_t)d->rejected,

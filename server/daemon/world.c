@@ -2,14 +2,17 @@
  * and the queue of lockstep step requests (world.h). */
 #include "world.h"
 
+#include "analyst.h"
 #include "file.h"
 #include "image.h"
+#include "log.h"
 #include "pool.h"
 
 #include <inttypes.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 typedef struct waiting {
     void *token;               /* the transport's; given back exactly once */
@@ -57,6 +60,11 @@ struct world {
     int arena_w, arena_h; /* the config's arena, as the last reset built it */
     void (*analysed)(void *ctx);
     void *analysed_ctx;
+    analyst_t *analyst;  /* the analysis thread's (world_blobs_soon); NULL until needed */
+    int64_t pending;     /* the step of the analysis under way there; -1 = none */
+    uint32_t listed;     /* while one is: the blobs of the analysis before it */
+    bool unannounced;    /* one ended that world_blobs_collect has not reported yet */
+    double analysis_s;   /* how long the last analysis took */
     bool in_setup;
     world_queue_ops ops;
     waiting *head, *tail;
@@ -80,6 +88,7 @@ world_t *world_create(const cfg_t *cfg, uint32_t stim_base)
     w->m.mode = cfg->mode;
     w->m.rate = cfg->rate;
     w->m.blob_step = -1;
+    w->pending = -1;
     return w;
 }
 
@@ -90,10 +99,14 @@ static void free_model(model *m)
     m->blobs = NULL, m->sim = NULL;
 }
 
+static void finish_analysis(world_t *w);
+
 void world_destroy(world_t *w)
 {
     if (!w)
         return;
+    finish_analysis(w);
+    analyst_destroy(w->analyst);
     while (w->head) {
         waiting *q = w->head;
         w->head = q->next;
@@ -125,9 +138,15 @@ uint32_t world_threads(const world_t *w)
     return pool_threads(w->pool);
 }
 
-blob_tracker *world_blobs(const world_t *w)
+const blob_tracker *world_blobs(world_t *w)
 {
+    finish_analysis(w);
     return w->m.blobs;
+}
+
+uint32_t world_blob_count(const world_t *w)
+{
+    return w->pending >= 0 ? w->listed : blob_count(w->m.blobs);
 }
 
 uint64_t world_seed(const world_t *w)
@@ -199,6 +218,7 @@ static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, p
 
 ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, ph_msg *msg)
 {
+    finish_analysis(w); /* its tracker may be freed below */
     model fresh = w->m, old = w->m;
     ph_err err = build(w->cfg, w->pool, seed, &fresh, msg);
     if (err)
@@ -218,6 +238,7 @@ ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, p
         return err ? err : PH_EINVAL;
     }
     free_model(&old);
+    w->unannounced = false; /* the analysis it finished is of a model gone */
     world_drain(w, "interrupted by a reset: the world it stepped is gone");
     return PH_OK;
 }
@@ -269,17 +290,118 @@ void world_step(world_t *w, world_action_fn run, void *ctx)
     w->ticks++;
 }
 
-void world_blobs_now(world_t *w)
+/* ---- blob analysis ------------------------------------------------------------------- */
+
+static double now_s(void)
 {
-    uint64_t step = sim_step_count(w->m.sim);
-    if (w->m.blob_step == (int64_t)step)
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* finish_analysis waits for the analysis under way on the analyst, if any: its tracker is
+ * the model's again, its step the last analysed. Every reader of the tracker comes here
+ * first, so that an analysis on the thread reads as one made at its step. */
+static void finish_analysis(world_t *w)
+{
+    if (w->pending < 0)
         return;
+    ph_err e = analyst_finish(w->analyst, &w->analysis_s);
+    if (e == PH_OK)
+        w->m.blob_step = w->pending;
+    else /* journaled as started: a replay may differ in its blob ids from here */
+        log_error("the blob analysis of step %" PRId64 " failed: %s", w->pending, ph_errcode(e));
+    w->pending = -1;
+    w->unannounced = true;
+}
+
+/* analysed_at says whether the model's current step is analysed or being analysed. */
+static bool analysed_at(const world_t *w, uint64_t step)
+{
+    return w->m.blob_step == (int64_t)step || w->pending == (int64_t)step;
+}
+
+static void analyse_here(world_t *w, uint64_t step)
+{
     sim_view v = sim_get_view(w->m.sim);
+    double t0 = now_s();
     if (blob_analyze(w->m.blobs, &v) == PH_OK) {
+        w->analysis_s = now_s() - t0;
         w->m.blob_step = (int64_t)step;
         if (w->analysed)
             w->analysed(w->analysed_ctx);
     }
+}
+
+void world_blobs_now(world_t *w)
+{
+    finish_analysis(w);
+    uint64_t step = sim_step_count(w->m.sim);
+    if (!analysed_at(w, step))
+        analyse_here(w, step);
+}
+
+/* WORLD_ANALYST_S: with run.analysis_thread "auto", an analysis goes to the thread once
+ * the last took this long. Below it a copy of the state and two handovers would cost more
+ * of the stepping thread than they save (the paper's scale analyses in 0.3 ms). */
+#define WORLD_ANALYST_S 0.002
+
+static bool to_thread(const world_t *w)
+{
+    switch (w->cfg->analysis_thread) {
+    case CFG_ANALYSIS_ALWAYS:
+        return true;
+    case CFG_ANALYSIS_NEVER:
+        return false;
+    default:
+        return w->analysis_s > WORLD_ANALYST_S;
+    }
+}
+
+/* analyse_there starts an analysis of this step on the analyst; false when it cannot
+ * (no memory for the copy or the thread), and the caller analyses here instead. It is
+ * journaled at once: it is of this step, wherever it runs. */
+static bool analyse_there(world_t *w, uint64_t step)
+{
+    ph_msg msg;
+    if (!w->analyst && !(w->analyst = analyst_create()))
+        return false;
+    sim_view v = sim_get_view(w->m.sim);
+    uint32_t listed = blob_count(w->m.blobs);
+    if (analyst_start(w->analyst, w->m.blobs, &v, &msg)) {
+        log_warn("blob analysis stays on the stepping thread: %s", msg.text);
+        return false;
+    }
+    w->pending = (int64_t)step, w->listed = listed;
+    if (w->analysed)
+        w->analysed(w->analysed_ctx);
+    return true;
+}
+
+bool world_blobs_soon(world_t *w)
+{
+    finish_analysis(w);
+    uint64_t step = sim_step_count(w->m.sim);
+    if (analysed_at(w, step))
+        return false;
+    if (to_thread(w) && analyse_there(w, step))
+        return false;
+    analyse_here(w, step);
+    return w->m.blob_step == (int64_t)step;
+}
+
+bool world_blobs_pending(const world_t *w)
+{
+    return w->pending >= 0;
+}
+
+bool world_blobs_collect(world_t *w, bool wait)
+{
+    if (w->pending >= 0 && (wait || analyst_ready(w->analyst)))
+        finish_analysis(w);
+    bool news = w->unannounced;
+    w->unannounced = false;
+    return news;
 }
 
 /* ---- the step queue ------------------------------------------------------------------ */
@@ -690,8 +812,9 @@ void world_set_analysed(world_t *w, void (*fn)(void *ctx), void *ctx)
     w->analysed = fn, w->analysed_ctx = ctx;
 }
 
-void world_save(const world_t *w, snap_buf *b)
+void world_save(world_t *w, snap_buf *b)
 {
+    finish_analysis(w); /* the tracker saved is the one of blob_step */
     sim_save(w->m.sim, b);
     blob_tracker_save(w->m.blobs, b);
     snap_begin(b, "WRLD");
@@ -755,6 +878,7 @@ static ph_err within_limits(const world_t *w, const snap_file *f, ph_msg *msg)
 
 ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
 {
+    finish_analysis(w); /* its tracker may be freed below */
     model fresh = w->m;
     fresh.blobs = NULL;
     ph_err e = within_limits(w, f, msg);
@@ -783,6 +907,7 @@ ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
     model old = w->m;
     w->m = fresh;
     free_model(&old);
+    w->unannounced = false; /* the analysis it finished is of a model gone */
     world_drain(w, "interrupted by a load: the world it stepped is gone");
     return PH_OK;
 }

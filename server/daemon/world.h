@@ -54,14 +54,18 @@ sim_t *world_sim(const world_t *w);
 
 /* world_threads returns how many threads step the model (run.threads, resolved). */
 uint32_t world_threads(const world_t *w);
-blob_tracker *world_blobs(const world_t *w);
+/* world_blobs: the tracker, its last analysis finished (world_blobs_soon): this may wait
+ * for the analysis thread. */
+const blob_tracker *world_blobs(world_t *w);
 uint64_t world_seed(const world_t *w);
 cfg_mode world_mode(const world_t *w);
 double world_rate(const world_t *w);
 bool world_in_setup(const world_t *w);
 
-/* world_blob_step: the step of the last blob analysis, or -1 when none ran yet. */
+/* world_blob_step: the step of the last blob analysis finished, or -1 when none ran
+ * yet; world_blob_count: how many blobs it listed. Neither waits for one under way. */
 int64_t world_blob_step(const world_t *w);
+uint32_t world_blob_count(const world_t *w);
 
 /* The config's setup, run on a freshly built model (the world's model is the new one
  * while it runs): false with msg naming the action that failed and why, and *code its
@@ -91,8 +95,26 @@ void world_run_schedule(world_t *w, world_action_fn run, void *ctx);
  * it are started first (ops.start, in name order). */
 void world_step(world_t *w, world_action_fn run, void *ctx);
 
-/* world_blobs_now analyses the collective unless the last analysis is of this step. */
+/* world_blobs_now analyses the collective unless the last analysis is of this step. An
+ * analysis under way on the thread is finished first (waited for). */
 void world_blobs_now(world_t *w);
+
+/* world_blobs_soon is world_blobs_now for the free-running loop, whose analyses may run
+ * on a thread of their own (run.analysis_thread): "auto" sends one there when the last
+ * took over 2 ms, as at 10^6 particles (50 ms), so that the model steps on meanwhile. It
+ * copies the state and the analysis reads the copy, so the descriptors and ids are
+ * those of an analysis here at this step, to the bit; the analysed callback runs at
+ * once either way. Returns true when it analysed here (the descriptors are new now),
+ * false when the analysis runs on (world_blobs_collect) or there was nothing to do. */
+bool world_blobs_soon(world_t *w);
+
+/* world_blobs_pending: an analysis is under way on the thread. */
+bool world_blobs_pending(const world_t *w);
+
+/* world_blobs_collect: true once for each analysis from the thread that has ended since
+ * the last call (its descriptors are readable: publish them). With wait, it waits for
+ * one under way; without, it never waits. */
+bool world_blobs_collect(world_t *w, bool wait);
 
 /* ---- the step queue ------------------------------------------------------------------ */
 
@@ -185,8 +207,9 @@ uint32_t world_schedule_next(const world_t *w);
 void world_set_analysed(world_t *w, void (*fn)(void *ctx), void *ctx);
 
 /* world_save appends the world's sections to b: the model's (sim_save), the blob
- * tracker's and WRLD (seed, mode, rate, schedule position, last analysis step). */
-void world_save(const world_t *w, snap_buf *b);
+ * tracker's and WRLD (seed, mode, rate, schedule position, last analysis step), after
+ * an analysis under way has finished. */
+void world_save(world_t *w, snap_buf *b);
 
 /* world_load replaces the model, tracker, seed, mode, rate and schedule position by a
  * checked snapshot's. The new world is built aside: on refusal (PH_EFORMAT with msg

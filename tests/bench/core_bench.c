@@ -11,6 +11,7 @@
  * Usage: core_bench [--quick] [--only NAME] [--threads N] [--scheduler serial|strips
  * [--split]]
  */
+#include "analyst.h"
 #include "blob.h"
 #include "frame.h"
 #include "pool.h"
@@ -142,6 +143,21 @@ static void bench_analysis(const char *name, int side, uint32_t n, int reps)
     for (int i = 0; i < reps; i++)
         blob_analyze(t, &v);
     double blob_dt = (now() - t0) / reps;
+    /* On the analysis thread (analyst.h): the stepping thread pays only the copy. The
+     * first round is not counted: it maps the copy's memory, which the daemon keeps. */
+    analyst_t *a = analyst_create();
+    blob_tracker *ta = blob_tracker_create(side, side, NULL, NULL);
+    double copy_dt = 0, thread_dt = 0;
+    for (int i = 0; i <= reps; i++) {
+        t0 = now();
+        if (!a || analyst_start(a, ta, &v, NULL) != PH_OK)
+            abort();
+        double copied = now() - t0, took = 0;
+        analyst_finish(a, &took);
+        copy_dt += i ? copied : 0, thread_dt += i ? took : 0;
+    }
+    analyst_destroy(a);
+    blob_tracker_destroy(ta);
     frame_spec fs = frame_default_spec();
     uint8_t *buf = malloc((size_t)side * side);
     frame_info fi;
@@ -155,8 +171,10 @@ static void bench_analysis(const char *name, int side, uint32_t n, int reps)
         frame_render(&v, &fs, buf, (size_t)side * side, &fi, NULL);
     double frame4_dt = (now() - t0) / reps;
     printf("{\"bench\":\"%s\",\"lattice\":%d,\"particles\":%u,\"blobs\":%u,"
-           "\"blob_analysis_ms\":%.3f,\"flux_frame_ms\":%.3f,\"flux_frame_ds4_ms\":%.3f}\n",
-           name, side, n, blob_count(t), blob_dt * 1e3, frame_dt * 1e3, frame4_dt * 1e3);
+           "\"blob_analysis_ms\":%.3f,\"analysis_thread_copy_ms\":%.3f,"
+           "\"analysis_thread_ms\":%.3f,\"flux_frame_ms\":%.3f,\"flux_frame_ds4_ms\":%.3f}\n",
+           name, side, n, blob_count(t), blob_dt * 1e3, copy_dt / reps * 1e3,
+           thread_dt / reps * 1e3, frame_dt * 1e3, frame4_dt * 1e3);
     fflush(stdout);
     free(buf);
     blob_tracker_destroy(t);

@@ -10,6 +10,14 @@
    20 ms, then every 12 ms (between two, the loop steps without polling its sockets:
    server/daemon/wake.h), 500 of each: p50, p90, p99 and max.
 
+4. With --million: the daemon at 10^6 particles on 2048x2048 (core_bench c's world),
+   flat out with default telemetry (a blob analysis every 10 steps, at most 30 a
+   second), with run.analysis_thread "never" (each analysis, about 50 ms, on the
+   stepping thread) and "auto" (on a thread of its own, on a copy): steps/s and BLOBS
+   messages/s received over LCM, each for 20 s, the two alternated twice. Needs lcm_tap
+   (tests/integration/lcm_tap.c), found beside the other programs or given by
+   --lcm-tap.
+
 With --threads N and --scheduler S (default 1 and serial) the daemon runs with
 run.threads N and run.scheduler S, and the bare core with the same (core_bench --threads
 N --scheduler S): the ratio is the daemon's cost on that configuration. Both choose by
@@ -27,6 +35,7 @@ import math
 import os
 import subprocess
 import tempfile
+import threading
 import time
 
 import msgpack
@@ -39,6 +48,8 @@ ap.add_argument("rtt_bench")
 ap.add_argument("--threads", type=int, default=1)
 ap.add_argument("--scheduler", default="serial")
 ap.add_argument("--split", action="store_true")
+ap.add_argument("--million", action="store_true")
+ap.add_argument("--lcm-tap")
 A = ap.parse_args()
 PHYSARUMD, CORE_BENCH, RTT_BENCH = A.physarumd, A.core_bench, A.rtt_bench
 ENDPOINT = "tcp://127.0.0.1:7750"
@@ -53,12 +64,21 @@ PAPER = {
     "run": {"mode": "paused", "rate": 0, "threads": A.threads, "scheduler": A.scheduler,
             "split_cells": 0 if A.split else "auto"},
 }
+# core_bench c's world, for --million.
+MILLION = {
+    "seed": 1,
+    "params": {"oscillatory": True, "pID": 0.05},
+    "arena": {"width": 2048, "height": 2048},
+    "setup": [{"cmd": "place", "n": 1000000, "where": "shape", "shape": "disc", "x": 1024,
+               "y": 1024, "r": math.sqrt(2.0 * 1000000 / math.pi) + 1}],
+    "run": {"mode": "running", "rate": 0, "threads": A.threads, "scheduler": A.scheduler},
+}
 WARM, STEPS = 500, 15000  # core_bench a: 500 warm-up steps, then 15 windows of 1,000
 
 
-def call(sock, **req):
+def call(sock, timeout=10, **req):
     sock.send(msgpack.packb(req))
-    if not sock.poll(10000):
+    if not sock.poll(timeout * 1000):
         raise TimeoutError(req)
     return msgpack.unpackb(sock.recv())
 
@@ -110,7 +130,55 @@ def lone_client(sock, period, n=500):
             "p99_ms": round(rtt[n * 99 // 100], 3), "max_ms": round(rtt[-1], 3)}
 
 
+def million_run(path, analysis, seconds=20, warm=3):
+    """(steps/s, BLOBS/s) of the 10^6 world free-running with run.analysis_thread set."""
+    with open(path, "w") as f:
+        json.dump(dict(MILLION, run=dict(MILLION["run"], analysis_thread=analysis)), f)
+    tap_path = A.lcm_tap or os.path.join(os.path.dirname(os.path.dirname(RTT_BENCH)),
+                                         "lcm_tap")
+    tap = subprocess.Popen([tap_path, "udpm://239.255.76.67:7667?ttl=0", "PHYSARUM_",
+                            str(seconds + warm + 60)], stdout=subprocess.PIPE, text=True)
+    assert "(ready)" in tap.stdout.readline()
+    got = []
+
+    def read():
+        for line in tap.stdout:
+            if '"PHYSARUM_BLOBS"' in line:
+                got.append(time.time())
+
+    threading.Thread(target=read, daemon=True).start()
+    d = subprocess.Popen([PHYSARUMD, "--config", path, "--endpoint", ENDPOINT],
+                         stderr=subprocess.DEVNULL)
+    ctx = zmq.Context()
+    s = ctx.socket(zmq.DEALER)
+    s.connect(ENDPOINT)
+    call(s, cmd="status", timeout=60)
+    time.sleep(warm)
+    s0, t0 = call(s, cmd="status")["step"], time.time()
+    time.sleep(seconds)
+    s1, t1 = call(s, cmd="status")["step"], time.time()
+    s.close(0), ctx.term(), d.terminate(), d.wait(), tap.terminate(), tap.wait()
+    blobs = sum(1 for t in got if t0 <= t <= t1)
+    return (s1 - s0) / (t1 - t0), blobs / (t1 - t0)
+
+
+def million():
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "million.json")
+        out = {"never": [], "auto": []}
+        for _ in range(2):
+            for analysis in ("never", "auto"):
+                out[analysis].append(million_run(path, analysis))
+        for analysis, runs in out.items():
+            print(json.dumps({"bench": "daemon_million", "threads": A.threads,
+                              "scheduler": A.scheduler, "analysis_thread": analysis,
+                              "steps_per_s": [round(r[0], 2) for r in runs],
+                              "blobs_per_s": [round(r[1], 2) for r in runs]}), flush=True)
+
+
 def main():
+    if A.million:
+        return million()
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "paper.json")
         with open(path, "w") as f:

@@ -207,7 +207,7 @@ static void poke(physd *d)
 static bool ignore_ticks;
 static bool same_state(const physd *a, const physd *b, char *why, size_t cap)
 {
-    const world_t *x = a->world, *y = b->world;
+    world_t *x = a->world, *y = b->world;
     const blob_tracker *ta = world_blobs(x), *tb = world_blobs(y);
     if (sim_hash(world_sim(x)) != sim_hash(world_sim(y)))
         snprintf(why, cap, "state hash %016" PRIx64 " vs %016" PRIx64 " (steps %" PRIu64

@@ -232,7 +232,10 @@ class Threads(unittest.TestCase):
                           ('{"run": {"split_cells": 1e13}}', "run.split_cells"),
                           ('{"run": {"split_cells": "all"}}', "run.split_cells"),
                           ('{"run": {"split_cells": "Auto"}}', "run.split_cells"),
-                          ('{"run": {"split_cells": true}}', "run.split_cells")):
+                          ('{"run": {"split_cells": true}}', "run.split_cells"),
+                          ('{"run": {"analysis_thread": "sometimes"}}', "run.analysis_thread"),
+                          ('{"run": {"analysis_thread": "Auto"}}', "run.analysis_thread"),
+                          ('{"run": {"analysis_thread": true}}', "run.analysis_thread")):
             check(self, text, key)
         for args in (["--threads", "abc"], ["--threads", "65"], ["--threads", "1.5"],
                      ["--threads"], ["--scheduler", "fast"]):

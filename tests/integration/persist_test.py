@@ -13,6 +13,10 @@
   replay     a recorded run (with a clean restart in it) re-run offline with --replay:
              to a step (--until: the live hash there, its telemetry published, saved)
              and to its end (the live run's last hash); a directory in use refused.
+  analysis   a free-running run whose blob analyses ran on their own thread
+             (run.analysis_thread "always"), uncapped and capped, with commands, queries
+             and a save among them: its replay, analysing on the stepping thread,
+             publishes the same descriptors at the same steps.
   disk       a full disk (a small tmpfs, in the private mount namespace this test runs
              in): save fails with io_error, commands are refused with io_error, status
              and the log report it, the daemon keeps running, and nothing written
@@ -41,7 +45,8 @@ import harness  # noqa: E402
 from harness import Client  # noqa: E402
 
 BUILD = sys.argv[1]
-PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "hostile", "disk"]
+PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
+                          "disk"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -643,6 +648,47 @@ def part_replay(tmp):
           other.text()[-300:])
     d.stop()
     print("replay: the same hashes as live, at a step and at the end", flush=True)
+
+
+def part_analysis(tmp):
+    print("analysis: blob analyses on their own thread replay with the same descriptors",
+          flush=True)
+    for hz in (0, 60):  # uncapped: each due step waits for the last; capped: skipped
+        data = os.path.join(tmp, "an-%d" % hz)
+        cfg = small(data, rate=2000, extra={"run": {"analysis_thread": "always"},
+                                            "telemetry": {"blobs_every": 10, "blobs_hz": hz}})
+        tap = harness.Tap(prefix="PT_", seconds=30)
+        d = Run(cfg, tmp, telemetry=True)
+        for k in range(10):  # commands between analyses, and queries that wait for one
+            time.sleep(0.1)
+            check(d.call(cmd="attract", x=8 + 5 * k, y=12)["ok"], "attract")
+            b = d.call(cmd="blobs")
+            check(b["ok"] and b["blobs_step"] <= b["step"], "blobs: %s" % b)
+        check(d.call(cmd="save", name="mid")["ok"], "save while analysing")
+        time.sleep(0.3)
+        check(d.stop() == 0, "a clean stop")
+        live = {m["step"]: m for m in tap.messages("BLOBS")}
+        tap.stop()
+        steps = sorted(live)
+        check(len(steps) >= (40 if hz else 100) and all(s % 10 == 0 for s in steps),
+              "hz %d: %d BLOBS, at multiples of blobs_every" % (hz, len(steps)))
+        gaps = [b - a for a, b in zip(steps, steps[1:])]
+        if not hz:  # every due step analysed: none skipped while one ran
+            check(gaps and max(gaps) == 10, "uncapped gaps %s" % sorted(set(gaps))[-3:])
+        tap = harness.Tap(prefix="PT_", seconds=60)
+        r = Run(cfg, tmp, ["--replay", data, "--rate", "4000"], expect_fail=True,
+                telemetry=True)
+        again = {m["step"]: m for m in tap.messages("BLOBS")}
+        tap.stop()
+        check(r.proc.returncode == 0, "replay: %s" % r.text()[-500:])
+        both = [s for s in steps if s in again]
+        differ = [s for s in both if live[s]["blobs"] != again[s]["blobs"] or
+                  live[s]["strays"] != again[s]["strays"]]
+        check(len(both) >= 0.9 * len(steps) and not differ,
+              "hz %d: %d live BLOBS, %d replayed, %d compared, %d differ (first %s)" %
+              (hz, len(steps), len(again), len(both), len(differ), differ[:1]))
+        print("analysis: blobs_hz %d: %d live analyses from the thread, %d replayed inline, "
+              "%d differ" % (hz, len(steps), len(both), len(differ)), flush=True)
 
 
 # ---- part 6: hostile files ----------------------------------------------------------------
