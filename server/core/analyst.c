@@ -1,6 +1,8 @@
 /* analyst.c - the analysis thread of analyst.h. */
 #include "analyst.h"
 
+#include "pool.h"
+
 #include <pthread.h>
 #include <signal.h>
 #include <stdlib.h>
@@ -16,6 +18,7 @@ typedef struct {
     sim_particle *p;
     size_t np_cap;
     sim_view v; /* the copy's view: the original's with its pointers into the buffers */
+    bool taken; /* v is a whole copy */
 } copy;
 
 struct analyst {
@@ -40,6 +43,9 @@ static double now_s(void)
 static void *analyst_main(void *arg)
 {
     analyst_t *a = arg;
+    /* As nice as the pool's workers: the loop's requests come first, and the analysis
+     * shares the workers' CPU with them rather than taking it from them. */
+    pool_lower_priority();
     pthread_mutex_lock(&a->mu);
     for (;;) {
         while (!a->quit && !(a->busy && !a->ready))
@@ -114,6 +120,7 @@ static bool reserve(copy *c, size_t cells, size_t np)
 static bool take(copy *c, const sim_view *v)
 {
     size_t cells = (size_t)v->stride * ((size_t)v->h + 2 * SIM_BORDER);
+    c->taken = false;
     if (!reserve(c, cells, v->n ? v->n : 1))
         return false;
     memcpy(c->cell, v->cell, cells);
@@ -121,6 +128,7 @@ static bool take(copy *c, const sim_view *v)
     memcpy(c->p, v->p, (size_t)v->n * sizeof *c->p);
     c->v = *v;
     c->v.cell = c->cell, c->v.trail = c->trail, c->v.p = c->p;
+    c->taken = true;
     return true;
 }
 
@@ -177,4 +185,11 @@ ph_err analyst_finish(analyst_t *a, double *seconds)
     a->busy = false, a->ready = false, a->t = NULL;
     pthread_mutex_unlock(&a->mu);
     return e;
+}
+
+ph_err analyst_again(analyst_t *a, blob_tracker *t)
+{
+    if (a->busy || !a->c.taken)
+        return PH_EINVAL;
+    return blob_analyze(t, &a->c.v);
 }

@@ -47,4 +47,9 @@ bool analyst_ready(analyst_t *a);
  * long the analysis itself took. */
 ph_err analyst_finish(analyst_t *a, double *seconds);
 
+/* analyst_again makes the last job's analysis again, into t, on the caller's thread,
+ * from the copy it kept: after a failure (no memory), which leaves the tracker as it was
+ * (blob_analyze). PH_EINVAL when there is no such copy, or a job is under way. */
+ph_err analyst_again(analyst_t *a, blob_tracker *t);
+
 #endif

@@ -493,21 +493,18 @@ static int by_id(const void *a, const void *b)
 static ph_err build_descriptors(blob_tracker *t)
 {
     uint32_t listed = 0;
-    for (uint32_t i = 0; i < t->nc; i++) {
-        comp *c = &t->c[i];
-        if (c->count < t->o.min_particles)
-            continue;
-        if (!c->id)
-            c->id = t->next_id++;
-        listed++;
-    }
+    for (uint32_t i = 0; i < t->nc; i++)
+        listed += t->c[i].count >= t->o.min_particles;
     blob_desc *nd = malloc((listed ? listed : 1) * sizeof *nd);
     history *nh = malloc((listed ? listed : 1) * sizeof *nh);
     uint32_t(*order)[2] = malloc((listed ? listed : 1) * sizeof *order);
-    if (!nd || !nh || !order) {
+    if (!nd || !nh || !order) { /* before any new id is drawn: see blob_analyze */
         free(nd), free(nh), free(order);
         return PH_ENOMEM;
     }
+    for (uint32_t i = 0; i < t->nc; i++)
+        if (t->c[i].count >= t->o.min_particles && !t->c[i].id)
+            t->c[i].id = t->next_id++;
     uint32_t k = 0;
     t->strays = 0;
     for (uint32_t i = 0; i < t->nc; i++) {
@@ -546,23 +543,28 @@ static void write_idmap(blob_tracker *t)
     t->idmap_next = tmp;
 }
 
+/* A failure leaves what the next analysis reads (descriptors, histories, id map, next id,
+ * strays, step) as it was: only scratch space has changed, so the analysis can be made
+ * again. Every allocation comes before the first of those changes. */
 ph_err blob_analyze(blob_tracker *t, const sim_view *v)
 {
     if (v->w != t->w || v->h != t->h)
         return PH_EINVAL;
-    t->step = v->step;
+    uint64_t last = t->step;
+    t->step = v->step; /* the velocities are measured to it */
     close_occupancy(t, v);
     ph_err e = label_components(t);
-    if (e)
+    if (!e) {
+        measure_particles(t, v);
+        claim_owners(t);
+        e = resolve_splits(t);
+    }
+    if (!e)
+        e = build_descriptors(t);
+    if (e) {
+        t->step = last;
         return e;
-    measure_particles(t, v);
-    claim_owners(t);
-    e = resolve_splits(t);
-    if (e)
-        return e;
-    e = build_descriptors(t);
-    if (e)
-        return e;
+    }
     write_idmap(t);
     return PH_OK;
 }

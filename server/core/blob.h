@@ -72,7 +72,9 @@ void blob_tracker_destroy(blob_tracker *t);
 void blob_tracker_reset(blob_tracker *t);
 
 /* blob_analyze labels the collective in v, matches it with the previous analysis, and
- * makes the descriptors available through blob_count/blob_at (sorted by id). */
+ * makes the descriptors available through blob_count/blob_at (sorted by id). PH_EINVAL
+ * for a view of another size, PH_ENOMEM: then the tracker is as before the call, and the
+ * same analysis can be made again. */
 ph_err blob_analyze(blob_tracker *t, const sim_view *v);
 
 uint32_t blob_count(const blob_tracker *t);

@@ -147,14 +147,14 @@ static uint64_t wait_job(pool_t *p, uint64_t seen)
     return g;
 }
 
-/* lower_priority gives the calling worker POOL_NICE more niceness than the process (Linux
- * keeps one per thread). When the daemon's I/O threads wake while both CPUs step, the
+/* pool_lower_priority gives the calling thread POOL_NICE more niceness than the process
+ * (Linux keeps one per thread). When the daemon's I/O threads wake while both CPUs step, the
  * scheduler then runs them in place of a worker rather than of the caller, which the
  * step waits for anyway (pool_run: the caller takes the items a worker has not begun).
  * Measured with daemon_bench --threads 2 --split, 16 clients: round trip p99 4.6 ms at
  * the same niceness, 3.4 at +10 (p50 0.90 and 0.74). Failure (a sandbox that forbids
  * it) changes only that. */
-static void lower_priority(void)
+void pool_lower_priority(void)
 {
     id_t tid = (id_t)syscall(SYS_gettid);
     errno = 0;
@@ -168,7 +168,7 @@ static void *worker_main(void *arg)
     pool_worker *w = arg;
     pool_t *p = w->pool;
     uint64_t seen = 0;
-    lower_priority();
+    pool_lower_priority();
     for (;;) {
         seen = wait_job(p, seen);
         if (atomic_load(&p->quit))

@@ -33,8 +33,12 @@ typedef void (*pool_fn)(void *ctx, uint32_t item, uint32_t thread);
 /* How long a worker polls for the next job before it sleeps. */
 #define POOL_SPIN_NS 200000
 
-/* The workers' niceness above the process's (pool.c lower_priority). */
+/* The workers' niceness above the process's (pool_lower_priority). */
 #define POOL_NICE 10
+
+/* pool_lower_priority makes the calling thread POOL_NICE nicer than the process, as the
+ * workers are: for threads of background work (analyst.h) too. */
+void pool_lower_priority(void);
 
 /* pool_create makes a pool of `threads` threads in all, the caller included (so 1 starts
  * none and runs every job inline), 1 <= threads <= POOL_MAX_THREADS. NULL with msg set

@@ -387,9 +387,7 @@ static void do_step(physd *d, schedule *sc, double t)
     world_step(d->world, scheduled, d);
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * (now_s() - t);
     if (blobs_due(d, sc, t)) {
-        /* Uncapped, each due step is analysed: one still under way is waited for. */
-        if (world_blobs_collect(d->world, true) && d->tele)
-            tele_blobs(d->tele, d);
+        world_blobs_collect(d->world, true); /* uncapped, each due step is analysed */
         bool here = world_mode(d->world) == CFG_RUNNING ? world_blobs_soon(d->world)
                                                          : (world_blobs_now(d->world), true);
         if (here && d->tele)
@@ -476,6 +474,14 @@ static void retime(const physd *d, schedule *sc, double t)
     retime_one(&sc->next_blobs, &sc->blobs_hz, d->cfg->live.blobs_hz, t);
 }
 
+/* thread_done publishes an analysis from the analysis thread (world_set_thread_done). */
+static void thread_done(void *ctx)
+{
+    physd *d = ctx;
+    if (d->tele)
+        tele_blobs(d->tele, d);
+}
+
 static void run(physd *d, srv_t *srv)
 {
     double t = now_s();
@@ -495,6 +501,7 @@ static void run(physd *d, srv_t *srv)
                    .rate_t0 = t,
                    .rate_steps0 = sim_step_count(sim)};
     double last_log = t;
+    world_set_thread_done(d->world, thread_done, d);
     while (!stop_requested) {
         long timeout = poll_timeout(d, &sc, now_s());
         int served = srv_poll(srv, timeout, serve_budget(d, &sc));
@@ -514,8 +521,7 @@ static void run(physd *d, srv_t *srv)
         } else if (world_mode(d->world) != CFG_RUNNING)
             world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
         persist_tick(d, t);
-        if (world_blobs_collect(d->world, false) && d->tele)
-            tele_blobs(d->tele, d);
+        world_blobs_collect(d->world, false);
         publish_due(d, &sc, t);
         if (t - last_log >= 10.0) {
             sim = world_sim(d->world);
@@ -525,6 +531,8 @@ static void run(physd *d, srv_t *srv)
             last_log = t;
         }
     }
+    world_blobs_collect(d->world, true); /* the last analysis is published too */
+    world_set_thread_done(d->world, NULL, NULL);
     world_drain(d->world, "the daemon is shutting down");
     if (d->persist) /* a clean stop resumes where it stopped */
         persist_mark(d->persist, d->world);

@@ -133,11 +133,16 @@ void tele_blobs(tele_t *t, physd *d)
         t->stats.errors++;
         return;
     }
-    for (uint32_t i = 0; i < n; i++)
+    /* Every particle is in a blob or a stray: the count of the step analysed, which an
+     * analysis on its own thread publishes a few steps later (world_blobs_soon). */
+    uint32_t particles = blob_strays(bt);
+    for (uint32_t i = 0; i < n; i++) {
         fill_blob(&items[i], blob_at(bt, i), absorbed + (size_t)i * BLOB_MAX_ABSORBED);
+        particles += blob_at(bt, i)->count;
+    }
     physarum_blobs_t m = {utime_now(),
                           (int64_t)blob_step(bt),
-                          (int32_t)sim_particle_count(world_sim(d->world)),
+                          (int32_t)particles,
                           (int32_t)blob_strays(bt),
                           (int32_t)n,
                           items};

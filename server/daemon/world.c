@@ -60,11 +60,13 @@ struct world {
     int arena_w, arena_h; /* the config's arena, as the last reset built it */
     void (*analysed)(void *ctx);
     void *analysed_ctx;
+    void (*thread_done)(void *ctx);
+    void *thread_done_ctx;
     analyst_t *analyst;  /* the analysis thread's (world_blobs_soon); NULL until needed */
     int64_t pending;     /* the step of the analysis under way there; -1 = none */
     uint32_t listed;     /* while one is: the blobs of the analysis before it */
-    bool unannounced;    /* one ended that world_blobs_collect has not reported yet */
     double analysis_s;   /* how long the last analysis took */
+    bool analyst_warned; /* the analysis thread could not be had: said once */
     bool in_setup;
     world_queue_ops ops;
     waiting *head, *tail;
@@ -238,7 +240,6 @@ ph_err world_reset(world_t *w, uint64_t seed, world_setup_fn setup, void *ctx, p
         return err ? err : PH_EINVAL;
     }
     free_model(&old);
-    w->unannounced = false; /* the analysis it finished is of a model gone */
     world_drain(w, "interrupted by a reset: the world it stepped is gone");
     return PH_OK;
 }
@@ -307,12 +308,18 @@ static void finish_analysis(world_t *w)
     if (w->pending < 0)
         return;
     ph_err e = analyst_finish(w->analyst, &w->analysis_s);
-    if (e == PH_OK)
-        w->m.blob_step = w->pending;
-    else /* journaled as started: a replay may differ in its blob ids from here */
-        log_error("the blob analysis of step %" PRId64 " failed: %s", w->pending, ph_errcode(e));
+    int64_t step = w->pending;
+    if (e) /* a failed analysis leaves the tracker as it was (blob.h): try the copy here */
+        e = analyst_again(w->analyst, w->m.blobs);
     w->pending = -1;
-    w->unannounced = true;
+    if (e) { /* journaled when it started: a replay would make it, and its ids differ */
+        log_error("the blob analysis of step %" PRId64 " failed twice (%s): blob ids may differ "
+                  "from here in a replay or recovery", step, ph_errcode(e));
+        return;
+    }
+    w->m.blob_step = step;
+    if (w->thread_done) /* published before anything can analyse again */
+        w->thread_done(w->thread_done_ctx);
 }
 
 /* analysed_at says whether the model's current step is analysed or being analysed. */
@@ -369,9 +376,13 @@ static bool analyse_there(world_t *w, uint64_t step)
     sim_view v = sim_get_view(w->m.sim);
     uint32_t listed = blob_count(w->m.blobs);
     if (analyst_start(w->analyst, w->m.blobs, &v, &msg)) {
-        log_warn("blob analysis stays on the stepping thread: %s", msg.text);
+        if (!w->analyst_warned)
+            log_warn("blob analysis stays on the stepping thread: %s (said once until it "
+                     "can move)", msg.text);
+        w->analyst_warned = true;
         return false;
     }
+    w->analyst_warned = false;
     w->pending = (int64_t)step, w->listed = listed;
     if (w->analysed)
         w->analysed(w->analysed_ctx);
@@ -395,13 +406,10 @@ bool world_blobs_pending(const world_t *w)
     return w->pending >= 0;
 }
 
-bool world_blobs_collect(world_t *w, bool wait)
+void world_blobs_collect(world_t *w, bool wait)
 {
     if (w->pending >= 0 && (wait || analyst_ready(w->analyst)))
         finish_analysis(w);
-    bool news = w->unannounced;
-    w->unannounced = false;
-    return news;
 }
 
 /* ---- the step queue ------------------------------------------------------------------ */
@@ -812,6 +820,11 @@ void world_set_analysed(world_t *w, void (*fn)(void *ctx), void *ctx)
     w->analysed = fn, w->analysed_ctx = ctx;
 }
 
+void world_set_thread_done(world_t *w, void (*fn)(void *ctx), void *ctx)
+{
+    w->thread_done = fn, w->thread_done_ctx = ctx;
+}
+
 void world_save(world_t *w, snap_buf *b)
 {
     finish_analysis(w); /* the tracker saved is the one of blob_step */
@@ -907,7 +920,6 @@ ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
     model old = w->m;
     w->m = fresh;
     free_model(&old);
-    w->unannounced = false; /* the analysis it finished is of a model gone */
     world_drain(w, "interrupted by a load: the world it stepped is gone");
     return PH_OK;
 }

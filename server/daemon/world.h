@@ -111,10 +111,11 @@ bool world_blobs_soon(world_t *w);
 /* world_blobs_pending: an analysis is under way on the thread. */
 bool world_blobs_pending(const world_t *w);
 
-/* world_blobs_collect: true once for each analysis from the thread that has ended since
- * the last call (its descriptors are readable: publish them). With wait, it waits for
- * one under way; without, it never waits. */
-bool world_blobs_collect(world_t *w, bool wait);
+/* world_blobs_collect finishes an analysis from the thread that has ended (with wait:
+ * waits for one under way), which calls the thread_done callback. Whatever else reads
+ * the tracker finishes it too, before it can analyse again, so the callback sees every
+ * analysis from the thread. */
+void world_blobs_collect(world_t *w, bool wait);
 
 /* ---- the step queue ------------------------------------------------------------------ */
 
@@ -205,6 +206,11 @@ uint32_t world_schedule_next(const world_t *w);
 /* world_set_analysed: fn(ctx) is called after each blob analysis (they decide blob ids,
  * so a journal records when they ran); NULL to stop. */
 void world_set_analysed(world_t *w, void (*fn)(void *ctx), void *ctx);
+
+/* world_set_thread_done: fn(ctx) is called when an analysis from the thread is finished
+ * (world_blobs_soon), its descriptors readable through world_blobs: the loop publishes
+ * them there. A reset or load finishes the analysis under way, and so calls it, first. */
+void world_set_thread_done(world_t *w, void (*fn)(void *ctx), void *ctx);
 
 /* world_save appends the world's sections to b: the model's (sim_save), the blob
  * tracker's and WRLD (seed, mode, rate, schedule position, last analysis step), after

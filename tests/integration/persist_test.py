@@ -655,26 +655,40 @@ def part_analysis(tmp):
           flush=True)
     for hz in (0, 60):  # uncapped: each due step waits for the last; capped: skipped
         data = os.path.join(tmp, "an-%d" % hz)
+        # Large enough (about 2 ms an analysis) that queries and particle changes often
+        # come while one is under way.
         cfg = small(data, rate=2000, extra={"run": {"analysis_thread": "always"},
+                                            "arena": {"width": 400, "height": 400},
                                             "telemetry": {"blobs_every": 10, "blobs_hz": hz}})
+        cfg["setup"] = [{"cmd": "add_blob", "x": 200, "y": 200, "n": 40000}]
         tap = harness.Tap(prefix="PT_", seconds=30)
         d = Run(cfg, tmp, telemetry=True)
-        for k in range(10):  # commands between analyses, and queries that wait for one
-            time.sleep(0.1)
-            check(d.call(cmd="attract", x=8 + 5 * k, y=12)["ok"], "attract")
-            b = d.call(cmd="blobs")
-            check(b["ok"] and b["blobs_step"] <= b["step"], "blobs: %s" % b)
+        for k in range(60):  # commands between analyses, and queries that wait for one
+            time.sleep(0.02)
+            if k % 3 == 0:
+                check(d.call(cmd="add_blob", x=40 + 5 * k, y=60, n=50)["ok"], "add_blob")
+            elif k % 3 == 1:
+                check(d.call(cmd="attract", x=8 + 5 * k, y=12)["ok"], "attract")
+            else:
+                b = d.call(cmd="blobs")
+                check(b["ok"] and b["blobs_step"] == b["step"], "blobs: %s" % b)
         check(d.call(cmd="save", name="mid")["ok"], "save while analysing")
         time.sleep(0.3)
         check(d.stop() == 0, "a clean stop")
         live = {m["step"]: m for m in tap.messages("BLOBS")}
         tap.stop()
         steps = sorted(live)
-        check(len(steps) >= (40 if hz else 100) and all(s % 10 == 0 for s in steps),
-              "hz %d: %d BLOBS, at multiples of blobs_every" % (hz, len(steps)))
+        check(len(steps) >= 40 and all(s % 10 == 0 for s in steps),
+              "hz %d: %d BLOBS, at multiples of blobs_every: %s" %
+              (hz, len(steps), [s for s in steps if s % 10][:5]))
         gaps = [b - a for a, b in zip(steps, steps[1:])]
-        if not hz:  # every due step analysed: none skipped while one ran
+        if not hz:  # every due step analysed and published: none skipped while one ran
             check(gaps and max(gaps) == 10, "uncapped gaps %s" % sorted(set(gaps))[-3:])
+        # the particles a BLOBS message counts are those of the step it describes
+        odd = [s for s in steps if live[s]["particles"] !=
+               live[s]["strays"] + sum(b["count"] for b in live[s]["blobs"])]
+        check(not odd, "hz %d: BLOBS whose particles are not its blobs' and strays' at %s" %
+              (hz, odd[:5]))
         tap = harness.Tap(prefix="PT_", seconds=60)
         r = Run(cfg, tmp, ["--replay", data, "--rate", "4000"], expect_fail=True,
                 telemetry=True)
@@ -682,13 +696,17 @@ def part_analysis(tmp):
         tap.stop()
         check(r.proc.returncode == 0, "replay: %s" % r.text()[-500:])
         both = [s for s in steps if s in again]
-        differ = [s for s in both if live[s]["blobs"] != again[s]["blobs"] or
-                  live[s]["strays"] != again[s]["strays"]]
+        differ = [s for s in both if (live[s]["blobs"], live[s]["strays"], live[s]["particles"])
+                  != (again[s]["blobs"], again[s]["strays"], again[s]["particles"])]
+        missing = [s for s in again if s % 10 == 0 and s not in live and s <= steps[-1]]
         check(len(both) >= 0.9 * len(steps) and not differ,
               "hz %d: %d live BLOBS, %d replayed, %d compared, %d differ (first %s)" %
               (hz, len(steps), len(again), len(both), len(differ), differ[:1]))
+        if not hz:  # replayed analyses the live run did not publish
+            check(not missing, "hz 0: analysed but never published live: %s" % missing[:5])
         print("analysis: blobs_hz %d: %d live analyses from the thread, %d replayed inline, "
-              "%d differ" % (hz, len(steps), len(both), len(differ)), flush=True)
+              "%d differ, %d unpublished" % (hz, len(steps), len(both), len(differ),
+                                            len(missing)), flush=True)
 
 
 # ---- part 6: hostile files ----------------------------------------------------------------

@@ -1,9 +1,36 @@
 /* blob_test.c - blob analysis on constructed lattices: connectivity through vacancy
  * domains, separation, strays, and the identity rules on split and fusion. */
+#include "snap.h"
 #include "tcase.h"
 #include "world.h"
 
 #include <stdlib.h>
+#include <string.h>
+
+/* Allocation failures on demand: the test program's malloc and realloc stand in for
+ * libc's (which they call) and fail the fail_at-th call counted from 0. Not under the
+ * sanitizers, whose runtimes own malloc. */
+#if defined(__SANITIZE_ADDRESS__)
+#define FAILING_MALLOC 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define FAILING_MALLOC 0
+#endif
+#endif
+#ifndef FAILING_MALLOC
+#define FAILING_MALLOC 1
+extern void *__libc_malloc(size_t n);
+extern void *__libc_realloc(void *p, size_t n);
+static int fail_at = -1, calls;
+void *malloc(size_t n)
+{
+    return fail_at >= 0 && calls++ == fail_at ? NULL : __libc_malloc(n);
+}
+void *realloc(void *p, size_t n)
+{
+    return fail_at >= 0 && calls++ == fail_at ? NULL : __libc_realloc(p, n);
+}
+#endif
 
 static void fill_disc(sim_t *s, int cx, int cy, int r, int hole_every)
 {
@@ -169,6 +196,77 @@ static void test_bad_options(void)
     CHECK(blob_tracker_create(64, 64, &o, &msg) == NULL);
 }
 
+/* tracker_bytes is everything a tracker keeps (its snapshot section); free it. */
+static snap_buf tracker_bytes(const blob_tracker *t)
+{
+    snap_buf b;
+    snap_buf_init(&b, 0);
+    blob_tracker_save(t, &b);
+    return b;
+}
+
+static bool same_bytes(const snap_buf *a, const snap_buf *b)
+{
+    return a->len == b->len && !memcmp(a->p, b->p, a->len);
+}
+
+/* An analysis that runs out of memory leaves the tracker as it was (ids not drawn, the
+ * step not moved on), so that making it again gives what it would have given: the
+ * daemon retries an analysis it has already journaled (world.c finish_analysis). Each
+ * allocation of an analysis that splits a blob in two, failed in turn. */
+static sim_t *bridged_discs(void)
+{
+    sim_t *s = empty_world();
+    fill_disc(s, 35, 60, 20, 0);
+    fill_disc(s, 85, 60, 12, 0);
+    fill_rect(s, 50, 57, 30, 6);
+    return s;
+}
+
+static void test_failure_changes_nothing(void)
+{
+#if FAILING_MALLOC
+    sim_t *joined = bridged_discs(), *split = bridged_discs();
+    sim_step(split); /* a later step: a failure must not take the tracker's step on */
+    clear_rect(split, 56, 50, 10, 20);
+    blob_tracker *ref = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(ref, joined);
+    snap_buf before = tracker_bytes(ref);
+    analyze(ref, split);
+    CHECK(blob_count(ref) == 2); /* a new id was drawn */
+    snap_buf after = tracker_bytes(ref);
+    sim_view v = sim_get_view(split);
+    int failed = 0;
+    for (int k = 0; k < 64; k++) {
+        blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
+        analyze(t, joined);
+        fail_at = k, calls = 0;
+        ph_err e = blob_analyze(t, &v);
+        fail_at = -1;
+        snap_buf got = tracker_bytes(t);
+        if (e == PH_OK) { /* past the last allocation */
+            CHECK(same_bytes(&got, &after));
+            snap_buf_free(&got);
+            blob_tracker_destroy(t);
+            break;
+        }
+        failed++;
+        CHECK(e == PH_ENOMEM);
+        CHECKF(same_bytes(&got, &before), "allocation %d failed: the tracker changed", k);
+        snap_buf_free(&got);
+        CHECK(blob_analyze(t, &v) == PH_OK); /* made again: what it would have been */
+        got = tracker_bytes(t);
+        CHECKF(same_bytes(&got, &after), "allocation %d failed: made again, it differs", k);
+        snap_buf_free(&got);
+        blob_tracker_destroy(t);
+    }
+    CHECKF(failed >= 3, "only %d allocations to fail", failed);
+    snap_buf_free(&before), snap_buf_free(&after);
+    blob_tracker_destroy(ref);
+    sim_destroy(joined), sim_destroy(split);
+#endif
+}
+
 static const tcase cases[] = {
     {"disc_with_holes_is_one", test_disc_with_holes_is_one},
     {"two_discs_are_two", test_two_discs_are_two},
@@ -177,6 +275,7 @@ static const tcase cases[] = {
     {"fusion_keeps_larger_id", test_fusion_keeps_larger_id},
     {"velocity", test_velocity},
     {"bad_options", test_bad_options},
+    {"failure_changes_nothing", test_failure_changes_nothing},
     {NULL, NULL},
 };
 
