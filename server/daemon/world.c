@@ -873,13 +873,25 @@ static ph_err load_rest(const world_t *w, const snap_file *f, model *m, ph_msg *
  * checked here, before anything is built; sim_load checks that the sections agree. The
  * arena may not have more cells than the config's: every per-cell cost (a step, each
  * stimulus's footprint, a light map's rebuild) grows with it, and a 64x64 config took a
- * 4096x4096 snapshot, whose 64 full-lattice attractants held 4.4 GiB. */
+ * 4096x4096 snapshot, whose 64 full-lattice attractants held 4.4 GiB. Nor may its grids,
+ * whose borders (SIM_BORDER cells each side) make a thin arena cost far more than its
+ * cells: a 1x4194304 one under a 2048x2048 config would hold 67 times the grids. */
+static uint64_t bordered(uint64_t w, uint64_t h)
+{
+    return (w + 2 * SIM_BORDER) * (h + 2 * SIM_BORDER);
+}
+
 static ph_err within_limits(const world_t *w, const snap_file *f, ph_msg *msg)
 {
     if ((uint64_t)f->h.width * f->h.height > (uint64_t)w->arena_w * (uint64_t)w->arena_h)
         return ph_fail(msg, PH_ELIMIT, "its %ux%u arena has more cells than this config's "
                        "(%dx%d): load it under a config whose arena is at least as large",
                        f->h.width, f->h.height, w->arena_w, w->arena_h);
+    if (bordered(f->h.width, f->h.height) > bordered((uint64_t)w->arena_w, (uint64_t)w->arena_h))
+        return ph_fail(msg, PH_ELIMIT, "its %ux%u arena, with the %d-cell border every grid "
+                       "has on each side, takes more memory than this config's (%dx%d): load "
+                       "it under a config whose arena is at least as wide and as high",
+                       f->h.width, f->h.height, SIM_BORDER, w->arena_w, w->arena_h);
     if (f->h.stimuli > w->cfg->max_stimuli)
         return ph_fail(msg, PH_ELIMIT, "it holds %u stimuli, more than this config's max_stimuli "
                        "(%u)", f->h.stimuli, w->cfg->max_stimuli);
