@@ -83,14 +83,21 @@ const char *cfg_mode_name(cfg_mode m)
     return (size_t)m < NMODES ? mode_names[m] : "running";
 }
 
+/* name_index: the index of name in names[0..n), or -1. */
+static int name_index(const char *const *names, size_t n, const char *name)
+{
+    for (size_t i = 0; i < n; i++)
+        if (!strcmp(name, names[i]))
+            return (int)i;
+    return -1;
+}
+
 bool cfg_mode_parse(const char *name, cfg_mode *out)
 {
-    for (size_t i = 0; i < NMODES; i++)
-        if (!strcmp(name, mode_names[i])) {
-            *out = (cfg_mode)i;
-            return true;
-        }
-    return false;
+    int i = name_index(mode_names, NMODES, name);
+    if (i >= 0)
+        *out = (cfg_mode)i;
+    return i >= 0;
 }
 
 const char *cfg_mode_names(void)
@@ -564,13 +571,14 @@ static ph_err read_threads(ctx *c, cfg_t *cfg, const cJSON *j)
                        "number of cells in [0, 1e12] (0 = the threads on any lattice)");
         cfg->split_cells = (size_t)v;
     }
-    static const char *const analysis[] = {"auto", "always", "never"};
+    static const char *const analysis[] = {[CFG_ANALYSIS_AUTO] = "auto",
+                                           [CFG_ANALYSIS_ALWAYS] = "always",
+                                           [CFG_ANALYSIS_NEVER] = "never"};
     const cJSON *a = cJSON_GetObjectItemCaseSensitive(j, "analysis_thread");
     if (a) {
-        int i = 0;
-        while (i < 3 && !(cJSON_IsString(a) && !strcmp(a->valuestring, analysis[i])))
-            i++;
-        if (i == 3)
+        int i = name_index(analysis, sizeof analysis / sizeof analysis[0],
+                           cJSON_IsString(a) ? a->valuestring : "");
+        if (i < 0)
             return bad(c, PH_EINVAL, "run.analysis_thread",
                        "must be \"auto\" (the default), \"always\" or \"never\"");
         cfg->analysis_thread = (cfg_analysis)i;

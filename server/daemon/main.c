@@ -388,9 +388,7 @@ static void do_step(physd *d, schedule *sc, double t)
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * (now_s() - t);
     if (blobs_due(d, sc, t)) {
         world_blobs_collect(d->world, true); /* uncapped, each due step is analysed */
-        bool here = world_mode(d->world) == CFG_RUNNING ? world_blobs_soon(d->world)
-                                                         : (world_blobs_now(d->world), true);
-        if (here && d->tele)
+        if (world_blobs_soon(d->world) && d->tele)
             tele_blobs(d->tele, d);
     }
     if (world_wants_step(d->world))

@@ -395,7 +395,7 @@ bool world_blobs_soon(world_t *w)
     uint64_t step = sim_step_count(w->m.sim);
     if (analysed_at(w, step))
         return false;
-    if (to_thread(w) && analyse_there(w, step))
+    if (w->m.mode == CFG_RUNNING && to_thread(w) && analyse_there(w, step))
         return false;
     analyse_here(w, step);
     return w->m.blob_step == (int64_t)step;

@@ -817,29 +817,24 @@ def part_hostile_more(tmp, data2, cfg2):
     check(r.proc.returncode == 2 and "the stimuli cover 4096 cells, overlaps counted; this "
           "config allows 2048" in r.text(), "stimuli over max_stimulus_lattices: %s" %
           r.text()[-300:])
-    # an arena larger than the config's is refused, naming both
+    # an arena larger than the config's is refused, naming both, and so is a thin one of
+    # no more cells, whose bordered grids are larger
     big = small(os.path.join(tmp, "hs4"), mode="lockstep", extra={"arena": {"width": 96}})
-    d = Run(big, tmp)
-    check(d.call(cmd="save", name="big")["ok"], "save big")
-    d.stop()
-    r = Run(small(mode="lockstep"), tmp, ["--restore", os.path.join(tmp, "hs4", "saved",
-                                                                    "big.snap"),
-                                          "--ignore-config-hash"], expect_fail=True)
-    check(r.proc.returncode == 2 and "its 96x64 arena has more cells than this config's "
-          "(64x64)" in r.text(), "a larger arena: %s" % r.text()[-300:])
-    # ... and so is a thin one of no more cells, whose bordered grids are larger
     thin = small(os.path.join(tmp, "hs5"), mode="lockstep",
                  extra={"arena": {"width": 16, "height": 256}})
     thin["setup"] = [{"cmd": "add_blob", "x": 8, "y": 128, "n": 100}]
-    d = Run(thin, tmp)
-    check(d.call(cmd="save", name="thin")["ok"], "save thin")
-    d.stop()
-    r = Run(small(mode="lockstep"), tmp, ["--restore", os.path.join(tmp, "hs5", "saved",
-                                                                    "thin.snap"),
-                                          "--ignore-config-hash"], expect_fail=True)
-    check(r.proc.returncode == 2 and "its 16x256 arena, with the 33-cell border every grid "
-          "has on each side, takes more memory than this config's (64x64)" in r.text(),
-          "a thin arena: %s" % r.text()[-300:])
+    for cfg, name, text in (
+            (big, "big", "its 96x64 arena has more cells than this config's (64x64)"),
+            (thin, "thin", "its 16x256 arena, with the 33-cell border every grid has on "
+             "each side, takes more memory than this config's (64x64)")):
+        d = Run(cfg, tmp)
+        check(d.call(cmd="save", name=name)["ok"], "save " + name)
+        d.stop()
+        snap = os.path.join(cfg["persistence"]["dir"], "saved", name + ".snap")
+        r = Run(small(mode="lockstep"), tmp, ["--restore", snap, "--ignore-config-hash"],
+                expect_fail=True)
+        check(r.proc.returncode == 2 and text in r.text(),
+              "a %s arena: %s" % (name, r.text()[-300:]))
     # a data directory that is another user's link; a FIFO for a lock; a replay of a
     # directory others may write to, or with a planted saved/ link
     link = os.path.join(tmp, "theirs")
