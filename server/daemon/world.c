@@ -875,7 +875,8 @@ static ph_err load_rest(const world_t *w, const snap_file *f, model *m, ph_msg *
  * stimulus's footprint, a light map's rebuild) grows with it, and a 64x64 config took a
  * 4096x4096 snapshot, whose 64 full-lattice attractants held 4.4 GiB. Nor may its grids,
  * whose borders (SIM_BORDER cells each side) make a thin arena cost far more than its
- * cells: a 1x4194304 one under a 2048x2048 config would hold 63 times the grids. */
+ * cells: an 8x4096 one (sim_load takes sides of 8 to 4096) under a 181x181 config would
+ * hold 5 times the grids. */
 static uint64_t bordered(uint64_t w, uint64_t h)
 {
     return (w + 2 * SIM_BORDER) * (h + 2 * SIM_BORDER);
