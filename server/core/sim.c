@@ -48,6 +48,12 @@
 #define STRIP_ROWS 8    /* the least height of a strip */
 #define COLOURS 4       /* strips k and k + COLOURS move at once; K is a multiple */
 #define MAX_CHUNKS 256  /* the particle array's most pieces in the parallel sort */
+/* A job item of the sort takes LANES chunks: scattering, it moves a particle of each in
+ * turn. Consecutive particles mostly go to one strip (the array is in the last step's
+ * strip order), so one chunk's places chain each store to the increment before it
+ * through memory; four chains run at once (scattering at the paper's scale on one thread:
+ * 15 us a step with one chunk, 6.7 with four). */
+#define LANES 4
 typedef struct {
     uint32_t k;           /* strips */
     uint32_t *strip_of;   /* per row: its strip this step */
@@ -56,9 +62,9 @@ typedef struct {
     uint32_t *list;       /* the strips of one colour, in lattice order from row 0 */
     uint32_t *cnt;        /* per chunk and bucket: particles, then where they go */
     uint64_t draw_key, strip_key;
-    uint32_t chunks;
+    uint32_t chunks, groups; /* chunks of the sort: LANES per group, a group per item */
     uint32_t top; /* where the particles of the strip holding row 0 begin, after a step */
-    uint32_t first; /* the chunk holding top: the pool's item 0 (see chunk_of) */
+    uint32_t first; /* the group holding top: the pool's item 0 (see group_of) */
     /* This step's regions (plan_regions): region r is the strips [from[r], from[r + 1])
      * in lattice order from the one holding row 0, the particles [at[r], at[r + 1])
      * counted from top round the array, and the rows [row[r], row[r + 1]). */
@@ -620,23 +626,35 @@ static inline void chunk_range(const sim_t *s, uint32_t c, uint32_t *lo, uint32_
     *hi = (uint32_t)((uint64_t)s->n * (c + 1) / s->sp.chunks);
 }
 
-/* chunk_of maps the pool's items onto chunks from the one holding row 0's particles, as
+/* group_of maps the pool's items onto groups from the one holding row 0's particles, as
  * sense_job does: the caller (items from the front) then sorts the particles of the rows
  * from 0 down that it moved, sensed and diffused in the step before, and a worker (items
  * from the back) those from the last row up, so each finds them in its own cache. Which
- * thread sorts a chunk changes nothing: each chunk's places are its own (place_buckets). */
-static inline uint32_t chunk_of(const sim_t *s, uint32_t item)
+ * thread sorts a group changes nothing: each chunk's places are its own (place_buckets). */
+static inline uint32_t group_of(const sim_t *s, uint32_t item)
 {
-    return (item + s->sp.first) % s->sp.chunks;
+    return (item + s->sp.first) % s->sp.groups;
+}
+
+/* lanes_of gives group g's chunks (their first particles and lengths) and the least length. */
+static uint32_t lanes_of(const sim_t *s, uint32_t g, uint32_t lo[LANES], uint32_t len[LANES])
+{
+    uint32_t least = UINT32_MAX;
+    for (uint32_t l = 0; l < LANES; l++) {
+        uint32_t hi;
+        chunk_range(s, g * LANES + l, &lo[l], &hi);
+        len[l] = hi - lo[l];
+        least = len[l] < least ? len[l] : least;
+    }
+    return least;
 }
 
 static void classify_job(void *ctx, uint32_t item, uint32_t thread)
 {
     (void)thread;
     sim_t *s = ctx;
-    uint32_t c = chunk_of(s, item);
-    uint32_t lo, hi, nb = s->sp.k + 1;
-    uint32_t *restrict cnt = s->sp.cnt + (size_t)c * nb, *restrict bucket = s->order;
+    uint32_t g = group_of(s, item), nb = s->sp.k + 1, lo[LANES], len[LANES];
+    uint32_t *restrict bucket = s->order;
     sim_particle *restrict p = s->p;
     const classify_ctx x = {.g = geom_of(s),
                             .strip_of = s->sp.strip_of,
@@ -645,12 +663,17 @@ static void classify_job(void *ctx, uint32_t item, uint32_t thread)
                             .pid_thr = s->pid_thr,
                             .pcd_thr = s->pcd_thr,
                             .osc = oscillatory(s)};
-    memset(cnt, 0, sizeof(uint32_t) * nb);
-    chunk_range(s, c, &lo, &hi);
-    for (uint32_t i = lo; i < hi; i++) {
-        uint32_t b = classify_one(&x, &p[i], i);
-        bucket[i] = b;
-        cnt[b]++;
+    (void)lanes_of(s, g, lo, len);
+    /* Classifying has enough work of its own to hide the chain: one chunk at a time
+     * (taking them in turn, as scatter_job does, was slower: 40 against 29 us). */
+    for (uint32_t l = 0; l < LANES; l++) {
+        uint32_t *restrict cnt = s->sp.cnt + (size_t)(g * LANES + l) * nb;
+        memset(cnt, 0, sizeof(uint32_t) * nb);
+        for (uint32_t i = lo[l]; i < lo[l] + len[l]; i++) {
+            uint32_t b = classify_one(&x, &p[i], i);
+            bucket[i] = b;
+            cnt[b]++;
+        }
     }
 }
 
@@ -675,15 +698,22 @@ static void scatter_job(void *ctx, uint32_t item, uint32_t thread)
 {
     (void)thread;
     sim_t *s = ctx;
-    uint32_t c = chunk_of(s, item);
-    uint32_t lo, hi, nb = s->sp.k + 1;
-    uint32_t *restrict pos = s->sp.cnt + (size_t)c * nb;
+    uint32_t g = group_of(s, item), nb = s->sp.k + 1, lo[LANES], len[LANES];
     const uint32_t *restrict bucket = s->order;
     const sim_particle *restrict p = s->p;
     sim_particle *restrict to = s->tmp;
-    chunk_range(s, c, &lo, &hi);
-    for (uint32_t i = lo; i < hi; i++)
-        to[pos[bucket[i]]++] = p[i];
+    uint32_t *pos[LANES];
+    uint32_t least = lanes_of(s, g, lo, len);
+    for (uint32_t l = 0; l < LANES; l++)
+        pos[l] = s->sp.cnt + (size_t)(g * LANES + l) * nb;
+    for (uint32_t i = 0; i < least; i++)
+        for (uint32_t l = 0; l < LANES; l++) {
+            uint32_t j = lo[l] + i;
+            to[pos[l][bucket[j]]++] = p[j];
+        }
+    for (uint32_t l = 0; l < LANES; l++)
+        for (uint32_t j = lo[l] + least; j < lo[l] + len[l]; j++)
+            to[pos[l][bucket[j]]++] = p[j];
 }
 
 /* strip_ctx is what moving strip k needs, in locals (see geom). */
@@ -865,14 +895,15 @@ static void motor_strips(sim_t *s)
     uint32_t order[COLOURS];
     plan_strips(s, order);
     uint32_t t = pool_threads(step_pool(s));
-    sp->chunks = t == 1 ? 1 : 4 * t;
-    if (sp->chunks > MAX_CHUNKS)
-        sp->chunks = MAX_CHUNKS;
-    sp->first = s->n ? (uint32_t)((uint64_t)(sp->top % s->n) * sp->chunks / s->n) : 0;
-    pool_run(step_pool(s), classify_job, s, sp->chunks);
+    sp->groups = t == 1 ? 1 : 4 * t;
+    if (sp->groups > MAX_CHUNKS / LANES)
+        sp->groups = MAX_CHUNKS / LANES;
+    sp->chunks = sp->groups * LANES;
+    sp->first = s->n ? (uint32_t)((uint64_t)(sp->top % s->n) * sp->groups / s->n) : 0;
+    pool_run(step_pool(s), classify_job, s, sp->groups);
     place_buckets(s);
     plan_regions(s);
-    pool_run(step_pool(s), scatter_job, s, sp->chunks);
+    pool_run(step_pool(s), scatter_job, s, sp->groups);
     sim_particle *tmp = s->p;
     s->p = s->tmp, s->tmp = tmp;
     s->moves_last = 0;
