@@ -26,6 +26,14 @@ typedef struct {
     uint32_t owner, id; /* claimed previous id, final id */
 } comp;
 
+/* run: the cells x0..x1 of one row of the closed occupancy, all of one component.
+ * Labelling joins the runs of a component (union-find: `up` is a run of it earlier in
+ * raster order, or the run itself) and then numbers them (`comp`). */
+typedef struct {
+    int32_t x0, x1;
+    uint32_t up, comp;
+} run;
+
 typedef struct {
     uint64_t step[HISTORY];
     double cx[HISTORY], cy[HISTORY];
@@ -36,9 +44,14 @@ struct blob_tracker {
     int w, h;
     blob_options o;
     uint8_t *occ, *tmp, *closed;
-    uint8_t *count; /* per column: set cells in the vertical window (closing) */
-    int32_t *label, *stack;
-    uint32_t *idmap, *idmap_next; /* blob id per cell at the last analysis, 0 = none */
+    uint8_t *pad; /* one row with close_radius cells either side (closing) */
+    run *runs;    /* the closed occupancy's runs, row by row, in raster order */
+    uint32_t nruns, capruns;
+    uint32_t *row_runs; /* h + 1: row y's runs are [row_runs[y], row_runs[y + 1]) */
+    uint32_t *idmap; /* blob id per cell at the last analysis, 0 = none */
+    /* This analysis's map: first component index + 1 per cell (0 = none), for measuring,
+     * then made into ids and swapped with idmap (write_idmap). */
+    uint32_t *idmap_next;
     comp *c;
     uint32_t nc, capc;
     blob_desc *d;  /* descriptors, sorted by id */
@@ -73,11 +86,11 @@ blob_tracker *blob_tracker_create(int w, int h, const blob_options *o, ph_msg *m
     if (t) {
         t->w = w, t->h = h, t->o = *o, t->next_id = 1;
         t->occ = malloc(n), t->tmp = malloc(n), t->closed = malloc(n);
-        t->count = malloc((size_t)w);
-        t->label = malloc(n * sizeof *t->label), t->stack = malloc(n * sizeof *t->stack);
+        t->pad = malloc((size_t)w + 2 * (size_t)o->close_radius);
+        t->row_runs = malloc(((size_t)h + 1) * sizeof *t->row_runs);
         t->idmap = calloc(n, sizeof *t->idmap), t->idmap_next = calloc(n, sizeof *t->idmap);
     }
-    if (!t || !t->occ || !t->tmp || !t->closed || !t->count || !t->label || !t->stack || !t->idmap ||
+    if (!t || !t->occ || !t->tmp || !t->closed || !t->pad || !t->row_runs || !t->idmap ||
         !t->idmap_next) {
         blob_tracker_destroy(t);
         ph_fail(msg, PH_ENOMEM, "no memory for blob analysis of %dx%d", w, h);
@@ -90,7 +103,7 @@ void blob_tracker_destroy(blob_tracker *t)
 {
     if (!t)
         return;
-    free(t->occ), free(t->tmp), free(t->closed), free(t->count), free(t->label), free(t->stack);
+    free(t->occ), free(t->tmp), free(t->closed), free(t->pad), free(t->runs), free(t->row_runs);
     free(t->idmap), free(t->idmap_next), free(t->c), free(t->d), free(t->hist), free(t->kept);
     free(t);
 }
@@ -103,54 +116,49 @@ void blob_tracker_reset(blob_tracker *t)
 
 /* ---- closing ------------------------------------------------------------------------- */
 
-/* window_pass runs a 1-D max (dilate) or min (erode) filter of radius r over n values
- * spaced `step` apart. For erosion the outside counts as set, so a closing never eats
- * into blobs that touch the lattice edge. */
-static void window_pass(const uint8_t *src, uint8_t *dst, int n, size_t step, int r, bool erode)
+/* The closing's filters take the OR (dilation) or AND (erosion) of the cells within
+ * `close_radius` along a row, then along a column. Cells off the lattice count as unset
+ * for dilation and as set for erosion, so a closing never eats into blobs that touch the
+ * lattice edge. Each filter is a few whole-row operations the compiler vectorises: at
+ * 2048x2048 the closing took 12.5 ms with running counts a cell at a time. */
+static void combine(uint8_t *restrict dst, const uint8_t *restrict src, int n, bool erode)
 {
-    int cnt = 0;
-    for (int i = 0; i < r && i < n; i++)
-        cnt += src[i * step];
-    for (int i = 0; i < n; i++) {
-        if (i + r < n)
-            cnt += src[(i + r) * step];
-        if (i - r - 1 >= 0)
-            cnt -= src[(i - r - 1) * step];
-        int lo = i - r < 0 ? 0 : i - r, hi = i + r >= n ? n - 1 : i + r;
-        dst[i * step] = erode ? cnt == hi - lo + 1 : cnt > 0;
+    if (erode)
+        for (int x = 0; x < n; x++)
+            dst[x] &= src[x];
+    else
+        for (int x = 0; x < n; x++)
+            dst[x] |= src[x];
+}
+
+/* row_filter filters every row of src into dst, through t->pad: the row with r cells
+ * either side that count as off the lattice. */
+static void row_filter(blob_tracker *t, const uint8_t *src, uint8_t *dst, bool erode)
+{
+    int w = t->w, r = t->o.close_radius;
+    memset(t->pad, erode, (size_t)r);
+    memset(t->pad + r + w, erode, (size_t)r);
+    for (int y = 0; y < t->h; y++) {
+        uint8_t *out = dst + (size_t)y * w;
+        memcpy(t->pad + r, src + (size_t)y * w, (size_t)w);
+        memcpy(out, t->pad, (size_t)w);
+        for (int d = 1; d <= 2 * r; d++)
+            combine(out, t->pad + d, w, erode);
     }
 }
 
-/* column_pass is window_pass down every column of src (w x h) at once, a row at a time:
- * the same counts, but read along rows, so that a 2048-row lattice is not walked a
- * column at a time (a cache miss per cell). */
-static void column_pass(const uint8_t *src, uint8_t *dst, uint8_t *count, int w, int h, int r,
-                        bool erode)
-{
-    memset(count, 0, (size_t)w);
-    for (int i = 0; i < r && i < h; i++)
-        for (int x = 0; x < w; x++)
-            count[x] += src[(size_t)i * w + x];
-    for (int y = 0; y < h; y++) {
-        if (y + r < h)
-            for (int x = 0; x < w; x++)
-                count[x] += src[(size_t)(y + r) * w + x];
-        if (y - r - 1 >= 0)
-            for (int x = 0; x < w; x++)
-                count[x] -= src[(size_t)(y - r - 1) * w + x];
-        int lo = y - r < 0 ? 0 : y - r, hi = y + r >= h ? h - 1 : y + r;
-        uint8_t full = (uint8_t)(hi - lo + 1), *out = dst + (size_t)y * w;
-        for (int x = 0; x < w; x++)
-            out[x] = erode ? count[x] == full : count[x] > 0;
-    }
-}
-
-static void filter2d(blob_tracker *t, const uint8_t *src, uint8_t *dst, bool erode)
+/* column_filter filters every column of src into dst (another grid): rows off the
+ * lattice change neither an OR nor an AND, so the window is simply clipped. */
+static void column_filter(const blob_tracker *t, const uint8_t *src, uint8_t *dst, bool erode)
 {
     int w = t->w, h = t->h, r = t->o.close_radius;
-    for (int y = 0; y < h; y++)
-        window_pass(src + (size_t)y * w, t->tmp + (size_t)y * w, w, 1, r, erode);
-    column_pass(t->tmp, dst, t->count, w, h, r, erode);
+    for (int y = 0; y < h; y++) {
+        int lo = y - r < 0 ? 0 : y - r, hi = y + r >= h ? h - 1 : y + r;
+        uint8_t *out = dst + (size_t)y * w;
+        memcpy(out, src + (size_t)lo * w, (size_t)w);
+        for (int k = lo + 1; k <= hi; k++)
+            combine(out, src + (size_t)k * w, w, erode);
+    }
 }
 
 static void close_occupancy(blob_tracker *t, const sim_view *v)
@@ -165,8 +173,10 @@ static void close_occupancy(blob_tracker *t, const sim_view *v)
         memcpy(t->closed, t->occ, (size_t)t->w * t->h);
         return;
     }
-    filter2d(t, t->occ, t->closed, false);
-    filter2d(t, t->closed, t->closed, true);
+    row_filter(t, t->occ, t->tmp, false);
+    column_filter(t, t->tmp, t->closed, false);
+    row_filter(t, t->closed, t->tmp, true);
+    column_filter(t, t->tmp, t->closed, true);
 }
 
 /* ---- labelling and measuring --------------------------------------------------------- */
@@ -186,74 +196,159 @@ static comp *new_comp(blob_tracker *t)
     return c;
 }
 
-static void add_cell(comp *c, int x, int y)
+/* sum_squares is 0^2 + 1^2 + ... + m^2 (0 for m < 0). */
+static int64_t sum_squares(int64_t m)
 {
-    c->area++;
-    c->sx += x, c->sy += y;
-    c->sxx += (int64_t)x * x, c->syy += (int64_t)y * y, c->sxy += (int64_t)x * y;
-    if (x < c->x0)
-        c->x0 = x;
-    if (x > c->x1)
-        c->x1 = x;
+    return m < 0 ? 0 : m * (m + 1) * (2 * m + 1) / 6;
+}
+
+/* add_run adds the cells of r, in row y, to c: the same integer sums as adding them one
+ * by one. */
+static void add_run(comp *c, int y, const run *r)
+{
+    int64_t n = r->x1 - r->x0 + 1, sx = (int64_t)(r->x0 + r->x1) * n / 2;
+    c->area += (uint32_t)n;
+    c->sx += sx, c->sy += n * y;
+    c->sxx += sum_squares(r->x1) - sum_squares(r->x0 - 1);
+    c->syy += n * y * y, c->sxy += sx * y;
+    if (r->x0 < c->x0)
+        c->x0 = r->x0;
+    if (r->x1 > c->x1)
+        c->x1 = r->x1;
     if (y < c->y0)
         c->y0 = y;
     if (y > c->y1)
         c->y1 = y;
 }
 
-/* flood labels the component containing seed with index id (8-neighbourhood). The stack
- * holds cells as y << 16 | x (sides are at most 4096), which saves the two divisions per
- * cell that recovering x and y from an index costs. */
-static void flood(blob_tracker *t, int seed, int32_t id, comp *c)
+/* first_at returns the first x in [x, w) whose cell in row is set (`set`) or unset, or
+ * w: eight cells at a time (cells hold 0 or 1), as a blob's rows are long runs. */
+static int first_at(const uint8_t *row, int x, int w, bool set)
 {
-    int w = t->w, h = t->h, top = 0;
-    /* An interior cell's 8 neighbours, as index and as packed-coordinate offsets. */
-    const int di[8] = {-w - 1, -w, -w + 1, -1, 1, w - 1, w, w + 1};
-    const int dp[8] = {-65537, -65536, -65535, -1, 1, 65535, 65536, 65537};
-    t->stack[top++] = (seed / w) << 16 | (seed % w);
-    t->label[seed] = id;
-    while (top) {
-        int xy = t->stack[--top], x = xy & 0xffff, y = xy >> 16;
-        add_cell(c, x, y);
-        if (x > 0 && y > 0 && x < w - 1 && y < h - 1) { /* no neighbour off the lattice */
-            int i = y * w + x;
-            for (int k = 0; k < 8; k++) {
-                int j = i + di[k];
-                if (t->closed[j] && t->label[j] < 0) {
-                    t->label[j] = id;
-                    t->stack[top++] = xy + dp[k];
-                }
-            }
-            continue;
+    const uint64_t flip = set ? 0 : UINT64_C(0x0101010101010101);
+    for (; x + 8 <= w; x += 8) {
+        uint64_t v;
+        memcpy(&v, row + x, sizeof v);
+        v ^= flip;
+        if (v) /* little-endian: the lowest set byte is the first cell */
+            return x + __builtin_ctzll(v) / 8;
+    }
+    while (x < w && (row[x] != 0) != set)
+        x++;
+    return x;
+}
+
+static ph_err push_run(blob_tracker *t, int x0, int x1)
+{
+    if (t->nruns == t->capruns) {
+        /* A row holds at most (w + 1) / 2 runs (each but the last ends at a gap). */
+        uint32_t most = (uint32_t)((t->w + 1) / 2) * (uint32_t)t->h;
+        uint32_t cap = t->capruns ? 2 * t->capruns : 4u * (uint32_t)t->h;
+        cap = cap < most ? cap : most;
+        if (cap <= t->nruns)
+            return PH_ENOMEM; /* cannot happen (see most) */
+        run *nr = realloc(t->runs, (size_t)cap * sizeof *nr);
+        if (!nr)
+            return PH_ENOMEM;
+        t->runs = nr, t->capruns = cap;
+    }
+    uint32_t i = t->nruns++;
+    t->runs[i] = (run){x0, x1, i, 0};
+    return PH_OK;
+}
+
+static void fill(uint32_t *row, const run *r, uint32_t v)
+{
+    for (int x = r->x0; x <= r->x1; x++)
+        row[x] = v;
+}
+
+/* find_runs cuts every row of the closed occupancy into its runs of set cells. */
+static ph_err find_runs(blob_tracker *t)
+{
+    t->nruns = 0;
+    for (int y = 0; y < t->h; y++) {
+        const uint8_t *row = t->closed + (size_t)y * t->w;
+        t->row_runs[y] = t->nruns;
+        for (int x = first_at(row, 0, t->w, true); x < t->w; x = first_at(row, x, t->w, true)) {
+            int end = first_at(row, x, t->w, false);
+            if (push_run(t, x, end - 1))
+                return PH_ENOMEM;
+            x = end;
         }
-        for (int dy = -1; dy <= 1; dy++)
-            for (int dx = -1; dx <= 1; dx++) {
-                int nx = x + dx, ny = y + dy;
-                if (nx < 0 || ny < 0 || nx >= w || ny >= h)
-                    continue;
-                int j = ny * w + nx;
-                if (t->closed[j] && t->label[j] < 0) {
-                    t->label[j] = id;
-                    t->stack[top++] = ny << 16 | nx;
-                }
-            }
+    }
+    t->row_runs[t->h] = t->nruns;
+    return PH_OK;
+}
+
+/* root finds the first run of a's component in raster order, halving the path. Every
+ * `up` leads to an earlier run or to the run itself. */
+static uint32_t root(run *r, uint32_t a)
+{
+    while (r[a].up != a) {
+        r[a].up = r[r[a].up].up;
+        a = r[a].up;
+    }
+    return a;
+}
+
+static void join(run *r, uint32_t a, uint32_t b)
+{
+    a = root(r, a), b = root(r, b);
+    if (a < b)
+        r[b].up = a;
+    else if (b < a)
+        r[a].up = b;
+}
+
+/* join_rows joins each run of row y with the runs of row y - 1 it touches, diagonally
+ * included (8-neighbourhood). */
+static void join_rows(blob_tracker *t, int y)
+{
+    run *r = t->runs;
+    uint32_t b = t->row_runs[y - 1], bend = t->row_runs[y];
+    for (uint32_t a = t->row_runs[y]; a < t->row_runs[y + 1]; a++) {
+        while (b < bend && r[b].x1 < r[a].x0 - 1)
+            b++; /* ends left of a: no later run of row y reaches it either */
+        for (uint32_t k = b; k < bend && r[k].x0 <= r[a].x1 + 1; k++)
+            join(r, a, k);
     }
 }
 
+/* write_labels writes each cell's component index + 1 (0 for none) into idmap_next. */
+static void write_labels(blob_tracker *t)
+{
+    for (int y = 0; y < t->h; y++) {
+        uint32_t *row = t->idmap_next + (size_t)y * t->w;
+        memset(row, 0, sizeof *row * (size_t)t->w);
+        for (uint32_t i = t->row_runs[y]; i < t->row_runs[y + 1]; i++)
+            fill(row, &t->runs[i], t->runs[i].comp + 1);
+    }
+}
+
+/* label_components finds the components of the closed occupancy as runs and measures
+ * their cells. Components are numbered in raster order of their first cell. */
 static ph_err label_components(blob_tracker *t)
 {
-    size_t n = (size_t)t->w * t->h;
     t->nc = 0;
-    for (size_t i = 0; i < n; i++)
-        t->label[i] = -1;
-    for (size_t i = 0; i < n; i++) {
-        if (!t->closed[i] || t->label[i] >= 0)
-            continue;
-        comp *c = new_comp(t);
-        if (!c)
-            return PH_ENOMEM;
-        flood(t, (int)i, (int32_t)(t->nc - 1), c);
-    }
+    if (find_runs(t))
+        return PH_ENOMEM;
+    for (int y = 1; y < t->h; y++)
+        join_rows(t, y);
+    run *r = t->runs;
+    for (int y = 0; y < t->h; y++)
+        for (uint32_t i = t->row_runs[y]; i < t->row_runs[y + 1]; i++) {
+            if (r[i].up == i) {
+                if (!new_comp(t))
+                    return PH_ENOMEM;
+                r[i].comp = t->nc - 1;
+            } else {
+                r[i].up = r[r[i].up].up; /* earlier runs point at their root by now */
+                r[i].comp = r[r[i].up].comp;
+            }
+            add_run(&t->c[r[i].comp], y, &r[i]);
+        }
+    write_labels(t);
     return PH_OK;
 }
 
@@ -269,8 +364,10 @@ static void note_overlap(comp *c, uint32_t id)
 }
 
 /* measure_particles adds each particle to its component. The particles come in no
- * spatial order, so at 10^6 each one's label, id and trail are three cache misses in
- * 40 MB of grids: they are asked for PREFETCH particles ahead. */
+ * spatial order, so at 10^6 each one's component, id and trail are three cache misses in
+ * 48 MB of grids: they are asked for PREFETCH particles ahead. (A binary search of the
+ * row's runs in place of the component map was slower: a 2048x2048 blob of 10^6 has a
+ * dozen runs a row, and the search's branches cost 24 ns a particle.) */
 #define PREFETCH 16
 static void measure_particles(blob_tracker *t, const sim_view *v)
 {
@@ -278,15 +375,16 @@ static void measure_particles(blob_tracker *t, const sim_view *v)
         if (k + PREFETCH < v->n) {
             const sim_particle *a = &v->p[k + PREFETCH];
             size_t j = (size_t)a->y * t->w + a->x;
-            __builtin_prefetch(&t->label[j]);
+            __builtin_prefetch(&t->idmap_next[j]);
             __builtin_prefetch(&t->idmap[j]);
             __builtin_prefetch(&v->trail[sim_view_index(v, a->x, a->y)]);
         }
         const sim_particle *q = &v->p[k];
         size_t i = (size_t)q->y * t->w + q->x;
-        if (t->label[i] < 0)
+        uint32_t l = t->idmap_next[i];
+        if (l == 0)
             continue; /* cannot happen: the closing contains every occupied cell */
-        comp *c = &t->c[t->label[i]];
+        comp *c = &t->c[l - 1];
         c->count++;
         c->px += q->x, c->py += q->y;
         c->flux += v->trail[sim_view_index(v, q->x, q->y)];
@@ -525,19 +623,15 @@ static ph_err build_descriptors(blob_tracker *t)
     return PH_OK;
 }
 
-/* write_idmap turns labels into ids through a table: ids[l + 1] is component l's id and
- * ids[0] = 0 for cells of no component, one small read per cell instead of a branch and
- * a component's cache line. The table is the flood's stack, free by now (n entries; an
- * 8-connected component has at least one cell and no two touch, so nc < n). */
+/* write_idmap turns the component map into this analysis's ids, a run at a time (the
+ * cells of no component already hold 0), and makes it the map the next analysis reads. */
 static void write_idmap(blob_tracker *t)
 {
-    size_t n = (size_t)t->w * t->h;
-    int32_t *ids = t->stack;
-    ids[0] = 0;
-    for (uint32_t l = 0; l < t->nc && l + 1 < n; l++)
-        ids[l + 1] = (int32_t)t->c[l].id;
-    for (size_t i = 0; i < n; i++)
-        t->idmap_next[i] = (uint32_t)ids[t->label[i] + 1];
+    for (int y = 0; y < t->h; y++) {
+        uint32_t *row = t->idmap_next + (size_t)y * t->w;
+        for (uint32_t i = t->row_runs[y]; i < t->row_runs[y + 1]; i++)
+            fill(row, &t->runs[i], t->c[t->runs[i].comp].id);
+    }
     uint32_t *tmp = t->idmap;
     t->idmap = t->idmap_next;
     t->idmap_next = tmp;

@@ -4,6 +4,7 @@
 #include "tcase.h"
 #include "world.h"
 
+#include <stdbool.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -267,6 +268,154 @@ static void test_failure_changes_nothing(void)
 #endif
 }
 
+/* ---- a reference: the definition in blob.h, a cell at a time -------------------------- */
+
+enum { REF_W = 61, REF_H = 45 }; /* odd sides: no row is a whole number of 8-cell words */
+
+typedef struct {
+    uint32_t area, count;
+    int x0, y0, x1, y1;
+} ref_comp;
+
+/* ref_window: whether every (erode) or any (dilate) cell of g within r of (x, y), on the
+ * lattice, is set. */
+static bool ref_window(const uint8_t *g, int x, int y, int r, bool erode)
+{
+    for (int yy = y - r; yy <= y + r; yy++)
+        for (int xx = x - r; xx <= x + r; xx++) {
+            if (xx < 0 || yy < 0 || xx >= REF_W || yy >= REF_H)
+                continue;
+            if (g[yy * REF_W + xx] != erode)
+                return !erode;
+        }
+    return erode;
+}
+
+/* ref_components closes occ with radius r and floods its 8-connected components in
+ * raster order, counting each one's cells and occupied cells; returns how many. */
+static int ref_components(const uint8_t *occ, int r, ref_comp *out)
+{
+    static uint8_t dil[REF_W * REF_H], closed[REF_W * REF_H];
+    static int label[REF_W * REF_H], stack[REF_W * REF_H];
+    for (int i = 0; i < REF_W * REF_H; i++)
+        dil[i] = ref_window(occ, i % REF_W, i / REF_W, r, false);
+    for (int i = 0; i < REF_W * REF_H; i++)
+        closed[i] = ref_window(dil, i % REF_W, i / REF_W, r, true), label[i] = -1;
+    int n = 0;
+    for (int i = 0; i < REF_W * REF_H; i++) {
+        if (!closed[i] || label[i] >= 0)
+            continue;
+        ref_comp *c = &out[n];
+        *c = (ref_comp){0, 0, REF_W, REF_H, -1, -1};
+        int top = 0;
+        stack[top++] = i, label[i] = n;
+        while (top) {
+            int j = stack[--top], x = j % REF_W, y = j / REF_W;
+            c->area++, c->count += occ[j];
+            c->x0 = x < c->x0 ? x : c->x0, c->x1 = x > c->x1 ? x : c->x1;
+            c->y0 = y < c->y0 ? y : c->y0, c->y1 = y > c->y1 ? y : c->y1;
+            for (int dy = -1; dy <= 1; dy++)
+                for (int dx = -1; dx <= 1; dx++) {
+                    int nx = x + dx, ny = y + dy, k = ny * REF_W + nx;
+                    if (nx >= 0 && ny >= 0 && nx < REF_W && ny < REF_H && closed[k] &&
+                        label[k] < 0)
+                        label[k] = n, stack[top++] = k;
+                }
+        }
+        n++;
+    }
+    return n;
+}
+
+static int by_box(const void *a, const void *b)
+{
+    const ref_comp *p = a, *q = b;
+    if (p->y0 != q->y0)
+        return p->y0 - q->y0;
+    if (p->x0 != q->x0)
+        return p->x0 - q->x0;
+    return (p->area > q->area) - (p->area < q->area);
+}
+
+/* ref_pattern fills occ with pattern k of seed: scattered cells, a checkerboard with
+ * gaps, rectangles, or rings, some touching the lattice's edges. */
+static void ref_pattern(uint8_t *occ, int k, uint64_t seed)
+{
+    uint64_t st = seed * 0x9e3779b97f4a7c15ULL + 1;
+#define REF_RAND() ((st = st * 6364136223846793005ULL + 1442695040888963407ULL) >> 33)
+    memset(occ, 0, REF_W * REF_H);
+    for (int y = 0; y < REF_H; y++)
+        for (int x = 0; x < REF_W; x++) {
+            int dx = x - REF_W / 2, dy = y - REF_H / 2, d2 = dx * dx + dy * dy;
+            uint8_t *c = &occ[y * REF_W + x];
+            if (k == 0)
+                *c = REF_RAND() % 100 < 20 + seed % 50;
+            else if (k == 1)
+                *c = (x + y) % 2 == 0 && REF_RAND() % 10 != 0;
+            else if (k == 2)
+                *c = ((x / 7 + y / 5) % 3 == 0 || x < 3 || y >= REF_H - 2) &&
+                     REF_RAND() % 8 != 0;
+            else
+                *c = (d2 / 30) % 2 == 0 && REF_RAND() % 6 != 0;
+        }
+#undef REF_RAND
+}
+
+/* Closing and labelling against the definition, on patterns that have many runs a row,
+ * diagonal-only contacts and blobs on every edge, for each closing radius: the same
+ * blobs (cells, occupied cells, bounding box) and strays. */
+static void test_labels_match_reference(void)
+{
+    static uint8_t occ[REF_W * REF_H];
+    static ref_comp ref[REF_W * REF_H], got[REF_W * REF_H];
+    ph_msg msg;
+    int checked = 0;
+    for (int k = 0; k < 4; k++)
+        for (uint64_t seed = 1; seed <= 3; seed++) {
+            ref_pattern(occ, k, seed);
+            arena_t *a = arena_box(REF_W, REF_H, &msg);
+            params_t p = params_default();
+            sim_t *s = sim_create(a, &p, 1, &msg);
+            arena_destroy(a);
+            for (int i = 0; i < REF_W * REF_H; i++)
+                if (occ[i])
+                    CHECK(sim_put_particle(s, i % REF_W, i / REF_W, 0, NULL) == PH_OK);
+            for (int r = 0; r <= 8; r++) {
+                blob_options o = {r, 3, 50};
+                blob_tracker *t = blob_tracker_create(REF_W, REF_H, &o, &msg);
+                analyze(t, s);
+                int n = ref_components(occ, r, ref), listed = 0;
+                uint32_t strays = 0;
+                for (int i = 0; i < n; i++)
+                    if (ref[i].count >= o.min_particles)
+                        ref[listed++] = ref[i];
+                    else
+                        strays += ref[i].count;
+                CHECKF(blob_count(t) == (uint32_t)listed && blob_strays(t) == strays,
+                       "pattern %d seed %llu radius %d: %u blobs, %u strays; expected %d, %u", k,
+                       (unsigned long long)seed, r, blob_count(t), blob_strays(t), listed, strays);
+                uint32_t m = blob_count(t) < (uint32_t)listed ? blob_count(t) : (uint32_t)listed;
+                for (uint32_t i = 0; i < m; i++) {
+                    const blob_desc *d = blob_at(t, i);
+                    got[i] = (ref_comp){d->area, d->count, d->x0, d->y0, d->x1, d->y1};
+                }
+                qsort(ref, (size_t)listed, sizeof *ref, by_box);
+                qsort(got, m, sizeof *got, by_box);
+                for (uint32_t i = 0; i < m; i++)
+                    CHECKF(!memcmp(&got[i], &ref[i], sizeof got[i]),
+                           "pattern %d seed %llu radius %d: blob at (%d, %d) has %u cells, %u "
+                           "particles, box to (%d, %d); expected %u, %u, (%d, %d)",
+                           k, (unsigned long long)seed, r, got[i].x0, got[i].y0, got[i].area,
+                           got[i].count, got[i].x1, got[i].y1, ref[i].area, ref[i].count,
+                           ref[i].x1, ref[i].y1);
+                checked += listed;
+                blob_tracker_destroy(t);
+            }
+            sim_destroy(s);
+        }
+    CHECKF(checked > 300, "only %d blobs compared", checked);
+}
+
 static const tcase cases[] = {
     {"disc_with_holes_is_one", test_disc_with_holes_is_one},
     {"two_discs_are_two", test_two_discs_are_two},
@@ -276,6 +425,7 @@ static const tcase cases[] = {
     {"velocity", test_velocity},
     {"bad_options", test_bad_options},
     {"failure_changes_nothing", test_failure_changes_nothing},
+    {"labels_match_reference", test_labels_match_reference},
     {NULL, NULL},
 };
 
