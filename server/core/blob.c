@@ -16,7 +16,7 @@ typedef struct {
 typedef struct {
     /* Cell moments, in integers: every partial sum is a whole number below 2^53 (at most
      * 4096^2 cells times 4095^2), so these are exactly the sums a double would hold, and
-     * integer arithmetic is cheaper per cell. */
+     * a run's closed-form sums (add_run) are exact. */
     int64_t sx, sy, sxx, syy, sxy;
     double px, py, flux;          /* particle sums */
     uint32_t area, count;
@@ -49,8 +49,8 @@ struct blob_tracker {
     uint32_t nruns, capruns;
     uint32_t *row_runs; /* h + 1: row y's runs are [row_runs[y], row_runs[y + 1]) */
     uint32_t *idmap; /* blob id per cell at the last analysis, 0 = none */
-    /* This analysis's map: first component index + 1 per cell (0 = none), for measuring,
-     * then made into ids and swapped with idmap (write_idmap). */
+    /* This analysis's map. During the analysis it holds each cell's component index + 1
+     * (0 = none), for measuring; write_idmap then makes it ids and swaps it with idmap. */
     uint32_t *idmap_next;
     comp *c;
     uint32_t nc, capc;
@@ -119,8 +119,10 @@ void blob_tracker_reset(blob_tracker *t)
 /* The closing's filters take the OR (dilation) or AND (erosion) of the cells within
  * `close_radius` along a row, then along a column. Cells off the lattice count as unset
  * for dilation and as set for erosion, so a closing never eats into blobs that touch the
- * lattice edge. Each filter is a few whole-row operations the compiler vectorises: at
- * 2048x2048 the closing took 12.5 ms with running counts a cell at a time. */
+ * lattice edge. Each filter is 2r + 1 whole-row operations that the compiler vectorises,
+ * so its cost grows with the radius, where running counts did not; still, at 2048x2048
+ * the closing takes 1.3 ms at radius 0, 3.0 at 2 (the default) and 6.7 at 8, against
+ * 9 to 12.5 ms for running counts a cell at a time at any radius. */
 static void combine(uint8_t *restrict dst, const uint8_t *restrict src, int n, bool erode)
 {
     if (erode)
@@ -230,8 +232,12 @@ static int first_at(const uint8_t *row, int x, int w, bool set)
         uint64_t v;
         memcpy(&v, row + x, sizeof v);
         v ^= flip;
-        if (v) /* little-endian: the lowest set byte is the first cell */
+        if (v) /* the first cell's byte is the lowest-addressed one */
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_BIG_ENDIAN__
+            return x + __builtin_clzll(v) / 8;
+#else
             return x + __builtin_ctzll(v) / 8;
+#endif
     }
     while (x < w && (row[x] != 0) != set)
         x++;
@@ -292,17 +298,19 @@ static uint32_t root(run *r, uint32_t a)
     return a;
 }
 
-static void join(run *r, uint32_t a, uint32_t b)
+/* join links two roots, the later run under the earlier, and returns the root. */
+static uint32_t join(run *r, uint32_t a, uint32_t b)
 {
-    a = root(r, a), b = root(r, b);
     if (a < b)
         r[b].up = a;
     else if (b < a)
         r[a].up = b;
+    return a < b ? a : b;
 }
 
 /* join_rows joins each run of row y with the runs of row y - 1 it touches, diagonally
- * included (8-neighbourhood). */
+ * included (8-neighbourhood). A run's root is kept between its joins: single-cell runs
+ * (a checkerboard at radius 0, the worst case) join two runs each. */
 static void join_rows(blob_tracker *t, int y)
 {
     run *r = t->runs;
@@ -310,8 +318,9 @@ static void join_rows(blob_tracker *t, int y)
     for (uint32_t a = t->row_runs[y]; a < t->row_runs[y + 1]; a++) {
         while (b < bend && r[b].x1 < r[a].x0 - 1)
             b++; /* ends left of a: no later run of row y reaches it either */
+        uint32_t ra = root(r, a);
         for (uint32_t k = b; k < bend && r[k].x0 <= r[a].x1 + 1; k++)
-            join(r, a, k);
+            ra = join(r, ra, root(r, k));
     }
 }
 

@@ -224,30 +224,24 @@ static sim_t *bridged_discs(void)
     return s;
 }
 
-static void test_failure_changes_nothing(void)
+/* fail_each fails each allocation of analysing `v` in turn, on a tracker made by `make`
+ * (with or without a first analysis of `first`), and checks that the tracker's bytes are
+ * as before it and that the analysis made again gives `after`. Returns the failures. */
+static int fail_each(const sim_t *first, const sim_view *v, const snap_buf *after)
 {
-#if FAILING_MALLOC
-    sim_t *joined = bridged_discs(), *split = bridged_discs();
-    sim_step(split); /* a later step: a failure must not take the tracker's step on */
-    clear_rect(split, 56, 50, 10, 20);
-    blob_tracker *ref = blob_tracker_create(128, 128, NULL, NULL);
-    analyze(ref, joined);
-    snap_buf before = tracker_bytes(ref);
-    analyze(ref, split);
-    CHECK(blob_count(ref) == 2); /* a new id was drawn */
-    snap_buf after = tracker_bytes(ref);
-    sim_view v = sim_get_view(split);
     int failed = 0;
     for (int k = 0; k < 64; k++) {
         blob_tracker *t = blob_tracker_create(128, 128, NULL, NULL);
-        analyze(t, joined);
+        if (first)
+            analyze(t, first);
+        snap_buf before = tracker_bytes(t);
         fail_at = k, calls = 0;
-        ph_err e = blob_analyze(t, &v);
+        ph_err e = blob_analyze(t, v);
         fail_at = -1;
         snap_buf got = tracker_bytes(t);
         if (e == PH_OK) { /* past the last allocation */
-            CHECK(same_bytes(&got, &after));
-            snap_buf_free(&got);
+            CHECK(same_bytes(&got, after));
+            snap_buf_free(&got), snap_buf_free(&before);
             blob_tracker_destroy(t);
             break;
         }
@@ -255,14 +249,40 @@ static void test_failure_changes_nothing(void)
         CHECK(e == PH_ENOMEM);
         CHECKF(same_bytes(&got, &before), "allocation %d failed: the tracker changed", k);
         snap_buf_free(&got);
-        CHECK(blob_analyze(t, &v) == PH_OK); /* made again: what it would have been */
+        CHECK(blob_analyze(t, v) == PH_OK); /* made again: what it would have been */
         got = tracker_bytes(t);
-        CHECKF(same_bytes(&got, &after), "allocation %d failed: made again, it differs", k);
-        snap_buf_free(&got);
+        CHECKF(same_bytes(&got, after), "allocation %d failed: made again, it differs", k);
+        snap_buf_free(&got), snap_buf_free(&before);
         blob_tracker_destroy(t);
     }
+    return failed;
+}
+
+static void test_failure_changes_nothing(void)
+{
+#if FAILING_MALLOC
+    sim_t *joined = bridged_discs(), *split = bridged_discs();
+    sim_step(split); /* a later step: a failure must not take the tracker's step on */
+    clear_rect(split, 56, 50, 10, 20);
+    sim_view v = sim_get_view(split);
+    /* After an analysis of the joined blob: the split draws a new id. */
+    blob_tracker *ref = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(ref, joined);
+    analyze(ref, split);
+    CHECK(blob_count(ref) == 2); /* a new id was drawn */
+    snap_buf after = tracker_bytes(ref);
+    int failed = fail_each(joined, &v, &after);
     CHECKF(failed >= 3, "only %d allocations to fail", failed);
-    snap_buf_free(&before), snap_buf_free(&after);
+    snap_buf_free(&after);
+    blob_tracker_destroy(ref);
+    /* On a new tracker: the first analysis also grows the runs and the components. */
+    ref = blob_tracker_create(128, 128, NULL, NULL);
+    analyze(ref, split);
+    after = tracker_bytes(ref);
+    int fresh = fail_each(NULL, &v, &after);
+    CHECKF(fresh >= failed + 2, "only %d allocations to fail on a new tracker, %d after one "
+           "analysis", fresh, failed);
+    snap_buf_free(&after);
     blob_tracker_destroy(ref);
     sim_destroy(joined), sim_destroy(split);
 #endif
