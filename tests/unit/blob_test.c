@@ -197,6 +197,7 @@ static void test_bad_options(void)
     CHECK(blob_tracker_create(64, 64, &o, &msg) == NULL);
 }
 
+#if FAILING_MALLOC
 /* tracker_bytes is everything a tracker keeps (its snapshot section); free it. */
 static snap_buf tracker_bytes(const blob_tracker *t)
 {
@@ -224,8 +225,8 @@ static sim_t *bridged_discs(void)
     return s;
 }
 
-/* fail_each fails each allocation of analysing `v` in turn, on a tracker made by `make`
- * (with or without a first analysis of `first`), and checks that the tracker's bytes are
+/* fail_each fails each allocation of analysing `v` in turn, on a new tracker (with or
+ * without a first analysis of `first`), and checks that the tracker's bytes are
  * as before it and that the analysis made again gives `after`. Returns the failures. */
 static int fail_each(const sim_t *first, const sim_view *v, const snap_buf *after)
 {
@@ -257,6 +258,7 @@ static int fail_each(const sim_t *first, const sim_view *v, const snap_buf *afte
     }
     return failed;
 }
+#endif
 
 static void test_failure_changes_nothing(void)
 {
