@@ -1,6 +1,6 @@
 /* analyst.h - blob analysis on a thread of its own, on a copy of the state.
  *
- * At 10^6 particles an analysis takes about 50 ms, several steps' time: on the stepping
+ * At 10^6 particles an analysis takes about 28 ms, a step's time or more: on the stepping
  * thread it stops the model for that long. analyst_start copies what an analysis reads
  * (the cell grid, the trail and the particles: about 2 ms at that scale, a memcpy) and
  * analyses the copy on the analyst's thread while the model steps on.

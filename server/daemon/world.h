@@ -102,7 +102,7 @@ void world_blobs_now(world_t *w);
 /* world_blobs_soon is world_blobs_now for the loop's due steps. Free-running, an analysis
  * may run on a thread of their own (run.analysis_thread; lockstep and paused runs
  * analyse here, as their replies wait for the descriptors anyway): "auto" sends one there
- * when the last took over 2 ms, as at 10^6 particles (50 ms), so that the model steps on
+ * when the last took over 2 ms, as at 10^6 particles (28 ms), so that the model steps on
  * meanwhile. It copies the state and the analysis reads the copy, so the descriptors and
  * ids are those of an analysis here at this step, to the bit; the analysed callback runs
  * at once either way. Returns true when it analysed here (the descriptors are new now),
