@@ -54,6 +54,13 @@
  * through memory; four chains run at once (scattering at the paper's scale on one thread:
  * 15 us a step with one chunk, 6.7 with four). */
 #define LANES 4
+/* What two threads write must not share a cache line: on this project's VMs a line
+ * written in turn by both cores costs 200 to 400 ns each time it moves. The per-thread
+ * diffusion rows and the sort's per-chunk counts are therefore each cut to whole lines
+ * (LINE_WORDS 4-byte words) and allocated on a line: with the rows of two threads in one
+ * line, diffusion at the paper's scale took 19 us on two threads against 13.7 on one (10
+ * once apart). */
+#define LINE_WORDS 16
 typedef struct {
     uint32_t k;           /* strips */
     uint32_t *strip_of;   /* per row: its strip this step */
@@ -61,6 +68,7 @@ typedef struct {
     uint32_t *vacated, *moves; /* per strip: deferred vacates, successful moves */
     uint32_t *list;       /* the strips of one colour, in lattice order from row 0 */
     uint32_t *cnt;        /* per chunk and bucket: particles, then where they go */
+    uint32_t cnt_stride;  /* a chunk's counts: K + 1 rounded up to whole lines */
     uint64_t draw_key, strip_key;
     uint32_t chunks, groups; /* chunks of the sort: LANES per group, a group per item */
     uint32_t top; /* where the particles of the strip holding row 0 begin, after a step */
@@ -195,12 +203,34 @@ static void init_cells(sim_t *s)
                 s->cell[pidx(s, x, y)] = SIM_FREE;
 }
 
+/* line_words rounds a count of 4-byte words up to whole cache lines. */
+static inline size_t line_words(size_t words)
+{
+    return (words + LINE_WORDS - 1) / LINE_WORDS * LINE_WORDS;
+}
+
+/* lines_alloc gives zeroed room for `words` 4-byte words, whole lines on a line. */
+static void *lines_alloc(size_t words)
+{
+    size_t bytes = line_words(words) * 4;
+    void *p = aligned_alloc(LINE_WORDS * 4, bytes ? bytes : LINE_WORDS * 4);
+    if (p)
+        memset(p, 0, bytes);
+    return p;
+}
+
+/* rows_stride is one thread's diffusion scratch: three rows, in whole lines. */
+static inline size_t rows_stride(const sim_t *s)
+{
+    return line_words((size_t)3 * s->w);
+}
+
 static bool alloc_grids(sim_t *s)
 {
     s->cell = malloc(s->ncells);
     s->trail = calloc(s->ncells, sizeof(float));
     s->next = calloc(s->ncells, sizeof(float));
-    s->rowsum = calloc((size_t)3 * s->w, sizeof(float));
+    s->rowsum = lines_alloc(rows_stride(s));
     s->light = calloc(s->ncells, sizeof(float));
     s->stepv = malloc(DIR_N * sizeof *s->stepv);
     s->sens = malloc(DIR_N * sizeof *s->sens);
@@ -215,7 +245,8 @@ static bool alloc_grids(sim_t *s)
     sp->vacated = malloc(sizeof(uint32_t) * (sp->k + 1));
     sp->moves = malloc(sizeof(uint32_t) * (sp->k + 1));
     sp->list = malloc(sizeof(uint32_t) * sp->k);
-    sp->cnt = malloc(sizeof(uint32_t) * MAX_CHUNKS * (sp->k + 1));
+    sp->cnt_stride = (uint32_t)line_words(sp->k + 1);
+    sp->cnt = lines_alloc((size_t)MAX_CHUNKS * sp->cnt_stride);
     return s->cell && s->trail && s->next && s->rowsum && s->light && s->stepv && s->sens &&
            s->sens_off && s->stim && sp->strip_of && sp->lo && sp->count && sp->vacated &&
            sp->moves && sp->list && sp->cnt;
@@ -667,7 +698,7 @@ static void classify_job(void *ctx, uint32_t item, uint32_t thread)
     /* Classifying has enough work of its own to hide the chain: one chunk at a time
      * (taking them in turn, as scatter_job does, was slower: 40 against 29 us). */
     for (uint32_t l = 0; l < LANES; l++) {
-        uint32_t *restrict cnt = s->sp.cnt + (size_t)(g * LANES + l) * nb;
+        uint32_t *restrict cnt = s->sp.cnt + (size_t)(g * LANES + l) * s->sp.cnt_stride;
         memset(cnt, 0, sizeof(uint32_t) * nb);
         for (uint32_t i = lo[l]; i < lo[l] + len[l]; i++) {
             uint32_t b = classify_one(&x, &p[i], i);
@@ -686,7 +717,7 @@ static void place_buckets(sim_t *s)
     for (uint32_t b = 0; b < nb; b++) {
         sp->lo[b] = at;
         for (uint32_t c = 0; c < sp->chunks; c++) {
-            uint32_t *v = &sp->cnt[(size_t)c * nb + b], m = *v;
+            uint32_t *v = &sp->cnt[(size_t)c * sp->cnt_stride + b], m = *v;
             *v = at;
             at += m;
         }
@@ -698,14 +729,14 @@ static void scatter_job(void *ctx, uint32_t item, uint32_t thread)
 {
     (void)thread;
     sim_t *s = ctx;
-    uint32_t g = group_of(s, item), nb = s->sp.k + 1, lo[LANES], len[LANES];
+    uint32_t g = group_of(s, item), lo[LANES], len[LANES];
     const uint32_t *restrict bucket = s->order;
     const sim_particle *restrict p = s->p;
     sim_particle *restrict to = s->tmp;
     uint32_t *pos[LANES];
     uint32_t least = lanes_of(s, g, lo, len);
     for (uint32_t l = 0; l < LANES; l++)
-        pos[l] = s->sp.cnt + (size_t)(g * LANES + l) * nb;
+        pos[l] = s->sp.cnt + (size_t)(g * LANES + l) * s->sp.cnt_stride;
     for (uint32_t i = 0; i < least; i++)
         for (uint32_t l = 0; l < LANES; l++) {
             uint32_t j = lo[l] + i;
@@ -1116,6 +1147,18 @@ static void sense_job(void *ctx, uint32_t c, uint32_t thread)
  * particle draws from the stream, the serial scheduler shuffles it independently; the
  * strips scheduler gives particle i a draw of its own, hashed from a per-step key, so
  * that the order is free again. Order-free, the stage is cut into pieces for the pool. */
+/* sense_plan cuts the order-free sensory stage into its pieces, and draws the strips
+ * scheduler's key of random turns. */
+static sense_ctx sense_plan(sim_t *s)
+{
+    sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0,
+                   s->sched == SIM_SCHED_STRIPS && s->n ? s->sp.top % s->n : 0,
+                   regions_fresh(s)};
+    if (x.regions)
+        x.pieces = s->sp.regions;
+    return x;
+}
+
 void sim_stage_sensory(sim_t *s)
 {
     refresh_light(s);
@@ -1127,11 +1170,7 @@ void sim_stage_sensory(sim_t *s)
             sensory_one(s, &s->p[s->order[k]], r);
         }
     } else {
-        sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0,
-                       s->sched == SIM_SCHED_STRIPS && s->n ? s->sp.top % s->n : 0,
-                       regions_fresh(s)};
-        if (x.regions)
-            x.pieces = s->sp.regions;
+        sense_ctx x = sense_plan(s);
         pool_run(step_pool(s), sense_job, &x, x.pieces);
     }
 }
@@ -1231,7 +1270,7 @@ sim_scheduler sim_get_scheduler(const sim_t *s)
 ph_err sim_set_pool(sim_t *s, pool_t *pool, ph_msg *msg)
 {
     size_t t = pool_threads(pool);
-    float *r = calloc(t * 3 * (size_t)s->w, sizeof(float));
+    float *r = lines_alloc(t * rows_stride(s));
     if (!r)
         return ph_fail(msg, PH_ENOMEM, "no memory for the diffusion rows of %zu threads", t);
     free(s->rowsum);
@@ -1353,7 +1392,14 @@ static void diffuse_job(void *ctx, uint32_t c, uint32_t thread)
     int y0 = (int)((int64_t)s->h * c / x->bands), y1 = (int)((int64_t)s->h * (c + 1) / x->bands);
     if (x->regions)
         y0 = s->sp.row[c], y1 = s->sp.row[c + 1];
-    diffuse(s, y0, y1, s->rowsum + (size_t)3 * s->w * thread);
+    diffuse(s, y0, y1, s->rowsum + rows_stride(s) * thread);
+}
+
+static void swap_trail(sim_t *s)
+{
+    float *tmp = s->trail;
+    s->trail = s->next;
+    s->next = tmp;
 }
 
 static void diffuse_step(sim_t *s)
@@ -1364,9 +1410,7 @@ static void diffuse_step(sim_t *s)
     if (x.regions)
         x.bands = s->sp.regions;
     pool_run(step_pool(s), diffuse_job, &x, x.bands);
-    float *tmp = s->trail;
-    s->trail = s->next;
-    s->next = tmp;
+    swap_trail(s);
 }
 
 /* sim_stage_diffuse is a plain function around the clones: clang 14 gives a
@@ -1375,6 +1419,49 @@ static void diffuse_step(sim_t *s)
 void sim_stage_diffuse(sim_t *s)
 {
     diffuse_step(s);
+}
+
+/* ---- the sensory stage and diffusion as one job ---------------------------------------
+ *
+ * The two stages are independent: the sensory stage reads the trail and writes headings,
+ * diffusion reads the trail (its ring included, which the sensory stage reads only on a
+ * fixed lattice, where it is never wrapped) and writes the other buffer. So on the strips
+ * scheduler's regions each thread senses its region's particles and then diffuses its
+ * rows in one job, and the step waits for the threads once fewer (each wait moves a few
+ * cache lines between the cores: about 1 us on this project's VMs). The bits are those
+ * of the two stages one after the other. */
+typedef struct {
+    sense_ctx sense;
+    diffuse_ctx diffuse;
+} settle_ctx;
+
+static void settle_job(void *ctx, uint32_t item, uint32_t thread)
+{
+    settle_ctx *x = ctx;
+    sense_job(&x->sense, item, thread);
+    diffuse_job(&x->diffuse, item, thread);
+}
+
+/* settle_at_once: whether this step's sensory stage and diffusion share one job. */
+static bool settle_at_once(const sim_t *s)
+{
+    return s->sched == SIM_SCHED_STRIPS && !s->literal_order && step_pool(s) &&
+           regions_fresh(s) && s->sp.regions > 1;
+}
+
+static void settle(sim_t *s)
+{
+    if (!settle_at_once(s)) {
+        sim_stage_sensory(s);
+        sim_stage_diffuse(s);
+        return;
+    }
+    refresh_light(s);
+    settle_ctx x = {sense_plan(s), {s, s->sp.regions, true}};
+    if (s->par.periodic)
+        wrap_ring(s, s->trail);
+    pool_run(step_pool(s), settle_job, &x, s->sp.regions);
+    swap_trail(s);
 }
 
 static uint64_t now_ns(void)
@@ -1406,8 +1493,7 @@ void sim_step(sim_t *s)
     uint64_t t0 = timed ? now_ns() : 0;
     sim_stage_project(s);
     sim_stage_motor(s);
-    sim_stage_sensory(s);
-    sim_stage_diffuse(s);
+    settle(s);
     s->step++;
     if (timed) {
         uint64_t t1 = now_ns();
