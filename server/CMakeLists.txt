@@ -1,8 +1,9 @@
 # The simulation core: pure C, no I/O but image decoding from memory and file reading.
 # physarum_core_library(NAME [BASELINE]) builds it as the static library NAME, with the
 # determinism flags (top-level CMakeLists.txt) on its own sources only. BASELINE (or
-# PHYSARUM_BASELINE_ONLY) compiles it without the AVX2 clone of the diffusion stage
-# (sim.c, PHYSARUM_NO_CLONES): tests/unit compares the two builds' bits.
+# PHYSARUM_BASELINE_ONLY) compiles it without the AVX2 clone of the diffusion stage and
+# the AVX2 loop of the sensory stage (sim.c, PHYSARUM_NO_CLONES): tests/unit compares
+# the two builds' bits.
 function(physarum_core_library name)
   cmake_parse_arguments(arg "BASELINE" "" "" ${ARGN})
   set(dir ${PROJECT_SOURCE_DIR}/server/core)

@@ -1071,14 +1071,121 @@ static inline __attribute__((always_inline)) void sense_pass(sim_t *s, uint32_t 
     }
 }
 
+/* With AVX2 the sensory stage takes eight particles at a time: their headings and cells
+ * are picked out of the four vectors that hold them, the sensors' offsets and the trail
+ * under them come by gathers, and turn_of_bits is the same integer arithmetic on whole
+ * vectors (compares give masks of all ones, so "& 1" and andnot stand in for its
+ * multiplications by bits). The weights of a light are the same IEEE multiplications, so
+ * the bits are those of sense_pass (unit.avx2_baseline compares a build without it,
+ * PHYSARUM_NO_CLONES). A lattice's cells fit in 32-bit indices (ARENA_MAX_SIDE 4096). */
+#if defined(__x86_64__) && !defined(PHYSARUM_NO_CLONES)
+#define SENSE_AVX2 1
+#include <immintrin.h>
+
+#define AVX2 __attribute__((target("avx2")))
+
+/* put_headings writes the eight new headings h (lanes: particles 0 2 4 6, then 1 3 5 7)
+ * into the particles' four vectors, in place of dwords 2 and 6, and stores them. */
+static inline AVX2 void put_headings(sim_particle *q, const __m256i v[4], __m256i h)
+{
+    for (int i = 0; i < 4; i++) {
+        __m256i at = _mm256_permutevar8x32_epi32(h, _mm256_setr_epi32(i, i, i, i, i + 4, i + 4,
+                                                                       i + 4, i + 4));
+        _mm256_storeu_si256((__m256i *)(q + 2 * i), _mm256_blend_epi32(v[i], at, 0x44));
+    }
+}
+
+/* turn8 is turn_of_bits on eight lanes: -1, 0 or +1 each. */
+static inline AVX2 __m256i turn8(__m256i f, __m256i fl, __m256i fr)
+{
+    const __m256i one = _mm256_set1_epi32(1);
+    __m256i keep = _mm256_and_si256(_mm256_cmpgt_epi32(f, fl), _mm256_cmpgt_epi32(f, fr));
+    __m256i right = _mm256_cmpgt_epi32(fr, fl);
+    __m256i minus = _mm256_or_si256(_mm256_cmpgt_epi32(fl, fr), _mm256_cmpgt_epi32(fr, f));
+    __m256i border = _mm256_srai_epi32(_mm256_or_si256(_mm256_or_si256(f, fl), fr), 31);
+    __m256i t = _mm256_or_si256(_mm256_and_si256(right, one), _mm256_andnot_si256(right, minus));
+    t = _mm256_andnot_si256(keep, t);
+    return _mm256_or_si256(_mm256_and_si256(border, one), _mm256_andnot_si256(border, t));
+}
+
+/* sample8 reads the trail (weighted by light when lit) at cells c + off[d >> DIR_SHIFT]. */
+static inline AVX2 __m256i sample8(const sim_t *s, __m256i c, __m256i d, bool lit)
+{
+    __m256i o = _mm256_i32gather_epi32(s->sens_off, _mm256_srli_epi32(d, DIR_SHIFT), 4);
+    __m256i i = _mm256_add_epi32(c, o);
+    __m256 f = _mm256_i32gather_ps(s->trail, i, 4);
+    if (lit)
+        f = _mm256_mul_ps(f, _mm256_i32gather_ps(s->light, i, 4));
+    return _mm256_castps_si256(f);
+}
+
+static inline AVX2 __attribute__((always_inline)) void sense8_pass(sim_t *s, uint32_t lo,
+                                                                   uint32_t hi, const bool lit)
+{
+    const __m256i S = _mm256_set1_epi32(s->stride);
+    const __m256i corner = _mm256_set1_epi32(SIM_BORDER * (s->stride + 1));
+    const __m256i sa = _mm256_set1_epi32((int32_t)s->sa_b);
+    const __m256i ra = _mm256_set1_epi32((int32_t)s->ra_b);
+    const __m256i low16 = _mm256_set1_epi32(0xffff);
+    sim_particle *p = s->p;
+    uint32_t k = lo;
+    for (; k + 8 <= hi; k += 8) {
+        __m256i v[4];
+        for (int i = 0; i < 4; i++)
+            v[i] = _mm256_loadu_si256((const __m256i *)(p + k + 2 * i));
+        /* Dwords 2 and 3 of each particle (heading; x | y << 16), then apart. */
+        __m256 a = _mm256_shuffle_ps(_mm256_castsi256_ps(v[0]), _mm256_castsi256_ps(v[1]), 0xee);
+        __m256 b = _mm256_shuffle_ps(_mm256_castsi256_ps(v[2]), _mm256_castsi256_ps(v[3]), 0xee);
+        __m256i hd = _mm256_castps_si256(_mm256_shuffle_ps(a, b, 0x88));
+        __m256i xy = _mm256_castps_si256(_mm256_shuffle_ps(a, b, 0xdd));
+        __m256i c = _mm256_add_epi32(
+            _mm256_add_epi32(_mm256_mullo_epi32(_mm256_srli_epi32(xy, 16), S),
+                             _mm256_and_si256(xy, low16)),
+            corner);
+        __m256i f = sample8(s, c, hd, lit);
+        __m256i fl = sample8(s, c, _mm256_sub_epi32(hd, sa), lit);
+        __m256i fr = sample8(s, c, _mm256_add_epi32(hd, sa), lit);
+        __m256i h = _mm256_add_epi32(hd, _mm256_sign_epi32(ra, turn8(f, fl, fr)));
+        put_headings(p + k, v, h);
+    }
+    if (k < hi)
+        sense_pass(s, k, hi, lit, false);
+}
+
+static AVX2 __attribute__((noinline)) void sense8(sim_t *s, uint32_t lo, uint32_t hi)
+{
+    if (s->lit)
+        sense8_pass(s, lo, hi, true);
+    else
+        sense8_pass(s, lo, hi, false);
+}
+#endif
+
+static bool has_avx2(void)
+{
+#ifdef SENSE_AVX2
+    return __builtin_cpu_supports("avx2");
+#else
+    return false;
+#endif
+}
+
 static void sense_fast(sim_t *s, uint32_t lo, uint32_t hi)
 {
     /* Past the caches the three reads are memory round trips: ask for them early. So
-     * are they on the pool, along the regions' cuts, from the other core's cache (see
-     * "regions"): 7,440 against 6,460 steps/s at the paper's scale on 2 threads. */
-    bool far = s->ncells * sizeof(float) > s->cache_bytes || s->on_pool;
+     * were they on the pool, along the regions' cuts, from the other core's cache (see
+     * "regions"), for the scalar loop: 7,440 against 6,460 steps/s at the paper's scale
+     * on 2 threads. The AVX2 loop, whose gathers overlap their reads, does better without
+     * (a step at the paper's scale on 2 threads: 163 to 187 us, against 199 to 207 with
+     * the prefetching loop, five runs each taken in turn on 2026-12-24). */
+    bool avx2 = has_avx2();
+    bool far = s->ncells * sizeof(float) > s->cache_bytes || (s->on_pool && !avx2);
     if (far)
         sense_pass(s, lo, hi, s->lit, true);
+#ifdef SENSE_AVX2
+    else if (avx2)
+        sense8(s, lo, hi);
+#endif
     else if (s->lit)
         sense_pass(s, lo, hi, true, false);
     else

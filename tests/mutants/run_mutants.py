@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """run_mutants.py - proves that the core's tests and the paper's experiments can fail.
 
-Each mutant is a deliberately broken model: one edit to server/core/sim.c. The script
+Each mutant is a deliberately broken model: one edit to server/core/sim.c, made in
+every variant of the code it breaks (the sensory stage's scalar and AVX2 loops). The script
 copies the tree, applies the edit, builds, and runs the unit tests that must catch it,
 under each motor-stage scheduler (PHYSARUM_TEST_SCHEDULER: serial and strips).
 It passes only if every mutant is caught by the named cases, and, with --experiments,
@@ -18,15 +19,18 @@ import sys
 import tempfile
 
 MUTANTS = [
-    # (name, original text, broken text, {test program: [cases that must fail]})
+    # (name, original text, broken text, {test program: [cases that must fail]}); the
+    # texts may be tuples: one edit each, all made
     ("oscillatory mode disabled",
      "    return s->par.oscillatory;",
      "    return (void)s, false;",
      {"sim_test": ["blocked_oscillatory_keeps_heading"],
       "behaviour_test": ["oscillatory_moves_more"]}),
     ("light weighting whole particles instead of per sample",
-     "f *= light[i0], fl *= light[il], fr *= light[ir];",
-     "f *= light[c], fl *= light[c], fr *= light[c];",
+     ("f *= light[i0], fl *= light[il], fr *= light[ir];",
+      "_mm256_i32gather_ps(s->light, i, 4)"),
+     ("f *= light[c], fl *= light[c], fr *= light[c];",
+      "_mm256_i32gather_ps(s->light, c, 4)"),
      {"behaviour_test": ["half_lit_blob_leaves_light"]}),
     ("deposits on failed moves",
      "        trail[to] += dep;\n    }\n    return c;",
@@ -34,8 +38,10 @@ MUTANTS = [
      "    }\n    return c;",
      {"sim_test": ["deposit_equals_moves"]}),
     ("particles turn away from the strongest sensor",
-     "q->heading = hd + (uint32_t)t * ra;",
-     "q->heading = hd - (uint32_t)t * ra;",
+     ("q->heading = hd + (uint32_t)t * ra;",
+      "_mm256_add_epi32(hd, _mm256_sign_epi32(ra, turn8(f, fl, fr)))"),
+     ("q->heading = hd - (uint32_t)t * ra;",
+      "_mm256_sub_epi32(hd, _mm256_sign_epi32(ra, turn8(f, fl, fr)))"),
      {"behaviour_test": ["nonoscillatory_stays_round_and_in_place"]}),
     ("attractants not projected into the trail",
      "    stim_project(s->stim, s->cell, s->trail);",
@@ -60,11 +66,15 @@ def run(cmd, cwd):
 def check_mutant(src, work, name, original, broken, expect):
     path = os.path.join(work, "server", "core", "sim.c")
     text = open(os.path.join(src, "server", "core", "sim.c")).read()
-    if text.count(original) != 1:
-        print(f"not ok {name}: mutation point not found exactly once in sim.c")
-        return False
+    originals = original if isinstance(original, tuple) else (original,)
+    brokens = broken if isinstance(broken, tuple) else (broken,)
+    for o, b in zip(originals, brokens):
+        if text.count(o) != 1:
+            print(f"not ok {name}: mutation point {o!r} not found exactly once in sim.c")
+            return False
+        text = text.replace(o, b)
     with open(path, "w") as f:
-        f.write(text.replace(original, broken))
+        f.write(text)
     targets = "--target sim_test behaviour_test" + (" physarumd physarum-steer"
                                                     if KNOWN is not None else "")
     b = run("cmake -S . -B build -DPHYSARUM_WERROR=OFF >/dev/null && "

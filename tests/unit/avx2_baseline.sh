@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # avx2_baseline.sh CLONES BASELINE - the AVX2 and baseline builds of the core give the
 # same bits. CLONES and BASELINE are core_hashes (core_hashes.c) linked with the core
-# as built (diffusion with an AVX2 clone, which the CPU picks at run time) and with the
-# core built without it (PHYSARUM_NO_CLONES). Fails when their hashes differ, or when
-# the builds are not what they claim (the AVX2 clone missing from CLONES, or present in
-# BASELINE); exits 77 (ctest: skipped), saying so, when the CPU has no AVX2, since both
-# would then run the same code.
+# as built (diffusion with an AVX2 clone and the sensory stage with an AVX2 loop, which
+# the CPU picks at run time) and with the core built without them (PHYSARUM_NO_CLONES).
+# Fails when their hashes differ, or when the builds are not what they claim (an AVX2
+# clone or loop missing from CLONES, or present in BASELINE); exits 77 (ctest: skipped),
+# saying so, when the CPU has no AVX2, since both would then run the same code.
 set -euo pipefail
 clones=$1 baseline=$2
 fail() { echo "avx2_baseline: FAIL: $*" >&2; exit 1; }
@@ -15,6 +15,11 @@ syms_clones=$(nm "$clones") syms_baseline=$(nm "$baseline")
 grep -q 'diffuse\.avx2' <<< "$syms_clones" || fail "$clones has no AVX2 clone of diffuse"
 if grep -q 'diffuse\.avx2' <<< "$syms_baseline"; then
   fail "$baseline has an AVX2 clone of diffuse"
+fi
+# The sensory stage's AVX2 loop (sim.c, sense8): in the one, not in the other.
+grep -qw 'sense8' <<< "$syms_clones" || fail "$clones has no AVX2 sensory loop (sense8)"
+if grep -qw 'sense8' <<< "$syms_baseline"; then
+  fail "$baseline has the AVX2 sensory loop (sense8)"
 fi
 
 a=$("$clones") || fail "$clones exited with status $?"

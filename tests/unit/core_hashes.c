@@ -1,11 +1,12 @@
 /* core_hashes.c - prints the state hash of a few scripted runs of the core, one line each,
  * after a line naming the build and what the CPU offers. Built twice (tests/unit/
- * CMakeLists.txt): against physarum_core, whose diffusion has an AVX2 clone chosen at run
- * time, and against physarum_core_baseline, compiled without it; avx2_baseline.sh
+ * CMakeLists.txt): against physarum_core, whose diffusion has an AVX2 clone and whose
+ * sensory stage an AVX2 loop, chosen at run time, and against physarum_core_baseline,
+ * compiled without them; avx2_baseline.sh
  * requires the two to print the same hashes. The runs cover diffusion on fixed and
  * periodic lattices, with and without light, and the motor and sensory stages' plain
  * and prefetching variants (a lattice past the cache threshold, and the threshold
- * lowered on a small one). */
+ * lowered on a small one), and the sensory stage's AVX2 loop and its tail. */
 #include "world.h"
 
 #include <inttypes.h>
@@ -89,6 +90,20 @@ static void large(void)
     print("large_periodic", s);
 }
 
+/* A count of particles that is not a multiple of eight, lit, on the strips scheduler: the
+ * AVX2 sensory loop's eight at a time, then its tail, over an array in strip order. */
+static void odd_count(void)
+{
+    params_t p = params_default();
+    p.oscillatory = true;
+    sim_t *s = world_box(96, &p, 17);
+    sim_set_scheduler(s, SIM_SCHED_STRIPS);
+    world_blob(s, 48, 48, 1003);
+    world_stim(s, sim_stim_light(shape_rect(30, 30, 20, 20), 0.4));
+    world_run(s, 200);
+    print("odd_count_strips", s);
+}
+
 int main(void)
 {
     __builtin_cpu_init();
@@ -98,5 +113,6 @@ int main(void)
     lit_fixed();
     prefetch_hook();
     large();
+    odd_count();
     return 0;
 }
