@@ -26,7 +26,7 @@ option(PHYSARUM_CORE_ONLY
        "Build only the simulation core and its unit tests (needs libpng; no LCM, ZeroMQ, msgpack, cJSON)"
        OFF)
 option(PHYSARUM_BASELINE_ONLY
-       "Compile the core without its AVX2 clone of the diffusion stage (baseline x86-64 only)" OFF)
+       "Compile the core without its AVX2 code (diffusion's clone, the sensory stage's loop: baseline x86-64 only)" OFF)
 
 add_compile_options(-Wall -Wextra -Wshadow -Wstrict-prototypes -Wcast-qual -Wno-unused-parameter)
 add_compile_definitions(_POSIX_C_SOURCE=200809L _DEFAULT_SOURCE)

@@ -1159,33 +1159,31 @@ static AVX2 __attribute__((noinline)) void sense8(sim_t *s, uint32_t lo, uint32_
     else
         sense8_pass(s, lo, hi, false);
 }
-#endif
 
 static bool has_avx2(void)
 {
-#ifdef SENSE_AVX2
     return __builtin_cpu_supports("avx2");
-#else
-    return false;
-#endif
 }
+#endif
 
 static void sense_fast(sim_t *s, uint32_t lo, uint32_t hi)
 {
+#ifdef SENSE_AVX2
+    /* The AVX2 loop's gathers overlap their reads, and it needs no prefetching: a step on
+     * one thread at 10^6 particles took 27.0 to 28.8 ms with it, against 31.2 to 32.3 with
+     * the prefetching scalar loop, and at the paper's scale on 2 threads 163 to 187 us
+     * against 199 to 207 (runs taken in turn, 2026-12-24). */
+    if (has_avx2()) {
+        sense8(s, lo, hi);
+        return;
+    }
+#endif
     /* Past the caches the three reads are memory round trips: ask for them early. So
      * were they on the pool, along the regions' cuts, from the other core's cache (see
-     * "regions"), for the scalar loop: 7,440 against 6,460 steps/s at the paper's scale
-     * on 2 threads. The AVX2 loop, whose gathers overlap their reads, does better without
-     * (a step at the paper's scale on 2 threads: 163 to 187 us, against 199 to 207 with
-     * the prefetching loop, five runs each taken in turn on 2026-12-24). */
-    bool avx2 = has_avx2();
-    bool far = s->ncells * sizeof(float) > s->cache_bytes || (s->on_pool && !avx2);
+     * "regions"): 7,440 against 6,460 steps/s at the paper's scale on 2 threads. */
+    bool far = s->ncells * sizeof(float) > s->cache_bytes || s->on_pool;
     if (far)
         sense_pass(s, lo, hi, s->lit, true);
-#ifdef SENSE_AVX2
-    else if (avx2)
-        sense8(s, lo, hi);
-#endif
     else if (s->lit)
         sense_pass(s, lo, hi, true, false);
     else
