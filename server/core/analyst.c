@@ -43,8 +43,9 @@ static double now_s(void)
 static void *analyst_main(void *arg)
 {
     analyst_t *a = arg;
-    /* As nice as the pool's workers: the loop's requests come first, and the analysis
-     * shares the workers' CPU with them rather than taking it from them. */
+    /* Nicer than the stepping thread: the loop's requests come first. Not SCHED_IDLE, as
+     * the pool's workers are (pool.c, idle_priority): an analysis must end, and beside
+     * two CPU-bound processes a SCHED_IDLE analysis thread published nothing in 20 s. */
     pool_lower_priority();
     pthread_mutex_lock(&a->mu);
     for (;;) {

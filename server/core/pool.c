@@ -19,6 +19,7 @@
  * took twice as long on two threads as on one (28 against 14 us), the time of moving the
  * trail between the cores' caches.
  */
+#define _GNU_SOURCE /* SCHED_IDLE */
 #include "pool.h"
 
 #include <errno.h>
@@ -148,12 +149,11 @@ static uint64_t wait_job(pool_t *p, uint64_t seen)
 }
 
 /* pool_lower_priority gives the calling thread POOL_NICE more niceness than the process
- * (Linux keeps one per thread). When the daemon's I/O threads wake while both CPUs step, the
- * scheduler then runs them in place of a worker rather than of the caller, which the
- * step waits for anyway (pool_run: the caller takes the items a worker has not begun).
- * Measured with daemon_bench --threads 2 --split, 16 clients: round trip p99 4.6 ms at
- * the same niceness, 3.4 at +10 (p50 0.90 and 0.74). Failure (a sandbox that forbids
- * it) changes only that. */
+ * (Linux keeps one per thread). When the daemon's I/O threads wake while both CPUs are
+ * busy, the scheduler then runs them in place of this thread rather than of the caller.
+ * Measured on the workers (which are SCHED_IDLE now: idle_priority) with daemon_bench
+ * --threads 2 --split, 16 clients: round trip p99 4.6 ms at the same niceness, 3.4 at +10
+ * (p50 0.90 and 0.74). Failure (a sandbox that forbids it) changes only that. */
 void pool_lower_priority(void)
 {
     id_t tid = (id_t)syscall(SYS_gettid);
@@ -163,12 +163,31 @@ void pool_lower_priority(void)
         (void)setpriority(PRIO_PROCESS, tid, nice + POOL_NICE);
 }
 
+/* idle_priority puts a worker in SCHED_IDLE, where it runs only on a CPU that nothing
+ * else wants: a thread that wakes preempts it at once. A worker only at a higher nice
+ * value kept its CPU for the rest of its time slice (EEVDF's protection of a running
+ * task), and the daemon's I/O threads, woken by a request while both CPUs stepped, waited
+ * for it. The step loses little: a worker that is not running takes no items, and the
+ * caller runs them (pool_run). daemon_bench --threads 2 --scheduler strips --split, two
+ * runs each, 2026-12-24: 16 clients' round trip p99 1.91 and 1.93 ms, against 4.48 and
+ * 3.60 at nice +10 (one thread: 1.68 to 3.52); a lone client's p99 0.44 to 0.74 ms,
+ * against 1.27 to 1.37 (one thread: 0.46 to 0.74); the daemon at 0.97 of the core
+ * either way. Where SCHED_IDLE is refused, the worker is made nicer instead. Not for the
+ * analysis thread (analyst.c), whose work must end: beside two CPU-bound processes, a
+ * SCHED_IDLE analysis thread published no blob descriptor in 20 s. */
+static void idle_priority(void)
+{
+    struct sched_param none = {0};
+    if (pthread_setschedparam(pthread_self(), SCHED_IDLE, &none) != 0)
+        pool_lower_priority();
+}
+
 static void *worker_main(void *arg)
 {
     pool_worker *w = arg;
     pool_t *p = w->pool;
     uint64_t seen = 0;
-    pool_lower_priority();
+    idle_priority();
     for (;;) {
         seen = wait_job(p, seen);
         if (atomic_load(&p->quit))
@@ -237,15 +256,30 @@ uint32_t pool_threads(const pool_t *p)
 }
 
 /* wait_done waits for the items other threads began. They are normally a few
- * microseconds from their end; if one's thread is not running (its core taken by another
- * process), yielding lets it. */
+ * microseconds from their end. If one's thread is not running (its core taken by another
+ * process), yielding lets it where it shares the caller's core; but a SCHED_IDLE worker
+ * queued behind a CPU-bound process on the other core gets a turn there only every few
+ * hundred milliseconds, so after POOL_STALL_NS the caller naps instead, which leaves its
+ * own core idle, and the kernel moves the worker onto it. Measured beside one `yes`
+ * process, strips at the paper's scale, the pool on every step (2026-12-24): yielding
+ * only, 3,649 to 5,695 steps/s over a run whose median window did 5,032 to 5,998;
+ * napping, 5,989 to 6,005 against 5,957 to 6,031. Napping sooner (after 4,096 polls,
+ * about 8 us) cost more than it saved: waits that long are common on two threads, and a
+ * nap lasts at least the timer's slack (50 us): 2,615 steps/s without the other process. */
 static void wait_done(pool_t *p, uint32_t items)
 {
+    uint64_t since = 0;
     for (unsigned i = 0; atomic_load_explicit(&p->done, memory_order_acquire) != items; i++) {
-        if (i < 4096)
+        if (i < 4096) {
             cpu_relax();
-        else
+            continue;
+        }
+        if (since == 0)
+            since = now_ns();
+        if (now_ns() - since < POOL_STALL_NS)
             sched_yield();
+        else
+            nanosleep(&(struct timespec){0, POOL_NAP_NS}, NULL);
     }
     ANNOTATE_HAPPENS_AFTER(&p->done);
 }

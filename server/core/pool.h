@@ -11,8 +11,9 @@
  * Between jobs the workers poll for POOL_SPIN_NS (the stages of one step follow each
  * other within microseconds), then sleep on a condition variable, so an idle daemon's
  * pool costs no CPU and cannot starve its I/O thread. A pool of more threads than online
- * CPUs does not poll at all. The workers run POOL_NICE nicer than the process, so that
- * when all CPUs step, the daemon's I/O threads take a worker's CPU, not the caller's.
+ * CPUs does not poll at all. The workers run SCHED_IDLE (or, where that is refused,
+ * POOL_NICE nicer than the process), so that when all CPUs step, the daemon's I/O threads
+ * take a worker's CPU at once, not the caller's.
  */
 #ifndef POOL_H
 #define POOL_H
@@ -33,11 +34,17 @@ typedef void (*pool_fn)(void *ctx, uint32_t item, uint32_t thread);
 /* How long a worker polls for the next job before it sleeps. */
 #define POOL_SPIN_NS 200000
 
-/* The workers' niceness above the process's (pool_lower_priority). */
+/* How long the caller yields while it waits for an item a worker began, before it naps
+ * POOL_NAP_NS at a time (pool.c, wait_done). */
+#define POOL_STALL_NS 200000
+#define POOL_NAP_NS 20000
+
+/* The niceness above the process's of pool_lower_priority (the analysis thread's, and
+ * the workers' where SCHED_IDLE is refused). */
 #define POOL_NICE 10
 
-/* pool_lower_priority makes the calling thread POOL_NICE nicer than the process, as the
- * workers are: for threads of background work (analyst.h) too. */
+/* pool_lower_priority makes the calling thread POOL_NICE nicer than the process: for
+ * threads of background work whose work must end (analyst.h). */
 void pool_lower_priority(void);
 
 /* pool_create makes a pool of `threads` threads in all, the caller included (so 1 starts

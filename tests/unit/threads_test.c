@@ -6,14 +6,23 @@
  * and not, pCD, random turning, walls, stimuli (attractant and light), periodic and fixed
  * boundaries, particles at the lattice's edge, and a lattice past the cache threshold
  * (the prefetching variants). The strips scheduler must also keep the lattice
- * consistent: one particle per occupied cell, no particle on a wall.
+ * consistent: one particle per occupied cell, no particle on a wall. And the pool's
+ * workers give way to the daemon's other threads (workers_give_way).
  */
+#define _GNU_SOURCE /* SCHED_IDLE */
 #include "pool.h"
 #include "sim.h"
 #include "tcase.h"
 #include "world.h"
 
+#include <dirent.h>
+#include <limits.h>
+#include <pthread.h>
+#include <sched.h>
+#include <stdio.h>
 #include <stdlib.h>
+#include <sys/resource.h>
+#include <time.h>
 
 #define STEPS 120
 
@@ -274,6 +283,78 @@ static void test_pool_items_once(void)
     }
 }
 
+/* stat_field reads field `k` (1-based, as in proc(5)) of /proc/self/task/TID/stat into
+ * *v; false when the task is gone. Fields are counted after the command's parentheses,
+ * since the command may hold spaces. */
+static bool stat_field(const char *tid, int k, long *v)
+{
+    char path[64], buf[1024];
+    snprintf(path, sizeof path, "/proc/self/task/%s/stat", tid);
+    FILE *f = fopen(path, "r");
+    if (!f)
+        return false;
+    size_t n = fread(buf, 1, sizeof buf - 1, f);
+    fclose(f);
+    buf[n] = 0;
+    char *at = strrchr(buf, ')');
+    if (!at)
+        return false;
+    at += 2; /* field 3 */
+    for (int i = 3; i < k && at; i++)
+        at = strchr(at, ' ') ? strchr(at, ' ') + 1 : NULL;
+    return at && sscanf(at, "%ld", v) == 1;
+}
+
+/* tasks_with counts this process's threads whose policy (field 41) is `policy` and
+ * whose nice value (field 19) is `nice`, or any nice value when nice is LONG_MIN. */
+static int tasks_with(long policy, long nice)
+{
+    DIR *d = opendir("/proc/self/task");
+    int n = 0;
+    for (struct dirent *e; d && (e = readdir(d));) {
+        long pol, ni;
+        if (e->d_name[0] != '.' && stat_field(e->d_name, 41, &pol) &&
+            stat_field(e->d_name, 19, &ni) && pol == policy && (nice == LONG_MIN || ni == nice))
+            n++;
+    }
+    if (d)
+        closedir(d);
+    return n;
+}
+
+static void *try_idle(void *out)
+{
+    struct sched_param none = {0};
+    *(bool *)out = pthread_setschedparam(pthread_self(), SCHED_IDLE, &none) == 0;
+    return NULL;
+}
+
+/* The workers give way: SCHED_IDLE, so that a thread of the daemon's that wakes (a
+ * request come in) preempts a worker at once, not at the end of its time slice; where
+ * SCHED_IDLE is refused, POOL_NICE nicer than the process. The caller keeps its own. */
+static void test_workers_give_way(void)
+{
+    bool idle_allowed = false;
+    pthread_t t;
+    CHECK(pthread_create(&t, NULL, try_idle, &idle_allowed) == 0 && pthread_join(t, NULL) == 0);
+    long nice = getpriority(PRIO_PROCESS, 0);
+    int before = tasks_with(SCHED_IDLE, LONG_MIN), others = tasks_with(SCHED_OTHER, nice);
+    ph_msg msg;
+    pool_t *p = pool_create(3, &msg);
+    CHECKF(p, "%s", msg.text);
+    /* The workers set their policy as they start: wait for it (up to 2 s). */
+    int got = 0;
+    for (int i = 0; i < 200 && got < 2; i++) {
+        got = idle_allowed ? tasks_with(SCHED_IDLE, LONG_MIN) - before
+                           : tasks_with(SCHED_OTHER, nice + POOL_NICE);
+        nanosleep(&(struct timespec){0, 10000000}, NULL);
+    }
+    CHECKF(got == 2, "%d of 2 workers %s", got,
+           idle_allowed ? "SCHED_IDLE" : "at nice + POOL_NICE (SCHED_IDLE is refused here)");
+    CHECKF(tasks_with(SCHED_OTHER, nice) == others, "the caller's policy or nice value changed");
+    pool_destroy(p);
+}
+
 int main(int argc, char **argv)
 {
     static const tcase cases[] = {
@@ -282,6 +363,7 @@ int main(int argc, char **argv)
         {"strips_same_bits", test_strips_same_bits},
         {"scheduler_in_state", test_scheduler_in_state},
         {"strips_pinned", test_strips_pinned},
+        {"workers_give_way", test_workers_give_way},
         {NULL, NULL},
     };
     return tcase_main(cases, argc, argv);
