@@ -1251,9 +1251,8 @@ static void sense_job(void *ctx, uint32_t c, uint32_t thread)
  * checks this against an independently shuffled run). With random turning, where each
  * particle draws from the stream, the serial scheduler shuffles it independently; the
  * strips scheduler gives particle i a draw of its own, hashed from a per-step key, so
- * that the order is free again. Order-free, the stage is cut into pieces for the pool. */
-/* sense_plan cuts the order-free sensory stage into its pieces, and draws the strips
- * scheduler's key of random turns. */
+ * that the order is free again. Order-free, the stage is cut into pieces for the pool:
+ * sense_plan cuts it, and draws the strips scheduler's key of random turns. */
 static sense_ctx sense_plan(sim_t *s)
 {
     sense_ctx x = {s, pieces(s, s->n / 256), s->par.turn_random ? rng_u64(&s->rng) : 0,

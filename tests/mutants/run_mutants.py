@@ -68,6 +68,8 @@ def check_mutant(src, work, name, original, broken, expect):
     text = open(os.path.join(src, "server", "core", "sim.c")).read()
     originals = original if isinstance(original, tuple) else (original,)
     brokens = broken if isinstance(broken, tuple) else (broken,)
+    assert isinstance(original, tuple) == isinstance(broken, tuple) and \
+        len(originals) == len(brokens), f"{name}: as many broken texts as originals"
     for o, b in zip(originals, brokens):
         if text.count(o) != 1:
             print(f"not ok {name}: mutation point {o!r} not found exactly once in sim.c")

@@ -15,8 +15,9 @@ endforeach()
 
 # The AVX2 and baseline builds give the same bits: core_hashes prints the hashes of a few
 # scripted runs (fixed and periodic, lit, the prefetching variants, a lattice past the
-# cache threshold), linked once with the core as built (its diffusion has an AVX2 clone,
-# chosen at run time by the CPU) and once with a second core built without the clone.
+# cache threshold, a lit strips world), linked once with the core as built (its diffusion
+# has an AVX2 clone and its sensory stage an AVX2 loop, chosen at run time by the CPU) and
+# once with a second core built without them.
 # avx2_baseline.sh compares them; it is skipped, saying so, on a CPU without AVX2.
 if(NOT PHYSARUM_BASELINE_ONLY)
   physarum_core_library(physarum_core_baseline BASELINE)

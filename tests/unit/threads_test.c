@@ -305,27 +305,52 @@ static bool stat_field(const char *tid, int k, long *v)
     return at && sscanf(at, "%ld", v) == 1;
 }
 
-/* tasks_with counts this process's threads whose policy (field 41) is `policy` and
- * whose nice value (field 19) is `nice`, or any nice value when nice is LONG_MIN. */
-static int tasks_with(long policy, long nice)
+/* tids lists this process's threads into out (at most cap); their count. */
+static int tids(long *out, int cap)
 {
     DIR *d = opendir("/proc/self/task");
     int n = 0;
-    for (struct dirent *e; d && (e = readdir(d));) {
-        long pol, ni;
-        if (e->d_name[0] != '.' && stat_field(e->d_name, 41, &pol) &&
-            stat_field(e->d_name, 19, &ni) && pol == policy && (nice == LONG_MIN || ni == nice))
-            n++;
-    }
+    for (struct dirent *e; d && (e = readdir(d)) && n < cap;)
+        if (e->d_name[0] != '.')
+            out[n++] = strtol(e->d_name, NULL, 10);
     if (d)
         closedir(d);
     return n;
 }
 
+/* new_tasks_with counts the threads not in old[0..n) whose policy (field 41) is
+ * `policy` and whose nice value (field 19) is `nice`, or any when nice is LONG_MIN:
+ * threads that ended just before may linger in /proc for a moment, so only new ones
+ * count. */
+static int new_tasks_with(const long *old, int n, long policy, long nice)
+{
+    long now[256];
+    int m = tids(now, 256), count = 0;
+    for (int i = 0; i < m; i++) {
+        bool known = false;
+        for (int j = 0; j < n && !known; j++)
+            known = old[j] == now[i];
+        char tid[32];
+        long pol, ni;
+        snprintf(tid, sizeof tid, "%ld", now[i]);
+        if (!known && stat_field(tid, 41, &pol) && stat_field(tid, 19, &ni) && pol == policy &&
+            (nice == LONG_MIN || ni == nice))
+            count++;
+    }
+    return count;
+}
+
+/* What a thread may do to itself here: SCHED_IDLE, or else a higher nice value. */
+typedef struct {
+    bool idle, nicer;
+} allowed;
+
 static void *try_idle(void *out)
 {
+    allowed *a = out;
     struct sched_param none = {0};
-    *(bool *)out = pthread_setschedparam(pthread_self(), SCHED_IDLE, &none) == 0;
+    a->idle = pthread_setschedparam(pthread_self(), SCHED_IDLE, &none) == 0;
+    a->nicer = setpriority(PRIO_PROCESS, 0, getpriority(PRIO_PROCESS, 0) + 1) == 0;
     return NULL;
 }
 
@@ -334,24 +359,31 @@ static void *try_idle(void *out)
  * SCHED_IDLE is refused, POOL_NICE nicer than the process. The caller keeps its own. */
 static void test_workers_give_way(void)
 {
-    bool idle_allowed = false;
+    allowed may = {false, false};
     pthread_t t;
-    CHECK(pthread_create(&t, NULL, try_idle, &idle_allowed) == 0 && pthread_join(t, NULL) == 0);
-    long nice = getpriority(PRIO_PROCESS, 0);
-    int before = tasks_with(SCHED_IDLE, LONG_MIN), others = tasks_with(SCHED_OTHER, nice);
+    CHECK(pthread_create(&t, NULL, try_idle, &may) == 0 && pthread_join(t, NULL) == 0);
+    if (!may.idle && !may.nicer) {
+        printf("workers_give_way: skipped: this sandbox lets a thread neither be SCHED_IDLE "
+               "nor lower its priority\n");
+        return;
+    }
+    long nice = getpriority(PRIO_PROCESS, 0), before[256];
+    long nicer = nice + POOL_NICE > 19 ? 19 : nice + POOL_NICE; /* the kernel clamps */
+    int n = tids(before, 256);
     ph_msg msg;
     pool_t *p = pool_create(3, &msg);
     CHECKF(p, "%s", msg.text);
     /* The workers set their policy as they start: wait for it (up to 2 s). */
     int got = 0;
     for (int i = 0; i < 200 && got < 2; i++) {
-        got = idle_allowed ? tasks_with(SCHED_IDLE, LONG_MIN) - before
-                           : tasks_with(SCHED_OTHER, nice + POOL_NICE);
+        got = may.idle ? new_tasks_with(before, n, SCHED_IDLE, LONG_MIN)
+                       : new_tasks_with(before, n, SCHED_OTHER, nicer);
         nanosleep(&(struct timespec){0, 10000000}, NULL);
     }
     CHECKF(got == 2, "%d of 2 workers %s", got,
-           idle_allowed ? "SCHED_IDLE" : "at nice + POOL_NICE (SCHED_IDLE is refused here)");
-    CHECKF(tasks_with(SCHED_OTHER, nice) == others, "the caller's policy or nice value changed");
+           may.idle ? "SCHED_IDLE" : "at nice + POOL_NICE (SCHED_IDLE is refused here)");
+    CHECKF(sched_getscheduler(0) == SCHED_OTHER && getpriority(PRIO_PROCESS, 0) == nice,
+           "the caller's policy or nice value changed");
     pool_destroy(p);
 }
 
