@@ -23,6 +23,7 @@
 #include "pool.h"
 
 #include <errno.h>
+#include <linux/futex.h>
 #include <pthread.h>
 #include <sched.h>
 #include <sys/resource.h>
@@ -70,13 +71,16 @@ struct pool {
     uint64_t spin_ns; /* POOL_SPIN_NS, or 0 when there are more threads than CPUs */
     pthread_t tid[POOL_MAX_THREADS];
     pool_worker arg[POOL_MAX_THREADS];
-    pthread_mutex_t mu;
-    pthread_cond_t cv;
     pool_job job[2];
     /* Each counter on a cache line of its own: workers poll the word while items end. */
     _Alignas(64) _Atomic uint64_t word;
     _Alignas(64) _Atomic uint32_t done;
+    /* Sleeping workers wait on the bell (a futex), which rings once per job that finds a
+     * sleeper and at the end. No lock: a pthread mutex here was taken by the caller to
+     * signal, and a SCHED_IDLE worker preempted while holding it (just woken, not yet
+     * unlocked) would have held the step until a busy machine gave it a turn. */
     _Alignas(64) _Atomic uint32_t sleepers;
+    _Atomic uint32_t bell;
     _Atomic bool quit;
 };
 
@@ -126,9 +130,11 @@ static uint64_t gen_of(pool_t *p)
     return WORD_GEN(atomic_load_explicit(&p->word, memory_order_acquire));
 }
 
-/* wait_job returns the generation after `seen`: polled for spin_ns, then slept for. The sleeper count is raised before the word is read again under the mutex, and
- * the caller publishes before it reads the count (both sequentially consistent), so
- * either the caller sees a sleeper and signals, or the worker sees the new generation. */
+/* wait_job returns the generation after `seen`: polled for spin_ns, then slept for on
+ * the bell. A sleeper is counted, then reads the bell, then the word; the caller
+ * publishes the word, then reads the count (all sequentially consistent). So either the
+ * worker sees the new generation, or the caller sees the sleeper and rings, after which
+ * the futex wait returns at once (the bell is not what the worker read) or is woken. */
 static uint64_t wait_job(pool_t *p, uint64_t seen)
 {
     uint64_t g, t0 = now_ns();
@@ -139,12 +145,15 @@ static uint64_t wait_job(pool_t *p, uint64_t seen)
         if ((i & 255) == 0 && now_ns() - t0 >= p->spin_ns)
             break;
     }
-    pthread_mutex_lock(&p->mu);
     atomic_fetch_add(&p->sleepers, 1);
-    while ((g = WORD_GEN(atomic_load(&p->word))) == seen && !atomic_load(&p->quit))
-        pthread_cond_wait(&p->cv, &p->mu);
+    for (;;) {
+        uint32_t rung = atomic_load(&p->bell);
+        if ((g = gen_of(p)) != seen || atomic_load(&p->quit))
+            break;
+        /* Returns at once if the bell has rung since it was read (EAGAIN). */
+        (void)syscall(SYS_futex, &p->bell, FUTEX_WAIT_PRIVATE, rung, NULL, NULL, 0);
+    }
     atomic_fetch_sub(&p->sleepers, 1);
-    pthread_mutex_unlock(&p->mu);
     return g;
 }
 
@@ -196,14 +205,18 @@ static void *worker_main(void *arg)
     }
 }
 
-/* wake signals the workers that sleep. */
+/* ring wakes every worker asleep on the bell. */
+static void ring(pool_t *p)
+{
+    atomic_fetch_add(&p->bell, 1);
+    (void)syscall(SYS_futex, &p->bell, FUTEX_WAKE_PRIVATE, INT32_MAX, NULL, NULL, 0);
+}
+
+/* wake rings the bell if a worker sleeps. */
 static void wake(pool_t *p)
 {
-    if (atomic_load(&p->sleepers)) {
-        pthread_mutex_lock(&p->mu);
-        pthread_cond_broadcast(&p->cv);
-        pthread_mutex_unlock(&p->mu);
-    }
+    if (atomic_load(&p->sleepers))
+        ring(p);
 }
 
 void pool_destroy(pool_t *p)
@@ -211,13 +224,9 @@ void pool_destroy(pool_t *p)
     if (!p)
         return;
     atomic_store(&p->quit, true);
-    pthread_mutex_lock(&p->mu);
-    pthread_cond_broadcast(&p->cv);
-    pthread_mutex_unlock(&p->mu);
+    ring(p);
     for (uint32_t i = 0; i < p->started; i++)
         pthread_join(p->tid[i], NULL);
-    pthread_cond_destroy(&p->cv);
-    pthread_mutex_destroy(&p->mu);
     free(p);
 }
 
@@ -236,8 +245,6 @@ pool_t *pool_create(uint32_t threads, ph_msg *msg)
     /* More threads than CPUs (the config allows up to 64): a polling worker would only
      * take a CPU from the one with work, so every worker sleeps between jobs. */
     p->spin_ns = threads <= pool_online_cpus() ? POOL_SPIN_NS : 0;
-    pthread_mutex_init(&p->mu, NULL);
-    pthread_cond_init(&p->cv, NULL);
     for (uint32_t i = 1; i < threads; i++) {
         p->arg[i - 1] = (pool_worker){p, i};
         if (pthread_create(&p->tid[i - 1], NULL, worker_main, &p->arg[i - 1]) != 0) {

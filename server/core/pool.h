@@ -9,7 +9,7 @@
  * part of the lattice, and its data in its own core's cache.
  *
  * Between jobs the workers poll for POOL_SPIN_NS (the stages of one step follow each
- * other within microseconds), then sleep on a condition variable, so an idle daemon's
+ * other within microseconds), then sleep on a futex, so an idle daemon's
  * pool costs no CPU and cannot starve its I/O thread. A pool of more threads than online
  * CPUs does not poll at all. The workers run SCHED_IDLE (or, where that is refused,
  * POOL_NICE nicer than the process), so that when all CPUs step, the daemon's I/O threads

@@ -269,6 +269,9 @@ static void test_pool_items_once(void)
         CHECK(p && pool_threads(p) == counts[c]);
         for (int round = 0; round < 200; round++)
             for (size_t k = 0; k < 6; k++) {
+                /* Now and then the workers go to sleep between jobs, to be woken by it. */
+                if (round % 50 == 49)
+                    nanosleep(&(struct timespec){0, 2 * POOL_SPIN_NS}, NULL);
                 memset(seen, 0, sizeof seen);
                 pool_run(p, count_item, NULL, items[k]);
                 for (uint32_t i = 0; i < items[k]; i++)
