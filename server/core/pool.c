@@ -148,7 +148,9 @@ static uint64_t wait_job(pool_t *p, uint64_t seen)
     atomic_fetch_add(&p->sleepers, 1);
     for (;;) {
         uint32_t rung = atomic_load(&p->bell);
-        if ((g = gen_of(p)) != seen || atomic_load(&p->quit))
+        /* A sequentially consistent load, as the count's increment and the caller's
+         * publishing are: with acquire, C11 would let both miss the other's store. */
+        if ((g = WORD_GEN(atomic_load(&p->word))) != seen || atomic_load(&p->quit))
             break;
         /* Returns at once if the bell has rung since it was read (EAGAIN). */
         (void)syscall(SYS_futex, &p->bell, FUTEX_WAIT_PRIVATE, rung, NULL, NULL, 0);

@@ -19,6 +19,7 @@
 #include <limits.h>
 #include <pthread.h>
 #include <sched.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <sys/resource.h>
@@ -286,6 +287,43 @@ static void test_pool_items_once(void)
     }
 }
 
+/* A worker that has fallen asleep wakes for the next job. The caller's item (item 0, the
+ * caller's first) waits until an item has run on another thread, so the job cannot end
+ * unless a worker woke and took one; each job comes about when the workers fall asleep
+ * (POOL_SPIN_NS, give or take 30 us), where a lost wakeup would hide. */
+static atomic_int helped;
+static void wait_for_help(void *ctx, uint32_t item, uint32_t thread)
+{
+    (void)ctx, (void)item;
+    if (thread != 0) {
+        atomic_store(&helped, 1);
+        return;
+    }
+    for (int ms = 0; ms < 10000 && !atomic_load(&helped); ms++)
+        nanosleep(&(struct timespec){0, 1000000}, NULL);
+}
+
+static void test_workers_wake(void)
+{
+    static const uint32_t counts[] = {2, 3, 8};
+    ph_msg msg;
+    for (size_t c = 0; c < 3; c++) {
+        pool_t *p = pool_create(counts[c], &msg);
+        CHECKF(p, "%s", msg.text);
+        for (int round = 0; p && round < 300; round++) {
+            long ns = POOL_SPIN_NS + (round % 7 - 3) * 10000;
+            nanosleep(&(struct timespec){0, ns}, NULL);
+            atomic_store(&helped, 0);
+            pool_run(p, wait_for_help, NULL, 2);
+            if (!atomic_load(&helped)) {
+                CHECKF(0, "%u threads, job %d: no worker woke in 10 s", counts[c], round);
+                break;
+            }
+        }
+        pool_destroy(p);
+    }
+}
+
 /* stat_field reads field `k` (1-based, as in proc(5)) of /proc/self/task/TID/stat into
  * *v; false when the task is gone. Fields are counted after the command's parentheses,
  * since the command may hold spaces. */
@@ -394,6 +432,7 @@ int main(int argc, char **argv)
 {
     static const tcase cases[] = {
         {"pool_items_once", test_pool_items_once},
+        {"workers_wake", test_workers_wake},
         {"serial_same_bits", test_serial_same_bits},
         {"strips_same_bits", test_strips_same_bits},
         {"scheduler_in_state", test_scheduler_in_state},
