@@ -7,7 +7,8 @@
  * boundaries, particles at the lattice's edge, and a lattice past the cache threshold
  * (the prefetching variants). The strips scheduler must also keep the lattice
  * consistent: one particle per occupied cell, no particle on a wall. And the pool's
- * workers give way to the daemon's other threads (workers_give_way).
+ * workers wake for a job after they fell asleep (workers_wake) and give way to the
+ * daemon's other threads (workers_give_way).
  */
 #define _GNU_SOURCE /* SCHED_IDLE */
 #include "pool.h"
@@ -342,7 +343,8 @@ static bool stat_field(const char *tid, int k, long *v)
         return false;
     at += 2; /* field 3 */
     for (int i = 3; i < k && at; i++)
-        at = strchr(at, ' ') ? strchr(at, ' ') + 1 : NULL;
+        if ((at = strchr(at, ' ')))
+            at++;
     return at && sscanf(at, "%ld", v) == 1;
 }
 
