@@ -445,12 +445,13 @@ static void on_blobs(const char *ch, const void *msg, void *u)
 /* open_lcm starts LCM on url for watch and discover, saying why when it cannot. */
 static lcm_t *open_lcm(const char *url)
 {
-    lcm_t *lcm = lcm_create(url);
+    ph_msg msg;
+    lcm_t *lcm = phc_lcm_open(url, &msg);
     if (!lcm)
         fprintf(stderr,
-                "physarum-ctl: LCM could not start on %s (a multicast route is "
-                "needed: run it through clients/physarum-netns)\n",
-                url);
+                "physarum-ctl: %s (a multicast route is needed: run it through "
+                "clients/physarum-netns)\n",
+                msg.text);
     return lcm;
 }
 

@@ -456,12 +456,11 @@ static void progress(const snap *s, double waited)
 
 static int read_live(snap *s)
 {
-    lcm_t *lcm = lcm_create(s->url);
+    ph_msg msg;
+    lcm_t *lcm = phc_lcm_open(s->url, &msg);
     if (!lcm) {
-        fprintf(stderr,
-                "physarum-snap: LCM could not start on %s (run through "
-                "clients/physarum-netns)\n",
-                s->url);
+        fprintf(stderr, "physarum-snap: %s (run through clients/physarum-netns)\n",
+                msg.text);
         return 3;
     }
     char re[96];

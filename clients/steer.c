@@ -825,12 +825,13 @@ static bool budget_spent(controller *c, const options *o)
 
 static int run_live(controller *c, const options *o)
 {
-    lcm_t *lcm = lcm_create(o->lcm_url);
+    ph_msg msg;
+    lcm_t *lcm = phc_lcm_open(o->lcm_url, &msg);
     if (!lcm) {
         fprintf(stderr,
-                "physarum-steer: LCM could not start on %s (run through "
-                "clients/physarum-netns, or use --lockstep)\n",
-                o->lcm_url);
+                "physarum-steer: %s (run through clients/physarum-netns, or use "
+                "--lockstep)\n",
+                msg.text);
         return DAEMON;
     }
     char ch[80];

@@ -37,7 +37,7 @@ if(TARGET spy_render_test)
 endif()
 
 add_executable(lcm_tap integration/lcm_tap.c)
-target_link_libraries(lcm_tap PRIVATE physarum_msgs)
+target_link_libraries(lcm_tap PRIVATE phc)
 
 # netns_run.sh itself: the command's exit status comes back, and what it started in the
 # background is gone after it (its PID namespace), so a failed test leaves no daemon.

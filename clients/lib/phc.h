@@ -194,6 +194,14 @@ ph_err phc_lcm_check(phc_type t, const void *data, size_t len, ph_msg *msg);
 ph_err phc_lcm_decode(phc_type t, const void *data, size_t len, void *out, ph_msg *msg);
 void phc_lcm_release(phc_type t, void *out);
 
+/* phc_lcm_open is lcm_create(url) for a receiver: on udpm it also puts a kernel filter on
+ * liblcm's receive socket that drops the datagrams liblcm 1.3.1 mishandles (fragment
+ * offsets that wrap, short fragments, channel names that do not end in the datagram)
+ * and fragmented messages larger than PHC_LCM_MAX_BYTES (phc_udpm.c). NULL, with msg
+ * saying why, if LCM does not start or the socket cannot be guarded. Call it before the
+ * first subscription. */
+lcm_t *phc_lcm_open(const char *url, ph_msg *msg);
+
 /* phc_lcm_type_name is "blobs_t" for PHC_BLOBS, and so on. */
 const char *phc_lcm_type_name(phc_type t);
 

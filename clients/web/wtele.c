@@ -124,11 +124,12 @@ bool wtele_start(web *w)
                  {"STIMULI", PHC_STIMULI, on_stimuli},
                  {"STATUS", PHC_STATUS, on_status},
                  {"EVENTS", PHC_EVENT, on_event}};
-    if (!(w->lcm = lcm_create(w->lcm_url))) {
+    ph_msg msg;
+    if (!(w->lcm = phc_lcm_open(w->lcm_url, &msg))) {
         fprintf(stderr,
-                "physarum-web: LCM could not start on %s (a multicast route is needed: run it "
-                "through clients/physarum-netns)\n",
-                w->lcm_url);
+                "physarum-web: %s (a multicast route is needed: run it through "
+                "clients/physarum-netns)\n",
+                msg.text);
         return false;
     }
     for (int i = 0; i < 5; i++) {

@@ -6,6 +6,7 @@
  * Only for our own messages on a private network: the generated decoders trust their
  * length fields.
  */
+#include "phc.h"
 #include "physarum_blobs_t.h"
 #include "physarum_event_t.h"
 #include "physarum_flux_frame_t.h"
@@ -126,9 +127,10 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: lcm_tap URL PREFIX SECONDS\n");
         return 2;
     }
-    lcm_t *lcm = lcm_create(argv[1]);
+    ph_msg msg;
+    lcm_t *lcm = phc_lcm_open(argv[1], &msg);
     if (!lcm) {
-        fprintf(stderr, "lcm_tap: cannot start LCM on %s\n", argv[1]);
+        fprintf(stderr, "lcm_tap: %s\n", msg.text);
         return 1;
     }
     char ch[80];

@@ -2,7 +2,8 @@
 
 Only the library's own calls: lcm_create, lcm_subscribe with a C callback, lcm_handle_timeout,
 lcm_get_fileno, lcm_subscription_set_queue_capacity, lcm_unsubscribe, lcm_publish and
-lcm_destroy. No datagram is read or reassembled here: liblcm does that. A handler gets the
+lcm_destroy. No datagram is read or reassembled here: liblcm does that, behind a kernel
+filter on its receive socket that drops what liblcm 1.3.1 mishandles (guard.py). A handler gets the
 channel, a copy of the message's bytes and the receive time; what the bytes say is checked
 elsewhere (check.py) before anything decodes them.
 
@@ -10,6 +11,8 @@ An Lcm is used by one thread at a time (liblcm's lcm_t is not guarded).
 """
 import ctypes
 import ctypes.util
+
+from . import guard
 
 LIBRARY = "liblcm.so.1"
 DEFAULT_URL = "udpm://239.255.76.67:7667?ttl=0"
@@ -74,6 +77,12 @@ class Lcm:
             raise OSError(f"LCM could not start on {url} (udpm needs a multicast route: "
                           "run inside clients/physarum-netns, README \"Telemetry needs a "
                           "multicast route\")")
+        port = guard.url_port(url)
+        if port is not None and (self._lib.lcm_get_fileno(self._lcm) < 0
+                                 or guard.attach(port) < 1):
+            self._lib.lcm_destroy(self._lcm)
+            self._lcm = None
+            raise OSError(f"could not guard LCM's receive socket on {url} (guard.py)")
         self._subs = []
         self.handler_errors = 0  # exceptions handlers raised (they cannot cross liblcm)
         self._interrupt = None   # a Ctrl-C inside a handler, raised when liblcm returns
