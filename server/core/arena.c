@@ -1,5 +1,6 @@
 /* arena.c - wall/free/start layout, from a size or from an image. */
 #include "arena.h"
+#include "hash.h"
 
 #include <stdlib.h>
 #include <string.h>
@@ -128,4 +129,10 @@ arena_t *arena_from_cells(int w, int h, const uint8_t *cells, ph_msg *msg)
         a->cell[i] = cells[i];
     }
     return a;
+}
+
+uint64_t arena_digest(const arena_t *a)
+{
+    uint64_t h = hash_u64(hash_u64(HASH_INIT, (uint64_t)arena_width(a)), (uint64_t)arena_height(a));
+    return hash_bytes(h, arena_cells(a), (size_t)arena_width(a) * (size_t)arena_height(a));
 }

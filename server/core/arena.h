@@ -35,6 +35,10 @@ arena_t *arena_load(const char *path, ph_msg *msg);
 /* arena_copy returns an independent copy of a (NULL on allocation failure). */
 arena_t *arena_copy(const arena_t *a);
 
+/* arena_digest fingerprints a's size and every cell: equal for the same lattice, whatever
+ * image file it came from. */
+uint64_t arena_digest(const arena_t *a);
+
 /* arena_destroy frees a; harmless on NULL. */
 void arena_destroy(arena_t *a);
 

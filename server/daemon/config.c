@@ -396,9 +396,17 @@ static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
             return bad(c, PH_ETYPE, "arena.image", "must be a file path");
         if (!resolve(dir, img->valuestring, cfg->arena_image, sizeof cfg->arena_image))
             return bad(c, PH_ERANGE, "arena.image", "path too long");
-        ph_msg m; /* read at every reset; checked now so that a bad one is named now */
+        /* Read at every reset, and decoded now too: a bad one is named now, and its lattice
+         * is part of the config's hash, so that a journal or snapshot made on other walls
+         * is not taken for this config's (README "Persistence"). */
+        ph_msg m;
         if (file_check(cfg->arena_image, "arena image", IMAGE_MAX_FILE, &m))
             return bad(c, PH_EIO, "arena.image", "%s", m.text);
+        arena_t *a = arena_load(cfg->arena_image, &m);
+        if (!a)
+            return bad(c, PH_EFORMAT, "arena.image", "%s: %s", cfg->arena_image, m.text);
+        cfg->arena_digest = arena_digest(a);
+        arena_destroy(a);
         return PH_OK;
     }
     const cJSON *dims[2] = {w, h};
@@ -915,6 +923,8 @@ cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *d
         return NULL;
     }
     cfg->hash = hash_bytes(HASH_INIT, text, len);
+    if (cfg->arena_image[0])
+        cfg->hash = hash_u64(cfg->hash, cfg->arena_digest);
     return cfg;
 }
 

@@ -140,7 +140,8 @@ typedef struct {
     uint32_t max_saved;            /* named snapshots (save) at most. Default 64. */
     double save_interval_s;        /* save and load, which write or read the whole world on
                                     * the loop, at most once in this long. Default 1. */
-    uint64_t hash; /* of the config text */
+    uint64_t arena_digest; /* the arena image's lattice (arena_digest), read at load */
+    uint64_t hash; /* of the config text, and of the arena image's lattice */
 } cfg_t;
 
 /* cfg_default_text returns the embedded default configuration (JSON). */

@@ -187,7 +187,8 @@ static uint64_t stimulus_cells(const cfg_t *cfg, int w, int h)
 
 /* build makes a model and its tracker from the config; the arena image is read again, so
  * one that has become unreadable since (gone, a FIFO, too large) is an io_error naming
- * it. */
+ * it, and so is one whose walls have changed: the journal records a reset as a reset,
+ * and replayed on other walls it would lead to another state. */
 static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, ph_msg *msg)
 {
     const char *image = cfg->arena_image;
@@ -197,6 +198,13 @@ static ph_err build(const cfg_t *cfg, pool_t *pool, uint64_t seed, model *out, p
     arena_t *a = image[0] ? arena_load(image, msg) : arena_box(cfg->arena_w, cfg->arena_h, msg);
     if (!a) /* the config's arena was valid at start: now its image is not, or no memory */
         return image[0] ? PH_EFORMAT : PH_ENOMEM;
+    if (image[0] && arena_digest(a) != cfg->arena_digest) {
+        arena_destroy(a);
+        return ph_fail(msg, PH_EIO,
+                       "arena image %s has changed since the config was loaded: put the "
+                       "original back, or restart the daemon to use the new one",
+                       image);
+    }
     sim_t *s = sim_create(a, &cfg->params, seed, msg); /* the config validated all else */
     arena_destroy(a);
     blob_tracker *t = NULL;

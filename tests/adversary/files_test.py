@@ -203,7 +203,9 @@ class AtStartUp(unittest.TestCase):
 
 class AtRunTime(unittest.TestCase):
     """The arena image replaced while the daemon runs: `reset` is refused with io_error
-    naming it, at once, while another client is served and the state stays as it was."""
+    naming it, at once, while another client is served and the state stays as it was;
+    also when it is a valid image of other walls, which a journaled reset would replay on
+    (the walls are in the config's hash, so a restart on them is another config)."""
 
     @classmethod
     def setUpClass(cls):
@@ -236,10 +238,15 @@ class AtRunTime(unittest.TestCase):
         elif kind == "oversize":
             with open(self.image, "w") as f:
                 f.truncate(IMAGE_MAX + 1)
+        elif kind == "walls":  # a valid image of other walls: a wall row across the middle
+            rows = ARENA.split("\n")
+            rows[3 + 16] = " ".join(["0"] * 32)
+            with open(self.image, "w") as f:
+                f.write("\n".join(rows))
 
     def test_reset_refused_while_others_are_served(self):
         self.assertTrue(self.d.call(cmd="step", n=5)["ok"])
-        for kind in ["fifo", "symlink_zero", "directory", "oversize", "gone"]:
+        for kind in ["fifo", "symlink_zero", "directory", "oversize", "gone", "walls"]:
             with self.subTest(kind=kind):
                 before = self.d.call(cmd="status", hash=True)
                 self.hostile(kind)

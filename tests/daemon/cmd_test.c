@@ -944,11 +944,12 @@ static const cmd_case cases[] = {
      .hook = remove_image,
      .req = "{'cmd': 'reset', 'seed': 5}",
      .refused = "io_error"},
-    /* the image shrank under the setup: the setup's own error, and the seed stays 1 */
+    /* the image shrank: other walls than the config's (whose lattice is in its hash), so
+     * refused before anything is built, and the seed stays 1 */
     {.config = image_config,
      .hook = shrink_image,
      .req = "{'cmd': 'reset', 'seed': 5}",
-     .refused = "out_of_range",
+     .refused = "io_error",
      .then = "[[{'cmd': 'status'}, {'seed': 1}]]"},
     {.req = "{'cmd': 'reset', 'seed': -1}", .refused = "out_of_range seed"},
     /* -- status, blobs -- */
