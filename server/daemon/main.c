@@ -342,7 +342,16 @@ static long poll_timeout(physd *d, const schedule *sc, double t)
         return 0;
     if (!waits && running && world_rate(w) <= 0)
         return 0;
-    double until = fmin(sc->next_status, sc->next_frame) - t;
+    /* Only what will happen counts: without telemetry, or with frame_hz 0, the times of
+     * the next status or frame are never advanced, and waiting for a past one would
+     * poll without sleeping for good (one `telemetry frame_hz 0` made an idle daemon
+     * spin a core). */
+    double until = 1.0; /* nothing due: the cap below bounds the wait */
+    if (d->tele) {
+        until = sc->next_status - t;
+        if (d->cfg->live.frame_hz > 0)
+            until = fmin(until, sc->next_frame - t);
+    }
     if (running && !waits)
         until = fmin(until, sc->next_step - t);
     if (waits)

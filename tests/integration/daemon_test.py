@@ -597,6 +597,31 @@ class Lifecycle(unittest.TestCase):
         tap.wait_for("STATUS")
         tap.stop()
 
+    def test_idle_daemon_sleeps(self):
+        """Idle, the daemon waits in poll: with telemetry off, and after `telemetry
+        frame_hz 0`, it spun a core (2.9 s of CPU in 3 s), waiting for a frame or status
+        time that never came."""
+        tick = os.sysconf("SC_CLK_TCK")
+
+        def cpu_s(pid):
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / tick  # utime, stime
+
+        for args, req in ((["--no-telemetry"], None), ([], {"cmd": "telemetry", "frame_hz": 0})):
+            with self.subTest(args=args, req=req):
+                d = Daemon({"run": {"mode": "paused"}}, args=args)
+                try:
+                    if req:
+                        self.assertTrue(d.call(**req)["ok"])
+                    time.sleep(0.5)
+                    before = cpu_s(d.proc.pid)
+                    time.sleep(2.0)
+                    used = cpu_s(d.proc.pid) - before
+                    self.assertLess(used, 0.3, f"{used:.2f} s of CPU in 2 s idle")
+                finally:
+                    d.stop()
+
     def test_port_in_use_is_named(self):
         d = Daemon(LOCKSTEP)
         try:
