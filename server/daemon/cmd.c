@@ -812,11 +812,16 @@ static ph_err h_step(call *c)
 
 static const command *find_command(const char *name);
 
-/* Commands that cannot ride in a barrier_step: run control and the barrier itself would
- * change the round they are part of, and a frame would make the reply unbounded. */
+/* Commands that cannot ride in a barrier_step: run control, load (it replaces the world
+ * and answers every waiting member: run from inside the round it ended, it left the
+ * barrier starting a member whose request was gone, SIGSEGV) and the barrier itself would
+ * change the round they are part of; the queries whose replies grow with the world
+ * (frame, list, blobs, snapshots) would make one request's reply 64 times theirs (64
+ * lists of 1,024 polygons: 78 MB). */
 static const char *const unbatched[] = {
     "step",         "reset",         "pause",        "resume", "lockstep", "rate",
-    "barrier_join", "barrier_leave", "barrier_step", "frame",  NULL};
+    "barrier_join", "barrier_leave", "barrier_step", "load",   "frame",    "list",
+    "blobs",        "snapshots",     NULL};
 
 static void pack_members(call *c)
 {

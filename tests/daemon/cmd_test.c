@@ -880,6 +880,14 @@ static const cmd_case cases[] = {
     {.before = "[{'cmd': 'barrier_join'}]",
      .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'nonsense'}]}",
      .refused = "unknown_name commands"},
+    /* load ends the round it would run in; list's reply grows with the stimuli */
+    {.config = persist_config,
+     .before = "[{'cmd': 'save', 'name': 's'}, {'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'load', 'name': 's'}]}",
+     .refused = "invalid_argument commands"},
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'status'}, {'cmd': 'list'}]}",
+     .refused = "invalid_argument commands"},
     /* -- snapshots (persist_config has a data directory, BASE none) -- */
     {.config = persist_config,
      .before = "[{'cmd': 'step', 'n': 2}]",
