@@ -283,12 +283,53 @@ static size_t utf8_seq(const unsigned char *b, size_t n)
     return overlong || bad ? 0 : len;
 }
 
-/* name_printable: printable ASCII without spaces, or printable UTF-8. */
+/* A name is shown in lists, events and logs, where it must look like no other: code
+ * points that print as nothing or as space, or reorder the text around them, would let
+ * "ctl\u200b-host" pass for "ctl-host". Ranges of spaces (Zs), format characters (Cf),
+ * separators (Zl, Zp), variation selectors, private use and noncharacters. */
+static const uint32_t unseen[][2] = {
+    {0x00a0, 0x00a0},   {0x00ad, 0x00ad},   {0x034f, 0x034f},   {0x0600, 0x0605},
+    {0x061c, 0x061c},   {0x06dd, 0x06dd},   {0x070f, 0x070f},   {0x115f, 0x1160},
+    {0x1680, 0x1680},   {0x17b4, 0x17b5},   {0x180b, 0x180f},   {0x2000, 0x200f},
+    {0x2028, 0x202f},   {0x205f, 0x206f},   {0x3000, 0x3000},   {0x3164, 0x3164},
+    {0xe000, 0xf8ff},   {0xfdd0, 0xfdef},   {0xfe00, 0xfe0f},   {0xfeff, 0xfeff},
+    {0xffa0, 0xffa0},   {0xfff0, 0xfffb},   {0x110bd, 0x110bd}, {0x1d173, 0x1d17a},
+    {0xe0000, 0xe0fff}, {0xf0000, 0x10ffff}};
+/* Combining marks (the main blocks): they join the character before them, so a name may
+ * not begin with one. */
+static const uint32_t combining[][2] = {
+    {0x0300, 0x036f}, {0x1ab0, 0x1aff}, {0x1dc0, 0x1dff}, {0x20d0, 0x20ff}, {0xfe20, 0xfe2f}};
+
+static bool in_ranges(uint32_t cp, const uint32_t (*r)[2], size_t n)
+{
+    for (size_t i = 0; i < n; i++)
+        if (cp >= r[i][0] && cp <= r[i][1])
+            return true;
+    return false;
+}
+
+/* code_point decodes the sequence of len bytes utf8_seq accepted. */
+static uint32_t code_point(const unsigned char *b, size_t len)
+{
+    uint32_t cp = len == 1 ? b[0] : b[0] & (0x7f >> len);
+    for (size_t i = 1; i < len; i++)
+        cp = cp << 6 | (b[i] & 0x3f);
+    return cp;
+}
+
+/* name_printable: printable ASCII without spaces, or printable UTF-8 of visible
+ * characters (none of `unseen`, and no combining mark first); noncharacters U+nFFFE and
+ * U+nFFFF too. */
 static bool name_printable(const unsigned char *b, size_t n)
 {
     for (size_t i = 0, k; i < n; i += k) {
         k = b[i] > 32 && b[i] < 127 ? 1 : utf8_seq(b + i, n - i);
         if (!k)
+            return false;
+        uint32_t cp = code_point(b + i, k);
+        if (k > 1 && (in_ranges(cp, unseen, sizeof unseen / sizeof *unseen) ||
+                      (cp & 0xfffe) == 0xfffe ||
+                      (i == 0 && in_ranges(cp, combining, sizeof combining / sizeof *combining))))
             return false;
     }
     return n > 0;

@@ -90,6 +90,25 @@ class Names(unittest.TestCase):
         self.assertEqual(owners[3], "c-" + b"c-01".hex())
         self.d.call(cmd="clear")
 
+    def test_invisible_characters_give_hex_names(self):
+        """A name must look like no other: one with characters that print as nothing or
+        as space, or reorder the text, is given in hex, as unprintable ones are."""
+        ctx = zmq.Context()
+        hidden = ["ctl\u200b-host", "a\u202eb", "a\u00a0b", "\u2028", "x\ufeff", "\U000e0041",
+                  "\u0301x", "a\ufe0fb", "a\U0010fffdb", "a\ufffeb"]
+        kept = ["ameba-\u00e9", "\u65e5\u672c", "e\u0301", "\U0001f9a0"]  # accents after a letter
+        for name in hidden + kept:
+            with self.subTest(name=ascii(name)):
+                s = raw_client(self.d.endpoint, name.encode(), ctx)
+                r = call(s, cmd="attract", x=10, y=10)
+                self.assertTrue(r["ok"], r)
+                owner = [x["owner"] for x in call(s, cmd="list")["stimuli"]
+                         if x["stimulus"] == r["stimulus"]][0]
+                s.close()
+                want = name if name in kept else "c-" + name.encode().hex()
+                self.assertEqual(owner, want)
+        self.d.call(cmd="clear")
+
     def test_instance_in_every_reply_and_status(self):
         st = self.d.call(cmd="status")
         self.assertRegex(st["instance"], "^[0-9a-f]{16}$")
