@@ -277,6 +277,27 @@ static void test_escape_keeps_terminal_sequences_out(void)
     CHECK(!strcmp(phc_escape("\x1b\x1b", out, 6), "\\x1b")); /* never half an escape */
 }
 
+/* JSON output (ctl discover, replies): C0, C1 in both encodings and bytes that are not
+ * UTF-8 come out as \u escapes; valid UTF-8 is kept. */
+static void test_json_strings_keep_terminal_sequences_out(void)
+{
+    static const struct {
+        const char *in, *out;
+    } cases[] = {{"\x1b]0;x", "\"\\u001b]0;x\""},
+                 {"a\xc2\x9b" "31m", "\"a\\u009b31m\""},
+                 {"a\x9b" "31m", "\"a\\u009b31m\""},
+                 {"\xc2\x9d\xff\xc3", "\"\\u009d\\u00ff\\u00c3\""},
+                 {"caf\xc3\xa9 \"q\" \\", "\"caf\xc3\xa9 \\\"q\\\" \\\\\""},
+                 {"\xe6\x97\xa5\x7f", "\"\xe6\x97\xa5\\u007f\""}};
+    for (size_t i = 0; i < sizeof cases / sizeof *cases; i++) {
+        char buf[128] = "";
+        FILE *f = fmemopen(buf, sizeof buf - 1, "w");
+        phc_print_json_str(f, cases[i].in);
+        fclose(f);
+        CHECKF(!strcmp(buf, cases[i].out), "case %zu: %s, expected %s", i, buf, cases[i].out);
+    }
+}
+
 static void test_closest_suggests_what_was_meant(void)
 {
     static const char *const names[] = {"SA", "RA", "SO", "pID", "pCD", "oscillatory", "status"};
@@ -321,6 +342,7 @@ int main(int argc, char **argv)
         {"a_public_key_is_not_a_secret", test_a_public_key_is_not_a_secret},
         {"replies_are_one_map", test_replies_are_one_map},
         {"escape_keeps_terminal_sequences_out", test_escape_keeps_terminal_sequences_out},
+        {"json_strings_keep_terminal_sequences_out", test_json_strings_keep_terminal_sequences_out},
         {"closest_suggests_what_was_meant", test_closest_suggests_what_was_meant},
         {NULL, NULL}};
     return tcase_main(cases, argc, argv);
