@@ -98,6 +98,30 @@ public class SpyRenderTest {
         b.blobs = new blob_t[] {blob(3, 40.5, 60.2, 30, 50, 52, 71), blob(9, 150.0, 120.7, 141, 110, 160, 131)};
         check(BlobsView.extent(b) == 200, "blobs extent rounds up to 200 cells");
         checkBlobs(b, 0, "constructed blobs");
+        untrusted();
+    }
+
+    /** Forged messages (anyone on the group can publish) are refused before drawing: a
+     *  66-byte frame claiming 30000 x 30000 pixels and a blob box 30000 cells out each
+     *  made the views allocate over 3 GB. */
+    static void untrusted() {
+        flux_frame_t f = peak(7, 5, 0, 4);
+        check(FluxView.untrusted(f) == null, "a well-formed frame is trusted");
+        f.width = f.height = 30000;
+        f.size = 0;
+        f.data = new byte[0];
+        check(FluxView.untrusted(f) != null, "a 30000 x 30000 frame of no pixels is refused");
+        f = peak(7, 5, 0, 4);
+        f.size = 34;
+        check(FluxView.untrusted(f) != null, "a frame whose size is not width x height is refused");
+        blobs_t b = new blobs_t();
+        b.nblobs = 1;
+        b.blobs = new blob_t[] {blob(3, 40.5, 60.2, 30, 50, 52, 71)};
+        check(BlobsView.untrusted(b) == null, "well-formed blobs are trusted");
+        b.blobs[0].x1 = b.blobs[0].y1 = 30000;
+        check(BlobsView.untrusted(b) != null, "a blob box 30000 cells out is refused");
+        b.blobs = new blob_t[] {blob(3, Double.NaN, 60.2, 30, 50, 52, 71)};
+        check(BlobsView.untrusted(b) != null, "a NaN centroid is refused");
     }
 
     /** The last FLUX and BLOBS messages of a recorded run. */

@@ -21,6 +21,9 @@ public class BlobsSpyPlugin implements SpyPlugin {
             @Override public void actionPerformed(ActionEvent e) {
                 LiveView.open(desk, cd, "Blobs", (o, size) -> {
                     blobs_t b = (blobs_t)o;
+                    String why = BlobsView.untrusted(b);
+                    if (why != null)
+                        return LiveView.notice("ignored " + why + ": not the daemon's");
                     int cells = BlobsView.extent(b);
                     int zoom = Math.max(1, Math.min(size.width, size.height - BlobsView.CAPTION) / cells);
                     return BlobsView.render(b, cells, zoom);

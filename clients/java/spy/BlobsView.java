@@ -27,6 +27,23 @@ public final class BlobsView {
         return PALETTE[Math.floorMod(id, PALETTE.length)];
     }
 
+    /** untrusted returns why b cannot be the daemon's (msgs/PROTOCOL.md "Trust": boxes and
+     *  centroids on a lattice of at most FluxView.LATTICE_MAX), or null: the view's size
+     *  follows the farthest box, and a forged one 30000 cells out cost 3.6 GB. */
+    public static String untrusted(blobs_t b) {
+        if (b.nblobs < 0 || b.blobs == null || b.blobs.length != b.nblobs)
+            return "a blob count that is not its list's";
+        for (blob_t bl : b.blobs) {
+            boolean box = 0 <= bl.x0 && bl.x0 <= bl.x1 && bl.x1 < FluxView.LATTICE_MAX
+                          && 0 <= bl.y0 && bl.y0 <= bl.y1 && bl.y1 < FluxView.LATTICE_MAX;
+            boolean centre = bl.cx >= 0 && bl.cx < FluxView.LATTICE_MAX && bl.cy >= 0
+                             && bl.cy < FluxView.LATTICE_MAX; // false for NaN too
+            if (!box || !centre)
+                return "blob " + bl.id + " off any lattice";
+        }
+        return null;
+    }
+
     /** extent returns the side, cells, of the square drawn: blobs_t does not carry the
      *  lattice size, so the farthest bounding box, rounded up to 50 cells (at least 50). */
     public static int extent(blobs_t b) {

@@ -22,6 +22,9 @@ public class FluxSpyPlugin implements SpyPlugin {
             @Override public void actionPerformed(ActionEvent e) {
                 LiveView.open(desk, cd, "Flux", (o, size) -> {
                     flux_frame_t f = (flux_frame_t)o;
+                    String why = FluxView.untrusted(f);
+                    if (why != null)
+                        return LiveView.notice("ignored " + why + ": not the daemon's");
                     return FluxView.render(f, FluxView.zoomFor(f, size.width, size.height));
                 });
             }

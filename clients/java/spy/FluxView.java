@@ -19,7 +19,24 @@ public final class FluxView {
     /** The narrowest image, so the legend's text always fits. */
     public static final int MIN_WIDTH = 260;
 
+    /** The largest lattice side (README "Arena images"), hence frame side. */
+    public static final int LATTICE_MAX = 4096;
+
     private FluxView() {}
+
+    /** untrusted returns why f cannot be the daemon's (msgs/PROTOCOL.md "Trust": a frame's
+     *  size is width * height, its sides on a lattice, downsample in [1, 64]), or null.
+     *  Anyone on the group can publish: a 66-byte frame claiming 30000 x 30000 made the
+     *  view allocate 3.4 GB. */
+    public static String untrusted(flux_frame_t f) {
+        if (f.width < 1 || f.height < 1 || f.width > LATTICE_MAX || f.height > LATTICE_MAX)
+            return "a frame of " + f.width + " x " + f.height + " pixels";
+        if (f.size != f.width * f.height || f.data == null || f.data.length != f.size)
+            return "a frame whose size is not width x height";
+        if (f.downsample < 1 || f.downsample > 64)
+            return "a frame downsampled " + f.downsample + " times";
+        return null;
+    }
 
     /** zoomFor returns the largest whole zoom (>= 1) that fits the frame and its legend in
      *  w x h pixels. */

@@ -49,6 +49,18 @@ final class LiveView extends JPanel {
         });
     }
 
+    /** notice is a one-line image in place of a message the view will not draw. */
+    static BufferedImage notice(String text) {
+        BufferedImage img = new BufferedImage(480, 30, BufferedImage.TYPE_INT_RGB);
+        java.awt.Graphics2D g = img.createGraphics();
+        g.setColor(java.awt.Color.WHITE);
+        g.fillRect(0, 0, img.getWidth(), img.getHeight());
+        g.setColor(java.awt.Color.BLACK);
+        g.drawString(text, 10, 20);
+        g.dispose();
+        return img;
+    }
+
     /** Redraws when a new message arrived or the panel was resized. */
     private void refresh() {
         Object o = cd.last;
