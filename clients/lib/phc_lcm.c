@@ -297,6 +297,15 @@ static ph_err frame_consistent(const void *msg, ph_msg *m)
     if ((f->kind != 0 && f->kind != 1) || f->downsample < 1 || f->downsample > 64 ||
         !isfinite(f->scale))
         return ph_fail(m, PH_EFORMAT, "flux_frame_t: kind, downsample or scale out of range");
+    /* The crop is a piece of a lattice, and the pixels are it downsampled (frame.c rounds
+     * up): a receiver lays the frame over the lattice by it, and physarum-web asks the
+     * daemon for walls of its geometry. */
+    int64_t x0 = f->crop_x0, y0 = f->crop_y0, cw = f->crop_width, chh = f->crop_height;
+    if (x0 < 0 || y0 < 0 || cw < 1 || chh < 1 || x0 + cw > PHC_LATTICE_MAX ||
+        y0 + chh > PHC_LATTICE_MAX || (cw + f->downsample - 1) / f->downsample != f->width ||
+        (chh + f->downsample - 1) / f->downsample != f->height)
+        return ph_fail(m, PH_EFORMAT, "flux_frame_t: a %d x %d crop at (%d, %d) is not its pixels",
+                       f->crop_width, f->crop_height, f->crop_x0, f->crop_y0);
     return PH_OK;
 }
 

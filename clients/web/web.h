@@ -71,6 +71,7 @@ typedef struct {
     wch_geom walls_geom;         /* of the walls image asked for or held */
     bool walls_wanted;           /* ask the daemon for the walls again */
     bool walls_asked;            /* a walls call is on its way */
+    double walls_at;             /* monotonic seconds of the last walls call */
     double tele_at;              /* monotonic seconds of the latest telemetry; 0: none */
     long refused_origin, refused_token, refused_full;
 } web;

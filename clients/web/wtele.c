@@ -172,9 +172,16 @@ void wtele_handle(web *w)
     }
 }
 
+/* What makes the walls wanted (a frame's geometry, a walls event) is anyone's telemetry:
+ * 1,765 forged frames of alternating crops in 5 s had the bridge ask the daemon for
+ * 1,713 walls frames. At most one call a WALLS_GAP_S, then; the once-a-second tick
+ * asks for what is still wanted. */
+#define WALLS_GAP_S 1.0
+
 void wtele_tick(web *w)
 {
-    if (!w->walls_wanted || w->walls_asked || !w->have_geom)
+    if (!w->walls_wanted || w->walls_asked || !w->have_geom ||
+        (w->walls_at > 0 && web_now() - w->walls_at < WALLS_GAP_S))
         return;
     phc_req *r = phc_req_new("frame");
     if (!r)
@@ -188,7 +195,7 @@ void wtele_tick(web *w)
     phc_req_int(r, "downsample", g->ds);
     if (wsrv_own_call(w, WALLS_CALL, r)) {
         w->walls_asked = true, w->walls_wanted = false;
-        w->walls_geom = *g;
+        w->walls_geom = *g, w->walls_at = web_now();
     }
 }
 

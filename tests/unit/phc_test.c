@@ -171,6 +171,22 @@ static void test_daemon_invariants_are_kept(void)
     f.width = 3, f.downsample = 0;
     len = physarum_flux_frame_t_encode(buf, 0, sizeof buf, &f);
     CHECK(decode(PHC_FLUX_FRAME, buf, (size_t)len) == PH_EFORMAT);
+    /* the crop: on a lattice, and its pixels downsampled (physarum-web asks for walls of
+     * it); (x0, y0, crop w, crop h, verdict) */
+    static const struct {
+        int32_t x0, y0, w, h;
+        ph_err want;
+    } crops[] = {{10, 20, 6, 4, PH_OK},         {0, 0, 5, 3, PH_OK}, /* 3 x 2, rounded up */
+                 {-1, 0, 6, 4, PH_EFORMAT},     {0, 0, 7, 4, PH_EFORMAT},
+                 {4093, 0, 6, 4, PH_EFORMAT},   {0, 0, 0, 4, PH_EFORMAT},
+                 {0, INT32_MAX, 6, 4, PH_EFORMAT}};
+    f.downsample = 2;
+    for (size_t i = 0; i < sizeof crops / sizeof *crops; i++) {
+        f.crop_x0 = crops[i].x0, f.crop_y0 = crops[i].y0;
+        f.crop_width = crops[i].w, f.crop_height = crops[i].h;
+        len = physarum_flux_frame_t_encode(buf, 0, sizeof buf, &f);
+        CHECKF(decode(PHC_FLUX_FRAME, buf, (size_t)len) == crops[i].want, "crop %zu", i);
+    }
 }
 
 /* ---- keys ---------------------------------------------------------------------------- */

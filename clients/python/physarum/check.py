@@ -219,6 +219,11 @@ def _frame(f):
         raise _invariant("flux_frame_t", f"{f.width} x {f.height} pixels but {f.size} bytes")
     if f.kind not in (0, 1) or not 1 <= f.downsample <= 64 or not math.isfinite(f.scale):
         raise _invariant("flux_frame_t", "kind, downsample or scale out of range")
+    # The crop is a piece of a lattice, and the pixels are it downsampled (rounded up).
+    x0, y0, cw, ch, ds = f.crop_x0, f.crop_y0, f.crop_width, f.crop_height, f.downsample
+    if x0 < 0 or y0 < 0 or cw < 1 or ch < 1 or x0 + cw > LATTICE_MAX \
+            or y0 + ch > LATTICE_MAX or -(-cw // ds) != f.width or -(-ch // ds) != f.height:
+        raise _invariant("flux_frame_t", f"a {cw} x {ch} crop at ({x0}, {y0}) is not its pixels")
 
 
 def _on_lattice(v):
