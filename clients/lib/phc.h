@@ -180,6 +180,7 @@ typedef union {
 /* The largest lattice side (README "Arena images"): bounds centroids and frames. */
 #define PHC_LATTICE_MAX 4096
 #define PHC_MAX_VERTICES 64 /* polygon vertices the daemon sends at most (SHAPE_MAX_VERTICES) */
+#define PHC_MAX_ABSORBED 8  /* ids a blob lists as absorbed at most (BLOB_MAX_ABSORBED) */
 
 /* phc_lcm_check walks data[0..len) as an encoded message of type t without allocating:
  * the fingerprint, then every field; each count must be >= 0 and the bytes left must

@@ -322,6 +322,11 @@ static ph_err blob_consistent(const void *msg, ph_msg *m)
     if (b->id < 1 || b->parent < 0 || b->count < 1 || b->area < 1)
         return ph_fail(m, PH_EFORMAT, "blob %d: parent %d, count %d, area %d", b->id, b->parent,
                        b->count, b->area);
+    /* The daemon lists at most PHC_MAX_ABSORBED: one forged blob absorbing 16 M ids (64 MB)
+     * cost physarum-web 8 s and 1.4 GB to turn into JSON. */
+    if (b->nabsorbed > PHC_MAX_ABSORBED)
+        return ph_fail(m, PH_EFORMAT, "blob %d: %d absorbed ids, more than %d", b->id,
+                       b->nabsorbed, PHC_MAX_ABSORBED);
     return PH_OK;
 }
 

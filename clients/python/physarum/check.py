@@ -105,6 +105,9 @@ def _compile(name):
 
 
 _STEPS = {name: _compile(name) for name in LAYOUTS}
+# Arrays the daemon bounds, checked before decoding: one forged blob absorbing 16 M ids
+# would decode into 16 M Python ints (BLOB_MAX_ABSORBED; phc.h PHC_MAX_ABSORBED).
+_MAX_COUNT = {("blob_t", "absorbed"): 8}
 
 
 def _min_size(name):
@@ -153,6 +156,9 @@ def _walk(t, data, pos, n):
             # Before any loop: a claim of 2^31 elements is refused by arithmetic alone.
             if c > (n - pos) // least:
                 raise _bad(t, field, pos, n, "count", "count larger than the bytes left can hold")
+            if c > _MAX_COUNT.get((t, field), c):
+                raise _bad(t, field, pos, n, "invariant",
+                           f"{c} elements, more than the daemon sends ({_MAX_COUNT[(t, field)]})")
             if kind == _ARRAY:
                 pos += c * least
             else:

@@ -9,8 +9,9 @@ decoded with the lcm-gen classes (check.py).
 Messages are handled when the caller asks (handle, spin, get, messages, wait_for) or, after
 start(), by a thread of the Telemetry's own. A datagram that fails its checks is skipped
 and counted in stats (by channel and reason), never raised: telemetry is anyone's to send
-(msgs/PROTOCOL.md "Trust"). What is held is bounded: a queue of `queue` messages (the
-oldest dropped first, counted) and one latest message per channel.
+(msgs/PROTOCOL.md "Trust"). What is held is bounded: a queue of at most `queue` messages
+and `queue_bytes` bytes of them as they came on the wire (the oldest dropped first,
+counted), and one latest message per channel.
 """
 import collections
 import re
@@ -39,9 +40,11 @@ class Message(collections.namedtuple("Message", "kind channel msg recv_utime siz
 
 class Telemetry:
     def __init__(self, lcm_url=DEFAULT_URL, prefix="PHYSARUM_", channels=tuple(CHANNELS),
-                 queue=1000, lcm_queue=None):
+                 queue=1000, lcm_queue=None, queue_bytes=32 << 20):
         """Subscribes to prefix + each of channels (FLUX, BLOBS, STIMULI, STATUS, EVENTS).
-        queue: messages held for get()/messages(); lcm_queue: liblcm's per-channel queue
+        queue: messages held for get()/messages(), and queue_bytes their bytes on the wire
+        (decoded, a message takes a few times that: 64 MB datagrams took 627 MB each when
+        only the count was bounded); lcm_queue: liblcm's per-channel queue
         (its default is 30: raise it for a consumer that must not miss any)."""
         if not isinstance(prefix, str) or not prefix.isprintable() or len(prefix) > 50:
             raise ValueError("prefix must be printable text of at most 50 characters")
@@ -54,6 +57,8 @@ class Telemetry:
         self._lcm = Lcm(lcm_url)
         self._queue = collections.deque()
         self._queue_cap = max(1, int(queue))
+        self._queue_bytes_cap = max(1, int(queue_bytes))
+        self._queued_bytes = 0
         self._latest = {}
         self._callbacks = {c: [] for c in CHANNELS}
         self._lock = threading.Lock()      # the queue, latest and stats, under start()
@@ -94,10 +99,12 @@ class Telemetry:
         with self._lock:
             self.stats["decoded"] += 1
             self._latest[m.kind] = m
-            if len(self._queue) >= self._queue_cap:
-                self._queue.popleft()
+            while self._queue and (len(self._queue) >= self._queue_cap or
+                                   self._queued_bytes + m.size > self._queue_bytes_cap):
+                self._queued_bytes -= self._queue.popleft().size
                 self.stats["dropped"] += 1
             self._queue.append(m)
+            self._queued_bytes += m.size
             self._arrived.notify_all()
             callbacks = list(self._callbacks[m.kind])
         for fn in callbacks:
@@ -177,6 +184,7 @@ class Telemetry:
             with self._lock:
                 while self._queue:
                     m = self._queue.popleft()
+                    self._queued_bytes -= m.size
                     if kinds is None or m.kind in kinds:
                         return m
                 if left is not None and left <= 0:
@@ -238,6 +246,7 @@ class Telemetry:
         with self._lock:
             n = len(self._queue)
             self._queue.clear()
+            self._queued_bytes = 0
             return n
 
     def fileno(self):

@@ -186,7 +186,14 @@ def test_values_the_daemon_never_sends_are_refused():
     def zero_id(bs):
         bs.blobs[0].id = 0
 
-    for change in (nan_centroid, off_lattice, counts_disagree, zero_id):
+    def nine_absorbed(bs):  # the daemon lists 8 at most
+        bs.blobs[0].absorbed = list(range(1, 10))
+        bs.blobs[0].nabsorbed = 9
+
+    def crop_off_lattice(f):
+        f.crop_x0 = -1
+
+    for change in (nan_centroid, off_lattice, counts_disagree, zero_id, nine_absorbed):
         invariant("blobs_t", change)
 
     def too_many_vertices(ss):
@@ -211,7 +218,7 @@ def test_values_the_daemon_never_sends_are_refused():
     def kind_two(f):
         f.kind = 2
 
-    for change in (size_is_not_width_by_height, downsample_zero, kind_two):
+    for change in (size_is_not_width_by_height, downsample_zero, kind_two, crop_off_lattice):
         invariant("flux_frame_t", change)
 
 

@@ -181,3 +181,20 @@ def test_a_failing_callback_is_counted_and_the_others_still_run(setup):
             tele.off("BLOBS", fn)
     assert seen and tele.stats["callback_errors"] >= before + 2
     assert "callback" in tele.last_error
+
+
+def test_unread_queue_is_bounded_by_bytes(setup):
+    """Nobody reading: the queue keeps at most queue_bytes of messages as they came (a
+    count alone let 64 MB forged datagrams pile up 627 MB each), the oldest dropped."""
+    d, _, _ = setup
+    tele = physarum.Telemetry(LCM_URL, prefix=PREFIX, queue=1000, queue_bytes=2_000,
+                              lcm_queue=256)
+    try:
+        tele.start()
+        time.sleep(1.5)  # STATUS at 20 Hz, a few hundred bytes each
+        with tele._lock:
+            held = [m.size for m in tele._queue]
+        assert sum(held) <= 2_000, held
+        assert tele.stats["decoded"] > len(held) and tele.stats["dropped"] > 0, tele.stats
+    finally:
+        tele.close()
