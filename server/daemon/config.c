@@ -4,6 +4,7 @@
 #include "config.h"
 
 #include "dupkey.h"
+#include "endpoint.h"
 #include "file.h"
 #include "hash.h"
 #include "image.h"
@@ -850,6 +851,15 @@ static ph_err check_limits(ctx *c, const cfg_t *cfg)
     return bad(c, code, path, "%s", why);
 }
 
+static ph_err read_commands(ctx *c, cfg_t *cfg, const cJSON *j)
+{
+    ph_err e = read_section(c, cfg, j, "commands", command_rows);
+    char why[96];
+    if (!e && !endpoint_valid(cfg->endpoint, why, sizeof why))
+        return bad(c, PH_EINVAL, "commands.endpoint", "%s", why);
+    return e;
+}
+
 static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
 {
     static const char *const allowed[] = {"seed",     "params", "arena", "setup",
@@ -875,7 +885,7 @@ static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
         else if (!strcmp(k, "telemetry"))
             e = read_section(c, cfg, v, "telemetry", telemetry_rows);
         else if (!strcmp(k, "commands"))
-            e = read_section(c, cfg, v, "commands", command_rows);
+            e = read_commands(c, cfg, v);
         else if (!strcmp(k, "curve"))
             e = read_curve(c, cfg, v, dir);
         else if (!strcmp(k, "persistence"))

@@ -7,6 +7,7 @@
 #include <netdb.h>
 #include <netinet/in.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
 
@@ -93,5 +94,41 @@ bool endpoint_exposed(const char *endpoint, char *why, size_t cap)
     if (r == REACH_LOOPBACK)
         return false;
     snprintf(why, cap, "%s", whys[r]);
+    return true;
+}
+
+/* tcp_valid checks the HOST:PORT of tcp://HOST:PORT. */
+static bool tcp_valid(const char *rest, char *why, size_t cap)
+{
+    const char *colon = strrchr(rest, ':');
+    if (!colon || colon == rest) {
+        snprintf(why, cap, "a tcp endpoint is tcp://HOST:PORT");
+        return false;
+    }
+    const char *port = colon + 1;
+    size_t digits = strspn(port, "0123456789");
+    long v = digits && digits <= 5 ? strtol(port, NULL, 10) : 0;
+    if (digits == 0 || port[digits] || v < 1 || v > 65535) {
+        snprintf(why, cap, "the port \"%s\" must be a number from 1 to 65535", port);
+        return false;
+    }
+    return true;
+}
+
+bool endpoint_valid(const char *endpoint, char *why, size_t cap)
+{
+    if (!strncmp(endpoint, "tcp://", 6))
+        return tcp_valid(endpoint + 6, why, cap);
+    const char *path = !strncmp(endpoint, "ipc://", 6)       ? endpoint + 6
+                       : !strncmp(endpoint, "inproc://", 9) ? endpoint + 9
+                                                            : NULL;
+    if (!path) {
+        snprintf(why, cap, "the transport must be tcp://, ipc:// or inproc://");
+        return false;
+    }
+    if (!*path) {
+        snprintf(why, cap, "an ipc or inproc endpoint needs a name");
+        return false;
+    }
     return true;
 }

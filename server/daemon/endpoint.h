@@ -19,4 +19,10 @@
  * cannot tell (then it is treated as exposed). */
 bool endpoint_exposed(const char *endpoint, char *why, size_t cap);
 
+/* endpoint_valid checks what libzmq would take loosely: a tcp:// endpoint's port must be
+ * 1 to 65535 in decimal digits and nothing after (libzmq read 99999 as 34463, -1 as
+ * 65535, 0 as a port of its choosing, and ignored a trailing space); ipc:// and
+ * inproc:// need a path; no other transport serves a ROUTER here. False, with why. */
+bool endpoint_valid(const char *endpoint, char *why, size_t cap);
+
 #endif

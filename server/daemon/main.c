@@ -227,6 +227,11 @@ static int parse_args(int argc, char **argv, options *o)
                 return -1;
             }
             *(a[2] == 'e' ? &o->endpoint : a[2] == 'l' ? &o->lcm_url : &o->prefix) = v;
+            char why[96];
+            if (a[2] == 'e' && !endpoint_valid(v, why, sizeof why)) {
+                fprintf(stderr, "physarumd: --endpoint %s: %s\n", v, why);
+                return -1;
+            }
         } else {
             fprintf(stderr, "physarumd: unknown option '%s' (see --help)\n", a);
             return -1;

@@ -664,6 +664,27 @@ class Lifecycle(unittest.TestCase):
             self.assertEqual(p.returncode, 2, args)
             self.assertIn(word, p.stderr)
 
+    def test_endpoints_libzmq_would_misread(self):
+        """libzmq bound tcp://127.0.0.1:99999 on 34463, :-1 on 65535, :0 on a port of its
+        choosing, and ignored a trailing space: each is refused, as a flag and in the
+        config (and by --check-config), naming the port."""
+        bad = ["tcp://127.0.0.1:99999", "tcp://127.0.0.1:-1", "tcp://127.0.0.1:0",
+               "tcp://127.0.0.1:7730 ", "tcp://127.0.0.1", "udp://127.0.0.1:7730", "ipc://"]
+        with tempfile.TemporaryDirectory() as tmp:
+            for e in bad:
+                with self.subTest(endpoint=e):
+                    p = subprocess.run([PHYSARUMD, "--endpoint", e], capture_output=True,
+                                       text=True, timeout=10)
+                    self.assertEqual(p.returncode, 2, p.stderr)
+                    self.assertIn("--endpoint", p.stderr)
+                    path = os.path.join(tmp, "c.json")
+                    with open(path, "w") as f:
+                        json.dump({"commands": {"endpoint": e}}, f)
+                    p = subprocess.run([PHYSARUMD, "--check-config", path], capture_output=True,
+                                       text=True, timeout=10)
+                    self.assertEqual(p.returncode, 2, p.stderr)
+                    self.assertIn("commands.endpoint", p.stderr)
+
 
 if __name__ == "__main__":
     unittest.main(argv=[sys.argv[0]] + sys.argv[4:], verbosity=2)
