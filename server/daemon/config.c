@@ -898,6 +898,29 @@ static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
     return e;
 }
 
+/* nul_line is the line of the first NUL in text, raw or written \u0000 inside a string,
+ * or 0 if there is none. cJSON keeps strings NUL-terminated, so "seed\u0000evil" would be
+ * read as the key "seed" (past the duplicate-key check, which saw another name) and
+ * "add_blob\u0000zzz" as add_blob; after a raw NUL the rest of the file went unread. */
+static size_t nul_line(const char *text, size_t len)
+{
+    size_t line = 1;
+    bool in_string = false;
+    for (size_t i = 0; i < len; i++) {
+        if (text[i] == 0)
+            return line;
+        line += text[i] == '\n';
+        if (text[i] == '"')
+            in_string = !in_string;
+        else if (in_string && text[i] == '\\' && i + 1 < len) {
+            if (text[i + 1] == 'u' && i + 5 < len && !memcmp(text + i + 2, "0000", 4))
+                return line;
+            i++; /* the escaped character: \" does not end the string */
+        }
+    }
+    return 0;
+}
+
 cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *dir, ph_msg *msg)
 {
     ctx c = {source, msg};
@@ -908,6 +931,13 @@ cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *d
     }
     set_defaults(cfg);
     snprintf(cfg->source, sizeof cfg->source, "%s", source);
+    size_t nul = nul_line(text, len);
+    if (nul) {
+        ph_fail(msg, PH_EFORMAT, "%s: line %zu: a NUL character (raw or \\u0000), which no "
+                "setting may hold", source, nul);
+        cfg_destroy(cfg);
+        return NULL;
+    }
     const char *end = NULL;
     cJSON *root = cJSON_ParseWithLengthOpts(text, len, &end, false);
     ph_err e = PH_OK;

@@ -560,6 +560,13 @@ class Config(unittest.TestCase):
         self.check('{"schedule": [{"cmd": "set", "name": "SA", "value": 1}]}', "schedule[0]", "step")
         self.check('{"seed": 1} trailing', "after the JSON")
         self.check('{"seed": ', "not valid JSON")
+        # cJSON ends strings at a NUL: "seed\u0000evil" was read as "seed", and a raw NUL
+        # hid the rest of the file
+        self.check('{"seed\\u0000evil": 77}', "line 1", "NUL")
+        self.check('{"setup": [{"cmd": "add_blob\\u0000zzz",\n "x": 1, "y": 1, "n": 1}]}', "NUL")
+        self.check('{"seed": 5}\0{"seed": 6}', "NUL")
+        self.check('{"seed": 3, "run": {"mode": "paused"}, "telemetry": {"prefix": "A\\\\u0000B_"}}',
+                   "valid", rc=0)  # a backslash, then u0000: no NUL
 
     def test_valid_config_and_default(self):
         self.check(open(os.path.join(SOURCE, "configs", "default.json")).read(), "valid", rc=0)
