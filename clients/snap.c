@@ -123,39 +123,129 @@ static bool inside_stim(const physarum_stimulus_t *s, double x, double y)
     return in;
 }
 
-/* in_stim_px says whether canvas pixel (x, y) lies in stimulus st. */
-static bool in_stim_px(const mapping *m, const physarum_stimulus_t *st, int x, int y)
+/* The stimuli's masks: a message may hold up to the daemon's max_stimuli (1,024 by
+ * default, 64 vertices each), and anyone can send one. Tested pixel by pixel, five times
+ * over for the outline, each polygon cost 0.1 s at 200x200 and 50 of them 5.4 s; now a
+ * polygon is filled row by row from its edges' crossings (the same test, the same
+ * arithmetic, so the same pixels) within its bounding box, once, and at most
+ * SNAP_MAX_STIMULI are drawn. */
+#define SNAP_MAX_STIMULI 1024
+
+typedef struct {
+    int w, h, pad; /* the canvas, and the margin around it (the outline's reach) */
+    uint8_t *in;   /* (w + 2 pad) x (h + 2 pad), 1 inside */
+} stim_mask;
+
+static double lattice_x(const mapping *m, int x)
 {
-    double lx = m->x0 + (x + 0.5) / m->k * m->ds - 0.5;
-    double ly = m->y0 + (y + 0.5) / m->k * m->ds - 0.5;
-    return inside_stim(st, lx, ly);
+    return m->x0 + (x + 0.5) / m->k * m->ds - 0.5;
 }
 
-/* on_outline says whether pixel (x, y) of st lies within u pixels of its edge. */
-static bool on_outline(const mapping *m, const physarum_stimulus_t *st, int x, int y)
+static double lattice_y(const mapping *m, int y)
 {
-    int u = m->u;
-    return !in_stim_px(m, st, x - u, y) || !in_stim_px(m, st, x + u, y) ||
-           !in_stim_px(m, st, x, y - u) || !in_stim_px(m, st, x, y + u);
+    return m->y0 + (y + 0.5) / m->k * m->ds - 0.5;
 }
 
-/* draw_stimuli fills each stimulus (translucent, if fill) and outlines it, u wide. */
+static int cmp_double(const void *a, const void *b)
+{
+    double p = *(const double *)a, q = *(const double *)b;
+    return (p > q) - (p < q);
+}
+
+/* polygon_row marks row y's pixels [x0, x1) inside polygon s: an odd count of edge
+ * crossings right of the pixel, as inside_stim counts them. */
+static void polygon_row(const mapping *m, const physarum_stimulus_t *s, int y, int x0, int x1,
+                        uint8_t *row)
+{
+    double ly = lattice_y(m, y), cross[PHC_MAX_VERTICES];
+    int n = 0;
+    for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++)
+        if ((s->vy[i] > ly) != (s->vy[j] > ly))
+            cross[n++] = (s->vx[j] - s->vx[i]) * (ly - s->vy[i]) / (s->vy[j] - s->vy[i]) + s->vx[i];
+    qsort(cross, (size_t)n, sizeof *cross, cmp_double);
+    int right = n, k = 0; /* crossings right of the pixel: those not yet passed */
+    for (int x = x0; x < x1; x++) {
+        double lx = lattice_x(m, x);
+        while (k < n && !(lx < cross[k]))
+            k++, right--;
+        row[x] = right & 1;
+    }
+}
+
+/* stim_box gives the canvas pixels [x0, x1) x [y0, y1) outside which s holds no pixel. */
+static void stim_box(const mapping *m, const physarum_stimulus_t *s, const stim_mask *k, int *x0,
+                     int *y0, int *x1, int *y1)
+{
+    double lo_x = s->x - s->r - 1, hi_x = s->x + s->r + 1, lo_y = s->y - s->r - 1, hi_y = s->y + s->r + 1;
+    if (!strcmp(s->shape, "rect"))
+        lo_x = s->x, hi_x = s->x + s->w, lo_y = s->y, hi_y = s->y + s->h;
+    else if (!strcmp(s->shape, "polygon"))
+        for (int i = 0; i < s->nverts; i++) {
+            lo_x = i ? fmin(lo_x, s->vx[i]) : s->vx[i], hi_x = i ? fmax(hi_x, s->vx[i]) : s->vx[i];
+            lo_y = i ? fmin(lo_y, s->vy[i]) : s->vy[i], hi_y = i ? fmax(hi_y, s->vy[i]) : s->vy[i];
+        }
+    double a = floor(px(m, lo_x, m->x0)) - 2, b = ceil(px(m, hi_x, m->x0)) + 2;
+    double c = floor(px(m, lo_y, m->y0)) - 2, d = ceil(px(m, hi_y, m->y0)) + 2;
+    *x0 = (int)fmax(-k->pad, a), *x1 = (int)fmin(k->w + k->pad, fmax(a, b));
+    *y0 = (int)fmax(-k->pad, c), *y1 = (int)fmin(k->h + k->pad, fmax(c, d));
+}
+
+/* fill_mask marks the pixels of s in its box [x0, x1) x [y0, y1), the margin included
+ * (the rest of the mask is 0); clear_mask empties the box again. */
+static void fill_mask(const mapping *m, const physarum_stimulus_t *s, stim_mask *k, int x0,
+                      int y0, int x1, int y1)
+{
+    bool polygon = !strcmp(s->shape, "polygon");
+    for (int y = y0; y < y1; y++) {
+        uint8_t *row = k->in + (size_t)(y + k->pad) * (k->w + 2 * k->pad) + k->pad; /* row[x] */
+        if (polygon)
+            polygon_row(m, s, y, x0, x1, row);
+        else
+            for (int x = x0; x < x1; x++)
+                row[x] = inside_stim(s, lattice_x(m, x), lattice_y(m, y));
+    }
+}
+
+static void clear_mask(stim_mask *k, int x0, int y0, int x1, int y1)
+{
+    for (int y = y0; y < y1 && x1 > x0; y++)
+        memset(k->in + (size_t)(y + k->pad) * (k->w + 2 * k->pad) + k->pad + x0, 0,
+               (size_t)(x1 - x0));
+}
+
+static bool mask_at(const stim_mask *k, int x, int y)
+{
+    return k->in[(size_t)(y + k->pad) * (k->w + 2 * k->pad) + (x + k->pad)];
+}
+
+/* draw_stimuli fills each stimulus (translucent, if fill) and outlines it, u wide: a pixel
+ * is on the outline when a pixel u away in x or y is outside. */
 static void draw_stimuli(canvas *c, const mapping *m, const physarum_stimuli_t *st, bool fill)
 {
-    for (int i = 0; st && i < st->count; i++) {
+    stim_mask k = {c->w, c->h, m->u, NULL};
+    int n = st ? (st->count < SNAP_MAX_STIMULI ? st->count : SNAP_MAX_STIMULI) : 0;
+    if (n && !(k.in = calloc((size_t)(c->w + 2 * k.pad), (size_t)(c->h + 2 * k.pad))))
+        return;
+    for (int i = 0; i < n; i++) {
         const physarum_stimulus_t *s = &st->items[i];
         bool light = !strcmp(s->kind, "light");
         draw_rgb col = light ? LIGHT : ATTRACT;
-        for (int y = 0; y < c->h; y++)
-            for (int x = 0; x < c->w; x++) {
-                if (!in_stim_px(m, s, x, y))
+        int u = m->u, x0, y0, x1, y1;
+        stim_box(m, s, &k, &x0, &y0, &x1, &y1);
+        fill_mask(m, s, &k, x0, y0, x1, y1);
+        for (int y = y0 < 0 ? 0 : y0; y < y1 && y < c->h; y++)
+            for (int x = x0 < 0 ? 0 : x0; x < x1 && x < c->w; x++) {
+                if (!mask_at(&k, x, y))
                     continue;
-                if (on_outline(m, s, x, y))
+                if (!mask_at(&k, x - u, y) || !mask_at(&k, x + u, y) || !mask_at(&k, x, y - u) ||
+                    !mask_at(&k, x, y + u))
                     draw_put(c, x, y, col, 1);
                 else if (fill)
                     draw_put(c, x, y, col, light ? 0.35 : 0.8);
             }
+        clear_mask(&k, x0, y0, x1, y1);
     }
+    free(k.in);
 }
 
 static void draw_walls(canvas *c, const mapping *m, const arena_t *a)

@@ -7,6 +7,7 @@ Run inside a private network namespace (netns_run.sh). Usage:
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -547,6 +548,50 @@ class Snap(unittest.TestCase):
             self.assertTrue(start and end)
             self.assertGreater(sum(b - r for r, b in start), 0)  # blue near the start
             self.assertGreater(sum(r - b for r, b in end), 0)  # red near the end
+
+    def test_a_thousand_covering_polygons_are_drawn_in_bounded_time(self):
+        """Anyone can publish STIMULI: 1,024 light polygons of 64 vertices, each covering
+        the frame (what a daemon's max_stimuli allows), tested pixel by pixel took 0.2 s
+        each on the 600 x 600 picture of a 200 x 200 frame (64 took 13.8 s); filled from
+        their edges' crossings, the 1,024 take about 3 s (and draw the same pixels)."""
+        sys.path[:0] = [os.path.join(SOURCE, "clients", "python"), os.path.join(BUILD, "msgs", "python")]
+        import physarum
+        import math
+        items = []
+        for i in range(1024):
+            st = physarum.stimulus_t()
+            st.id, st.kind, st.shape, st.owner = i + 1, "light", "polygon", "x"
+            st.x = st.y = st.w = st.h = st.r = st.value = st.covered = 0.0
+            st.capacity = st.remaining = 0.0
+            st.is_covered, st.weight, st.placed, st.expires = False, 0.5, 0, 0
+            st.nverts = 64
+            st.vx = [100 + 400 * math.cos(2 * math.pi * k / 64) for k in range(64)]
+            st.vy = [100 + 400 * math.sin(2 * math.pi * k / 64) for k in range(64)]
+            items.append(st)
+        stim = physarum.stimuli_t()
+        stim.utime, stim.step, stim.count, stim.items = 1, 10, len(items), items
+        f = physarum.flux_frame_t()
+        f.utime, f.step, f.kind, f.crop_x0, f.crop_y0 = 2, 10, 0, 0, 0
+        f.crop_width = f.crop_height = f.width = f.height = 200
+        f.downsample, f.scale, f.auto_scale, f.size = 1, 1.0, True, 40000
+        f.data = bytes(40000)
+        b = physarum.blobs_t()
+        b.utime, b.step, b.particles, b.strays, b.nblobs, b.blobs = 3, 10, 0, 0, 0, []
+        with tempfile.TemporaryDirectory() as tmp:
+            log = os.path.join(tmp, "stimuli.log")
+            with open(log, "wb") as out:  # the LCM log format: a header, channel, data
+                for n, (ch, data) in enumerate((("C_STIMULI", stim.encode()),
+                                                ("C_BLOBS", b.encode()), ("C_FLUX", f.encode()))):
+                    out.write(struct.pack(">IqqII", 0xEDA1DA01, n, n + 1, len(ch), len(data)))
+                    out.write(ch.encode() + data)
+            t = time.monotonic()
+            self.snap("frame", "--log", log, "--out", os.path.join(tmp, "s.png"))
+            took = time.monotonic() - t
+            print(f"1,024 covering polygons drawn in {took:.1f} s")
+            self.assertLess(took, 30)
+            w, h, rows = read_png(os.path.join(tmp, "s.png"))
+            self.assertEqual((w, h), (600, 600))
+            self.assertNotEqual(bytes(rows[300][900:903]), bytes(3))  # drawn over black
 
     def test_bad_usage_and_missing_frames(self):
         p = subprocess.run([SNAP, "sideways"], capture_output=True, text=True)
