@@ -161,6 +161,10 @@ static int parse_args(int argc, char **argv, options *o)
         } else if (!strcmp(a, "--config") || !strcmp(a, "--check-config")) {
             if (!(v = need(argc, argv, &i)))
                 return -1;
+            if (o->config) { /* the last one would win silently: a check that starts */
+                fprintf(stderr, "physarumd: give one of --config and --check-config, once\n");
+                return -1;
+            }
             o->config = v;
             o->check_only = !strcmp(a, "--check-config");
         } else if (!strcmp(a, "--ignore-config-hash")) {

@@ -666,7 +666,9 @@ class Lifecycle(unittest.TestCase):
     def test_bad_flags(self):
         for args, word in [(["--seed", "abc"], "--seed"), (["--rate", "-5"], "--rate"),
                            (["--mode", "fast"], "--mode"), (["--bogus"], "--bogus"),
-                           (["--config"], "--config")]:
+                           (["--config"], "--config"),
+                           (["--check-config", "a.json", "--config", "b.json"], "--check-config"),
+                           (["--config", "a.json", "--config", "b.json"], "--config")]:
             p = subprocess.run([PHYSARUMD] + args, capture_output=True, text=True)
             self.assertEqual(p.returncode, 2, args)
             self.assertIn(word, p.stderr)
