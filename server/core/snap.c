@@ -60,6 +60,11 @@ uint32_t snap_crc(uint32_t c, const uint8_t *p, size_t n)
     return c;
 }
 
+uint32_t snap_crc_shift(uint32_t c, size_t n)
+{
+    return (uint32_t)crc32_combine(c, 0, (z_off_t)n);
+}
+
 /* ---- writing ------------------------------------------------------------------------- */
 
 void snap_buf_init(snap_buf *b, size_t expect)

@@ -80,6 +80,10 @@ uint8_t *snap_space(snap_buf *b, size_t n);
 void snap_put_le(uint8_t *p, uint64_t v, int n);
 uint64_t snap_get_le(const uint8_t *p, int n);
 uint32_t snap_crc(uint32_t c, const uint8_t *p, size_t n);
+/* snap_crc_shift carries a CRC c over n more bytes that add nothing of their own: the
+ * CRC of A then B is snap_crc_shift(crc(A), |B|) ^ crc(B) (zlib's crc32_combine), which
+ * lets a reader check the CRC of any range from running CRCs (journal.c). */
+uint32_t snap_crc_shift(uint32_t c, size_t n);
 
 /* snap_begin opens a section named by a 4-character tag; snap_end closes it. */
 void snap_begin(snap_buf *b, const char tag[4]);

@@ -74,8 +74,11 @@ void journal_record_write(const journal_record *r, uint8_t *out);
 /* How a scan ended. */
 typedef enum {
     JOURNAL_CLEAN,   /* every byte was a good record */
-    JOURNAL_TORN,    /* the last record is partial or fails its checksum: cut it */
-    JOURNAL_CORRUPT, /* a bad record with good records after it: damage in the middle */
+    JOURNAL_TORN,    /* a bad record (partial, or failing its checksum) with no whole
+                        record at any offset after it: a torn tail, cut it */
+    JOURNAL_CORRUPT, /* a bad record with a whole record after it (damage in the middle),
+                        a whole record of an unknown kind, or a tail where a whole record
+                        could not be ruled out in bounded time */
     JOURNAL_BAD_HEADER,
 } journal_end;
 
@@ -89,9 +92,12 @@ typedef struct {
 
 /* journal_read checks the header and walks the records of p[0..len), calling visit
  * (may be NULL) for each good one, in order, until it returns false (then the scan
- * stops there, as CLEAN). A record is good when its length is plausible, it lies
- * wholly in p and its checksum holds; the first bad one ends the walk, as TORN when no
- * good record can be found after it, else CORRUPT. */
+ * stops there, as CLEAN). A record is whole when its length is plausible, it lies
+ * wholly in p, its text lengths fill it and its checksum holds, and good when it is
+ * whole and of a known kind. The first record that is not good ends the walk: as
+ * CORRUPT when it is whole (an unknown kind); else as TORN when no whole record starts
+ * at any later offset (checked in one pass over the rest, at a cost linear in it), and
+ * CORRUPT when one does. */
 void journal_read(const uint8_t *p, size_t len, bool (*visit)(void *ctx, const journal_record *r),
                   void *ctx, journal_scan *out);
 

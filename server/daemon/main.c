@@ -93,7 +93,9 @@ static void usage(FILE *f)
             "                         at start (overrides persistence.dir)\n"
             "  --restore FILE         start from the snapshot FILE (with --seed: a fork)\n"
             "  --ignore-config-hash   accept a snapshot or data dir of another config\n"
-            "  --recover-truncate     cut a journal damaged in its middle instead of stopping\n"
+            "  --recover-truncate     accept what recovery would lose instead of stopping: cut a\n"
+            "                         journal damaged in its middle, start short of a load's\n"
+            "                         damaged generation or of commands replay refuses\n"
             "  --replay DIR           re-run the run recorded in DIR, offline, publishing its\n"
             "                         telemetry at --rate; --until STEP stops there and saves\n"
             "  --verbose              log debug lines\n"
@@ -767,7 +769,7 @@ static int save_replayed(const physd *d, const char *dir)
 static int replay(physd *d, const options *o)
 {
     recover_opts ro = {o->recover_truncate, o->ignore_config_hash, true, true,
-                       d->cfg->fsync_always};
+                       d->cfg->fsync_always, false};
     recover_cursor *c;
     recover_result r;
     ph_msg m;

@@ -401,36 +401,23 @@ static void sync_journal(persist_t *p, double *last)
  * unlink of a large file took up to 8 ms on the loop. */
 static void prune(persist_t *p)
 {
-    DIR *dd = opendir(p->dir);
-    uint64_t snaps[1024];
-    size_t n = 0;
-    struct dirent *e;
-    while (dd && (e = readdir(dd))) {
-        unsigned long long g;
-        char end;
-        if (n < 1024 && sscanf(e->d_name, "snap-%10llu.snap%c", &g, &end) == 1 &&
-            strlen(e->d_name) == 20)
-            snaps[n++] = g;
-    }
-    if (dd)
-        closedir(dd);
-    if (n <= p->cfg->keep)
-        return;
-    for (size_t i = 1; i < n; i++)
-        for (size_t k = i; k > 0 && snaps[k - 1] < snaps[k]; k--) { /* newest first */
-            uint64_t t = snaps[k];
-            snaps[k] = snaps[k - 1], snaps[k - 1] = t;
+    uint64_t *snaps = NULL, *journals = NULL;
+    size_t n = recover_gens(p->dir, "snap", "snap", false, &snaps), nj = 0;
+    if (n > p->cfg->keep) { /* sorted up: the newest `keep` are the last */
+        uint64_t oldest = snaps[n - p->cfg->keep];
+        char path[CFG_PATH_MAX + 64];
+        for (size_t i = 0; i < n - p->cfg->keep; i++) {
+            gen_path(p, "snap", snaps[i], "snap", path, sizeof path);
+            unlink(path);
         }
-    uint64_t oldest = snaps[p->cfg->keep - 1];
-    char path[CFG_PATH_MAX + 64];
-    for (size_t i = p->cfg->keep; i < n; i++) {
-        gen_path(p, "snap", snaps[i], "snap", path, sizeof path);
-        unlink(path);
+        /* the journals that are there, not every number below (a stray low name) */
+        nj = recover_gens(p->dir, "journal", "log", false, &journals);
+        for (size_t i = 0; i < nj && journals[i] < oldest; i++) {
+            gen_path(p, "journal", journals[i], "log", path, sizeof path);
+            unlink(path);
+        }
     }
-    for (uint64_t g = snaps[n - 1]; g < oldest; g++) {
-        gen_path(p, "journal", g, "log", path, sizeof path);
-        unlink(path);
-    }
+    free(snaps), free(journals);
 }
 
 static void write_job(persist_t *p, job *j)
@@ -709,6 +696,9 @@ static void switch_journal(persist_t *p, const physd *d, int fd, uint64_t g)
 static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
 {
     uint64_t g = p->generation + 1;
+    if (g > RECOVER_GEN_MAX) /* its name would have a digit more, which recovery ignores */
+        return ph_fail(msg, PH_ESTATE, "the data directory %s is at generation %" PRIu64
+                       ", the last a name can hold", p->dir, p->generation);
     job *j = calloc(1, sizeof *j);
     if (!j)
         return ph_fail(msg, PH_ENOMEM, "no memory for a snapshot");
@@ -971,7 +961,7 @@ static persist_t *create(const cfg_t *cfg)
 static ph_err recover(physd *d, persist_t *p, const persist_start *o, ph_msg *msg)
 {
     recover_opts ro = {o->recover_truncate, o->ignore_config_hash, false, false,
-                       d->cfg->fsync_always};
+                       d->cfg->fsync_always, true};
     recover_result r;
     double t0 = now_s();
     ph_err e = recover_run(d, p->dir, &ro, &r, msg);
@@ -988,11 +978,12 @@ static ph_err recover(physd *d, persist_t *p, const persist_start *o, ph_msg *ms
              " journal records replayed (%" PRIu64 " steps), resumed at step %" PRIu64 " with state "
              "hash %016" PRIx64 ", in %.3f s", p->dir, r.generation, r.snapshot_step, r.records,
              r.steps, sim_step_count(s), sim_hash(s), now_s() - t0);
+    /* Either only with --recover-truncate, which accepts it (recover_opts.whole). */
     if (r.stopped)
-        log_warn("recovery: %s", r.why.text);
+        log_warn("recovery: %s; accepted (--recover-truncate)", r.why.text);
     if (r.refused)
         log_error("recovery: %" PRIu64 " journaled commands were refused on replay: this state "
-                  "is not the one the journal recorded", r.refused);
+                  "is not the one the journal recorded; accepted (--recover-truncate)", r.refused);
     /* The next generation runs on from this one only if nothing of it was left out. */
     p->continues = !r.stopped && r.end_generation == r.last_generation;
     char path[CFG_PATH_MAX + 64];

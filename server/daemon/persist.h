@@ -41,7 +41,7 @@ typedef struct persist persist_t;
 typedef struct {
     const char *restore;     /* --restore FILE: start from this snapshot, or NULL */
     bool ignore_config_hash; /* --ignore-config-hash: restore one of another config */
-    bool recover_truncate;   /* --recover-truncate: cut damage in a journal's middle */
+    bool recover_truncate;   /* --recover-truncate: accept losses (recover_opts.truncate) */
     bool reseed;             /* with restore: --seed was given, fork the future */
     uint64_t seed;
 } persist_start;

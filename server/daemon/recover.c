@@ -21,6 +21,7 @@
 typedef struct {
     bool segment; /* the start of a generation, at base_ticks */
     uint64_t base_ticks;
+    uint64_t generation; /* whose journal it is in */
     journal_record r;
 } event;
 
@@ -35,25 +36,64 @@ struct recover_cursor {
     uint64_t config_hash;
     char cut_path[CFG_PATH_MAX + 32]; /* a torn last journal, cut at cut_at */
     size_t cut_at;
+    uint64_t reading; /* the generation whose journal is being read */
+    ph_msg refusal;   /* the first journaled command refused on replay */
 };
 
 /* ---- the directory ------------------------------------------------------------------- */
 
-/* gens lists the generations of files named PREFIX-GGGGGGGGGG.SUFFIX in dir, sorted up. */
-static size_t gens(const char *dir, const char *prefix, const char *suffix, uint64_t **out)
+/* Names that look like a chain's files but are not (a sign, a space, another width) are
+ * ignored; the first few are named in the log, the rest counted. */
+#define NAME_WARNINGS 5
+
+bool recover_gen_of(const char *name, const char *prefix, const char *suffix, uint64_t *g)
+{
+    size_t pl = strlen(prefix), sl = strlen(suffix);
+    if (strlen(name) != pl + 1 + RECOVER_GEN_DIGITS + 1 + sl || strncmp(name, prefix, pl) ||
+        name[pl] != '-' || name[pl + 1 + RECOVER_GEN_DIGITS] != '.' ||
+        strcmp(name + pl + 2 + RECOVER_GEN_DIGITS, suffix))
+        return false;
+    uint64_t v = 0; /* digits only: sscanf's %llu also takes signs and spaces (a name with
+                       "-1" read as 2^64 - 1 and wrapped the next generation to 0) */
+    for (const char *q = name + pl + 1; q < name + pl + 1 + RECOVER_GEN_DIGITS; q++) {
+        if (*q < '0' || *q > '9')
+            return false;
+        v = v * 10 + (uint64_t)(*q - '0'); /* 10 digits: no overflow */
+    }
+    *g = v;
+    return true;
+}
+
+/* looks_like: a name with the prefix and the suffix, but not a generation's. */
+static bool looks_like(const char *name, const char *prefix, const char *suffix)
+{
+    size_t n = strlen(name), pl = strlen(prefix), sl = strlen(suffix);
+    return n > pl + sl + 1 && !strncmp(name, prefix, pl) && name[pl] == '-' &&
+           name[n - sl - 1] == '.' && !strcmp(name + n - sl, suffix);
+}
+
+static int cmp_gen(const void *a, const void *b)
+{
+    uint64_t x = *(const uint64_t *)a, y = *(const uint64_t *)b;
+    return x < y ? -1 : x > y;
+}
+
+size_t recover_gens(const char *dir, const char *prefix, const char *suffix, bool warn,
+                    uint64_t **out)
 {
     DIR *d = opendir(dir);
-    size_t n = 0, cap = 0;
+    size_t n = 0, cap = 0, odd = 0;
     *out = NULL;
     struct dirent *e;
     while (d && (e = readdir(d))) {
-        unsigned long long g;
-        char tail[16];
-        size_t pl = strlen(prefix);
-        if (strncmp(e->d_name, prefix, pl) || e->d_name[pl] != '-' ||
-            sscanf(e->d_name + pl + 1, "%10llu.%15s", &g, tail) != 2 || strcmp(tail, suffix) ||
-            strlen(e->d_name) != pl + 1 + 10 + 1 + strlen(suffix))
+        uint64_t g;
+        if (!recover_gen_of(e->d_name, prefix, suffix, &g)) {
+            if (warn && looks_like(e->d_name, prefix, suffix) && odd++ < NAME_WARNINGS)
+                log_warn("%s/%s: not a generation's name (%s-%.*s.%s, %d digits): ignored", dir,
+                         e->d_name, prefix, RECOVER_GEN_DIGITS, "GGGGGGGGGGGGGGGGGGGG", suffix,
+                         RECOVER_GEN_DIGITS);
             continue;
+        }
         if (n == cap) {
             uint64_t *ng = realloc(*out, (cap = cap ? cap * 2 : 16) * sizeof *ng);
             if (!ng)
@@ -64,12 +104,17 @@ static size_t gens(const char *dir, const char *prefix, const char *suffix, uint
     }
     if (d)
         closedir(d);
-    for (size_t i = 1; i < n; i++) /* few files: insertion sort */
-        for (size_t j = i; j > 0 && (*out)[j - 1] > (*out)[j]; j--) {
-            uint64_t t = (*out)[j];
-            (*out)[j] = (*out)[j - 1], (*out)[j - 1] = t;
-        }
+    if (odd > NAME_WARNINGS)
+        log_warn("%s: %zu more names like %s-*.%s ignored", dir, odd - NAME_WARNINGS, prefix,
+                 suffix);
+    if (n)
+        qsort(*out, n, sizeof **out, cmp_gen); /* a directory may hold many */
     return n;
+}
+
+static size_t gens(const char *dir, const char *prefix, const char *suffix, uint64_t **out)
+{
+    return recover_gens(dir, prefix, suffix, true, out);
 }
 
 static void gen_path(const char *dir, const char *prefix, uint64_t g, const char *suffix,
@@ -120,8 +165,9 @@ static bool push(recover_cursor *c, const event *e)
 
 static bool visit(void *ctx, const journal_record *r)
 {
-    event e = {false, 0, *r};
-    return push(ctx, &e);
+    recover_cursor *c = ctx;
+    event e = {false, 0, c->reading, *r};
+    return push(c, &e);
 }
 
 /* A generation's journal as read: what to do with what follows its good part. */
@@ -165,7 +211,8 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
     c->nfiles++;
     journal_scan s;
     size_t first_ev = c->n;
-    event seg = {true, base_ticks, {0}};
+    event seg = {true, base_ticks, g, {0}};
+    c->reading = g;
     if (!push(c, &seg)) {
         ph_fail(msg, PH_ENOMEM, "no memory to read %s", path);
         return SEG_FAIL;
@@ -186,10 +233,11 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
         /* Its own snapshot, which recovery prefers, could not be used (or recovery cut
          * the journal before): what happened from here on is lost. */
         c->res.stopped = true;
-        ph_fail(&c->res.why, PH_ESTATE, "%s does not continue generation %" PRIu64 " (%s), and "
-                "its snapshot could not be used: the chain ends at the end of generation %"
-                PRIu64, path, g - 1, !s.h.continues ? "a load or a restore began it"
-                                                    : "that journal was cut", g - 1);
+        ph_fail(&c->res.why, PH_ESTATE, "%s: %s, its snapshot unusable: the chain ends at "
+                "generation %" PRIu64 ", losing that state and %" PRIu64 " records", path,
+                !s.h.continues ? "begun by a load, a restore or a failed journal"
+                               : "the journal before was cut",
+                g - 1, s.records);
         c->n = first_ev;
         return SEG_STOP;
     }
@@ -239,7 +287,8 @@ static void scheduled(void *ctx, world_t *w, const cfg_action *a)
         log_debug("replay: %s refused again: %s", a->where, m.text);
 }
 
-static void apply_command(recover_cursor *c, physd *d, const journal_record *r, const char *who)
+static void apply_command(recover_cursor *c, physd *d, uint64_t gen, const journal_record *r,
+                          const char *who)
 {
     msgpack_unpacked u;
     msgpack_unpacked_init(&u);
@@ -251,17 +300,22 @@ static void apply_command(recover_cursor *c, physd *d, const journal_record *r, 
      * it must not make msgpack allocate what it claims. */
     if (proto_parse(r->data, r->data_len, &u, &req, &e) ||
         cmd_run(d, CMD_FROM_CLIENT, who, req, &rep, &e)) {
-        c->res.refused++;
-        log_warn("journal record at offset %zu (step %" PRIu64 "): the command of %s was "
-                 "refused on replay: %s", r->offset, r->step, who, e.msg.text);
+        char path[CFG_PATH_MAX + 32];
+        gen_path(c->dir, "journal", gen, "log", path, sizeof path);
+        if (!c->res.refused++)
+            ph_fail(&c->refusal, PH_ESTATE, "%s: the command at offset %zu (step %" PRIu64 ") "
+                    "was refused on replay: %s", path, r->offset, r->step, e.msg.text);
+        log_warn("%s: the record at offset %zu (step %" PRIu64 "), a command of %s, was "
+                 "refused on replay: %s", path, r->offset, r->step, who, e.msg.text);
     }
     proto_reply_destroy(&rep);
     msgpack_unpacked_destroy(&u);
 }
 
 /* apply does one record. */
-static void apply(recover_cursor *c, physd *d, const journal_record *r)
+static void apply(recover_cursor *c, physd *d, const event *ev)
 {
+    const journal_record *r = &ev->r;
     world_t *w = d->world;
     char who[STIM_OWNER_MAX];
     snprintf(who, sizeof who, "%.*s", (int)(r->client_len < sizeof who ? r->client_len : 0),
@@ -271,7 +325,7 @@ static void apply(recover_cursor *c, physd *d, const journal_record *r)
         world_run_schedule(w, scheduled, d);
     switch (r->kind) {
     case JOURNAL_COMMAND:
-        apply_command(c, d, r, who);
+        apply_command(c, d, ev->generation, r, who);
         break;
     case JOURNAL_RELEASE: {
         char why[200];
@@ -298,15 +352,19 @@ bool recover_settle(recover_cursor *c, physd *d)
         if (world_ticks(w) < target)
             return true;
         if (world_ticks(w) > target) {
+            char path[CFG_PATH_MAX + 32];
+            gen_path(c->dir, "journal", e->generation, "log", path, sizeof path);
             c->res.stopped = true;
-            ph_fail(&c->res.why, PH_EFORMAT, "a journal record at tick %" PRIu64 " comes after "
-                    "tick %" PRIu64 ": the journal is out of order", target, world_ticks(w));
+            ph_fail(&c->res.why, PH_EFORMAT, "%s: %s %zu at tick %" PRIu64 " comes after tick %"
+                    PRIu64 ": out of order, losing %zu events", path,
+                    e->segment ? "its start, event" : "the record at offset",
+                    e->segment ? c->i : e->r.offset, target, world_ticks(w), c->n - c->i);
             c->i = c->n;
             return false;
         }
         c->i++;
         if (!e->segment)
-            apply(c, d, &e->r);
+            apply(c, d, e);
     }
     return false;
 }
@@ -332,19 +390,44 @@ static void free_cursor(recover_cursor *c)
 }
 
 /* choose loads the newest (or oldest) usable snapshot; its generation, or 0. */
+#define SNAP_WARNINGS 5 /* unusable snapshots named in the log; the rest are counted */
 static uint64_t choose(physd *d, recover_cursor *c, const uint64_t *sg, size_t ns,
                        bool *other_config, ph_msg *msg)
 {
-    for (size_t k = 0; k < ns; k++) {
+    uint64_t found = 0;
+    size_t k = 0;
+    for (; k < ns; k++) {
         uint64_t g = sg[c->o.oldest ? k : ns - 1 - k];
         ph_msg m;
-        if (load_snapshot(d, c, g, &m))
-            return g;
+        if (load_snapshot(d, c, g, &m)) {
+            found = g;
+            break;
+        }
         *other_config |= strstr(m.text, "config") != NULL;
-        log_warn("%s%s", m.text, k + 1 < ns ? "; trying the one before" : "");
+        if (k < SNAP_WARNINGS)
+            log_warn("%s%s", m.text, k + 1 < ns ? "; trying the one before" : "");
         snprintf(msg->text, sizeof msg->text, "%s", m.text);
     }
-    return 0;
+    if (k > SNAP_WARNINGS)
+        log_warn("%s: %zu more snapshots could not be used either", c->dir, k - SNAP_WARNINGS);
+    return found;
+}
+
+/* whole: under o.whole, fails when the chain as read or replayed falls short of what the
+ * directory holds (acknowledged state would be lost or altered), unless o.truncate
+ * accepts it. */
+static ph_err whole(const recover_cursor *c, ph_msg *msg)
+{
+    if (!c->o.whole || c->o.truncate)
+        return PH_OK;
+    /* the cause first, cut to leave room for the remedy (a ph_msg holds 255 bytes) */
+    if (c->res.stopped)
+        return ph_fail(msg, PH_ESTATE, "%.210s; --recover-truncate accepts the loss",
+                       c->res.why.text);
+    if (c->res.refused)
+        return ph_fail(msg, PH_ESTATE, "%.185s; %" PRIu64 " refused: not the state recorded; "
+                       "--recover-truncate accepts it", c->refusal.text, c->res.refused);
+    return PH_OK;
 }
 
 ph_err recover_begin(physd *d, const char *dir, const recover_opts *o, recover_cursor **out,
@@ -377,6 +460,8 @@ ph_err recover_begin(physd *d, const char *dir, const recover_opts *o, recover_c
             c->res.generation = g;
             c->res.snapshot_step = sim_step_count(world_sim(d->world));
             e = read_chain(c, jg, nj, g, world_ticks(d->world), msg);
+            if (!e)
+                e = whole(c, msg);
         }
     }
     free(sg), free(jg);
@@ -406,7 +491,7 @@ ph_err recover_bytes(physd *d, const uint8_t *p, size_t len, uint64_t max_steps,
         return ph_fail(msg, PH_ENOMEM, "no memory");
     journal_scan s;
     memset(&s, 0, sizeof s);
-    event seg = {true, 0, {0}};
+    event seg = {true, 0, 0, {0}};
     ph_err e = push(c, &seg) ? PH_OK : ph_fail(msg, PH_ENOMEM, "no memory");
     if (!e)
         journal_read(p, len, visit, c, &s);
@@ -489,6 +574,9 @@ ph_err recover_run(physd *d, const char *dir, const recover_opts *o, recover_res
     if (e || !c)
         return e;
     replay(c, d);
+    e = whole(c, msg);
+    if (e) /* refused: the files stay as they are */
+        c->cut_path[0] = 0;
     recover_finish(c, res);
-    return PH_OK;
+    return e;
 }

@@ -3,10 +3,12 @@
  * ones, each record applied at its point between steps with world_step in between, so
  * that the config's schedule runs again exactly as it ran live.
  *
- * A journal's torn tail (a partial or damaged last record) is cut at the last good
- * record with a warning naming the offset and the bytes dropped. Damage with good
- * records after it stops recovery unless `truncate`. A damaged snapshot falls back to
- * the one before, whose journals then lead up to the same point.
+ * A journal's torn tail (a bad record with nothing whole after it, journal.h) is cut at
+ * the last good record with a warning naming the offset and the bytes dropped. Damage
+ * with any whole record after it, or a record of an unknown kind, stops recovery unless
+ * `truncate`. A damaged snapshot falls back to the one before, whose journals then lead
+ * up to the same point; when they cannot (a load began the generation), or records go
+ * back in time, or replay refuses a command, a daemon's start (`whole`) stops too.
  */
 #ifndef RECOVER_H
 #define RECOVER_H
@@ -17,11 +19,17 @@
 #include <stdint.h>
 
 typedef struct {
-    bool truncate;           /* cut damage in the middle too (--recover-truncate) */
+    bool truncate;           /* accept losses (--recover-truncate): cut damage in the
+                                middle too, and see whole */
     bool ignore_config_hash; /* accept a chain of another config */
     bool oldest;             /* start from the oldest valid snapshot (a replay) */
     bool read_only;          /* never cut a file (a replay) */
     bool fsync_always;       /* the chain was written under "always" (how torn it may be) */
+    bool whole;              /* a daemon's start: fail, cutting nothing, when the chain stops
+                                short of the newest state (a later generation's snapshot
+                                unusable and its journal not continuing, records out of
+                                order) or a journaled command is refused on replay; unless
+                                truncate, which accepts the loss */
 } recover_opts;
 
 typedef struct {
@@ -65,6 +73,22 @@ void recover_finish(recover_cursor *c, recover_result *res);
  * out); PH_EFORMAT when even the header is bad. */
 ph_err recover_bytes(physd *d, const uint8_t *p, size_t len, uint64_t max_steps,
                      recover_result *res, ph_msg *msg);
+
+/* A generation's number in a file's name: exactly this many decimal digits, as the daemon
+ * writes them (snap-0000000042.snap); the chain ends at the largest. */
+#define RECOVER_GEN_DIGITS 10
+#define RECOVER_GEN_MAX 9999999999ull
+
+/* recover_gen_of reads the generation of a chain file's name, PREFIX-GGGGGGGGGG.SUFFIX
+ * with RECOVER_GEN_DIGITS digits and nothing else (no sign, no space); false for any
+ * other name. */
+bool recover_gen_of(const char *name, const char *prefix, const char *suffix, uint64_t *g);
+
+/* recover_gens lists the generations of dir's PREFIX-GGGGGGGGGG.SUFFIX files, sorted up
+ * (*out malloc'd, NULL when none). With warn, names that look like them but are not are
+ * logged as ignored, the first few by name and the rest as a count. */
+size_t recover_gens(const char *dir, const char *prefix, const char *suffix, bool warn,
+                    uint64_t **out);
 
 /* recover_last_generation: the highest generation of dir's snapshots and journals. */
 uint64_t recover_last_generation(const char *dir);

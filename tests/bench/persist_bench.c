@@ -185,7 +185,7 @@ static void recovery(const char *base, const char *name, int side, uint32_t n, i
     snprintf(jpath, sizeof jpath, "%s/journal-0000000001.log", dir);
     long jbytes = file_size(jpath);
     physd *r = build(NULL, side, n, 0, false);
-    recover_opts o = {false, false, false, true, false};
+    recover_opts o = {false, false, false, true, false, false};
     recover_result res;
     ph_msg m;
     t0 = now_s();

@@ -5,6 +5,7 @@
  * record loses only that record; damage is refused or fallen back from; save and load
  * give the same future. Requests go through cmd_run, as a client's would. */
 #include "cmd.h"
+#include "file.h"
 #include "journal.h"
 #include "persist.h"
 #include "recover.h"
@@ -241,7 +242,7 @@ static bool same_state(const physd *a, const physd *b, char *why, size_t cap)
 static physd *recover_copy(const char *dir, bool truncate, recover_result *r, ph_msg *m)
 {
     physd *d = bare();
-    recover_opts o = {truncate, false, false, false, true};
+    recover_opts o = {truncate, false, false, false, true, true};
     if (d && recover_run(d, dir, &o, r, m)) {
         physd_destroy(d);
         return NULL;
@@ -477,7 +478,7 @@ static void test_save_load_same_future(void)
     uint64_t h1 = sim_hash(world_sim(d->world));
     physd *first = bare();
     recover_result r;
-    recover_opts o = {false, false, false, true, true};
+    recover_opts o = {false, false, false, true, true, false};
     CHECK(first && recover_run(first, dir, &o, &r, &m) == PH_OK); /* the state at h1 */
     CHECKF(persist_load(d, "", "here", false, &s, &m) == PH_OK, "%s", m.text);
     CHECK(sim_hash(world_sim(d->world)) == hash && sim_step_count(world_sim(d->world)) == at);
@@ -731,6 +732,399 @@ static void test_loads_keep_bounded(void)
     physd_destroy(d);
 }
 
+/* ---- the journal's reader, in memory -------------------------------------------------- */
+
+/* jbuf: a journal laid out in memory. */
+typedef struct {
+    uint8_t *p;
+    size_t len, cap;
+} jbuf;
+
+static void jput(jbuf *b, const void *q, size_t n)
+{
+    if (b->len + n > b->cap) {
+        b->cap = (b->len + n) * 2;
+        b->p = realloc(b->p, b->cap);
+    }
+    memcpy(b->p + b->len, q, n);
+    b->len += n;
+}
+
+static void jheader(jbuf *b)
+{
+    journal_header h = {1, 0, 0, 7, 9, false, 0};
+    uint8_t head[JOURNAL_HEADER_BYTES];
+    journal_header_write(&h, head);
+    b->len = 0;
+    jput(b, head, sizeof head);
+}
+
+/* jrecord appends a record of kind k (a mark, a command...) with data of n bytes. */
+static void jrecord(jbuf *b, int kind, uint64_t ticks, const char *data, size_t n)
+{
+    journal_record r = {(journal_kind)kind, ticks, ticks, 0, "ann", 3, data, n, 0, 0};
+    uint8_t rec[4096];
+    size_t size = journal_record_size(3, n);
+    journal_record_write(&r, rec);
+    jput(b, rec, size);
+}
+
+static void jnoise(jbuf *b, size_t n, bool zeros)
+{
+    uint8_t chunk[4096];
+    while (n) {
+        size_t k = n < sizeof chunk ? n : sizeof chunk;
+        for (size_t i = 0; i < k; i++)
+            chunk[i] = zeros ? 0 : (uint8_t)draw(256);
+        jput(b, chunk, k);
+        n -= k;
+    }
+}
+
+/* whole_at: the oracle, by brute force: a record laid out at `at` whose checksum holds
+ * (journal.c's definition, any kind). */
+static bool whole_at(const uint8_t *p, size_t len, size_t at)
+{
+    if (len - at < JOURNAL_RECORD_HEAD)
+        return false;
+    size_t n = (size_t)snap_get_le(p + at, 4);
+    if (n < JOURNAL_RECORD_FIXED + 6 || n > JOURNAL_MAX_RECORD || n > len - at - 8)
+        return false;
+    const uint8_t *q = p + at + 8;
+    size_t cl = (size_t)snap_get_le(q + 21, 2);
+    if (cl > n - 27 || snap_get_le(q + 23 + cl, 4) != n - 27 - cl)
+        return false;
+    return (uint32_t)snap_get_le(p + at + 4, 4) == snap_crc(snap_crc(0, p + at, 4), q, n);
+}
+
+/* Damage in the middle of a journal, of any size, is damage wherever a whole record
+ * follows it, however far on: 16 KiB of random bytes before 20 MiB of marks (cut as a
+ * torn tail: the search's budget went on the claimed bodies of random lengths), a zero
+ * hole of 1.1 MiB (past the search's 1 MiB window). Nothing whole after it: a torn
+ * tail, cut, even with 4 MiB of noise to search. */
+static void test_middle_damage_any_size(void)
+{
+    static const struct {
+        size_t bytes, marks;
+        bool zeros;
+    } cases[] = {{1, 1, false},     {7, 1, true},        {512, 1000, false},
+                 {16384, 1, false}, {16384, 600000, false}, {1100 << 10, 1, true},
+                 {3u << 20, 2, false}};
+    jbuf b = {0};
+    for (size_t k = 0; k < sizeof cases / sizeof *cases; k++) {
+        jheader(&b);
+        for (int i = 0; i < 14; i++)
+            jrecord(&b, JOURNAL_MARK, (uint64_t)i, NULL, 0);
+        size_t bad = b.len;
+        jnoise(&b, cases[k].bytes, cases[k].zeros);
+        jrecord(&b, JOURNAL_COMMAND, 100, "\x81\xa3" "cmd\xa5pause", 11);
+        for (size_t i = 0; i < cases[k].marks; i++)
+            jrecord(&b, JOURNAL_MARK, 100, NULL, 0);
+        journal_scan s;
+        journal_read(b.p, b.len, NULL, NULL, &s);
+        CHECKF(s.end == JOURNAL_CORRUPT && s.good == bad && strstr(s.why.text, "damaged record"),
+               "%zu %s bytes before %zu marks (%zu bytes): end %d at %zu: %s", cases[k].bytes,
+               cases[k].zeros ? "zero" : "random", cases[k].marks, b.len, s.end, s.good,
+               s.why.text);
+    }
+    jheader(&b);
+    jrecord(&b, JOURNAL_MARK, 1, NULL, 0);
+    size_t good = b.len;
+    jnoise(&b, 4u << 20, false);
+    double t0 = mono_s();
+    journal_scan s;
+    journal_read(b.p, b.len, NULL, NULL, &s);
+    double took = mono_s() - t0;
+    CHECKF(s.end == JOURNAL_TORN && s.good == good, "4 MiB of noise: end %d: %s", s.end,
+           s.why.text);
+    CHECKF(took < 2.0, "searching 4 MiB took %.2f s", took);
+    free(b.p);
+}
+
+/* The search against the oracle: short journals whose tails mix noise, zeros, records
+ * with a bad checksum, records claiming more than is there and, in half of them, a whole
+ * record somewhere: CORRUPT exactly when a whole record starts after the first bad one. */
+static void test_search_matches_brute_force(void)
+{
+    jbuf b = {0};
+    int corrupt = 0, torn = 0;
+    for (int t = 0; t < 400; t++) {
+        jheader(&b);
+        for (uint32_t i = draw(4); i > 0; i--)
+            jrecord(&b, JOURNAL_MARK, i, NULL, 0);
+        size_t bad = b.len;
+        for (uint32_t parts = 1 + draw(8); parts > 0; parts--) {
+            size_t at = b.len;
+            switch (draw(5)) {
+            case 0:
+                jnoise(&b, draw(3000), false);
+                break;
+            case 1:
+                jnoise(&b, draw(300), true);
+                break;
+            case 2: /* a record with a flipped bit */
+                jrecord(&b, JOURNAL_COMMAND, 5, "abcdefgh", draw(9));
+                b.p[at + draw((uint32_t)(b.len - at))] ^= (uint8_t)(1u << draw(8));
+                break;
+            case 3: /* a length claiming up to 64 KiB more than follows */
+                jrecord(&b, JOURNAL_MARK, 5, NULL, 0);
+                snap_put_le(b.p + at, 27 + draw(65536), 4);
+                break;
+            default:
+                if (at > bad && draw(2)) /* a whole record after the damage */
+                    jrecord(&b, draw(2) ? JOURNAL_MARK : 9, 6, "xy", draw(3));
+                else
+                    jnoise(&b, 1 + draw(40), false);
+                break;
+            }
+        }
+        if (b.len == bad)
+            jnoise(&b, 1, false);
+        journal_scan s;
+        journal_read(b.p, b.len, NULL, NULL, &s);
+        if (s.good != bad) /* the noise happened to start with a record: not this case's */
+            continue;
+        bool whole = false;
+        for (size_t at = s.good + 1; at < b.len && !whole; at++)
+            whole = whole_at(b.p, b.len, at);
+        bool unknown = s.end == JOURNAL_CORRUPT && strstr(s.why.text, "unknown kind");
+        CHECKF(unknown || s.end == (whole ? JOURNAL_CORRUPT : JOURNAL_TORN),
+               "trial %d (%zu bytes, bad at %zu): end %d, a whole record after it: %d: %s", t,
+               b.len, bad, s.end, whole, s.why.text);
+        corrupt += s.end == JOURNAL_CORRUPT, torn += s.end == JOURNAL_TORN;
+    }
+    CHECKF(corrupt > 50 && torn > 50, "%d corrupt, %d torn", corrupt, torn);
+    free(b.p);
+}
+
+/* ---- what recovery must not do quietly ---------------------------------------------- */
+
+/* last_record: the last good record of a journal file (its ticks, step, schedule). */
+static bool keep_last(void *ctx, const journal_record *r)
+{
+    *(journal_record *)ctx = *r;
+    return true;
+}
+
+static long append_record(const char *path, int kind, int64_t dticks, const char *msgpack,
+                          size_t n)
+{
+    file_data f;
+    ph_msg m;
+    if (file_read(path, "journal", (size_t)1 << 30, &f, &m))
+        return -1;
+    journal_record last = {0}, r;
+    journal_scan s;
+    journal_read((const uint8_t *)f.data, f.len, keep_last, &last, &s);
+    file_free(&f);
+    r = (journal_record){(journal_kind)kind, last.ticks + (uint64_t)dticks,
+                         last.step + (uint64_t)dticks, last.schedule_next, "eve", 3, msgpack, n,
+                         0, 0};
+    uint8_t rec[512];
+    journal_record_write(&r, rec);
+    int fd = open(path, O_WRONLY | O_APPEND);
+    ssize_t w = fd >= 0 ? write(fd, rec, journal_record_size(3, n)) : -1;
+    if (fd >= 0)
+        close(fd);
+    return w > 0 ? file_size(path) : -1;
+}
+
+/* A paused world with a few commands, copied as a kill -9 would leave it. */
+static physd *small_live(char *dir, size_t cap, const char *what)
+{
+    tmpdir(dir, cap, what);
+    physd *d = build(dir, true, 0, true);
+    if (!d)
+        return NULL;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    run(d, 40);
+    CHECK(ask(d, "ann", "{\"cmd\": \"attract\", \"x\": 5, \"y\": 5}") == PH_OK);
+    persist_mark(d->persist, d->world);
+    return d;
+}
+
+/* A record whose checksum holds but whose kind is unknown, one that goes back in time,
+ * and a command that replay refuses: each stops the start, naming the file and the
+ * offset, and cuts nothing (the first was cut as "a partial or damaged last record",
+ * the others started with a warning, the last writing a new generation from a state the
+ * journal never recorded); --recover-truncate accepts each. */
+static void test_bad_records_refused(void)
+{
+    static const struct {
+        int kind;
+        int64_t dticks;
+        const char *data;
+        size_t n;
+        const char *says;
+    } cases[] = {
+        {9, 0, "", 0, "unknown kind 9"},
+        {JOURNAL_COMMAND, -10, "\x81\xa3" "cmd\xa5pause", 11, "out of order"},
+        {JOURNAL_COMMAND, 0, "\x83\xa3" "cmd\xa7" "attract\xa1x\xd0\xce\xa1y\xd0\xce", 21,
+         "refused on replay"},
+    };
+    char dir[300];
+    physd *d = small_live(dir, sizeof dir, "records");
+    if (!d)
+        return;
+    for (size_t k = 0; k < sizeof cases / sizeof *cases; k++) {
+        char copy[300], path[400];
+        tmpdir(copy, sizeof copy, "records");
+        copy_dir(dir, copy);
+        snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", copy, (uint64_t)1);
+        long size = append_record(path, cases[k].kind, cases[k].dticks, cases[k].data,
+                                  cases[k].n);
+        CHECK(size > 0);
+        recover_result r;
+        ph_msg m = {""};
+        physd *c = recover_copy(copy, false, &r, &m);
+        CHECKF(!c && strstr(m.text, cases[k].says) && strstr(m.text, "journal-0000000001.log") &&
+               strstr(m.text, "offset") && strstr(m.text, "--recover-truncate"),
+               "case %zu: %s", k, m.text);
+        CHECKF(file_size(path) == size, "case %zu: the journal was cut", k);
+        physd_destroy(c);
+        c = recover_copy(copy, true, &r, &m);
+        CHECKF(c != NULL, "case %zu with --recover-truncate: %s", k, m.text);
+        physd_destroy(c);
+    }
+    physd_destroy(d);
+}
+
+/* start_on opens a daemon on dir as main.c would (another dir is another config text:
+ * the hash is ignored); its error. */
+static ph_err start_on(const char *dir, bool truncate, ph_msg *m)
+{
+    char text[2048];
+    snprintf(text, sizeof text, config_fmt, dir, "always", 0);
+    cfg_t *c = cfg_parse(text, strlen(text), "persist_test", ".", m);
+    physd *d = c ? physd_create(c, 0x1234567800000000ull, m) : NULL;
+    if (!d)
+        return PH_ENOMEM;
+    persist_start ps = {NULL, true, truncate, false, 0};
+    ph_err e = persist_open(d, &ps, m);
+    if (!e)
+        e = persist_begin(d, m);
+    physd_destroy(d);
+    return e;
+}
+
+/* A load begins generation 2; its snapshot then damaged, no chain reaches the state
+ * after the load (the journal of 2 does not continue 1): the start is refused, naming
+ * the journal, and changes nothing (it came back at the state before the load, with a
+ * warning, and wrote generation 3 over the loss); --recover-truncate accepts it. */
+static void test_unreachable_load_refused(void)
+{
+    char dir[300], copy[300], path[400];
+    physd *d = small_live(dir, sizeof dir, "loadchain");
+    if (!d)
+        return;
+    persist_saved sv;
+    ph_msg m;
+    CHECKF(persist_save(d, "", "s", &sv, &m) == PH_OK, "%s", m.text);
+    run(d, 10);
+    CHECKF(persist_load(d, "", "s", false, &sv, &m) == PH_OK, "%s", m.text);
+    CHECK(ask(d, "ann", "{\"cmd\": \"attract\", \"x\": 20, \"y\": 20}") == PH_OK);
+    run(d, 7);
+    persist_mark(d->persist, d->world);
+    uint64_t last = recover_last_generation(dir);
+    CHECK(last == 2);
+    tmpdir(copy, sizeof copy, "loadchain");
+    copy_dir(dir, copy);
+    snprintf(path, sizeof path, "%s/snap-%010" PRIu64 ".snap", copy, last);
+    long size = file_size(path);
+    int fd = open(path, O_RDWR);
+    unsigned char byte = 0;
+    CHECK(pread(fd, &byte, 1, size / 2) == 1);
+    byte ^= 0xff;
+    CHECK(pwrite(fd, &byte, 1, size / 2) == 1);
+    close(fd);
+    recover_result r;
+    physd *c = recover_copy(copy, false, &r, &m);
+    CHECKF(!c && strstr(m.text, "journal-0000000002.log") && strstr(m.text, "begun by a load") &&
+           strstr(m.text, "--recover-truncate"), "%s", m.text);
+    physd_destroy(c);
+    CHECKF(start_on(copy, false, &m) == PH_ESTATE && strstr(m.text, "the chain ends") &&
+           strstr(m.text, "records; --recover-truncate"), "%s", m.text);
+    CHECKF(recover_last_generation(copy) == last, "the refused start made generation %" PRIu64,
+           recover_last_generation(copy));
+    CHECKF(start_on(copy, true, &m) == PH_OK, "%s", m.text);
+    CHECK(recover_last_generation(copy) == last + 1);
+    physd_destroy(d);
+}
+
+/* count_warnings runs recovery of dir with stderr in a file; the WARN lines it logged. */
+static int count_warnings(const char *dir, recover_result *r, ph_msg *m, physd **out)
+{
+    char log[400];
+    snprintf(log, sizeof log, "%s.log", dir);
+    fflush(stderr);
+    int saved = dup(2), fd = open(log, O_WRONLY | O_CREAT | O_TRUNC, 0600);
+    dup2(fd, 2);
+    close(fd);
+    *out = recover_copy(dir, false, r, m);
+    fflush(stderr);
+    dup2(saved, 2);
+    close(saved);
+    FILE *f = fopen(log, "r");
+    char line[1024];
+    int n = 0;
+    while (f && fgets(line, sizeof line, f))
+        n += strstr(line, " WARN ") != NULL;
+    if (f)
+        fclose(f);
+    return n;
+}
+
+/* Generation numbers are 10 digits and nothing else: snap--000000001.snap (sscanf's %llu
+ * read it as 2^64 - 1, the next generation wrapped to 0 and recovery came back 30 steps
+ * short) and its like are ignored with a warning; thousands of stray files are sorted
+ * and tried with a few warnings, not one each. */
+static void test_generation_names(void)
+{
+    static const char *const odd[] = {"snap--000000001.snap", "snap-+000000001.snap",
+                                      "snap- 000000001.snap", "snap-00000000001.snap",
+                                      "snap-000000001.snap",  "snap-00000000x1.snap"};
+    char dir[300], copy[300], from[400], to[400];
+    physd *d = small_live(dir, sizeof dir, "names");
+    if (!d)
+        return;
+    tmpdir(copy, sizeof copy, "names");
+    copy_dir(dir, copy);
+    snprintf(from, sizeof from, "%s/snap-%010d.snap", copy, 1);
+    for (size_t k = 0; k < sizeof odd / sizeof *odd; k++) {
+        snprintf(to, sizeof to, "%s/%s", copy, odd[k]);
+        copy_file(from, to, -1);
+    }
+    CHECKF(recover_last_generation(copy) == 1, "last generation %" PRIu64,
+           recover_last_generation(copy));
+    uint64_t g = 0;
+    CHECK(recover_gen_of("journal-0000000042.log", "journal", "log", &g) && g == 42);
+    CHECK(!recover_gen_of("journal-0000000042.snap", "journal", "log", &g));
+    recover_result r;
+    ph_msg m;
+    physd *c = recover_copy(copy, false, &r, &m);
+    char why[200] = "";
+    CHECKF(c && same_state(d, c, why, sizeof why), "%s %s", m.text, why);
+    physd_destroy(c);
+    CHECKF(start_on(copy, false, &m) == PH_OK && recover_last_generation(copy) == 2, "%s: %" PRIu64,
+           m.text, recover_last_generation(copy));
+    /* 3,000 empty snapshots after the real ones, 3,000 names with a sign */
+    tmpdir(copy, sizeof copy, "names");
+    copy_dir(dir, copy);
+    for (int i = 0; i < 6000; i++) {
+        snprintf(to, sizeof to, i < 3000 ? "%s/snap-%010d.snap" : "%s/snap-+%09d.snap", copy,
+                 i < 3000 ? 100 + i : i);
+        close(open(to, O_WRONLY | O_CREAT, 0600));
+    }
+    double t0 = mono_s();
+    int warnings = count_warnings(copy, &r, &m, &c);
+    double took = mono_s() - t0;
+    CHECKF(c && r.generation == 1, "%s", m.text);
+    CHECKF(warnings <= 12, "%d warnings", warnings);
+    CHECKF(took < 2.0, "recovery past 6,000 stray files took %.2f s", took);
+    physd_destroy(c);
+    physd_destroy(d);
+}
+
 static const tcase cases[] = {
     {"loads_keep_bounded", test_loads_keep_bounded},
     {"journal_size_bounded", test_journal_size_bounded},
@@ -744,6 +1138,11 @@ static const tcase cases[] = {
     {"names_and_limits", test_names_and_limits},
     {"saves_per_client", test_saves_per_client},
     {"other_config_refused", test_other_config_refused},
+    {"middle_damage_any_size", test_middle_damage_any_size},
+    {"search_matches_brute_force", test_search_matches_brute_force},
+    {"bad_records_refused", test_bad_records_refused},
+    {"unreachable_load_refused", test_unreachable_load_refused},
+    {"generation_names", test_generation_names},
     {NULL, NULL},
 };
 

@@ -574,6 +574,8 @@ def part_damage(tmp):
         check(good, "cut at %d of %d..%d: hash %s, wanted %s" % (cut, start, size, h, want))
         r.stop()
     print("  journal: %d cuts of its last record, each start dropped only it" % ok, flush=True)
+    middle_damage(tmp, cfg, data, jpath, size)
+    unreachable_load(tmp)
     # a bit flipped in each section: refused, the section named
     snap = os.path.join(data, "saved", "s.snap")
     check(saved["ok"], saved)
@@ -596,6 +598,71 @@ def part_damage(tmp):
     check(st["durable_step"] > 0 and st["step"] - st["durable_step"] <= 1000,
           "everysec: durable step %d at step %d" % (st["durable_step"], st["step"]))
     r.stop()
+
+
+def refused_start(tmp, cfg, copy, says):
+    """A start on copy that must fail naming `says`, leaving every file as it was."""
+    files = {f: open(os.path.join(copy, f), "rb").read() for f in os.listdir(copy)
+             if f.endswith((".log", ".snap"))}
+    r = Run(cfg, tmp, ["--data-dir", copy], expect_fail=None)
+    try:
+        r.proc.wait(20)
+    except subprocess.TimeoutExpired:  # it started
+        r.kill()
+    text = r.text()
+    same = files == {f: open(os.path.join(copy, f), "rb").read() for f in os.listdir(copy)
+                     if f.endswith((".log", ".snap"))}
+    check(r.proc.returncode not in (0, None) and all(w in text for w in says) and same,
+          "rc %s, files unchanged: %s, %s" % (r.proc.returncode, same, text[-400:]))
+
+
+def middle_damage(tmp, cfg, data, jpath, size):
+    """Damage followed by a whole record, however far on, is refused, never cut: 2 MiB of
+    zeros, then 16 KiB of random bytes, between records (past the 1 MiB the search once
+    looked through, both were cut as a torn tail); cut with --recover-truncate."""
+    _, recs, _ = read_journal(jpath)
+    first = JOURNAL_HEADER + sum(8 + 27 + len(r["client"]) + len(r["data"]) for r in recs[:1])
+    raw = open(jpath, "rb").read()
+    rnd = random.Random(4)
+    for hole in (b"\0" * (2 << 20), bytes(rnd.getrandbits(8) for _ in range(16384))):
+        copy = os.path.join(tmp, "middle")
+        shutil.rmtree(copy, ignore_errors=True)
+        shutil.copytree(data, copy)
+        with open(os.path.join(copy, os.path.basename(jpath)), "wb") as f:
+            f.write(raw[:first] + hole + raw[first:size])
+        refused_start(tmp, cfg, copy, ["offset %d: a damaged record" % first,
+                                       os.path.basename(jpath), "--recover-truncate"])
+        r = Run(cfg, tmp, ["--data-dir", copy, "--recover-truncate"])
+        check("%d bytes dropped" % (len(hole) + size - first) in r.text(), r.text()[-300:])
+        r.stop()
+    print("  journal: damage in its middle (2 MiB of zeros, 16 KiB of noise) refused",
+          flush=True)
+
+
+def unreachable_load(tmp):
+    """A load begins generation 2; its snapshot damaged, no chain reaches the state after
+    it: the start is refused, naming the journal (it came back to the state before the
+    load, and wrote a generation over the loss); --recover-truncate accepts the loss."""
+    data = os.path.join(tmp, "loadchain")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=10)["ok"] and d.call(cmd="save", name="s")["ok"]
+    assert d.call(cmd="step", n=10)["ok"] and d.call(cmd="load", name="s")["ok"]
+    assert d.call(cmd="attract", x=20, y=20)["ok"] and d.call(cmd="step", n=7)["ok"]
+    d.kill()
+    g = generations(data)[-1]
+    snap = os.path.join(data, "snap-%010d.snap" % g)
+    raw = bytearray(open(snap, "rb").read())
+    raw[len(raw) // 2] ^= 0xff
+    open(snap, "wb").write(bytes(raw))
+    refused_start(tmp, cfg, data, ["journal-%010d.log" % g, "begun by a load, a restore or "
+                                   "a failed journal", "losing", "--recover-truncate"])
+    r = Run(cfg, tmp, ["--data-dir", data, "--recover-truncate"])
+    st = r.call(cmd="status")
+    check(st["step"] == 20 and "accepted (--recover-truncate)" in r.text(),
+          "accepted: step %s, %s" % (st["step"], r.text()[-300:]))
+    r.stop()
+    print("  a load's generation out of reach: refused", flush=True)
 
 
 # ---- part 5: replay ------------------------------------------------------------------------
