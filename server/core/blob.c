@@ -2,6 +2,7 @@
 #include "blob.h"
 
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -758,6 +759,106 @@ static bool load_desc(snap_reader *r, blob_desc *d, history *hs)
     return d->id && d->nabsorbed <= BLOB_MAX_ABSORBED && n <= HISTORY && head < HISTORY;
 }
 
+/* box_refusal: a descriptor's box and counts, as an analysis of a w x h lattice leaves
+ * them (describe): the box of its component inside the lattice, the component's cells at
+ * most the box's, and its particles at least 1 and at most its cells (each stands on a
+ * cell of the closed component, one a cell). Writes why into `why`; false when possible. */
+static bool box_refusal(const blob_tracker *t, const blob_desc *d, char *why, size_t cap)
+{
+    if (d->x0 < 0 || d->y0 < 0 || d->x0 > d->x1 || d->y0 > d->y1 || d->x1 >= t->w ||
+        d->y1 >= t->h) {
+        snprintf(why, cap, "box (%d, %d)-(%d, %d) is not inside the %dx%d lattice", d->x0,
+                 d->y0, d->x1, d->y1, t->w, t->h);
+        return true;
+    }
+    uint64_t box = (uint64_t)(d->x1 - d->x0 + 1) * (uint64_t)(d->y1 - d->y0 + 1);
+    if (d->area == 0 || d->area > box) {
+        snprintf(why, cap, "area %u, its box has %llu cells", d->area, (unsigned long long)box);
+        return true;
+    }
+    if (d->count == 0 || d->count > d->area) {
+        snprintf(why, cap, "count %u, not in [1, %u] (its area: one particle a cell)", d->count,
+                 d->area);
+        return true;
+    }
+    return false;
+}
+
+/* in_range: v is a number in [lo, hi] (NaN is not). */
+static bool in_range(double v, double lo, double hi)
+{
+    return v >= lo && v <= hi;
+}
+
+/* measure_refusal: the measures, as shape_measures and velocity make them. The centroid
+ * is a mean of particles' cells inside the box; a standard deviation of cells of the
+ * lattice is below its diagonal; a velocity is a centroid's change over at least one
+ * step; the mean flux is a mean of trail values (0 to SIM_TRAIL_MAX; twice that leaves
+ * room for the sum's rounding). */
+static bool measure_refusal(const blob_tracker *t, const blob_desc *d, char *why, size_t cap)
+{
+    double diag = hypot(t->w, t->h), side = t->w > t->h ? t->w : t->h;
+    const struct {
+        const char *name;
+        double v, lo, hi;
+    } m[] = {
+        {"cx", d->cx, d->x0, d->x1},
+        {"cy", d->cy, d->y0, d->y1},
+        {"orientation", d->orientation, -90, 90},
+        {"eccentricity", d->eccentricity, 0, 1},
+        {"major", d->major, 0, diag},
+        {"minor", d->minor, 0, d->major},
+        {"circularity", d->circularity, 0, 1},
+        {"mean flux", d->mean_flux, 0, 2.0 * SIM_TRAIL_MAX},
+        {"vx", d->vx, -side, side},
+        {"vy", d->vy, -side, side},
+    };
+    for (size_t i = 0; i < sizeof m / sizeof m[0]; i++)
+        if (!in_range(m[i].v, m[i].lo, m[i].hi)) {
+            snprintf(why, cap, "%s %g, not in [%g, %g]", m[i].name, m[i].v, m[i].lo, m[i].hi);
+            return true;
+        }
+    if (d->orientation == -90) { /* (-90, 90]: shape_measures turns -90 into 90 */
+        snprintf(why, cap, "orientation -90, not in (-90, 90]");
+        return true;
+    }
+    return false;
+}
+
+/* history_refusal: the steps of its birth, its lineage and its held samples are of
+ * analyses, none after the tracker's last; a sample is a centroid on the lattice. */
+static bool history_refusal(const blob_tracker *t, const blob_desc *d, const history *hs,
+                            char *why, size_t cap)
+{
+    if (d->born > t->step || d->lineage_step > t->step) {
+        snprintf(why, cap, "born at step %llu, lineage at %llu: after the last analysis (%llu)",
+                 (unsigned long long)d->born, (unsigned long long)d->lineage_step,
+                 (unsigned long long)t->step);
+        return true;
+    }
+    for (int k = 0; k < hs->n; k++) {
+        int i = (hs->head - k + HISTORY) % HISTORY;
+        if (hs->step[i] > t->step || !in_range(hs->cx[i], 0, t->w - 1) ||
+            !in_range(hs->cy[i], 0, t->h - 1)) {
+            snprintf(why, cap, "history sample %d: (%g, %g) at step %llu, not a centroid on the "
+                     "lattice at or before step %llu", i, hs->cx[i], hs->cy[i],
+                     (unsigned long long)hs->step[i], (unsigned long long)t->step);
+            return true;
+        }
+    }
+    return false;
+}
+
+/* desc_refusal: why a loaded descriptor is one no analysis makes, or NULL. */
+static const char *desc_refusal(const blob_tracker *t, const blob_desc *d, const history *hs,
+                                char *why, size_t cap)
+{
+    if (box_refusal(t, d, why, cap) || measure_refusal(t, d, why, cap) ||
+        history_refusal(t, d, hs, why, cap))
+        return why;
+    return NULL;
+}
+
 /* load_state reads what follows the options into t, which was made for them. */
 static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
 {
@@ -771,6 +872,7 @@ static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
     if (!t->d || !t->hist)
         return ph_fail(msg, PH_ENOMEM, "no memory for %u blobs", nd);
     t->capd = nd;
+    uint64_t particles = 0;
     for (uint32_t i = 0; i < nd; i++) {
         bool ok = load_desc(r, &t->d[i], &t->hist[i]);
         if (r->bad)
@@ -780,8 +882,16 @@ static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
             return snap_fail(r, msg, "blob %u (id %u) is impossible: ids rise below the next id "
                              "%u, at most %d absorbed, a history of at most %d", i, t->d[i].id,
                              t->next_id, BLOB_MAX_ABSORBED, HISTORY);
+        char why[160];
+        if (desc_refusal(t, &t->d[i], &t->hist[i], why, sizeof why))
+            return snap_fail(r, msg, "blob %u (id %u): %s", i, t->d[i].id, why);
+        particles += t->d[i].count;
     }
+    /* Each particle was counted once, in a blob or as a stray, and stands on a cell. */
     size_t cells = (size_t)t->w * t->h;
+    if (particles + t->strays > cells)
+        return snap_fail(r, msg, "%llu particles in blobs and %u strays, more than the %zu cells",
+                         (unsigned long long)particles, t->strays, cells);
     if (snap_left(r) != cells * sizeof *t->idmap)
         return snap_fail(r, msg, "%zu bytes for the id map of %zu cells", snap_left(r), cells);
     snap_get_u32s(r, t->idmap, cells);

@@ -85,15 +85,12 @@ static ssize_t read_all(int fd, size_t size_hint, size_t limit, char **out)
     }
 }
 
-ph_err file_read(const char *path, const char *what, size_t limit, file_data *out, ph_msg *msg)
+/* read_open reads the file open on fd (checked by open_checked into *st) and closes it. */
+static ph_err read_open(int fd, const char *path, const char *what, size_t limit,
+                        const struct stat *st, file_data *out, ph_msg *msg)
 {
-    struct stat st;
-    memset(out, 0, sizeof *out);
-    int fd = open_checked(path, what, limit, &st, msg);
-    if (fd < 0)
-        return PH_EIO;
     char *buf = NULL;
-    ssize_t n = read_all(fd, (size_t)st.st_size, limit, &buf);
+    ssize_t n = read_all(fd, (size_t)st->st_size, limit, &buf);
     int err = errno;
     close(fd);
     ph_err e = PH_OK;
@@ -108,8 +105,74 @@ ph_err file_read(const char *path, const char *what, size_t limit, file_data *ou
         return e;
     }
     buf[n] = 0;
-    *out = (file_data){buf, (size_t)n, (unsigned)(st.st_mode & 07777)};
+    *out = (file_data){buf, (size_t)n, (unsigned)(st->st_mode & 07777)};
     return PH_OK;
+}
+
+ph_err file_read(const char *path, const char *what, size_t limit, file_data *out, ph_msg *msg)
+{
+    struct stat st;
+    memset(out, 0, sizeof *out);
+    int fd = open_checked(path, what, limit, &st, msg);
+    if (fd < 0)
+        return PH_EIO;
+    return read_open(fd, path, what, limit, &st, out, msg);
+}
+
+/* read_head reads up to n bytes from the start of the file; the count read, -1 on error. */
+static ssize_t read_head(int fd, char *buf, size_t n)
+{
+    size_t got = 0;
+    while (got < n) {
+        ssize_t r = read(fd, buf + got, n - got);
+        if (r < 0 && errno == EINTR)
+            continue;
+        if (r < 0)
+            return -1;
+        if (r == 0)
+            break;
+        got += (size_t)r;
+    }
+    return (ssize_t)got;
+}
+
+/* head_refusal runs the caller's check of the file's first bytes against its size. */
+static ph_err head_refusal(int fd, const char *path, const char *what, size_t head,
+                           const struct stat *st, file_head_check check, void *ctx, ph_msg *msg)
+{
+    char *buf = malloc(head ? head : 1);
+    if (!buf)
+        return ph_fail(msg, PH_ENOMEM, "no memory to read %s \"%s\"", what, path);
+    ssize_t n = read_head(fd, buf, head);
+    int err = errno;
+    ph_err e = PH_OK;
+    ph_msg m;
+    if (n < 0)
+        e = ph_fail(msg, PH_EIO, "cannot read %s \"%s\": %s", what, path, strerror(err));
+    else if ((e = check(buf, (size_t)n, (uint64_t)st->st_size, ctx, &m)))
+        ph_fail(msg, e, "%s \"%s\": %s", what, path, m.text);
+    free(buf);
+    return e;
+}
+
+ph_err file_read_checked(const char *path, const char *what, size_t limit, size_t head,
+                         file_head_check check, void *ctx, file_data *out, ph_msg *msg)
+{
+    struct stat st;
+    memset(out, 0, sizeof *out);
+    int fd = open_checked(path, what, limit, &st, msg);
+    if (fd < 0)
+        return PH_EIO;
+    ph_err e = head_refusal(fd, path, what, head, &st, check, ctx, msg);
+    if (!e && lseek(fd, 0, SEEK_SET) != 0)
+        e = ph_fail(msg, PH_EIO, "cannot read %s \"%s\": %s", what, path, strerror(errno));
+    if (e) {
+        close(fd);
+        return e;
+    }
+    /* Then the whole, from the start, as file_read reads it: the file may have changed
+     * since fstat, so the caller checks what the head said again on what was read. */
+    return read_open(fd, path, what, limit, &st, out, msg);
 }
 
 ph_err file_check(const char *path, const char *what, size_t limit, ph_msg *msg)

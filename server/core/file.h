@@ -14,6 +14,7 @@
 #include "ph_err.h"
 
 #include <stddef.h>
+#include <stdint.h>
 
 /* A file's contents, as read by file_read. */
 typedef struct {
@@ -27,6 +28,18 @@ typedef struct {
  * it cannot be opened at once, is not a regular file, is larger than limit or cannot be
  * read; PH_ENOMEM without memory. *out is zeroed on failure. */
 ph_err file_read(const char *path, const char *what, size_t limit, file_data *out, ph_msg *msg);
+
+/* A check of a file's first bytes (n of them: fewer than asked when the file is shorter)
+ * against its size by fstat: PH_OK to read the rest, or an error with msg saying why. */
+typedef ph_err (*file_head_check)(const void *head, size_t n, uint64_t size, void *ctx,
+                                  ph_msg *msg);
+
+/* file_read_checked is file_read for a file whose first `head` bytes say what it must be
+ * (a snapshot's header declares its size): check sees them and the file's size before
+ * anything else is read, so that a 1 GiB file whose header says 42 KB is refused at
+ * once, not read whole first. Its refusal is returned, after `what "path": `. */
+ph_err file_read_checked(const char *path, const char *what, size_t limit, size_t head,
+                         file_head_check check, void *ctx, file_data *out, ph_msg *msg);
 
 /* file_check makes file_read's checks without reading: for a file that is read later
  * (an arena image, read again at every reset), so that a bad one is named at start-up. */

@@ -1449,7 +1449,8 @@ static inline void column_sum(const float *restrict a, const float *restrict b,
 {
     for (int x = 0; x < w; x++) {
         float v = (a[x] + b[x] + c[x]) * (cell[x] == SIM_WALL ? 0.0f : keep);
-        out[x] = v > TRAIL_FLOOR ? v : 0.0f;
+        float top = v < SIM_TRAIL_MAX ? v : SIM_TRAIL_MAX; /* sim.h: no run comes near */
+        out[x] = v > TRAIL_FLOOR ? top : 0.0f;
     }
 }
 
@@ -2253,11 +2254,18 @@ static ph_err load_trail(const snap_file *f, sim_t *s, ph_msg *msg)
     for (int y = 0; y < s->h; y++) {
         float *row = s->trail + pidx(s, 0, y);
         snap_get_f32s(&r, row, (size_t)s->w);
-        /* -0 too: the sensory stage reads a negative sign bit as off the lattice. */
+        /* -0 too: the sensory stage reads a negative sign bit as off the lattice. Above
+         * SIM_TRAIL_MAX is what no run reaches, and FLT_MAX overflowed the next
+         * diffusion's sums to inf (which then made the daemon's own snapshots unreadable). */
         for (int x = 0; x < s->w; x++)
-            if (!(row[x] >= 0.0f) || !isfinite(row[x]) || signbit(row[x])) /* also NaN */
-                return snap_fail(&r, msg, "trail at (%d, %d) is %g: it is never negative or "
-                                 "infinite", x, y, (double)row[x]);
+            if (!(row[x] >= 0.0f && row[x] <= SIM_TRAIL_MAX) || signbit(row[x])) /* NaN too */
+                return snap_fail(&r, msg, "trail at (%d, %d) is %g: it is never negative, "
+                                 "infinite or above %g (SIM_TRAIL_MAX)", x, y, (double)row[x],
+                                 (double)SIM_TRAIL_MAX);
+            else if (row[x] != 0.0f && s->cell[pidx(s, x, y)] == SIM_WALL)
+                return snap_fail(&r, msg, "trail at (%d, %d) is %g on a wall: walls hold 0 "
+                                 "(made walls lose theirs, diffusion writes 0)", x, y,
+                                 (double)row[x]);
     }
     return snap_done(&r, msg);
 }
@@ -2267,7 +2275,7 @@ static ph_err load_stimuli(const snap_file *f, sim_t *s, ph_msg *msg)
     snap_reader r;
     ph_err e = snap_section_reader(f, "STIM", &r, msg);
     if (!e)
-        e = stim_load(s->stim, &r, f->h.stimuli, msg);
+        e = stim_load(s->stim, &r, f->h.stimuli, s->step, msg);
     return e ? e : snap_done(&r, msg);
 }
 

@@ -46,6 +46,22 @@ typedef struct {
     uint16_t x, y;    /* the cell it stands on */
 } sim_particle;
 
+/* SIM_TRAIL_MAX bounds the trail: diffusion clamps to it, and a snapshot holding more is
+ * refused. What feeds a cell in one step: a successful move's depT (at most 1e6, the
+ * parameter table's bound; at most one a cell a step, since the mover then occupies it)
+ * and each attractant's value (at most 1e6; a daemon holds at most commands.max_stimuli,
+ * itself at most 1e6, so at most 1e12 a step). Diffusion's mean of 9 cells times
+ * (1 - damping) never raises the field's maximum but by rounding, so after k steps no
+ * cell holds more than k * (1e12 + 1e6): 1e30 is 10^18 steps of the worst stacking there
+ * is (30,000 years at 10^6 steps/s). With damping d > 0 the field settles below (what
+ * feeds a cell) * (1 - d) / d: about 200 at the paper's depT 5 and damping 0.07 beside an
+ * attractant of 10. The clamp
+ * makes the bound an invariant of the step (with damping 0 rounding could otherwise
+ * creep up), and from a field at the bound no step can overflow: projection adds at most
+ * 2^31 ids * 1e6 < 3e15, a move 1e6, and the 9-cell sum stays below 1e31, far under
+ * FLT_MAX (3.4e38). A trail of FLT_MAX, accepted before, overflowed that sum to inf. */
+#define SIM_TRAIL_MAX 1e30f
+
 /* Grids carry a border of SIM_BORDER cells on every side, wide enough that a sensor at
  * the largest offset (SO <= 32) off any lattice cell still reads valid memory. */
 #define SIM_BORDER 33

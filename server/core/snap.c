@@ -330,6 +330,32 @@ ph_err snap_read_header(const uint8_t *p, size_t len, snap_header *h, ph_msg *ms
     return PH_OK;
 }
 
+ph_err snap_check_head(const void *head, size_t n, uint64_t size, void *ctx, ph_msg *msg)
+{
+    snap_header h;
+    (void)ctx;
+    if (n < SNAP_HEADER_BYTES) /* the file is shorter than a header: say so */
+        return snap_read_header(head, n, &h, msg);
+    if (size > SIZE_MAX)
+        return ph_fail(msg, PH_EFORMAT, "the file has %llu bytes, more than can be read",
+                       (unsigned long long)size);
+    return snap_read_header(head, (size_t)size, &h, msg);
+}
+
+/* The sections of version 1 (SNAPSHOT.md), each read and checked by its module. Any
+ * other tag is refused: no code would check what it holds, and a file with content no
+ * reader looked at is not a file whose every byte was validated. */
+static const char known_tags[][5] = {"PARM", "SIMS", "ARNA", "PART", "TRAL",
+                                     "STIM", "BLOB", "WRLD", "LIVE"};
+
+static bool known_tag(const char tag[4])
+{
+    for (size_t i = 0; i < sizeof known_tags / sizeof known_tags[0]; i++)
+        if (!memcmp(known_tags[i], tag, 4))
+            return true;
+    return false;
+}
+
 static ph_err open_section(snap_file *f, size_t *at, ph_msg *msg)
 {
     const uint8_t *head = f->p + *at;
@@ -345,6 +371,10 @@ static ph_err open_section(snap_file *f, size_t *at, ph_msg *msg)
                        "end of the file", tag, *at, (unsigned long long)len);
     if ((uint32_t)snap_get_le(head + 4, 4) != section_crc(head, (size_t)len))
         return ph_fail(msg, PH_EFORMAT, "section %s at offset %zu: checksum mismatch", tag, *at);
+    if (!known_tag(tag))
+        return ph_fail(msg, PH_EFORMAT, "section %s at offset %zu: not a section of version %u "
+                       "(PARM, SIMS, ARNA, PART, TRAL, STIM, BLOB, WRLD, LIVE)", tag, *at,
+                       SNAP_VERSION);
     for (uint32_t i = 0; i < f->nsec; i++)
         if (!memcmp(f->sec[i].tag, tag, 4))
             return ph_fail(msg, PH_EFORMAT, "section %s at offset %zu: a second section %s", tag,

@@ -123,6 +123,12 @@ ph_err snap_peek_header(const uint8_t *p, snap_header *h, ph_msg *msg);
  * size it claims against len): for listing. PH_EFORMAT with msg naming the offset. */
 ph_err snap_read_header(const uint8_t *p, size_t len, snap_header *h, ph_msg *msg);
 
+/* snap_check_head checks a snapshot file's first n bytes as its header against the
+ * file's size (fstat's), before the rest is read: file_read_checked's check (file.h),
+ * with ctx unused. A header declaring another size than the file's is refused as
+ * snap_read_header refuses it ("trailing bytes", "truncated"). */
+ph_err snap_check_head(const void *head, size_t n, uint64_t size, void *ctx, ph_msg *msg);
+
 /* snap_open checks a whole snapshot: the header, that the sections fill the file
  * exactly, that no tag repeats, and every checksum; msg names the offset and, for a
  * bad section, its tag ("section TRAL at offset 4220: checksum mismatch"). */

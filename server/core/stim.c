@@ -314,7 +314,9 @@ void stim_expire(stim_store *s, uint64_t step)
 {
     for (uint32_t i = s->n; i-- > 0;) {
         const stim_t *st = &s->e[i].st;
-        if (st->expires && step >= st->placed + st->expires)
+        /* The age, not placed + expires: that sum wraps for a placement near 2^64, and
+         * placed is never after the model's step (stim_load holds snapshots to it). */
+        if (st->expires && step - st->placed >= st->expires)
             remove_at(s, i);
     }
 }
@@ -497,7 +499,40 @@ static ph_err restore(stim_store *s, const stim_t *st)
     return PH_OK;
 }
 
-ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, ph_msg *msg)
+/* consumption_refusal: what is impossible in a stimulus's consumption, or NULL. The live
+ * code sets remaining to the capacity when either is set (stim_add, stim_update), only
+ * lowers it while covered with a capacity, and removes the stimulus once it is not above
+ * 0; lights have no capacity (irradiate and change set none). */
+static const char *consumption_refusal(const stim_t *st)
+{
+    if (st->kind == STIM_LIGHT && (st->capacity != 0 || st->remaining != 0))
+        return "a light has no capacity: both are 0";
+    if (st->capacity == 0 && st->remaining != 0)
+        return "an endless one (capacity 0) has none remaining (0)";
+    if (st->capacity > 0 && !(st->remaining > 0 && st->remaining <= st->capacity))
+        return "what remains is above 0 (it is removed then) and at most its capacity";
+    return NULL;
+}
+
+/* load_refusal checks what stim_validate does not: consumption, cover and placement. */
+static ph_err load_refusal(snap_reader *r, const stim_t *st, uint32_t i, uint64_t step,
+                           ph_msg *msg)
+{
+    const char *why = consumption_refusal(st);
+    if (why)
+        return snap_fail(r, msg, "stimulus %u (id %u): capacity %g, remaining %g: %s", i, st->id,
+                         st->capacity, st->remaining, why);
+    if (st->kind == STIM_LIGHT && st->is_covered)
+        return snap_fail(r, msg, "stimulus %u (id %u): a light is never covered", i, st->id);
+    /* placed is the model's step when it was added, and the step only goes forward. */
+    if (st->placed > step)
+        return snap_fail(r, msg, "stimulus %u (id %u): placed at step %llu, after the model's "
+                         "step %llu", i, st->id, (unsigned long long)st->placed,
+                         (unsigned long long)step);
+    return PH_OK;
+}
+
+ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, uint64_t step, ph_msg *msg)
 {
     uint32_t base = snap_get_u32(r), next = snap_get_u32(r), n = snap_get_u32(r);
     if (r->bad)
@@ -524,9 +559,8 @@ ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, ph_msg *msg)
         if (st.id <= last || st.id >= next)
             return snap_fail(r, msg, "stimulus %u has id %u, not in (%u, %u) after the one before",
                              i, st.id, last, next);
-        if (!isfinite(st.remaining) || (st.kind == STIM_LIGHT && st.is_covered))
-            return snap_fail(r, msg, "stimulus %u (id %u): its consumption or cover is impossible",
-                             i, st.id);
+        if ((e = load_refusal(r, &st, i, step, msg)))
+            return e;
         if (restore(s, &st))
             return ph_fail(msg, PH_ENOMEM, "no memory for stimulus %u", i);
         last = st.id;

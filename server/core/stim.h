@@ -109,10 +109,11 @@ uint32_t stim_next_id(const stim_store *s);
 /* stim_save writes the store's complete state (the id sequence, every stimulus with
  * its consumption and cover) into the open section of b; stim_load reads it into an
  * empty store, refusing (PH_EFORMAT, naming the stimulus) what stim_add would refuse,
- * ids out of order or outside the sequence, and a section of other than count stimuli
- * (before it builds any). */
+ * ids out of order or outside the sequence, a consumption or a placement no live store
+ * holds (one placed after `step`, the model's), and a section of other than count
+ * stimuli (before it builds any). */
 void stim_save(const stim_store *s, snap_buf *b);
-ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, ph_msg *msg);
+ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, uint64_t step, ph_msg *msg);
 
 /* stim_hash_into mixes the store's complete state into a running hash. */
 uint64_t stim_hash_into(const stim_store *s, uint64_t h);

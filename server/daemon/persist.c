@@ -267,7 +267,8 @@ ph_err persist_read_file(const char *path, uint8_t **data, snap_file *f, ph_msg 
 {
     file_data fd;
     *data = NULL;
-    ph_err e = file_read(path, "snapshot", PERSIST_MAX_FILE, &fd, msg);
+    ph_err e = file_read_checked(path, "snapshot", PERSIST_MAX_FILE, SNAP_HEADER_BYTES,
+                                 snap_check_head, NULL, &fd, msg);
     if (e)
         return e;
     ph_msg m;

@@ -2,7 +2,8 @@
  * (snap_open) and, when whole, loaded into a small live daemon (persist_apply: the
  * model, its stimuli, the blob tracker, the world and the telemetry settings), which
  * then steps and analyses. Every input must be refused with a message or load into a
- * state the model can step without a sanitizer report.
+ * state the model can step without a sanitizer report, and whose own snapshot, taken
+ * then, loads again.
  *
  * Mutated bytes rarely keep their checksums, so each input is also tried with every
  * checksum recomputed (msgs/SNAPSHOT.md's frame): that is what takes the fuzzer past
@@ -82,6 +83,31 @@ static void reseal(uint8_t *p, size_t len)
     put(p + 92, (uint32_t)crc32(0, p, 92));
 }
 
+/* save_again: a loaded world behaves like a live one, so what it saves after stepping
+ * must load again (a trail of FLT_MAX loaded, overflowed to inf in the next diffusion,
+ * and the daemon's own snapshots were then refused: with keep 1 the data directory could
+ * not be recovered), and as the same state. Aborts, saying which, otherwise. */
+static void save_again(void)
+{
+    snap_buf b;
+    persist_snapshot(world, 0, &b);
+    snap_seal(&b);
+    uint64_t hash = sim_hash(world_sim(world->world));
+    snap_file f;
+    ph_msg m;
+    m.text[0] = 0;
+    if (snap_buf_ok(&b) && (snap_open(b.p, b.len, &f, &m) != PH_OK ||
+                            persist_apply(world, &f, true, true, &m) != PH_OK)) {
+        fprintf(stderr, "a loaded world's own snapshot was refused: %s\n", m.text);
+        abort();
+    }
+    if (snap_buf_ok(&b) && sim_hash(world_sim(world->world)) != hash) {
+        fprintf(stderr, "a loaded world's own snapshot loads as another state\n");
+        abort();
+    }
+    snap_buf_free(&b); /* without memory it was not made: nothing to check */
+}
+
 static const char *load(const unsigned char *data, size_t len)
 {
     snap_file f;
@@ -102,6 +128,7 @@ static const char *load(const unsigned char *data, size_t len)
         world_step(world->world, NULL, NULL);
     world_blobs_now(world->world);
     sim_hash(world_sim(world->world));
+    save_again();
     /* A big world loaded stays loaded: shrink it back for the next input. */
     if (sim_particle_count(world_sim(world->world)) > 5000) {
         ph_msg r;

@@ -1,9 +1,12 @@
-/* file_test.c - file_read and file_check: regular files of at most the limit are read
- * whole; FIFOs (without blocking), devices, directories, symlinks to them and files too
- * large are refused with PH_EIO naming the path. */
+/* file_test.c - file_read, file_read_checked and file_check: regular files of at most the
+ * limit are read whole (a head check first sees their first bytes and size); FIFOs
+ * (without blocking), devices, directories, symlinks to them and files too large are
+ * refused with PH_EIO naming the path. */
 #include "file.h"
 #include "tcase.h"
 
+#include <stdbool.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <sys/stat.h>
 #include <time.h>
@@ -87,10 +90,55 @@ static void test_too_large(void)
     refused(at("big"), "more than the 1048576");
 }
 
+/* What a head check saw, and whether it lets the file be read. */
+typedef struct {
+    char head[8];
+    size_t n;
+    uint64_t size;
+    bool pass;
+} seen;
+
+static ph_err note_head(const void *head, size_t n, uint64_t size, void *ctx, ph_msg *msg)
+{
+    seen *s = ctx;
+    memcpy(s->head, head, n < sizeof s->head ? n : sizeof s->head);
+    s->n = n, s->size = size;
+    return s->pass ? PH_OK : ph_fail(msg, PH_EFORMAT, "the head says no");
+}
+
+/* file_read_checked shows the check the first bytes and fstat's size before it reads on:
+ * a refusal is the check's, after the kind and path, and reads nothing more; a file
+ * shorter than the head shows what it has. */
+static void test_head_checked_first(void)
+{
+    write_file("a", "hello\0world", 11);
+    file_data f;
+    ph_msg m;
+    seen s = {.pass = true};
+    CHECK(file_read_checked(at("a"), "test file", 100, 4, note_head, &s, &f, &m) == PH_OK);
+    CHECK(s.n == 4 && !memcmp(s.head, "hell", 4) && s.size == 11);
+    CHECK(f.len == 11 && !memcmp(f.data, "hello\0world", 11));
+    file_free(&f);
+    s.pass = false;
+    CHECK(file_read_checked(at("a"), "test file", 100, 4, note_head, &s, &f, &m) == PH_EFORMAT);
+    CHECKF(strstr(m.text, "test file") && strstr(m.text, at("a")) &&
+           strstr(m.text, "the head says no") && f.data == NULL, "%s", m.text);
+    s.pass = true;
+    CHECK(file_read_checked(at("a"), "test file", 100, 64, note_head, &s, &f, &m) == PH_OK);
+    CHECK(s.n == 11 && s.size == 11);
+    file_free(&f);
+    /* the file's own checks come first: a FIFO is refused without a wait, unseen */
+    s.n = 99;
+    CHECK(mkfifo(at("fifo2"), 0600) == 0);
+    CHECK(file_read_checked(at("fifo2"), "test file", 100, 4, note_head, &s, &f, &m) == PH_EIO);
+    CHECK(s.n == 99 && strstr(m.text, "a FIFO"));
+}
+
 static const tcase cases[] = {
     {"regular_files_read_whole", test_regular_files_read_whole},
     {"what_is_not_a_regular_file", test_what_is_not_a_regular_file},
     {"too_large", test_too_large},
+    {"head_checked_first", test_head_checked_first},
     {NULL, NULL},
 };
 
@@ -99,7 +147,7 @@ int main(int argc, char **argv)
     if (!mkdtemp(dir))
         return 2;
     int rc = tcase_main(cases, argc, argv);
-    const char *names[] = {"a", "empty", "fifo", "to_fifo", "to_zero", "big"};
+    const char *names[] = {"a", "empty", "fifo", "to_fifo", "to_zero", "big", "fifo2"};
     for (size_t i = 0; i < sizeof names / sizeof names[0]; i++)
         unlink(at(names[i]));
     rmdir(dir);

@@ -2,13 +2,17 @@
  * blob_tracker_save/load): a round trip gives the same hash and the same future, blob
  * ids and lineage included; every section is checked; a snapshot whose content a model
  * could not hold is refused; and everything a snapshot holds is covered by sim_hash. */
+#include "file.h"
 #include "tcase.h"
 #include "world.h"
 
+#include <fcntl.h>
+#include <float.h>
 #include <inttypes.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 #include <zlib.h>
 
 /* ---- a world worth saving ------------------------------------------------------------ */
@@ -401,7 +405,7 @@ static void test_writer_reader(void)
 {
     snap_buf b;
     snap_buf_init(&b, 0);
-    snap_begin(&b, "TEST");
+    snap_begin(&b, "PARM"); /* a tag of version 1: the frame refuses others */
     snap_u8(&b, 0xab), snap_u16(&b, 0x1234), snap_u32(&b, 0xdeadbeef);
     snap_u64(&b, UINT64_C(0x0102030405060708)), snap_f32(&b, 1.5f), snap_f64(&b, -2.25);
     snap_str(&b, "hello");
@@ -414,7 +418,7 @@ static void test_writer_reader(void)
     snap_file f;
     snap_reader r;
     CHECK(snap_open(b.p, b.len, &f, NULL) == PH_OK);
-    CHECK(snap_section_reader(&f, "TEST", &r, NULL) == PH_OK);
+    CHECK(snap_section_reader(&f, "PARM", &r, NULL) == PH_OK);
     CHECK(snap_get_u8(&r) == 0xab && snap_get_u16(&r) == 0x1234);
     CHECK(snap_get_u32(&r) == 0xdeadbeef && snap_get_u64(&r) == UINT64_C(0x0102030405060708));
     CHECK(snap_get_f32(&r) == 1.5f && snap_get_f64(&r) == -2.25);
@@ -435,6 +439,336 @@ static void test_writer_reader(void)
     snap_buf_free(&b);
 }
 
+/* ---- what no live world holds, and what it does --------------------------------------- */
+
+/* put_trail sets every trail value of a snapshot of s: v on free cells, 0 on walls. */
+static void put_trail(snap_buf *b, const sim_t *s, float v)
+{
+    sim_view sv = sim_get_view(s);
+    uint8_t *t = b->p + find_section(b, "TRAL") + 16;
+    for (int y = 0; y < sv.h; y++)
+        for (int x = 0; x < sv.w; x++) {
+            float c = sv.cell[sim_view_index(&sv, x, y)] == SIM_WALL ? 0.0f : v;
+            memcpy(t + ((size_t)y * sv.w + x) * 4, &c, 4);
+        }
+    reseal(b);
+}
+
+/* trail_ok: every trail value of s is finite, not negative and at most SIM_TRAIL_MAX. */
+static bool trail_ok(const sim_t *s)
+{
+    sim_view v = sim_get_view(s);
+    for (int y = 0; y < v.h; y++)
+        for (int x = 0; x < v.w; x++) {
+            float t = v.trail[sim_view_index(&v, x, y)];
+            if (!(t >= 0.0f && t <= SIM_TRAIL_MAX))
+                return false;
+        }
+    return true;
+}
+
+/* A trail of FLT_MAX loaded, and the next diffusion's sums overflowed to inf: the world's
+ * own snapshot was then refused. A trail above SIM_TRAIL_MAX is refused; one at it, driven
+ * as hard as the model allows (no damping, the largest deposit, stacked attractants of
+ * the largest value), stays finite and at most the bound, and saves and loads again. */
+static void test_trail_bound(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    ph_msg m;
+    put_trail(&b, s, FLT_MAX);
+    sim_t *c = load_all(&b, NULL, &m);
+    CHECKF(!c && strstr(m.text, "TRAL") && strstr(m.text, "above"), "%s",
+           c ? "a trail of FLT_MAX loaded" : m.text);
+    sim_destroy(c);
+    put_trail(&b, s, nextafterf(SIM_TRAIL_MAX, FLT_MAX));
+    CHECK(!load_all(&b, NULL, &m) && strstr(m.text, "TRAL"));
+    /* trail on a wall: walls hold 0 (set_wall_cell clears it, diffusion writes 0) */
+    put_trail(&b, s, 1.0f);
+    sim_view sv = sim_get_view(s);
+    float one = 1.0f;
+    memcpy(b.p + find_section(&b, "TRAL") + 16 + (size_t)(5 * sv.w + 30) * 4, &one, 4);
+    reseal(&b);
+    c = load_all(&b, NULL, &m);
+    CHECKF(!c && strstr(m.text, "TRAL") && strstr(m.text, "wall"), "%s",
+           c ? "trail on a wall loaded" : m.text);
+    sim_destroy(c);
+    put_trail(&b, s, SIM_TRAIL_MAX);
+    c = load_all(&b, NULL, &m);
+    CHECKF(c != NULL, "a trail at the bound: %s", m.text);
+    if (c) {
+        CHECK(sim_set_param(c, "damping", 0, NULL) == PH_OK);
+        CHECK(sim_set_param(c, "depT", 1e6, NULL) == PH_OK);
+        for (int i = 0; i < 20; i++) {
+            stim_t at = sim_stim_attract(c, shape_disc(48, 32, 20));
+            at.value = at.covered = 1e6;
+            CHECK(sim_stim_add(c, &at, 0, NULL, NULL) == PH_OK);
+        }
+        world_run(c, 30);
+        CHECK(trail_ok(c));
+        snap_buf b2;
+        save_all(c, NULL, &b2);
+        sim_t *d = load_all(&b2, NULL, &m);
+        CHECKF(d && sim_hash(d) == sim_hash(c), "its own snapshot: %s",
+               d ? "another hash" : m.text);
+        sim_destroy(d);
+        snap_buf_free(&b2);
+    }
+    sim_destroy(c);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* SNAPSHOT.md: the reader refuses a section it does not know how to check. */
+static void test_unknown_section_refused(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    snap_buf_init(&b, 0);
+    sim_save(s, &b);
+    blob_tracker_save(t, &b);
+    snap_begin(&b, "XTRA");
+    snap_u32(&b, 42);
+    snap_end(&b);
+    sim_view v = sim_get_view(s);
+    snap_header h = {0};
+    h.step = v.step, h.seed = sim_seed(s), h.width = (uint32_t)v.w, h.height = (uint32_t)v.h;
+    h.particles = v.n, h.stimuli = stim_count(sim_stimuli(s));
+    snap_finish(&b, &h);
+    snap_seal(&b);
+    snap_file f;
+    ph_msg m;
+    ph_err e = snap_open(b.p, b.len, &f, &m);
+    CHECKF(e == PH_EFORMAT && strstr(m.text, "XTRA") && strstr(m.text, "not a section"), "%s",
+           e ? m.text : "an unknown section was taken");
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* blob_refused: the snapshot b, with its first blob's field at `off` (in the descriptor)
+ * set to the n bytes of v, is refused naming BLOB and `what`. */
+static void blob_refused(snap_buf *b, size_t off, const void *v, size_t n, const char *what)
+{
+    size_t d = find_section(b, "BLOB") + 16 + 40; /* the options, step, ids: 40 bytes */
+    uint8_t keep[8];
+    memcpy(keep, b->p + d + off, n);
+    memcpy(b->p + d + off, v, n);
+    reseal(b);
+    blob_tracker *t = NULL;
+    ph_msg m;
+    sim_t *s = load_all(b, &t, &m);
+    CHECKF(!s && strstr(m.text, "BLOB") && strstr(m.text, what), "%s: %s", what,
+           s ? "loaded" : m.text);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+    memcpy(b->p + d + off, keep, n);
+    reseal(b);
+}
+
+/* A descriptor is what an analysis made: m_blob_nan's count of 2^32 - 1 and NaN centroid
+ * were served by `blobs` as "count":4294967295,"cx":null. */
+static void test_blob_descriptors_checked(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(50, &t);
+    CHECKF(blob_count(t) > 0, "the scenario must have blobs");
+    snap_buf b;
+    save_all(s, t, &b);
+    uint32_t huge = 0xffffffffu, zero = 0;
+    double nan = NAN, big = 1e9;
+    blob_refused(&b, 8, &huge, 4, "count");
+    blob_refused(&b, 8, &zero, 4, "count");
+    blob_refused(&b, 12, &huge, 4, "area");
+    blob_refused(&b, 24, &huge, 4, "box"); /* x1 */
+    blob_refused(&b, 68, &nan, 8, "cx");
+    blob_refused(&b, 76, &big, 8, "cy");
+    blob_refused(&b, 92, &nan, 8, "eccentricity");
+    blob_refused(&b, 124, &nan, 8, "mean flux");
+    blob_refused(&b, 132, &big, 8, "vx");
+    uint64_t later = UINT64_MAX;
+    blob_refused(&b, 148, &later, 8, "born");
+    /* and the untouched snapshot still loads, the same */
+    blob_tracker *t2 = NULL;
+    ph_msg m;
+    sim_t *c = load_all(&b, &t2, &m);
+    CHECKF(c && same_blobs(t, t2), "%s", c ? "other blobs" : m.text);
+    sim_destroy(c);
+    blob_tracker_destroy(t2);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* The first stimulus's values (busy's attractant: a disc, no vertices): after the id
+ * base, next id, count (12 bytes), its id and four u8 (8) and its geometry (40). */
+#define STIM_VALUES (12 + 8 + 40)
+
+static void stim_put(snap_buf *b, size_t off, const void *v, size_t n)
+{
+    memcpy(b->p + find_section(b, "STIM") + 16 + STIM_VALUES + off, v, n);
+    reseal(b);
+}
+
+/* Consumption and placement as the live store makes them: remaining is the capacity or
+ * less, above 0, and 0 for an endless one; placed is a step the model has reached. */
+static void test_stimuli_consumption_and_placement(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    uint8_t keep[56];
+    memcpy(keep, b.p + find_section(&b, "STIM") + 16 + STIM_VALUES, sizeof keep);
+    const struct {
+        size_t off;
+        double v;
+        const char *what;
+    } bad[] = {
+        {24, 1e300, "remaining"}, /* capacity 400 */
+        {24, 401, "remaining"},
+        {24, 0, "remaining"}, /* exhausted: it is removed then */
+        {16, 0, "endless"},   /* capacity 0 with some remaining */
+    };
+    ph_msg m;
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        stim_put(&b, bad[i].off, &bad[i].v, 8);
+        sim_t *c = load_all(&b, NULL, &m);
+        CHECKF(!c && strstr(m.text, "STIM") && strstr(m.text, bad[i].what), "%s %g: %s",
+               bad[i].what, bad[i].v, c ? "loaded" : m.text);
+        sim_destroy(c);
+        stim_put(&b, 0, keep, sizeof keep);
+    }
+    /* m_stim_placed_future (listed as "placed":-1) and m_stim_placed_wrap (an expiry of
+     * 100 after 2^64 - 50, which wrapped: gone at once) */
+    const uint64_t placed[][2] = {{0, UINT64_MAX}, {100, UINT64_MAX - 49}, {0, 21}};
+    for (size_t i = 0; i < sizeof placed / sizeof placed[0]; i++) {
+        stim_put(&b, 40, placed[i], 16);
+        sim_t *c = load_all(&b, NULL, &m);
+        CHECKF(!c && strstr(m.text, "STIM") && strstr(m.text, "placed"), "placed %" PRIu64 ": %s",
+               placed[i][1], c ? "loaded" : m.text);
+        sim_destroy(c);
+        stim_put(&b, 0, keep, sizeof keep);
+    }
+    sim_t *c = load_all(&b, NULL, &m);
+    CHECKF(c && sim_hash(c) == sim_hash(s), "%s", c ? "another hash" : m.text);
+    sim_destroy(c);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* An expiry is an age: placed + expires wrapped for a model near step 2^64, and the
+ * stimulus vanished at its first step. */
+static void test_expiry_does_not_wrap(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    uint64_t step = UINT64_MAX - 10, expiry[2] = {100, UINT64_MAX - 10};
+    memcpy(b.p + 16, &step, 8);                                /* the header's step */
+    memcpy(b.p + find_section(&b, "SIMS") + 16 + 8, &step, 8); /* and the model's */
+    stim_put(&b, 40, expiry, 16);
+    ph_msg m;
+    sim_t *c = load_all(&b, NULL, &m);
+    CHECKF(c != NULL, "%s", m.text);
+    if (c) {
+        uint32_t n = stim_count(sim_stimuli(c));
+        world_run(c, 3);
+        CHECKF(stim_count(sim_stimuli(c)) == n, "%u stimuli, then %u", n,
+               stim_count(sim_stimuli(c)));
+    }
+    sim_destroy(c);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* The internal position's reach is the lattice, not a neighbourhood of its cell: a
+ * blocked oscillatory particle keeps pushing (MODEL.md 2.5) across whatever is occupied
+ * ahead of it, and a wall may be added under where it has got to. So a snapshot with a
+ * position far from its cell, or rounding to a wall, is a live world's, and loads with
+ * the same future (m_part_far and m_part_inwall hold such states). */
+static void test_far_positions_are_live(void)
+{
+    params_t p = params_default();
+    p.oscillatory = true, p.pID = 0.001, p.SO = 9;
+    sim_t *s = world_box(32, &p, 11);
+    world_blob(s, 16, 16, 900);
+    float reach = 0;
+    uint32_t far = 0;
+    for (int i = 0; i < 3000 && reach < 12; i++) {
+        sim_step(s);
+        sim_view v = sim_get_view(s);
+        for (uint32_t k = 0; k < v.n; k++) {
+            float d = fmaxf(fabsf(v.p[k].fx - v.p[k].x), fabsf(v.p[k].fy - v.p[k].y));
+            if (d > reach)
+                reach = d, far = k;
+        }
+    }
+    CHECKF(reach >= 12, "a live run took positions %g cells from their cells, no further", reach);
+    /* a wall under the far particle's position (not under its cell: 12 cells off) */
+    sim_view v = sim_get_view(s);
+    int wx = (int)floorf(v.p[far].fx + 0.5f), wy = (int)floorf(v.p[far].fy + 0.5f);
+    shape_t wall = shape_rect(wx, wy, 1, 1);
+    CHECK(sim_set_walls(s, &wall, true, NULL, NULL) == PH_OK);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    ph_msg m;
+    sim_t *c = load_all(&b, NULL, &m);
+    CHECKF(c && sim_hash(c) == sim_hash(s), "%s", c ? "another hash" : m.text);
+    if (c) {
+        world_run(c, 50), world_run(s, 50);
+        CHECK(sim_hash(c) == sim_hash(s));
+    }
+    sim_destroy(c);
+    snap_buf_free(&b);
+    sim_destroy(s);
+}
+
+/* A snapshot file's header is held to the file's size before the rest is read: a 1 GiB
+ * sparse file whose header says a few KB took 8 s and 1 GB of memory to refuse. */
+static void test_file_size_checked_first(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(5, &t);
+    snap_buf b;
+    save_all(s, t, &b);
+    char path[] = "/tmp/snap_test.XXXXXX";
+    int fd = mkstemp(path);
+    CHECK(fd >= 0 && write(fd, b.p, b.len) == (ssize_t)b.len);
+    file_data fdata;
+    ph_msg m;
+    CHECK(file_read_checked(path, "snapshot", (size_t)1 << 31, SNAP_HEADER_BYTES,
+                            snap_check_head, NULL, &fdata, &m) == PH_OK);
+    CHECK(fdata.len == b.len && !memcmp(fdata.data, b.p, b.len));
+    file_free(&fdata);
+    CHECK(ftruncate(fd, (off_t)1 << 30) == 0);
+    close(fd);
+    ph_err e = file_read_checked(path, "snapshot", (size_t)1 << 31, SNAP_HEADER_BYTES,
+                                 snap_check_head, NULL, &fdata, &m);
+    CHECKF(e == PH_EFORMAT && strstr(m.text, "trailing bytes") && strstr(m.text, path) &&
+           fdata.data == NULL, "%s", e ? m.text : "read");
+    /* shorter than the header says, and shorter than a header */
+    CHECK(truncate(path, (off_t)b.len - 1) == 0);
+    e = file_read_checked(path, "snapshot", (size_t)1 << 31, SNAP_HEADER_BYTES, snap_check_head,
+                          NULL, &fdata, &m);
+    CHECKF(e == PH_EFORMAT && strstr(m.text, "truncated"), "%s", e ? m.text : "read");
+    CHECK(truncate(path, 50) == 0);
+    e = file_read_checked(path, "snapshot", (size_t)1 << 31, SNAP_HEADER_BYTES, snap_check_head,
+                          NULL, &fdata, &m);
+    CHECKF(e == PH_EFORMAT && strstr(m.text, "too short"), "%s", e ? m.text : "read");
+    unlink(path);
+    snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
 static const tcase cases[] = {
     {"writer_reader", test_writer_reader},
     {"round_trip_same_future", test_round_trip_same_future},
@@ -444,6 +778,13 @@ static const tcase cases[] = {
     {"impossible_content_refused", test_impossible_content_refused},
     {"scheduler_field", test_scheduler_field},
     {"hash_covers_snapshot", test_hash_covers_snapshot},
+    {"trail_bound", test_trail_bound},
+    {"unknown_section_refused", test_unknown_section_refused},
+    {"blob_descriptors_checked", test_blob_descriptors_checked},
+    {"stimuli_consumption_and_placement", test_stimuli_consumption_and_placement},
+    {"expiry_does_not_wrap", test_expiry_does_not_wrap},
+    {"far_positions_are_live", test_far_positions_are_live},
+    {"file_size_checked_first", test_file_size_checked_first},
     {NULL, NULL},
 };
 
