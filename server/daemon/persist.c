@@ -786,6 +786,16 @@ static void collect(persist_t *p)
     }
 }
 
+/* wait_pending waits for the snapshot writer to finish what it was given. */
+static void wait_pending(persist_t *p)
+{
+    while (p->pending) {
+        collect(p);
+        if (p->pending)
+            nanosleep(&(struct timespec){0, 1000000}, NULL);
+    }
+}
+
 void persist_tick(physd *d, double now)
 {
     persist_t *p = d->persist;
@@ -812,7 +822,13 @@ void persist_tick(physd *d, double now)
      * faster than time or steps rotate it: tens of MB a second, paused. Past
      * max_journal_mib a new generation starts, so no journal outgrows what recovery
      * reads back (recover.c's 2 GiB) nor the disk between two rotations. */
-    bool by_size = p->jsize >= (uint64_t)p->cfg->max_journal_mib << 20;
+    uint64_t cap = (uint64_t)p->cfg->max_journal_mib << 20;
+    bool by_size = p->jsize >= cap;
+    /* A rotation waits for the snapshot before it, and a flood of commands does not: the
+     * journal of a 1 MiB cap reached 3.9 MB behind a slow writer. At twice the cap the
+     * loop waits for the writer (one snapshot's write) rather than let it grow on. */
+    if (by_size && p->pending && p->jsize >= 2 * cap)
+        wait_pending(p);
     if ((by_time || by_steps || by_size) && !p->pending)
         rotate(p, d);
 }

@@ -46,7 +46,7 @@ from harness import Client  # noqa: E402
 
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
-                          "disk"]
+                          "disk", "journal_cap"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -1064,6 +1064,31 @@ def part_disk(tmp):
               flush=True)
     finally:
         subprocess.call(["umount", mnt])
+
+
+def part_journal_cap(tmp):
+    """A flood of journaled commands (no-op sets with 60 KB ids, paused) against a 1 MiB
+    max_journal_mib: a rotation waits for the snapshot before it, and the journal reached
+    3.9 MB behind the writer; now the loop waits for the writer at twice the cap."""
+    print("journal_cap: 2,400 commands of 60 KB against max_journal_mib 1", flush=True)
+    data = os.path.join(tmp, "cap")
+    cfg = small(data, mode="paused", extra={"persistence": {"max_journal_mib": 1, "keep": 2}})
+    r = Run(cfg, tmp)
+    try:
+        import msgpack
+        pk = msgpack.packb({"cmd": "set", "name": "SA", "value": 90, "id": "x" * 60000})
+        peak = 0
+        for _ in range(300):
+            for _ in range(8):
+                r.client.send_raw(pk)
+            for _ in range(8):
+                check(r.client.recv(timeout=20)["ok"], "a no-op set refused")
+            peak = max(peak, r.call(cmd="status")["journal_bytes"])
+        print(f"journal_cap: the largest journal seen {peak} bytes", flush=True)
+        check(peak <= 2 * (1 << 20) + 16 * 61000,
+              f"the journal reached {peak} bytes, against a cap of 1 MiB")
+    finally:
+        r.stop()
 
 
 def main():
