@@ -1,14 +1,17 @@
 """test_client.py - every method of physarum.Client against the real daemon, a refusal for
 each error code of PROTOCOL.md, CURVE from physarum-keygen's files, timeouts, pipelining,
-the thread guard and the lockstep run()."""
+the thread guard and the lockstep run(); and fake daemons sending what physarumd never
+does (ProtocolError, bounded memory, nothing left pending)."""
 import os
 import re
 import resource
 import signal
+import struct
 import subprocess
 import tempfile
 import threading
 import time
+import tracemalloc
 
 import msgpack
 import pytest
@@ -472,6 +475,226 @@ def test_a_reply_that_is_not_physarumd_s(reply):
         with pytest.raises(physarum.ProtocolError):
             c.status()
     s.close()
+
+
+# ---- hostile daemons: replies physarumd never sends ------------------------------------
+
+class FakeDaemon:
+    """A ROUTER on 127.0.0.1 answering its n-th request (from 1) with answer(request, n):
+    the bytes of one reply, a list of them, or None for no reply. The Client must survive
+    whatever it sends: ProtocolError (or a TimeoutError saying why), no state left."""
+
+    def __init__(self, answer):
+        self.sock = zmq.Context.instance().socket(zmq.ROUTER)
+        self.sock.setsockopt(zmq.LINGER, 0)
+        self.endpoint = f"tcp://127.0.0.1:{self.sock.bind_to_random_port('tcp://127.0.0.1')}"
+        self.answer, self.served = answer, 0
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self):
+        while not self._stop.is_set():
+            if not self.sock.poll(20):
+                continue
+            ident, data = self.sock.recv_multipart()
+            self.served += 1
+            replies = self.answer(msgpack.unpackb(data), self.served)
+            for r in [replies] if isinstance(replies, bytes) else replies or []:
+                self.sock.send_multipart([ident, r])
+
+    def close(self):
+        self._stop.set()
+        self.thread.join()
+        self.sock.close(0)
+
+
+@pytest.fixture
+def fake():
+    made = []
+
+    def start(answer, **client_kw):
+        d = FakeDaemon(answer)
+        made.append(d)
+        return d, physarum.Client(d.endpoint, **{"timeout": 5, **client_kw})
+
+    yield start
+    for d in made:
+        d.close()
+
+
+def ok(req, **fields):
+    """A well-formed success reply to req."""
+    return msgpack.packb({"ok": True, "id": req["id"], "step": 1, **fields})
+
+
+def with_id(req, rest):
+    """A map of 2 + rest's entries: ok, req's id, then the raw msgpack of rest."""
+    return b"\x83\xa2ok\xc3\xa2id" + msgpack.packb(req["id"]) + rest
+
+
+@pytest.mark.parametrize("key", [b"\x91\x01", b"\x81\x01\x02"], ids=["list", "map"])
+def test_a_map_key_that_is_a_list_or_a_map_is_a_protocol_error(fake, key):
+    _, c = fake(lambda req, n: with_id(req, key + b"\x02"))
+    with pytest.raises(physarum.ProtocolError, match="unhashable"):
+        c.status()
+    assert c._pending == {}
+
+
+def test_a_bad_reply_without_id_fails_the_request_one_without_id_answers(fake):
+    # fake_daemon.py's list_key: {"ok": true, [1]: 2}; as any reply without id, it answers
+    # the oldest request in flight that is not a step
+    _, c = fake(lambda req, n: None if req["cmd"] == "step" else
+                b"\x82\xa2ok\xc3\x91\x01\x02")
+    step, status = c.submit("step", n=1), c.submit("status")
+    with pytest.raises(physarum.ProtocolError, match="unhashable"):
+        status.result()
+    assert c.bad_replies == 1 and list(c._pending) == [step.id]
+
+
+def test_a_bad_reply_to_no_request_in_flight_is_dropped_and_said(fake):
+    _, c = fake(lambda req, n: with_id({"id": 999}, b"\x91\x01\x02"), timeout=0.3)
+    with pytest.raises(TimeoutError, match="not physarumd's was dropped: .*unhashable"):
+        c.status()
+    assert c.bad_replies == 1 and c._pending == {}
+
+
+def empty_maps(n):
+    """fake_daemon.py's empty_maps: one array of n empty maps."""
+    return b"\xdd" + struct.pack(">I", n) + b"\x80" * n
+
+
+def chunks_of_empty_maps(n):
+    """The same in arrays of 65,535 (each within max_array_len)."""
+    k = n // 65538
+    return b"\xdd" + struct.pack(">I", k) + (b"\xdc\xff\xff" + b"\x80" * 65535) * k
+
+
+@pytest.mark.parametrize("body", [empty_maps, chunks_of_empty_maps])
+def test_a_reply_of_many_empty_maps_is_refused_in_bounded_memory(fake, body):
+    # 4 MiB of empty maps decoded to 354 MB (83 times): refused, holding a few times that
+    n = 4 << 20
+    reply = {}
+    d, c = fake(lambda req, n: reply[req["id"]])
+    reply[1] = with_id({"id": 1}, b"\xa1x" + body(n))
+    tracemalloc.start()
+    try:
+        with pytest.raises(physarum.ProtocolError, match="max_array_len|maps and arrays"):
+            c.status()
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 8 * n, f"{peak >> 20} MiB held decoding a reply of {n >> 20} MiB"
+    reply[2] = ok({"id": 2})
+    assert c.status()["ok"] and c._pending == {}
+
+
+def test_the_largest_replies_a_daemon_sends_are_taken():
+    # a frame of commands.max_frame_bytes at its most, and a list of polygons: [x, y]
+    # vertices are the densest maps and arrays a daemon sends
+    frame = {"ok": True, "id": 1, "step": 1, "instance": "0" * 16, "kind": "flux",
+             "width": 8192, "height": 8192, "x0": 0, "y0": 0, "downsample": 1,
+             "scale": 1.0, "data": bytes(64 << 20)}
+    assert len(physarum.client._parse(msgpack.packb(frame))["data"]) == 64 << 20
+    polygon = {"stimulus": 1, "kind": "light", "shape": "polygon",
+               "geometry": [[float(i), 1.0] for i in range(64)], "placed": 0, "expires": 0,
+               "owner": "a", "weight": 0.5, "active": 1}
+    many = msgpack.packb({"ok": True, "id": 1, "stimuli": [polygon] * 40000})
+    assert len(physarum.client._parse(many)["stimuli"]) == 40000
+
+
+@pytest.mark.parametrize("bad", [b"\x93\x01\x02\x03", b"\x82\xa2ok\xc3\x91\x01\x02",
+                                 msgpack.packb({"ok": True, "step": 1})],
+                         ids=["not_a_map", "list_key", "no_id"])
+def test_bad_replies_leave_nothing_pending(fake, bad):
+    # fake_daemon2.py: 256 such replies left 256 requests pending for ever, and the next
+    # call to a daemon behaving again timed out (max_in_flight requests were "in flight")
+    _, c = fake(lambda req, n: bad if n <= 6 else ok(req, step=n), timeout=0.3,
+                max_in_flight=4)
+    for _ in range(6):
+        with pytest.raises(physarum.ProtocolError):
+            c.status()
+    assert c._pending == {} and c.bad_replies == 6
+    assert [c.status()["step"] for _ in range(3)] == [7, 8, 9]
+
+
+def test_a_bad_reply_fails_the_request_it_answers_only(fake):
+    def answer(req, n):
+        if n < 3:
+            return None  # answered below, after the third
+        return [ok({"id": 1}), with_id({"id": 2}, b"\x91\x01\x02"), ok(req)]
+
+    _, c = fake(answer)
+    p = [c.submit("status") for _ in range(3)]
+    assert p[0].result()["id"] == 1
+    with pytest.raises(physarum.ProtocolError, match="unhashable"):
+        p[1].result()
+    assert p[2].result()["id"] == 3 and c._pending == {} and c.bad_replies == 1
+
+
+def test_run_without_step_is_a_protocol_error(fake):
+    _, c = fake(lambda req, n: ok(req) if req["cmd"] == "lockstep" else
+                msgpack.packb({"ok": True, "id": req["id"]}))
+    with pytest.raises(physarum.ProtocolError, match="'step'"):
+        c.run(3)
+
+
+def test_an_id_must_be_an_integer_not_a_bool(fake):
+    # True == 1 in Python: it answered request 1
+    _, c = fake(lambda req, n: msgpack.packb({"ok": True, "id": True, "step": 1}),
+                timeout=0.3)
+    with pytest.raises(TimeoutError, match="id True is not an integer"):
+        c.status()
+    assert c.bad_replies == 1 and c._pending == {}
+
+
+def test_only_a_refusal_of_an_unread_request_comes_without_id(fake):
+    # fake_daemon.py's no_id_many: {"ok": true, "step": 5} was the reply to all three
+    _, c = fake(lambda req, n: msgpack.packb({"ok": True, "step": 5}))
+    p = [c.submit("status") for _ in range(3)]
+    for x in p:
+        with pytest.raises(physarum.ProtocolError, match="without an id"):
+            x.result()
+    assert c.bad_replies == 3 and c._pending == {}
+    # ... while a bad_format refusal without id still answers the oldest non-step
+    refusal = msgpack.packb({"ok": False, "error": "bad_format", "field": "",
+                             "message": "not msgpack", "step": 1})
+    _, c = fake(lambda req, n: [refusal] if req["cmd"] == "status" else None, timeout=2)
+    step, status = c.submit("step", n=1), c.submit("status")
+    with pytest.raises(physarum.CommandError, match="bad_format"):
+        status.result()
+    assert not step.done() and list(c._pending) == [step.id]
+
+
+@pytest.mark.parametrize("fields", [{"error": {"a": 1}}, {"error": 7},
+                                    {"error": "bad_state", "message": b"\xff"},
+                                    {"error": "bad_state", "field": 3}])
+def test_a_refusal_of_other_types_is_a_protocol_error(fake, fields):
+    _, c = fake(lambda req, n: msgpack.packb({"ok": False, "id": req["id"], **fields}))
+    with pytest.raises(physarum.ProtocolError, match="refusal"):
+        c.status()
+
+
+FRAME = {"kind": "flux", "step": 1, "x0": 0, "y0": 0, "downsample": 1, "scale": 1.0}
+
+
+@pytest.mark.parametrize("size, match", [
+    ((1 << 40, 0, b""), r"must be in \[0, 4096\]"),     # fake_daemon.py's frame_bad
+    ((-4, -1, b"abcd"), r"must be in \[0, 4096\]"),     # frame_neg: "needs 4 bytes, has 4"
+    ((True, 4, b"abcd"), "integers"),
+    ((2, 2, "abcd"), "bytes"),
+    ((2, 2, b"abc"), "needs 4 bytes, has 3")])
+def test_a_frame_that_is_not_its_pixels_is_refused(size, match):
+    w, h, data = size
+    with pytest.raises(ValueError, match=match):
+        physarum.Frame.of(dict(FRAME, width=w, height=h, data=data))
+
+
+def test_a_frame_reply_without_a_field_is_refused(fake):
+    with pytest.raises(ValueError, match="no width, data"):
+        physarum.Frame.of(dict(FRAME, height=2))
+    _, c = fake(lambda req, n: ok(req, **FRAME, width=2, height=2, data=b"abcd"))
+    assert physarum.Frame.of(c.frame()).array.shape == (2, 2)
 
 
 # ---- CURVE, from physarum-keygen's files -----------------------------------------------
