@@ -73,6 +73,9 @@ void phc_req_num(phc_req *r, const char *key, double v);
 void phc_req_int(phc_req *r, const char *key, int64_t v);
 void phc_req_str(phc_req *r, const char *key, const char *v);
 
+/* phc_req_bytes appends r, the map header then its fields, to out (initialised). */
+void phc_req_bytes(const phc_req *r, msgpack_sbuffer *out);
+
 /* phc_pack_str packs a C string as msgpack str. */
 void phc_pack_str(msgpack_packer *pk, const char *s);
 
@@ -139,6 +142,12 @@ char *phc_default_name(const char *program, char *out, size_t cap);
  * handshakes. NULL with msg on bad keys or endpoint. phc_link_close(NULL) is harmless. */
 phc_link *phc_link_open(const phc_link_opts *o, ph_msg *msg);
 void phc_link_close(phc_link *l);
+
+/* phc_link_socket and phc_link_monitor are the link's DEALER and the PAIR that receives
+ * its failed handshakes, for a client that pipelines requests itself rather than through
+ * phc_call (physarum-web's command thread). They stay the link's. */
+void *phc_link_socket(phc_link *l);
+void *phc_link_monitor(phc_link *l);
 
 /* phc_call sends r and waits up to timeout_ms for its reply (caller frees). Fails with
  * PH_EDENIED when the daemon refused our handshake, PH_EIO when nothing answered,

@@ -4,9 +4,6 @@
 
 #include "phc.h"
 
-/* phc_req_bytes appends r, the map header then its fields, to out (initialised). */
-void phc_req_bytes(const phc_req *r, msgpack_sbuffer *out);
-
 /* phc_req_bytes_id appends r with one more field, "id": id. */
 void phc_req_bytes_id(const phc_req *r, uint64_t id, msgpack_sbuffer *out);
 

@@ -124,6 +124,16 @@ void phc_link_close(phc_link *l)
     free(l);
 }
 
+void *phc_link_socket(phc_link *l)
+{
+    return l->sock;
+}
+
+void *phc_link_monitor(phc_link *l)
+{
+    return l->mon;
+}
+
 static long now_ms(void)
 {
     struct timespec t;

@@ -1,11 +1,16 @@
 /* wcmd.h - physarum-web's calls to the daemon: one worker thread with one command link
- * (phc_link: CURVE as physarum-ctl has it), so that a slow reply (a long `step`) never
+ * (a DEALER, CURVE as physarum-ctl has it), so that a slow reply (a long `step`) never
  * stalls the WebSocket loop and the frames of the other browsers.
  *
- * Calls wait in a bounded queue and run one after another; each reply, or the reason
- * there is none, comes back through wcmd_take, and the worker calls wake (from its own
- * thread) whenever one is ready. A call that times out closes the link and opens a new
- * one, so that its late reply cannot be taken for the next call's.
+ * Calls are pipelined: each is sent the moment it is submitted, tagged with an id of
+ * the link's (the browser's own "id" is kept inside it and given back in the reply),
+ * and its reply is matched by that id, so one browser's slow calls delay no other's:
+ * the daemon serves other commands between the steps it runs. At most max_waiting are
+ * held at once (the caller bounds each browser's share). Each reply, or the reason there
+ * is none (refused, no daemon, or no answer to this call within timeout_ms while the
+ * daemon answers others), comes back through wcmd_take, and the worker calls wake (from
+ * its own thread) whenever one is ready. A reply that comes after its call was given up
+ * on is dropped.
  */
 #ifndef WCMD_H
 #define WCMD_H

@@ -22,6 +22,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/random.h>
+#include <sys/resource.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -256,9 +257,31 @@ static void announce(const web *w)
     fflush(stdout);
 }
 
+/* fd_budget raises the descriptor limit to its hard limit (as physarumd does) and
+ * returns how many sockets libwebsockets may hold: running out of descriptors made lws
+ * spin on a listening socket it could not accept from (84% of a core, the page not
+ * served). Each connection may hold a second descriptor (a file it serves), and
+ * WEB_FD_RESERVE stay for ZeroMQ, LCM and the rest; at most WEB_MAX_SOCKETS. */
+static unsigned fd_budget(void)
+{
+    struct rlimit rl;
+    if (getrlimit(RLIMIT_NOFILE, &rl) != 0)
+        return 256;
+    if (rl.rlim_cur < rl.rlim_max) {
+        rl.rlim_cur = rl.rlim_max;
+        if (setrlimit(RLIMIT_NOFILE, &rl) != 0)
+            getrlimit(RLIMIT_NOFILE, &rl);
+    }
+    rlim_t room = rl.rlim_cur > 2 * WEB_FD_RESERVE ? (rl.rlim_cur - WEB_FD_RESERVE) / 2
+                                                  : rl.rlim_cur / 4;
+    return room > WEB_MAX_SOCKETS ? WEB_MAX_SOCKETS : (unsigned)room;
+}
+
 static int serve(web *w)
 {
     ph_msg msg;
+    w->max_sockets = fd_budget();
+    w->shared_left = WEB_SHARED_BURST, w->shared_at = web_now();
     if (!wsrv_start(w))
         return 1;
     if (!(w->cmd = wcmd_create(&w->link, (long)(w->timeout_s * 1000), WEB_CALLS_TOTAL, wake, w,

@@ -28,6 +28,21 @@
 #define WEB_CALLS_PER_CONN 4   /* service calls one browser may have waiting */
 #define WEB_CALLS_TOTAL 64     /* ... all browsers together */
 #define WEB_MAX_REPLY (1u << 20) /* a daemon reply forwarded, as JSON */
+#define WEB_MAX_SOCKETS 4096   /* connections lws may hold, HTTP and WebSocket */
+#define WEB_FD_RESERVE 64      /* descriptors kept for all else (ZeroMQ, LCM, files) */
+#define WEB_IDLE_S 5           /* a connection that sends no request is closed after */
+/* What all browsers' messages of more than WEB_SHARED_FROM bytes may cost together, on top of
+ * each one's own budget (wsp_conf: 50 units a second, 200 at once): CPU in the bridge
+ * grows with a message's size, and 64 clients each within their own budget could still
+ * take a core from the flux stream. Smaller messages never draw on it. */
+#define WEB_SHARED_FROM 256
+#define WEB_SHARED_BYTES_S (1u << 20)
+#define WEB_SHARED_BURST (2u << 20)
+/* What one browser's socket is read at: past it the bridge stops reading it (TCP holds
+ * the rest) until the second's tick, as reading and unmasking cost CPU too: messages the
+ * budget ignored were still read at 900 MB/s, a core. */
+#define WEB_RX_BYTES_S (256u << 10)
+#define WEB_RX_BURST (1u << 20)
 #define WEB_STATUS_CHAN WCH_N  /* the queue channel of error statuses (dropped, not fatal) */
 
 typedef struct conn conn;
@@ -48,6 +63,7 @@ typedef struct {
     const char *origins[WEB_MAX_ORIGINS]; /* --allow-origin */
     int norigins;
     int max_clients;
+    unsigned max_sockets; /* what lws may hold (web.c fd_budget) */
     const char *page_dir, *lcm_url, *prefix;
     phc_link_opts link;
     double timeout_s;
@@ -74,6 +90,7 @@ typedef struct {
     double walls_at;             /* monotonic seconds of the last walls call */
     double tele_at;              /* monotonic seconds of the latest telemetry; 0: none */
     long refused_origin, refused_token, refused_full;
+    double shared_left, shared_at; /* the shared budget: bytes left, when last filled */
 } web;
 
 /* ---- wsrv.c -------------------------------------------------------------------------- */

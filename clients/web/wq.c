@@ -35,6 +35,14 @@ void wq_destroy(wq *q)
     free(q);
 }
 
+void wq_clear(wq *q)
+{
+    for (size_t i = 0; i < q->n; i++)
+        free(q->items[i].buf);
+    q->n = q->bytes = 0;
+    memset(q->per_chan, 0, sizeof q->per_chan);
+}
+
 static void drop_at(wq *q, size_t i)
 {
     wq_item *it = &q->items[i];

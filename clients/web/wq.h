@@ -44,6 +44,10 @@ bool wq_push(wq *q, int chan, size_t chan_cap, bool binary, const void *head, si
 const wq_item *wq_front(const wq *q);
 void wq_pop(wq *q);
 
+/* wq_clear drops every message waiting, control messages too (the connection is being
+ * closed: nothing more will be sent). */
+void wq_clear(wq *q);
+
 size_t wq_count(const wq *q);
 size_t wq_bytes(const wq *q);
 

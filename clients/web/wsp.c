@@ -81,27 +81,84 @@ static void fail(const wsp_out *o, void *u, uint32_t call, const char *fmt, ...)
 
 /* ---- the budget ---------------------------------------------------------------------- */
 
-/* admit spends one message of the budget; a client over it is told once a second how
- * many of its messages were ignored. */
-static bool admit(wsp_sess *s, double now, const wsp_out *o, void *u)
+/* admit spends a message's cost of the budget: one unit, and one more for each
+ * WSP_COST_BYTES, since parsing and acting on a message costs time in its size (a
+ * 65,440-byte unsubscribe of 32,700 ids took 5 ms: at 50 messages a second, four
+ * clients kept a core busy). A client over it is told once a second how many of its
+ * messages were ignored. */
+static bool admit(wsp_sess *s, double now, size_t len, const wsp_out *o, void *u)
 {
+    double cost = 1.0 + (double)(len / WSP_COST_BYTES);
     if (s->last > -1e299)
         s->tokens += (now - s->last) * s->conf.rate;
     s->last = now;
     if (s->tokens > s->conf.burst)
         s->tokens = s->conf.burst;
-    if (s->tokens >= 1) {
-        s->tokens -= 1;
+    if (s->tokens >= cost) {
+        s->tokens -= cost;
         return true;
     }
     s->ignored++;
     if (now - s->told_at >= 1.0) {
         say(o, u, WSP_ERROR,
-            "too many messages: %llu ignored so far (at most %.0f a second, %.0f at once)",
-            (unsigned long long)(s->ignored), s->conf.rate, s->conf.burst);
+            "too many messages: %llu ignored so far (at most %.0f a second, %.0f at once; a "
+            "message counts one more for each %d bytes)",
+            (unsigned long long)(s->ignored), s->conf.rate, s->conf.burst, WSP_COST_BYTES);
         s->told_at = now;
     }
     return false;
+}
+
+/* ---- strict JSON --------------------------------------------------------------------- */
+
+/* nul_escape is the offset of the first \u0000 in a parsed text, or n when there is none.
+ * After a successful parse a backslash can only open an escape inside a string, so
+ * skipping each escape whole finds the NULs and nothing else (\\u0000 is no NUL). */
+static size_t nul_escape(const char *p, size_t n)
+{
+    for (size_t i = 0; i + 1 < n; i++) {
+        if (p[i] != '\\')
+            continue;
+        if (p[i + 1] == 'u' && i + 6 <= n && !memcmp(p + i + 2, "0000", 4))
+            return i;
+        i++; /* the escaped character, never a backslash that opens another escape */
+    }
+    return n;
+}
+
+/* parse_strict parses one JSON value that is the whole of p[0..n): trailing bytes would
+ * pass unseen (cJSON stops at the value's end), and a NUL, raw or as \u0000, would cut a
+ * C string or key short, so that {"cmd":"get","name\u0000zz":1} reached the daemon as
+ * name. NULL with why in every other case. */
+static cJSON *parse_strict(const char *p, size_t n, char *why, size_t cap)
+{
+    const char *end = NULL, *nul = memchr(p, 0, n);
+    size_t at;
+    if (nul) {
+        snprintf(why, cap, "not JSON: a NUL byte at byte %zu of %zu", (size_t)(nul - p), n);
+        return NULL;
+    }
+    cJSON *j = cJSON_ParseWithLengthOpts(p, n, &end, false);
+    if (!j) {
+        snprintf(why, cap, "not JSON (the error is at byte %ld of %zu)",
+                 end ? (long)(end - p) : 0L, n);
+        return NULL;
+    }
+    while (end < p + n && *end && strchr(" \t\r\n", *end))
+        end++;
+    if (end < p + n) {
+        snprintf(why, cap, "not one JSON value: bytes after its end, from byte %zu of %zu "
+                           "(send one value per message)",
+                 (size_t)(end - p), n);
+    } else if ((at = nul_escape(p, n)) < n) {
+        snprintf(why, cap, "\\u0000 at byte %zu of %zu: a NUL may not be part of a string "
+                           "or a key (it would cut it short)",
+                 at, n);
+    } else {
+        return j;
+    }
+    cJSON_Delete(j);
+    return NULL;
 }
 
 /* ---- text messages ------------------------------------------------------------------- */
@@ -215,11 +272,10 @@ static const char *const unoffered[][2] = {
 
 static void on_text(wsp_sess *s, const char *data, size_t len, const wsp_out *o, void *u)
 {
-    const char *end = NULL;
-    cJSON *m = cJSON_ParseWithLengthOpts(data, len, &end, false);
+    char why[200];
+    cJSON *m = parse_strict(data, len, why, sizeof why);
     if (!m) {
-        say(o, u, WSP_ERROR, "not JSON (the error is at byte %ld of %zu)",
-            end ? (long)(end - data) : 0L, len);
+        say(o, u, WSP_ERROR, "%s", why);
         return;
     }
     const cJSON *op = cJSON_GetObjectItemCaseSensitive(m, "op");
@@ -266,14 +322,13 @@ static bool is_query(const char *cmd)
 /* request turns a JSON request into a daemon request; NULL with why when it is not one. */
 static phc_req *request(const wsp_sess *s, const uint8_t *p, size_t n, char *why, size_t cap)
 {
-    const char *end = NULL;
-    cJSON *j = cJSON_ParseWithLengthOpts((const char *)p, n, &end, false), *v;
+    char bad[200];
+    cJSON *j = parse_strict((const char *)p, n, bad, sizeof bad), *v;
     const cJSON *cmd = j ? cJSON_GetObjectItemCaseSensitive(j, "cmd") : NULL;
     phc_req *r = NULL;
     char shown[64];
     if (!j)
-        snprintf(why, cap, "the request is not JSON (the error is at byte %ld of %zu)",
-                 end ? (long)(end - (const char *)p) : 0L, n);
+        snprintf(why, cap, "the request was refused: %s", bad);
     else if (!cJSON_IsObject(j) || !cJSON_IsString(cmd))
         snprintf(why, cap, "the request must be a JSON object with a string \"cmd\" "
                            "(msgs/PROTOCOL.md), e.g. {\"cmd\": \"status\"}");
@@ -343,7 +398,7 @@ static void on_binary(wsp_sess *s, const uint8_t *p, size_t len, const wsp_out *
 void wsp_handle(wsp_sess *s, double now_s, bool binary, const void *data, size_t len,
                 const wsp_out *o, void *u)
 {
-    if (!admit(s, now_s, o, u))
+    if (!admit(s, now_s, len, o, u))
         return;
     if (len > s->conf.max_message) {
         say(o, u, WSP_ERROR, "a message of %zu bytes was refused: at most %zu", len,

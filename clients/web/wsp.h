@@ -2,7 +2,8 @@
  * physarum-web speaks it: what a client may send, checked and turned into actions, and
  * the server's messages.
  *
- * A session is one client's protocol state: its subscriptions and its message budget.
+ * A session is one client's protocol state: its subscriptions and its message budget
+ * (counted in cost, which grows with a message's size: wsp_conf).
  * wsp_handle takes one whole message from the client, never trusts it, and answers
  * every fault with a clear status (or, for a service call, a serviceCallFailure) naming
  * what is wrong; nothing it is given can make it hold more than a fixed amount. It does
@@ -34,8 +35,12 @@ typedef struct {
     unsigned nchannels; /* channel ids 1..nchannels exist */
     bool read_only;     /* the service takes queries only (status, get, list, blobs) */
     size_t max_message; /* bytes; a larger message is refused */
-    double rate, burst; /* messages a second a client may send on average, and at once */
+    /* the budget: units a second a client may spend on average, and at once; a message
+     * costs 1 + its length / WSP_COST_BYTES units */
+    double rate, burst;
 } wsp_conf;
+
+#define WSP_COST_BYTES 1024
 
 typedef struct {
     /* status: a status message for this client (level WSP_*). */

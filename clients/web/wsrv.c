@@ -2,6 +2,7 @@
  * Foxglove WebSocket with its admission checks, and one bounded queue per browser. */
 #include "web.h"
 
+#include <malloc.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -26,6 +27,9 @@ struct conn {
     bool rx_over;    /* it passed WEB_MAX_MESSAGE: discarded to its end */
     size_t rx_total;
     bool closing;
+    double busy_told;  /* when it was last told the shared budget is spent */
+    double rx_left;    /* bytes it may still send before it is not read (WEB_RX_BYTES_S) */
+    bool rx_paused;
     uint64_t dropped_told;
     conn *next;
 };
@@ -36,16 +40,27 @@ typedef struct {
 
 /* ---- sending ------------------------------------------------------------------------- */
 
+/* close_soon closes a connection the bridge gives up on, at the next turn of the loop:
+ * not at its next writeable callback, which a peer that never reads never gets (it
+ * would keep its slot, its queue and its calls). From here on its queue is empty and
+ * its messages are ignored; replies still coming for its calls find no connection. */
 static void close_soon(conn *c, const char *why)
 {
-    if (!c->closing)
-        lwsl_user("physarum-web: closing a browser connection: %s\n", why);
+    if (c->closing)
+        return;
+    lwsl_user("physarum-web: closing a browser connection: %s\n", why);
     c->closing = true;
-    lws_callback_on_writable(c->wsi);
+    bool big = wq_bytes(c->q) >= (1u << 20);
+    wq_clear(c->q);
+    if (big) /* hand the queue's megabytes back: glibc keeps freed heap otherwise */
+        malloc_trim(0);
+    lws_set_timeout(c->wsi, PENDING_TIMEOUT_USER_OK, LWS_TO_KILL_ASYNC);
 }
 
 static void send_control(conn *c, const char *json)
 {
+    if (c->closing)
+        return;
     if (!json || !wq_push(c->q, WQ_CONTROL, 0, false, NULL, 0, json, strlen(json)))
         close_soon(c, "it does not read what it is sent");
     lws_callback_on_writable(c->wsi);
@@ -53,6 +68,8 @@ static void send_control(conn *c, const char *json)
 
 static void send_status(conn *c, int level, const char *text)
 {
+    if (c->closing)
+        return;
     char *m = wsp_status(level, text, NULL);
     if (m)
         wq_push(c->q, WEB_STATUS_CHAN, chan_cap[WEB_STATUS_CHAN], false, NULL, 0, m, strlen(m));
@@ -139,8 +156,9 @@ static conn *find(web *w, uint64_t serial)
 static void deliver(web *w, wcmd_done *d)
 {
     conn *c = find(w, d->conn);
-    if (c) {
+    if (c)
         c->calls--;
+    if (c && !c->closing) {
         if (d->ok && d->len > WEB_MAX_REPLY) {
             snprintf(d->why, sizeof d->why,
                      "the daemon's reply is %zu bytes as JSON; the bridge forwards at most %u "
@@ -153,7 +171,8 @@ static void deliver(web *w, wcmd_done *d)
             wsp_response_header(head, d->call);
             if (!wq_push(c->q, WQ_CONTROL, 0, true, head, sizeof head, d->json, d->len))
                 close_soon(c, "it does not read its replies");
-            lws_callback_on_writable(c->wsi);
+            else
+                lws_callback_on_writable(c->wsi);
         } else {
             out_failure(c, d->call, d->why);
         }
@@ -258,6 +277,84 @@ static int admit(web *w, struct lws *wsi)
     return -1;
 }
 
+/* ---- connections that say nothing ----------------------------------------------------
+ * lws holds at most max_sockets; past that it stops accepting, and idle connections
+ * (opened and silent, or kept alive after a request) would keep the page from everyone
+ * until lws's own timeout (WEB_IDLE_S). So once three quarters are taken, each new
+ * connection makes room: the HTTP connection silent longest, if silent for a second or
+ * more, is closed (WebSockets are bounded by --max-clients and never shed here). */
+
+typedef struct {
+    struct lws *wsi;
+    double last; /* its last request, or its accept */
+    bool ws;     /* upgraded to the Foxglove WebSocket */
+} sock_slot;
+
+static sock_slot *socks;
+static unsigned nsocks, cap_socks;
+static long shed_count;
+
+static sock_slot *slot_of(const struct lws *wsi)
+{
+    for (unsigned i = 0; i < nsocks; i++)
+        if (socks[i].wsi == wsi)
+            return &socks[i];
+    return NULL;
+}
+
+static bool shed_one(double now)
+{
+    sock_slot *old = NULL;
+    for (unsigned i = 0; i < nsocks; i++)
+        if (!socks[i].ws && now - socks[i].last >= 1.0 && (!old || socks[i].last < old->last))
+            old = &socks[i];
+    if (!old)
+        return false;
+    if (++shed_count <= 20 || shed_count % 1000 == 0)
+        fprintf(stderr, "physarum-web: closed an HTTP connection silent for %.1f s to make "
+                        "room (%ld so far): %u of %u connections are open\n",
+                now - old->last, shed_count, nsocks, cap_socks);
+    lws_set_timeout(old->wsi, PENDING_TIMEOUT_USER_OK, LWS_TO_KILL_ASYNC);
+    old->ws = true; /* closing: not a candidate again */
+    return true;
+}
+
+/* shed_idle, once a second, brings the open connections down to half of what lws may
+ * hold, when more than three quarters are open: all of them may have come within one
+ * second, when none was yet silent long enough; and a peer's backlog of connections
+ * waits in the kernel ahead of a browser's, so each second makes room for many. */
+static void shed_idle(void)
+{
+    double now = web_now();
+    if (nsocks < cap_socks - cap_socks / 4)
+        return;
+    for (unsigned n = nsocks; n > cap_socks / 2 && shed_one(now); n--) {
+    }
+}
+
+static void sock_opened(struct lws *wsi)
+{
+    double now = web_now();
+    if (nsocks < cap_socks)
+        socks[nsocks++] = (sock_slot){wsi, now, false};
+    if (nsocks >= cap_socks - cap_socks / 4)
+        shed_one(now);
+}
+
+static void sock_spoke(struct lws *wsi, bool ws)
+{
+    sock_slot *s = slot_of(wsi);
+    if (s)
+        s->last = web_now(), s->ws |= ws;
+}
+
+static void sock_closed(struct lws *wsi)
+{
+    sock_slot *s = slot_of(wsi);
+    if (s)
+        *s = socks[--nsocks];
+}
+
 /* ---- connections --------------------------------------------------------------------- */
 
 static conn *open_conn(web *w, struct lws *wsi)
@@ -266,7 +363,8 @@ static conn *open_conn(web *w, struct lws *wsi)
     conn *c = calloc(1, sizeof *c);
     if (!c)
         return NULL;
-    c->w = w, c->wsi = wsi, c->serial = ++w->next_serial;
+    c->w = w, c->wsi = wsi, c->serial = ++w->next_serial, c->busy_told = -1e300;
+    c->rx_left = WEB_RX_BURST;
     c->sess = wsp_create(&pc);
     c->q = wq_create(LWS_PRE, WEB_QUEUE_ITEMS, WEB_QUEUE_BYTES);
     c->rx = malloc(WEB_MAX_MESSAGE);
@@ -298,9 +396,46 @@ static void close_conn(web *w, conn *c)
     free(c);
 }
 
+/* shared_budget spends len bytes of what all browsers' larger messages may cost
+ * together (WEB_SHARED_BYTES_S); false when they have spent it. */
+static bool shared_budget(web *w, size_t len)
+{
+    if (len <= WEB_SHARED_FROM)
+        return true;
+    double now = web_now();
+    w->shared_left += (now - w->shared_at) * WEB_SHARED_BYTES_S;
+    w->shared_at = now;
+    if (w->shared_left > WEB_SHARED_BURST)
+        w->shared_left = WEB_SHARED_BURST;
+    if (w->shared_left < (double)len)
+        return false;
+    w->shared_left -= (double)len;
+    return true;
+}
+
+static void refuse_busy(conn *c)
+{
+    double now = web_now();
+    if (now - c->busy_told < 1.0)
+        return;
+    c->busy_told = now;
+    char text[200];
+    snprintf(text, sizeof text, "busy: messages of more than %d bytes from all clients together "
+                                "are limited to %u KiB a second; this one and more were ignored",
+             WEB_SHARED_FROM, WEB_SHARED_BYTES_S >> 10);
+    send_status(c, WSP_ERROR, text);
+}
+
 /* receive assembles a message from its fragments and hands it to the protocol. */
 static void receive(conn *c, const void *in, size_t len)
 {
+    if (c->closing) /* what it sends after the decision changes nothing */
+        return;
+    c->rx_left -= (double)len;
+    if (c->rx_left < 0 && !c->rx_paused) {
+        c->rx_paused = true;
+        lws_rx_flow_control(c->wsi, 0);
+    }
     if (!c->rx_over && c->rxlen + len <= WEB_MAX_MESSAGE) {
         memcpy(c->rx + c->rxlen, in, len);
         c->rxlen += len;
@@ -315,6 +450,8 @@ static void receive(conn *c, const void *in, size_t len)
         snprintf(text, sizeof text, "a message of %zu bytes was refused: at most %d",
                  c->rx_total, WEB_MAX_MESSAGE);
         send_status(c, WSP_ERROR, text);
+    } else if (!shared_budget(c->w, c->rxlen)) {
+        refuse_busy(c);
     } else {
         wsp_handle(c->sess, web_now(), lws_frame_is_binary(c->wsi), c->rx, c->rxlen, &outs, c);
     }
@@ -352,6 +489,7 @@ static int cb_fox(struct lws *wsi, enum lws_callback_reasons reason, void *user,
     case LWS_CALLBACK_FILTER_PROTOCOL_CONNECTION:
         return admit(w, wsi);
     case LWS_CALLBACK_ESTABLISHED:
+        sock_spoke(wsi, true);
         if (!(p->c = open_conn(w, wsi)))
             return -1;
         break;
@@ -394,6 +532,20 @@ static const struct lws_protocol_vhost_options hdr_csp = {&hdr_nosniff, NULL,
 static int cb_http(struct lws *wsi, enum lws_callback_reasons reason, void *user, void *in,
                    size_t len)
 {
+    switch (reason) {
+    case LWS_CALLBACK_SERVER_NEW_CLIENT_INSTANTIATED:
+        sock_opened(wsi);
+        break;
+    case LWS_CALLBACK_FILTER_HTTP_CONNECTION:
+    case LWS_CALLBACK_HTTP_BIND_PROTOCOL:
+        sock_spoke(wsi, false);
+        break;
+    case LWS_CALLBACK_WSI_DESTROY:
+        sock_closed(wsi);
+        break;
+    default:
+        break;
+    }
     if (reason == LWS_CALLBACK_FILTER_PROTOCOL_CONNECTION) {
         /* a WebSocket that did not ask for foxglove.websocket.v1 */
         lws_return_http_status(wsi, HTTP_STATUS_BAD_REQUEST,
@@ -419,6 +571,22 @@ static const struct lws_protocols protocols[] = {
 
 static struct lws_http_mount mount;
 
+/* emit_log: libwebsockets writes a line per bad request ("Ran out of header data space"),
+ * so a peer could fill the log at the rate it connects. Its errors, and the bridge's own
+ * lines, are limited as refusals are (note_refusal): the first 20 of each, then one in
+ * 1,000, with the count. */
+static void emit_log(int level, const char *line)
+{
+    static long errors, others;
+    long *n = level & LLL_ERR ? &errors : &others;
+    if (++*n <= 20 || *n % 1000 == 0)
+        lwsl_emit_stderr(level, line);
+    if (*n == 20 || *n % 1000 == 0)
+        fprintf(stderr, "physarum-web: %ld %s lines of libwebsockets so far; from here one "
+                        "in 1,000 is shown\n",
+                *n, level & LLL_ERR ? "error" : "other");
+}
+
 bool wsrv_start(web *w)
 {
     struct lws_context_creation_info info;
@@ -438,9 +606,17 @@ bool wsrv_start(web *w)
     info.gid = (gid_t)-1;
     info.uid = (uid_t)-1;
     info.options = 0;
+    /* lws stops accepting at this many (the kernel's backlog holds the rest) rather than
+     * failing accept() in a loop; connections that say nothing go after WEB_IDLE_S. */
+    info.fd_limit_per_thread = w->max_sockets;
+    cap_socks = w->max_sockets, nsocks = 0;
+    if (!(socks = calloc(cap_socks, sizeof *socks)))
+        return false;
+    info.timeout_secs = WEB_IDLE_S;
+    info.keepalive_timeout = WEB_IDLE_S;
     if (!strchr(w->host, ':'))
         info.options |= LWS_SERVER_OPTION_DISABLE_IPV6;
-    lws_set_log_level(LLL_ERR | LLL_USER, NULL);
+    lws_set_log_level(LLL_ERR | LLL_USER, emit_log);
     if (!(w->ctx = lws_create_context(&info))) {
         fprintf(stderr, "physarum-web: cannot serve on %s port %d (in use? a bad address?)\n",
                 w->host, w->port);
@@ -457,16 +633,31 @@ void wsrv_stop(web *w)
     if (w->ctx)
         lws_context_destroy(w->ctx);
     w->ctx = NULL;
+    free(socks);
+    socks = NULL, nsocks = 0;
     for (int c = 0; c < WCH_N; c++)
         free(w->cache[c].json), w->cache[c].json = NULL;
 }
 
 /* ---- once a second ------------------------------------------------------------------- */
 
+/* refill_rx: each second's share of reading, and the socket read again once it has
+ * some. */
+static void refill_rx(conn *c)
+{
+    c->rx_left += WEB_RX_BYTES_S;
+    if (c->rx_left > WEB_RX_BURST)
+        c->rx_left = WEB_RX_BURST;
+    if (c->rx_paused && c->rx_left > 0 && !c->closing) {
+        c->rx_paused = false;
+        lws_rx_flow_control(c->wsi, 1);
+    }
+}
+
 static void report_drops(conn *c)
 {
     uint64_t d = wq_dropped(c->q);
-    if (d == c->dropped_told)
+    if (d == c->dropped_told || c->closing)
         return;
     char text[200];
     snprintf(text, sizeof text,
@@ -483,6 +674,7 @@ static void report_drops(conn *c)
 
 void wsrv_tick(web *w)
 {
+    shed_idle();
     long rejected = 0;
     for (int i = 0; i < 5; i++)
         rejected += phc_sub_dropped(w->subs[i]);
@@ -502,5 +694,5 @@ void wsrv_tick(web *w)
     char *json = n > 0 && (size_t)n < sizeof text ? strdup(text) : NULL;
     wsrv_publish(w, WCH_BRIDGE, json, json ? (size_t)n : 0);
     for (conn *c = w->conns; c; c = c->next)
-        report_drops(c);
+        report_drops(c), refill_rx(c);
 }

@@ -252,6 +252,28 @@ async function hostileMode() {
   send("[" + "1,".repeat(600000) + "1]");
   await statusAfter(s, n, /bytes was refused: at most/, "a huge message");
   ok("bad JSON, unknown op, unoffered op, unknown opcode, no channel, huge message: each told");
+  // One JSON value and nothing after it, and no NUL in a string or key: cJSON stops at
+  // the value's end, and a C string at a NUL, so either would pass on something else.
+  n = s.statuses.length;
+  send('{"op":"subscribe","subscriptions":[{"id":1,"channelId":8}]} trailing');
+  await statusAfter(s, n, /bytes after its end, from byte 60/, "a text message with bytes after it");
+  n = s.statuses.length;
+  send('{"op":"subscribe\\u0000x","subscriptions":[{"id":1,"channelId":8}]}');
+  await statusAfter(s, n, /\\u0000 at byte 16/, "an op cut short by \\u0000");
+  check(!(1 in s.msgs), "neither subscribed");
+  const cases = [['{"cmd":"status"} {"cmd":"reset"}', /bytes after its end, from byte 17/],
+                 ['{"cmd":"status"}\u0000', /a NUL byte at byte 16/],
+                 ['{"cmd":"get","name\\u0000zz":"x"}', /\\u0000 at byte 18/],
+                 ['{"cmd":"clear","owner":"alice\\u0000bob"}', /\\u0000 at byte 29/]];
+  for (const [body, want] of cases) {
+    const r = await call(s, body);
+    check(r.failure && want.test(r.failure), body + ": refused naming why: " + JSON.stringify(r));
+  }
+  const esc = await call(s, '{"cmd":"status","id":"a\\\\u0000"}'); // an escaped backslash
+  check(esc.reply && esc.reply.ok && esc.reply.id === "a\\u0000", "\\\\u0000 is no NUL: " +
+        JSON.stringify(esc));
+  ok("trailing bytes, a raw NUL, \\u0000 in a key or a string: refused, naming the byte; " +
+     "the request's own id comes back as it was");
   n = s.statuses.length;
   for (let i = 0; i < 2000; i++) send('{"op":"unsubscribe","subscriptionIds":[]}');
   await statusAfter(s, n, /too many messages/, "a flood");

@@ -36,13 +36,13 @@ def default_config(**telemetry):
 class Bridge:
     """A physarum-web for daemon d; url is what it printed, with its token."""
 
-    def __init__(self, d, *args, port=8088):
+    def __init__(self, d, *args, port=8088, preexec_fn=None):
         self.port = port
         self.err = open(os.path.join(d.tmp.name, f"web{port}.err"), "w+")
         self.proc = subprocess.Popen(
             [WEB, "--listen", f"127.0.0.1:{port}", "--endpoint", d.endpoint, "--prefix", d.prefix,
              "--lcm-url", harness.LCM_URL] + list(args),
-            stdout=subprocess.PIPE, stderr=self.err, text=True)
+            stdout=subprocess.PIPE, stderr=self.err, text=True, preexec_fn=preexec_fn)
         self.out = []
         while True:
             line = self.proc.stdout.readline()
@@ -82,6 +82,92 @@ class Bridge:
         assert self.token not in self.stderr(), "the token never goes to the log"
 
 
+class Raw:
+    """A WebSocket client with no library between it and the socket: one that never reads
+    (a small receive buffer, non-blocking sends), or reads when told."""
+
+    def __init__(self, b, rcvbuf=None):
+        import base64
+        import socket
+        self.s = socket.socket()
+        if rcvbuf:
+            self.s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        self.s.settimeout(5)
+        self.s.connect(("127.0.0.1", b.port))
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.s.sendall((f"GET /?token={b.token} HTTP/1.1\r\nHost: 127.0.0.1:{b.port}\r\n"
+                        "Upgrade: websocket\r\nConnection: Upgrade\r\n"
+                        f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+                        "Sec-WebSocket-Protocol: foxglove.websocket.v1\r\n\r\n").encode())
+        self.buf = b""
+        while b"\r\n\r\n" not in self.buf:
+            got = self.s.recv(4096)
+            if not got:
+                raise ConnectionError("closed during the handshake")
+            self.buf += got
+        head, self.buf = self.buf.split(b"\r\n\r\n", 1)
+        self.status = head.split(b"\r\n")[0].decode()
+        if " 101 " not in self.status:
+            raise ConnectionError(self.status)
+
+    @staticmethod
+    def frame(payload, op=2):
+        import struct
+        n, mask = len(payload), os.urandom(4)
+        head = struct.pack("!BB", 0x80 | op, 0x80 | n) if n < 126 else \
+            struct.pack("!BBH", 0x80 | op, 0x80 | 126, n)
+        return head + mask + bytes(c ^ mask[i % 4] for i, c in enumerate(payload))
+
+    def call(self, req, call_id, block=True):
+        import struct
+        body = json.dumps(req).encode()
+        data = self.frame(b"\x02" + struct.pack("<III", 1, call_id, 4) + b"json" + body)
+        if block:
+            self.s.sendall(data)
+            return True
+        try:
+            return self.s.send(data) == len(data)
+        except (BlockingIOError, OSError):
+            return False
+
+    def reply(self, call_id, seconds):
+        """The response to call_id (its JSON), or its failure's message."""
+        import struct
+        end = time.time() + seconds
+        while time.time() < end:
+            while len(self.buf) >= 2:
+                n, off = self.buf[1] & 0x7f, 2
+                if n == 126:
+                    n, off = struct.unpack("!H", self.buf[2:4])[0], 4
+                elif n == 127:
+                    n, off = struct.unpack("!Q", self.buf[2:10])[0], 10
+                if len(self.buf) < off + n:
+                    break
+                op, m, self.buf = self.buf[0] & 0x0f, self.buf[off:off + n], self.buf[off + n:]
+                if op == 2 and m[:1] == b"\x03" and struct.unpack("<I", m[5:9])[0] == call_id:
+                    return json.loads(m[17:])
+                if op == 1 and json.loads(m).get("callId") == call_id:
+                    return json.loads(m)["message"]
+            self.s.settimeout(max(0.05, end - time.time()))
+            got = self.s.recv(1 << 20)
+            if not got:
+                raise EOFError("closed")
+            self.buf += got
+        raise TimeoutError(f"no reply to call {call_id} in {seconds} s")
+
+    def closed_by_peer(self, seconds):
+        """True when the bridge has closed the socket (read to its end)."""
+        self.s.settimeout(seconds)
+        try:
+            while self.s.recv(1 << 20):
+                pass
+            return True
+        except ConnectionResetError:
+            return True
+        except OSError:
+            return False
+
+
 def npm_setup():
     """@foxglove/ws-protocol and ws into the build tree (what .ci/setup does)."""
     if not os.path.isdir(os.path.join(NODE_DIR, "node_modules", "@foxglove", "ws-protocol")):
@@ -103,13 +189,114 @@ def fox(*args, timeout=120):
 def run_client(d):
     b = Bridge(d)
     fox("client", b.url)
+    one_slow_browser(b)
     b.stop()
+
+
+def one_slow_browser(b):
+    """Browser A's long steps hold up only A: the bridge pipelines its calls on the one
+    link and matches replies by id, and the daemon serves others between steps."""
+    a, other = Raw(b), Raw(b)
+    assert a.call({"cmd": "pause"}, 1) and a.reply(1, 5)["ok"]
+    for i in range(2):
+        a.call({"cmd": "step", "n": 100000}, 10 + i)
+    time.sleep(0.2)
+    t0 = time.time()
+    other.call({"cmd": "status"}, 2)
+    st = other.reply(2, 5)
+    took = time.time() - t0
+    assert st["ok"] and st["mode"] == "paused" and took < 1.5, (took, st)
+    other.call({"cmd": "resume", "id": [1, "x"]}, 3)  # answers A's steps at once
+    r = other.reply(3, 5)
+    assert r["ok"] and r["id"] == [1, "x"], r  # the browser's own id comes back as it was
+    done = [a.reply(10 + i, 5) for i in range(2)]
+    assert all(isinstance(x, dict) and not x["ok"] for x in done), done
+    print(f"ok: another browser's status answered in {took:.2f} s during 2 x step 100000; "
+          f"A's steps answered {[x['error'] for x in done]} on resume")
 
 
 def run_hostile(d):
     b = Bridge(d)
     fox("hostile", b.url)
     assert b.proc.poll() is None
+    b.stop()
+    non_readers(d)
+    heavy_messages(d)
+
+
+def heavy_messages(d, k=4, seconds=4):
+    """k clients send the costliest message allowed (an unsubscribe of 32,700 ids, 64 KB:
+    5 ms each) as fast as their sockets take it: each one's budget counts bytes and is
+    read no faster than WEB_RX_BYTES_S, and large messages share one budget, so the
+    bridge's CPU stays small (it was a whole core) and a reader keeps its flux frames."""
+    b = Bridge(d, port=8096)
+    heavy = ('{"op":"unsubscribe","subscriptionIds":[' + ",".join(["0"] * 32700) + "]}").encode()
+    frame = Raw.frame(heavy, op=1)
+    atk = [Raw(b) for _ in range(k)]
+    for a in atk:
+        a.s.setblocking(False)
+    reader = Raw(b)
+    reader.s.sendall(Raw.frame(b'{"op":"subscribe","subscriptions":[{"id":1,"channelId":1}]}', 1))
+    cpu0, end, frames, sent = b.cpu_s(), time.time() + seconds, 0, 0
+    pending = {id(a): b"" for a in atk}
+    reader.s.setblocking(False)
+    while time.time() < end:
+        for a in atk:
+            buf = pending[id(a)] or frame
+            try:
+                n = a.s.send(buf)
+                pending[id(a)] = buf[n:]
+                sent += n == len(buf)
+            except BlockingIOError:
+                pass
+            try:
+                while a.s.recv(1 << 16):
+                    pass
+            except BlockingIOError:
+                pass
+        try:
+            while True:
+                got = reader.s.recv(1 << 20)
+                frames += got.count(b"\x01\x01\x00\x00\x00")  # message data, subscription 1
+        except BlockingIOError:
+            pass
+        time.sleep(0.002)
+    spent = b.cpu_s() - cpu0
+    print(f"ok: {k} clients sending {len(heavy)}-byte messages for {seconds} s ({sent} sent): "
+          f"bridge CPU {spent:.2f} s, the reader got ~{frames} flux frames")
+    assert spent < 0.3 * seconds, f"{spent:.2f} s of CPU in {seconds} s"
+    assert frames >= 2 * seconds, frames  # 5 Hz
+    b.stop()
+
+
+def non_readers(d, n=2):
+    """Clients that never read, flooding calls with large replies: once the bridge decides
+    to close them it does so at once, not at a writeable callback that never comes. Their
+    slots are free for a browser (--max-clients n), their queues gone, their calls off the
+    daemon's link; the bridge says so in its log."""
+    b = Bridge(d, "--max-clients", str(n), port=8093)
+    rss0 = b.rss_kib()
+    slow = [Raw(b, rcvbuf=4096) for _ in range(n)]
+    for c in slow:
+        c.s.setblocking(False)
+    call_id, end = 1, time.time() + 30
+    while b.stderr().count("does not read") < n and time.time() < end:
+        for c in slow:
+            for _ in range(4):
+                call_id += c.call({"cmd": "frame"}, call_id, block=False)
+        time.sleep(0.05)
+    assert b.stderr().count("does not read") == n, b.stderr()
+    peak = b.rss_kib()
+    time.sleep(0.5)
+    probe = Raw(b)  # was 503 for as long as the non-readers stayed
+    assert probe.call({"cmd": "status"}, 7) and probe.reply(7, 5)["ok"]
+    for c in slow:
+        c.s.setblocking(True)
+        assert c.closed_by_peer(5), "a connection the bridge gave up on is still open"
+    print(f"ok: {n} clients that never read closed at once: a browser admitted with "
+          f"--max-clients {n}; RSS {rss0} KiB at start, {peak} KiB at the decision, "
+          f"{b.rss_kib()} KiB after")
+    assert b.rss_kib() < rss0 + 4 * 1024 * n, "their queues are freed"
     b.stop()
 
 
@@ -142,6 +329,57 @@ def run_admission(d):
         assert p.returncode == 2 and why in p.stderr, (bad, p.returncode, p.stderr)
     print("ok: bad options exit 2 naming the option")
     http_checks()
+    log_flood(d)
+
+
+def log_flood(d, n=300):
+    """libwebsockets' own line per bad request is limited like the bridge's refusals: 20,
+    then one in 1,000 (it was one line for each of 3,000 requests with a 5 KB header)."""
+    import socket
+    b = Bridge(d, port=8094)
+    before = b.stderr().count("\n")
+    for _ in range(n):
+        with socket.create_connection(("127.0.0.1", b.port), timeout=2) as s:
+            s.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nX-A: " + b"a" * 5000 + b"\r\n\r\n")
+            try:
+                while s.recv(65536):
+                    pass
+            except OSError:
+                pass
+    lines = b.stderr().count("\n") - before
+    assert 20 <= lines <= 22, f"{lines} lines for {n} bad requests: {b.stderr()[-600:]}"
+    c = Raw(b)  # and it still serves
+    assert c.call({"cmd": "status"}, 1) and c.reply(1, 5)["ok"]
+    print(f"ok: {n} requests with a 5 KB header: {lines} lines of log, then one in 1,000")
+    b.stop()
+    few_descriptors(d)
+
+
+def few_descriptors(d, n=300):
+    """With 256 descriptors (a hard limit it cannot raise) and 300 connections that say
+    nothing, the bridge neither spins on accept() (it did: 84% of a core) nor stops
+    serving: lws holds at most (256 - 64) / 2 sockets, and the silent ones make room."""
+    import resource
+    import socket
+    b = Bridge(d, port=8095, preexec_fn=lambda: resource.setrlimit(
+        resource.RLIMIT_NOFILE, (256, 256)))
+    idle = [socket.create_connection(("127.0.0.1", b.port), timeout=2) for _ in range(n)]
+    cpu0, t0 = b.cpu_s(), time.time()
+    time.sleep(2)
+    spent = b.cpu_s() - cpu0
+    with socket.create_connection(("127.0.0.1", b.port), timeout=10) as s:
+        s.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        head = s.recv(100)
+    took = time.time() - t0 - 2
+    fds = len(os.listdir(f"/proc/{b.proc.pid}/fd"))
+    for s in idle:
+        s.close()
+    assert spent < 0.5, f"{spent:.2f} s of CPU in 2 s while out of descriptors"
+    assert head.startswith(b"HTTP/1.1 200") and took < 8, (head, took)
+    assert fds < 256, fds
+    print(f"ok: {n} silent connections, 256 descriptors: {spent:.2f} s CPU in 2 s, the page "
+          f"served in {took:.1f} s, {fds} descriptors open")
+    b.stop()
 
 
 def http_checks():
