@@ -931,6 +931,8 @@ cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *d
     }
     set_defaults(cfg);
     snprintf(cfg->source, sizeof cfg->source, "%s", source);
+    if (len && !text[len - 1])
+        len--; /* a C string's own terminator, counted in: not a NUL inside */
     size_t nul = nul_line(text, len);
     if (nul) {
         ph_fail(msg, PH_EFORMAT, "%s: line %zu: a NUL character (raw or \\u0000), which no "

@@ -94,7 +94,8 @@ class QueuedSteps(unittest.TestCase):
 class FailedReset(unittest.TestCase):
     def test_a_failed_reset_keeps_the_seed_and_names_the_cause(self):
         # The setup places particles in the image's start region. Replace the image by
-        # one without a start region, and the next reset's setup fails.
+        # one without a start region: the next reset is refused, naming the image, whose
+        # walls are no longer the config's (a journaled reset would replay on others).
         config = {"seed": 3, "arena": {"image": "arena.pgm"},
                   "setup": [{"cmd": "place", "n": 300, "where": "start"}],
                   "run": {"mode": "paused"}}
@@ -107,7 +108,7 @@ class FailedReset(unittest.TestCase):
             r = d.call(cmd="reset", seed=5)
             self.assertFalse(r["ok"])
             self.assertNotEqual(r["error"], "bad_state", r)  # the cause, not "bad_state"
-            self.assertIn("setup[0]", r["message"])
+            self.assertIn("arena.pgm has changed", r["message"])
             after = d.call(cmd="status", hash=True)
             self.assertEqual(after["seed"], 3)  # before: 5
             self.assertEqual(after["state_hash"], before["state_hash"])
