@@ -51,38 +51,68 @@ static bool coord_ok(double v, double limit)
     return isfinite(v) && fabs(v) <= limit;
 }
 
-ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg)
+shape_fault shape_fault_of(const shape_t *s, int w, int h)
 {
     double limit = 4.0 * (w > h ? w : h);
     switch (s->kind) {
     case SHAPE_POLYGON:
         if (s->nverts < 3 || s->nverts > SHAPE_MAX_VERTICES)
-            return ph_fail(msg, PH_ERANGE, "polygon needs 3 to %d vertices, got %d",
-                           SHAPE_MAX_VERTICES, s->nverts);
+            return SHAPE_FAULT_VERTICES;
         for (int i = 0; i < s->nverts; i++)
             if (!coord_ok(s->vx[i], limit) || !coord_ok(s->vy[i], limit))
-                return ph_fail(msg, PH_ERANGE, "polygon vertex %d must be finite and within %g", i,
-                               limit);
-        return PH_OK;
+                return coord_ok(s->vx[i], limit) ? SHAPE_FAULT_VERTEX_Y : SHAPE_FAULT_VERTEX_X;
+        return SHAPE_FAULT_NONE;
     case SHAPE_RECT:
-        if (!coord_ok(s->w, limit) || !coord_ok(s->h, limit) || s->w <= 0 || s->h <= 0)
-            return ph_fail(msg, PH_ERANGE, "rect size must be in (0, %g], got %g x %g", limit, s->w,
-                           s->h);
+        if (!coord_ok(s->w, limit) || s->w <= 0)
+            return SHAPE_FAULT_W;
+        if (!coord_ok(s->h, limit) || s->h <= 0)
+            return SHAPE_FAULT_H;
         break;
     case SHAPE_DISC:
         if (!coord_ok(s->r, limit) || s->r <= 0)
-            return ph_fail(msg, PH_ERANGE, "disc radius must be in (0, %g], got %g", limit, s->r);
+            return SHAPE_FAULT_R;
         break;
     case SHAPE_POINT:
         break;
     default:
-        return ph_fail(msg, PH_EINVAL, "unknown shape kind %d", (int)s->kind);
+        return SHAPE_FAULT_KIND;
     }
-    if (!coord_ok(s->x, limit) || !coord_ok(s->y, limit))
+    if (!coord_ok(s->x, limit))
+        return SHAPE_FAULT_X;
+    return coord_ok(s->y, limit) ? SHAPE_FAULT_NONE : SHAPE_FAULT_Y;
+}
+
+ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg)
+{
+    double limit = 4.0 * (w > h ? w : h);
+    switch (shape_fault_of(s, w, h)) {
+    case SHAPE_FAULT_NONE:
+        return PH_OK;
+    case SHAPE_FAULT_VERTICES:
+        return ph_fail(msg, PH_ERANGE, "polygon needs 3 to %d vertices, got %d", SHAPE_MAX_VERTICES,
+                       s->nverts);
+    case SHAPE_FAULT_VERTEX_X:
+    case SHAPE_FAULT_VERTEX_Y:
+        for (int i = 0; i < s->nverts; i++)
+            if (!coord_ok(s->vx[i], limit) || !coord_ok(s->vy[i], limit))
+                return ph_fail(msg, PH_ERANGE, "polygon vertex %d must be finite and within %g", i,
+                               limit);
+        break;
+    case SHAPE_FAULT_W:
+    case SHAPE_FAULT_H:
+        return ph_fail(msg, PH_ERANGE, "rect size must be in (0, %g], got %g x %g", limit, s->w,
+                       s->h);
+    case SHAPE_FAULT_R:
+        return ph_fail(msg, PH_ERANGE, "disc radius must be in (0, %g], got %g", limit, s->r);
+    case SHAPE_FAULT_X:
+    case SHAPE_FAULT_Y:
         return ph_fail(msg, PH_ERANGE,
                        "%s position must be finite and within [-%g, %g], got (%g, %g)",
                        shape_kind_name(s->kind), limit, limit, s->x, s->y);
-    return PH_OK;
+    case SHAPE_FAULT_KIND:
+        break;
+    }
+    return ph_fail(msg, PH_EINVAL, "unknown shape kind %d", (int)s->kind);
 }
 
 /* crossing_x is where the edge from vertex i to j crosses row py: shared by

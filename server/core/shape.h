@@ -42,6 +42,23 @@ const char *shape_kind_name(shape_kind k);
  * past the lattice; only its cells inside count. */
 ph_err shape_validate(const shape_t *s, int w, int h, ph_msg *msg);
 
+/* What shape_validate refuses in a shape, so that a refusal can name the field at fault. */
+typedef enum {
+    SHAPE_FAULT_NONE,
+    SHAPE_FAULT_KIND,
+    SHAPE_FAULT_VERTICES, /* too few or too many */
+    SHAPE_FAULT_VERTEX_X, /* a vertex's x (or, next, y) is not finite or too far */
+    SHAPE_FAULT_VERTEX_Y,
+    SHAPE_FAULT_W, /* a rect's size */
+    SHAPE_FAULT_H,
+    SHAPE_FAULT_R, /* a disc's radius */
+    SHAPE_FAULT_X, /* the position */
+    SHAPE_FAULT_Y
+} shape_fault;
+
+/* shape_fault_of: the first thing shape_validate(s, w, h) refuses, in its order. */
+shape_fault shape_fault_of(const shape_t *s, int w, int h);
+
 /* shape_contains tells whether the cell centre (cx, cy) lies in s. */
 bool shape_contains(const shape_t *s, double cx, double cy);
 

@@ -98,31 +98,50 @@ static ph_err get_shape(call *c, const char *default_kind, shape_t *s)
     return err;
 }
 
-/* shape_field names the request field a refused shape is at fault in: its size, its
- * points, or else its position (the core checks sizes and that coordinates stay near). */
-static const char *shape_field(const shape_t *s, bool attract)
+/* shape_field names the request field a refused shape is at fault in, as shape_validate
+ * judges it: a size, the points, or the position; an attractant's radius is the field
+ * "radius" where the request says so. moved: the shape went where a request's x and y
+ * (move) put it, which are then at fault for its vertices too. A shape the core found
+ * no fault in is at fault in its position (off_lattice). */
+static const char *shape_field(const call *c, const shape_t *s, bool moved)
 {
-    switch (s->kind) {
-    case SHAPE_POLYGON:
+    sim_view v = sim_get_view(csim(c));
+    switch (shape_fault_of(s, v.w, v.h)) {
+    case SHAPE_FAULT_KIND:
+        return "shape";
+    case SHAPE_FAULT_VERTICES:
         return "points";
-    case SHAPE_RECT:
-        return !(s->w > 0) ? "w" : !(s->h > 0) ? "h" : fabs(s->x) > fabs(s->y) ? "x" : "y";
-    case SHAPE_DISC:
-        return !(s->r > 0) ? (attract ? "radius" : "r") : fabs(s->x) > fabs(s->y) ? "x" : "y";
-    default:
-        return fabs(s->x) > fabs(s->y) ? "x" : "y";
+    case SHAPE_FAULT_VERTEX_X:
+        return moved ? "x" : "points";
+    case SHAPE_FAULT_VERTEX_Y:
+        return moved ? "y" : "points";
+    case SHAPE_FAULT_W:
+        return "w";
+    case SHAPE_FAULT_H:
+        return "h";
+    case SHAPE_FAULT_R:
+        return proto_field(c->req, "radius") ? "radius" : "r";
+    case SHAPE_FAULT_X:
+        return "x";
+    case SHAPE_FAULT_Y:
+        return "y";
+    case SHAPE_FAULT_NONE:
+        break;
     }
+    if (s->kind == SHAPE_POLYGON && !moved)
+        return "points";
+    return fabs(s->x) > fabs(s->y) ? "x" : "y";
 }
 
 /* off_lattice refuses an attractant with no cell on the lattice: it would do nothing.
  * (Lights may lie partly or wholly outside: PROTOCOL.md "Coordinates and shapes".) */
-static ph_err off_lattice(call *c, const stim_t *st)
+static ph_err off_lattice(call *c, const stim_t *st, bool moved)
 {
     sim_view v = sim_get_view(csim(c));
     int x0, y0, x1, y1;
     if (st->kind != STIM_ATTRACT || shape_bounds(&st->shape, v.w, v.h, &x0, &y0, &x1, &y1))
         return PH_OK;
-    return proto_fail(c->e, PH_ERANGE, shape_field(&st->shape, true),
+    return proto_fail(c->e, PH_ERANGE, shape_field(c, &st->shape, moved),
                       "an attractant at (%g, %g) covers no cell of the %dx%d lattice", st->shape.x,
                       st->shape.y, v.w, v.h);
 }
@@ -131,6 +150,17 @@ static ph_err off_lattice(call *c, const stim_t *st)
 static ph_err core_error(call *c, ph_err code, const char *field, const ph_msg *m)
 {
     return proto_fail(c->e, code, field, "%s", m->text);
+}
+
+/* shape_refused refuses a shape the core would refuse, as it would, but before any work
+ * over the cells it covers (its area, its cells' walls): a refusal costs no more than
+ * reading the request. */
+static ph_err shape_refused(call *c, const shape_t *s, bool moved)
+{
+    sim_view v = sim_get_view(csim(c));
+    ph_msg m;
+    ph_err err = shape_validate(s, v.w, v.h, &m);
+    return err ? core_error(c, err, shape_field(c, s, moved), &m) : PH_OK;
 }
 
 static uint32_t get_stim_id(call *c, ph_err *err)
@@ -285,11 +315,11 @@ static ph_err add_stim(call *c, stim_t *st)
                           "client %s already has %u stimuli "
                           "(max_stimuli_per_client)",
                           c->client, cap);
-    ph_err err = off_lattice(c, st);
-    if (err || (err = client_area(c, c->client, st, 0)))
+    ph_err err = shape_refused(c, &st->shape, false);
+    if (err || (err = off_lattice(c, st, false)) || (err = client_area(c, c->client, st, 0)))
         return err;
     if ((err = sim_stim_add(csim(c), st, c->d->cfg->max_stimuli, &id, &m)))
-        return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(&st->shape, !st->kind), &m);
+        return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(c, &st->shape, false), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
 }
@@ -357,16 +387,18 @@ static ph_err find_stim(call *c, uint32_t id, stim_t *out)
     return PH_OK;
 }
 
-static ph_err update_stim(call *c, uint32_t id, const stim_t *st)
+/* update_stim stores st as stimulus id; moved: by move's x and y (shape_field). */
+static ph_err update_stim(call *c, uint32_t id, const stim_t *st, bool moved)
 {
     ph_msg m;
     const stim_store *ss = sim_stimuli(csim(c));
     const stim_t *old = stim_find(ss, id);
-    ph_err err = off_lattice(c, st);
-    if (err || (old && (err = client_area(c, old->owner, st, stim_area_of(ss, old)))))
+    ph_err err = shape_refused(c, &st->shape, moved);
+    if (err || (err = off_lattice(c, st, moved)) ||
+        (old && (err = client_area(c, old->owner, st, stim_area_of(ss, old)))))
         return err;
     if ((err = sim_stim_update(csim(c), id, st, &m)))
-        return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(&st->shape, !st->kind), &m);
+        return core_error(c, err, err == PH_ELIMIT ? "" : shape_field(c, &st->shape, moved), &m);
     proto_kv_int(c->r, "stimulus", id);
     return PH_OK;
 }
@@ -382,7 +414,7 @@ static ph_err h_move(call *c)
         (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)))
         return err;
     shape_translate(&st.shape, x, y);
-    return update_stim(c, id, &st);
+    return update_stim(c, id, &st, true);
 }
 
 /* change_applies says whether field applies to stimulus st: a change that names a
@@ -449,7 +481,7 @@ static ph_err h_change(call *c)
         sh->kind = radius > 0 ? SHAPE_DISC : SHAPE_POINT;
         sh->r = radius;
     }
-    return update_stim(c, id, &st);
+    return update_stim(c, id, &st, false);
 }
 
 static ph_err h_remove(call *c)
@@ -509,6 +541,20 @@ static ph_err get_count(call *c, uint32_t *n)
     return PH_OK;
 }
 
+/* no_room refuses n more particles than the lattice has cells for, before the core
+ * looks for free cells over the whole lattice to find as much. */
+static ph_err no_room(call *c, uint32_t n)
+{
+    sim_view v = sim_get_view(csim(c));
+    uint64_t cells = (uint64_t)v.w * (uint64_t)v.h, have = sim_particle_count(csim(c));
+    if (n <= cells - (have < cells ? have : cells))
+        return PH_OK;
+    return proto_fail(c->e, PH_ENOSPACE, "n",
+                      "no room for %u particles: the %dx%d lattice has %" PRIu64 " cells, %" PRIu64
+                      " of them taken",
+                      n, v.w, v.h, cells, have);
+}
+
 static ph_err report_population(call *c, ph_err err, const ph_msg *m, const char *key, uint32_t n,
                                 const char *field)
 {
@@ -537,12 +583,15 @@ static ph_err h_place(call *c)
     else
         return proto_fail(c->e, PH_EINVAL, "where",
                           "where must be \"all\", \"start\" or \"shape\"");
-    if (kind == SIM_PLACE_SHAPE && (err = get_shape(c, "disc", &s)))
+    if (kind == SIM_PLACE_SHAPE &&
+        ((err = get_shape(c, "disc", &s)) || (err = shape_refused(c, &s, false))))
+        return err;
+    if ((err = no_room(c, n)))
         return err;
     ph_msg m;
     err = sim_place(csim(c), kind, &s, n, &m);
     return report_population(c, err, &m, "placed", n,
-                             err == PH_ENOSPACE ? "n" : shape_field(&s, false));
+                             err == PH_ENOSPACE ? "n" : shape_field(c, &s, false));
 }
 
 static ph_err h_add_blob(call *c)
@@ -553,10 +602,14 @@ static ph_err h_add_blob(call *c)
     if (err || (err = proto_get_num(c->req, "x", true, -COORD, COORD, &x, c->e)) ||
         (err = proto_get_num(c->req, "y", true, -COORD, COORD, &y, c->e)))
         return err;
+    sim_view v = sim_get_view(csim(c));
+    bool off_x = !(x >= 0 && x <= v.w - 1), off_y = !(y >= 0 && y <= v.h - 1);
+    if (!off_x && !off_y && (err = no_room(c, n)))
+        return err;
     ph_msg m;
     err = sim_add_blob(csim(c), x, y, n, &m);
-    bool off_x = x < 0 || x >= sim_get_view(csim(c)).w;
-    return report_population(c, err, &m, "added", n, err == PH_ENOSPACE ? "n" : off_x ? "x" : "y");
+    /* Past its centre, what the core refuses is the blob's size (the disc n makes). */
+    return report_population(c, err, &m, "added", n, off_x ? "x" : off_y ? "y" : "n");
 }
 
 static ph_err h_remove_particles(call *c)
@@ -565,10 +618,10 @@ static ph_err h_remove_particles(call *c)
     uint32_t removed = 0;
     ph_msg m;
     ph_err err = get_shape(c, "rect", &s);
-    if (err)
+    if (err || (err = shape_refused(c, &s, false)))
         return err;
     err = sim_remove_particles(csim(c), &s, &removed, &m);
-    return report_population(c, err, &m, "removed", removed, shape_field(&s, false));
+    return report_population(c, err, &m, "removed", removed, shape_field(c, &s, false));
 }
 
 static ph_err walls(call *c, bool wall)
@@ -577,10 +630,10 @@ static ph_err walls(call *c, bool wall)
     uint32_t removed = 0;
     ph_msg m;
     ph_err err = get_shape(c, "rect", &s);
-    if (err)
+    if (err || (err = shape_refused(c, &s, false)))
         return err;
     err = sim_set_walls(csim(c), &s, wall, &removed, &m);
-    return report_population(c, err, &m, "removed", removed, shape_field(&s, false));
+    return report_population(c, err, &m, "removed", removed, shape_field(c, &s, false));
 }
 
 static ph_err h_add_walls(call *c)
@@ -865,11 +918,96 @@ static ph_err h_barrier_leave(call *c)
     return PH_OK;
 }
 
+/* A barrier_step's commands run in one go, before its step, and nothing else is served
+ * meanwhile: 64 walls over the lattice cost 263 ms at 1024 x 1024, and another client's
+ * status waited as long. What they may work over is bounded, in lattices' worth of cells
+ * (as the costliest command on its own works over one), read from their fields alone. */
+#define BARRIER_MAX_LATTICES 2
+
+/* box_cells: the cells of s's bounding box on the lattice, as the core scans it. */
+static uint64_t box_cells(const call *c, const shape_t *s)
+{
+    sim_view v = sim_get_view(csim(c));
+    int x0, y0, x1, y1;
+    if (!shape_bounds(s, v.w, v.h, &x0, &y0, &x1, &y1))
+        return 0;
+    return (uint64_t)(x1 - x0 + 1) * (uint64_t)(y1 - y0 + 1);
+}
+
+static bool entry_num(const msgpack_object *q, const char *name, double *v)
+{
+    const msgpack_object *o = proto_field(q, name);
+    return o && proto_obj_num(o, v) && isfinite(*v);
+}
+
+/* entry_shape reads the shape a batched request q gives, as its command would; false when
+ * it gives none the command would take (it is refused, cheaply, when it runs). */
+static bool entry_shape(const call *c, const msgpack_object *q, const char *kind, shape_t *s)
+{
+    proto_error scratch = {PH_OK, "", {""}};
+    call in = *c;
+    in.req = q, in.e = &scratch; /* its errors are its own, when it runs */
+    return get_shape(&in, kind, s) == PH_OK;
+}
+
+/* entry_stim_cells: the cells a move or change of q's stimulus works over, with the
+ * position or sizes q gives; a stimulus not there yet (placed earlier in the batch) may
+ * be any size: the lattice. */
+static uint64_t entry_stim_cells(const call *c, const msgpack_object *q, bool move, uint64_t all)
+{
+    double id, x, y, v;
+    const stim_t *st = entry_num(q, "stimulus", &id) && id >= 1 && id <= UINT32_MAX
+                           ? stim_find(sim_stimuli(csim(c)), (uint32_t)id)
+                           : NULL;
+    if (!st)
+        return all;
+    shape_t s = st->shape;
+    if (move && entry_num(q, "x", &x) && entry_num(q, "y", &y))
+        shape_translate(&s, x, y);
+    if (!move) {
+        entry_num(q, "r", &s.r), entry_num(q, "w", &s.w), entry_num(q, "h", &s.h);
+        if (entry_num(q, "radius", &v))
+            s.kind = v > 0 ? SHAPE_DISC : SHAPE_POINT, s.r = v;
+    }
+    return box_cells(c, &s);
+}
+
+/* entry_cells bounds the cells a batched request works over: its shape's box; the
+ * lattice for what searches or reads all of it (add_blob, place, save, status with its
+ * hash); none for the rest, whose work does not grow with the world. */
+static uint64_t entry_cells(const call *c, const msgpack_object *q, const char *cmd)
+{
+    sim_view v = sim_get_view(csim(c));
+    uint64_t all = (uint64_t)v.w * (uint64_t)v.h;
+    const msgpack_object *o;
+    double x, y, r = 0;
+    shape_t s;
+    if (!strcmp(cmd, "attract")) {
+        if (!entry_num(q, "x", &x) || !entry_num(q, "y", &y))
+            return 0;
+        entry_num(q, "radius", &r);
+        s = r > 0 ? shape_disc(x, y, r) : shape_point(x, y);
+        return box_cells(c, &s);
+    }
+    if (!strcmp(cmd, "irradiate") || !strcmp(cmd, "add_walls") || !strcmp(cmd, "clear_walls") ||
+        !strcmp(cmd, "remove_particles"))
+        return entry_shape(c, q, "rect", &s) ? box_cells(c, &s) : 0;
+    if (!strcmp(cmd, "move") || !strcmp(cmd, "change"))
+        return entry_stim_cells(c, q, cmd[0] == 'm', all);
+    if (!strcmp(cmd, "status"))
+        return (o = proto_field(q, "hash")) && o->type == MSGPACK_OBJECT_BOOLEAN && o->via.boolean
+                   ? all
+                   : 0;
+    return !strcmp(cmd, "place") || !strcmp(cmd, "add_blob") || !strcmp(cmd, "save") ? all : 0;
+}
+
 /* check_batch refuses a barrier_step whose commands could not run: not requests, unknown,
- * or commands that cannot ride in a barrier_step. Their fields are checked when they
- * run, against the world as it is then. */
+ * commands that cannot ride in a barrier_step, or more work than BARRIER_MAX_LATTICES.
+ * Their fields are checked when they run, against the world as it is then. */
 static ph_err check_batch(call *c, const msgpack_object *list)
 {
+    sim_view v = sim_get_view(csim(c));
+    uint64_t cells = 0, cap = BARRIER_MAX_LATTICES * (uint64_t)v.w * (uint64_t)v.h;
     if (list->via.array.size > BARRIER_MAX_COMMANDS)
         return proto_fail(c->e, PH_ELIMIT, "commands",
                           "%u commands in one barrier_step; at most %d", list->via.array.size,
@@ -894,6 +1032,12 @@ static ph_err check_batch(call *c, const msgpack_object *list)
             if (!strcmp(cmd, *u))
                 return proto_fail(c->e, PH_EINVAL, "commands",
                                   "commands[%u]: %s cannot run inside a barrier_step", i, cmd);
+        if ((cells += entry_cells(c, q, cmd)) > cap)
+            return proto_fail(c->e, PH_ELIMIT, "commands",
+                              "commands[0..%u] work over %" PRIu64 " cells, more than %d "
+                              "lattices of %dx%d (%" PRIu64 "): send the rest in the next "
+                              "barrier_step",
+                              i, cells, BARRIER_MAX_LATTICES, v.w, v.h, cap);
     }
     return PH_OK;
 }

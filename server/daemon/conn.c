@@ -30,6 +30,7 @@ typedef struct {
     uint16_t port;
     uint64_t read_wire, sent_wire; /* counted by the daemon */
     uint64_t in_held, out_held;    /* measured at the last check */
+    uint64_t in_before;            /* in_held at the check before the last */
     uint64_t out_since;            /* sent since the last check */
     uint64_t read_at_check;        /* read_wire at the last check: did it progress? */
     double active;                 /* when it was accepted or last sent a request */
@@ -53,6 +54,11 @@ struct conn_table {
     uint64_t out_now;         /* reply bytes queued in all: the last check plus sends since */
     uint64_t shut_unreported; /* shut connections whose failed handshake is not yet read */
     uint64_t logged_total, logged_addr; /* refusals of each kind, for the log's pacing */
+    /* Whether, since the last check, the daemon has read every complete message libzmq
+     * then held (conn_drained, or a round of reads counted from conn_polled): only then
+     * does a connection from which nothing was read hold nothing complete. */
+    bool fair, polled;
+    uint32_t reads_since_poll;
 };
 
 conn_table *conn_create(const conn_limits *l)
@@ -305,6 +311,11 @@ uint64_t conn_frame_bytes(const conn_table *t, size_t n)
 void conn_read(conn_table *t, int fd, uint64_t wire)
 {
     conn *c = find(t, fd);
+    /* libzmq's ROUTER reads its pipes in turn, one message each, and a zmq_poll takes
+     * in every pipe that has a message: nopen + 2 reads after one (the ROUTER keeps one
+     * message ahead) have taken one from every connection that had one at the poll. */
+    if (t->polled && ++t->reads_since_poll >= t->nopen + 2)
+        t->fair = true;
     if (c) {
         c->read_wire += wire;
         c->active = now_s();
@@ -337,6 +348,23 @@ uint64_t conn_owner_unread(const conn_table *t, uint64_t owner)
             n += c->out_held + c->out_since;
     }
     return n;
+}
+
+/* measure is below: the kernel's counts of one connection. */
+static void measure(conn *c);
+
+uint64_t conn_owner_unread_now(conn_table *t, uint64_t owner)
+{
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        conn *c = t->by_fd[t->open[i]];
+        if (c->owner != owner || c->shut)
+            continue;
+        uint64_t was = c->out_held + c->out_since, in = c->in_held;
+        measure(c);
+        c->in_held = in; /* what it received is judged at the checks (conn_check) */
+        t->out_now = (t->out_now > was ? t->out_now - was : 0) + c->out_held;
+    }
+    return conn_owner_unread(t, owner);
 }
 
 uint64_t conn_held(const conn_table *t, int fd)
@@ -401,60 +429,110 @@ static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64
                  c->addr, c->port, t->st.shed, held, what, limit);
 }
 
-/* shed_largest sheds the largest holders until the total is within limit. */
-/* stuck: nothing was read from c since the last check. A message that never ends
- * holds up everything behind it on its connection, so its bytes only ever grow while
- * nothing is read; complete messages waiting their turn are read, and progress. */
-static bool stuck(const conn *c)
+void conn_drained(conn_table *t)
 {
-    return c->read_wire == c->read_at_check;
+    t->fair = true;
 }
 
-/* shed_largest sheds the largest holders until the total is within limit; for the
- * inbound bytes, among the stuck connections only, unless the total is past four times
- * the limit (the daemon is then not keeping up with what it reads). */
+void conn_polled(conn_table *t)
+{
+    if (!t->polled)
+        t->polled = true, t->reads_since_poll = 0;
+}
+
+/* unfinished: the bytes c held at the check before the last that belong to no complete
+ * message. If nothing was read from c since that check although the daemon has since
+ * read every complete message libzmq had (fair), what c held then was all unfinished:
+ * a message that never ends holds up everything behind it on its connection. Complete
+ * requests waiting their turn are read in a fair round, however many there are; a loop
+ * that pauses (a long step, a long request) makes no round, and so sheds no one. */
+static uint64_t unfinished(const conn_table *t, const conn *c)
+{
+    return t->fair && !c->shut && c->read_wire == c->read_at_check ? c->in_before : 0;
+}
+
+/* shed_unfinished sheds the connections with the most unfinished bytes until all of
+ * them together hold at most limit. */
+static uint32_t shed_unfinished(conn_table *t, uint64_t total, uint64_t limit)
+{
+    uint32_t n = 0;
+    while (total > limit) {
+        conn *worst = NULL;
+        for (uint32_t i = 0; i < t->nopen; i++) {
+            conn *c = t->by_fd[t->open[i]];
+            if (unfinished(t, c) && (!worst || unfinished(t, c) > unfinished(t, worst)))
+                worst = c;
+        }
+        if (!worst)
+            break;
+        total -= unfinished(t, worst);
+        shed(t, worst, "unfinished messages (all connections)", worst->in_held, limit, true);
+        n++;
+    }
+    return n;
+}
+
+/* shed_largest sheds the largest holders until the total is within limit: for the
+ * inbound bytes, whatever they hold (the daemon is not keeping up with what it reads,
+ * conn_limits in_waiting); for the outbound, the largest unread replies. */
 static uint32_t shed_largest(conn_table *t, bool in, uint64_t total, uint64_t limit)
 {
     uint32_t n = 0;
-    bool any = !in || total > 4 * limit;
     while (total > limit) {
         conn *worst = NULL;
         for (uint32_t i = 0; i < t->nopen; i++) {
             conn *c = t->by_fd[t->open[i]];
             uint64_t h = in ? c->in_held : c->out_held;
-            if (h && (any || stuck(c)) && (!worst || h > (in ? worst->in_held : worst->out_held)))
+            if (h && (!worst || h > (in ? worst->in_held : worst->out_held)))
                 worst = c;
         }
         if (!worst)
             break;
         uint64_t h = in ? worst->in_held : worst->out_held;
         total -= h;
-        shed(t, worst, in ? "unfinished messages (all connections)" : "unread replies (all connections)",
+        shed(t, worst,
+             in ? "received messages unread (all connections)" : "unread replies (all connections)",
              h, limit, true);
         n++;
     }
     return n;
 }
 
+/* next_round starts what the next check judges from: what each connection holds and
+ * has been read now, and a round still to be made. */
+static void next_round(conn_table *t)
+{
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        conn *c = t->by_fd[t->open[i]];
+        c->read_at_check = c->read_wire;
+        c->in_before = c->in_held;
+    }
+    t->fair = t->polled = false;
+}
+
 uint32_t conn_check(conn_table *t)
 {
-    uint64_t in = 0, out = 0;
+    uint64_t in = 0, out = 0, stuck = 0;
     uint32_t n = 0;
     t->alert = false;
     for (uint32_t i = 0; i < t->nopen; i++) {
         conn *c = t->by_fd[t->open[i]];
         measure(c);
-        if (c->in_held > t->lim.in_per_conn && stuck(c)) {
+        uint64_t u = unfinished(t, c);
+        if (u > t->lim.in_per_conn) {
             shed(t, c, "unfinished messages", c->in_held, t->lim.in_per_conn, true), n++;
             continue;
         }
-        if (c->in_held > ALERT_BYTES && stuck(c))
+        /* Possibly unfinished: judged at the next check, which comes sooner. */
+        if (c->in_held > ALERT_BYTES && c->read_wire == c->read_at_check)
             t->alert = true;
-        in += c->in_held, out += c->out_held;
+        in += c->in_held, out += c->out_held, stuck += u;
     }
-    n += shed_largest(t, true, in, t->lim.in_total);
-    for (uint32_t i = 0; i < t->nopen; i++)
-        t->by_fd[t->open[i]]->read_at_check = t->by_fd[t->open[i]]->read_wire;
+    uint32_t m = shed_unfinished(t, stuck, t->lim.in_total);
+    n += m;
+    if (!m)
+        n += shed_largest(t, true, in, t->lim.in_waiting);
+    next_round(t);
     t->st.in_held = in, t->st.out_held = out;
     t->out_now = out;
     if (in > t->st.in_peak)

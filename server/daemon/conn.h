@@ -10,13 +10,16 @@
  * and what the daemon has read is what libzmq holds for that peer; likewise between
  * what the daemon sent and what left the socket. conn measures both, and sheds the
  * connection that holds the most when a total is exceeded: shutdown(2) on its
- * descriptor makes libzmq close it and free what it held. Only connections from which
- * nothing could be read since the last check are shed for what they received: an
- * unfinished message holds up its connection, while complete ones waiting their turn
- * (at most RCVHWM, srv.c) are read. The shed peer's address has its new handshakes
+ * descriptor makes libzmq close it and free what it held. A connection is shed for an
+ * unfinished message only when nothing was read from it while the daemon read every
+ * complete message libzmq had (conn_drained): an unfinished message holds up its
+ * connection, while complete ones waiting their turn (at most RCVHWM, srv.c) are read,
+ * and never count against it. Only if all connections together hold more than
+ * in_waiting unread, complete or not (the daemon is not keeping up), is the largest
+ * holder shed whatever it holds. The shed peer's address has its new handshakes
  * delayed by a second, so that it cannot at once make the daemon decode its flood
- * again; other clients from that address are delayed, not refused. At a connection cap, the connection silent longest
- * makes room if it has been silent for 5 s.
+ * again; other clients from that address are delayed, not refused. At a connection cap, the
+ * connection silent longest makes room if it has been silent for 5 s.
  *
  * Connections that are not TCP (ipc://) carry no byte counts and are only counted.
  */
@@ -32,8 +35,9 @@ typedef struct conn_table conn_table;
 typedef struct {
     uint32_t max_total;    /* connections at once */
     uint32_t max_per_addr; /* connections at once from one peer address */
-    uint64_t in_per_conn;  /* wire bytes received but not yet read, per connection */
+    uint64_t in_per_conn;  /* wire bytes of unfinished messages, per connection */
     uint64_t in_total;     /* ... over all connections */
+    uint64_t in_waiting;   /* wire bytes received and not yet read, complete or not, in all */
     uint64_t out_per_conn; /* reply bytes queued in libzmq, per connection */
     uint64_t out_total;    /* ... over all connections */
     bool curve;            /* frames carry CURVE's MESSAGE framing */
@@ -81,6 +85,14 @@ uint64_t conn_frame_bytes(const conn_table *t, size_t n);
 void conn_read(conn_table *t, int fd, uint64_t wire);
 void conn_sent(conn_table *t, int fd, uint64_t wire);
 
+/* conn_drained: the ROUTER had no complete message left (a read or a poll found none),
+ * so every connection's complete messages were read. conn_polled: a zmq_poll found one;
+ * the reads after it are counted (conn_read) towards a round that reads every
+ * connection's. A connection is judged to hold an unfinished message only by a check
+ * after such a round (conn_check). */
+void conn_drained(conn_table *t);
+void conn_polled(conn_table *t);
+
 /* conn_unread returns the reply bytes fd's peer has not taken yet (as of the last
  * check, plus what was sent since). */
 uint64_t conn_unread(const conn_table *t, int fd);
@@ -90,6 +102,11 @@ uint64_t conn_unread(const conn_table *t, int fd);
  * the unread-reply budget is the client's, however many connections it opens. */
 void conn_set_owner(conn_table *t, int fd, uint64_t owner);
 uint64_t conn_owner_unread(const conn_table *t, uint64_t owner);
+
+/* conn_owner_unread_now: the same, measured now. Between checks every reply sent counts
+ * as unread, and a client reading 64 KB replies as fast as they came (thousands a
+ * second, 8 requests in flight) passed 4 MiB in one 10 ms interval while holding none. */
+uint64_t conn_owner_unread_now(conn_table *t, uint64_t owner);
 
 /* conn_held: fd's unread reply bytes at the last check only. */
 uint64_t conn_held(const conn_table *t, int fd);

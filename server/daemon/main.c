@@ -306,6 +306,7 @@ typedef struct {
     uint64_t rate_steps0;
     double steps_per_s;
     double step_cost; /* seconds a step takes, smoothed */
+    double debt;      /* seconds of stepping owed to a running model (owed) */
 } schedule;
 
 /* scheduled runs one scheduled action of the config, as the config (world_run_schedule). */
@@ -405,7 +406,9 @@ static bool burst_allows(const physd *d, const srv_t *srv, double polled, double
 static void do_step(physd *d, schedule *sc, double t)
 {
     world_step(d->world, scheduled, d);
-    sc->step_cost = 0.9 * sc->step_cost + 0.1 * (now_s() - t);
+    double took = now_s() - t;
+    sc->step_cost = 0.9 * sc->step_cost + 0.1 * took;
+    sc->debt = sc->debt > took ? sc->debt - took : 0;
     if (blobs_due(d, sc, t)) {
         world_blobs_collect(d->world, true); /* uncapped, each due step is analysed */
         if (world_blobs_soon(d->world) && d->tele)
@@ -474,6 +477,31 @@ static double serve_budget(const physd *d, const schedule *sc)
     return sc->step_cost;
 }
 
+/* owed: a running model is owed one and a half times what the last requests took, and
+ * steps for as long before any more are served. serve_budget shares the loop's time
+ * only between requests that each take less than a step: one `frame` of a 1024 x 1024
+ * world took 20 ms, a hundred steps, and one client keeping 4 in flight took the model
+ * from 5,072 steps/s to 94. Paid back, whatever a request costs, the model keeps 60 % of
+ * the loop's time while it wants it; a model at its rate wants no more (step_due), and
+ * one paused or in lockstep steps for the requests themselves. Not once: what the loop
+ * does not see (libzmq's thread sending the replies, the clients on the same cores)
+ * left the model 42 to 56 % of its idle speed; not twice: paced clients needing a third
+ * of the loop then queued (a p99 of 297 ms, README "Load and soak"). */
+#define DEBT_SHARE 1.5        /* seconds of stepping owed for each second of requests */
+#define PAID_FLAT_OUT_S 0.001 /* a debt this long is paid by a flat-out run (tune.h) */
+
+static bool owed(const physd *d, const schedule *sc)
+{
+    return sc->debt > 0 && world_mode(d->world) == CFG_RUNNING;
+}
+
+/* pays: the loop steps on while the model is owed, as in a burst (not with frame_every,
+ * whose frame is taken right after its step, in the loop). */
+static bool pays(const physd *d, const schedule *sc)
+{
+    return !stop_requested && owed(d, sc) && d->cfg->live.frame_every == 0;
+}
+
 /* retime brings a deadline forward when its rate rose: set for the old rate, it could
  * lie hours away (a rate of 0.01 a second is one step per 100 s). */
 static void retime_one(double *next, double *seen, double now_rate, double t)
@@ -521,9 +549,17 @@ static void run(physd *d, srv_t *srv)
     double last_log = t;
     world_set_thread_done(d->world, thread_done, d);
     while (!stop_requested) {
-        long timeout = poll_timeout(d, &sc, now_s());
-        int served = srv_poll(srv, timeout, serve_budget(d, &sc));
-        if (timeout > 0 || served) /* the next step does not run flat out (tune.h) */
+        long timeout = 0;
+        int served = 0;
+        if (!owed(d, &sc)) {
+            timeout = poll_timeout(d, &sc, now_s());
+            served = srv_poll(srv, timeout, serve_budget(d, &sc));
+            if (world_mode(d->world) == CFG_RUNNING)
+                sc.debt += DEBT_SHARE * srv_busy_s(srv);
+        }
+        /* The next step does not run flat out (tune.h), unless it pays for the requests:
+         * then the model steps a millisecond or more flat out. */
+        if ((timeout > 0 || served) && sc.debt < PAID_FLAT_OUT_S)
             sim_note_wait(world_sim(d->world));
         d->net = srv_get_stats(srv);
         d->clients = srv_clients(srv);
@@ -534,10 +570,14 @@ static void run(physd *d, srv_t *srv)
         double polled = t;
         if (step_due(d, &sc, t)) {
             do_step(d, &sc, t);
-            while (burst_allows(d, srv, polled, t = now_s()) && step_due(d, &sc, t))
+            while ((burst_allows(d, srv, polled, t = now_s()) || pays(d, &sc)) &&
+                   step_due(d, &sc, t))
                 do_step(d, &sc, t);
-        } else if (world_mode(d->world) != CFG_RUNNING)
-            world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
+        } else {
+            sc.debt = 0; /* the model has every step it wants: its rate, or its requests' */
+            if (world_mode(d->world) != CFG_RUNNING)
+                world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
+        }
         persist_tick(d, t);
         world_blobs_collect(d->world, false);
         publish_due(d, &sc, t);

@@ -90,6 +90,7 @@ struct srv {
     double next_real; /* the loop polls for real at least this often, watcher or not */
     double last_busy; /* when a poll last found a request */
     uint64_t polls, polls_skipped; /* real polls made, and skipped (srv_stats) */
+    double busy_s;                 /* spent handling requests by the last srv_poll */
 };
 
 static double now_s(void)
@@ -153,21 +154,26 @@ static bool start_watcher(srv_t *s, ph_msg *msg)
  * size (an empty frame is 2 bytes on the wire and a 64-byte zmq_msg_t in the queue), so
  * 1/128 of the budget on the wire is a quarter of it in memory, which leaves room for
  * what arrives between two checks (measured: the 10 ms between them let many parallel
- * floods reach 73 MiB with 1/64). Unread replies get a quarter, and 1/16
- * per connection: a queued reply costs more than its bytes (allocator slack, the copy
- * being packed), measured at about twice. Neither total is below what one legitimate
- * request or reply needs. The rest is for the connections themselves (about 25 KiB
- * each) and the step queue. */
+ * floods reach 73 MiB with 1/64). Complete requests waiting to be read cost about their
+ * wire size: all of them together get an eighth (8 MiB by default: 15 clients each
+ * keeping RCVHWM requests of max_message_bytes in flight), and at least 4 such clients.
+ * Unread replies get a quarter, and 1/16 per connection: a queued reply costs more than
+ * its bytes (allocator slack, the copy being packed), measured at about twice. Neither total is
+ * below what one legitimate request or reply needs. The rest is for the connections themselves
+ * (about 25 KiB each) and the step queue. */
 static conn_limits limits(const cfg_t *cfg)
 {
     uint64_t budget = (uint64_t)cfg->memory_budget_mib << 20;
     uint64_t frame_in = (uint64_t)cfg->max_message_bytes * 4 + 8192;
+    /* what one client keeping RCVHWM requests in flight makes libzmq hold */
+    uint64_t waiting = (uint64_t)(RCVHWM + 2) * (cfg->max_message_bytes + 9);
     uint64_t frame_out = (uint64_t)cfg->max_frame_bytes + 65536;
     conn_limits l = {
         .max_total = cfg->max_connections,
         .max_per_addr = cfg->max_connections_per_address,
         .in_per_conn = frame_in,
         .in_total = budget / 128 > frame_in ? budget / 128 : frame_in,
+        .in_waiting = budget / 8 > 4 * waiting ? budget / 8 : 4 * waiting,
         .out_per_conn = budget / 16 > frame_out ? budget / 16 : frame_out,
         .out_total = budget / 4 > 2 * frame_out ? budget / 4 : 2 * frame_out,
         .curve = cfg->curve,
@@ -506,6 +512,7 @@ static bool receive(srv_t *s, request *q)
     zmq_msg_init(&q->body);
     if (zmq_msg_recv(&q->body, s->sock, ZMQ_DONTWAIT) < 0) {
         zmq_msg_close(&q->body);
+        conn_drained(s->conns); /* a non-blocking read takes in every pipe's news first */
         return false;
     }
     /* Frames arrive whole: once the first is here, the rest of the message is too. */
@@ -559,11 +566,13 @@ void srv_forget(srv_kept *k)
 }
 
 /* unread_refusal says why a client with too many unread replies is refused, or NULL. */
-static const char *unread_refusal(const srv_t *s, int fd, uint64_t owner, char *buf, size_t cap)
+static const char *unread_refusal(srv_t *s, int fd, uint64_t owner, char *buf, size_t cap)
 {
     const conn_limits l = s->lim;
     uint64_t unread = conn_unread(s->conns, fd), all = conn_unread_total(s->conns);
     uint64_t mine = conn_owner_unread(s->conns, owner);
+    if (mine >= l.out_per_conn) /* a bound of what it holds: measured before it is refused */
+        mine = conn_owner_unread_now(s->conns, owner);
     if (mine >= l.out_per_conn)
         snprintf(buf, cap, "%" PRIu64 " bytes of replies to this client are unread (limit "
                  "%" PRIu64 "): read them first", mine, l.out_per_conn);
@@ -885,6 +894,7 @@ bool srv_idle(const srv_t *s)
 
 int srv_poll(srv_t *s, long timeout_ms, double budget_s)
 {
+    s->busy_s = 0;
     if (!s->hooks.request) /* not connected to the commands yet (srv_set_hooks) */
         return 0;
     if (skippable(s, timeout_ms)) {
@@ -903,11 +913,17 @@ int srv_poll(srv_t *s, long timeout_ms, double budget_s)
     s->next_real = now_s() + REAL_POLL_S;
     sweep_silent(s);
     s->polls++;
+    if (n >= 0 && !(items[0].revents & ZMQ_POLLIN))
+        conn_drained(s->conns);
+    else if (n > 0)
+        conn_polled(s->conns);
     if (n > 0) {
         wake_disarm(s->wake); /* its signal may have been taken before the watcher saw it */
         s->dirty = true;      /* what it reads changes what the sockets have to say */
+        double t0 = now_s();
         served = serve(s, items, budget_s);
         s->last_busy = now_s();
+        s->busy_s = s->last_busy - t0;
     }
     timers(s);
     /* Only a loop that would poll again at once needs the watcher: one that waited in
@@ -937,6 +953,11 @@ static int serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
         envelope_close(&q.env);
     }
     return i + ((items[1].revents & ZMQ_POLLIN) ? 1 : 0);
+}
+
+double srv_busy_s(const srv_t *s)
+{
+    return s->busy_s;
 }
 
 srv_stats srv_get_stats(const srv_t *s)

@@ -66,6 +66,9 @@ void srv_forget(srv_kept *k);
  * flood of requests cannot stop the model. Returns how many requests it took. */
 int srv_poll(srv_t *s, long timeout_ms, double budget_s);
 
+/* srv_busy_s: the seconds the last srv_poll spent handling requests (not waiting). */
+double srv_busy_s(const srv_t *s);
+
 /* srv_idle: nothing has arrived since a poll last found nothing, and no request came
  * for a millisecond before it. A poll now would take no request, and srv_poll skips
  * it (a poll is a system call, and on this project's VMs one after each step slows the

@@ -195,13 +195,15 @@ class ParallelMultipart(Attack):
 class Pipelining(Attack):
     def test_large_requests_in_flight(self):
         """A client that keeps 8 requests of almost max_message_bytes in flight is served,
-        not taken for one holding an unfinished message."""
+        not taken for one holding an unfinished message. For 4 s: measured while nothing
+        was read since the last check, the complete requests waiting their turn (480 KB)
+        were taken for an unfinished message and the client was closed after 1,573."""
         c = Client(self.d.endpoint, "pipeliner", zmq.Context())
         big = msgpack.packb({"cmd": "get", "name": "SA", "id": "x" * 64000})
-        got = 0
+        got, start = 0, time.time()
         for _ in range(8):
             c.send_raw(big)
-        for _ in range(400):
+        while time.time() < start + 4 or got < 400:
             r = c.recv(timeout=5)
             got += 1
             self.assertTrue(r["ok"], r)
@@ -209,8 +211,120 @@ class Pipelining(Attack):
         for _ in range(8):
             c.recv(timeout=5)
         c.close()
-        st = self.judge("8 requests of 64 KB in flight")
+        st = self.judge("8 requests of 64 KB in flight (%d replies)" % got)
         self.assertEqual(st["connections_shed"], 0)
+        self.assertNotIn("closed the connection", self.d.log_text())
+
+
+# A lattice whose `frame` takes the loop for longer than a check of the connections.
+BIG = {
+    "seed": 3,
+    "arena": {"width": 1024, "height": 1024},
+    "setup": [{"cmd": "add_blob", "x": 512, "y": 512, "n": 3000}],
+    "run": {"mode": "running", "rate": 200},
+    "telemetry": {"frame_hz": 0},
+}
+
+
+class PausedLoop(unittest.TestCase):
+    def test_in_flight_while_the_loop_pauses(self):
+        """8 requests of 60 KB in flight while another client's frames (about 20 ms each at
+        1024 x 1024) keep the loop from reading: a check after such a pause found nothing
+        read from the pipeliner since the last, took what it held for an unfinished
+        message, and closed it before its first reply."""
+        d = Daemon(BIG)
+        stop, errors = [], []
+
+        def frames():
+            os.nice(ATTACK_NICE)
+            f = Client(d.endpoint, "framer", zmq.Context())
+            try:
+                while not stop:
+                    for _ in range(2):
+                        f.send_raw(msgpack.packb({"cmd": "frame", "kind": "occupancy"}))
+                    for _ in range(2):
+                        f.recv(timeout=10)
+            except Exception as e:  # noqa: BLE001 - reported by the test
+                errors.append(e)
+            f.close()
+        t = threading.Thread(target=frames, daemon=True)
+        try:
+            t.start()
+            time.sleep(0.3)
+            c = Client(d.endpoint, "pipeliner", zmq.Context())
+            big = msgpack.packb({"cmd": "get", "name": "SA", "id": "x" * 60000})
+            got, start = 0, time.time()
+            for _ in range(8):
+                c.send_raw(big)
+            while time.time() < start + 3:
+                self.assertTrue(c.recv(timeout=5)["ok"])
+                got += 1
+                c.send_raw(big)
+            for _ in range(8):
+                c.recv(timeout=5)
+            stop.append(1)
+            t.join(15)
+            c.close()
+            print("\n  in flight while 1024 x 1024 frames are served: %d replies" % got,
+                  file=sys.stderr)
+            self.assertEqual(errors, [])
+            self.assertEqual(d.call(cmd="status")["connections_shed"], 0)
+            self.assertNotIn("closed the connection", d.log_text())
+        finally:
+            stop.append(1)
+            d.stop()
+
+
+# Free-running, where a request that costs more than a step takes the model's time.
+FREE = {
+    "seed": 3,
+    "arena": {"width": 256, "height": 256},
+    "setup": [{"cmd": "add_blob", "x": 128, "y": 128, "n": 3000}],
+    "run": {"mode": "running", "rate": 0},
+    "telemetry": {"frame_hz": 2},
+}
+
+
+class RequestCost(unittest.TestCase):
+    def test_frame_flood_keeps_half_the_steps(self):
+        """One polite client keeping 4 `frame` requests in flight (each costs many steps)
+        took a free-running model from 22,714 steps/s to 2,241 at 240 x 240: the loop
+        shared its time per request, not per second. The model is owed what requests
+        take, and keeps at least half of its idle speed."""
+        d = Daemon(FREE)
+        try:
+            time.sleep(0.5)
+            idle = steps_per_s(d.call, 1.5)
+            stop, served = [], [0]
+
+            def flood():
+                os.nice(ATTACK_NICE)  # this thread only (Linux): as Attack's attackers
+                f = Client(d.endpoint, "framer", zmq.Context())
+                pk = msgpack.packb({"cmd": "frame", "kind": "occupancy"})
+                inflight = 0
+                while not stop:
+                    while inflight < 4:
+                        f.send_raw(pk)
+                        inflight += 1
+                    f.recv(timeout=5)
+                    inflight -= 1
+                    served[0] += 1
+                f.close()
+            t = threading.Thread(target=flood, daemon=True)
+            t.start()
+            time.sleep(0.5)
+            during = steps_per_s(d.call, 2.0)
+            stop.append(1)
+            t.join(10)
+            FIGURES["frame flood, 256 x 256 free-running"] = {
+                "idle_steps_per_s": round(idle), "flood_steps_per_s": round(during),
+                "frames": served[0]}
+            print("\n  frame flood: %s" % json.dumps(FIGURES["frame flood, 256 x 256 free-running"]),
+                  file=sys.stderr)
+            self.assertGreater(served[0], 100, "the flood was not served")
+            self.assertGreater(during, 0.5 * idle, "the model's speed during a frame flood")
+        finally:
+            d.stop()
 
 
 class IdleSlots(Attack):

@@ -50,6 +50,11 @@ static const char FULL_FRAMES[] =
     " 'commands': {'max_frame_bytes': 4096},"
     " 'telemetry': {'frame_max_bytes': 4096, 'frame_downsample': 1}}";
 
+/* Room for more particles than the lattice has cells. */
+static const char MANY_PARTICLES[] =
+    "{'arena': {'width': 48, 'height': 48}, 'run': {'mode': 'lockstep'},"
+    " 'commands': {'max_particles': 100000}}";
+
 /* No frame rate allowed at all. */
 static const char NO_FRAME_HZ[] =
     "{'arena': {'width': 48, 'height': 48}, 'run': {'mode': 'lockstep'},"
@@ -613,6 +618,9 @@ static const cmd_case cases[] = {
      .listed = "{'owner': 'other'}",
      .fx = fx_added},
     {.req = "{'cmd': 'attract', 'x': -50, 'y': 10}", .refused = "out_of_range x"},
+    /* A size out of range names the size, not the position (the limit is 4 x 48). */
+    {.req = "{'cmd': 'attract', 'x': 10, 'y': 12, 'radius': 1000}",
+     .refused = "out_of_range radius"},
     {.req = "{'cmd': 'attract', 'x': 10, 'y': 60, 'radius': 2}", .refused = "out_of_range y"},
     {.req = "{'cmd': 'attract', 'x': 1000, 'y': 10}", .refused = "out_of_range x"},
     {.before = "[{'cmd': 'attract', 'x': 5, 'y': 5}, {'cmd': 'attract', 'x': 6, 'y': 5},"
@@ -654,6 +662,11 @@ static const cmd_case cases[] = {
     {.req = "{'cmd': 'irradiate', 'shape': 'disc', 'x': 5, 'y': 5}", .refused = "missing_field r"},
     {.req = "{'cmd': 'irradiate', 'x': 5, 'y': 5, 'w': 4}", .refused = "missing_field h"},
     {.req = "{'cmd': 'irradiate', 'x': 5, 'y': 5, 'w': 0, 'h': 4}", .refused = "out_of_range w"},
+    {.req = "{'cmd': 'irradiate', 'x': 0, 'y': 0, 'w': 1e6, 'h': 10}", .refused = "out_of_range w"},
+    {.req = "{'cmd': 'irradiate', 'x': 0, 'y': 0, 'w': 10, 'h': 1000}",
+     .refused = "out_of_range h"},
+    {.req = "{'cmd': 'irradiate', 'shape': 'disc', 'x': 5, 'y': 0, 'r': 5000}",
+     .refused = "out_of_range r"},
     {.req = "{'cmd': 'irradiate', 'x': 5, 'y': 5, 'w': 3, 'h': 3, 'weight': 1}",
      .refused = "out_of_range weight"},
     {.req = "{'cmd': 'irradiate', 'x': 5000, 'y': 5, 'w': 3, 'h': 3}", .refused = "out_of_range x"},
@@ -681,6 +694,11 @@ static const cmd_case cases[] = {
      .req = "{'cmd': 'move', 'stimulus': $1, 'x': 5, 'y': 5}",
      .refused = "not_found stimulus"},
     {.req = "{'cmd': 'move', 'stimulus': $1, 'x': -100, 'y': 5}", .refused = "out_of_range x"},
+    /* A polygon's vertex pushed past the bounds: the move's x or y, not "points". */
+    {.before = "[{'cmd': 'irradiate', 'shape': 'polygon', 'points': [[1, 1], [-100, 1], [1, 20]]}]",
+     .req = "{'cmd': 'move', 'stimulus': $3, 'x': -150, 'y': 5}", .refused = "out_of_range x"},
+    {.before = "[{'cmd': 'irradiate', 'shape': 'polygon', 'points': [[1, 1], [1, -100], [20, 1]]}]",
+     .req = "{'cmd': 'move', 'stimulus': $3, 'x': 5, 'y': -150}", .refused = "out_of_range y"},
     {.req = "{'cmd': 'move', 'stimulus': $1, 'x': 5}", .refused = "missing_field y"},
     /* -- change -- */
     {.req = "{'cmd': 'change', 'stimulus': $1, 'value': 3, 'covered': 1, 'capacity': 50}",
@@ -715,6 +733,9 @@ static const cmd_case cases[] = {
      .refused = "invalid_argument r"},
     {.req = "{'cmd': 'change', 'stimulus': $1}", .refused = "missing_field"},
     {.req = "{'cmd': 'change', 'stimulus': $2, 'w': 0}", .refused = "out_of_range w"},
+    {.req = "{'cmd': 'change', 'stimulus': $1, 'radius': 1e6}", .refused = "out_of_range radius"},
+    {.req = "{'cmd': 'change', 'stimulus': $1, 'r': 1000}", .refused = "out_of_range r"},
+    {.req = "{'cmd': 'change', 'stimulus': $2, 'h': 1000}", .refused = "out_of_range h"},
     {.req = "{'cmd': 'change', 'stimulus': $2, 'weight': 0.6, 'value': 1}", /* all or nothing */
      .refused = "invalid_argument value"},
     /* -- remove -- */
@@ -775,6 +796,11 @@ static const cmd_case cases[] = {
     {.req = "{'cmd': 'add_blob', 'x': 48, 'y': 10, 'n': 5}", .refused = "out_of_range x"},
     {.req = "{'cmd': 'add_blob', 'x': 10, 'y': -1, 'n': 5}", .refused = "out_of_range y"},
     {.req = "{'cmd': 'add_blob', 'x': 10, 'y': 10, 'n': 801}", .refused = "limit_exceeded n"},
+    /* More than the lattice holds: the count is at fault, not the centre (the disc it
+     * would make is past the size limit). */
+    {.config = MANY_PARTICLES, .req = "{'cmd': 'add_blob', 'x': 10, 'y': 10, 'n': 60000}",
+     .refused = "no_space n"},
+    {.config = MANY_PARTICLES, .req = "{'cmd': 'place', 'n': 60000}", .refused = "no_space n"},
     {.before = "[{'cmd': 'add_walls', 'x': 0, 'y': 0, 'w': 48, 'h': 40}]",
      .req = "{'cmd': 'add_blob', 'x': 24, 'y': 44, 'n': 500}",
      .refused = "no_space n"},
@@ -799,6 +825,9 @@ static const cmd_case cases[] = {
     {.req = "{'cmd': 'add_walls', 'shape': 'wall', 'x': 1, 'y': 1}",
      .refused = "invalid_argument shape"},
     {.req = "{'cmd': 'add_walls', 'x': 1000, 'y': 0, 'w': 5, 'h': 5}", .refused = "out_of_range x"},
+    {.req = "{'cmd': 'add_walls', 'x': 0, 'y': 0, 'w': 1, 'h': 1e6}", .refused = "out_of_range h"},
+    {.req = "{'cmd': 'clear_walls', 'shape': 'disc', 'x': 1, 'y': 1, 'r': 1000}",
+     .refused = "out_of_range r"},
     {.before = "[{'cmd': 'add_walls', 'x': 0, 'y': 0, 'w': 48, 'h': 10}]",
      .req = "{'cmd': 'clear_walls', 'x': 0, 'y': 0, 'w': 48, 'h': 10}",
      .want = "{'removed': 0, 'particles': 200}",
@@ -888,6 +917,30 @@ static const cmd_case cases[] = {
     {.before = "[{'cmd': 'barrier_join'}]",
      .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'status'}, {'cmd': 'list'}]}",
      .refused = "invalid_argument commands"},
+    /* What a batch works over is bounded: 2 lattices of cells (BARRIER_MAX_LATTICES). */
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'add_walls', 'x': 0, 'y': 0, 'w': 48,"
+            " 'h': 48}, {'cmd': 'clear_walls', 'shape': 'disc', 'x': 24, 'y': 24, 'r': 192}]}",
+     .want = "{'step': 1}"}, /* accepted (this harness does not run batches) */
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'add_walls', 'x': 0, 'y': 0, 'w': 48,"
+            " 'h': 48}, {'cmd': 'clear_walls', 'shape': 'disc', 'x': 24, 'y': 24, 'r': 192},"
+            " {'cmd': 'add_walls', 'x': 0, 'y': 0, 'w': 1, 'h': 1}]}",
+     .refused = "limit_exceeded commands"},
+    {.before = "[{'cmd': 'barrier_join'}]",
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'status', 'hash': true},"
+            " {'cmd': 'add_blob', 'x': 5, 'y': 5, 'n': 1}, {'cmd': 'place', 'n': 1}]}",
+     .refused = "limit_exceeded commands"},
+    {.before = "[{'cmd': 'barrier_join'}]", /* a stimulus not there yet may be any size */
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'change', 'stimulus': $9, 'r': 1},"
+            " {'cmd': 'move', 'stimulus': $9, 'x': 1, 'y': 1},"
+            " {'cmd': 'change', 'stimulus': $9, 'r': 1}]}",
+     .refused = "limit_exceeded commands"},
+    {.before = "[{'cmd': 'barrier_join'}]", /* small stimuli count as small */
+     .req = "{'cmd': 'barrier_step', 'commands': [{'cmd': 'move', 'stimulus': $1, 'x': 10,"
+            " 'y': 10}, {'cmd': 'change', 'stimulus': $1, 'radius': 3}, {'cmd': 'move',"
+            " 'stimulus': $1, 'x': 12, 'y': 10}, {'cmd': 'status', 'hash': false}]}",
+     .want = "{'step': 1}"},
     /* -- snapshots (persist_config has a data directory, BASE none) -- */
     {.config = persist_config,
      .before = "[{'cmd': 'step', 'n': 2}]",

@@ -168,7 +168,7 @@ class StimulusArea(unittest.TestCase):
             whole = dict(cmd="irradiate", shape="rect", x=0, y=0, w=96, h=96, weight=0.5)
             first = call(a, **whole)
             self.assertTrue(first["ok"], first)
-            half = call(a, cmd="attract", x=48, y=24, radius=400)  # clipped: the lattice
+            half = call(a, cmd="attract", x=48, y=24, radius=380)  # clipped: the lattice
             self.assertFalse(half["ok"], half)
             self.assertEqual(half["error"], "limit_exceeded", half)
             self.assertIn("max_stimulus_lattices_per_client", half["message"])
