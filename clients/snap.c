@@ -157,9 +157,9 @@ static int cmp_double(const void *a, const void *b)
 static void polygon_row(const mapping *m, const physarum_stimulus_t *s, int y, int x0, int x1,
                         uint8_t *row)
 {
-    double ly = lattice_y(m, y), cross[PHC_MAX_VERTICES];
-    int n = 0;
-    for (int i = 0, j = s->nverts - 1; i < s->nverts; j = i++)
+    double ly = lattice_y(m, y), cross[PHC_MAX_VERTICES] = {0};
+    int n = 0; /* decoding keeps nverts at most PHC_MAX_VERTICES (phc_lcm.c) */
+    for (int i = 0, j = s->nverts - 1; i < s->nverts && n < PHC_MAX_VERTICES; j = i++)
         if ((s->vy[i] > ly) != (s->vy[j] > ly))
             cross[n++] = (s->vx[j] - s->vx[i]) * (ly - s->vy[i]) / (s->vy[j] - s->vy[i]) + s->vx[i];
     qsort(cross, (size_t)n, sizeof *cross, cmp_double);

@@ -979,7 +979,6 @@ static uint64_t entry_cells(const call *c, const msgpack_object *q, const char *
 {
     sim_view v = sim_get_view(csim(c));
     uint64_t all = (uint64_t)v.w * (uint64_t)v.h;
-    const msgpack_object *o;
     double x, y, r = 0;
     shape_t s;
     if (!strcmp(cmd, "attract")) {
@@ -994,10 +993,10 @@ static uint64_t entry_cells(const call *c, const msgpack_object *q, const char *
         return entry_shape(c, q, "rect", &s) ? box_cells(c, &s) : 0;
     if (!strcmp(cmd, "move") || !strcmp(cmd, "change"))
         return entry_stim_cells(c, q, cmd[0] == 'm', all);
-    if (!strcmp(cmd, "status"))
-        return (o = proto_field(q, "hash")) && o->type == MSGPACK_OBJECT_BOOLEAN && o->via.boolean
-                   ? all
-                   : 0;
+    if (!strcmp(cmd, "status")) {
+        const msgpack_object *o = proto_field(q, "hash");
+        return o && o->type == MSGPACK_OBJECT_BOOLEAN && o->via.boolean ? all : 0;
+    }
     return !strcmp(cmd, "place") || !strcmp(cmd, "add_blob") || !strcmp(cmd, "save") ? all : 0;
 }
 

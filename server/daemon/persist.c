@@ -403,7 +403,7 @@ static void sync_journal(persist_t *p, double *last)
 static void prune(persist_t *p)
 {
     uint64_t *snaps = NULL, *journals = NULL;
-    size_t n = recover_gens(p->dir, "snap", "snap", false, &snaps), nj = 0;
+    size_t n = recover_gens(p->dir, "snap", "snap", false, &snaps);
     if (n > p->cfg->keep) { /* sorted up: the newest `keep` are the last */
         uint64_t oldest = snaps[n - p->cfg->keep];
         char path[CFG_PATH_MAX + 64];
@@ -412,7 +412,7 @@ static void prune(persist_t *p)
             unlink(path);
         }
         /* the journals that are there, not every number below (a stray low name) */
-        nj = recover_gens(p->dir, "journal", "log", false, &journals);
+        size_t nj = recover_gens(p->dir, "journal", "log", false, &journals);
         for (size_t i = 0; i < nj && journals[i] < oldest; i++) {
             gen_path(p, "journal", journals[i], "log", path, sizeof path);
             unlink(path);

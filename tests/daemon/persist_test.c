@@ -771,13 +771,9 @@ static void jrecord(jbuf *b, int kind, uint64_t ticks, const char *data, size_t 
 
 static void jnoise(jbuf *b, size_t n, bool zeros)
 {
-    uint8_t chunk[4096];
-    while (n) {
-        size_t k = n < sizeof chunk ? n : sizeof chunk;
-        for (size_t i = 0; i < k; i++)
-            chunk[i] = zeros ? 0 : (uint8_t)draw(256);
-        jput(b, chunk, k);
-        n -= k;
+    for (size_t i = 0; i < n; i++) {
+        uint8_t c = zeros ? 0 : (uint8_t)draw(256);
+        jput(b, &c, 1);
     }
 }
 
@@ -807,24 +803,24 @@ static void test_middle_damage_any_size(void)
     static const struct {
         size_t bytes, marks;
         bool zeros;
-    } cases[] = {{1, 1, false},     {7, 1, true},        {512, 1000, false},
+    } damage[] = {{1, 1, false},     {7, 1, true},        {512, 1000, false},
                  {16384, 1, false}, {16384, 600000, false}, {1100 << 10, 1, true},
                  {3u << 20, 2, false}};
     jbuf b = {0};
-    for (size_t k = 0; k < sizeof cases / sizeof *cases; k++) {
+    for (size_t k = 0; k < sizeof damage / sizeof *damage; k++) {
         jheader(&b);
         for (int i = 0; i < 14; i++)
             jrecord(&b, JOURNAL_MARK, (uint64_t)i, NULL, 0);
         size_t bad = b.len;
-        jnoise(&b, cases[k].bytes, cases[k].zeros);
+        jnoise(&b, damage[k].bytes, damage[k].zeros);
         jrecord(&b, JOURNAL_COMMAND, 100, "\x81\xa3" "cmd\xa5pause", 11);
-        for (size_t i = 0; i < cases[k].marks; i++)
+        for (size_t i = 0; i < damage[k].marks; i++)
             jrecord(&b, JOURNAL_MARK, 100, NULL, 0);
         journal_scan s;
         journal_read(b.p, b.len, NULL, NULL, &s);
         CHECKF(s.end == JOURNAL_CORRUPT && s.good == bad && strstr(s.why.text, "damaged record"),
-               "%zu %s bytes before %zu marks (%zu bytes): end %d at %zu: %s", cases[k].bytes,
-               cases[k].zeros ? "zero" : "random", cases[k].marks, b.len, s.end, s.good,
+               "%zu %s bytes before %zu marks (%zu bytes): end %d at %zu: %s", damage[k].bytes,
+               damage[k].zeros ? "zero" : "random", damage[k].marks, b.len, s.end, s.good,
                s.why.text);
     }
     jheader(&b);
@@ -956,7 +952,7 @@ static void test_bad_records_refused(void)
         const char *data;
         size_t n;
         const char *says;
-    } cases[] = {
+    } bad[] = {
         {9, 0, "", 0, "unknown kind 9"},
         {JOURNAL_COMMAND, -10, "\x81\xa3" "cmd\xa5pause", 11, "out of order"},
         {JOURNAL_COMMAND, 0, "\x83\xa3" "cmd\xa7" "attract\xa1x\xd0\xce\xa1y\xd0\xce", 21,
@@ -966,18 +962,18 @@ static void test_bad_records_refused(void)
     physd *d = small_live(dir, sizeof dir, "records");
     if (!d)
         return;
-    for (size_t k = 0; k < sizeof cases / sizeof *cases; k++) {
+    for (size_t k = 0; k < sizeof bad / sizeof *bad; k++) {
         char copy[300], path[400];
         tmpdir(copy, sizeof copy, "records");
         copy_dir(dir, copy);
         snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", copy, (uint64_t)1);
-        long size = append_record(path, cases[k].kind, cases[k].dticks, cases[k].data,
-                                  cases[k].n);
+        long size = append_record(path, bad[k].kind, bad[k].dticks, bad[k].data,
+                                  bad[k].n);
         CHECK(size > 0);
         recover_result r;
         ph_msg m = {""};
         physd *c = recover_copy(copy, false, &r, &m);
-        CHECKF(!c && strstr(m.text, cases[k].says) && strstr(m.text, "journal-0000000001.log") &&
+        CHECKF(!c && strstr(m.text, bad[k].says) && strstr(m.text, "journal-0000000001.log") &&
                strstr(m.text, "offset") && strstr(m.text, "--recover-truncate"),
                "case %zu: %s", k, m.text);
         CHECKF(file_size(path) == size, "case %zu: the journal was cut", k);

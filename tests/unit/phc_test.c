@@ -164,7 +164,7 @@ static void test_daemon_invariants_are_kept(void)
     int32_t nine[9] = {1, 2, 3, 4, 5, 6, 7, 8, 9}; /* the daemon lists 8 at most */
     b[1] = sample_blob(2), b[1].nabsorbed = 9, b[1].absorbed = nine;
     CHECK(blobs_verdict(&bs) == PH_EFORMAT);
-    b[1].nabsorbed = 8;
+    bs.blobs[1].nabsorbed = 8;
     CHECK(blobs_verdict(&bs) == PH_OK);
     uint8_t px[6] = {0}, buf[256];
     physarum_flux_frame_t f = {2, 422, 0, 0, 0, 6, 4, 2, 3, 2, 40.0, 1, 6, px};
