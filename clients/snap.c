@@ -179,6 +179,9 @@ static void stim_box(const mapping *m, const physarum_stimulus_t *s, const stim_
     double lo_x = s->x - s->r - 1, hi_x = s->x + s->r + 1, lo_y = s->y - s->r - 1, hi_y = s->y + s->r + 1;
     if (!strcmp(s->shape, "rect"))
         lo_x = s->x, hi_x = s->x + s->w, lo_y = s->y, hi_y = s->y + s->h;
+    else if (!strcmp(s->shape, "point")) /* the cells within 1 of its rounded cell */
+        lo_x = round(s->x) - 1.5, hi_x = round(s->x) + 1.5, lo_y = round(s->y) - 1.5,
+        hi_y = round(s->y) + 1.5;
     else if (!strcmp(s->shape, "polygon"))
         for (int i = 0; i < s->nverts; i++) {
             lo_x = i ? fmin(lo_x, s->vx[i]) : s->vx[i], hi_x = i ? fmax(hi_x, s->vx[i]) : s->vx[i];

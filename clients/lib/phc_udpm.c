@@ -14,11 +14,16 @@
  * fragmented messages claiming more than PHC_LCM_MAX_BYTES, which liblcm would otherwise
  * hold (up to 256 MB each) until the message completes or is evicted.
  *
- * The filter goes on before the first subscription: until a channel has a handler,
- * liblcm drops every datagram unread, so no datagram reaches it unfiltered. */
+ * The filter goes on before the first subscription. liblcm's receive thread starts when
+ * its socket joins the group, a little before the filter is on; what arrived meanwhile
+ * is still queued unfiltered, and would reach liblcm after the first subscription, so it
+ * is read off and discarded (nobody had subscribed: liblcm would have dropped it too),
+ * and the guard waits a little for a datagram already in liblcm's hands. */
 #include "phc_int.h"
 
 #include <dirent.h>
+#include <errno.h>
+#include <time.h>
 #include <linux/filter.h>
 #include <netinet/in.h>
 #include <stdio.h>
@@ -140,8 +145,12 @@ static int guard_sockets(int port, const struct sock_fprog *prog)
             getsockname(fd, (struct sockaddr *)&a, &al) != 0 || a.sin_family != AF_INET ||
             ntohs(a.sin_port) != port)
             continue;
-        if (setsockopt(fd, SOL_SOCKET, SO_ATTACH_FILTER, prog, sizeof *prog) == 0)
+        if (setsockopt(fd, SOL_SOCKET, SO_ATTACH_FILTER, prog, sizeof *prog) == 0) {
+            char byte;
+            while (recv(fd, &byte, 1, MSG_DONTWAIT) >= 0 || errno == EINTR) {
+            } /* what was queued before the filter: discarded */
             guarded++;
+        }
     }
     closedir(d);
     return guarded;
@@ -167,5 +176,6 @@ lcm_t *phc_lcm_open(const char *url, ph_msg *msg)
         ph_fail(msg, PH_EIO, "could not guard LCM's receive socket on %s", url);
         return NULL;
     }
+    nanosleep(&(struct timespec){0, 5000000}, NULL); /* one read by liblcm, in its hands */
     return lcm;
 }

@@ -62,7 +62,9 @@ void journal_record_write(const journal_record *r, uint8_t *out)
  * kind and the checksum are not looked at. */
 static bool framed(const uint8_t *p, size_t len, size_t at, size_t *body)
 {
-    if (len - at < JOURNAL_RECORD_HEAD || p[at + 3]) /* no plausible length has a top byte */
+    /* no plausible length has a top byte above JOURNAL_MAX_RECORD's (a record of 16 MiB
+     * has one: a shortcut that refused every top byte read such a record as torn) */
+    if (len - at < JOURNAL_RECORD_HEAD || p[at + 3] > (JOURNAL_MAX_RECORD >> 24))
         return false;
     size_t n = (size_t)snap_get_le(p + at, 4);
     if (n < JOURNAL_RECORD_FIXED + 6 || n > JOURNAL_MAX_RECORD ||

@@ -488,6 +488,9 @@ static double serve_budget(const physd *d, const schedule *sc)
  * left the model 42 to 56 % of its idle speed; not twice: paced clients needing a third
  * of the loop then queued (a p99 of 297 ms, README "Load and soak"). */
 #define DEBT_SHARE 1.5        /* seconds of stepping owed for each second of requests */
+/* The most owed at once: the debt is paid without polling, so one long request (a
+ * 2 s load) would otherwise leave telemetry and every client 3 s without a turn. */
+#define DEBT_MAX_S 0.1
 #define PAID_FLAT_OUT_S 0.001 /* a debt this long is paid by a flat-out run (tune.h) */
 
 static bool owed(const physd *d, const schedule *sc)
@@ -555,7 +558,7 @@ static void run(physd *d, srv_t *srv)
             timeout = poll_timeout(d, &sc, now_s());
             served = srv_poll(srv, timeout, serve_budget(d, &sc));
             if (world_mode(d->world) == CFG_RUNNING)
-                sc.debt += DEBT_SHARE * srv_busy_s(srv);
+                sc.debt = fmin(DEBT_MAX_S, sc.debt + DEBT_SHARE * srv_busy_s(srv));
         }
         /* The next step does not run flat out (tune.h), unless it pays for the requests:
          * then the model steps a millisecond or more flat out. */

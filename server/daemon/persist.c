@@ -786,10 +786,14 @@ static void collect(persist_t *p)
     }
 }
 
-/* wait_pending waits for the snapshot writer to finish what it was given. */
+/* wait_pending waits for the snapshot writer to finish what it was given, up to
+ * PENDING_WAIT_S: a writer stuck on a hung disk must not freeze the loop (and a SIGTERM)
+ * for good; past it the journal grows on, as before, until the writer is back. */
+#define PENDING_WAIT_S 10.0
+
 static void wait_pending(persist_t *p)
 {
-    while (p->pending) {
+    for (int ms = 0; p->pending && ms < PENDING_WAIT_S * 1000; ms++) {
         collect(p);
         if (p->pending)
             nanosleep(&(struct timespec){0, 1000000}, NULL);

@@ -39,7 +39,7 @@ from adv import MIB, SANITIZED, rss_kib  # noqa: E402
 PREFIX = "S_"
 GOAL = (170, 100)  # 120 cells from the blob: pushed, it moves up to 0.25 cells a step,
 # and the daemon runs only about 200 steps during the test (10 steps/s)
-STEER_S = 16       # steer's time budget: it outlives every attack
+STEER_S = 26       # steer's time budget: it outlives every attack (about 16 s of them)
 CONFIG = {"seed": 3, "params": {"oscillatory": True},
           "arena": {"width": 200, "height": 200},
           "setup": [{"cmd": "add_blob", "x": 50, "y": 100, "n": 1500}],

@@ -769,6 +769,39 @@ static void jrecord(jbuf *b, int kind, uint64_t ticks, const char *data, size_t 
     jput(b, rec, size);
 }
 
+/* jbig appends a command record whose data is n bytes (a large id), built on the heap. */
+static void jbig(jbuf *b, uint64_t ticks, size_t n)
+{
+    char *data = malloc(n);
+    uint8_t *rec = malloc(journal_record_size(3, n));
+    if (!data || !rec)
+        abort();
+    memset(data, 'x', n);
+    journal_record r = {JOURNAL_COMMAND, ticks, ticks, 0, "ann", 3, data, n, 0, 0};
+    journal_record_write(&r, rec);
+    jput(b, rec, journal_record_size(3, n));
+    free(data), free(rec);
+}
+
+/* A record of 16 MiB (a command with an id of max_message_bytes at its largest) has a
+ * length whose top byte is 1: a search shortcut that refused every top byte read it as
+ * torn, last, and cut an acknowledged command. */
+static void test_largest_record_is_whole(void)
+{
+    jbuf b = {0};
+    jheader(&b);
+    jrecord(&b, JOURNAL_MARK, 1, NULL, 0);
+    jbig(&b, 2, (16u << 20) + 1000); /* a body of 16 MiB and more: its top byte is 1 */
+    journal_scan s;
+    journal_read(b.p, b.len, NULL, NULL, &s);
+    CHECKF(s.end == JOURNAL_CLEAN && s.good == b.len, "end %d at %zu of %zu: %s", s.end, s.good,
+           b.len, s.why.text);
+    jrecord(&b, JOURNAL_MARK, 3, NULL, 0);
+    journal_read(b.p, b.len, NULL, NULL, &s);
+    CHECKF(s.end == JOURNAL_CLEAN && s.good == b.len, "then a mark: end %d: %s", s.end, s.why.text);
+    free(b.p);
+}
+
 static void jnoise(jbuf *b, size_t n, bool zeros)
 {
     for (size_t i = 0; i < n; i++) {
@@ -1135,6 +1168,7 @@ static const tcase cases[] = {
     {"saves_per_client", test_saves_per_client},
     {"other_config_refused", test_other_config_refused},
     {"middle_damage_any_size", test_middle_damage_any_size},
+    {"largest_record_is_whole", test_largest_record_is_whole},
     {"search_matches_brute_force", test_search_matches_brute_force},
     {"bad_records_refused", test_bad_records_refused},
     {"unreachable_load_refused", test_unreachable_load_refused},

@@ -95,7 +95,7 @@ class Names(unittest.TestCase):
         as space, or reorder the text, is given in hex, as unprintable ones are."""
         ctx = zmq.Context()
         hidden = ["ctl\u200b-host", "a\u202eb", "a\u00a0b", "\u2028", "x\ufeff", "\U000e0041",
-                  "\u0301x", "a\ufe0fb", "a\U0010fffdb", "a\ufffeb"]
+                  "\u0301x", "a\ufe0fb", "a\U0010fffdb", "a\ufffeb", "a\u2800b", "\u0591x"]
         kept = ["ameba-\u00e9", "\u65e5\u672c", "e\u0301", "\U0001f9a0"]  # accents after a letter
         for name in hidden + kept:
             with self.subTest(name=ascii(name)):

@@ -296,7 +296,8 @@ def non_readers(d, n=2):
     print(f"ok: {n} clients that never read closed at once: a browser admitted with "
           f"--max-clients {n}; RSS {rss0} KiB at start, {peak} KiB at the decision, "
           f"{b.rss_kib()} KiB after")
-    assert b.rss_kib() < rss0 + 4 * 1024 * n, "their queues are freed"
+    if not os.environ.get("PHYSARUM_SOAK_RSS_REPORT_ONLY"):  # ASan's quarantine keeps it
+        assert b.rss_kib() < rss0 + 4 * 1024 * n, "their queues are freed"
     b.stop()
 
 

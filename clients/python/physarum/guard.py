@@ -8,8 +8,10 @@ to its receive socket drops those datagrams in the kernel, and fragmented messag
 than check.MAX_BYTES, which liblcm would otherwise hold until they complete.
 
 The program is phc_udpm.c's, instruction for instruction (adversary.spoof sends both
-receivers the datagrams it must drop). It goes on before the first subscription: until a
-channel has a handler, liblcm drops every datagram unread.
+receivers the datagrams it must drop). It goes on before the first subscription; what
+the socket queued before it (liblcm's thread starts when the socket joins the group) is
+read off and discarded, nobody having subscribed yet, and Lcm waits 5 ms for a datagram
+already in liblcm's hands.
 """
 import ctypes
 import os
@@ -96,6 +98,17 @@ def url_port(url):
     return int(host.rsplit(":", 1)[1]) if ":" in host else 7667
 
 
+def _discard_queued(s):
+    """Reads off what the socket queued before its filter (unfiltered, and unsubscribed)."""
+    while True:
+        try:
+            s.recv(1, socket.MSG_DONTWAIT)
+        except InterruptedError:
+            continue
+        except OSError:
+            return
+
+
 def attach(port):
     """Attaches the filter to every IPv4 datagram socket of this process bound to port;
     returns how many."""
@@ -114,6 +127,7 @@ def attach(port):
             if (s.family == socket.AF_INET and s.type == socket.SOCK_DGRAM
                     and s.getsockname()[1] == port):
                 s.setsockopt(socket.SOL_SOCKET, SO_ATTACH_FILTER, fprog)
+                _discard_queued(s)
                 guarded += 1
         except OSError:
             pass

@@ -11,6 +11,7 @@ An Lcm is used by one thread at a time (liblcm's lcm_t is not guarded).
 """
 import ctypes
 import ctypes.util
+import time
 
 from . import guard
 
@@ -83,6 +84,8 @@ class Lcm:
             self._lib.lcm_destroy(self._lcm)
             self._lcm = None
             raise OSError(f"could not guard LCM's receive socket on {url} (guard.py)")
+        if port is not None:
+            time.sleep(0.005)  # one datagram read by liblcm before the filter, in its hands
         self._subs = []
         self.handler_errors = 0  # exceptions handlers raised (they cannot cross liblcm)
         self._interrupt = None   # a Ctrl-C inside a handler, raised when liblcm returns
