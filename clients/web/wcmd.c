@@ -14,7 +14,14 @@
 #include <unistd.h>
 #include <zmq.h>
 
-/* Replies are at most a frame of commands.max_frame_bytes (64 MiB) and its map. */
+/* A reply without an id answers a request the daemon could not read (PROTOCOL.md
+ * "Request envelope"), and goes to the oldest call in flight that is not a step; so what
+ * the daemon cannot read is not sent (a repeated key; more than WCMD_MAX_REQUEST bytes,
+ * commands.max_message_bytes by default), and the in-order calls given up on are
+ * remembered (LOST_MAX of them), so that a late id-less reply to one of them is not
+ * taken for the next browser's. */
+#define WCMD_MAX_REQUEST 65536
+#define LOST_MAX 64
 
 typedef struct job {
     uint64_t conn;
@@ -48,6 +55,8 @@ struct wcmd {
     size_t held;   /* under mu: calls submitted and not yet taken */
     jobs flight;   /* the worker's: sent, no reply yet, oldest first */
     uint64_t next_tag;
+    uint64_t lost[LOST_MAX]; /* in-order calls given up on, unanswered: their tags, up */
+    size_t nlost;
     long answered_ms; /* when the daemon last answered anything; -1: never */
     long refused_ms;  /* when the monitor last saw a handshake fail, since the last
                          answer; -1: none */
@@ -221,6 +230,55 @@ static void fail_job(wcmd *w, job *j, const char *why)
     finish(w, j);
 }
 
+static int by_key(const void *a, const void *b)
+{
+    const msgpack_object *p = *(const msgpack_object *const *)a, *q = *(const msgpack_object *const *)b;
+    if (p->via.str.size != q->via.str.size)
+        return p->via.str.size < q->via.str.size ? -1 : 1;
+    return memcmp(p->via.str.ptr, q->via.str.ptr, p->via.str.size);
+}
+
+/* repeats_key: whether a map in o (at any depth) holds one key twice, which the daemon
+ * refuses (bad_format) without reading the request's id. Sorted, not pairwise. */
+static bool repeats_key(const msgpack_object *o)
+{
+    if (o->type == MSGPACK_OBJECT_ARRAY) {
+        for (uint32_t i = 0; i < o->via.array.size; i++)
+            if (repeats_key(&o->via.array.ptr[i]))
+                return true;
+        return false;
+    }
+    if (o->type != MSGPACK_OBJECT_MAP || !o->via.map.size)
+        return false;
+    const msgpack_object_map *m = &o->via.map;
+    const msgpack_object **keys = malloc(m->size * sizeof *keys);
+    bool twice = !keys;
+    for (uint32_t i = 0; keys && i < m->size; i++) {
+        keys[i] = &m->ptr[i].key;
+        twice |= keys[i]->type != MSGPACK_OBJECT_STR || repeats_key(&m->ptr[i].val);
+    }
+    if (!twice) {
+        qsort(keys, m->size, sizeof *keys, by_key);
+        for (uint32_t i = 1; i < m->size && !twice; i++)
+            twice = !by_key(&keys[i - 1], &keys[i]);
+    }
+    free(keys);
+    return twice;
+}
+
+/* unreadable says why the daemon could not read the packed request, or NULL. */
+static const char *unreadable(const msgpack_sbuffer *sb)
+{
+    if (sb->size > WCMD_MAX_REQUEST)
+        return "the request is larger than the daemon takes (65,536 bytes as msgpack)";
+    msgpack_unpacked u;
+    msgpack_unpacked_init(&u);
+    bool twice = msgpack_unpack_next(&u, sb->data, sb->size, NULL) == MSGPACK_UNPACK_SUCCESS &&
+                 repeats_key(&u.data);
+    msgpack_unpacked_destroy(&u);
+    return twice ? "the request holds a key twice" : NULL;
+}
+
 static void send_job(wcmd *w, job *j)
 {
     msgpack_sbuffer sb;
@@ -228,9 +286,12 @@ static void send_job(wcmd *w, job *j)
     j->tag = w->next_tag++;
     j->in_order = true;
     j->sent_ms = now_ms();
+    const char *bad = NULL;
     if (!tag(j, &sb)) {
         fail_job(w, j, "the request cannot be passed on: it nests deeper than the daemon "
                        "takes (32 levels)");
+    } else if ((bad = unreadable(&sb))) {
+        fail_job(w, j, bad);
     } else if (zmq_send(w->sock, sb.data, sb.size, ZMQ_DONTWAIT) < 0) {
         char why[300];
         snprintf(why, sizeof why, "cannot send to %s: %s", w->opts.endpoint,
@@ -245,17 +306,44 @@ static void send_job(wcmd *w, job *j)
 /* owner is the call a reply answers: the one its id names, or, for a reply without one
  * (a request the daemon could not read), the oldest in flight that is not a step
  * (PROTOCOL.md "Request envelope"). NULL: a call given up on. */
+/* forget_lost drops the lost tags below `below` (all, with UINT64_MAX), or the one equal
+ * to `only`; returns whether it dropped any. */
+static bool forget_lost(wcmd *w, uint64_t below, uint64_t only)
+{
+    size_t k = 0;
+    for (size_t i = 0; i < w->nlost; i++)
+        if (!(w->lost[i] < below || w->lost[i] == only))
+            w->lost[k++] = w->lost[i];
+    bool dropped = k < w->nlost;
+    w->nlost = k;
+    return dropped;
+}
+
 static job *owner(wcmd *w, const phc_reply *r)
 {
     const msgpack_object *id = phc_field(phc_reply_map(r), "id");
+    bool tagged = id && id->type == MSGPACK_OBJECT_ARRAY && id->via.array.size >= 1 &&
+                  id->via.array.ptr[0].type == MSGPACK_OBJECT_POSITIVE_INTEGER;
+    uint64_t t = tagged ? id->via.array.ptr[0].via.u64 : 0;
     for (job *j = w->flight.head; j; j = j->next) {
-        if (!id && j->in_order)
+        if (!tagged && j->in_order) {
+            /* a call given up on before it came first: the reply is its, late */
+            if (w->nlost && w->lost[0] < j->tag) {
+                memmove(w->lost, w->lost + 1, --w->nlost * sizeof *w->lost);
+                return NULL;
+            }
             return j;
-        if (id && id->type == MSGPACK_OBJECT_ARRAY && id->via.array.size >= 1 &&
-            id->via.array.ptr[0].type == MSGPACK_OBJECT_POSITIVE_INTEGER &&
-            id->via.array.ptr[0].via.u64 == j->tag)
+        }
+        if (tagged && t == j->tag) {
+            if (j->in_order) /* the daemon answers in order: those before it were */
+                forget_lost(w, j->tag, 0);
             return j;
+        }
     }
+    if (!tagged && w->nlost)
+        memmove(w->lost, w->lost + 1, --w->nlost * sizeof *w->lost);
+    else if (tagged)
+        forget_lost(w, 0, t); /* late, for a call given up on */
     return NULL;
 }
 
@@ -321,6 +409,11 @@ static long expire(wcmd *w)
         /* the daemon never answers a client it refused: waiting would only hide why */
         if (left <= 0 || w->refused_ms >= j->sent_ms) {
             unlink_job(&w->flight, j);
+            if (j->in_order) { /* its reply may come late, without an id: see owner */
+                if (w->nlost == LOST_MAX)
+                    memmove(w->lost, w->lost + 1, --w->nlost * sizeof *w->lost);
+                w->lost[w->nlost++] = j->tag;
+            }
             silence(w, j, j->done.why, sizeof j->done.why);
             finish(w, j);
         } else if (next < 0 || left < next) {

@@ -120,7 +120,7 @@ class Raw:
 
     def call(self, req, call_id, block=True):
         import struct
-        body = json.dumps(req).encode()
+        body = (req if isinstance(req, str) else json.dumps(req)).encode()  # str: as written
         data = self.frame(b"\x02" + struct.pack("<III", 1, call_id, 4) + b"json" + body)
         if block:
             self.s.sendall(data)
@@ -190,6 +190,7 @@ def run_client(d):
     b = Bridge(d)
     fox("client", b.url)
     one_slow_browser(b)
+    unreadable_step(b)
     b.stop()
 
 
@@ -213,6 +214,20 @@ def one_slow_browser(b):
     assert all(isinstance(x, dict) and not x["ok"] for x in done), done
     print(f"ok: another browser's status answered in {took:.2f} s during 2 x step 100000; "
           f"A's steps answered {[x['error'] for x in done]} on resume")
+
+
+def unreadable_step(b):
+    """A step the daemon cannot read (a key twice) is refused by the bridge itself: sent
+    on, its id-less bad_format went to the oldest call in flight that is not a step,
+    another browser's status, whose own reply was then dropped."""
+    a, other = Raw(b), Raw(b)
+    a.call('{"cmd": "step", "n": 1, "n": 2}', 30)
+    other.call({"cmd": "status"}, 31)
+    mine, theirs = a.reply(30, 5), other.reply(31, 5)
+    assert isinstance(theirs, dict) and theirs["ok"] and "mode" in theirs, theirs
+    assert not (isinstance(mine, dict) and mine.get("ok")) and "twice" in str(mine), mine
+    print(f"ok: a step holding a key twice refused by the bridge ({str(mine)[:60]}); "
+          "another browser's status got its own reply")
 
 
 def run_hostile(d):
