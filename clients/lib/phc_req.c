@@ -5,6 +5,7 @@
  */
 #include "phc.h"
 #include "phc_int.h"
+#include "utf8.h"
 
 #include <cjson/cJSON.h>
 #include <inttypes.h>
@@ -195,24 +196,6 @@ bool phc_num(const msgpack_object *map, const char *key, double *out)
 
 /* ---- JSON ---------------------------------------------------------------------------- */
 
-/* utf8_len is the length of the valid UTF-8 sequence at b[0..n) of a code point from
- * U+00A0 up (not a C1 control, surrogate or overlong form), or 0. */
-static size_t utf8_len(const unsigned char *b, size_t n)
-{
-    size_t len = b[0] >= 0xf0 ? 4 : b[0] >= 0xe0 ? 3 : b[0] >= 0xc2 ? 2 : 0;
-    if (!len || len > n || b[0] > 0xf4)
-        return 0;
-    uint32_t cp = b[0] & (0x7f >> len);
-    for (size_t i = 1; i < len; i++) {
-        if ((b[i] & 0xc0) != 0x80)
-            return 0;
-        cp = cp << 6 | (b[i] & 0x3f);
-    }
-    bool overlong = (len == 3 && cp < 0x800) || (len == 4 && cp < 0x10000);
-    bool bad = cp < 0xa0 || (cp >= 0xd800 && cp < 0xe000) || cp > 0x10ffff;
-    return overlong || bad ? 0 : len;
-}
-
 /* json_str writes s[0..n) as a JSON string. Telemetry strings are anyone's bytes: control
  * characters, C0 and C1 (0x9b is a terminal's CSI, in either of its encodings) and bytes
  * that are not UTF-8 are written as \u escapes, so none reaches a terminal as it came. */
@@ -221,7 +204,7 @@ static void json_str(FILE *f, const char *s, size_t n)
     const unsigned char *b = (const unsigned char *)s;
     fputc('"', f);
     for (size_t i = 0; i < n;) {
-        size_t k = b[i] >= 0x80 ? utf8_len(b + i, n - i) : 1;
+        size_t k = b[i] >= 0x80 ? utf8_seq(b + i, n - i) : 1;
         if (b[i] == '"' || b[i] == '\\')
             fprintf(f, "\\%c", b[i]);
         else if (k == 1 && b[i] >= 0x20 && b[i] != 0x7f)

@@ -4,6 +4,7 @@
 #include "conn.h"
 #include "hash.h"
 #include "log.h"
+#include "utf8.h"
 #include "wake.h"
 
 #include <errno.h>
@@ -271,24 +272,6 @@ void srv_destroy(srv_t *s)
     free(s);
 }
 
-/* utf8_seq returns the length of the valid UTF-8 sequence at b[0..n) encoding a
- * printable code point (U+00A0 and up; no C1 controls, surrogates or overlongs), or 0. */
-static size_t utf8_seq(const unsigned char *b, size_t n)
-{
-    size_t len = b[0] >= 0xf0 ? 4 : b[0] >= 0xe0 ? 3 : b[0] >= 0xc2 ? 2 : 0;
-    if (!len || len > n || b[0] > 0xf4)
-        return 0;
-    uint32_t cp = b[0] & (0x7f >> len);
-    for (size_t i = 1; i < len; i++) {
-        if ((b[i] & 0xc0) != 0x80)
-            return 0;
-        cp = cp << 6 | (b[i] & 0x3f);
-    }
-    bool overlong = (len == 3 && cp < 0x800) || (len == 4 && cp < 0x10000);
-    bool bad = cp < 0xa0 || (cp >= 0xd800 && cp < 0xe000) || cp > 0x10ffff;
-    return overlong || bad ? 0 : len;
-}
-
 /* A name is shown in lists, events and logs, where it must look like no other: code
  * points that print as nothing or as space, or reorder the text around them, would let
  * "ctl\u200b-host" pass for "ctl-host". Ranges of spaces (Zs), format characters (Cf),
@@ -318,15 +301,6 @@ static bool in_ranges(uint32_t cp, const uint32_t (*r)[2], size_t n)
     return false;
 }
 
-/* code_point decodes the sequence of len bytes utf8_seq accepted. */
-static uint32_t code_point(const unsigned char *b, size_t len)
-{
-    uint32_t cp = len == 1 ? b[0] : b[0] & (0x7f >> len);
-    for (size_t i = 1; i < len; i++)
-        cp = cp << 6 | (b[i] & 0x3f);
-    return cp;
-}
-
 /* name_printable: printable ASCII without spaces, or printable UTF-8 of visible
  * characters (none of `unseen`, and no combining mark first); noncharacters U+nFFFE and
  * U+nFFFF too. */
@@ -336,7 +310,7 @@ static bool name_printable(const unsigned char *b, size_t n)
         k = b[i] > 32 && b[i] < 127 ? 1 : utf8_seq(b + i, n - i);
         if (!k)
             return false;
-        uint32_t cp = code_point(b + i, k);
+        uint32_t cp = utf8_code_point(b + i, k);
         if (k > 1 && (in_ranges(cp, unseen, sizeof unseen / sizeof *unseen) ||
                       (cp & 0xfffe) == 0xfffe ||
                       (i == 0 && in_ranges(cp, combining, sizeof combining / sizeof *combining))))
