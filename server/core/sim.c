@@ -67,6 +67,7 @@ typedef struct {
     uint32_t *lo, *count; /* per strip (and the bucket K of particles that stay put) */
     uint32_t *vacated, *moves; /* per strip: deferred vacates, successful moves */
     uint32_t *list;       /* the strips of one colour, in lattice order from row 0 */
+    uint32_t *item_of;    /* per entry of list: the pool item that moves it (balance) */
     uint32_t *cnt;        /* per chunk and bucket: particles, then where they go */
     uint32_t cnt_stride;  /* a chunk's counts: K + 1 rounded up to whole lines */
     uint64_t draw_key, strip_key;
@@ -245,11 +246,12 @@ static bool alloc_grids(sim_t *s)
     sp->vacated = malloc(sizeof(uint32_t) * (sp->k + 1));
     sp->moves = malloc(sizeof(uint32_t) * (sp->k + 1));
     sp->list = malloc(sizeof(uint32_t) * sp->k);
+    sp->item_of = malloc(sizeof(uint32_t) * sp->k);
     sp->cnt_stride = (uint32_t)line_words(sp->k + 1);
     sp->cnt = lines_alloc((size_t)MAX_CHUNKS * sp->cnt_stride);
     return s->cell && s->trail && s->next && s->rowsum && s->light && s->stepv && s->sens &&
            s->sens_off && s->stim && sp->strip_of && sp->lo && sp->count && sp->vacated &&
-           sp->moves && sp->list && sp->cnt;
+           sp->moves && sp->list && sp->item_of && sp->cnt;
 }
 
 sim_t *sim_create(const arena_t *arena, const params_t *p, uint64_t seed, ph_msg *msg)
@@ -292,7 +294,8 @@ void sim_destroy(sim_t *s)
     free(s->cell), free(s->trail), free(s->next), free(s->rowsum);
     free(s->light), free(s->stepv), free(s->sens), free(s->sens_off), free(s->p), free(s->order);
     free(s->tmp), free(s->sp.strip_of), free(s->sp.lo), free(s->sp.count), free(s->sp.vacated);
-    free(s->sp.moves), free(s->sp.list), free(s->sp.cnt);
+    free(s->sp.moves), free(s->sp.list), free(s->sp.item_of);
+    free(s->sp.cnt);
     stim_destroy(s->stim);
     arena_destroy(s->arena);
     free(s);
@@ -829,8 +832,9 @@ static void run_strip(sim_t *s, uint32_t k)
  * speed of a step on two threads is whether each stage finds its data where the stage
  * before left it. The strips scheduler therefore cuts each step once into regions, one
  * per thread, of about equal particles, on strip boundaries, and gives region r to the
- * pool as item r in every stage: the strips of each colour (region_job), the sensory
- * stage's particles and diffusion's rows. The pool's caller takes items from the front
+ * pool as item r in every stage: the strips of each colour (region_job; a few of them
+ * moved to another item where the colour's strips are uneven, see balance_colour), the
+ * sensory stage's particles and diffusion's rows. The pool's caller takes items from the front
  * and a worker from the back, so the same thread tends to take the same region in every
  * stage (any thread may run any item: the bits never depend on it). */
 
@@ -880,37 +884,79 @@ static bool regions_fresh(const sim_t *s)
 
 typedef struct {
     sim_t *s;
-    uint32_t colour;
+    uint32_t m; /* the colour's occupied strips: sp->list[0 .. m) */
 } colour_ctx;
 
-/* region_job moves the occupied strips of one colour in region `item`, in lattice order. */
+/* region_job moves the strips of this colour given to item `item`, in lattice order. */
 static void region_job(void *ctx, uint32_t item, uint32_t thread)
 {
     (void)thread;
     const colour_ctx *x = ctx;
-    sim_t *s = x->s;
-    const strip_plan *sp = &s->sp;
-    uint32_t top = sp->strip_of[0];
-    for (uint32_t j = sp->from[item]; j < sp->from[item + 1]; j++) {
-        uint32_t k = (top + j) % sp->k;
-        if (k % COLOURS == x->colour && sp->count[k])
-            run_strip(s, k);
+    const strip_plan *sp = &x->s->sp;
+    for (uint32_t i = 0; i < x->m; i++)
+        if (sp->item_of[i] == item)
+            run_strip(x->s, sp->list[i]);
+}
+
+/* heaviest_lightest finds the items of most and least particles. */
+static void heaviest_lightest(const uint32_t *load, uint32_t items, uint32_t *hi, uint32_t *lo)
+{
+    *hi = 0, *lo = 0;
+    for (uint32_t r = 1; r < items; r++) {
+        if (load[r] > load[*hi])
+            *hi = r;
+        if (load[r] < load[*lo])
+            *lo = r;
     }
 }
 
-/* run_colour moves the strips of one colour, region by region (see "regions"), then
- * frees the cells their movers left in each other's strips. The order they run in
- * changes nothing: a colour's strips touch disjoint cells. */
+/* balance_colour gives each of a colour's m occupied strips to an item: first its
+ * region's (item_of holds the regions on entry: the thread that has their cells in
+ * cache), then, while a strip moved from the most loaded item to the least loaded evens
+ * them out, the strip that evens them most, at most m times. A colour of the paper's blob
+ * has about 5 occupied strips of 300 to 600 particles, and the regions (cut over all four
+ * colours) split them 3 to 2: the larger part held 29 % over half the colour's particles,
+ * and the other thread waited for it in each colour; after the moves, 8 % (`core_bench
+ * --only a`; swaps too gave 7.5 %). Which item moves a strip changes no bit: a colour's
+ * strips touch disjoint cells. */
+static void balance_colour(strip_plan *sp, uint32_t m)
+{
+    uint32_t load[POOL_MAX_THREADS] = {0};
+    for (uint32_t i = 0; i < m; i++)
+        load[sp->item_of[i]] += sp->count[sp->list[i]];
+    for (uint32_t moves = 0; moves < m && sp->regions > 1; moves++) {
+        uint32_t hi, lo, best = m, best_even = 0;
+        heaviest_lightest(load, sp->regions, &hi, &lo);
+        uint32_t gap = load[hi] - load[lo];
+        for (uint32_t i = 0; i < m; i++) {
+            uint32_t c = sp->count[sp->list[i]];
+            uint32_t even = c < gap - c ? c : gap - c; /* what the larger side loses */
+            if (sp->item_of[i] == hi && c < gap && even > best_even)
+                best = i, best_even = even;
+        }
+        if (best == m)
+            break;
+        sp->item_of[best] = lo;
+        load[hi] -= sp->count[sp->list[best]], load[lo] += sp->count[sp->list[best]];
+    }
+}
+
+/* run_colour moves the strips of one colour on the pool (see balance_colour), then frees
+ * the cells their movers left in each other's strips. The order they run in changes
+ * nothing: a colour's strips touch disjoint cells. */
 static void run_colour(sim_t *s, uint32_t colour)
 {
     strip_plan *sp = &s->sp;
-    uint32_t m = 0, top = sp->strip_of[0];
+    uint32_t m = 0, top = sp->strip_of[0], r = 0;
     for (uint32_t j = 0; j < sp->k; j++) {
         uint32_t k = (top + j) % sp->k;
+        while (j >= sp->from[r + 1])
+            r++;
         if (k % COLOURS == colour && sp->count[k])
-            sp->list[m++] = k;
+            sp->item_of[m] = r, sp->list[m++] = k;
     }
-    colour_ctx x = {s, colour};
+    balance_colour(sp, m);
+    colour_ctx x = {s, m};
     pool_run(step_pool(s), region_job, &x, sp->regions);
     for (uint32_t i = 0; i < m; i++) {
         uint32_t k = sp->list[i];
