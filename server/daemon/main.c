@@ -889,7 +889,10 @@ static int replay(physd *d, const options *o)
     d->tele = NULL;
     if (lock >= 0)
         close(lock);
-    return rc ? rc : (r.refused ? 1 : 0);
+    if (r.diverged)
+        log_error("%" PRIu64 " records were not at the model's step: this is not the run "
+                  "recorded", r.diverged);
+    return rc ? rc : (r.refused || r.diverged ? 1 : 0);
 }
 
 int main(int argc, char **argv)

@@ -1005,6 +1005,10 @@ static ph_err recover(physd *d, persist_t *p, const persist_start *o, ph_msg *ms
     if (r.refused)
         log_error("recovery: %" PRIu64 " journaled commands were refused on replay: this state "
                   "is not the one the journal recorded; accepted (--recover-truncate)", r.refused);
+    if (r.diverged)
+        log_error("recovery: %" PRIu64 " journal records were not at the model's step on replay: "
+                  "this state is not the one the journal recorded; accepted (--recover-truncate)",
+                  r.diverged);
     /* The next generation runs on from this one only if nothing of it was left out. */
     p->continues = !r.stopped && r.end_generation == r.last_generation;
     char path[CFG_PATH_MAX + 64];

@@ -38,6 +38,7 @@ struct recover_cursor {
     size_t cut_at;
     uint64_t reading; /* the generation whose journal is being read */
     ph_msg refusal;   /* the first journaled command refused on replay */
+    ph_msg divergence; /* the first record whose step the model did not reach */
 };
 
 /* ---- the directory ------------------------------------------------------------------- */
@@ -312,6 +313,24 @@ static void apply_command(recover_cursor *c, physd *d, uint64_t gen, const journ
     msgpack_unpacked_destroy(&u);
 }
 
+/* check_step: a record holds the model's step once it was applied, and a replay that
+ * reaches the record's ticks at another step is not following the run that wrote it
+ * (another model, or the file was altered and resealed): the state it goes on to
+ * is not the one recorded. */
+static void check_step(recover_cursor *c, const physd *d, uint64_t gen, const journal_record *r)
+{
+    uint64_t step = sim_step_count(world_sim(d->world));
+    if (step == r->step)
+        return;
+    char path[CFG_PATH_MAX + 32];
+    gen_path(c->dir, "journal", gen, "log", path, sizeof path);
+    if (!c->res.diverged++) {
+        ph_fail(&c->divergence, PH_ESTATE, "%s: the record at offset %zu says step %" PRIu64
+                ", where the replay is at step %" PRIu64, path, r->offset, r->step, step);
+        log_warn("%s", c->divergence.text);
+    }
+}
+
 /* apply does one record. */
 static void apply(recover_cursor *c, physd *d, const event *ev)
 {
@@ -340,6 +359,7 @@ static void apply(recover_cursor *c, physd *d, const event *ev)
     case JOURNAL_MARK:
         break;
     }
+    check_step(c, d, ev->generation, r);
     c->res.records++;
 }
 
@@ -427,6 +447,9 @@ static ph_err whole(const recover_cursor *c, ph_msg *msg)
     if (c->res.refused)
         return ph_fail(msg, PH_ESTATE, "%.185s; %" PRIu64 " refused: not the state recorded; "
                        "--recover-truncate accepts it", c->refusal.text, c->res.refused);
+    if (c->res.diverged)
+        return ph_fail(msg, PH_ESTATE, "%.175s; %" PRIu64 " records so: not the run recorded; "
+                       "--recover-truncate accepts it", c->divergence.text, c->res.diverged);
     return PH_OK;
 }
 

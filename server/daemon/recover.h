@@ -28,7 +28,8 @@ typedef struct {
     bool whole;              /* a daemon's start: fail, cutting nothing, when the chain stops
                                 short of the newest state (a later generation's snapshot
                                 unusable and its journal not continuing, records out of
-                                order) or a journaled command is refused on replay; unless
+                                order), a journaled command is refused on replay or a
+                                record's step is not the model's there; unless
                                 truncate, which accepts the loss */
 } recover_opts;
 
@@ -39,6 +40,7 @@ typedef struct {
     uint64_t snapshot_step; /* the model's step in that snapshot */
     uint64_t records;       /* journal records applied */
     uint64_t refused;       /* journaled commands refused on replay (must be 0) */
+    uint64_t diverged;      /* records whose step is not the model's there (must be 0) */
     uint64_t steps;         /* steps run */
     uint64_t dropped;       /* bytes cut from torn or damaged journals */
     bool stopped;           /* the chain ended before its journals did (see why) */

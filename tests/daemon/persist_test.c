@@ -299,7 +299,7 @@ static void test_copies_recover_exactly(void)
         char why[200] = "";
         CHECKF(c && same_state(d, c, why, sizeof why), "copy %d (generation %" PRIu64
                ", %" PRIu64 " records): %s", k, r.generation, r.records, why);
-        CHECK(r.refused == 0);
+        CHECK(r.refused == 0 && r.diverged == 0);
         checked += c != NULL;
         physd_destroy(c);
     }
@@ -935,8 +935,8 @@ static bool keep_last(void *ctx, const journal_record *r)
     return true;
 }
 
-static long append_record(const char *path, int kind, int64_t dticks, const char *msgpack,
-                          size_t n)
+static long append_record(const char *path, int kind, int64_t dticks, int64_t dstep,
+                          const char *msgpack, size_t n)
 {
     file_data f;
     ph_msg m;
@@ -947,7 +947,7 @@ static long append_record(const char *path, int kind, int64_t dticks, const char
     journal_read((const uint8_t *)f.data, f.len, keep_last, &last, &s);
     file_free(&f);
     r = (journal_record){(journal_kind)kind, last.ticks + (uint64_t)dticks,
-                         last.step + (uint64_t)dticks, last.schedule_next, "eve", 3, msgpack, n,
+                         last.step + (uint64_t)dstep, last.schedule_next, "eve", 3, msgpack, n,
                          0, 0};
     uint8_t rec[512];
     journal_record_write(&r, rec);
@@ -973,23 +973,26 @@ static physd *small_live(char *dir, size_t cap, const char *what)
 }
 
 /* A record whose checksum holds but whose kind is unknown, one that goes back in time,
- * and a command that replay refuses: each stops the start, naming the file and the
- * offset, and cuts nothing (the first was cut as "a partial or damaged last record",
- * the others started with a warning, the last writing a new generation from a state the
- * journal never recorded); --recover-truncate accepts each. */
+ * a command that replay refuses, and records at a step the replay is not at: each stops
+ * the start, naming the file and the offset, and cuts nothing (the first was cut as "a
+ * partial or damaged last record", the others started with a warning, the third and the
+ * last writing a new generation from a state the journal never recorded);
+ * --recover-truncate accepts each. */
 static void test_bad_records_refused(void)
 {
     static const struct {
         int kind;
-        int64_t dticks;
+        int64_t dticks, dstep;
         const char *data;
         size_t n;
         const char *says;
     } bad[] = {
-        {9, 0, "", 0, "unknown kind 9"},
-        {JOURNAL_COMMAND, -10, "\x81\xa3" "cmd\xa5pause", 11, "out of order"},
-        {JOURNAL_COMMAND, 0, "\x83\xa3" "cmd\xa7" "attract\xa1x\xd0\xce\xa1y\xd0\xce", 21,
+        {9, 0, 0, "", 0, "unknown kind 9"},
+        {JOURNAL_COMMAND, -10, -10, "\x81\xa3" "cmd\xa5pause", 11, "out of order"},
+        {JOURNAL_COMMAND, 0, 0, "\x83\xa3" "cmd\xa7" "attract\xa1x\xd0\xce\xa1y\xd0\xce", 21,
          "refused on replay"},
+        {JOURNAL_COMMAND, 0, 5, "\x81\xa3" "cmd\xa5pause", 11, "says step"},
+        {JOURNAL_MARK, 3, -1, "", 0, "says step"},
     };
     char dir[300];
     physd *d = small_live(dir, sizeof dir, "records");
@@ -1000,7 +1003,7 @@ static void test_bad_records_refused(void)
         tmpdir(copy, sizeof copy, "records");
         copy_dir(dir, copy);
         snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", copy, (uint64_t)1);
-        long size = append_record(path, bad[k].kind, bad[k].dticks, bad[k].data,
+        long size = append_record(path, bad[k].kind, bad[k].dticks, bad[k].dstep, bad[k].data,
                                   bad[k].n);
         CHECK(size > 0);
         recover_result r;
