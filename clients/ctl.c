@@ -10,6 +10,7 @@
  * refused (its message on stderr, with a "did you mean" for a mistyped name), 2 bad
  * usage, 3 no daemon answered in time, 4 the --out file could not be written.
  */
+#include "jnum.h"
 #include "phc.h"
 
 #include "physarum_blobs_t.h"
@@ -251,6 +252,13 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
 /* build_raw sends a JSON object as it is, "cmd" and all. */
 static int build_raw(request *r, const char *json)
 {
+    size_t n, big = jnum_beyond(json, strlen(json), &n);
+    if (big != JNUM_NONE) {
+        fprintf(stderr, "physarum-ctl: raw: %.*s%s (at character %zu) is beyond 2^53, where "
+                "JSON's numbers would be read rounded; no field goes that high\n",
+                (int)(n < 24 ? n : 24), json + big, n > 24 ? "..." : "", big + 1);
+        return -1;
+    }
     cJSON *j = cJSON_Parse(json), *v;
     if (!j || !cJSON_IsObject(j) || !(r->req = phc_req_new(NULL))) {
         fprintf(stderr, "physarum-ctl: raw needs a JSON object, e.g. '{\"cmd\": \"status\"}'\n");

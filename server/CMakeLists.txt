@@ -10,7 +10,7 @@ function(physarum_core_library name)
   add_library(${name} STATIC
     ${dir}/ph_err.c ${dir}/rng.c ${dir}/params.c ${dir}/shape.c ${dir}/image.c ${dir}/arena.c
     ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c ${dir}/snap.c
-    ${dir}/pool.c ${dir}/tune.c ${dir}/analyst.c ${dir}/utf8.c)
+    ${dir}/pool.c ${dir}/tune.c ${dir}/analyst.c ${dir}/utf8.c ${dir}/jnum.c)
   target_include_directories(${name} PUBLIC ${dir})
   target_compile_options(${name} PRIVATE ${PHYSARUM_DETERMINISM_FLAGS})
   if(arg_BASELINE OR PHYSARUM_BASELINE_ONLY)

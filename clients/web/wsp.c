@@ -2,6 +2,8 @@
  * checked and acted on, and the server's messages built. */
 #include "wsp.h"
 
+#include "jnum.h"
+
 #include <cjson/cJSON.h>
 #include <math.h>
 #include <stdarg.h>
@@ -150,6 +152,10 @@ static cJSON *parse_strict(const char *p, size_t n, char *why, size_t cap)
         snprintf(why, cap, "not one JSON value: bytes after its end, from byte %zu of %zu "
                            "(send one value per message)",
                  (size_t)(end - p), n);
+    } else if ((at = jnum_beyond(p, n, NULL)) != JNUM_NONE) {
+        snprintf(why, cap, "a number beyond 2^53 at byte %zu of %zu: JSON's numbers would "
+                           "read it rounded, and no field goes that high",
+                 at, n);
     } else if ((at = nul_escape(p, n)) < n) {
         snprintf(why, cap, "\\u0000 at byte %zu of %zu: a NUL may not be part of a string "
                            "or a key (it would cut it short)",

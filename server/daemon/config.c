@@ -8,6 +8,7 @@
 #include "file.h"
 #include "hash.h"
 #include "image.h"
+#include "jnum.h"
 #include "pool.h"
 #include "proto.h"
 
@@ -921,6 +922,19 @@ static size_t nul_line(const char *text, size_t len)
     return 0;
 }
 
+/* big_number refuses a number that cJSON would read rounded (jnum.h), naming its line. */
+static ph_err big_number(const char *text, size_t len, const char *source, ph_msg *msg)
+{
+    size_t n, at = jnum_beyond(text, len, &n), line = 1;
+    if (at == JNUM_NONE)
+        return PH_OK;
+    for (size_t i = 0; i < at; i++)
+        line += text[i] == '\n';
+    return ph_fail(msg, PH_ERANGE, "%s: line %zu: %.*s%s is beyond 2^53, where JSON's numbers "
+                   "(doubles) would read it rounded; no setting goes that high", source, line,
+                   (int)(n < 24 ? n : 24), text + at, n > 24 ? "..." : "");
+}
+
 cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *dir, ph_msg *msg)
 {
     ctx c = {source, msg};
@@ -937,6 +951,10 @@ cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *d
     if (nul) {
         ph_fail(msg, PH_EFORMAT, "%s: line %zu: a NUL character (raw or \\u0000), which no "
                 "setting may hold", source, nul);
+        cfg_destroy(cfg);
+        return NULL;
+    }
+    if (big_number(text, len, source, msg)) {
         cfg_destroy(cfg);
         return NULL;
     }

@@ -320,6 +320,10 @@ static void test_seed_bound(void)
     cfg_t *c = cfg_parse("{\"seed\": 9007199254740992}", 27, "world_test", ".", &m);
     CHECK(c != NULL);
     cfg_destroy(c);
+    /* 2^53 + 1 in JSON is read as 2^53 (a double): refused, naming the line, not rounded */
+    c = cfg_parse("{\n\"seed\": 9007199254740993}", 28, "world_test", ".", &m);
+    CHECKF(!c && strstr(m.text, "line 2: 9007199254740993 is beyond 2^53"), "%s", m.text);
+    cfg_destroy(c);
     physd_destroy(d);
 }
 

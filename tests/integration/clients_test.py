@@ -154,6 +154,18 @@ class Ctl(unittest.TestCase):
             self.assertEqual(rc, 2, args)
             self.assertTrue(err.strip(), args)
 
+    def test_raw_numbers_beyond_2_53(self):
+        """raw JSON is read as doubles: 2^53 + 1 would go out as 2^53 and reset the world to
+        a seed no one asked for. It is refused before anything is sent."""
+        seed = self.d.ok("status")["seed"]
+        for body in ('{"cmd": "reset", "seed": 9007199254740993}',
+                     '{"cmd": "reset", "seed": 9.007199254740993e15}'):
+            rc, reply, err = self.d.ctl("raw", body)
+            self.assertEqual(rc, 2, body)
+            self.assertIn("is beyond 2^53", err)
+            self.assertIn("at character 26", err)
+        self.assertEqual(self.d.ok("status")["seed"], seed)
+
     def test_did_you_mean(self):
         for args, hint in ((["set", "pid", "0.01"], "did you mean 'pID'?"),
                            (["get", "OSCILATORY"], "did you mean 'oscillatory'?"),

@@ -1,5 +1,5 @@
 # Unit tests of the core: one program per module, each a table of named cases.
-foreach(t sim blob frame image behaviour shape file invariants snap threads tune analyst)
+foreach(t sim blob frame image behaviour shape file invariants snap threads tune analyst jnum)
   add_executable(${t}_test ${t}_test.c)
   target_link_libraries(${t}_test PRIVATE physarum_core)
   add_test(NAME unit.${t} COMMAND ${t}_test)

@@ -264,7 +264,8 @@ async function hostileMode() {
   const cases = [['{"cmd":"status"} {"cmd":"reset"}', /bytes after its end, from byte 17/],
                  ['{"cmd":"status"}\u0000', /a NUL byte at byte 16/],
                  ['{"cmd":"get","name\\u0000zz":"x"}', /\\u0000 at byte 18/],
-                 ['{"cmd":"clear","owner":"alice\\u0000bob"}', /\\u0000 at byte 29/]];
+                 ['{"cmd":"clear","owner":"alice\\u0000bob"}', /\\u0000 at byte 29/],
+                 ['{"cmd":"reset","seed":9007199254740993}', /beyond 2\^53 at byte 22/]];
   for (const [body, want] of cases) {
     const r = await call(s, body);
     check(r.failure && want.test(r.failure), body + ": refused naming why: " + JSON.stringify(r));
@@ -272,7 +273,8 @@ async function hostileMode() {
   const esc = await call(s, '{"cmd":"status","id":"a\\\\u0000"}'); // an escaped backslash
   check(esc.reply && esc.reply.ok && esc.reply.id === "a\\u0000", "\\\\u0000 is no NUL: " +
         JSON.stringify(esc));
-  ok("trailing bytes, a raw NUL, \\u0000 in a key or a string: refused, naming the byte; " +
+  ok("trailing bytes, a raw NUL, \\u0000 in a key or a string, a number JSON would round: " +
+     "refused, naming the byte; " +
      "the request's own id comes back as it was");
   n = s.statuses.length;
   for (let i = 0; i < 2000; i++) send('{"op":"unsubscribe","subscriptionIds":[]}');
