@@ -895,6 +895,23 @@ static int replay(physd *d, const options *o)
     return rc ? rc : (r.refused || r.diverged ? 1 : 0);
 }
 
+/* check_config reports a valid config (start built it) and its data directory:
+ * persist_check, exit status 2 when a daemon could not persist there. */
+static int check_config(const physd *d, const options *o)
+{
+    const sim_t *sim = world_sim(d->world);
+    char say[300];
+    ph_msg m;
+    if (persist_check(d->cfg, o->ignore_config_hash, say, sizeof say, &m)) {
+        fprintf(stderr, "physarumd: %s: %s\n", d->cfg->source, m.text);
+        return 2;
+    }
+    printf("%s: valid (%dx%d arena, %u particles after setup, %u scheduled actions; data "
+           "directory: %s)\n", d->cfg->source, sim_get_view(sim).w, sim_get_view(sim).h,
+           sim_particle_count(sim), d->cfg->nschedule, say);
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     options o;
@@ -905,10 +922,7 @@ int main(int argc, char **argv)
     if (!d)
         return 2;
     if (o.check_only) {
-        sim_t *sim = world_sim(d->world);
-        printf("%s: valid (%dx%d arena, %u particles after setup, %u scheduled actions)\n",
-               d->cfg->source, sim_get_view(sim).w, sim_get_view(sim).h,
-               sim_particle_count(sim), d->cfg->nschedule);
+        rc = check_config(d, &o);
     } else if (o.replay) {
         rc = replay(d, &o);
     } else if (!(rc = open_persistence(d, &o))) {

@@ -1187,6 +1187,106 @@ static size_t count_saved(const char *data, const char *name, bool *exists)
     return n;
 }
 
+/* header_of reads a snapshot file's header: 1 when it reads and the file's size agrees,
+ * 0 when the file is there but its header does not (h and st then hold what was read),
+ * -1 when it cannot be opened or is not a regular file of a header's size. */
+static int header_of(const char *path, snap_header *h, struct stat *st)
+{
+    memset(h, 0, sizeof *h);
+    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
+    uint8_t head[SNAP_HEADER_BYTES];
+    if (fd < 0)
+        return -1;
+    int got = -1;
+    if (fstat(fd, st) == 0 && S_ISREG(st->st_mode) && read(fd, head, sizeof head) == sizeof head)
+        got = snap_peek_header(head, h, NULL) == PH_OK && h->size == (uint64_t)st->st_size;
+    close(fd);
+    return got;
+}
+
+/* check_parent: an absent data directory is made by the daemon (one level, make_dir),
+ * so its parent must be a directory this user may write. */
+static ph_err check_parent(const char *dir, char *say, size_t cap, ph_msg *msg)
+{
+    char parent[CFG_PATH_MAX];
+    snprintf(parent, sizeof parent, "%s", dir);
+    char *slash = strrchr(parent, '/');
+    while (slash && slash > parent && slash[1] == 0) /* "a/b/" is b's */
+        *slash = 0, slash = strrchr(parent, '/');
+    if (!slash)
+        snprintf(parent, sizeof parent, ".");
+    else
+        slash[slash == parent] = 0; /* "/d": the parent is "/" */
+    struct stat st;
+    if (stat(parent, &st) != 0 || !S_ISDIR(st.st_mode))
+        return ph_fail(msg, PH_EIO, "the data directory \"%s\" is absent, and so is its parent "
+                       "\"%s\" (the daemon makes one level only)", dir, parent);
+    if (access(parent, W_OK | X_OK) != 0)
+        return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" is absent, and this user "
+                       "(uid %u) may not make it in \"%s\": %s", dir, (unsigned)geteuid(),
+                       parent, strerror(errno));
+    snprintf(say, cap, "absent: the daemon will make it (mode 0700)");
+    return PH_OK;
+}
+
+/* held: whether a running daemon holds dir's lock. */
+static bool held(const char *dir)
+{
+    int why;
+    ph_msg m;
+    int fd = open_lock(dir, false, &why, &m);
+    bool busy = fd >= 0 && flock(fd, LOCK_SH | LOCK_NB) != 0;
+    if (fd >= 0)
+        close(fd);
+    return busy;
+}
+
+/* check_chain says what dir holds, and fails when its newest snapshot, by its header, is
+ * of another config (the start would refuse it; an unreadable one it would pass over). */
+static ph_err check_chain(const char *dir, const cfg_t *cfg, bool ignore_hash, char *say,
+                          size_t cap, ph_msg *msg)
+{
+    uint64_t last = recover_last_generation(dir), g = recover_newest_snapshot(dir);
+    const char *busy = held(dir) ? "; in use by a running physarumd now" : "";
+    if (!last) {
+        snprintf(say, cap, "empty: a fresh start%s", busy);
+        return PH_OK;
+    }
+    char path[CFG_PATH_MAX + 32];
+    snap_header h;
+    struct stat st;
+    snprintf(path, sizeof path, "%s/snap-%010" PRIu64 ".snap", dir, g);
+    bool valid = g && header_of(path, &h, &st) > 0;
+    if (valid && h.config_hash != cfg->hash && !ignore_hash)
+        return ph_fail(msg, PH_ESTATE, "the data directory \"%s\": its newest snapshot (generation "
+                       "%" PRIu64 ") is of another config: a start would refuse it "
+                       "(--ignore-config-hash)", dir, g);
+    snprintf(say, cap, "generations up to %" PRIu64 "; the newest snapshot %s%s", last,
+             !g ? "missing" : !valid ? "unreadable by its header"
+             : h.config_hash == cfg->hash ? "of this config" : "of another config", busy);
+    return PH_OK;
+}
+
+ph_err persist_check(const cfg_t *cfg, bool ignore_config_hash, char *say, size_t cap,
+                     ph_msg *msg)
+{
+    const char *dir = cfg->data_dir;
+    struct stat st;
+    if (!dir[0]) {
+        snprintf(say, cap, "none: nothing is persisted");
+        return PH_OK;
+    }
+    if (lstat(dir, &st) != 0 && errno == ENOENT)
+        return check_parent(dir, say, cap, msg);
+    ph_err e = check_dir(dir, msg);
+    if (e)
+        return e;
+    if (access(dir, R_OK | W_OK | X_OK) != 0)
+        return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" is not readable and writable "
+                       "by this user (uid %u): %s", dir, (unsigned)geteuid(), strerror(errno));
+    return check_chain(dir, cfg, ignore_config_hash, say, cap, msg);
+}
+
 int persist_replay_hold(const char *dir, const cfg_t *cfg, const char *save_as, ph_msg *msg)
 {
     char saved[CFG_PATH_MAX + 16];
@@ -1388,19 +1488,15 @@ static void entry_of(const char *path, const char *name, bool is_auto, persist_e
     memset(out, 0, sizeof *out);
     snprintf(out->name, sizeof out->name, "%.*s", (int)(strlen(name) - 5), name);
     out->automatic = is_auto;
-    int fd = open(path, O_RDONLY | O_NONBLOCK | O_CLOEXEC);
     struct stat st;
-    uint8_t head[SNAP_HEADER_BYTES];
-    if (fd < 0)
+    snap_header h;
+    int got = header_of(path, &h, &st);
+    if (got < 0)
         return;
-    if (fstat(fd, &st) == 0 && S_ISREG(st.st_mode) && read(fd, head, sizeof head) == sizeof head) {
-        snap_header h;
-        out->valid = snap_peek_header(head, &h, NULL) == PH_OK && h.size == (uint64_t)st.st_size;
-        out->step = h.step, out->generation = h.generation;
-        out->bytes = (uint64_t)st.st_size;
-        out->mtime = (double)st.st_mtim.tv_sec + st.st_mtim.tv_nsec * 1e-9;
-    }
-    close(fd);
+    out->valid = got > 0;
+    out->step = h.step, out->generation = h.generation;
+    out->bytes = (uint64_t)st.st_size;
+    out->mtime = (double)st.st_mtim.tv_sec + st.st_mtim.tv_nsec * 1e-9;
 }
 
 static int newest_first(const void *a, const void *b)

@@ -159,6 +159,17 @@ ph_err persist_apply(physd *d, const snap_file *f, bool keep_identity, bool igno
  * f points into them. Errors name the file. */
 ph_err persist_read_file(const char *path, uint8_t **data, snap_file *f, ph_msg *msg);
 
+/* persist_check is --check-config's look at cfg's data directory, changing nothing in
+ * it (no file made, locked or cut): whether a daemon could persist there (the directory
+ * passes the daemon's own checks and this user may write it; or, absent, its parent
+ * would let the daemon create it), and whether the start would take its chain: the
+ * newest snapshot must be of this config, unless ignore_config_hash. The newest
+ * snapshot's usability beyond its header, and the journals, are read only by a start.
+ * say gets a line on what it found (a running daemon holding the directory is said, not
+ * an error: a config is often checked beside the daemon it will replace). */
+ph_err persist_check(const cfg_t *cfg, bool ignore_config_hash, char *say, size_t cap,
+                     ph_msg *msg);
+
 /* persist_replay_hold holds data directory dir for a --replay: dir (and, with save_as,
  * its saved/) must pass the daemon's own checks (no other user may write to it); a
  * shared hold on its lock (made if missing), so that no daemon writes it, rotating away

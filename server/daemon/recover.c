@@ -548,6 +548,15 @@ uint64_t recover_last_generation(const char *dir)
     return last;
 }
 
+uint64_t recover_newest_snapshot(const char *dir)
+{
+    uint64_t *sg = NULL;
+    size_t ns = gens(dir, "snap", "snap", &sg);
+    uint64_t newest = ns ? sg[ns - 1] : 0;
+    free(sg);
+    return newest;
+}
+
 /* target_ticks: the tick of the chain's last event, where the replay ends (the events
  * are in order: an event out of order stops the replay there). */
 static uint64_t target_ticks(const recover_cursor *c)

@@ -95,6 +95,9 @@ size_t recover_gens(const char *dir, const char *prefix, const char *suffix, boo
 /* recover_last_generation: the highest generation of dir's snapshots and journals. */
 uint64_t recover_last_generation(const char *dir);
 
+/* recover_newest_snapshot: the highest generation of dir's snapshots (0: none). */
+uint64_t recover_newest_snapshot(const char *dir);
+
 /* recover_run is begin, advance to the end, finish. */
 ph_err recover_run(physd *d, const char *dir, const recover_opts *o, recover_result *res,
                    ph_msg *msg);

@@ -24,6 +24,7 @@
 
 usage: persist_test.py BUILD_DIR [PART...]   (run inside `unshare -m` for disk)
 """
+import json
 import os
 import random
 import re
@@ -46,7 +47,7 @@ from harness import Client  # noqa: E402
 
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
-                          "disk", "journal_cap"]
+                          "disk", "journal_cap", "check_config"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -1089,6 +1090,60 @@ def part_journal_cap(tmp):
               f"the journal reached {peak} bytes, against a cap of 1 MiB")
     finally:
         r.stop()
+
+
+def check_config(path, *args):
+    p = subprocess.run([PHYSARUMD, "--check-config", path] + list(args), capture_output=True,
+                       text=True, timeout=60)
+    return p.returncode, p.stdout + p.stderr
+
+
+def listing(d):
+    return sorted((n, os.stat(os.path.join(d, n)).st_mtime_ns, os.stat(os.path.join(d, n)).st_size)
+                  for n in os.listdir(d))
+
+
+def part_check_config(tmp):
+    """--check-config looks at the data directory too, changing nothing in it: whether a
+    daemon could persist there, and whether its newest snapshot is of this config."""
+    base = os.path.join(tmp, "checkcfg")
+    os.mkdir(base, 0o700)
+    data = os.path.join(base, "data")
+    path = os.path.join(base, "c.json")
+    with open(path, "w") as f:
+        json.dump(small(data), f)
+    rc, out = check_config(path)
+    check(rc == 0 and "will make it" in out and not os.path.exists(data),
+          "absent data dir: valid, to be made, and not made: %d %s" % (rc, out))
+    with open(os.path.join(base, "deep.json"), "w") as f:
+        json.dump(small(os.path.join(base, "no", "data")), f)
+    rc, out = check_config(os.path.join(base, "deep.json"))
+    check(rc == 2 and "its parent" in out and base + "/no" in out,
+          "absent parent: refused naming it: %d %s" % (rc, out))
+    os.mkdir(data, 0o700)
+    os.chmod(data, 0o777)
+    rc, out = check_config(path)
+    check(rc == 2 and "writable by every user" in out, "mode 0777 refused: %d %s" % (rc, out))
+    os.chmod(data, 0o700)
+    r = Run(small(data), base)
+    rc, out = check_config(r.path)
+    check(rc == 0 and "of this config" in out and "in use by a running physarumd" in out,
+          "beside its daemon: valid, the directory in use: %d %s" % (rc, out))
+    r.stop()
+    before = listing(data)
+    rc, out = check_config(r.path)
+    check(rc == 0 and "of this config" in out and "in use" not in out,
+          "after it: valid: %d %s" % (rc, out))
+    other = small(data)
+    other["seed"] = 6
+    with open(path, "w") as f:
+        json.dump(other, f)
+    rc, out = check_config(path)
+    check(rc == 2 and "of another config" in out and "--ignore-config-hash" in out,
+          "another config: refused: %d %s" % (rc, out))
+    rc, out = check_config(path, "--ignore-config-hash")
+    check(rc == 0 and "of another config" in out, "--ignore-config-hash: valid: %d %s" % (rc, out))
+    check(listing(data) == before, "the checks changed nothing in the data directory")
 
 
 def main():
