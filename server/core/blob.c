@@ -25,6 +25,7 @@ typedef struct {
     overlap ov[MAX_OVERLAPS];
     int nov;
     uint32_t owner, id; /* claimed previous id, final id */
+    bool listed;        /* a blob: min_particles or more, and among the BLOB_MAX_LISTED largest */
 } comp;
 
 /* run: the cells x0..x1 of one row of the closed occupancy, all of one component.
@@ -433,7 +434,7 @@ static void claim_owners(blob_tracker *t)
     for (uint32_t i = 0; i < t->nc; i++) {
         comp *c = &t->c[i];
         c->owner = 0, c->id = 0;
-        if (c->count < t->o.min_particles)
+        if (!c->listed)
             continue;
         uint32_t best = 0, best_shared = 0, best_n = 0;
         for (int k = 0; k < c->nov; k++) {
@@ -462,6 +463,40 @@ static int by_key_then_count(const void *a, const void *b)
     return (x->idx > y->idx) - (x->idx < y->idx);
 }
 
+static int by_count_then_index(const void *a, const void *b)
+{
+    const rank *x = a, *y = b;
+    if (x->count != y->count)
+        return (x->count < y->count) - (x->count > y->count); /* more particles first */
+    return (x->idx > y->idx) - (x->idx < y->idx);
+}
+
+/* choose_listed marks the components listed as blobs: those of min_particles or more,
+ * and of those only the BLOB_MAX_LISTED largest (ties to the lower index): every reply
+ * and BLOBS message carries every listed blob, and a lattice walled into cells of 20
+ * particles each made 6,029 blobs at 1024 x 1024, a 1.47 MB `blobs` reply and 12.7 MB/s
+ * of BLOBS multicast. The rest count as strays. */
+static ph_err choose_listed(blob_tracker *t)
+{
+    uint32_t n = 0;
+    for (uint32_t i = 0; i < t->nc; i++)
+        n += t->c[i].listed = t->c[i].count >= t->o.min_particles;
+    if (n <= BLOB_MAX_LISTED)
+        return PH_OK;
+    rank *r = malloc(n * sizeof *r);
+    if (!r)
+        return PH_ENOMEM;
+    n = 0;
+    for (uint32_t i = 0; i < t->nc; i++)
+        if (t->c[i].listed)
+            r[n++] = (rank){0, t->c[i].count, i};
+    qsort(r, n, sizeof *r, by_count_then_index);
+    for (uint32_t k = BLOB_MAX_LISTED; k < n; k++)
+        t->c[r[k].idx].listed = false;
+    free(r);
+    return PH_OK;
+}
+
 /* resolve_splits: of the components claiming one id, the one with most particles keeps
  * it (ties to the lower index, which is deterministic); the rest get fresh ids later.
  * Leaves the kept ids, sorted, in t->kept for id_kept. */
@@ -472,7 +507,7 @@ static ph_err resolve_splits(blob_tracker *t)
     if (!r)
         return PH_ENOMEM;
     for (uint32_t i = 0; i < t->nc; i++)
-        if (t->c[i].count >= t->o.min_particles && t->c[i].owner)
+        if (t->c[i].listed && t->c[i].owner)
             r[n++] = (rank){t->c[i].owner, t->c[i].count, i};
     qsort(r, n, sizeof *r, by_key_then_count);
     uint32_t nk = 0;
@@ -602,7 +637,7 @@ static ph_err build_descriptors(blob_tracker *t)
 {
     uint32_t listed = 0;
     for (uint32_t i = 0; i < t->nc; i++)
-        listed += t->c[i].count >= t->o.min_particles;
+        listed += t->c[i].listed;
     blob_desc *nd = malloc((listed ? listed : 1) * sizeof *nd);
     history *nh = malloc((listed ? listed : 1) * sizeof *nh);
     uint32_t(*order)[2] = malloc((listed ? listed : 1) * sizeof *order);
@@ -611,12 +646,12 @@ static ph_err build_descriptors(blob_tracker *t)
         return PH_ENOMEM;
     }
     for (uint32_t i = 0; i < t->nc; i++)
-        if (t->c[i].count >= t->o.min_particles && !t->c[i].id)
+        if (t->c[i].listed && !t->c[i].id)
             t->c[i].id = t->next_id++;
     uint32_t k = 0;
     t->strays = 0;
     for (uint32_t i = 0; i < t->nc; i++) {
-        if (t->c[i].count < t->o.min_particles)
+        if (!t->c[i].listed)
             t->strays += t->c[i].count;
         else
             order[k][0] = t->c[i].id, order[k][1] = i, k++;
@@ -660,6 +695,9 @@ ph_err blob_analyze(blob_tracker *t, const sim_view *v)
     ph_err e = label_components(t);
     if (!e) {
         measure_particles(t, v);
+        e = choose_listed(t);
+    }
+    if (!e) {
         claim_owners(t);
         e = resolve_splits(t);
     }

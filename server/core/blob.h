@@ -7,7 +7,8 @@
  * the vacancy domains and gaps narrower than 2 * radius + 1 cells inside a blob, and
  * keeps apart collectives separated by a wider gap (5 cells or more by default). A
  * component with fewer than `min_particles` particles (default 20) is stray: its
- * particles are counted, not listed.
+ * particles are counted, not listed; so are those of the components beyond the
+ * BLOB_MAX_LISTED largest, which bounds every reply and message that lists the blobs.
  *
  * Identity. Each analysis is matched with the previous one by where the particles of a
  * new blob stood in the previous blob map. A new blob takes the id of the previous blob
@@ -32,6 +33,8 @@
 #include <stdint.h>
 
 #define BLOB_MAX_ABSORBED 8
+/* Blobs listed at most, the largest (ties: the first found); smaller ones count as strays. */
+#define BLOB_MAX_LISTED 256
 
 typedef struct {
     uint32_t id;

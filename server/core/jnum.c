@@ -2,11 +2,11 @@
  * in decimal, digit by digit, since reading it as a double is the rounding in question. */
 #include "jnum.h"
 
+#include <limits.h>
 #include <stdbool.h>
 #include <string.h>
 
 static const char two53[] = "9007199254740992"; /* 16 digits */
-#define EXP_CAP 100000 /* exponents beyond this are beyond (or below) anything either way */
 
 static bool digit(char c)
 {
@@ -32,6 +32,9 @@ static bool beyond(const char *t, size_t n)
     size_t nd = 0, i = t[0] == '-';
     long m = 0, exp = 0;
     bool frac = false, more = false;
+    /* |m| <= n: an exponent past n + 16 decides by its sign alone, and is held there (a
+     * fixed cap let "0.<a million zeros>9007199254740993e1000016" through as small) */
+    long cap = n < (size_t)(LONG_MAX / 20) ? (long)n + 17 : LONG_MAX / 20;
     for (; i < n && (digit(t[i]) || t[i] == '.'); i++) {
         if (t[i] == '.') {
             frac = true;
@@ -51,7 +54,7 @@ static bool beyond(const char *t, size_t n)
         bool neg = ++i < n && t[i] == '-';
         i += i < n && (t[i] == '-' || t[i] == '+');
         for (; i < n && digit(t[i]); i++)
-            if (exp < EXP_CAP)
+            if (exp < cap)
                 exp = exp * 10 + (t[i] - '0');
         exp = neg ? -exp : exp;
     }

@@ -846,11 +846,13 @@ static ph_err h_step(call *c)
         return proto_fail(c->e, PH_ESTATE, "",
                           "step needs the daemon paused or in lockstep; "
                           "send pause or lockstep first");
-    if (world_barrier_count(c->d->world))
+    if (world_barrier_count(c->d->world)) {
+        world_barrier_wanted(c->d->world); /* its silent members hold this client up */
         return proto_fail(c->e, PH_ESTATE, "",
                           "the barrier has %u members, who step the world together: join it "
                           "(barrier_join) and send barrier_step",
                           world_barrier_count(c->d->world));
+    }
     char why[160];
     const char *full = world_step_room(c->d->world, c->client, why, sizeof why);
     if (full)

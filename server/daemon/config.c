@@ -717,6 +717,12 @@ static ph_err read_actions(ctx *c, const cJSON *j, const char *name, bool timed,
                 e = bad(c, PH_ERANGE, a->where, "needs \"step\": a whole number >= 0");
             else
                 a->step = (uint64_t)st->valuedouble;
+            /* a reset takes the step to 0 and the schedule to its start, where this
+             * action is due again: the daemon would reset without end (at 100 % CPU, a
+             * log line each time) and serve nothing */
+            if (!e && a->step == 0 && !strcmp(cmd->valuestring, "reset"))
+                e = bad(c, PH_EINVAL, a->where, "a reset at step 0 would be due again at "
+                        "once, and run without end: schedule it at step 1 or later");
         }
         if (e) {
             *count = (uint32_t)i;

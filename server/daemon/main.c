@@ -35,6 +35,11 @@
 #endif
 
 #define STIMULI_GAP_S 0.1 /* STIMULI is published at most 10 times a second for changes */
+/* ... and at most this many bytes a second, changes and repeats together: each is the
+ * whole list, and 1,024 polygons of 64 vertices under long owners' names made 1.3 MB a
+ * message, so 50 moves a second (3 KB/s of requests) became 13 MB/s of multicast, and
+ * the repeats alone 1.3 MB/s for as long as they stayed. */
+#define STIMULI_BYTES_PER_S (512.0 * 1024)
 
 static volatile sig_atomic_t stop_requested;
 
@@ -300,6 +305,7 @@ typedef struct {
     uint64_t every_last; /* frame_every: the step of its last frame, UINT64_MAX = none */
     const void *every_sim; /* ... and of which model: a reset starts again at step 0 */
     double last_stimuli;             /* when STIMULI was last published */
+    double stimuli_gap; /* the least time to the next: its size over STIMULI_BYTES_PER_S */
     double rate, frame_hz, blobs_hz; /* the rates the deadlines were set for */
     uint64_t stim_version;
     double rate_t0; /* steps/s measurement */
@@ -452,12 +458,13 @@ static void publish_due(physd *d, schedule *sc, double t)
      * whole list (up to max_stimuli polygons), and a 26-byte `move` a millisecond must
      * not become megabytes of multicast a second. */
     uint64_t v = stim_version(sim_stimuli(world_sim(d->world)));
-    if ((v != sc->stim_version && t >= sc->last_stimuli + STIMULI_GAP_S) ||
+    if ((v != sc->stim_version && t >= sc->last_stimuli + sc->stimuli_gap) ||
         t >= sc->next_stimuli) {
-        tele_stimuli(d->tele, d);
+        double gap = (double)tele_stimuli(d->tele, d) / STIMULI_BYTES_PER_S;
         sc->stim_version = v;
         sc->last_stimuli = t;
-        sc->next_stimuli = t + d->cfg->stimuli_period;
+        sc->stimuli_gap = gap > STIMULI_GAP_S ? gap : STIMULI_GAP_S;
+        sc->next_stimuli = t + (gap > d->cfg->stimuli_period ? gap : d->cfg->stimuli_period);
     }
     if (d->status_dirty || t >= sc->next_status) {
         tele_status(d->tele, d, sc->steps_per_s);
@@ -543,6 +550,7 @@ static void run(physd *d, srv_t *srv)
                    .next_every = t,
                    .every_last = UINT64_MAX,
                    .last_stimuli = t - 1.0,
+                   .stimuli_gap = STIMULI_GAP_S,
                    .rate = world_rate(d->world),
                    .frame_hz = d->cfg->live.frame_hz,
                    .blobs_hz = d->cfg->live.blobs_hz,
@@ -578,8 +586,12 @@ static void run(physd *d, srv_t *srv)
                 do_step(d, &sc, t);
         } else {
             sc.debt = 0; /* the model has every step it wants: its rate, or its requests' */
-            if (world_mode(d->world) != CFG_RUNNING)
-                world_run_schedule(d->world, scheduled, d); /* paused at a scheduled step */
+            /* Paused at a scheduled step: its actions run here, between steps, and a mark
+             * says so (a replay runs them at the next record whose schedule index or
+             * step is not the world's: a scheduled reset takes the index back). */
+            if (world_mode(d->world) != CFG_RUNNING &&
+                world_run_schedule(d->world, scheduled, d) && d->persist)
+                persist_mark(d->persist, d->world);
         }
         persist_tick(d, t);
         world_blobs_collect(d->world, false);
@@ -849,7 +861,8 @@ static int replay(physd *d, const options *o)
     double rate = o->has_rate ? o->rate : d->cfg->rate, next = now_s();
     schedule sc = {.next_frame = next, .next_status = next, .next_stimuli = next,
                    .next_blobs = next, .next_every = next, .every_last = UINT64_MAX,
-                   .last_stimuli = next - 1.0, .stim_version = UINT64_MAX, .rate_t0 = next};
+                   .last_stimuli = next - 1.0, .stimuli_gap = STIMULI_GAP_S,
+                   .stim_version = UINT64_MAX, .rate_t0 = next};
     bool more = true;
     while (!rc && more && !stop_requested) {
         const sim_t *sim = world_sim(d->world);

@@ -1252,17 +1252,21 @@ static ph_err check_chain(const char *dir, const cfg_t *cfg, bool ignore_hash, c
         snprintf(say, cap, "empty: a fresh start%s", busy);
         return PH_OK;
     }
+    if (!g) /* recover_begin: "holds journals but no usable snapshot" */
+        return ph_fail(msg, PH_EFORMAT, "the data directory \"%s\" holds journals (up to "
+                       "generation %" PRIu64 ") but no snapshot: a start would refuse it",
+                       dir, last);
     char path[CFG_PATH_MAX + 32];
     snap_header h;
     struct stat st;
     snprintf(path, sizeof path, "%s/snap-%010" PRIu64 ".snap", dir, g);
-    bool valid = g && header_of(path, &h, &st) > 0;
+    bool valid = header_of(path, &h, &st) > 0;
     if (valid && h.config_hash != cfg->hash && !ignore_hash)
         return ph_fail(msg, PH_ESTATE, "the data directory \"%s\": its newest snapshot (generation "
                        "%" PRIu64 ") is of another config: a start would refuse it "
                        "(--ignore-config-hash)", dir, g);
     snprintf(say, cap, "generations up to %" PRIu64 "; the newest snapshot %s%s", last,
-             !g ? "missing" : !valid ? "unreadable by its header"
+             !valid ? "unreadable by its header"
              : h.config_hash == cfg->hash ? "of this config" : "of another config", busy);
     return PH_OK;
 }
@@ -1284,6 +1288,18 @@ ph_err persist_check(const cfg_t *cfg, bool ignore_config_hash, char *say, size_
     if (access(dir, R_OK | W_OK | X_OK) != 0)
         return ph_fail(msg, PH_EDENIED, "the data directory \"%s\" is not readable and writable "
                        "by this user (uid %u): %s", dir, (unsigned)geteuid(), strerror(errno));
+    /* what persist_open does next, without making anything: its lock (lock_dir) must be
+     * a regular file of its own if it is there, and its saved/ pass check_dir */
+    int why;
+    int fd = open_lock(dir, false, &why, msg);
+    if (fd >= 0)
+        close(fd);
+    else if (why != ENOENT)
+        return PH_EIO;
+    char saved[CFG_PATH_MAX + 16];
+    snprintf(saved, sizeof saved, "%s/saved", dir);
+    if (lstat(saved, &st) == 0 && (e = check_dir(saved, msg)))
+        return e;
     return check_chain(dir, cfg, ignore_config_hash, say, cap, msg);
 }
 

@@ -339,8 +339,14 @@ static void apply(recover_cursor *c, physd *d, const event *ev)
     char who[STIM_OWNER_MAX];
     snprintf(who, sizeof who, "%.*s", (int)(r->client_len < sizeof who ? r->client_len : 0),
              r->client);
-    /* Live, the due scheduled actions may have run at this step before the record. */
-    if (world_schedule_next(w) < r->schedule_next)
+    /* Live, the due scheduled actions may have run at this step before the record: a
+     * command's index is past the world's then; a record that changes nothing (a mark,
+     * the daemon's own after a paused world's actions ran) finds the world at another
+     * index or step (a scheduled reset takes the index back, and the step to 0). */
+    if (world_schedule_next(w) < r->schedule_next ||
+        (r->kind != JOURNAL_COMMAND && world_schedule_due(w) &&
+         (world_schedule_next(w) != r->schedule_next ||
+          sim_step_count(world_sim(w)) != r->step)))
         world_run_schedule(w, scheduled, d);
     switch (r->kind) {
     case JOURNAL_COMMAND:

@@ -258,7 +258,7 @@ static void fill_stimulus(physarum_stimulus_t *o, const stim_t *s, char **text, 
     o->owner = copy_text(text, s->owner);
 }
 
-void tele_stimuli(tele_t *t, physd *d)
+size_t tele_stimuli(tele_t *t, physd *d)
 {
     const stim_store *ss = sim_stimuli(world_sim(d->world));
     uint32_t n = stim_count(ss);
@@ -273,7 +273,7 @@ void tele_stimuli(tele_t *t, physd *d)
     if (!items || !text || !nums) {
         free(items), free(text), free(nums);
         t->stats.errors++;
-        return;
+        return 0;
     }
     for (uint32_t i = 0; i < n; i++)
         fill_stimulus(&items[i], stim_at(ss, i), &tc, &nc);
@@ -281,10 +281,12 @@ void tele_stimuli(tele_t *t, physd *d)
                             items};
     char ch[64];
     tele_channel(t, "STIMULI", ch, sizeof ch);
+    int size = physarum_stimuli_t_encoded_size(&m);
     count(t, physarum_stimuli_t_publish(t->lcm, ch, &m));
     free(items);
     free(text);
     free(nums);
+    return size > 0 ? (size_t)size : 0;
 }
 
 void tele_status(tele_t *t, physd *d, double steps_per_s)

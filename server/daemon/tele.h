@@ -20,7 +20,8 @@ void tele_destroy(tele_t *t);
 
 void tele_blobs(tele_t *t, physd *d);
 void tele_frame(tele_t *t, physd *d);
-void tele_stimuli(tele_t *t, physd *d);
+/* tele_stimuli publishes the whole stimulus list; its size in bytes (0: none sent). */
+size_t tele_stimuli(tele_t *t, physd *d);
 void tele_status(tele_t *t, physd *d, double steps_per_s);
 void tele_event(tele_t *t, uint64_t step, const char *client, const char *command, const char *args,
                 const char *result, const char *message);

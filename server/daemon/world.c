@@ -37,6 +37,8 @@ typedef struct {
     member *m;
     uint32_t n, cap;
     bool started; /* the quorum was reached; false again when the last member goes */
+    bool wanted;      /* a non-member was refused since the last expiry (world_barrier_wanted) */
+    double wanted_at; /* when the expiry last saw one; 0 = never */
     bool round;   /* the step being run is a barrier round's (world_step to world_stepped) */
 } barrier;
 
@@ -269,19 +271,28 @@ void world_set_rate(world_t *w, double steps_per_s)
     w->m.rate = steps_per_s;
 }
 
-void world_run_schedule(world_t *w, world_action_fn run, void *ctx)
+bool world_run_schedule(world_t *w, world_action_fn run, void *ctx)
 {
     const cfg_t *cfg = w->cfg;
     uint64_t step = sim_step_count(w->m.sim);
+    bool ran = false;
     if (!run) /* a world with no commands layer (tests): no schedule to run */
-        return;
+        return false;
     /* An action may reset the world, which starts the schedule again: re-read it each
      * time round. */
     while (w->m.schedule_next < cfg->nschedule && cfg->schedule[w->m.schedule_next].step <= step) {
         const cfg_action *a = &cfg->schedule[w->m.schedule_next++];
         run(ctx, w, a);
         step = sim_step_count(w->m.sim);
+        ran = true;
     }
+    return ran;
+}
+
+bool world_schedule_due(const world_t *w)
+{
+    uint32_t i = w->m.schedule_next;
+    return i < w->cfg->nschedule && w->cfg->schedule[i].step <= sim_step_count(w->m.sim);
 }
 
 static bool barrier_due(const world_t *w);
@@ -597,6 +608,7 @@ ph_err world_barrier_join(world_t *w, const char *name, uint32_t quorum, char *w
     uint32_t i = find(b, name, &found);
     if (!found) {
         if (b->n >= w->cfg->max_barrier_members) {
+            b->wanted = true; /* members that never ask must not keep it full */
             snprintf(why, cap, "the barrier has %u members (commands.max_barrier_members)", b->n);
             return PH_ELIMIT;
         }
@@ -648,6 +660,12 @@ void world_barrier_seen(world_t *w, const char *name, int conn)
     uint32_t i = find(&w->b, name, &found);
     if (found)
         w->b.m[i].conn = conn;
+}
+
+void world_barrier_wanted(world_t *w)
+{
+    if (w->b.n)
+        w->b.wanted = true;
 }
 
 uint32_t world_barrier_count(const world_t *w)
@@ -774,9 +792,17 @@ void world_barrier_expire(world_t *w, double now)
     uint32_t in = 0;
     for (uint32_t i = 0; i < b->n; i++)
         in += b->m[i].token != NULL;
-    /* Only a started barrier with someone waiting is held up; then the time counts from
-     * when each silent member was first seen holding it. */
-    bool held = b->started && in > 0 && in < b->n && w->m.mode != CFG_RUNNING;
+    /* The barrier is held up while someone wants it to step: a member waiting (for the
+     * quorum too: a member that joined with a quorum no one else gave, and never asks,
+     * would hold the others for ever), or a client refused a step or a join for its
+     * members (members that never ask would otherwise keep it to themselves, full, for
+     * ever): a member silent for barrier_timeout_s since then is dropped, so a refusal
+     * holds it up for twice that (one refusal, then the timeout, then some slack). The
+     * time counts from when each silent member was first seen holding it. */
+    if (b->wanted)
+        b->wanted = false, b->wanted_at = now;
+    bool outsider = b->wanted_at > 0 && now - b->wanted_at <= 2 * w->cfg->barrier_timeout_s;
+    bool held = (in > 0 || outsider) && in < b->n && w->m.mode != CFG_RUNNING;
     for (uint32_t i = 0; i < b->n;) {
         member *m = &b->m[i];
         if (!held || m->token) {
@@ -788,10 +814,16 @@ void world_barrier_expire(world_t *w, double now)
         } else if (now - m->held_since >= w->cfg->barrier_timeout_s) {
             char name[STIM_OWNER_MAX], why[160];
             snprintf(name, sizeof name, "%s", m->name);
-            snprintf(why, sizeof why,
-                     "silent for %.1f s while %u member%s waited "
-                     "(commands.barrier_timeout_s)",
-                     now - m->held_since, in, in == 1 ? "" : "s");
+            if (in)
+                snprintf(why, sizeof why,
+                         "silent for %.1f s while %u member%s waited "
+                         "(commands.barrier_timeout_s)",
+                         now - m->held_since, in, in == 1 ? "" : "s");
+            else
+                snprintf(why, sizeof why,
+                         "silent for %.1f s while a client not a member was refused "
+                         "(commands.barrier_timeout_s)",
+                         now - m->held_since);
             remove_at(w, i, NULL, false);
             dropped(w, name, why);
         } else {

@@ -87,8 +87,12 @@ void world_set_rate(world_t *w, double steps_per_s);
 /* A scheduled action of the config, run when its step comes (world_run_schedule). */
 typedef void (*world_action_fn)(void *ctx, world_t *w, const cfg_action *a);
 
-/* world_run_schedule runs every scheduled action whose step has come, in order. */
-void world_run_schedule(world_t *w, world_action_fn run, void *ctx);
+/* world_run_schedule runs every scheduled action whose step has come, in order; whether
+ * it ran any. */
+bool world_run_schedule(world_t *w, world_action_fn run, void *ctx);
+
+/* world_schedule_due: whether a scheduled action's step has come and it has not run. */
+bool world_schedule_due(const world_t *w);
 
 /* world_step runs the due scheduled actions, then one step of the model. When the step
  * is a barrier round's (world_wants_step said so), the members' requests that begin with
@@ -168,6 +172,10 @@ bool world_barrier_leave(world_t *w, const char *name, const char *why);
 void world_barrier_seen(world_t *w, const char *name, int conn);
 
 uint32_t world_barrier_count(const world_t *w);
+
+/* world_barrier_wanted: a client not a member was refused a step for the members: its
+ * silent members now hold the world up (world_barrier_expire). */
+void world_barrier_wanted(world_t *w);
 
 /* world_barrier_at: member i in name order (NULL past the last); *asked is whether it
  * has a request in. */

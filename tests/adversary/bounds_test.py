@@ -10,6 +10,7 @@ private network namespace (netns_run.sh). For every attack:
 Usage: bounds_test.py BUILD_DIR [--full] [TestName ...]
 """
 import json
+import math
 import os
 import re
 import socket
@@ -381,6 +382,49 @@ class Stimuli(Attack):
         finally:
             tap.stop()
         self.judge("STIMULI for moves (%d in 2 s)" % n)
+
+    def test_big_lists_keep_a_byte_budget(self):
+        """1,024 polygons of 64 vertices, owned by names of 250 bytes, made each STIMULI
+        1.3 MB: repeated every second, 1.3 MB/s for as long as they stayed, and with 50
+        moves a second (3 KB/s of requests) 13 MB/s. Changes and repeats together now
+        keep to 512 KiB/s."""
+        # a 1.3 MB message is 21 fragments at once: the kernel's default receive buffer
+        # (212 KB) loses it (NOTES.md)
+        tap = Tap(prefix="T_", seconds=40, url=harness.LCM_URL + "&recv_buf_size=4194304")
+        ctx = zmq.Context()
+        owners = [Client(self.d.endpoint, "o%d" % k + "x" * 248, ctx) for k in range(4)]
+        try:
+            ring = [[100 + 3 * math.cos(2 * math.pi * i / 64),
+                     100 + 3 * math.sin(2 * math.pi * i / 64)] for i in range(64)]
+            ids = []
+            for k in range(1024):
+                r = owners[k % 4].call(cmd="irradiate", shape="polygon", weight=0.01, points=ring)
+                self.assertTrue(r["ok"], r)
+                ids.append(r["stimulus"])
+            time.sleep(1.0)
+            for phase in ("idle", "moves"):
+                mark, t0, n = tap.mark(), time.time(), 0
+                while time.time() < t0 + 4.0:
+                    if phase == "moves":
+                        owners[n % 4].call(cmd="move", stimulus=ids[n % 1024], x=100 + n % 5,
+                                           y=100)
+                        n += 1
+                    time.sleep(0.02)
+                elapsed = time.time() - t0
+                sent = tap.messages("STIMULI", since=mark)
+                self.assertTrue(sent, "no STIMULI in 4 s (%s)" % phase)
+                size = max(m["bytes"] for m in sent)
+                total = sum(m["bytes"] for m in sent)
+                self.assertGreater(size, 1_000_000, "the list's size")
+                print(f"\n  STIMULI {phase}: {len(sent)} of {size} bytes in {elapsed:.1f} s, "
+                      f"{total / elapsed / 1024:.0f} KiB/s, {n} moves", file=sys.stderr)
+                self.assertLessEqual(total, 512 * 1024 * elapsed + size,
+                                     "STIMULI bytes, %s" % phase)
+        finally:
+            for c in owners:
+                c.close()
+            tap.stop()
+        self.judge("STIMULI of 1,024 big polygons")
 
 
 class UnreadReplies(Attack):

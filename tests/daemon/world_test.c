@@ -327,6 +327,22 @@ static void test_seed_bound(void)
     physd_destroy(d);
 }
 
+/* A scheduled reset at step 0 is due again once it has run (the step 0 again, the
+ * schedule at its start): the daemon reset without end at start-up, serving nothing. */
+static void test_schedule_reset_at_step_0(void)
+{
+    static const char at0[] = "{\"schedule\": [{\"step\": 0, \"cmd\": \"reset\"}]}";
+    static const char at1[] = "{\"schedule\": [{\"step\": 1, \"cmd\": \"reset\"}]}";
+    ph_msg m;
+    cfg_t *c = cfg_parse(at0, strlen(at0), "world_test", ".", &m);
+    CHECKF(!c && strstr(m.text, "schedule[0]") && strstr(m.text, "step 1 or later"), "%s",
+           c ? "accepted" : m.text);
+    cfg_destroy(c);
+    c = cfg_parse(at1, strlen(at1), "world_test", ".", &m);
+    CHECKF(c != NULL, "%s", m.text);
+    cfg_destroy(c);
+}
+
 
 /* ---- the lockstep barrier (world.h) -------------------------------------------------- */
 
@@ -509,6 +525,7 @@ int main(int argc, char **argv)
         {"failed_reset_changes_nothing", test_failed_reset_changes_nothing},
         {"config_and_command_agree", test_config_and_command_agree},
         {"seed_bound", test_seed_bound},
+        {"schedule_reset_at_step_0", test_schedule_reset_at_step_0},
         {"barrier_credits", test_barrier_credits},
         {"barrier_quorum_and_late_joiner", test_barrier_quorum_and_late_joiner},
         {"barrier_drops", test_barrier_drops},

@@ -237,6 +237,53 @@ class Drops(unittest.TestCase):
             tap.stop()
             d.stop()
 
+    def test_silent_members_cannot_hold_it_before_the_quorum_nor_full(self):
+        """A member that joined with a quorum no one else gave, and never asks, held the
+        others before the first round for ever (the timeout counted only once the barrier
+        had started); members that never ask, as many as max_barrier_members, kept every
+        other client from stepping (step: bad_state; join: limit_exceeded) for ever. Both
+        are held up now, and their silent members dropped after barrier_timeout_s."""
+        d = Daemon(WORLD, prefix="B_")
+        hostile = Client(d.endpoint, "hostile")
+        a, b = Client(d.endpoint, "alpha"), Client(d.endpoint, "beta")
+        try:
+            self.assertEqual(ok(hostile.call(cmd="barrier_join", quorum=4))["quorum"], 4)
+            for x in (a, b):
+                ok(x.call(cmd="barrier_join", quorum=2))
+            t0 = time.time()
+            for x in (a, b):
+                x.send_raw(harness.msgpack.packb({"cmd": "barrier_step", "n": 2}))
+            r = ok(a.recv(timeout=5))
+            waited = time.time() - t0
+            self.assertEqual((r["members"], r["step"]), (["alpha", "beta"], 2))
+            self.assertGreaterEqual(waited, 1.0)  # commands.barrier_timeout_s
+            self.assertLess(waited, 3.0)
+            ok(b.recv(timeout=5))
+            for x in (a, b):
+                ok(x.call(cmd="barrier_leave"))
+            silent = [Client(d.endpoint, f"m{i}") for i in range(4)]  # max_barrier_members
+            for x in silent:
+                ok(x.call(cmd="barrier_join"))
+            s0 = d.call(cmd="status")["step"]
+            r = a.call(cmd="step", n=1)
+            self.assertEqual((r["ok"], r["error"]), (False, "bad_state"))
+            r = a.call(cmd="barrier_join")
+            self.assertEqual((r["ok"], r["error"]), (False, "limit_exceeded"))
+            t0 = time.time()
+            while time.time() - t0 < 5 and not a.call(cmd="step", n=1)["ok"]:
+                time.sleep(0.1)
+            waited = time.time() - t0
+            self.assertEqual(d.call(cmd="status")["step"], s0 + 1)
+            self.assertEqual(d.call(cmd="status")["barrier_members"], 0)
+            self.assertLess(waited, 3.0)
+            for x in silent:
+                x.close()
+            print(f"silent members dropped after {waited:.2f} s of refusals")
+        finally:
+            for x in (hostile, a, b):
+                x.close()
+            d.stop()
+
 
 class RoundTrip(unittest.TestCase):
     def test_round_trip(self):

@@ -159,8 +159,8 @@ class Daemon:
 class Tap:
     """Records the daemon's telemetry through lcm_tap, in the background."""
 
-    def __init__(self, prefix="T_", seconds=30):
-        self.proc = subprocess.Popen([LCM_TAP, LCM_URL, prefix, str(seconds)],
+    def __init__(self, prefix="T_", seconds=30, url=None):
+        self.proc = subprocess.Popen([LCM_TAP, url or LCM_URL, prefix, str(seconds)],
                                      stdout=subprocess.PIPE, text=True)
         self.prefix = prefix
         self.lines = []
@@ -172,6 +172,8 @@ class Tap:
 
     def _read(self):
         for line in self.proc.stdout:
+            if not line.endswith("\n"):
+                break  # cut short by stop(): the tap was killed while printing it
             with self.lock:
                 self.lines.append(json.loads(line))
 

@@ -68,8 +68,9 @@ static void on_blobs(const lcm_recv_buf_t *rb, const char *ch, const physarum_bl
 static void on_stimuli(const lcm_recv_buf_t *rb, const char *ch, const physarum_stimuli_t *m,
                        void *u)
 {
-    (void)rb, (void)u;
-    printf("{\"channel\":\"%s\",\"step\":%" PRId64 ",\"items\":[", ch, m->step);
+    (void)u;
+    printf("{\"channel\":\"%s\",\"step\":%" PRId64 ",\"bytes\":%u,\"items\":[", ch, m->step,
+           rb->data_size);
     for (int i = 0; i < m->count; i++) {
         const physarum_stimulus_t *s = &m->items[i];
         printf("%s{\"id\":%d,\"kind\":", i ? "," : "", s->id);

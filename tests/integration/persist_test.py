@@ -47,7 +47,7 @@ from harness import Client  # noqa: E402
 
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
-                          "disk", "journal_cap", "check_config"]
+                          "disk", "journal_cap", "check_config", "schedule"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -1144,6 +1144,68 @@ def part_check_config(tmp):
     rc, out = check_config(path, "--ignore-config-hash")
     check(rc == 0 and "of another config" in out, "--ignore-config-hash: valid: %d %s" % (rc, out))
     check(listing(data) == before, "the checks changed nothing in the data directory")
+    with open(path, "w") as f:
+        json.dump(small(data), f)
+    # what the start refuses, the check refuses: a lock that is no regular file of its
+    # own, a saved/ that check_dir refuses, journals without a snapshot (each was valid)
+    lock, saved = os.path.join(data, "lock"), os.path.join(data, "saved")
+    os.rename(lock, lock + ".away")
+    for make, says in [(os.mkfifo, "not a regular file"), (os.mkdir, "not a regular file"),
+                       (lambda p: os.symlink(lock + ".away", p), "symbolic links")]:
+        make(lock)
+        rc, out = check_config(path)
+        check(rc == 2 and says in out, "a lock like that (%s) refused: %d %s" % (says, rc, out))
+        os.rmdir(lock) if os.path.isdir(lock) and not os.path.islink(lock) else os.unlink(lock)
+    os.rename(lock + ".away", lock)
+    os.chmod(saved, 0o777)
+    rc, out = check_config(path)
+    check(rc == 2 and "saved\" is writable by every user" in out,
+          "saved/ mode 0777 refused: %d %s" % (rc, out))
+    os.chmod(saved, 0o700)
+    snaps = [n for n in os.listdir(data) if n.startswith("snap-")]
+    for n in snaps:
+        os.rename(os.path.join(data, n), os.path.join(base, n))
+    rc, out = check_config(path)
+    check(rc == 2 and "but no snapshot" in out, "journals alone refused: %d %s" % (rc, out))
+    for n in snaps:
+        os.rename(os.path.join(base, n), os.path.join(data, n))
+    rc, out = check_config(path)
+    check(rc == 0, "put back: valid again: %d %s" % (rc, out))
+
+
+def part_schedule(tmp):
+    """A lockstep world at a scheduled reset's step runs it between steps (the loop's
+    paused schedule): a restart replays it there. Before, the replay ran it only at a
+    record whose schedule index was past the world's, and the reset takes the index back:
+    the mark after it said step 0 where the replay was at step 3, and the start was
+    refused as another run."""
+    data = os.path.join(tmp, "sched")
+    cfg = small(data, mode="lockstep")
+    cfg["schedule"] = [{"step": 0, "cmd": "attract", "x": 20, "y": 20},
+                       {"step": 3, "cmd": "reset"}]
+    d = Run(cfg, tmp)
+    check(d.call(cmd="step", n=3)["ok"], "step 3")
+    deadline = time.time() + 5
+    while d.call(cmd="status")["step"] != 0 and time.time() < deadline:
+        time.sleep(0.05)  # the reset runs in the loop, after the step's reply
+    check(d.call(cmd="set", name="RA", value=30)["ok"], "set after the scheduled reset")
+    check(d.call(cmd="step", n=2)["ok"], "step 2 more")
+    live = d.call(cmd="status", hash=True)
+    d.stop()
+    r = Run(cfg, tmp, expect_fail=None)
+    deadline = time.time() + 20
+    up = None
+    r.client = Client(r.endpoint, "tester")
+    while up is None and time.time() < deadline and r.proc.poll() is None:
+        try:
+            up = ask(r.client, timeout=0.5, cmd="status", hash=True)
+        except TimeoutError:
+            pass
+    check(up is not None and up["step"] == live["step"] == 2 and
+          up["state_hash"] == live["state_hash"],
+          "a scheduled reset recovered: live %s, recovered %s: %s" %
+          (live.get("state_hash"), up and up.get("state_hash"), r.text()[-600:]))
+    r.stop()
 
 
 def main():

@@ -438,6 +438,37 @@ static void test_labels_match_reference(void)
     CHECKF(checked > 300, "only %d blobs compared", checked);
 }
 
+/* Every reply and BLOBS message lists every blob: a lattice of many small clumps (walls
+ * keep them apart in a live run) made 6,029 blobs at 1024 x 1024, a 1.47 MB `blobs`
+ * reply. At most BLOB_MAX_LISTED are listed, the largest; the rest are strays, and the
+ * counts still add up to the particles. */
+static void test_listed_blobs_are_bounded(void)
+{
+    params_t p = params_default();
+    sim_t *s = world_box(300, &p, 1);
+    int clumps = 0;
+    for (int y = 2; y + 5 < 300; y += 10)
+        for (int x = 2; x + 5 < 300; x += 10, clumps++)
+            fill_rect(s, x, y, 5, clumps == 400 ? 5 : 4); /* 20 particles, one of 25 */
+    CHECKF(clumps > BLOB_MAX_LISTED, "%d clumps", clumps);
+    blob_tracker *t = blob_tracker_create(300, 300, NULL, NULL);
+    analyze(t, s);
+    CHECKF(blob_count(t) == BLOB_MAX_LISTED, "%u blobs listed", blob_count(t));
+    uint64_t listed = 0;
+    bool largest = false;
+    for (uint32_t i = 0; i < blob_count(t); i++) {
+        listed += blob_at(t, i)->count;
+        largest |= blob_at(t, i)->count == 25;
+    }
+    CHECK(largest);
+    CHECK(listed + blob_strays(t) == sim_particle_count(s));
+    CHECK(blob_strays(t) == (uint32_t)(clumps - BLOB_MAX_LISTED) * 20);
+    analyze(t, s); /* again: the same blobs keep their ids */
+    CHECK(blob_count(t) == BLOB_MAX_LISTED);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
 static const tcase cases[] = {
     {"disc_with_holes_is_one", test_disc_with_holes_is_one},
     {"two_discs_are_two", test_two_discs_are_two},
@@ -448,6 +479,7 @@ static const tcase cases[] = {
     {"bad_options", test_bad_options},
     {"failure_changes_nothing", test_failure_changes_nothing},
     {"labels_match_reference", test_labels_match_reference},
+    {"listed_blobs_are_bounded", test_listed_blobs_are_bounded},
     {NULL, NULL},
 };
 

@@ -7,6 +7,7 @@
 
 #include <stdbool.h>
 #include <stdlib.h>
+#include <string.h>
 
 static size_t at(const char *text)
 {
@@ -43,6 +44,32 @@ static void test_named(void)
     size_t len = 0;
     jnum_beyond("[12345678901234567890, 1]", 25, &len);
     CHECK(len == 20);
+}
+
+/* test_long_literals: a literal far longer than its exponent's digits, its point moved
+ * back by a million places, or forward: judged by its value (a config may be 4 MiB). */
+static void test_long_literals(void)
+{
+    size_t z = 1000000, cap = z + 64;
+    char *t = malloc(cap);
+    CHECK(t != NULL);
+    if (!t)
+        return;
+    /* 0.<z zeros>9007199254740993e(z + 16) is 2^53 + 1 */
+    int n = snprintf(t, cap, "[0.");
+    memset(t + n, '0', z);
+    n += (int)z;
+    n += snprintf(t + n, cap - (size_t)n, "9007199254740993e%zu]", z + 16);
+    CHECKF(jnum_beyond(t, (size_t)n, NULL) == 1, "2^53 + 1 with its point a million places "
+           "on: %zu", jnum_beyond(t, (size_t)n, NULL));
+    /* 9007199254740992<z zeros>e-z is 2^53 */
+    n = snprintf(t, cap, "[9007199254740992");
+    memset(t + n, '0', z);
+    n += (int)z;
+    n += snprintf(t + n, cap - (size_t)n, "e-%zu]", z);
+    CHECKF(jnum_beyond(t, (size_t)n, NULL) == JNUM_NONE, "2^53 with a million zeros and "
+           "e-%zu: %zu", z, jnum_beyond(t, (size_t)n, NULL));
+    free(t);
 }
 
 /* random_literal writes a literal of about 2^53: 15 to 17 digits, maybe a one-digit
@@ -87,6 +114,7 @@ int main(int argc, char **argv)
 {
     static const tcase cases[] = {
         {"named", test_named},
+        {"long_literals", test_long_literals},
         {"random_against_long_double", test_random_against_long_double},
         {NULL, NULL},
     };
