@@ -1672,6 +1672,8 @@ static ph_err run(physd *d, cmd_origin origin, const char *client, const msgpack
     *steps = c.steps;
     if (pending) {
         pending->barrier = c.barrier;
+        pending->membership =
+            !err && *cmd && ((*cmd)->fn == h_barrier_join || (*cmd)->fn == h_barrier_step);
         pending->batch = c.batch, pending->batch_len = c.batch_len;
     } else {
         free(c.batch); /* in process: a barrier_step is refused before it packs any */

@@ -22,6 +22,9 @@ typedef struct {
      * (packed, owned; NULL for none) apply when its first step starts
      * (cmd_barrier_start), and their replies go into its own, as "results". */
     bool barrier;
+    /* barrier_join or barrier_step accepted: the member is now on this connection (with
+     * CURVE a key has several; its other requests must not move it, world.h) */
+    bool membership;
     char *batch;
     size_t batch_len;
     msgpack_sbuffer results;

@@ -35,6 +35,8 @@ typedef struct {
     uint64_t read_at_check;        /* read_wire at the last check: did it progress? */
     double active;                 /* when it was accepted or last sent a request */
     uint64_t owner;                /* hash of its client's name (the key's, with CURVE) */
+    uint64_t route;                /* hash of its routing id, once a request came */
+    bool routed;
 } conn;
 
 typedef struct {
@@ -54,6 +56,7 @@ struct conn_table {
     uint64_t out_now;         /* reply bytes queued in all: the last check plus sends since */
     uint64_t shut_unreported; /* shut connections whose failed handshake is not yet read */
     uint64_t logged_total, logged_addr; /* refusals of each kind, for the log's pacing */
+    uint64_t taken_over; /* connections closed for a newer one under their routing id */
     /* Whether, since the last check, the daemon has read every complete message libzmq
      * then held (conn_drained, or a round of reads counted from conn_polled): only then
      * does a connection from which nothing was read hold nothing complete. */
@@ -348,6 +351,46 @@ uint64_t conn_owner_unread(const conn_table *t, uint64_t owner)
             n += c->out_held + c->out_since;
     }
     return n;
+}
+
+int conn_set_route(conn_table *t, int fd, uint64_t route)
+{
+    conn *c = find(t, fd);
+    if (!c || c->routed) /* a connection's routing id is fixed at its handshake */
+        return -1;
+    c->route = route, c->routed = true;
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        const conn *o = t->by_fd[t->open[i]];
+        if (o != c && o->routed && o->route == route && !o->shut)
+            return o->fd;
+    }
+    return -1;
+}
+
+void conn_taken_over(conn_table *t, int fd)
+{
+    conn *c = find(t, fd);
+    if (!c || c->shut)
+        return;
+    bool same = same_peer(c);
+    c->tcp = false, c->shut = true;
+    c->in_held = c->out_held = 0;
+    if (!same)
+        return;
+    hang_up(fd);
+    if (logged(++t->taken_over))
+        log_info("closed the connection from %s:%u (%" PRIu64 " so far): a newer connection "
+                 "took over its routing id (ZMQ_ROUTER_HANDOVER)", c->addr, c->port, t->taken_over);
+}
+
+int conn_owner_fd(const conn_table *t, uint64_t owner)
+{
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        const conn *c = t->by_fd[t->open[i]];
+        if (c->owner == owner && !c->shut)
+            return c->fd;
+    }
+    return -1;
 }
 
 /* measure is below: the kernel's counts of one connection. */

@@ -103,6 +103,18 @@ uint64_t conn_unread(const conn_table *t, int fd);
 void conn_set_owner(conn_table *t, int fd, uint64_t owner);
 uint64_t conn_owner_unread(const conn_table *t, uint64_t owner);
 
+/* conn_set_route records the routing id (its hash) of fd's first request, and returns
+ * another open connection that had it, or -1. libzmq's handover gives the newer the id
+ * and leaves the older open but unread: its peer, never told, would wait for ever, and
+ * the replies owed to it would go to the newer connection, with CURVE maybe another key's. */
+int conn_set_route(conn_table *t, int fd, uint64_t route);
+
+/* conn_taken_over closes fd, whose routing id a newer connection took over. */
+void conn_taken_over(conn_table *t, int fd);
+
+/* conn_owner_fd: an open connection of owner that was not shed, or -1. */
+int conn_owner_fd(const conn_table *t, uint64_t owner);
+
 /* conn_owner_unread_now: the same, measured now. Between checks every reply sent counts
  * as unread, and a client reading 64 KB replies as fast as they came (thousands a
  * second, 8 requests in flight) passed 4 MiB in one 10 ms interval while holding none. */

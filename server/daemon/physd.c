@@ -108,7 +108,10 @@ static bool on_request(void *ctx, srv_call *call, const char *client, int conn, 
     physd *d = ctx;
     cmd_pending p = {0};
     bool done = cmd_execute(d, client, data, len, out, &p);
-    world_barrier_seen(d->world, client, conn); /* a member is dropped with this connection */
+    /* A member is dropped with the connection of its latest barrier request: with CURVE a
+     * key may have others (a one-shot physarum-ctl), whose closing must not drop it. */
+    if (p.membership)
+        world_barrier_seen(d->world, client, conn);
     if (done)
         return true;
     token *t = malloc(sizeof *t);

@@ -569,6 +569,16 @@ static void handle(srv_t *s, request *q)
     char name[STIM_OWNER_MAX] = "?", why[160];
     if (e->nenv)
         client_name(&e->env[0], &q->body, s->cfg->curve, name, sizeof name);
+    /* A newer connection under this routing id: the older is closed, and what was kept
+     * for it (its queued steps, its barrier_step) forgotten, not answered to this one. */
+    int older = e->nenv ? conn_set_route(s->conns, q->fd,
+                                         hash_bytes(HASH_INIT, zmq_msg_data(&e->env[0]),
+                                                    zmq_msg_size(&e->env[0])))
+                        : -1;
+    if (older >= 0) {
+        conn_taken_over(s->conns, older);
+        s->hooks.closed(s->hooks.ctx, older);
+    }
     note_client(s, name, q->fd);
     uint64_t owner = hash_bytes(HASH_INIT, name, strlen(name));
     conn_set_owner(s->conns, q->fd, owner);
@@ -763,7 +773,10 @@ static void serve_zap(srv_t *s)
 }
 
 /* closed forgets a connection: what the commands kept of it (its queued steps), its
- * clients' fd, and their stimuli if so configured. */
+ * clients' fd, and their stimuli if so configured. With CURVE a client is a key, which
+ * may have other connections (a one-shot physarum-ctl beside a controller): it has left
+ * only with the last of them. Without, other connections under its name are ones a
+ * newer connection took over (ZMQ_ROUTER_HANDOVER), which nothing reaches. */
 static void closed(srv_t *s, int fd)
 {
     conn_closed(s->conns, fd);
@@ -772,9 +785,12 @@ static void closed(srv_t *s, int fd)
     s->last_close = now_s();
     for (uint32_t i = 0; i < s->nclients; i++)
         if (s->clients[i].fd == fd) {
-            s->clients[i].fd = -1;
-            if (s->cfg->release_on_disconnect)
-                release(s, &s->clients[i], "disconnected");
+            client_seen *c = &s->clients[i];
+            c->fd = s->cfg->curve
+                        ? conn_owner_fd(s->conns, hash_bytes(HASH_INIT, c->name, strlen(c->name)))
+                        : -1;
+            if (c->fd < 0 && s->cfg->release_on_disconnect)
+                release(s, c, "disconnected");
         }
 }
 

@@ -64,11 +64,16 @@ class Names(unittest.TestCase):
         print(f"200 reconnects under one name: slowest reply {slow * 1000:.1f} ms")
 
     def test_second_live_socket_takes_the_name(self):
+        """The older connection is closed, so that its client learns (libzmq's handover
+        left it open and unread: its requests went unanswered for ever)."""
         ctx = zmq.Context()
         a = raw_client(self.d.endpoint, b"twin", ctx)
         self.assertTrue(call(a, cmd="status")["ok"])
+        mon = a.get_monitor_socket(zmq.EVENT_DISCONNECTED)
         b = raw_client(self.d.endpoint, b"twin", ctx)
         self.assertTrue(call(b, cmd="status")["ok"])  # the newest takes over
+        self.assertTrue(mon.poll(2000), "the older connection was left open")
+        a.disable_monitor()
         a.close(), b.close()
 
     def test_distinct_identities_give_distinct_owners(self):
@@ -220,6 +225,72 @@ class CurveOwnership(unittest.TestCase):
             self.assertEqual(placed, 3)
             owners = {x["owner"] for x in d.call(cmd="list")["stimuli"]}
             self.assertEqual(owners, {"k-" + alice_pub.decode()})
+        finally:
+            d.stop()
+
+    def test_a_taken_over_routing_id_gets_no_reply_owed_to_another_key(self):
+        """With CURVE the routing id is still the client's choice: bob, under alice's,
+        took over her connection (left open, unread) and got the barrier_step reply owed
+        to her."""
+        k = harness.Keys("server", "alice", "bob", "carol")
+        cfg = dict(LOCKSTEP, curve={"secret_key_file": "server.key",
+                                    "allowed_keys_file": "clients.pub"})
+        d = Daemon(cfg, files=k.files("alice", "bob", "carol"), curve=k.curve("carol"))
+        try:
+            alice = Client(d.endpoint, "ctl-host-42", curve=k.curve("alice"))
+            self.assertTrue(alice.call(cmd="barrier_join", quorum=2)["ok"])
+            alice.send_raw(msgpack.packb({"cmd": "barrier_step", "n": 1, "id": "alice's"}))
+            time.sleep(0.2)
+            bob = Client(d.endpoint, "ctl-host-42", curve=k.curve("bob"))
+            self.assertTrue(bob.call(cmd="status")["ok"])
+            time.sleep(0.3)  # alice's connection closed, her membership with it
+            self.assertEqual(d.call(cmd="status")["barrier_members"], 0)
+            carol = Client(d.endpoint, "carol", curve=k.curve("carol"))
+            self.assertTrue(carol.call(cmd="barrier_join", quorum=1)["ok"])
+            self.assertEqual(carol.call(cmd="barrier_step", n=1)["step"], 1)
+            with self.assertRaises(TimeoutError):
+                print("bob got:", bob.recv(timeout=0.5))
+            for c in (alice, bob, carol):
+                c.close()
+        finally:
+            d.stop()
+
+    def test_a_key_stays_while_any_of_its_connections_does(self):
+        """With CURVE a client is a key, over all its connections: a one-shot
+        physarum-ctl under the controller's key, leaving, released the controller's
+        stimuli (release_on_disconnect) and dropped it from the barrier, its barrier_step
+        never answered."""
+        k = harness.Keys("server", "alice", "bob")
+        cfg = dict(LOCKSTEP, curve={"secret_key_file": "server.key",
+                                    "allowed_keys_file": "clients.pub"},
+                   commands={"release_on_disconnect": True})
+        d = Daemon(cfg, files=k.files("alice", "bob"), curve=k.curve("bob"))
+        try:
+            steer = Client(d.endpoint, "steer-host-1", curve=k.curve("alice"))
+            self.assertTrue(steer.call(cmd="attract", x=10, y=10)["ok"])
+            self.assertTrue(steer.call(cmd="barrier_join", quorum=2)["ok"])
+            steer.send_raw(msgpack.packb({"cmd": "barrier_step", "n": 1, "id": "mine"}))
+            ctl = Client(d.endpoint, "ctl-host-2", curve=k.curve("alice"))
+            self.assertTrue(ctl.call(cmd="status")["ok"])
+            ctl.close()
+            time.sleep(0.3)  # its DISCONNECTED event is served
+            st = d.call(cmd="status")
+            self.assertEqual((st["stimuli"], st["stimuli_released"], st["barrier_members"]),
+                             (1, 0, 1), st)
+            bob = Client(d.endpoint, "bob", curve=k.curve("bob"))
+            self.assertTrue(bob.call(cmd="barrier_join", quorum=2)["ok"])
+            bob.send_raw(msgpack.packb({"cmd": "barrier_step", "n": 1}))
+            r = steer.recv(timeout=3)
+            self.assertEqual((r["ok"], r["id"], r["step"]), (True, "mine", 1), r)
+            self.assertEqual(bob.recv(timeout=3)["step"], 1)
+            steer.close()  # the key's last connection: now it has left
+            deadline = time.time() + 3
+            while d.call(cmd="status")["stimuli"] and time.time() < deadline:
+                time.sleep(0.05)
+            st = d.call(cmd="status")
+            self.assertEqual((st["stimuli"], st["stimuli_released"], st["barrier_members"]),
+                             (0, 1, 1), st)
+            bob.close()
         finally:
             d.stop()
 
