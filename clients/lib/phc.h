@@ -190,6 +190,7 @@ typedef union {
 #define PHC_LATTICE_MAX 4096
 #define PHC_MAX_VERTICES 64 /* polygon vertices the daemon sends at most (SHAPE_MAX_VERTICES) */
 #define PHC_MAX_ABSORBED 8  /* ids a blob lists as absorbed at most (BLOB_MAX_ABSORBED) */
+#define PHC_MAX_BLOBS 256   /* blobs a BLOBS message lists at most (BLOB_MAX_LISTED) */
 
 /* phc_lcm_check walks data[0..len) as an encoded message of type t without allocating:
  * the fingerprint, then every field; each count must be >= 0 and the bytes left must

@@ -333,6 +333,11 @@ static ph_err blob_consistent(const void *msg, ph_msg *m)
 static ph_err blobs_consistent(const void *msg, ph_msg *m)
 {
     const physarum_blobs_t *bs = msg;
+    /* The daemon lists the PHC_MAX_BLOBS largest: 1,500 forged blobs (198 KB) cost
+     * physarum-web 200 ms to draw as annotations. */
+    if (bs->nblobs > PHC_MAX_BLOBS)
+        return ph_fail(m, PH_EFORMAT, "blobs_t: %d blobs, more than %d", bs->nblobs,
+                       PHC_MAX_BLOBS);
     /* Every particle is in one listed blob or a stray, counted at the same analysis. */
     int64_t sum = bs->strays;
     for (int i = 0; i < bs->nblobs; i++) {

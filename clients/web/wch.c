@@ -3,6 +3,8 @@
  * that build the schema and the message alike. */
 #include "wch.h"
 
+#include "utf8.h"
+
 #include <cjson/cJSON.h>
 #include <inttypes.h>
 #include <libwebsockets.h>
@@ -401,6 +403,33 @@ static cJSON *num(double v)
     return isfinite(v) ? cJSON_CreateNumber(v) : cJSON_CreateNull();
 }
 
+/* text_value is a string of telemetry as JSON text: anyone on the group may send bytes
+ * that are not UTF-8 (cJSON passes them on as they are, and a strict client such as
+ * Python's json then refuses the whole message), so each such byte, and each C1 control,
+ * becomes U+FFFD. */
+static cJSON *text_value(const char *s)
+{
+    if (!s)
+        return cJSON_CreateString("");
+    size_t n = strlen(s), k = 0;
+    char *t = malloc(3 * n + 1);
+    if (!t)
+        return NULL;
+    const unsigned char *b = (const unsigned char *)s;
+    for (size_t i = 0; i < n;) {
+        size_t len = b[i] >= 0x80 ? utf8_seq(b + i, n - i) : 1;
+        if (len) {
+            memcpy(t + k, b + i, len), k += len, i += len;
+        } else {
+            memcpy(t + k, "\xef\xbf\xbd", 3), k += 3, i++;
+        }
+    }
+    t[k] = 0;
+    cJSON *v = cJSON_CreateString(t);
+    free(t);
+    return v;
+}
+
 static cJSON *encode_table(const field *t, const void *base);
 
 static cJSON *encode_field(const field *t, const void *base)
@@ -427,10 +456,8 @@ static cJSON *encode_field(const field *t, const void *base)
     case F_F64:
         memcpy(&f64, at, sizeof f64);
         return num(f64);
-    case F_STR: {
-        const char *s = ptr_at(base, t->off);
-        return cJSON_CreateString(s ? s : "");
-    }
+    case F_STR:
+        return text_value(ptr_at(base, t->off));
     default:
         break;
     }

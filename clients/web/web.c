@@ -299,6 +299,7 @@ static int serve(web *w)
     while (!stop && lws_service(w->ctx, 0) >= 0) {
     }
     lws_sul_cancel(&tick_sul);
+    wtele_cancel(w);
     return 0;
 }
 

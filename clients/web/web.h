@@ -43,6 +43,11 @@
  * budget ignored were still read at 900 MB/s, a core. */
 #define WEB_RX_BYTES_S (256u << 10)
 #define WEB_RX_BURST (1u << 20)
+/* ... counting each frame as this many bytes more than its payload (its header and its
+ * handling), and at each tick the bytes of frames the bridge never sees (pings, pongs:
+ * lws answers them) from the socket's own count, TCP_INFO. */
+#define WEB_RX_FRAME_COST 64
+#define WEB_RX_CHECK_US 100000
 #define WEB_STATUS_CHAN WCH_N  /* the queue channel of error statuses (dropped, not fatal) */
 
 typedef struct conn conn;
@@ -122,6 +127,9 @@ void wtele_handle(web *w);
 
 /* wtele_reply takes the reply to one of the bridge's own calls (reply may be NULL). */
 void wtele_reply(web *w, uint32_t call, const phc_reply *reply, const char *why);
+
+/* wtele_cancel stops the timers of paced channels (before the lws context goes). */
+void wtele_cancel(web *w);
 
 /* wtele_tick asks for the walls when they are wanted. */
 void wtele_tick(web *w);

@@ -2,7 +2,9 @@
  * Foxglove WebSocket with its admission checks, and one bounded queue per browser. */
 #include "web.h"
 
+#include <linux/tcp.h>
 #include <malloc.h>
+#include <netinet/in.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -30,6 +32,8 @@ struct conn {
     double busy_told;  /* when it was last told the shared budget is spent */
     double rx_left;    /* bytes it may still send before it is not read (WEB_RX_BYTES_S) */
     bool rx_paused;
+    uint64_t rx_wire;  /* the socket's bytes received (TCP_INFO) at the last tick */
+    double rx_charged; /* what receive() charged of them since */
     uint64_t dropped_told;
     conn *next;
 };
@@ -357,6 +361,20 @@ static void sock_closed(struct lws *wsi)
 
 /* ---- connections --------------------------------------------------------------------- */
 
+/* wire_bytes: what the socket has received in all (TCP_INFO), or 0 when unknown. */
+static uint64_t wire_bytes(conn *c)
+{
+    struct tcp_info ti;
+    socklen_t n = sizeof ti;
+    memset(&ti, 0, sizeof ti);
+    int fd = (int)lws_get_socket_fd(c->wsi);
+    if (fd < 0 || getsockopt(fd, IPPROTO_TCP, TCP_INFO, &ti, &n) != 0 ||
+        n < offsetof(struct tcp_info, tcpi_bytes_received) + sizeof ti.tcpi_bytes_received)
+        return 0;
+    return ti.tcpi_bytes_received;
+}
+
+
 static conn *open_conn(web *w, struct lws *wsi)
 {
     wsp_conf pc = {WCH_N, w->read_only, WEB_MAX_MESSAGE, 50, 200};
@@ -365,6 +383,7 @@ static conn *open_conn(web *w, struct lws *wsi)
         return NULL;
     c->w = w, c->wsi = wsi, c->serial = ++w->next_serial, c->busy_told = -1e300;
     c->rx_left = WEB_RX_BURST;
+    c->rx_wire = wire_bytes(c); /* the handshake's bytes are not the budget's */
     c->sess = wsp_create(&pc);
     c->q = wq_create(LWS_PRE, WEB_QUEUE_ITEMS, WEB_QUEUE_BYTES);
     c->rx = malloc(WEB_MAX_MESSAGE);
@@ -431,7 +450,10 @@ static void receive(conn *c, const void *in, size_t len)
 {
     if (c->closing) /* what it sends after the decision changes nothing */
         return;
-    c->rx_left -= (double)len;
+    /* A frame costs its parsing whatever its payload: empty frames were read at 39 MB/s */
+    double cost = (double)len + WEB_RX_FRAME_COST;
+    c->rx_left -= cost;
+    c->rx_charged += cost;
     if (c->rx_left < 0 && !c->rx_paused) {
         c->rx_paused = true;
         lws_rx_flow_control(c->wsi, 0);
@@ -587,6 +609,10 @@ static void emit_log(int level, const char *line)
                 *n, level & LLL_ERR ? "error" : "other");
 }
 
+static void rx_check(lws_sorted_usec_list_t *sul);
+static web *rx_web;
+static lws_sorted_usec_list_t rx_sul;
+
 bool wsrv_start(web *w)
 {
     struct lws_context_creation_info info;
@@ -622,6 +648,8 @@ bool wsrv_start(web *w)
                 w->host, w->port);
         return false;
     }
+    rx_web = w;
+    lws_sul_schedule(w->ctx, 0, &rx_sul, rx_check, WEB_RX_CHECK_US);
     w->vh = lws_get_vhost_by_name(w->ctx, "default");
     if (w->vh && w->port == 0)
         w->port = lws_get_vhost_listen_port(w->vh);
@@ -630,8 +658,10 @@ bool wsrv_start(web *w)
 
 void wsrv_stop(web *w)
 {
-    if (w->ctx)
+    if (w->ctx) {
+        lws_sul_cancel(&rx_sul);
         lws_context_destroy(w->ctx);
+    }
     w->ctx = NULL;
     free(socks);
     socks = NULL, nsocks = 0;
@@ -641,10 +671,38 @@ void wsrv_stop(web *w)
 
 /* ---- once a second ------------------------------------------------------------------- */
 
+/* charge_wire charges what the socket took beyond what receive() was given: pings and
+ * pongs never reach it (lws answers them itself), and 125-byte pings were read at
+ * 39 MB/s, a core. Ten times a second (WEB_RX_CHECK_US), so that a flood between two
+ * ticks costs a tenth of a second and is then not read until it is paid for. */
+static void charge_wire(conn *c)
+{
+    uint64_t wire = wire_bytes(c);
+    if (wire > c->rx_wire) {
+        double unseen = (double)(wire - c->rx_wire) - c->rx_charged;
+        if (unseen > 0)
+            c->rx_left -= unseen;
+        c->rx_wire = wire;
+    }
+    c->rx_charged = 0;
+    if (c->rx_left < 0 && !c->rx_paused && !c->closing) {
+        c->rx_paused = true;
+        lws_rx_flow_control(c->wsi, 0);
+    }
+}
+
+static void rx_check(lws_sorted_usec_list_t *sul)
+{
+    for (conn *c = rx_web->conns; c; c = c->next)
+        charge_wire(c);
+    lws_sul_schedule(rx_web->ctx, 0, &rx_sul, rx_check, WEB_RX_CHECK_US);
+}
+
 /* refill_rx: each second's share of reading, and the socket read again once it has
  * some. */
 static void refill_rx(conn *c)
 {
+    charge_wire(c);
     c->rx_left += WEB_RX_BYTES_S;
     if (c->rx_left > WEB_RX_BURST)
         c->rx_left = WEB_RX_BURST;

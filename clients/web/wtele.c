@@ -33,15 +33,95 @@ static bool same_geom(const wch_geom *a, const wch_geom *b)
            a->crop_h == b->crop_h && a->ds == b->ds;
 }
 
-static void annotate(web *w, int64_t utime)
+/* ---- pacing --------------------------------------------------------------------------
+ * Anyone on the LCM group may send: 100 forged BLOBS of 256 blobs a second (3.4 MB/s)
+ * took the bridge a whole core (29 ms each to turn into annotations, 4 ms into JSON), and
+ * the daemon's own frames were lost in the socket's buffer meanwhile. So the channels made
+ * of the latest message (blobs, stimuli, status, and the annotations made of blobs and
+ * stimuli) are each built at most once a PACE_GAP_S: one that comes sooner is kept as
+ * the latest, and built when its turn comes (annotations: at most 5 a second). Frames are not paced (their latency is
+ * measured), nor events (each is one). */
+#define PACE_GAP_S (1.0 / 30)
+#define ANNOTATIONS_GAP_S 0.2
+
+typedef struct {
+    lws_sorted_usec_list_t sul; /* first: the timer's callback gets its address */
+    web *w;
+    wch_id ch;
+    double next_at; /* monotonic seconds: built no sooner */
+    bool due;       /* the latest waits for its turn */
+} pace;
+
+static pace paces[WCH_N];
+static physarum_status_t *last_status;
+static int64_t annotations_utime;
+
+static void build(web *w, wch_id ch)
 {
     static const wch_geom whole = {0, 0, 0, 0, 1, 0, 0};
     size_t len = 0;
-    if (!w->nconns)
-        return; /* nobody to draw them for */
-    char *json = wch_annotations_json(w->have_geom ? &w->geom : &whole, w->blobs, w->stimuli,
-                                      utime, &len);
-    wsrv_publish(w, WCH_ANNOTATIONS, json, len);
+    char *json = NULL;
+    switch (ch) {
+    case WCH_BLOBS:
+        json = w->blobs ? wch_blobs_json(w->blobs, &len) : NULL;
+        break;
+    case WCH_STIMULI:
+        json = w->stimuli ? wch_stimuli_json(w->stimuli, &len) : NULL;
+        break;
+    case WCH_STATUS:
+        json = last_status ? wch_status_json(last_status, &len) : NULL;
+        break;
+    case WCH_ANNOTATIONS:
+        if (!w->nconns)
+            return; /* nobody to draw them for */
+        json = wch_annotations_json(w->have_geom ? &w->geom : &whole, w->blobs, w->stimuli,
+                                    annotations_utime, &len);
+        break;
+    default:
+        return;
+    }
+    if (json)
+        wsrv_publish(w, ch, json, len);
+}
+
+static void pace_due(lws_sorted_usec_list_t *sul)
+{
+    pace *p = (pace *)sul;
+    if (!p->due)
+        return;
+    p->due = false;
+    p->next_at = web_now() + (p->ch == WCH_ANNOTATIONS ? ANNOTATIONS_GAP_S : PACE_GAP_S);
+    build(p->w, p->ch);
+}
+
+/* paced builds channel ch from the latest now, or when its turn comes. */
+static void paced(web *w, wch_id ch)
+{
+    pace *p = &paces[ch];
+    double now = web_now();
+    p->w = w, p->ch = ch;
+    if (now >= p->next_at) {
+        p->due = true;
+        pace_due(&p->sul);
+    } else if (!p->due) {
+        p->due = true;
+        lws_sul_schedule(w->ctx, 0, &p->sul, pace_due,
+                         (lws_usec_t)((p->next_at - now) * LWS_US_PER_SEC) + 1);
+    }
+}
+
+void wtele_cancel(web *w)
+{
+    (void)w;
+    for (int c = 0; c < WCH_N; c++)
+        if (paces[c].w)
+            lws_sul_cancel(&paces[c].sul), paces[c].due = false;
+}
+
+static void annotate(web *w, int64_t utime)
+{
+    annotations_utime = utime;
+    paced(w, WCH_ANNOTATIONS);
 }
 
 static void on_flux(const char *ch, const void *msg, void *u)
@@ -67,36 +147,33 @@ static void on_flux(const char *ch, const void *msg, void *u)
 static void on_blobs(const char *ch, const void *msg, void *u)
 {
     web *w = u;
-    size_t len = 0;
     w->tele_at = web_now();
     if (w->blobs)
         physarum_blobs_t_destroy(w->blobs);
     w->blobs = physarum_blobs_t_copy(msg);
-    char *json = wch_blobs_json(msg, &len);
-    wsrv_publish(w, WCH_BLOBS, json, len);
+    paced(w, WCH_BLOBS);
     annotate(w, ((const physarum_blobs_t *)msg)->utime);
 }
 
 static void on_stimuli(const char *ch, const void *msg, void *u)
 {
     web *w = u;
-    size_t len = 0;
     w->tele_at = web_now();
     if (w->stimuli)
         physarum_stimuli_t_destroy(w->stimuli);
     w->stimuli = physarum_stimuli_t_copy(msg);
-    char *json = wch_stimuli_json(msg, &len);
-    wsrv_publish(w, WCH_STIMULI, json, len);
+    paced(w, WCH_STIMULI);
     annotate(w, ((const physarum_stimuli_t *)msg)->utime);
 }
 
 static void on_status(const char *ch, const void *msg, void *u)
 {
     web *w = u;
-    size_t len = 0;
     w->tele_at = web_now();
-    char *json = wch_status_json(msg, &len);
-    wsrv_publish(w, WCH_STATUS, json, len);
+    if (last_status)
+        physarum_status_t_destroy(last_status);
+    last_status = physarum_status_t_copy(msg);
+    paced(w, WCH_STATUS);
 }
 
 static void on_event(const char *ch, const void *msg, void *u)
@@ -163,6 +240,9 @@ void wtele_stop(web *w)
     if (w->stimuli)
         physarum_stimuli_t_destroy(w->stimuli);
     w->blobs = NULL, w->stimuli = NULL;
+    if (last_status)
+        physarum_status_t_destroy(last_status);
+    last_status = NULL;
 }
 
 void wtele_handle(web *w)

@@ -5,6 +5,7 @@
  *
  * PAYLOAD (RATE messages a second, 0 = as fast as it can, COUNT times):
  *   huge-blobs        168-byte BLOBS of one blob whose count says 2^31-1 blobs
+ *   many-blobs N      a valid BLOBS of N blobs (the daemon lists 256 at most)
  *   truncated-blobs   BLOBS claiming 340 blobs (46 KB decoded), cut after 2,000 bytes
  *   nan-blobs         a BLOBS whose one blob's centroid is NaN, its counts adding up
  *   goal X Y          a plausible BLOBS: blob 1 of 1,500 particles centred at (X, Y)
@@ -12,6 +13,7 @@
  *   truncated-stimuli STIMULI claiming 1,000 items, cut after 1,000 bytes
  *   huge-frame        FLUX whose size says 2^31-1 bytes
  *   evil-status       STATUS whose mode is terminal escape sequences
+ *   not-utf8-status   STATUS whose persistence error holds bytes that are not UTF-8
  *   file PATH         the bytes of a file
  * Only for private network namespaces (tests/integration/netns_run.sh).
  */
@@ -101,13 +103,13 @@ static payload frame(void)
     return out;
 }
 
-static payload status(void)
+static payload status(char *mode, char *error)
 {
-    physarum_status_t m = {1,    1, 100, 100, "\x1b]0;pwned\x07\x1b[2J\x1b[31mrunning\x1b[0m",
+    physarum_status_t m = {1,    1, 100, 100, mode,
                            1500, 1, 1,   0,   0,
                            0,    0, 0,   0,   0,
                            1,    0, 0, 0, "\x1b[2JPHYSARUM_", "tcp://\x1b[31mevil:1", "none",
-                           100, 100, -1, 0, "", ""};
+                           100, 100, -1, 0, "", error};
     payload out = {malloc(512), 0};
     out.len = physarum_status_t_encode(out.p, 0, 512, &m);
     return out;
@@ -131,6 +133,8 @@ static payload make(const char *what, int argc, char **argv)
     if (!strcmp(what, "huge-blobs")) {
         p = blobs(one_blob(100, 100, 150), 1); /* 168 bytes */
         put32(p.p + 32, INT32_MAX);
+    } else if (!strcmp(what, "many-blobs") && argc >= 1) {
+        p = blobs(one_blob(100, 100, 30), atoi(argv[0]));
     } else if (!strcmp(what, "truncated-blobs")) {
         p = blobs(one_blob(100, 100, 30), 340);
         p.len = 2000;
@@ -148,7 +152,12 @@ static payload make(const char *what, int argc, char **argv)
         p = frame();
         put32(p.p + 62, INT32_MAX);
     } else if (!strcmp(what, "evil-status")) {
-        p = status();
+        static char mode[] = "\x1b]0;pwned\x07\x1b[2J\x1b[31mrunning\x1b[0m", none[] = "";
+        p = status(mode, none);
+    } else if (!strcmp(what, "not-utf8-status")) {
+        static char mode[] = "running";
+        static char error[] = "disk \xff\xfe \xc3\x28 \xc2\x85 \xed\xa0\x80 full \xc3\xa9";
+        p = status(mode, error);
     } else if (!strcmp(what, "file") && argc >= 1) {
         p = from_file(argv[0]);
     }

@@ -141,9 +141,12 @@ static void test_strings_end_in_their_only_nul(void)
 /* blobs_verdict encodes bs and decodes it, invariants and all. */
 static ph_err blobs_verdict(physarum_blobs_t *bs)
 {
-    uint8_t buf[1024];
-    int len = physarum_blobs_t_encode(buf, 0, sizeof buf, bs);
-    return decode(PHC_BLOBS, buf, (size_t)len);
+    int cap = physarum_blobs_t_encoded_size(bs);
+    uint8_t *buf = malloc((size_t)cap);
+    int len = buf ? physarum_blobs_t_encode(buf, 0, cap, bs) : -1;
+    ph_err e = len > 0 ? decode(PHC_BLOBS, buf, (size_t)len) : PH_ENOMEM;
+    free(buf);
+    return e;
 }
 
 static void test_daemon_invariants_are_kept(void)
@@ -166,6 +169,15 @@ static void test_daemon_invariants_are_kept(void)
     CHECK(blobs_verdict(&bs) == PH_EFORMAT);
     bs.blobs[1].nabsorbed = 8;
     CHECK(blobs_verdict(&bs) == PH_OK);
+    physarum_blob_t many[PHC_MAX_BLOBS + 1]; /* the daemon lists 256 at most */
+    for (int i = 0; i <= PHC_MAX_BLOBS; i++)
+        many[i] = sample_blob(i + 1);
+    physarum_blobs_t lots = {1, 2, 0, 0, PHC_MAX_BLOBS, many};
+    for (int i = 0; i < PHC_MAX_BLOBS; i++)
+        lots.particles += many[i].count;
+    CHECK(blobs_verdict(&lots) == PH_OK);
+    lots.nblobs++, lots.particles += many[PHC_MAX_BLOBS].count;
+    CHECK(blobs_verdict(&lots) == PH_EFORMAT);
     uint8_t px[6] = {0}, buf[256];
     physarum_flux_frame_t f = {2, 422, 0, 0, 0, 6, 4, 2, 3, 2, 40.0, 1, 6, px};
     int len = physarum_flux_frame_t_encode(buf, 0, sizeof buf, &f);

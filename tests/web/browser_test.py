@@ -256,6 +256,25 @@ def run_checks(d, b, build):
         drv.find_element(By.ID, "resume").click()
         wait(lambda: ctl(d, "status")["mode"] == "running", 5, "running again")
 
+        # Forged BLOBS (anyone on the group may send them): new ids in each at a step far
+        # ahead, then one id at one step again and again. The trails stay bounded (they
+        # grew to 39,169 in 10 s, and one trail without end), and the daemon's own, at
+        # steps behind the forged one, start again.
+        got = page.js("""
+            const P = window.physarum, blob = (id) => ({id, cx: 10, cy: 10, count: 30,
+                area: 30, vx: 0, vy: 0});
+            for (let k = 0; k < 40; k++)
+              P.onBlobs({step: 1e15, nblobs: 256,
+                         blobs: Array.from({length: 256}, (_, i) => blob(1e6 + k * 256 + i))});
+            const ids = P.state.trails.size;
+            for (let k = 0; k < 2100; k++) P.onBlobs({step: 1e15, nblobs: 1, blobs: [blob(1e6)]});
+            return [ids, P.state.trails.get(1e6) ? P.state.trails.get(1e6).length : 0];""")
+        assert got[0] <= 512 and 0 < got[1] <= 2048, got
+        wait(lambda: page.js("const t = window.physarum.state.trails; return t.size > 0 && "
+                             "[...t.keys()].every(id => id < 1e6)"), 5, "the daemon's own trails")
+        print(f"ok: forged BLOBS of 10,240 new ids: {got[0]} trails kept; one id 2,100 times at "
+              f"one step: {got[1]} points; the daemon's own trails came back")
+
         time.sleep(1.5)  # some trajectory and plots for the picture
         art = os.path.join(build, "test-artifacts")
         os.makedirs(art, exist_ok=True)

@@ -12,6 +12,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -237,6 +238,9 @@ def run_hostile(d):
     b.stop()
     non_readers(d)
     heavy_messages(d)
+    frame_floods(d)
+    forged_blobs(d)
+    forged_text(d)
 
 
 def heavy_messages(d, k=4, seconds=4):
@@ -281,6 +285,133 @@ def heavy_messages(d, k=4, seconds=4):
           f"bridge CPU {spent:.2f} s, the reader got ~{frames} flux frames")
     assert spent < 0.3 * seconds, f"{spent:.2f} s of CPU in {seconds} s"
     assert frames >= 2 * seconds, frames  # 5 Hz
+    b.stop()
+
+
+def frame_floods(d, seconds=3):
+    """Frames that carry nothing cost reading and parsing too: empty messages, and pings
+    and pongs (lws answers those itself, so the bridge never sees them) were read as fast
+    as a client could send, 39 to 150 MB/s, and one client took a whole core. Each frame
+    now counts, and so does every byte the socket took (TCP_INFO), against what a socket
+    is read at (WEB_RX_BYTES_S)."""
+    import struct
+    b = Bridge(d, port=8097)
+
+    def framed(payload, op):
+        mask = os.urandom(4)
+        return struct.pack("!BB", 0x80 | op, 0x80 | len(payload)) + mask + \
+            bytes(c ^ mask[i % 4] for i, c in enumerate(payload))
+
+    for name, one in [("empty binary messages", framed(b"", 2)),
+                      ("125-byte pings", framed(b"p" * 125, 9)),
+                      ("125-byte pongs", framed(b"p" * 125, 10))]:
+        c = Raw(b)
+        c.s.setblocking(False)
+        data, rest, sent = one * (65536 // len(one)), b"", 0
+        cpu0, end = b.cpu_s(), time.time() + seconds
+        while time.time() < end:
+            try:
+                n = c.s.send(rest or data)
+                rest, sent = (rest or data)[n:], sent + n
+            except BlockingIOError:
+                time.sleep(0.001)
+            try:
+                while c.s.recv(1 << 16):
+                    pass
+            except (BlockingIOError, OSError):
+                pass
+        spent = b.cpu_s() - cpu0
+        c.s.close()
+        print(f"ok: {name} for {seconds} s: {sent / 1e6:.1f} MB taken by the socket, bridge "
+              f"CPU {spent:.2f} s")
+        assert spent < 0.3 * seconds, f"{name}: {spent:.2f} s of CPU in {seconds} s"
+    probe = Raw(b)
+    assert probe.call({"cmd": "status"}, 1) and probe.reply(1, 5)["ok"]
+    b.stop()
+
+
+def forged_blobs(d, seconds=3, rate=100):
+    """Anyone on the LCM group may publish BLOBS: 100 a second of 256 blobs (what the
+    daemon lists at most; 3.4 MB/s) took the bridge a whole core, 29 ms each to draw as
+    annotations, and a browser got no flux frames meanwhile (the daemon's were lost in the
+    socket's buffer). The channels made of the latest message are built at most 30 times
+    a second (annotations 5), and a BLOBS of more than 256 blobs is refused."""
+    import struct
+    spoof = os.path.join(BUILD, "tests", "adversary", "lcm_spoof")
+    b = Bridge(d, port=8098)
+    reader = Raw(b)
+    subs = [{"id": i, "channelId": i} for i in range(1, 9)]
+    reader.s.sendall(Raw.frame(json.dumps({"op": "subscribe", "subscriptions": subs}).encode(), 1))
+    reader.s.setblocking(False)
+    p = subprocess.Popen([spoof, harness.LCM_URL, d.prefix + "BLOBS", "many-blobs",
+                          str(rate * seconds), str(rate), "256"], stdout=subprocess.PIPE,
+                         text=True)
+    cpu0, buf, frames, bridge = b.cpu_s(), reader.buf, 0, {}
+    while p.poll() is None:
+        try:
+            buf += reader.s.recv(1 << 20)
+        except BlockingIOError:
+            time.sleep(0.002)
+        while len(buf) >= 2:  # whole frames only, to count the flux among them
+            n, off = buf[1] & 0x7f, 2
+            if n == 126:
+                n, off = struct.unpack("!H", buf[2:4])[0], 4
+            elif n == 127:
+                n, off = struct.unpack("!Q", buf[2:10])[0], 10
+            if len(buf) < off + n:
+                break
+            m, buf = buf[off:off + n], buf[off + n:]
+            frames += m[:5] == b"\x01\x01\x00\x00\x00"
+    spent = b.cpu_s() - cpu0
+    print(f"ok: {rate * seconds} forged BLOBS of 256 blobs in {seconds} s ({p.stdout.read().strip()}): "
+          f"bridge CPU {spent:.2f} s, a reader got {frames} flux frames")
+    assert spent < 0.5 * seconds, f"{spent:.2f} s of CPU in {seconds} s"
+    assert frames >= 3 * seconds, frames  # of 5 a second
+    reader.s.setblocking(True)
+    reader.s.close()
+    probe = Raw(b)
+    assert probe.call({"cmd": "status"}, 1) and probe.reply(1, 5)["ok"]
+    b.stop()
+
+
+def forged_text(d):
+    """Anyone on the LCM group may send strings that are not UTF-8: the bridge passed
+    them on as they came, and a strict client (Python's json on the bytes) refused the
+    whole message. Each byte that is not UTF-8, and each C1 control, is U+FFFD now; what
+    is UTF-8 (an e acute) stays."""
+    import struct
+    spoof = os.path.join(BUILD, "tests", "adversary", "lcm_spoof")
+    b = Bridge(d, port=8099)
+    reader = Raw(b)
+    subs = [{"id": i, "channelId": i} for i in range(1, 9)]
+    reader.s.sendall(Raw.frame(json.dumps({"op": "subscribe", "subscriptions": subs}).encode(), 1))
+    reader.s.settimeout(0.2)
+    p = subprocess.Popen([spoof, harness.LCM_URL, d.prefix + "STATUS", "not-utf8-status", "40",
+                          "20"], stdout=subprocess.DEVNULL)
+    buf, found, deadline = reader.buf, None, time.time() + 10
+    while found is None and time.time() < deadline:
+        try:
+            buf += reader.s.recv(1 << 20)
+        except (socket.timeout, BlockingIOError):
+            pass
+        while len(buf) >= 2 and found is None:
+            n, off = buf[1] & 0x7f, 2
+            if n == 126:
+                n, off = struct.unpack("!H", buf[2:4])[0], 4
+            elif n == 127:
+                n, off = struct.unpack("!Q", buf[2:10])[0], 10
+            if len(buf) < off + n:
+                break
+            m, buf = buf[off:off + n], buf[off + n:]
+            if m[:1] == b"\x01" and b"full" in m:
+                found = m[13:]
+    p.wait(10)
+    assert found is not None, "no forged STATUS reached the reader"
+    text = found.decode("utf-8")  # strict: raised before
+    error = json.loads(text)["persistence_error"]
+    assert error == "disk \ufffd\ufffd \ufffd( \ufffd\ufffd \ufffd\ufffd\ufffd full \u00e9", repr(error)
+    print("ok: a forged STATUS of bytes that are not UTF-8 reached a browser as UTF-8:", repr(error))
+    reader.s.close()
     b.stop()
 
 

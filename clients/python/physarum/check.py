@@ -106,8 +106,9 @@ def _compile(name):
 
 _STEPS = {name: _compile(name) for name in LAYOUTS}
 # Arrays the daemon bounds, checked before decoding: one forged blob absorbing 16 M ids
-# would decode into 16 M Python ints (BLOB_MAX_ABSORBED; phc.h PHC_MAX_ABSORBED).
-_MAX_COUNT = {("blob_t", "absorbed"): 8}
+# would decode into 16 M Python ints (BLOB_MAX_ABSORBED; phc.h PHC_MAX_ABSORBED), and a
+# BLOBS lists at most the 256 largest blobs (BLOB_MAX_LISTED; PHC_MAX_BLOBS).
+_MAX_COUNT = {("blob_t", "absorbed"): 8, ("blobs_t", "blobs"): 256}
 
 
 def _min_size(name):

@@ -193,7 +193,12 @@ def test_values_the_daemon_never_sends_are_refused():
     def crop_off_lattice(f):
         f.crop_x0 = -1
 
-    for change in (nan_centroid, off_lattice, counts_disagree, zero_id, nine_absorbed):
+    def blobs_257(bs):  # the daemon lists the 256 largest at most
+        bs.blobs = [blob(i + 1, 30, 50.0 + i % 100, 40.0) for i in range(257)]
+        bs.nblobs, bs.particles, bs.strays = 257, 257 * 30, 0
+
+    for change in (nan_centroid, off_lattice, counts_disagree, zero_id, nine_absorbed,
+                   blobs_257):
         invariant("blobs_t", change)
 
     def too_many_vertices(ss):

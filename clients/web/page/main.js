@@ -16,8 +16,14 @@ const $ = (id) => document.getElementById(id);
 const token = new URLSearchParams(location.search).get("token");
 
 const view = new View($("flux"), $("overlay"));
-const state = { blobs: [], stimuli: [], trails: new Map(), drag: null, dragId: null,
-                status: null, bridge: null, lastTele: 0 };
+const state = { blobs: [], stimuli: [], trails: new Map(), trailStep: -Infinity, drag: null,
+                dragId: null, status: null, bridge: null, lastTele: 0 };
+// Anyone on the LCM group may send BLOBS, and the bridge relays what it checks: forged
+// ones with new ids in each and a step far ahead (1e15) left 39,169 trails in 10 s, none
+// ever old enough to go, and a step repeated grew one trail for ever. So the trails are
+// bounded in number and length, and start again when the step goes back (a reset, or
+// the daemon's own messages after a forged one ahead).
+const TRAILS_MAX = 512, TRAIL_POINTS_MAX = 2048;
 const stats = { frames: 0, latencies: [], toBridge: [], toPage: [], received: 0 };
 let client = null;
 
@@ -82,10 +88,14 @@ function trailSteps() {
 function onBlobs(m) {
   state.blobs = m.blobs;
   const keep = trailSteps();
+  if (m.step < state.trailStep) state.trails.clear();
+  state.trailStep = m.step;
   for (const b of m.blobs) {
+    if (!state.trails.has(b.id) && state.trails.size >= TRAILS_MAX) continue;
     const t = state.trails.get(b.id) || [];
     t.push({ x: b.cx, y: b.cy, step: m.step });
     while (t.length && t[0].step < m.step - keep) t.shift();
+    if (t.length > TRAIL_POINTS_MAX) t.splice(0, t.length - TRAIL_POINTS_MAX);
     state.trails.set(b.id, t);
   }
   for (const [id, t] of state.trails)
@@ -239,9 +249,10 @@ function connect() {
     client.subscribe(t);
 }
 
-window.physarum = { view, state, stats, ready: false, send: (r) => send(r, null) };
+window.physarum = { view, state, stats, ready: false, send: (r) => send(r, null),
+                    onBlobs }; // onBlobs: what a BLOBS message does, for the tests
 makePlots();
-runControls({ send, onReset: () => state.trails.clear() });
+runControls({ send, onReset: () => { state.trails.clear(); state.trailStep = -Infinity; } });
 new Steer($("viewport"), { view, state, send, redraw,
                            weight: () => Number($("light-weight").value) || 0.5 });
 $("palette").onchange = (e) => { view.setPalette(e.target.value); redraw(); };
