@@ -179,6 +179,7 @@ add_test(NAME integration.persist
          COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/integration/netns_run.sh
                  unshare -m --propagation private /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/persist_test.py ${CMAKE_BINARY_DIR}
-                 roundtrip damage replay analysis hostile disk check_config schedule)
+                 roundtrip damage replay analysis hostile disk load_no_journal barrier
+                 check_config schedule)
 set_tests_properties(integration.persist_crash integration.persist PROPERTIES TIMEOUT 240
                      LABELS integration)

@@ -383,6 +383,13 @@ static void sync_journal(persist_t *p, double *last)
     /* The journals the loop has left first: a later one must not be on disk before them. */
     for (int i = 0; i < nr; i++) {
         fdatasync(retired[i]);
+        /* and the room reserved past its end given back (a truncation to its own size):
+         * it kept 136 KiB of disk a journal (the largest command's), for good, so that
+         * 20 kept journals of 5 KB held 2.7 MB, and on a full disk the journals of
+         * failed snapshots took what room was left */
+        struct stat st;
+        if (fstat(retired[i], &st) == 0)
+            (void)!ftruncate(retired[i], st.st_size);
         close(retired[i]);
     }
     if (nr)
@@ -446,8 +453,9 @@ static void *writer(void *arg)
     for (;;) {
         pthread_mutex_lock(&p->mu);
         while (!p->stop && !p->jobs && !p->nretired && !p->want_room) {
-            struct timespec until;
-            clock_gettime(CLOCK_REALTIME, &until);
+            struct timespec until; /* monotonic (create): a wall clock stepped back an
+                                      hour held the everysec sync off for that hour */
+            clock_gettime(CLOCK_MONOTONIC, &until);
             until.tv_nsec += 250000000;
             if (until.tv_nsec >= 1000000000)
                 until.tv_sec++, until.tv_nsec -= 1000000000;
@@ -597,7 +605,13 @@ static bool append(persist_t *p, const world_t *w, journal_kind kind, const char
 
 bool persist_journaled(const char *command)
 {
-    return strcmp(command, "step") && strcmp(command, "save") && strcmp(command, "load");
+    /* The barrier's own requests are a thing of connections, like queued steps: its
+     * members are in no snapshot, its steps are their marks and its batches' commands
+     * are journaled each. Journaled, a leave after a generation began was refused on
+     * replay (the start then refused the directory), and a join made a member no
+     * client was behind. */
+    return strcmp(command, "step") && strcmp(command, "save") && strcmp(command, "load") &&
+           strncmp(command, "barrier_", 8);
 }
 
 void persist_command(persist_t *p, const world_t *w, const char *client, const char *request,
@@ -718,9 +732,15 @@ static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
         e = persist_write_file(j->path, &j->b, msg);
     }
     int fd = e ? -1 : open_journal(p, d, g, p->continues);
-    if (!e && fd < 0)
+    if (!e && fd < 0) {
         e = ph_fail(msg, PH_EIO, "cannot create the journal of generation %" PRIu64 " in %s: %s",
                     g, p->dir, strerror(errno));
+        /* The snapshot written above must not outlive the failure: recovery takes the
+         * newest snapshot, and this one (a refused load's world) would pass over every
+         * record the current journal takes from here on. */
+        if (sync && unlink(j->path) == 0)
+            fsync_dir(p->dir);
+    }
     if (e) {
         snap_buf_free(&j->b);
         free(j);
@@ -833,7 +853,10 @@ void persist_tick(physd *d, double now)
      * loop waits for the writer (one snapshot's write) rather than let it grow on. */
     if (by_size && p->pending && p->jsize >= 2 * cap)
         wait_pending(p);
-    if ((by_time || by_steps || by_size) && !p->pending)
+    /* A rotation that failed (no room or inode for the new journal) waits RETRY_S, as a
+     * broken journal's does: retried at every pass, each a copy of the whole world, it
+     * took the model from 9,400 to 2,900 steps/s. */
+    if ((by_time || by_steps || by_size) && !p->pending && now >= p->retry_at)
         rotate(p, d);
 }
 
@@ -975,7 +998,11 @@ static persist_t *create(const cfg_t *cfg)
     snprintf(p->dir, sizeof p->dir, "%s", cfg->data_dir);
     p->lock_fd = p->dir_fd = p->jfd = p->sync_fd = -1;
     pthread_mutex_init(&p->mu, NULL);
-    pthread_cond_init(&p->cv, NULL);
+    pthread_condattr_t ca;
+    pthread_condattr_init(&ca);
+    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
+    pthread_cond_init(&p->cv, &ca);
+    pthread_condattr_destroy(&ca);
     return p;
 }
 

@@ -65,8 +65,9 @@ void persist_close(persist_t *p);
 /* ---- the journal's hooks ------------------------------------------------------------- */
 
 /* persist_journaled: whether a command of this name that changes state is journaled (all
- * but step, whose effect is its steps, and save and load, which are not commands on the
- * world's state but on files). */
+ * but step, whose effect is its steps; the barrier's join, leave and step, whose
+ * membership is not kept and whose batches' commands are journaled each; and save and
+ * load, which are not commands on the world's state but on files). */
 bool persist_journaled(const char *command);
 
 /* persist_ready says why the journal cannot take another record now (into why), or

@@ -19,6 +19,7 @@
 #include <time.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/syscall.h>
 #include <unistd.h>
 
 /* ---- files --------------------------------------------------------------------------- */
@@ -732,6 +733,131 @@ static void test_loads_keep_bounded(void)
     physd_destroy(d);
 }
 
+/* The wall clock as this process reads it: `wall_ahead` seconds on while set, as a clock
+ * read just before it was stepped back (NTP, an operator) reads from the new one. This
+ * definition takes the place of libc's for the daemon's code linked in here. */
+static volatile long wall_ahead;
+int clock_gettime(clockid_t id, struct timespec *ts)
+{
+    int rc = (int)syscall(SYS_clock_gettime, id, ts);
+    if (rc == 0 && id == CLOCK_REALTIME)
+        ts->tv_sec += wall_ahead;
+    return rc;
+}
+
+/* The wall clock stepped back an hour while the writer waits: under everysec the journal
+ * is still synced within about a second. The writer's wait was on the wall clock, so a
+ * step back held every sync off for the hour (durable_step stood still). */
+static void test_everysec_survives_clock_step(void)
+{
+    char dir[300];
+    tmpdir(dir, sizeof dir, "clock");
+    physd *d = build(dir, false, 0, true);
+    if (!d)
+        return;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    wall_ahead = 3600;
+    usleep(400000); /* the writer's next wait (every 250 ms) begins meanwhile */
+    wall_ahead = 0;
+    CHECK(ask(d, "ann", "{\"cmd\": \"set\", \"name\": \"SA\", \"value\": 33}") == PH_OK);
+    world_step(d->world, scheduled, d);
+    world_step(d->world, scheduled, d);
+    persist_mark(d->persist, d->world);
+    persist_status st;
+    for (int i = 0; i < 30; i++) {
+        persist_get_status(d->persist, &st);
+        if (st.durable_step == 2)
+            break;
+        usleep(100000);
+    }
+    CHECKF(st.durable_step == 2, "3 s after a record at step 2, durable_step %" PRIu64,
+           st.durable_step);
+    physd_destroy(d);
+}
+
+/* The room a journal reserves ahead (fallocate, for the largest command) is given back
+ * once a newer generation takes over: each journal left behind held 136 KiB of disk for
+ * its few hundred bytes, for good (20 kept journals of 5 KB: 2.7 MB). */
+static void test_old_journals_give_room_back(void)
+{
+    char dir[300], path[400];
+    tmpdir(dir, sizeof dir, "room");
+    physd *d = build(dir, true, 20, true);
+    if (!d)
+        return;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    for (int i = 0; i < 10; i++) {
+        CHECK(ask(d, "ann", "{\"cmd\": \"set\", \"name\": \"SA\", \"value\": 33}") == PH_OK);
+        for (int k = 0; k < 20; k++)
+            world_step(d->world, scheduled, d);
+        persist_mark(d->persist, d->world);
+        clock_s += 0.01;
+        persist_tick(d, clock_s);
+        usleep(20000); /* the writer's snapshot, before the next generation may begin */
+    }
+    usleep(500000); /* the writer takes up the journals left behind */
+    uint64_t last = recover_last_generation(dir);
+    CHECKF(last >= 6, "%" PRIu64 " generations", last);
+    for (uint64_t g = 1; g < last; g++) {
+        snprintf(path, sizeof path, "%s/journal-%010" PRIu64 ".log", dir, g);
+        struct stat st;
+        if (stat(path, &st) != 0)
+            continue;
+        CHECKF((long long)st.st_blocks * 512 <= ((long long)st.st_size + 4095) / 4096 * 4096 + 4096,
+               "journal %" PRIu64 " of %lld bytes holds %lld on disk", g, (long long)st.st_size,
+               (long long)st.st_blocks * 512);
+    }
+    physd_destroy(d);
+}
+
+/* Removals of a path ending so, counted (this definition takes the place of libc's for
+ * the daemon's code linked in here: create_new removes what is in a new file's place). */
+static const char *unlink_watch;
+static int unlink_seen;
+int unlink(const char *path)
+{
+    size_t n = strlen(path), k = unlink_watch ? strlen(unlink_watch) : 0;
+    if (k && n >= k && !strcmp(path + n - k, unlink_watch))
+        unlink_seen++;
+    return (int)syscall(SYS_unlink, path);
+}
+
+/* A generation due whose journal cannot be made (here a directory in its place; a full
+ * disk or no inode left live) is tried again after a pause, as a broken journal is, not
+ * at every pass of the loop: each try copies the whole world, and live the model went
+ * from 9,400 to 2,900 steps/s while it lasted. The journal goes on meanwhile, and once
+ * the name is free the generation begins. */
+static void test_failed_rotation_waits(void)
+{
+    char dir[300], path[400];
+    tmpdir(dir, sizeof dir, "rot");
+    physd *d = build(dir, true, 20, true);
+    if (!d)
+        return;
+    CHECK(ask(d, "ann", "{\"cmd\": \"pause\"}") == PH_OK);
+    snprintf(path, sizeof path, "%s/journal-%010d.log", dir, 2);
+    CHECK(mkdir(path, 0700) == 0);
+    for (int k = 0; k < 25; k++)
+        world_step(d->world, scheduled, d);
+    unlink_watch = "/journal-0000000002.log", unlink_seen = 0;
+    clock_s = mono_s();
+    for (int i = 0; i < 200; i++) { /* 2 s of passes */
+        clock_s += 0.01;
+        persist_tick(d, clock_s);
+    }
+    CHECKF(unlink_seen >= 1 && unlink_seen <= 2, "a rotation tried %d times in 2 s", unlink_seen);
+    CHECK(ask(d, "ann", "{\"cmd\": \"set\", \"name\": \"SA\", \"value\": 33}") == PH_OK);
+    rmdir(path);
+    clock_s = mono_s() + 6;
+    persist_tick(d, clock_s);
+    usleep(100000);
+    persist_status st;
+    persist_get_status(d->persist, &st);
+    CHECKF(st.generation == 2, "generation %" PRIu64 " once the name is free", st.generation);
+    unlink_watch = NULL;
+    physd_destroy(d);
+}
+
 /* ---- the journal's reader, in memory -------------------------------------------------- */
 
 /* jbuf: a journal laid out in memory. */
@@ -1176,6 +1302,9 @@ static const tcase cases[] = {
     {"bad_records_refused", test_bad_records_refused},
     {"unreachable_load_refused", test_unreachable_load_refused},
     {"generation_names", test_generation_names},
+    {"failed_rotation_waits", test_failed_rotation_waits},
+    {"everysec_survives_clock_step", test_everysec_survives_clock_step},
+    {"old_journals_give_room_back", test_old_journals_give_room_back},
     {NULL, NULL},
 };
 

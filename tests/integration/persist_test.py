@@ -21,6 +21,10 @@
              in): save fails with io_error, commands are refused with io_error, status
              and the log report it, the daemon keeps running, and nothing written
              before is damaged.
+  load_no_journal  a load whose journal cannot be created (no inode left): refused, its
+             snapshot removed, and a crash after it recovers the acknowledged state.
+  barrier    a barrier's join, steps across a generation and leave, then kill -9: the
+             restart recovers the state, with no member left over.
 
 usage: persist_test.py BUILD_DIR [PART...]   (run inside `unshare -m` for disk)
 """
@@ -47,7 +51,8 @@ from harness import Client  # noqa: E402
 
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
-                          "disk", "journal_cap", "check_config", "schedule"]
+                          "disk", "load_no_journal", "barrier", "journal_cap",
+                          "check_config", "schedule"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -1065,6 +1070,90 @@ def part_disk(tmp):
               flush=True)
     finally:
         subprocess.call(["umount", mnt])
+
+
+def part_load_no_journal(tmp):
+    """A load whose snapshot is written but whose journal cannot be made (a tmpfs with one
+    inode left): the load is refused and the world put back, and the snapshot it wrote
+    must go too. It stayed: the restart took it, the newest snapshot, and came back at the
+    refused load's world, losing every acknowledged command and step after it."""
+    print("load_no_journal: a load whose journal cannot be created", flush=True)
+    mnt = os.path.join(tmp, "inodes")
+    os.makedirs(mnt)
+    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=16m,nr_inodes=64", "tmpfs",
+                        mnt]) != 0:
+        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+        return
+    try:
+        data = os.path.join(mnt, "data")
+        cfg = small(data, mode="lockstep")
+        d = Run(cfg, tmp)
+        check(d.call(cmd="step", n=20)["ok"] and d.call(cmd="save", name="x")["ok"], "save x")
+        check(d.call(cmd="step", n=20)["ok"] and d.call(cmd="attract", x=10, y=10)["ok"],
+              "step, attract")
+        n = 0
+        while True:  # every inode but one: the load's snapshot takes it
+            try:
+                open(os.path.join(mnt, "f%d" % n), "w").close()
+                n += 1
+            except OSError:
+                break
+        os.unlink(os.path.join(mnt, "f0"))
+        r = d.call(cmd="load", name="x")
+        check(not r["ok"] and r["error"] == "io_error" and "journal" in r["message"],
+              "a load without room for its journal: %s" % r)
+        check(not os.path.exists(os.path.join(data, "snap-0000000002.snap")),
+              "the refused load left its snapshot: %s" % sorted(os.listdir(data)))
+        check(d.call(cmd="set", name="SA", value=33)["ok"] and
+              d.call(cmd="step", n=5)["ok"], "commands after the refused load")
+        live = d.call(cmd="status", hash=True)
+        d.kill()
+        for k in range(1, n):
+            os.unlink(os.path.join(mnt, "f%d" % k))
+        r = Run(cfg, tmp)
+        got = r.call(cmd="status", hash=True)
+        check(got["step"] == live["step"] and got["state_hash"] == live["state_hash"],
+              "after a refused load: recovered step %s hash %s, acknowledged step %s hash %s"
+              % (got["step"], got["state_hash"], live["step"], live["state_hash"]))
+        r.stop()
+    finally:
+        subprocess.call(["umount", mnt])
+
+
+def part_barrier(tmp):
+    """The barrier is a thing of connections, like queued steps: its membership is in no
+    snapshot, and its requests were journaled. A barrier_leave after a generation began
+    (its join before it) was refused on replay, so the directory could not be recovered
+    after a kill -9 without --recover-truncate; a join replayed made a member that no
+    client was behind, holding every other client's step up."""
+    print("barrier: join, steps across a generation, leave; kill -9", flush=True)
+    data = os.path.join(tmp, "barrier")
+    cfg = small(data, mode="lockstep", every=10)
+    d = Run(cfg, tmp)
+    check(d.call(cmd="barrier_join")["ok"], "barrier_join")
+    r = d.call(cmd="barrier_step", n=15, commands=[{"cmd": "attract", "x": 9, "y": 9}])
+    check(r["ok"], "barrier_step: %s" % r)
+    check(d.call(cmd="barrier_leave")["ok"], "barrier_leave")
+    check(d.call(cmd="set", name="SA", value=33)["ok"], "set")
+    check(d.call(cmd="barrier_join")["ok"], "barrier_join again")
+    live = d.call(cmd="status", hash=True)
+    d.kill()
+    r = Run(cfg, tmp, expect_fail=None)
+    r.client = Client(r.endpoint, "other")
+    deadline, up = time.time() + 20, None
+    while up is None and time.time() < deadline and r.proc.poll() is None:
+        try:
+            up = ask(r.client, timeout=0.5, cmd="status", hash=True)
+        except TimeoutError:
+            pass
+    check(up is not None and up["state_hash"] == live["state_hash"],
+          "recovered after a barrier across generations: %s; %s" %
+          (up and up["state_hash"], r.text()[-400:]))
+    if up is not None:
+        check(up["barrier_members"] == 0, "a member no client is behind: %s" % up)
+        st = r.call(cmd="step", n=2)
+        check(st["ok"], "another client's step after the restart: %s" % st)
+        r.stop()
 
 
 def part_journal_cap(tmp):
