@@ -569,10 +569,12 @@ static void print_daemon(const heard *h)
     phc_print_json_str(stdout, m->auth);
     printf(",\"width\":%d,\"height\":%d,\"mode\":", m->width, m->height);
     phc_print_json_str(stdout, m->mode);
-    printf(",\"step\":%lld,\"steps_per_s\":%.1f,\"particles\":%d,\"blobs\":%d,\"clients\":%d,"
-           "\"seed\":%lld,\"heard\":%ld}\n",
-           (long long)m->step, m->steps_per_s, m->particles, m->blobs, m->clients,
-           (long long)m->seed, h->heard);
+    printf(",\"step\":%lld,\"steps_per_s\":", (long long)m->step);
+    /* anyone's number: NaN or infinity printed as %f is not JSON, and a reader (jq)
+     * stops at it, losing the daemons listed after it */
+    isfinite(m->steps_per_s) ? printf("%.1f", m->steps_per_s) : printf("null");
+    printf(",\"particles\":%d,\"blobs\":%d,\"clients\":%d,\"seed\":%lld,\"heard\":%ld}\n",
+           m->particles, m->blobs, m->clients, (long long)m->seed, h->heard);
 }
 
 /* discover listens to every STATUS channel on the group for a few seconds and lists the

@@ -93,8 +93,83 @@ void phc_req_bytes_id(const phc_req *r, uint64_t id, msgpack_sbuffer *out)
 
 /* ---- replies ------------------------------------------------------------------------- */
 
+/* msgpack-c gives every element of an array or map a msgpack_object of 24 bytes (a map
+ * entry 48) for as little as one byte on the wire: a 64 MiB reply of nils held 1.7 GB.
+ * The daemon's densest replies (list's polygon vertices, [x, y] in 19 bytes; maps of
+ * short keys) have about one element per 6 bytes, so a reply may hold one per 6 bytes
+ * beyond the first 2^20: at most about 4 times its bytes, plus 24 MiB. */
+#define REPLY_ELEMENT_BYTES 6
+#define REPLY_ELEMENTS_MIN ((uint64_t)1 << 20)
+
+static uint64_t be_n(const uint8_t *p, int n)
+{
+    uint64_t v = 0;
+    for (int i = 0; i < n; i++)
+        v = v << 8 | p[i];
+    return v;
+}
+
+/* elements_within walks p[0..len) as msgpack without allocating, counting the elements
+ * of its arrays and maps: false when they pass limit. What is not msgpack is left for
+ * msgpack_unpack_next to refuse. */
+static bool elements_within(const uint8_t *p, size_t len, uint64_t limit)
+{
+    uint64_t todo = 1, elements = 0;
+    size_t off = 0;
+    while (todo && off < len) {
+        uint8_t b = p[off++];
+        uint64_t n = 0, skip = 0, per = 0; /* n entries of per objects */
+        todo--;
+        if (b <= 0x7f || b >= 0xe0 || b == 0xc0 || b == 0xc2 || b == 0xc3)
+            continue;
+        if (b <= 0x8f)
+            per = 2, n = b & 0x0f;
+        else if (b <= 0x9f)
+            per = 1, n = b & 0x0f;
+        else if (b <= 0xbf)
+            skip = b & 0x1f;
+        else if (b == 0xc4 || b == 0xc5 || b == 0xc6 || b == 0xd9 || b == 0xda || b == 0xdb) {
+            int w = b == 0xc4 || b == 0xd9 ? 1 : b == 0xc5 || b == 0xda ? 2 : 4;
+            if (len - off < (size_t)w)
+                return true;
+            skip = be_n(p + off, w), off += (size_t)w;
+        } else if (b >= 0xc7 && b <= 0xc9) {
+            int w = 1 << (b - 0xc7);
+            if (len - off < (size_t)w)
+                return true;
+            skip = be_n(p + off, w) + 1, off += (size_t)w;
+        } else if (b == 0xca || b == 0xcb)
+            skip = b == 0xca ? 4 : 8;
+        else if (b >= 0xcc && b <= 0xd3)
+            skip = (uint64_t)1 << ((b - 0xcc) & 3);
+        else if (b >= 0xd4 && b <= 0xd8)
+            skip = 1 + ((uint64_t)1 << (b - 0xd4));
+        else if (b >= 0xdc) {
+            int w = b == 0xdc || b == 0xde ? 2 : 4;
+            if (len - off < (size_t)w)
+                return true;
+            per = b >= 0xde ? 2 : 1, n = be_n(p + off, w), off += (size_t)w;
+        } else
+            return true; /* 0xc1: never used */
+        if (skip > len - off)
+            return true;
+        off += skip;
+        elements += n * per, todo += n * per;
+        if (elements > limit)
+            return false;
+    }
+    return true;
+}
+
 phc_reply *phc_reply_parse(const void *data, size_t len, ph_msg *msg)
 {
+    if (!elements_within(data, len, REPLY_ELEMENTS_MIN + len / REPLY_ELEMENT_BYTES)) {
+        ph_fail(msg, PH_EFORMAT,
+                "a reply of %zu bytes holding more elements than physarumd sends (one per %d "
+                "bytes)",
+                len, REPLY_ELEMENT_BYTES);
+        return NULL;
+    }
     phc_reply *r = calloc(1, sizeof *r);
     if (!r || !(r->data = malloc(len ? len : 1))) {
         free(r);

@@ -182,6 +182,11 @@ static ph_err decode_png(const uint8_t *data, size_t len, image_t *out, ph_msg *
     }
     png_set_read_fn(png, &src, png_read_mem);
     png_set_user_limits(png, IMAGE_MAX_SIDE, IMAGE_MAX_SIDE);
+    /* Only the pixels make an arena: text chunks are skipped unread. libpng inflates a
+     * zTXt or iTXt chunk whole before its size limit refuses it, so a 60 MB file of 294
+     * zTXt chunks of 200 MB each took 17 s to load, at start and again at every reset. */
+    static const png_byte text_chunks[] = "tEXt\0zTXt\0iTXt";
+    png_set_keep_unknown_chunks(png, PNG_HANDLE_CHUNK_NEVER, text_chunks, 3);
     png_read_info(png, info);
     png_to_grey(png, info);
     int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);

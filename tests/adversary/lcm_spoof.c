@@ -14,6 +14,7 @@
  *   huge-frame        FLUX whose size says 2^31-1 bytes
  *   evil-status       STATUS whose mode is terminal escape sequences
  *   not-utf8-status   STATUS whose persistence error holds bytes that are not UTF-8
+ *   nan-status        STATUS on prefix PHYSARUM_ whose steps_per_s is NaN
  *   file PATH         the bytes of a file
  * Only for private network namespaces (tests/integration/netns_run.sh).
  */
@@ -115,6 +116,19 @@ static payload status(char *mode, char *error)
     return out;
 }
 
+/* nan_status: a STATUS that discover takes (its prefix is its channel's) but for its rate */
+static payload nan_status(void)
+{
+    physarum_status_t m = {1,    1, NAN, 100, "running",
+                           1500, 1, 1,   0,   0,
+                           0,    0, 0,   0,   0,
+                           1,    0, 0, 0, "PHYSARUM_", "tcp://127.0.0.1:7700", "none",
+                           100, 100, -1, 0, "", ""};
+    payload out = {malloc(512), 0};
+    out.len = physarum_status_t_encode(out.p, 0, 512, &m);
+    return out;
+}
+
 static payload from_file(const char *path)
 {
     payload out = {malloc(1 << 20), 0};
@@ -158,6 +172,8 @@ static payload make(const char *what, int argc, char **argv)
         static char mode[] = "running";
         static char error[] = "disk \xff\xfe \xc3\x28 \xc2\x85 \xed\xa0\x80 full \xc3\xa9";
         p = status(mode, error);
+    } else if (!strcmp(what, "nan-status")) {
+        p = nan_status();
     } else if (!strcmp(what, "file") && argc >= 1) {
         p = from_file(argv[0]);
     }

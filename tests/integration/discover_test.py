@@ -22,6 +22,7 @@ from harness import Daemon, Keys
 BUILD = sys.argv[1]
 CTL = os.path.join(BUILD, "clients", "physarum-ctl")
 STEER = os.path.join(BUILD, "clients", "physarum-steer")
+SPOOF = os.path.join(BUILD, "tests", "adversary", "lcm_spoof")
 harness.setup(os.path.join(BUILD, "server", "physarumd"))
 
 # prefix, lattice width, particles, CURVE: told apart by all three
@@ -36,6 +37,22 @@ def world(width, n):
 
 
 class Discovery(unittest.TestCase):
+    def test_a_forged_rate_keeps_the_listing_json(self):
+        # a STATUS whose steps_per_s is NaN was listed as "steps_per_s":nan, not JSON:
+        # jq stopped there, losing every daemon listed after it
+        spoof = subprocess.Popen([SPOOF, harness.LCM_URL, "PHYSARUM_STATUS", "nan-status",
+                                  "40", "20"], stdout=subprocess.DEVNULL)
+        try:
+            p = subprocess.run([CTL, "discover", "--lcm-url", harness.LCM_URL,
+                                "--seconds", "1"], capture_output=True, text=True, timeout=30)
+        finally:
+            spoof.kill()
+            spoof.wait()
+        self.assertEqual(p.returncode, 0, p.stderr)
+        listed = [json.loads(line) for line in p.stdout.splitlines()]
+        self.assertEqual([(d["prefix"], d["steps_per_s"]) for d in listed],
+                         [("PHYSARUM_", None)])
+
     def test_three_daemons_on_one_group(self):
         keys = Keys("server", "tester", "pilot")
         daemons = {}

@@ -5,6 +5,8 @@
 
 #include <png.h>
 #include <stdlib.h>
+#include <time.h>
+#include <zlib.h>
 
 static void test_pgm_binary_and_ascii(void)
 {
@@ -96,6 +98,61 @@ static void test_png_hostile(void)
     CHECK(strstr(msg.text, "/nonexistent/arena.png") != NULL);
 }
 
+/* put_chunk appends a PNG chunk (length, type, data, CRC) at *at. */
+static void put_chunk(uint8_t *buf, size_t *at, const char *type, const uint8_t *data, size_t n)
+{
+    uint8_t *p = buf + *at;
+    p[0] = (uint8_t)(n >> 24), p[1] = (uint8_t)(n >> 16), p[2] = (uint8_t)(n >> 8),
+    p[3] = (uint8_t)n;
+    memcpy(p + 4, type, 4);
+    if (n)
+        memcpy(p + 8, data, n);
+    uLong crc = crc32(crc32(0L, Z_NULL, 0), p + 4, (uInt)(n + 4));
+    p[8 + n] = (uint8_t)(crc >> 24), p[9 + n] = (uint8_t)(crc >> 16),
+          p[10 + n] = (uint8_t)(crc >> 8), p[11 + n] = (uint8_t)crc;
+    *at += n + 12;
+}
+
+/* A zTXt chunk of a few KB inflates to 64 MiB, and libpng inflated each whole before its
+ * size limit refused it: 40 of them in 2.6 MB cost seconds, at every load and reset.
+ * Text chunks are skipped unread now. */
+static void test_png_text_bomb(void)
+{
+    size_t big = 64u << 20, zcap = compressBound((uLong)big);
+    uint8_t *zeros = calloc(big, 1), *z = malloc(zcap + 3);
+    z[0] = 'k', z[1] = 0, z[2] = 0; /* keyword "k", its NUL, compression method 0 */
+    uLongf zlen = (uLongf)zcap;
+    CHECK(compress2(z + 3, &zlen, zeros, (uLong)big, 9) == Z_OK);
+    free(zeros);
+    enum { W = 8, H = 8, BOMBS = 40 };
+    uint8_t raw[H * (W + 1)], idat[256];
+    memset(raw, 255, sizeof raw);
+    for (int y = 0; y < H; y++)
+        raw[y * (W + 1)] = 0; /* filter type none */
+    uLongf ilen = sizeof idat;
+    CHECK(compress2(idat, &ilen, raw, sizeof raw, 9) == Z_OK);
+    size_t cap = 1024 + BOMBS * (zlen + 3 + 12), at = 8;
+    uint8_t *png = malloc(cap);
+    memcpy(png, "\x89PNG\r\n\x1a\n", 8);
+    const uint8_t ihdr[13] = {0, 0, 0, W, 0, 0, 0, H, 8, 0, 0, 0, 0};
+    put_chunk(png, &at, "IHDR", ihdr, sizeof ihdr);
+    for (int i = 0; i < BOMBS; i++)
+        put_chunk(png, &at, "zTXt", z, zlen + 3);
+    put_chunk(png, &at, "IDAT", idat, ilen);
+    put_chunk(png, &at, "IEND", NULL, 0);
+    image_t img = {0, 0, NULL};
+    ph_msg msg;
+    clock_t t0 = clock();
+    ph_err e = image_decode(png, at, &img, &msg);
+    double s = (double)(clock() - t0) / CLOCKS_PER_SEC;
+    CHECKF(e == PH_OK, "%s", msg.text);
+    CHECK(img.w == W && img.h == H && img.px && img.px[0] == 255);
+    CHECKF(s < 0.25, "decoding %zu bytes of text chunks took %.3f s", at, s);
+    image_free(&img);
+    free(png);
+    free(z);
+}
+
 static void test_arena_sizes(void)
 {
     ph_msg msg;
@@ -111,6 +168,7 @@ static const tcase cases[] = {
     {"pgm_hostile", test_pgm_hostile},
     {"png_and_arena", test_png_and_arena},
     {"png_hostile", test_png_hostile},
+    {"png_text_bomb", test_png_text_bomb},
     {"arena_sizes", test_arena_sizes},
     {NULL, NULL},
 };

@@ -11,6 +11,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 #include <sys/stat.h>
 #include <unistd.h>
 #include <zmq.h>
@@ -301,6 +302,44 @@ static void test_replies_are_one_map(void)
     phc_reply_free(NULL);
 }
 
+/* A hostile daemon's reply of nils: msgpack-c holds 24 bytes for each (64 MiB of them
+ * held 1.7 GB), so one with more elements than the daemon's densest is refused; the
+ * daemon's densest, list's polygons ([x, y] in 19 bytes), and a frame, are not. */
+static void test_replies_hold_a_few_times_their_bytes(void)
+{
+    size_t n = (size_t)16 << 20, len = 0;
+    uint8_t *b = malloc(n + 64);
+    ph_msg msg;
+    CHECK(b != NULL);
+    if (!b)
+        return;
+    memcpy(b, "\x82\xa2ok\xc3\xa1x\xdd", 8), len = 8;
+    put32(b + len, (int32_t)n), len += 4;
+    memset(b + len, 0xc0, n), len += n;
+    CHECK(!phc_reply_parse(b, len, &msg));
+    CHECK(strstr(msg.text, "more elements") != NULL);
+    /* 2^16 vertices of float64 [x, y]: 19 bytes each */
+    size_t v = 1 << 16;
+    memcpy(b, "\x82\xa2ok\xc3\xa6points\xdd", 13), len = 13;
+    put32(b + len, (int32_t)v), len += 4;
+    for (size_t i = 0; i < v; i++) {
+        b[len++] = 0x92;
+        for (int k = 0; k < 2; k++) {
+            b[len] = 0xcb, memset(b + len + 1, 0x40, 8), len += 9;
+        }
+    }
+    phc_reply *r = phc_reply_parse(b, len, &msg);
+    CHECK(r != NULL);
+    phc_reply_free(r);
+    /* a 16 MiB frame */
+    memcpy(b, "\x82\xa2ok\xc3\xa4" "data\xc6", 11), len = 11;
+    put32(b + len, (int32_t)n), len += 4;
+    memset(b + len, 7, n), len += n;
+    CHECK((r = phc_reply_parse(b, len, &msg)) != NULL);
+    phc_reply_free(r);
+    free(b);
+}
+
 static void test_escape_keeps_terminal_sequences_out(void)
 {
     char out[64];
@@ -374,6 +413,7 @@ int main(int argc, char **argv)
         {"key_files_are_untrusted_input", test_key_files_are_untrusted_input},
         {"a_public_key_is_not_a_secret", test_a_public_key_is_not_a_secret},
         {"replies_are_one_map", test_replies_are_one_map},
+        {"replies_hold_a_few_times_their_bytes", test_replies_hold_a_few_times_their_bytes},
         {"escape_keeps_terminal_sequences_out", test_escape_keeps_terminal_sequences_out},
         {"json_strings_keep_terminal_sequences_out", test_json_strings_keep_terminal_sequences_out},
         {"closest_suggests_what_was_meant", test_closest_suggests_what_was_meant},

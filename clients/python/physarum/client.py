@@ -322,7 +322,9 @@ class Client(_Methods):
             if self._mon in ready:
                 self._handshake_failed()
             if self._sock in ready:
-                while True:
+                # until the queue is empty, but no longer than pending's wait: a daemon
+                # that sends replies faster than they decode keeps it full for ever
+                while not pending.done() and time.monotonic() < deadline:
                     try:
                         data = self._sock.recv(zmq.NOBLOCK)
                     except zmq.Again:

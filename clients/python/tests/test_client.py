@@ -8,6 +8,7 @@ import resource
 import signal
 import struct
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -630,6 +631,43 @@ def test_a_bad_reply_fails_the_request_it_answers_only(fake):
     with pytest.raises(physarum.ProtocolError, match="unhashable"):
         p[1].result()
     assert p[2].result()["id"] == 3 and c._pending == {} and c.bad_replies == 1
+
+
+# A daemon of its own process, so that it sends faster than the client decodes: on the
+# first request, replies to no request in flight, each slow to decode (strings that are
+# not UTF-8, 3 to 7 ms each), until it is killed.
+STRAY_STREAM = r"""
+import struct, sys, zmq
+s = zmq.Context().socket(zmq.ROUTER)
+print(s.bind_to_random_port("tcp://127.0.0.1"), flush=True)
+stray = (b"\x83\xa2ok\xc3\xa2id\xce\x3a\xde\x68\xb1\xa1x\xdd" + struct.pack(">I", 60000)
+         + b"\xa2\xff\xfe" * 60000)
+ident = s.recv_multipart()[0]
+while True:
+    s.send_multipart([ident, stray], copy=False)
+"""
+
+
+def test_a_stream_of_stray_replies_does_not_outlast_the_timeout():
+    # the reading went on while any reply was queued: a call of timeout 0.5 s returned
+    # only when the daemon stopped (here after 3 s) and its queue was read
+    d = subprocess.Popen([sys.executable, "-c", STRAY_STREAM], stdout=subprocess.PIPE,
+                         text=True)
+    stop = threading.Timer(3, d.kill)
+    try:
+        port = int(d.stdout.readline())
+        stop.start()
+        with physarum.Client(f"tcp://127.0.0.1:{port}", timeout=0.5) as c:
+            t = time.monotonic()
+            with pytest.raises(TimeoutError):
+                c.status()
+            took = time.monotonic() - t
+            assert took < 1.5, f"a call of timeout 0.5 s took {took:.1f} s"
+            assert c._pending == {} and c.stray_replies > 0
+    finally:
+        stop.cancel()
+        d.kill()
+        d.wait()
 
 
 def test_run_without_step_is_a_protocol_error(fake):
