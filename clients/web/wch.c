@@ -407,11 +407,22 @@ static cJSON *num(double v)
  * that are not UTF-8 (cJSON passes them on as they are, and a strict client such as
  * Python's json then refuses the whole message), so each such byte, and each C1 control,
  * becomes U+FFFD. */
+/* utf8_prefix: how many of b[0..n) are text_value's to keep as they are. */
+static size_t utf8_prefix(const unsigned char *b, size_t n)
+{
+    size_t i = 0, len;
+    while (i < n && (len = b[i] >= 0x80 ? utf8_seq(b + i, n - i) : 1))
+        i += len;
+    return i;
+}
+
 static cJSON *text_value(const char *s)
 {
     if (!s)
         return cJSON_CreateString("");
     size_t n = strlen(s), k = 0;
+    if (utf8_prefix((const unsigned char *)s, n) == n)
+        return cJSON_CreateString(s); /* the daemon's own: no copy */
     char *t = malloc(3 * n + 1);
     if (!t)
         return NULL;

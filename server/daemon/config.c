@@ -928,16 +928,24 @@ static size_t nul_line(const char *text, size_t len)
     return 0;
 }
 
+/* line_at is the line of text[at] (at <= the text's length). */
+static size_t line_at(const char *text, size_t at)
+{
+    size_t line = 1;
+    for (size_t i = 0; i < at; i++)
+        line += text[i] == '\n';
+    return line;
+}
+
 /* big_number refuses a number that cJSON would read rounded (jnum.h), naming its line. */
 static ph_err big_number(const char *text, size_t len, const char *source, ph_msg *msg)
 {
-    size_t n, at = jnum_beyond(text, len, &n), line = 1;
+    size_t n, at = jnum_beyond(text, len, &n);
     if (at == JNUM_NONE)
         return PH_OK;
-    for (size_t i = 0; i < at; i++)
-        line += text[i] == '\n';
     return ph_fail(msg, PH_ERANGE, "%s: line %zu: %.*s%s is beyond 2^53, where JSON's numbers "
-                   "(doubles) would read it rounded; no setting goes that high", source, line,
+                   "(doubles) would read it rounded; no setting goes that high", source,
+                   line_at(text, at),
                    (int)(n < 24 ? n : 24), text + at, n > 24 ? "..." : "");
 }
 
@@ -968,10 +976,9 @@ cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *d
     cJSON *root = cJSON_ParseWithLengthOpts(text, len, &end, false);
     ph_err e = PH_OK;
     if (!root) {
-        size_t at = end && end >= text ? (size_t)(end - text) : 0, line = 1;
-        for (size_t i = 0; i < at && i < len; i++)
-            line += text[i] == '\n';
-        e = ph_fail(msg, PH_EFORMAT, "%s: line %zu: not valid JSON", source, line);
+        size_t at = end && end >= text ? (size_t)(end - text) : 0;
+        e = ph_fail(msg, PH_EFORMAT, "%s: line %zu: not valid JSON", source,
+                    line_at(text, at < len ? at : len));
     } else {
         /* cJSON stops at the end of the first value: anything after it but space is an
          * error, not something to ignore. */

@@ -131,20 +131,27 @@ class Raw:
         except (BlockingIOError, OSError):
             return False
 
+    def messages(self):
+        """Takes the whole frames read so far off the buffer: (opcode, payload) each; a
+        frame not yet whole stays."""
+        import struct
+        while len(self.buf) >= 2:
+            n, off = self.buf[1] & 0x7f, 2
+            if n == 126:
+                n, off = struct.unpack("!H", self.buf[2:4])[0], 4
+            elif n == 127:
+                n, off = struct.unpack("!Q", self.buf[2:10])[0], 10
+            if len(self.buf) < off + n:
+                return
+            op, m, self.buf = self.buf[0] & 0x0f, self.buf[off:off + n], self.buf[off + n:]
+            yield op, m
+
     def reply(self, call_id, seconds):
         """The response to call_id (its JSON), or its failure's message."""
         import struct
         end = time.time() + seconds
         while time.time() < end:
-            while len(self.buf) >= 2:
-                n, off = self.buf[1] & 0x7f, 2
-                if n == 126:
-                    n, off = struct.unpack("!H", self.buf[2:4])[0], 4
-                elif n == 127:
-                    n, off = struct.unpack("!Q", self.buf[2:10])[0], 10
-                if len(self.buf) < off + n:
-                    break
-                op, m, self.buf = self.buf[0] & 0x0f, self.buf[off:off + n], self.buf[off + n:]
+            for op, m in self.messages():
                 if op == 2 and m[:1] == b"\x03" and struct.unpack("<I", m[5:9])[0] == call_id:
                     return json.loads(m[17:])
                 if op == 1 and json.loads(m).get("callId") == call_id:
@@ -336,7 +343,6 @@ def forged_blobs(d, seconds=3, rate=100):
     annotations, and a browser got no flux frames meanwhile (the daemon's were lost in the
     socket's buffer). The channels made of the latest message are built at most 30 times
     a second (annotations 5), and a BLOBS of more than 256 blobs is refused."""
-    import struct
     spoof = os.path.join(BUILD, "tests", "adversary", "lcm_spoof")
     b = Bridge(d, port=8098)
     reader = Raw(b)
@@ -346,21 +352,13 @@ def forged_blobs(d, seconds=3, rate=100):
     p = subprocess.Popen([spoof, harness.LCM_URL, d.prefix + "BLOBS", "many-blobs",
                           str(rate * seconds), str(rate), "256"], stdout=subprocess.PIPE,
                          text=True)
-    cpu0, buf, frames, bridge = b.cpu_s(), reader.buf, 0, {}
+    cpu0, frames = b.cpu_s(), 0
     while p.poll() is None:
         try:
-            buf += reader.s.recv(1 << 20)
+            reader.buf += reader.s.recv(1 << 20)
         except BlockingIOError:
             time.sleep(0.002)
-        while len(buf) >= 2:  # whole frames only, to count the flux among them
-            n, off = buf[1] & 0x7f, 2
-            if n == 126:
-                n, off = struct.unpack("!H", buf[2:4])[0], 4
-            elif n == 127:
-                n, off = struct.unpack("!Q", buf[2:10])[0], 10
-            if len(buf) < off + n:
-                break
-            m, buf = buf[off:off + n], buf[off + n:]
+        for _, m in reader.messages():  # whole frames only, to count the flux among them
             frames += m[:5] == b"\x01\x01\x00\x00\x00"
     spent = b.cpu_s() - cpu0
     print(f"ok: {rate * seconds} forged BLOBS of 256 blobs in {seconds} s ({p.stdout.read().strip()}): "
@@ -379,7 +377,6 @@ def forged_text(d):
     them on as they came, and a strict client (Python's json on the bytes) refused the
     whole message. Each byte that is not UTF-8, and each C1 control, is U+FFFD now; what
     is UTF-8 (an e acute) stays."""
-    import struct
     spoof = os.path.join(BUILD, "tests", "adversary", "lcm_spoof")
     b = Bridge(d, port=8099)
     reader = Raw(b)
@@ -388,23 +385,16 @@ def forged_text(d):
     reader.s.settimeout(0.2)
     p = subprocess.Popen([spoof, harness.LCM_URL, d.prefix + "STATUS", "not-utf8-status", "40",
                           "20"], stdout=subprocess.DEVNULL)
-    buf, found, deadline = reader.buf, None, time.time() + 10
+    found, deadline = None, time.time() + 10
     while found is None and time.time() < deadline:
         try:
-            buf += reader.s.recv(1 << 20)
+            reader.buf += reader.s.recv(1 << 20)
         except (socket.timeout, BlockingIOError):
             pass
-        while len(buf) >= 2 and found is None:
-            n, off = buf[1] & 0x7f, 2
-            if n == 126:
-                n, off = struct.unpack("!H", buf[2:4])[0], 4
-            elif n == 127:
-                n, off = struct.unpack("!Q", buf[2:10])[0], 10
-            if len(buf) < off + n:
-                break
-            m, buf = buf[off:off + n], buf[off + n:]
+        for _, m in reader.messages():
             if m[:1] == b"\x01" and b"full" in m:
                 found = m[13:]
+                break
     p.wait(10)
     assert found is not None, "no forged STATUS reached the reader"
     text = found.decode("utf-8")  # strict: raised before
