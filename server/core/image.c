@@ -163,6 +163,79 @@ static void png_to_grey(png_structp png, png_infop info)
     png_read_update_info(png, info);
 }
 
+/* png_open starts reading src: its error handling (the caller's setjmp), limits and the
+ * chunks skipped, up to the header read. */
+static void png_open(png_structp png, png_infop info, png_source *src)
+{
+    png_set_read_fn(png, src, png_read_mem);
+    png_set_user_limits(png, IMAGE_MAX_SIDE, IMAGE_MAX_SIDE);
+    /* Only the pixels make an arena: text chunks are skipped unread. libpng inflates a
+     * zTXt or iTXt chunk whole before its size limit refuses it, so a 60 MB file of 294
+     * zTXt chunks of 200 MB each took 17 s to load, at start and again at every reset. */
+    static const png_byte text_chunks[] = "tEXt\0zTXt\0iTXt";
+    png_set_keep_unknown_chunks(png, PNG_HANDLE_CHUNK_NEVER, text_chunks, 3);
+    png_read_info(png, info);
+}
+
+/* palette_top reads a palette image's indices (one a byte) and returns the largest. */
+static int palette_top(png_structp png, uint8_t *row, int w, int h)
+{
+    int top = 0, passes = png_set_interlace_handling(png);
+    for (int pass = 0; pass < passes; pass++)
+        for (int y = 0; y < h; y++) {
+            png_read_row(png, row, NULL);
+            for (int x = 0; x < w; x++)
+                top = row[x] > top ? row[x] : top;
+        }
+    return top;
+}
+
+/* png_palette_check refuses a palette image with a pixel whose index lies beyond the
+ * palette: the grey reading expands it to black (a wall nobody drew), and libpng checks
+ * indices only after that expansion, that is never. So the indices are read once on
+ * their own, before the grey reading. */
+static ph_err png_palette_check(const uint8_t *data, size_t len, ph_msg *msg)
+{
+    png_source src = {data, len, 0, ""};
+    png_structp png =
+        png_create_read_struct(PNG_LIBPNG_VER_STRING, &src, png_on_error, png_on_warning);
+    png_infop info = png ? png_create_info_struct(png) : NULL;
+    uint8_t *volatile row = NULL;
+    ph_err e = PH_OK;
+    if (!info) {
+        e = ph_fail(msg, PH_ENOMEM, "no memory for the PNG decoder");
+        goto done;
+    }
+    if (setjmp(png_jmpbuf(png))) {
+        e = ph_fail(msg, PH_EFORMAT, "PNG: %s", src.error[0] ? src.error : "decode failed");
+        goto done;
+    }
+    png_open(png, info, &src);
+    png_colorp palette;
+    int entries = 0;
+    if (png_get_color_type(png, info) != PNG_COLOR_TYPE_PALETTE)
+        goto done;
+    if (!png_get_PLTE(png, info, &palette, &entries)) {
+        e = ph_fail(msg, PH_EFORMAT, "PNG: a palette image without a palette");
+        goto done;
+    }
+    png_set_packing(png);
+    png_read_update_info(png, info);
+    int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);
+    if (!(row = calloc((size_t)w, 1))) {
+        e = ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
+        goto done;
+    }
+    int top = palette_top(png, row, w, h);
+    if (top >= entries)
+        e = ph_fail(msg, PH_EFORMAT, "PNG: palette index %d beyond the palette's %d entries",
+                    top, entries);
+done:
+    png_destroy_read_struct(png ? &png : NULL, info ? &info : NULL, NULL);
+    free(row);
+    return e;
+}
+
 static ph_err decode_png(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 {
     png_source src = {data, len, 0, ""};
@@ -180,14 +253,7 @@ static ph_err decode_png(const uint8_t *data, size_t len, image_t *out, ph_msg *
         e = ph_fail(msg, PH_EFORMAT, "PNG: %s", src.error[0] ? src.error : "decode failed");
         goto done;
     }
-    png_set_read_fn(png, &src, png_read_mem);
-    png_set_user_limits(png, IMAGE_MAX_SIDE, IMAGE_MAX_SIDE);
-    /* Only the pixels make an arena: text chunks are skipped unread. libpng inflates a
-     * zTXt or iTXt chunk whole before its size limit refuses it, so a 60 MB file of 294
-     * zTXt chunks of 200 MB each took 17 s to load, at start and again at every reset. */
-    static const png_byte text_chunks[] = "tEXt\0zTXt\0iTXt";
-    png_set_keep_unknown_chunks(png, PNG_HANDLE_CHUNK_NEVER, text_chunks, 3);
-    png_read_info(png, info);
+    png_open(png, info, &src);
     png_to_grey(png, info);
     int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);
     if (png_get_rowbytes(png, info) != (size_t)w) {
@@ -216,8 +282,10 @@ done:
 
 ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 {
-    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0)
-        return decode_png(data, len, out, msg);
+    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0) {
+        ph_err e = png_palette_check(data, len, msg);
+        return e ? e : decode_png(data, len, out, msg);
+    }
     if (len >= 3 && data[0] == 'P' && (data[1] == '2' || data[1] == '5'))
         return decode_pgm(data, len, out, msg);
     return ph_fail(msg, PH_EFORMAT, "not a PGM (P2/P5) or PNG image");

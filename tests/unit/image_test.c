@@ -153,6 +153,48 @@ static void test_png_text_bomb(void)
     free(z);
 }
 
+/* palette_png makes a W x H 8-bit palette PNG of `entries` grey entries whose pixel x of
+ * each row is index x (so indices from `entries` on lie beyond the palette). */
+static size_t palette_png(uint8_t *png, size_t cap, int entries)
+{
+    enum { W = 8, H = 4 };
+    uint8_t raw[H * (W + 1)], idat[256], plte[3 * 256];
+    for (int y = 0; y < H; y++) {
+        raw[y * (W + 1)] = 0; /* filter type none */
+        for (int x = 0; x < W; x++)
+            raw[y * (W + 1) + 1 + x] = (uint8_t)x;
+    }
+    for (int i = 0; i < 3 * entries; i++)
+        plte[i] = (uint8_t)(255 * (i / 3) / (entries > 1 ? entries - 1 : 1));
+    uLongf ilen = sizeof idat;
+    CHECK(compress2(idat, &ilen, raw, sizeof raw, 9) == Z_OK);
+    size_t at = 8;
+    CHECK(cap >= 1024);
+    memcpy(png, "\x89PNG\r\n\x1a\n", 8);
+    const uint8_t ihdr[13] = {0, 0, 0, W, 0, 0, 0, H, 8, 3, 0, 0, 0};
+    put_chunk(png, &at, "IHDR", ihdr, sizeof ihdr);
+    put_chunk(png, &at, "PLTE", plte, (size_t)3 * entries);
+    put_chunk(png, &at, "IDAT", idat, ilen);
+    put_chunk(png, &at, "IEND", NULL, 0);
+    return at;
+}
+
+/* A pixel's palette index beyond the palette is no colour at all: libpng expanded it to
+ * black, so the arena got a wall nobody drew. Refused, naming the index. */
+static void test_png_palette_index(void)
+{
+    uint8_t png[1024];
+    image_t img = {0, 0, NULL};
+    ph_msg msg;
+    size_t n = palette_png(png, sizeof png, 8);
+    CHECKF(image_decode(png, n, &img, &msg) == PH_OK, "%s", msg.text);
+    CHECK(img.w == 8 && img.px && img.px[0] == 0 && img.px[7] == 255);
+    image_free(&img);
+    n = palette_png(png, sizeof png, 3);
+    CHECK(image_decode(png, n, &img, &msg) == PH_EFORMAT && img.px == NULL);
+    CHECKF(strstr(msg.text, "palette index 7") && strstr(msg.text, "3 entries"), "[%s]", msg.text);
+}
+
 static void test_arena_sizes(void)
 {
     ph_msg msg;
@@ -169,6 +211,7 @@ static const tcase cases[] = {
     {"png_and_arena", test_png_and_arena},
     {"png_hostile", test_png_hostile},
     {"png_text_bomb", test_png_text_bomb},
+    {"png_palette_index", test_png_palette_index},
     {"arena_sizes", test_arena_sizes},
     {NULL, NULL},
 };
