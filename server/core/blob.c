@@ -633,6 +633,23 @@ static int by_id(const void *a, const void *b)
     return (x > y) - (x < y);
 }
 
+/* issue_id draws a new blob id. Ids stay at most BLOB_ID_MAX, since BLOBS carries them as
+ * int32: one of 2^31 went out negative and every receiver refused the message, and at
+ * 2^32 the next id wrapped to 0 (the tracker's own snapshot was then refused). Past the
+ * bound they start again at 1, passing over the previous analysis's ids: those are every
+ * id a component can keep (claim_owners takes them from the id map, which holds only
+ * them), so no two blobs share one. Reaching it takes 2^31 new blobs. */
+static uint32_t issue_id(blob_tracker *t)
+{
+    for (;;) {
+        if (t->next_id == 0 || t->next_id > BLOB_ID_MAX)
+            t->next_id = 1;
+        uint32_t id = t->next_id++;
+        if (!prev_desc(t, id))
+            return id;
+    }
+}
+
 static ph_err build_descriptors(blob_tracker *t)
 {
     uint32_t listed = 0;
@@ -647,7 +664,7 @@ static ph_err build_descriptors(blob_tracker *t)
     }
     for (uint32_t i = 0; i < t->nc; i++)
         if (t->c[i].listed && !t->c[i].id)
-            t->c[i].id = t->next_id++;
+            t->c[i].id = issue_id(t);
     uint32_t k = 0;
     t->strays = 0;
     for (uint32_t i = 0; i < t->nc; i++) {
@@ -897,14 +914,35 @@ static const char *desc_refusal(const blob_tracker *t, const blob_desc *d, const
     return NULL;
 }
 
+/* idmap_stranger: the first cell whose id is none of the descriptors', or the cell count.
+ * An analysis maps only listed blobs' ids, and issue_id relies on it: it passes over the
+ * descriptors' ids only. Runs of one id are looked up once. */
+static size_t idmap_stranger(const blob_tracker *t)
+{
+    size_t cells = (size_t)t->w * t->h;
+    uint32_t known = 0;
+    for (size_t i = 0; i < cells; i++) {
+        uint32_t id = t->idmap[i];
+        if (id == 0 || id == known)
+            continue;
+        if (!prev_desc(t, id))
+            return i;
+        known = id;
+    }
+    return cells;
+}
+
 /* load_state reads what follows the options into t, which was made for them. */
 static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
 {
     t->step = snap_get_u64(r), t->next_id = snap_get_u32(r), t->strays = snap_get_u32(r);
     uint32_t nd = snap_get_u32(r);
-    /* A count the section cannot hold is refused before it is allocated. */
-    if (r->bad || t->next_id == 0 || nd > snap_left(r) / DESC_BYTES || nd >= t->next_id)
-        return snap_fail(r, msg, "%u blobs with next id %u do not fit", nd, t->next_id);
+    /* A count the section cannot hold is refused before it is allocated. Ids start again
+     * at 1 past BLOB_ID_MAX (issue_id), so blobs may hold ids above the next. */
+    if (r->bad || t->next_id == 0 || t->next_id > BLOB_ID_MAX + 1 ||
+        nd > snap_left(r) / DESC_BYTES)
+        return snap_fail(r, msg, "%u blobs with next id %u do not fit (ids 1 to %u)", nd,
+                         t->next_id, BLOB_ID_MAX);
     t->d = malloc((nd ? nd : 1) * sizeof *t->d);
     t->hist = malloc((nd ? nd : 1) * sizeof *t->hist);
     if (!t->d || !t->hist)
@@ -916,10 +954,10 @@ static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
         if (r->bad)
             break;
         t->nd = i + 1;
-        if (!ok || t->d[i].id >= t->next_id || (i && t->d[i].id <= t->d[i - 1].id))
-            return snap_fail(r, msg, "blob %u (id %u) is impossible: ids rise below the next id "
-                             "%u, at most %d absorbed, a history of at most %d", i, t->d[i].id,
-                             t->next_id, BLOB_MAX_ABSORBED, HISTORY);
+        if (!ok || t->d[i].id > BLOB_ID_MAX || (i && t->d[i].id <= t->d[i - 1].id))
+            return snap_fail(r, msg, "blob %u (id %u) is impossible: ids rise up to %u, at "
+                             "most %d absorbed, a history of at most %d", i, t->d[i].id,
+                             BLOB_ID_MAX, BLOB_MAX_ABSORBED, HISTORY);
         char why[160];
         if (desc_refusal(t, &t->d[i], &t->hist[i], why, sizeof why))
             return snap_fail(r, msg, "blob %u (id %u): %s", i, t->d[i].id, why);
@@ -933,10 +971,10 @@ static ph_err load_state(snap_reader *r, blob_tracker *t, ph_msg *msg)
     if (snap_left(r) != cells * sizeof *t->idmap)
         return snap_fail(r, msg, "%zu bytes for the id map of %zu cells", snap_left(r), cells);
     snap_get_u32s(r, t->idmap, cells);
-    for (size_t i = 0; i < cells; i++)
-        if (t->idmap[i] >= t->next_id)
-            return snap_fail(r, msg, "cell (%zu, %zu) holds blob id %u, beyond the next id %u",
-                             i % (size_t)t->w, i / (size_t)t->w, t->idmap[i], t->next_id);
+    size_t bad = idmap_stranger(t);
+    if (bad < cells)
+        return snap_fail(r, msg, "cell (%zu, %zu) holds blob id %u, which no blob has",
+                         bad % (size_t)t->w, bad / (size_t)t->w, t->idmap[bad]);
     return snap_done(r, msg);
 }
 

@@ -35,6 +35,9 @@
 #define BLOB_MAX_ABSORBED 8
 /* Blobs listed at most, the largest (ties: the first found); smaller ones count as strays. */
 #define BLOB_MAX_LISTED 256
+/* The largest blob id: BLOBS carries ids as int32 (msgs/blob_t.lcm), and receivers refuse
+ * one below 1 as forged. Past it, ids start again at 1, passing over those in use. */
+#define BLOB_ID_MAX 2147483647u
 
 typedef struct {
     uint32_t id;

@@ -22,6 +22,7 @@ struct stim_store {
     uint64_t area, max_area; /* cells covered by all, counted with overlaps; 0 = no bound */
     uint32_t next_id;
     uint32_t base; /* ids start after it (stim_set_base); hashed relative to it */
+    bool wrapped;  /* ids have passed STIM_ID_MAX and started again at 1 (issue_id) */
     uint64_t version, light_version;
 };
 
@@ -170,6 +171,39 @@ static void touch(stim_store *s, stim_kind kind)
         s->light_version++;
 }
 
+/* lower_bound is the place of the first entry whose id is at least id. Entries stay in
+ * id order (stim_add inserts in order, removal keeps it). */
+static uint32_t lower_bound(const stim_store *s, uint32_t id)
+{
+    uint32_t lo = 0, hi = s->n;
+    while (lo < hi) {
+        uint32_t mid = (lo + hi) / 2;
+        if (s->e[mid].st.id < id)
+            lo = mid + 1;
+        else
+            hi = mid;
+    }
+    return lo;
+}
+
+/* issue_id gives the next stimulus id. Ids stay at most STIM_ID_MAX, as STIMULI carries
+ * them as int32: past it an id went out negative, and at 2^32 it wrapped to 0, which no
+ * request can name and the store's own snapshot refused. So they start again at 1,
+ * passing over the ids in use: an id comes back only after 2^31 - 2 others, while a
+ * world that stopped at the bound would have placed no stimulus ever again (one client
+ * issued 26,000 ids a second: 17 hours from a base of 2^29). */
+static uint32_t issue_id(stim_store *s)
+{
+    for (;;) {
+        if (s->next_id == 0 || s->next_id > STIM_ID_MAX)
+            s->next_id = 1, s->wrapped = true;
+        uint32_t id = s->next_id++;
+        uint32_t at = lower_bound(s, id);
+        if (at == s->n || s->e[at].st.id != id)
+            return id;
+    }
+}
+
 ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, uint32_t *id,
                 ph_msg *msg)
 {
@@ -188,36 +222,33 @@ ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, ui
             return ph_fail(msg, PH_ENOMEM, "no memory for another stimulus");
         s->e = ne, s->cap = cap;
     }
-    entry *en = &s->e[s->n];
-    memset(en, 0, sizeof *en);
-    en->st = *st;
-    en->st.id = s->next_id;
-    en->st.placed = step;
-    en->st.remaining = st->capacity;
-    en->st.is_covered = false;
-    if (footprint(s, en) != PH_OK)
+    entry en;
+    memset(&en, 0, sizeof en);
+    en.st = *st;
+    en.st.id = issue_id(s);
+    en.st.placed = step;
+    en.st.remaining = st->capacity;
+    en.st.is_covered = false;
+    if (footprint(s, &en) != PH_OK)
         return ph_fail(msg, PH_ENOMEM, "no memory for the stimulus footprint");
-    en->area = area, s->area += area;
+    en.area = area, s->area += area;
+    /* In id order (find): at the end, but before the old ids still in use once the ids
+     * have started again. */
+    uint32_t at = lower_bound(s, en.st.id);
+    memmove(&s->e[at + 1], &s->e[at], (s->n - at) * sizeof *s->e);
+    s->e[at] = en;
     s->n++;
-    s->next_id++;
+    s->next_id = en.st.id + 1;
     touch(s, st->kind);
     if (id)
-        *id = en->st.id;
+        *id = en.st.id;
     return PH_OK;
 }
 
 static entry *find(const stim_store *s, uint32_t id)
 {
-    /* Entries stay in id order (appended with increasing ids, removed in place). */
-    uint32_t lo = 0, hi = s->n;
-    while (lo < hi) {
-        uint32_t mid = (lo + hi) / 2;
-        if (s->e[mid].st.id < id)
-            lo = mid + 1;
-        else
-            hi = mid;
-    }
-    return (lo < s->n && s->e[lo].st.id == id) ? &s->e[lo] : NULL;
+    uint32_t at = lower_bound(s, id);
+    return (at < s->n && s->e[at].st.id == id) ? &s->e[at] : NULL;
 }
 
 ph_err stim_update(stim_store *s, uint32_t id, const stim_t *st, ph_msg *msg)
@@ -406,9 +437,14 @@ uint64_t stim_hash_into(const stim_store *s, uint64_t h)
     return h;
 }
 
+bool stim_wrapped(const stim_store *s)
+{
+    return s->wrapped;
+}
+
 bool stim_set_base(stim_store *s, uint32_t base)
 {
-    if (s->n || s->next_id != s->base + 1 || base > UINT32_MAX / 2)
+    if (s->n || s->next_id != s->base + 1 || base > STIM_ID_MAX)
         return false;
     s->base = base;
     s->next_id = base + 1;
@@ -532,6 +568,12 @@ static ph_err load_refusal(snap_reader *r, const stim_t *st, uint32_t i, uint64_
     return PH_OK;
 }
 
+/* issued_before: whether id was issued, ids running from base + 1 to next - 1. */
+static bool issued_before(uint32_t base, uint32_t next, uint32_t id)
+{
+    return id > base && id < next;
+}
+
 ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, uint64_t step, ph_msg *msg)
 {
     uint32_t base = snap_get_u32(r), next = snap_get_u32(r), n = snap_get_u32(r);
@@ -541,11 +583,13 @@ ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, uint64_t step, p
      * and the count the caller checked against its limits is the header's. */
     if (n != count)
         return snap_fail(r, msg, "%u stimuli, the header says %u", n, count);
-    if (s->n || base > UINT32_MAX / 2 || next <= base || n > next - base - 1)
+    /* Once ids have started again at 1 (issue_id), any ids in order fit: the store notes
+     * it (for not_found's message) where the ids show it. */
+    if (s->n || base > STIM_ID_MAX || next == 0 || next > STIM_ID_MAX + 1)
         return snap_fail(r, msg, "id base %u, next id %u and %u stimuli do not fit together", base,
                          next, n);
-    s->base = base, s->next_id = next;
-    uint32_t last = base;
+    s->base = base, s->next_id = next, s->wrapped = next <= base;
+    uint32_t last = 0;
     for (uint32_t i = 0; i < n; i++) {
         stim_t st;
         ph_msg m;
@@ -556,9 +600,10 @@ ph_err stim_load(stim_store *s, snap_reader *r, uint32_t count, uint64_t step, p
             return snap_fail(r, msg, "stimulus %u: its kind, cover or shape has no meaning", i);
         if (stim_validate(s, &st, &m))
             return snap_fail(r, msg, "stimulus %u (id %u): %s", i, st.id, m.text);
-        if (st.id <= last || st.id >= next)
-            return snap_fail(r, msg, "stimulus %u has id %u, not in (%u, %u) after the one before",
-                             i, st.id, last, next);
+        if (st.id <= last || st.id > STIM_ID_MAX)
+            return snap_fail(r, msg, "stimulus %u has id %u, not in (%u, %u]: ids rise", i, st.id,
+                             last, STIM_ID_MAX);
+        s->wrapped |= !issued_before(base, next, st.id);
         if ((e = load_refusal(r, &st, i, step, msg)))
             return e;
         if (restore(s, &st))

@@ -18,6 +18,9 @@
 /* An owner name with its NUL: the daemon's names reach 2 + 2 * 255 bytes (the hex of the
  * longest ZeroMQ identity). */
 #define STIM_OWNER_MAX 520
+/* The largest stimulus id: STIMULI carries ids as int32 (msgs/stimulus_t.lcm). Past it
+ * ids start again at 1, passing over the ids in use (stim_add). */
+#define STIM_ID_MAX 2147483647u
 
 typedef enum { STIM_ATTRACT = 0, STIM_LIGHT = 1 } stim_kind;
 
@@ -47,7 +50,8 @@ void stim_destroy(stim_store *s);
 /* stim_validate checks a stimulus description against the lattice; msg names the field. */
 ph_err stim_validate(const stim_store *s, const stim_t *st, ph_msg *msg);
 
-/* stim_add validates st and stores a copy placed at `step`; *id receives its id.
+/* stim_add validates st and stores a copy placed at `step`; *id receives its id: the next
+ * after the last issued, up to STIM_ID_MAX and then from 1 again, that no stimulus holds.
  * Fails with PH_ELIMIT when `max` (0 = unlimited) stimuli are already active. */
 ph_err stim_add(stim_store *s, const stim_t *st, uint64_t step, uint32_t max, uint32_t *id,
                 ph_msg *msg);
@@ -98,10 +102,14 @@ void stim_project(stim_store *s, const uint8_t *cell, float *trail);
  * light is active. */
 bool stim_build_light(const stim_store *s, float *light);
 
-/* stim_set_base makes ids start at base + 1 (base <= UINT32_MAX / 2), so that ids of
+/* stim_set_base makes ids start at base + 1 (base <= STIM_ID_MAX), so that ids of
  * different runs need not meet; the hash sees ids relative to the base. Only on a store
  * that has never issued an id; false otherwise. */
 bool stim_set_base(stim_store *s, uint32_t base);
+
+/* stim_wrapped: whether the ids have passed STIM_ID_MAX and started again at 1 (so any id
+ * may have been issued). */
+bool stim_wrapped(const stim_store *s);
 /* stim_base and stim_next_id: the base, and the id the next stimulus will get. */
 uint32_t stim_base(const stim_store *s);
 uint32_t stim_next_id(const stim_store *s);

@@ -361,9 +361,14 @@ static ph_err h_irradiate(call *c)
 }
 
 /* not_found refuses an unknown id, saying when no id of this instance can be it: ids
- * are never reused, even across restarts (cmd_stim_base). */
+ * are not reused, even across restarts (cmd_stim_base), until they pass STIM_ID_MAX. */
 static ph_err not_found(call *c, const stim_store *ss, uint32_t id)
 {
+    if (stim_wrapped(ss))
+        return proto_fail(c->e, PH_ENOTFOUND, "stimulus",
+                          "no stimulus with id %u (removed, or from before a restart: this "
+                          "instance's ids have passed %u and started again at 1)",
+                          id, STIM_ID_MAX);
     if (stim_next_id(ss) == stim_base(ss) + 1)
         return proto_fail(c->e, PH_ENOTFOUND, "stimulus",
                           "no stimulus with id %u: this instance (%016" PRIx64 ") has issued no "

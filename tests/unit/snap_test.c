@@ -604,6 +604,65 @@ static void test_blob_descriptors_checked(void)
     blob_tracker_destroy(t);
 }
 
+/* Blob ids are int32 in BLOBS: one of 2^31 or more went out negative, and every C and
+ * Python receiver refused the whole message as forged (blob_consistent: id < 1); at 2^32
+ * the next id wrapped to 0, and the tracker's own snapshot was refused ("next id 0"). A
+ * snapshot whose next id is 2 below the bound stands for weeks of splits: the ids go on
+ * to the bound, then start again at 1, passing over those still in use, and the state
+ * saves and loads again, the same. */
+static void test_blob_ids_wrap_below_int32(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(50, &t);
+    uint32_t nold = blob_count(t), old[BLOB_MAX_LISTED];
+    CHECKF(nold > 0 && blob_at(t, 0)->id == 1, "the scenario must hold blob 1");
+    for (uint32_t i = 0; i < nold; i++)
+        old[i] = blob_at(t, i)->id;
+    snap_buf b;
+    save_all(s, t, &b);
+    uint32_t next = BLOB_ID_MAX - 1;
+    memcpy(b.p + find_section(&b, "BLOB") + 16 + 28, &next, 4);
+    reseal(&b);
+    blob_tracker *t2 = NULL, *t3 = NULL;
+    ph_msg m;
+    sim_t *c = load_all(&b, &t2, &m);
+    CHECKF(c != NULL, "%s", m.text);
+    snap_buf_free(&b);
+    if (!c)
+        goto out;
+    const double at[][2] = {{50, 52}, {88, 56}, {88, 6}}; /* three new blobs: new ids */
+    for (size_t i = 0; i < sizeof at / sizeof at[0]; i++)
+        world_blob(c, at[i][0], at[i][1], 60);
+    sim_step(c);
+    sim_view v = sim_get_view(c);
+    CHECK(blob_analyze(t2, &v) == PH_OK);
+    bool high = false, wrapped = false;
+    for (uint32_t i = 0; i < blob_count(t2); i++) {
+        uint32_t id = blob_at(t2, i)->id;
+        CHECKF(id >= 1 && id <= BLOB_ID_MAX, "blob %u has id %u, beyond %u", i, id,
+               (unsigned)BLOB_ID_MAX);
+        CHECKF(i == 0 || id > blob_at(t2, i - 1)->id, "blob %u: id %u twice", i, id);
+        high |= id == BLOB_ID_MAX;
+        bool was = false;
+        for (uint32_t k = 0; k < nold; k++)
+            was |= old[k] == id;
+        wrapped |= id < BLOB_ID_MAX - 1 && !was;
+    }
+    CHECKF(high && wrapped, "%u blobs: the ids reached the bound (%d) and began again (%d)",
+           blob_count(t2), high, wrapped);
+    save_all(c, t2, &b);
+    sim_t *d = load_all(&b, &t3, &m);
+    CHECKF(d && same_blobs(t2, t3), "%s", d ? "other blobs" : m.text);
+    sim_destroy(d);
+    snap_buf_free(&b);
+out:
+    sim_destroy(c);
+    blob_tracker_destroy(t2);
+    blob_tracker_destroy(t3);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
 /* The first stimulus's values (busy's attractant: a disc, no vertices): after the id
  * base, next id, count (12 bytes), its id and four u8 (8) and its geometry (40). */
 #define STIM_VALUES (12 + 8 + 40)
@@ -658,6 +717,86 @@ static void test_stimuli_consumption_and_placement(void)
     CHECKF(c && sim_hash(c) == sim_hash(s), "%s", c ? "another hash" : m.text);
     sim_destroy(c);
     snap_buf_free(&b);
+    sim_destroy(s);
+    blob_tracker_destroy(t);
+}
+
+/* Stimulus ids went past 2^31 - 1 (negative in STIMULI's int32), a reset then could not go
+ * on from the last id and started again at 1 silently, and at 2^32 the id 0 was issued,
+ * which no request names, and the store's own snapshot was refused. Now past STIM_ID_MAX
+ * they start again at 1, passing over the ids in use, and the store keeps its id order. */
+static void test_stim_ids_wrap_below_int32(void)
+{
+    blob_tracker *t = NULL;
+    sim_t *s = busy(20, &t);
+    snap_buf b;
+    save_all(s, NULL, &b);
+    uint32_t next = STIM_ID_MAX - 1;
+    memcpy(b.p + find_section(&b, "STIM") + 16 + 4, &next, 4);
+    reseal(&b);
+    ph_msg m;
+    sim_t *c = load_all(&b, NULL, &m), *d = NULL;
+    CHECKF(c != NULL, "%s", m.text);
+    snap_buf_free(&b);
+    if (!c)
+        goto out;
+    const stim_store *ss = sim_stimuli(c);
+    uint32_t live = stim_count(ss);
+    stim_t at = sim_stim_attract(c, shape_disc(60, 50, 2));
+    uint32_t id = 0, got[4];
+    for (uint32_t want = STIM_ID_MAX - 1; want <= STIM_ID_MAX; want++) {
+        CHECK(sim_stim_add(c, &at, 0, &id, &m) == PH_OK);
+        CHECKF(id == want, "id %u, not %u", id, want);
+    }
+    CHECK(!stim_wrapped(ss));
+    /* past the bound, from 1 again (this world's ids in use are 1001 on) */
+    for (int i = 0; i < 4; i++) {
+        CHECKF(sim_stim_add(c, &at, 0, &got[i], &m) == PH_OK, "%s", m.text);
+        CHECKF(got[i] == (uint32_t)i + 1, "id %u after the bound, not %d", got[i], i + 1);
+    }
+    CHECK(stim_wrapped(ss) && stim_count(ss) == live + 6);
+    for (uint32_t i = 1; i < stim_count(ss); i++)
+        CHECKF(stim_at(ss, i - 1)->id < stim_at(ss, i)->id, "ids out of order at %u", i);
+    for (uint32_t i = 0; i < stim_count(ss); i++)
+        CHECK(stim_find(ss, stim_at(ss, i)->id) == stim_at(ss, i));
+    save_all(c, NULL, &b);
+    d = load_all(&b, NULL, &m);
+    CHECKF(d && sim_hash(d) == sim_hash(c), "%s", d ? "another hash" : m.text);
+    CHECK(d && stim_wrapped(sim_stimuli(d)));
+    snap_buf_free(&b);
+    /* ids in use are passed over: a world holding 1 and 3, its next id at the bound */
+    params_t q = params_default();
+    sim_t *w = world_box(64, &q, 1), *x = NULL;
+    for (int i = 0; i < 3; i++)
+        CHECK(sim_stim_add(w, &at, 0, &id, NULL) == PH_OK && id == (uint32_t)i + 1);
+    CHECK(sim_stim_remove(w, 2, NULL) == PH_OK);
+    save_all(w, NULL, &b);
+    next = STIM_ID_MAX;
+    memcpy(b.p + find_section(&b, "STIM") + 16 + 4, &next, 4);
+    reseal(&b);
+    x = load_all(&b, NULL, &m);
+    CHECKF(x != NULL, "%s", m.text);
+    snap_buf_free(&b);
+    if (x) {
+        uint32_t want[] = {STIM_ID_MAX, 2, 4};
+        for (int i = 0; i < 3; i++) {
+            CHECK(sim_stim_add(x, &at, 0, &id, &m) == PH_OK);
+            CHECKF(id == want[i], "id %u, not %u (1 and 3 are in use)", id, want[i]);
+        }
+        const stim_store *xs = sim_stimuli(x);
+        CHECK(stim_count(xs) == 5 && stim_at(xs, 0)->id == 1 && stim_at(xs, 4)->id == STIM_ID_MAX);
+    }
+    sim_destroy(w);
+    sim_destroy(x);
+    /* a reset goes on from the last id (world_reset) */
+    params_t p = params_default();
+    sim_t *fresh = world_box(64, &p, 1);
+    CHECKF(sim_stim_set_base(fresh, stim_next_id(ss) - 1), "a reset after id %u cannot go on",
+           stim_next_id(ss) - 1);
+    sim_destroy(fresh);
+out:
+    sim_destroy(c);
+    sim_destroy(d);
     sim_destroy(s);
     blob_tracker_destroy(t);
 }
@@ -781,7 +920,9 @@ static const tcase cases[] = {
     {"trail_bound", test_trail_bound},
     {"unknown_section_refused", test_unknown_section_refused},
     {"blob_descriptors_checked", test_blob_descriptors_checked},
+    {"blob_ids_wrap_below_int32", test_blob_ids_wrap_below_int32},
     {"stimuli_consumption_and_placement", test_stimuli_consumption_and_placement},
+    {"stim_ids_wrap_below_int32", test_stim_ids_wrap_below_int32},
     {"expiry_does_not_wrap", test_expiry_does_not_wrap},
     {"far_positions_are_live", test_far_positions_are_live},
     {"file_size_checked_first", test_file_size_checked_first},
