@@ -315,16 +315,6 @@ typedef struct {
     double debt;      /* seconds of stepping owed to a running model (owed) */
 } schedule;
 
-/* scheduled runs one scheduled action of the config, as the config (world_run_schedule). */
-static void scheduled(void *ctx, world_t *w, const cfg_action *a)
-{
-    ph_msg m;
-    if (cmd_run_action(ctx, a, &m))
-        log_warn("%s (step %" PRIu64 ") refused: %s", a->where, a->step, m.text);
-    else
-        log_info("%s applied at step %" PRIu64, a->where, sim_step_count(world_sim(w)));
-}
-
 /* every_waits: the next step is a multiple of frame_every and its frame would exceed
  * max_frame_hz, so the step waits: an exact-step frame is delayed, never skipped. */
 static bool every_waits(const physd *d, const schedule *sc, double t)
@@ -411,7 +401,7 @@ static bool burst_allows(const physd *d, const srv_t *srv, double polled, double
 
 static void do_step(physd *d, schedule *sc, double t)
 {
-    world_step(d->world, scheduled, d);
+    world_step(d->world, physd_scheduled, d);
     double took = now_s() - t;
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * took;
     sc->debt = sc->debt > took ? sc->debt - took : 0;
@@ -586,12 +576,9 @@ static void run(physd *d, srv_t *srv)
                 do_step(d, &sc, t);
         } else {
             sc.debt = 0; /* the model has every step it wants: its rate, or its requests' */
-            /* Paused at a scheduled step: its actions run here, between steps, and a mark
-             * says so (a replay runs them at the next record whose schedule index or
-             * step is not the world's: a scheduled reset takes the index back). */
-            if (world_mode(d->world) != CFG_RUNNING &&
-                world_run_schedule(d->world, scheduled, d) && d->persist)
-                persist_mark(d->persist, d->world);
+            /* Paused at a scheduled step with no request since: its actions run here
+             * (each request runs them first too: physd_schedule_due). */
+            physd_schedule_due(d);
         }
         persist_tick(d, t);
         world_blobs_collect(d->world, false);

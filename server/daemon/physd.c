@@ -15,6 +15,7 @@
 #include "tele.h"
 #include "persist.h"
 
+#include <inttypes.h>
 #include <stdlib.h>
 
 /* A queued step request, as the world holds it. */
@@ -49,6 +50,33 @@ void physd_destroy(physd *d)
     world_destroy(d->world);
     cfg_destroy(d->cfg);
     free(d);
+}
+
+/* ---- the schedule --------------------------------------------------------------------- */
+
+void physd_scheduled(void *ctx, world_t *w, const cfg_action *a)
+{
+    ph_msg m;
+    if (cmd_run_action(ctx, a, &m))
+        log_warn("%s (step %" PRIu64 ") refused: %s", a->where, a->step, m.text);
+    else
+        log_info("%s applied at step %" PRIu64, a->where, sim_step_count(world_sim(w)));
+}
+
+/* A paused or lockstep model's actions due at its step ran in the loop only once a poll
+ * came back with nothing more to serve: a client that answered a step's reply at once
+ * had its commands of that step applied before them, one that waited 0.3 s after them,
+ * and the two runs of the same commands at the same steps differed (a scheduled `set`
+ * won or lost against the client's own). Every request (and release) now finds them
+ * applied, whenever it comes. The mark tells a replay where they ran (a scheduled reset
+ * takes the schedule's index back, which a later record alone would not show). */
+void physd_schedule_due(physd *d)
+{
+    world_t *w = d->world;
+    if (world_mode(w) == CFG_RUNNING || world_in_setup(w) || world_barrier_count(w) > 0)
+        return;
+    if (world_run_schedule(w, physd_scheduled, d) && d->persist)
+        persist_mark(d->persist, w);
 }
 
 /* ---- the world's queue --------------------------------------------------------------- */
@@ -107,6 +135,7 @@ static bool on_request(void *ctx, srv_call *call, const char *client, int conn, 
 {
     physd *d = ctx;
     cmd_pending p = {0};
+    physd_schedule_due(d); /* a request at a scheduled step comes after its actions */
     bool done = cmd_execute(d, client, data, len, out, &p);
     /* A member is dropped with the connection of its latest barrier request: with CURVE a
      * key may have others (a one-shot physarum-ctl), whose closing must not drop it. */
@@ -147,6 +176,7 @@ static void on_closed(void *ctx, int conn)
 
 static void on_release(void *ctx, const char *client, const char *why)
 {
+    physd_schedule_due(ctx);
     cmd_release(ctx, client, why);
 }
 

@@ -56,6 +56,16 @@ physd *physd_create(cfg_t *cfg, uint64_t instance, ph_msg *msg);
 /* physd_destroy frees the world and the config; telemetry is the caller's. */
 void physd_destroy(physd *d);
 
+/* physd_scheduled runs one scheduled action of the config, as the config: the
+ * world_action_fn of world_step and world_run_schedule. */
+void physd_scheduled(void *ctx, world_t *w, const cfg_action *a);
+
+/* physd_schedule_due runs the config's actions due at a paused or lockstep model's step
+ * (a mark journals it), so that every request served at that step comes after them; a
+ * barrier with members keeps its own order (its commands, then the schedule, in
+ * world_step). Running models run them in world_step. */
+void physd_schedule_due(physd *d);
+
 /* physd_serve connects the command socket to the commands: its requests, closed
  * connections, silent clients and refusals, and the step requests that wait in the
  * world's queue for their replies. */

@@ -584,6 +584,30 @@ class Config(unittest.TestCase):
         finally:
             d.stop()
 
+    def test_commands_at_a_scheduled_step_come_after_its_actions(self):
+        """In lockstep, the commands a client sends at a scheduled step apply after the
+        step's actions however soon they come: a client that answered the step's reply at
+        once had its `set` overridden by the schedule's (RA 40), one that waited 0.3 s
+        kept its own (RA 30), and the two runs' hashes differed."""
+        cfg = dict(LOCKSTEP, schedule=[
+            {"step": 5, "cmd": "set", "name": "RA", "value": 40},
+            {"step": 5, "cmd": "irradiate", "shape": "rect", "x": 0, "y": 0, "w": 40,
+             "h": 128, "weight": 0.5}])
+        runs = []
+        for delay in (0, 0.3):
+            d = Daemon(cfg)
+            try:
+                self.assertEqual(d.call(cmd="step", n=5)["step"], 5)
+                time.sleep(delay)
+                self.assertTrue(d.call(cmd="set", name="RA", value=30)["ok"])
+                self.assertTrue(d.call(cmd="attract", x=100, y=64)["ok"])
+                ra = d.call(cmd="get", name="RA")["value"]
+                runs.append((ra, d.call(cmd="step", n=1)["state_hash"]))
+            finally:
+                d.stop()
+        self.assertEqual(runs[0][0], 30.0, "the client's set comes after the schedule's")
+        self.assertEqual(runs[0], runs[1])
+
 
 class Lifecycle(unittest.TestCase):
     def test_graceful_shutdown(self):
