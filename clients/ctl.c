@@ -249,7 +249,9 @@ static int build(request *r, const spec *s, int argc, char **argv, int i)
     return 0;
 }
 
-/* build_raw sends a JSON object as it is, "cmd" and all. */
+/* build_raw sends a JSON object as it is, "cmd" and all; only one JSON value, without
+ * a NUL (phc_json_strict): cJSON alone read '{"cmd":"status"} {"cmd":"reset"}' as the
+ * status, and '{"cmd":"set","params":{"SO\u0000x":9}}' set SO. */
 static int build_raw(request *r, const char *json)
 {
     size_t n, big = jnum_beyond(json, strlen(json), &n);
@@ -259,8 +261,13 @@ static int build_raw(request *r, const char *json)
                 (int)(n < 24 ? n : 24), json + big, n > 24 ? "..." : "", big + 1);
         return -1;
     }
-    cJSON *j = cJSON_Parse(json), *v;
-    if (!j || !cJSON_IsObject(j) || !(r->req = phc_req_new(NULL))) {
+    char why[160];
+    cJSON *j = phc_json_strict(json, strlen(json), why, sizeof why), *v;
+    if (!j) {
+        fprintf(stderr, "physarum-ctl: raw: %s\n", why);
+        return -1;
+    }
+    if (!cJSON_IsObject(j) || !(r->req = phc_req_new(NULL))) {
         fprintf(stderr, "physarum-ctl: raw needs a JSON object, e.g. '{\"cmd\": \"status\"}'\n");
         cJSON_Delete(j);
         return -1;

@@ -32,6 +32,7 @@
 #include "physarum_flux_frame_t.h"
 #include "physarum_stimuli_t.h"
 
+#include <errno.h>
 #include <lcm/lcm.h>
 #include <math.h>
 #include <png.h>
@@ -576,19 +577,28 @@ static int read_live(snap *s)
     return 0;
 }
 
+/* read_log reads the events of an lcm-logger log through phc_log (not liblcm's reader,
+ * which a 51-byte log with a 2^31 - 1 data length crashed, and a FIFO or /dev/zero held
+ * for ever), and says what it could not use. */
 static int read_log(snap *s)
 {
-    lcm_eventlog_t *log = lcm_eventlog_create(s->log, "r");
+    ph_msg msg;
+    phc_log *log = phc_log_open(s->log, &msg);
     if (!log) {
-        fprintf(stderr, "physarum-snap: cannot read the log '%s'\n", s->log);
+        fprintf(stderr, "physarum-snap: cannot read the log: %s\n", msg.text);
         return 3;
     }
-    lcm_eventlog_event_t *ev;
-    while (!s->done && (ev = lcm_eventlog_read_next_event(log))) {
-        dispatch(s, ev->channel, ev->data, ev->datalen > 0 ? (size_t)ev->datalen : 0);
-        lcm_eventlog_free_event(ev);
-    }
-    lcm_eventlog_destroy(log);
+    phc_log_event ev;
+    while (!s->done && phc_log_next(log, &ev) == 1)
+        dispatch(s, ev.channel, ev.data, ev.len);
+    if (phc_log_skipped(log))
+        fprintf(stderr, "physarum-snap: the log '%s': %ld damaged or oversized events skipped\n",
+                s->log, phc_log_skipped(log));
+    if (phc_log_cut(log))
+        fprintf(stderr, "physarum-snap: the log '%s' ends inside an event (cut short?): its "
+                        "events before that are used\n",
+                s->log);
+    phc_log_close(log);
     return 0;
 }
 
@@ -749,11 +759,14 @@ static void usage(FILE *f)
 }
 
 /* parse_points reads "X1,Y1:X2,Y2:..." (cells) into s's goals, as physarum-steer takes
- * them. Returns 0, or -1 when v is not such a list. */
+ * them. Returns 0, or -1 when v is not such a list or holds more than MAX_GOALS points
+ * (the rest was dropped unsaid, and the goal drawn was not the last point given). */
 static int parse_points(const char *v, snap *s)
 {
     s->ngoals = 0;
-    while (*v && s->ngoals < MAX_GOALS) {
+    while (*v) {
+        if (s->ngoals == MAX_GOALS)
+            return -1;
         char *end;
         double x = strtod(v, &end);
         if (end == v || *end != ',')
@@ -768,6 +781,24 @@ static int parse_points(const char *v, snap *s)
             return -1;
     }
     return s->ngoals ? 0 : -1;
+}
+
+/* parse_steps appends the steps "A,B,C" to s's: -1 when v is not such a list, holds a
+ * step below 0 or beyond int64, or takes s past MAX_SHOTS (steps past it were dropped
+ * unsaid: a montage of 41 steps came out as 32 panels, exit 0). */
+static int parse_steps(const char *v, snap *s)
+{
+    for (const char *p = v;;) {
+        char *end;
+        errno = 0;
+        long long step = strtoll(p, &end, 10);
+        if (end == p || errno || step < 0 || (*end && *end != ',') || s->nsteps == MAX_SHOTS)
+            return -1;
+        s->steps[s->nsteps++] = step;
+        if (!*end)
+            return 0;
+        p = end + 1;
+    }
 }
 
 static int parse(int argc, char **argv, snap *s)
@@ -812,24 +843,30 @@ static int parse(int argc, char **argv, snap *s)
             }
         } else if (!strcmp(a, "--goal") || !strcmp(a, "--waypoints")) {
             if (parse_points(v, s)) {
-                fprintf(stderr, "physarum-snap: %s needs points like 120,60:150,140\n", a);
+                fprintf(stderr, "physarum-snap: %s needs points like 120,60:150,140 (at most %d)\n",
+                        a, MAX_GOALS);
                 return -1;
             }
-        } else if (!strcmp(a, "--scale") && (s->scale = (int)strtol(v, &end, 10), !*end) &&
-                   s->scale >= 1 && s->scale <= 16)
-            ;
+        } else if (!strcmp(a, "--scale")) {
+            /* checked as the long strtol gives: cast to int first, 4294967299 was 3 */
+            long k = strtol(v, &end, 10);
+            if (end == v || *end || k < 1 || k > 16) {
+                fprintf(stderr, "physarum-snap: --scale needs a whole number in [1, 16], got '%s'\n",
+                        v);
+                return -1;
+            }
+            s->scale = (int)k;
+        }
         else if (!strcmp(a, "--timeout") && (s->timeout = strtod(v, &end), !*end) && s->timeout > 0)
             ;
         else if (!strcmp(a, "--until") && (s->until = strtoll(v, &end, 10), !*end) && s->until >= 0)
             ;
         else if (!strcmp(a, "--step") || !strcmp(a, "--steps")) {
-            for (const char *p = v; *p && s->nsteps < MAX_SHOTS;) {
-                s->steps[s->nsteps++] = strtoll(p, &end, 10);
-                if (end == p || (*end && *end != ',')) {
-                    fprintf(stderr, "physarum-snap: %s needs steps like 100,500,900\n", a);
-                    return -1;
-                }
-                p = *end ? end + 1 : end;
+            if (parse_steps(v, s)) {
+                fprintf(stderr, "physarum-snap: %s needs steps like 100,500,900: whole numbers "
+                                "from 0, at most %d\n",
+                        a, MAX_SHOTS);
+                return -1;
             }
         } else {
             fprintf(stderr, "physarum-snap: bad option or value: %s %s\n", a, v);

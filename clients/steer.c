@@ -905,10 +905,15 @@ static void usage(FILE *f)
                "  130/143 interrupted (SIGINT/SIGTERM).\n");
 }
 
+/* parse_points reads "X1,Y1:X2,Y2:..." into o's goals: -1 when s is not such a list or
+ * holds more than MAX_WAYPOINTS points (the rest was dropped unsaid: steer "arrived" at
+ * the 64th point, which was not the goal given). */
 static int parse_points(const char *s, options *o)
 {
     o->ngoals = 0;
-    while (*s && o->ngoals < MAX_WAYPOINTS) {
+    while (*s) {
+        if (o->ngoals == MAX_WAYPOINTS)
+            return -1;
         char *end;
         double x = strtod(s, &end);
         if (end == s || *end != ',')
@@ -945,7 +950,8 @@ static int parse_value(const char *a, const char *v, options *o)
     double x;
     if (!strcmp(a, "--goal") || !strcmp(a, "--waypoints")) {
         if (parse_points(v, o)) {
-            fprintf(stderr, "physarum-steer: %s needs X,Y points separated by ':'\n", a);
+            fprintf(stderr, "physarum-steer: %s needs X,Y points separated by ':' (at most %d)\n",
+                    a, MAX_WAYPOINTS);
             return -1;
         }
         return 0;

@@ -6,6 +6,7 @@
  *   req    (phc_req.c)   msgpack requests, strict replies, replies as JSON
  *   lcm    (phc_lcm.c)   telemetry decoded only after its lengths were checked
  *   text   (phc_text.c)  strings from the network made safe for a terminal; did-you-mean
+ *   logs   (phc_log.c)   lcm-logger logs read with their lengths checked
  *
  * Trust: the command channel can be authenticated (CURVE); telemetry cannot. Anybody on
  * the multicast group can publish on PHYSARUM_*, so every datagram is checked against
@@ -114,6 +115,13 @@ char *phc_json_text(const msgpack_object *o, size_t *len);
  * other numbers as floats, null as nil. */
 struct cJSON;
 void phc_pack_json(msgpack_packer *pk, const struct cJSON *j);
+
+/* phc_json_strict parses p[0..n) as exactly one JSON value, as physarum-ctl raw and
+ * physarum-web take a request: NULL, with why (of cap) naming the byte, for text that is
+ * not JSON, holds bytes after the value, a NUL (raw, or \u0000 in a string or key, which
+ * would cut a C string short: {"SO\u0000x":9} would set SO), or a number beyond 2^53.
+ * Free the result with cJSON_Delete. */
+struct cJSON *phc_json_strict(const char *p, size_t n, char *why, size_t cap);
 
 /* phc_print_json_str writes the C string s as a JSON string, escaped likewise. */
 void phc_print_json_str(FILE *f, const char *s);
@@ -228,6 +236,38 @@ void phc_unsubscribe(lcm_t *lcm, phc_sub *s);
 
 /* phc_sub_dropped counts the messages that did not decode. */
 long phc_sub_dropped(const phc_sub *s);
+
+/* ---- logs (phc_log.c) ------------------------------------------------------------- */
+
+/* An lcm-logger log, read as untrusted input: a regular file only (a FIFO, /dev/zero or
+ * a directory is refused at open, without blocking), each event's lengths checked against
+ * the bytes the file holds before anything is allocated, data of at most
+ * PHC_LCM_MAX_BYTES. */
+#define PHC_LOG_MAX_CHANNEL 999 /* liblcm's own bound on a logged channel's length */
+typedef struct phc_log phc_log;
+
+/* One event: channel (NUL-terminated, no NUL inside) and data stay valid until the next
+ * phc_log_next or phc_log_close. */
+typedef struct {
+    const char *channel;
+    const uint8_t *data;
+    size_t len;
+    int64_t timestamp; /* microseconds, as the logger wrote it */
+} phc_log_event;
+
+/* phc_log_open opens the log at path; NULL with msg saying why (PH_EIO: cannot open, not
+ * a regular file; PH_ENOMEM). */
+phc_log *phc_log_open(const char *path, ph_msg *msg);
+
+/* phc_log_next reads the next event into *ev: 1, or 0 at the end of the log. A header
+ * that cannot be an event's (a channel of 0 or more than PHC_LOG_MAX_CHANNEL bytes, a
+ * negative length) is searched past; an event whose channel holds a NUL or whose data
+ * is larger than PHC_LCM_MAX_BYTES is skipped; both are counted by phc_log_skipped. An
+ * event that claims more bytes than the file holds ends the log (phc_log_cut). */
+int phc_log_next(phc_log *l, phc_log_event *ev);
+long phc_log_skipped(const phc_log *l);
+bool phc_log_cut(const phc_log *l);
+void phc_log_close(phc_log *l);
 
 /* ---- text ---------------------------------------------------------------------------- */
 

@@ -4,12 +4,14 @@
  * msgpack rendered as JSON. msgs/PROTOCOL.md describes both.
  */
 #include "phc.h"
+#include "jnum.h"
 #include "phc_int.h"
 #include "utf8.h"
 
 #include <cjson/cJSON.h>
 #include <inttypes.h>
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -418,4 +420,60 @@ void phc_pack_json(msgpack_packer *pk, const cJSON *j)
 void phc_print_json_str(FILE *f, const char *s)
 {
     json_str(f, s, strlen(s));
+}
+
+/* ---- strict JSON --------------------------------------------------------------------- */
+
+/* nul_escape is the offset of the first \u0000 in a parsed text, or n when there is none.
+ * After a successful parse a backslash can only open an escape inside a string, so
+ * skipping each escape whole finds the NULs and nothing else (\\u0000 is no NUL). */
+static size_t nul_escape(const char *p, size_t n)
+{
+    for (size_t i = 0; i + 1 < n; i++) {
+        if (p[i] != '\\')
+            continue;
+        if (p[i + 1] == 'u' && i + 6 <= n && !memcmp(p + i + 2, "0000", 4))
+            return i;
+        i++; /* the escaped character, never a backslash that opens another escape */
+    }
+    return n;
+}
+
+/* phc_json_strict (phc.h) parses one JSON value that is the whole of p[0..n): trailing bytes would
+ * pass unseen (cJSON stops at the value's end), and a NUL, raw or as \u0000, would cut a
+ * C string or key short, so that {"cmd":"get","name\u0000zz":1} reached the daemon as
+ * name. NULL with why in every other case. */
+cJSON *phc_json_strict(const char *p, size_t n, char *why, size_t cap)
+{
+    const char *end = NULL, *nul = memchr(p, 0, n);
+    size_t at;
+    if (nul) {
+        snprintf(why, cap, "not JSON: a NUL byte at byte %zu of %zu", (size_t)(nul - p), n);
+        return NULL;
+    }
+    cJSON *j = cJSON_ParseWithLengthOpts(p, n, &end, false);
+    if (!j) {
+        snprintf(why, cap, "not JSON (the error is at byte %ld of %zu)",
+                 end ? (long)(end - p) : 0L, n);
+        return NULL;
+    }
+    while (end < p + n && *end && strchr(" \t\r\n", *end))
+        end++;
+    if (end < p + n) {
+        snprintf(why, cap, "not one JSON value: bytes after its end, from byte %zu of %zu "
+                           "(send one value per message)",
+                 (size_t)(end - p), n);
+    } else if ((at = jnum_beyond(p, n, NULL)) != JNUM_NONE) {
+        snprintf(why, cap, "a number beyond 2^53 at byte %zu of %zu: JSON's numbers would "
+                           "read it rounded, and no field goes that high",
+                 at, n);
+    } else if ((at = nul_escape(p, n)) < n) {
+        snprintf(why, cap, "\\u0000 at byte %zu of %zu: a NUL may not be part of a string "
+                           "or a key (it would cut it short)",
+                 at, n);
+    } else {
+        return j;
+    }
+    cJSON_Delete(j);
+    return NULL;
 }

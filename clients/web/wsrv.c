@@ -2,6 +2,7 @@
  * Foxglove WebSocket with its admission checks, and one bounded queue per browser. */
 #include "web.h"
 
+#include <fcntl.h>
 #include <linux/tcp.h>
 #include <malloc.h>
 #include <netinet/in.h>
@@ -9,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
+#include <sys/stat.h>
 
 /* Each telemetry channel's cap on the messages waiting for one browser: a flux frame
  * waits alone (a newer one replaces it), events are kept longer. wq.h explains. */
@@ -609,6 +611,44 @@ static void emit_log(int level, const char *line)
                 *n, level & LLL_ERR ? "error" : "other");
 }
 
+/* The page's files are opened by lws on the one thread that serves everyone: a FIFO in
+ * the page directory (or a link to one, or to a device) blocked its open() for ever, and
+ * the bridge with it: no page, no frames, for every browser, from one request without a
+ * token. page_open opens without blocking and serves regular files only (others are a
+ * 404), checked on the descriptor it opened, so nothing can be swapped in between. */
+static lws_fop_fd_t (*page_open_default)(const struct lws_plat_file_ops *, const char *, const char *,
+                                lws_fop_flags_t *);
+
+static lws_fop_fd_t page_open(const struct lws_plat_file_ops *fops, const char *filename,
+                              const char *vpath, lws_fop_flags_t *flags)
+{
+    lws_fop_flags_t f = *flags | O_NONBLOCK | O_NOCTTY;
+    lws_fop_fd_t fd = page_open_default(fops, filename, vpath, &f);
+    struct stat st;
+    if (fd && (fstat(fd->fd, &st) != 0 || !S_ISREG(st.st_mode))) {
+        static long refused; /* logged as refusals are: the first 20, then one in 1,000 */
+        if (++refused <= 20 || refused % 1000 == 0) {
+            char shown[160];
+            fprintf(stderr, "physarum-web: not serving '%s' (%ld so far): not a regular file\n",
+                    phc_escape(filename, shown, sizeof shown), refused);
+        }
+        fd->fops->LWS_FOP_CLOSE(&fd);
+        return NULL;
+    }
+    *flags = f;
+    return fd;
+}
+
+/* guard_page_files puts page_open before the context's own open (once per context). */
+static void guard_page_files(struct lws_context *ctx)
+{
+    struct lws_plat_file_ops *fops = lws_get_fops(ctx);
+    if (fops->LWS_FOP_OPEN != page_open) {
+        page_open_default = fops->LWS_FOP_OPEN;
+        fops->LWS_FOP_OPEN = page_open;
+    }
+}
+
 static void rx_check(lws_sorted_usec_list_t *sul);
 static web *rx_web;
 static lws_sorted_usec_list_t rx_sul;
@@ -648,6 +688,7 @@ bool wsrv_start(web *w)
                 w->host, w->port);
         return false;
     }
+    guard_page_files(w->ctx);
     rx_web = w;
     lws_sul_schedule(w->ctx, 0, &rx_sul, rx_check, WEB_RX_CHECK_US);
     w->vh = lws_get_vhost_by_name(w->ctx, "default");

@@ -10,9 +10,12 @@ state as it was while other clients are served. Secret key files others may read
 public keys given as secret keys, are refused. The real physarumd, inside a private
 network namespace (netns_run.sh). Usage:
     files_test.py BUILD_DIR [TestName ...]
+physarum-snap's --log is attacked the same way, and with hostile lcm-logger logs; so are
+the files of physarum-web's page directory (--page), which anyone may ask for.
 """
 import json
 import os
+import struct
 import subprocess
 import sys
 import tempfile
@@ -31,6 +34,8 @@ warnings.simplefilter("ignore", ResourceWarning)
 BUILD = sys.argv[1]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 KEYGEN = os.path.join(BUILD, "clients", "physarum-keygen")
+SNAP = os.path.join(BUILD, "clients", "physarum-snap")
+WEB = os.path.join(BUILD, "clients", "web", "physarum-web")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 
 QUICK_S = 2.0  # the most a refusal may take
@@ -271,6 +276,166 @@ class AtRunTime(unittest.TestCase):
         r = self.d.call(cmd="reset", seed=7)  # a regular image again: reset works
         self.assertTrue(r["ok"], r)
         self.assertEqual(self.d.call(cmd="status")["seed"], 7)
+
+
+LOG_MAGIC = 0xEDA1DA01
+
+
+def log_event(num, channel, data, data_len=None):
+    """One lcm-logger event (big-endian header), its data length as given when data_len."""
+    return struct.pack(">IqqII", LOG_MAGIC, num, 0, len(channel),
+                       len(data) if data_len is None else data_len) + channel + data
+
+
+def flux_frame(step, w=8, h=8):
+    """A valid physarum.flux_frame_t, encoded by lcm-gen's class (BUILD/msgs/python)."""
+    sys.path.insert(0, os.path.join(BUILD, "msgs", "python"))
+    from physarum.flux_frame_t import flux_frame_t
+    f = flux_frame_t()
+    f.utime, f.step, f.kind = 1000 + step, step, 0
+    f.crop_x0 = f.crop_y0 = 0
+    f.crop_width, f.crop_height, f.downsample, f.width, f.height = w, h, 1, w, h
+    f.scale, f.auto_scale, f.size, f.data = 1.0, False, w * h, bytes(range(w * h))
+    return f.encode()
+
+
+class SnapLog(unittest.TestCase):
+    """physarum-snap --log: liblcm's reader crashed on a 51-byte log whose event claims
+    2^31 - 1 bytes (calloc(datalen + 1) wraps; fread writes to NULL: SIGSEGV), blocked for
+    ever on a FIFO and searched /dev/zero for ever. Each hostile log must end within
+    QUICK_S, without a signal, with status 3 naming a file that is no log, or 1 (no
+    frame) saying what it skipped; valid events around damage are still used."""
+
+    def snap(self, log, *more):
+        t = time.monotonic()
+        with tempfile.TemporaryDirectory() as out:
+            try:
+                p = subprocess.run([SNAP, "frame", "--no-overlay", "--log", log, "--out",
+                                    os.path.join(out, "x.png"), *more],
+                                   capture_output=True, text=True, timeout=10)
+            except subprocess.TimeoutExpired:
+                self.fail(f"physarum-snap --log {log}: no end within 10 s")
+        took = time.monotonic() - t
+        self.assertGreaterEqual(p.returncode, 0, f"killed by signal {-p.returncode}: {p.stderr}")
+        self.assertLess(took, QUICK_S, p.stderr)
+        return p
+
+    def test_files_that_are_no_log(self):
+        h = Hostile()
+        try:
+            for kind in KINDS:
+                with self.subTest(kind=kind):
+                    path = h.replace("run.lcmlog", kind)
+                    p = self.snap(path)
+                    self.assertEqual(p.returncode, 3, p.stderr)
+                    self.assertIn(path, p.stderr)
+                    self.assertIn("not a regular file", p.stderr)
+        finally:
+            h.close()
+
+    def test_hostile_logs(self):
+        chan = b"PHYSARUM_FLUX"
+        cases = {
+            "huge_length": log_event(0, chan, b"x" * 10, data_len=0x7FFFFFFF),
+            "negative_length": log_event(0, chan, b"x" * 10, data_len=0xFFFFFFFF),
+            "cut_header": log_event(0, chan, b"")[:14],
+            "zero_channel": struct.pack(">IqqII", LOG_MAGIC, 0, 0, 0, 4) + b"abcd",
+            "channel_too_long": log_event(0, b"A" * 5000, b""),
+        }
+        with tempfile.TemporaryDirectory() as d:
+            for name, data in cases.items():
+                with self.subTest(log=name):
+                    path = os.path.join(d, name)
+                    with open(path, "wb") as f:
+                        f.write(data)
+                    p = self.snap(path)
+                    self.assertEqual(p.returncode, 1, p.stderr)  # no frame in it
+                    self.assertIn("never came", p.stderr)
+            # A sparse 2 GiB event: skipped over, not read whole.
+            path = os.path.join(d, "sparse")
+            with open(path, "wb") as f:
+                f.write(log_event(0, chan, b"", data_len=0x7FFFFFF0))
+                f.truncate(0x7FFFFFF0 + 64)
+            p = self.snap(path)
+            self.assertEqual(p.returncode, 1, p.stderr)
+            self.assertIn("skipped", p.stderr)
+
+    def test_valid_events_around_damage_are_used(self):
+        frame = flux_frame(3)
+        chan = b"PHYSARUM_FLUX"
+        data = (log_event(0, chan, flux_frame(1))
+                + struct.pack(">IqqII", LOG_MAGIC, 1, 0, len(chan), 0xFFFFFFFF) + chan
+                + log_event(2, chan + b"\0x", flux_frame(2))  # a NUL inside the channel
+                + log_event(3, chan, frame))
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, "mixed.lcmlog")
+            with open(path, "wb") as f:
+                f.write(data)
+            p = self.snap(path)
+            self.assertEqual(p.returncode, 0, p.stderr)
+            self.assertEqual(json.loads(p.stdout)["steps"], [3])
+            self.assertIn("2 damaged or oversized events skipped", p.stderr)
+            with open(path, "ab") as f:  # a last event cut short: the frames before count
+                f.write(log_event(4, chan, flux_frame(4))[:-5])
+            p = self.snap(path)
+            self.assertEqual(p.returncode, 0, p.stderr)
+            self.assertEqual(json.loads(p.stdout)["steps"], [3])
+            self.assertIn("ends inside an event", p.stderr)
+
+
+class WebPage(unittest.TestCase):
+    """physarum-web serves its --page directory on the one thread that serves everything:
+    a FIFO there (or a link to one or to a device), asked for by anyone, without a token,
+    blocked the bridge for ever: no page and no frames for any browser. Each must be
+    refused (404) within QUICK_S, and the page served after it."""
+
+    def get(self, port, path):
+        import http.client
+        c = http.client.HTTPConnection("127.0.0.1", port, timeout=QUICK_S)
+        try:
+            c.request("GET", path)
+            r = c.getresponse()
+            return r.status, r.read()
+        except OSError as e:  # socket.timeout included
+            return None, str(e).encode()
+        finally:
+            c.close()
+
+    def test_only_regular_files_are_served(self):
+        import shutil
+        h = Hostile()
+        page = os.path.join(h.dir, "page")
+        shutil.copytree(os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..",
+                                     "clients", "web", "page"), page)
+        port = 8187
+        web = subprocess.Popen([WEB, "--page", page, "--listen", f"127.0.0.1:{port}"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            for _ in range(3):  # the serving line, the URL, the Foxglove line
+                self.assertTrue(web.stdout.readline(), "physarum-web did not start")
+            for kind in KINDS:
+                with self.subTest(kind=kind):
+                    name = "x.js"
+                    p = os.path.join(page, name)
+                    if os.path.isdir(p) and not os.path.islink(p):
+                        os.rmdir(p)
+                    h.dir, saved = page, h.dir
+                    try:
+                        h.replace(name, kind)
+                    finally:
+                        h.dir = saved
+                    if kind == "dev_zero":
+                        os.symlink("/dev/zero", p)
+                    t = time.monotonic()
+                    status, body = self.get(port, "/" + name)
+                    self.assertLess(time.monotonic() - t, QUICK_S)
+                    self.assertEqual(status, 404, body)
+                    status, body = self.get(port, "/index.html")
+                    self.assertEqual(status, 200, body)
+        finally:
+            web.terminate()
+            web.communicate(timeout=10)
+            h.close()
 
 
 if __name__ == "__main__":

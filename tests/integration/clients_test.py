@@ -166,6 +166,22 @@ class Ctl(unittest.TestCase):
             self.assertIn("at character 26", err)
         self.assertEqual(self.d.ok("status")["seed"], seed)
 
+    def test_raw_is_one_json_object_without_nul(self):
+        """raw sends what it is given, or nothing: cJSON stops at a value's end and keeps
+        \\u0000 inside C strings, so '{"cmd":"status"} {"cmd":"reset"}' went out as the
+        status, and {"SO\\u0000x": 9} in a set's params set SO (physarum-web refuses
+        both; so does raw now, before anything is sent)."""
+        before = self.d.ok("get", "SO")["value"]
+        for body, named in (('{"cmd": "status"} {"cmd": "reset"}', "bytes after its end"),
+                            ('{"cmd": "status"} xyz', "bytes after its end"),
+                            ('{"cmd": "set", "params": {"SO\\u0000x": 9}}', "\\u0000"),
+                            ('{"cmd": "get", "name": "SO\\u0000zz"}', "\\u0000")):
+            rc, reply, err = self.d.ctl("raw", body)
+            self.assertEqual(rc, 2, (body, reply, err))
+            self.assertIn(named, err, body)
+        self.assertEqual(self.d.ok("get", "SO")["value"], before)
+        self.assertEqual(self.d.ok("raw", ' {"cmd": "get", "name": "SO"}\n')["value"], before)
+
     def test_did_you_mean(self):
         for args, hint in ((["set", "pid", "0.01"], "did you mean 'pID'?"),
                            (["get", "OSCILATORY"], "did you mean 'oscillatory'?"),
@@ -225,6 +241,15 @@ class Watch(unittest.TestCase):
 
 
 class Steer(unittest.TestCase):
+    def test_more_waypoints_than_it_holds_are_refused(self):
+        """71 waypoints were cut to 64 unsaid, and steer arrived at the 64th: not the goal
+        it was given. Bad usage, before anything is sent."""
+        points = ":".join(f"{k},1" for k in range(1, 72))
+        p = subprocess.run([STEER, "--endpoint", "tcp://127.0.0.1:1", "--waypoints", points],
+                           capture_output=True, text=True, timeout=10)
+        self.assertEqual(p.returncode, 2, p.stderr)
+        self.assertIn("at most 64", p.stderr)
+
     def test_open_arena_goal_deterministic(self):
         results = []
         for _ in range(2):
@@ -355,6 +380,26 @@ class Snap(unittest.TestCase):
                            capture_output=True, text=True, timeout=60)
         self.assertEqual(p.returncode, 0, p.stderr)
         return json.loads(p.stdout)
+
+    def test_values_it_cannot_keep_are_refused(self):
+        """What physarum-snap could not keep was dropped or changed unsaid: steps past 32
+        (a montage of 41 came out as 32 panels, exit 0), points past 64 (the goal drawn was
+        not the last given), and --scale 4294967299 cast to int (3). Each is bad usage."""
+        many = ",".join(str(k) for k in range(41))
+        points = ":".join(f"{k},1" for k in range(1, 71))
+        with tempfile.TemporaryDirectory() as tmp:
+            out = os.path.join(tmp, "x.png")
+            for args, named in ((["montage", "--steps", many], "at most 32"),
+                                (["montage", "--steps", "1", "--steps", many], "at most 32"),
+                                (["frame", "--step", "99999999999999999999"], "--step"),
+                                (["frame", "--step", "-5"], "--step"),
+                                (["trajectory", "--waypoints", points], "at most 64"),
+                                (["frame", "--scale", "4294967299"], "--scale"),
+                                (["frame", "--scale", ""], "--scale")):
+                p = subprocess.run([SNAP] + args + ["--out", out, "--timeout", "0.1"],
+                                   capture_output=True, text=True, timeout=10)
+                self.assertEqual(p.returncode, 2, (args, p.stderr))
+                self.assertIn(named, p.stderr, args)
 
     def test_frame_montage_trajectory(self):
         cfg = dict(OPEN, telemetry={"enabled": True, "frame_hz": 20, "blobs_every": 10})
