@@ -263,7 +263,8 @@ phc_log *phc_log_open(const char *path, ph_msg *msg);
  * that cannot be an event's (a channel of 0 or more than PHC_LOG_MAX_CHANNEL bytes, a
  * negative length) is searched past; an event whose channel holds a NUL or whose data
  * is larger than PHC_LCM_MAX_BYTES is skipped; both are counted by phc_log_skipped. An
- * event that claims more bytes than the file holds ends the log (phc_log_cut). */
+ * event that claims more bytes than the file holds is searched past too: skipped when
+ * an event follows, else the log was cut inside it (phc_log_cut). */
 int phc_log_next(phc_log *l, phc_log_event *ev);
 long phc_log_skipped(const phc_log *l);
 bool phc_log_cut(const phc_log *l);

@@ -32,6 +32,7 @@ struct phc_log {
     uint64_t size; /* the file's size when last looked at (fits) */
     long skipped; /* events read but not handed out (see phc_log_skipped) */
     bool cut;     /* the log ended inside an event */
+    bool claimed; /* an event claimed more than the file holds, and none was read since */
 };
 
 static const char *kind_of(mode_t m)
@@ -129,8 +130,12 @@ int phc_log_next(phc_log *l, phc_log_event *ev)
             continue;
         }
         if (!fits(l, (uint64_t)clen + (uint64_t)dlen)) {
-            l->cut = true; /* the event claims more than the file holds */
-            break;
+            /* More than the file holds: the log's last event, cut short, or a damaged
+             * length with events after it, which the search past it finds. */
+            l->claimed = true;
+            if (fseeko(l->f, -(off_t)sizeof h, SEEK_CUR) != 0)
+                return 0;
+            continue;
         }
         if (fread(l->channel, 1, (size_t)clen, l->f) != (size_t)clen) {
             l->cut = true;
@@ -159,9 +164,13 @@ int phc_log_next(phc_log *l, phc_log_event *ev)
             l->cut = true;
             break;
         }
+        if (l->claimed)
+            l->skipped++, l->claimed = false; /* it was damage: an event came after it */
         *ev = (phc_log_event){l->channel, l->data, (size_t)dlen, (int64_t)be(h + 8, 8)};
         return 1;
     }
+    if (l->claimed)
+        l->cut = true, l->claimed = false; /* nothing after it: the log ends inside it */
     return 0;
 }
 

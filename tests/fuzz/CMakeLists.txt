@@ -4,25 +4,32 @@
 # Without PHYSARUM_FUZZ the same entry points are built as replay_* programs, and ctest
 # runs them over the seed corpus and the kept reproducers (tests/fuzz/regressions/TARGET/),
 # each reproducer NAME with the outcome it must get recorded in NAME.expect (replay.c).
-foreach(t command config image snapshot journal)
+# fuzz_target(NAME SOURCE) makes fuzz_NAME (with PHYSARUM_FUZZ) or replay_NAME and its
+# ctest fuzz.replay.NAME over corpus/NAME and regressions/NAME; FUZZ_EXE names it.
+function(fuzz_target t src)
   if(PHYSARUM_FUZZ)
     set(exe fuzz_${t})
-    add_executable(${exe} fuzz_${t}.c)
+    add_executable(${exe} ${src})
     target_compile_options(${exe} PRIVATE -fsanitize=fuzzer)
     target_link_options(${exe} PRIVATE -fsanitize=fuzzer)
   else()
     set(exe replay_${t})
-    add_executable(${exe} fuzz_${t}.c replay.c)
+    add_executable(${exe} ${src} replay.c)
     set(inputs ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
     if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/regressions/${t})
       list(APPEND inputs --expected ${CMAKE_CURRENT_SOURCE_DIR}/regressions/${t})
     endif()
-    add_test(NAME fuzz.replay.${t} COMMAND replay_${t} ${inputs})
+    add_test(NAME fuzz.replay.${t} COMMAND ${exe} ${inputs})
     set_tests_properties(fuzz.replay.${t} PROPERTIES TIMEOUT 120 LABELS fuzz)
   endif()
-  target_link_libraries(${exe} PRIVATE physarum_daemon)
+  set(FUZZ_EXE ${exe} PARENT_SCOPE)
+endfunction()
+
+foreach(t command config image snapshot journal)
+  fuzz_target(${t} fuzz_${t}.c)
+  target_link_libraries(${FUZZ_EXE} PRIVATE physarum_daemon)
   # the command target builds its daemon in memory with tests/daemon/memd.h
-  target_include_directories(${exe} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../daemon)
+  target_include_directories(${FUZZ_EXE} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../daemon)
 endforeach()
 
 # fuzz_lcm_<type>: one target per LCM type of msgs/, each feeding arbitrary bytes to the
@@ -34,48 +41,24 @@ foreach(pair ${lcm_fuzz_types})
   string(REPLACE ":" ";" pair ${pair})
   list(GET pair 0 type)
   list(GET pair 1 enum)
-  set(t lcm_${type})
-  if(PHYSARUM_FUZZ)
-    set(exe fuzz_${t})
-    add_executable(${exe} fuzz_lcm.c)
-    target_compile_options(${exe} PRIVATE -fsanitize=fuzzer)
-    target_link_options(${exe} PRIVATE -fsanitize=fuzzer)
-  else()
-    set(exe replay_${t})
-    add_executable(${exe} fuzz_lcm.c replay.c)
-    set(inputs ${CMAKE_CURRENT_SOURCE_DIR}/corpus/${t})
-    if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/regressions/${t})
-      list(APPEND inputs --expected ${CMAKE_CURRENT_SOURCE_DIR}/regressions/${t})
-    endif()
-    add_test(NAME fuzz.replay.${t} COMMAND ${exe} ${inputs})
-    set_tests_properties(fuzz.replay.${t} PROPERTIES TIMEOUT 120 LABELS fuzz)
-  endif()
-  target_compile_definitions(${exe} PRIVATE PHC_FUZZ_TYPE=${enum})
-  target_include_directories(${exe} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
-  target_link_libraries(${exe} PRIVATE phc)
+  fuzz_target(lcm_${type} fuzz_lcm.c)
+  target_compile_definitions(${FUZZ_EXE} PRIVATE PHC_FUZZ_TYPE=${enum})
+  target_include_directories(${FUZZ_EXE} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/../unit)
+  target_link_libraries(${FUZZ_EXE} PRIVATE phc)
 endforeach()
 
 # fuzz_web: what browsers send physarum-web, through its message handler (wsp_handle)
 # into a browser's bounded queue. Seeds: tests/fuzz/corpus/web/ (messages of the
 # Foxglove protocol, good and bad, split as fuzz_web.c says).
-if(PHYSARUM_FUZZ)
-  add_executable(fuzz_web fuzz_web.c)
-  target_compile_options(fuzz_web PRIVATE -fsanitize=fuzzer)
-  target_link_options(fuzz_web PRIVATE -fsanitize=fuzzer)
-else()
-  add_executable(replay_web fuzz_web.c replay.c)
-  set(inputs ${CMAKE_CURRENT_SOURCE_DIR}/corpus/web)
-  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/regressions/web)
-    list(APPEND inputs --expected ${CMAKE_CURRENT_SOURCE_DIR}/regressions/web)
-  endif()
-  add_test(NAME fuzz.replay.web COMMAND replay_web ${inputs})
-  set_tests_properties(fuzz.replay.web PROPERTIES TIMEOUT 120 LABELS fuzz)
-endif()
-foreach(exe fuzz_web replay_web)
-  if(TARGET ${exe})
-    target_link_libraries(${exe} PRIVATE web_proto)
-  endif()
-endforeach()
+fuzz_target(web fuzz_web.c)
+target_link_libraries(${FUZZ_EXE} PRIVATE web_proto)
+
+# fuzz_log: arbitrary bytes as an lcm-logger log, through the clients' log reader
+# (clients/lib/phc_log.c, physarum-snap --log). Seeds: tests/fuzz/corpus/log/, logs of
+# datagrams of the lcm_* corpora (three events; one with a length beyond the file between
+# them; one cut short; a NUL in a channel), grown by a fuzzing run merged into them.
+fuzz_target(log fuzz_log.c)
+target_link_libraries(${FUZZ_EXE} PRIVATE phc)
 
 # lcm_seeds writes the seeds above; run by hand when a type changes.
 add_executable(lcm_seeds lcm_seeds.c)
