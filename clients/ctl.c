@@ -476,10 +476,11 @@ static int watch(int argc, char **argv, int i)
     for (; i < argc; i++) {
         if (!strcmp(argv[i], "--lcm-url") && i + 1 < argc)
             url = argv[++i];
-        else if (!strcmp(argv[i], "--prefix") && i + 1 < argc)
+        else if (!strcmp(argv[i], "--prefix") && i + 1 < argc && phc_prefix_ok(argv[i + 1]))
             prefix = argv[++i];
         else {
-            fprintf(stderr, "physarum-ctl: watch takes --lcm-url U and --prefix P\n");
+            fprintf(stderr, "physarum-ctl: watch takes --lcm-url U and --prefix P (a daemon's: "
+                            "at most %d printable characters)\n", PHC_PREFIX_MAX);
             return 2;
         }
     }
@@ -488,10 +489,10 @@ static int watch(int argc, char **argv, int i)
         return 3;
     watch_state w = {NULL, 0, 0};
     char ch[80];
-    snprintf(ch, sizeof ch, "%sSTATUS", prefix);
-    phc_sub *ss = phc_subscribe(lcm, ch, PHC_STATUS, on_status, &w);
-    snprintf(ch, sizeof ch, "%sBLOBS", prefix);
-    phc_sub *bs = phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &w);
+    phc_sub *ss = phc_channel_pattern(ch, sizeof ch, prefix, "STATUS")
+                      ? phc_subscribe(lcm, ch, PHC_STATUS, on_status, &w) : NULL;
+    phc_sub *bs = phc_channel_pattern(ch, sizeof ch, prefix, "BLOBS")
+                      ? phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &w) : NULL;
     signal(SIGINT, on_int);
     signal(SIGTERM, on_int);
     /* Silence looks like a hang: after a second without a message, say what we wait for

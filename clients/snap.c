@@ -558,8 +558,12 @@ static int read_live(snap *s)
         return 3;
     }
     char re[96];
-    snprintf(re, sizeof re, "%s.*", s->prefix);
-    lcm_subscribe(lcm, re, on_raw, s);
+    if (!phc_channel_pattern(re, sizeof re, s->prefix, ".*") || !lcm_subscribe(lcm, re, on_raw, s)) {
+        fprintf(stderr, "physarum-snap: cannot subscribe to the channels of prefix '%s'\n",
+                s->prefix);
+        lcm_destroy(lcm);
+        return 3;
+    }
     signal(SIGINT, on_int);
     struct timespec t0, t;
     clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -833,8 +837,13 @@ static int parse(int argc, char **argv, snap *s)
             s->log = v;
         else if (!strcmp(a, "--lcm-url"))
             s->url = v;
-        else if (!strcmp(a, "--prefix"))
+        else if (!strcmp(a, "--prefix") && phc_prefix_ok(v))
             s->prefix = v;
+        else if (!strcmp(a, "--prefix")) {
+            fprintf(stderr, "physarum-snap: --prefix is a daemon's: at most %d printable "
+                            "characters\n", PHC_PREFIX_MAX);
+            return -1;
+        }
         else if (!strcmp(a, "--arena")) {
             ph_msg msg;
             if (!(s->arena = arena_load(v, &msg))) {

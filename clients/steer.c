@@ -835,9 +835,9 @@ static int run_live(controller *c, const options *o)
         return DAEMON;
     }
     char ch[80];
-    snprintf(ch, sizeof ch, "%sBLOBS", o->prefix);
     live l = {c, o, 0};
-    phc_sub *sub = phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &l);
+    phc_sub *sub = phc_channel_pattern(ch, sizeof ch, o->prefix, "BLOBS")
+                       ? phc_subscribe(lcm, ch, PHC_BLOBS, on_blobs, &l) : NULL;
     double t0 = now_s();
     while (sub && !l.result && !interrupted && now_s() - t0 <= o->timeout) {
         if (c->steps > o->max_steps && budget_spent(c, o))
@@ -978,6 +978,11 @@ static int parse_value(const char *a, const char *v, options *o)
     if (!strcmp(a, "--server-key") || !strcmp(a, "--key")) {
         *(a[2] == 's' ? &o->server_key : &o->key) = v;
         return 0;
+    }
+    if (!strcmp(a, "--prefix") && !phc_prefix_ok(v)) {
+        fprintf(stderr, "physarum-steer: --prefix is a daemon's: at most %d printable "
+                        "characters\n", PHC_PREFIX_MAX);
+        return -1;
     }
     if (!strcmp(a, "--endpoint") || !strcmp(a, "--lcm-url") || !strcmp(a, "--prefix") ||
         !strcmp(a, "--name")) {

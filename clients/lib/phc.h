@@ -221,6 +221,21 @@ void phc_lcm_release(phc_type t, void *out);
  * first subscription. */
 lcm_t *phc_lcm_open(const char *url, ph_msg *msg);
 
+/* The longest channel prefix a daemon takes (its config's telemetry.prefix: 1 to 31
+ * bytes; physarumd --prefix at most 20). */
+#define PHC_PREFIX_MAX 31
+
+/* phc_prefix_ok: whether a --prefix can be a daemon's (at most PHC_PREFIX_MAX bytes,
+ * printable ASCII); the clients refuse others as bad usage rather than cut them short. */
+bool phc_prefix_ok(const char *prefix);
+
+/* phc_channel_pattern writes the lcm_subscribe pattern (a POSIX extended regex, which
+ * liblcm anchors) of the channels named prefix then `rest`: the prefix literally, its
+ * regex characters escaped (a prefix is any text: "(" was an invalid regex, and "."
+ * matched any character), `rest` as a pattern ("BLOBS", ".*"). False when it does not
+ * fit in cap bytes. */
+bool phc_channel_pattern(char *out, size_t cap, const char *prefix, const char *rest);
+
 /* phc_lcm_type_name is "blobs_t" for PHC_BLOBS, and so on. */
 const char *phc_lcm_type_name(phc_type t);
 

@@ -240,6 +240,29 @@ static const type_info types[PHC_NTYPES] = {
     [PHC_EVENT] = TYPE_INFO(event_t, event_l, NULL),
 };
 
+bool phc_prefix_ok(const char *prefix)
+{
+    size_t n = strlen(prefix);
+    for (size_t i = 0; i < n; i++)
+        if (prefix[i] < 0x20 || prefix[i] > 0x7e)
+            return false;
+    return n <= PHC_PREFIX_MAX;
+}
+
+bool phc_channel_pattern(char *out, size_t cap, const char *prefix, const char *rest)
+{
+    size_t k = 0;
+    for (const char *p = prefix; *p; p++) {
+        if (strchr(".[]()*+?{}|^$\\", *p) && k + 1 < cap)
+            out[k++] = '\\';
+        if (k + 1 >= cap)
+            return false;
+        out[k++] = *p;
+    }
+    int w = snprintf(out + k, cap - k, "%s", rest);
+    return w >= 0 && (size_t)w < cap - k;
+}
+
 const char *phc_lcm_type_name(phc_type t)
 {
     return (unsigned)t < PHC_NTYPES ? types[t].l->name : "?";

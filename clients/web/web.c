@@ -166,6 +166,11 @@ static int parse_args(web *w, int argc, char **argv)
         } else if (!strcmp(a, "--lcm-url")) {
             w->lcm_url = v;
         } else if (!strcmp(a, "--prefix")) {
+            if (!phc_prefix_ok(v)) {
+                fprintf(stderr, "physarum-web: --prefix is a daemon's: at most %d printable "
+                                "characters\n", PHC_PREFIX_MAX);
+                return 2;
+            }
             w->prefix = v;
         } else if (!strcmp(a, "--page")) {
             page = v;

@@ -211,8 +211,8 @@ bool wtele_start(web *w)
     }
     for (int i = 0; i < 5; i++) {
         char ch[128];
-        snprintf(ch, sizeof ch, "%s%s", w->prefix, subs[i].suffix);
-        if (!(w->subs[i] = phc_subscribe(w->lcm, ch, subs[i].t, subs[i].h, w))) {
+        if (!phc_channel_pattern(ch, sizeof ch, w->prefix, subs[i].suffix) ||
+            !(w->subs[i] = phc_subscribe(w->lcm, ch, subs[i].t, subs[i].h, w))) {
             fprintf(stderr, "physarum-web: cannot subscribe to %s\n", ch);
             return false;
         }

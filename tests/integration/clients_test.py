@@ -26,7 +26,7 @@ _port = [7800]
 
 
 class Daemon:
-    def __init__(self, config):
+    def __init__(self, config, prefix="C_"):
         _port[0] += 1
         self.endpoint = f"tcp://127.0.0.1:{_port[0]}"
         self.tmp = tempfile.TemporaryDirectory()
@@ -38,7 +38,7 @@ class Daemon:
             path = config
         self.log = open(os.path.join(self.tmp.name, "log"), "w+")
         self.proc = subprocess.Popen([PHYSARUMD, "--config", path, "--endpoint", self.endpoint,
-                                      "--prefix", "C_"], stderr=self.log)
+                                      "--prefix", prefix], stderr=self.log)
         for _ in range(100):
             if self.ctl("status", timeout=0.5)[0] == 0:
                 return
@@ -238,6 +238,34 @@ class Watch(unittest.TestCase):
         out, err = w.communicate(timeout=10)
         self.assertEqual((w.returncode, out), (0, ""))
         self.assertIn("waiting for NOBODY_STATUS and NOBODY_BLOBS on udpm://239.255.76.67", err)
+
+
+    def test_prefix_is_a_name_not_a_pattern(self):
+        """A daemon's prefix is any text, but the clients gave it to liblcm as a regex: '('
+        did not compile (watch waited for ever) and '.' matched any character, so 'C.1..'
+        showed the daemon of prefix 'C(1).'. A prefix no daemon can have is bad usage."""
+        cfg = dict(OPEN, run={"mode": "running", "rate": 300},
+                   telemetry={"enabled": True, "status_hz": 5})
+        d = Daemon(cfg, prefix="C(1).")
+        try:
+            outs = {}
+            for prefix in ("C(1).", "C.1.."):
+                w = subprocess.Popen([CTL, "watch", "--prefix", prefix], stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+                time.sleep(2)
+                w.send_signal(signal.SIGINT)
+                outs[prefix], _ = w.communicate(timeout=10)
+                self.assertEqual(w.returncode, 0, prefix)
+            self.assertRegex(outs["C(1)."], r"step \d+  \d+ steps/s  running")
+            self.assertEqual(outs["C.1.."], "")
+        finally:
+            d.stop()
+        for tool, args in ((CTL, ["watch", "--prefix", "P" * 40]),
+                           (STEER, ["--goal", "1,1", "--prefix", "P" * 40]),
+                           (CTL, ["watch", "--prefix", "P\nQ"])):
+            p = subprocess.run([tool] + args, capture_output=True, text=True, timeout=10)
+            self.assertEqual(p.returncode, 2, (tool, args, p.stderr))
+            self.assertIn("prefix", p.stderr)
 
 
 class Steer(unittest.TestCase):
