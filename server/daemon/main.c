@@ -401,7 +401,14 @@ static bool burst_allows(const physd *d, const srv_t *srv, double polled, double
 
 static void do_step(physd *d, schedule *sc, double t)
 {
-    world_step(d->world, physd_scheduled, d);
+    if (!world_step(d->world, physd_scheduled, d)) {
+        /* The schedule answered the step's requests and no step ran: a mark tells a
+         * replay that the actions ran at this tick (a reset takes the schedule's index
+         * back, which the records after it alone would not show). */
+        if (d->persist)
+            persist_mark(d->persist, d->world);
+        return;
+    }
     double took = now_s() - t;
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * took;
     sc->debt = sc->debt > took ? sc->debt - took : 0;

@@ -298,16 +298,33 @@ bool world_schedule_due(const world_t *w)
 static bool barrier_due(const world_t *w);
 static void barrier_start(world_t *w);
 
-void world_step(world_t *w, world_action_fn run, void *ctx)
+/* answered_by_schedule: the step was asked for (a queued step, a barrier round) and a
+ * scheduled action answered every request that asked (a reset rebuilt the world; the
+ * model is still paused or in lockstep): no one asks for the step any more. */
+static bool answered_by_schedule(const world_t *w, bool asked)
+{
+    return asked && w->m.mode != CFG_RUNNING && !world_wants_step(w);
+}
+
+bool world_step(world_t *w, world_action_fn run, void *ctx)
 {
     /* The members' commands first, then the schedule, then the step: as the loop applies
      * requests that arrived before the scheduled actions. */
+    bool asked = world_wants_step(w);
     w->b.round = barrier_due(w);
     if (w->b.round)
         barrier_start(w);
     world_run_schedule(w, run, ctx);
+    /* A scheduled reset inside a lockstep request stepped the new world once more, a step
+     * no request asked for and no record covered: the reply said step 0, the world was
+     * at 1, and a restart after a kill -9 came back at 0 (its twin went on from 1). */
+    if (answered_by_schedule(w, asked)) {
+        w->b.round = false;
+        return false;
+    }
     sim_step(w->m.sim);
     w->ticks++;
+    return true;
 }
 
 /* ---- blob analysis ------------------------------------------------------------------- */

@@ -96,8 +96,11 @@ bool world_schedule_due(const world_t *w);
 
 /* world_step runs the due scheduled actions, then one step of the model. When the step
  * is a barrier round's (world_wants_step said so), the members' requests that begin with
- * it are started first (ops.start, in name order). */
-void world_step(world_t *w, world_action_fn run, void *ctx);
+ * it are started first (ops.start, in name order). False, with no step run (the ticks
+ * stay), when the step was asked for and a scheduled action answered every request
+ * that asked (a reset, in a paused or lockstep model): the world waits at its new step
+ * for a request, as after any reset. */
+bool world_step(world_t *w, world_action_fn run, void *ctx);
 
 /* world_blobs_now analyses the collective unless the last analysis is of this step. An
  * analysis under way on the thread is finished first (waited for). */

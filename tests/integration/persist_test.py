@@ -52,7 +52,7 @@ from harness import Client  # noqa: E402
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
                           "disk", "load_no_journal", "barrier", "journal_cap",
-                          "check_config", "schedule"]
+                          "check_config", "schedule", "schedule_in_step"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -1296,6 +1296,52 @@ def part_schedule(tmp):
           (live.get("state_hash"), up and up.get("state_hash"), r.text()[-600:]))
     r.stop()
 
+
+def recovered_status(cfg, tmp):
+    """Starts a daemon on cfg's data directory and returns it and its first status (with
+    the hash), or None if it did not come up."""
+    r = Run(cfg, tmp, expect_fail=None)
+    r.client = Client(r.endpoint, "tester")
+    deadline, up = time.time() + 20, None
+    while up is None and time.time() < deadline and r.proc.poll() is None:
+        try:
+            up = ask(r.client, timeout=0.5, cmd="status", hash=True)
+        except TimeoutError:
+            pass
+    return r, up
+
+
+def part_schedule_in_step(tmp):
+    """A scheduled reset due inside a lockstep request (a `step` of 20 over the reset's
+    step 10; a barrier round at it) answers the request: the world waits at step 0 for a
+    request, as after any reset, and a kill -9 right after the reply comes back at that
+    state. Before, the new world took one step more that nothing asked for and no record
+    covered: the reply said step 0, the world was at 1, the restart came back at 0, and
+    the next `step` gave two hashes (the twin's and the recovered world's)."""
+    for how in ("step", "barrier"):
+        print("schedule_in_step: a scheduled reset inside a %s; kill -9" % how, flush=True)
+        data = os.path.join(tmp, "sched-" + how)
+        cfg = small(data, mode="lockstep")
+        cfg["schedule"] = [{"step": 10, "cmd": "reset"}]
+        d = Run(cfg, tmp)
+        if how == "step":
+            rep = d.call(cmd="step", n=20)
+        else:
+            check(d.call(cmd="barrier_join")["ok"], "barrier_join")
+            check(d.call(cmd="barrier_step", n=10)["ok"], "barrier_step to 10")
+            rep = d.call(cmd="barrier_step", n=5,
+                         commands=[{"cmd": "set", "name": "RA", "value": 30}])
+        live = d.call(cmd="status", hash=True)
+        check(rep["step"] == live["step"] == 0,
+              "%s: the reset's reply says step %s, the world is at %s" %
+              (how, rep.get("step"), live["step"]))
+        d.kill()
+        r, up = recovered_status(cfg, tmp)
+        check(up is not None and (up["step"], up["state_hash"]) ==
+              (live["step"], live["state_hash"]),
+              "%s: killed after a scheduled reset: live %s, recovered %s: %s" %
+              (how, live, up, r.text()[-600:]))
+        r.stop()
 
 def main():
     tmp = tempfile.mkdtemp(prefix="persist_test-")
