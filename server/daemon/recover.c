@@ -23,6 +23,7 @@ typedef struct {
     uint64_t base_ticks;
     uint64_t generation; /* whose journal it is in */
     journal_record r;
+    bool reload; /* a segment begun by a load or a restore: from its own snapshot */
 } event;
 
 struct recover_cursor {
@@ -167,7 +168,7 @@ static bool push(recover_cursor *c, const event *e)
 static bool visit(void *ctx, const journal_record *r)
 {
     recover_cursor *c = ctx;
-    event e = {false, 0, c->reading, *r};
+    event e = {false, 0, c->reading, *r, false};
     return push(c, &e);
 }
 
@@ -212,7 +213,7 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
     c->nfiles++;
     journal_scan s;
     size_t first_ev = c->n;
-    event seg = {true, base_ticks, g, {0}};
+    event seg = {true, base_ticks, g, {0}, false};
     c->reading = g;
     if (!push(c, &seg)) {
         ph_fail(msg, PH_ENOMEM, "no memory to read %s", path);
@@ -230,14 +231,16 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
         ph_fail(msg, PH_EFORMAT, "%s: %s", path, s.why.text);
         return SEG_FAIL;
     }
-    if (!first && (!s.h.continues || s.h.prev_bytes != prev_len)) {
-        /* Its own snapshot, which recovery prefers, could not be used (or recovery cut
-         * the journal before): what happened from here on is lost. */
+    if (!first && !s.h.continues) {
+        /* Begun by a load, a restore or a failed journal: it goes on from its own
+         * snapshot, which the chain loads when it gets there (reload_at). A recovery
+         * comes here only when that snapshot was unusable, and stops there. */
+        c->ev[first_ev].reload = true;
+    } else if (!first && s.h.prev_bytes != prev_len) {
+        /* Recovery cut the journal before: what happened from here on is lost. */
         c->res.stopped = true;
-        ph_fail(&c->res.why, PH_ESTATE, "%s: %s, its snapshot unusable: the chain ends at "
+        ph_fail(&c->res.why, PH_ESTATE, "%s: the journal before was cut: the chain ends at "
                 "generation %" PRIu64 ", losing that state and %" PRIu64 " records", path,
-                !s.h.continues ? "begun by a load, a restore or a failed journal"
-                               : "the journal before was cut",
                 g - 1, s.records);
         c->n = first_ev;
         return SEG_STOP;
@@ -369,6 +372,28 @@ static void apply(recover_cursor *c, physd *d, const event *ev)
     c->res.records++;
 }
 
+/* reload_at loads the snapshot of a generation begun by a load (read_journal), as the live
+ * run did at this tick: a replay went no further than the load (its end, logged as the
+ * live run's, was the state before it). False, the chain stopped, when it is unusable. */
+static bool reload_at(recover_cursor *c, physd *d, const event *e)
+{
+    ph_msg m;
+    if (load_snapshot(d, c, e->generation, &m))
+        return true;
+    char path[CFG_PATH_MAX + 32];
+    gen_path(c->dir, "journal", e->generation, "log", path, sizeof path);
+    log_warn("%s", m.text);
+    size_t records = 0;
+    for (size_t k = c->i; k < c->n; k++)
+        records += !c->ev[k].segment;
+    c->res.stopped = true;
+    ph_fail(&c->res.why, PH_ESTATE, "%s: begun by a load, a restore or a failed journal, its "
+            "snapshot unusable: the chain ends at generation %" PRIu64 ", losing that state "
+            "and %zu records", path, e->generation - 1, records);
+    c->i = c->n;
+    return false;
+}
+
 bool recover_settle(recover_cursor *c, physd *d)
 {
     world_t *w = d->world;
@@ -389,6 +414,8 @@ bool recover_settle(recover_cursor *c, physd *d)
             return false;
         }
         c->i++;
+        if (e->segment && e->reload && !reload_at(c, d, e))
+            return false;
         if (!e->segment)
             apply(c, d, e);
     }
@@ -520,7 +547,7 @@ ph_err recover_bytes(physd *d, const uint8_t *p, size_t len, uint64_t max_steps,
         return ph_fail(msg, PH_ENOMEM, "no memory");
     journal_scan s;
     memset(&s, 0, sizeof s);
-    event seg = {true, 0, 0, {0}};
+    event seg = {true, 0, 0, {0}, false};
     ph_err e = push(c, &seg) ? PH_OK : ph_fail(msg, PH_ENOMEM, "no memory");
     if (!e)
         journal_read(p, len, visit, c, &s);

@@ -52,7 +52,7 @@ from harness import Client  # noqa: E402
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
                           "disk", "load_no_journal", "barrier", "journal_cap",
-                          "check_config", "schedule", "schedule_in_step"]
+                          "check_config", "schedule", "schedule_in_step", "replay_load"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -721,6 +721,32 @@ def part_replay(tmp):
           other.text()[-300:])
     d.stop()
     print("replay: the same hashes as live, at a step and at the end", flush=True)
+
+
+def part_replay_load(tmp):
+    """A load begins a generation from the loaded snapshot, with a journal that does not
+    continue the one before. --replay stopped there, exit 0, and logged the state before
+    the load as the run's end (\"its snapshot unusable\", of a snapshot recovery uses).
+    Now the replay loads that snapshot where the live run did and goes on."""
+    print("replay_load: a recorded run with a load in it, re-run offline", flush=True)
+    data = os.path.join(tmp, "recload")
+    cfg = small(data, mode="lockstep", every=300)
+    d = Run(cfg, tmp)
+    check(d.call(cmd="step", n=30)["ok"] and d.call(cmd="save", name="a")["ok"], "save a")
+    check(d.call(cmd="step", n=20)["ok"] and d.call(cmd="attract", x=20, y=20)["ok"],
+          "steps and an attractant after the save")
+    check(d.call(cmd="load", name="a")["ok"], "load a")
+    check(d.call(cmd="set", name="SA", value=35)["ok"] and d.call(cmd="step", n=15)["ok"] and
+          d.call(cmd="attract", x=30, y=12)["ok"], "commands after the load")
+    r = d.call(cmd="step", n=7)
+    final, step = r["state_hash"], r["step"]
+    check(d.stop() == 0, "a clean stop")
+    r = Run(cfg, tmp, ["--replay", data, "--rate", "0"], expect_fail=True)
+    m = re.search(r"replay ended at step (\d+) with state hash ([0-9a-f]{16})", r.text())
+    check(r.proc.returncode == 0 and m and int(m.group(1)) == step and m.group(2) == final,
+          "replay across a load: rc %s, %s, live step %d hash %s; %s" %
+          (r.proc.returncode, m and m.groups(), step, final, r.text()[-400:]))
+    print("replay_load: the replay ends at the live run's state", flush=True)
 
 
 def part_analysis(tmp):
