@@ -49,6 +49,12 @@ static ph_err slurp(const char *path, char *buf, size_t cap, mode_t *mode, ph_ms
     ssize_t n = e ? 0 : read(fd, buf, cap - 1);
     if (!e && n < 0)
         e = ph_fail(msg, PH_EIO, "cannot read key file \"%s\": %s", path, strerror(errno));
+    /* The text is read as a C string: what follows a NUL would go unseen (the daemon's
+     * key files and the Python package refuse it too). */
+    const char *nul = !e && n > 0 ? memchr(buf, 0, (size_t)n) : NULL;
+    if (nul)
+        e = ph_fail(msg, PH_EFORMAT, "key file \"%s\" holds a NUL byte (at byte %zu): not a key file",
+                    path, (size_t)(nul - buf));
     close(fd);
     buf[n > 0 ? n : 0] = 0;
     return e;

@@ -255,6 +255,16 @@ static void test_key_files_are_untrusted_input(void)
     CHECK(phc_key_read(p, true, &k, &msg) == PH_ELIMIT);
     unlink(p);
     CHECK(phc_key_parse(pub, &k) && !phc_key_parse("short", &k));
+    /* a NUL after the key: the rest went unseen (the daemon and Python refuse such files) */
+    p = write_file("nul.key", "", 0600);
+    FILE *f = fopen(p, "wb");
+    snprintf(text, sizeof text, "%s\n", sec);
+    CHECK(f && fwrite(text, 1, strlen(text) + 1, f) == strlen(text) + 1 && fputs("junk\n", f) >= 0);
+    if (f)
+        fclose(f);
+    CHECK(phc_key_read(p, true, &k, &msg) == PH_EFORMAT);
+    CHECKF(strstr(msg.text, "NUL byte (at byte 41)"), "%s", msg.text);
+    unlink(p);
 }
 
 static void test_a_public_key_is_not_a_secret(void)
