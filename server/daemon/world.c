@@ -894,6 +894,18 @@ void world_save(world_t *w, snap_buf *b)
 }
 
 /* load_rest reads WRLD into m, whose model is the snapshot's. */
+/* blobs_not_ahead refuses blobs analysed after the model's step: no live world has them.
+ * Loaded, the next analysis kept their history samples from that future step, and the
+ * world's own snapshot was then refused (fuzz_snapshot found it). */
+static ph_err blobs_not_ahead(const model *m, uint64_t step, ph_msg *msg)
+{
+    uint64_t at = blob_step(m->blobs);
+    if (at > step)
+        return ph_fail(msg, PH_EFORMAT, "section BLOB: blobs analysed at step %" PRIu64
+                       ", after the model's step %" PRIu64, at, step);
+    return PH_OK;
+}
+
 static ph_err load_rest(const world_t *w, const snap_file *f, model *m, ph_msg *msg)
 {
     snap_reader r;
@@ -982,6 +994,8 @@ ph_err world_load(world_t *w, const snap_file *f, ph_msg *msg)
         return e;
     sim_view v = sim_get_view(fresh.sim);
     if (!(e = blob_tracker_load(f, v.w, v.h, &fresh.blobs, msg)))
+        e = blobs_not_ahead(&fresh, v.step, msg);
+    if (!e)
         e = load_rest(w, f, &fresh, msg);
     if (e) {
         free_model(&fresh);
