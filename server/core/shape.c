@@ -198,17 +198,23 @@ static void raw_bounds(const shape_t *s, double *x0, double *y0, double *x1, dou
     *x0 = *y0 = 1, *x1 = *y1 = 0;
 }
 
+/* cell_in is v as a cell index clamped to [lo, hi] (NaN: lo). A bound far off the lattice
+ * (a disc at y = 7.5e247, in a barrier batch checked before its fields) made (int) of a
+ * double beyond int's range: undefined behaviour (fuzz_command under UBSan). */
+static int cell_in(double v, int lo, int hi)
+{
+    return !(v >= lo) ? lo : v > hi ? hi : (int)v;
+}
+
 bool shape_bounds(const shape_t *s, int w, int h, int *x0, int *y0, int *x1, int *y1)
 {
     double a, b, c, d;
     raw_bounds(s, &a, &b, &c, &d);
     /* Widen by a cell: membership is decided per cell centre below, so the range only
-     * has to be generous, never exact. */
+     * has to be generous, never exact. A range wholly off the lattice comes out empty. */
     a = floor(a) - 1, b = floor(b) - 1, c = ceil(c) + 1, d = ceil(d) + 1;
-    *x0 = a < 0 ? 0 : (int)a;
-    *y0 = b < 0 ? 0 : (int)b;
-    *x1 = c > w - 1 ? w - 1 : (int)c;
-    *y1 = d > h - 1 ? h - 1 : (int)d;
+    *x0 = cell_in(a, 0, w), *y0 = cell_in(b, 0, h);
+    *x1 = cell_in(c, -1, w - 1), *y1 = cell_in(d, -1, h - 1);
     return *x0 <= *x1 && *y0 <= *y1;
 }
 

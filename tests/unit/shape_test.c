@@ -5,6 +5,8 @@
 #include "shape.h"
 #include "tcase.h"
 
+#include <math.h>
+
 /* compare scans rows y0..y1 of s and counts the cells where the two tests differ. */
 static long compare(const shape_t *s, int x0, int y0, int x1, int y1, double step)
 {
@@ -64,7 +66,27 @@ static void test_row_scan_is_exact_on_edges(void)
     CHECK(shape_row_contains(&row, 2) && !shape_row_contains(&row, 8));
 }
 
+/* Bounds far off the lattice, or not numbers, give an empty range: they were cast to int
+ * from beyond its range (undefined behaviour: a barrier batch's disc at y = 7.5e247). */
+static void test_bounds_of_any_shape(void)
+{
+    const double far[] = {7.5e247, -7.5e247, 1e10, -1e10, NAN, INFINITY, -INFINITY};
+    int x0, y0, x1, y1;
+    for (size_t i = 0; i < sizeof far / sizeof far[0]; i++) {
+        shape_t d = shape_disc(10, far[i], 3), r = shape_rect(far[i], 5, 4, 4);
+        CHECKF(!shape_bounds(&d, 64, 64, &x0, &y0, &x1, &y1), "a disc at y = %g", far[i]);
+        CHECKF(!shape_bounds(&r, 64, 64, &x0, &y0, &x1, &y1), "a rect at x = %g", far[i]);
+    }
+    shape_t big = shape_disc(32, 32, 1e300);
+    CHECK(shape_bounds(&big, 64, 64, &x0, &y0, &x1, &y1) && x0 == 0 && y0 == 0 && x1 == 63 &&
+          y1 == 63);
+    shape_t in = shape_disc(20, 30, 2);
+    CHECK(shape_bounds(&in, 64, 64, &x0, &y0, &x1, &y1) && x0 == 17 && y0 == 27 && x1 == 23 &&
+          y1 == 33);
+}
+
 static const tcase cases[] = {
+    {"bounds_of_any_shape", test_bounds_of_any_shape},
     {"row_scan_matches_polygons", test_row_scan_matches_polygons},
     {"row_scan_matches_other_shapes", test_row_scan_matches_other_shapes},
     {"row_scan_is_exact_on_edges", test_row_scan_is_exact_on_edges},
