@@ -42,6 +42,13 @@ static void put32(uint8_t *p, int32_t v)
         p[i] = (uint8_t)((uint32_t)v >> (24 - 8 * i));
 }
 
+/* cell_of is v as a box edge: a forged NaN or huge centroid gets edge 0, since the cast
+ * of such a double to int is undefined (UBSan's float-cast-overflow stopped the forger). */
+static int32_t cell_of(double v)
+{
+    return v > -1e9 && v < 1e9 ? (int32_t)v : 0;
+}
+
 static physarum_blob_t one_blob(double x, double y, int32_t count)
 {
     physarum_blob_t b = {1,
@@ -50,10 +57,10 @@ static physarum_blob_t one_blob(double x, double y, int32_t count)
                          1200,
                          x,
                          y,
-                         (int32_t)x - 20,
-                         (int32_t)y - 20,
-                         (int32_t)x + 20,
-                         (int32_t)y + 20,
+                         cell_of(x) - 20,
+                         cell_of(y) - 20,
+                         cell_of(x) + 20,
+                         cell_of(y) + 20,
                          0,
                          0.1,
                          10,
