@@ -190,91 +190,94 @@ static int palette_top(png_structp png, uint8_t *row, int w, int h)
     return top;
 }
 
-/* png_palette_check refuses a palette image with a pixel whose index lies beyond the
- * palette: the grey reading expands it to black (a wall nobody drew), and libpng checks
- * indices only after that expansion, that is never. So the indices are read once on
- * their own, before the grey reading. */
-static ph_err png_palette_check(const uint8_t *data, size_t len, ph_msg *msg)
+/* A pass over a PNG: what to do with it once its header is read, inside png_run's error
+ * handling (libpng longjmps out of it on damage). What it allocates it leaves in ctx,
+ * for its caller to free either way. */
+typedef ph_err (*png_pass)(png_structp png, png_infop info, void *ctx, ph_msg *msg);
+
+/* png_run reads data's header (png_open) and runs pass on it: the decoder's setup, error
+ * handling and cleanup, shared by the two passes below. */
+static ph_err png_run(const uint8_t *data, size_t len, png_pass pass, void *ctx, ph_msg *msg)
 {
     png_source src = {data, len, 0, ""};
     png_structp png =
         png_create_read_struct(PNG_LIBPNG_VER_STRING, &src, png_on_error, png_on_warning);
     png_infop info = png ? png_create_info_struct(png) : NULL;
-    uint8_t *volatile row = NULL;
-    ph_err e = PH_OK;
+    ph_err e;
     if (!info) {
         e = ph_fail(msg, PH_ENOMEM, "no memory for the PNG decoder");
-        goto done;
-    }
-    if (setjmp(png_jmpbuf(png))) {
+    } else if (setjmp(png_jmpbuf(png))) {
         e = ph_fail(msg, PH_EFORMAT, "PNG: %s", src.error[0] ? src.error : "decode failed");
-        goto done;
+    } else {
+        png_open(png, info, &src);
+        e = pass(png, info, ctx, msg);
     }
-    png_open(png, info, &src);
+    png_destroy_read_struct(png ? &png : NULL, info ? &info : NULL, NULL);
+    return e;
+}
+
+/* palette_pass refuses a palette image with a pixel whose index lies beyond the palette:
+ * the grey reading expands it to black (a wall nobody drew), and libpng checks indices
+ * only after that expansion, that is never. So the indices are read on their own (into
+ * the row *ctx), before the grey reading. */
+static ph_err palette_pass(png_structp png, png_infop info, void *ctx, ph_msg *msg)
+{
+    uint8_t **row = ctx;
     png_colorp palette;
     int entries = 0;
     if (png_get_color_type(png, info) != PNG_COLOR_TYPE_PALETTE)
-        goto done;
-    if (!png_get_PLTE(png, info, &palette, &entries)) {
-        e = ph_fail(msg, PH_EFORMAT, "PNG: a palette image without a palette");
-        goto done;
-    }
+        return PH_OK;
+    if (!png_get_PLTE(png, info, &palette, &entries))
+        return ph_fail(msg, PH_EFORMAT, "PNG: a palette image without a palette");
     png_set_packing(png);
     png_read_update_info(png, info);
     int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);
-    if (!(row = calloc((size_t)w, 1))) {
-        e = ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
-        goto done;
-    }
-    int top = palette_top(png, row, w, h);
+    if (!(*row = calloc((size_t)w, 1)))
+        return ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
+    int top = palette_top(png, *row, w, h);
     if (top >= entries)
-        e = ph_fail(msg, PH_EFORMAT, "PNG: palette index %d beyond the palette's %d entries",
-                    top, entries);
-done:
-    png_destroy_read_struct(png ? &png : NULL, info ? &info : NULL, NULL);
-    free(row);
-    return e;
+        return ph_fail(msg, PH_EFORMAT, "PNG: palette index %d beyond the palette's %d entries",
+                       top, entries);
+    return PH_OK;
+}
+
+/* The grey reading's buffers: out gets px once the whole image is read. */
+typedef struct {
+    image_t *out;
+    uint8_t *px;
+    png_bytep *rows;
+} grey_read;
+
+static ph_err grey_pass(png_structp png, png_infop info, void *ctx, ph_msg *msg)
+{
+    grey_read *g = ctx;
+    png_to_grey(png, info);
+    int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);
+    if (png_get_rowbytes(png, info) != (size_t)w)
+        return ph_fail(msg, PH_EFORMAT, "PNG: could not reduce to 8-bit grey");
+    g->px = malloc((size_t)w * h);
+    g->rows = malloc(sizeof(png_bytep) * h);
+    if (!g->px || !g->rows)
+        return ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
+    for (int y = 0; y < h; y++)
+        g->rows[y] = g->px + (size_t)y * w;
+    png_read_image(png, g->rows);
+    g->out->w = w, g->out->h = h, g->out->px = g->px;
+    g->px = NULL;
+    return PH_OK;
 }
 
 static ph_err decode_png(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 {
-    png_source src = {data, len, 0, ""};
-    png_structp png =
-        png_create_read_struct(PNG_LIBPNG_VER_STRING, &src, png_on_error, png_on_warning);
-    png_infop info = png ? png_create_info_struct(png) : NULL;
-    uint8_t *volatile px = NULL;
-    png_bytep *volatile rows = NULL;
-    ph_err e = PH_OK;
-    if (!info) {
-        e = ph_fail(msg, PH_ENOMEM, "no memory for the PNG decoder");
-        goto done;
-    }
-    if (setjmp(png_jmpbuf(png))) {
-        e = ph_fail(msg, PH_EFORMAT, "PNG: %s", src.error[0] ? src.error : "decode failed");
-        goto done;
-    }
-    png_open(png, info, &src);
-    png_to_grey(png, info);
-    int w = (int)png_get_image_width(png, info), h = (int)png_get_image_height(png, info);
-    if (png_get_rowbytes(png, info) != (size_t)w) {
-        e = ph_fail(msg, PH_EFORMAT, "PNG: could not reduce to 8-bit grey");
-        goto done;
-    }
-    px = malloc((size_t)w * h);
-    rows = malloc(sizeof(png_bytep) * h);
-    if (!px || !rows) {
-        e = ph_fail(msg, PH_ENOMEM, "no memory for a %dx%d image", w, h);
-        goto done;
-    }
-    for (int y = 0; y < h; y++)
-        rows[y] = px + (size_t)y * w;
-    png_read_image(png, rows);
-    out->w = w, out->h = h, out->px = px;
-    px = NULL;
-done:
-    png_destroy_read_struct(png ? &png : NULL, info ? &info : NULL, NULL);
-    free(rows);
-    free(px);
+    uint8_t *row = NULL;
+    ph_err e = png_run(data, len, palette_pass, &row, msg);
+    free(row);
+    if (e)
+        return e;
+    grey_read g = {out, NULL, NULL};
+    e = png_run(data, len, grey_pass, &g, msg);
+    free(g.rows);
+    free(g.px);
     return e;
 }
 
@@ -282,10 +285,8 @@ done:
 
 ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg)
 {
-    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0) {
-        ph_err e = png_palette_check(data, len, msg);
-        return e ? e : decode_png(data, len, out, msg);
-    }
+    if (len >= 8 && png_sig_cmp(data, 0, 8) == 0)
+        return decode_png(data, len, out, msg);
     if (len >= 3 && data[0] == 'P' && (data[1] == '2' || data[1] == '5'))
         return decode_pgm(data, len, out, msg);
     return ph_fail(msg, PH_EFORMAT, "not a PGM (P2/P5) or PNG image");

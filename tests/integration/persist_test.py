@@ -1164,14 +1164,7 @@ def part_barrier(tmp):
     check(d.call(cmd="barrier_join")["ok"], "barrier_join again")
     live = d.call(cmd="status", hash=True)
     d.kill()
-    r = Run(cfg, tmp, expect_fail=None)
-    r.client = Client(r.endpoint, "other")
-    deadline, up = time.time() + 20, None
-    while up is None and time.time() < deadline and r.proc.poll() is None:
-        try:
-            up = ask(r.client, timeout=0.5, cmd="status", hash=True)
-        except TimeoutError:
-            pass
+    r, up = recovered_status(cfg, tmp, name="other")
     check(up is not None and up["state_hash"] == live["state_hash"],
           "recovered after a barrier across generations: %s; %s" %
           (up and up["state_hash"], r.text()[-400:]))
@@ -1323,11 +1316,11 @@ def part_schedule(tmp):
     r.stop()
 
 
-def recovered_status(cfg, tmp):
+def recovered_status(cfg, tmp, name="tester"):
     """Starts a daemon on cfg's data directory and returns it and its first status (with
-    the hash), or None if it did not come up."""
+    the hash, asked as client `name`), or None if it did not come up."""
     r = Run(cfg, tmp, expect_fail=None)
-    r.client = Client(r.endpoint, "tester")
+    r.client = Client(r.endpoint, name)
     deadline, up = time.time() + 20, None
     while up is None and time.time() < deadline and r.proc.poll() is None:
         try:
