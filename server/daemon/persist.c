@@ -28,6 +28,15 @@
 #define RESERVE_CHUNK ((uint64_t)64 << 10) /* journal room reserved beyond what is needed */
 #define RESERVE_SMALL ((uint64_t)4 << 10)  /* kept for records that cannot be refused */
 #define RETRY_S 5.0                        /* a broken journal tries a new generation */
+/* While snapshots fail, one journal takes what would have been this many generations
+ * (by steps, time or size) before it closes: recovery replays everything since the last
+ * snapshot that was written, so that bounds the replay and the journal. */
+#define FAILING_SPAN 4
+/* What a closed journal's error says before the snapshot's (FAILING_SPAN, RETRY_S); first,
+ * since a reply's message may be cut at 255 bytes and the snapshot's names its path. */
+#define CLOSED_SAYS                                                                        \
+    "journal closed (%d generations' worth since the last snapshot): state-changing "      \
+    "commands are refused until a snapshot is written, tried every 5 s; "
 
 /* A snapshot for the writer thread. */
 typedef struct job {
@@ -65,11 +74,18 @@ struct persist {
     uint64_t generation, jsize;
     bool broken;     /* a write failed: this generation's journal takes no more */
     bool room_error; /* the error is that the journal could not reserve room */
+    bool snap_failed; /* the last snapshot attempted was not written: retried every RETRY_S,
+                         written first (a generation's journal needs its snapshot) */
+    bool closed;      /* ... and this journal reached FAILING_SPAN generations' worth:
+                         it takes no command */
+    bool silent;      /* ... and, closed while free-running, no record at all: the journal
+                         ends there, as if the daemon had stopped (a later record would
+                         follow a gap), until a snapshot begins a generation afresh */
     uint64_t last_ticks, gen_ticks;
     double gen_time, last_mark, retry_at;
     io_seen io[IO_CLIENTS]; /* who saved or loaded last, and when (too_soon) */
     double io_next;         /* when anyone may save or load next (io_done) */
-    char error[200];
+    char error[512];
     uint8_t *rec;
     size_t rec_cap;
     char last_snapshot[PERSIST_NAME_MAX + 16];
@@ -541,6 +557,10 @@ static uint64_t room_ahead(const persist_t *p)
 
 bool persist_ready(persist_t *p, char *why, size_t cap)
 {
+    if (p->closed) {
+        snprintf(why, cap, "%s: nothing was changed", p->error);
+        return false;
+    }
     if (p->jfd < 0 || p->broken) {
         snprintf(why, cap, "the journal cannot record it (%s): nothing was changed",
                  p->error[0] ? p->error : "no journal");
@@ -563,7 +583,7 @@ bool persist_ready(persist_t *p, char *why, size_t cap)
 static bool append(persist_t *p, const world_t *w, journal_kind kind, const char *client,
                    const char *data, size_t len, bool sync)
 {
-    if (p->jfd < 0 || p->broken)
+    if (p->jfd < 0 || p->broken || p->silent)
         return false;
     size_t cl = client ? strlen(client) : 0;
     size_t n = journal_record_size(cl, len);
@@ -749,6 +769,9 @@ static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
     p->prev_bytes = 0;
     switch_journal(p, d, fd, g);
     if (sync) { /* the snapshot is on disk: all that happened to here is durable */
+        if (p->snap_failed) /* a load's, or rotate's retry */
+            clear_error(p);
+        p->snap_failed = p->closed = p->silent = false;
         pthread_mutex_lock(&p->mu);
         p->durable_step = sim_step_count(world_sim(d->world));
         pthread_mutex_unlock(&p->mu);
@@ -771,15 +794,23 @@ static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
 static void rotate(persist_t *p, physd *d)
 {
     ph_msg m;
-    bool heal = p->broken || p->jfd < 0;
+    bool lost = p->broken || p->jfd < 0 || p->silent;
+    /* After a snapshot failed, the next is written first: begun in the background, every
+     * failure left a generation's journal that continued the one before, and each was
+     * kept, with all the steps recovery would replay, for as long as snapshots failed. */
+    bool heal = lost || p->snap_failed;
     p->prev_bytes = p->jsize;
-    p->continues = !heal;
+    p->continues = !lost;
     if (begin_generation(p, d, heal, &m)) {
-        set_error(p, "%s", m.text);
+        if (p->closed)
+            set_error(p, CLOSED_SAYS "%s", FAILING_SPAN, m.text);
+        else
+            set_error(p, "%s", m.text);
         p->retry_at = now_s() + RETRY_S;
-    } else if (!p->broken) {
-        clear_error(p);
+        return;
     }
+    if (!p->broken)
+        clear_error(p);
 }
 
 /* collect takes the writer's results: errors for status, and old generations away. */
@@ -800,6 +831,8 @@ static void collect(persist_t *p)
                 clear_error(p);
         } else {
             set_error(p, "%s", r->why.text);
+            p->snap_failed = true;
+            p->retry_at = now_s() + RETRY_S;
         }
         free(r);
         r = next;
@@ -820,6 +853,34 @@ static void wait_pending(persist_t *p)
     }
 }
 
+/* past_span: whether a journal begun while snapshots fail has taken FAILING_SPAN
+ * generations' worth (max_journal_mib alone: it is a cap of its own). */
+static bool past_span(const persist_t *p, uint64_t ran, double now)
+{
+    const cfg_t *c = p->cfg;
+    return p->jsize >= ((uint64_t)c->max_journal_mib << 20) ||
+           (c->snapshot_every_steps && ran >= (uint64_t)FAILING_SPAN * c->snapshot_every_steps) ||
+           (c->snapshot_every_s > 0 && now - p->gen_time >= FAILING_SPAN * c->snapshot_every_s);
+}
+
+/* close_journal stops the journal taking commands while snapshots fail; free-running
+ * with no step owed to anyone, it takes nothing more (silent), so that neither it nor
+ * the replay grows for as long as that lasts. Called again, it can go silent later. */
+static void close_journal(persist_t *p, const world_t *w)
+{
+    bool quiet = world_mode(w) == CFG_RUNNING && world_barrier_count(w) == 0 &&
+                 world_queued(w) == 0;
+    if (p->closed && (p->silent || !quiet))
+        return;
+    if (!p->closed)
+        set_error(p, CLOSED_SAYS "%s", FAILING_SPAN, p->error);
+    p->closed = true;
+    p->silent = quiet;
+    if (quiet)
+        log_error("persistence: the steps from %" PRIu64 " on are not journaled until a "
+                  "snapshot is written", sim_step_count(world_sim(w)));
+}
+
 void persist_tick(physd *d, double now)
 {
     persist_t *p = d->persist;
@@ -833,12 +894,14 @@ void persist_tick(physd *d, double now)
             rotate(p, d);
         return;
     }
+    uint64_t ran = world_ticks(w) - p->gen_ticks;
+    if (p->snap_failed && (p->closed || past_span(p, ran, now)))
+        close_journal(p, w);
     if (world_mode(w) == CFG_RUNNING && world_ticks(w) != p->last_ticks &&
         now - p->last_mark >= p->cfg->mark_s) {
         append(p, w, JOURNAL_MARK, NULL, NULL, 0, false);
         p->last_mark = now;
     }
-    uint64_t ran = world_ticks(w) - p->gen_ticks;
     bool by_time = p->cfg->snapshot_every_s > 0 && now - p->gen_time >= p->cfg->snapshot_every_s &&
                    (ran || p->jsize > JOURNAL_HEADER_BYTES);
     bool by_steps = p->cfg->snapshot_every_steps > 0 && ran >= p->cfg->snapshot_every_steps;
@@ -856,7 +919,7 @@ void persist_tick(physd *d, double now)
     /* A rotation that failed (no room or inode for the new journal) waits RETRY_S, as a
      * broken journal's does: retried at every pass, each a copy of the whole world, it
      * took the model from 9,400 to 2,900 steps/s. */
-    if ((by_time || by_steps || by_size) && !p->pending && now >= p->retry_at)
+    if ((by_time || by_steps || by_size || p->snap_failed) && !p->pending && now >= p->retry_at)
         rotate(p, d);
 }
 

@@ -139,7 +139,7 @@ typedef struct {
     uint64_t journal_bytes; /* of the current generation's journal */
     uint64_t generation;
     char last_snapshot[PERSIST_NAME_MAX + 16]; /* the last one written, "" = none yet */
-    char error[200];                           /* the journal's or snapshots' last error */
+    char error[512];                           /* the journal's or snapshots' last error */
 } persist_status;
 
 void persist_get_status(persist_t *p, persist_status *out);

@@ -23,6 +23,9 @@
              before is damaged.
   load_no_journal  a load whose journal cannot be created (no inode left): refused, its
              snapshot removed, and a crash after it recovers the acknowledged state.
+  snapshot_fails  room for records but not for a snapshot: no journal per failed
+             generation, the journal closed at 4 generations' worth (commands refused,
+             free-running unjournaled), a snapshot once there is room, then recovery.
   barrier    a barrier's join, steps across a generation and leave, then kill -9: the
              restart recovers the state, with no member left over.
 
@@ -52,7 +55,8 @@ from harness import Client  # noqa: E402
 BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
                           "disk", "load_no_journal", "barrier", "journal_cap",
-                          "check_config", "schedule", "schedule_in_step", "replay_load"]
+                          "check_config", "schedule", "schedule_in_step", "replay_load",
+                          "snapshot_fails"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -1096,6 +1100,151 @@ def part_disk(tmp):
               flush=True)
     finally:
         subprocess.call(["umount", mnt])
+
+
+def fill_but(mnt, room):
+    """Fills the tmpfs at mnt but for `room` bytes; returns the filler's path."""
+    fill = os.path.join(mnt, "fill")
+    with open(fill, "wb") as f:
+        try:
+            while True:
+                f.write(b"\0" * 65536)
+                f.flush()
+        except OSError:
+            pass
+    os.truncate(fill, max(0, os.path.getsize(fill) - room))
+    return fill
+
+
+def journals(data):
+    return sorted(n for n in os.listdir(data) if n.startswith("journal-"))
+
+
+def journals_past_snapshots(data):
+    """The journals of generations newer than the newest snapshot on disk."""
+    snaps = [int(n[5:15]) for n in os.listdir(data) if re.fullmatch(r"snap-\d{10}\.snap", n)]
+    newest = max(snaps, default=0)
+    return [n for n in journals(data) if int(n[8:18]) > newest]
+
+
+def part_snapshot_fails(tmp):
+    """Room for the journal's records but not for a snapshot (600 KB of world, 300 KB
+    free): each generation begun while snapshots failed added a journal continuing the one
+    before, and none went, so files and the replay grew for as long as that lasted. Now
+    the snapshot after a failed one is written first (no journal without it), and once the
+    journal holds 4 generations' worth (steps here) it takes no commands, free-running no
+    records; a snapshot written later begins afresh, and nothing acknowledged is lost."""
+    print("snapshot_fails: room for records, not for a snapshot", flush=True)
+    mnt = os.path.join(tmp, "snapfail")
+    os.makedirs(mnt)
+    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", mnt]) != 0:
+        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+        return
+    try:
+        big = {"arena": {"width": 256, "height": 256}, "commands": {"max_message_bytes": 4096},
+               "persistence": {"keep": 2}}
+        data = os.path.join(mnt, "lockstep")
+        cfg = small(data, mode="lockstep", every=100, extra=big)
+        d = Run(cfg, tmp)
+        check(d.call(cmd="step", n=10)["ok"], "a first step")
+        fill = fill_but(mnt, 300 << 10)
+        live, refused = None, None
+        for _ in range(30):  # 1,500 steps: 15 generations' worth
+            r = d.call(cmd="step", n=50)
+            if not r["ok"]:
+                refused = r
+                break
+            live = d.call(cmd="status", hash=True)
+            r = d.call(cmd="set", name="SA", value=20 + len(journals(data)))
+            if not r["ok"]:
+                refused = r
+                break
+            live = d.call(cmd="status", hash=True)
+        files = journals_past_snapshots(data)
+        check(len(files) <= 1, "journals while snapshots fail: %s of %s" %
+              (files, sorted(os.listdir(data))))
+        check(refused is not None and refused["error"] == "io_error" and
+              refused["message"].startswith("journal closed") and
+              "No space left" in refused["message"],
+              "a step once the journal holds 4 generations' worth: %s" % refused)
+        check(live is not None and 500 <= live["step"] <= 600,
+              "the journal closed at step %s, 4 x 100 steps after the failed snapshot's"
+              % (live and live["step"]))
+        st = d.call(cmd="status", hash=True)
+        check(st["persistence_error"].startswith("journal closed") and
+              "No space left" in st["persistence_error"] and
+              st["state_hash"] == live["state_hash"],
+              "status: %s" % st["persistence_error"])
+        for q in ("status", "list", "blobs", "get"):
+            check(d.call(cmd=q)["ok"], "the daemon keeps serving %s" % q)
+        os.unlink(fill)
+        deadline = time.time() + 15
+        while time.time() < deadline and d.call(cmd="status")["persistence_error"]:
+            time.sleep(0.2)
+        check(d.call(cmd="status")["persistence_error"] == "", "no snapshot once there is room")
+        check(d.call(cmd="step", n=7)["ok"] and d.call(cmd="attract", x=40, y=40)["ok"],
+              "commands once a snapshot was written")
+        live = d.call(cmd="status", hash=True)
+        d.kill()
+        r, up = recovered_status(cfg, tmp)
+        check(up is not None and up["state_hash"] == live["state_hash"] and
+              up["step"] == live["step"],
+              "recovered %s, acknowledged %s" % (up and (up["step"], up["state_hash"]),
+                                                 (live["step"], live["state_hash"])))
+        if up is not None:
+            r.stop()
+        print("snapshot_fails: lockstep: %d journals, closed at step %d" %
+              (len(files), live["step"]), flush=True)
+    finally:
+        subprocess.call(["umount", mnt])
+    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", mnt]) != 0:
+        check(False, "cannot mount a tmpfs again")
+        return
+    try:
+        part_snapshot_fails_running(tmp, mnt, big)
+    finally:
+        subprocess.call(["umount", mnt])
+
+
+def part_snapshot_fails_running(tmp, mnt, big):
+    """Free-running, the closed journal takes no record: its size stays while the model
+    steps on, and recovery after a later snapshot comes back past it."""
+    data = os.path.join(mnt, "running")
+    cfg = small(data, mode="running", rate=2000, every=500, extra=big)
+    d = Run(cfg, tmp)
+    time.sleep(0.5)  # the first generations' snapshots
+    fill = fill_but(mnt, 300 << 10)
+    deadline = time.time() + 20
+    while time.time() < deadline and not d.call(cmd="status")["persistence_error"].startswith("journal"):
+        time.sleep(0.1)
+    time.sleep(0.5)  # the last records' sync
+    a = d.call(cmd="status")
+    time.sleep(1.5)
+    b = d.call(cmd="status")
+    check(a["persistence_error"].startswith("journal closed"), "closed: %s" % a["persistence_error"])
+    check(b["step"] > a["step"] + 1000 and b["journal_bytes"] == a["journal_bytes"] and
+          b["durable_step"] == a["durable_step"],
+          "free-running with a closed journal: steps %d -> %d, journal %d -> %d bytes, "
+          "durable step %d -> %d" % (a["step"], b["step"], a["journal_bytes"],
+                                     b["journal_bytes"], a["durable_step"], b["durable_step"]))
+    check(not d.call(cmd="attract", x=9, y=9)["ok"], "a command into a closed journal")
+    check(len(journals_past_snapshots(data)) <= 1, "journals: %s" % sorted(os.listdir(data)))
+    os.unlink(fill)
+    deadline = time.time() + 15
+    while time.time() < deadline and d.call(cmd="status")["persistence_error"]:
+        time.sleep(0.2)
+    healed = d.call(cmd="status")
+    check(healed["persistence_error"] == "" and healed["durable_step"] > b["step"],
+          "a snapshot once there is room: %s" % healed)
+    check(d.call(cmd="attract", x=9, y=9)["ok"], "a command once a snapshot was written")
+    d.kill()
+    r, up = recovered_status(cfg, tmp)
+    check(up is not None and up["step"] >= healed["durable_step"],
+          "recovered at %s, durable %s" % (up and up["step"], healed["durable_step"]))
+    if up is not None:
+        r.stop()
+    print("snapshot_fails: running: closed at step %d, %d steps later the journal the same"
+          % (a["step"], b["step"] - a["step"]), flush=True)
 
 
 def part_load_no_journal(tmp):
