@@ -427,25 +427,48 @@ static ph_err read_arena(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
 
 #define CURVE_MAX_KEYS 4096
 
+static int key_order(const void *a, const void *b)
+{
+    return memcmp(((const keys_key *)a)->z85, ((const keys_key *)b)->z85, KEYS_Z85_LEN);
+}
+
+bool cfg_key_allowed(const cfg_t *c, const keys_key *k)
+{
+    return c->ncurve_allowed > 0 &&
+           bsearch(k, c->curve_allowed, (size_t)c->ncurve_allowed, sizeof *k, key_order);
+}
+
+/* read_key_file reads the keys of an allowed_keys_file into to[0 .. room), returning how
+ * many; -1 with msg naming the trouble, -2 when they do not fit. */
+static int read_key_file(const char *path, keys_key *to, int room, ph_msg *msg)
+{
+    keys_key *keys = NULL;
+    int n = keys_read_list(path, &keys, CURVE_MAX_KEYS, msg);
+    if (n < 0)
+        return -1;
+    if (n > room) {
+        free(keys);
+        ph_fail(msg, PH_ELIMIT, "at most %d allowed keys", CURVE_MAX_KEYS);
+        return -2;
+    }
+    memcpy(to, keys, (size_t)n * sizeof *keys);
+    free(keys);
+    return n;
+}
+
 static ph_err add_keys_from_file(ctx *c, cfg_t *cfg, const cJSON *v, const char *dir)
 {
-    char path[CFG_PATH_MAX];
     if (!cJSON_IsString(v) || !v->valuestring[0])
         return bad(c, PH_ETYPE, "curve.allowed_keys_file", "must be a file path");
-    if (!resolve(dir, v->valuestring, path, sizeof path))
+    if (!resolve(dir, v->valuestring, cfg->curve_keys_file, sizeof cfg->curve_keys_file))
         return bad(c, PH_ERANGE, "curve.allowed_keys_file", "path too long");
-    keys_key *keys = NULL;
     ph_msg m;
-    int n = keys_read_list(path, &keys, CURVE_MAX_KEYS, &m);
+    int n = read_key_file(cfg->curve_keys_file, cfg->curve_allowed + cfg->ncurve_allowed,
+                          CURVE_MAX_KEYS - cfg->ncurve_allowed, &m);
     if (n < 0)
-        return bad(c, PH_EFORMAT, "curve.allowed_keys_file", "%s", m.text);
-    if (n + cfg->ncurve_allowed > CURVE_MAX_KEYS) {
-        free(keys);
-        return bad(c, PH_ELIMIT, "curve", "at most %d allowed keys", CURVE_MAX_KEYS);
-    }
-    memcpy(cfg->curve_allowed + cfg->ncurve_allowed, keys, (size_t)n * sizeof *keys);
+        return bad(c, n == -2 ? PH_ELIMIT : PH_EFORMAT,
+                   n == -2 ? "curve" : "curve.allowed_keys_file", "%s", m.text);
     cfg->ncurve_allowed += n;
-    free(keys);
     return PH_OK;
 }
 
@@ -502,8 +525,14 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
         return bad(c, PH_ENOMEM, "curve", "no memory");
     const cJSON *list = cJSON_GetObjectItemCaseSensitive(j, "allowed_keys");
     const cJSON *file = cJSON_GetObjectItemCaseSensitive(j, "allowed_keys_file");
-    if ((list && (e = add_keys_inline(c, cfg, list))) ||
-        (file && (e = add_keys_from_file(c, cfg, file, dir))))
+    if (list && (e = add_keys_inline(c, cfg, list)))
+        return e;
+    cfg->ncurve_inline = cfg->ncurve_allowed;
+    cfg->curve_inline = malloc(sizeof *cfg->curve_inline * (size_t)(cfg->ncurve_inline + 1));
+    if (!cfg->curve_inline)
+        return bad(c, PH_ENOMEM, "curve", "no memory");
+    memcpy(cfg->curve_inline, cfg->curve_allowed, sizeof *cfg->curve_inline * (size_t)cfg->ncurve_inline);
+    if (file && (e = add_keys_from_file(c, cfg, file, dir)))
         return e;
     if (cfg->ncurve_allowed == 0)
         return bad(c, PH_EMISSING, "curve",
@@ -512,7 +541,42 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
         return bad(c, PH_EINVAL, "curve.secret_key_file",
                    "holds a key listed as an allowed client key: a public key, not the "
                    "daemon's secret key");
+    qsort(cfg->curve_allowed, (size_t)cfg->ncurve_allowed, sizeof *cfg->curve_allowed, key_order);
     cfg->curve = true;
+    return PH_OK;
+}
+
+ph_err cfg_reload_keys(cfg_t *c, int *before, int *after, ph_msg *msg)
+{
+    *before = *after = c->ncurve_allowed;
+    if (!c->curve)
+        return ph_fail(msg, PH_ESTATE, "CURVE is off: no keys to reload");
+    if (!c->curve_keys_file[0])
+        return ph_fail(msg, PH_ESTATE, "the config names no curve.allowed_keys_file");
+    keys_key *next = calloc(CURVE_MAX_KEYS, sizeof *next);
+    if (!next)
+        return ph_fail(msg, PH_ENOMEM, "no memory for the keys");
+    memcpy(next, c->curve_inline, (size_t)c->ncurve_inline * sizeof *next);
+    ph_msg m;
+    int n = read_key_file(c->curve_keys_file, next + c->ncurve_inline,
+                          CURVE_MAX_KEYS - c->ncurve_inline, &m);
+    ph_err e = PH_OK;
+    if (n < 0)
+        e = ph_fail(msg, n == -2 ? PH_ELIMIT : PH_EFORMAT, "%s", m.text);
+    else if (c->ncurve_inline + n == 0)
+        e = ph_fail(msg, PH_EMISSING, "%s lists no key: no client could connect",
+                    c->curve_keys_file);
+    for (int i = 0; !e && i < c->ncurve_inline + n; i++)
+        if (!strcmp(next[i].z85, c->curve_secret.z85))
+            e = ph_fail(msg, PH_EINVAL, "%s lists the daemon's secret key", c->curve_keys_file);
+    if (e) {
+        free(next);
+        return e;
+    }
+    qsort(next, (size_t)(c->ncurve_inline + n), sizeof *next, key_order);
+    free(c->curve_allowed);
+    c->curve_allowed = next;
+    c->ncurve_allowed = *after = c->ncurve_inline + n;
     return PH_OK;
 }
 
@@ -1034,5 +1098,6 @@ void cfg_destroy(cfg_t *c)
     free_actions(c->setup, c->nsetup);
     free_actions(c->schedule, c->nschedule);
     free(c->curve_allowed);
+    free(c->curve_inline);
     free(c);
 }

@@ -126,8 +126,11 @@ typedef struct {
     /* CURVE: on when curve_secret is set */
     bool curve;
     keys_key curve_secret;
-    keys_key *curve_allowed; /* owned */
+    keys_key *curve_allowed; /* owned; sorted (cfg_key_allowed) */
     int ncurve_allowed;
+    keys_key *curve_inline;            /* owned: allowed_keys, kept for a reload */
+    int ncurve_inline;
+    char curve_keys_file[CFG_PATH_MAX]; /* allowed_keys_file resolved; "" = none */
     /* persistence (persist.h): off when data_dir is "" */
     char data_dir[CFG_PATH_MAX];   /* resolved path; "" = no snapshots, no journal */
     bool fsync_always;             /* "always": fsync before the reply; else "everysec" */
@@ -156,6 +159,15 @@ cfg_t *cfg_parse(const char *text, size_t len, const char *source, const char *d
 cfg_t *cfg_load(const char *path, ph_msg *msg);
 
 void cfg_destroy(cfg_t *c);
+
+/* cfg_key_allowed: whether k is one of the allowed CURVE client keys. */
+bool cfg_key_allowed(const cfg_t *c, const keys_key *k);
+
+/* cfg_reload_keys reads allowed_keys_file again (SIGHUP) and takes its keys with the
+ * inline ones, as the config's checks would; on any error (unreadable, a bad line, no
+ * key left, more than the limit, the daemon's secret key listed) it keeps the keys it had
+ * and says why in msg. *before and *after: the counts. */
+ph_err cfg_reload_keys(cfg_t *c, int *before, int *after, ph_msg *msg);
 
 /* The run modes' names, written once: "running", "paused", "lockstep". */
 const char *cfg_mode_name(cfg_mode m);

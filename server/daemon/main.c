@@ -49,6 +49,29 @@ static void on_signal(int sig)
     stop_requested = 1;
 }
 
+static volatile sig_atomic_t reload_requested;
+
+static void on_hup(int sig)
+{
+    (void)sig;
+    reload_requested = 1;
+}
+
+/* reload_keys takes curve.allowed_keys_file again (SIGHUP), as sshd reads authorized_keys
+ * at each login: a key taken out is refused at its next handshake and its next request,
+ * without a restart that would drop every client. A file that cannot be used keeps the
+ * keys as they were. */
+static void reload_keys(physd *d)
+{
+    int before, after;
+    ph_msg m;
+    if (cfg_reload_keys(d->cfg, &before, &after, &m))
+        log_warn("SIGHUP: the %d client keys stay: %s", before, m.text);
+    else
+        log_info("SIGHUP: %d client keys allowed (%d before), from %s", after, before,
+                 d->cfg->curve_keys_file);
+}
+
 typedef struct {
     const char *config; /* NULL: the embedded default */
     bool check_only;
@@ -557,6 +580,10 @@ static void run(physd *d, srv_t *srv)
     double last_log = t;
     world_set_thread_done(d->world, thread_done, d);
     while (!stop_requested) {
+        if (reload_requested) {
+            reload_requested = 0;
+            reload_keys(d);
+        }
         long timeout = 0;
         int served = 0;
         if (!owed(d, &sc)) {
@@ -735,6 +762,7 @@ static int serve(physd *d)
 {
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
+    signal(SIGHUP, on_hup);
     signal(SIGPIPE, SIG_IGN);
     raise_fd_limit(d->cfg);
     ph_msg m;

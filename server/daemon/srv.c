@@ -563,6 +563,25 @@ static const char *unread_refusal(srv_t *s, int fd, uint64_t owner, char *buf, s
     return buf;
 }
 
+static void refused(srv_t *s, const char *why, const char *who)
+{
+    s->hooks.refused(s->hooks.ctx, ++s->refused);
+    if (s->refused <= LOGGED_REFUSALS || s->refused % 1000 == 0)
+        log_warn("refused a client (%" PRIu64 " so far): %s %s", s->refused, why, who);
+}
+
+/* revoked: whether a CURVE client's key (its name is "k-" and the key) is no longer
+ * allowed: allowed_keys_file was reloaded without it since its handshake. libzmq cannot
+ * close one peer of a ROUTER, so each of its requests is refused instead. */
+static bool revoked(const srv_t *s, const char *name)
+{
+    keys_key k = {""};
+    if (!s->cfg->curve || strlen(name) != 2 + KEYS_Z85_LEN)
+        return s->cfg->curve;
+    memcpy(k.z85, name + 2, KEYS_Z85_LEN);
+    return !cfg_key_allowed(s->cfg, &k);
+}
+
 static void handle(srv_t *s, request *q)
 {
     envelope *e = &q->env;
@@ -587,7 +606,11 @@ static void handle(srv_t *s, request *q)
     size_t len = zmq_msg_size(&q->body);
     const char *unread = unread_refusal(s, q->fd, owner, why, sizeof why);
     const srv_hooks *h = &s->hooks;
-    if (q->malformed) {
+    if (revoked(s, name)) {
+        refused(s, "revoked CURVE key from", name);
+        h->reject(h->ctx, name, PH_EDENIED,
+                  "this key is no longer allowed (curve.allowed_keys_file was reloaded)", &out);
+    } else if (q->malformed) {
         h->reject(h->ctx, name, PH_EFORMAT, "a request is one frame after the envelope", &out);
     } else if (len > s->cfg->max_message_bytes) {
         snprintf(why, sizeof why, "request of %zu bytes exceeds max_message_bytes %u", len,
@@ -602,21 +625,6 @@ static void handle(srv_t *s, request *q)
     if (e->nenv)
         send_reply(s, e, q->fd, &out);
     msgpack_sbuffer_destroy(&out);
-}
-
-static void refused(srv_t *s, const char *why, const char *who)
-{
-    s->hooks.refused(s->hooks.ctx, ++s->refused);
-    if (s->refused <= LOGGED_REFUSALS || s->refused % 1000 == 0)
-        log_warn("refused a client (%" PRIu64 " so far): %s %s", s->refused, why, who);
-}
-
-static bool key_allowed(const cfg_t *cfg, const keys_key *k)
-{
-    for (int i = 0; i < cfg->ncurve_allowed; i++)
-        if (!memcmp(cfg->curve_allowed[i].z85, k->z85, KEYS_Z85_LEN))
-            return true;
-    return false;
 }
 
 /* zap_request: the frames of one ZAP request (RFC 27: version, request id, domain,
@@ -726,7 +734,7 @@ static void zap_answer(srv_t *s, zap_request *q)
                  zmq_msg_size(&q->f[6]) == 32;
     if (curve)
         zmq_z85_encode(k.z85, zmq_msg_data(&q->f[6]), 32);
-    if (curve && key_allowed(s->cfg, &k)) {
+    if (curve && cfg_key_allowed(s->cfg, &k)) {
         zap_reply(s, q, "200", "OK", k.z85); /* the owner of what this client places */
         log_debug("admitted %s with key %s", peer, k.z85);
         return;

@@ -7,6 +7,7 @@ udpm, inside a private network namespace (netns_run.sh). Usage:
 """
 import json
 import os
+import signal
 import stat
 import subprocess
 import sys
@@ -201,6 +202,73 @@ class Curve(unittest.TestCase):
                            capture_output=True, text=True, timeout=60)
         self.assertIn(p.returncode, (0, 1), p.stderr)
         self.assertNotEqual(json.loads(p.stdout.strip().splitlines()[-1])["result"], "error")
+
+
+class KeyReload(unittest.TestCase):
+    """SIGHUP reads curve.allowed_keys_file again, without a restart: a key taken out is
+    refused at its next request and handshake, one put in is admitted, and a file that
+    cannot be used keeps the keys as they were. Before, a key taken out was refused only
+    after a restart, and SIGHUP killed the daemon."""
+
+    def setUp(self):
+        self.k = Keys("server", "alice", "bob", "carol")
+        self.d = Daemon(CURVE_CONFIG, files=self.k.files("alice", "bob"),
+                        curve=self.k.curve("alice"))
+        self.pub = os.path.join(self.d.tmp.name, "clients.pub")
+
+    def tearDown(self):
+        self.d.stop()
+
+    def hup(self, says):
+        n = self.d.log_text().count("SIGHUP")
+        os.kill(self.d.proc.pid, signal.SIGHUP)
+        deadline = time.time() + 5
+        while time.time() < deadline and self.d.log_text().count("SIGHUP") == n:
+            time.sleep(0.05)
+        self.assertIn(says, self.d.log_text().split("SIGHUP")[-1])
+
+    def client(self, who):
+        return Client(self.d.endpoint, who, zmq.Context(), curve=self.k.curve(who))
+
+    def test_a_key_taken_out_is_refused_and_one_put_in_admitted(self):
+        bob = self.client("bob")
+        self.assertTrue(bob.call(cmd="attract", x=10, y=10)["ok"])
+        instance = self.d.call(cmd="status")["instance"]
+        with open(self.pub, "w") as f:
+            f.write(self.k.files("alice", "carol")["clients.pub"])
+        self.hup(": 2 client keys allowed (2 before)")
+        r = bob.call(cmd="status")
+        self.assertEqual((r["ok"], r["error"]), (False, "denied"))
+        self.assertIn("no longer allowed", r["message"])
+        r = bob.call(cmd="clear")
+        self.assertEqual(r["error"], "denied")
+        bob.close()
+        again = self.client("bob")  # a new handshake with the key
+        again.send_raw(msgpack.packb({"cmd": "status"}))
+        with self.assertRaises(TimeoutError):
+            again.recv(timeout=1.0)
+        again.close()
+        carol = self.client("carol")
+        self.assertTrue(carol.call(cmd="attract", x=20, y=20)["ok"])
+        st = self.d.call(cmd="status")
+        self.assertEqual(st["instance"], instance, "the daemon restarted")
+        self.assertEqual(st["stimuli"], 2, "bob's attractant stays (its owner is the key)")
+        carol.close()
+
+    def test_a_file_that_cannot_be_used_keeps_the_keys(self):
+        bob = self.client("bob")
+        for text, says in (("not a key\n", "line 1"), ("# no key at all\n", "lists no key"),
+                           (open(self.k.path["server"] + ".key").read(), "secret key")):
+            with open(self.pub, "w") as f:
+                f.write(text)
+            self.hup(": the 2 client keys stay")
+            self.assertIn(says, self.d.log_text().split("SIGHUP")[-1])
+            self.assertTrue(bob.call(cmd="status")["ok"])
+            self.assertTrue(self.d.call(cmd="status")["ok"])
+        os.unlink(self.pub)
+        self.hup(": the 2 client keys stay")
+        self.assertTrue(bob.call(cmd="status")["ok"])
+        bob.close()
 
 
 class Exposure(unittest.TestCase):
