@@ -628,8 +628,7 @@ static void run(physd *d, srv_t *srv)
     world_blobs_collect(d->world, true); /* the last analysis is published too */
     world_set_thread_done(d->world, NULL, NULL);
     world_drain(d->world, "the daemon is shutting down");
-    if (d->persist) /* a clean stop resumes where it stopped */
-        persist_mark(d->persist, d->world);
+    persist_stop(d); /* a clean stop resumes where it stopped */
     if (d->tele)
         tele_status(d->tele, d, sc.steps_per_s);
 }

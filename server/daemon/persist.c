@@ -923,6 +923,20 @@ void persist_tick(physd *d, double now)
         rotate(p, d);
 }
 
+void persist_stop(physd *d)
+{
+    persist_t *p = d->persist;
+    if (!p)
+        return;
+    wait_pending(p);
+    collect(p);
+    /* A journal that took no more records (silent, broken, or none) would bring the world
+     * back at its last record: one more snapshot, if the disk takes it now, keeps it all. */
+    if ((p->silent || p->broken || p->jfd < 0) && !p->pending)
+        rotate(p, d);
+    append(p, d->world, JOURNAL_MARK, NULL, NULL, 0, p->cfg->fsync_always);
+}
+
 /* ---- opening and closing ------------------------------------------------------------- */
 
 /* trusted: whether a file of owner uid can be trusted not to be turned against the

@@ -82,6 +82,11 @@ void persist_command(persist_t *p, const world_t *w, const char *client, const c
 /* persist_release journals the release of client's stimuli (synced under always). */
 void persist_release(persist_t *p, const world_t *w, const char *client, const char *why);
 
+/* persist_stop is the loop's last word at a clean stop: a step marker, so that the next
+ * start resumes where this one stopped; after a journal that took no more records
+ * (closed while free-running, or broken), first a snapshot if the disk takes one now. */
+void persist_stop(physd *d);
+
 /* persist_mark journals a step marker: for a lockstep step about to be answered, and at
  * a clean stop (synced under always). */
 void persist_mark(persist_t *p, const world_t *w);

@@ -1245,6 +1245,27 @@ def part_snapshot_fails_running(tmp, mnt, big):
         r.stop()
     print("snapshot_fails: running: closed at step %d, %d steps later the journal the same"
           % (a["step"], b["step"] - a["step"]), flush=True)
+    # A clean stop after the journal went silent: with room again, its last snapshot keeps
+    # the world to the step it stopped at (it came back at the journal's last record).
+    data = os.path.join(mnt, "stop")
+    cfg = small(data, mode="running", rate=2000, every=500, extra=big)
+    d = Run(cfg, tmp)
+    time.sleep(0.5)
+    fill = fill_but(mnt, 300 << 10)
+    deadline = time.time() + 20
+    while time.time() < deadline and not d.call(cmd="status")["persistence_error"].startswith("journal"):
+        time.sleep(0.1)
+    time.sleep(0.5)
+    os.unlink(fill)
+    d.stop()
+    m = re.findall(r"stopped at step (\d+), state hash ([0-9a-f]+)", d.text())
+    r, up = recovered_status(cfg, tmp)
+    got = re.findall(r"resumed at step (\d+) with state hash ([0-9a-f]+)", r.text())
+    check(m and got and got[-1] == m[-1],
+          "a clean stop after a silent journal: stopped at %s, resumed at %s" %
+          (m and m[-1], got and got[-1]))
+    if up is not None:
+        r.stop()
 
 
 def part_load_no_journal(tmp):
