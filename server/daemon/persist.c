@@ -68,6 +68,7 @@ struct persist {
     char dir[CFG_PATH_MAX];
     int lock_fd, dir_fd;
     bool continues;      /* the next generation continues the last one (recovery reached its end) */
+    bool restored;       /* the world is --restore's, in no file of this directory */
     uint64_t prev_bytes; /* ... whose journal had this many bytes */
     /* the journal, owned by the loop */
     int jfd;
@@ -322,7 +323,9 @@ ph_err persist_write_file(const char *path, const snap_buf *b, ph_msg *msg)
         step = "rename", err = errno;
     if (step) {
         unlink(tmp); /* a partial snapshot would only fill the disk further */
-        return ph_fail(msg, PH_EIO, "cannot %s snapshot \"%s\": %s", step, path, strerror(err));
+        ph_fail(msg, PH_EIO, "cannot %s snapshot \"%s\": %s", step, path, strerror(err));
+        errno = err; /* the cause, for persist_begin (a full disk is waited out) */
+        return PH_EIO;
     }
     char dir[CFG_PATH_MAX + 64];
     snprintf(dir, sizeof dir, "%s", path);
@@ -569,7 +572,8 @@ bool persist_ready(persist_t *p, char *why, size_t cap)
     if (reserve(p, largest(p))) {
         if (p->room_error) { /* the disk has room again */
             p->room_error = false;
-            clear_error(p);
+            if (!p->snap_failed) /* whose error stays until a snapshot is written */
+                clear_error(p);
         }
         return true;
     }
@@ -752,9 +756,10 @@ static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
         e = persist_write_file(j->path, &j->b, msg);
     }
     int fd = e ? -1 : open_journal(p, d, g, p->continues);
+    int err = errno; /* the cause of a failure, given back in errno (persist_begin) */
     if (!e && fd < 0) {
         e = ph_fail(msg, PH_EIO, "cannot create the journal of generation %" PRIu64 " in %s: %s",
-                    g, p->dir, strerror(errno));
+                    g, p->dir, strerror(err));
         /* The snapshot written above must not outlive the failure: recovery takes the
          * newest snapshot, and this one (a refused load's world) would pass over every
          * record the current journal takes from here on. */
@@ -764,6 +769,7 @@ static ph_err begin_generation(persist_t *p, physd *d, bool sync, ph_msg *msg)
     if (e) {
         snap_buf_free(&j->b);
         free(j);
+        errno = err;
         return e;
     }
     p->prev_bytes = 0;
@@ -1140,6 +1146,7 @@ ph_err persist_open(physd *d, const persist_start *o, ph_msg *msg)
             e = restore(d, o, msg);
             p->generation = recover_last_generation(p->dir);
             p->continues = false;
+            p->restored = true;
         } else {
             e = recover(d, p, o, msg);
         }
@@ -1158,6 +1165,18 @@ ph_err persist_begin(physd *d, ph_msg *msg)
     if (!p)
         return PH_OK;
     ph_err e = begin_generation(p, d, true, msg);
+    if (e == PH_EIO && (errno == ENOSPC || errno == EDQUOT) && !p->restored) {
+        /* No room for the start's snapshot (a crash while snapshots failed on a full
+         * disk): the world is the chain's, on disk already, so the daemon serves it,
+         * refusing what the journal would take, and writes the snapshot once it can, as
+         * after a failed journal (persist_tick, every RETRY_S). Refused, the start failed
+         * for as long as the disk stayed full, and a supervisor restarted it in vain. */
+        set_error(p, "%s", msg->text);
+        p->snap_failed = true;
+        p->retry_at = now_s() + RETRY_S;
+        p->durable_step = sim_step_count(world_sim(d->world));
+        e = PH_OK;
+    }
     if (e)
         return e;
     if (pthread_create(&p->thread, NULL, writer, p) != 0)

@@ -231,10 +231,23 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
         ph_fail(msg, PH_EFORMAT, "%s: %s", path, s.why.text);
         return SEG_FAIL;
     }
-    if (!first && !s.h.continues) {
-        /* Begun by a load, a restore or a failed journal: it goes on from its own
-         * snapshot, which the chain loads when it gets there (reload_at). A recovery
-         * comes here only when that snapshot was unusable, and stops there. */
+    if (!first && !s.h.continues && !c->o.oldest) {
+        /* Begun by a load, a restore or a failed journal, and its snapshot is newer than
+         * the chain's first, which choose took as the newest usable: it is unusable, and
+         * the chain ends with the journal before. Said here, not at reload_at: a failed or
+         * silent journal (snapshots failing while free-running) ends long before this one
+         * begins, and the replay ran every step of the gap, as long as the outage lasted
+         * (8 s silent, 12 s to a refused start), only to refuse, or under
+         * --recover-truncate to come back at a state no journal recorded. */
+        c->res.stopped = true;
+        ph_fail(&c->res.why, PH_ESTATE, "%s: begun by a load, a restore or a failed journal, "
+                "its snapshot unusable: the chain ends at generation %" PRIu64 ", losing that "
+                "state and %" PRIu64 " records", path, g - 1, s.records);
+        c->n = first_ev;
+        return SEG_STOP;
+    } else if (!first && !s.h.continues) {
+        /* The same in a replay (oldest): it goes on from its own snapshot, which the
+         * chain loads when it gets there (reload_at), and stops there if unusable. */
         c->ev[first_ev].reload = true;
     } else if (!first && s.h.prev_bytes != prev_len) {
         /* Recovery cut the journal before: what happened from here on is lost. */

@@ -1177,7 +1177,25 @@ def part_snapshot_fails(tmp):
               "status: %s" % st["persistence_error"])
         for q in ("status", "list", "blobs", "get"):
             check(d.call(cmd=q)["ok"], "the daemon keeps serving %s" % q)
-        os.unlink(fill)
+        # killed, and started again on the full disk: it serves the recovered world and
+        # refuses what the journal would take (the start failed, no room for its snapshot)
+        d.kill()
+        d, up = recovered_status(cfg, tmp)
+        check(up is not None and (up["step"], up["state_hash"]) ==
+              (live["step"], live["state_hash"]) and "No space left" in up["persistence_error"],
+              "a restart on the full disk: %s, acknowledged %s: %s" %
+              (up and (up["step"], up["state_hash"], up["persistence_error"]),
+               (live["step"], live["state_hash"]), d.text()[-300:]))
+        if up is None:
+            os.unlink(fill)
+            d = Run(cfg, tmp)
+        else:
+            r = d.call(cmd="step", n=1)
+            check(not r["ok"] and r["error"] == "io_error" and "No space left" in r["message"],
+                  "a step after a restart on the full disk: %s" % r)
+            check(d.call(cmd="status", hash=True)["state_hash"] == live["state_hash"],
+                  "the refused step changed nothing")
+            os.unlink(fill)
         deadline = time.time() + 15
         while time.time() < deadline and d.call(cmd="status")["persistence_error"]:
             time.sleep(0.2)
@@ -1238,6 +1256,7 @@ def part_snapshot_fails_running(tmp, mnt, big):
           "a snapshot once there is room: %s" % healed)
     check(d.call(cmd="attract", x=9, y=9)["ok"], "a command once a snapshot was written")
     d.kill()
+    silent_gap(tmp, cfg, data, a["durable_step"], b["step"])
     r, up = recovered_status(cfg, tmp)
     check(up is not None and up["step"] >= healed["durable_step"],
           "recovered at %s, durable %s" % (up and up["step"], healed["durable_step"]))
@@ -1266,6 +1285,33 @@ def part_snapshot_fails_running(tmp, mnt, big):
           (m and m[-1], got and got[-1]))
     if up is not None:
         r.stop()
+
+
+def silent_gap(tmp, cfg, data, closed_at, silent_to):
+    """The snapshot that ended a silent stretch damaged (in a copy): no chain reaches past
+    the stretch, whose journal ends where it closed (closed_at) and the next, not
+    continuing it, begins where the snapshot was written. The start is refused at once,
+    and --recover-truncate comes back where the journal closed. Before, recovery fell back
+    to the snapshot before, replayed every step of the stretch (as long as the outage
+    lasted: 8 s silent, 12 s to the refusal) up to the damaged snapshot, then refused, or,
+    under --recover-truncate, went on from that unrecorded state past silent_to."""
+    copy = os.path.join(tmp, "silent-gap")
+    shutil.rmtree(copy, ignore_errors=True)
+    shutil.copytree(data, copy, ignore=shutil.ignore_patterns("lock"))
+    snap = os.path.join(copy, "snap-%010d.snap" % max(
+        int(n[5:15]) for n in os.listdir(copy) if re.fullmatch(r"snap-\d{10}\.snap", n)))
+    raw = bytearray(open(snap, "rb").read())
+    raw[len(raw) // 2] ^= 0xff
+    open(snap, "wb").write(bytes(raw))
+    refused_start(tmp, cfg, copy, ["begun by a load, a restore or a failed journal", "losing",
+                                   "--recover-truncate"])
+    r = Run(cfg, tmp, ["--data-dir", copy, "--recover-truncate"])
+    m = re.search(r"resumed at step (\d+)", r.text())
+    check(m and int(m.group(1)) == closed_at,
+          "a silent stretch's snapshot damaged, --recover-truncate resumed at %s: the journal "
+          "closed at %d, the stretch ran past %d" % (m and m.group(1), closed_at, silent_to))
+    r.stop()
+    shutil.rmtree(copy, ignore_errors=True)
 
 
 def part_load_no_journal(tmp):
