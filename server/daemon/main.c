@@ -19,6 +19,7 @@
 #include <errno.h>
 #include <inttypes.h>
 #include <math.h>
+#include <pthread.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -49,12 +50,40 @@ static void on_signal(int sig)
     stop_requested = 1;
 }
 
-static volatile sig_atomic_t reload_requested;
+/* SIGHUP stays blocked in every thread, and the loop takes it (hup_taken): a handler
+ * would interrupt whatever system call was under way, and libzmq fails a send with
+ * EINTR, which dropped a reply, or a read between a request's frames; a storm of them
+ * kept the loop from serving at all. Blocked in main before any thread starts, so that
+ * none has it unblocked (its default action would kill the daemon), and a SIGHUP during
+ * start-up waits for the loop instead of killing the daemon. */
+#define HUP_CHECK_S 0.05 /* how often the loop looks for a SIGHUP */
 
 static void on_hup(int sig)
 {
-    (void)sig;
-    reload_requested = 1;
+    (void)sig; /* never runs (blocked): a handler only so that nohup's SIG_IGN is undone */
+}
+
+static void block_hup(void)
+{
+    sigset_t hup;
+    sigemptyset(&hup);
+    sigaddset(&hup, SIGHUP);
+    pthread_sigmask(SIG_BLOCK, &hup, NULL);
+    signal(SIGHUP, on_hup);
+}
+
+/* hup_taken takes a pending SIGHUP, without waiting; several since count as one. */
+static bool hup_taken(void)
+{
+    sigset_t hup;
+    sigemptyset(&hup);
+    sigaddset(&hup, SIGHUP);
+    return sigtimedwait(&hup, NULL, &(struct timespec){0, 0}) == SIGHUP;
+}
+
+static bool key_revoked(void *srv, const char *name)
+{
+    return srv_revoked(srv, name);
 }
 
 /* reload_keys takes curve.allowed_keys_file again (SIGHUP), as sshd reads authorized_keys
@@ -65,11 +94,15 @@ static void reload_keys(physd *d)
 {
     int before, after;
     ph_msg m;
-    if (cfg_reload_keys(d->cfg, &before, &after, &m))
+    if (cfg_reload_keys(d->cfg, &before, &after, &m)) {
         log_warn("SIGHUP: the %d client keys stay: %s", before, m.text);
-    else
-        log_info("SIGHUP: %d client keys allowed (%d before), from %s", after, before,
-                 d->cfg->curve_keys_file);
+        return;
+    }
+    log_info("SIGHUP: %d client keys allowed (%d before), from %s", after, before,
+             d->cfg->curve_keys_file);
+    /* Its queued steps and its barrier membership were requests too: a key taken out
+     * stepped the world on for up to max_step steps, or held the barrier's members. */
+    world_drop_owners(d->world, key_revoked, d->srv, "its key is no longer allowed");
 }
 
 typedef struct {
@@ -577,12 +610,13 @@ static void run(physd *d, srv_t *srv)
                    .stim_version = UINT64_MAX,
                    .rate_t0 = t,
                    .rate_steps0 = sim_step_count(sim)};
-    double last_log = t;
+    double last_log = t, next_hup = t;
     world_set_thread_done(d->world, thread_done, d);
     while (!stop_requested) {
-        if (reload_requested) {
-            reload_requested = 0;
-            reload_keys(d);
+        if (t >= next_hup) { /* a system call per HUP_CHECK_S, not one per step */
+            next_hup = t + HUP_CHECK_S;
+            if (hup_taken())
+                reload_keys(d);
         }
         long timeout = 0;
         int served = 0;
@@ -761,7 +795,6 @@ static int serve(physd *d)
 {
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
-    signal(SIGHUP, on_hup);
     signal(SIGPIPE, SIG_IGN);
     raise_fd_limit(d->cfg);
     ph_msg m;
@@ -952,6 +985,8 @@ int main(int argc, char **argv)
     int rc = parse_args(argc, argv, &o);
     if (rc)
         return rc > 0 ? 0 : 2;
+    if (!o.check_only && !o.replay) /* before start makes the threads; see block_hup */
+        block_hup();
     physd *d = start(&o, new_instance());
     if (!d)
         return 2;

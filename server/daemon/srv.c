@@ -72,7 +72,9 @@ struct srv {
     client_seen *clients;
     uint32_t nclients, cap_clients;
     uint64_t refused;
-    double next_sweep; /* when to look for silent clients next */
+    uint64_t revoked;        /* requests of revoked keys answered denied (revoked_request) */
+    double next_revoked_log; /* when the next of them may be logged */
+    double next_sweep;       /* when to look for silent clients next */
     conn_table *conns;
     struct zap_wait *zap_waits; /* ZAP replies held back (zap_reply) */
     uint32_t nzap_waits;
@@ -570,10 +572,24 @@ static void refused(srv_t *s, const char *why, const char *who)
         log_warn("refused a client (%" PRIu64 " so far): %s %s", s->refused, why, who);
 }
 
-/* revoked: whether a CURVE client's key (its name is "k-" and the key) is no longer
- * allowed: allowed_keys_file was reloaded without it since its handshake. libzmq cannot
- * close one peer of a ROUTER, so each of its requests is refused instead. */
-static bool revoked(const srv_t *s, const char *name)
+/* srv_revoked (srv.h): libzmq cannot close one peer of a ROUTER, so each request of a
+ * revoked key is refused instead. */
+/* revoked_request counts a revoked key's request, logged at most once a second. Not
+ * refused(), which is for handshakes: it publishes status at once for each (a revoked
+ * key's flood of cheap requests became as many STATUS multicasts), and logs only the
+ * first LOGGED_REFUSALS, which the flood would use up, hiding the handshakes refused
+ * after it. */
+static void revoked_request(srv_t *s, const char *name)
+{
+    double t = now_s();
+    if (++s->revoked == 1 || t >= s->next_revoked_log) {
+        log_warn("denied a request of revoked CURVE key %s (%" PRIu64 " such so far)", name,
+                 s->revoked);
+        s->next_revoked_log = t + 1.0;
+    }
+}
+
+bool srv_revoked(const srv_t *s, const char *name)
 {
     keys_key k = {""};
     if (!s->cfg->curve || strlen(name) != 2 + KEYS_Z85_LEN)
@@ -606,8 +622,8 @@ static void handle(srv_t *s, request *q)
     size_t len = zmq_msg_size(&q->body);
     const char *unread = unread_refusal(s, q->fd, owner, why, sizeof why);
     const srv_hooks *h = &s->hooks;
-    if (revoked(s, name)) {
-        refused(s, "revoked CURVE key from", name);
+    if (srv_revoked(s, name)) {
+        revoked_request(s, name);
         h->reject(h->ctx, name, PH_EDENIED,
                   "this key is no longer allowed (curve.allowed_keys_file was reloaded)", &out);
     } else if (q->malformed) {

@@ -82,4 +82,8 @@ srv_stats srv_get_stats(const srv_t *s);
  * counted at most four times a second. */
 uint32_t srv_clients(const srv_t *s);
 
+/* srv_revoked: under CURVE, whether client name ("k-" and its key) is no longer allowed:
+ * allowed_keys_file was reloaded without it since its handshake. */
+bool srv_revoked(const srv_t *s, const char *name);
+
 #endif

@@ -803,6 +803,42 @@ static void barrier_drop_conn(world_t *w, int conn)
     }
 }
 
+void world_drop_owners(world_t *w, bool (*gone)(void *ctx, const char *name), void *ctx,
+                       const char *why)
+{
+    for (uint32_t i = 0; i < w->b.n;) {
+        if (!gone(ctx, w->b.m[i].name)) {
+            i++;
+            continue;
+        }
+        char name[STIM_OWNER_MAX];
+        snprintf(name, sizeof name, "%s", w->b.m[i].name);
+        remove_at(w, i, why, true);
+        dropped(w, name, why);
+    }
+    /* Taken out of the queue first, answered after, as world_drain does: answering may
+     * run a client's code paths that look at it. */
+    waiting **link = &w->head, *last = NULL, *out = NULL, **out_tail = &out;
+    while (*link) {
+        waiting *q = *link;
+        if (!gone(ctx, q->owner)) {
+            last = q, link = &q->next;
+            continue;
+        }
+        *link = q->next;
+        w->queued--;
+        q->next = NULL;
+        *out_tail = q, out_tail = &q->next;
+    }
+    w->tail = last;
+    while (out) {
+        waiting *next = out->next;
+        w->ops.finished(w->ops.ctx, out->token, out->asked - out->remaining, out->asked, why);
+        free(out);
+        out = next;
+    }
+}
+
 void world_barrier_expire(world_t *w, double now)
 {
     barrier *b = &w->b;

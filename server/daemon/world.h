@@ -146,6 +146,12 @@ void world_stepped(world_t *w);
  * the model should not go on stepping for a client that left. */
 void world_drop_conn(world_t *w, int conn);
 
+/* world_drop_owners answers, with why, the queued requests of each client that gone
+ * says is gone, and drops it from the barrier: a CURVE key taken out by a reload, whose
+ * connection stays open (libzmq cannot close it), must not go on stepping the world. */
+void world_drop_owners(world_t *w, bool (*gone)(void *ctx, const char *name), void *ctx,
+                       const char *why);
+
 /* world_drain answers every queued request, with why (at shutdown). */
 void world_drain(world_t *w, const char *why);
 

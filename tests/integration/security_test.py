@@ -270,6 +270,135 @@ class KeyReload(unittest.TestCase):
         self.assertTrue(bob.call(cmd="status")["ok"])
         bob.close()
 
+    def test_a_key_taken_out_stops_its_steps_and_leaves_the_barrier(self):
+        """A revoked key's queued step and barrier membership were requests too: before,
+        its step ran on to all its 100,000 steps (answered ok), and its membership held
+        the other members for barrier_timeout_s (10 s)."""
+        bob = self.client("bob")
+        bob.send_raw(msgpack.packb({"cmd": "step", "n": 100000}))
+        time.sleep(0.1)
+        with open(self.pub, "w") as f:
+            f.write(self.k.files("alice")["clients.pub"])
+        self.hup(": 1 client keys allowed (2 before)")
+        r = bob.recv(timeout=30)
+        self.assertIn(r.get("error"), ("interrupted", "bad_state"), r)
+        self.assertLess(r["steps_done"], 100000)
+        self.assertIn("no longer allowed", r["message"])
+        at = self.d.call(cmd="status")["step"]
+        time.sleep(0.2)
+        self.assertEqual(self.d.call(cmd="status")["step"], at, "the world stepped on for it")
+        with open(self.pub, "w") as f:
+            f.write(self.k.files("alice", "bob")["clients.pub"])
+        self.hup(": 2 client keys allowed (1 before)")
+        self.assertTrue(bob.call(cmd="barrier_join", quorum=2)["ok"])
+        self.assertTrue(self.d.call(cmd="barrier_join")["ok"])
+        with open(self.pub, "w") as f:
+            f.write(self.k.files("alice")["clients.pub"])
+        self.hup(": 1 client keys allowed (2 before)")
+        self.assertIn("barrier: dropped k-" + self.k.public["bob"].decode(), self.d.log_text())
+        t = time.time()
+        self.assertTrue(self.d.call(timeout=3, cmd="barrier_step", n=1)["ok"])
+        self.assertLess(time.time() - t, 2, "the revoked member held the barrier")
+        self.assertTrue(self.d.call(cmd="barrier_leave")["ok"])
+        bob.close()
+
+    def test_a_revoked_keys_requests_neither_flood_status_nor_hide_refusals(self):
+        """Each request of a revoked key was counted as a refused client: status was
+        published at once for each (500 requests, about 500 STATUS multicasts), and past
+        the first 20 the log held one refusal in 1,000, so an unlisted key's handshake
+        after them was not logged."""
+        bob = self.client("bob")
+        self.assertTrue(bob.call(cmd="status")["ok"])
+        with open(self.pub, "w") as f:
+            f.write(self.k.files("alice")["clients.pub"])
+        self.hup(": 1 client keys allowed (2 before)")
+        tap = Tap(seconds=20)
+        try:
+            mark = tap.mark()
+            for _ in range(500):
+                self.assertEqual(bob.call(cmd="status")["error"], "denied")
+            time.sleep(0.3)
+            self.assertLess(len(tap.messages("STATUS", mark)), 10)
+        finally:
+            tap.stop()
+        carol = self.client("carol")  # never listed
+        carol.send_raw(msgpack.packb({"cmd": "status"}))
+        deadline = time.time() + 5
+        key = self.k.public["carol"].decode()
+        while time.time() < deadline and key not in self.d.log_text():
+            time.sleep(0.05)
+        self.assertIn("unlisted CURVE key from", self.d.log_text())
+        self.assertIn(key, self.d.log_text())
+        carol.close()
+        bob.close()
+
+    def test_a_sighup_storm_loses_no_reply(self):
+        """SIGHUP is taken by the loop, never by a handler: a handler's EINTR made libzmq
+        fail the send of a reply, which was dropped ("reply dropped: Interrupted system
+        call"), and a storm kept the loop from serving (10 requests in 6 s)."""
+        bob = self.client("bob")
+        storm = subprocess.Popen([sys.executable, "-c", "import os, sys\nwhile True: "
+                                  "os.kill(int(sys.argv[1]), 1)", str(self.d.proc.pid)])
+        try:
+            calls, deadline = 0, time.time() + 3
+            while time.time() < deadline:
+                self.assertTrue(bob.call(timeout=2, cmd="status")["ok"])
+                calls += 1
+        finally:
+            storm.kill()
+            storm.wait()
+        self.assertGreater(calls, 100, "the storm starved the loop")
+        self.assertNotIn("reply dropped", self.d.log_text())
+        self.assertLess(self.d.log_text().count("SIGHUP"), 200, "a log line per signal")
+        bob.close()
+
+
+def sighup_blocked(pid):
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return any(l.startswith("SigBlk:") and int(l.split()[1], 16) & 1 for l in f)
+    except OSError:
+        return False
+
+
+class KeyReloadAtStart(unittest.TestCase):
+    """A SIGHUP before the loop runs (start-up: the config, persistence) waits for it;
+    before, its default action killed the daemon."""
+
+    def test_sighup_during_start_up(self):
+        k = Keys("server", "alice")
+        tmp = tempfile.TemporaryDirectory()
+        # A start-up long enough (about 0.25 s: two million particles) to be hit.
+        config = dict(CURVE_CONFIG, arena={"width": 2048, "height": 2048},
+                      setup=[{"cmd": "add_blob", "x": 1024, "y": 1024, "n": 2000000}])
+        for name, text in dict(k.files("alice"), **{"config.json": json.dumps(config)}).items():
+            with open(os.path.join(tmp.name, name), "w") as f:
+                f.write(text)
+            os.chmod(os.path.join(tmp.name, name), 0o600)
+        log = open(os.path.join(tmp.name, "log"), "w+")
+        endpoint = harness.next_endpoint()
+        proc = subprocess.Popen([PHYSARUMD, "--endpoint", endpoint, "--config",
+                                 os.path.join(tmp.name, "config.json"), "--lcm-url",
+                                 harness.LCM_URL], stderr=log)
+        try:
+            # Past exec (a signal before main cannot be blocked): SIGHUP blocked, or 0.1 s.
+            deadline = time.time() + 0.1
+            while time.time() < deadline and not sighup_blocked(proc.pid):
+                time.sleep(0.001)
+            for _ in range(300):
+                if proc.poll() is not None:
+                    break
+                proc.send_signal(signal.SIGHUP)
+                time.sleep(0.002)
+            self.assertIsNone(proc.poll(), "SIGHUP killed the daemon at start-up")
+            c = Client(endpoint, "a", zmq.Context(), curve=k.curve("alice"))
+            self.assertTrue(c.call(cmd="status")["ok"])
+            c.close()
+        finally:
+            if proc.poll() is None:
+                proc.terminate()
+            self.assertEqual(proc.wait(10), 0)
+
 
 class Exposure(unittest.TestCase):
     """Beyond loopback without CURVE the daemon warns loudly; with CURVE it does not.
