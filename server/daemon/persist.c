@@ -1602,7 +1602,7 @@ ph_err persist_load(physd *d, const char *client, const char *name, bool ignore_
                     persist_saved *out, ph_msg *msg)
 {
     persist_t *p = d->persist;
-    char why[160], path[CFG_PATH_MAX + 96];
+    char why[320], path[CFG_PATH_MAX + 96]; /* why: a closed journal says much */
     if (!p)
         return ph_fail(msg, PH_ESTATE, "persistence is off: start the daemon with --data-dir "
                        "DIR or persistence.dir to load snapshots");
