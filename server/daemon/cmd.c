@@ -7,6 +7,7 @@
 #include "log.h"
 #include "persist.h"
 #include "proto.h"
+#include "srv.h"
 #include "tele.h"
 
 #include <inttypes.h>
@@ -1581,6 +1582,11 @@ static void journal(const call *c)
  * entries, on failure e the error. */
 static ph_err dispatch(call *c, const command **cmd, char *name, size_t cap)
 {
+    /* A key taken out by a reload (SIGHUP) keeps the connection it opened: each of its
+     * requests is refused here, where the reply can carry the request's id. */
+    if (c->origin == CMD_FROM_CLIENT && c->d->srv && srv_denied(c->d->srv, c->client))
+        return proto_fail(c->e, PH_EDENIED, "",
+                          "this key is no longer allowed (curve.allowed_keys_file was reloaded)");
     ph_err err = proto_get_str(c->req, "cmd", true, name, cap, c->e);
     if (err)
         return err;

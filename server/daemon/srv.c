@@ -72,7 +72,7 @@ struct srv {
     client_seen *clients;
     uint32_t nclients, cap_clients;
     uint64_t refused;
-    uint64_t revoked;        /* requests of revoked keys answered denied (revoked_request) */
+    uint64_t revoked;        /* requests of revoked keys answered denied (srv_denied) */
     double next_revoked_log; /* when the next of them may be logged */
     double next_sweep;       /* when to look for silent clients next */
     conn_table *conns;
@@ -572,23 +572,26 @@ static void refused(srv_t *s, const char *why, const char *who)
         log_warn("refused a client (%" PRIu64 " so far): %s %s", s->refused, why, who);
 }
 
-/* srv_revoked (srv.h): libzmq cannot close one peer of a ROUTER, so each request of a
- * revoked key is refused instead. */
-/* revoked_request counts a revoked key's request, logged at most once a second. Not
+/* srv_denied (srv.h) counts a revoked key's request, logged at most once a second. Not
  * refused(), which is for handshakes: it publishes status at once for each (a revoked
  * key's flood of cheap requests became as many STATUS multicasts), and logs only the
  * first LOGGED_REFUSALS, which the flood would use up, hiding the handshakes refused
  * after it. */
-static void revoked_request(srv_t *s, const char *name)
+bool srv_denied(srv_t *s, const char *name)
 {
+    if (!srv_revoked(s, name))
+        return false;
     double t = now_s();
     if (++s->revoked == 1 || t >= s->next_revoked_log) {
         log_warn("denied a request of revoked CURVE key %s (%" PRIu64 " such so far)", name,
                  s->revoked);
         s->next_revoked_log = t + 1.0;
     }
+    return true;
 }
 
+/* libzmq cannot close one peer of a ROUTER, so each request of a revoked key is refused
+ * instead (cmd.c, with the request's id). */
 bool srv_revoked(const srv_t *s, const char *name)
 {
     keys_key k = {""};
@@ -622,11 +625,7 @@ static void handle(srv_t *s, request *q)
     size_t len = zmq_msg_size(&q->body);
     const char *unread = unread_refusal(s, q->fd, owner, why, sizeof why);
     const srv_hooks *h = &s->hooks;
-    if (srv_revoked(s, name)) {
-        revoked_request(s, name);
-        h->reject(h->ctx, name, PH_EDENIED,
-                  "this key is no longer allowed (curve.allowed_keys_file was reloaded)", &out);
-    } else if (q->malformed) {
+    if (q->malformed) {
         h->reject(h->ctx, name, PH_EFORMAT, "a request is one frame after the envelope", &out);
     } else if (len > s->cfg->max_message_bytes) {
         snprintf(why, sizeof why, "request of %zu bytes exceeds max_message_bytes %u", len,

@@ -86,4 +86,7 @@ uint32_t srv_clients(const srv_t *s);
  * allowed_keys_file was reloaded without it since its handshake. */
 bool srv_revoked(const srv_t *s, const char *name);
 
+/* srv_denied: srv_revoked, and if so the request counted and now and then logged. */
+bool srv_denied(srv_t *s, const char *name);
+
 #endif

@@ -363,15 +363,42 @@ def test_interrupted(daemon):
         assert e.value.reply["step"] == e.value.reply["steps_done"]
 
 
+def test_denied(keys):
+    # Under CURVE, a key taken out of allowed_keys_file by a reload (SIGHUP): the
+    # connection it opened stays, and each of its requests is refused.
+    def text(*names):
+        return "".join(open(keys[n] + ".pub").read() for n in names)
+    d = harness.Daemon(dict(SMALL, curve={"secret_key_file": "server.key",
+                                          "allowed_keys_file": "clients.pub"}),
+                       prefix="D_", files={"server.key": open(keys["server"] + ".key").read(),
+                                           "clients.pub": text("alice", "mallory")},
+                       curve=physarum.keys.curve_keys(keys["server"] + ".pub",
+                                                      keys["alice"] + ".key"))
+    try:
+        with physarum.Client(d.endpoint, server_key=keys["server"] + ".pub",
+                             key=keys["mallory"] + ".key") as c:
+            assert c.status()["auth"] == "curve"
+            with open(os.path.join(d.tmp.name, "clients.pub.new"), "w") as f:
+                f.write(text("alice"))
+            os.replace(os.path.join(d.tmp.name, "clients.pub.new"),
+                       os.path.join(d.tmp.name, "clients.pub"))
+            d.proc.send_signal(signal.SIGHUP)
+            deadline = time.time() + 5
+            while time.time() < deadline and "SIGHUP" not in d.log_text():
+                time.sleep(0.05)
+            e = refusal("denied", c.status)
+            assert "no longer allowed" in e.message
+    finally:
+        d.stop()
+
+
 def test_every_error_code_is_tested():
     with open(os.path.join(SOURCE, "msgs", "PROTOCOL.md")) as f:
         table = f.read().split("### Error codes", 1)[1].split("\n## ", 1)[0]
     codes = set(re.findall(r"^\| `([a-z_]+)` \|", table, re.M))
     with open(__file__) as f:
         tested = set(re.findall(r"^def test_([a-z_]+)\(", f.read(), re.M))
-    reserved = {"denied"}  # "reserved for authentication": CURVE refuses at the handshake
-    assert codes - reserved <= tested, codes - reserved - tested
-    assert "reserved" in table.split("`denied`")[1].split("\n")[0]
+    assert codes <= tested, codes - tested
 
 
 # ---- the exchange itself ---------------------------------------------------------------
