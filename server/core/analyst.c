@@ -126,7 +126,8 @@ static bool take(copy *c, const sim_view *v)
         return false;
     memcpy(c->cell, v->cell, cells);
     memcpy(c->trail, v->trail, cells * sizeof *c->trail);
-    memcpy(c->p, v->p, (size_t)v->n * sizeof *c->p);
+    if (v->n) /* a world of no particles may have no array: memcpy from NULL is undefined */
+        memcpy(c->p, v->p, (size_t)v->n * sizeof *c->p);
     c->v = *v;
     c->v.cell = c->cell, c->v.trail = c->trail, c->v.p = c->p;
     c->taken = true;

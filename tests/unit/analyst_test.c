@@ -132,11 +132,31 @@ static void test_destroy_while_busy(void)
     sim_destroy(s);
 }
 
+/* A world with no particles (they may all be removed): its view has no particle array,
+ * and the copy took it with memcpy from NULL, undefined (UBSan, in integration.world). */
+static void test_no_particles(void)
+{
+    params_t p = params_default();
+    sim_t *s = world_box(128, &p, 7);
+    blob_tracker *t = tracker();
+    analyst_t *a = analyst_create();
+    ph_msg msg;
+    sim_view v = sim_get_view(s);
+    CHECK(v.n == 0);
+    CHECK(analyst_start(a, t, &v, &msg) == PH_OK);
+    CHECK(analyst_finish(a, NULL) == PH_OK);
+    CHECK(blob_count(t) == 0);
+    analyst_destroy(a);
+    blob_tracker_destroy(t);
+    sim_destroy(s);
+}
+
 static const tcase cases[] = {
     {"same_as_here_while_stepping", test_same_as_here_while_stepping},
     {"one_job_at_a_time", test_one_job_at_a_time},
     {"refusal_is_returned", test_refusal_is_returned},
     {"destroy_while_busy", test_destroy_while_busy},
+    {"no_particles", test_no_particles},
     {NULL, NULL},
 };
 

@@ -363,7 +363,10 @@ def forged_blobs(d, seconds=3, rate=100):
     spent = b.cpu_s() - cpu0
     print(f"ok: {rate * seconds} forged BLOBS of 256 blobs in {seconds} s ({p.stdout.read().strip()}): "
           f"bridge CPU {spent:.2f} s, a reader got {frames} flux frames")
-    assert spent < 0.5 * seconds, f"{spent:.2f} s of CPU in {seconds} s"
+    # Half a core (0.8 under the sanitizers, which slow the decoding: 1.65 s was seen in
+    # 3 s): before the bounds it took a whole core.
+    share = 0.8 if os.environ.get("PHYSARUM_ADVERSARY_SANITIZED") == "1" else 0.5
+    assert spent < share * seconds, f"{spent:.2f} s of CPU in {seconds} s"
     assert frames >= 3 * seconds, frames  # of 5 a second
     reader.s.setblocking(True)
     reader.s.close()
