@@ -489,12 +489,12 @@ static ph_err add_keys_inline(ctx *c, cfg_t *cfg, const cJSON *v)
     return PH_OK;
 }
 
-/* secret_is_listed: the daemon's "secret" is one of the client public keys, which is
- * what a config naming a .pub file as the secret looks like. */
-static bool secret_is_listed(const cfg_t *cfg)
+/* secret_is_listed: the daemon's "secret" is one of the client public keys keys[0..n),
+ * which is what a config naming a .pub file as the secret looks like. */
+static bool secret_is_listed(const cfg_t *cfg, const keys_key *keys, int n)
 {
-    for (int i = 0; i < cfg->ncurve_allowed; i++)
-        if (!strcmp(cfg->curve_allowed[i].z85, cfg->curve_secret.z85))
+    for (int i = 0; i < n; i++)
+        if (!strcmp(keys[i].z85, cfg->curve_secret.z85))
             return true;
     return false;
 }
@@ -537,7 +537,7 @@ static ph_err read_curve(ctx *c, cfg_t *cfg, const cJSON *j, const char *dir)
     if (cfg->ncurve_allowed == 0)
         return bad(c, PH_EMISSING, "curve",
                    "no client may connect: give allowed_keys or allowed_keys_file");
-    if (secret_is_listed(cfg))
+    if (secret_is_listed(cfg, cfg->curve_allowed, cfg->ncurve_allowed))
         return bad(c, PH_EINVAL, "curve.secret_key_file",
                    "holds a key listed as an allowed client key: a public key, not the "
                    "daemon's secret key");
@@ -566,9 +566,8 @@ ph_err cfg_reload_keys(cfg_t *c, int *before, int *after, ph_msg *msg)
     else if (c->ncurve_inline + n == 0)
         e = ph_fail(msg, PH_EMISSING, "%s lists no key: no client could connect",
                     c->curve_keys_file);
-    for (int i = 0; !e && i < c->ncurve_inline + n; i++)
-        if (!strcmp(next[i].z85, c->curve_secret.z85))
-            e = ph_fail(msg, PH_EINVAL, "%s lists the daemon's secret key", c->curve_keys_file);
+    else if (secret_is_listed(c, next, c->ncurve_inline + n))
+        e = ph_fail(msg, PH_EINVAL, "%s lists the daemon's secret key", c->curve_keys_file);
     if (e) {
         free(next);
         return e;

@@ -1022,12 +1022,19 @@ def part_far_journal(tmp):
 
 # ---- part 4: a full disk ------------------------------------------------------------------
 
+def tmpfs(mnt, options):
+    """Mounts a tmpfs at mnt (made here) with options; False, a failure noted, if it cannot."""
+    os.makedirs(mnt, exist_ok=True)
+    if subprocess.call(["mount", "-t", "tmpfs", "-o", options, "tmpfs", mnt]) != 0:
+        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+        return False
+    return True
+
+
 def part_disk(tmp):
     print("disk: a 3 MiB tmpfs filled up", flush=True)
     mnt = os.path.join(tmp, "disk")
-    os.makedirs(mnt)
-    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", mnt]) != 0:
-        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+    if not tmpfs(mnt, "size=3m"):
         return
     try:
         data = os.path.join(mnt, "data")
@@ -1041,13 +1048,7 @@ def part_disk(tmp):
         good = d.call(cmd="save", name="before")
         check(good["ok"], good)
         h_ok = d.call(cmd="status", hash=True)["state_hash"]
-        with open(os.path.join(mnt, "fill"), "wb") as f:
-            try:
-                while True:
-                    f.write(b"\0" * 65536)
-                    f.flush()
-            except OSError:
-                pass
+        fill_but(mnt, 0)
         r = d.call(cmd="save", name="after")
         check(not r["ok"] and r["error"] == "io_error", "save on a full disk: %s" % r)
         check(not os.path.exists(os.path.join(data, "saved", "after.snap")) and
@@ -1136,9 +1137,7 @@ def part_snapshot_fails(tmp):
     records; a snapshot written later begins afresh, and nothing acknowledged is lost."""
     print("snapshot_fails: room for records, not for a snapshot", flush=True)
     mnt = os.path.join(tmp, "snapfail")
-    os.makedirs(mnt)
-    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", mnt]) != 0:
-        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+    if not tmpfs(mnt, "size=4m"):
         return
     try:
         big = {"arena": {"width": 256, "height": 256}, "commands": {"max_message_bytes": 4096},
@@ -1215,8 +1214,7 @@ def part_snapshot_fails(tmp):
               (len(files), live["step"]), flush=True)
     finally:
         subprocess.call(["umount", mnt])
-    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", mnt]) != 0:
-        check(False, "cannot mount a tmpfs again")
+    if not tmpfs(mnt, "size=4m"):
         return
     try:
         part_snapshot_fails_running(tmp, mnt, big)
@@ -1321,10 +1319,7 @@ def part_load_no_journal(tmp):
     refused load's world, losing every acknowledged command and step after it."""
     print("load_no_journal: a load whose journal cannot be created", flush=True)
     mnt = os.path.join(tmp, "inodes")
-    os.makedirs(mnt)
-    if subprocess.call(["mount", "-t", "tmpfs", "-o", "size=16m,nr_inodes=64", "tmpfs",
-                        mnt]) != 0:
-        check(False, "cannot mount a tmpfs (run inside unshare -m, as root)")
+    if not tmpfs(mnt, "size=16m,nr_inodes=64"):
         return
     try:
         data = os.path.join(mnt, "data")
