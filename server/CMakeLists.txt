@@ -28,7 +28,7 @@ endif()
 # (LCM) and the command socket (ZeroMQ). A library, so tests and fuzzers link them too.
 add_library(physarum_daemon STATIC
   daemon/log.c daemon/keys.c daemon/dupkey.c daemon/config.c daemon/proto.c daemon/cmd.c daemon/tele.c daemon/conn.c daemon/srv.c daemon/endpoint.c
-  daemon/world.c daemon/physd.c daemon/journal.c daemon/persist.c daemon/recover.c daemon/wake.c)
+  daemon/world.c daemon/physd.c daemon/journal.c daemon/persist.c daemon/recover.c daemon/wake.c daemon/sig.c)
 target_include_directories(physarum_daemon PUBLIC daemon)
 target_link_libraries(physarum_daemon PUBLIC physarum_core physarum_msgs
   PkgConfig::ZMQ PkgConfig::MSGPACK PkgConfig::CJSON Threads::Threads)

@@ -12,6 +12,7 @@
 #include "persist.h"
 #include "pool.h"
 #include "recover.h"
+#include "sig.h"
 #include "srv.h"
 #include "tele.h"
 #include "tune.h"
@@ -19,8 +20,6 @@
 #include <errno.h>
 #include <inttypes.h>
 #include <math.h>
-#include <pthread.h>
-#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -42,44 +41,7 @@
  * the repeats alone 1.3 MB/s for as long as they stayed. */
 #define STIMULI_BYTES_PER_S (512.0 * 1024)
 
-static volatile sig_atomic_t stop_requested;
-
-static void on_signal(int sig)
-{
-    (void)sig;
-    stop_requested = 1;
-}
-
-/* SIGHUP stays blocked in every thread, and the loop takes it (hup_taken): a handler
- * would interrupt whatever system call was under way, and libzmq fails a send with
- * EINTR, which dropped a reply, or a read between a request's frames; a storm of them
- * kept the loop from serving at all. Blocked in main before any thread starts, so that
- * none has it unblocked (its default action would kill the daemon), and a SIGHUP during
- * start-up waits for the loop instead of killing the daemon. */
-#define HUP_CHECK_S 0.05 /* how often the loop looks for a SIGHUP */
-
-static void on_hup(int sig)
-{
-    (void)sig; /* never runs (blocked): a handler only so that nohup's SIG_IGN is undone */
-}
-
-static void block_hup(void)
-{
-    sigset_t hup;
-    sigemptyset(&hup);
-    sigaddset(&hup, SIGHUP);
-    pthread_sigmask(SIG_BLOCK, &hup, NULL);
-    signal(SIGHUP, on_hup);
-}
-
-/* hup_taken takes a pending SIGHUP, without waiting; several since count as one. */
-static bool hup_taken(void)
-{
-    sigset_t hup;
-    sigemptyset(&hup);
-    sigaddset(&hup, SIGHUP);
-    return sigtimedwait(&hup, NULL, &(struct timespec){0, 0}) == SIGHUP;
-}
+#define HUP_CHECK_S 0.05 /* the least time between two reloads of the keys (SIGHUP) */
 
 static bool key_revoked(void *srv, const char *name)
 {
@@ -451,7 +413,7 @@ static bool blobs_due(const physd *d, schedule *sc, double t)
  * its frame right after its step, in the loop. */
 static bool burst_allows(const physd *d, const srv_t *srv, double polled, double t)
 {
-    return !stop_requested && world_mode(d->world) == CFG_RUNNING &&
+    return !sig_stop_requested() && world_mode(d->world) == CFG_RUNNING &&
            d->cfg->live.frame_every == 0 && t - polled < BURST_S && srv_idle(srv);
 }
 
@@ -562,7 +524,7 @@ static bool owed(const physd *d, const schedule *sc)
  * whose frame is taken right after its step, in the loop). */
 static bool pays(const physd *d, const schedule *sc)
 {
-    return !stop_requested && owed(d, sc) && d->cfg->live.frame_every == 0;
+    return !sig_stop_requested() && owed(d, sc) && d->cfg->live.frame_every == 0;
 }
 
 /* retime brings a deadline forward when its rate rose: set for the old rate, it could
@@ -612,11 +574,10 @@ static void run(physd *d, srv_t *srv)
                    .rate_steps0 = sim_step_count(sim)};
     double last_log = t, next_hup = t;
     world_set_thread_done(d->world, thread_done, d);
-    while (!stop_requested) {
-        if (t >= next_hup) { /* a system call per HUP_CHECK_S, not one per step */
+    while (!sig_stop_requested()) {
+        if (t >= next_hup && sig_hup_taken()) { /* a storm is a reload per HUP_CHECK_S */
             next_hup = t + HUP_CHECK_S;
-            if (hup_taken())
-                reload_keys(d);
+            reload_keys(d);
         }
         long timeout = 0;
         int served = 0;
@@ -793,9 +754,6 @@ static void log_threads(world_t *w)
 /* serve runs the daemon until a signal: returns the exit code. */
 static int serve(physd *d)
 {
-    signal(SIGINT, on_signal);
-    signal(SIGTERM, on_signal);
-    signal(SIGPIPE, SIG_IGN);
     raise_fd_limit(d->cfg);
     ph_msg m;
     int rc = 0;
@@ -812,6 +770,7 @@ static int serve(physd *d)
                  cfg_mode_name(world_mode(d->world)), d->cfg->endpoint,
                  d->tele ? d->cfg->lcm_url : "off", d->tele ? d->cfg->prefix : "");
         log_threads(d->world);
+        sig_serving();
         run(d, srv);
         sim_t *sim = world_sim(d->world);
         log_info("stopped at step %" PRIu64 ", state hash %016" PRIx64, sim_step_count(sim),
@@ -873,6 +832,14 @@ static int save_replayed(const physd *d, const char *dir)
     return 0;
 }
 
+/* nap_until sleeps until time `until` in slices, so that a stop is taken within 50 ms
+ * at any rate (no signal interrupts the sleep: sig.h). */
+static void nap_until(double until)
+{
+    for (double t = now_s(); t < until && !sig_stop_requested(); t = now_s())
+        usleep((useconds_t)(fmin(until - t, 0.05) * 1e6));
+}
+
 /* replay re-runs the run recorded in o->replay: its oldest snapshot, then its journals,
  * a step at a time at the run's rate, with its telemetry. */
 static int replay(physd *d, const options *o)
@@ -906,8 +873,7 @@ static int replay(physd *d, const options *o)
             close(lock);
         return 2;
     }
-    signal(SIGINT, on_signal);
-    signal(SIGTERM, on_signal);
+    sig_serving(); /* a SIGHUP does nothing here: no keys are used */
     int rc = 0;
     d->tele = start_telemetry(d, &rc);
     log_info("replaying %s from generation %" PRIu64 " at step %" PRIu64 ", %s steps/s",
@@ -918,7 +884,7 @@ static int replay(physd *d, const options *o)
                    .last_stimuli = next - 1.0, .stimuli_gap = STIMULI_GAP_S,
                    .stim_version = UINT64_MAX, .rate_t0 = next};
     bool more = true;
-    while (!rc && more && !stop_requested) {
+    while (!rc && more && !sig_stop_requested()) {
         const sim_t *sim = world_sim(d->world);
         if (o->has_until && sim_step_count(sim) >= o->until)
             break;
@@ -931,7 +897,7 @@ static int replay(physd *d, const options *o)
         if (rate > 0) {
             next += 1.0 / rate;
             if (next > t)
-                usleep((useconds_t)((next - t) * 1e6));
+                nap_until(next);
             else if (t - next > 0.25)
                 next = t;
         }
@@ -946,7 +912,7 @@ static int replay(physd *d, const options *o)
         tele_status(d->tele, d, sc.steps_per_s);
     if (!rc && o->has_until && sim_step_count(sim) < o->until) {
         log_error("%s at step %" PRIu64 ", before --until %" PRIu64 ": nothing saved",
-                  stop_requested ? "interrupted" : "the recording ends", sim_step_count(sim),
+                  sig_stop_requested() ? "interrupted" : "the recording ends", sim_step_count(sim),
                   o->until);
         rc = 1;
     } else if (!rc && o->has_until) {
@@ -985,8 +951,11 @@ int main(int argc, char **argv)
     int rc = parse_args(argc, argv, &o);
     if (rc)
         return rc > 0 ? 0 : 2;
-    if (!o.check_only && !o.replay) /* before start makes the threads; see block_hup */
-        block_hup();
+    ph_msg m;
+    if (sig_start(&m)) { /* before start makes the threads (sig.h) */
+        fprintf(stderr, "physarumd: %s\n", m.text);
+        return 2;
+    }
     physd *d = start(&o, new_instance());
     if (!d)
         return 2;

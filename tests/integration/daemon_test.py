@@ -628,6 +628,62 @@ class Lifecycle(unittest.TestCase):
         tap.wait_for("STATUS")
         tap.stop()
 
+    def test_no_thread_takes_a_stop_signal_by_handler(self):
+        """SIGHUP, SIGINT and SIGTERM are blocked in every thread and taken by one thread
+        with sigwait (server/daemon/sig.h): a handler interrupts the system call of the
+        thread it runs on, and libzmq fails a reply's send with EINTR (the reply being
+        sent as the daemon stopped could be dropped). Before, SIGINT and SIGTERM were
+        caught by a handler in any thread."""
+        wanted = (1 << (signal.SIGHUP - 1)) | (1 << (signal.SIGINT - 1)) | \
+            (1 << (signal.SIGTERM - 1))
+        d = Daemon({"run": {"mode": "running", "rate": 200}})
+        try:
+            self.assertTrue(d.call(cmd="status")["ok"])
+            tasks = os.listdir(f"/proc/{d.proc.pid}/task")
+            self.assertGreater(len(tasks), 3)  # the loop, libzmq's, the pool's, ...
+            open_to = []  # the threads a stop signal may be delivered to
+            for tid in tasks:
+                with open(f"/proc/{d.proc.pid}/task/{tid}/status") as f:
+                    blk = [int(l.split()[1], 16) for l in f if l.startswith("SigBlk:")][0]
+                with open(f"/proc/{d.proc.pid}/task/{tid}/comm") as f:
+                    name = f.read().strip()
+                if blk & wanted != wanted:
+                    open_to.append(name)
+            # sigwait unblocks what it waits for while it waits: the one thread that does.
+            self.assertEqual(open_to, ["signals"])
+            # Still stopped at once, idle or stepping: in under a second, exit 0.
+            t0 = time.time()
+            self.assertEqual(d.stop(), 0)
+            self.assertLess(time.time() - t0, 1.0)
+            self.assertIn("stopped at step", d.log_text())
+        finally:
+            if d.proc.poll() is None:
+                d.proc.kill()
+        paused = Daemon({"run": {"mode": "paused"}}, args=["--no-telemetry"])
+        time.sleep(0.3)
+        paused.proc.send_signal(signal.SIGINT)
+        t0 = time.time()
+        self.assertEqual(paused.proc.wait(5), 0)
+        self.assertLess(time.time() - t0, 1.0, "a paused daemon took its SIGINT late")
+        paused.client.close()
+
+    def test_stop_signal_at_start_up_ends_it_at_once(self):
+        """Before it serves, a SIGTERM does what its default action does (a long recovery
+        or setup is cut short), as a supervisor expects."""
+        cfg = {"arena": {"width": 2048, "height": 2048},
+               "setup": [{"cmd": "add_blob", "x": 1024, "y": 1024, "n": 2000000}]}
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "c.json")
+            with open(path, "w") as f:
+                json.dump(cfg, f)
+            p = subprocess.Popen([PHYSARUMD, "--config", path, "--no-telemetry",
+                                  "--endpoint", next_endpoint()],
+                                 stderr=subprocess.PIPE, text=True)
+            time.sleep(0.05)
+            p.send_signal(signal.SIGTERM)
+            self.assertEqual(p.wait(5), -signal.SIGTERM, p.stderr.read())
+            p.stderr.close()
+
     def test_idle_daemon_sleeps(self):
         """Idle, the daemon waits in poll: with telemetry off, and after `telemetry
         frame_hz 0`, it spun a core (2.9 s of CPU in 3 s), waiting for a frame or status

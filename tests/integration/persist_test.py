@@ -718,6 +718,24 @@ def part_replay(tmp):
     m = re.search(r"replay ended at step (\d+) with state hash ([0-9a-f]{16})", r.text())
     check(r.proc.returncode == 0 and m and m.group(2) == final,
           "replay to the end: %s, live %s" % (m and m.groups(), final))
+    # Signals in a replay (server/daemon/sig.h): SIGHUP does nothing (it ended the replay
+    # before: its default action), and SIGTERM between two steps 2 s apart ends it within
+    # a second, with its log line
+    r = Run(cfg, tmp, ["--replay", data, "--rate", "0.5"], expect_fail=None)
+    deadline = time.time() + 10
+    while time.time() < deadline and "replaying" not in r.text():
+        time.sleep(0.05)
+    for _ in range(20):
+        r.proc.send_signal(signal.SIGHUP)
+        time.sleep(0.01)
+    time.sleep(0.3)
+    check(r.proc.poll() is None, "SIGHUP ended a replay: rc %s" % r.proc.returncode)
+    r.proc.send_signal(signal.SIGTERM)
+    t0 = time.time()
+    r.proc.wait(10)
+    check(r.proc.returncode == 0 and time.time() - t0 < 1.0 and
+          "replay ended at step" in r.text(), "SIGTERM in a slow replay: rc %s in %.2f s, %s"
+          % (r.proc.returncode, time.time() - t0, r.text()[-300:]))
     # and a second daemon cannot take a directory in use
     d = Run(cfg, tmp)
     other = Run(cfg, tmp, expect_fail=True)
