@@ -57,6 +57,7 @@ struct conn_table {
     uint64_t shut_unreported; /* shut connections whose failed handshake is not yet read */
     uint64_t logged_total, logged_addr; /* refusals of each kind, for the log's pacing */
     uint64_t taken_over; /* connections closed for a newer one under their routing id */
+    uint64_t mute;       /* connections closed for sending no request (close_mute) */
     /* Whether, since the last check, the daemon has read every complete message libzmq
      * then held (conn_drained, or a round of reads counted from conn_polled): only then
      * does a connection from which nothing was read hold nothing complete. */
@@ -553,13 +554,38 @@ static void next_round(conn_table *t)
     t->fair = t->polled = false;
 }
 
+/* close_mute closes c if it has sent no request within request_within_s of its
+ * connection (conn.h). Its client's libzmq connects again by itself. */
+static bool close_mute(conn_table *t, conn *c, double now)
+{
+    if (t->lim.request_within_s <= 0 || c->routed || c->shut ||
+        now - c->active < t->lim.request_within_s)
+        return false;
+    bool same = same_peer(c);
+    c->tcp = false, c->shut = true;
+    c->in_held = c->out_held = 0;
+    if (!same)
+        return true;
+    hang_up(c->fd);
+    if (logged(++t->mute))
+        log_info("closed the connection from %s:%u (%" PRIu64 " so far): no request in %.0f s "
+                 "(under CURVE a routing id in use is not read: ROUTER_HANDOVER is off)",
+                 c->addr, c->port, t->mute, t->lim.request_within_s);
+    return true;
+}
+
 uint32_t conn_check(conn_table *t)
 {
+    double now = t->lim.request_within_s > 0 ? now_s() : 0;
     uint64_t in = 0, out = 0, stuck = 0;
     uint32_t n = 0;
     t->alert = false;
     for (uint32_t i = 0; i < t->nopen; i++) {
         conn *c = t->by_fd[t->open[i]];
+        if (close_mute(t, c, now)) {
+            n++;
+            continue;
+        }
         measure(c);
         uint64_t u = unfinished(t, c);
         if (u > t->lim.in_per_conn) {

@@ -19,7 +19,10 @@
  * holder shed whatever it holds. The shed peer's address has its new handshakes
  * delayed by a second, so that it cannot at once make the daemon decode its flood
  * again; other clients from that address are delayed, not refused. At a connection cap, the
- * connection silent longest makes room if it has been silent for 5 s.
+ * connection silent longest makes room if it has been silent for 5 s. Under CURVE a
+ * connection must send its first request within request_within_s: libzmq, without
+ * handover there (srv.c), never reads a newcomer under a routing id in use, and closing
+ * it lets its client's libzmq connect again, and be read once that routing id is free.
  *
  * Connections that are not TCP (ipc://) carry no byte counts and are only counted.
  */
@@ -41,6 +44,7 @@ typedef struct {
     uint64_t out_per_conn; /* reply bytes queued in libzmq, per connection */
     uint64_t out_total;    /* ... over all connections */
     bool curve;            /* frames carry CURVE's MESSAGE framing */
+    double request_within_s; /* a connection with no request this long is closed (0: never) */
 } conn_limits;
 
 typedef struct {

@@ -40,6 +40,11 @@
  * wait in TCP): at most RCVHWM * max_message_bytes held for a client that pipelines. */
 #define RCVHWM 8
 #define HANDSHAKE_MS 5000 /* a peer that has not finished its handshake by then is closed */
+/* Under CURVE (see the handover in srv_create): a connection's first request comes
+ * within this, and a peer silent for HEARTBEAT_TIMEOUT_MS after a ping has gone. */
+#define REQUEST_WITHIN_S 2.0
+#define HEARTBEAT_IVL_MS 1000
+#define HEARTBEAT_TIMEOUT_MS 5000
 /* The kernel's send buffer per connection. Autotuned, it grows to 4 MiB for a peer that
  * does not read: kernel memory the budgets cannot see, per connection. */
 #define SNDBUF (256 << 10)
@@ -180,6 +185,7 @@ static conn_limits limits(const cfg_t *cfg)
         .out_per_conn = budget / 16 > frame_out ? budget / 16 : frame_out,
         .out_total = budget / 4 > 2 * frame_out ? budget / 4 : 2 * frame_out,
         .curve = cfg->curve,
+        .request_within_s = cfg->curve ? REQUEST_WITHIN_S : 0,
     };
     return l;
 }
@@ -213,9 +219,15 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
     int64_t hard = (int64_t)cfg->max_message_bytes * 4 + 1024;
     /* Handover: a connection under a routing id already in use takes it over, and the
      * older connection is closed. Without it libzmq ignores the newcomer's identity
-     * race and a reconnecting controller may never be answered (PROTOCOL.md). */
-    int linger = 0, mandatory = 1, hwm = SNDHWM, handover = 1, rcvhwm = RCVHWM,
-        handshake = HANDSHAKE_MS, sndbuf = SNDBUF;
+     * race and a reconnecting controller may never be answered (PROTOCOL.md). Not under
+     * CURVE: the routing id is not authenticated there, and a connection of another key
+     * under it took every reply sent to it, also without sending a request. There the
+     * newcomer is ignored, and closed if it sends no request (conn.h), and heartbeats
+     * close a connection whose peer has gone in HEARTBEAT_TIMEOUT_MS, so that a
+     * controller that reconnects under its routing id is answered soon after. */
+    int linger = 0, mandatory = 1, hwm = SNDHWM, handover = !cfg->curve, rcvhwm = RCVHWM,
+        handshake = HANDSHAKE_MS, sndbuf = SNDBUF, beat = HEARTBEAT_IVL_MS,
+        beat_timeout = HEARTBEAT_TIMEOUT_MS;
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
@@ -224,6 +236,9 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
         zmq_setsockopt(s->sock, ZMQ_HANDSHAKE_IVL, &handshake, sizeof handshake) ||
         zmq_setsockopt(s->sock, ZMQ_SNDBUF, &sndbuf, sizeof sndbuf) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_HANDOVER, &handover, sizeof handover) ||
+        (cfg->curve && (zmq_setsockopt(s->sock, ZMQ_HEARTBEAT_IVL, &beat, sizeof beat) ||
+                        zmq_setsockopt(s->sock, ZMQ_HEARTBEAT_TIMEOUT, &beat_timeout,
+                                       sizeof beat_timeout))) ||
         !start_monitor(s)) {
         ph_fail(msg, PH_EIO, "cannot create the command socket: %s", zmq_strerror(zmq_errno()));
         srv_destroy(s);

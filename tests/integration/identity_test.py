@@ -228,32 +228,96 @@ class CurveOwnership(unittest.TestCase):
         finally:
             d.stop()
 
-    def test_a_taken_over_routing_id_gets_no_reply_owed_to_another_key(self):
-        """With CURVE the routing id is still the client's choice: bob, under alice's,
-        took over her connection (left open, unread) and got the barrier_step reply owed
-        to her."""
-        k = harness.Keys("server", "alice", "bob", "carol")
+    def curve_daemon(self, *names):
+        k = harness.Keys("server", *names)
         cfg = dict(LOCKSTEP, curve={"secret_key_file": "server.key",
                                     "allowed_keys_file": "clients.pub"})
-        d = Daemon(cfg, files=k.files("alice", "bob", "carol"), curve=k.curve("carol"))
+        return k, Daemon(cfg, files=k.files(*names), curve=k.curve(names[-1]))
+
+    def test_a_routing_id_in_use_is_never_taken_over(self):
+        """With CURVE the routing id is still the client's choice, and libzmq's handover
+        gave it to the newest connection: bob, under alice's, took over her connection
+        and got the barrier_step reply owed to her, even one bob never sent a request
+        on. Under CURVE there is no handover now: a newcomer under a routing id in use is
+        never read, and closed for sending no request (within 2 s); alice keeps her
+        connection and every reply."""
+        k, d = self.curve_daemon("alice", "bob", "carol")
+        ctx = zmq.Context()
         try:
-            alice = Client(d.endpoint, "ctl-host-42", curve=k.curve("alice"))
-            self.assertTrue(alice.call(cmd="barrier_join", quorum=2)["ok"])
-            alice.send_raw(msgpack.packb({"cmd": "barrier_step", "n": 1, "id": "alice's"}))
+            alice = raw_client(d.endpoint, b"ctl-host-42", ctx, curve=k.curve("alice"))
+            self.assertTrue(call(alice, cmd="barrier_join", quorum=2)["ok"])
+            alice.send(msgpack.packb({"cmd": "barrier_step", "n": 1, "id": "alice's"}))
             time.sleep(0.2)
-            bob = Client(d.endpoint, "ctl-host-42", curve=k.curve("bob"))
-            self.assertTrue(bob.call(cmd="status")["ok"])
-            time.sleep(0.3)  # alice's connection closed, her membership with it
-            self.assertEqual(d.call(cmd="status")["barrier_members"], 0)
+            mute = raw_client(d.endpoint, b"ctl-host-42", ctx, curve=k.curve("bob"))
+            mon = mute.get_monitor_socket(zmq.EVENT_DISCONNECTED)
+            asks = raw_client(d.endpoint, b"ctl-host-42", ctx, curve=k.curve("bob"))
+            with self.assertRaises(TimeoutError):  # never read: no reply at all
+                call(asks, timeout=1.0, cmd="status")
             carol = Client(d.endpoint, "carol", curve=k.curve("carol"))
-            self.assertTrue(carol.call(cmd="barrier_join", quorum=1)["ok"])
+            self.assertTrue(carol.call(cmd="barrier_join", quorum=2)["ok"])
             self.assertEqual(carol.call(cmd="barrier_step", n=1)["step"], 1)
-            with self.assertRaises(TimeoutError):
-                print("bob got:", bob.recv(timeout=0.5))
-            for c in (alice, bob, carol):
-                c.close()
+            self.assertTrue(alice.poll(3000), "alice's barrier_step was not answered")
+            r = msgpack.unpackb(alice.recv())
+            self.assertEqual((r["ok"], r["id"], r["step"]), (True, "alice's", 1), r)
+            self.assertFalse(mute.poll(300), "a connection that never asked got a reply")
+            self.assertFalse(asks.poll(0))
+            self.assertTrue(call(alice, cmd="status")["ok"])
+            self.assertTrue(mon.poll(7000), "the mute newcomer was never closed")
+            self.assertIn("no request in 2 s", d.log_text())
+            mute.disable_monitor()
+            carol.close()
+            for sock in (alice, mute, asks):
+                sock.close()
         finally:
             d.stop()
+            ctx.destroy(linger=0)
+
+    def test_a_controller_reconnecting_under_its_routing_id_is_answered(self):
+        """Without handover, a new connection under a routing id is read once the older
+        is gone: a restarted controller (its old connection closed) is answered at once
+        (or, when libzmq took the newer in before it let go of the older, after the
+        newer is closed for sending nothing read and connects again), and one whose old
+        connection lingers (here: still open, never read again) is
+        answered after it reconnects, the newcomer being closed for sending nothing read
+        (REQUEST_WITHIN_S) and the lingering one by the heartbeat once its peer stops
+        answering (here it is closed by hand)."""
+        k, d = self.curve_daemon("alice", "bob")
+        ctx = zmq.Context()
+        try:
+            slow, retried = 0, 0
+            for i in range(50):
+                s = raw_client(d.endpoint, b"steer-host-7", ctx, curve=k.curve("alice"))
+                t = time.time()
+                while True:  # libzmq may attach the newer before it has let go of the older
+                    try:
+                        r = call(s, timeout=1.0, cmd="status", id=i)
+                        break
+                    except TimeoutError:
+                        retried += 1
+                        self.assertLess(time.time() - t, 8, "a reconnect never answered")
+                self.assertEqual((r["ok"], r["id"]), (True, i))
+                slow = max(slow, time.time() - t)
+                s.close()
+            print(f"50 CURVE reconnects under one routing id: slowest {slow * 1000:.1f} ms, "
+                  f"{retried} retries")
+            old = raw_client(d.endpoint, b"steer-host-8", ctx, curve=k.curve("alice"))
+            self.assertTrue(call(old, cmd="status")["ok"])
+            new = raw_client(d.endpoint, b"steer-host-8", ctx, curve=k.curve("alice"))
+            with self.assertRaises(TimeoutError):  # the older has the routing id
+                call(new, timeout=0.5, cmd="status")
+            old.close()  # as the heartbeat would, for a peer that has gone
+            t0 = time.time()
+            while True:  # a client's retries, as after any lost request
+                try:
+                    self.assertTrue(call(new, timeout=1.0, cmd="status")["ok"])
+                    break
+                except TimeoutError:
+                    self.assertLess(time.time() - t0, 10, "the newer was never answered")
+            print(f"the newer answered {time.time() - t0:.1f} s after the older closed")
+            new.close()
+        finally:
+            d.stop()
+            ctx.destroy(linger=0)
 
     def test_a_key_stays_while_any_of_its_connections_does(self):
         """With CURVE a client is a key, over all its connections: a one-shot
