@@ -271,6 +271,42 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
     return judge(c, path, &s, last, f->len, msg);
 }
 
+static bool first_only(void *ctx, const journal_record *r)
+{
+    (void)ctx, (void)r;
+    return false; /* the header is all bridges reads */
+}
+
+/* bridges: whether generation g's journal was begun from snapshot g - 1 itself, whose own
+ * journal was never made (a crash between that snapshot's rename and its journal's
+ * creation, and the start after it began g from the recovered world): it continues, after
+ * a journal of no bytes, from the snapshot's ticks. Its records belong on that snapshot
+ * when snapshot g cannot be used. */
+static bool bridges(const recover_cursor *c, uint64_t g, uint64_t base_ticks)
+{
+    char path[CFG_PATH_MAX + 32];
+    gen_path(c->dir, "journal", g, "log", path, sizeof path);
+    file_data f;
+    ph_msg m;
+    if (file_read(path, "journal", JOURNAL_MAX_FILE, &f, &m))
+        return false;
+    journal_scan s;
+    journal_read((const uint8_t *)f.data, f.len, first_only, NULL, &s);
+    file_free(&f);
+    return s.end != JOURNAL_BAD_HEADER && s.h.generation == g && s.h.continues &&
+           s.h.prev_bytes == 0 && s.h.base_ticks == base_ticks;
+}
+
+/* gap ends the chain at generation g, whose journal is missing while later ones are
+ * there: what they hold would be lost, and was, without a word, before. */
+static void gap(recover_cursor *c, uint64_t g, uint64_t next, size_t later)
+{
+    c->res.stopped = true;
+    ph_fail(&c->res.why, PH_ESTATE, "%s/journal-%010" PRIu64 ".log is missing: the chain ends "
+            "at generation %" PRIu64 ", and %zu later journals (from generation %" PRIu64
+            ") are not replayed", c->dir, g, g > c->res.generation ? g - 1 : g, later, next);
+}
+
 /* read_chain reads the journals of generations base, base + 1, ... as far as they go on
  * one from another. */
 static ph_err read_chain(recover_cursor *c, const uint64_t *jg, size_t nj, uint64_t base,
@@ -283,14 +319,19 @@ static ph_err read_chain(recover_cursor *c, const uint64_t *jg, size_t nj, uint6
     while (k < nj && jg[k] < base)
         k++;
     c->res.end_generation = base; /* a snapshot without its journal: nothing after it */
-    for (uint64_t g = base; k < nj && jg[k] == g; k++, g++) {
+    uint64_t g = base;
+    if (k < nj && jg[k] == base + 1 && bridges(c, base + 1, base_ticks))
+        g = base + 1;
+    for (uint64_t first = g; k < nj && jg[k] == g; k++, g++) {
         bool last = k + 1 == nj || jg[k + 1] != g + 1;
-        seg_verdict v = read_journal(c, g, g == base, base_ticks, len, last, &len, msg);
+        seg_verdict v = read_journal(c, g, g == first, base_ticks, len, last, &len, msg);
         if (v == SEG_FAIL)
             return PH_EFORMAT;
         if (v != SEG_ON)
-            break;
+            return PH_OK;
     }
+    if (k < nj) /* journal g is missing, and a later one is there */
+        gap(c, g, jg[k], nj - k);
     return PH_OK;
 }
 

@@ -56,7 +56,7 @@ BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
                           "disk", "load_no_journal", "barrier", "journal_cap",
                           "check_config", "schedule", "schedule_in_step", "replay_load",
-                          "snapshot_fails"]
+                          "snapshot_fails", "gap"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -676,6 +676,62 @@ def unreachable_load(tmp):
 
 
 # ---- part 5: replay ------------------------------------------------------------------------
+
+def flip_middle(path):
+    """Damages a snapshot: a byte flipped in its middle (its checksums refuse it)."""
+    with open(path, "r+b") as f:
+        f.seek(os.path.getsize(path) // 2)
+        b = f.read(1)
+        f.seek(-1, 1)
+        f.write(bytes([b[0] ^ 0xFF]))
+
+
+def part_gap(tmp):
+    # A crash between a snapshot's rename and its journal's creation (here: a start killed
+    # at once, its empty journal removed), a start after it, acknowledged commands, then
+    # the next snapshot damaged: recovery took the snapshot before, found no journal of
+    # its own, and lost every later journal without a word. Now the journal the start
+    # began from that snapshot carries the chain on (it continues from its ticks), and a
+    # journal missing between two others ends the chain, refused unless
+    # --recover-truncate, naming it.
+    print("gap: a snapshot without its journal, then the next snapshot damaged", flush=True)
+    data = os.path.join(tmp, "gap")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=50)["ok"] and d.call(cmd="attract", x=10, y=10)["ok"]
+    d.kill()
+    d = Run(cfg, tmp)
+    d.kill()
+    g = generations(data)[-1]
+    journal = os.path.join(data, "journal-%010d.log" % g)
+    check(read_journal(journal)[1] == [], "the killed start journaled nothing")
+    os.unlink(journal)
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=77)["ok"] and d.call(cmd="set", name="SA", value=33)["ok"]
+    assert d.call(cmd="attract", x=30, y=20)["ok"]
+    want = d.call(cmd="status", hash=True)
+    d.kill()
+    check(generations(data)[-1] == g + 1, "the start after the crash began generation %d" % (g + 1))
+    both = os.path.join(tmp, "gap-both")
+    shutil.copytree(data, both)
+    flip_middle(os.path.join(data, "snap-%010d.snap" % (g + 1)))
+    r = Run(cfg, tmp)
+    got = r.call(cmd="status", hash=True)
+    check((got["step"], got["state_hash"]) == (want["step"], want["state_hash"]),
+          "recovered across the missing journal: step %s hash %s, acknowledged step %s hash %s"
+          % (got["step"], got["state_hash"], want["step"], want["state_hash"]))
+    r.stop()
+    # both snapshots damaged: the chain from the one before meets the missing journal
+    flip_middle(os.path.join(both, "snap-%010d.snap" % (g + 1)))
+    flip_middle(os.path.join(both, "snap-%010d.snap" % g))
+    refused_start(tmp, cfg, both, ["journal-%010d.log is missing" % g, "--recover-truncate",
+                                   "1 later journals (from generation %d)" % (g + 1)])
+    r = Run(cfg, tmp, ["--data-dir", both, "--recover-truncate"])
+    check(r.call(cmd="status")["step"] == 50 and "is missing" in r.text(),
+          "--recover-truncate accepts the loss, and says so: %s" % r.text()[-300:])
+    r.stop()
+    print("gap: recovered across a missing journal, refused at a gap", flush=True)
+
 
 def part_replay(tmp):
     print("replay: a recorded run re-run offline, to a step and to its end", flush=True)
