@@ -37,6 +37,7 @@ typedef struct {
     uint64_t owner;                /* hash of its client's name (the key's, with CURVE) */
     uint64_t route;                /* hash of its routing id, once a request came */
     bool routed;
+    bool revoked; /* its key was taken out of allowed_keys_file (conn_revoke_owner) */
 } conn;
 
 typedef struct {
@@ -212,16 +213,37 @@ static uint32_t from_addr(const conn_table *t, const char *addr)
 static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64_t limit,
                  bool cool);
 
-/* make_room closes the connection (from addr, or any when addr is NULL) that has been
- * silent longest, if for IDLE_EVICT_S: connections that never send a request, or
- * never finish their handshake, must not hold the slots of clients that would. */
+/* make_room closes a connection (from addr, or any when addr is NULL) to make room for a
+ * new one: the oldest that has sent no request yet (with CURVE, one that may never have
+ * had a key) or is of a key no longer allowed, else the one silent longest, if for
+ * IDLE_EVICT_S. A revoked key's connections stay open (each request answered denied),
+ * and one request every few seconds on each kept them from ever being the silent ones:
+ * 63 of them held their address's slots after the key was taken out. Connections that never
+ * send a request, or never finish their handshake, must not hold the slots of clients
+ * that would: replaced before they were IDLE_EVICT_S old, they held every slot (a
+ * listed client's connection refused for as long as that went on) while the idle
+ * controllers that had spoken were the ones closed. A new connection takes the slot of
+ * the oldest that has not spoken, so it is closed in its turn only after every
+ * connection that came before it and has not spoken either. */
 static bool make_room(conn_table *t, const char *addr)
 {
-    conn *idlest = NULL;
+    conn *idlest = NULL, *mute = NULL;
     for (uint32_t i = 0; i < t->nopen; i++) {
         conn *c = t->by_fd[t->open[i]];
-        if (!c->shut && (!addr || !strcmp(c->addr, addr)) && (!idlest || c->active < idlest->active))
+        if (c->shut || (addr && strcmp(c->addr, addr)))
+            continue;
+        if ((!c->routed || c->revoked) && (!mute || c->active < mute->active))
+            mute = c;
+        if (!idlest || c->active < idlest->active)
             idlest = c;
+    }
+    if (mute) {
+        shed(t, mute,
+             mute->revoked ? "a revoked key at a connection cap (seconds since its last request)"
+                           : "no request yet at a connection cap (seconds open)",
+             (uint64_t)(now_s() - mute->active), 0, false);
+        conn_closed(t, mute->fd);
+        return true;
     }
     if (!idlest || now_s() - idlest->active < IDLE_EVICT_S)
         return false;
@@ -366,6 +388,15 @@ int conn_set_route(conn_table *t, int fd, uint64_t route)
             return o->fd;
     }
     return -1;
+}
+
+void conn_revoke_owner(conn_table *t, uint64_t owner)
+{
+    for (uint32_t i = 0; i < t->nopen; i++) {
+        conn *c = t->by_fd[t->open[i]];
+        if (c->owner == owner)
+            c->revoked = true;
+    }
 }
 
 void conn_taken_over(conn_table *t, int fd)
@@ -566,11 +597,11 @@ static bool close_mute(conn_table *t, conn *c, double now)
     c->in_held = c->out_held = 0;
     if (!same)
         return true;
-    hang_up(c->fd);
-    if (logged(++t->mute))
+    if (logged(++t->mute)) /* first: its peer may look for the cause as soon as it is closed */
         log_info("closed the connection from %s:%u (%" PRIu64 " so far): no request in %.0f s "
                  "(under CURVE a routing id in use is not read: ROUTER_HANDOVER is off)",
                  c->addr, c->port, t->mute, t->lim.request_within_s);
+    hang_up(c->fd);
     return true;
 }
 

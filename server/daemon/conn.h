@@ -19,7 +19,8 @@
  * holder shed whatever it holds. The shed peer's address has its new handshakes
  * delayed by a second, so that it cannot at once make the daemon decode its flood
  * again; other clients from that address are delayed, not refused. At a connection cap, the
- * connection silent longest makes room if it has been silent for 5 s. Under CURVE a
+ * oldest connection that has sent no request (or is of a revoked key) makes room, else
+ * the one silent longest if it has been silent for 5 s. Under CURVE a
  * connection must send its first request within request_within_s: libzmq, without
  * handover there (srv.c), never reads a newcomer under a routing id in use, and closing
  * it lets its client's libzmq connect again, and be read once that routing id is free.
@@ -112,6 +113,10 @@ uint64_t conn_owner_unread(const conn_table *t, uint64_t owner);
  * and leaves the older open but unread: its peer, never told, would wait for ever, and
  * the replies owed to it would go to the newer connection, with CURVE maybe another key's. */
 int conn_set_route(conn_table *t, int fd, uint64_t route);
+
+/* conn_revoke_owner marks owner's connections as of a key no longer allowed: at a
+ * connection cap they make room first, as connections that never spoke do. */
+void conn_revoke_owner(conn_table *t, uint64_t owner);
 
 /* conn_taken_over closes fd, whose routing id a newer connection took over. */
 void conn_taken_over(conn_table *t, int fd);

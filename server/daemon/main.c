@@ -65,6 +65,8 @@ static void reload_keys(physd *d)
     /* Its queued steps and its barrier membership were requests too: a key taken out
      * stepped the world on for up to max_step steps, or held the barrier's members. */
     world_drop_owners(d->world, key_revoked, d->srv, "its key is no longer allowed");
+    if (d->srv)
+        srv_keys_reloaded(d->srv);
 }
 
 typedef struct {

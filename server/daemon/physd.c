@@ -17,6 +17,7 @@
 
 #include <inttypes.h>
 #include <stdlib.h>
+#include <time.h>
 
 /* A queued step request, as the world holds it. */
 typedef struct {
@@ -180,11 +181,24 @@ static void on_release(void *ctx, const char *client, const char *why)
     cmd_release(ctx, client, why);
 }
 
+/* A refusal publishes status at once at most once a second; the others are in the next
+ * regular one (status_hz). Each refused handshake costs a peer one TCP connection and a
+ * 64-byte greeting (a bare connect and close is one too), and at once each published a
+ * STATUS: 5,663 multicasts a second from two local peers (1 a second idle), the daemon's
+ * loop half a core. */
+#define REFUSED_PUBLISH_S 1.0
+
 static void on_refused(void *ctx, uint64_t so_far)
 {
     physd *d = ctx;
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    double t = ts.tv_sec + ts.tv_nsec * 1e-9;
     d->refused = so_far;
-    d->status_dirty = true;
+    if (d->refused_published == 0 || t - d->refused_published >= REFUSED_PUBLISH_S) {
+        d->status_dirty = true;
+        d->refused_published = t;
+    }
 }
 
 void physd_serve(physd *d, srv_t *srv)

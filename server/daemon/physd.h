@@ -38,6 +38,7 @@ typedef struct {
     world_t *world;    /* owned: the model, mode, rate, setup, schedule, step queue */
     uint64_t served, rejected;
     uint64_t refused;  /* connections refused by CURVE authentication (srv.c) */
+    double refused_published; /* when a refusal last published status at once */
     uint64_t released; /* stimuli released for clients that left or fell silent */
     uint32_t clients;  /* clients heard from recently (srv.c counts them) */
     bool status_dirty; /* something status reports changed: publish now */

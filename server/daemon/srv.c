@@ -616,6 +616,14 @@ bool srv_revoked(const srv_t *s, const char *name)
     return !cfg_key_allowed(s->cfg, &k);
 }
 
+void srv_keys_reloaded(srv_t *s)
+{
+    for (uint32_t i = 0; i < s->nclients; i++)
+        if (srv_revoked(s, s->clients[i].name))
+            conn_revoke_owner(
+                s->conns, hash_bytes(HASH_INIT, s->clients[i].name, strlen(s->clients[i].name)));
+}
+
 static void handle(srv_t *s, request *q)
 {
     envelope *e = &q->env;
@@ -635,6 +643,8 @@ static void handle(srv_t *s, request *q)
     note_client(s, name, q->fd);
     uint64_t owner = hash_bytes(HASH_INIT, name, strlen(name));
     conn_set_owner(s->conns, q->fd, owner);
+    if (s->cfg->curve && srv_revoked(s, name)) /* one its record was forgotten for */
+        conn_revoke_owner(s->conns, owner);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(&q->body);

@@ -86,6 +86,10 @@ uint32_t srv_clients(const srv_t *s);
  * allowed_keys_file was reloaded without it since its handshake. */
 bool srv_revoked(const srv_t *s, const char *name);
 
+/* srv_keys_reloaded: after curve.allowed_keys_file was read again, the connections of
+ * the keys taken out are the first to make room at a connection cap (conn.h). */
+void srv_keys_reloaded(srv_t *s);
+
 /* srv_denied: srv_revoked, and if so the request counted and now and then logged. */
 bool srv_denied(srv_t *s, const char *name);
 

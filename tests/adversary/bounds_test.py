@@ -535,13 +535,14 @@ class Connections(Attack):
         time.sleep(1.0)
         st = self.d.call(cmd="status")
         self.assertLessEqual(st["connections"], 300)
-        self.assertGreaterEqual(st["connections_refused"], 800)
+        # None of them sends a request: each new one at a cap takes the slot of the
+        # oldest of them (make_room), rather than being refused.
+        self.assertGreaterEqual(st["connections_refused"] + st["connections_shed"], 800)
         t = time.time()
         self.assertTrue(keeper.call(cmd="status")["ok"])
         self.assertLess(time.time() - t, 0.2)
         log = self.d.log_text()
-        self.assertIn("commands.max_connections_per_address", log)
-        self.assertIn("commands.max_connections)", log)
+        self.assertIn("no request yet at a connection cap", log)
         limits = open(f"/proc/{self.d.proc.pid}/limits").read()
         soft, hard = re.search(r"Max open files\s+(\d+)\s+(\d+)", limits).groups()
         self.assertEqual(soft, hard, "the descriptor soft limit was not raised")

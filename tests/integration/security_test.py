@@ -8,6 +8,7 @@ udpm, inside a private network namespace (netns_run.sh). Usage:
 import json
 import os
 import signal
+import socket
 import stat
 import subprocess
 import sys
@@ -19,6 +20,7 @@ import warnings
 
 import msgpack
 import zmq
+from zmq.utils.monitor import recv_monitor_message
 
 import harness
 from harness import Client, Daemon, Keys, Tap, read_key
@@ -398,6 +400,155 @@ class KeyReloadAtStart(unittest.TestCase):
             if proc.poll() is None:
                 proc.terminate()
             self.assertEqual(proc.wait(10), 0)
+
+
+def silent_connection(port, src="127.0.0.1"):
+    """A TCP connection that never sends a byte: under CURVE, a peer with no key."""
+    s = socket.socket()
+    s.bind((src, 0))
+    s.connect(("127.0.0.1", port))
+    s.setblocking(False)
+    return s
+
+
+class Handshakes(unittest.TestCase):
+    """What peers without a listed key can make of the handshake and the connection caps."""
+
+    def setUp(self):
+        self.k = Keys("server", "alice", "bob")
+        self.d = Daemon(dict(CURVE_CONFIG, commands={"max_connections_per_address": 8}),
+                        files=self.k.files("alice", "bob"), curve=self.k.curve("alice"))
+        self.port = int(self.d.endpoint.rsplit(":", 1)[1])
+
+    def tearDown(self):
+        self.d.stop()
+
+    def one_shot(self, timeout):
+        """A listed client's new connection and one request: how long its reply took."""
+        c = Client(self.d.endpoint, None, zmq.Context(), curve=self.k.curve("alice"))
+        t = time.time()
+        c.send_raw(msgpack.packb({"cmd": "status"}))
+        try:
+            c.recv(timeout=timeout)
+            return time.time() - t
+        except TimeoutError:
+            return float("inf")
+        finally:
+            c.close()
+
+    def test_refused_handshakes_do_not_flood_status(self):
+        """Each refused handshake published a STATUS at once: a bare connect and close is
+        one, and two local peers made 5,663 multicasts a second (1 a second idle)."""
+        tap = Tap(seconds=20)
+        try:
+            mark, t0 = tap.mark(), time.time()
+            before = self.d.call(cmd="status")["clients_refused"]
+            for _ in range(1500):
+                socket.create_connection(("127.0.0.1", self.port)).close()
+            deadline = time.time() + 5
+            while self.d.call(cmd="status")["clients_refused"] < before + 1200:
+                self.assertLess(time.time(), deadline, "the refusals were not counted")
+                time.sleep(0.05)
+            time.sleep(0.3)
+            # the regular one a second and at most one a second for the refusals (before:
+            # 342 here, however fast it went)
+            took = time.time() - t0
+            self.assertLessEqual(len(tap.messages("STATUS", mark)), 2 * took + 4,
+                                 f"in {took:.1f} s")
+        finally:
+            tap.stop()
+
+    def test_connections_that_never_speak_cannot_hold_the_slots(self):
+        """Connections that never send (no key needed), each replaced before it was 5 s
+        old and opened again at once when refused, held every slot of their address: a
+        listed client's new connection was refused for as long as that went on (0 of 3
+        answered in 10 s, 64 slots), and a listed controller that had spoken and was idle
+        was the one closed to make room (143 times in 36 s)."""
+        ctl = Client(self.d.endpoint, "controller", zmq.Context(), curve=self.k.curve("bob"))
+        mon = ctl.sock.get_monitor_socket(zmq.EVENT_DISCONNECTED)
+        self.assertTrue(ctl.call(cmd="status")["ok"])
+        stop, slots = threading.Event(), []
+
+        def attack():
+            while not stop.is_set():
+                now = time.time()
+                for i, (t0, s) in enumerate(slots):
+                    try:
+                        gone = s.recv(1) == b""
+                    except BlockingIOError:
+                        gone = False
+                    except OSError:
+                        gone = True
+                    if gone or now - t0 > 4.0:
+                        s.close()
+                        try:
+                            slots[i] = (now, silent_connection(self.port))
+                        except OSError:
+                            slots[i] = (0, silent_connection(self.port))
+                time.sleep(0.002)
+
+        for i in range(8):
+            slots.append((time.time() - 0.5 * i, silent_connection(self.port)))
+        thread = threading.Thread(target=attack, daemon=True)
+        thread.start()
+        try:
+            time.sleep(5.5)  # past the 5 s of silence that made room before
+            waits = [self.one_shot(3) for _ in range(5)]
+            self.assertLess(max(waits), 1.0, "a listed client was kept out: %s" % waits)
+            drops = 0
+            while mon.poll(0):
+                drops += recv_monitor_message(mon)["event"] == zmq.EVENT_DISCONNECTED
+            self.assertEqual(drops, 0, "the idle listed controller was closed for them")
+            self.assertTrue(ctl.call(timeout=2, cmd="status")["ok"])
+        finally:
+            stop.set()
+            thread.join(5)
+            for _, s in slots:
+                s.close()
+            ctl.close()
+        self.assertIn("no request yet at a connection cap", self.d.log_text())
+
+    def test_a_revoked_key_cannot_hold_the_slots(self):
+        """A key taken out keeps the connections it had open (each request answered
+        denied), and one request every second or so on each kept them from ever being
+        the silent ones: 62 of them held their address's slots, a listed client's new
+        connection waited up to 4.9 s, and idle listed controllers were closed instead."""
+        bobs = []
+        for _ in range(7):  # with the tester's, every slot of 127.0.0.1 (8)
+            b = Client(self.d.endpoint, None, zmq.Context(), curve=self.k.curve("bob"))
+            self.assertTrue(b.call(cmd="status")["ok"])
+            bobs.append(b)
+        with open(os.path.join(self.d.tmp.name, "clients.pub"), "w") as f:
+            f.write(self.k.files("alice")["clients.pub"])
+        n = self.d.log_text().count("SIGHUP")
+        os.kill(self.d.proc.pid, signal.SIGHUP)
+        deadline = time.time() + 5
+        while self.d.log_text().count("SIGHUP") == n:
+            self.assertLess(time.time(), deadline, "the SIGHUP was not taken")
+            time.sleep(0.05)
+        for b in bobs:
+            self.assertEqual(b.call(cmd="status")["error"], "denied")
+        waits, next_keep = [], 0
+        end = time.time() + 7  # past the 5 s of silence after which one made room before
+        while time.time() < end:
+            if time.time() >= next_keep:  # no one is ever silent for 5 s
+                for b in bobs:
+                    b.send_raw(msgpack.packb({"cmd": "status"}))
+                self.assertTrue(self.d.call(cmd="status")["ok"])
+                for b in bobs:
+                    try:
+                        b.recv(timeout=1)
+                    except TimeoutError:
+                        pass
+                next_keep = time.time() + 1
+            if time.time() > end - 2:
+                waits.append(self.one_shot(2))
+            time.sleep(0.1)
+        for b in bobs:
+            b.close()
+        self.assertTrue(waits)
+        self.assertLess(max(waits), 1.0, "a revoked key's connections kept a listed client out")
+        self.assertIn("a revoked key at a connection cap", self.d.log_text())
 
 
 class Exposure(unittest.TestCase):
