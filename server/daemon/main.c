@@ -54,8 +54,15 @@ static bool key_revoked(void *srv, const char *name)
  * keys as they were. */
 static void reload_keys(physd *d)
 {
+    static bool said_off; /* without CURVE a storm logged a warning per reload, 20 a second */
     int before, after;
     ph_msg m;
+    if (!d->cfg->curve) {
+        if (!said_off)
+            log_info("SIGHUP: CURVE is off, so there are no keys to reload (said once)");
+        said_off = true;
+        return;
+    }
     if (cfg_reload_keys(d->cfg, &before, &after, &m)) {
         log_warn("SIGHUP: the %d client keys stay: %s", before, m.text);
         return;

@@ -225,7 +225,15 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
         /* created, and cut off while its header was being written: nothing in it */
         log_warn("%s: %s: an empty journal", path, s.why.text);
         c->n = first_ev;
-        return SEG_LAST;
+        if (last)
+            return SEG_LAST;
+        /* Later journals are there: the start after that crash began the next from its
+         * own snapshot (it does not continue this one). Read on, so that the next says
+         * whether the chain can go on (a replay reloads its snapshot) or ends, refused:
+         * ending here passed over every later journal without a word. No journal
+         * continues one of no bytes. */
+        *len = SIZE_MAX;
+        return SEG_ON;
     }
     if (s.end == JOURNAL_BAD_HEADER) {
         ph_fail(msg, PH_EFORMAT, "%s: %s", path, s.why.text);

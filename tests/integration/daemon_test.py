@@ -651,6 +651,13 @@ class Lifecycle(unittest.TestCase):
                     open_to.append(name)
             # sigwait unblocks what it waits for while it waits: the one thread that does.
             self.assertEqual(open_to, ["signals"])
+            # Without CURVE SIGHUP has nothing to reload: said once (a storm logged a
+            # warning at every reload, 20 a second)
+            for _ in range(30):
+                d.proc.send_signal(signal.SIGHUP)
+                time.sleep(0.01)
+            self.assertTrue(d.call(cmd="status")["ok"])
+            self.assertEqual(d.log_text().count("SIGHUP"), 1, d.log_text()[-500:])
             # Still stopped at once, idle or stepping: in under a second, exit 0.
             t0 = time.time()
             self.assertEqual(d.stop(), 0)

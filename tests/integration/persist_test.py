@@ -731,6 +731,39 @@ def part_gap(tmp):
           "--recover-truncate accepts the loss, and says so: %s" % r.text()[-300:])
     r.stop()
     print("gap: recovered across a missing journal, refused at a gap", flush=True)
+    gap_empty_journal(tmp)
+
+
+def gap_empty_journal(tmp):
+    # A crash while a background rotation wrote its journal's header (the journal is made
+    # before its snapshot) leaves a journal too short for a header; the start after it
+    # begins the next generation from its own snapshot. That snapshot damaged, the chain
+    # from the one before met the empty journal and ended there, accepted: the later
+    # journal's acknowledged steps and commands were dropped without a word (step 50 for
+    # 127). Now it reads on, and the journal after, begun from a snapshot it cannot use,
+    # refuses the start, unless --recover-truncate.
+    data = os.path.join(tmp, "gap-empty")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=50)["ok"] and d.call(cmd="attract", x=10, y=10)["ok"]
+    d.kill()
+    g = generations(data)[-1]
+    with open(os.path.join(data, "journal-%010d.log" % (g + 1)), "wb") as f:
+        f.write(b"\0" * 10)
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=77)["ok"] and d.call(cmd="set", name="SA", value=33)["ok"]
+    assert d.call(cmd="attract", x=30, y=20)["ok"]
+    d.kill()
+    last = generations(data)[-1]
+    check(last == g + 2, "the start after the crash began generation %d (%d)" % (g + 2, last))
+    flip_middle(os.path.join(data, "snap-%010d.snap" % last))
+    refused_start(tmp, cfg, data, ["journal-%010d.log" % last, "its snapshot unusable",
+                                   "--recover-truncate"])
+    r = Run(cfg, tmp, ["--data-dir", data, "--recover-truncate"])
+    check(r.call(cmd="status")["step"] == 50 and "accepted (--recover-truncate)" in r.text(),
+          "--recover-truncate accepts the loss, and says so: %s" % r.text()[-300:])
+    r.stop()
+    print("gap: an empty journal in the middle of the chain passes over nothing", flush=True)
 
 
 def part_replay(tmp):
