@@ -134,7 +134,8 @@ static bool take(copy *c, const sim_view *v)
     return true;
 }
 
-/* launch starts the thread with its signals blocked: they are the loop's to take. */
+/* launch starts the thread with its signals blocked: no signal is a background thread's
+ * to take (the daemon's go to a thread of their own). */
 static bool launch(analyst_t *a)
 {
     sigset_t all, old;

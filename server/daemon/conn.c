@@ -13,6 +13,7 @@
 #include <string.h>
 #include <sys/ioctl.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <time.h>
 
 #define REFINE_BYTES 4096 /* below this, the cheap upper bound is taken as it is */
@@ -37,7 +38,8 @@ typedef struct {
     uint64_t owner;                /* hash of its client's name (the key's, with CURVE) */
     uint64_t route;                /* hash of its routing id, once a request came */
     bool routed;
-    bool revoked; /* its key was taken out of allowed_keys_file (conn_revoke_owner) */
+    bool revoked; /* its key is no longer in allowed_keys_file (conn_set_revoked) */
+    ino_t ino;    /* its socket's inode: the descriptor's identity (same_socket) */
 } conn;
 
 typedef struct {
@@ -122,15 +124,25 @@ static bool peer(int fd, char *addr, size_t cap, uint16_t *port)
     return false;
 }
 
-/* same_peer: fd is still the connection c describes. libzmq closes a descriptor on its
+/* same_socket: fd is still the connection c describes. libzmq closes a descriptor on its
  * own thread, and the kernel may give the number to a newer connection before the
- * daemon reads the DISCONNECTED event: never shut a descriptor that changed hands. */
-static bool same_peer(const conn *c)
+ * daemon reads the DISCONNECTED event: never shut a descriptor that changed hands. The
+ * socket's inode tells, for ipc:// as for TCP (the peer's address told only for TCP, and
+ * an ipc:// connection marked shut was never closed: every later request of it dropped). */
+static bool same_socket(const conn *c)
 {
-    char addr[INET6_ADDRSTRLEN];
-    uint16_t port;
-    return c->tcp && peer(c->fd, addr, sizeof addr, &port) && port == c->port &&
-           !strcmp(addr, c->addr);
+    struct stat st;
+    return fstat(c->fd, &st) == 0 && S_ISSOCK(st.st_mode) && st.st_ino == c->ino;
+}
+
+/* shut_conn marks c shut (measured no more, its requests dropped until libzmq reports it
+ * closed); whether its descriptor is still its own, for the caller to hang up. */
+static bool shut_conn(conn *c)
+{
+    bool same = same_socket(c);
+    c->tcp = false, c->shut = true;
+    c->in_held = c->out_held = 0;
+    return same;
 }
 
 /* hang_up makes libzmq close fd: it reads end-of-file and drops the connection with all
@@ -301,7 +313,9 @@ bool conn_accepted(conn_table *t, int fd, char *why, size_t cap)
         hang_up(fd);
         return false;
     }
+    struct stat st;
     c->fd = fd, c->tcp = tcp, c->port = port;
+    c->ino = fstat(fd, &st) == 0 ? st.st_ino : 0;
     c->active = now_s();
     snprintf(c->addr, sizeof c->addr, "%s", addr);
     t->by_fd[fd] = c;
@@ -390,24 +404,19 @@ int conn_set_route(conn_table *t, int fd, uint64_t route)
     return -1;
 }
 
-void conn_revoke_owner(conn_table *t, uint64_t owner)
+void conn_set_revoked(conn_table *t, uint64_t owner, bool revoked)
 {
     for (uint32_t i = 0; i < t->nopen; i++) {
         conn *c = t->by_fd[t->open[i]];
         if (c->owner == owner)
-            c->revoked = true;
+            c->revoked = revoked;
     }
 }
 
 void conn_taken_over(conn_table *t, int fd)
 {
     conn *c = find(t, fd);
-    if (!c || c->shut)
-        return;
-    bool same = same_peer(c);
-    c->tcp = false, c->shut = true;
-    c->in_held = c->out_held = 0;
-    if (!same)
+    if (!c || c->shut || !shut_conn(c))
         return;
     hang_up(fd);
     if (logged(++t->taken_over))
@@ -488,11 +497,7 @@ static void measure(conn *c)
 static void shed(conn_table *t, conn *c, const char *what, uint64_t held, uint64_t limit,
                  bool cool)
 {
-    bool same = same_peer(c);
-    c->tcp = false; /* shut (or gone): measure it no more until libzmq reports it closed */
-    c->shut = true;
-    c->in_held = c->out_held = 0;
-    if (!same)
+    if (!shut_conn(c))
         return;
     hang_up(c->fd);
     if (cool) /* it held too much (rather than idled at a cap) */
@@ -586,16 +591,15 @@ static void next_round(conn_table *t)
 }
 
 /* close_mute closes c if it has sent no request within request_within_s of its
- * connection (conn.h). Its client's libzmq connects again by itself. */
+ * connection (conn.h). Its client's libzmq connects again by itself. Only after a fair
+ * round (the daemon read all libzmq had): a busy loop may not yet have read a first
+ * request that came in time. */
 static bool close_mute(conn_table *t, conn *c, double now)
 {
-    if (t->lim.request_within_s <= 0 || c->routed || c->shut ||
+    if (t->lim.request_within_s <= 0 || c->routed || c->shut || !t->fair ||
         now - c->active < t->lim.request_within_s)
         return false;
-    bool same = same_peer(c);
-    c->tcp = false, c->shut = true;
-    c->in_held = c->out_held = 0;
-    if (!same)
+    if (!shut_conn(c))
         return true;
     if (logged(++t->mute)) /* first: its peer may look for the cause as soon as it is closed */
         log_info("closed the connection from %s:%u (%" PRIu64 " so far): no request in %.0f s "

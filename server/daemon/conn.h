@@ -25,7 +25,8 @@
  * handover there (srv.c), never reads a newcomer under a routing id in use, and closing
  * it lets its client's libzmq connect again, and be read once that routing id is free.
  *
- * Connections that are not TCP (ipc://) carry no byte counts and are only counted.
+ * Connections that are not TCP (ipc://) carry no byte counts: they are counted, and
+ * closed at a cap or for sending no request as TCP ones are.
  */
 #ifndef CONN_H
 #define CONN_H
@@ -114,9 +115,10 @@ uint64_t conn_owner_unread(const conn_table *t, uint64_t owner);
  * the replies owed to it would go to the newer connection, with CURVE maybe another key's. */
 int conn_set_route(conn_table *t, int fd, uint64_t route);
 
-/* conn_revoke_owner marks owner's connections as of a key no longer allowed: at a
- * connection cap they make room first, as connections that never spoke do. */
-void conn_revoke_owner(conn_table *t, uint64_t owner);
+/* conn_set_revoked marks owner's connections as of a key no longer allowed (at a
+ * connection cap they make room first, as connections that never spoke do), or again
+ * allowed. */
+void conn_set_revoked(conn_table *t, uint64_t owner, bool revoked);
 
 /* conn_taken_over closes fd, whose routing id a newer connection took over. */
 void conn_taken_over(conn_table *t, int fd);

@@ -221,19 +221,18 @@ static seg_verdict read_journal(recover_cursor *c, uint64_t g, bool first, uint6
     }
     journal_read((const uint8_t *)f->data, f->len, visit, c, &s);
     *len = s.good;
-    if (s.end == JOURNAL_BAD_HEADER && (last || !first) && f->len < JOURNAL_HEADER_BYTES) {
-        /* created, and cut off while its header was being written: nothing in it */
+    if (s.end == JOURNAL_BAD_HEADER && f->len < JOURNAL_HEADER_BYTES) {
+        /* Created, and cut off while its header was being written: nothing in it, and
+         * the state at its end is the chain's so far. Read on when later journals are
+         * there: one the next start began continues it (its prev_bytes this length),
+         * one begun from its own snapshot ends the chain or reloads (a replay); ending
+         * here passed over every later journal without a word, and an empty first
+         * journal with one after it was refused as a bad header. */
         log_warn("%s: %s: an empty journal", path, s.why.text);
         c->n = first_ev;
-        if (last)
-            return SEG_LAST;
-        /* Later journals are there: the start after that crash began the next from its
-         * own snapshot (it does not continue this one). Read on, so that the next says
-         * whether the chain can go on (a replay reloads its snapshot) or ends, refused:
-         * ending here passed over every later journal without a word. No journal
-         * continues one of no bytes. */
-        *len = SIZE_MAX;
-        return SEG_ON;
+        c->res.end_generation = g;
+        *len = f->len;
+        return last ? SEG_LAST : SEG_ON;
     }
     if (s.end == JOURNAL_BAD_HEADER) {
         ph_fail(msg, PH_EFORMAT, "%s: %s", path, s.why.text);
@@ -335,6 +334,8 @@ static ph_err read_chain(recover_cursor *c, const uint64_t *jg, size_t nj, uint6
         seg_verdict v = read_journal(c, g, g == first, base_ticks, len, last, &len, msg);
         if (v == SEG_FAIL)
             return PH_EFORMAT;
+        if (v == SEG_LAST && last && k + 1 < nj) /* cut or empty, and a gap after it */
+            gap(c, g + 1, jg[k + 1], nj - k - 1);
         if (v != SEG_ON)
             return PH_OK;
     }

@@ -8,7 +8,10 @@
  * reads: no system call of any other thread is ever interrupted.
  *
  * Until the daemon serves (sig_serving), a stop signal does what its default action
- * does, at once: a long recovery at start-up is cut short as before. */
+ * does, at once: a long recovery at start-up is cut short as before. Serving, it asks
+ * the loop to stop (again while it stops: nothing more). A signal sent to one thread
+ * (tgkill) stays pending there, never taken: kill(2) and supervisors send to the
+ * process. */
 #ifndef SIG_H
 #define SIG_H
 

@@ -40,11 +40,16 @@
  * wait in TCP): at most RCVHWM * max_message_bytes held for a client that pipelines. */
 #define RCVHWM 8
 #define HANDSHAKE_MS 5000 /* a peer that has not finished its handshake by then is closed */
-/* Under CURVE (see the handover in srv_create): a connection's first request comes
- * within this, and a peer silent for HEARTBEAT_TIMEOUT_MS after a ping has gone. */
-#define REQUEST_WITHIN_S 2.0
-#define HEARTBEAT_IVL_MS 1000
-#define HEARTBEAT_TIMEOUT_MS 5000
+/* Under CURVE (see the handover in srv_create): a connection's handshake and first
+ * request come within this (the handshake alone may take HANDSHAKE_MS), and TCP
+ * keepalive finds a peer gone in KEEPALIVE_IDLE_S + KEEPALIVE_COUNT x KEEPALIVE_INTVL_S.
+ * Not ZMTP heartbeats: their PONGs are bytes received that no request explains, and
+ * conn.h would count them as an unfinished message growing for as long as a client idles
+ * (about 40 bytes a second under CURVE: 100 idle controllers past in_total in minutes). */
+#define REQUEST_WITHIN_S 5.0
+#define KEEPALIVE_IDLE_S 10
+#define KEEPALIVE_INTVL_S 2
+#define KEEPALIVE_COUNT 3
 /* The kernel's send buffer per connection. Autotuned, it grows to 4 MiB for a peer that
  * does not read: kernel memory the budgets cannot see, per connection. */
 #define SNDBUF (256 << 10)
@@ -222,12 +227,12 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
      * race and a reconnecting controller may never be answered (PROTOCOL.md). Not under
      * CURVE: the routing id is not authenticated there, and a connection of another key
      * under it took every reply sent to it, also without sending a request. There the
-     * newcomer is ignored, and closed if it sends no request (conn.h), and heartbeats
-     * close a connection whose peer has gone in HEARTBEAT_TIMEOUT_MS, so that a
+     * newcomer is ignored, and closed if it sends no request (conn.h), and keepalive
+     * closes a connection whose peer has gone in about 16 s, so that a
      * controller that reconnects under its routing id is answered soon after. */
     int linger = 0, mandatory = 1, hwm = SNDHWM, handover = !cfg->curve, rcvhwm = RCVHWM,
-        handshake = HANDSHAKE_MS, sndbuf = SNDBUF, beat = HEARTBEAT_IVL_MS,
-        beat_timeout = HEARTBEAT_TIMEOUT_MS;
+        handshake = HANDSHAKE_MS, sndbuf = SNDBUF, keep = 1, idle = KEEPALIVE_IDLE_S,
+        intvl = KEEPALIVE_INTVL_S, count = KEEPALIVE_COUNT;
     if (!s->sock || zmq_setsockopt(s->sock, ZMQ_MAXMSGSIZE, &hard, sizeof hard) ||
         zmq_setsockopt(s->sock, ZMQ_LINGER, &linger, sizeof linger) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_MANDATORY, &mandatory, sizeof mandatory) ||
@@ -236,9 +241,10 @@ srv_t *srv_create(const cfg_t *cfg, ph_msg *msg)
         zmq_setsockopt(s->sock, ZMQ_HANDSHAKE_IVL, &handshake, sizeof handshake) ||
         zmq_setsockopt(s->sock, ZMQ_SNDBUF, &sndbuf, sizeof sndbuf) ||
         zmq_setsockopt(s->sock, ZMQ_ROUTER_HANDOVER, &handover, sizeof handover) ||
-        (cfg->curve && (zmq_setsockopt(s->sock, ZMQ_HEARTBEAT_IVL, &beat, sizeof beat) ||
-                        zmq_setsockopt(s->sock, ZMQ_HEARTBEAT_TIMEOUT, &beat_timeout,
-                                       sizeof beat_timeout))) ||
+        (cfg->curve && (zmq_setsockopt(s->sock, ZMQ_TCP_KEEPALIVE, &keep, sizeof keep) ||
+                        zmq_setsockopt(s->sock, ZMQ_TCP_KEEPALIVE_IDLE, &idle, sizeof idle) ||
+                        zmq_setsockopt(s->sock, ZMQ_TCP_KEEPALIVE_INTVL, &intvl, sizeof intvl) ||
+                        zmq_setsockopt(s->sock, ZMQ_TCP_KEEPALIVE_CNT, &count, sizeof count))) ||
         !start_monitor(s)) {
         ph_fail(msg, PH_EIO, "cannot create the command socket: %s", zmq_strerror(zmq_errno()));
         srv_destroy(s);
@@ -618,10 +624,10 @@ bool srv_revoked(const srv_t *s, const char *name)
 
 void srv_keys_reloaded(srv_t *s)
 {
-    for (uint32_t i = 0; i < s->nclients; i++)
-        if (srv_revoked(s, s->clients[i].name))
-            conn_revoke_owner(
-                s->conns, hash_bytes(HASH_INIT, s->clients[i].name, strlen(s->clients[i].name)));
+    for (uint32_t i = 0; i < s->nclients; i++) {
+        const char *n = s->clients[i].name; /* a key put back is allowed again */
+        conn_set_revoked(s->conns, hash_bytes(HASH_INIT, n, strlen(n)), srv_revoked(s, n));
+    }
 }
 
 static void handle(srv_t *s, request *q)
@@ -643,8 +649,8 @@ static void handle(srv_t *s, request *q)
     note_client(s, name, q->fd);
     uint64_t owner = hash_bytes(HASH_INIT, name, strlen(name));
     conn_set_owner(s->conns, q->fd, owner);
-    if (s->cfg->curve && srv_revoked(s, name)) /* one its record was forgotten for */
-        conn_revoke_owner(s->conns, owner);
+    if (s->cfg->curve && srv_revoked(s, name)) /* also one whose record was forgotten */
+        conn_set_revoked(s->conns, owner, true);
     msgpack_sbuffer out;
     msgpack_sbuffer_init(&out);
     size_t len = zmq_msg_size(&q->body);

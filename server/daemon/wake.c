@@ -87,7 +87,7 @@ wake_t *wake_create(const int *fds, int n, ph_msg *msg)
     w->n = n;
     atomic_init(&w->state, WAKE_IDLE);
     atomic_init(&w->quit, false);
-    /* Signals go to the loop, whose poll they should interrupt, never to the watcher. */
+    /* No signal is the watcher's: the daemon's go to its signal thread (sig.h). */
     sigset_t all, old;
     sigfillset(&all);
     pthread_sigmask(SIG_SETMASK, &all, &old);

@@ -6,6 +6,7 @@ usage: identity_test.py BUILD_DIR   (inside tests/integration/netns_run.sh)
 """
 import os
 import sys
+import tempfile
 import time
 import unittest
 import warnings
@@ -239,7 +240,7 @@ class CurveOwnership(unittest.TestCase):
         gave it to the newest connection: bob, under alice's, took over her connection
         and got the barrier_step reply owed to her, even one bob never sent a request
         on. Under CURVE there is no handover now: a newcomer under a routing id in use is
-        never read, and closed for sending no request (within 2 s); alice keeps her
+        never read, and closed for sending no request (within 5 s); alice keeps her
         connection and every reply."""
         k, d = self.curve_daemon("alice", "bob", "carol")
         ctx = zmq.Context()
@@ -262,8 +263,8 @@ class CurveOwnership(unittest.TestCase):
             self.assertFalse(mute.poll(300), "a connection that never asked got a reply")
             self.assertFalse(asks.poll(0))
             self.assertTrue(call(alice, cmd="status")["ok"])
-            self.assertTrue(mon.poll(7000), "the mute newcomer was never closed")
-            self.assertIn("no request in 2 s", d.log_text())
+            self.assertTrue(mon.poll(10000), "the mute newcomer was never closed")
+            self.assertIn("no request in 5 s", d.log_text())
             mute.disable_monitor()
             carol.close()
             for sock in (alice, mute, asks):
@@ -279,8 +280,8 @@ class CurveOwnership(unittest.TestCase):
         newer is closed for sending nothing read and connects again), and one whose old
         connection lingers (here: still open, never read again) is
         answered after it reconnects, the newcomer being closed for sending nothing read
-        (REQUEST_WITHIN_S) and the lingering one by the heartbeat once its peer stops
-        answering (here it is closed by hand)."""
+        (REQUEST_WITHIN_S) and the lingering one by TCP keepalive once its peer has gone
+        (here it is closed by hand)."""
         k, d = self.curve_daemon("alice", "bob")
         ctx = zmq.Context()
         try:
@@ -294,7 +295,7 @@ class CurveOwnership(unittest.TestCase):
                         break
                     except TimeoutError:
                         retried += 1
-                        self.assertLess(time.time() - t, 8, "a reconnect never answered")
+                        self.assertLess(time.time() - t, 12, "a reconnect never answered")
                 self.assertEqual((r["ok"], r["id"]), (True, i))
                 slow = max(slow, time.time() - t)
                 s.close()
@@ -305,19 +306,48 @@ class CurveOwnership(unittest.TestCase):
             new = raw_client(d.endpoint, b"steer-host-8", ctx, curve=k.curve("alice"))
             with self.assertRaises(TimeoutError):  # the older has the routing id
                 call(new, timeout=0.5, cmd="status")
-            old.close()  # as the heartbeat would, for a peer that has gone
+            old.close()  # as keepalive would, for a peer that has gone
             t0 = time.time()
             while True:  # a client's retries, as after any lost request
                 try:
                     self.assertTrue(call(new, timeout=1.0, cmd="status")["ok"])
                     break
                 except TimeoutError:
-                    self.assertLess(time.time() - t0, 10, "the newer was never answered")
+                    self.assertLess(time.time() - t0, 14, "the newer was never answered")
             print(f"the newer answered {time.time() - t0:.1f} s after the older closed")
             new.close()
         finally:
             d.stop()
             ctx.destroy(linger=0)
+
+    def test_an_ipc_client_quiet_past_the_first_request_time_is_answered(self):
+        """Closing a connection checked that its descriptor was still its own by the TCP
+        peer's address, so an ipc:// connection was marked shut and never closed: a
+        client quiet for the first 5 s (its connection "closed" for sending no request)
+        had every later request dropped, unanswered, for good."""
+        tmp = tempfile.TemporaryDirectory()
+        k = harness.Keys("server", "alice")
+        cfg = dict(LOCKSTEP, curve={"secret_key_file": "server.key",
+                                    "allowed_keys_file": "clients.pub"})
+        d = Daemon(cfg, files=k.files("alice"), curve=k.curve("alice"),
+                   endpoint="ipc://" + os.path.join(tmp.name, "cmd"))
+        ctx = zmq.Context()
+        try:
+            quiet = raw_client(d.endpoint, b"quiet", ctx, curve=k.curve("alice"))
+            time.sleep(6.5)  # past the 5 s in which a first request must come
+            deadline = time.time() + 5
+            while True:  # its libzmq connects again once closed; retried as after a loss
+                try:
+                    self.assertTrue(call(quiet, timeout=1.0, cmd="status")["ok"])
+                    break
+                except TimeoutError:
+                    self.assertLess(time.time(), deadline, "the quiet ipc:// client was cut off")
+            self.assertIn("no request in 5 s", d.log_text())
+            quiet.close()
+        finally:
+            d.stop()
+            ctx.destroy(linger=0)
+            tmp.cleanup()
 
     def test_a_key_stays_while_any_of_its_connections_does(self):
         """With CURVE a client is a key, over all its connections: a one-shot

@@ -726,12 +726,48 @@ def part_gap(tmp):
     flip_middle(os.path.join(both, "snap-%010d.snap" % g))
     refused_start(tmp, cfg, both, ["journal-%010d.log is missing" % g, "--recover-truncate",
                                    "1 later journals (from generation %d)" % (g + 1)])
+    # the same with the journal before the gap torn at its end: it was cut as the last,
+    # and the journals after the gap passed over without a word
+    torn = os.path.join(tmp, "gap-torn")
+    shutil.copytree(both, torn)
+    j1 = os.path.join(torn, "journal-%010d.log" % (g - 1))
+    os.truncate(j1, os.path.getsize(j1) - 3)
+    refused_start(tmp, cfg, torn, ["journal-%010d.log is missing" % g, "--recover-truncate"])
     r = Run(cfg, tmp, ["--data-dir", both, "--recover-truncate"])
     check(r.call(cmd="status")["step"] == 50 and "is missing" in r.text(),
           "--recover-truncate accepts the loss, and says so: %s" % r.text()[-300:])
     r.stop()
     print("gap: recovered across a missing journal, refused at a gap", flush=True)
     gap_empty_journal(tmp)
+    gap_empty_first(tmp)
+
+
+def gap_empty_first(tmp):
+    # A crash while a start wrote its journal's header (its snapshot already on disk)
+    # leaves a snapshot whose own journal is empty; the next start continues it. With the
+    # snapshot after that damaged, the chain from the first met the empty journal first
+    # and was refused as a bad header, even under --recover-truncate. Now it reads on.
+    data = os.path.join(tmp, "gap-empty-first")
+    cfg = small(data, mode="lockstep")
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=30)["ok"]
+    d.kill()
+    d = Run(cfg, tmp)
+    d.kill()
+    g = generations(data)[-1]
+    os.truncate(os.path.join(data, "journal-%010d.log" % g), 10)
+    d = Run(cfg, tmp)
+    assert d.call(cmd="step", n=40)["ok"] and d.call(cmd="attract", x=20, y=20)["ok"]
+    want = d.call(cmd="status", hash=True)
+    d.kill()
+    check(generations(data)[-1] == g + 1, "the start after the crash began generation %d" % (g + 1))
+    flip_middle(os.path.join(data, "snap-%010d.snap" % (g + 1)))
+    r = Run(cfg, tmp)
+    got = r.call(cmd="status", hash=True)
+    check((got["step"], got["state_hash"]) == (want["step"], want["state_hash"]),
+          "recovered across an empty first journal: step %s hash %s, acknowledged %s %s"
+          % (got["step"], got["state_hash"], want["step"], want["state_hash"]))
+    r.stop()
 
 
 def gap_empty_journal(tmp):
@@ -740,8 +776,8 @@ def gap_empty_journal(tmp):
     # begins the next generation from its own snapshot. That snapshot damaged, the chain
     # from the one before met the empty journal and ended there, accepted: the later
     # journal's acknowledged steps and commands were dropped without a word (step 50 for
-    # 127). Now it reads on, and the journal after, begun from a snapshot it cannot use,
-    # refuses the start, unless --recover-truncate.
+    # 127). Now it reads on, and the journal the start began continues the empty one:
+    # everything acknowledged comes back.
     data = os.path.join(tmp, "gap-empty")
     cfg = small(data, mode="lockstep")
     d = Run(cfg, tmp)
@@ -753,15 +789,16 @@ def gap_empty_journal(tmp):
     d = Run(cfg, tmp)
     assert d.call(cmd="step", n=77)["ok"] and d.call(cmd="set", name="SA", value=33)["ok"]
     assert d.call(cmd="attract", x=30, y=20)["ok"]
+    want = d.call(cmd="status", hash=True)
     d.kill()
     last = generations(data)[-1]
     check(last == g + 2, "the start after the crash began generation %d (%d)" % (g + 2, last))
     flip_middle(os.path.join(data, "snap-%010d.snap" % last))
-    refused_start(tmp, cfg, data, ["journal-%010d.log" % last, "its snapshot unusable",
-                                   "--recover-truncate"])
-    r = Run(cfg, tmp, ["--data-dir", data, "--recover-truncate"])
-    check(r.call(cmd="status")["step"] == 50 and "accepted (--recover-truncate)" in r.text(),
-          "--recover-truncate accepts the loss, and says so: %s" % r.text()[-300:])
+    r = Run(cfg, tmp)
+    got = r.call(cmd="status", hash=True)
+    check((got["step"], got["state_hash"]) == (want["step"], want["state_hash"]),
+          "recovered across the empty journal: step %s hash %s, acknowledged step %s hash %s"
+          % (got["step"], got["state_hash"], want["step"], want["state_hash"]))
     r.stop()
     print("gap: an empty journal in the middle of the chain passes over nothing", flush=True)
 
