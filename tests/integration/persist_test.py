@@ -715,12 +715,7 @@ def part_gap(tmp):
     both = os.path.join(tmp, "gap-both")
     shutil.copytree(data, both)
     flip_middle(os.path.join(data, "snap-%010d.snap" % (g + 1)))
-    r = Run(cfg, tmp)
-    got = r.call(cmd="status", hash=True)
-    check((got["step"], got["state_hash"]) == (want["step"], want["state_hash"]),
-          "recovered across the missing journal: step %s hash %s, acknowledged step %s hash %s"
-          % (got["step"], got["state_hash"], want["step"], want["state_hash"]))
-    r.stop()
+    comes_back(cfg, tmp, want, "recovered across the missing journal")
     # both snapshots damaged: the chain from the one before meets the missing journal
     flip_middle(os.path.join(both, "snap-%010d.snap" % (g + 1)))
     flip_middle(os.path.join(both, "snap-%010d.snap" % g))
@@ -740,6 +735,16 @@ def part_gap(tmp):
     print("gap: recovered across a missing journal, refused at a gap", flush=True)
     gap_empty_journal(tmp)
     gap_empty_first(tmp)
+
+
+def comes_back(cfg, tmp, want, what):
+    """A start on cfg's data directory must come back at want's step and hash."""
+    r, got = recovered_status(cfg, tmp)
+    check(got is not None and (got["step"], got["state_hash"]) ==
+          (want["step"], want["state_hash"]), "%s: %s, acknowledged step %s hash %s: %s" %
+          (what, got and (got["step"], got["state_hash"]), want["step"], want["state_hash"],
+           r.text()[-300:]))
+    r.stop()
 
 
 def gap_empty_first(tmp):
@@ -762,12 +767,7 @@ def gap_empty_first(tmp):
     d.kill()
     check(generations(data)[-1] == g + 1, "the start after the crash began generation %d" % (g + 1))
     flip_middle(os.path.join(data, "snap-%010d.snap" % (g + 1)))
-    r = Run(cfg, tmp)
-    got = r.call(cmd="status", hash=True)
-    check((got["step"], got["state_hash"]) == (want["step"], want["state_hash"]),
-          "recovered across an empty first journal: step %s hash %s, acknowledged %s %s"
-          % (got["step"], got["state_hash"], want["step"], want["state_hash"]))
-    r.stop()
+    comes_back(cfg, tmp, want, "recovered across an empty first journal")
 
 
 def gap_empty_journal(tmp):
@@ -794,12 +794,7 @@ def gap_empty_journal(tmp):
     last = generations(data)[-1]
     check(last == g + 2, "the start after the crash began generation %d (%d)" % (g + 2, last))
     flip_middle(os.path.join(data, "snap-%010d.snap" % last))
-    r = Run(cfg, tmp)
-    got = r.call(cmd="status", hash=True)
-    check((got["step"], got["state_hash"]) == (want["step"], want["state_hash"]),
-          "recovered across the empty journal: step %s hash %s, acknowledged step %s hash %s"
-          % (got["step"], got["state_hash"], want["step"], want["state_hash"]))
-    r.stop()
+    comes_back(cfg, tmp, want, "recovered across the empty journal")
     print("gap: an empty journal in the middle of the chain passes over nothing", flush=True)
 
 
