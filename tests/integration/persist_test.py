@@ -1372,8 +1372,15 @@ def part_snapshot_fails_running(tmp, mnt, big):
     deadline = time.time() + 20
     while time.time() < deadline and not d.call(cmd="status")["persistence_error"].startswith("journal"):
         time.sleep(0.1)
-    time.sleep(0.5)  # the last records' sync
+    # The last records' sync (everysec: at most a second after them; under the
+    # sanitizers 0.5 s was once not enough, and the durable step moved on from 2710 to
+    # the last record's 2962 during the check below): until it stays for 1.2 s.
     a = d.call(cmd="status")
+    while time.time() < deadline:
+        time.sleep(1.2)
+        was, a = a, d.call(cmd="status")
+        if a["durable_step"] == was["durable_step"]:
+            break
     time.sleep(1.5)
     b = d.call(cmd="status")
     check(a["persistence_error"].startswith("journal closed"), "closed: %s" % a["persistence_error"])
