@@ -926,6 +926,12 @@ static int replay(physd *d, const options *o)
         rc = 1;
     } else if (!rc && o->has_until) {
         rc = save_replayed(d, o->replay);
+    } else if (!rc && r.stopped && !sig_stop_requested()) {
+        /* The chain ended before its journals did (a journal missing between others, say):
+         * what the later ones hold was not re-run, and a script must not take this
+         * replay for the recording's. */
+        log_error("the replay did not reach the recording's end (said above)");
+        rc = 1;
     }
     tele_destroy(d->tele);
     d->tele = NULL;

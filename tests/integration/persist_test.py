@@ -732,6 +732,12 @@ def part_gap(tmp):
     check(r.call(cmd="status")["step"] == 50 and "is missing" in r.text(),
           "--recover-truncate accepts the loss, and says so: %s" % r.text()[-300:])
     r.stop()
+    # a replay of it stops at the gap too, and must not pass for the whole recording's
+    # (it exited 0)
+    r = Run(cfg, tmp, ["--replay", both, "--rate", "0"], expect_fail=True)
+    check(r.proc.returncode == 1 and "is missing" in r.text() and
+          "did not reach the recording's end" in r.text(),
+          "a replay stopped at a gap: rc %s, %s" % (r.proc.returncode, r.text()[-300:]))
     print("gap: recovered across a missing journal, refused at a gap", flush=True)
     gap_empty_journal(tmp)
     gap_empty_first(tmp)
