@@ -180,6 +180,6 @@ add_test(NAME integration.persist
                  unshare -m --propagation private /usr/bin/python3
                  ${CMAKE_CURRENT_SOURCE_DIR}/integration/persist_test.py ${CMAKE_BINARY_DIR}
                  roundtrip damage replay analysis hostile disk load_no_journal barrier
-                 check_config schedule schedule_in_step replay_load snapshot_fails gap)
+                 check_config schedule schedule_in_step replay_load snapshot_fails gap insist)
 set_tests_properties(integration.persist_crash integration.persist PROPERTIES TIMEOUT 240
                      LABELS integration)

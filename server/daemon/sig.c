@@ -1,6 +1,7 @@
 /* sig.c - the signal thread (sig.h). */
 #define _GNU_SOURCE /* pthread_setname_np */
 #include "sig.h"
+#include "log.h"
 
 #include <pthread.h>
 #include <signal.h>
@@ -36,6 +37,18 @@ static void die_by(int sig)
     pthread_kill(pthread_self(), sig);
 }
 
+/* insist ends a daemon that a SIGINT asked to stop and that is still stopping (a large
+ * world's last snapshot, say), as Redis does on Ctrl-C twice. Nothing acknowledged is
+ * lost: each command was written to the journal before its reply (and a clean stop's
+ * snapshot only saves the next start replaying it); the replies still owed are not sent.
+ * A second SIGTERM still waits: a supervisor that means it follows with SIGKILL. */
+static void insist(void)
+{
+    log_warn("SIGINT again while stopping: ending now, without the stop's snapshot (the "
+             "next start replays the journal)");
+    die_by(SIGINT);
+}
+
 static void *signal_main(void *unused)
 {
     (void)unused;
@@ -48,10 +61,10 @@ static void *signal_main(void *unused)
             continue;
         if (sig == SIGHUP)
             atomic_store(&hup, true);
-        else if (atomic_load(&serving))
-            atomic_store(&stop, true);
-        else
+        else if (!atomic_load(&serving))
             die_by(sig);
+        else if (atomic_exchange(&stop, true) && sig == SIGINT)
+            insist();
     }
     return NULL;
 }

@@ -9,7 +9,8 @@
  *
  * Until the daemon serves (sig_serving), a stop signal does what its default action
  * does, at once: a long recovery at start-up is cut short as before. Serving, it asks
- * the loop to stop (again while it stops: nothing more). A signal sent to one thread
+ * the loop to stop; a SIGINT again while it stops ends it at once, by its default action
+ * (a SIGTERM again does nothing more). A signal sent to one thread
  * (tgkill) stays pending there, never taken: kill(2) and supervisors send to the
  * process. */
 #ifndef SIG_H

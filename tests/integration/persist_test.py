@@ -28,6 +28,8 @@
              free-running unjournaled), a snapshot once there is room, then recovery.
   barrier    a barrier's join, steps across a generation and leave, then kill -9: the
              restart recovers the state, with no member left over.
+  insist     SIGINT twice ends a stopping daemon at once (SIGTERM twice waits for the
+             clean stop); the next start comes back at the acknowledged state.
 
 usage: persist_test.py BUILD_DIR [PART...]   (run inside `unshare -m` for disk)
 """
@@ -56,7 +58,7 @@ BUILD = sys.argv[1]
 PARTS = sys.argv[2:] or ["crash", "roundtrip", "damage", "replay", "analysis", "hostile",
                           "disk", "load_no_journal", "barrier", "journal_cap",
                           "check_config", "schedule", "schedule_in_step", "replay_load",
-                          "snapshot_fails", "gap"]
+                          "snapshot_fails", "gap", "insist"]
 PHYSARUMD = os.path.join(BUILD, "server", "physarumd")
 harness.setup(PHYSARUMD, os.path.join(BUILD, "tests", "lcm_tap"))
 failures = []
@@ -741,6 +743,35 @@ def part_gap(tmp):
     print("gap: recovered across a missing journal, refused at a gap", flush=True)
     gap_empty_journal(tmp)
     gap_empty_first(tmp)
+
+
+def part_insist(tmp):
+    """A SIGINT again while the daemon stops ends it at once (Ctrl-C twice, as Redis):
+    before, it did nothing, and a large world's stop ran its last snapshot whatever the
+    operator pressed. Nothing acknowledged is lost: the next start replays the journal.
+    A second SIGTERM still waits for the clean stop."""
+    print("insist: SIGINT twice ends a stopping daemon at once, losing nothing", flush=True)
+    for twice, want_rc in ((signal.SIGINT, -signal.SIGINT), (signal.SIGTERM, 0)):
+        data = os.path.join(tmp, "insist-%d" % twice)
+        cfg = small(data, mode="lockstep", every=1000000,
+                    extra={"arena": {"width": 1024, "height": 1024}})
+        d = Run(cfg, tmp)
+        assert d.call(cmd="step", n=40)["ok"] and d.call(cmd="attract", x=300, y=200)["ok"]
+        want = d.call(cmd="status", hash=True)
+        # Again and again while it stops (its last snapshot is of 1024 x 1024): signals
+        # sent at once are one to the kernel, which keeps one pending of each.
+        t0 = time.time()
+        while d.proc.poll() is None and time.time() < t0 + 30:
+            d.proc.send_signal(twice)
+            time.sleep(0.005)
+        rc = d.proc.wait(30)
+        d.client.close()
+        said = "SIGINT again while stopping" in d.text()
+        check(rc == want_rc and said == (twice == signal.SIGINT),
+              "%s twice: rc %s (want %s), said %s: %s" %
+              (signal.Signals(twice).name, rc, want_rc, said, d.text()[-400:]))
+        comes_back(cfg, tmp, want, "after %s twice" % signal.Signals(twice).name)
+    print("insist: ended at once by SIGINT twice, clean after SIGTERM twice", flush=True)
 
 
 def comes_back(cfg, tmp, want, what):
