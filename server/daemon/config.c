@@ -905,6 +905,22 @@ const char *cfg_check_live(const cfg_live *l, const cfg_t *cfg, ph_err *code, ch
     return NULL;
 }
 
+bool cfg_prefix_valid(const char *p, char *why, size_t cap)
+{
+    size_t n = strlen(p);
+    if (n < 1 || n > CFG_PREFIX_MAX) {
+        snprintf(why, cap, "must be 1 to %d characters, not %zu", CFG_PREFIX_MAX, n);
+        return false;
+    }
+    for (size_t i = 0; i < n; i++)
+        if (p[i] < 0x20 || p[i] > 0x7e) {
+            snprintf(why, cap, "must be printable ASCII (byte %zu is 0x%02x)", i,
+                     (unsigned char)p[i]);
+            return false;
+        }
+    return true;
+}
+
 /* check_limits: the configured telemetry must itself respect the limits a client would
  * be held to. */
 static ph_err check_limits(ctx *c, const cfg_t *cfg)
@@ -919,6 +935,15 @@ static ph_err check_limits(ctx *c, const cfg_t *cfg)
         return PH_OK;
     snprintf(path, sizeof path, "telemetry.%s", field);
     return bad(c, code, path, "%s", why);
+}
+
+static ph_err read_telemetry(ctx *c, cfg_t *cfg, const cJSON *j)
+{
+    ph_err e = read_section(c, cfg, j, "telemetry", telemetry_rows);
+    char why[96];
+    if (!e && !cfg_prefix_valid(cfg->prefix, why, sizeof why))
+        return bad(c, PH_EINVAL, "telemetry.prefix", "%s", why);
+    return e;
 }
 
 static ph_err read_commands(ctx *c, cfg_t *cfg, const cJSON *j)
@@ -953,7 +978,7 @@ static ph_err read_top(ctx *c, cfg_t *cfg, const cJSON *root, const char *dir)
         else if (!strcmp(k, "blobs"))
             e = read_blobs(c, cfg, v);
         else if (!strcmp(k, "telemetry"))
-            e = read_section(c, cfg, v, "telemetry", telemetry_rows);
+            e = read_telemetry(c, cfg, v);
         else if (!strcmp(k, "commands"))
             e = read_commands(c, cfg, v);
         else if (!strcmp(k, "curve"))

@@ -19,6 +19,8 @@
 #include <stddef.h>
 #include <stdint.h>
 
+/* The longest telemetry.prefix (and --prefix): the clients' PHC_PREFIX_MAX. */
+#define CFG_PREFIX_MAX 31
 #define CFG_PATH_MAX 1024
 #define CFG_MAX_FILE (4u << 20) /* the largest config file, bytes */
 
@@ -97,7 +99,7 @@ typedef struct {
     bool telemetry;
     bool telemetry_required; /* exit if LCM cannot start, instead of running without */
     char lcm_url[256];
-    char prefix[32];
+    char prefix[CFG_PREFIX_MAX + 1];
     cfg_live live; /* the telemetry command changes these */
     double status_hz;
     double stimuli_period; /* seconds between unchanged stimuli messages */
@@ -174,6 +176,11 @@ const char *cfg_mode_name(cfg_mode m);
 
 /* cfg_mode_parse reads a mode's name; false when it names none. */
 bool cfg_mode_parse(const char *name, cfg_mode *out);
+
+/* cfg_prefix_valid: whether p can name telemetry channels (1 to CFG_PREFIX_MAX printable
+ * ASCII characters, as every client takes: physarum-ctl refuses others as bad usage);
+ * else false, why saying what is wrong. */
+bool cfg_prefix_valid(const char *p, char *why, size_t cap);
 
 /* cfg_mode_names lists the names for messages: "running", "paused" or "lockstep". */
 const char *cfg_mode_names(void);

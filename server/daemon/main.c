@@ -284,9 +284,9 @@ static int parse_args(int argc, char **argv, options *o)
         fprintf(stderr, "physarumd: --until goes with --replay\n");
         return -1;
     }
-    if (o->prefix && strlen(o->prefix) > 20) {
-        fprintf(stderr, "physarumd: --prefix is at most 20 characters (channel names are "
-                        "limited to 63)\n");
+    char why[96];
+    if (o->prefix && !cfg_prefix_valid(o->prefix, why, sizeof why)) {
+        fprintf(stderr, "physarumd: --prefix %s\n", why);
         return -1;
     }
     return 0;

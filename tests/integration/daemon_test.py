@@ -567,6 +567,19 @@ class Config(unittest.TestCase):
         self.check('{"seed": 5}\0{"seed": 6}', "NUL")
         self.check('{"seed": 3, "run": {"mode": "paused"}, "telemetry": {"prefix": "A\\\\u0000B_"}}',
                    "valid", rc=0)  # a backslash, then u0000: no NUL
+        # One rule for the prefix, in the config and on the command line, the clients'
+        # (phc_prefix_ok): --prefix took at most 20 characters and the config 31 of any
+        # bytes, so a config could name channels no client would listen to.
+        self.check('{"telemetry": {"prefix": "%s"}}' % ("P" * 31), "valid", rc=0)
+        self.check('{"telemetry": {"prefix": "%s"}}' % ("P" * 32), "telemetry.prefix", "1 to 31")
+        self.check('{"telemetry": {"prefix": "A\\u00e9"}}', "telemetry.prefix", "printable ASCII")
+        default = os.path.join(SOURCE, "configs", "default.json")
+        for prefix, rc, said in (("P" * 31, 0, "valid"), ("P" * 32, 2, "1 to 31"),
+                                 ("A\tB", 2, "printable ASCII")):
+            p = subprocess.run([PHYSARUMD, "--prefix", prefix, "--check-config", default],
+                               capture_output=True, text=True)
+            self.assertEqual(p.returncode, rc, p.stderr + p.stdout)
+            self.assertIn(said, p.stderr + p.stdout)
 
     def test_valid_config_and_default(self):
         self.check(open(os.path.join(SOURCE, "configs", "default.json")).read(), "valid", rc=0)
