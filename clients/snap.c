@@ -759,7 +759,11 @@ static void usage(FILE *f)
         "usage: physarum-snap frame|montage|trajectory --out F.png [--step N] [--steps A,B,...]\n"
         "       [--until N] [--log FILE | --lcm-url U] [--prefix P] [--scale K]\n"
         "       [--no-overlay] [--timeout S] [--arena IMAGE] [--label [step|time]]\n"
-        "       [--goal X,Y | --waypoints X1,Y1:X2,Y2:...]   (trajectory)\n");
+        "       [--goal X,Y | --waypoints X1,Y1:X2,Y2:...]   (trajectory)\n"
+        "  frame: one picture of the flux at --step (the next frame without it);\n"
+        "  montage: a panel per --steps; trajectory: each blob's path until --until.\n"
+        "  Live from LCM, or from an lcm-logger --log. Exit: 0 written, 1 the frames\n"
+        "  asked for never came, 2 bad usage, 3 no LCM or an unreadable log.\n");
 }
 
 /* parse_points reads "X1,Y1:X2,Y2:..." (cells) into s's goals, as physarum-steer takes
@@ -919,6 +923,10 @@ int main(int argc, char **argv)
               .overlay = true,
               .timeout = 20,
               .until = -1};
+    if (argc == 2 && (!strcmp(argv[1], "--help") || !strcmp(argv[1], "-h"))) {
+        usage(stdout);
+        return 0;
+    }
     if (parse(argc, argv, &s))
         return 2;
     s.track = calloc(MAX_TRACK, sizeof *s.track);

@@ -7,7 +7,7 @@
  * a world of its own. Barrier (--barrier): it joins the daemon's lockstep barrier and
  * steps with the other members, its stimulus commands riding in its barrier_step
  * requests, so several controllers share a deterministic world (msgs/PROTOCOL.md
- * "Barrier"). Free-running: it reads the descriptors from LCM and updates its stimuli
+ * "The barrier"). Free-running: it reads the descriptors from LCM and updates its stimuli
  * on each BLOBS message. Anyone on the multicast group can publish there, so
  * descriptors that are not finite, off the lattice or inconsistent are ignored, and
  * neither an arrival, a lost blob nor a spent step budget is believed until the daemon

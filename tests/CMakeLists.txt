@@ -9,10 +9,11 @@ add_test(NAME mutants COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/mutan
          ${CMAKE_SOURCE_DIR} --experiments)
 set_tests_properties(mutants PROPERTIES TIMEOUT 600 LABELS mutants)
 
-# One version: what the daemon says is project(VERSION) of CMakeLists.txt.
-add_test(NAME unit.version COMMAND physarumd --version)
-set_tests_properties(unit.version PROPERTIES LABELS unit
-                     PASS_REGULAR_EXPRESSION "^physarumd ${PROJECT_VERSION}\n$")
+# One version: project(VERSION) of CMakeLists.txt is what the daemon and the Python
+# package say (tests/version_test.sh).
+add_test(NAME unit.version COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/version_test.sh
+         $<TARGET_FILE:physarumd> ${CMAKE_SOURCE_DIR} ${PROJECT_VERSION})
+set_tests_properties(unit.version PROPERTIES LABELS unit)
 
 # cmake --install gives a usable prefix: the installed daemon, clients, jars and configs,
 # checked from a temporary prefix (tests/install_test.sh), in a private network namespace.

@@ -54,15 +54,15 @@ done < <(find "$p/share/physarumd/configs" -name '*.json' | sort)
 [ $n -ge 10 ] || fail "only $n configs installed"
 ok "physarumd --check-config accepts the $n installed configs"
 
-for c in physarum-ctl physarum-steer physarum-keygen; do
-  out=$("$p/bin/$c" --help) || fail "$c --help exited with status $?"
-  case $out in "usage: $c"*) ;; *) fail "$c --help printed: ${out:0:80}" ;; esac
+for c in physarum-ctl physarum-steer physarum-keygen physarum-snap; do
+  out=$("$p/bin/$c" --help 2>/dev/null) || fail "$c --help exited with status $?"
+  case $out in "usage: $c"*) ;; *) fail "$c --help printed on stdout: ${out:0:80}" ;; esac
 done
 rc=0
-out=$("$p/bin/physarum-snap" 2>&1) || rc=$? # snap has no --help: its usage, status 2
+out=$("$p/bin/physarum-snap" 2>&1 >/dev/null) || rc=$? # no mode: its usage on stderr, status 2
 [ $rc = 2 ] || fail "physarum-snap without arguments exited with status $rc, want 2"
 case $out in "usage: physarum-snap"*) ;; *) fail "physarum-snap printed: ${out:0:80}" ;; esac
-ok "ctl, steer, keygen --help; snap's usage"
+ok "ctl, steer, keygen, snap --help; snap's usage without a mode"
 (cd "$tmp" && "$p/bin/physarum-keygen" installed >/dev/null) || fail "physarum-keygen"
 if [ ! -s "$tmp/installed.key" ] || [ ! -s "$tmp/installed.pub" ]; then
   fail "physarum-keygen wrote no key pair"

@@ -306,18 +306,6 @@ ph_err image_load(const char *path, image_t *out, ph_msg *msg)
     return e;
 }
 
-ph_err image_write_pgm(const char *path, const uint8_t *px, int w, int h, ph_msg *msg)
-{
-    FILE *f = fopen(path, "wb");
-    if (!f)
-        return ph_fail(msg, PH_EIO, "cannot create '%s'", path);
-    fprintf(f, "P5\n%d %d\n255\n", w, h);
-    size_t n = fwrite(px, 1, (size_t)w * h, f);
-    if (fclose(f) != 0 || n != (size_t)w * h)
-        return ph_fail(msg, PH_EIO, "cannot write '%s'", path);
-    return PH_OK;
-}
-
 void image_free(image_t *img)
 {
     if (img) {

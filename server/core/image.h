@@ -29,9 +29,6 @@ ph_err image_decode(const uint8_t *data, size_t len, image_t *out, ph_msg *msg);
  * a regular file of at most IMAGE_MAX_FILE bytes that opens at once (see file.h). */
 ph_err image_load(const char *path, image_t *out, ph_msg *msg);
 
-/* image_write_pgm writes grey pixels as a binary PGM; used by tests and tools. */
-ph_err image_write_pgm(const char *path, const uint8_t *px, int w, int h, ph_msg *msg);
-
 /* image_free releases img->px; harmless on a zeroed image. */
 void image_free(image_t *img);
 

@@ -867,7 +867,7 @@ static ph_err h_step(call *c)
     return PH_OK;
 }
 
-/* ---- the barrier (world.h, PROTOCOL.md "Barrier") ------------------------------------ */
+/* ---- the barrier (world.h, PROTOCOL.md "The barrier") ------------------------------------ */
 
 #define BARRIER_MAX_COMMANDS 64
 

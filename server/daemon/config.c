@@ -357,7 +357,7 @@ static ph_err read_params(ctx *c, cfg_t *cfg, const cJSON *j)
         snprintf(path, sizeof path, "params.%s", v->string);
         const param_info *pi = params_find(v->string);
         if (!pi)
-            return bad(c, PH_EUNKNOWN, path, "unknown parameter (see README \"Parameters\")");
+            return bad(c, PH_EUNKNOWN, path, "unknown parameter (see msgs/PROTOCOL.md \"Parameters\")");
         double value;
         if (pi->type == PARAM_BOOL) {
             if (!cJSON_IsBool(v))

@@ -48,7 +48,7 @@ tele_t *tele_create(const cfg_t *cfg, ph_msg *msg)
     if (!t->lcm) {
         ph_fail(msg, PH_EIO,
                 "LCM could not start on '%s' (for udpm a multicast route is needed: see "
-                "README \"Telemetry\"; or set telemetry.required to false to run without)",
+                "README \"Running\", Telemetry needs a multicast route; or set telemetry.required to false to run without)",
                 cfg->lcm_url);
         tele_destroy(t);
         return NULL;

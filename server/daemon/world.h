@@ -158,7 +158,7 @@ void world_drain(world_t *w, const char *why);
 uint32_t world_queued(const world_t *w);
 
 /* ---- the lockstep barrier ------------------------------------------------------------
- * Members, known by client name, step the world together (msgs/PROTOCOL.md "Barrier").
+ * Members, known by client name, step the world together (msgs/PROTOCOL.md "The barrier").
  * Each member's barrier request is a credit of steps: the world steps while every
  * member has steps left, each step counts against all of them, and a request is answered
  * when its steps are done. So the steps between two of a member's requests depend only

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""barrier_test.py - the shared lockstep barrier (msgs/PROTOCOL.md "Barrier"): two
+"""barrier_test.py - the shared lockstep barrier (msgs/PROTOCOL.md "The barrier"): two
 controllers that step together reach the same final state hash in every run, whatever
 their relative speeds (randomised delays, either joining first); late joiners; members
 dropped for silence and for a closed connection, with an EVENTS event; the refusals; and

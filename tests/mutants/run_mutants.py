@@ -125,7 +125,7 @@ def main():
         KNOWN = sys.argv[3] if len(sys.argv) == 4 else ""
     with tempfile.TemporaryDirectory() as tmp:
         work = os.path.join(tmp, "tree")
-        shutil.copytree(src, work, ignore=shutil.ignore_patterns("build", ".git"))
+        shutil.copytree(src, work, ignore=shutil.ignore_patterns("build*", ".git", "Testing"))
         results = [check_mutant(src, work, *m) for m in MUTANTS]
     caught = sum(results)
     print(f"{caught} of {len(results)} mutants caught")

@@ -434,7 +434,7 @@ class Client(_Methods):
         """A deterministic control loop: puts the daemon in lockstep and runs `steps` steps,
         `every` at a time; after each chunk calls callback(reply) with the step reply
         (blobs, strays, state_hash, step) and stops early when it returns True. The same
-        seed, names and callback give the same states (PROTOCOL.md "Hashes").
+        seed, names and callback give the same states (PROTOCOL.md "Writing a controller", Hashes).
         Returns {"steps": run, "step": the daemon's step, "state_hash", "stopped", "reply"}."""
         if steps < 0 or every < 1:
             raise ValueError("steps must be >= 0 and every >= 1")

@@ -302,3 +302,16 @@ def test_random_bytes_raise_only_decode_error():
                 check.decode(t, data)
             except check.DecodeError:
                 pass
+
+
+def test_protocol_fingerprint_table_is_the_generated_classes():
+    """msgs/PROTOCOL.md tells decoders without lcm-gen which 8 bytes begin each channel's
+    messages: its table must be what the types hash to (status_t's row was left behind
+    when fields were added, and a decoder written from it refused every STATUS)."""
+    import re
+    text = open(os.path.join(SOURCE, "msgs", "PROTOCOL.md"), encoding="utf-8").read()
+    rows = dict(re.findall(r"^\| `(\w+_t)` \| `([0-9a-f]{16})` \|$", text, re.M))
+    assert set(rows) == {"flux_frame_t", "blobs_t", "stimuli_t", "status_t", "event_t"}, rows
+    for name, hexed in rows.items():
+        got = getattr(physarum, name)._get_packed_fingerprint().hex()
+        assert got == hexed, f"PROTOCOL.md says {name} begins {hexed}; the type gives {got}"
