@@ -9,7 +9,7 @@ function(physarum_core_library name)
   set(dir ${PROJECT_SOURCE_DIR}/server/core)
   add_library(${name} STATIC
     ${dir}/ph_err.c ${dir}/rng.c ${dir}/params.c ${dir}/shape.c ${dir}/image.c ${dir}/arena.c
-    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c ${dir}/snap.c
+    ${dir}/hash.c ${dir}/stim.c ${dir}/sim.c ${dir}/sim_motor.c ${dir}/sim_settle.c ${dir}/sim_edit.c ${dir}/sim_snap.c ${dir}/blob.c ${dir}/frame.c ${dir}/file.c ${dir}/snap.c
     ${dir}/pool.c ${dir}/tune.c ${dir}/analyst.c ${dir}/utf8.c ${dir}/jnum.c)
   target_include_directories(${name} PUBLIC ${dir})
   target_compile_options(${name} PRIVATE ${PHYSARUM_DETERMINISM_FLAGS})

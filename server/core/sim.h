@@ -101,8 +101,8 @@ void sim_stage_sensory(sim_t *s);
 void sim_stage_diffuse(sim_t *s);
 
 /* sim_set_literal_order makes the sensory stage shuffle its order even when the order
- * cannot change the result (see sim_stage_sensory in sim.c); for tests that prove that
- * claim. The random stream then advances differently, so hashes differ. */
+ * cannot change the result (see sim_stage_sensory in sim_settle.c); for tests that prove
+ * that claim. The random stream then advances differently, so hashes differ. */
 void sim_set_literal_order(sim_t *s, bool literal);
 
 /* sim_set_cache_bytes sets the field size above which the stages prefetch (for tests:

@@ -93,7 +93,7 @@ uint64_t stim_light_version(const stim_store *s);
 void stim_expire(stim_store *s, uint64_t step);
 
 /* stim_project adds every attractant to the trail (free cells only; `cell` holds
- * CELL_* values of sim.c: 0 free, 1 occupied, 2 wall), consuming capacity while
+ * the values of cell.h: 0 free, 1 occupied, 2 wall), consuming capacity while
  * covered and removing exhausted sources. */
 void stim_project(stim_store *s, const uint8_t *cell, float *trail);
 

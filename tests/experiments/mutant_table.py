@@ -3,7 +3,7 @@
 
 Runs the experiment suite (paper.py, in a private network namespace) on the real model
 and on each mutant of tests/mutants/run_mutants.py (a copy of the tree with one edit to
-server/core/sim.c, built from scratch), then replaces the section "Which broken model
+the model's code, server/core/sim*.c, built from scratch), then replaces the section "Which broken model
 each check catches" of REPORT.md with the table. About two minutes per model.
 
 Usage: mutant_table.py SOURCE_DIR BUILD_DIR REPORT_MD [--seeds N]
@@ -17,7 +17,7 @@ import tempfile
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, "..", "mutants"))
-from run_mutants import MUTANTS  # noqa: E402
+from run_mutants import MUTANTS, apply_mutant  # noqa: E402
 
 SHORT = ["no-osc", "whole-light", "deposit-always", "turn-away", "no-attract", "round-down",
          "no-damping"]
@@ -42,11 +42,9 @@ def mutant_suite(source, original, broken, seeds):
     with tempfile.TemporaryDirectory() as tmp:
         work = os.path.join(tmp, "tree")
         shutil.copytree(source, work, ignore=shutil.ignore_patterns("build*", ".git"))
-        path = os.path.join(work, "server", "core", "sim.c")
-        text = open(path).read()
-        if original not in text:
-            sys.exit(f"mutant_table: mutation point gone from sim.c: {original!r}")
-        open(path, "w").write(text.replace(original, broken, 1))
+        wrong = apply_mutant(source, work, original, broken)
+        if wrong:
+            sys.exit(f"mutant_table: {wrong}")
         build = os.path.join(work, "build")
         for cmd in (["cmake", "-S", work, "-B", build, "-DCMAKE_BUILD_TYPE=Release"],
                     ["cmake", "--build", build, "-j2", "--target", "physarumd", "physarum-steer"]):
@@ -75,7 +73,7 @@ def main():
     fails = {s: sum(s in v for v in caught.values()) for s in SHORT}
     lines = [TITLE, "",
              f"The same suite ({seeds} seeds) run on seven deliberately broken models, each one "
-             "edit to `server/core/sim.c` (the mutants of `tests/mutants/run_mutants.py`): "
+             "edit to the model's code, `server/core/sim*.c` (the mutants of `tests/mutants/run_mutants.py`): "
              "**no-osc** (oscillatory mode disabled), **whole-light** (light weighting applied "
              "to whole particles, not per sample), **deposit-always** (deposits on failed moves "
              "too), **turn-away** (particles turn away from the strongest sensor), "

@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """run_mutants.py - proves that the core's tests and the paper's experiments can fail.
 
-Each mutant is a deliberately broken model: one edit to server/core/sim.c, made in
-every variant of the code it breaks (the sensory stage's scalar and AVX2 loops). The script
+Each mutant is a deliberately broken model: one edit to the model's code (the sim
+module, server/core/sim*.c), made in every variant of the code it breaks (the sensory stage's scalar and AVX2 loops). The script
 copies the tree, applies the edit, builds, and runs the unit tests that must catch it,
 under each motor-stage scheduler (PHYSARUM_TEST_SCHEDULER: serial and strips).
 It passes only if every mutant is caught by the named cases, and, with --experiments,
@@ -63,20 +63,37 @@ def run(cmd, cwd):
     return subprocess.run(cmd, cwd=cwd, shell=True, capture_output=True, text=True)
 
 
-def check_mutant(src, work, name, original, broken, expect):
-    path = os.path.join(work, "server", "core", "sim.c")
-    text = open(os.path.join(src, "server", "core", "sim.c")).read()
+def model_files(src):
+    """The sim module's sources, by name: the model's code, where the mutants edit."""
+    core = os.path.join(src, "server", "core")
+    return sorted(f for f in os.listdir(core) if f.startswith("sim") and f.endswith(".c"))
+
+
+def apply_mutant(src, work, original, broken):
+    """Writes into the copy `work` the model's files of `src` with the mutant's edits;
+    returns None, or what is wrong (a mutation point not found exactly once)."""
+    core = os.path.join(src, "server", "core")
+    texts = {f: open(os.path.join(core, f)).read() for f in model_files(src)}
     originals = original if isinstance(original, tuple) else (original,)
     brokens = broken if isinstance(broken, tuple) else (broken,)
     assert isinstance(original, tuple) == isinstance(broken, tuple) and \
-        len(originals) == len(brokens), f"{name}: as many broken texts as originals"
+        len(originals) == len(brokens), "as many broken texts as originals"
     for o, b in zip(originals, brokens):
-        if text.count(o) != 1:
-            print(f"not ok {name}: mutation point {o!r} not found exactly once in sim.c")
-            return False
-        text = text.replace(o, b)
-    with open(path, "w") as f:
-        f.write(text)
+        where = [f for f, t in texts.items() if o in t]
+        if len(where) != 1 or texts[where[0]].count(o) != 1:
+            return f"mutation point {o!r} not found exactly once in server/core/sim*.c"
+        texts[where[0]] = texts[where[0]].replace(o, b)
+    for f, t in texts.items():
+        with open(os.path.join(work, "server", "core", f), "w") as out:
+            out.write(t)
+    return None
+
+
+def check_mutant(src, work, name, original, broken, expect):
+    wrong = apply_mutant(src, work, original, broken)
+    if wrong:
+        print(f"not ok {name}: {wrong}")
+        return False
     targets = "--target sim_test behaviour_test" + (" physarumd physarum-steer"
                                                     if KNOWN is not None else "")
     b = run("cmake -S . -B build -DPHYSARUM_WERROR=OFF >/dev/null && "

@@ -16,7 +16,7 @@ grep -q 'diffuse\.avx2' <<< "$syms_clones" || fail "$clones has no AVX2 clone of
 if grep -q 'diffuse\.avx2' <<< "$syms_baseline"; then
   fail "$baseline has an AVX2 clone of diffuse"
 fi
-# The sensory stage's AVX2 loop (sim.c, sense8): in the one, not in the other.
+# The sensory stage's AVX2 loop (sim_settle.c, sense8): in the one, not in the other.
 grep -qw 'sense8' <<< "$syms_clones" || fail "$clones has no AVX2 sensory loop (sense8)"
 if grep -qw 'sense8' <<< "$syms_baseline"; then
   fail "$baseline has the AVX2 sensory loop (sense8)"
