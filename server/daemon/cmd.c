@@ -1646,6 +1646,9 @@ void cmd_flush_rejections(physd *d, double now)
         publish_count(d, "(other clients)", "various", r->others);
     r->n = 0, r->others = 0, r->published = 0;
     r->window_start = now;
+    /* once a second too: the counts of paced log lines whose flood has ended */
+    log_pace_flush(&d->released_log, LOG_INFO, "released stimuli");
+    log_pace_flush(&d->dropped_log, LOG_INFO, "barrier members dropped");
 }
 
 static void log_event(physd *d, const char *client, const char *name, const msgpack_object *req,
@@ -1869,7 +1872,7 @@ uint32_t cmd_release(physd *d, const char *client, const char *why)
     d->status_dirty = true;
     if (d->persist)
         persist_release(d->persist, d->world, client, why);
-    log_info("released %u stimuli of client %s (%s)", n, client, why);
+    log_paced(&d->released_log, LOG_INFO, "released %u stimuli of client %s (%s)", n, client, why);
     if (d->tele) {
         char args[96];
         snprintf(args, sizeof args, "{\"removed\":%u}", n);

@@ -93,7 +93,8 @@ void cmd_reject(physd *d, const char *client, ph_err code, const char *message,
                 msgpack_sbuffer *out);
 
 /* cmd_flush_rejections publishes, once a second, how many rejections of each client
- * were counted instead of published (now: a monotonic clock in seconds). */
+ * were counted instead of published (now: a monotonic clock in seconds), and logs how
+ * many paced lines were left out (log.h). */
 void cmd_flush_rejections(physd *d, double now);
 
 /* The owner of the config's own stimuli. No client can take this name (srv.c). */

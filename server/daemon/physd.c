@@ -121,7 +121,7 @@ static void on_start(void *ctx, void *tok, const char *member)
 static void on_dropped(void *ctx, const char *member, const char *why)
 {
     physd *d = ctx;
-    log_info("barrier: dropped %s: %s", member, why);
+    log_paced(&d->dropped_log, LOG_INFO, "barrier: dropped %s: %s", member, why);
     if (d->tele)
         tele_event(d->tele, sim_step_count(world_sim(d->world)), member, "barrier_drop", "{}", "ok",
                    why);

@@ -9,6 +9,7 @@
 
 #include "blob.h"
 #include "config.h"
+#include "log.h"
 #include "sim.h"
 #include "srv.h"
 #include "world.h"
@@ -47,6 +48,8 @@ typedef struct {
     srv_stats net;     /* what the command socket holds (srv.c) */
     persist_t *persist; /* owned, may be NULL: snapshots and the journal (persist.h) */
     physd_rejects rejects;
+    /* Lines each departing peer causes, paced (log.h): releases, barrier members dropped */
+    log_pace released_log, dropped_log;
 } physd;
 
 /* physd_create builds a daemon in memory on cfg (owned from here on, also on failure):

@@ -20,6 +20,14 @@ add_test(NAME adversary.bounds
 # processes (ctest -j2) it twice measured the neighbour instead (20.22 ms).
 set_tests_properties(adversary.bounds PROPERTIES TIMEOUT 180 LABELS adversary RUN_SERIAL TRUE)
 
+# adversary.churn: peers that come and go (thousands of names, one request each): a log
+# line each departing peer causes is paced and every departure still accounted for; names
+# past the client table do not grow the daemon.
+add_test(NAME adversary.churn
+         COMMAND ${CMAKE_SOURCE_DIR}/tests/integration/netns_run.sh /usr/bin/python3
+                 ${CMAKE_CURRENT_SOURCE_DIR}/churn_test.py ${CMAKE_BINARY_DIR})
+set_tests_properties(adversary.churn PROPERTIES TIMEOUT 120 LABELS adversary)
+
 # adversary.spoof (issue 10): hostile LCM telemetry, published with the real transport by
 # lcm_spoof, against ctl watch, free-running steer and live snap: none crashes, none grows
 # by more than 8 MiB on thousands of truncated messages, steer does not arrive on a

@@ -80,6 +80,27 @@ class RawPeer:
     def send(self, data):
         self.sock.sendall(data)
 
+    def _exact(self, n):
+        got = b""
+        while len(got) < n:
+            b = self.sock.recv(n - len(got))
+            if not b:
+                raise ConnectionResetError("closed before the reply")
+            got += b
+        return got
+
+    def ask(self, body, timeout=10):
+        """Sends body as one request and returns the reply's body (a well-behaved peer's
+        one round trip: the churn tests' peers make one each, then leave)."""
+        self.sock.settimeout(timeout)
+        self.send(frame(body))
+        while True:
+            flags = self._exact(1)[0]
+            size = self._exact(8 if flags & 0x02 else 1)
+            data = self._exact(int.from_bytes(size, "big"))
+            if not flags & 0x04:  # a message frame, not a command
+                return data
+
     def close(self):
         try:
             self.sock.close()
