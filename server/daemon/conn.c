@@ -1,5 +1,6 @@
 /* conn.c - connections of the command socket and the bytes each makes the daemon hold. */
 #include "conn.h"
+#include "mono.h"
 
 #include "log.h"
 
@@ -180,12 +181,6 @@ static bool grow(conn_table *t, int fd)
     return true;
 }
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
 
 /* cool_down marks addr as cooling for COOL_S: a peer shed for what it held would come
  * straight back, and each round costs the daemon a connection's worth of decoding. Its
@@ -202,12 +197,12 @@ static void cool_down(conn_table *t, const char *addr)
             slot = i;
     }
     snprintf(t->cool[slot].addr, sizeof t->cool[slot].addr, "%s", addr);
-    t->cool[slot].until = now_s() + COOL_S;
+    t->cool[slot].until = mono_s() + COOL_S;
 }
 
 double conn_cooling_until(const conn_table *t, const char *addr)
 {
-    double now = now_s();
+    double now = mono_s();
     for (uint32_t i = 0; i < COOL_SLOTS; i++)
         if (t->cool[i].until > now && !strcmp(t->cool[i].addr, addr))
             return t->cool[i].until;
@@ -253,13 +248,13 @@ static bool make_room(conn_table *t, const char *addr)
         shed(t, mute,
              mute->revoked ? "a revoked key at a connection cap (seconds since its last request)"
                            : "no request yet at a connection cap (seconds open)",
-             (uint64_t)(now_s() - mute->active), 0, false);
+             (uint64_t)(mono_s() - mute->active), 0, false);
         conn_closed(t, mute->fd);
         return true;
     }
-    if (!idlest || now_s() - idlest->active < IDLE_EVICT_S)
+    if (!idlest || mono_s() - idlest->active < IDLE_EVICT_S)
         return false;
-    shed(t, idlest, "silence at a connection cap (seconds idle)", (uint64_t)(now_s() - idlest->active),
+    shed(t, idlest, "silence at a connection cap (seconds idle)", (uint64_t)(mono_s() - idlest->active),
          (uint64_t)IDLE_EVICT_S, false);
     conn_closed(t, idlest->fd); /* its slot is free now; its DISCONNECTED event finds nothing */
     return true;
@@ -316,7 +311,7 @@ bool conn_accepted(conn_table *t, int fd, char *why, size_t cap)
     struct stat st;
     c->fd = fd, c->tcp = tcp, c->port = port;
     c->ino = fstat(fd, &st) == 0 ? st.st_ino : 0;
-    c->active = now_s();
+    c->active = mono_s();
     snprintf(c->addr, sizeof c->addr, "%s", addr);
     t->by_fd[fd] = c;
     t->open[t->nopen++] = fd;
@@ -358,7 +353,7 @@ void conn_read(conn_table *t, int fd, uint64_t wire)
         t->fair = true;
     if (c) {
         c->read_wire += wire;
-        c->active = now_s();
+        c->active = mono_s();
     }
 }
 
@@ -611,7 +606,7 @@ static bool close_mute(conn_table *t, conn *c, double now)
 
 uint32_t conn_check(conn_table *t)
 {
-    double now = t->lim.request_within_s > 0 ? now_s() : 0;
+    double now = t->lim.request_within_s > 0 ? mono_s() : 0;
     uint64_t in = 0, out = 0, stuck = 0;
     uint32_t n = 0;
     t->alert = false;

@@ -1,5 +1,6 @@
 /* log.c - the daemon's log lines. */
 #include "log.h"
+#include "mono.h"
 
 #include <inttypes.h>
 #include <stdarg.h>
@@ -33,12 +34,6 @@ void log_msg(log_level level, const char *fmt, ...)
     fprintf(stderr, "%s.%03ldZ %s %s\n", stamp, ts.tv_nsec / 1000000, names[level], line);
 }
 
-static double mono_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
 
 /* pace_refill adds the tokens earned since p was last reckoned: one a second, at most a
  * burst; a fresh pace starts with a whole burst. */

@@ -9,6 +9,7 @@
 #include "endpoint.h"
 #include "hash.h"
 #include "log.h"
+#include "mono.h"
 #include "persist.h"
 #include "pool.h"
 #include "recover.h"
@@ -93,12 +94,6 @@ typedef struct {
     uint64_t until;
 } options;
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
 
 static void usage(FILE *f)
 {
@@ -436,7 +431,7 @@ static void do_step(physd *d, schedule *sc, double t)
             persist_mark(d->persist, d->world);
         return;
     }
-    double took = now_s() - t;
+    double took = mono_s() - t;
     sc->step_cost = 0.9 * sc->step_cost + 0.1 * took;
     sc->debt = sc->debt > took ? sc->debt - took : 0;
     if (blobs_due(d, sc, t)) {
@@ -461,7 +456,7 @@ static void every_frame(physd *d, schedule *sc)
         return;
     tele_frame(d->tele, d);
     sc->every_last = step, sc->every_sim = sim;
-    sc->next_every = now_s() + 1.0 / d->cfg->max_frame_hz;
+    sc->next_every = mono_s() + 1.0 / d->cfg->max_frame_hz;
 }
 
 static void publish_due(physd *d, schedule *sc, double t)
@@ -564,7 +559,7 @@ static void thread_done(void *ctx)
 
 static void run(physd *d, srv_t *srv)
 {
-    double t = now_s();
+    double t = mono_s();
     sim_t *sim = world_sim(d->world);
     schedule sc = {.next_step = t,
                    .next_frame = t,
@@ -591,7 +586,7 @@ static void run(physd *d, srv_t *srv)
         long timeout = 0;
         int served = 0;
         if (!owed(d, &sc)) {
-            timeout = poll_timeout(d, &sc, now_s());
+            timeout = poll_timeout(d, &sc, mono_s());
             served = srv_poll(srv, timeout, serve_budget(d, &sc));
             if (world_mode(d->world) == CFG_RUNNING)
                 sc.debt = fmin(DEBT_MAX_S, sc.debt + DEBT_SHARE * srv_busy_s(srv));
@@ -602,14 +597,14 @@ static void run(physd *d, srv_t *srv)
             sim_note_wait(world_sim(d->world));
         d->net = srv_get_stats(srv);
         d->clients = srv_clients(srv);
-        t = now_s();
+        t = mono_s();
         retime(d, &sc, t);
         cmd_flush_rejections(d, t);
         world_barrier_expire(d->world, t); /* a silent member must not hold the others */
         double polled = t;
         if (step_due(d, &sc, t)) {
             do_step(d, &sc, t);
-            while ((burst_allows(d, srv, polled, t = now_s()) || pays(d, &sc)) &&
+            while ((burst_allows(d, srv, polled, t = mono_s()) || pays(d, &sc)) &&
                    step_due(d, &sc, t))
                 do_step(d, &sc, t);
         } else {
@@ -845,7 +840,7 @@ static int save_replayed(const physd *d, const char *dir)
  * at any rate (no signal interrupts the sleep: sig.h). */
 static void nap_until(double until)
 {
-    for (double t = now_s(); t < until && !sig_stop_requested(); t = now_s())
+    for (double t = mono_s(); t < until && !sig_stop_requested(); t = mono_s())
         usleep((useconds_t)(fmin(until - t, 0.05) * 1e6));
 }
 
@@ -887,7 +882,7 @@ static int replay(physd *d, const options *o)
     d->tele = start_telemetry(d, &rc);
     log_info("replaying %s from generation %" PRIu64 " at step %" PRIu64 ", %s steps/s",
              o->replay, r.generation, r.snapshot_step, o->has_rate ? "the given" : "the config's");
-    double rate = o->has_rate ? o->rate : d->cfg->rate, next = now_s();
+    double rate = o->has_rate ? o->rate : d->cfg->rate, next = mono_s();
     schedule sc = {.next_frame = next, .next_status = next, .next_stimuli = next,
                    .next_blobs = next, .next_every = next, .every_last = UINT64_MAX,
                    .last_stimuli = next - 1.0, .stimuli_gap = STIMULI_GAP_S,
@@ -901,7 +896,7 @@ static int replay(physd *d, const options *o)
         more = recover_advance(c, d);
         if (d->tele && world_blob_step(d->world) != analysed)
             tele_blobs(d->tele, d);
-        double t = now_s();
+        double t = mono_s();
         publish_due(d, &sc, t);
         if (rate > 0) {
             next += 1.0 / rate;

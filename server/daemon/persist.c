@@ -4,6 +4,7 @@
  */
 #define _GNU_SOURCE /* fallocate */
 #include "persist.h"
+#include "mono.h"
 
 #include "cmd.h"
 #include "file.h"
@@ -116,12 +117,6 @@ struct persist {
 
 /* ---- small helpers ------------------------------------------------------------------- */
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
 
 static void gen_path(const persist_t *p, const char *prefix, uint64_t g, const char *suffix,
                      char *out, size_t cap)
@@ -397,7 +392,7 @@ static void sync_journal(persist_t *p, double *last)
     memcpy(retired, p->retired, sizeof retired);
     p->nretired = 0;
     uint64_t step = p->written_step, bytes = p->written_bytes;
-    bool due = fd >= 0 && bytes != p->synced_bytes && now_s() - *last >= 1.0;
+    bool due = fd >= 0 && bytes != p->synced_bytes && mono_s() - *last >= 1.0;
     pthread_mutex_unlock(&p->mu);
     /* The journals the loop has left first: a later one must not be on disk before them. */
     for (int i = 0; i < nr; i++) {
@@ -415,7 +410,7 @@ static void sync_journal(persist_t *p, double *last)
         fsync_dir(p->dir); /* the new journal's name */
     if (!due)
         return;
-    *last = now_s();
+    *last = mono_s();
     if (fdatasync(fd) == 0) {
         pthread_mutex_lock(&p->mu);
         p->durable_step = step, p->synced_bytes = bytes;
@@ -468,7 +463,7 @@ static void write_job(persist_t *p, job *j)
 static void *writer(void *arg)
 {
     persist_t *p = arg;
-    double last = now_s();
+    double last = mono_s();
     for (;;) {
         pthread_mutex_lock(&p->mu);
         while (!p->stop && !p->jobs && !p->nretired && !p->want_room) {
@@ -614,7 +609,7 @@ static bool append(persist_t *p, const world_t *w, journal_kind kind, const char
         set_error(p, "the journal of generation %" PRIu64 " failed at offset %" PRIu64 ": %s; "
                   "state-changing commands are refused until a new generation begins",
                   p->generation, p->jsize, strerror(err));
-        p->retry_at = now_s() + RETRY_S;
+        p->retry_at = mono_s() + RETRY_S;
         return false;
     }
     p->jsize += n;
@@ -726,7 +721,7 @@ static void switch_journal(persist_t *p, const physd *d, int fd, uint64_t g)
     p->jfd = fd, p->generation = g, p->jsize = JOURNAL_HEADER_BYTES;
     p->broken = false;
     p->last_ticks = p->gen_ticks = world_ticks(d->world);
-    p->gen_time = now_s();
+    p->gen_time = mono_s();
     p->continues = true;
 }
 
@@ -812,7 +807,7 @@ static void rotate(persist_t *p, physd *d)
             set_error(p, CLOSED_SAYS "%s", FAILING_SPAN, m.text);
         else
             set_error(p, "%s", m.text);
-        p->retry_at = now_s() + RETRY_S;
+        p->retry_at = mono_s() + RETRY_S;
         return;
     }
     if (!p->broken)
@@ -838,7 +833,7 @@ static void collect(persist_t *p)
         } else {
             set_error(p, "%s", r->why.text);
             p->snap_failed = true;
-            p->retry_at = now_s() + RETRY_S;
+            p->retry_at = mono_s() + RETRY_S;
         }
         free(r);
         r = next;
@@ -1094,7 +1089,7 @@ static ph_err recover(physd *d, persist_t *p, const persist_start *o, ph_msg *ms
     recover_opts ro = {o->recover_truncate, o->ignore_config_hash, false, false,
                        d->cfg->fsync_always, true};
     recover_result r;
-    double t0 = now_s();
+    double t0 = mono_s();
     ph_err e = recover_run(d, p->dir, &ro, &r, msg);
     if (e)
         return e;
@@ -1108,7 +1103,7 @@ static ph_err recover(physd *d, persist_t *p, const persist_start *o, ph_msg *ms
     log_info("recovered from %s: snapshot of generation %" PRIu64 " at step %" PRIu64 ", %" PRIu64
              " journal records replayed (%" PRIu64 " steps), resumed at step %" PRIu64 " with state "
              "hash %016" PRIx64 ", in %.3f s", p->dir, r.generation, r.snapshot_step, r.records,
-             r.steps, sim_step_count(s), sim_hash(s), now_s() - t0);
+             r.steps, sim_step_count(s), sim_hash(s), mono_s() - t0);
     /* Either only with --recover-truncate, which accepts it (recover_opts.whole). */
     if (r.stopped)
         log_warn("recovery: %s; accepted (--recover-truncate)", r.why.text);
@@ -1173,7 +1168,7 @@ ph_err persist_begin(physd *d, ph_msg *msg)
          * for as long as the disk stayed full, and a supervisor restarted it in vain. */
         set_error(p, "%s", msg->text);
         p->snap_failed = true;
-        p->retry_at = now_s() + RETRY_S;
+        p->retry_at = mono_s() + RETRY_S;
         p->durable_step = sim_step_count(world_sim(d->world));
         e = PH_OK;
     }
@@ -1182,7 +1177,7 @@ ph_err persist_begin(physd *d, ph_msg *msg)
     if (pthread_create(&p->thread, NULL, writer, p) != 0)
         return ph_fail(msg, PH_ENOMEM, "cannot start the snapshot writer: %s", strerror(errno));
     p->thread_on = true;
-    p->last_mark = now_s();
+    p->last_mark = mono_s();
     world_set_analysed(d->world, on_analysed, d);
     log_info("persistence: generation %" PRIu64 " in %s, fsync %s, snapshots every %g s / %u "
              "steps, %u kept", p->generation, p->dir, p->cfg->fsync_always ? "always" : "everysec",
@@ -1484,7 +1479,7 @@ static io_seen *io_slot(persist_t *p, const char *client, bool *known)
  * all clients did). */
 static ph_err too_soon(persist_t *p, const char *client, const char *what, ph_msg *msg)
 {
-    double now = now_s(), interval = p->cfg->save_interval_s;
+    double now = mono_s(), interval = p->cfg->save_interval_s;
     if (interval <= 0)
         return PH_OK;
     bool known;
@@ -1506,7 +1501,7 @@ static ph_err too_soon(persist_t *p, const char *client, const char *what, ph_ms
  * quarter of the interval, and three times as long as this one took. */
 static void io_done(persist_t *p, double t0)
 {
-    double now = now_s(), spacing = p->cfg->save_interval_s / IO_SHARE;
+    double now = mono_s(), spacing = p->cfg->save_interval_s / IO_SHARE;
     double share = now + (IO_SHARE - 1) * (now - t0);
     p->io_next = t0 + spacing > share ? t0 + spacing : share;
 }
@@ -1534,7 +1529,7 @@ ph_err persist_save(physd *d, const char *client, const char *name, persist_save
     ph_err soon = too_soon(p, client, "save", msg);
     if (soon)
         return soon;
-    double t0 = now_s();
+    double t0 = mono_s();
     snap_buf b;
     persist_snapshot(d, 0, &b);
     snap_seal(&b);
@@ -1616,7 +1611,7 @@ ph_err persist_load(physd *d, const char *client, const char *name, bool ignore_
     ph_err soon = too_soon(p, client, "load", msg);
     if (soon)
         return soon;
-    double t0 = now_s();
+    double t0 = mono_s();
     ph_err e = load_now(d, p, path, name, ignore_config_hash, out, msg);
     io_done(p, t0);
     return e;

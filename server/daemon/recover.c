@@ -1,5 +1,6 @@
 /* recover.c - a data directory's chain read back into a daemon (recover.h). */
 #include "recover.h"
+#include "mono.h"
 
 #include "cmd.h"
 #include "file.h"
@@ -663,12 +664,6 @@ static uint64_t target_ticks(const recover_cursor *c)
     return e->segment ? e->base_ticks : e->r.ticks;
 }
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
 
 /* replay runs the chain to its end, saying how far it has to go and, every
  * PROGRESS_S, how far it got: a journal is a file on disk, and one whose last record lies
@@ -682,11 +677,11 @@ static void replay(recover_cursor *c, physd *d)
     if (to > from)
         log_info("recovery: %zu journal events to replay, over %" PRIu64 " steps (tick %" PRIu64
                  " to %" PRIu64 ")", c->n, to - from, from, to);
-    double t0 = now_s(), next = t0 + PROGRESS_S;
+    double t0 = mono_s(), next = t0 + PROGRESS_S;
     while (recover_advance(c, d)) {
-        if ((c->res.steps & 255) || now_s() < next)
+        if ((c->res.steps & 255) || mono_s() < next)
             continue;
-        double rate = (double)c->res.steps / (now_s() - t0);
+        double rate = (double)c->res.steps / (mono_s() - t0);
         uint64_t at = world_ticks(d->world), left = to > at ? to - at : 0;
         log_info("recovery: tick %" PRIu64 " of %" PRIu64 ", %.0f steps/s, about %.0f s to go",
                  at, to, rate, rate > 0 ? (double)left / rate : 0.0);

@@ -1,5 +1,6 @@
 /* srv.c - the ROUTER socket: receiving requests, envelopes, replies kept for later. */
 #include "srv.h"
+#include "mono.h"
 
 #include "conn.h"
 #include "hash.h"
@@ -106,12 +107,6 @@ struct srv {
     double busy_s;                 /* spent handling requests by the last srv_poll */
 };
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
 
 static void serve_monitor(srv_t *s);
 
@@ -416,7 +411,7 @@ static client_seen *client_slot(srv_t *s)
 /* note_client records that name was heard on descriptor fd, now. */
 static void note_client(srv_t *s, const char *name, int fd)
 {
-    double t = now_s();
+    double t = mono_s();
     uint32_t self = s->nclients;
     bool reused = false; /* another client was last heard on this descriptor */
     for (uint32_t i = 0; i < s->nclients; i++) {
@@ -446,7 +441,7 @@ static void note_client(srv_t *s, const char *name, int fd)
 /* sweep_silent releases the stimuli of clients silent for release_after_s. */
 static void sweep_silent(srv_t *s)
 {
-    double t = now_s();
+    double t = mono_s();
     if (s->cfg->release_after_s <= 0 || t < s->next_sweep)
         return;
     s->next_sweep = t + 0.25;
@@ -602,7 +597,7 @@ bool srv_denied(srv_t *s, const char *name)
 {
     if (!srv_revoked(s, name))
         return false;
-    double t = now_s();
+    double t = mono_s();
     if (++s->revoked == 1 || t >= s->next_revoked_log) {
         log_warn("denied a request of revoked CURVE key %s (%" PRIu64 " such so far)", name,
                  s->revoked);
@@ -730,7 +725,7 @@ static bool zap_hold(srv_t *s, zap_request *q, const char *code, const char *tex
 /* zap_release sends the held replies that are due. */
 static void zap_release(srv_t *s)
 {
-    double t = now_s();
+    double t = mono_s();
     for (uint32_t i = 0; i < s->nzap_waits;) {
         zap_wait *w = &s->zap_waits[i];
         if (w->due > t) {
@@ -836,7 +831,7 @@ static void closed(srv_t *s, int fd)
     conn_closed(s->conns, fd);
     s->hooks.closed(s->hooks.ctx, fd);
     s->trim_due = true;
-    s->last_close = now_s();
+    s->last_close = mono_s();
     for (uint32_t i = 0; i < s->nclients; i++)
         if (s->clients[i].fd == fd) {
             client_seen *c = &s->clients[i];
@@ -892,7 +887,7 @@ static void zap_release(srv_t *s);
 
 static void housekeeping(srv_t *s)
 {
-    double t = now_s();
+    double t = mono_s();
     if (s->nzap_waits)
         zap_release(s);
     if (t >= s->next_check) {
@@ -920,7 +915,7 @@ static void timers(srv_t *s)
     housekeeping(s);
     /* A scan of the client table: a few times a second is fresh enough for status, and
      * keeps it off the loop that runs once per step. */
-    double t = now_s();
+    double t = mono_s();
     if (t >= s->next_count) {
         s->recent = count_recent(s, t);
         s->next_count = t + 0.25;
@@ -932,7 +927,7 @@ static void timers(srv_t *s)
  * have hidden a message from the watcher, and the last real poll is recent. */
 static bool skippable(const srv_t *s, long timeout_ms)
 {
-    return timeout_ms == 0 && srv_idle(s) && now_s() < s->next_real;
+    return timeout_ms == 0 && srv_idle(s) && mono_s() < s->next_real;
 }
 
 bool srv_idle(const srv_t *s)
@@ -958,7 +953,7 @@ int srv_poll(srv_t *s, long timeout_ms, double budget_s)
         timeout_ms = check_ms;
     s->dirty = false;
     int n = zmq_poll(items, s->zap ? 3 : 2, timeout_ms), served = 0;
-    s->next_real = now_s() + REAL_POLL_S;
+    s->next_real = mono_s() + REAL_POLL_S;
     sweep_silent(s);
     s->polls++;
     if (n >= 0 && !(items[0].revents & ZMQ_POLLIN))
@@ -968,15 +963,15 @@ int srv_poll(srv_t *s, long timeout_ms, double budget_s)
     if (n > 0) {
         wake_disarm(s->wake); /* its signal may have been taken before the watcher saw it */
         s->dirty = true;      /* what it reads changes what the sockets have to say */
-        double t0 = now_s();
+        double t0 = mono_s();
         served = serve(s, items, budget_s);
-        s->last_busy = now_s();
+        s->last_busy = mono_s();
         s->busy_s = s->last_busy - t0;
     }
     timers(s);
     /* Only a loop that would poll again at once needs the watcher: one that waited in
      * the poll waits there again. */
-    if (n == 0 && timeout_ms == 0 && !s->dirty && now_s() - s->last_busy >= QUIET_S)
+    if (n == 0 && timeout_ms == 0 && !s->dirty && mono_s() - s->last_busy >= QUIET_S)
         wake_arm(s->wake);
     return served;
 }
@@ -987,9 +982,9 @@ static int serve(srv_t *s, const zmq_pollitem_t *items, double budget_s)
         serve_monitor(s);
     if (s->zap && (items[2].revents & ZMQ_POLLIN))
         serve_zap(s);
-    double until = now_s() + budget_s;
+    double until = mono_s() + budget_s;
     int i = 0;
-    for (; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || now_s() < until); i++) {
+    for (; i < BATCH && (items[0].revents & ZMQ_POLLIN) && (i == 0 || mono_s() < until); i++) {
         request q;
         if (!receive(s, &q))
             break;

@@ -1,6 +1,7 @@
 /* world.c - the world's one owner: building and resetting it, its mode, its schedule,
  * and the queue of lockstep step requests (world.h). */
 #include "world.h"
+#include "mono.h"
 
 #include "analyst.h"
 #include "file.h"
@@ -329,12 +330,6 @@ bool world_step(world_t *w, world_action_fn run, void *ctx)
 
 /* ---- blob analysis ------------------------------------------------------------------- */
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
-}
 
 /* finish_analysis waits for the analysis under way on the analyst, if any: its tracker is
  * the model's again, its step the last analysed. Every reader of the tracker comes here
@@ -367,9 +362,9 @@ static bool analysed_at(const world_t *w, uint64_t step)
 static void analyse_here(world_t *w, uint64_t step)
 {
     sim_view v = sim_get_view(w->m.sim);
-    double t0 = now_s();
+    double t0 = mono_s();
     if (blob_analyze(w->m.blobs, &v) == PH_OK) {
-        w->analysis_s = now_s() - t0;
+        w->analysis_s = mono_s() - t0;
         w->m.blob_step = (int64_t)step;
         if (w->analysed)
             w->analysed(w->analysed_ctx);
