@@ -18,6 +18,8 @@
 #include "sim.h"
 
 #include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -215,6 +217,50 @@ static void lcg_job(void *ctx, uint32_t item, uint32_t thread)
     sink = x;
 }
 
+/* A cache line's round trip between two threads: each writes its own line, and waits
+ * to see the other's answer. What every wait of a step's stages for another thread costs
+ * at the least (the pool's hand-over of a job takes two or three). */
+typedef struct {
+    _Alignas(64) _Atomic long ping;
+    _Alignas(64) _Atomic long pong;
+    long rounds;
+} ping_pong;
+
+static void *pong_main(void *arg)
+{
+    ping_pong *pp = arg;
+    for (long i = 1; i <= pp->rounds; i++) {
+        while (atomic_load_explicit(&pp->ping, memory_order_acquire) != i)
+            ;
+        atomic_store_explicit(&pp->pong, i, memory_order_release);
+    }
+    return NULL;
+}
+
+/* line_round_trip_ns: the median of 5 runs of `rounds` round trips, in ns each (0 when a
+ * thread cannot be started). */
+static double line_round_trip_ns(long rounds)
+{
+    double runs[5];
+    for (int r = 0; r < 5; r++) {
+        static ping_pong pp;
+        atomic_store(&pp.ping, 0), atomic_store(&pp.pong, 0), pp.rounds = rounds;
+        pthread_t t;
+        if (pthread_create(&t, NULL, pong_main, &pp) != 0)
+            return 0;
+        double t0 = now();
+        for (long i = 1; i <= rounds; i++) {
+            atomic_store_explicit(&pp.ping, i, memory_order_release);
+            while (atomic_load_explicit(&pp.pong, memory_order_acquire) != i)
+                ;
+        }
+        runs[r] = (now() - t0) / (double)rounds * 1e9;
+        pthread_join(t, NULL);
+    }
+    qsort(runs, 5, sizeof runs[0], cmp_double);
+    return runs[2];
+}
+
 /* bench_machine measures what N threads can get out of this machine against one, in the
  * same run: a compute loop, and STREAM's copy bandwidth (64 MiB per array, far past the
  * caches; and 256 KiB, within them). The step's ratios are to be read against these. */
@@ -231,6 +277,8 @@ static void bench_machine(pool_t *pool, int quick)
     }
     printf("{\"bench\":\"machine_compute\",\"threads\":%u,\"vs_1_thread\":%.3f}\n",
            pool_threads(pool), t[0] / t[1]);
+    printf("{\"bench\":\"machine_line_round_trip\",\"ns\":%.0f}\n",
+           line_round_trip_ns(quick ? 20000 : 200000));
     for (int z = 0; z < 2; z++) {
         m.n = sizes[z];
         m.a = calloc(m.n, sizeof(float)), m.b = calloc(m.n, sizeof(float));
