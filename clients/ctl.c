@@ -665,10 +665,8 @@ int main(int argc, char **argv)
             usage(stdout);
             return 0;
         }
-        if (i + 1 >= argc) {
-            fprintf(stderr, "physarum-ctl: %s needs a value\n", a);
+        if (phc_missing_value("physarum-ctl", a, i + 1 < argc ? argv[i + 1] : NULL))
             return 2;
-        }
         if (!strcmp(a, "--endpoint"))
             o.link.endpoint = argv[++i];
         else if (!strcmp(a, "--name"))

@@ -829,10 +829,8 @@ static int parse(int argc, char **argv, snap *s)
             i += given;
             continue;
         }
-        if (!v) {
-            fprintf(stderr, "physarum-snap: %s needs a value\n", a);
+        if (phc_missing_value("physarum-snap", a, v))
             return -1;
-        }
         i++;
         char *end = NULL;
         if (!strcmp(a, "--out"))

@@ -1059,8 +1059,7 @@ static int parse(int argc, char **argv, options *o)
                          : !strcmp(a, "--avoid")   ? &o->avoid
                                                    : &o->cleanup;
             *flag = strcmp(a, "--no-cleanup") != 0;
-        } else if (!v) {
-            fprintf(stderr, "physarum-steer: %s needs a value (see --help)\n", a);
+        } else if (phc_missing_value("physarum-steer", a, v)) {
             return -1;
         } else {
             int r = parse_value(a, v, o);

@@ -292,6 +292,12 @@ void phc_log_close(phc_log *l);
  * fit cap (>= 1). Returns out. */
 char *phc_escape(const char *s, char *out, size_t cap);
 
+/* phc_missing_value: whether an option's value v is missing (NULL, the end of the
+ * arguments) or is the next option instead ("--endpoint --timeout 5": a forgotten value,
+ * not an endpoint of that name; no value a client takes begins with "--"). Says which on
+ * stderr, as prog's. */
+bool phc_missing_value(const char *prog, const char *option, const char *v);
+
 /* phc_closest is the one of names[0..n) the user most likely meant by word: one that
  * differs only in case, else the nearest within an edit or two (one for words of up to
  * four letters); NULL when none is that near. */

@@ -5,6 +5,7 @@
 #include "phc.h"
 
 #include <ctype.h>
+#include <stdio.h>
 #include <string.h>
 #include <strings.h>
 
@@ -68,4 +69,14 @@ const char *phc_closest(const char *word, const char *const *names, size_t n)
             bd = d, best = names[i];
     }
     return bd <= limit ? best : NULL;
+}
+
+bool phc_missing_value(const char *prog, const char *option, const char *v)
+{
+    if (!v)
+        fprintf(stderr, "%s: %s needs a value (see --help)\n", prog, option);
+    else if (!strncmp(v, "--", 2))
+        fprintf(stderr, "%s: %s needs a value, not the option '%s' (see --help)\n", prog,
+                option, v);
+    return !v || !strncmp(v, "--", 2);
 }

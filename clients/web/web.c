@@ -143,10 +143,8 @@ static int parse_args(web *w, int argc, char **argv)
                     best ? " (did you mean '" : "", best ? best : "", best ? "'?)" : "");
             return 2;
         }
-        if (i + 1 >= argc) {
-            fprintf(stderr, "physarum-web: %s needs a value (see --help)\n", a);
+        if (phc_missing_value("physarum-web", a, i + 1 < argc ? argv[i + 1] : NULL))
             return 2;
-        }
         const char *v = argv[++i];
         char *end;
         if (!strcmp(a, "--listen")) {

@@ -165,6 +165,13 @@ static const char *need(int argc, char **argv, int *i)
         fprintf(stderr, "physarumd: %s needs a value (see --help)\n", argv[*i]);
         return NULL;
     }
+    /* `--seed --no-telemetry` is a forgotten value, not a seed of that name (a value
+     * that begins with "--" cannot be given: no seed, path, URL or name needs one). */
+    if (!strncmp(argv[*i + 1], "--", 2)) {
+        fprintf(stderr, "physarumd: %s needs a value, not the flag '%s' (see --help)\n",
+                argv[*i], argv[*i + 1]);
+        return NULL;
+    }
     return argv[++*i];
 }
 

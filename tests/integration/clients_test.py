@@ -694,6 +694,22 @@ class Snap(unittest.TestCase):
             self.assertIn("writes PNG only", p.stderr)
 
 
+class ForgottenValues(unittest.TestCase):
+    def test_an_option_is_not_the_value_of_the_one_before(self):
+        """`--endpoint --timeout 5`: the next option was taken for the forgotten value
+        (an endpoint named '--timeout', a PNG named '--scale'). Bad usage, naming both."""
+        web = os.path.join(BUILD, "clients", "web", "physarum-web")
+        for tool, args, taken in ((CTL, ["--endpoint", "--timeout", "5", "status"], "--timeout"),
+                                  (STEER, ["--goal", "--lockstep"], "--lockstep"),
+                                  (SNAP, ["frame", "--out", "--scale", "2"], "--scale"),
+                                  (web, ["--listen", "--read-only"], "--read-only"),
+                                  (PHYSARUMD, ["--seed", "--no-telemetry"], "--no-telemetry")):
+            p = subprocess.run([tool] + args, capture_output=True, text=True, timeout=10)
+            self.assertEqual(p.returncode, 2, (tool, args, p.stderr))
+            self.assertIn("needs a value, not the", p.stderr)
+            self.assertIn("'%s'" % taken, p.stderr)
+
+
 class SpyTypes(unittest.TestCase):
     """The Java classes of the lcm-spy jar decode messages recorded from a live daemon."""
 

@@ -768,7 +768,10 @@ class Lifecycle(unittest.TestCase):
                            (["--mode", "fast"], "--mode"), (["--bogus"], "--bogus"),
                            (["--config"], "--config"),
                            (["--check-config", "a.json", "--config", "b.json"], "--check-config"),
-                           (["--config", "a.json", "--config", "b.json"], "--config")]:
+                           (["--config", "a.json", "--config", "b.json"], "--config"),
+                           # a forgotten value: the next flag was taken for it
+                           (["--seed", "--no-telemetry"], "not the flag '--no-telemetry'"),
+                           (["--data-dir", "--verbose"], "not the flag '--verbose'")]:
             p = subprocess.run([PHYSARUMD] + args, capture_output=True, text=True)
             self.assertEqual(p.returncode, 2, args)
             self.assertIn(word, p.stderr)
