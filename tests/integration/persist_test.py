@@ -951,6 +951,11 @@ def part_analysis(tmp):
             else:
                 b = d.call(cmd="blobs")
                 check(b["ok"] and b["blobs_step"] == b["step"], "blobs: %s" % b)
+        # At least 40 analyses published before the stop, however slow the build: under
+        # ASan, in a CI run, the fixed time above gave 39 and 32.
+        deadline = time.time() + 20
+        while len(tap.messages("BLOBS")) < 45 and time.time() < deadline:
+            time.sleep(0.05)
         check(d.call(cmd="save", name="mid")["ok"], "save while analysing")
         time.sleep(0.3)
         check(d.stop() == 0, "a clean stop")
